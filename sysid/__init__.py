@@ -1,0 +1,1 @@
+"""sysid (being written)."""
