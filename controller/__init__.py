@@ -1,1 +1,53 @@
-"""controller (being written)."""
+"""controller: the paper's robust tracking controller (position loop, PD attitude loop with the
+robust compensator, mixer, rotor geometry) and its analysis.
+
+Step API (no file I/O, plain float math in the step)
+
+- :class:`RobustController` -- ``reset(t_s, state)``, ``step(t_s, state, setpoint) -> ControlOutput``
+- :class:`StateEstimate`, :class:`Setpoint`, :class:`ControlOutput` -- step inputs and output
+- :class:`ControllerGains` (:class:`PositionGains`, :class:`AttitudeGains`,
+  :class:`CompensatorGains`) -- the paper's gains as defaults; ``from_dict``, ``from_metadata``,
+  ``to_metadata``
+- :class:`NominalVehicle` -- nominal mass, inertias, ``b^N``, thrust limits (X650 class)
+- :class:`RotorGeometry` -- rotor positions and spins, allocation matrix ``u = M f``
+- :class:`Mixer` -- u1..u4 to thrusts within limits (roll/pitch, then u4, then yaw)
+
+Pure laws (``controller.laws``): ``position_simplified``, ``position_full``, ``height_thrust``,
+``euler_rates_zyx``, ``sat``. Compensator (``controller.compensator``):
+``compensator_state_space``, ``discretize_zoh``, ``bumpless_state``.
+
+Analysis with python-control (``controller.analysis``, imported lazily): see its docstring.
+"""
+
+from controller.compensator import bumpless_state, compensator_state_space, discretize_zoh
+from controller.geometry import RotorGeometry
+from controller.laws import euler_rates_zyx, height_thrust, position_full, position_simplified, sat
+from controller.mixer import Mixer
+from controller.params import (GAINS_RECORD, VEHICLE_RECORD, AttitudeGains, CompensatorGains,
+                               ControllerGains, NominalVehicle, PositionGains)
+from controller.robust import RobustController
+from controller.types import ControlOutput, Setpoint, StateEstimate
+
+__all__ = [
+    "RobustController",
+    "StateEstimate",
+    "Setpoint",
+    "ControlOutput",
+    "ControllerGains",
+    "PositionGains",
+    "AttitudeGains",
+    "CompensatorGains",
+    "NominalVehicle",
+    "RotorGeometry",
+    "Mixer",
+    "GAINS_RECORD",
+    "VEHICLE_RECORD",
+    "position_simplified",
+    "position_full",
+    "height_thrust",
+    "euler_rates_zyx",
+    "sat",
+    "compensator_state_space",
+    "discretize_zoh",
+    "bumpless_state",
+]
