@@ -1,0 +1,43 @@
+"""fleet: identification and reports over many flights and vehicles, locally or on Dask.
+
+Batch
+    :func:`run_batch` -- every log of folders/globs through the pipeline into a results
+    folder; failed logs recorded, up-to-date logs skipped, results landed atomically per log.
+    :class:`BatchResult`, :class:`LogStatus` -- what a batch did.
+    :class:`BatchSettings` -- settings hashed into each log's up-to-date key.
+    :func:`find_logs` -- the ``.mcap``/``.ulg`` logs named by folders, globs and files.
+
+Pipeline (the per-log work; :mod:`fleet.pipeline` wires the toolkit's stages)
+    :class:`Stage`, :class:`StageContext`, :class:`Parameter`, :class:`Check` -- the stage
+    interface; :func:`default_stages` -- import, read, EKF, identification, replay, report.
+    :func:`process_log` -- one log through a stage list (what a worker runs).
+
+Fleet table and report
+    :func:`build_fleet_table`, :func:`write_fleet_table` -- one row per flight, Parquet + CSV.
+    :func:`stage_timings` -- per log and stage wall time from the result manifests.
+    :func:`parameter_jumps`, :func:`band_failures` -- across flights of a vehicle.
+    :func:`build_fleet_report` -- the self-contained HTML fleet report.
+
+Layout of a results folder and the up-to-date rule: :mod:`fleet.results`; the backends:
+:mod:`fleet.executors`; the command: ``taqs batch`` (docs/fleet.md).
+"""
+
+from fleet.batch import BatchResult, LogStatus, run_batch
+from fleet.discover import LogFile, find_logs
+from fleet.html import build_fleet_report
+from fleet.pipeline import default_stages
+from fleet.runner import LogOutcome, LogTask, process_log
+from fleet.settings import BatchSettings, settings_hash
+from fleet.stage import Check, Parameter, Stage, StageContext
+from fleet.table import build_fleet_table, stage_timings, write_fleet_table
+from fleet.trends import BandFailure, Jump, band_failures, parameter_jumps
+
+__all__ = [
+    "run_batch", "BatchResult", "LogStatus", "BatchSettings", "settings_hash",
+    "find_logs", "LogFile",
+    "Stage", "StageContext", "Parameter", "Check", "default_stages",
+    "process_log", "LogTask", "LogOutcome",
+    "build_fleet_table", "write_fleet_table", "stage_timings",
+    "parameter_jumps", "band_failures", "Jump", "BandFailure",
+    "build_fleet_report",
+]

@@ -1,0 +1,186 @@
+"""One log through the pipeline, in a worker: run the stages, time them, catch their errors.
+
+:func:`process_log` is what a worker process or a Dask worker executes. It never raises for a
+bad log: a stage's exception ends that log's pipeline and becomes an error record (stage, exit
+code class, one-line message; the traceback goes to ``traceback.txt``). The stages write into
+a private temporary folder on the worker; :func:`process_log` returns the folder's files as
+bytes with the manifest, and the batch client lands them atomically in the results folder, so
+workers need no write access to it (they do need to read the logs at the same path).
+"""
+
+from __future__ import annotations
+
+import os
+import platform
+import shutil
+import tempfile
+import time
+import traceback
+import warnings
+from dataclasses import dataclass, field
+from datetime import datetime, timezone
+from pathlib import Path
+from typing import Any
+
+from fleet.settings import PIPELINE_VERSION, BatchSettings
+from fleet.stage import Stage, StageContext
+from taqs import __version__
+from taqs.errors import TaqsError
+
+__all__ = ["LogTask", "LogOutcome", "process_log", "error_record", "finish_identity",
+           "MANIFEST_SCHEMA"]
+
+MANIFEST_SCHEMA = "taqs.fleet.result/1"
+_MAX_WARNINGS = 20
+_MAX_MESSAGE = 400
+
+
+@dataclass(frozen=True)
+class LogTask:
+    """Everything a worker needs to process one log (picklable).
+
+    ``name`` is the log's result-folder name; ``sha256`` the log's content hash and
+    ``settings_sha256`` the hash of settings and stages, both recorded in the manifest.
+    """
+
+    log_path: str
+    log_format: str
+    name: str
+    sha256: str
+    size_bytes: int
+    settings: BatchSettings
+    settings_sha256: str
+    stages: tuple[Stage, ...]
+
+
+@dataclass
+class LogOutcome:
+    """What a worker sends back: the manifest and the result files (name -> bytes)."""
+
+    name: str
+    manifest: dict[str, Any]
+    files: dict[str, bytes] = field(default_factory=dict)
+
+    @property
+    def ok(self) -> bool:
+        return self.manifest.get("status") == "ok"
+
+
+def error_record(stage: str, exc: BaseException) -> dict[str, Any]:
+    """The one-line record of a stage's error: stage, exit-code class, kind and message.
+
+    A :class:`taqs.errors.TaqsError` carries its exit code (2 unusable log, 3 profile, 4
+    config, 5 strict data quality, 6 not identifiable); anything else is a bug (1).
+    """
+    first = (str(exc).strip().splitlines() or [""])[0]
+    if isinstance(exc, TaqsError):
+        code = int(exc.exit_code)
+        message = first or type(exc).__name__
+    else:
+        code = 1
+        message = f"internal error ({type(exc).__name__}: {first})"
+    if len(message) > _MAX_MESSAGE:
+        message = message[: _MAX_MESSAGE - 3] + "..."
+    return {"stage": stage, "exit_code": code, "kind": type(exc).__name__, "message": message}
+
+
+def _jsonable(value: Any) -> Any:
+    """Plain JSON scalars (numpy scalars to Python, non-finite floats kept as float)."""
+    if hasattr(value, "item") and callable(value.item):
+        try:
+            value = value.item()
+        except (TypeError, ValueError):
+            pass
+    if isinstance(value, (bool, int, float, str)) or value is None:
+        return value
+    return str(value)
+
+
+def finish_identity(row: dict[str, Any], log_path: Path) -> None:
+    """Vehicle (metadata ``vehicle_id``, else the log's folder name) and date (from t0)."""
+    if row.get("vehicle") in (None, ""):
+        row["vehicle"] = log_path.parent.name or "unknown"
+        row["vehicle_source"] = "folder"
+    else:
+        row.setdefault("vehicle_source", "metadata")
+    t0_ns = row.get("t0_ns")
+    if isinstance(t0_ns, int) and "date" not in row:
+        t0 = datetime.fromtimestamp(t0_ns / 1e9, tz=timezone.utc)
+        row["t0_utc"] = t0.isoformat(timespec="milliseconds")
+        row["date"] = t0.date().isoformat()
+
+
+def process_log(task: LogTask) -> LogOutcome:
+    """Run every stage of ``task`` on its log; never raises for a log's own failure.
+
+    Returns
+    -------
+    LogOutcome
+        ``manifest["status"]`` is ``"ok"`` or ``"failed"`` (with ``manifest["error"]``); the
+        files are every file the stages wrote, including those of stages before a failure.
+    """
+    started = datetime.now(tz=timezone.utc)
+    t_start = time.perf_counter()
+    log_path = Path(task.log_path)
+    work = Path(tempfile.mkdtemp(prefix="taqs-fleet-"))
+    ctx = StageContext(log_path=log_path, log_format=task.log_format, work_dir=work,
+                       settings=task.settings)
+    records: list[dict[str, Any]] = []
+    error: dict[str, Any] | None = None
+    caught: list[str] = []
+    try:
+        with warnings.catch_warnings(record=True) as wlist:
+            warnings.simplefilter("always")
+            for stage in task.stages:
+                t = time.perf_counter()
+                try:
+                    if not stage.applies(ctx):
+                        records.append({"name": stage.name, "status": "skipped", "seconds": 0.0})
+                        continue
+                    stage.run(ctx)
+                    missing = [o for o in stage.outputs if not ctx.output(o).is_file()]
+                    if missing:
+                        raise RuntimeError(f"stage {stage.name} did not write {', '.join(missing)}")
+                except Exception as exc:  # a log's failure is data, not a crash of the batch
+                    error = error_record(stage.name, exc)
+                    (work / "traceback.txt").write_text(
+                        "".join(traceback.format_exception(exc)), encoding="utf-8")
+                    records.append({"name": stage.name, "status": "failed",
+                                    "seconds": time.perf_counter() - t})
+                    break
+                records.append({"name": stage.name, "status": "ok",
+                                "seconds": time.perf_counter() - t})
+            for w in wlist:
+                text = f"{w.category.__name__}: {str(w.message).splitlines()[0] if str(w.message) else ''}"
+                if text not in caught and len(caught) < _MAX_WARNINGS:
+                    caught.append(text)
+        files = {p.name: p.read_bytes() for p in sorted(work.iterdir()) if p.is_file()}
+    finally:
+        shutil.rmtree(work, ignore_errors=True)
+
+    row = {k: _jsonable(v) for k, v in ctx.row.items()}
+    finish_identity(row, log_path)
+    manifest: dict[str, Any] = {
+        "schema": MANIFEST_SCHEMA,
+        "log": {"path": str(log_path), "name": log_path.name, "format": task.log_format,
+                "sha256": task.sha256, "size_bytes": task.size_bytes},
+        "settings_sha256": task.settings_sha256,
+        "settings": task.settings.per_log(),
+        "toolkit_version": __version__,
+        "pipeline_version": PIPELINE_VERSION,
+        "status": "failed" if error else "ok",
+        "error": error,
+        "stages": records,
+        "elapsed_s": time.perf_counter() - t_start,
+        "started_utc": started.isoformat(timespec="seconds"),
+        "worker": f"{platform.node()}:{os.getpid()}",
+        "row": row,
+        "parameters": {k: {"value": float(p.value), "std": float(p.std), "unit": p.unit}
+                       for k, p in ctx.parameters.items()},
+        "checks": [{"name": c.name, "measured": float(c.measured), "bound": float(c.bound),
+                    "unit": c.unit, "passed": bool(c.passed), "claim": c.claim}
+                   for c in ctx.checks],
+        "warnings": caught,
+        "files": sorted(files),
+    }
+    return LogOutcome(name=task.name, manifest=manifest, files=files)

@@ -1,0 +1,118 @@
+"""Across flights: parameter jumps between consecutive flights of a vehicle, band failures.
+
+The jump test compares each flight of a vehicle with the vehicle's previous analysed flight
+(by t0; flights without a date keep the table's order after the dated ones):
+
+    z = |p2 - p1| / sqrt(s1^2 + s2^2),   a jump when z > k  (k = 2 by default)
+
+with p the estimates and s their standard errors. For two independent Gaussian estimates of
+the same true value, z > 2 happens about 4.6 % of the time (two-sided), so over many pairs and
+parameters some flags are expected by chance; k = 3 (0.27 %) is the stricter choice for large
+fleets. A pair where either standard error is missing or not positive is not tested.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+import pandas as pd
+
+from fleet.table import check_names, parameter_names
+from taqs.errors import ConfigError
+
+__all__ = ["Jump", "BandFailure", "parameter_jumps", "band_failures", "jump_z"]
+
+
+@dataclass(frozen=True)
+class Jump:
+    """A parameter change between two consecutive flights of a vehicle beyond k sigma."""
+
+    vehicle: str
+    parameter: str
+    log_before: str
+    log_after: str
+    value_before: float
+    std_before: float
+    value_after: float
+    std_after: float
+    z: float
+    k: float
+
+    @property
+    def delta(self) -> float:
+        return self.value_after - self.value_before
+
+
+@dataclass(frozen=True)
+class BandFailure:
+    """A flight whose measured figure is outside the paper's band."""
+
+    vehicle: str
+    log: str
+    check: str
+    measured: float
+    bound: float
+    unit: str
+
+
+def jump_z(p1: float, s1: float, p2: float, s2: float) -> float:
+    """``|p2 - p1| / sqrt(s1^2 + s2^2)``; NaN when a standard error is missing or <= 0."""
+    if not all(math.isfinite(x) for x in (p1, s1, p2, s2)) or s1 <= 0 or s2 <= 0:
+        return math.nan
+    return abs(p2 - p1) / math.hypot(s1, s2)
+
+
+def _ordered(group: pd.DataFrame) -> pd.DataFrame:
+    key = group["t0_utc"] if "t0_utc" in group.columns else pd.Series(index=group.index,
+                                                                      dtype=object)
+    return group.assign(_k=key.fillna("~")).sort_values(["_k", "log"], kind="stable")
+
+
+def parameter_jumps(table: pd.DataFrame, k: float = 2.0) -> list[Jump]:
+    """Every jump beyond ``k`` standard errors of the difference, per vehicle and parameter.
+
+    Parameters
+    ----------
+    table : DataFrame
+        The fleet table (:func:`fleet.table.build_fleet_table`).
+    k : float
+        Threshold in standard errors of the difference (> 0).
+    """
+    if not (k > 0):
+        raise ConfigError(f"jump threshold k must be > 0, not {k!r}")
+    jumps: list[Jump] = []
+    if table.empty or "vehicle" not in table.columns:
+        return jumps
+    ok = table[table["status"] == "ok"] if "status" in table.columns else table
+    for name in parameter_names(table):
+        std = f"{name}_std"
+        for vehicle, group in ok.groupby("vehicle", sort=True):
+            g = _ordered(group)
+            g = g[np.isfinite(g[name].astype(float)) & np.isfinite(g[std].astype(float))]
+            vals = g[name].astype(float).to_numpy()
+            stds = g[std].astype(float).to_numpy()
+            logs = g["log"].astype(str).to_numpy()
+            for i in range(1, len(g)):
+                z = jump_z(vals[i - 1], stds[i - 1], vals[i], stds[i])
+                if math.isfinite(z) and z > k:
+                    jumps.append(Jump(str(vehicle), name, logs[i - 1], logs[i], vals[i - 1],
+                                      stds[i - 1], vals[i], stds[i], z, k))
+    return jumps
+
+
+def band_failures(table: pd.DataFrame) -> list[BandFailure]:
+    """Every (flight, figure) outside the paper's band, in table order."""
+    fails: list[BandFailure] = []
+    checks = table.attrs.get("checks", {})
+    for name in check_names(table):
+        info = checks.get(name, {})
+        col = table[f"{name}_pass"]
+        for idx in table.index[col.fillna(True).eq(False).to_numpy()]:
+            r = table.loc[idx]
+            fails.append(BandFailure(str(r["vehicle"]), str(r["log"]), name, float(r[name]),
+                                     float(info.get("bound", math.nan) or math.nan),
+                                     str(info.get("unit", ""))))
+    fails.sort(key=lambda f: (f.vehicle, f.log, f.check))
+    return fails

@@ -1,0 +1,282 @@
+"""The batch engine on its own, with a small stage list injected (fast, no numerics).
+
+The stages here read tiny JSON "logs" (a vehicle, a t0 and parameter values); they exercise
+everything the engine owns: discovery, hashing and the up-to-date rule, per-log failure
+records, atomic landing and its recovery, the three backends giving one table, worker death,
+the fleet table, the jump test and the report. The real stages are tested on sample flights in
+``test_fleet_batch.py``.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from fleet import (BatchSettings, Check, Parameter, Stage, StageContext, build_fleet_report,
+                   build_fleet_table, find_logs, parameter_jumps, run_batch, stage_timings)
+from fleet.results import batch_lock, land, logs_dir, recover, result_name
+from fleet.runner import LogOutcome
+from fleet.trends import band_failures, jump_z
+from taqs.errors import ConfigError, LogUnusableError, NotIdentifiableError
+
+
+# --- a fake pipeline: module-level functions so they pickle to worker processes -------------
+
+def _read(ctx: StageContext) -> None:
+    try:
+        doc = json.loads(ctx.log_path.read_text(encoding="utf-8"))
+    except (UnicodeDecodeError, ValueError):
+        raise LogUnusableError("not a test log", path=str(ctx.log_path)) from None
+    ctx.artifacts["doc"] = doc
+    if "vehicle_id" in doc:
+        ctx.row["vehicle"] = doc["vehicle_id"]
+    ctx.row["t0_ns"] = int(doc["t0_ns"])
+    ctx.row["case"] = doc.get("case", "hover")
+    ctx.output("findings.json").write_text("[]", encoding="utf-8")
+
+
+def _fit(ctx: StageContext) -> None:
+    doc = ctx.artifacts["doc"]
+    if doc.get("flat"):
+        raise NotIdentifiableError("no excitation in any segment")
+    if doc.get("crash"):
+        os._exit(17)  # a worker that dies (segfault, OOM killer)
+    if doc.get("bug"):
+        raise ZeroDivisionError("float division by zero")
+    for name, (v, s) in doc["params"].items():
+        ctx.parameters[name] = Parameter(v, s, "rad/s^2/N")
+    ctx.row["vaf_phi"] = float(doc.get("vaf", 0.95))
+    ctx.output("PARAMS.json").write_text(json.dumps(doc["params"]), encoding="utf-8")
+
+
+def _claims(ctx: StageContext) -> None:
+    err = float(ctx.artifacts["doc"].get("roll_err_deg", 0.3))
+    ctx.checks.append(Check("hover_roll_p95_deg", err, 0.6, "deg", err <= 0.6, "+/-0.6 deg"))
+    ctx.output("summary.json").write_text(json.dumps({"roll": err}), encoding="utf-8")
+
+
+FAKE = (Stage("read", _read, ("findings.json",)), Stage("fit", _fit, ("PARAMS.json",)),
+        Stage("claims", _claims, ("summary.json",)))
+
+
+def _log(path: Path, **doc: object) -> Path:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(json.dumps(doc), encoding="utf-8")
+    return path
+
+
+@pytest.fixture()
+def fleet_dir(tmp_path: Path) -> Path:
+    d = tmp_path / "flights"
+    day = 86_400 * 10**9
+    for i in range(4):
+        _log(d / "vehicle_a" / f"a{i}.mcap", vehicle_id="A7", t0_ns=1_700_000_000 * 10**9 + i * day,
+             params={"b_phi": [10.0 + 0.01 * i, 0.1], "b_psi": [1.0, 0.02]})
+    # b_phi of vehicle B jumps by 1.0 with standard errors 0.1: z = 1/sqrt(0.02) = 7.1
+    _log(d / "vehicle_b" / "b0.mcap", t0_ns=1_700_000_000 * 10**9,
+         params={"b_phi": [10.0, 0.1], "b_psi": [1.0, 0.02]})
+    _log(d / "vehicle_b" / "b1.mcap", t0_ns=1_700_000_000 * 10**9 + day, roll_err_deg=0.9,
+         params={"b_phi": [11.0, 0.1], "b_psi": [1.0, 0.02]})
+    (d / "vehicle_b" / "broken.mcap").write_bytes(b"\x89MCAP0\r\n\xff\xfe truncated")
+    _log(d / "vehicle_b" / "flat.mcap", t0_ns=1_700_000_000 * 10**9 + 2 * day, flat=True,
+         params={})
+    (d / "vehicle_b" / "notes.txt").write_text("not a log", encoding="utf-8")
+    return d
+
+
+def _mtimes(results: Path) -> dict[str, int]:
+    return {str(p.relative_to(results)): p.stat().st_mtime_ns
+            for p in logs_dir(results).rglob("*") if p.is_file()}
+
+
+def test_batch_records_failures_and_goes_on(fleet_dir: Path, tmp_path: Path) -> None:
+    res = run_batch([fleet_dir], tmp_path / "out", stages=FAKE, jobs=1)
+    assert len(res.logs) == 8  # notes.txt is not a log
+    by_log = {Path(s.log).name: s for s in res.logs}
+    assert by_log["broken.mcap"].error == {
+        "stage": "read", "exit_code": 2, "kind": "LogUnusableError",
+        "message": f"{fleet_dir / 'vehicle_b' / 'broken.mcap'}: not a test log"}
+    assert by_log["flat.mcap"].error["exit_code"] == 6
+    assert by_log["flat.mcap"].error["stage"] == "fit"
+    assert len(res.failed) == 2 and len(res.ran) == 8
+    t = res.table.set_index("log")
+    assert t.loc["broken.mcap", "status"] == "failed"
+    assert t.loc["a2.mcap", "vehicle"] == "A7" and t.loc["a2.mcap", "vehicle_source"] == "metadata"
+    assert t.loc["b1.mcap", "vehicle"] == "vehicle_b"  # fallback: the log's folder name
+    assert t.loc["b1.mcap", "vehicle_source"] == "folder"
+    assert t.loc["a1.mcap", "date"] == "2023-11-15"  # 1.7e9 s + 1 day, UTC
+    assert t.loc["b1.mcap", "b_phi"] == 11.0 and t.loc["b1.mcap", "b_phi_std"] == 0.1
+    assert not t.loc["b1.mcap", "passed"] and t.loc["b0.mcap", "passed"]
+    assert pd.isna(t.loc["broken.mcap", "passed"])
+    # the failed log keeps what its stages wrote before the failure, and its traceback
+    flat = logs_dir(tmp_path / "out") / by_log["flat.mcap"].result
+    assert (flat / "findings.json").is_file() and (flat / "traceback.txt").is_file()
+    assert not (flat / "PARAMS.json").exists()
+    # the table on disk is the table returned
+    disk = pd.read_parquet(tmp_path / "out" / "fleet.parquet")
+    pd.testing.assert_frame_equal(disk, res.table, check_dtype=False)
+    csv = pd.read_csv(tmp_path / "out" / "fleet.csv")
+    assert list(csv.columns) == list(res.table.columns) and len(csv) == 8
+
+
+def test_rerun_does_no_work_and_changes_rerun_only_what_changed(fleet_dir: Path,
+                                                                tmp_path: Path) -> None:
+    out = tmp_path / "out"
+    run_batch([fleet_dir], out, stages=FAKE, jobs=1)
+    before = _mtimes(out)
+    again = run_batch([fleet_dir], out, stages=FAKE, jobs=1)
+    assert len(again.up_to_date) == 8 and not again.ran
+    assert _mtimes(out) == before  # not one result file rewritten
+    assert len(again.failed) == 2  # a recorded failure is still reported
+    # one log's content changes: only that log runs again
+    _log(fleet_dir / "vehicle_a" / "a0.mcap", vehicle_id="A7", t0_ns=1_700_000_000 * 10**9,
+         params={"b_phi": [10.5, 0.1], "b_psi": [1.0, 0.02]})
+    third = run_batch([fleet_dir], out, stages=FAKE, jobs=1)
+    assert [Path(s.log).name for s in third.ran] == ["a0.mcap"]
+    assert third.table.set_index("log").loc["a0.mcap", "b_phi"] == 10.5
+    # settings that change results rerun everything; the report's threshold does not
+    assert not run_batch([fleet_dir], out, stages=FAKE, jobs=1,
+                         settings=BatchSettings(jump_sigma=3.0)).ran
+    assert len(run_batch([fleet_dir], out, stages=FAKE, jobs=1,
+                         settings=BatchSettings(smooth=False)).ran) == 8
+    # retry_failed runs exactly the failed ones
+    retry = run_batch([fleet_dir], out, stages=FAKE, jobs=1, retry_failed=True,
+                      settings=BatchSettings(smooth=False))
+    assert sorted(Path(s.log).name for s in retry.ran) == ["broken.mcap", "flat.mcap"]
+
+
+def _comparable(t: pd.DataFrame) -> pd.DataFrame:
+    return t.reset_index(drop=True)
+
+
+def test_processes_and_dask_give_the_same_table(fleet_dir: Path, tmp_path: Path) -> None:
+    from distributed import Client, LocalCluster
+
+    serial = run_batch([fleet_dir], tmp_path / "serial", stages=FAKE, jobs=1)
+    procs = run_batch([fleet_dir], tmp_path / "procs", stages=FAKE, jobs=2)
+    with LocalCluster(n_workers=2, threads_per_worker=1, processes=False,
+                      dashboard_address=None) as cluster, Client(cluster) as client:
+        dask = run_batch([fleet_dir], tmp_path / "dask", stages=FAKE, dask=client)
+        assert len(dask.ran) == 8
+        assert not run_batch([fleet_dir], tmp_path / "dask", stages=FAKE, dask=client).ran
+    pd.testing.assert_frame_equal(_comparable(serial.table), _comparable(procs.table))
+    pd.testing.assert_frame_equal(_comparable(serial.table), _comparable(dask.table))
+    # byte-identical CSV: the table holds no timings or host names
+    assert ((tmp_path / "serial" / "fleet.csv").read_bytes()
+            == (tmp_path / "dask" / "fleet.csv").read_bytes())
+    timings = stage_timings(tmp_path / "procs")
+    assert set(timings["stage"]) == {"read", "fit", "claims"}
+    assert (timings["seconds"] >= 0).all()
+
+
+def test_a_worker_that_dies_fails_its_log_only(fleet_dir: Path, tmp_path: Path) -> None:
+    _log(fleet_dir / "vehicle_b" / "crash.mcap", t0_ns=0, crash=True, params={})
+    res = run_batch([fleet_dir], tmp_path / "out", stages=FAKE, jobs=2)
+    by_log = {Path(s.log).name: s for s in res.logs}
+    assert by_log["crash.mcap"].error["stage"] == "worker"
+    assert "died" in by_log["crash.mcap"].error["message"]
+    assert len(res.failed) == 3  # crash, broken, flat: every other log has its results
+    assert all(by_log[f"a{i}.mcap"].error is None for i in range(4))
+
+
+def test_a_bug_in_a_stage_is_exit_class_1_with_one_line(fleet_dir: Path, tmp_path: Path) -> None:
+    _log(fleet_dir / "bug.mcap", t0_ns=0, bug=True, params={})
+    res = run_batch([fleet_dir / "bug.mcap"], tmp_path / "out", stages=FAKE, jobs=1)
+    err = res.logs[0].error
+    assert err["exit_code"] == 1 and err["kind"] == "ZeroDivisionError"
+    assert err["message"] == "internal error (ZeroDivisionError: float division by zero)"
+
+
+def test_interrupted_landing_is_repaired(tmp_path: Path) -> None:
+    out = tmp_path / "out"
+    base = logs_dir(out)
+    # a complete new version whose rename never happened, its old version renamed aside
+    land(LogOutcome("x-1", {"schema": "taqs.fleet.result/1", "status": "ok"}, {"a": b"1"}), out)
+    os.rename(base / "x-1", base / ".old-0123456789ab-x-1")
+    (base / ".tmp-ba9876543210-x-1").mkdir()
+    (base / ".tmp-ba9876543210-x-1" / "a").write_bytes(b"2")
+    (base / ".tmp-ba9876543210-x-1" / "result.json").write_text(
+        '{"schema": "taqs.fleet.result/1", "status": "ok"}')
+    # a partial folder (no manifest) of another log, and an old version with no new one
+    (base / ".tmp-aaaaaaaaaaaa-y-2").mkdir()
+    land(LogOutcome("z-3", {"schema": "taqs.fleet.result/1", "status": "ok"}, {"a": b"3"}), out)
+    os.rename(base / "z-3", base / ".old-bbbbbbbbbbbb-z-3")
+    recover(out)
+    assert sorted(p.name for p in base.iterdir()) == ["x-1", "z-3"]
+    assert (base / "x-1" / "a").read_bytes() == b"2"  # the complete new version wins
+    assert (base / "z-3" / "a").read_bytes() == b"3"  # the old one is restored
+
+
+def test_two_batches_cannot_share_a_results_folder(tmp_path: Path) -> None:
+    with batch_lock(tmp_path), pytest.raises(ConfigError, match="another batch"):
+        with batch_lock(tmp_path):
+            pass
+    with batch_lock(tmp_path):  # released when the first one ends
+        pass
+
+
+def test_discovery(fleet_dir: Path, tmp_path: Path) -> None:
+    out = fleet_dir / "results"
+    (out / "logs" / "x").mkdir(parents=True)
+    (out / "logs" / "x" / "flight.mcap").write_bytes(b"")  # an output, never an input
+    (fleet_dir / "vehicle_c").mkdir()
+    (fleet_dir / "vehicle_c" / "C.ULG").write_bytes(b"")
+    logs = find_logs([fleet_dir, str(fleet_dir / "vehicle_a" / "*.mcap")], exclude=out)
+    names = [lg.path.name for lg in logs]
+    assert names.count("a0.mcap") == 1  # named twice, found once
+    assert "flight.mcap" not in names and "notes.txt" not in names
+    assert {lg.format for lg in logs if lg.path.name == "C.ULG"} == {"ulog"}
+    assert len(logs) == 9  # 8 fixture logs and C.ULG
+    with pytest.raises(ConfigError, match="matches no file"):
+        find_logs([str(tmp_path / "*.nothing")])
+    with pytest.raises(ConfigError, match="no such file"):
+        find_logs([tmp_path / "missing"])
+    with pytest.raises(ConfigError, match="not a log"):
+        find_logs([fleet_dir / "vehicle_b" / "notes.txt"])
+    # result folder names are stable and distinct for same-named logs in different folders
+    assert result_name(fleet_dir / "vehicle_a" / "a0.mcap") != result_name(fleet_dir / "a0.mcap")
+    assert result_name(fleet_dir / "vehicle_a" / "a0.mcap").startswith("a0-")
+
+
+def test_jump_test_and_band_failures(fleet_dir: Path, tmp_path: Path) -> None:
+    res = run_batch([fleet_dir], tmp_path / "out", stages=FAKE, jobs=1)
+    jumps = parameter_jumps(res.table, k=2.0)
+    # vehicle A drifts 0.01 per flight with s = 0.1 (z = 0.07): no jump; B jumps by 1.0
+    assert [(j.vehicle, j.parameter, j.log_before, j.log_after) for j in jumps] == [
+        ("vehicle_b", "b_phi", "b0.mcap", "b1.mcap")]
+    assert jumps[0].z == pytest.approx(1.0 / np.sqrt(0.02), rel=1e-12)  # exact arithmetic
+    assert jump_z(1.0, 0.0, 2.0, 0.1) != jump_z(1.0, 0.0, 2.0, 0.1)  # NaN: s <= 0 not tested
+    assert not parameter_jumps(res.table, k=8.0)
+    fails = band_failures(res.table)
+    assert [(f.log, f.check, f.measured, f.bound) for f in fails] == [
+        ("b1.mcap", "hover_roll_p95_deg", 0.9, 0.6)]
+
+
+def test_fleet_report_is_self_contained(fleet_dir: Path, tmp_path: Path) -> None:
+    res = run_batch([fleet_dir], tmp_path / "out", stages=FAKE, jobs=1)
+    page = (tmp_path / "out" / "fleet.html").read_text(encoding="utf-8")
+    assert page == build_fleet_report(build_fleet_table(tmp_path / "out"))
+    assert page.count('src="data:image/png;base64,') == 2  # one trend figure per vehicle
+    for ref in ("http://", "https://", "<script src", "<link"):
+        assert ref not in page
+    assert "b1.mcap" in page and "not a test log" in page
+    assert "|p2 - p1| &gt; 2 sqrt(s1^2 + s2^2)" in page
+    assert res.report_path == tmp_path / "out" / "fleet.html"
+
+
+def test_empty_results_and_bad_arguments(tmp_path: Path) -> None:
+    assert build_fleet_table(tmp_path).empty
+    build_fleet_report(build_fleet_table(tmp_path))  # renders with nothing in it
+    with pytest.raises(ConfigError):
+        run_batch([tmp_path], tmp_path / "out", stages=FAKE, jobs=0)
+    with pytest.raises(ConfigError):
+        BatchSettings(jump_sigma=0.0)
+    with pytest.raises(ConfigError):
+        Stage("bad name!", _read)
+    with pytest.raises(ConfigError):
+        Stage("read", _read, ("../escape.json",))
