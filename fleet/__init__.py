@@ -15,7 +15,8 @@ Pipeline (the per-log work; :mod:`fleet.pipeline` wires the toolkit's stages)
 Fleet table and report
     :func:`build_fleet_table`, :func:`write_fleet_table` -- one row per flight, Parquet + CSV.
     :func:`stage_timings` -- per log and stage wall time from the result manifests.
-    :func:`parameter_jumps`, :func:`band_failures` -- across flights of a vehicle.
+    :func:`parameter_jumps`, :func:`parameter_drifts`, :func:`band_failures` -- across the
+    flights of a vehicle: steps beyond their uncertainty, slow trends, the paper's bands.
     :func:`build_fleet_report` -- the self-contained HTML fleet report.
 
 Layout of a results folder and the up-to-date rule: :mod:`fleet.results`; the backends:
@@ -30,7 +31,7 @@ from fleet.runner import LogOutcome, LogTask, process_log
 from fleet.settings import BatchSettings, settings_hash
 from fleet.stage import Check, Parameter, Stage, StageContext
 from fleet.table import build_fleet_table, stage_timings, write_fleet_table
-from fleet.trends import BandFailure, Jump, band_failures, parameter_jumps
+from fleet.trends import BandFailure, Drift, Jump, band_failures, parameter_drifts, parameter_jumps
 
 __all__ = [
     "run_batch", "BatchResult", "LogStatus", "BatchSettings", "settings_hash",
@@ -38,6 +39,6 @@ __all__ = [
     "Stage", "StageContext", "Parameter", "Check", "default_stages",
     "process_log", "LogTask", "LogOutcome",
     "build_fleet_table", "write_fleet_table", "stage_timings",
-    "parameter_jumps", "band_failures", "Jump", "BandFailure",
+    "parameter_jumps", "parameter_drifts", "band_failures", "Jump", "Drift", "BandFailure",
     "build_fleet_report",
 ]

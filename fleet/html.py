@@ -18,7 +18,7 @@ import numpy as np
 import pandas as pd
 
 from fleet.table import parameter_names
-from fleet.trends import Jump, band_failures, parameter_jumps
+from fleet.trends import Jump, band_failures, parameter_drifts, parameter_jumps
 from taqs import __version__
 
 __all__ = ["build_fleet_report", "REPORT_HTML"]
@@ -118,6 +118,7 @@ def build_fleet_report(table: pd.DataFrame, *, k: float = 2.0, title: str = "Fle
         Jump threshold in standard errors of the difference (see :mod:`fleet.trends`).
     """
     jumps = parameter_jumps(table, k)
+    drifts = parameter_drifts(table, k)
     fails = band_failures(table)
     params = parameter_names(table)
     units: dict[str, str] = table.attrs.get("units", {})
@@ -134,11 +135,14 @@ def build_fleet_report(table: pd.DataFrame, *, k: float = 2.0, title: str = "Fle
             (n, "flights", ""), (len(vehicles), "vehicles", ""), (n_ok, "analysed", "ok"),
             (n_failed, "logs failed", "bad" if n_failed else "ok"),
             (len(failed_flights), "flights outside a band", "bad" if failed_flights else "ok"),
-            (len(jumps), "parameter jumps", "bad" if jumps else "ok")]) + "</div>")
+            (len(jumps), "parameter jumps", "bad" if jumps else "ok"),
+            (len(drifts), "parameter drifts", "bad" if drifts else "ok")]) + "</div>")
     parts.append(f'<p class="muted">taqs {_e(__version__)}. Jump test between consecutive '
                  f"analysed flights of a vehicle: |p2 - p1| &gt; {k:g} sqrt(s1^2 + s2^2), with s "
                  "the standard errors (k = 2: about 4.6 % false alarms per pair and parameter "
-                 "for independent Gaussian estimates).</p>")
+                 "for independent Gaussian estimates). Drift test per vehicle: weighted (1/s^2) "
+                 f"straight line against flight time, |slope| &gt; {k:g} se(slope), se inflated by "
+                 "the Birge ratio when the scatter exceeds the standard errors.</p>")
 
     parts.append("<h2>Logs that failed</h2>")
     bad = table[status != "ok"] if n else table
@@ -166,6 +170,16 @@ def build_fleet_report(table: pd.DataFrame, *, k: float = 2.0, title: str = "Fle
              f"{_fmt(j.value_before)} &plusmn; {_fmt(j.std_before, 2)}",
              f"{_fmt(j.value_after)} &plusmn; {_fmt(j.std_after, 2)}", _fmt(j.delta),
              _fmt(j.z, 3), _fmt(j.k, 3)] for j in jumps], left=4))
+    else:
+        parts.append('<p class="ok">None.</p>')
+
+    parts.append("<h2>Parameter drifts over a vehicle's flights</h2>")
+    if drifts:
+        parts.append(_table(["vehicle", "parameter", "slope per day", "se", "z", "flights",
+                             "span (days)", "fitted change"], [
+            [_e(d.vehicle), _e(d.parameter), _fmt(d.slope_per_day), _fmt(d.se_per_day, 2),
+             _fmt(d.z, 3), str(d.n), _fmt(d.span_days, 3), _fmt(d.change)] for d in drifts],
+            left=2))
     else:
         parts.append('<p class="ok">None.</p>')
 

@@ -9,6 +9,16 @@ with p the estimates and s their standard errors. For two independent Gaussian e
 the same true value, z > 2 happens about 4.6 % of the time (two-sided), so over many pairs and
 parameters some flags are expected by chance; k = 3 (0.27 %) is the stricter choice for large
 fleets. A pair where either standard error is missing or not positive is not tested.
+
+A slow drift (motors wearing, a changed propeller settling) hides from the pairwise test: each
+step is small. The drift test fits, per vehicle and parameter, a weighted straight line to the
+estimates against flight time (days since the vehicle's first dated flight; weights 1/s^2):
+
+    slope b = sum w (x - xm)(y - ym) / sum w (x - xm)^2,  se(b) = 1 / sqrt(sum w (x - xm)^2)
+
+with se(b) inflated by sqrt(chi2 / (n - 2)) when the scatter about the line exceeds the
+standard errors (Birge ratio), and flags a drift when |b| > k se(b). It needs at least three
+dated flights spanning more than zero time.
 """
 
 from __future__ import annotations
@@ -22,7 +32,8 @@ import pandas as pd
 from fleet.table import check_names, parameter_names
 from taqs.errors import ConfigError
 
-__all__ = ["Jump", "BandFailure", "parameter_jumps", "band_failures", "jump_z"]
+__all__ = ["Jump", "Drift", "BandFailure", "parameter_jumps", "parameter_drifts", "band_failures",
+           "jump_z"]
 
 
 @dataclass(frozen=True)
@@ -43,6 +54,28 @@ class Jump:
     @property
     def delta(self) -> float:
         return self.value_after - self.value_before
+
+
+@dataclass(frozen=True)
+class Drift:
+    """A weighted linear trend of a parameter over a vehicle's flights beyond k sigma.
+
+    ``slope_per_day`` and ``se_per_day`` are in the parameter's unit per day; ``change`` is the
+    fitted change over ``span_days``; ``n`` flights were used.
+    """
+
+    vehicle: str
+    parameter: str
+    slope_per_day: float
+    se_per_day: float
+    span_days: float
+    n: int
+    z: float
+    k: float
+
+    @property
+    def change(self) -> float:
+        return self.slope_per_day * self.span_days
 
 
 @dataclass(frozen=True)
@@ -100,6 +133,40 @@ def parameter_jumps(table: pd.DataFrame, k: float = 2.0) -> list[Jump]:
                     jumps.append(Jump(str(vehicle), name, logs[i - 1], logs[i], vals[i - 1],
                                       stds[i - 1], vals[i], stds[i], z, k))
     return jumps
+
+
+def parameter_drifts(table: pd.DataFrame, k: float = 2.0) -> list[Drift]:
+    """Every weighted linear trend beyond ``k`` standard errors, per vehicle and parameter."""
+    if not (k > 0):
+        raise ConfigError(f"drift threshold k must be > 0, not {k!r}")
+    drifts: list[Drift] = []
+    if table.empty or "t0_utc" not in table.columns:
+        return drifts
+    ok = table[table["status"] == "ok"] if "status" in table.columns else table
+    t0 = pd.to_datetime(ok["t0_utc"], utc=True, errors="coerce", format="ISO8601")
+    for name in parameter_names(table):
+        for vehicle, group in ok.groupby("vehicle", sort=True):
+            tg = t0.loc[group.index]
+            y = group[name].astype(float).to_numpy()
+            s = group[f"{name}_std"].astype(float).to_numpy()
+            keep = np.isfinite(y) & np.isfinite(s) & (s > 0) & tg.notna().to_numpy()
+            if keep.sum() < 3:
+                continue
+            x = ((tg[keep] - tg[keep].min()).dt.total_seconds() / 86_400.0).to_numpy()
+            y, s = y[keep], s[keep]
+            w = 1.0 / s**2
+            xm, ym = np.sum(w * x) / np.sum(w), np.sum(w * y) / np.sum(w)
+            sxx = np.sum(w * (x - xm) ** 2)
+            if not (sxx > 0):
+                continue
+            b = np.sum(w * (x - xm) * (y - ym)) / sxx
+            chi2 = np.sum(w * (y - ym - b * (x - xm)) ** 2)
+            se = (1.0 / np.sqrt(sxx)) * max(1.0, np.sqrt(chi2 / (len(x) - 2)))
+            z = abs(b) / se
+            if z > k:
+                drifts.append(Drift(str(vehicle), name, float(b), float(se),
+                                    float(x.max() - x.min()), int(len(x)), float(z), k))
+    return drifts
 
 
 def band_failures(table: pd.DataFrame) -> list[BandFailure]:

@@ -18,6 +18,7 @@ import pandas as pd
 import pytest
 
 from fleet import (BatchSettings, Check, Parameter, Stage, StageContext, build_fleet_report,
+                   parameter_drifts,
                    build_fleet_table, find_logs, parameter_jumps, run_batch, stage_timings)
 from fleet.results import batch_lock, land, logs_dir, recover, result_name
 from fleet.runner import LogOutcome
@@ -280,3 +281,23 @@ def test_empty_results_and_bad_arguments(tmp_path: Path) -> None:
         Stage("bad name!", _read)
     with pytest.raises(ConfigError):
         Stage("read", _read, ("../escape.json",))
+
+
+def test_drift_test_finds_a_slow_trend_the_jump_test_misses() -> None:
+    day = 86_400
+    t0 = [pd.Timestamp(1_700_000_000 + i * day, unit="s", tz="UTC").isoformat() for i in range(6)]
+    rows = [{"log": f"a{i}", "vehicle": "A", "status": "ok", "t0_utc": t0[i],
+             "b_phi": 10.0 + 0.05 * i, "b_phi_std": 0.1, "b_psi": 1.0, "b_psi_std": 0.02}
+            for i in range(6)]
+    table = pd.DataFrame(rows)
+    table.attrs["parameters"] = ["b_phi", "b_psi"]
+    assert not parameter_jumps(table)  # each step is 0.05 against s = 0.1
+    (d,) = parameter_drifts(table)
+    # exact straight line: slope 0.05/day; se = 1/sqrt(sum w (x - xm)^2) = 1/sqrt(100 * 17.5)
+    assert d.parameter == "b_phi" and d.slope_per_day == pytest.approx(0.05, rel=1e-9)
+    assert d.se_per_day == pytest.approx(1.0 / np.sqrt(1750.0), rel=1e-9)
+    assert d.change == pytest.approx(0.25, rel=1e-9) and d.n == 6
+    # scatter beyond the standard errors widens se (Birge ratio) and removes the flag
+    noisy = table.copy()
+    noisy["b_phi"] = noisy["b_phi"] + np.array([0.5, -0.5, 0.5, -0.5, 0.5, -0.5])
+    assert not parameter_drifts(noisy)

@@ -23,6 +23,8 @@ __all__ = ["main", "identify_params_main", "build_parser", "COMMANDS", "EXIT_USA
 COMMANDS: list[str] = [
     "inspect",
     "export",
+    "batch",
+    "import_ulog",
 ]
 
 EXIT_USAGE = 64
