@@ -1,1 +1,54 @@
-"""flightlog (being written)."""
+"""flightlog: read and write flight logs of the TAQS profile (MCAP), the ``Flight`` type.
+
+Reading and writing
+    read_flight(path, topics=None, strict=False) -> Flight
+    read_log(path, ...) -> LogRead            the Flight plus the scan (all channels, counts)
+    write_flight(flight, path, encoding="ros2"|"json")
+
+Types
+    Flight                                     one DataFrame per topic, index ``t_s``
+    Finding                                    a data-quality finding (codes: flightlog.findings)
+
+Message types (one mechanism for the profile's and everybody else's)
+    register_message_type(type_name, definition, columns)
+    registered_type(name), registered_types()
+    PROFILE_TOPICS, profile_columns(topic)     the profile's topics and columns (flightlog.columns)
+
+Layers (plug-ins, as in the MCAP library)
+    flightlog.mcap_scan                        generic MCAP records: chunks, compression, tolerance
+    flightlog.decoders                         message-encoding plug-ins: cdr, json
+    flightlog.cdr, flightlog.jsoncodec         the codecs (vectorised per channel)
+
+Outputs
+    atomic_output, write_bytes_atomic, write_text_atomic   (flightlog.atomic)
+"""
+
+from flightlog.atomic import atomic_output, write_bytes_atomic, write_text_atomic
+from flightlog.columns import PROFILE_TOPICS, PROFILE_TYPES, TopicSpec, profile_columns
+from flightlog.findings import CODES as FINDING_CODES
+from flightlog.flight import Finding, Flight
+from flightlog.msgdef import (MessageType, register_message_type, registered_type,
+                              registered_types)
+from flightlog.reader import LogRead, read_flight, read_log
+from flightlog.writer import write_flight
+
+__all__ = [
+    "read_flight",
+    "read_log",
+    "LogRead",
+    "write_flight",
+    "Flight",
+    "Finding",
+    "FINDING_CODES",
+    "register_message_type",
+    "registered_type",
+    "registered_types",
+    "MessageType",
+    "PROFILE_TOPICS",
+    "PROFILE_TYPES",
+    "TopicSpec",
+    "profile_columns",
+    "atomic_output",
+    "write_bytes_atomic",
+    "write_text_atomic",
+]

@@ -1,0 +1,514 @@
+"""Generic MCAP record scanning: records, chunks, compression; nothing about message encodings.
+
+:func:`scan_mcap` walks a file once (memory-mapped, read-only) and returns its schemas,
+channels, metadata records and, for the channels a caller wants, every message payload
+gathered per channel into one contiguous byte array (:class:`ChannelPayloads`). The record walk
+is compiled with numba, so the per-message work in Python is zero: the decoders
+(:mod:`flightlog.cdr`, :mod:`flightlog.jsoncodec`) then decode whole channels at once.
+
+It reads chunked and unchunked files, with or without a summary section or message indexes,
+chunks compressed with zstd, lz4 or not at all. It is tolerant:
+
+- a file cut short (the battery died) yields every complete record before the cut, and the
+  complete messages of a cut chunk (its compressed stream is decoded as far as it goes);
+  :attr:`McapScan.truncated_at` is the byte offset where the data ends;
+- a chunk whose decompression fails or whose CRC does not match is skipped and listed in
+  :attr:`McapScan.corrupt_chunks` with its log-time range.
+
+Format reference: https://mcap.dev/spec (opcodes below).
+"""
+
+from __future__ import annotations
+
+import mmap
+import os
+import struct
+import zlib
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import numpy as np
+from numba import njit
+
+from taqs.errors import LogUnusableError
+from taqs.progress import ProgressCallback
+
+__all__ = ["MAGIC", "Schema", "Channel", "ChannelPayloads", "CorruptChunk", "McapScan",
+           "scan_mcap"]
+
+MAGIC = b"\x89MCAP0\r\n"
+
+OP_HEADER, OP_FOOTER, OP_SCHEMA, OP_CHANNEL, OP_MESSAGE, OP_CHUNK = 0x01, 0x02, 0x03, 0x04, 0x05, 0x06
+OP_MESSAGE_INDEX, OP_CHUNK_INDEX, OP_ATTACHMENT, OP_ATTACHMENT_INDEX = 0x07, 0x08, 0x09, 0x0A
+OP_STATISTICS, OP_METADATA, OP_METADATA_INDEX, OP_SUMMARY_OFFSET, OP_DATA_END = (
+    0x0B, 0x0C, 0x0D, 0x0E, 0x0F)
+
+_MSG_HEADER = 22  # channel_id u16, sequence u32, log_time u64, publish_time u64
+
+
+@dataclass(frozen=True)
+class Schema:
+    id: int
+    name: str
+    encoding: str
+    data: bytes
+
+
+@dataclass(frozen=True)
+class Channel:
+    id: int
+    schema_id: int
+    topic: str
+    message_encoding: str
+    metadata: dict[str, str]
+
+
+@dataclass
+class ChannelPayloads:
+    """All payloads of one channel, in file order, concatenated.
+
+    ``data[starts[i]:starts[i] + lengths[i]]`` is message ``i``; ``log_time_ns[i]`` its MCAP
+    log time.
+    """
+
+    data: np.ndarray          # uint8 (total,)
+    starts: np.ndarray        # int64 (n,)
+    lengths: np.ndarray       # int64 (n,)
+    log_time_ns: np.ndarray   # int64 (n,)
+
+    def __len__(self) -> int:
+        return int(self.starts.size)
+
+    def payload(self, i: int) -> bytes:
+        s = int(self.starts[i])
+        return self.data[s:s + int(self.lengths[i])].tobytes()
+
+
+@dataclass(frozen=True)
+class CorruptChunk:
+    """A chunk that was skipped: file offset, log-time range (ns) and why."""
+
+    offset: int
+    start_ns: int
+    end_ns: int
+    reason: str
+
+
+@dataclass
+class McapScan:
+    """What :func:`scan_mcap` found in a file."""
+
+    path: str
+    size: int
+    profile: str = ""
+    library: str = ""
+    schemas: dict[int, Schema] = field(default_factory=dict)
+    channels: dict[int, Channel] = field(default_factory=dict)
+    metadata: list[tuple[str, dict[str, str]]] = field(default_factory=list)
+    message_counts: dict[int, int] = field(default_factory=dict)
+    log_time_range: dict[int, tuple[int, int]] = field(default_factory=dict)
+    chunk_count: int = 0
+    compressions: set[str] = field(default_factory=set)
+    attachment_count: int = 0
+    has_summary: bool = False
+    has_message_index: bool = False
+    truncated_at: int | None = None
+    corrupt_chunks: list[CorruptChunk] = field(default_factory=list)
+    orphan_messages: int = 0  # messages on a channel id never defined
+    payloads: dict[int, ChannelPayloads] = field(default_factory=dict)
+
+
+# --------------------------------------------------------------------------- compiled walk
+
+@njit(cache=True, nogil=True)
+def _walk(buf: np.ndarray, start: int, end: int):  # pragma: no cover - compiled
+    """Records in ``buf[start:end]``: opcodes, content offsets, content lengths, stop offset."""
+    # first pass: count complete records
+    pos = start
+    k = 0
+    while pos + 9 <= end:
+        length = np.uint64(0)
+        for i in range(8):
+            length |= np.uint64(buf[pos + 1 + i]) << np.uint64(8 * i)
+        if length > np.uint64(end - pos - 9):
+            break
+        pos += 9 + np.int64(length)
+        k += 1
+    ops = np.empty(k, np.uint8)
+    offs = np.empty(k, np.int64)
+    lens = np.empty(k, np.int64)
+    pos = start
+    for j in range(k):
+        length = np.uint64(0)
+        for i in range(8):
+            length |= np.uint64(buf[pos + 1 + i]) << np.uint64(8 * i)
+        ops[j] = buf[pos]
+        offs[j] = pos + 9
+        lens[j] = np.int64(length)
+        pos += 9 + np.int64(length)
+    return ops, offs, lens, pos
+
+
+@njit(cache=True, nogil=True)
+def _messages(buf: np.ndarray, offs: np.ndarray, lens: np.ndarray):  # pragma: no cover
+    """channel ids (-1 if the record is too short) and log times of message records."""
+    n = offs.size
+    ch = np.empty(n, np.int64)
+    lt = np.empty(n, np.int64)
+    for j in range(n):
+        o = offs[j]
+        if lens[j] < 22:
+            ch[j] = -1
+            lt[j] = 0
+            continue
+        ch[j] = np.int64(buf[o]) | (np.int64(buf[o + 1]) << 8)
+        t = np.uint64(0)
+        for i in range(8):
+            t |= np.uint64(buf[o + 6 + i]) << np.uint64(8 * i)
+        lt[j] = np.int64(t)
+    return ch, lt
+
+
+@njit(cache=True, nogil=True)
+def _gather(buf: np.ndarray, starts: np.ndarray, lens: np.ndarray):  # pragma: no cover
+    total = 0
+    for j in range(starts.size):
+        total += lens[j]
+    out = np.empty(total, np.uint8)
+    new_starts = np.empty(starts.size, np.int64)
+    p = 0
+    for j in range(starts.size):
+        s = starts[j]
+        n = lens[j]
+        new_starts[j] = p
+        out[p:p + n] = buf[s:s + n]
+        p += n
+    return out, new_starts
+
+
+# --------------------------------------------------------------------------- record parsing
+
+class _Cursor:
+    __slots__ = ("b", "p", "end")
+
+    def __init__(self, b: memoryview | bytes, p: int = 0, end: int | None = None) -> None:
+        self.b = b
+        self.p = p
+        self.end = len(b) if end is None else end
+
+    def _need(self, n: int) -> None:
+        if self.p + n > self.end:
+            raise ValueError("record content too short")
+
+    def u16(self) -> int:
+        self._need(2)
+        v = struct.unpack_from("<H", self.b, self.p)[0]
+        self.p += 2
+        return v
+
+    def u32(self) -> int:
+        self._need(4)
+        v = struct.unpack_from("<I", self.b, self.p)[0]
+        self.p += 4
+        return v
+
+    def u64(self) -> int:
+        self._need(8)
+        v = struct.unpack_from("<Q", self.b, self.p)[0]
+        self.p += 8
+        return v
+
+    def raw(self, n: int) -> bytes:
+        self._need(n)
+        v = bytes(self.b[self.p:self.p + n])
+        self.p += n
+        return v
+
+    def string(self) -> str:
+        return self.raw(self.u32()).decode("utf-8", errors="replace")
+
+    def bytes32(self) -> bytes:
+        return self.raw(self.u32())
+
+    def strmap(self) -> dict[str, str]:
+        n = self.u32()
+        end = self.p + n
+        self._need(n)
+        out: dict[str, str] = {}
+        while self.p < end:
+            k = self.string()
+            out[k] = self.string()
+        return out
+
+
+class _Collector:
+    """Accumulates per-channel payload pieces chunk by chunk."""
+
+    def __init__(self, scan: McapScan, want: Callable[[Channel, Schema | None], bool] | None):
+        self.scan = scan
+        self.want_fn = want
+        self.wanted: dict[int, bool] = {}
+        self.pieces: dict[int, list[tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]]] = {}
+
+    def want(self, cid: int) -> bool:
+        w = self.wanted.get(cid)
+        if w is None:
+            ch = self.scan.channels.get(cid)
+            if ch is None:
+                return False  # not yet defined: decided once it is
+            w = True if self.want_fn is None else bool(
+                self.want_fn(ch, self.scan.schemas.get(ch.schema_id)))
+            self.wanted[cid] = w
+        return w
+
+    def add(self, buf: np.ndarray, offs: np.ndarray, lens: np.ndarray) -> None:
+        """Message records at content offsets ``offs`` of ``buf``."""
+        if offs.size == 0:
+            return
+        ch, lt = _messages(buf, offs, lens)
+        bad = ch < 0
+        if bad.any():
+            self.scan.orphan_messages += int(bad.sum())
+        ids, counts = np.unique(ch[~bad], return_counts=True)
+        for cid, cnt in zip(ids.tolist(), counts.tolist()):
+            sel = ch == cid
+            tl = lt[sel]
+            if cid not in self.scan.channels:
+                self.scan.orphan_messages += cnt
+                continue
+            sc = self.scan
+            sc.message_counts[cid] = sc.message_counts.get(cid, 0) + cnt
+            lo, hi = int(tl.min()), int(tl.max())
+            old = sc.log_time_range.get(cid)
+            sc.log_time_range[cid] = (lo, hi) if old is None else (min(old[0], lo), max(old[1], hi))
+            if not self.want(cid):
+                continue
+            starts = offs[sel] + _MSG_HEADER
+            plens = lens[sel] - _MSG_HEADER
+            data, new_starts = _gather(buf, starts, plens)
+            self.pieces.setdefault(cid, []).append((data, new_starts, plens, tl))
+
+    def finish(self) -> None:
+        for cid, pieces in self.pieces.items():
+            if len(pieces) == 1:
+                d, s, n, t = pieces[0]
+            else:
+                sizes = np.cumsum([0] + [p[0].size for p in pieces[:-1]])
+                d = np.concatenate([p[0] for p in pieces])
+                s = np.concatenate([p[1] + off for p, off in zip(pieces, sizes)])
+                n = np.concatenate([p[2] for p in pieces])
+                t = np.concatenate([p[3] for p in pieces])
+            self.scan.payloads[cid] = ChannelPayloads(d, s, n, t)
+            pieces.clear()
+
+
+def _decompress(compression: str, data: bytes | memoryview, size: int, partial: bool) -> bytes:
+    if compression == "":
+        return bytes(data)
+    if compression == "zstd":
+        import zstandard
+        if partial:
+            return zstandard.ZstdDecompressor().decompressobj().decompress(bytes(data))
+        return zstandard.ZstdDecompressor().decompress(bytes(data), max_output_size=max(size, 1))
+    if compression == "lz4":
+        import lz4.frame
+        if partial:
+            dec = lz4.frame.LZ4FrameDecompressor()
+            return dec.decompress(bytes(data))
+        return lz4.frame.decompress(bytes(data))
+    raise ValueError(f"unsupported chunk compression {compression!r}")
+
+
+def _records(scan: McapScan, col: _Collector, buf: np.ndarray, mv: memoryview,
+             ops: np.ndarray, offs: np.ndarray, lens: np.ndarray, *, top: bool,
+             on_chunk: Callable[[int, int, int], None] | None = None) -> bool:
+    """Handle a run of records; returns True when the footer / data end was reached."""
+    is_msg = ops == OP_MESSAGE
+    # definitions first within the run, so messages after them find their channel
+    other = np.flatnonzero(~is_msg)
+    for j in other.tolist():
+        op = int(ops[j])
+        o = int(offs[j])
+        n = int(lens[j])
+        cur = _Cursor(mv, o, o + n)
+        try:
+            if op == OP_SCHEMA:
+                sid = cur.u16()
+                name = cur.string()
+                enc = cur.string()
+                data = cur.bytes32()
+                if sid != 0:
+                    scan.schemas.setdefault(sid, Schema(sid, name, enc, data))
+            elif op == OP_CHANNEL:
+                cid = cur.u16()
+                sid = cur.u16()
+                topic = cur.string()
+                enc = cur.string()
+                md = cur.strmap()
+                scan.channels.setdefault(cid, Channel(cid, sid, topic, enc, md))
+            elif not top:
+                continue
+            elif op == OP_HEADER:
+                scan.profile = cur.string()
+                scan.library = cur.string()
+            elif op == OP_METADATA:
+                name = cur.string()
+                scan.metadata.append((name, cur.strmap()))
+            elif op == OP_ATTACHMENT:
+                scan.attachment_count += 1
+            elif op == OP_MESSAGE_INDEX:
+                scan.has_message_index = True
+            elif op == OP_CHUNK and on_chunk is not None:
+                on_chunk(j, o, n)
+            elif op in (OP_DATA_END, OP_FOOTER):
+                # messages of this run before it were already handled below
+                return True
+        except ValueError:
+            if op in (OP_SCHEMA, OP_CHANNEL, OP_METADATA, OP_HEADER):
+                continue  # a malformed definition: its messages become orphans
+            raise
+    return False
+
+
+def scan_mcap(path: str | os.PathLike[str],
+              want: Callable[[Channel, Schema | None], bool] | None = None,
+              progress: ProgressCallback | None = None) -> McapScan:
+    """Walk an MCAP file and gather the payloads of the wanted channels.
+
+    Parameters
+    ----------
+    path : path-like
+        The MCAP file; opened read-only.
+    want : callable, optional
+        ``want(channel, schema) -> bool``: whose payloads to keep (all when None). Every
+        channel is still counted.
+    progress : callable, optional
+        ``progress(bytes_done, bytes_total)``.
+
+    Returns
+    -------
+    McapScan
+
+    Raises
+    ------
+    LogUnusableError
+        If the file is empty, does not start with the MCAP magic, or cannot be opened.
+    """
+    p = os.fspath(path)
+    try:
+        size = os.path.getsize(p)
+        fh = open(p, "rb")
+    except OSError as exc:
+        raise LogUnusableError(f"cannot open: {exc.strerror or exc}", path=p) from None
+    with fh:
+        if size == 0:
+            raise LogUnusableError("empty file", path=p)
+        if size < len(MAGIC):
+            raise LogUnusableError("not an MCAP file (shorter than the magic bytes)", path=p)
+        mm = mmap.mmap(fh.fileno(), 0, access=mmap.ACCESS_READ)
+        try:
+            if mm[:len(MAGIC)] != MAGIC:
+                raise LogUnusableError("not an MCAP file (no MCAP magic at the start)", path=p)
+            return _scan(p, size, mm, want, progress)
+        finally:
+            try:
+                mm.close()
+            except BufferError:  # pragma: no cover - a view escaped; the GC closes it
+                pass
+
+
+def _scan(p: str, size: int, mm: mmap.mmap, want, progress) -> McapScan:
+    scan = McapScan(path=p, size=size)
+    col = _Collector(scan, want)
+    buf = np.frombuffer(mm, dtype=np.uint8)
+    mv = memoryview(mm)
+    try:
+        ops, offs, lens, stop = _walk(buf, len(MAGIC), size)
+        done = False
+
+        def on_chunk(j: int, o: int, n: int) -> None:
+            _chunk(scan, col, mv, o, n, partial=False)
+            if progress is not None:
+                progress(o + n, size)
+
+        # process in file order: runs of messages between non-message records
+        end_idx = ops.size
+        stops = np.flatnonzero((ops == OP_DATA_END) | (ops == OP_FOOTER))
+        if stops.size:
+            end_idx = int(stops[0]) + 1
+            done = True
+            scan.has_summary = bool(int(stops[0]) + 1 < ops.size and
+                                    np.any(ops[int(stops[0]) + 1:] != OP_FOOTER))
+        ops, offs, lens = ops[:end_idx], offs[:end_idx], lens[:end_idx]
+        _records(scan, col, buf, mv, ops, offs, lens, top=True, on_chunk=on_chunk)
+        msg = ops == OP_MESSAGE
+        if msg.any():
+            col.add(buf, offs[msg], lens[msg])
+        if not done:
+            footer_ok = stop == size
+            if not footer_ok or not np.any(ops == OP_FOOTER):
+                scan.truncated_at = int(stop)
+                _partial_tail(scan, col, mv, int(stop), size)
+        col.finish()
+    finally:
+        del buf
+        mv.release()
+    if progress is not None:
+        progress(size, size)
+    return scan
+
+
+def _partial_tail(scan: McapScan, col: _Collector, mv: memoryview, pos: int, size: int) -> None:
+    """The record cut by the end of the file: recover the complete messages of a chunk."""
+    if pos + 9 > size or mv[pos] != OP_CHUNK:
+        return
+    _chunk(scan, col, mv, pos + 9, size - pos - 9, partial=True)
+
+
+def _chunk(scan: McapScan, col: _Collector, mv: memoryview, o: int, n: int, *,
+           partial: bool) -> None:
+    cur = _Cursor(mv, o, o + n)
+    try:
+        t_start = cur.u64()
+        t_end = cur.u64()
+        usize = cur.u64()
+        crc = cur.u32()
+        compression = cur.string()
+        rlen = cur.u64()
+    except ValueError:
+        if not partial:
+            scan.corrupt_chunks.append(CorruptChunk(o - 9, 0, 0, "chunk header too short"))
+        return
+    scan.chunk_count += 1
+    scan.compressions.add(compression)
+    avail = o + n - cur.p
+    cut = rlen > avail
+    if cut and not partial:
+        scan.corrupt_chunks.append(CorruptChunk(o - 9, t_start, t_end,
+                                                "records longer than the chunk"))
+        return
+    comp = mv[cur.p:cur.p + min(rlen, avail)]
+    try:
+        records = _decompress(compression, comp, usize, partial=cut)
+    except Exception as exc:  # zstd / lz4 raise their own error types
+        scan.corrupt_chunks.append(CorruptChunk(o - 9, t_start, t_end,
+                                                f"decompression failed ({type(exc).__name__})"))
+        return
+    if not cut:
+        if len(records) != usize:
+            scan.corrupt_chunks.append(CorruptChunk(
+                o - 9, t_start, t_end, f"decompressed to {len(records)} bytes, not {usize}"))
+            return
+        if crc != 0 and zlib.crc32(records) != crc:
+            scan.corrupt_chunks.append(CorruptChunk(o - 9, t_start, t_end, "CRC mismatch"))
+            return
+    rbuf = np.frombuffer(records, dtype=np.uint8)
+    ops, offs, lens, stop = _walk(rbuf, 0, rbuf.size)
+    if stop != rbuf.size and not cut:
+        scan.corrupt_chunks.append(CorruptChunk(o - 9, t_start, t_end,
+                                                "records do not fill the chunk"))
+        return
+    rmv = memoryview(records)
+    _records(scan, col, rbuf, rmv, ops, offs, lens, top=False)
+    msg = ops == OP_MESSAGE
+    col.add(rbuf, offs[msg], lens[msg])

@@ -1,0 +1,192 @@
+"""PX4's frames (body FRD, world NED) to the profile's (body FLU, world z-up), in one function.
+
+PX4 logs body vectors in FRD (x forward, y right, z down), world vectors in the local NED
+frame of its estimator (x north, y east, z down, origin at the estimator's reference), and
+attitude as the quaternion ``q = [w, x, y, z]`` that rotates FRD into NED (Hamilton
+convention, ``v_N = R(q) v_FRD``). The TAQS profile uses body FLU and a world frame W with
+z up whose x axis is the vehicle's heading and whose origin is under the vehicle at the
+start of the log (``log-profile.md``).
+
+With ``F = diag(1, -1, -1)`` (a half turn about x; it maps FRD to FLU and NED to
+north-west-up) and ``psi0`` the PX4 heading (NED yaw) of the vehicle at the start:
+
+- body vectors: ``v_B = F v_FRD``
+- world vectors (velocity, acceleration): ``v_W = Rz(psi0) F v_NED``
+- world positions: ``p_W = Rz(psi0) F (p_NED - p0_NED)``
+- attitude: ``R_WB = Rz(psi0) F R_NF F``, i.e. the quaternion ``q_z(psi0) * [w, x, -y, -z]``
+- Euler angles (ZYX both sides): ``(phi, theta, psi) = (roll, -pitch, wrap(psi0 - yaw))``
+- heading rates (yaw speed, yaw acceleration about the world vertical): ``-yaw_rate``
+
+:func:`px4_to_taqs` is the only place these conventions live; everything in the ULog
+importer goes through it, and ``inverse=True`` undoes it (the round trip is tested).
+"""
+
+from __future__ import annotations
+
+from typing import Literal
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+__all__ = ["FrameKind", "px4_to_taqs", "quaternion_from_euler_zyx", "euler_zyx_from_quaternion",
+           "rotation_from_quaternion", "wrap_angle"]
+
+FrameKind = Literal["body", "world", "position", "quaternion", "euler", "yaw", "yaw_rate"]
+
+_F = np.diag([1.0, -1.0, -1.0])
+
+
+def wrap_angle(angle_rad: ArrayLike) -> NDArray[np.float64]:
+    """Wrap angles to [-pi, pi). NaN stays NaN."""
+    a = np.asarray(angle_rad, dtype=np.float64)
+    return (a + np.pi) % (2.0 * np.pi) - np.pi
+
+
+def _rz(yaw_rad: float) -> NDArray[np.float64]:
+    c, s = np.cos(yaw_rad), np.sin(yaw_rad)
+    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+
+
+def _qmul(a: NDArray[np.float64], b: NDArray[np.float64]) -> NDArray[np.float64]:
+    """Hamilton product of quaternions ``[w, x, y, z]``, broadcast over leading axes."""
+    aw, ax, ay, az = np.moveaxis(a, -1, 0)
+    bw, bx, by, bz = np.moveaxis(b, -1, 0)
+    return np.stack([aw * bw - ax * bx - ay * by - az * bz,
+                     aw * bx + ax * bw + ay * bz - az * by,
+                     aw * by - ax * bz + ay * bw + az * bx,
+                     aw * bz + ax * by - ay * bx + az * bw], axis=-1)
+
+
+def _canonical(q: NDArray[np.float64]) -> NDArray[np.float64]:
+    """Unit quaternions with ``w >= 0`` (q and -q are the same rotation)."""
+    n = np.linalg.norm(q, axis=-1, keepdims=True)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        q = q / n
+    sign = np.where(q[..., :1] < 0.0, -1.0, 1.0)
+    return q * sign
+
+
+def rotation_from_quaternion(q: ArrayLike) -> NDArray[np.float64]:
+    """Rotation matrices of unit quaternions.
+
+    Parameters
+    ----------
+    q : array_like, shape (..., 4)
+        ``[w, x, y, z]`` (Hamilton); normalised here.
+
+    Returns
+    -------
+    ndarray, shape (..., 3, 3)
+        ``R`` with ``v_to = R v_from``.
+    """
+    w, x, y, z = np.moveaxis(_canonical(np.asarray(q, dtype=np.float64)), -1, 0)
+    return np.stack([
+        np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)], -1),
+        np.stack([2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)], -1),
+        np.stack([2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)], -1),
+    ], -2)
+
+
+def euler_zyx_from_quaternion(q: ArrayLike) -> NDArray[np.float64]:
+    """ZYX Euler angles ``(phi, theta, psi)`` (rad) of ``R = Rz(psi) Ry(theta) Rx(phi)``.
+
+    Parameters
+    ----------
+    q : array_like, shape (..., 4)
+        ``[w, x, y, z]``.
+
+    Returns
+    -------
+    ndarray, shape (..., 3)
+        roll, pitch in [-pi/2, pi/2], yaw in (-pi, pi].
+    """
+    R = rotation_from_quaternion(q)
+    phi = np.arctan2(R[..., 2, 1], R[..., 2, 2])
+    theta = -np.arcsin(np.clip(R[..., 2, 0], -1.0, 1.0))
+    psi = np.arctan2(R[..., 1, 0], R[..., 0, 0])
+    return np.stack([phi, theta, psi], axis=-1)
+
+
+def quaternion_from_euler_zyx(euler_rad: ArrayLike) -> NDArray[np.float64]:
+    """Quaternion ``[w, x, y, z]`` (w >= 0) of ``Rz(psi) Ry(theta) Rx(phi)``.
+
+    Parameters
+    ----------
+    euler_rad : array_like, shape (..., 3)
+        ``(phi, theta, psi)`` in rad.
+    """
+    e = np.asarray(euler_rad, dtype=np.float64)
+    h = 0.5 * e
+    cr, sr = np.cos(h[..., 0]), np.sin(h[..., 0])
+    cp, sp = np.cos(h[..., 1]), np.sin(h[..., 1])
+    cy, sy = np.cos(h[..., 2]), np.sin(h[..., 2])
+    q = np.stack([cr * cp * cy + sr * sp * sy,
+                  sr * cp * cy - cr * sp * sy,
+                  cr * sp * cy + sr * cp * sy,
+                  cr * cp * sy - sr * sp * cy], axis=-1)
+    return _canonical(q)
+
+
+def px4_to_taqs(kind: FrameKind, values: ArrayLike, *, yaw0_rad: float = 0.0,
+                origin_ned_m: ArrayLike = (0.0, 0.0, 0.0),
+                inverse: bool = False) -> NDArray[np.float64]:
+    """Convert PX4 (FRD body, NED world) quantities to the TAQS profile (FLU body, W z-up).
+
+    Parameters
+    ----------
+    kind : {"body", "world", "position", "quaternion", "euler", "yaw", "yaw_rate"}
+        ``body``: a vector in the body frame, shape (..., 3) (gyro rad/s, specific force
+        m/s^2, magnetic field, torque); ``world``: a free vector in NED, shape (..., 3)
+        (velocity m/s, acceleration m/s^2); ``position``: a point in NED (m), shape (..., 3);
+        ``quaternion``: PX4's ``q`` (FRD to NED, ``[w, x, y, z]``), shape (..., 4), returned
+        as ``q_WB`` (FLU to W) with ``w >= 0``; ``euler``: PX4's ZYX ``(roll, pitch, yaw)``
+        (rad), shape (..., 3), returned as the profile's ``(phi, theta, psi)``; ``yaw``: a
+        heading (rad), any shape; ``yaw_rate``: a rate or acceleration of the heading about
+        the vertical (rad/s, rad/s^2), any shape.
+    values : array_like
+        The PX4 quantity (or, with ``inverse=True``, the TAQS one). NaN stays NaN.
+    yaw0_rad : float
+        PX4 heading (NED yaw, rad) of the vehicle at the start: the direction of W's x axis.
+    origin_ned_m : array_like, shape (3,)
+        NED position (m) of W's origin; used by ``position`` only.
+    inverse : bool
+        Convert TAQS to PX4 instead.
+
+    Returns
+    -------
+    ndarray of float64, the shape of ``values``.
+    """
+    v = np.asarray(values, dtype=np.float64)
+    if kind in ("body", "world", "position", "euler") and v.shape[-1:] != (3,):
+        raise ValueError(f"px4_to_taqs: {kind} values need a last axis of 3, got shape {v.shape}")
+    if kind == "quaternion" and v.shape[-1:] != (4,):
+        raise ValueError(f"px4_to_taqs: quaternion values need a last axis of 4, got shape {v.shape}")
+    yaw0 = float(yaw0_rad)
+    if kind == "body":
+        return v @ _F.T  # F is its own inverse
+    if kind == "world":
+        M = _rz(yaw0) @ _F
+        return v @ (M.T if not inverse else M)  # M^-1 = M^T
+    if kind == "position":
+        M = _rz(yaw0) @ _F
+        o = np.asarray(origin_ned_m, dtype=np.float64)
+        if o.shape != (3,):
+            raise ValueError(f"px4_to_taqs: origin_ned_m must have shape (3,), got {o.shape}")
+        return (v - o) @ M.T if not inverse else v @ M + o
+    if kind == "quaternion":
+        qz = np.array([np.cos(0.5 * yaw0), 0.0, 0.0, np.sin(0.5 * yaw0)])
+        flip = np.array([1.0, 1.0, -1.0, -1.0])
+        if not inverse:
+            return _canonical(_qmul(qz, v * flip))
+        qz_inv = qz * np.array([1.0, -1.0, -1.0, -1.0])
+        return _canonical(_qmul(qz_inv, v) * flip)
+    if kind == "euler":
+        out = v.copy()
+        out[..., 1] = -v[..., 1]
+        out[..., 2] = wrap_angle(yaw0 - v[..., 2])  # same form both ways
+        return out
+    if kind == "yaw":
+        return wrap_angle(yaw0 - v)
+    if kind == "yaw_rate":
+        return -v
+    raise ValueError(f"px4_to_taqs: unknown kind {kind!r}")
