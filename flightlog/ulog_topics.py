@@ -101,10 +101,34 @@ def _order(stamp_ns: NDArray[np.int64], notes: Notes, topic: str, name: str) -> 
     return np.argsort(stamp_ns, kind="stable")
 
 
+#: a stamp this far (s) from both neighbours, which agree with each other, is corrupt
+_SPIKE_S = 1.0
+
+
+def _stamp_spikes(s: NDArray[np.int64]) -> NDArray[np.bool_]:
+    """Isolated corrupt stamps (a flipped bit): far from both neighbours, which are close."""
+    bad = np.zeros(s.size, bool)
+    if s.size < 3:
+        return bad
+    lim = int(_SPIKE_S * 1e9)
+    d_prev = np.abs(s[1:-1] - s[:-2])
+    d_next = np.abs(s[2:] - s[1:-1])
+    d_skip = np.abs(s[2:] - s[:-2])
+    bad[1:-1] = (d_prev > lim) & (d_next > lim) & (d_skip < lim)
+    return bad
+
+
 def _sorted(t: Topic, notes: Notes, topic: str,
             stamp_ns: NDArray[np.int64] | None = None) -> tuple[NDArray[np.int64], NDArray[np.intp]]:
+    """Stamps sorted, and the row order; isolated corrupt stamps are dropped with a finding."""
     s = t.stamps_us() * 1000 if stamp_ns is None else stamp_ns
-    idx = _order(s, notes, topic, t.name)
+    bad = _stamp_spikes(s)
+    keep = np.flatnonzero(~bad)
+    if bad.any():
+        notes.add("warning", "ulog_bad_stamp", topic,
+                  f"{t.name}: {int(bad.sum())} messages with a corrupt timestamp (far from "
+                  "both neighbours): dropped")
+    idx = keep[_order(s[keep], notes, topic, t.name)]
     return s[idx], idx
 
 
@@ -505,7 +529,10 @@ def _motor_commands(ulog: ULog, params: Mapping[str, float],
         return s, m[idx], "actuator_motors"
     def varying(t: Topic) -> bool:  # motor outputs change; aux/gimbal outputs stay put
         cols = [t.get(f"output[{i}]") for i in range(4) if t.has(f"output[{i}]")]
-        return any(np.ptp(c[np.isfinite(c)]) > 0 for c in cols if np.any(np.isfinite(c)))
+        def spread(c: NDArray) -> bool:  # more than 5 % of its level: 1 us PWM jitter is not
+            f = c[np.isfinite(c)]
+            return f.size > 1 and float(np.ptp(f)) > 0.05 * float(np.max(np.abs(f)))
+        return any(spread(c) for c in cols)
     ao = _pick(ulog, "actuator_outputs", notes, "/control", accept=varying)
     if ao is None:
         return None

@@ -1,0 +1,235 @@
+"""ULog import on the real logs of data/real/ulog and on corrupt variants made here."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+from pyulog import ULog
+
+from flightlog import Flight, read_flight, write_flight
+from flightlog.columns import profile_columns
+from flightlog.px4_frames import (euler_zyx_from_quaternion, px4_to_taqs,
+                                  quaternion_from_euler_zyx)
+from flightlog.ulog import EXIT_NOT_MULTICOPTER, NotMulticopterError, import_ulog
+from taqs.errors import LogUnusableError
+
+ULOG_DIR = Path(__file__).resolve().parent.parent / "data" / "real" / "ulog"
+X500 = ULOG_DIR / "auterion_x500v2_fmuv6xrt_mission_failsafe_badmsgid.ulg"
+RANGEFINDER = ULOG_DIR / "auterion_fmuv3_quad_uavcan_rangefinder.ulg"
+APPENDED = ULOG_DIR / "pyulog_sample_appended_multiple_fmuv4pro.ulg"
+OLD_2016 = ULOG_DIR / "pyulog_sample_auavx21_bench_first600k.ulg"
+FIXED_WING = ULOG_DIR / "auterion_bad_format_not_utf8_fixedwing.ulg"
+
+#: what each real log must do without --force: "import" or "refuse" (not a multicopter)
+EXPECTED = {
+    "auterion_x500v2_fmuv6xrt_mission_failsafe_badmsgid.ulg": "import",
+    "auterion_fmuv3_quad_uavcan_rangefinder.ulg": "import",
+    "pyulog_sample_appended_multiple_fmuv4pro.ulg": "import",
+    "pyulog_sample_auavx21_bench_first600k.ulg": "import",
+    "auterion_bad_actuator_armed_size_cuav7nano_bench.ulg": "refuse",  # MAV_TYPE 0, bench
+    "auterion_bad_format_not_utf8_fixedwing.ulg": "refuse",            # MAV_TYPE 1
+    "pyulog_sample_log_small_cubeorange_vtol.ulg": "refuse",           # MAV_TYPE 22
+}
+
+
+@pytest.fixture(scope="module")
+def x500() -> Flight:
+    return import_ulog(X500)
+
+
+def test_every_bundled_ulog_is_listed() -> None:
+    assert sorted(p.name for p in ULOG_DIR.glob("*.ulg")) == sorted(EXPECTED)
+
+
+@pytest.mark.parametrize("name", sorted(EXPECTED))
+def test_every_ulog_imports_or_is_refused_cleanly(name: str) -> None:
+    path = ULOG_DIR / name
+    if EXPECTED[name] == "refuse":
+        with pytest.raises(NotMulticopterError) as ei:
+            import_ulog(path)
+        msg = str(ei.value)
+        assert "\n" not in msg and name in msg and "not a multicopter" in msg and "MAV_TYPE" in msg
+        assert ei.value.exit_code == EXIT_NOT_MULTICOPTER
+        flight = import_ulog(path, force=True)
+        assert flight.findings_for(code="ulog_not_multicopter")
+    else:
+        flight = import_ulog(path)
+    assert len(flight.require("/imu")) > 100
+    for topic, df in flight.topics.items():
+        assert list(df.columns) == profile_columns(topic)
+        assert df.index.name == "t_s" and df.index.dtype == np.float64
+        assert bool(np.all(np.diff(df.index.to_numpy()) >= 0)), topic
+    assert min(float(df.index[0]) for df in flight.topics.values()) == 0.0
+    assert flight.metadata["taqs.vehicle"]["control_units"] == "normalised"
+    for f in flight.findings:
+        assert "\n" not in f.message
+
+
+def test_x500_contents(x500: Flight) -> None:
+    assert set(x500.topics) == {"/imu", "/mag", "/control", "/setpoint", "/state_estimate"}
+    codes = {f.code for f in x500.findings}
+    assert {"ulog_parser_warning", "ulog_corrupt"} <= codes  # the unregistered msg_id 32812
+    fl = x500.metadata["taqs.flight"]
+    assert fl["px4_version"].startswith("v1.17.0") and fl["time_base"].startswith("utc")
+    assert 90.0 < float(fl["armed_s"]) < 100.0  # the README's "about 94 s armed"
+    # t0 is UTC (2026-03-20, boot_time_utc_us + first stamp), not seconds since boot
+    assert pd.Timestamp(x500.t0_ns, unit="ns").year == 2026
+
+
+def test_x500_imu_at_rest_reads_plus_g_in_flu(x500: Flight) -> None:
+    imu = x500.topics["/imu"]
+    rest = imu.loc[:1.0]  # the first second, on the ground before arming
+    acc = rest[["accel_x_m_s2", "accel_y_m_s2", "accel_z_m_s2"]].mean().to_numpy()
+    gyro = rest[["gyro_x_rad_s", "gyro_y_rad_s", "gyro_z_rad_s"]].abs().mean().to_numpy()
+    # |a| within 0.1 m/s^2 of g (calibration and a slightly tilted ground), +z up in FLU;
+    # the tilt (phi ~ 0.024 rad) puts ~0.25 m/s^2 on y
+    assert abs(np.linalg.norm(acc) - 9.81) < 0.1 and acc[2] > 9.7
+    assert np.all(gyro < 0.02)  # at rest: noise of a few mrad/s
+    # the attitude estimate agrees with the accelerometer's tilt (specific force = R^T (0,0,g)):
+    st = x500.topics["/state_estimate"].loc[:1.0]
+    phi, theta = st["phi_rad"].mean(), st["theta_rad"].mean()
+    g_b = 9.81 * np.array([-np.sin(theta), np.cos(theta) * np.sin(phi),
+                           np.cos(theta) * np.cos(phi)])
+    assert np.allclose(acc, g_b, atol=0.1)  # 0.1 m/s^2 ~ 0.6 deg of tilt
+
+
+def test_x500_world_frame_at_start(x500: Flight) -> None:
+    st = x500.topics["/state_estimate"]
+    first = st.dropna(subset=["x_m"]).iloc[0]
+    # W's origin is under the vehicle at the start and its x axis along the initial heading;
+    # the row is interpolated at an attitude stamp a few ms from the origin sample, with the
+    # vehicle on the ground (|v| < 0.05 m/s): within 1 mm
+    assert abs(first["x_m"]) < 1e-3 and abs(first["y_m"]) < 1e-3 and abs(first["z_m"]) < 1e-3
+    assert abs(st["psi_rad"].iloc[0]) < 0.02
+    # the flight climbs: the mission went to ~16 m above the start (z up)
+    assert st["z_m"].max() > 10.0
+
+
+def test_x500_attitude_round_trips_to_the_px4_rotation(x500: Flight) -> None:
+    raw = ULog(str(X500), message_name_filter_list=["vehicle_attitude"])
+    va = raw.get_dataset("vehicle_attitude").data
+    q_px4 = np.column_stack([va[f"q[{i}]"] for i in range(4)]).astype(np.float64)
+    st = x500.topics["/state_estimate"]
+    assert len(st) == len(q_px4)
+    yaw0 = float(x500.metadata["taqs.flight"]["px4_yaw0_rad"])
+    eul = st[["phi_rad", "theta_rad", "psi_rad"]].to_numpy()
+    back = quaternion_from_euler_zyx(px4_to_taqs("euler", eul, yaw0_rad=yaw0, inverse=True))
+    order = np.argsort(va["timestamp_sample"], kind="stable")
+    dot = np.abs(np.sum(back * (q_px4[order] / np.linalg.norm(q_px4[order], axis=1,
+                                                               keepdims=True)), axis=1))
+    # float32 quaternions: the rotation matches to ~1e-7 rad; 1e-9 on 1 - |<q, q'>| is ~4e-5 rad
+    assert np.all(1.0 - dot < 1e-9)
+    # and the rates are there: PX4's vehicle_angular_velocity, FRD -> FLU
+    assert st["p_rad_s"].notna().mean() > 0.99
+
+
+def test_x500_control_is_normalised_and_signed_in_flu(x500: Flight) -> None:
+    c = x500.topics["/control"]
+    armed = c[c["armed"]]
+    assert armed["u4_n"].between(0.0, 1.0).all()
+    assert 0.4 < armed["u4_n"].median() < 0.65  # hover thrust ~0.53 (hover_thrust_estimate)
+    for i in range(1, 4):
+        assert armed[f"u{i}_n"].abs().max() <= 1.0
+    # thrusts (0..1 motor commands) follow the torque commands with the X500's geometry:
+    # rotor 1 is front right (FLU y < 0): a positive roll torque (u1, about +x) lowers it
+    ok = armed[["thrust1_n", "u1_n", "u2_n", "u3_n", "u4_n"]].dropna()
+    coef = np.linalg.lstsq(ok[["u1_n", "u2_n", "u3_n", "u4_n"]].to_numpy(),
+                           ok["thrust1_n"].to_numpy(), rcond=None)[0]
+    assert coef[0] < -0.2 and coef[1] < -0.2 and coef[2] < -0.2 and coef[3] > 0.8
+
+
+def test_import_write_read_is_the_same_flight(x500: Flight, tmp_path: Path) -> None:
+    for enc in ("ros2", "json"):
+        out = tmp_path / f"x500_{enc}.mcap"
+        write_flight(x500, out, encoding=enc)
+        back = read_flight(out)
+        assert back.equals(x500), enc  # values bit for bit, index, dtypes, metadata, types
+
+
+def test_rangefinder_log(tmp_path: Path) -> None:
+    fl = import_ulog(RANGEFINDER)
+    sonar = fl.require("/sonar")
+    assert len(sonar) == 361
+    inside = sonar["range_m"].between(sonar["min_range_m"], sonar["max_range_m"])
+    assert inside.mean() > 0.9 and sonar["range_m"].max() < 13.0  # README: 0.44-12.7 m
+    assert fl.findings_for(code="ulog_range_not_sonar")  # it is a laser
+    assert fl.findings_for(code="ulog_starts_airborne")
+    # three actuator_outputs instances: 0 all zero, 2 constant aux PWM; 1 the UAVCAN motors
+    assert "actuator_outputs[1] (UAVCAN raw)" in fl.metadata["taqs.flight"]["px4_source_control"]
+    assert fl.findings_for(code="ulog_rate_low", topic="/imu")  # sensor_combined at 8.6 Hz
+    assert "rotor_count" not in fl.metadata["taqs.vehicle"]  # v1.9: no CA_ROTOR parameters
+
+
+def test_2016_field_names() -> None:
+    fl = import_ulog(OLD_2016)
+    # 2016 layout: the magnetometer rides in sensor_combined; controls in actuator_controls_0
+    assert fl.metadata["taqs.flight"]["px4_source_mag"] == "sensor_combined.magnetometer_ga"
+    assert fl.metadata["taqs.flight"]["px4_source_control"].startswith("actuator_controls_0")
+    mag = fl.require("/mag")
+    norm = np.linalg.norm(mag.to_numpy(), axis=1)
+    assert np.all((norm > 20e-6) & (norm < 70e-6))  # the Earth's field: 25 to 65 uT
+    # the bench vehicle is moved by hand: rates from the old vehicle_attitude.rollspeed...
+    assert fl.topics["/state_estimate"]["p_rad_s"].notna().all()
+    drop = fl.findings_for(code="ulog_dropout")
+    assert len(drop) == 3 and all(f.t_start_s is not None and f.t_start_s >= 0 for f in drop)
+
+
+def test_appended_data() -> None:
+    fl = import_ulog(APPENDED)
+    assert fl.findings_for(code="ulog_appended_data")
+    # the appended part is read: the file's 2373 sensor_combined messages all arrive
+    assert len(fl.topics["/imu"]) == 2373
+
+
+def test_out_of_order_stamps_are_sorted_with_a_finding() -> None:
+    fl = import_ulog(FIXED_WING, force=True)
+    ooo = fl.findings_for(code="ulog_out_of_order", topic="/imu")
+    assert ooo and "2 backward time steps" in ooo[0].message
+    assert bool(np.all(np.diff(fl.topics["/imu"].index.to_numpy()) >= 0))
+    assert fl.findings_for(code="ulog_corrupt")  # a format definition that is not UTF-8
+
+
+@pytest.mark.parametrize("make,needle", [
+    (lambda good: b"", "empty file"),
+    (lambda good: b"this is not a ulog at all" * 10, "bad magic"),
+    (lambda good: good[:10], "pyulog cannot parse it"),
+    (lambda good: good[:16], "holds no data messages"),  # the header alone
+])
+def test_unusable_files_fail_with_one_line(tmp_path: Path, make, needle: str) -> None:
+    bad = tmp_path / "bad.ulg"
+    bad.write_bytes(make(APPENDED.read_bytes()))
+    with pytest.raises(LogUnusableError) as ei:
+        import_ulog(bad)
+    assert needle in str(ei.value) and "\n" not in str(ei.value) and str(bad) in str(ei.value)
+    assert ei.value.exit_code == 2
+
+
+def test_missing_file(tmp_path: Path) -> None:
+    with pytest.raises(LogUnusableError, match="no such file"):
+        import_ulog(tmp_path / "nope.ulg")
+
+
+def test_truncated_mid_message_imports() -> None:
+    """A log cut inside a message (power loss): every complete message is imported."""
+    fl = import_ulog(OLD_2016)  # the first 600000 bytes of pyulog's sample.ulg
+    assert len(fl.topics["/imu"]) > 2000
+
+
+def test_flipped_bytes_import_with_findings(tmp_path: Path) -> None:
+    """Bytes flipped in the data section (no CRC in ULog): pyulog resyncs, we report it."""
+    b = bytearray(APPENDED.read_bytes())
+    rng = np.random.default_rng(0)
+    for p in rng.integers(len(b) // 3, len(b), 200):
+        b[p] ^= 0xFF
+    bad = tmp_path / "flipped.ulg"
+    bad.write_bytes(bytes(b))
+    fl = import_ulog(bad)
+    codes = {f.code for f in fl.findings}
+    assert {"ulog_corrupt", "ulog_parser_warning", "ulog_bad_stamp"} <= codes
+    imu = fl.require("/imu")
+    # the corrupt stamp is dropped: the IMU keeps its real rate (~247 Hz) over a sane span
+    assert imu.index[-1] - imu.index[0] < 15.0
+    assert bool(np.all(np.diff(imu.index.to_numpy()) >= 0))
