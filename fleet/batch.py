@@ -37,12 +37,17 @@ __all__ = ["run_batch", "BatchResult", "LogStatus", "plan_batch"]
 
 @dataclass(frozen=True)
 class LogStatus:
-    """What the batch did with one log: ``"ran"``, ``"failed"`` or ``"up-to-date"``."""
+    """What the batch did with one log: ``"ran"``, ``"partial"``, ``"failed"``, ``"up-to-date"``.
+
+    ``error`` is the log's recorded error (for an up-to-date log, the one recorded earlier):
+    the failure of a required stage, or for a partial log the first optional stage's.
+    """
 
     log: str
     result: str
     action: str
     error: dict[str, Any] | None = None
+    status: str = "ok"
 
 
 @dataclass
@@ -72,10 +77,11 @@ class BatchResult:
 
     @property
     def ran(self) -> list[LogStatus]:
-        return [s for s in self.logs if s.action in ("ran", "failed")]
+        return [s for s in self.logs if s.action in ("ran", "partial", "failed")]
 
     @property
     def failed(self) -> list[LogStatus]:
+        """Logs with an error: failed, or partial (an optional stage failed)."""
         return [s for s in self.logs if s.error is not None]
 
     @property
@@ -123,7 +129,8 @@ def plan_batch(logs: Sequence[LogFile], results: str | os.PathLike[str], setting
         if not force and is_up_to_date(manifest, sha256=sha or "", settings_sha256=s_hash,
                                        retry_failed=retry_failed):
             assert manifest is not None
-            skipped.append(LogStatus(str(log.path), name, "up-to-date", manifest.get("error")))
+            skipped.append(LogStatus(str(log.path), name, "up-to-date", manifest.get("error"),
+                                     str(manifest.get("status"))))
         else:
             tasks.append(task)
     return tasks, skipped, unreadable
@@ -202,7 +209,8 @@ def run_batch(inputs: Sequence[str | os.PathLike[str]], results: str | os.PathLi
         for o in unreadable:
             land(o, out)
             statuses[o.manifest["log"]["path"]] = LogStatus(o.manifest["log"]["path"], o.name,
-                                                            "failed", o.manifest["error"])
+                                                            "failed", o.manifest["error"],
+                                                            "failed")
             done += 1
         if progress and unreadable:
             progress(done, total)
@@ -210,9 +218,11 @@ def run_batch(inputs: Sequence[str | os.PathLike[str]], results: str | os.PathLi
             for outcome in _outcomes(tasks, n_jobs, dask):
                 land(outcome, out)
                 path = outcome.manifest["log"]["path"]
-                statuses[path] = LogStatus(path, outcome.name,
-                                           "ran" if outcome.ok else "failed",
-                                           outcome.manifest.get("error"))
+                action = {"ok": "ran", "partial": "partial"}.get(outcome.manifest["status"],
+                                                                 "failed")
+                statuses[path] = LogStatus(path, outcome.name, action,
+                                           outcome.manifest.get("error"),
+                                           outcome.manifest["status"])
                 done += 1
                 if progress:
                     progress(done, total)

@@ -124,8 +124,10 @@ def build_fleet_report(table: pd.DataFrame, *, k: float = 2.0, title: str = "Fle
     units: dict[str, str] = table.attrs.get("units", {})
     n = len(table)
     status = table["status"] if "status" in table.columns else pd.Series(dtype=object)
-    n_ok = int((status == "ok").sum())
+    analysed = status.isin(("ok", "partial"))
+    n_ok = int(analysed.sum())
     n_failed = n - n_ok
+    n_partial = int((status == "partial").sum())
     vehicles = sorted(table["vehicle"].dropna().astype(str).unique()) if n else []
     failed_flights = sorted({f.log for f in fails})
     parts = [f"<!DOCTYPE html><html lang=en><head><meta charset=utf-8><title>{_e(title)}</title>"
@@ -134,6 +136,7 @@ def build_fleet_report(table: pd.DataFrame, *, k: float = 2.0, title: str = "Fle
         f'<div class="card"><b class="{cls}">{val}</b>{_e(lab)}</div>' for val, lab, cls in [
             (n, "flights", ""), (len(vehicles), "vehicles", ""), (n_ok, "analysed", "ok"),
             (n_failed, "logs failed", "bad" if n_failed else "ok"),
+            (n_partial, "partial (a stage failed)", "bad" if n_partial else "ok"),
             (len(failed_flights), "flights outside a band", "bad" if failed_flights else "ok"),
             (len(jumps), "parameter jumps", "bad" if jumps else "ok"),
             (len(drifts), "parameter drifts", "bad" if drifts else "ok")]) + "</div>")
@@ -144,13 +147,13 @@ def build_fleet_report(table: pd.DataFrame, *, k: float = 2.0, title: str = "Fle
                  f"straight line against flight time, |slope| &gt; {k:g} se(slope), se inflated by "
                  "the Birge ratio when the scatter exceeds the standard errors.</p>")
 
-    parts.append("<h2>Logs that failed</h2>")
+    parts.append("<h2>Logs that failed or are partial</h2>")
     bad = table[status != "ok"] if n else table
     if len(bad):
-        parts.append(_table(["log", "vehicle", "stage", "exit code", "kind", "error"], [
-            [_e(r["log"]), _e(r["vehicle"]), _e(r.get("error_stage")),
+        parts.append(_table(["log", "vehicle", "status", "stage", "exit code", "kind", "error"], [
+            [_e(r["log"]), _e(r["vehicle"]), _e(r["status"]), _e(r.get("error_stage")),
              _e(r.get("error_exit_code")), _e(r.get("error_kind")), _e(r.get("error"))]
-            for _, r in bad.iterrows()], left=6))
+            for _, r in bad.iterrows()], left=7))
     else:
         parts.append('<p class="ok">None.</p>')
 
@@ -184,7 +187,7 @@ def build_fleet_report(table: pd.DataFrame, *, k: float = 2.0, title: str = "Fle
         parts.append('<p class="ok">None.</p>')
 
     parts.append("<h2>Parameter trends per vehicle</h2>")
-    ok = table[status == "ok"] if n else table
+    ok = table[analysed] if n else table
     fail_logs = set(failed_flights)
     any_plot = False
     for vehicle in vehicles:

@@ -33,6 +33,7 @@ __all__ = ["LogTask", "LogOutcome", "process_log", "error_record", "finish_ident
 MANIFEST_SCHEMA = "taqs.fleet.result/1"
 _MAX_WARNINGS = 20
 _MAX_MESSAGE = 400
+_EPOCH_2000_NS = 946_684_800 * 10**9
 
 
 @dataclass(frozen=True)
@@ -63,7 +64,8 @@ class LogOutcome:
 
     @property
     def ok(self) -> bool:
-        return self.manifest.get("status") == "ok"
+        """True unless a required stage failed (a ``partial`` log has results)."""
+        return self.manifest.get("status") in ("ok", "partial")
 
 
 def error_record(stage: str, exc: BaseException) -> dict[str, Any]:
@@ -97,14 +99,18 @@ def _jsonable(value: Any) -> Any:
 
 
 def finish_identity(row: dict[str, Any], log_path: Path) -> None:
-    """Vehicle (metadata ``vehicle_id``, else the log's folder name) and date (from t0)."""
+    """Vehicle (metadata ``vehicle_id``, else the log's folder name) and date (from t0).
+
+    A t0 before 2000-01-01 is a boot-relative clock, not a date: ``date`` stays empty.
+    """
     if row.get("vehicle") in (None, ""):
         row["vehicle"] = log_path.parent.name or "unknown"
         row["vehicle_source"] = "folder"
     else:
         row.setdefault("vehicle_source", "metadata")
     t0_ns = row.get("t0_ns")
-    if isinstance(t0_ns, int) and "date" not in row:
+    # a log without absolute time (a PX4 log with no GPS fix starts at boot: 1970) has no date
+    if isinstance(t0_ns, int) and t0_ns >= _EPOCH_2000_NS and "date" not in row:
         t0 = datetime.fromtimestamp(t0_ns / 1e9, tz=timezone.utc)
         row["t0_utc"] = t0.isoformat(timespec="milliseconds")
         row["date"] = t0.date().isoformat()
@@ -116,8 +122,10 @@ def process_log(task: LogTask) -> LogOutcome:
     Returns
     -------
     LogOutcome
-        ``manifest["status"]`` is ``"ok"`` or ``"failed"`` (with ``manifest["error"]``); the
-        files are every file the stages wrote, including those of stages before a failure.
+        ``manifest["status"]`` is ``"ok"``, ``"partial"`` (an optional stage failed) or
+        ``"failed"`` (a required stage failed); ``manifest["error"]`` is the failure that ended
+        the pipeline, else the first optional stage's, and ``manifest["stage_errors"]`` lists
+        every stage error. The files are every file the stages wrote.
     """
     started = datetime.now(tz=timezone.utc)
     t_start = time.perf_counter()
@@ -127,6 +135,7 @@ def process_log(task: LogTask) -> LogOutcome:
                        settings=task.settings)
     records: list[dict[str, Any]] = []
     error: dict[str, Any] | None = None
+    stage_errors: list[dict[str, Any]] = []
     caught: list[str] = []
     try:
         with warnings.catch_warnings(record=True) as wlist:
@@ -142,12 +151,17 @@ def process_log(task: LogTask) -> LogOutcome:
                     if missing:
                         raise RuntimeError(f"stage {stage.name} did not write {', '.join(missing)}")
                 except Exception as exc:  # a log's failure is data, not a crash of the batch
-                    error = error_record(stage.name, exc)
-                    (work / "traceback.txt").write_text(
-                        "".join(traceback.format_exception(exc)), encoding="utf-8")
+                    rec = error_record(stage.name, exc)
+                    stage_errors.append(rec)
+                    with open(work / "traceback.txt", "a", encoding="utf-8") as fh:
+                        fh.write(f"--- stage {stage.name}\n")
+                        fh.write("".join(traceback.format_exception(exc)))
                     records.append({"name": stage.name, "status": "failed",
                                     "seconds": time.perf_counter() - t})
-                    break
+                    if stage.required:
+                        error = rec
+                        break
+                    continue
                 records.append({"name": stage.name, "status": "ok",
                                 "seconds": time.perf_counter() - t})
             for w in wlist:
@@ -168,8 +182,9 @@ def process_log(task: LogTask) -> LogOutcome:
         "settings": task.settings.per_log(),
         "toolkit_version": __version__,
         "pipeline_version": PIPELINE_VERSION,
-        "status": "failed" if error else "ok",
-        "error": error,
+        "status": "failed" if error else ("partial" if stage_errors else "ok"),
+        "error": error or (stage_errors[0] if stage_errors else None),
+        "stage_errors": stage_errors,
         "stages": records,
         "elapsed_s": time.perf_counter() - t_start,
         "started_utc": started.isoformat(timespec="seconds"),

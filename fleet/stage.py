@@ -111,6 +111,11 @@ class Stage:
         ``applies(ctx) -> bool``; a stage that does not apply is recorded as skipped.
     version : str
         Bump to invalidate results made by an older version of the stage.
+    required : bool
+        A required stage that fails ends the log's pipeline (status ``failed``). An optional
+        one (identification: a flight without excitation still has its EKF consistency and
+        the paper's figures) records its error, the log becomes ``partial``, and the later
+        stages run without its result.
     """
 
     name: str
@@ -118,6 +123,7 @@ class Stage:
     outputs: tuple[str, ...] = ()
     applies: Callable[[StageContext], bool] = always
     version: str = "1"
+    required: bool = True
 
     def __post_init__(self) -> None:
         if not self.name or not self.name.replace("_", "").replace("-", "").isalnum():

@@ -5,7 +5,8 @@ Columns, in order:
 - identity: ``log`` (file name), ``vehicle``, ``vehicle_source`` (``metadata`` when the log's
   ``taqs.vehicle`` record has ``vehicle_id``, else ``folder``: the log's parent folder name),
   ``date`` (UTC, from the log's t0), ``t0_utc``, ``case``, ``controller``;
-- status: ``status`` (``ok`` | ``failed``), ``error_stage``, ``error_exit_code`` (the exit-code
+- status: ``status`` (``ok`` | ``partial``: an optional stage such as identification failed,
+  the rest ran | ``failed``: a required stage failed), ``error_stage``, ``error_exit_code`` (the exit-code
   class of :mod:`taqs.errors`), ``error_kind``, ``error`` (one line);
 - the stages' row fields (fit, EKF consistency, data quality, ...), in the order they appear;
 - parameters: ``<name>`` and ``<name>_std`` (standard error) for each identified parameter;
@@ -74,7 +75,7 @@ def _row(folder: Path, m: dict[str, Any]) -> tuple[dict[str, Any], list[str], li
         row[f"{c['name']}_pass"] = bool(c.get("passed"))
         checks.append(c["name"])
     row["passed"] = (all(row[f"{c}_pass"] for c in checks)
-                     if checks and m.get("status") == "ok" else None)
+                     if checks and m.get("status") in ("ok", "partial") else None)
     row["log_sha256"] = m.get("log", {}).get("sha256")
     row["result"] = folder.name
     return row, params, checks

@@ -118,7 +118,7 @@ def parameter_jumps(table: pd.DataFrame, k: float = 2.0) -> list[Jump]:
     jumps: list[Jump] = []
     if table.empty or "vehicle" not in table.columns:
         return jumps
-    ok = table[table["status"] == "ok"] if "status" in table.columns else table
+    ok = table[table["status"].isin(("ok", "partial"))] if "status" in table.columns else table
     for name in parameter_names(table):
         std = f"{name}_std"
         for vehicle, group in ok.groupby("vehicle", sort=True):
@@ -142,7 +142,7 @@ def parameter_drifts(table: pd.DataFrame, k: float = 2.0) -> list[Drift]:
     drifts: list[Drift] = []
     if table.empty or "t0_utc" not in table.columns:
         return drifts
-    ok = table[table["status"] == "ok"] if "status" in table.columns else table
+    ok = table[table["status"].isin(("ok", "partial"))] if "status" in table.columns else table
     t0 = pd.to_datetime(ok["t0_utc"], utc=True, errors="coerce", format="ISO8601")
     for name in parameter_names(table):
         for vehicle, group in ok.groupby("vehicle", sort=True):

@@ -61,7 +61,8 @@ def _claims(ctx: StageContext) -> None:
     ctx.output("summary.json").write_text(json.dumps({"roll": err}), encoding="utf-8")
 
 
-FAKE = (Stage("read", _read, ("findings.json",)), Stage("fit", _fit, ("PARAMS.json",)),
+FAKE = (Stage("read", _read, ("findings.json",)),
+        Stage("fit", _fit, ("PARAMS.json",), required=False),
         Stage("claims", _claims, ("summary.json",)))
 
 
@@ -102,8 +103,10 @@ def test_batch_records_failures_and_goes_on(fleet_dir: Path, tmp_path: Path) -> 
     assert by_log["broken.mcap"].error == {
         "stage": "read", "exit_code": 2, "kind": "LogUnusableError",
         "message": f"{fleet_dir / 'vehicle_b' / 'broken.mcap'}: not a test log"}
+    # an optional stage's failure: the log is partial, later stages still ran
     assert by_log["flat.mcap"].error["exit_code"] == 6
     assert by_log["flat.mcap"].error["stage"] == "fit"
+    assert by_log["flat.mcap"].status == "partial" and by_log["broken.mcap"].status == "failed"
     assert len(res.failed) == 2 and len(res.ran) == 8
     t = res.table.set_index("log")
     assert t.loc["broken.mcap", "status"] == "failed"
@@ -114,10 +117,13 @@ def test_batch_records_failures_and_goes_on(fleet_dir: Path, tmp_path: Path) -> 
     assert t.loc["b1.mcap", "b_phi"] == 11.0 and t.loc["b1.mcap", "b_phi_std"] == 0.1
     assert not t.loc["b1.mcap", "passed"] and t.loc["b0.mcap", "passed"]
     assert pd.isna(t.loc["broken.mcap", "passed"])
+    assert t.loc["flat.mcap", "status"] == "partial" and t.loc["flat.mcap", "passed"]
     # the failed log keeps what its stages wrote before the failure, and its traceback
     flat = logs_dir(tmp_path / "out") / by_log["flat.mcap"].result
     assert (flat / "findings.json").is_file() and (flat / "traceback.txt").is_file()
-    assert not (flat / "PARAMS.json").exists()
+    assert not (flat / "PARAMS.json").exists() and (flat / "summary.json").is_file()
+    broken = logs_dir(tmp_path / "out") / by_log["broken.mcap"].result
+    assert sorted(p.name for p in broken.iterdir()) == ["result.json", "traceback.txt"]
     # the table on disk is the table returned
     disk = pd.read_parquet(tmp_path / "out" / "fleet.parquet")
     pd.testing.assert_frame_equal(disk, res.table, check_dtype=False)

@@ -88,14 +88,16 @@ def run(args: argparse.Namespace) -> int:
                         progress=progress)
     for s in res.failed:
         e = s.error or {}
-        print(f"taqs: batch: {_short(s.log)}: {e.get('stage')} failed "
+        what = "failed" if s.status == "failed" else "failed (partial: the other stages ran)"
+        print(f"taqs: batch: {_short(s.log)}: {e.get('stage')} {what} "
               f"(exit {e.get('exit_code')}): {e.get('message')}", file=sys.stderr)
-    n_new = len([s for s in res.ran if s.error is None])
-    n_fail_now = len([s for s in res.ran if s.error is not None])
-    n_fail_old = len([s for s in res.up_to_date if s.error is not None])
-    print(f"{len(res.logs)} logs: {n_new} analysed, {len(res.up_to_date)} up to date, "
-          f"{n_fail_now + n_fail_old} failed ({n_fail_old} of them recorded earlier); "
-          f"{res.backend}, {res.elapsed_s:.1f} s")
+    n_ok = sum(1 for s in res.ran if s.action == "ran")
+    n_partial = sum(1 for s in res.ran if s.action == "partial")
+    n_failed = sum(1 for s in res.ran if s.action == "failed")
+    n_old_err = sum(1 for s in res.up_to_date if s.error is not None)
+    print(f"{len(res.logs)} logs: {n_ok + n_partial} analysed ({n_partial} partial), "
+          f"{n_failed} failed, {len(res.up_to_date)} up to date ({n_old_err} of them with a "
+          f"recorded error); {res.backend}, {res.elapsed_s:.1f} s")
     print(f"fleet table: {res.table_paths[0]} ({len(res.table)} flights), {res.table_paths[1]}")
     if res.report_path is not None:
         print(f"fleet report: {res.report_path}")
