@@ -1,1 +1,42 @@
-"""replay (being written)."""
+"""replay: the paper's controller flown on the identified model, against the recorded flight.
+
+Pure numerics: arrays, dataclasses and a :class:`flightlog.Flight` in, result dataclasses out;
+no file is opened here.
+
+Trajectories and references
+    :class:`Trajectory`, :class:`References`, :data:`STATE_COLUMNS`
+Comparison metrics (per channel RMS, max and 95th percentile error, time-aligned)
+    :func:`compare_trajectories`, :class:`Comparison`, :class:`ChannelError`, :func:`error_stats`
+The identified model as a plant (the simulator's, configured from PARAMS.json)
+    :func:`identified_model`, :class:`IdentifiedModel`, :func:`param_value`
+Closed loop (controller + model on the recorded /setpoint)
+    :func:`replay_closed_loop`, :class:`ClosedLoopResult`, :class:`ReplayConfig`
+Open loop (recorded /control through the model, windowed)
+    :func:`replay_open_loop`, :class:`OpenLoopResult`, :func:`vaf_percent`
+What-if (PD against PD + compensator, b_i +/- rho, pole placement)
+    :func:`run_what_if`, :class:`WhatIfCase`, :func:`pd_pole_placement`
+The paper's figures
+    :func:`evaluate_claims`, :data:`PAPER_CLAIMS`, :class:`ClaimResult`
+Everything for one flight
+    :func:`replay_flight`, :class:`ReplaySuite`
+"""
+
+from replay.claims import PAPER_CLAIMS, Claim, ClaimResult, claim_windows, evaluate_claims
+from replay.closed_loop import ClosedLoopResult, ReplayConfig, replay_closed_loop
+from replay.metrics import ChannelError, Comparison, compare_trajectories, error_stats, wrap_angle
+from replay.model import IdentifiedModel, identified_model, param_value
+from replay.open_loop import OpenLoopResult, replay_open_loop, vaf_percent
+from replay.suite import ReplaySuite, flown_controller, replay_flight, resolve_gains
+from replay.trajectory import STATE_COLUMNS, References, Trajectory
+from replay.whatif import WhatIfCase, design_poles, pd_pole_placement, run_what_if, what_if_cases
+
+__all__ = [
+    "Trajectory", "References", "STATE_COLUMNS",
+    "compare_trajectories", "Comparison", "ChannelError", "error_stats", "wrap_angle",
+    "identified_model", "IdentifiedModel", "param_value",
+    "replay_closed_loop", "ClosedLoopResult", "ReplayConfig",
+    "replay_open_loop", "OpenLoopResult", "vaf_percent",
+    "run_what_if", "WhatIfCase", "pd_pole_placement", "design_poles", "what_if_cases",
+    "evaluate_claims", "PAPER_CLAIMS", "Claim", "ClaimResult", "claim_windows",
+    "replay_flight", "ReplaySuite", "resolve_gains", "flown_controller",
+]

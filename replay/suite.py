@@ -1,0 +1,176 @@
+"""Everything replay does for one flight: closed loop as flown, open loop, the what-if sweep.
+
+Gains, in order of precedence: the ``gains`` argument (the CLI reads a config file into it),
+the log's ``taqs.controller`` metadata record, the paper's Section 5 values. The controller
+replayed as "flown" is the one the log's ``taqs.flight`` record names (``pd`` or ``robust``;
+``robust`` when it says nothing). The nominal vehicle the controller is given is the log's
+``taqs.vehicle`` record, as on the vehicle.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from replay.closed_loop import ClosedLoopResult, ReplayConfig, replay_closed_loop
+from replay.model import IdentifiedModel, identified_model, vehicle_record
+from replay.open_loop import OpenLoopResult, replay_open_loop
+from replay.trajectory import References, Trajectory
+from replay.whatif import WhatIfCase, run_what_if
+from taqs.errors import TaqsError
+from taqs.progress import ProgressCallback
+
+__all__ = ["ReplaySuite", "replay_flight", "resolve_gains", "flown_controller",
+           "nominal_vehicle"]
+
+
+@dataclass(frozen=True)
+class ReplaySuite:
+    """The replays of one flight.
+
+    ``errors`` maps a part (``"closed_loop"``, ``"open_loop"``, ``"what_if"``) that could not
+    run to the one-line reason.
+    """
+
+    model: IdentifiedModel
+    gains: Any
+    gains_source: str
+    controller: str
+    recorded: Trajectory
+    closed_loop: ClosedLoopResult | None
+    open_loop: OpenLoopResult | None
+    what_if: tuple[WhatIfCase, ...] = ()
+    errors: dict[str, str] = field(default_factory=dict)
+    rho: float = 0.3
+
+
+def resolve_gains(metadata: dict[str, Any], gains: Any = None) -> tuple[Any, str]:
+    """The controller gains and where they came from ("argument", "log metadata", "paper")."""
+    from controller import ControllerGains
+    from controller.params import GAINS_RECORD
+
+    if gains is not None:
+        return gains, "argument"
+    rec = metadata.get(GAINS_RECORD)
+    if rec:
+        return ControllerGains.from_metadata(metadata), f"log metadata ({GAINS_RECORD})"
+    # some recorders put them in the flight record as "gain.<name>"
+    flight_rec = metadata.get("taqs.flight", {}) or {}
+    alt = {k[len("gain."):]: v for k, v in flight_rec.items() if k.startswith("gain.")}
+    if alt:
+        return ControllerGains.from_metadata(alt, source="taqs.flight gain.*"), \
+            "log metadata (taqs.flight gain.*)"
+    return ControllerGains(), "paper (Section 5)"
+
+
+def nominal_vehicle(metadata: dict[str, Any]) -> Any:
+    """The controller's nominal vehicle from ``taqs.vehicle`` (with other recorders' spellings)."""
+    from controller import NominalVehicle
+    from controller.params import VEHICLE_RECORD
+
+    if not metadata.get(VEHICLE_RECORD):
+        return NominalVehicle()
+    return NominalVehicle.from_metadata({VEHICLE_RECORD: vehicle_record(metadata)})
+
+
+def flown_controller(metadata: dict[str, Any]) -> str:
+    """``"pd"`` or ``"robust"``: what the log says was flown (default robust)."""
+    c = str(metadata.get("taqs.flight", {}).get("controller", "robust")).strip().lower()
+    return "pd" if c == "pd" else "robust"
+
+
+def replay_flight(flight: Any, params: dict[str, Any] | None, *,
+                  recorded: Trajectory | None = None, gains: Any = None,
+                  what_if: str = "basic", rho: float = 0.3, horizon_s: float = 1.0,
+                  config: ReplayConfig = ReplayConfig(),
+                  progress: ProgressCallback | None = None) -> ReplaySuite:
+    """Replay a flight on its identified model.
+
+    Parameters
+    ----------
+    flight : flightlog.Flight
+        Needs ``/setpoint`` (closed loop) and ``/control`` (open loop, arming).
+    params : dict or None
+        PARAMS.json content; None replays on the nominal vehicle of the metadata.
+    recorded : Trajectory, optional
+        The recorded trajectory to start from and compare with (the EKF estimate); default
+        the log's ``/state_estimate``.
+    gains : controller.ControllerGains, optional
+        Overrides the log's gains.
+    what_if : {"none", "basic", "full"}
+        The sweep (:func:`replay.whatif.what_if_cases`).
+    rho : float
+        Relative move of each b_i in the full sweep.
+    horizon_s : float
+        Open-loop window, s.
+    progress : callable, optional
+        ``progress(done, total)`` over the replays run.
+    """
+    from controller import RobustController, RotorGeometry
+
+    md = dict(getattr(flight, "metadata", {}) or {})
+    if recorded is None:
+        recorded = Trajectory.from_flight(flight, "/state_estimate")
+    refs = References.from_flight(flight)
+    g, g_src = resolve_gains(md, gains)
+    vehicle = nominal_vehicle(md)
+    try:
+        geometry = RotorGeometry.from_metadata(md) if md.get("taqs.vehicle") else None
+    except TaqsError:
+        geometry = None
+
+    def make(gains_: Any, use_sc: bool) -> RobustController:
+        return RobustController(gains_, vehicle, geometry, use_compensator=use_sc,
+                                attitude_rate_hz=config.control_rate_hz)
+
+    model = identified_model(params, md, geometry=geometry)
+    flown = flown_controller(md)
+    errors: dict[str, str] = {}
+    cases = ["closed", "open"] + (["what_if"] if what_if != "none" else [])
+    done = 0
+
+    def tick() -> None:
+        nonlocal done
+        done += 1
+        if progress is not None:
+            progress(done, len(cases))
+
+    closed = None
+    try:
+        closed = replay_closed_loop(recorded, refs, model, make(g, flown == "robust"),
+                                    config=config, controller_name=flown,
+                                    label=f"replay ({'PD + compensator' if flown == 'robust' else 'PD'})")
+    except TaqsError as exc:
+        errors["closed_loop"] = str(exc)
+    tick()
+    opened = None
+    ctl = flight.topics.get("/control") if hasattr(flight, "topics") else None
+    if ctl is not None and len(ctl):
+        cols = [f"thrust{i}_n" for i in range(1, 5)]
+        try:
+            ctl = ctl[~ctl.index.duplicated(keep="last")].sort_index()
+            armed = ctl["armed"].to_numpy(bool) if "armed" in ctl.columns else \
+                np.ones(len(ctl), dtype=bool)
+            opened = replay_open_loop(recorded, ctl.index.to_numpy(float),
+                                      ctl[cols].to_numpy(float), armed, model,
+                                      horizon_s=horizon_s,
+                                      control_rate_hz=config.control_rate_hz,
+                                      plant_rate_hz=config.plant_rate_hz)
+        except (TaqsError, KeyError) as exc:
+            errors["open_loop"] = str(exc)
+    else:
+        errors["open_loop"] = "no /control topic: the recorded inputs are needed"
+    tick()
+    sweep: list[WhatIfCase] = []
+    if what_if != "none":
+        try:
+            sweep = run_what_if(recorded, refs, params, md, make, g, kind=what_if, rho=rho,
+                                config=config, reuse={flown: closed} if closed else None)
+        except TaqsError as exc:
+            errors["what_if"] = str(exc)
+        tick()
+    return ReplaySuite(model=model, gains=g, gains_source=g_src, controller=flown,
+                       recorded=recorded, closed_loop=closed, open_loop=opened,
+                       what_if=tuple(sweep), errors=errors, rho=rho)
