@@ -59,6 +59,8 @@ class Mixer:
         self._n = n
         self._lo = lo.tolist()
         self._hi = hi.tolist()
+        self._lo_min, self._hi_max = max(self._lo), min(self._hi)
+        self._uniform = bool(np.all(lo == lo[0]) and np.all(hi == hi[0]))
         P = geometry.mixing_matrix
         self._p = [P[:, j].tolist() for j in range(4)]
         self._M = geometry.allocation_matrix.tolist()
@@ -107,6 +109,11 @@ class Mixer:
         p1, p2, p3, p4 = self._p
         frp = [a * u1 + b * u2 for a, b in zip(p1, p2)]
         fy = [c * u3 for c in p3]
+        f = [r + y + u4 * w for r, y, w in zip(frp, fy, p4)]
+        if ((self._uniform and min(f) >= self._lo_min and max(f) <= self._hi_max)
+                or (not self._uniform
+                    and all(lo <= fi <= hi for fi, lo, hi in zip(f, self._lo, self._hi)))):
+            return f, False                      # fast path: nothing saturates
         saturated = False
         if self.priority == "attitude":
             c_lo, c_hi = self._interval(frp, p4)
@@ -141,4 +148,10 @@ class Mixer:
 
     def applied_u(self, thrust_n: Sequence[float]) -> list[float]:
         """``M @ thrust_n``: u1..u4 actually produced by the thrusts, N."""
-        return [sum(m * f for m, f in zip(row, thrust_n)) for row in self._M]
+        out = []
+        for row in self._M:
+            acc = 0.0
+            for m, f in zip(row, thrust_n):
+                acc += m * f
+            out.append(acc)
+        return out

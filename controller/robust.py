@@ -296,7 +296,8 @@ class RobustController:
             for i, v in enumerate(u_offset_n):
                 u_cmd[i] += float(v)
         thrust, saturated = self.mixer.mix(u_cmd)
-        u_app = self.mixer.applied_u(thrust)
+        # unsaturated: M pinv(M) u = u (rank 4), so the applied input is the command
+        u_app = self.mixer.applied_u(thrust) if saturated else u_cmd
         self._last_x = x
         self._last_u = (u_app[0], u_app[1], u_app[2])
         self._t_prev = t_s
