@@ -1,1 +1,51 @@
-"""estimation (being written)."""
+"""estimation: the navigation EKF replay -- error-state EKF, RTS smoother, NIS/NEES.
+
+Pure numerics: takes a Flight's DataFrames (or any mapping of topic -> DataFrame), never
+opens a file. See ``docs/estimation.md``.
+
+Entry point
+-----------
+run_ekf(flight, config=None, *, smooth=True, backend="numba", progress=None)
+    -> EstimationResult (smoothed states on the IMU time base, innovations, NIS, NEES).
+EkfConfig
+    Noise, gating and start parameters (frozen dataclass; ``from_mapping`` for TOML values).
+
+Results
+-------
+EstimationResult, StateTrajectory, InnovationTrace, SensorConsistency, NeesSummary,
+AccuracySummary
+
+Checks against ground truth
+---------------------------
+accuracy_against_truth, nees_against_truth, truth_on_time_base
+
+Modules
+-------
+rotation   quaternions, SO(3) exp/log, ZYX Euler angles (numba)
+models     propagation and measurement models with their Jacobians (numba)
+kernels    the compiled forward filter and RTS backward pass
+reference  the same filter on filterpy's ExtendedKalmanFilter (the reference and baseline)
+events     from DataFrames to IMU arrays, measurement events and the initial state
+"""
+
+from estimation.api import BACKENDS, run_ekf
+from estimation.config import EkfConfig
+from estimation.consistency import (accuracy_against_truth, nees_against_truth,
+                                    truth_on_time_base)
+from estimation.result import (AccuracySummary, EstimationResult, InnovationTrace, NeesSummary,
+                               SensorConsistency, StateTrajectory)
+
+__all__ = [
+    "run_ekf",
+    "BACKENDS",
+    "EkfConfig",
+    "EstimationResult",
+    "StateTrajectory",
+    "InnovationTrace",
+    "SensorConsistency",
+    "NeesSummary",
+    "AccuracySummary",
+    "accuracy_against_truth",
+    "nees_against_truth",
+    "truth_on_time_base",
+]

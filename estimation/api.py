@@ -1,0 +1,196 @@
+"""``run_ekf``: the EKF replay of a flight (forward filter, optional RTS smoother)."""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from typing import Any
+
+import numpy as np
+import pandas as pd
+
+from estimation import kernels as kn
+from estimation import reference as ref
+from estimation.config import EkfConfig
+from estimation.consistency import accuracy_against_truth, nees_against_truth, sensor_consistency
+from estimation.events import build_events, imu_from_table, initial_state
+from estimation.result import EstimationResult, InnovationTrace, StateTrajectory
+from estimation.rotation import euler_zyx_from_quat
+from taqs.errors import ConfigError, MissingTopicError
+from taqs.progress import ProgressCallback
+from scipy.stats import chi2
+
+__all__ = ["run_ekf", "BACKENDS"]
+
+BACKENDS = ("numba", "filterpy")
+_CHUNK = 4096
+
+
+def _topics(flight: Any) -> Mapping[str, pd.DataFrame]:
+    topics = getattr(flight, "topics", flight)
+    if not isinstance(topics, Mapping):
+        raise TypeError("flight must be a flightlog.Flight or a mapping of topic -> DataFrame")
+    return topics
+
+
+def _trajectory(t: np.ndarray, gyro: np.ndarray, x: np.ndarray, P: np.ndarray,
+                smoothed: bool) -> StateTrajectory:
+    q = x[:, 6:10]
+    eul = np.array([euler_zyx_from_quat(qk) for qk in q]) if len(q) else np.zeros((0, 3))
+    sig = np.sqrt(np.maximum(np.einsum("nii->ni", P), 0.0))
+    return StateTrajectory(t_s=t, position_m_W=x[:, 0:3].copy(), velocity_m_s_W=x[:, 3:6].copy(),
+                           quaternion_WB=q.copy(), euler_rad=eul,
+                           body_rates_rad_s=gyro - x[:, 10:13], gyro_bias_rad_s=x[:, 10:13].copy(),
+                           accel_bias_m_s2=x[:, 13:16].copy(), sigma=sig, smoothed=smoothed)
+
+
+def _blocks(P: np.ndarray) -> np.ndarray:
+    return np.stack([P[:, 0:3, 0:3], P[:, 3:6, 3:6], P[:, 6:9, 6:9]], axis=1).copy()
+
+
+def _forward(backend: str, init, params: np.ndarray, imu, ev, report) -> tuple[np.ndarray, ...]:
+    """One forward pass: ``(x_hist, P_hist, innovations, nis, status)``."""
+    t, gyro, accel = imu.t_s, imu.gyro_rad_s, imu.accel_m_s2
+    n, m = t.size, ev.k.size
+    if backend == "filterpy":
+        out = ref.forward_reference(init.x0, init.P0, t, gyro, accel, ev.k, ev.kind, ev.z,
+                                    ev.aux, params)
+        report(n)
+        return out
+    x_hist = np.empty((n, 16))
+    P_hist = np.empty((n, 15, 15))
+    innov = np.full((m, 3), np.nan)
+    nis = np.full(m, np.nan)
+    status = np.zeros(m, np.int64)
+    consec = np.zeros(len(kn.SENSOR_NAMES))
+    x, P, e = init.x0.copy(), init.P0.copy(), 0
+    for k0 in range(0, n, _CHUNK):
+        k1 = min(n, k0 + _CHUNK)
+        x, P, e = kn.forward_pass(x, P, t, gyro, accel, ev.k, ev.kind, ev.z, ev.aux, params,
+                                  k0, k1, e, consec, x_hist, P_hist, innov, nis, status)
+        report(k1)
+    return x_hist, P_hist, innov, nis, status
+
+
+#: sensor code -> index of its sigma in the packed parameters (the adapted noises)
+_SIGMA_INDEX = {kn.SONAR: kn._SON, kn.FLOW: kn._FLOW, kn.MAG: kn._MAG, kn.POSITION: kn._POS}
+
+
+def _adapt_noise(params: np.ndarray, ev, status: np.ndarray, nis: np.ndarray) -> np.ndarray:
+    """Scale each sensor's sigma so that its median NIS matches the chi-square median.
+
+    Offline the whole flight is available: the noise a sensor actually has is read off its
+    own innovations (robustly: the median ignores spikes), and the pass is run again. The
+    factor is clipped to [1/3, 3] per iteration; sensors with fewer than 20 used events keep
+    their sigma.
+    """
+    out = params.copy()
+    for code, idx in _SIGMA_INDEX.items():
+        used = (ev.kind == code) & ((status == kn.USED) | (status == kn.FORCED))
+        if used.sum() < 20:
+            continue
+        dof = kn.SENSOR_DOF[code]
+        ratio = float(np.median(nis[used])) / float(chi2.median(dof))
+        out[idx] = params[idx] * float(np.clip(np.sqrt(ratio), 1 / 3, 3.0))
+    return out
+
+
+def run_ekf(flight: Any, config: EkfConfig | None = None, *, smooth: bool = True,
+            backend: str = "numba", progress: ProgressCallback | None = None,
+            airborne_height_m: float = 0.15) -> EstimationResult:
+    """Replay the navigation EKF on a flight; smooth it with a fixed-interval RTS pass.
+
+    Parameters
+    ----------
+    flight : flightlog.Flight or Mapping[str, pandas.DataFrame]
+        The flight's tables (``docs/architecture.md`` columns, index ``t_s``). Needs ``/imu``;
+        uses ``/sonar``, ``/flow``, ``/mag``, ``/position`` when present and
+        ``/ground_truth`` for NEES and accuracy. Nothing is read from disk.
+    config : EkfConfig, optional
+        Noise, gating and start parameters (default ``EkfConfig()``).
+    smooth : bool
+        Run the RTS backward pass; ``result.states`` is then the smoothed trajectory.
+    backend : {"numba", "filterpy"}
+        The compiled kernels (fast) or the filterpy reference (slow, same numbers to 1e-9).
+    progress : callable(done, total), optional
+        Called with IMU samples processed (forward and backward passes count separately).
+    airborne_height_m : float
+        True height above which accuracy is measured (ground truth only).
+
+    Returns
+    -------
+    EstimationResult
+        States on the IMU time base (time on axis 0), innovations and NIS per sensor,
+        counts of rejected measurements, NEES/accuracy when ``/ground_truth`` exists.
+    """
+    cfg = config or EkfConfig()
+    if backend not in BACKENDS:
+        raise ConfigError(f"backend must be one of {BACKENDS}, not {backend!r}")
+    topics = _topics(flight)
+    if "/imu" not in topics:
+        raise MissingTopicError("topic missing (needed by ekf-replay)", topic="/imu")
+    imu = imu_from_table(topics["/imu"])
+    init = initial_state(imu, topics.get("/mag"), topics.get("/sonar"), cfg)
+    ev = build_events(dict(topics), imu, cfg)
+    params = kn.pack_params(cfg, init.declination_rad)
+    params[kn._GNSD] = init.gyro_nsd_rad_s_rt_hz
+    params[kn._ANSD] = init.accel_nsd_m_s2_rt_hz
+    t, gyro, accel = imu.t_s, imu.gyro_rad_s, imu.accel_m_s2
+    n = t.size
+    passes = cfg.noise_adaptation_iterations + 1
+    total = passes * n + (n if smooth else 0)
+    report = progress or (lambda done, tot: None)
+    report(0, total)
+    for it in range(passes):
+        out = _forward(backend, init, params, imu, ev, lambda d, it=it: report(it * n + d, total))
+        if it + 1 < passes:
+            params = _adapt_noise(params, ev, out[4], out[3])
+    x_hist, P_hist, innov, nis, status = out
+    finite = bool(np.isfinite(x_hist).all() and np.isfinite(P_hist).all())
+    filtered = _trajectory(t, gyro, x_hist, P_hist, smoothed=False)
+    truth = topics.get("/ground_truth")
+    has_truth = truth is not None and len(truth) > 1
+    nees: dict = {}
+    acc: dict = {}
+    if has_truth and finite:
+        nees["filtered"] = nees_against_truth(filtered, _blocks(P_hist), truth,
+                                              probability=cfg.nis_probability)
+        acc["filtered"] = accuracy_against_truth(filtered, truth, airborne_height_m)
+    states = filtered
+    if smooth and finite:
+        xs, Ps = x_hist, P_hist  # smoothed in place
+        if backend == "numba":
+            for k_hi in range(n - 1, 0, -_CHUNK):
+                k_lo = max(0, k_hi - _CHUNK)
+                kn.backward_pass(t, gyro, accel, params, xs, Ps, k_hi, k_lo)
+                report(passes * n + (n - k_lo), total)
+        else:
+            ref.backward_reference(t, gyro, accel, params, xs, Ps)
+        report(total, total)
+        states = _trajectory(t, gyro, xs, Ps, smoothed=True)
+        if has_truth and np.isfinite(xs).all():
+            nees["smoothed"] = nees_against_truth(states, _blocks(Ps), truth,
+                                                  probability=cfg.nis_probability)
+            acc["smoothed"] = accuracy_against_truth(states, truth, airborne_height_m)
+    innovations = {}
+    consistency = {}
+    for code, name in enumerate(kn.SENSOR_NAMES):
+        sel = ev.kind == code
+        if not sel.any() and name not in ev.skipped:
+            continue
+        dof = kn.SENSOR_DOF[code]
+        tr = InnovationTrace(sensor=name, dof=dof, t_s=ev.t_s[sel], innovation=innov[sel, :dof],
+                             nis=nis[sel], status=status[sel], gate=float(params[kn.gate_index(dof)]),
+                             bounds=cfg.nis_bounds(dof))
+        innovations[name] = tr
+        consistency[name] = sensor_consistency(tr, ev.skipped.get(name, {}))
+    msg = init.message if finite else "filter diverged: non-finite state or covariance"
+    return EstimationResult(states=states, filtered=filtered, innovations=innovations,
+                            consistency=consistency, nees=nees, accuracy=acc,
+                            declination_rad=init.declination_rad, start=init.message,
+                            noise={"gyro_nsd_rad_s_rt_hz": float(params[kn._GNSD]),
+                                   "accel_nsd_m_s2_rt_hz": float(params[kn._ANSD]),
+                                   "sonar_sigma_m": float(params[kn._SON]),
+                                   "flow_sigma_rad_s": float(params[kn._FLOW]),
+                                   "mag_sigma_t": float(params[kn._MAG]),
+                                   "position_sigma_m": float(params[kn._POS])},
+                            success=finite, message=msg, config=cfg)

@@ -1,0 +1,142 @@
+"""Noise and gating parameters of the EKF (a frozen dataclass with units and checks).
+
+The defaults fit the TAQS sensors as the profile logs record them (IMU at 100 Hz, sonar with a
+few mm of noise, ADNS-class optical flow, a consumer magnetometer, a camera fix of about 2 cm):
+the source of each default is in its comment. ``taqs ekf-replay --config NOISE.toml`` overrides
+any field (the CLI reads the file; this module never does).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass, fields
+
+from taqs.errors import ConfigError
+
+__all__ = ["EkfConfig"]
+
+
+@dataclass(frozen=True)
+class EkfConfig:
+    """Parameters of :func:`estimation.run_ekf`.
+
+    Noise densities are continuous-time (per sqrt(Hz)); measurement noises are one-sigma per
+    sample. A ``gate_probability`` p rejects a measurement whose NIS exceeds the chi-square
+    quantile p of its dimension.
+    """
+
+    # --- IMU (propagation) ---
+    gravity_m_s2: float = 9.81                 #: W is z up; the profile's g
+    accel_nsd_m_s2_rt_hz: float = 0.002        #: floor; 0.0023..0.0048 measured at rest (peer)
+    gyro_nsd_rad_s_rt_hz: float = 0.0002       #: floor; 0.0003..0.0006 measured at rest (peer)
+    imu_noise_from_static: bool = True         #: raise the two above to the noise at rest
+    accel_bias_rw_m_s3_rt_hz: float = 0.002    #: slow accelerometer bias drift
+    gyro_bias_rw_rad_s2_rt_hz: float = 0.0005  #: slow gyro bias drift
+    # --- sonar ---
+    sonar_sigma_m: float = 0.008               #: peer logs: 6 mm robust std
+    landed_height_m: float = 0.11              #: sonar reading on the ground (profile)
+    # --- optical flow ---
+    flow_sigma_rad_s: float = 0.06             #: peer logs: 0.05..0.09 rad/s
+    flow_min_height_m: float = 0.15            #: below: lens out of focus (on the ground)
+    flow_max_height_m: float = 4.0             #: above: texture too small to track
+    flow_min_quality: int = 1                  #: quality 0 is "invalid" (profile)
+    # --- magnetometer ---
+    mag_sigma_t: float = 4e-7                  #: peer logs: 3e-7 T per axis
+    mag_learn_s: float = 1.0                   #: first seconds of /mag that learn the field
+    # --- camera position ---
+    position_sigma_m: float = 0.02             #: peer logs: 1.4..1.9 cm
+    # --- landed: zero velocity and (profile) level attitude ---
+    zupt_sigma_m_s: float = 0.003             #: velocity while landed
+    level_when_landed: bool = True             #: profile: the floor is flat and level
+    level_sigma_rad: float = 0.002             #: ~0.1 deg: how level the landed vehicle sits              #: horizontal velocity while landed
+    landed_tolerance_m: float = 0.02           #: sonar within this of landed_height_m
+    stationary_gyro_rad_s: float = 0.1         #: |gyro| below this around the sample
+    stationary_accel_m_s2: float = 0.5         #: | |accel| - g | below this around the sample
+    stationary_window_s: float = 0.2           #: half width of the stationarity window
+    # --- measurement noise adaptation (offline: re-run with NIS-calibrated noises) ---
+    noise_adaptation_iterations: int = 2       #: 0 keeps the sigmas above as given
+    # --- gating ---
+    gate_probability: float = 0.9999           #: chi-square gate on the NIS
+    max_consecutive_rejections: int = 20       #: then accept one anyway (re-acquire)
+    # --- initialisation ---
+    init_window_s: float = 1.0                 #: static samples that set the biases
+    assume_level_start: bool = True            #: profile: roll = pitch = 0 on the ground
+    init_sigma_attitude_rad: float = math.radians(0.5)  #: roll, pitch at a static start
+    init_sigma_yaw_rad: float = math.radians(0.1)       #: profile: yaw 0 at the start of W
+    init_sigma_velocity_m_s: float = 0.02
+    init_sigma_position_m: float = 0.01
+    init_sigma_position_landed_m: float = 0.001  #: on the ground: W's origin and 0.11 m exactly
+    init_sigma_gyro_bias_rad_s: float = 0.005
+    init_sigma_accel_bias_m_s2: float = 0.05
+    # --- consistency ---
+    nis_probability: float = 0.95              #: two-sided bounds reported for the NIS
+
+    def __post_init__(self) -> None:
+        for f in fields(self):
+            v = getattr(self, f.name)
+            if isinstance(v, bool):
+                continue
+            if not isinstance(v, (int, float)) or not math.isfinite(v):
+                raise ConfigError(f"EkfConfig.{f.name}: must be a finite number, not {v!r}")
+            if f.name.startswith(("init_", "stationary_")) or f.name.endswith(
+                    ("_sigma_m", "_sigma_t", "_sigma_rad_s", "_sigma_m_s", "_sigma_rad", "_rt_hz", "_m_s2")):
+                if v <= 0:
+                    raise ConfigError(f"EkfConfig.{f.name}: must be > 0, not {v!r}")
+        for name in ("gate_probability", "nis_probability"):
+            p = getattr(self, name)
+            if not 0.5 < p < 1.0:
+                raise ConfigError(f"EkfConfig.{name}: must be in (0.5, 1), not {p!r}")
+        if not 0 < self.flow_min_height_m < self.flow_max_height_m:
+            raise ConfigError("EkfConfig.flow_min_height_m: must be > 0 and below "
+                              "flow_max_height_m")
+        if self.max_consecutive_rejections < 1:
+            raise ConfigError("EkfConfig.max_consecutive_rejections: must be >= 1")
+        if not 0 <= self.noise_adaptation_iterations <= 10:
+            raise ConfigError("EkfConfig.noise_adaptation_iterations: must be in 0..10")
+        if self.mag_learn_s <= 0:
+            raise ConfigError("EkfConfig.mag_learn_s: must be > 0")
+        if not 0 <= self.flow_min_quality <= 255:
+            raise ConfigError("EkfConfig.flow_min_quality: must be in 0..255")
+
+    @classmethod
+    def from_mapping(cls, values: dict[str, object], base: EkfConfig | None = None,
+                     source: str = "config") -> EkfConfig:
+        """A config with ``values`` replacing fields of ``base`` (default: the defaults).
+
+        Raises :class:`~taqs.errors.ConfigError` naming ``source`` and the key for an unknown
+        key or a value of the wrong type.
+        """
+        base = base or cls()
+        known = {f.name: f for f in fields(cls)}
+        clean: dict[str, object] = {}
+        for k, v in values.items():
+            if k not in known:
+                raise ConfigError(f"{source}: unknown EKF parameter {k!r}")
+            default = getattr(base, k)
+            if isinstance(default, bool):
+                if not isinstance(v, bool):
+                    raise ConfigError(f"{source}: {k} must be true or false, not {v!r}")
+            elif isinstance(default, int):
+                if isinstance(v, bool) or not isinstance(v, int):
+                    raise ConfigError(f"{source}: {k} must be an integer, not {v!r}")
+            elif isinstance(v, bool) or not isinstance(v, (int, float)):
+                raise ConfigError(f"{source}: {k} must be a number, not {v!r}")
+            else:
+                v = float(v)
+            clean[k] = v
+        return dataclasses.replace(base, **clean)
+
+    def gate(self, dof: int) -> float:
+        """NIS gate (chi-square quantile ``gate_probability`` of ``dof`` degrees of freedom)."""
+        from scipy.stats import chi2
+
+        return float(chi2.ppf(self.gate_probability, dof))
+
+    def nis_bounds(self, dof: int) -> tuple[float, float]:
+        """Two-sided ``nis_probability`` bounds of a single NIS sample of ``dof``."""
+        from scipy.stats import chi2
+
+        a = (1.0 - self.nis_probability) / 2.0
+        return float(chi2.ppf(a, dof)), float(chi2.ppf(1.0 - a, dof))
+

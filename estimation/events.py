@@ -1,0 +1,295 @@
+"""From the Flight's tables to the arrays the filter runs on: IMU, measurement events, start.
+
+Each measurement becomes an *event* at the IMU sample nearest its stamp (the filter's time
+grid). What can be decided without the state is decided here and counted: sonar "no echo"
+(outside ``[min_range, max_range]``, NaN, inf), flow of quality below the minimum, magnetometer
+samples spent learning the field. The landed zero-velocity events come from the sonar (near
+the landed height) and a quiet IMU around it.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+import pandas as pd
+
+from estimation.config import EkfConfig
+from estimation.kernels import FLOW, LEVEL, MAG, POSITION, SONAR, ZUPT
+from estimation.rotation import quat_from_R, quat_to_R
+from taqs.errors import MissingFieldError, ProfileError
+
+__all__ = ["ImuData", "EventData", "InitialState", "imu_from_table", "build_events",
+           "initial_state", "IMU_COLUMNS"]
+
+IMU_COLUMNS = ("gyro_x_rad_s", "gyro_y_rad_s", "gyro_z_rad_s",
+               "accel_x_m_s2", "accel_y_m_s2", "accel_z_m_s2")
+
+
+@dataclass(frozen=True)
+class ImuData:
+    """IMU samples: ``t_s`` (N,), ``gyro_rad_s`` (N, 3, B), ``accel_m_s2`` (N, 3, B)."""
+
+    t_s: np.ndarray
+    gyro_rad_s: np.ndarray
+    accel_m_s2: np.ndarray
+
+
+@dataclass(frozen=True)
+class EventData:
+    """Measurement events sorted by IMU index (then stamp, then sensor).
+
+    ``k`` (M,) IMU index, ``kind`` (M,) sensor code, ``t_s`` (M,) stamp, ``z`` (M, 3) value
+    (sonar range m; flow rad/s; mag tesla B; position m W; zero), ``aux`` (M, 3) the gyro mean
+    over the flow window (rad/s, B), ``row`` (M,) row in its topic table. ``skipped`` counts
+    per sensor what never became an event and why.
+    """
+
+    k: np.ndarray
+    kind: np.ndarray
+    t_s: np.ndarray
+    z: np.ndarray
+    aux: np.ndarray
+    row: np.ndarray
+    skipped: dict[str, dict[str, int]] = field(default_factory=dict)
+
+
+@dataclass(frozen=True)
+class InitialState:
+    """Start of the filter: ``x0`` (16,), ``P0`` (15, 15), ``declination_rad`` of the field in
+    W, ``static`` whether the first samples were at rest, a ``message``, and the IMU noise
+    densities used (the config's, raised to the noise measured at rest)."""
+
+    x0: np.ndarray
+    P0: np.ndarray
+    declination_rad: float
+    static: bool
+    message: str
+    gyro_nsd_rad_s_rt_hz: float
+    accel_nsd_m_s2_rt_hz: float
+
+
+def _cols(df: pd.DataFrame, topic: str, cols: tuple[str, ...]) -> np.ndarray:
+    missing = [c for c in cols if c not in df.columns]
+    if missing:
+        raise MissingFieldError(f"column {missing[0]!r} missing (needed by ekf-replay)",
+                                topic=topic, field=missing[0])
+    return df.loc[:, list(cols)].to_numpy(dtype=float)
+
+
+def imu_from_table(imu: pd.DataFrame) -> ImuData:
+    """Check and convert the ``/imu`` table (finite, increasing stamps, >= 2 samples)."""
+    a = _cols(imu, "/imu", IMU_COLUMNS)
+    t = imu.index.to_numpy(dtype=float)
+    good = np.isfinite(a).all(axis=1) & np.isfinite(t)
+    a, t = a[good], t[good]
+    if t.size >= 2:
+        keep = np.concatenate([[True], np.diff(t) > 0])  # drop repeated / backward stamps
+        a, t = a[keep], t[keep]
+    if t.size < 2:
+        raise ProfileError("fewer than 2 usable IMU samples (needed by ekf-replay)", topic="/imu")
+    return ImuData(t, np.ascontiguousarray(a[:, :3]), np.ascontiguousarray(a[:, 3:]))
+
+
+def _nearest(t_imu: np.ndarray, t: np.ndarray) -> np.ndarray:
+    j = np.clip(np.searchsorted(t_imu, t), 1, t_imu.size - 1)
+    left = t - t_imu[j - 1] <= t_imu[j] - t
+    return np.where(left, j - 1, j)
+
+
+def _window_mean(t_imu: np.ndarray, x: np.ndarray, t0: np.ndarray, t1: np.ndarray) -> np.ndarray:
+    """Mean of the piecewise-linear signal ``x`` (N, 3) over [t0, t1] (trapezoid integral)."""
+    cum = np.concatenate([np.zeros((1, x.shape[1])),
+                          np.cumsum(0.5 * (x[1:] + x[:-1]) * np.diff(t_imu)[:, None], axis=0)])
+    out = np.empty((t0.size, x.shape[1]))
+    for i in range(x.shape[1]):
+        def integral(tt: np.ndarray, i: int = i) -> np.ndarray:
+            tt = np.clip(tt, t_imu[0], t_imu[-1])
+            j = np.clip(np.searchsorted(t_imu, tt, side="right") - 1, 0, t_imu.size - 2)
+            frac = tt - t_imu[j]
+            slope = (x[j + 1, i] - x[j, i]) / (t_imu[j + 1] - t_imu[j])
+            return cum[j, i] + x[j, i] * frac + 0.5 * slope * frac * frac
+        span = np.maximum(t1 - t0, 1e-12)
+        out[:, i] = (integral(t1) - integral(t0)) / span
+    zero = t1 - t0 <= 0
+    if zero.any():
+        for i in range(x.shape[1]):
+            out[zero, i] = np.interp(t0[zero], t_imu, x[:, i])
+    return out
+
+
+def _stationary(imu: ImuData, t: np.ndarray, cfg: EkfConfig) -> np.ndarray:
+    """Whether the IMU is quiet within ``stationary_window_s`` of each time in ``t``."""
+    wn = np.linalg.norm(imu.gyro_rad_s, axis=1)
+    an = np.abs(np.linalg.norm(imu.accel_m_s2, axis=1) - cfg.gravity_m_s2)
+    quiet = (wn < cfg.stationary_gyro_rad_s) & (an < cfg.stationary_accel_m_s2)
+    # a sample is stationary if no loud IMU sample lies within the window
+    loud_cum = np.concatenate([[0], np.cumsum(~quiet)])
+    lo = np.searchsorted(imu.t_s, t - cfg.stationary_window_s, side="left")
+    hi = np.searchsorted(imu.t_s, t + cfg.stationary_window_s, side="right")
+    return (loud_cum[hi] - loud_cum[lo] == 0) & (hi > lo)
+
+
+def build_events(topics: dict[str, pd.DataFrame], imu: ImuData, cfg: EkfConfig) -> EventData:
+    """The measurement events of a flight's tables (see the module docstring)."""
+    t_imu = imu.t_s
+    parts: list[tuple[np.ndarray, ...]] = []
+    skipped: dict[str, dict[str, int]] = {}
+    inside = lambda t: (t >= t_imu[0]) & (t <= t_imu[-1])  # noqa: E731
+
+    def add(kind: int, t: np.ndarray, z: np.ndarray, aux: np.ndarray | None,
+            rows: np.ndarray) -> None:
+        zz = np.zeros((t.size, 3))
+        zz[:, : z.shape[1]] = z
+        parts.append((np.full(t.size, kind), t, zz,
+                      np.zeros((t.size, 3)) if aux is None else aux, rows))
+
+    son = topics.get("/sonar")
+    if son is not None and len(son):
+        a = _cols(son, "/sonar", ("range_m", "min_range_m", "max_range_m"))
+        t = son.index.to_numpy(dtype=float)
+        r, lo, hi = a[:, 0], a[:, 1], a[:, 2]
+        with np.errstate(invalid="ignore"):
+            lo = np.where(np.isfinite(lo), lo, 0.0)
+            hi = np.where(np.isfinite(hi), hi, np.inf)
+            echo = np.isfinite(r) & (r >= lo) & (r <= hi)
+        ok = echo & inside(t)
+        rows = np.flatnonzero(ok)
+        skipped["sonar"] = {"no_echo": int((~echo).sum()), "outside_imu": int((echo & ~inside(t)).sum())}
+        add(SONAR, t[ok], r[ok, None], None, rows)
+        # landed: near the landed height with a quiet IMU -> horizontal zero velocity
+        near = ok & (np.abs(r - cfg.landed_height_m) <= cfg.landed_tolerance_m)
+        if near.any():
+            landed = np.zeros_like(near)
+            landed[near] = _stationary(imu, t[near], cfg)
+            add(ZUPT, t[landed], np.zeros((int(landed.sum()), 2)), None, np.flatnonzero(landed))
+            if cfg.level_when_landed:
+                add(LEVEL, t[landed], np.zeros((int(landed.sum()), 2)), None,
+                    np.flatnonzero(landed))
+    flow = topics.get("/flow")
+    if flow is not None and len(flow):
+        a = _cols(flow, "/flow", ("integration_time_s", "flow_x_rad_s", "flow_y_rad_s"))
+        if "quality" not in flow.columns:
+            raise MissingFieldError("column 'quality' missing (needed by ekf-replay)",
+                                    topic="/flow", field="quality")
+        q = flow["quality"].to_numpy()
+        t = flow.index.to_numpy(dtype=float)
+        finite = np.isfinite(a[:, 1:]).all(axis=1)
+        good_q = q >= max(cfg.flow_min_quality, 1)
+        ok = finite & good_q & inside(t)
+        T = np.where(np.isfinite(a[:, 0]) & (a[:, 0] > 0), a[:, 0], 0.0)
+        gm = _window_mean(t_imu, imu.gyro_rad_s, t[ok] - 0.5 * T[ok], t[ok] + 0.5 * T[ok])
+        skipped["flow"] = {"low_quality": int((~good_q).sum()),
+                           "not_finite": int((good_q & ~finite).sum()),
+                           "outside_imu": int((good_q & finite & ~inside(t)).sum())}
+        add(FLOW, t[ok], a[ok, 1:3], gm, np.flatnonzero(ok))
+    mag = topics.get("/mag")
+    if mag is not None and len(mag):
+        a = _cols(mag, "/mag", ("mag_x_t", "mag_y_t", "mag_z_t"))
+        t = mag.index.to_numpy(dtype=float)
+        ok = np.isfinite(a).all(axis=1) & inside(t) & (np.linalg.norm(a, axis=1) > 0)
+        learn = ok & (t <= t[ok][0] + cfg.mag_learn_s) if ok.any() else ok
+        use = ok & ~learn
+        skipped["mag"] = {"learning_field": int(learn.sum()), "invalid": int((~ok).sum())}
+        add(MAG, t[use], a[use], None, np.flatnonzero(use))
+    pos = topics.get("/position")
+    if pos is not None and len(pos):
+        a = _cols(pos, "/position", ("x_m", "y_m"))
+        t = pos.index.to_numpy(dtype=float)
+        ok = np.isfinite(a).all(axis=1) & inside(t)
+        skipped["position"] = {"invalid": int((~ok).sum())}
+        add(POSITION, t[ok], a[ok], None, np.flatnonzero(ok))
+    if not parts:
+        return EventData(np.zeros(0, np.int64), np.zeros(0, np.int64), np.zeros(0),
+                         np.zeros((0, 3)), np.zeros((0, 3)), np.zeros(0, np.int64), skipped)
+    kind = np.concatenate([p[0] for p in parts]).astype(np.int64)
+    t = np.concatenate([p[1] for p in parts])
+    z = np.concatenate([p[2] for p in parts])
+    aux = np.concatenate([p[3] for p in parts])
+    rows = np.concatenate([p[4] for p in parts]).astype(np.int64)
+    k = _nearest(t_imu, t).astype(np.int64)
+    order = np.lexsort((kind, t, k))
+    return EventData(k[order], kind[order], t[order], np.ascontiguousarray(z[order]),
+                     np.ascontiguousarray(aux[order]), rows[order], skipped)
+
+
+def initial_state(imu: ImuData, mag: pd.DataFrame | None, sonar: pd.DataFrame | None,
+                  cfg: EkfConfig) -> InitialState:
+    """The filter's start: at rest on the ground if the first ``init_window_s`` are static.
+
+    Static start: gyro bias = the mean gyro; with ``assume_level_start`` (the profile: roll =
+    pitch = 0 on a level floor) the attitude is level with yaw 0 and the accelerometer bias is
+    the mean specific force minus ``g e_z``; otherwise roll and pitch come from the mean
+    specific force. Height: the first valid sonar reading (tilt-corrected) or the landed
+    height. The field's declination in W is learned from the first ``mag_learn_s`` of /mag.
+    """
+    t = imu.t_s
+    n = max(2, int(np.searchsorted(t, t[0] + cfg.init_window_s)))
+    g_mean = imu.gyro_rad_s[:n].mean(axis=0)
+    a_mean = imu.accel_m_s2[:n].mean(axis=0)
+    static = bool(np.all(np.linalg.norm(imu.gyro_rad_s[:n] - g_mean, axis=1)
+                         < cfg.stationary_gyro_rad_s)
+                  and np.all(np.abs(np.linalg.norm(imu.accel_m_s2[:n], axis=1) - cfg.gravity_m_s2)
+                             < cfg.stationary_accel_m_s2))
+    x0 = np.zeros(16)
+    sig = np.empty(15)
+    if static and cfg.assume_level_start:
+        R0 = np.eye(3)
+        ba = a_mean - np.array([0.0, 0.0, cfg.gravity_m_s2])
+        bg = g_mean
+        att_sig = cfg.init_sigma_attitude_rad
+        msg = f"static level start ({n} IMU samples set the biases)"
+    else:
+        f = a_mean if static else imu.accel_m_s2[0]
+        phi = math.atan2(f[1], f[2])
+        theta = math.atan2(-f[0], math.hypot(f[1], f[2]))
+        from estimation.rotation import R_from_euler_zyx
+
+        R0 = R_from_euler_zyx(phi, theta, 0.0)
+        ba = np.zeros(3)
+        bg = g_mean if static else np.zeros(3)
+        att_sig = cfg.init_sigma_attitude_rad if static else math.radians(5.0)
+        msg = ("static start, tilt from the accelerometer" if static
+               else "moving start: attitude from the first accelerometer sample")
+    x0[6:10] = quat_from_R(R0)
+    x0[10:13] = bg
+    x0[13:16] = ba
+    z0 = cfg.landed_height_m
+    if sonar is not None and len(sonar) and "range_m" in sonar.columns:
+        r = sonar["range_m"].to_numpy(dtype=float)
+        lo = sonar["min_range_m"].to_numpy(dtype=float) if "min_range_m" in sonar else 0 * r
+        hi = sonar["max_range_m"].to_numpy(dtype=float) if "max_range_m" in sonar else 0 * r + np.inf
+        with np.errstate(invalid="ignore"):
+            ok = np.flatnonzero(np.isfinite(r) & (r >= lo) & (r <= hi))
+        if ok.size:
+            z0 = float(r[ok[0]] * R0[2, 2]) if static else float(r[ok[0]])
+            if static and abs(z0 - cfg.landed_height_m) <= cfg.landed_tolerance_m:
+                z0 = cfg.landed_height_m  # on the ground: the profile's landed height exactly
+    x0[2] = z0
+    landed = static and z0 == cfg.landed_height_m
+    sig[0:3] = cfg.init_sigma_position_landed_m if landed else cfg.init_sigma_position_m
+    sig[3:6] = cfg.init_sigma_velocity_m_s if static else 0.5
+    sig[6:9] = att_sig
+    sig[8] = cfg.init_sigma_yaw_rad  # W's x axis is the start heading: yaw 0 by definition
+    sig[9:12] = cfg.init_sigma_gyro_bias_rad_s
+    if static:  # the mean of n samples at rest: 3 standard errors, at least 0.5 mrad/s
+        se = imu.gyro_rad_s[:n].std(axis=0) / math.sqrt(n)
+        sig[9:12] = np.minimum(sig[9:12], np.maximum(3.0 * se, 5e-4))
+    sig[12:15] = cfg.init_sigma_accel_bias_m_s2
+    P0 = np.diag(sig ** 2)
+    decl = 0.0
+    if mag is not None and len(mag):
+        m = mag.loc[:, ["mag_x_t", "mag_y_t", "mag_z_t"]].to_numpy(dtype=float)
+        tm = mag.index.to_numpy(dtype=float)
+        ok = np.isfinite(m).all(axis=1) & (np.linalg.norm(m, axis=1) > 0) & (tm >= t[0])
+        if ok.any():
+            m = m[ok & (tm <= tm[ok][0] + cfg.mag_learn_s)]
+            mW = quat_to_R(x0[6:10]) @ m.mean(axis=0)
+            decl = math.atan2(mW[1], mW[0])
+    gyro_nsd, accel_nsd = cfg.gyro_nsd_rad_s_rt_hz, cfg.accel_nsd_m_s2_rt_hz
+    if static and cfg.imu_noise_from_static and n >= 10:
+        dt = float(np.median(np.diff(t[:n])))
+        gyro_nsd = max(gyro_nsd, float(imu.gyro_rad_s[:n].std(axis=0).mean()) * math.sqrt(dt))
+        accel_nsd = max(accel_nsd, float(imu.accel_m_s2[:n].std(axis=0).mean()) * math.sqrt(dt))
+    return InitialState(x0, P0, decl, static, msg, gyro_nsd, accel_nsd)

@@ -1,0 +1,72 @@
+"""The compiled kernels against the filterpy reference: the same numbers to 1e-9.
+
+The forward pass (filterpy ``ExtendedKalmanFilter.predict``/``update`` with ``residual=`` and
+its Joseph form, against the numba loop) and the RTS backward pass (NumPy against numba) run
+on the first seconds of a peer log, through take-off, with every sensor. Tolerance 1e-9
+absolute on states (m, m/s, quaternion, biases) and covariances: the two differ only in
+floating-point summation order (~1e-15 per operation), which a stable filter keeps far below
+1e-9 over a few thousand steps.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from estimation import EkfConfig, run_ekf
+from estimation import kernels as kn
+from estimation import reference as ref
+from estimation.events import build_events, imu_from_table, initial_state
+
+TOL = 1e-9
+
+
+@pytest.fixture(scope="module")
+def segment(peer_ros2):
+    from flightlog import read_flight
+
+    flight = read_flight(peer_ros2)
+    # 0 .. 6 s: on the ground, take-off at 1.7 s, climb to hover; every sensor present
+    return {k: v.loc[v.index < 6.0] for k, v in flight.topics.items()}
+
+
+def _setup(topics):
+    cfg = EkfConfig()
+    imu = imu_from_table(topics["/imu"])
+    init = initial_state(imu, topics.get("/mag"), topics.get("/sonar"), cfg)
+    ev = build_events(topics, imu, cfg)
+    params = kn.pack_params(cfg, init.declination_rad)
+    return imu, init, ev, params
+
+
+def test_forward_and_backward_agree_with_filterpy(segment) -> None:
+    imu, init, ev, params = _setup(segment)
+    t, g, a = imu.t_s, imu.gyro_rad_s, imu.accel_m_s2
+    xr, Pr, yr, nr, sr = ref.forward_reference(init.x0, init.P0, t, g, a, ev.k, ev.kind, ev.z,
+                                               ev.aux, params)
+    n, m = t.size, ev.k.size
+    xk, Pk = np.empty((n, 16)), np.empty((n, 15, 15))
+    yk, nk, sk = np.full((m, 3), np.nan), np.full(m, np.nan), np.zeros(m, np.int64)
+    kn.forward_pass(init.x0.copy(), init.P0.copy(), t, g, a, ev.k, ev.kind, ev.z, ev.aux, params,
+                    0, n, 0, np.zeros(len(kn.SENSOR_NAMES)), xk, Pk, yk, nk, sk)
+    assert set(np.unique(ev.kind)) >= {kn.SONAR, kn.FLOW, kn.MAG, kn.POSITION, kn.ZUPT}
+    np.testing.assert_array_equal(sk, sr)
+    np.testing.assert_allclose(xk, xr, atol=TOL, rtol=0)
+    np.testing.assert_allclose(Pk, Pr, atol=TOL, rtol=0)
+    np.testing.assert_allclose(yk, yr, atol=TOL, rtol=0)
+    np.testing.assert_allclose(nk, nr, atol=TOL, rtol=0)
+    ref.backward_reference(t, g, a, params, xr, Pr)
+    kn.backward_pass(t, g, a, params, xk, Pk, n - 1, 0)
+    np.testing.assert_allclose(xk, xr, atol=TOL, rtol=0)
+    np.testing.assert_allclose(Pk, Pr, atol=TOL, rtol=0)
+
+
+def test_run_ekf_backends_agree(segment) -> None:
+    # the public entry point, noise adaptation and chunked (resumable) kernels included
+    short = {k: v.loc[v.index < 3.0] for k, v in segment.items()}
+    a = run_ekf(short, backend="numba")
+    b = run_ekf(short, backend="filterpy")
+    for f in ("position_m_W", "velocity_m_s_W", "quaternion_WB", "gyro_bias_rad_s",
+              "accel_bias_m_s2", "sigma"):
+        np.testing.assert_allclose(getattr(a.states, f), getattr(b.states, f), atol=TOL, rtol=0)
+    assert a.noise == pytest.approx(b.noise, abs=1e-12)

@@ -1,0 +1,134 @@
+"""Every hand-written Jacobian of the estimator against central finite differences.
+
+Each function is differentiated with respect to the error state (``inject(x, dx)``) at random
+states. Tolerance: central differences with step 1e-6 have truncation error ~1e-12 * f''' and
+round-off ~1e-10 / 1e-6; 1e-6 absolute (on entries of order 1 to 100) sits above both and
+far below any real Jacobian mistake (a wrong sign or term is >= 1e-3).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from estimation import models as md
+from estimation import rotation as rot
+
+STEP = 1e-6
+TOL = 1e-6
+
+
+def _random_state(rng: np.random.Generator) -> np.ndarray:
+    x = np.zeros(md.NX)
+    x[0:2] = rng.normal(0, 1, 2)
+    x[2] = rng.uniform(0.3, 2.0)                     # height above ground
+    x[3:6] = rng.normal(0, 0.5, 3)
+    x[6:10] = rot.quat_from_euler_zyx(*rng.normal(0, [0.3, 0.3, 2.0]))
+    x[10:13] = rng.normal(0, 0.02, 3)
+    x[13:16] = rng.normal(0, 0.1, 3)
+    return x
+
+
+def _fd(fun, x: np.ndarray, out_of) -> np.ndarray:
+    cols = []
+    for j in range(md.NDX):
+        d = np.zeros(md.NDX)
+        d[j] = STEP
+        cols.append((out_of(fun(md.inject(x, d))) - out_of(fun(md.inject(x, -d)))) / (2 * STEP))
+    return np.array(cols).T
+
+
+@pytest.mark.parametrize("seed", range(5))
+def test_propagation_jacobian_matches_finite_differences(seed: int) -> None:
+    rng = np.random.default_rng(seed)
+    x = _random_state(rng)
+    gyro, accel, dt = rng.normal(0, 1.0, 3), rng.normal([0, 0, 9.81], 1.0), 0.01
+    x1 = md.propagate(x, gyro, accel, dt, 9.81)
+    F = md.propagation_jacobian(x, gyro, accel, dt)
+    Fd = _fd(lambda xx: md.propagate(xx, gyro, accel, dt, 9.81), x,
+             lambda y: md.difference(y, x1))
+    np.testing.assert_allclose(F, Fd, atol=TOL)
+
+
+@pytest.mark.parametrize("seed", range(5))
+@pytest.mark.parametrize("name", ["h_sonar", "h_heading", "h_position_xy", "h_velocity",
+                                  "h_level"])
+def test_measurement_jacobians_match_finite_differences(name: str, seed: int) -> None:
+    rng = np.random.default_rng(100 + seed)
+    x = _random_state(rng)
+    fun = getattr(md, name)
+    _, H = fun(x)
+    Hd = _fd(lambda xx: fun(xx)[0], x, lambda y: y)
+    np.testing.assert_allclose(H, Hd, atol=TOL)
+
+
+@pytest.mark.parametrize("seed", range(5))
+def test_flow_jacobian_matches_finite_differences(seed: int) -> None:
+    rng = np.random.default_rng(200 + seed)
+    x = _random_state(rng)
+    gm = rng.normal(0, 0.5, 3)
+    _, H = md.h_flow(x, gm)
+    Hd = _fd(lambda xx: md.h_flow(xx, gm)[0], x, lambda y: y)
+    np.testing.assert_allclose(H, Hd, atol=TOL)
+
+
+def test_flow_model_is_the_profile_formula() -> None:
+    # level, yaw 30 deg, at 0.5 m: flow_x = -v_Bx / d + omega_y, flow_y = -v_By / d - omega_x
+    x = np.zeros(md.NX)
+    x[2] = 0.5
+    x[3:6] = [0.2, -0.1, 0.0]
+    x[6:10] = rot.quat_from_euler_zyx(0.0, 0.0, np.radians(30))
+    gm = np.array([0.1, -0.2, 0.3])
+    vB = rot.R_from_euler_zyx(0.0, 0.0, np.radians(30)).T @ x[3:6]
+    h, _ = md.h_flow(x, gm)
+    np.testing.assert_allclose(h, [-vB[0] / 0.5 - 0.2, -vB[1] / 0.5 - 0.1], atol=1e-15)
+
+
+def test_sonar_is_tilt_corrected() -> None:
+    x = np.zeros(md.NX)
+    x[2] = 0.5
+    x[6:10] = rot.quat_from_euler_zyx(0.2, -0.1, 1.0)
+    h, _ = md.h_sonar(x)
+    assert h[0] == pytest.approx(0.5 / (np.cos(0.2) * np.cos(-0.1)), abs=1e-14)
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_inject_and_difference_are_inverse(seed: int) -> None:
+    rng = np.random.default_rng(300 + seed)
+    x = _random_state(rng)
+    d = rng.normal(0, 0.3, md.NDX)
+    np.testing.assert_allclose(md.difference(md.inject(x, d), x), d, atol=1e-12)
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_rotation_round_trips(seed: int) -> None:
+    rng = np.random.default_rng(400 + seed)
+    phi = rng.normal(0, 1.0, 3)
+    R = rot.so3_exp(phi)
+    np.testing.assert_allclose(R @ R.T, np.eye(3), atol=1e-14)
+    np.testing.assert_allclose(rot.so3_log(R), phi, atol=1e-12)
+    np.testing.assert_allclose(rot.quat_to_R(rot.quat_exp(phi)), R, atol=1e-14)
+    e = np.array([rng.uniform(-1, 1), rng.uniform(-1.2, 1.2), rng.uniform(-3, 3)])
+    np.testing.assert_allclose(rot.euler_zyx_from_quat(rot.quat_from_euler_zyx(*e)), e,
+                               atol=1e-12)
+    # right Jacobian: Exp(phi + d) = Exp(phi) Exp(Jr d) to second order in d
+    d = rng.normal(0, 1e-5, 3)
+    lhs = rot.so3_exp(phi + d)
+    rhs = R @ rot.so3_exp(rot.so3_right_jacobian(phi) @ d)
+    np.testing.assert_allclose(lhs, rhs, atol=1e-9)
+
+
+def test_euler_convention_matches_profile() -> None:
+    # positive pitch tilts the thrust (body +z) towards +x; positive roll towards -y
+    zb = rot.R_from_euler_zyx(0.0, 0.1, 0.0)[:, 2]
+    assert zb[0] > 0
+    zb = rot.R_from_euler_zyx(0.1, 0.0, 0.0)[:, 2]
+    assert zb[1] < 0
+
+
+def test_small_angle_branches_are_continuous() -> None:
+    # the series branches below 1e-8 rad agree with the closed forms just above
+    for f in (rot.so3_exp, rot.quat_exp, rot.so3_right_jacobian):
+        a = f(np.array([0.0, 0.0, 0.9e-8]))
+        b = f(np.array([0.0, 0.0, 1.1e-8]))
+        assert np.max(np.abs(np.asarray(a) - np.asarray(b))) < 1e-8
