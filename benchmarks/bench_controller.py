@@ -13,9 +13,14 @@ import control
 import numpy as np
 
 from benchmarks.table import Row, print_table
-from controller import (ControllerGains, NominalVehicle, RobustController, Setpoint,
-                        StateEstimate, compensator_state_space)
-
+from controller import (
+    ControllerGains,
+    NominalVehicle,
+    RobustController,
+    Setpoint,
+    StateEstimate,
+    compensator_state_space,
+)
 
 BASELINE = "python-control ss, 3 compensator channels"
 

@@ -3,7 +3,8 @@ robust compensator, mixer, rotor geometry) and its analysis.
 
 Step API (no file I/O, plain float math in the step)
 
-- :class:`RobustController` -- ``reset(t_s, state)``, ``step(t_s, state, setpoint) -> ControlOutput``
+- :class:`RobustController` -- ``reset(t_s, state)``,
+  ``step(t_s, state, setpoint) -> ControlOutput``
 - :class:`StateEstimate`, :class:`Setpoint`, :class:`ControlOutput` -- step inputs and output
 - :class:`ControllerGains` (:class:`PositionGains`, :class:`AttitudeGains`,
   :class:`CompensatorGains`) -- the paper's gains as defaults; ``from_dict``, ``from_metadata``,
@@ -16,38 +17,47 @@ Pure laws (``controller.laws``): ``position_simplified``, ``position_full``, ``h
 ``euler_rates_zyx``, ``sat``. Compensator (``controller.compensator``):
 ``compensator_state_space``, ``discretize_zoh``, ``bumpless_state``.
 
-Analysis with python-control (``controller.analysis``, imported lazily): see its docstring.
+Analysis with python-control (``controller.analysis``, not imported here so that the step
+never loads python-control): see its docstring. ``python -m controller.paper_check`` prints the
+paper-gain tables of docs/controller.md.
 """
 
 from controller.compensator import bumpless_state, compensator_state_space, discretize_zoh
 from controller.geometry import RotorGeometry
 from controller.laws import euler_rates_zyx, height_thrust, position_full, position_simplified, sat
 from controller.mixer import Mixer
-from controller.params import (GAINS_RECORD, VEHICLE_RECORD, AttitudeGains, CompensatorGains,
-                               ControllerGains, NominalVehicle, PositionGains)
+from controller.params import (
+    GAINS_RECORD,
+    VEHICLE_RECORD,
+    AttitudeGains,
+    CompensatorGains,
+    ControllerGains,
+    NominalVehicle,
+    PositionGains,
+)
 from controller.robust import RobustController
 from controller.types import ControlOutput, Setpoint, StateEstimate
 
 __all__ = [
-    "RobustController",
-    "StateEstimate",
-    "Setpoint",
-    "ControlOutput",
-    "ControllerGains",
-    "PositionGains",
-    "AttitudeGains",
-    "CompensatorGains",
-    "NominalVehicle",
-    "RotorGeometry",
-    "Mixer",
     "GAINS_RECORD",
     "VEHICLE_RECORD",
-    "position_simplified",
-    "position_full",
-    "height_thrust",
-    "euler_rates_zyx",
-    "sat",
+    "AttitudeGains",
+    "CompensatorGains",
+    "ControlOutput",
+    "ControllerGains",
+    "Mixer",
+    "NominalVehicle",
+    "PositionGains",
+    "RobustController",
+    "RotorGeometry",
+    "Setpoint",
+    "StateEstimate",
+    "bumpless_state",
     "compensator_state_space",
     "discretize_zoh",
-    "bumpless_state",
+    "euler_rates_zyx",
+    "height_thrust",
+    "position_full",
+    "position_simplified",
+    "sat",
 ]

@@ -27,19 +27,19 @@ from controller.params import AttitudeGains, CompensatorGains, PositionGains
 from taqs.errors import ConfigError
 
 __all__ = [
+    "GammaResult",
+    "LoopAnalysis",
+    "PlantModel",
+    "attitude_loop",
     "attitude_matrices",
+    "compensator_filter",
+    "filter_bandwidth",
+    "gamma_theorem1",
+    "height_loop",
+    "horizontal_loop",
     "is_hurwitz",
     "place_attitude_gains",
     "place_position_gains",
-    "compensator_filter",
-    "filter_bandwidth",
-    "GammaResult",
-    "gamma_theorem1",
-    "PlantModel",
-    "LoopAnalysis",
-    "attitude_loop",
-    "height_loop",
-    "horizontal_loop",
 ]
 
 

@@ -25,7 +25,7 @@ from __future__ import annotations
 import numpy as np
 from scipy.linalg import expm
 
-__all__ = ["compensator_state_space", "discretize_zoh", "bumpless_state"]
+__all__ = ["bumpless_state", "compensator_state_space", "discretize_zoh"]
 
 
 def compensator_state_space(g1: float, g2: float, b_n: float

@@ -9,11 +9,11 @@ from __future__ import annotations
 import math
 
 __all__ = [
-    "sat",
-    "position_simplified",
-    "position_full",
-    "height_thrust",
     "euler_rates_zyx",
+    "height_thrust",
+    "position_full",
+    "position_simplified",
+    "sat",
     "wrap_angle",
 ]
 
@@ -24,7 +24,7 @@ def sat(d: float, c: float) -> float:
     """``sat_c(d) = sgn(d) min(|d|, c)`` (paper, before eq. 4); NaN maps to 0."""
     if d != d:  # NaN
         return 0.0
-    return c if d > c else (-c if d < -c else d)
+    return c if d > c else (max(d, -c))
 
 
 def position_simplified(ex_m: float, ey_m: float, evx_m_s: float, evy_m_s: float,

@@ -26,8 +26,14 @@ from controller.compensator import compensator_state_space, discretize_zoh
 from controller.params import ControllerGains, NominalVehicle, PositionGains
 from taqs.errors import ConfigError
 
-__all__ = ["PlantModel", "LoopAnalysis", "attitude_loop", "height_loop", "horizontal_loop",
-           "sampled_plant"]
+__all__ = [
+    "LoopAnalysis",
+    "PlantModel",
+    "attitude_loop",
+    "height_loop",
+    "horizontal_loop",
+    "sampled_plant",
+]
 
 
 @dataclass(frozen=True)

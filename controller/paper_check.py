@@ -10,12 +10,11 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from controller.analysis import (filter_bandwidth, gamma_theorem1, is_hurwitz,
-                                 attitude_matrices)
+from controller.analysis import attitude_matrices, filter_bandwidth, gamma_theorem1, is_hurwitz
 from controller.loops import LoopAnalysis, PlantModel, attitude_loop, height_loop, horizontal_loop
 from controller.params import ControllerGains, NominalVehicle, PositionGains
 
-__all__ = ["LoopRow", "loop_table", "nearest_kzd", "main"]
+__all__ = ["LoopRow", "loop_table", "main", "nearest_kzd"]
 
 
 @dataclass(frozen=True)
@@ -89,13 +88,13 @@ def main(argv: list[str] | None = None) -> int:
     vehicle = NominalVehicle()
     paper = ControllerGains()
     print("### Continuous design (paper gains, nominal b)\n")
-    _, _, _, A_H = attitude_matrices(paper.attitude, vehicle.b_n)
+    _, _, _, A_H = attitude_matrices(paper.attitude, vehicle.b_n.tolist())
     print(f"- A_H Hurwitz: {is_hurwitz(A_H)}; eigenvalues "
           f"{np.array2string(np.sort_complex(np.linalg.eigvals(A_H)), precision=2)} rad/s")
     for i, (g1, g2) in enumerate(zip(paper.compensator.g1, paper.compensator.g2)):
         print(f"- F_{i + 1}: g = ({g1:g}, {g2:g}) rad/s, -3 dB bandwidth "
               f"{filter_bandwidth(g1, g2):.2f} rad/s")
-    gam = gamma_theorem1(paper.attitude, paper.compensator, vehicle.b_n)
+    gam = gamma_theorem1(paper.attitude, paper.compensator, vehicle.b_n.tolist())
     print(f"- gamma (Theorem 1) = {gam.gamma:.3f}; row sums x1..x6 = "
           f"{np.array2string(gam.row_sums, precision=3)}")
     print("\n### Sampled loops, paper gains\n")

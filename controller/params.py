@@ -3,8 +3,8 @@
 Every field carries its unit; defaults are the paper's experimental values (Section 5) for the
 gains and X650-class values for the vehicle (the paper's Table 1 is not in the text; see
 ``docs/controller.md``). Gains can be read from a flat mapping of strings (a log's metadata
-record, a config file) with :meth:`ControllerGains.from_metadata` / :meth:`ControllerGains.from_dict`
-and written back with :meth:`ControllerGains.to_metadata`.
+record, a config file) with :meth:`ControllerGains.from_metadata` or
+:meth:`ControllerGains.from_dict` and written back with :meth:`ControllerGains.to_metadata`.
 """
 
 from __future__ import annotations
@@ -19,13 +19,13 @@ import numpy as np
 from taqs.errors import ConfigError
 
 __all__ = [
-    "PositionGains",
+    "GAINS_RECORD",
+    "VEHICLE_RECORD",
     "AttitudeGains",
     "CompensatorGains",
     "ControllerGains",
     "NominalVehicle",
-    "GAINS_RECORD",
-    "VEHICLE_RECORD",
+    "PositionGains",
 ]
 
 #: Name of the MCAP metadata record that carries the controller gains (flat ``field -> str``).

@@ -29,8 +29,13 @@ import numpy as np
 
 from controller.compensator import bumpless_state, compensator_state_space, discretize_zoh
 from controller.geometry import RotorGeometry
-from controller.laws import (euler_rates_zyx, height_thrust, position_full,
-                             position_simplified, wrap_angle)
+from controller.laws import (
+    euler_rates_zyx,
+    height_thrust,
+    position_full,
+    position_simplified,
+    wrap_angle,
+)
 from controller.mixer import Mixer
 from controller.params import ControllerGains, NominalVehicle
 from controller.types import ControlOutput, Setpoint, StateEstimate

@@ -12,7 +12,7 @@ import numpy as np
 
 from taqs.errors import ConfigError
 
-__all__ = ["StateEstimate", "Setpoint", "ControlOutput"]
+__all__ = ["ControlOutput", "Setpoint", "StateEstimate"]
 
 
 def _vec(obj: object, name: str, n: int = 3) -> None:

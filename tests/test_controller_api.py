@@ -7,9 +7,18 @@ import math
 import numpy as np
 import pytest
 
-from controller import (AttitudeGains, CompensatorGains, ControllerGains, Mixer,
-                        NominalVehicle, PositionGains, RobustController, RotorGeometry,
-                        Setpoint, StateEstimate)
+from controller import (
+    AttitudeGains,
+    CompensatorGains,
+    ControllerGains,
+    Mixer,
+    NominalVehicle,
+    PositionGains,
+    RobustController,
+    RotorGeometry,
+    Setpoint,
+    StateEstimate,
+)
 from taqs.errors import ConfigError
 
 RNG_SEED = 20261213

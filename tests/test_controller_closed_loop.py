@@ -7,8 +7,15 @@ import math
 
 import numpy as np
 
-from controller import (ControllerGains, NominalVehicle, PositionGains, RobustController,
-                        Setpoint, StateEstimate, euler_rates_zyx)
+from controller import (
+    ControllerGains,
+    NominalVehicle,
+    PositionGains,
+    RobustController,
+    Setpoint,
+    StateEstimate,
+    euler_rates_zyx,
+)
 
 
 def body_rates_from_euler_rates(phi: float, theta: float, dphi: float, dtheta: float,

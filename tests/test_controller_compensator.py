@@ -9,8 +9,15 @@ import control
 import numpy as np
 from scipy.integrate import solve_ivp
 
-from controller import (CompensatorGains, ControllerGains, NominalVehicle, RobustController,
-                        Setpoint, StateEstimate, compensator_state_space)
+from controller import (
+    CompensatorGains,
+    ControllerGains,
+    NominalVehicle,
+    RobustController,
+    Setpoint,
+    StateEstimate,
+    compensator_state_space,
+)
 from controller.analysis import compensator_filter
 
 B_N = NominalVehicle().b_phi_n      # 13.0 rad/s^2 per N
