@@ -14,6 +14,7 @@ profile topic       PX4 source
 ``/control``        ``vehicle_torque_setpoint`` + ``vehicle_thrust_setpoint`` (else
                     ``actuator_controls_0``), motors from ``actuator_motors`` (else PWM
                     ``actuator_outputs``): normalised units, ``control_units=normalised``
+``/position``       GNSS fixes (``sensor_gps`` / ``vehicle_gps_position``) projected into W
 ``/setpoint``       ``trajectory_setpoint`` (else ``vehicle_local_position_setpoint``)
 ``/state_estimate`` ``vehicle_attitude`` + ``vehicle_local_position`` +
                     ``vehicle_angular_velocity``
@@ -158,7 +159,7 @@ def import_ulog(path: str | os.PathLike[str], force: bool = False, *,
     vehicle_desc, vf = _check_vehicle(ulog, p, force)
     findings += vf
     notes = conv.Notes()
-    steps = 8
+    steps = 9
     done = 0
 
     def step() -> None:
@@ -177,6 +178,8 @@ def import_ulog(path: str | os.PathLike[str], force: bool = False, *,
     tables["/sonar"] = conv.sonar(ulog, notes)
     step()
     tables["/flow"] = conv.flow(ulog, params, notes)
+    step()
+    tables["/position"] = conv.position(ulog, al, notes)
     step()
     tables["/setpoint"] = conv.setpoint(ulog, al, notes)
     step()
@@ -202,7 +205,7 @@ def import_ulog(path: str | os.PathLike[str], force: bool = False, *,
                                 f"the logger dropped {int(d.duration)} ms of data",
                                 rel(a), rel(a + int(d.duration) * 1_000_000)))
     missing = [k for k in PROFILE_TOPICS if k not in present
-               and k not in ("/position", "/ground_truth")]
+               and k != "/ground_truth"]
     if missing:
         findings.append(Finding("info", "ulog_topics_missing", None,
                                 "no PX4 source in this log for " + ", ".join(missing)))

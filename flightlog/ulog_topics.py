@@ -18,7 +18,7 @@ from pyulog import ULog
 from flightlog.px4_frames import euler_zyx_from_quaternion, px4_to_taqs, wrap_angle
 from flightlog.ulog_source import RELATIVE_INVALID, Topic, topic_instances, vector
 
-__all__ = ["Table", "Notes", "Alignment", "imu", "mag", "sonar", "flow", "alignment",
+__all__ = ["Table", "Notes", "Alignment", "imu", "mag", "sonar", "flow", "alignment", "position",
            "setpoint", "state_estimate", "control", "ROTATION_DOWNWARD_FACING"]
 
 #: PX4's ``distance_sensor.orientation`` of a sensor looking down
@@ -420,6 +420,104 @@ def _armed_series(ulog: ULog) -> tuple[NDArray[np.int64], NDArray[np.bool_]] | N
         s = vs.stamps_us() * 1000
         o = np.argsort(s, kind="stable")
         return s[o], vs.get("arming_state")[o] == 2  # ARMING_STATE_ARMED
+    return None
+
+
+#: Earth radius of PX4's map projection (m)
+_EARTH_RADIUS_M = 6371000.0
+
+
+def _project_ned(lat_deg: NDArray, lon_deg: NDArray, ref_lat_deg: float,
+                 ref_lon_deg: float) -> tuple[NDArray, NDArray]:
+    """North/east (m) of lat/lon from a reference: PX4's azimuthal equidistant projection."""
+    lat, lon = np.deg2rad(lat_deg), np.deg2rad(lon_deg)
+    rl, rn = np.deg2rad(ref_lat_deg), np.deg2rad(ref_lon_deg)
+    dlon = lon - rn
+    arg = np.clip(np.sin(rl) * np.sin(lat) + np.cos(rl) * np.cos(lat) * np.cos(dlon), -1.0, 1.0)
+    c = np.arccos(arg)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        k = np.where(np.abs(c) < 1e-12, 1.0, c / np.sin(c))
+    north = k * (np.cos(rl) * np.sin(lat) - np.sin(rl) * np.cos(lat) * np.cos(dlon)) * _EARTH_RADIUS_M
+    east = k * np.cos(lat) * np.sin(dlon) * _EARTH_RADIUS_M
+    return north, east
+
+
+#: a multicopter does not move faster than this (m/s): fixes implying more are rejected
+_GNSS_MAX_SPEED_M_S = 30.0
+
+
+def _consistent_fixes(s_ns: NDArray[np.int64], ne_m: NDArray,
+                      eph_m: NDArray | None) -> NDArray[np.bool_]:
+    """Fixes consistent with the last accepted one: within max speed x dt + 5 eph + 5 m."""
+    keep = np.zeros(s_ns.size, bool)
+    if s_ns.size == 0:
+        return keep
+    keep[0] = True
+    last = 0
+    for i in range(1, s_ns.size):
+        dt = (s_ns[i] - s_ns[last]) / 1e9
+        tol = _GNSS_MAX_SPEED_M_S * dt + 5.0 + 5.0 * (float(eph_m[i]) if eph_m is not None
+                                                       and np.isfinite(eph_m[i]) else 2.0)
+        if float(np.hypot(*(ne_m[i] - ne_m[last]))) <= tol:
+            keep[i] = True
+            last = i
+    return keep
+
+
+def position(ulog: ULog, al: Alignment, notes: Notes) -> Table | None:
+    """``/position`` (W) from the GNSS receiver: ``sensor_gps`` (v1.14+: ``latitude_deg``...)
+    or ``vehicle_gps_position`` (before: ``lat``/``lon`` in 1e-7 deg, ``alt`` in mm), fixes of
+    type 3D or better, projected to NED about ``vehicle_local_position``'s reference as PX4
+    does. The profile reads x and y (its camera fix); z is the GNSS height, for reference."""
+    lp = _pick(ulog, "vehicle_local_position", NotesSink(), "/position")
+    if lp is None or lp.get("ref_lat") is None or lp.get("ref_lon") is None:
+        return None
+    rlat, rlon, ralt = lp.get("ref_lat"), lp.get("ref_lon"), lp.get("ref_alt")
+    ok_ref = np.flatnonzero(np.isfinite(rlat) & (np.abs(rlat) > 0) & np.isfinite(rlon))
+    if ok_ref.size == 0:
+        return None
+    j = int(ok_ref[0])
+    for name in ("sensor_gps", "vehicle_gps_position"):
+        g = _pick(ulog, name, notes, "/position")
+        if g is None:
+            continue
+        if g.has("latitude_deg", "longitude_deg"):
+            lat, lon = g.get("latitude_deg"), g.get("longitude_deg")
+            alt = g.get("altitude_msl_m")
+        elif g.has("lat", "lon"):
+            lat, lon = g.get("lat") * 1e-7, g.get("lon") * 1e-7
+            alt = g.get("alt") * 1e-3 if g.get("alt") is not None else None
+        else:
+            continue
+        fix = g.get("fix_type")
+        good = np.isfinite(lat) & np.isfinite(lon) & (np.abs(lat) > 0)
+        if fix is not None:
+            good &= fix >= 3
+        if not np.any(good):
+            notes.add("info", "ulog_no_gnss_fix", "/position", f"{name} has no 3D fix")
+            return None
+        north, east = _project_ned(lat, lon, float(rlat[j]), float(rlon[j]))
+        down = -(alt - float(ralt[j])) if alt is not None and ralt is not None \
+            else np.full(lat.size, np.nan)
+        s, idx = _sorted(g, notes, "/position")
+        idx = idx[good[idx]]
+        s = g.stamps_us()[idx] * 1000
+        ned = np.column_stack([north, east, down])[idx]
+        eph = g.get("eph")
+        keep = _consistent_fixes(s, ned[:, :2], eph[idx] if eph is not None else None)
+        if not keep.all():
+            bad = np.flatnonzero(~keep)
+            jump = np.hypot(*(ned[bad[0], :2] - ned[np.flatnonzero(keep[:bad[0]])[-1], :2]))
+            notes.add("warning", "ulog_gnss_jump", "/position",
+                      f"{bad.size} of {keep.size} {name} fixes jump away from the track (first "
+                      f"by {jump / 1000:.3g} km; faster than {_GNSS_MAX_SPEED_M_S:.0f} m/s: "
+                      "spoofing or a receiver fault): dropped", int(s[bad[0]]), int(s[bad[-1]]))
+            s, ned, idx = s[keep], ned[keep], idx[keep]
+        pw = px4_to_taqs("position", ned, yaw0_rad=al.yaw0_rad, origin_ned_m=al.origin_ned_m)
+        notes.add("info", "ulog_position_from_gnss", "/position",
+                  f"/position holds the GNSS fixes of {name} ({idx.size} with a 3D fix), "
+                  "projected into W; x and y are the horizontal aiding an EKF without flow needs")
+        return Table(s, {"x_m": pw[:, 0], "y_m": pw[:, 1], "z_m": pw[:, 2]}, name)
     return None
 
 

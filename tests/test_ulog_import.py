@@ -69,7 +69,8 @@ def test_every_ulog_imports_or_is_refused_cleanly(name: str) -> None:
 
 
 def test_x500_contents(x500: Flight) -> None:
-    assert set(x500.topics) == {"/imu", "/mag", "/control", "/setpoint", "/state_estimate"}
+    assert set(x500.topics) == {"/imu", "/mag", "/position", "/control", "/setpoint",
+                                "/state_estimate"}
     codes = {f.code for f in x500.findings}
     assert {"ulog_parser_warning", "ulog_corrupt"} <= codes  # the unregistered msg_id 32812
     fl = x500.metadata["taqs.flight"]
@@ -147,6 +148,21 @@ def test_import_write_read_is_the_same_flight(x500: Flight, tmp_path: Path) -> N
         write_flight(x500, out, encoding=enc)
         back = read_flight(out)
         assert back.equals(x500), enc  # values bit for bit, index, dtypes, metadata, types
+
+
+def test_x500_gnss_position_drops_the_spoofed_fixes(x500: Flight) -> None:
+    """From t ~ 45 s the receiver reports fixes 1100 km away (a GPS spoofing test): the
+    importer keeps the fixes that a multicopter can reach, and they agree with PX4's estimate."""
+    jump = x500.findings_for(code="ulog_gnss_jump")
+    assert len(jump) == 1 and jump[0].t_start_s is not None and 40.0 < jump[0].t_start_s < 50.0
+    pos = x500.require("/position")
+    st = x500.topics["/state_estimate"].dropna(subset=["x_m"])
+    before = pos.loc[:30.0]  # from ~31 s the fixes already drift away from PX4's estimate
+    px4 = np.column_stack([np.interp(before.index, st.index, st[c]) for c in ("x_m", "y_m")])
+    # GNSS vs PX4's fused estimate before the spoofing: within 1 m (GNSS eph ~0.4 m; the
+    # origin is PX4's first local position, which sits ~0.3 m from the first fix)
+    assert np.abs(before[["x_m", "y_m"]].to_numpy() - px4).max() < 1.0
+    assert pos["x_m"].abs().max() < 100.0  # nothing of the 1100 km jump is left
 
 
 def test_rangefinder_log(tmp_path: Path) -> None:
