@@ -1,1 +1,42 @@
-"""sim (being written)."""
+"""sim: the TAQS simulator -- truth for tests, the sample flights in ``data/samples``.
+
+Flights (``sim.flights``)
+    simulate(case, seed, controller="robust"|"pd", gains=None, ...) -> SimResult
+    CASES                      ("hover", "square", "takeoff_landing", "excitation")
+    SimResult                  .flight (flightlog.Flight), .truth (VehicleParams), .truth_dict()
+    SAMPLE_GAINS               the gains of the sample flights (the paper's but the height loop)
+    flight_spec(case)          what a case flies (FlightSpec: reference, duration, arming)
+
+Truth (``sim.params``)
+    VehicleParams, WindParams, SensorParams      frozen dataclasses, X650-class values
+
+Plant
+    sim.dynamics               numpy reference: plant_derivative, rk4_step, rest_state, ...
+    sim.plant                  the same model compiled (numba): derivative, rk4, advance
+
+Sensors, estimator, references, excitation
+    sim.sensors                imu/mag/sonar/flow formulas, draw_noise (all randomness)
+    sim.estimator              OnboardEstimator (complementary filter the controller flies on)
+    sim.references             the paper's trajectories (Table 2, Case 3) with derivatives
+    sim.excitation             ExcitationPlan: doublets and multisines on u1..u3
+    sim.closed_loop            run_closed_loop: the 100 Hz loop around the 1 kHz plant
+
+Regenerate the sample flights: ``python -m sim.make_samples``; the paper's figures:
+``python -m sim.reproduce`` (writes docs/reproduce-paper.md).
+"""
+
+from sim.flights import CASES, SAMPLE_GAINS, FlightSpec, SimResult, flight_spec, simulate
+from sim.params import GRAVITY_M_S2, SensorParams, VehicleParams, WindParams
+
+__all__ = [
+    "simulate",
+    "SimResult",
+    "CASES",
+    "SAMPLE_GAINS",
+    "FlightSpec",
+    "flight_spec",
+    "VehicleParams",
+    "SensorParams",
+    "WindParams",
+    "GRAVITY_M_S2",
+]

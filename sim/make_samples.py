@@ -1,0 +1,73 @@
+"""Regenerate the sample flights in ``data/samples``: ``python -m sim.make_samples``.
+
+Each sample is one :func:`sim.simulate` call with a fixed seed, written with
+``flightlog.write_flight`` (zstd chunks) plus its truth (``<stem>.truth.json``). The list below
+is the one place the samples are defined; ``data/samples/README.md`` describes them.
+
+Options: ``--out DIR`` (default ``data/samples`` of the repository), ``--only NAME ...``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from dataclasses import dataclass
+from pathlib import Path
+
+__all__ = ["Sample", "SAMPLES", "main"]
+
+
+@dataclass(frozen=True)
+class Sample:
+    """One sample flight: file name (without ``.mcap``), case, controller, seed, encoding."""
+
+    name: str
+    case: str
+    controller: str
+    seed: int
+    encoding: str = "ros2"
+
+
+SAMPLES: tuple[Sample, ...] = (
+    Sample("hover_pd", "hover", "pd", 101),
+    Sample("hover_robust", "hover", "robust", 102),
+    Sample("square", "square", "robust", 103),
+    Sample("takeoff_landing", "takeoff_landing", "robust", 104),
+    Sample("excitation", "excitation", "robust", 105),
+    Sample("hover_robust_json", "hover", "robust", 106, "json"),
+)
+
+_DEFAULT_OUT = Path(__file__).resolve().parent.parent / "data" / "samples"
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="python -m sim.make_samples",
+                                     description=__doc__,
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--out", type=Path, default=_DEFAULT_OUT, help="output folder")
+    parser.add_argument("--only", nargs="*", default=None, metavar="NAME",
+                        help=f"only these samples ({', '.join(s.name for s in SAMPLES)})")
+    args = parser.parse_args(argv)
+    from sim.flights import simulate
+    from taqs.cli.cmd_simulate import write_simulation
+
+    names = {s.name for s in SAMPLES}
+    if args.only:
+        unknown = sorted(set(args.only) - names)
+        if unknown:
+            parser.error(f"unknown sample(s) {', '.join(unknown)}")
+    args.out.mkdir(parents=True, exist_ok=True)
+    for s in SAMPLES:
+        if args.only and s.name not in args.only:
+            continue
+        result = simulate(s.case, s.seed, controller=s.controller)
+        path = args.out / f"{s.name}.mcap"
+        write_simulation(result, path, s.encoding)
+        size = path.stat().st_size / 1e6
+        print(f"{path}: {s.case} ({s.controller}, seed {s.seed}, {s.encoding}), "
+              f"{result.spec.duration_s:.0f} s, {size:.1f} MB", file=sys.stderr)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

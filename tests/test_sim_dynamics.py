@@ -1,0 +1,173 @@
+"""The plant: rigid-body invariants, ground contact, motors, and numba == numpy."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from sim import dynamics as D
+from sim import plant as P
+from sim.params import GRAVITY_M_S2, VehicleParams, pack_params
+from taqs.errors import ConfigError
+
+V = VehicleParams()
+PV = pack_params(V)
+
+
+def _random_state(rng: np.random.Generator, near_ground: bool) -> np.ndarray:
+    x = D.rest_state(V)
+    x[0:2] = rng.normal(size=2)
+    x[2] = 0.09 + 0.05 * rng.random() if near_ground else 0.2 + 2 * rng.random()
+    x[3:6] = rng.normal(size=3)
+    x[6:10] = D.quat_from_euler_zyx(*(rng.normal(size=3) * 0.3))
+    x[10:13] = rng.normal(size=3)
+    x[13:17] = rng.random(4) * 6
+    return x
+
+
+@pytest.mark.parametrize("near_ground", [False, True])
+def test_numba_derivative_equals_numpy_reference(near_ground: bool) -> None:
+    rng = np.random.default_rng(1)
+    for _ in range(50):
+        x = _random_state(rng, near_ground)
+        cmd = rng.random(4) * 9 - 0.5          # beyond both thrust limits, to test saturation
+        wind = rng.normal(size=3)
+        ref, sf_ref = D.plant_derivative(0.0, x, cmd, wind, V)
+        got = P.derivative(x, PV, cmd, wind)
+        # two implementations of the same floating-point formulas: rounding only
+        np.testing.assert_allclose(got, ref, rtol=1e-11, atol=1e-9)
+        np.testing.assert_allclose(P.specific_force(x, PV, wind), sf_ref, rtol=1e-11,
+                                   atol=1e-9)
+
+
+def test_numba_trajectory_equals_numpy_reference() -> None:
+    rng = np.random.default_rng(2)
+    x_ref = D.rest_state(V)
+    x_nb = x_ref.copy()
+    dt = 1e-3
+    for k in range(300):                                 # 0.3 s: take-off from the floor
+        cmd = np.full(4, 4.6) + 0.8 * np.sin(0.05 * k + np.arange(4))
+        wind = np.array([0.3, -0.2, 0.05]) * np.cos(0.01 * k)
+        x_ref = D.rk4_step(x_ref, cmd, wind, dt, V)
+        x_nb = P.rk4(x_nb, PV, cmd, wind, dt)
+    # rounding differences accumulate over 300 steps; far below any physical scale
+    np.testing.assert_allclose(x_nb, x_ref, rtol=1e-9, atol=1e-10)
+    assert x_ref[2] > V.sonar_height_m + 1e-3          # it did leave the floor
+
+
+def _free(v: VehicleParams) -> VehicleParams:
+    return dataclasses.replace(v, drag_xy_n_s_m=0.0, drag_z_n_s_m=0.0)
+
+
+def test_torque_free_spin_conserves_angular_momentum_and_energy() -> None:
+    v = _free(dataclasses.replace(V, ixy_kg_m2=0.002, ixz_kg_m2=0.003, iyz_kg_m2=-0.001))
+    p = pack_params(v)
+    J = v.inertia_kg_m2
+    x = D.rest_state(v)
+    x[2] = 1000.0                                        # far from the floor
+    x[10:13] = [3.0, -5.0, 7.0]                          # not about a principal axis
+    L0 = D.R_from_quat(x[6:10]) @ J @ x[10:13]
+    E0 = 0.5 * x[10:13] @ J @ x[10:13]
+    zero, still = np.zeros(4), np.zeros(3)
+    for _ in range(3000):                                # 3 s at 1 kHz, rotors stopped
+        x = P.rk4(x, p, zero, still, 1e-3)
+    L = D.R_from_quat(x[6:10]) @ J @ x[10:13]
+    E = 0.5 * x[10:13] @ J @ x[10:13]
+    # RK4 local error O(dt^5) with |w| dt ~ 0.01: drift well below 1e-7 relative
+    np.testing.assert_allclose(L, L0, rtol=1e-7, atol=1e-9)
+    assert abs(E - E0) / E0 < 1e-7
+    assert not np.allclose(x[10:13], [3.0, -5.0, 7.0], atol=0.1)   # the rates did precess
+
+
+def test_free_fall_is_a_parabola() -> None:
+    v = _free(V)
+    p = pack_params(v)
+    x = D.rest_state(v)
+    x[2] = 50.0
+    x[3:6] = [1.0, -2.0, 3.0]
+    t = 2.0
+    for _ in range(2000):
+        x = P.rk4(x, p, np.zeros(4), np.zeros(3), 1e-3)
+    # RK4 is exact for a constant acceleration: rounding only
+    np.testing.assert_allclose(x[0:3], [t, -2 * t, 50.0 + 3 * t - 0.5 * GRAVITY_M_S2 * t * t],
+                               atol=1e-9)
+    np.testing.assert_allclose(x[3:6], [1.0, -2.0, 3.0 - GRAVITY_M_S2 * t], atol=1e-9)
+
+
+def test_at_rest_the_sonar_height_is_0_11_m_and_the_accelerometer_reads_g() -> None:
+    x = D.rest_state(V)
+    ring = np.zeros((13, 4))
+    for k in range(300):                                 # 3 s on the floor, rotors stopped
+        x = P.advance(x, PV, np.zeros(4), np.zeros(3), ring, 10 * k, 10, 1e-3)
+    assert abs(x[2] - 0.11) < 1e-6                       # the gear is preloaded for exactly this
+    np.testing.assert_allclose(D.euler_zyx_from_R(D.R_from_quat(x[6:10])), 0.0, atol=1e-6)
+    np.testing.assert_allclose(P.specific_force(x, PV, np.zeros(3)), [0, 0, GRAVITY_M_S2],
+                               atol=1e-6)
+
+
+def test_lift_off_and_touchdown() -> None:
+    # without the centre-of-mass offset an open-loop vehicle stays level
+    v = dataclasses.replace(V, com_offset_x_m=0.0, com_offset_y_m=0.0, yaw_cant_m=0.0)
+    p = pack_params(v)
+    x = D.rest_state(v)
+    ring = np.zeros((13, 4))
+    up = np.full(4, 1.15 * v.hover_thrust_n / 4)
+    k = 0
+    for _ in range(100):                                 # 1 s above hover thrust: lift-off
+        x = P.advance(x, p, up, np.zeros(3), ring, 10 * k, 10, 1e-3)
+        k += 1
+    assert x[2] > 0.25 and x[5] > 0.1
+    for _ in range(300):                                 # rotors stopped: fall, touch down
+        x = P.advance(x, p, np.zeros(4), np.zeros(3), ring, 10 * k, 10, 1e-3)
+        k += 1
+    assert abs(x[2] - 0.11) < 1e-3 and abs(x[5]) < 1e-3   # back at rest on the gear
+
+
+def test_motor_lag_and_transport_delay() -> None:
+    x = D.rest_state(V)
+    x[2] = 100.0
+    nd = int(round(V.motor_delay_s / 1e-3))
+    ring = np.zeros((nd + 1, 4))
+    cmd = np.array([2.0, 3.0, 4.0, 9.0])                 # rotor 4 above thrust_max_n
+    f = []
+    for s in range(100):
+        x = P.advance(x, PV, cmd, np.zeros(3), ring, s, 1, 1e-3)
+        f.append(x[13:17].copy())
+    f = np.array(f)
+    t = 1e-3 * np.arange(1, 101)
+    target = np.minimum(cmd, V.thrust_max_n)
+    expect = target * np.clip(1 - np.exp(-(t - V.motor_delay_s) / V.motor_tau_s), 0, None)[:, None]
+    # exact first-order response after the delay; RK4 of a linear ODE: ~1e-9 error
+    np.testing.assert_allclose(f, expect, atol=1e-8)
+
+
+def test_ground_effect_factor_is_cheeseman_bennett_bounded() -> None:
+    R = V.rotor_radius_m
+    h = np.array([0.1, 0.2, 0.5, 2.0])
+    k = D.ground_effect_factor(h, R, 1.3)
+    expect = np.minimum(1 / (1 - (R / (4 * h)) ** 2), 1.3)
+    np.testing.assert_allclose(k, expect, rtol=1e-12)
+    assert D.ground_effect_factor(0.01, R, 1.3) == 1.3    # the formula diverges: bounded
+    assert abs(D.ground_effect_factor(10.0, R, 1.3) - 1.0) < 1e-4
+
+
+def test_centre_of_mass_offset_gives_the_documented_disturbance_torque() -> None:
+    x = D.rest_state(V)
+    x[2] = 100.0                                         # out of ground effect
+    x[13:17] = V.hover_thrust_n / 4
+    xdot, _ = D.plant_derivative(0.0, x, x[13:17], np.zeros(3), V)
+    tau = V.inertia_kg_m2 @ xdot[10:13]                  # at rest: no gyroscopic term
+    # at 100 m the ground effect is still 1 + (R/4h)^2 ~ 1 + 1.4e-7: hence rtol 1e-6
+    np.testing.assert_allclose(tau, V.disturbance_torque_hover_n_m_B(), rtol=1e-6, atol=1e-12)
+    assert abs(tau[0]) > 0.05                            # big enough to show in the PD hover
+
+
+def test_params_are_checked() -> None:
+    with pytest.raises(ConfigError, match="mass_kg"):
+        VehicleParams(mass_kg=-1.0)
+    with pytest.raises(ConfigError, match="cannot lift"):
+        VehicleParams(thrust_max_n=3.0)
+    b = V.b_coefficients()
+    assert 8 < b["b_phi"] < 12 and 8 < b["b_theta"] < 12 and 0.1 < b["b_psi"] < 1

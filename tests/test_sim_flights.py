@@ -1,0 +1,128 @@
+"""Simulated flights: determinism, a stable hover, the log's contract, the CLI, the samples."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from flightlog import profile_columns, read_flight
+from sim import SAMPLE_GAINS, simulate
+from sim.excitation import ExcitationPlan
+from sim.references import SQUARE_X, SQUARE_Y, SQUARE_Z, TAKEOFF_LANDING_Z
+from taqs.cli.main import main as taqs_main
+from taqs.errors import ConfigError
+
+
+@pytest.fixture(scope="module")
+def hover():
+    return simulate("hover", 7, duration_s=22.0)
+
+
+def test_deterministic_by_seed(hover) -> None:
+    again = simulate("hover", 7, duration_s=22.0).flight
+    other = simulate("hover", 8, duration_s=22.0).flight
+    for topic, df in hover.flight.topics.items():
+        pd.testing.assert_frame_equal(df, again.topics[topic])
+    assert not np.allclose(hover.flight.topics["/imu"].values[:100],
+                           other.topics["/imu"].values[:100])
+
+
+def test_hover_closed_loop_is_stable(hover) -> None:
+    gt = hover.flight.topics["/ground_truth"]
+    late = gt.loc[15.0:]
+    # take-off at 6 s to 0.5 m: 9 s later it holds height and stays level
+    assert late["z_m"].between(0.44, 0.56).all()
+    assert np.degrees(late[["phi_rad", "theta_rad"]].abs().values).max() < 3.0
+    assert np.hypot(late["x_m"], late["y_m"]).max() < 0.5
+    assert late[["vx_m_s", "vy_m_s", "vz_m_s"]].abs().values.max() < 0.3
+
+
+def test_onboard_estimate_tracks_the_truth_but_is_not_it(hover) -> None:
+    est = hover.flight.topics["/state_estimate"].loc[8.0:]
+    gt = hover.flight.topics["/ground_truth"].loc[8.0:]
+    att = np.degrees(est[["phi_rad", "theta_rad"]].values - gt[["phi_rad", "theta_rad"]].values)
+    rms = np.sqrt(np.mean(att ** 2))
+    assert 0.01 < rms < 1.0                         # a complementary filter: near, not equal
+    assert np.sqrt(np.mean((est["z_m"] - gt["z_m"]) ** 2)) < 0.02
+    assert est["thrust1_n"].isna().all()             # the onboard estimate knows no thrusts
+
+
+def test_log_follows_the_contract(hover) -> None:
+    f = hover.flight
+    for topic, df in f.topics.items():
+        assert list(df.columns) == profile_columns(topic), topic
+        assert df.index.name == "t_s" and df.index.is_monotonic_increasing
+    assert f.topics["/imu"].index[0] == 0.0
+    assert f.topics["/flow"]["quality"].dtype == np.uint8
+    assert f.topics["/control"]["armed"].dtype == bool
+    veh, fl = f.metadata["taqs.vehicle"], f.metadata["taqs.flight"]
+    assert float(veh["mass_kg"]) == 1.5 != hover.truth.mass_kg     # nominal, not true
+    assert veh["frame"] == "plus" and veh["rotor2_y_m"] == repr(0.325)
+    assert (fl["case"], fl["controller"], fl["seed"]) == ("hover", "robust", "7")
+    assert float(f.metadata["taqs.controller"]["kzd"]) == SAMPLE_GAINS.position.kzd
+    # start at rest: position (0, 0, 0.11), level, yaw 0 (the profile's W)
+    np.testing.assert_allclose(f.topics["/ground_truth"].iloc[0][["x_m", "y_m", "z_m", "phi_rad",
+                                                                  "theta_rad", "psi_rad"]],
+                               [0, 0, 0.11, 0, 0, 0], atol=1e-12)
+
+
+def test_paper_references() -> None:
+    # continuity (z_d2 = -0.39) and the exact derivatives of each piece
+    for ax in (SQUARE_X, SQUARE_Y, SQUARE_Z, TAKEOFF_LANDING_Z):
+        for t in (ax.t1, ax.t2):
+            a, b = ax(t - 1e-9), ax(t + 1e-9)
+            assert a[0] == pytest.approx(b[0], abs=1e-6) and a[1] == pytest.approx(b[1], abs=1e-6)
+        for t in (ax.t1 + 0.7, ax.t2 + 1.3):
+            h = 1e-5
+            assert ax(t)[1] == pytest.approx((ax(t + h)[0] - ax(t - h)[0]) / (2 * h), abs=1e-7)
+            assert ax(t)[2] == pytest.approx((ax(t + h)[1] - ax(t - h)[1]) / (2 * h), abs=1e-6)
+    assert SQUARE_Z(8.0)[0] == pytest.approx(0.11) and SQUARE_Z(60.0)[0] == pytest.approx(0.5, abs=1e-6)
+    assert SQUARE_X(70.0)[0] == pytest.approx(-2.0, abs=1e-6)
+    assert TAKEOFF_LANDING_Z(200.0)[0] == pytest.approx(0.11)
+
+
+def test_excitation_plan_channels_are_orthogonal() -> None:
+    plan = ExcitationPlan(t_start_s=0.0)
+    t0, tab = plan.table()
+    assert np.abs(tab).max(axis=0) == pytest.approx(
+        np.maximum(plan.doublet_amplitude_n, plan.multisine_amplitude_n), rel=0.02)
+    ms = tab[int(round(plan.doublet_end_s * 100)):][:1000]    # one multisine period (10 s)
+    c = np.corrcoef(ms.T)
+    assert np.abs(c[np.triu_indices(3, 1)]).max() < 0.05   # interleaved harmonics
+    assert plan.t_end_s - plan.t_start_s >= 60.0
+
+
+def test_bad_arguments() -> None:
+    with pytest.raises(ConfigError, match="case"):
+        simulate("loop", 1)
+    with pytest.raises(ConfigError, match="controller"):
+        simulate("hover", 1, controller="lqr")
+
+
+def test_cli_writes_log_and_truth(tmp_path, capsys) -> None:
+    out = tmp_path / "h.mcap"
+    rc = taqs_main(["simulate", "hover", "--seed", "3", "--duration", "8", "--encoding", "json",
+                    "--out", str(out)])
+    assert rc == 0
+    f = read_flight(out)
+    assert f.encoding == "json" and f.metadata["taqs.flight"]["seed"] == "3"
+    truth = json.loads((tmp_path / "h.truth.json").read_text())
+    assert truth["vehicle"]["mass_kg"] == pytest.approx(1.53)
+    assert truth["vehicle"]["b_phi"] == pytest.approx(0.325 / 0.0312, rel=1e-3)
+    assert truth["seed"] == 3 and truth["case"] == "hover"
+    assert taqs_main(["simulate", "hover", "--out", str(tmp_path / "no" / "x.mcap")]) == 4
+
+
+def test_committed_samples_are_there_and_small(data_dir) -> None:
+    from sim.make_samples import SAMPLES
+
+    total = 0
+    for s in SAMPLES:
+        p = data_dir / "samples" / f"{s.name}.mcap"
+        assert p.exists(), p
+        assert (data_dir / "samples" / f"{s.name}.truth.json").exists()
+        total += p.stat().st_size
+    assert total < 30e6
