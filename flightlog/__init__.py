@@ -21,6 +21,10 @@ Layers (plug-ins, as in the MCAP library)
 
 Outputs
     atomic_output, write_bytes_atomic, write_text_atomic   (flightlog.atomic)
+
+PX4 ULog import (docs/ulog-import.md)
+    import_ulog(path, force=False) -> Flight   pyulog; raises NotMulticopterError (exit 7)
+    px4_to_taqs(kind, values, yaw0_rad=, origin_ned_m=, inverse=)   FRD/NED -> FLU/z-up
 """
 
 from flightlog.atomic import atomic_output, write_bytes_atomic, write_text_atomic
@@ -31,6 +35,8 @@ from flightlog.msgdef import (MessageType, register_message_type, registered_typ
                               registered_types)
 from flightlog.reader import LogRead, read_flight, read_log
 from flightlog.writer import write_flight
+from flightlog.px4_frames import px4_to_taqs
+from flightlog.ulog import NotMulticopterError, import_ulog
 
 __all__ = [
     "read_flight",
@@ -51,4 +57,7 @@ __all__ = [
     "atomic_output",
     "write_bytes_atomic",
     "write_text_atomic",
+    "import_ulog",
+    "NotMulticopterError",
+    "px4_to_taqs",
 ]

@@ -249,3 +249,33 @@ def test_flipped_bytes_import_with_findings(tmp_path: Path) -> None:
     # the corrupt stamp is dropped: the IMU keeps its real rate (~247 Hz) over a sane span
     assert imu.index[-1] - imu.index[0] < 15.0
     assert bool(np.all(np.diff(imu.index.to_numpy()) >= 0))
+
+
+def test_x500_geometry_drives_the_allocation(x500: Flight) -> None:
+    """The X500's CA_ROTOR* layout, read by controller.RotorGeometry, allocates as PX4 did."""
+    from controller import RotorGeometry
+
+    geo = RotorGeometry.from_metadata(x500.metadata)
+    assert geo.frame == "x" and geo.n_rotors == 4
+    P = geo.mixing_matrix  # rotor thrusts per unit u1..u4
+    # rotor 1 = PX4 motor 0, front right (FLU x > 0, y < 0), CCW propeller (spin -1): a
+    # positive u1 (roll about +x: left side up) lowers it, a positive u2 (about +y: nose down)
+    # lowers it, a positive u3 (yaw about +z) lowers it, u4 raises it
+    assert P[0, 0] < 0 and P[0, 1] < 0 and P[0, 2] < 0 and P[0, 3] > 0
+    # rotor 2 = motor 1, rear left, CCW: roll and pitch raise it, yaw lowers it
+    assert P[1, 0] > 0 and P[1, 1] > 0 and P[1, 2] < 0
+    c = x500.topics["/control"]
+    a = c[c["armed"] & (c["u4_n"] > 0.3)]
+    a = a[["thrust1_n", "thrust2_n", "thrust3_n", "thrust4_n",
+           "u1_n", "u2_n", "u3_n", "u4_n"]].dropna()
+    T, U = a.iloc[:, :4].to_numpy(), a.iloc[:, 4:].to_numpy()
+    # PX4's allocation, fitted from the log (motor commands on torque/thrust setpoints), has
+    # the geometry's sign for every rotor and axis
+    A = np.linalg.lstsq(U, T, rcond=None)[0].T
+    assert np.array_equal(np.sign(A[:, :3]), np.sign(P[:, :3]))
+    # and u = M f from the logged motor commands follows the logged u1..u4 (positively; the
+    # motor commands are 10 Hz held values, the setpoints 50 Hz, so roll, the smallest
+    # input, correlates least: 0.46 measured)
+    u_geo = geo.u_from_thrust(T)
+    r = [np.corrcoef(u_geo[:, k], U[:, k])[0, 1] for k in range(4)]
+    assert r[0] > 0.3 and min(r[1:]) > 0.8

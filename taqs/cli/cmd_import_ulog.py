@@ -1,4 +1,4 @@
-"""``taqs import-ulog``: convert a PX4 ULog into an MCAP log of the TAQS profile."""
+"""taqs import-ulog: convert a PX4 ULog into an MCAP log of the TAQS profile."""
 
 from __future__ import annotations
 
