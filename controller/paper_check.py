@@ -14,7 +14,12 @@ from controller.analysis import attitude_matrices, filter_bandwidth, gamma_theor
 from controller.loops import LoopAnalysis, PlantModel, attitude_loop, height_loop, horizontal_loop
 from controller.params import ControllerGains, NominalVehicle, PositionGains
 
-__all__ = ["LoopRow", "loop_table", "main", "nearest_kzd"]
+#: (kzp, kzd) pairs tabulated by :func:`main`: the paper's, the mass-carrying reading of eq. 5,
+#: the nearest kzd at kzp = 2.5, the simulator's sample gains and the suggested ones.
+HEIGHT_CANDIDATES = ((2.5, 45.0), (2.5 / 1.5, 45.0 / 1.5), (2.5, 10.5), (6.0, 20.0),
+                     (6.0, 10.0), (6.0, 5.0), (10.0, 8.0))
+
+__all__ = ["HEIGHT_CANDIDATES", "LoopRow", "loop_table", "main", "nearest_kzd"]
 
 
 @dataclass(frozen=True)
@@ -102,11 +107,22 @@ def main(argv: list[str] | None = None) -> int:
     kzd = nearest_kzd(paper.position, vehicle)
     print(f"\nNearest kzd (kzp = {paper.position.kzp:g}) with damping >= 0.5 for lags 30-40 ms "
           f"and delays 0-10 ms: {kzd:g}")
-    suggested = ControllerGains(position=PositionGains(kzp=6.0, kzd=5.0),
-                                attitude=paper.attitude, compensator=paper.compensator)
-    print("\n### Sampled height loop, suggested kzp = 6, kzd = 5 (poles -2, -3 rad/s)\n")
-    rows = [r for r in loop_table(suggested, vehicle) if r.loop == "height"]
-    print(_md_table(rows))
+    print("\n### Height-loop candidates: min damping at 25 Hz (lag 30 / 35 / 40 ms)\n")
+    delays = (0.0, 0.010, 0.020)
+    print("| kzp (1/s^2) | kzd (1/s) | continuous poles (rad/s) | "
+          + " | ".join(f"delay {d * 1e3:.0f} ms" for d in delays) + " |")
+    print("| ---: | ---: | --- | " + " | ".join("---" for _ in delays) + " |")
+    for kzp, kzd in HEIGHT_CANDIDATES:
+        pg = replace(paper.position, kzp=kzp, kzd=kzd)
+        cells = []
+        for d in delays:
+            z = [height_loop(pg, PlantModel.from_vehicle(vehicle, motor_time_constant_s=t,
+                                                         delay_s=d)).min_damping
+                 for t in (0.030, 0.035, 0.040)]
+            cells.append(" / ".join(f"{v:.2f}" for v in z))
+        poles = ", ".join(f"{p.real:.2f}" if abs(p.imag) < 1e-12 else f"{p:.2f}"
+                          for p in np.roots([1.0, kzd, kzp]))
+        print(f"| {kzp:.3g} | {kzd:.3g} | {poles} | " + " | ".join(cells) + " |")
     return 0
 
 
