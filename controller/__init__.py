@@ -13,7 +13,8 @@ Step API (no file I/O, plain float math in the step)
 - :class:`RotorGeometry` -- rotor positions and spins, allocation matrix ``u = M f``
 - :class:`Mixer` -- u1..u4 to thrusts within limits (roll/pitch, then u4, then yaw)
 
-Pure laws (``controller.laws``): ``position_simplified``, ``position_full``, ``height_thrust``,
+Pure laws (``controller.laws``): ``position_simplified``, ``position_full``,
+``position_heading``, ``height_thrust``,
 ``euler_rates_zyx``, ``sat``. Compensator (``controller.compensator``):
 ``compensator_state_space``, ``discretize_zoh``, ``bumpless_state``.
 
@@ -24,7 +25,14 @@ paper-gain tables of docs/controller.md.
 
 from controller.compensator import bumpless_state, compensator_state_space, discretize_zoh
 from controller.geometry import RotorGeometry
-from controller.laws import euler_rates_zyx, height_thrust, position_full, position_simplified, sat
+from controller.laws import (
+    euler_rates_zyx,
+    height_thrust,
+    position_full,
+    position_heading,
+    position_simplified,
+    sat,
+)
 from controller.mixer import Mixer
 from controller.params import (
     GAINS_RECORD,
@@ -58,6 +66,7 @@ __all__ = [
     "euler_rates_zyx",
     "height_thrust",
     "position_full",
+    "position_heading",
     "position_simplified",
     "sat",
 ]

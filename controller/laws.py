@@ -12,6 +12,7 @@ __all__ = [
     "euler_rates_zyx",
     "height_thrust",
     "position_full",
+    "position_heading",
     "position_simplified",
     "sat",
     "wrap_angle",
@@ -44,6 +45,23 @@ def position_simplified(ex_m: float, ey_m: float, evx_m_s: float, evy_m_s: float
     c = 1.0 - c_sat
     theta_d = -math.asin(sat((kxp * ex_m + kxd * evx_m_s) / g_m_s2, c))
     phi_d = math.asin(sat((kyp * ey_m + kyd * evy_m_s) / g_m_s2, c))
+    return phi_d, theta_d
+
+
+def position_heading(ex_m: float, ey_m: float, evx_m_s: float, evy_m_s: float, psi: float,
+                     kxp: float, kxd: float, kyp: float, kyd: float,
+                     c_sat: float, g_m_s2: float) -> tuple[float, float]:
+    """The simplified law written in the heading frame, valid at any yaw (not in the paper).
+
+    The PD accelerations ``a = (kxp ex + kxd evx, kyp ey + kyd evy)`` (W) are turned by
+    ``-psi`` into the heading frame, where ``x_H'' ~ g theta`` and ``y_H'' ~ -g phi``. At
+    ``psi = 0`` it equals :func:`position_simplified`; the x and y gains should then be equal.
+    """
+    c = 1.0 - c_sat
+    ax, ay = kxp * ex_m + kxd * evx_m_s, kyp * ey_m + kyd * evy_m_s
+    cp, sp = math.cos(psi), math.sin(psi)
+    theta_d = -math.asin(sat((cp * ax + sp * ay) / g_m_s2, c))
+    phi_d = math.asin(sat((-sp * ax + cp * ay) / g_m_s2, c))
     return phi_d, theta_d
 
 

@@ -33,6 +33,7 @@ from controller.laws import (
     euler_rates_zyx,
     height_thrust,
     position_full,
+    position_heading,
     position_simplified,
     wrap_angle,
 )
@@ -59,8 +60,9 @@ class RobustController:
         Rotor layout; default the '+' frame with the vehicle's arm length and k_f.
     use_compensator : bool
         Add the robust compensator to the PD law (False: PD alone, ``u_sc = 0``).
-    position_law : {"simplified", "full"}
-        The horizontal law: the simplified one the paper flies, or eq. 4.
+    position_law : {"simplified", "full", "heading"}
+        The horizontal law: the simplified one the paper flies (psi near 0), eq. 4, or the
+        simplified law in the heading frame (any yaw; this project's addition).
     attitude_rate_hz, position_rate_hz : float
         Loop rates, Hz (100 and 25 in the paper). ``step`` is expected at the attitude rate.
     landing_cutoff_m : float
@@ -94,9 +96,9 @@ class RobustController:
         if not isinstance(vehicle, NominalVehicle):
             raise ConfigError(f"RobustController.vehicle: expected NominalVehicle, "
                               f"got {type(vehicle).__name__}")
-        if position_law not in ("simplified", "full"):
-            raise ConfigError("RobustController.position_law: expected 'simplified' or 'full', "
-                              f"got {position_law!r}")
+        if position_law not in ("simplified", "full", "heading"):
+            raise ConfigError("RobustController.position_law: expected 'simplified', 'full' or "
+                              f"'heading', got {position_law!r}")
         for name, v in (("attitude_rate_hz", attitude_rate_hz),
                         ("position_rate_hz", position_rate_hz),
                         ("landing_cutoff_m", landing_cutoff_m)):
@@ -265,6 +267,9 @@ class RobustController:
             if self.position_law == "simplified":
                 self._att_d = position_simplified(px - xd, py - yd, vx - vxd, vy - vyd,
                                                   kxp, kxd, kyp, kyd, c_sat, g)
+            elif self.position_law == "heading":
+                self._att_d = position_heading(px - xd, py - yd, vx - vxd, vy - vyd, psi,
+                                               kxp, kxd, kyp, kyd, c_sat, g)
             else:
                 f = u4 if u4 > 0.0 else veh.hover_thrust_n
                 self._att_d = position_full(px - xd, py - yd, vx - vxd, vy - vyd, axd, ayd,

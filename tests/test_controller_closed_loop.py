@@ -118,3 +118,31 @@ def test_compensator_removes_the_attitude_offset_of_a_constant_disturbance() -> 
     pd_expected = dist[:2] / (veh.b_n[:2] * 6.0)      # q / (b kp) = 0.0256 rad
     assert np.allclose(offsets[False], pd_expected, rtol=0.02)   # settled within 2 %
     assert np.all(np.abs(offsets[True]) < 0.02 * np.abs(pd_expected))
+
+
+def test_full_and_heading_laws_at_nonzero_yaw() -> None:
+    """Held at psi_d = 1.2 rad (69 deg): the full law (eq. 4) and the heading-frame law return
+    to the setpoint; the simplified law, written for psi near 0, turns the error sideways and
+    does not converge in the same time."""
+    veh = NominalVehicle()
+    gains = ControllerGains(position=PositionGains(kxp=1.0, kxd=2.0, kyp=1.0, kyd=2.0,
+                                                   kzp=6.0, kzd=5.0))
+    target = np.array([0.0, 0.0, 0.5])
+    final = {}
+    for law in ("full", "heading", "simplified"):
+        ctrl = RobustController(gains, veh, position_law=law)
+        log = fly(ctrl, target + [0.3, -0.2, 0.0], np.array([0.0, 0.0, 1.2]),
+                  lambda t: Setpoint.hold(target, yaw_rad=1.2), 12.0, veh.b_n)
+        final[law] = np.abs(log["pos"][-1] - target).max()
+    assert final["full"] < 0.01 and final["heading"] < 0.01, final
+    assert final["simplified"] > 5 * max(final["full"], final["heading"]), final
+
+
+def test_heading_law_equals_simplified_at_zero_yaw() -> None:
+    from controller.laws import position_heading, position_simplified
+    rng = np.random.default_rng(3)
+    for _ in range(20):
+        e = rng.normal(0, 1, 4)
+        a = position_simplified(*e, 0.5, 2.0, 0.5, 2.0, 0.5, 9.81)
+        b = position_heading(*e, 0.0, 0.5, 2.0, 0.5, 2.0, 0.5, 9.81)
+        assert np.allclose(a, b, atol=1e-15)
