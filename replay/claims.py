@@ -17,7 +17,12 @@ beside it; a claim passes when that percentile is inside the band. The windows:
 
 A claim whose window is empty (a hover flight has no square) is reported as not applicable.
 Errors: attitude ``phi - phi_d`` (and theta, psi) against the attitude setpoint of ``/control``
-when it exists, else against zero; position against the ``/setpoint`` position.
+when it exists, else against zero; position against the ``/setpoint`` position. The paper's
+hover roll/pitch figure was flown with attitude references zero, where ``phi - phi_d`` is the
+roll itself; with the position loop closed the attitude reference moves, and the figure is the
+roll and pitch *tracking* error (the larger of the two at each sample): a PD loop holding a
+constant disturbance torque shows it as a steady tracking error ``d / (b k_p)`` while the
+vehicle itself stays level.
 """
 
 from __future__ import annotations
@@ -170,8 +175,8 @@ def evaluate_claims(traj: Trajectory, refs: References, *, controller: str | Non
     sp = refs.setpoint_on(t)
     att_d = refs.attitude_setpoint_on(t)
     euler = traj.euler_rad
-    e_att_abs = np.rad2deg(np.max(np.abs(wrap_angle(euler[:, :2])), axis=1))
     e_trk = np.rad2deg(np.abs(wrap_angle(euler - att_d)))
+    e_att_abs = np.max(e_trk[:, :2], axis=1)
     e_trk_all = np.max(e_trk, axis=1)
     e_xy = np.linalg.norm(traj.position_m_W[:, :2] - sp["position"][:, :2], axis=1)
     e_z = traj.position_m_W[:, 2] - sp["position"][:, 2]

@@ -115,7 +115,7 @@ class ClosedLoopResult:
 
 def euler_from_quat(q: np.ndarray) -> tuple[float, float, float]:
     """ZYX Euler angles (phi, theta, psi) of a unit quaternion q_WB = (w, x, y, z)."""
-    w, x, y, z = float(q[0]), float(q[1]), float(q[2]), float(q[3])
+    w, x, y, z = q.tolist() if isinstance(q, np.ndarray) else q
     r20 = 2.0 * (x * z - w * y)
     r21 = 2.0 * (y * z + w * x)
     r22 = 1.0 - 2.0 * (x * x + y * y)
@@ -216,39 +216,51 @@ def replay_closed_loop(recorded: Trajectory, refs: References, model: Identified
     ctrl.reset(t0, None, armed=False)  # type: ignore[attr-defined]
     was_armed = False
     success, message = True, "replayed the whole window"
-    cmd = np.zeros(4)
     tick = max(n // 50, 1)
     wall0 = time.perf_counter()
     last = n
+    # the setpoint changes at its own rate (25 Hz): one Setpoint object per recorded sample
+    sp_index = np.searchsorted(refs.t_s, t, side="right") - 1
+    setp = None
+    last_index = -2
+    xs = np.empty((n, 17))
+    eul = np.empty((n, 3))
+    div2 = config.divergence_m ** 2
     for k in range(n):
+        xs[k] = x
         phi, theta, psi = euler_from_quat(x[6:10])
-        states[k, 0:6] = x[0:6]
-        states[k, 6:9] = (phi, theta, psi)
-        states[k, 9:12] = x[10:13]
-        motor[k] = x[13:17]
+        eul[k] = (phi, theta, psi)
         if armed_rec[k] and not was_armed:
             ctrl.reset(float(t[k]), None, armed=True)  # type: ignore[attr-defined]
             was_armed = True
-        est = StateEstimate(x[0:3].copy(), x[3:6].copy(), np.array((phi, theta, psi)),
-                            x[10:13].copy())
-        setp = Setpoint(sp_pos[k], sp_vel[k], sp_acc[k], sp_yaw[k, 0], sp_yaw[k, 1],
-                        sp_yaw[k, 2])
+        est = StateEstimate(x[0:3], x[3:6], np.array((phi, theta, psi)), x[10:13])
+        if sp_index[k] != last_index:
+            last_index = sp_index[k]
+            setp = Setpoint(sp_pos[k], sp_vel[k], sp_acc[k], sp_yaw[k, 0], sp_yaw[k, 1],
+                            sp_yaw[k, 2])
         out = ctrl.step(float(t[k]), est, setp)  # type: ignore[attr-defined]
-        cmd[:] = out.thrust_n[:4]
+        cmd = out.thrust_n
         thrust[k] = cmd
         u[k] = out.u_n
         att_sp[k] = out.attitude_setpoint_rad
         armed[k] = out.armed
         x = advance(x, p, cmd, wind, ring, k * n_sub, n_sub, dt_plant)
-        if not np.all(np.isfinite(x)) or \
-                np.linalg.norm(x[0:3] - rec_pos[k]) > config.divergence_m:
-            success = False
-            message = (f"replay diverged at t = {t[k]:.2f} s (more than "
-                       f"{config.divergence_m:g} m from the recording, or not finite)")
-            last = k + 1
-            break
+        if k % 10 == 9:  # every 0.1 s: lost the vehicle, or numbers went bad
+            d = x[0:3] - rec_pos[k]
+            dd = float(d @ d)
+            if not dd <= div2 or not math.isfinite(float(x.sum())):
+                success = False
+                message = (f"replay diverged at t = {t[k]:.2f} s (more than "
+                           f"{config.divergence_m:g} m from the recording, or not finite)")
+                last = k + 1
+                break
         if progress is not None and k % tick == 0:
             progress(k, n)
+    sl0 = slice(0, last)
+    states[sl0, 0:6] = xs[sl0, 0:6]
+    states[sl0, 6:9] = eul[sl0]
+    states[sl0, 9:12] = xs[sl0, 10:13]
+    motor[sl0] = xs[sl0, 13:17]
     elapsed = time.perf_counter() - wall0
     if progress is not None:
         progress(n, n)

@@ -4,8 +4,10 @@ Replay does not write a second plant. The paper's attitude model ``eta_i'' = b_i
 the simulator's rigid body with inertias ``I_xx = l / b_phi``, ``I_yy = l / b_theta``,
 ``I_zz = k_f / b_psi`` (so ``a_i1 = 1 / I``), motors of the identified time constant and delay,
 and the identified constant disturbance accelerations ``d_i`` (trim) as the torque of an offset
-centre of mass (roll, pitch) and of canted motors (yaw) at hover thrust. Whatever the
-identification did not estimate comes from the log's nominal ``taqs.vehicle`` record, and what
+centre of mass (roll, pitch) and of canted motors (yaw) at hover thrust. The identified
+ground effect ``1 / (1 - kappa / h^2)`` is the simulator's Cheeseman-Bennett factor with rotor
+radius ``R = 4 sqrt(kappa)``, the identified drag (per unit mass) times the mass its drag.
+Whatever the identification did not estimate comes from the log's nominal ``taqs.vehicle`` record, and what
 that lacks (landing gear, rotor radius, drag) from the simulator's X650-class defaults; the
 :class:`IdentifiedModel` lists where each value came from, and the report shows it.
 """
@@ -35,9 +37,13 @@ _NAMES: dict[str, tuple[str, ...]] = {
     "d_phi": ("d_phi", "q_phi", "trim_phi"),
     "d_theta": ("d_theta", "q_theta", "trim_theta"),
     "d_psi": ("d_psi", "q_psi", "trim_psi"),
-    "mass": ("mass_kg", "m_eff", "mass_eff_kg", "mass"),
-    "drag_xy": ("drag_xy", "drag_xy_n_s_m", "d_xy"),
-    "drag_z": ("drag_z", "drag_z_n_s_m"),
+    "mass": ("mass_eff", "mass_kg", "mass_eff_kg"),
+    "drag_x_n_s_m": ("drag_x_n_s_m",),
+    "drag_y_n_s_m": ("drag_y_n_s_m",),
+    "drag_x": ("drag_x",),            # 1/s: specific force per m/s (times mass: N s/m)
+    "drag_y": ("drag_y",),
+    "drag_z": ("drag_z",),            # 1/s
+    "ground_effect_kappa": ("ground_effect_kappa",),   # m^2: 1 / (1 - kappa / h^2)
 }
 
 
@@ -193,10 +199,21 @@ def identified_model(params: Mapping[str, Any] | None, metadata: Mapping[str, An
     kw["com_offset_x_m"] = (d[1] or 0.0) * inertia["iyy_kg_m2"] / thrust_hover
     kw["yaw_cant_m"] = (d[2] or 0.0) * inertia["izz_kg_m2"] / thrust_hover
     src["trim"] = "identified" if any(v is not None for v in d) else "assumed (zero)"
-    kw["drag_xy_n_s_m"] = pick("drag_xy_n_s_m", param_value(params, "drag_xy"), None,
+    mass = kw["mass_kg"]
+    dxy = [param_value(params, f"drag_{a}_n_s_m") for a in "xy"]
+    dxy = [v if v is not None else (None if param_value(params, f"drag_{a}") is None
+                                    else param_value(params, f"drag_{a}") * mass)  # type: ignore[operator]
+           for v, a in zip(dxy, "xy")]
+    got = [v for v in dxy if v is not None and v >= 0]
+    kw["drag_xy_n_s_m"] = pick("drag_xy_n_s_m", float(np.mean(got)) if got else None, None,
                                default.drag_xy_n_s_m)
-    kw["drag_z_n_s_m"] = pick("drag_z_n_s_m", param_value(params, "drag_z"), None,
-                              default.drag_z_n_s_m)
+    dz = param_value(params, "drag_z")
+    kw["drag_z_n_s_m"] = pick("drag_z_n_s_m", dz * mass if dz is not None and dz >= 0 else None,
+                              None, default.drag_z_n_s_m)
+    kappa = param_value(params, "ground_effect_kappa")
+    kw["rotor_radius_m"] = pick("ground_effect", 4.0 * float(np.sqrt(kappa))
+                                if kappa is not None and kappa > 0 else None, None,
+                                default.rotor_radius_m)
     kw["thrust_max_n"] = pick("thrust_max_n", None, "thrust_max_n", default.thrust_max_n)
     kw["arm_length_m"] = l_m
     kw["k_f_m"] = kf

@@ -1,1 +1,27 @@
-"""report (being written)."""
+"""report: the validation report of a flight -- one self-contained HTML file and summary.json.
+
+Running what is missing
+    :func:`prepare_inputs` (EKF, identification, replay) -> :class:`ReportInputs`
+    :func:`ekf_view` (an ``estimation.EstimationResult`` as the report's :class:`EkfView`)
+Rendering and writing
+    :func:`build_report` -> :class:`Report` (``html``, ``summary``); :func:`write_report` (atomic)
+summary.json (schema ``docs/summary-schema.md``)
+    :data:`SCHEMA_NAME`, :data:`SCHEMA_VERSION`, :func:`validate_summary`, :func:`dumps`
+Inputs
+    :class:`ReportInputs`, :class:`EkfView`, :class:`SensorConsistency`, :class:`LogInfo`
+
+Sections (modules ``sec_*``): the paper's claims, the flight, data quality, the EKF,
+identification, replay. Plots: :mod:`report.plots` (matplotlib's object API, inline SVG);
+HTML: :mod:`report.html` (inline CSS, no script, nothing fetched).
+"""
+
+from report.build import Report, build_report, write_report
+from report.inputs import EkfView, LogInfo, ReportInputs, SensorConsistency
+from report.pipeline import ekf_view, prepare_inputs
+from report.summary import SCHEMA_NAME, SCHEMA_VERSION, dumps, json_safe, validate_summary
+
+__all__ = [
+    "prepare_inputs", "ekf_view", "build_report", "write_report", "Report",
+    "ReportInputs", "EkfView", "SensorConsistency", "LogInfo",
+    "SCHEMA_NAME", "SCHEMA_VERSION", "validate_summary", "dumps", "json_safe",
+]

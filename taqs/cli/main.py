@@ -25,6 +25,7 @@ COMMANDS: list[str] = [
     "export",
     "batch",
     "import_ulog",
+    "report",
 ]
 
 EXIT_USAGE = 64

@@ -1,0 +1,195 @@
+"""Report sections: replay against the recording, and the paper's claims table."""
+
+from __future__ import annotations
+
+from dataclasses import asdict, is_dataclass
+from typing import Any
+
+import numpy as np
+
+from replay.claims import ClaimResult, evaluate_claims
+from replay.trajectory import References
+from report.html import Raw, Section, badge, esc, figure, fmt, table
+from report.inputs import ReportInputs
+from report.plots import Series, time_plot
+from report.sec_ekf import COMPARISON_HEADERS, comparison_rows, display_dict
+from report.sec_flight import best_trajectory
+
+__all__ = ["replay_section", "claims_section"]
+
+
+def _claims_dict(claims: list[ClaimResult]) -> dict[str, dict[str, Any]]:
+    return {c.claim.id: {"measured": c.measured, "max_abs": c.max_abs, "passed": c.passed,
+                         "applicable": c.applicable} for c in claims}
+
+
+def replay_section(inp: ReportInputs, summary: dict[str, Any]) -> Section:
+    """The identified model flown by the paper's controller, against the recording."""
+    sec = Section("replay", "Replay on the identified model")
+    out: dict[str, Any] = {"status": "ok"}
+    summary["replay"] = out
+    suite = inp.replay
+    if suite is None:
+        reason = inp.stage_errors.get("replay", "replay did not run")
+        sec.status, sec.message = "missing", reason
+        out.update({"status": "missing", "reason": reason})
+        return sec
+    m = suite.model
+    v = m.vehicle
+    out["controller"] = suite.controller
+    out["gains_source"] = suite.gains_source
+    out["gains"] = suite.gains.to_dict() if hasattr(suite.gains, "to_dict") else None
+    out["model"] = {"b": {"b_phi": float(m.b[0]), "b_theta": float(m.b[1]),
+                          "b_psi": float(m.b[2])},
+                    "mass_kg": v.mass_kg, "ixx_kg_m2": v.ixx_kg_m2, "iyy_kg_m2": v.iyy_kg_m2,
+                    "izz_kg_m2": v.izz_kg_m2, "motor_tau_s": v.motor_tau_s,
+                    "motor_delay_s": m.delay_s, "sources": dict(m.sources)}
+    out["errors"] = dict(suite.errors)
+    sec.add(Raw(f"<p>The paper's controller (<b>{esc('PD + compensator' if suite.controller == 'robust' else 'PD')}"
+                f"</b>, as flown; gains from {esc(suite.gains_source)}) flies the simulator's "
+                "6-DOF plant configured from the identified parameters, from the recorded "
+                "initial state, on the recorded /setpoint. No wind, perfect state feedback.</p>"))
+    sec.add(table(["model quantity", "value", "from"],
+                  [("b_phi (rad/s\u00b2/N)", fmt(float(m.b[0]), 4), m.sources.get("ixx_kg_m2")),
+                   ("b_theta (rad/s\u00b2/N)", fmt(float(m.b[1]), 4), m.sources.get("iyy_kg_m2")),
+                   ("b_psi (rad/s\u00b2/N)", fmt(float(m.b[2]), 4), m.sources.get("izz_kg_m2")),
+                   ("mass (kg)", fmt(v.mass_kg, 4), m.sources.get("mass_kg")),
+                   ("motor time constant (s)", fmt(v.motor_tau_s), m.sources.get("motor_tau_s")),
+                   ("motor delay (s)", fmt(m.delay_s), m.sources.get("motor_delay_s")),
+                   ("trim (disturbance torques)", "", m.sources.get("trim")),
+                   ("drag xy / z (N s/m)", f"{fmt(v.drag_xy_n_s_m)} / {fmt(v.drag_z_n_s_m)}",
+                    m.sources.get("drag_xy_n_s_m"))], numeric=(1,)))
+    cl = suite.closed_loop
+    if cl is None:
+        sec.status = "partial"
+        sec.message = f"closed loop: {suite.errors.get('closed_loop', 'did not run')}"
+        out["closed_loop"] = None
+    else:
+        d = display_dict(cl.comparison)
+        out["closed_loop"] = {"success": cl.success, "message": cl.message,
+                              "elapsed_s": cl.elapsed_s, "realtime_factor": cl.realtime_factor,
+                              "comparison": d, "claims": _claims_dict(cl.claims)}
+        sec.add(Raw(f"<h3>Closed loop</h3><p>{badge(cl.success, 'complete' if cl.success else 'diverged')} "
+                    f"{esc(cl.message)}; {fmt(cl.realtime_factor)}x real time.</p>"),
+                table(COMPARISON_HEADERS, comparison_rows(d), numeric=(2, 3, 4, 5, 6)))
+        rec, tr = suite.recorded, cl.trajectory
+        refs = cl.references
+        panels = []
+        for j, c in enumerate("xyz"):
+            panels.append((f"{c} (m)", [Series(rec.t_s, rec.position_m_W[:, j], "recorded"),
+                                        Series(tr.t_s, tr.position_m_W[:, j], "replay", "-"),
+                                        Series(refs.t_s, refs.position_m_W[:, j], "setpoint",
+                                               "k--", alpha=0.6)]))
+        for j, c in enumerate(("phi", "theta", "psi")):
+            panels.append((f"{c} (deg)", [Series(rec.t_s, np.rad2deg(rec.euler_rad[:, j]),
+                                                 "recorded"),
+                                          Series(tr.t_s, np.rad2deg(tr.euler_rad[:, j]),
+                                                 "replay")]))
+        sec.add(figure(time_plot(panels, height_in=1.5),
+                       "Replayed against recorded trajectory (recorded = EKF estimate)."))
+    ol = suite.open_loop
+    out["open_loop"] = None if ol is None else {
+        "success": ol.success, "message": ol.message, "horizon_s": ol.horizon_s,
+        "windows": ol.n_windows, "elapsed_s": ol.elapsed_s,
+        "comparison": display_dict(ol.comparison) if ol.success else None,
+        "vaf_percent": dict(ol.vaf_percent)}
+    if ol is not None:
+        sec.add(Raw(f"<h3>Open loop</h3><p>{esc(ol.message)}: the recorded /control thrusts "
+                    "through the model, body rates against the recording (plots in "
+                    "<a href=\"#identification\">Identification</a>).</p>"))
+        if ol.success:
+            dd = display_dict(ol.comparison)
+            sec.add(table(COMPARISON_HEADERS + ["VAF (%)"],
+                          [(*r, fmt(ol.vaf_percent[name])) for r, name in
+                           zip(comparison_rows(dd), dd["channels"])],
+                          numeric=(2, 3, 4, 5, 6, 7)))
+    elif "open_loop" in suite.errors:
+        sec.add(Raw(f'<h3>Open loop</h3><p class="msg">{esc(suite.errors["open_loop"])}</p>'))
+    if suite.what_if:
+        ids = [c.claim.id for c in (cl.claims if cl is not None else
+                                    next((w.result.claims for w in suite.what_if
+                                          if w.result is not None), []))
+               if c.applicable]
+        rows, wi = [], []
+        for w in suite.what_if:
+            r = w.result
+            entry: dict[str, Any] = {"name": w.name, "description": w.description,
+                                     "success": None if r is None else r.success,
+                                     "message": w.message}
+            if r is not None:
+                entry["claims"] = _claims_dict(r.claims)
+                dd = display_dict(r.comparison)["channels"]
+                entry["rms_vs_recording"] = {k: dd[k]["rms"] for k in
+                                             ("x_m", "y_m", "z_m", "phi_rad", "theta_rad")}
+                cells = []
+                for cid in ids:
+                    c = next(c for c in r.claims if c.claim.id == cid)
+                    cells.append(Raw(f"{esc(fmt(c.measured))} {badge(c.passed)}"))
+                rows.append((w.name, w.description, badge(r.success, "ok" if r.success
+                                                          else "diverged"), *cells))
+            else:
+                rows.append((w.name, w.description, badge(False, "not run"),
+                             *["\u2013"] * len(ids)))
+            wi.append(entry)
+        out["what_if"] = wi
+        out["rho"] = suite.rho
+        sec.add(Raw("<h3>What if</h3><p>The paper's figures (95th percentile of the error, "
+                    "claim units) predicted for each case.</p>"),
+                table(["case", "what changes", "replay", *ids], rows))
+    else:
+        out["what_if"] = []
+    for part, msg in suite.errors.items():
+        if part != "open_loop":
+            sec.add(Raw(f'<p class="msg">{esc(part)}: {esc(msg)}</p>'))
+    return sec
+
+
+def claims_section(inp: ReportInputs, summary: dict[str, Any]) -> Section:
+    """The paper's figures on this flight: measured on the recording, predicted by replay."""
+    sec = Section("claims", "The paper's claims")
+    out: dict[str, Any] = {"status": "ok", "statistic": "p95_abs",
+                           "definition": "95th percentile of |error| over the claim's window; "
+                                         "pass when inside the paper's band"}
+    summary["claims"] = out
+    traj = best_trajectory(inp)
+    try:
+        refs = References.from_flight(inp.flight)
+    except Exception as exc:  # no /setpoint: nothing to measure against
+        out.update({"status": "missing", "reason": str(exc), "items": []})
+        sec.status, sec.message = "missing", str(exc)
+        return sec
+    if traj is None:
+        out.update({"status": "missing", "reason": "no trajectory to measure", "items": []})
+        sec.status, sec.message = "missing", "no trajectory to measure"
+        return sec
+    controller = summary.get("flight", {}).get("controller")
+    rec = evaluate_claims(traj, refs, controller=controller if controller in ("pd", "robust")
+                          else None)
+    out["trajectory_source"] = traj.label
+    cl = inp.replay.closed_loop if inp.replay is not None else None
+    pred = {c.claim.id: c for c in cl.claims} if cl is not None else {}
+    items, rows = [], []
+    for c in rec:
+        d = c.as_dict()
+        p = pred.get(c.claim.id)
+        d["replay_measured"] = p.measured if p is not None else None
+        d["replay_passed"] = p.passed if p is not None else None
+        items.append(d)
+        rows.append((c.claim.text, f"\u00b1{fmt(c.claim.band)} {c.claim.unit}",
+                     fmt(c.measured) if c.applicable else "\u2013",
+                     fmt(c.max_abs) if c.applicable else "\u2013",
+                     f"{fmt(c.t_start_s)}\u2013{fmt(c.t_end_s)} s" if c.applicable else "\u2013",
+                     badge(c.passed), fmt(p.measured) if p is not None and p.applicable else "\u2013",
+                     badge(p.passed) if p is not None else badge(None),
+                     c.note))
+    out["items"] = items
+    judged = [c for c in rec if c.passed is not None]
+    out["passed"] = sum(1 for c in judged if c.passed)
+    out["judged"] = len(judged)
+    sec.add(Raw(f"<p>Measured on <b>{esc(traj.label)}</b> against /setpoint (attitude against "
+                "the /control attitude setpoint). Figure: the 95th percentile of the absolute "
+                f"error over the claim's window. {out['passed']} of {out['judged']} judged "
+                "claims pass.</p>"))
+    sec.add(table(["claim", "paper", "measured (p95)", "max", "window", "recording",
+                   "replay (p95)", "replay", "note"], rows, numeric=(2, 3, 6)))
+    return sec
