@@ -218,6 +218,12 @@ class RobustController:
         Returns
         -------
         ControlOutput
+
+        Raises
+        ------
+        taqs.errors.ConfigError
+            ``t_s`` went backwards, or the state or setpoint position is not finite (the
+            controller's state is left as it was).
         """
         if self._t_prev is not None and t_s < self._t_prev:
             raise ConfigError(f"RobustController.step: t_s went backwards ({t_s} < "
@@ -230,6 +236,10 @@ class RobustController:
         phi, theta, psi = state.euler_rad.tolist()
         p, q, r = state.body_rates_rad_s.tolist()
         xd, yd, zd = setpoint.position_m_W.tolist()
+        total = px + py + pz + vx + vy + vz + phi + theta + psi + p + q + r + xd + yd + zd
+        if total - total != 0.0:     # NaN or inf somewhere: never let it into the filter state
+            raise ConfigError(f"RobustController.step: non-finite state estimate or setpoint "
+                              f"at t_s = {t_s}")
         veh = self.vehicle
         g = veh.g_m_s2
 

@@ -226,3 +226,17 @@ def test_hover_at_reference_commands_weight() -> None:
     v = NominalVehicle()
     assert np.allclose(out.thrust_n, v.mass_kg * v.g_m_s2 / 4, atol=1e-12)
     assert np.allclose(out.attitude_setpoint_rad, 0.0, atol=1e-15)
+
+
+def test_step_rejects_non_finite_state_and_keeps_its_state() -> None:
+    ctrl = RobustController()
+    st = _hover_state()
+    ctrl.reset(0.0, st)
+    ctrl.step(0.0, st, Setpoint.hold((0, 0, 0.5)))
+    z_before = ctrl.compensator_state.copy()
+    bad = StateEstimate(np.array([0.0, 0.0, 0.5]), np.zeros(3), np.array([np.nan, 0, 0]),
+                        np.zeros(3))
+    with pytest.raises(ConfigError, match="non-finite"):
+        ctrl.step(0.01, bad, Setpoint.hold((0, 0, 0.5)))
+    assert np.array_equal(ctrl.compensator_state, z_before)
+    assert np.all(np.isfinite(ctrl.step(0.02, st, Setpoint.hold((0, 0, 0.5))).thrust_n))
