@@ -240,3 +240,30 @@ def test_step_rejects_non_finite_state_and_keeps_its_state() -> None:
         ctrl.step(0.01, bad, Setpoint.hold((0, 0, 0.5)))
     assert np.array_equal(ctrl.compensator_state, z_before)
     assert np.all(np.isfinite(ctrl.step(0.02, st, Setpoint.hold((0, 0, 0.5))).thrust_n))
+
+
+def test_mixer_per_rotor_limits_hold() -> None:
+    lo, hi = [0.2, 0.0, 0.5, 0.1], [7.0, 8.0, 6.5, 7.5]
+    for priority in ("attitude", "thrust"):
+        mixer = Mixer(RotorGeometry.plus(), lo, hi, priority=priority)
+        rng = np.random.default_rng(RNG_SEED)
+        for _ in range(300):
+            f, sat = mixer.mix(rng.uniform([-10, -10, -10, -2], [10, 10, 10, 35]))
+            assert all(a - 1e-12 <= x <= b + 1e-12 for x, a, b in zip(f, lo, hi))
+        f, sat = mixer.mix([0.1, 0.2, 0.05, 12.0])
+        assert not sat and np.allclose(mixer.applied_u(f), [0.1, 0.2, 0.05, 12.0], atol=1e-12)
+
+
+def test_zoh_discretisation_composes_over_split_intervals() -> None:
+    """Exact ZOH: two 5 ms steps with the input held equal one 10 ms step (1e-13)."""
+    from controller import compensator_state_space, discretize_zoh
+    A, B, _, _ = compensator_state_space(4.0, 20.0, 13.0)
+    Ad1, Bd1 = discretize_zoh(A, B, 0.005)
+    Ad2, Bd2 = discretize_zoh(A, B, 0.010)
+    w = np.array([0.03, -0.4])
+    z = np.array([0.2, -0.1])
+    two = Ad1 @ (Ad1 @ z + Bd1 @ w) + Bd1 @ w
+    assert np.allclose(two, Ad2 @ z + Bd2 @ w, atol=1e-13)
+    assert np.allclose(Ad2, np.array([[np.exp(-0.2), 0.0],
+                                      [(np.exp(-0.2) - np.exp(-0.04)) / (4.0 - 20.0),
+                                       np.exp(-0.04)]]), atol=1e-14)
