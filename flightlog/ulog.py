@@ -113,6 +113,16 @@ def _frame(table: conv.Table, topic: str, t0_boot_ns: int) -> pd.DataFrame:
     return pd.DataFrame(cols, index=pd.Index(t_s, name="t_s", dtype=np.float64))
 
 
+def _version(ulog: ULog) -> str:
+    """``v1.17.0 (RC)``; development builds as ``v1.11.2 (dev)``; ``unknown`` without a tag."""
+    v = ulog.get_version_info()
+    if v is None:
+        tag = ulog.msg_info_dict.get("ver_sw")
+        return f"unknown (git {tag})" if isinstance(tag, str) and tag else "unknown"
+    kind = ulog.get_version_info_str()
+    return kind if kind else f"v{v[0]}.{v[1]}.{v[2]} (dev)"
+
+
 def _hover_thrust(ulog: ULog, params: Mapping[str, float]) -> float | None:
     for t in topic_instances(ulog, "hover_thrust_estimate"):
         h, ok = t.get("hover_thrust"), t.get("valid")
@@ -225,7 +235,7 @@ def import_ulog(path: str | os.PathLike[str], force: bool = False, *,
         vehicle["hover_thrust_normalised"] = repr(hover)
     flight_md = {
         "source": "px4_ulog",
-        "px4_version": ulog.get_version_info_str() or "unknown",
+        "px4_version": _version(ulog),
         "px4_hardware": str(ulog.msg_info_dict.get("ver_hw", "unknown")),
         "px4_vehicle": vehicle_desc,
         "px4_sys_autostart": str(int(params.get("SYS_AUTOSTART", -1))),
