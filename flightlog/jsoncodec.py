@@ -1,9 +1,11 @@
 """The profile's JSON encoding: decoding a channel in one batch, encoding, JSON schemas.
 
-Decoding joins all payloads of a channel into one JSON array and parses it with a single
-``json.loads`` call (one C-level parse instead of one Python call per message), then pulls each
-column out with one list comprehension per path step. If the batch does not parse, or a message
-lacks a field, it falls back to message-by-message parsing and marks what fails as undecodable.
+Decoding parses all payloads of a channel in one batch with pyarrow's JSON reader (C++,
+threaded), given an explicit schema of just the wanted fields, so the rest of each message
+(covariances, orientation) is skipped without building Python objects. When that does not
+apply (a non-standard ``NaN`` literal, a field of the wrong JSON type, a missing stamp, arrays of
+structs), it falls back to one ``json.loads`` over the channel joined into a JSON array, and
+then to message-by-message parsing, marking what fails as undecodable.
 ``null`` reads as NaN (a ``null`` in an integer or bool field reads as 0 / False and is
 counted). Encoding fills a per-type text template, so floats are written with Python's
 shortest round-trip repr and read back bit-exactly; NaN is written as ``null`` and +-inf as
@@ -19,6 +21,7 @@ from collections.abc import Mapping
 from typing import Any
 
 import numpy as np
+from numba import njit
 
 from flightlog.cdr import DecodedChannel
 from flightlog.mcap_scan import ChannelPayloads
@@ -64,9 +67,137 @@ def _get(m: Any, steps: list[tuple[str, int | None]]) -> Any:
     return v
 
 
+@njit(cache=True, nogil=True)
+def _join_lines(data: np.ndarray, starts: np.ndarray, lengths: np.ndarray):  # pragma: no cover
+    total = 0
+    for j in range(starts.size):
+        total += lengths[j] + 1
+    out = np.empty(total, np.uint8)
+    p = 0
+    for j in range(starts.size):
+        s = starts[j]
+        n = lengths[j]
+        out[p:p + n] = data[s:s + n]
+        p += n
+        out[p] = 10
+        p += 1
+    return out
+
+
+def _arrow_type(kind: str) -> Any:
+    import pyarrow as pa
+    if kind in ("float32", "float64"):
+        return pa.float64()
+    if kind == "bool":
+        return pa.bool_()
+    if kind in ("string", "wstring"):
+        return pa.string()
+    return pa.int64()
+
+
+def _arrow_schema(leaves: list[tuple[list[tuple[str, int | None]], str]]) -> Any:
+    """Nested arrow schema holding just the wanted leaves."""
+    import pyarrow as pa
+    tree: dict[str, Any] = {}
+    for steps, kind in leaves:
+        node = tree
+        for k, (name, idx) in enumerate(steps):
+            last = k == len(steps) - 1
+            if last:
+                node[name] = ("list", kind) if idx is not None else ("leaf", kind)
+            else:
+                if idx is not None:
+                    raise ValueError("arrays of structs are decoded in Python")
+                node = node.setdefault(name, {})
+                if not isinstance(node, dict):
+                    raise ValueError("conflicting paths")
+
+    def build(node: dict[str, Any]) -> list[Any]:
+        out = []
+        for name, sub in node.items():
+            if isinstance(sub, dict):
+                out.append(pa.field(name, pa.struct(build(sub))))
+            elif sub[0] == "list":
+                out.append(pa.field(name, pa.list_(_arrow_type(sub[1]))))
+            else:
+                out.append(pa.field(name, _arrow_type(sub[1])))
+        return out
+
+    return pa.schema(build(tree))
+
+
+def _decode_arrow(mtype: MessageType, pay: ChannelPayloads) -> DecodedChannel | None:
+    """Batch decode with pyarrow's JSON reader (C++, threaded); None when it does not apply."""
+    import pyarrow as pa
+    import pyarrow.compute as pc
+    import pyarrow.json as pj
+
+    n = len(pay)
+    paths = [("__sec", _STAMP + [("sec", None)], "int64"),
+             ("__nsec", _STAMP + [("nanosec", None)], "int64")]
+    paths += [(c, _steps(p), mtype.leaves[p].type) for c, p in mtype.columns]
+    try:
+        schema = _arrow_schema([(st, k) for _, st, k in paths])
+        buf = _join_lines(pay.data, pay.starts, pay.lengths)
+        multiline = bool(np.any(pay.data == 10))
+        table = pj.read_json(
+            pa.BufferReader(pa.py_buffer(buf)),
+            read_options=pj.ReadOptions(use_threads=True, block_size=max(1 << 20,
+                                                                          min(buf.size, 1 << 26))),
+            parse_options=pj.ParseOptions(explicit_schema=schema,
+                                          unexpected_field_behavior="ignore",
+                                          newlines_in_values=multiline))
+    except (pa.ArrowException, ValueError):
+        return None
+    if table.num_rows != n:
+        return None
+    cols: dict[str, np.ndarray] = {}
+    nulls: dict[str, int] = {}
+    for col, steps, kind in paths:
+        arr: Any = table.column(steps[0][0]).combine_chunks()
+        for name, idx in steps[1:]:
+            arr = arr.field(name)
+        name, idx = steps[-1]
+        if idx is not None:
+            if arr.null_count:
+                return None
+            lens = pc.list_value_length(arr).to_numpy(zero_copy_only=False)
+            if np.any(lens <= idx):
+                return None
+            arr = pc.list_element(arr, idx)
+        n_null = arr.null_count
+        if col.startswith("__"):
+            if n_null:
+                return None
+            cols[col] = arr.to_numpy(zero_copy_only=False).astype(np.int64)
+            continue
+        if kind in ("float32", "float64"):
+            v = arr.to_numpy(zero_copy_only=False).astype(np.float64, copy=False)
+        elif kind in ("string", "wstring"):
+            v = np.array([x if x is not None else "" for x in arr.to_pylist()], dtype=object)
+        else:
+            dt = np.dtype(bool) if kind == "bool" else np.dtype(PRIMITIVES[kind][0])
+            if n_null:
+                arr = pc.fill_null(arr, False if kind == "bool" else 0)
+            raw = arr.to_numpy(zero_copy_only=False)
+            if dt != bool:
+                info = np.iinfo(dt)
+                if raw.size and (raw.min() < info.min or raw.max() > info.max):
+                    return None
+            v = raw.astype(dt)
+        if n_null:
+            nulls[col] = int(n_null)
+        cols[col] = v
+    stamp = cols.pop("__sec") * 1_000_000_000 + cols.pop("__nsec")
+    return DecodedChannel(stamp, cols, [], "", nulls, np.arange(n))
+
+
 def decode_channel(mtype: MessageType, pay: ChannelPayloads) -> DecodedChannel:
     """Decode every JSON payload of a channel into ``mtype``'s columns."""
     n = len(pay)
+    fast = _decode_arrow(mtype, pay) if n else None
+    if fast is not None:
+        return fast
     raw = _payload_list(pay)
     msgs: list[Any]
     bad: list[int] = []

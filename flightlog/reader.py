@@ -132,6 +132,14 @@ def read_log(path: str | os.PathLike[str], topics: Iterable[str] | None = None,
     firsts = [int(s.min()) for parts in decoded.values() for _, s, _ in parts if s.size]
     if wanted_messages and not firsts:
         raise LogUnusableError("no message of the profile's topics decodes", path=p)
+    if not firsts and not sum(scan.message_counts.values()):
+        if scan.truncated_at is not None:
+            raise LogUnusableError(f"truncated at byte {scan.truncated_at} of {scan.size}, "
+                                   "before any message", path=p)
+        if scan.corrupt_chunks:
+            raise LogUnusableError(f"all {len(scan.corrupt_chunks)} chunk(s) corrupt "
+                                   f"({scan.corrupt_chunks[0].reason}): nothing decodable",
+                                   path=p)
     t0 = min(firsts) if firsts else 0
     frames: dict[str, pd.DataFrame] = {}
     for topic, parts in decoded.items():

@@ -1,0 +1,128 @@
+"""Reading speed and peak memory of ``flightlog.read_flight`` against the mcap library.
+
+Generates a 10-minute profile log at nominal rates (``flightlog.synthetic``; about 327,000
+messages) in both encodings, then measures in the same run:
+
+- ``read_flight`` (all topics into the Flight's arrays), messages per second;
+- the mcap library's raw ``iter_messages`` (records only, no decoding) and its ROS 2
+  ``iter_decoded_messages`` (the baselines);
+- peak memory of ``read_flight`` in a fresh subprocess (RSS growth over the process after
+  imports, and the tracemalloc peak), against the decompressed size of the topics read.
+
+``python -m benchmarks read [--quick]`` (``--quick``: a 2-minute log).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+from benchmarks.table import Row, print_table
+
+_MEM_SCRIPT = r"""
+import gc, json, os, resource, sys, tracemalloc
+import flightlog
+from flightlog.mcap_scan import scan_mcap
+path, topics = sys.argv[1], json.loads(sys.argv[2])
+flightlog.read_flight(path, topics=topics)          # warm up numba and imports
+gc.collect()
+def rss():
+    with open("/proc/self/statm") as fh:
+        return int(fh.read().split()[1]) * os.sysconf("SC_PAGE_SIZE")
+base = rss()
+tracemalloc.start()
+f = flightlog.read_flight(path, topics=topics)
+cur, peak = tracemalloc.get_traced_memory()
+tracemalloc.stop()
+hwm = 0
+with open("/proc/self/status") as fh:
+    for line in fh:
+        if line.startswith("VmHWM:"):
+            hwm = int(line.split()[1]) * 1024
+sc = scan_mcap(path, want=lambda ch, s: topics is None or ch.topic in topics)
+decomp = sum(int(p.lengths.sum()) + 31 * len(p) for p in sc.payloads.values())
+print(json.dumps({"peak_traced": peak, "rss_growth": max(0, hwm - base), "decomp": decomp}))
+"""
+
+
+def _best(fn, repeat: int) -> float:
+    best = float("inf")
+    for _ in range(repeat):
+        t = time.perf_counter()
+        fn()
+        best = min(best, time.perf_counter() - t)
+    return best
+
+
+def main(argv: list[str]) -> None:
+    import flightlog
+    from flightlog.synthetic import synthetic_flight
+    from mcap.reader import make_reader
+    from mcap_ros2.decoder import DecoderFactory
+
+    quick = "--quick" in argv
+    duration = 120.0 if quick else 600.0
+    repeat = 2 if quick else 3
+    flight = synthetic_flight(duration, np.random.default_rng(0))
+    n_msgs = sum(len(df) for df in flight.topics.values())
+    rows: list[Row] = []
+    with tempfile.TemporaryDirectory() as tmp:
+        paths = {}
+        for enc in ("ros2", "json"):
+            paths[enc] = Path(tmp) / f"ten_minutes_{enc}.mcap"
+            t = time.perf_counter()
+            flightlog.write_flight(flight, paths[enc], encoding=enc)
+            rows.append(Row(f"write_flight {enc} ({n_msgs} msgs)",
+                            n_msgs / (time.perf_counter() - t), "msg/s"))
+        flightlog.read_flight(paths["ros2"])  # compile / load the numba cache
+
+        def raw() -> None:
+            with open(paths["ros2"], "rb") as fh:
+                for _ in make_reader(fh).iter_messages():
+                    pass
+
+        def decoded() -> None:
+            with open(paths["ros2"], "rb") as fh:
+                for _ in make_reader(fh, decoder_factories=[DecoderFactory()]) \
+                        .iter_decoded_messages():
+                    pass
+
+        t_raw = _best(raw, 1 if not quick else 1)
+        t_dec = _best(decoded, 1)
+        t_ros2 = _best(lambda: flightlog.read_flight(paths["ros2"]), repeat)
+        t_json = _best(lambda: flightlog.read_flight(paths["json"]), repeat)
+        t_json_raw = _best(lambda: [json.loads(m.data) for _, _, m in
+                                    make_reader(open(paths["json"], "rb")).iter_messages()], 1)
+        rate = n_msgs / t_ros2
+        rows += [
+            Row("read_flight ros2", rate, "msg/s", "mcap iter_messages (raw)", n_msgs / t_raw,
+                target=">= 1e6 msg/s, ~10x raw"),
+            Row("read_flight ros2", rate, "msg/s", "mcap_ros2 iter_decoded_messages",
+                n_msgs / t_dec, target="~40x"),
+            Row("read_flight json", n_msgs / t_json, "msg/s",
+                "mcap iter_messages + json.loads each", n_msgs / t_json_raw),
+        ]
+        for enc, topics in (("ros2", None), ("ros2", ["/imu"]), ("json", None)):
+            res = subprocess.run([sys.executable, "-c", _MEM_SCRIPT, str(paths[enc]),
+                                  json.dumps(topics)], capture_output=True, text=True,
+                                 check=True, env=dict(os.environ))
+            m = json.loads(res.stdout.strip().splitlines()[-1])
+            what = "all topics" if topics is None else ",".join(topics)
+            rows.append(Row(f"peak RSS growth / decompressed, {enc} {what}",
+                            m["rss_growth"] / m["decomp"], "x", target="<= 3x",
+                            higher_is_better=False))
+            rows.append(Row(f"peak traced alloc / decompressed, {enc} {what}",
+                            m["peak_traced"] / m["decomp"], "x", target="<= 3x",
+                            higher_is_better=False))
+    print_table(f"read_flight: {duration / 60:.0f}-minute profile log, {n_msgs} messages", rows)
+
+
+if __name__ == "__main__":
+    main(sys.argv[1:])
