@@ -26,6 +26,7 @@ COMMANDS: list[str] = [
     "batch",
     "import_ulog",
     "report",
+    "identify_params",
 ]
 
 EXIT_USAGE = 64
