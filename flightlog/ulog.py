@@ -44,7 +44,7 @@ from flightlog.ulog_source import open_ulog, topic_instances
 from taqs.errors import LogError, LogUnusableError
 from taqs.progress import ProgressCallback
 
-__all__ = ["import_ulog", "NotMulticopterError", "EXIT_NOT_MULTICOPTER"]
+__all__ = ["EXIT_NOT_MULTICOPTER", "NotMulticopterError", "import_ulog"]
 
 #: exit code of a refused non-multicopter log (distinct from taqs.errors' codes 1-6)
 EXIT_NOT_MULTICOPTER = 7
@@ -61,14 +61,14 @@ def _check_vehicle(ulog: ULog, path: str, force: bool) -> tuple[str, list[Findin
     vs = topic_instances(ulog, "vehicle_status")
     if vs:
         v = vs[0]
-        if v.get("is_vtol") is not None and bool(np.any(v.get("is_vtol") > 0)):
+        if v.has("is_vtol") and bool(np.any(v.col("is_vtol") > 0)):
             is_mc, desc = False, f"{desc}, vehicle_status.is_vtol set"
-        elif is_mc is None and v.get("is_rotary_wing") is not None:
-            is_mc = bool(np.all(v.get("is_rotary_wing") > 0))
+        elif is_mc is None and v.has("is_rotary_wing"):
+            is_mc = bool(np.all(v.col("is_rotary_wing") > 0))
             desc = f"{desc}; vehicle_status.is_rotary_wing={int(is_mc)}"
-        elif is_mc is None and v.get("vehicle_type") is not None:
-            is_mc = bool(np.all(v.get("vehicle_type") == 1))  # VEHICLE_TYPE_ROTARY_WING
-            desc = f"{desc}; vehicle_status.vehicle_type={int(v.get('vehicle_type')[0])}"
+        elif is_mc is None and v.has("vehicle_type"):
+            is_mc = bool(np.all(v.col("vehicle_type") == 1))  # VEHICLE_TYPE_ROTARY_WING
+            desc = f"{desc}; vehicle_status.vehicle_type={int(v.col('vehicle_type')[0])}"
     if is_mc:
         return desc, []
     if is_mc is None:
@@ -95,7 +95,7 @@ def _utc_offset_us(ulog: ULog) -> tuple[int, str]:
             ok = utc > 1e15
             if np.any(ok):
                 off = np.median(utc[ok] - np.asarray(t.data["timestamp"], np.float64)[ok])
-                return int(round(off)), f"utc ({name}.time_utc_usec)"
+                return round(float(off)), f"utc ({name}.time_utc_usec)"
     return 0, "boot (time since the flight computer booted; no UTC reference in the log)"
 
 

@@ -23,7 +23,7 @@ from pyulog import ULog
 from flightlog.flight import Finding
 from taqs.errors import LogUnusableError
 
-__all__ = ["ULOG_MAGIC", "Topic", "open_ulog", "topic_instances", "vector", "RELATIVE_INVALID"]
+__all__ = ["RELATIVE_INVALID", "ULOG_MAGIC", "Topic", "open_ulog", "topic_instances", "vector"]
 
 #: the first bytes of every ULog file: "ULog" then 0x01 0x12 0x35
 ULOG_MAGIC = b"ULog\x01\x12\x35"
@@ -54,6 +54,12 @@ class Topic:
                 return np.asarray(self.data[c], dtype=np.float64)
         return None
 
+    def col(self, name: str) -> NDArray[np.float64]:
+        """Field ``name`` as float64; KeyError naming the topic when it is absent."""
+        if name not in self.data:
+            raise KeyError(f"{self.name}: no field {name!r}")
+        return np.asarray(self.data[name], dtype=np.float64)
+
     def stamps_us(self) -> NDArray[np.int64]:
         """Measurement times (us since boot): ``timestamp_sample`` where set, else ``timestamp``."""
         ts = np.asarray(self.data["timestamp"], dtype=np.int64)
@@ -67,8 +73,16 @@ def vector(topic: Topic, *families: tuple[str, str, str]) -> NDArray[np.float64]
     """(n, 3) array from the first family of three field names present in ``topic``."""
     for fam in families:
         if topic.has(*fam):
-            return np.column_stack([topic.get(f) for f in fam])
+            return np.column_stack([topic.col(f) for f in fam])
     return None
+
+
+def vector_of(topic: Topic, *families: tuple[str, str, str]) -> NDArray[np.float64]:
+    """:func:`vector` for a topic known to have one of ``families``; KeyError otherwise."""
+    v = vector(topic, *families)
+    if v is None:
+        raise KeyError(f"{topic.name}: none of the fields {families}")
+    return v
 
 
 def _check_file(path: Path) -> None:

@@ -16,10 +16,23 @@ from numpy.typing import NDArray
 from pyulog import ULog
 
 from flightlog.px4_frames import euler_zyx_from_quaternion, px4_to_taqs, wrap_angle
-from flightlog.ulog_source import RELATIVE_INVALID, Topic, topic_instances, vector
+from flightlog.ulog_source import RELATIVE_INVALID, Topic, topic_instances, vector, vector_of
 
-__all__ = ["Table", "Notes", "Alignment", "imu", "mag", "sonar", "flow", "alignment", "position",
-           "setpoint", "state_estimate", "control", "ROTATION_DOWNWARD_FACING"]
+__all__ = [
+    "ROTATION_DOWNWARD_FACING",
+    "Alignment",
+    "Notes",
+    "Table",
+    "alignment",
+    "control",
+    "flow",
+    "imu",
+    "mag",
+    "position",
+    "setpoint",
+    "sonar",
+    "state_estimate",
+]
 
 #: PX4's ``distance_sensor.orientation`` of a sensor looking down
 ROTATION_DOWNWARD_FACING = 25
@@ -244,7 +257,7 @@ def mag(ulog: ULog, notes: Notes) -> Table | None:
 class NotesSink(Notes):
     """Notes that are dropped (for look-ups whose instance choice is already reported)."""
 
-    def add(self, *args: object, **kwargs: object) -> None:  # noqa: ARG002
+    def add(self, *args: object, **kwargs: object) -> None:
         return None
 
 
@@ -341,7 +354,7 @@ def _attitude(ulog: ULog, notes: Notes) -> tuple[Topic | None, NDArray[np.int64]
     q = vector(va, ("q[0]", "q[1]", "q[2]")) if va.has("q[3]") else None
     if q is None:
         return None, np.zeros(0, np.int64), np.zeros((0, 4))
-    q = np.column_stack([q, va.get("q[3]")])
+    q = np.column_stack([q, va.col("q[3]")])
     s, idx = _sorted(va, notes, "/state_estimate")
     return va, s, q[idx]
 
@@ -355,6 +368,8 @@ def alignment(ulog: ULog, notes: Notes) -> Alignment:
     ground) and gets a finding.
     """
     lp = _pick(ulog, "vehicle_local_position", NotesSink(), "/state_estimate")
+    if lp is not None and not lp.has("x", "y", "z"):
+        lp = None
     _, s_att, q = _attitude(ulog, NotesSink())
     if lp is None:
         if s_att.size == 0:
@@ -368,7 +383,7 @@ def alignment(ulog: ULog, notes: Notes) -> Alignment:
         v = lp.get(f)
         if v is not None:
             valid &= v > 0
-    x, y, z = lp.get("x"), lp.get("y"), lp.get("z")
+    x, y, z = lp.col("x"), lp.col("y"), lp.col("z")
     valid &= np.isfinite(x) & np.isfinite(y) & np.isfinite(z)
     good = order[valid[order]]
     if good.size == 0:
@@ -400,7 +415,7 @@ def _on_ground(ulog: ULog, t_us: int) -> bool:
     if ld is not None and ld.get("landed") is not None:
         s = ld.stamps_us()
         i = max(int(np.searchsorted(s, t_us, side="right")) - 1, 0)
-        return bool(ld.get("landed")[i] > 0)
+        return bool(ld.col("landed")[i] > 0)
     armed = _armed_series(ulog)
     if armed is None:
         return True
@@ -414,12 +429,12 @@ def _armed_series(ulog: ULog) -> tuple[NDArray[np.int64], NDArray[np.bool_]] | N
     if aa is not None and aa.get("armed") is not None:
         s = aa.stamps_us() * 1000
         o = np.argsort(s, kind="stable")
-        return s[o], aa.get("armed")[o] > 0
+        return s[o], aa.col("armed")[o] > 0
     vs = _pick(ulog, "vehicle_status", NotesSink(), "")
     if vs is not None and vs.get("arming_state") is not None:
         s = vs.stamps_us() * 1000
         o = np.argsort(s, kind="stable")
-        return s[o], vs.get("arming_state")[o] == 2  # ARMING_STATE_ARMED
+        return s[o], vs.col("arming_state")[o] == 2  # ARMING_STATE_ARMED
     return None
 
 
@@ -470,9 +485,9 @@ def position(ulog: ULog, al: Alignment, notes: Notes) -> Table | None:
     type 3D or better, projected to NED about ``vehicle_local_position``'s reference as PX4
     does. The profile reads x and y (its camera fix); z is the GNSS height, for reference."""
     lp = _pick(ulog, "vehicle_local_position", NotesSink(), "/position")
-    if lp is None or lp.get("ref_lat") is None or lp.get("ref_lon") is None:
+    if lp is None or not lp.has("ref_lat", "ref_lon"):
         return None
-    rlat, rlon, ralt = lp.get("ref_lat"), lp.get("ref_lon"), lp.get("ref_alt")
+    rlat, rlon, ralt = lp.col("ref_lat"), lp.col("ref_lon"), lp.get("ref_alt")
     ok_ref = np.flatnonzero(np.isfinite(rlat) & (np.abs(rlat) > 0) & np.isfinite(rlon))
     if ok_ref.size == 0:
         return None
@@ -482,11 +497,11 @@ def position(ulog: ULog, al: Alignment, notes: Notes) -> Table | None:
         if g is None:
             continue
         if g.has("latitude_deg", "longitude_deg"):
-            lat, lon = g.get("latitude_deg"), g.get("longitude_deg")
+            lat, lon = g.col("latitude_deg"), g.col("longitude_deg")
             alt = g.get("altitude_msl_m")
         elif g.has("lat", "lon"):
-            lat, lon = g.get("lat") * 1e-7, g.get("lon") * 1e-7
-            alt = g.get("alt") * 1e-3 if g.get("alt") is not None else None
+            lat, lon = g.col("lat") * 1e-7, g.col("lon") * 1e-7
+            alt = g.col("alt") * 1e-3 if g.has("alt") else None
         else:
             continue
         fix = g.get("fix_type")
@@ -574,12 +589,12 @@ def state_estimate(ulog: ULog, al: Alignment, notes: Notes) -> Table | None:
     lp = _pick(ulog, "vehicle_local_position", notes, "/state_estimate")
     if lp is not None and lp.has("x", "y", "z", "vx", "vy", "vz"):
         sl, il = _sorted(lp, notes, "/state_estimate")
-        p = vector(lp, ("x", "y", "z"))[il]
-        v = vector(lp, ("vx", "vy", "vz"))[il]
+        p = vector_of(lp, ("x", "y", "z"))[il]
+        v = vector_of(lp, ("vx", "vy", "vz"))[il]
         for f in ("xy_valid", "z_valid"):
             ok = lp.get(f)
             if ok is not None:
-                cols_ = [0, 1] if f == "xy_valid" else [2]
+                cols_ = np.array([0, 1] if f == "xy_valid" else [2])
                 p[np.ix_(~(ok[il] > 0), cols_)] = np.nan
         for f, what in (("xy_reset_counter", "horizontal position"),
                         ("z_reset_counter", "height")):
@@ -622,11 +637,11 @@ def _motor_commands(ulog: ULog, params: Mapping[str, float],
     am = _pick(ulog, "actuator_motors", notes, "/control")
     if am is not None and am.has("control[0]"):
         n = sum(1 for i in range(12) if am.has(f"control[{i}]"))
-        m = np.column_stack([am.get(f"control[{i}]") for i in range(n)])
+        m = np.column_stack([am.col(f"control[{i}]") for i in range(n)])
         s, idx = _sorted(am, notes, "/control")
         return s, m[idx], "actuator_motors"
     def varying(t: Topic) -> bool:  # motor outputs change; aux/gimbal outputs stay put
-        cols = [t.get(f"output[{i}]") for i in range(4) if t.has(f"output[{i}]")]
+        cols = [t.col(f"output[{i}]") for i in range(4) if t.has(f"output[{i}]")]
         def spread(c: NDArray) -> bool:  # more than 5 % of its level: 1 us PWM jitter is not
             f = c[np.isfinite(c)]
             return f.size > 1 and float(np.ptp(f)) > 0.05 * float(np.max(np.abs(f)))
@@ -634,7 +649,7 @@ def _motor_commands(ulog: ULog, params: Mapping[str, float],
     ao = _pick(ulog, "actuator_outputs", notes, "/control", accept=varying)
     if ao is None:
         return None
-    m = np.column_stack([ao.get(f"output[{i}]") for i in range(16) if ao.has(f"output[{i}]")])
+    m = np.column_stack([ao.col(f"output[{i}]") for i in range(16) if ao.has(f"output[{i}]")])
     finite = m[np.isfinite(m)]
     top = float(finite.max()) if finite.size else 0.0
     lo = float(params.get("PWM_MIN", params.get("PWM_MAIN_MIN1", 1000)))
@@ -669,11 +684,11 @@ def control(ulog: ULog, al: Alignment, params: Mapping[str, float],
     ts = _pick(ulog, "vehicle_torque_setpoint", notes, "/control")
     if ts is not None and ts.has("xyz[0]", "xyz[1]", "xyz[2]"):
         s, idx = _sorted(ts, notes, "/control")
-        tau = px4_to_taqs("body", vector(ts, ("xyz[0]", "xyz[1]", "xyz[2]"))[idx])
+        tau = px4_to_taqs("body", vector_of(ts, ("xyz[0]", "xyz[1]", "xyz[2]"))[idx])
         th = _pick(ulog, "vehicle_thrust_setpoint", notes, "/control")
-        if th is not None and th.has("xyz[2]"):
+        if th is not None and th.has("xyz[0]", "xyz[1]", "xyz[2]"):
             st, it = _sorted(th, notes, "/control")
-            thrust_b = px4_to_taqs("body", vector(th, ("xyz[0]", "xyz[1]", "xyz[2]"))[it])
+            thrust_b = px4_to_taqs("body", vector_of(th, ("xyz[0]", "xyz[1]", "xyz[2]"))[it])
             u4 = _hold(st, thrust_b[:, 2], s)
         else:
             u4 = np.full(s.size, np.nan)
@@ -684,7 +699,7 @@ def control(ulog: ULog, al: Alignment, params: Mapping[str, float],
         if ac is None or not ac.has("control[0]", "control[1]", "control[2]", "control[3]"):
             return None
         s, idx = _sorted(ac, notes, "/control")
-        c = np.column_stack([ac.get(f"control[{i}]") for i in range(4)])[idx]
+        c = np.column_stack([ac.col(f"control[{i}]") for i in range(4)])[idx]
         tau = px4_to_taqs("body", c[:, :3])
         u = np.column_stack([tau, c[:, 3]])  # thrust 0..1 along -z FRD = +z FLU
         source = "actuator_controls_0"
@@ -707,10 +722,10 @@ def control(ulog: ULog, al: Alignment, params: Mapping[str, float],
     if vas is not None:
         sa, ia = _sorted(vas, notes, "/control")
         if vas.has("q_d[0]", "q_d[1]", "q_d[2]", "q_d[3]"):
-            qd = np.column_stack([vas.get(f"q_d[{i}]") for i in range(4)])[ia]
+            qd = np.column_stack([vas.col(f"q_d[{i}]") for i in range(4)])[ia]
             e = euler_zyx_from_quaternion(px4_to_taqs("quaternion", qd, yaw0_rad=al.yaw0_rad))
         elif vas.has("roll_body", "pitch_body", "yaw_body"):
-            e = px4_to_taqs("euler", vector(vas, ("roll_body", "pitch_body", "yaw_body"))[ia],
+            e = px4_to_taqs("euler", vector_of(vas, ("roll_body", "pitch_body", "yaw_body"))[ia],
                             yaw0_rad=al.yaw0_rad)
         else:
             e = None
@@ -723,8 +738,8 @@ def control(ulog: ULog, al: Alignment, params: Mapping[str, float],
     armed = _armed_series(ulog)
     if armed is not None:
         sa, a = armed
-        i = np.searchsorted(sa, s, side="right") - 1
-        cols["armed"] = np.where(i >= 0, a[np.maximum(i, 0)], False).astype(bool)
+        j = np.searchsorted(sa, s, side="right") - 1
+        cols["armed"] = np.where(j >= 0, a[np.maximum(j, 0)], False).astype(bool)
     else:
         cols["armed"] = np.zeros(n, bool)
     return Table(s, cols, source)

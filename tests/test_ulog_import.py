@@ -11,8 +11,7 @@ from pyulog import ULog
 
 from flightlog import Flight, read_flight, write_flight
 from flightlog.columns import profile_columns
-from flightlog.px4_frames import (euler_zyx_from_quaternion, px4_to_taqs,
-                                  quaternion_from_euler_zyx)
+from flightlog.px4_frames import px4_to_taqs, quaternion_from_euler_zyx
 from flightlog.ulog import EXIT_NOT_MULTICOPTER, NotMulticopterError, import_ulog
 from taqs.errors import LogUnusableError
 
