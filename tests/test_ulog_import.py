@@ -278,3 +278,18 @@ def test_x500_geometry_drives_the_allocation(x500: Flight) -> None:
     u_geo = geo.u_from_thrust(T)
     r = [np.corrcoef(u_geo[:, k], U[:, k])[0, 1] for k in range(4)]
     assert r[0] > 0.3 and min(r[1:]) > 0.8
+
+
+@pytest.mark.parametrize("name", ["auterion_bad_actuator_armed_size_cuav7nano_bench.ulg",
+                                  "auterion_bad_format_not_utf8_fixedwing.ulg"])
+def test_corrupt_files_import_with_a_finding_when_forced(name: str) -> None:
+    fl = import_ulog(ULOG_DIR / name, force=True)
+    assert fl.findings_for(code="ulog_corrupt") and len(fl.require("/imu")) > 1000
+
+
+def test_directory_and_progress(tmp_path: Path) -> None:
+    with pytest.raises(LogUnusableError, match="not a regular file"):
+        import_ulog(tmp_path)
+    calls: list[tuple[int, int]] = []
+    import_ulog(APPENDED, progress=lambda d, t: calls.append((d, t)))
+    assert calls[-1][0] == calls[-1][1] and [d for d, _ in calls] == list(range(1, len(calls) + 1))
