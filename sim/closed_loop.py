@@ -25,11 +25,11 @@ import numpy as np
 from numba import njit
 
 from sim.dynamics import rest_state
-from sim.estimator import EstimatorGains, OnboardEstimator
+from sim.estimator import EstimatorGains, OnboardEstimator, estimate_vector, imu_update
 from sim.params import SensorParams, VehicleParams, WindParams, pack_params
 from sim.plant import advance, rotor_thrusts, specific_force
 from sim.references import Reference
-from sim.sensors import draw_noise, flow_quality_ideal
+from sim.sensors import draw_noise, flow_quality_scalar
 from taqs.errors import ConfigError
 from taqs.progress import ProgressCallback
 
@@ -102,6 +102,32 @@ def truth_quantities(x, p, wind, field_W):
     out[18] = vby
     out[19] = vbz
     return out
+
+
+@njit(cache=True)
+def _sense_fast(x, p, wind, field_W, gyro_noise, accel_noise, est_e, est_g, mag_err, dt,
+                gt_row, imu_row, est_row, gyro_hist, flow_hist, h):
+    """The every-period work in one compiled call: truth, IMU, estimator propagation, rows.
+
+    Writes the ground-truth row (16,), the IMU row (6,) and the estimate row (first 12 of
+    16) in place, and slot ``h`` of the gyro and flow histories; returns the truth vector.
+    """
+    tq = truth_quantities(x, p, wind, field_W)
+    for i in range(6):
+        gt_row[i] = x[i]
+    for i in range(3):
+        gt_row[6 + i] = tq[i]
+        gt_row[9 + i] = x[10 + i]
+        imu_row[i] = x[10 + i] + gyro_noise[i]
+        imu_row[3 + i] = tq[3 + i] + accel_noise[i]
+        gyro_hist[h, i] = imu_row[i]
+    for i in range(4):
+        gt_row[12 + i] = tq[6 + i]
+    flow_hist[h, 0] = tq[14]
+    flow_hist[h, 1] = tq[15]
+    imu_update(est_e, est_g, imu_row[0:3], imu_row[3:6], mag_err, dt)
+    estimate_vector(est_e, est_row)
+    return tq
 
 
 @dataclass
@@ -194,7 +220,9 @@ def run_closed_loop(controller, make_state, make_setpoint, reference: Reference,
     k_mag, k_son = every(sensors.mag_rate_hz), every(sensors.sonar_rate_hz)
     k_flow, k_cam = every(sensors.flow_rate_hz), every(sensors.camera_rate_hz)
     k_pos = every(cfg.position_rate_hz)
-    k_imu = every(sensors.imu_rate_hz)
+    if every(sensors.imu_rate_hz) != 1:
+        raise ConfigError("SensorParams.imu_rate_hz must equal the loop rate (the estimator "
+                          "propagates once per IMU sample)")
     n_win = int(round(cfg.flow_integration_s * cfg.loop_rate_hz))
     # trapezoidal weights over the n_win + 1 samples of a flow window
     w_trap = np.ones(n_win + 1)
@@ -211,29 +239,32 @@ def run_closed_loop(controller, make_state, make_setpoint, reference: Reference,
     spr = _Rows(n_loop // k_pos + 2, 12)
     ctl = _Rows(n_loop, 18)
     sest = _Rows(n_loop, 16)
+    sest.v[:, 12:16] = np.nan                      # the onboard estimate knows no thrusts
     gt = _Rows(n_loop, 16)
-    nan4 = np.full(4, np.nan)
     cos_max_tilt = math.cos(sensors.sonar_max_tilt_rad)
+    tex_c = (float(sensors.poor_texture_center_m[0]), float(sensors.poor_texture_center_m[1]))
+    tex_r = float(sensors.poor_texture_radius_m)
     armed_once = False
     sp = None
-    i_imu = i_mag = i_son = i_flow = i_cam = 0
+    gyro_noise = noise.gyro_bias_rad_s + noise.gyro_white_rad_s
+    accel_noise = noise.accel_bias_m_s2 + noise.accel_white_m_s2
+    nh = n_win + 1
+    i_mag = i_son = i_flow = i_cam = 0
+    wind_all = noise.wind_m_s_W
+    gt_v, imu_v, sest_v, ctl_v = gt.v, imu.v, sest.v, ctl.v
+    est_e, est_g = est._e, est._g
+    step = controller.step
+    t_all = T * np.arange(n_loop)
+    for rows in (imu, gt, sest, ctl):
+        rows.t[:] = t_all
+        rows.n = n_loop
     for k in range(n_loop):
         t = k * T
-        wind_k = noise.wind_m_s_W[k]
-        tq = truth_quantities(x, p, wind_k, field_W)
-        # ---- ground truth ---------------------------------------------------------------
-        gt.add(t, np.concatenate((x[0:6], tq[0:3], x[10:13], tq[6:10])))
-        # ---- IMU --------------------------------------------------------------------------
-        gyro = x[10:13] + noise.gyro_bias_rad_s[i_imu] + noise.gyro_white_rad_s[i_imu]
-        accel = tq[3:6] + noise.accel_bias_m_s2[i_imu] + noise.accel_white_m_s2[i_imu]
-        if k % k_imu == 0:
-            imu.add(t, np.concatenate((gyro, accel)))
-            est.imu(gyro, accel)
-            i_imu += 1
-        gyro_hist[:-1] = gyro_hist[1:]
-        gyro_hist[-1] = gyro
-        flow_hist[:-1] = flow_hist[1:]
-        flow_hist[-1] = tq[14:16]
+        wind_k = wind_all[k]
+        h = k % nh
+        # ---- truth, IMU, estimator propagation (compiled) --------------------------------
+        tq = _sense_fast(x, p, wind_k, field_W, gyro_noise[k], accel_noise[k], est_e, est_g,
+                         est._mag_err, T, gt_v[k], imu_v[k], sest_v[k], gyro_hist, flow_hist, h)
         # ---- magnetometer ---------------------------------------------------------------
         if k % k_mag == 0:
             m = tq[10:13] + hard_iron + noise.mag_white_t[i_mag]
@@ -258,8 +289,10 @@ def run_closed_loop(controller, make_state, make_setpoint, reference: Reference,
         if k % k_flow == 0 and k >= n_win:
             j = i_flow
             i_flow += 1
-            mean = w_trap @ flow_hist
-            q = float(flow_quality_ideal(x[0], x[1], tq[13], sensors)) \
+            order = (np.arange(nh) + h + 1) % nh          # oldest to newest
+            mean = w_trap @ flow_hist[order]
+            q = flow_quality_scalar(x[0], x[1], tq[13], tex_c[0], tex_c[1], tex_r,
+                                    sensors.flow_min_height_m, sensors.flow_full_height_m) \
                 * noise.flow_quality_jitter[j]
             q = 0.0 if noise.flow_dropout[j] else min(max(q, 0.0), 255.0)
             qi = int(q)
@@ -270,7 +303,7 @@ def run_closed_loop(controller, make_state, make_setpoint, reference: Reference,
                 fx = mean[0] + s * noise.flow_white_rad_s[j, 0]
                 fy = mean[1] + s * noise.flow_white_rad_s[j, 1]
             flo.add(t - 0.5 * n_win * T, (cfg.flow_integration_s, fx, fy, qi))
-            est.flow(fx, fy, qi, w_trap @ gyro_hist)
+            est.flow(fx, fy, qi, w_trap @ gyro_hist[order])
         # ---- camera ----------------------------------------------------------------------
         if k % k_cam == 0:
             j = i_cam
@@ -281,9 +314,10 @@ def run_closed_loop(controller, make_state, make_setpoint, reference: Reference,
                 cam.add(t, (cx, cy, 0.0))
                 est.camera(cx, cy, k_cam * T)
         # ---- estimate -> controller -----------------------------------------------------------
-        ev = est.vector
-        sest.add(t, np.concatenate((ev, nan4)))
-        state = make_state(ev[0:3], ev[3:6], ev[6:9], ev[9:12])
+        ev = sest_v[k]
+        if k % k_flow == 0 or k % k_son == 0 or k % k_cam == 0:
+            estimate_vector(est_e, ev)                     # after this period's updates
+        state = make_state(ev[0:3].copy(), ev[3:6].copy(), ev[6:9].copy(), ev[9:12].copy())
         if k % k_pos == 0 or sp is None:
             ref = reference.at(t)
             sp = make_setpoint(ref[0], ref[1], ref[2], 0.0, 0.0, 0.0)
@@ -292,11 +326,15 @@ def run_closed_loop(controller, make_state, make_setpoint, reference: Reference,
             controller.reset(t, state, armed=True)
             armed_once = True
         du = excitation(t) if (excitation is not None and armed_once) else None
-        out = controller.step(t, state, sp, u_offset_n=du) if du is not None \
-            else controller.step(t, state, sp)
+        out = step(t, state, sp, u_offset_n=du) if du is not None else step(t, state, sp)
         cmd = np.asarray(out.thrust_n, dtype=float)
-        ctl.add(t, np.concatenate((cmd, out.u_n, out.attitude_setpoint_rad, out.u_pd_n,
-                                   out.u_sc_n, (1.0 if out.armed else 0.0,))))
+        row = ctl_v[k]
+        row[0:4] = cmd
+        row[4:8] = out.u_n
+        row[8:11] = out.attitude_setpoint_rad
+        row[11:14] = out.u_pd_n
+        row[14:17] = out.u_sc_n
+        row[17] = 1.0 if out.armed else 0.0
         # ---- plant ------------------------------------------------------------------------
         x = advance(x, p, cmd, wind_k, ring, k * n_sub, n_sub, dt)
         if progress is not None and (k % 500 == 0 or k == n_loop - 1):

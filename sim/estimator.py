@@ -34,7 +34,7 @@ from numba import njit
 from sim.params import GRAVITY_M_S2
 from taqs.errors import ConfigError
 
-__all__ = ["EstimatorGains", "OnboardEstimator"]
+__all__ = ["EstimatorGains", "OnboardEstimator", "estimate_vector", "imu_update"]
 
 
 @dataclass(frozen=True)
@@ -96,7 +96,7 @@ def _rot(q):
 
 
 @njit(cache=True)
-def _imu_update(e, g, gyro, accel, mag_err_W, dt):
+def imu_update(e, g, gyro, accel, mag_err_W, dt):
     """Propagate with one IMU sample; ``mag_err_W`` is the yaw error (rad) from the last mag."""
     landed = e[_LANDED] > 0.5
     kp = g[0] if landed else g[2]
@@ -251,12 +251,17 @@ def _mag_error(e, m):
     return d
 
 
-def _euler(q: np.ndarray) -> np.ndarray:
-    w, x, y, z = q
-    phi = math.atan2(2 * (y * z + w * x), 1 - 2 * (x * x + y * y))
-    theta = -math.asin(max(-1.0, min(1.0, 2 * (x * z - w * y))))
-    psi = math.atan2(2 * (x * y + w * z), 1 - 2 * (y * y + z * z))
-    return np.array([phi, theta, psi])
+@njit(cache=True)
+def estimate_vector(e, out):
+    """Write (position W, velocity W, ZYX euler, body rates B) of state ``e`` into ``out[0:12]``."""
+    w, x, y, z = e[_Q], e[_Q + 1], e[_Q + 2], e[_Q + 3]
+    for i in range(3):
+        out[i] = e[_POS + i]
+        out[3 + i] = e[_VEL + i]
+        out[9 + i] = e[_W + i]
+    out[6] = math.atan2(2 * (y * z + w * x), 1 - 2 * (x * x + y * y))
+    out[7] = -math.asin(max(-1.0, min(1.0, 2 * (x * z - w * y))))
+    out[8] = math.atan2(2 * (x * y + w * z), 1 - 2 * (y * y + z * z))
 
 
 class OnboardEstimator:
@@ -286,7 +291,7 @@ class OnboardEstimator:
 
     def imu(self, gyro_rad_s_B: np.ndarray, accel_m_s2_B: np.ndarray) -> None:
         """Propagate with one IMU sample (body rates rad/s, specific force m/s^2, B)."""
-        _imu_update(self._e, self._g, gyro_rad_s_B, accel_m_s2_B, self._mag_err, self._dt)
+        imu_update(self._e, self._g, gyro_rad_s_B, accel_m_s2_B, self._mag_err, self._dt)
 
     def mag(self, field_t_B: np.ndarray) -> None:
         """Magnetometer sample (tesla, B): sets the yaw error used by the next IMU steps."""
@@ -311,9 +316,9 @@ class OnboardEstimator:
     @property
     def vector(self) -> np.ndarray:
         """(position W, velocity W, euler ZYX, body rates B), shape (12,)."""
-        e = self._e
-        return np.concatenate([e[_POS:_POS + 3], e[_VEL:_VEL + 3], _euler(e[_Q:_Q + 4]),
-                               e[_W:_W + 3]])
+        out = np.empty(12)
+        estimate_vector(self._e, out)
+        return out
 
     @property
     def landed(self) -> bool:

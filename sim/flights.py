@@ -41,12 +41,13 @@ __all__ = ["CASES", "FlightSpec", "SimResult", "simulate", "flight_spec", "nomin
 SIM_VERSION = "1"
 
 
-#: The gains the sample flights fly: the paper's, but for the height loop. The paper's
-#: ``kzd = 45`` (1/s) at 25 Hz puts the height loop into a limit cycle on this plant (the thrust
-#: swings by several newtons; docs/reproduce-paper.md) and ``kzp = 2.5`` (1/s^2) leaves a
-#: steady height error of about 0.05 m for a 2 % mass error. ``kzp = 6``, ``kzd = 20`` are the
-#: nearest gains that meet the paper's +-0.04 m, well damped.
-SAMPLE_GAINS = ControllerGains(position=PositionGains(kzp=6.0, kzd=20.0))
+#: The gains the sample flights fly: the paper's attitude and compensator gains, and the
+#: nearest position gains that meet the paper's figures on this plant (docs/reproduce-paper.md).
+#: Height: the paper's ``kzd = 45`` (1/s) is unstable at 25 Hz with the motor lag (the thrust
+#: limit-cycles) and ``kzp = 2.5`` (1/s^2) leaves about 0.05 m of steady error for a 2 % mass
+#: error: ``kzp = 6``, ``kzd = 5`` (poles -2, -3 rad/s, as controller.paper_check suggests).
+#: Horizontal: ``kxp = kyp = 1.5`` (paper 0.49) for the +-0.2 m figures; ``kxd`` kept.
+SAMPLE_GAINS = ControllerGains(position=PositionGains(kxp=1.5, kyp=1.5, kzp=6.0, kzd=5.0))
 
 CASES = ("hover", "square", "takeoff_landing", "excitation")
 
@@ -65,12 +66,15 @@ class FlightSpec:
         if self.case not in CASES:
             raise ConfigError(f"FlightSpec.case: expected one of {', '.join(CASES)}, "
                               f"not {self.case!r}")
-        if not (0 <= self.arm_time_s < self.duration_s):
-            raise ConfigError("FlightSpec.arm_time_s must lie inside the flight")
+        if not (self.arm_time_s >= 0 and self.duration_s > 0):
+            raise ConfigError("FlightSpec: arm_time_s must be >= 0 and duration_s > 0")
 
 
 def flight_spec(case: str, duration_s: float | None = None) -> FlightSpec:
-    """The spec of one of :data:`CASES`; ``duration_s`` shortens (or lengthens) it."""
+    """The spec of one of :data:`CASES`; ``duration_s`` shortens (or lengthens) it.
+
+    A flight shorter than its arming time never leaves the floor (a log without excitation).
+    """
     if case == "hover":
         spec = FlightSpec("hover", Reference(z=hover_z(6.0, 56.0)), 65.0, 5.0)
     elif case == "square":
@@ -83,8 +87,8 @@ def flight_spec(case: str, duration_s: float | None = None) -> FlightSpec:
     else:
         raise ConfigError(f"unknown case {case!r}; expected one of {', '.join(CASES)}")
     if duration_s is not None:
-        if not duration_s > spec.arm_time_s:
-            raise ConfigError(f"duration_s must exceed the arming time {spec.arm_time_s} s")
+        if not duration_s > 0:
+            raise ConfigError(f"duration_s must be positive, not {duration_s!r}")
         spec = dataclasses.replace(spec, duration_s=float(duration_s))
     return spec
 

@@ -60,8 +60,8 @@ class VehicleParams:
     iyz_kg_m2: float = 0.0
     arm_length_m: float = 0.325              # X650 (paper-notes)
     k_f_m: float = 0.0165                    # yaw reaction torque per newton of thrust (X650)
-    com_offset_x_m: float = 0.004            # centre of mass ahead of the frame centre (choice)
-    com_offset_y_m: float = -0.0045          # centre of mass right of the frame centre (choice)
+    com_offset_x_m: float = 0.0030           # centre of mass ahead of the frame centre (choice)
+    com_offset_y_m: float = -0.0033          # centre of mass right of the frame centre (choice)
     yaw_cant_m: float = 3.0e-4               # yaw torque per N of thrust, canted motors (choice)
     rotor_height_m: float = 0.03             # rotor plane above the centre of mass (X650)
     rotor_radius_m: float = 0.152            # 12-inch propeller (X650)

@@ -16,14 +16,16 @@ along the optical axis (``z / R_WB[2, 2]``).
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
+from numba import njit
 
 from sim.params import SensorParams, WindParams
 
 __all__ = ["imu_ideal", "mag_ideal", "sonar_ideal", "flow_ideal", "flow_quality_ideal",
-           "texture_factor", "SensorNoise", "draw_noise"]
+           "texture_factor", "flow_quality_scalar", "SensorNoise", "draw_noise"]
 
 
 def imu_ideal(omega_rad_s_B: np.ndarray, specific_force_m_s2_B: np.ndarray
@@ -100,6 +102,21 @@ def flow_quality_ideal(x_m: np.ndarray, y_m: np.ndarray, d_m: np.ndarray,
                     / (params.flow_full_height_m - params.flow_min_height_m), 0.0, 1.0)
     focus = np.where(np.isfinite(d), focus, 0.0)
     return 255.0 * texture_factor(x_m, y_m, params) * focus
+
+
+@njit(cache=True)
+def flow_quality_scalar(x_m, y_m, d_m, cx, cy, radius, h_min, h_full):
+    """:func:`flow_quality_ideal` for one sample (compiled; the closed loop calls it)."""
+    if not (d_m < math.inf):
+        return 0.0
+    focus = min(max((d_m - h_min) / (h_full - h_min), 0.0), 1.0)
+    if radius <= 0:
+        tex = 1.0
+    else:
+        r = math.hypot(x_m - cx, y_m - cy)
+        s = min(max((r - 0.75 * radius) / (0.5 * radius), 0.0), 1.0)
+        tex = 0.1 + 0.9 * s * s * (3 - 2 * s)
+    return 255.0 * tex * focus
 
 
 @dataclass(frozen=True)

@@ -161,7 +161,7 @@ def test_centre_of_mass_offset_gives_the_documented_disturbance_torque() -> None
     tau = V.inertia_kg_m2 @ xdot[10:13]                  # at rest: no gyroscopic term
     # at 100 m the ground effect is still 1 + (R/4h)^2 ~ 1 + 1.4e-7: hence rtol 1e-6
     np.testing.assert_allclose(tau, V.disturbance_torque_hover_n_m_B(), rtol=1e-6, atol=1e-12)
-    assert abs(tau[0]) > 0.05                            # big enough to show in the PD hover
+    assert abs(tau[0]) > 0.03                            # big enough to show in the PD hover
 
 
 def test_params_are_checked() -> None:

@@ -126,3 +126,20 @@ def test_committed_samples_are_there_and_small(data_dir) -> None:
         assert (data_dir / "samples" / f"{s.name}.truth.json").exists()
         total += p.stat().st_size
     assert total < 30e6
+
+
+def test_excitation_is_in_the_applied_input() -> None:
+    r = simulate("excitation", 4, duration_s=24.0)
+    c = r.flight.topics["/control"]
+    plan = r.spec.excitation
+    t0, tab = plan.table()
+    seg = c.loc[t0 + 0.5:23.0]
+    k = np.rint((seg.index.values - t0) * 100).astype(int)
+    du = tab[k]
+    applied = seg[["u1_n", "u2_n", "u3_n"]].values
+    pd_sc = (seg[["u_pd1_n", "u_pd2_n", "u_pd3_n"]].values
+             + seg[["u_sc1_n", "u_sc2_n", "u_sc3_n"]].values)
+    # u = u_pd + u_sc + excitation wherever the mixer did not saturate (it does not here)
+    np.testing.assert_allclose(applied, pd_sc + du, atol=1e-9)
+    assert np.abs(du[:, 0]).max() == pytest.approx(plan.doublet_amplitude_n[0])
+    assert r.flight.metadata["taqs.flight"]["excitation_start_s"] == repr(14.0)

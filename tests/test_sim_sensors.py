@@ -13,7 +13,8 @@ from sim.closed_loop import truth_quantities
 from sim.dynamics import R_from_quat, quat_from_euler_zyx, rest_state
 from sim.params import GRAVITY_M_S2, pack_params
 from sim.plant import specific_force
-from sim.sensors import flow_ideal, flow_quality_ideal, mag_ideal, sonar_ideal
+from sim.sensors import (flow_ideal, flow_quality_ideal, flow_quality_scalar, mag_ideal,
+                         sonar_ideal)
 
 S = SensorParams()
 
@@ -66,6 +67,12 @@ def test_flow_quality_drops_over_poor_texture_and_low_height() -> None:
     assert flow_quality_ideal(0.0, 0.0, 0.11, S) == 0.0           # on the floor: out of focus
     mid = 0.5 * (S.flow_min_height_m + S.flow_full_height_m)
     assert flow_quality_ideal(0.0, 0.0, mid, S) == pytest.approx(127.5)
+    # the compiled scalar version the closed loop uses is the same function
+    rng = np.random.default_rng(4)
+    for x, y, d in zip(rng.uniform(-3, 1, 40), rng.uniform(-3, 1, 40), rng.uniform(0, 1, 40)):
+        assert flow_quality_scalar(x, y, d, cx, cy, S.poor_texture_radius_m,
+                                   S.flow_min_height_m, S.flow_full_height_m) == \
+            pytest.approx(float(flow_quality_ideal(x, y, d, S)), rel=1e-12, abs=1e-12)
 
 
 def test_compiled_truth_quantities_equal_the_formulas() -> None:

@@ -30,7 +30,7 @@ the controller was given, not the truth. Same seed, same flight.
 
 --gains takes a JSON file of controller gains, nested by loop or flat
 ({"position": {"kzd": 20}} or {"kzd": 20}); fields left out keep their defaults: the
-simulator's sample gains (the paper's, with the height loop kzp = 6, kzd = 20; see
+simulator's sample gains (the paper's, but kzp = 6, kzd = 5 and kxp = kyp = 1.5; see
 docs/reproduce-paper.md), or with --paper-gains the paper's own."""
 
 

@@ -1,0 +1,95 @@
+"""Simulator speed: the closed loop with sensors and estimator, in multiples of real time.
+
+Measured in the same run:
+
+- the whole closed loop (compiled plant at 1 kHz RK4, sensors, onboard estimator, the
+  controller's Python step at 100 Hz) on a hover flight, as simulated seconds per wall second;
+- the same loop with the plain-numpy reference plant (``sim.dynamics``) as the baseline, on a
+  shorter flight (it is about two orders of magnitude slower);
+- the plant alone: RK4 steps per second, compiled against numpy.
+
+Target (issue 3): the closed loop at least 50x real time. ``--quick`` shortens the flights.
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+from benchmarks.table import Row, print_table
+
+
+def _closed_loop_rate(duration_s: float, numpy_plant: bool) -> float:
+    import sim.closed_loop as cl
+    from sim import simulate
+
+    if not numpy_plant:
+        simulate("hover", 0, duration_s=1.0)                 # compile / load the numba cache
+        t0 = time.perf_counter()
+        simulate("hover", 1, duration_s=duration_s)
+        return duration_s / (time.perf_counter() - t0)
+    from sim.dynamics import rk4_step
+    from sim.params import VehicleParams
+
+    v = VehicleParams()
+    original = cl.advance
+
+    def advance_numpy(x, p, cmd, wind, ring, step0, n_steps, dt):
+        nr = ring.shape[0]
+        for s in range(step0, step0 + n_steps):
+            ring[s % nr] = cmd
+            x = rk4_step(x, ring[(s - (nr - 1)) % nr], wind, dt, v)
+        return x
+
+    cl.advance = advance_numpy
+    try:
+        t0 = time.perf_counter()
+        simulate("hover", 1, duration_s=duration_s)
+        return duration_s / (time.perf_counter() - t0)
+    finally:
+        cl.advance = original
+
+
+def _plant_rate(n: int, compiled: bool) -> float:
+    from sim import dynamics as D
+    from sim import plant as P
+    from sim.params import VehicleParams, pack_params
+
+    v = VehicleParams()
+    p = pack_params(v)
+    x = D.rest_state(v)
+    x[2] = 1.0
+    cmd = np.full(4, v.hover_thrust_n / 4)
+    wind = np.zeros(3)
+    if compiled:
+        P.rk4(x, p, cmd, wind, 1e-3)
+        ring = np.zeros((13, 4))
+        t0 = time.perf_counter()
+        P.advance(x, p, cmd, wind, ring, 0, n, 1e-3)
+        return n / (time.perf_counter() - t0)
+    t0 = time.perf_counter()
+    for _ in range(n):
+        x = D.rk4_step(x, cmd, wind, 1e-3, v)
+    return n / (time.perf_counter() - t0)
+
+
+def main(argv: list[str]) -> None:
+    quick = "--quick" in argv
+    dur = 20.0 if quick else 65.0
+    fast = _closed_loop_rate(dur, numpy_plant=False)
+    slow = _closed_loop_rate(1.0 if quick else 3.0, numpy_plant=True)
+    p_fast = _plant_rate(200_000, True)
+    p_slow = _plant_rate(1_000 if quick else 3_000, False)
+    print_table("sim: closed loop and plant", [
+        Row(f"closed loop, hover {dur:.0f} s (numba plant)", fast, "x real time",
+            "same loop, numpy plant", slow, True, ">= 50x real time"),
+        Row("plant RK4 steps (1 ms)", p_fast, "steps/s", "numpy reference", p_slow, True,
+            ">= 50,000 steps/s (50x real time at 1 kHz)"),
+    ])
+
+
+if __name__ == "__main__":
+    import sys
+
+    main(sys.argv[1:])
