@@ -48,12 +48,12 @@ def _blocks(P: np.ndarray) -> np.ndarray:
 
 
 def _forward(backend: str, init, params: np.ndarray, imu, ev, report) -> tuple[np.ndarray, ...]:
-    """One forward pass: ``(x_hist, P_hist, innovations, nis, status)``."""
+    """One forward pass: ``(x_hist, P_hist, inflation, innovations, nis, status)``."""
     t, gyro, accel = imu.t_s, imu.gyro_rad_s, imu.accel_m_s2
     n, m = t.size, ev.k.size
     if backend == "filterpy":
-        out = ref.forward_reference(init.x0, init.P0, t, gyro, accel, ev.k, ev.kind, ev.z,
-                                    ev.aux, params)
+        out = ref.forward_reference(init.x0, init.P0, t, gyro, accel, imu.q_shock, ev.k,
+                                    ev.kind, ev.z, ev.aux, params)
         report(n)
         return out
     x_hist = np.empty((n, 16))
@@ -62,13 +62,15 @@ def _forward(backend: str, init, params: np.ndarray, imu, ev, report) -> tuple[n
     nis = np.full(m, np.nan)
     status = np.zeros(m, np.int64)
     consec = np.zeros(len(kn.SENSOR_NAMES))
+    infl = np.ones(n)
     x, P, e = init.x0.copy(), init.P0.copy(), 0
     for k0 in range(0, n, _CHUNK):
         k1 = min(n, k0 + _CHUNK)
-        x, P, e = kn.forward_pass(x, P, t, gyro, accel, ev.k, ev.kind, ev.z, ev.aux, params,
-                                  k0, k1, e, consec, x_hist, P_hist, innov, nis, status)
+        x, P, e = kn.forward_pass(x, P, t, gyro, accel, imu.q_shock, ev.k, ev.kind, ev.z, ev.aux,
+                                  params, k0, k1, e, consec, x_hist, P_hist, infl, innov, nis,
+                                  status)
         report(k1)
-    return x_hist, P_hist, innov, nis, status
+    return x_hist, P_hist, infl, innov, nis, status
 
 
 #: sensor code -> index of its sigma in the packed parameters (the adapted noises)
@@ -128,7 +130,7 @@ def run_ekf(flight: Any, config: EkfConfig | None = None, *, smooth: bool = True
     topics = _topics(flight)
     if "/imu" not in topics:
         raise MissingTopicError("topic missing (needed by ekf-replay)", topic="/imu")
-    imu = imu_from_table(topics["/imu"])
+    imu = imu_from_table(topics["/imu"], cfg)
     init = initial_state(imu, topics.get("/mag"), topics.get("/sonar"), cfg)
     ev = build_events(dict(topics), imu, cfg)
     params = kn.pack_params(cfg, init.declination_rad)
@@ -143,8 +145,8 @@ def run_ekf(flight: Any, config: EkfConfig | None = None, *, smooth: bool = True
     for it in range(passes):
         out = _forward(backend, init, params, imu, ev, lambda d, it=it: report(it * n + d, total))
         if it + 1 < passes:
-            params = _adapt_noise(params, ev, out[4], out[3])
-    x_hist, P_hist, innov, nis, status = out
+            params = _adapt_noise(params, ev, out[5], out[4])
+    x_hist, P_hist, infl, innov, nis, status = out
     finite = bool(np.isfinite(x_hist).all() and np.isfinite(P_hist).all())
     filtered = _trajectory(t, gyro, x_hist, P_hist, smoothed=False)
     truth = topics.get("/ground_truth")
@@ -161,10 +163,10 @@ def run_ekf(flight: Any, config: EkfConfig | None = None, *, smooth: bool = True
         if backend == "numba":
             for k_hi in range(n - 1, 0, -_CHUNK):
                 k_lo = max(0, k_hi - _CHUNK)
-                kn.backward_pass(t, gyro, accel, params, xs, Ps, k_hi, k_lo)
+                kn.backward_pass(t, gyro, accel, imu.q_shock, params, xs, Ps, infl, k_hi, k_lo)
                 report(passes * n + (n - k_lo), total)
         else:
-            ref.backward_reference(t, gyro, accel, params, xs, Ps)
+            ref.backward_reference(t, gyro, accel, imu.q_shock, params, xs, Ps, infl)
         report(total, total)
         states = _trajectory(t, gyro, xs, Ps, smoothed=True)
         if has_truth and np.isfinite(xs).all():

@@ -31,6 +31,8 @@ class EkfConfig:
     accel_nsd_m_s2_rt_hz: float = 0.002        #: floor; 0.0023..0.0048 measured at rest (peer)
     gyro_nsd_rad_s_rt_hz: float = 0.0002       #: floor; 0.0003..0.0006 measured at rest (peer)
     imu_noise_from_static: bool = True         #: raise the two above to the noise at rest
+    shock_accel_m_s2: float = 30.0             #: |specific force| above: an impact (~3 g)
+    shock_velocity_sigma_m_s: float = 0.5      #: velocity uncertainty an impact adds
     accel_bias_rw_m_s3_rt_hz: float = 0.002    #: slow accelerometer bias drift
     gyro_bias_rw_rad_s2_rt_hz: float = 0.0005  #: slow gyro bias drift
     # --- sonar ---
@@ -40,7 +42,8 @@ class EkfConfig:
     flow_sigma_rad_s: float = 0.06             #: peer logs: 0.05..0.09 rad/s
     flow_min_height_m: float = 0.15            #: below: lens out of focus (on the ground)
     flow_max_height_m: float = 4.0             #: above: texture too small to track
-    flow_min_quality: int = 1                  #: quality 0 is "invalid" (profile)
+    flow_min_quality: int = 40                 #: below: garbage (samples: 20..40 -> 1.9 rad/s)
+    flow_good_quality: int = 150               #: below: sigma * (good / quality) (samples)
     # --- magnetometer ---
     mag_sigma_t: float = 4e-7                  #: peer logs: 3e-7 T per axis
     mag_learn_s: float = 1.0                   #: first seconds of /mag that learn the field
@@ -58,7 +61,8 @@ class EkfConfig:
     noise_adaptation_iterations: int = 2       #: 0 keeps the sigmas above as given
     # --- gating ---
     gate_probability: float = 0.9999           #: chi-square gate on the NIS
-    max_consecutive_rejections: int = 20       #: then accept one anyway (re-acquire)
+    max_consecutive_rejections: int = 5        #: then re-acquire (sonar, position, zupt:
+    #: inflate the position/velocity covariance so that the measurement is believed)
     # --- initialisation ---
     init_window_s: float = 1.0                 #: static samples that set the biases
     assume_level_start: bool = True            #: profile: roll = pitch = 0 on the ground
@@ -96,8 +100,8 @@ class EkfConfig:
             raise ConfigError("EkfConfig.noise_adaptation_iterations: must be in 0..10")
         if self.mag_learn_s <= 0:
             raise ConfigError("EkfConfig.mag_learn_s: must be > 0")
-        if not 0 <= self.flow_min_quality <= 255:
-            raise ConfigError("EkfConfig.flow_min_quality: must be in 0..255")
+        if not 0 <= self.flow_min_quality <= 255 or not 1 <= self.flow_good_quality <= 255:
+            raise ConfigError("EkfConfig.flow_min_quality, flow_good_quality: must be in 0..255")
 
     @classmethod
     def from_mapping(cls, values: dict[str, object], base: EkfConfig | None = None,

@@ -29,11 +29,15 @@ IMU_COLUMNS = ("gyro_x_rad_s", "gyro_y_rad_s", "gyro_z_rad_s",
 
 @dataclass(frozen=True)
 class ImuData:
-    """IMU samples: ``t_s`` (N,), ``gyro_rad_s`` (N, 3, B), ``accel_m_s2`` (N, 3, B)."""
+    """IMU samples: ``t_s`` (N,), ``gyro_rad_s`` (N, 3, B), ``accel_m_s2`` (N, 3, B), and
+    ``q_shock`` (N,): extra velocity variance (m^2/s^2) of the interval ending at each sample
+    where the specific force exceeds ``shock_accel_m_s2`` (an impact the 100 Hz samples
+    cannot integrate: touch-down on the gear)."""
 
     t_s: np.ndarray
     gyro_rad_s: np.ndarray
     accel_m_s2: np.ndarray
+    q_shock: np.ndarray
 
 
 @dataclass(frozen=True)
@@ -78,8 +82,9 @@ def _cols(df: pd.DataFrame, topic: str, cols: tuple[str, ...]) -> np.ndarray:
     return df.loc[:, list(cols)].to_numpy(dtype=float)
 
 
-def imu_from_table(imu: pd.DataFrame) -> ImuData:
+def imu_from_table(imu: pd.DataFrame, cfg: EkfConfig | None = None) -> ImuData:
     """Check and convert the ``/imu`` table (finite, increasing stamps, >= 2 samples)."""
+    cfg = cfg or EkfConfig()
     a = _cols(imu, "/imu", IMU_COLUMNS)
     t = imu.index.to_numpy(dtype=float)
     good = np.isfinite(a).all(axis=1) & np.isfinite(t)
@@ -89,7 +94,11 @@ def imu_from_table(imu: pd.DataFrame) -> ImuData:
         a, t = a[keep], t[keep]
     if t.size < 2:
         raise ProfileError("fewer than 2 usable IMU samples (needed by ekf-replay)", topic="/imu")
-    return ImuData(t, np.ascontiguousarray(a[:, :3]), np.ascontiguousarray(a[:, 3:]))
+    shock = np.linalg.norm(a[:, 3:], axis=1) > cfg.shock_accel_m_s2
+    hit = shock.copy()
+    hit[1:] |= shock[:-1]  # the interval ending at k uses samples k-1 and k
+    q_shock = np.where(hit, cfg.shock_velocity_sigma_m_s ** 2, 0.0)
+    return ImuData(t, np.ascontiguousarray(a[:, :3]), np.ascontiguousarray(a[:, 3:]), q_shock)
 
 
 def _nearest(t_imu: np.ndarray, t: np.ndarray) -> np.ndarray:
@@ -183,7 +192,8 @@ def build_events(topics: dict[str, pd.DataFrame], imu: ImuData, cfg: EkfConfig) 
         skipped["flow"] = {"low_quality": int((~good_q).sum()),
                            "not_finite": int((good_q & ~finite).sum()),
                            "outside_imu": int((good_q & finite & ~inside(t)).sum())}
-        add(FLOW, t[ok], a[ok, 1:3], gm, np.flatnonzero(ok))
+        scale = np.maximum(1.0, cfg.flow_good_quality / np.maximum(q[ok].astype(float), 1.0))
+        add(FLOW, t[ok], np.column_stack([a[ok, 1:3], scale]), gm, np.flatnonzero(ok))
     mag = topics.get("/mag")
     if mag is not None and len(mag):
         a = _cols(mag, "/mag", ("mag_x_t", "mag_y_t", "mag_z_t"))

@@ -12,9 +12,12 @@ import math
 import numpy as np
 from numba import njit
 
+from estimation.fastmath_kernels import (cholesky_solve_inplace, joseph_update,
+                                         predict_covariance, small_inverse, sym_sandwich)
 from estimation.models import (NDX, difference, h_flow, h_heading, h_level, h_position_xy,
-                               h_sonar, h_velocity, heading_from_mag, inject, process_noise, propagate,
-                               propagation_jacobian, wrap_angle)
+                               h_sonar, h_velocity, heading_from_mag, inject, propagate,
+                               wrap_angle)
+from estimation.rotation import quat_to_R, skew, so3_exp, so3_right_jacobian
 
 __all__ = ["SONAR", "FLOW", "MAG", "POSITION", "ZUPT", "LEVEL", "SENSOR_NAMES", "SENSOR_DOF",
            "USED", "REJECTED", "OUT_OF_RANGE", "FORCED", "pack_params", "forward_pass",
@@ -83,7 +86,7 @@ def _measurement(x, etype, z, aux, params):
         d = h_sonar(x)[0][0]
         ok = params[_FMIN] <= d <= params[_FMAX]
         y = z[0:2] - h
-        Rm = np.eye(2) * params[_FLOW] ** 2
+        Rm = np.eye(2) * (params[_FLOW] * z[2]) ** 2  # z[2]: the quality's noise factor
         return y, H, Rm, ok
     if etype == MAG:
         h, H = h_heading(x)
@@ -110,26 +113,66 @@ def _measurement(x, etype, z, aux, params):
 
 
 @njit(cache=True)
-def forward_pass(x, P, t, gyro, accel, ev_k, ev_type, ev_z, ev_aux, params, k_start, k_end,
-                 e_start, consec, x_hist, P_hist, ev_innov, ev_nis, ev_status):
+def _inflate_pv(P, d):
+    """``P <- D P D`` with ``D = d`` on the position and velocity error states, 1 elsewhere."""
+    for i in range(NDX):
+        for j in range(NDX):
+            if i < 6:
+                P[i, j] *= d
+            if j < 6:
+                P[i, j] *= d
+
+
+@njit(cache=True)
+def _fill_process_noise(Qd, dt, params, q_shock):
+    qa = params[_ANSD] * params[_ANSD]
+    for i in range(3):
+        Qd[i, i] = qa * dt * dt * dt / 3.0
+        Qd[i, 3 + i] = qa * dt * dt / 2.0
+        Qd[3 + i, i] = qa * dt * dt / 2.0
+        Qd[3 + i, 3 + i] = qa * dt + q_shock
+        Qd[6 + i, 6 + i] = params[_GNSD] * params[_GNSD] * dt
+        Qd[9 + i, 9 + i] = params[_BGRW] * params[_BGRW] * dt
+        Qd[12 + i, 12 + i] = params[_BARW] * params[_BARW] * dt
+
+
+@njit(cache=True)
+def _blocks(x, gm, am, dt):
+    """The blocks of the propagation Jacobian at ``x``: R, A = -R [f]x, E, J."""
+    R = quat_to_R(x[6:10])
+    f = am - x[13:16]
+    w = gm - x[10:13]
+    A = -(R @ skew(f))
+    E = so3_exp(w * dt).T.copy()
+    J = -dt * so3_right_jacobian(w * dt)
+    return R, A, E, J
+
+
+@njit(cache=True)
+def forward_pass(x, P, t, gyro, accel, q_shock, ev_k, ev_type, ev_z, ev_aux, params, k_start,
+                 k_end, e_start, consec, x_hist, P_hist, infl, ev_innov, ev_nis, ev_status):
     """Run the filter over IMU indices ``k_start <= k < k_end`` (resumable, for progress).
 
     ``x`` (16,), ``P`` (15, 15) are the state at ``k_start - 1`` (or the initial state when
-    ``k_start == 0``); ``e_start`` the first event not yet processed; ``consec`` (5,) the
-    consecutive rejections per sensor (updated in place). Writes ``x_hist[k]``, ``P_hist[k]``
-    (after the updates of step k) and, per event, the innovation, NIS and outcome. Returns
-    ``(x, P, e)`` to resume from.
+    ``k_start == 0``); ``P`` is updated in place. ``e_start`` is the first event not yet
+    processed; ``consec`` (6,) the consecutive rejections per sensor (updated in place);
+    ``q_shock`` (N,) extra velocity variance (m^2/s^2) of the interval ending at k (a shock
+    the IMU samples cannot follow, e.g. touch-down). Writes ``x_hist[k]``, ``P_hist[k]``
+    (after the updates of step k), ``infl[k]`` (the re-acquisition inflation applied at k,
+    1 if none) and, per event, the innovation, NIS and outcome. Returns ``(x, P, e)``.
     """
     n_ev = ev_k.shape[0]
     e = e_start
-    eye = np.eye(NDX)
+    FP = np.empty((NDX, NDX))
+    Qd = np.zeros((NDX, NDX))
     for k in range(k_start, k_end):
         if k > 0:
             gm, am, dt = imu_interval(t, gyro, accel, k - 1)
-            F = propagation_jacobian(x, gm, am, dt)
-            Qd = process_noise(dt, params[_ANSD], params[_GNSD], params[_BARW], params[_BGRW])
+            R, A, E, J = _blocks(x, gm, am, dt)
+            _fill_process_noise(Qd, dt, params, q_shock[k])
             x = propagate(x, gm, am, dt, params[_G])
-            P = F @ P @ F.T + Qd
+            predict_covariance(P, FP, dt, A, R, E, J, Qd)
+        infl[k] = 1.0
         while e < n_ev and ev_k[e] == k:
             et = ev_type[e]
             y, H, Rm, ok = _measurement(x, et, ev_z[e], ev_aux[e], params)
@@ -143,7 +186,7 @@ def forward_pass(x, P, t, gyro, accel, ev_k, ev_type, ev_z, ev_aux, params, k_st
                 continue
             PHT = P @ H.T
             S = H @ PHT + Rm
-            SI = np.linalg.inv(S)
+            SI = small_inverse(S)
             nis = y @ SI @ y
             ev_nis[e] = nis
             gate = params[_GATE1] if m == 1 else (params[_GATE2] if m == 2 else params[_GATE3])
@@ -154,10 +197,20 @@ def forward_pass(x, P, t, gyro, accel, ev_k, ev_type, ev_z, ev_aux, params, k_st
                 continue
             ev_status[e] = USED if nis <= gate else FORCED
             consec[et] = 0
+            if nis > gate and (et == SONAR or et == POSITION or et == ZUPT):
+                # re-acquisition after a run of rejections of an absolute sensor: the filter,
+                # not the sensor, is off.
+                # Inflate the position/velocity block (D P D, D = sqrt(nis/gate) on 0..5)
+                # so that the measurement is believed, then update as usual.
+                d = math.sqrt(nis / gate)
+                _inflate_pv(P, d)
+                infl[k] *= d
+                PHT = P @ H.T
+                S = H @ PHT + Rm
+                SI = small_inverse(S)
             K = PHT @ SI
             dx = K @ y
-            IKH = eye - K @ H
-            P = IKH @ P @ IKH.T + K @ Rm @ K.T
+            joseph_update(P, PHT, K, S)
             x = inject(x, dx)
             e += 1
         x_hist[k] = x
@@ -166,28 +219,48 @@ def forward_pass(x, P, t, gyro, accel, ev_k, ev_type, ev_z, ev_aux, params, k_st
 
 
 @njit(cache=True)
-def backward_pass(t, gyro, accel, params, x_hist, P_hist, k_hi, k_lo):
+def backward_pass(t, gyro, accel, q_shock, params, x_hist, P_hist, infl, k_hi, k_lo):
     """RTS backward pass over ``k_hi > k >= k_lo`` in place (resumable, for progress).
 
     On entry ``x_hist[k_hi]``, ``P_hist[k_hi]`` hold the smoothed state there and rows below
     it the filtered ones; each step ``k`` re-predicts ``k -> k+1`` from the filtered state
     exactly as the forward pass did, gains ``C = P+ F^T (P-)^-1`` and overwrites row ``k`` with
-    ``x+ (+) C (xs_{k+1} (-) x-)``, ``P+ + C (Ps_{k+1} - P-) C^T``.
+    ``x+ (+) C (xs_{k+1} (-) x-)``, ``P+ + C (Ps_{k+1} - P-) C^T``. A re-acquisition
+    inflation ``infl[k+1]`` of the forward pass counts as process noise: ``P- <- D P- D``.
     """
+    FP = np.empty((NDX, NDX))
+    Pp = np.empty((NDX, NDX))
+    CT = np.empty((NDX, NDX))
+    L = np.zeros((NDX, NDX))
+    D = np.empty((NDX, NDX))
+    CD = np.empty((NDX, NDX))
+    Pf = np.empty((NDX, NDX))
+    C = np.empty((NDX, NDX))
+    Qd = np.zeros((NDX, NDX))
+    cdx = np.empty(NDX)
     for k in range(k_hi - 1, k_lo - 1, -1):
         xf = x_hist[k].copy()
-        Pf = P_hist[k].copy()
+        Pf[:, :] = P_hist[k]
         gm, am, dt = imu_interval(t, gyro, accel, k)
-        F = propagation_jacobian(xf, gm, am, dt)
-        Qd = process_noise(dt, params[_ANSD], params[_GNSD], params[_BARW], params[_BGRW])
+        R, A, E, J = _blocks(xf, gm, am, dt)
+        _fill_process_noise(Qd, dt, params, q_shock[k + 1])
         xp = propagate(xf, gm, am, dt, params[_G])
-        FP = F @ Pf
-        Pp = FP @ F.T + Qd
-        CT = np.linalg.solve(Pp, FP)  # Pp symmetric: C^T = Pp^-1 F Pf
-        C = CT.T
+        Pp[:, :] = Pf
+        predict_covariance(Pp, FP, dt, A, R, E, J, Qd)  # Pp = F Pf F^T + Q, FP = F Pf
+        if infl[k + 1] != 1.0:
+            _inflate_pv(Pp, infl[k + 1])
+        CT[:, :] = FP
+        if not cholesky_solve_inplace(Pp, CT, L):  # C^T = Pp^-1 F Pf
+            CT[:, :] = np.linalg.solve(Pp, FP)
         dx = difference(x_hist[k + 1], xp)
-        x_hist[k] = inject(xf, C @ dx)
-        Ps = Pf + C @ (P_hist[k + 1] - Pp) @ CT
-        P_hist[k] = 0.5 * (Ps + Ps.T)
-
-
+        for i in range(NDX):
+            s = 0.0
+            for j in range(NDX):
+                C[i, j] = CT[j, i]
+                s += CT[j, i] * dx[j]
+            cdx[i] = s
+        x_hist[k] = inject(xf, cdx)
+        for i in range(NDX):
+            for j in range(NDX):
+                D[i, j] = P_hist[k + 1, i, j] - Pp[i, j]
+        sym_sandwich(Pf, C, D, CD, P_hist[k])

@@ -53,16 +53,19 @@ class ErrorStateEkf:
         self.kf.x = np.zeros(md.NDX)
         self.kf.P = np.array(P0, dtype=float)
         self.consec = np.zeros(len(kn.SENSOR_NAMES))
+        self.inflation = 1.0  #: product of the re-acquisition inflations since reset
 
     @property
     def P(self) -> np.ndarray:
         return self.kf.P
 
-    def predict(self, gyro: np.ndarray, accel: np.ndarray, dt: float) -> None:
-        """Propagate over one IMU interval (``gyro`` rad/s B, ``accel`` m/s^2 B, ``dt`` s)."""
+    def predict(self, gyro: np.ndarray, accel: np.ndarray, dt: float, q_shock: float = 0.0) -> None:
+        """Propagate over one IMU interval (``gyro`` rad/s B, ``accel`` m/s^2 B, ``dt`` s;
+        ``q_shock`` extra velocity variance, m^2/s^2)."""
         p = self.params
         self.kf.F = _jac(self.x, gyro, accel, dt)
         self.kf.Q = _qd(dt, p[kn._ANSD], p[kn._GNSD], p[kn._BARW], p[kn._BGRW])
+        self.kf.Q[3:6, 3:6] += q_shock * np.eye(3)
         self.x = _propagate(self.x, gyro, accel, dt, p[kn._G])
         self.kf.x = np.zeros(md.NDX)
         self.kf.predict()
@@ -82,6 +85,11 @@ class ErrorStateEkf:
             return y, nis, kn.REJECTED
         outcome = kn.USED if nis <= gate else kn.FORCED
         self.consec[kind] = 0
+        if nis > gate and kind in (kn.SONAR, kn.POSITION, kn.ZUPT):  # re-acquisition: inflate the position/velocity block, D P D
+            D = np.ones(md.NDX)
+            D[:6] = np.sqrt(nis / gate)
+            self.kf.P = self.kf.P * D[:, None] * D[None, :]
+            self.inflation *= D[0]
         self.kf.dim_z = m
         if kind == kn.MAG:  # a heading: filterpy's residual= wraps z - h(x) to [-pi, pi)
             zz = np.array([md.heading_from_mag.py_func(self.x, z, self.params[kn._DECL])[0]])
@@ -97,9 +105,11 @@ class ErrorStateEkf:
         return y, nis, outcome
 
 
-def forward_reference(x0, P0, t, gyro, accel, ev_k, ev_type, ev_z, ev_aux, params):
-    """The forward pass on :class:`ErrorStateEkf`; the same outputs as the compiled kernel."""
+def forward_reference(x0, P0, t, gyro, accel, q_shock, ev_k, ev_type, ev_z, ev_aux, params):
+    """The forward pass on :class:`ErrorStateEkf`; the same outputs as the compiled kernel:
+    ``(x_hist, P_hist, inflation, innovations, nis, status)``."""
     n, m = t.size, ev_k.size
+    infl = np.ones(n)
     x_hist = np.empty((n, md.NX))
     P_hist = np.empty((n, md.NDX, md.NDX))
     innov = np.full((m, 3), np.nan)
@@ -109,7 +119,8 @@ def forward_reference(x0, P0, t, gyro, accel, ev_k, ev_type, ev_z, ev_aux, param
     e = 0
     for k in range(n):
         if k > 0:
-            ekf.predict(*kn.imu_interval.py_func(t, gyro, accel, k - 1))
+            ekf.predict(*kn.imu_interval.py_func(t, gyro, accel, k - 1), q_shock=q_shock[k])
+        ekf.inflation = 1.0
         while e < m and ev_k[e] == k:
             y, s, o = ekf.update(int(ev_type[e]), ev_z[e], ev_aux[e])
             innov[e, : y.size] = y
@@ -118,10 +129,11 @@ def forward_reference(x0, P0, t, gyro, accel, ev_k, ev_type, ev_z, ev_aux, param
             e += 1
         x_hist[k] = ekf.x
         P_hist[k] = ekf.P
-    return x_hist, P_hist, innov, nis, status
+        infl[k] = ekf.inflation
+    return x_hist, P_hist, infl, innov, nis, status
 
 
-def backward_reference(t, gyro, accel, params, x_hist, P_hist):
+def backward_reference(t, gyro, accel, q_shock, params, x_hist, P_hist, infl):
     """RTS backward pass in plain NumPy (in place), the reference of the compiled kernel."""
     for k in range(t.size - 2, -1, -1):
         xf, Pf = x_hist[k].copy(), P_hist[k].copy()
@@ -129,8 +141,12 @@ def backward_reference(t, gyro, accel, params, x_hist, P_hist):
         F = _jac(xf, gm, am, dt)
         Qd = _qd(dt, params[kn._ANSD], params[kn._GNSD], params[kn._BARW], params[kn._BGRW])
         xp = _propagate(xf, gm, am, dt, params[kn._G])
+        Qd[3:6, 3:6] += q_shock[k + 1] * np.eye(3)
         FP = F @ Pf
         Pp = FP @ F.T + Qd
+        D = np.ones(md.NDX)
+        D[:6] = infl[k + 1]
+        Pp = Pp * D[:, None] * D[None, :]
         C = np.linalg.solve(Pp, FP).T
         x_hist[k] = _inject(xf, C @ _difference(x_hist[k + 1], xp))
         Ps = Pf + C @ (P_hist[k + 1] - Pp) @ C.T

@@ -32,7 +32,7 @@ def segment(peer_ros2):
 
 def _setup(topics):
     cfg = EkfConfig()
-    imu = imu_from_table(topics["/imu"])
+    imu = imu_from_table(topics["/imu"], cfg)
     init = initial_state(imu, topics.get("/mag"), topics.get("/sonar"), cfg)
     ev = build_events(topics, imu, cfg)
     params = kn.pack_params(cfg, init.declination_rad)
@@ -42,21 +42,24 @@ def _setup(topics):
 def test_forward_and_backward_agree_with_filterpy(segment) -> None:
     imu, init, ev, params = _setup(segment)
     t, g, a = imu.t_s, imu.gyro_rad_s, imu.accel_m_s2
-    xr, Pr, yr, nr, sr = ref.forward_reference(init.x0, init.P0, t, g, a, ev.k, ev.kind, ev.z,
-                                               ev.aux, params)
+    qs = imu.q_shock
+    xr, Pr, ir, yr, nr, sr = ref.forward_reference(init.x0, init.P0, t, g, a, qs, ev.k, ev.kind,
+                                                   ev.z, ev.aux, params)
     n, m = t.size, ev.k.size
     xk, Pk = np.empty((n, 16)), np.empty((n, 15, 15))
     yk, nk, sk = np.full((m, 3), np.nan), np.full(m, np.nan), np.zeros(m, np.int64)
-    kn.forward_pass(init.x0.copy(), init.P0.copy(), t, g, a, ev.k, ev.kind, ev.z, ev.aux, params,
-                    0, n, 0, np.zeros(len(kn.SENSOR_NAMES)), xk, Pk, yk, nk, sk)
+    ik = np.ones(n)
+    kn.forward_pass(init.x0.copy(), init.P0.copy(), t, g, a, qs, ev.k, ev.kind, ev.z, ev.aux,
+                    params, 0, n, 0, np.zeros(len(kn.SENSOR_NAMES)), xk, Pk, ik, yk, nk, sk)
     assert set(np.unique(ev.kind)) >= {kn.SONAR, kn.FLOW, kn.MAG, kn.POSITION, kn.ZUPT}
     np.testing.assert_array_equal(sk, sr)
     np.testing.assert_allclose(xk, xr, atol=TOL, rtol=0)
     np.testing.assert_allclose(Pk, Pr, atol=TOL, rtol=0)
     np.testing.assert_allclose(yk, yr, atol=TOL, rtol=0)
     np.testing.assert_allclose(nk, nr, atol=TOL, rtol=0)
-    ref.backward_reference(t, g, a, params, xr, Pr)
-    kn.backward_pass(t, g, a, params, xk, Pk, n - 1, 0)
+    np.testing.assert_array_equal(ik, ir)
+    ref.backward_reference(t, g, a, qs, params, xr, Pr, ir)
+    kn.backward_pass(t, g, a, qs, params, xk, Pk, ik, n - 1, 0)
     np.testing.assert_allclose(xk, xr, atol=TOL, rtol=0)
     np.testing.assert_allclose(Pk, Pr, atol=TOL, rtol=0)
 
