@@ -10,6 +10,7 @@ batch keeps every log that had finished.
 
 from __future__ import annotations
 
+import hashlib
 import os
 import time
 from collections.abc import Iterator, Sequence
@@ -27,7 +28,7 @@ from fleet.results import batch_lock, is_up_to_date, land, read_manifest, recove
 from fleet.runner import LogOutcome, LogTask
 from fleet.settings import BatchSettings, file_sha256, settings_hash
 from fleet.stage import Stage
-from fleet.table import build_fleet_table, write_fleet_table
+from fleet.table import TABLE_CSV, TABLE_PARQUET, build_fleet_table, write_fleet_table
 from flightlog.atomic import write_text_atomic
 from taqs.errors import ConfigError
 from taqs.progress import ProgressCallback
@@ -143,6 +144,37 @@ def _outcomes(tasks: list[LogTask], jobs: int, dask: Any) -> Iterator[LogOutcome
         yield from run_processes(tasks, jobs)
 
 
+_OUTPUTS_KEY = ".fleet-outputs.sha256"
+
+
+def _write_outputs(table: pd.DataFrame, out: Path, settings: BatchSettings, report: bool
+                   ) -> tuple[tuple[Path, ...], Path | None]:
+    """Write the fleet table and report, unless the ones on disk were made from this table.
+
+    The key is the SHA-256 of the table's CSV, the report's threshold and the toolkit version,
+    kept beside them; a rerun that changed nothing rewrites nothing.
+    """
+    from taqs import __version__
+
+    csv = table.to_csv(index=False, lineterminator="\n")
+    key = hashlib.sha256(f"{csv}\n{settings.jump_sigma!r}\n{report}\n{__version__}".encode()
+                         ).hexdigest()
+    key_path = out / _OUTPUTS_KEY
+    pq, csv_path, html = out / TABLE_PARQUET, out / TABLE_CSV, out / REPORT_HTML
+    have = [pq, csv_path] + ([html] if report else [])
+    try:
+        same = key_path.read_text(encoding="utf-8").strip() == key and all(p.is_file()
+                                                                            for p in have)
+    except OSError:
+        same = False
+    if not same:
+        write_fleet_table(table, out)
+        if report:
+            write_text_atomic(html, build_fleet_report(table, k=settings.jump_sigma))
+        write_text_atomic(key_path, key + "\n")
+    return (pq, csv_path), (html if report else None)
+
+
 def run_batch(inputs: Sequence[str | os.PathLike[str]], results: str | os.PathLike[str], *,
               settings: BatchSettings | None = None, stages: Sequence[Stage] | None = None,
               jobs: int | None = None, dask: Any = None, force: bool = False,
@@ -214,6 +246,9 @@ def run_batch(inputs: Sequence[str | os.PathLike[str]], results: str | os.PathLi
             done += 1
         if progress and unreadable:
             progress(done, total)
+        if tasks and dask is None and n_jobs > 1 and len(tasks) > 1:
+            for warm in dict.fromkeys(st.warm for st in stages if st.warm is not None):
+                warm()  # once here, inherited by every forked worker
         if tasks:
             for outcome in _outcomes(tasks, n_jobs, dask):
                 land(outcome, out)
@@ -227,11 +262,7 @@ def run_batch(inputs: Sequence[str | os.PathLike[str]], results: str | os.PathLi
                 if progress:
                     progress(done, total)
         table = build_fleet_table(out)
-        paths = write_fleet_table(table, out)
-        report_path = None
-        if report:
-            report_path = out / REPORT_HTML
-            write_text_atomic(report_path, build_fleet_report(table, k=settings.jump_sigma))
+        paths, report_path = _write_outputs(table, out, settings, report)
     ordered = [statuses[str(lg.path)] for lg in logs if str(lg.path) in statuses]
     return BatchResult(logs=ordered, table=table, table_paths=paths, report_path=report_path,
                        elapsed_s=time.perf_counter() - t_start, backend=backend)

@@ -21,9 +21,14 @@ from fleet.table import parameter_names
 from fleet.trends import Jump, band_failures, parameter_drifts, parameter_jumps
 from taqs import __version__
 
-__all__ = ["build_fleet_report", "REPORT_HTML"]
+__all__ = ["build_fleet_report", "REPORT_HTML", "TREND_PARAMETERS"]
 
 REPORT_HTML = "fleet.html"
+
+#: parameters plotted per vehicle (those present, in this order); every parameter is in the
+#: jump and drift tests and in the fleet table
+TREND_PARAMETERS = ("b_phi", "b_theta", "b_psi", "a_phi1", "a_theta1", "a_psi1", "tau_m",
+                    "delay", "thrust_to_mass", "mass_eff", "ground_effect_kappa")
 
 _CSS = """
 body{font-family:system-ui,-apple-system,Segoe UI,Roboto,sans-serif;margin:2em auto;max-width:1200px;
@@ -187,6 +192,8 @@ def build_fleet_report(table: pd.DataFrame, *, k: float = 2.0, title: str = "Fle
         parts.append('<p class="ok">None.</p>')
 
     parts.append("<h2>Parameter trends per vehicle</h2>")
+    parts.append('<p class="muted">The headline parameters; every parameter is in the jump and '
+                 "drift tests above and in the fleet table below.</p>")
     ok = table[analysed] if n else table
     fail_logs = set(failed_flights)
     any_plot = False
@@ -194,7 +201,8 @@ def build_fleet_report(table: pd.DataFrame, *, k: float = 2.0, title: str = "Fle
         g = ok[ok["vehicle"].astype(str) == vehicle]
         g = g.assign(_k=g["t0_utc"].fillna("~") if "t0_utc" in g.columns else "~")
         g = g.sort_values(["_k", "log"], kind="stable")
-        shown = [p for p in params if np.isfinite(g[p].astype(float)).any()] if len(g) else []
+        plotted = [p for p in TREND_PARAMETERS if p in params] or list(params)[:8]
+        shown = [p for p in plotted if np.isfinite(g[p].astype(float)).any()] if len(g) else []
         if not shown:
             continue
         any_plot = True

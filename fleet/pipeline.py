@@ -1,15 +1,16 @@
 """The toolkit's stages for a batch: one function per stage, each calling that stage's library.
 
-=========  ===================================  ===========================================
-stage      library call                         output in the log's result folder
-=========  ===================================  ===========================================
-import     ``flightlog.import_ulog`` (ULogs)    ``flight.mcap`` (the imported flight)
-read       ``flightlog.read_flight`` (MCAP)     ``findings.json`` (data-quality findings)
-ekf        ``estimation.run_ekf``               ``estimate.parquet`` (states, NIS summary)
-sysid      ``sysid`` identification             ``PARAMS.json`` (docs/params-schema.md)
-replay     ``replay`` closed-loop replay        ``replay.json``
-report     ``report`` build                     ``report.html``, ``summary.json``
-=========  ===================================  ===========================================
+=========  ======================================  ========================================
+stage      library call                            output in the log's result folder
+=========  ======================================  ========================================
+import     ``flightlog.ulog.import_ulog`` (ULogs)  ``flight.mcap`` (the imported flight)
+read       ``flightlog.read_flight`` (MCAP)        ``findings.json`` (data-quality findings)
+ekf        ``estimation.run_ekf`` (+ smoother)     ``estimate.parquet`` (the states)
+sysid      ``sysid.identify``, ``params_to_dict``  ``PARAMS.json`` (docs/params-schema.md)
+replay     ``replay.replay_flight``                ``replay.json`` (closed/open loop, what-if)
+claims     ``replay.evaluate_claims``              ``claims.json`` (the paper's figures)
+report     ``report.build_report``                 ``summary.json``, ``report.html``
+=========  ======================================  ========================================
 
 Each stage hands its in-memory result to the next through ``ctx.artifacts`` and adds what the
 fleet table needs to ``ctx.row`` / ``ctx.parameters`` / ``ctx.checks``.
@@ -23,11 +24,11 @@ import tomllib
 from typing import Any
 
 from fleet.settings import BatchSettings
-from fleet.stage import Stage, StageContext
-from taqs.errors import ConfigError, NotIdentifiableError
+from fleet.stage import Check, Parameter, Stage, StageContext
+from taqs.errors import ConfigError, MissingTopicError, NotIdentifiableError
 
-__all__ = ["default_stages", "stage_import", "stage_read", "stage_ekf", "stage_sysid",
-           "stage_replay", "stage_report"]
+__all__ = ["default_stages", "warm_up", "stage_import", "stage_read", "stage_ekf", "stage_sysid",
+           "stage_replay", "stage_claims", "stage_report"]
 
 
 def _is_ulog(ctx: StageContext) -> bool:
@@ -107,7 +108,10 @@ def stage_ekf(ctx: StageContext) -> None:
     result = run_ekf(flight, _ekf_config(ctx), smooth=ctx.settings.smooth)
     if not result.success:
         raise NotIdentifiableError(f"EKF diverged: {result.message}")
+    from report.pipeline import ekf_view
+
     ctx.artifacts["estimate"] = result
+    ctx.artifacts["ekf_view"] = ekf_view(result)  # the EKF as replay and report take it
     result.states.to_frame().to_parquet(ctx.output("estimate.parquet"))
     consistent = True
     for name in EKF_SENSORS:
@@ -125,29 +129,209 @@ def stage_ekf(ctx: StageContext) -> None:
 
 
 def stage_sysid(ctx: StageContext) -> None:
-    """Identification from the flight and the smoothed states; PARAMS.json."""
-    raise NotImplementedError("sysid not wired yet")
+    """Identification (``sysid.identify``) from the flight and the EKF's (smoothed) states.
+
+    PARAMS.json is written even when nothing could be identified (its warnings say why);
+    the stage then raises :class:`NotIdentifiableError` (exit class 6) and the log is partial.
+    """
+    import sysid
+
+    flight = ctx.artifacts["flight"]
+    estimate = ctx.artifacts.get("estimate")
+    data = sysid.channel_data_from_flight(
+        flight, estimate=_column_blocks(estimate.states.to_frame()) if estimate is not None
+        else None, name=ctx.log_path.name)
+    vehicle = sysid.VehicleConstants.from_metadata(flight.metadata)
+    result = sysid.identify([data], vehicle)
+    doc = sysid.params_to_dict(result, [{"path": str(ctx.log_path), "sha256": ctx.log_sha256}],
+                               vehicle=_vehicle_dict(vehicle))
+    _json(ctx, "PARAMS.json", doc)
+    codes = sorted({w.get("code", "") for w in doc.get("warnings", [])})
+    ctx.row["sysid_warnings"] = ";".join(c for c in codes if c) or None
+    if not result.success:
+        raise NotIdentifiableError(f"{ctx.log_path.name}: {result.message or 'nothing identified'}")
+    ctx.artifacts["params"] = doc
+    ctx.artifacts["sysid_result"] = result
+    for name, entry in doc.get("parameters", {}).items():
+        if entry.get("value") is None:  # not identified: no number (the table shows NaN)
+            continue
+        std = entry.get("std")
+        ctx.parameters[name] = Parameter(float(entry["value"]),
+                                         float(std) if std is not None else float("nan"),
+                                         str(entry.get("unit", "")))
+    for ch, fit in doc.get("fit", {}).items():
+        val = (fit.get("validation") or {}).get("output") or {}
+        if val.get("vaf_pct") is not None:
+            ctx.row[f"fit_vaf_{ch}_pct"] = _finite(val["vaf_pct"])
+        if val.get("theil_u") is not None:
+            ctx.row[f"fit_theil_u_{ch}"] = _finite(val["theil_u"])
+
+
+def _column_blocks(df: Any) -> Any:
+    """The frame with one block per column, so ``df[cols].to_numpy()`` is a writable copy.
+
+    Works around sysid.data writing into the array it takes from the estimate frame (under
+    pandas 3 copy-on-write a single-block frame hands out read-only views).
+    """
+    import pandas as pd
+
+    return pd.concat([df[c].copy() for c in df.columns], axis=1)
+
+
+def _vehicle_dict(vehicle: Any) -> dict[str, Any]:
+    import dataclasses
+
+    return dataclasses.asdict(vehicle) if dataclasses.is_dataclass(vehicle) else {}
+
+
+def _has_params(ctx: StageContext) -> bool:
+    """The replay needs identified parameters (a nominal-model replay would mislead)."""
+    return "params" in ctx.artifacts
 
 
 def stage_replay(ctx: StageContext) -> None:
-    """Closed-loop replay of the controller on the identified model."""
-    raise NotImplementedError("replay not wired yet")
+    """Closed- and open-loop replay on the identified model (``replay.replay_flight``)."""
+    from replay import replay_flight
+
+    flight = ctx.artifacts["flight"]
+    view = ctx.artifacts["ekf_view"]
+    suite = replay_flight(flight, ctx.artifacts.get("params"), recorded=view.estimate,
+                          what_if="basic")
+    ctx.artifacts["replay"] = suite
+    doc: dict[str, Any] = {"controller": suite.controller, "gains_source": suite.gains_source,
+                           "errors": dict(suite.errors)}
+    cl = suite.closed_loop
+    if cl is not None:
+        doc["closed_loop"] = {"success": bool(cl.success), "message": cl.message,
+                              "realtime_factor": _finite(cl.realtime_factor),
+                              "comparison": _clean(cl.comparison.as_dict())}
+        for ch in cl.comparison.channels:
+            if ch.name in REPLAY_CHANNELS:
+                ctx.row[f"replay_rms_{ch.name}"] = _finite(ch.rms)
+    ol = suite.open_loop
+    if ol is not None:
+        doc["open_loop"] = {"success": bool(ol.success), "message": ol.message,
+                            "vaf_percent": _clean(dict(ol.vaf_percent)),
+                            "comparison": _clean(ol.comparison.as_dict())}
+        for ch, v in ol.vaf_percent.items():
+            ctx.row[f"replay_open_loop_vaf_{ch}_pct"] = _finite(v)
+    doc["what_if"] = [{"name": c.name, "description": c.description, "message": c.message,
+                       "claims": [_clean(x.as_dict()) for x in c.result.claims]
+                       if c.result is not None else []} for c in suite.what_if]
+    _json(ctx, "replay.json", doc)
+
+
+#: closed-loop replay channels summarised in the fleet table
+REPLAY_CHANNELS = ("x_m", "y_m", "z_m", "phi_rad", "theta_rad", "psi_rad")
+
+
+def _clean(x: Any) -> Any:
+    """JSON-safe (NaN/inf to None, numpy to Python), via the report's own helper."""
+    from report.summary import json_safe
+
+    return json_safe(x)
+
+
+def stage_claims(ctx: StageContext) -> None:
+    """The paper's figures on the flight (``replay.evaluate_claims`` on the EKF trajectory).
+
+    The same evaluation as the report's claims section: the 95th percentile of the absolute
+    error over each claim's window, against ``/setpoint`` (attitude against the ``/control``
+    attitude setpoint); the replay's prediction beside it when the replay ran. A claim that
+    does not apply to the flight (empty window, other controller) is not a check. A flight
+    without ``/setpoint`` has no figures (``claims.json`` says so).
+    """
+    from replay import References, evaluate_claims
+
+    flight = ctx.artifacts["flight"]
+    view = ctx.artifacts["ekf_view"]
+    try:
+        refs = References.from_flight(flight)
+    except MissingTopicError as exc:
+        _json(ctx, "claims.json", {"status": "missing", "reason": str(exc), "items": []})
+        return
+    controller = str(flight.metadata.get("taqs.flight", {}).get("controller", "")).lower()
+    rec = evaluate_claims(view.estimate, refs,
+                          controller=controller if controller in ("pd", "robust") else None)
+    suite = ctx.artifacts.get("replay")
+    cl = suite.closed_loop if suite is not None else None
+    pred = {c.claim.id: c for c in cl.claims} if cl is not None else {}
+    items = []
+    for c in rec:
+        d = c.as_dict()
+        p = pred.get(c.claim.id)
+        d["replay_measured"] = p.measured if p is not None else None
+        d["replay_passed"] = p.passed if p is not None else None
+        items.append(d)
+        if c.passed is None:
+            continue
+        name = f"claim_{c.claim.id}"
+        ctx.checks.append(Check(name, _finite(c.measured), _finite(c.claim.band), c.claim.unit,
+                                bool(c.passed), c.claim.text))
+        if p is not None and p.applicable:
+            ctx.row[f"{name}_replay"] = _finite(p.measured)
+    _json(ctx, "claims.json", {"status": "ok", "statistic": "p95_abs",
+                               "trajectory_source": view.estimate.label,
+                               "items": _clean(items)})
+
+
+def _wants_report(ctx: StageContext) -> bool:
+    return bool(ctx.settings.report)
 
 
 def stage_report(ctx: StageContext) -> None:
-    """The log's report and summary; the paper's figures as checks."""
-    raise NotImplementedError("report not wired yet")
+    """The log's report (``report.build_report``): ``report.html`` and ``summary.json``."""
+    from report.build import build_report
+    from report.inputs import EkfView, LogInfo, ReportInputs
+    from report.summary import dumps
+
+    flight = ctx.artifacts["flight"]
+    view = ctx.artifacts.get("ekf_view")
+    if view is not None:
+        view = EkfView(view.estimate, view.sensors, view.smoothed, view.filtered,
+                       ctx.timings_s.get("ekf"))
+    inp = ReportInputs(
+        flight=flight, log=LogInfo(path=str(ctx.log_path), sha256=ctx.log_sha256 or None,
+                                   size_bytes=ctx.log_path.stat().st_size),
+        ekf=view, params=ctx.artifacts.get("params"),
+        params_source="identified" if "params" in ctx.artifacts else None,
+        sysid_result=ctx.artifacts.get("sysid_result"), replay=ctx.artifacts.get("replay"),
+        stage_errors=dict(ctx.errors), timings_s={k: float(v) for k, v in ctx.timings_s.items()})
+    if "params" not in ctx.artifacts:
+        inp.stage_errors.setdefault("identification", ctx.errors.get("sysid", "not run"))
+    rep = build_report(inp)
+    ctx.output("summary.json").write_text(dumps(rep.summary), encoding="utf-8")
+    ctx.output("report.html").write_text(rep.html, encoding="utf-8")
+
+
+def warm_up() -> None:
+    """Import the stages' libraries (and matplotlib's Agg backend) once, before workers fork."""
+    import importlib
+
+    for name in ("flightlog", "flightlog.ulog", "estimation.api", "sysid", "replay",
+                 "report.build", "report.pipeline", "matplotlib.figure",
+                 "matplotlib.backends.backend_agg"):
+        importlib.import_module(name)
 
 
 def default_stages(settings: BatchSettings | None = None) -> tuple[Stage, ...]:
-    """The toolkit's per-log pipeline for ``settings`` (the report stage is optional)."""
+    """The toolkit's per-log pipeline.
+
+    import, read, EKF and the paper's figures are required (a failure ends the log:
+    ``failed``); identification, replay and the per-log report are optional (a failure leaves
+    the log ``partial`` with its EKF consistency and figures; the replay runs only on
+    identified parameters; the report only when ``settings.report``).
+    ``settings`` is read by the stages themselves (through ``ctx.settings``).
+    """
     settings = settings or BatchSettings()
     stages = [
-        Stage("import", stage_import, ("flight.mcap",), applies=_is_ulog),
+        Stage("import", stage_import, ("flight.mcap",), applies=_is_ulog, warm=warm_up),
         Stage("read", stage_read, ("findings.json",)),
         Stage("ekf", stage_ekf, ("estimate.parquet",)),
-        Stage("sysid", stage_sysid, ("PARAMS.json",)),
-        Stage("replay", stage_replay, ("replay.json",)),
-        Stage("report", stage_report, ("summary.json",)),
+        Stage("sysid", stage_sysid, ("PARAMS.json",), required=False),
+        Stage("replay", stage_replay, ("replay.json",), applies=_has_params, required=False),
+        Stage("claims", stage_claims, ("claims.json",)),
+        Stage("report", stage_report, ("summary.json", "report.html"), applies=_wants_report,
+              required=False),
     ]
     return tuple(stages)

@@ -122,7 +122,7 @@ def land(outcome: LogOutcome, results: str | os.PathLike[str]) -> Path:
             if fname == MANIFEST or Path(fname).name != fname:
                 raise ConfigError(f"{outcome.name}: a stage wrote a reserved or nested file {fname!r}")
             _write_file(tmp / fname, data)
-        text = json.dumps(_clean_json(outcome.manifest), indent=1, sort_keys=True)
+        text = json.dumps(_clean_json(outcome.manifest), indent=1)  # order kept: stage order
         _write_file(tmp / MANIFEST, text.encode("utf-8"))
         _fsync_dir(tmp)
         final = base / outcome.name

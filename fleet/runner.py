@@ -132,7 +132,7 @@ def process_log(task: LogTask) -> LogOutcome:
     log_path = Path(task.log_path)
     work = Path(tempfile.mkdtemp(prefix="taqs-fleet-"))
     ctx = StageContext(log_path=log_path, log_format=task.log_format, work_dir=work,
-                       settings=task.settings)
+                       settings=task.settings, log_sha256=task.sha256)
     records: list[dict[str, Any]] = []
     error: dict[str, Any] | None = None
     stage_errors: list[dict[str, Any]] = []
@@ -153,6 +153,8 @@ def process_log(task: LogTask) -> LogOutcome:
                 except Exception as exc:  # a log's failure is data, not a crash of the batch
                     rec = error_record(stage.name, exc)
                     stage_errors.append(rec)
+                    ctx.errors[stage.name] = rec["message"]
+                    ctx.timings_s[stage.name] = time.perf_counter() - t
                     with open(work / "traceback.txt", "a", encoding="utf-8") as fh:
                         fh.write(f"--- stage {stage.name}\n")
                         fh.write("".join(traceback.format_exception(exc)))
@@ -162,8 +164,9 @@ def process_log(task: LogTask) -> LogOutcome:
                         error = rec
                         break
                     continue
+                ctx.timings_s[stage.name] = time.perf_counter() - t
                 records.append({"name": stage.name, "status": "ok",
-                                "seconds": time.perf_counter() - t})
+                                "seconds": ctx.timings_s[stage.name]})
             for w in wlist:
                 text = f"{w.category.__name__}: {str(w.message).splitlines()[0] if str(w.message) else ''}"
                 if text not in caught and len(caught) < _MAX_WARNINGS:

@@ -43,7 +43,9 @@ class BatchSettings:
         Text of an EKF noise configuration (TOML); None for the estimator's defaults. The
         text, not its path, is hashed, so editing the file re-runs the batch.
     report : bool
-        Write each log's HTML report (the summary is always computed). Default True.
+        Run the per-log report (``report.html`` and ``summary.json``; the slowest stage, a
+        few seconds per log). The fleet table does not need it: the paper's figures come from
+        the claims stage. Default True.
     jump_sigma : float
         Threshold k of the parameter-jump test between consecutive flights of a vehicle:
         ``|p2 - p1| > k sqrt(s1^2 + s2^2)`` (dimensionless, > 0). Default 2 (about 95 %

@@ -74,16 +74,25 @@ class StageContext:
         Identified parameters (become columns ``<name>`` and ``<name>_std``).
     checks : list of Check
         The paper's figures with pass/fail (columns ``<name>`` and ``<name>_pass``).
+    log_sha256 : str
+        Content hash of the log (hex).
+    errors : dict of str to str
+        One-line errors of the optional stages that failed so far, by stage name.
+    timings_s : dict of str to float
+        Wall time of the stages run so far, by stage name (s).
     """
 
     log_path: Path
     log_format: str
     work_dir: Path
     settings: BatchSettings
+    log_sha256: str = ""
     artifacts: dict[str, Any] = field(default_factory=dict)
     row: dict[str, Any] = field(default_factory=dict)
     parameters: dict[str, Parameter] = field(default_factory=dict)
     checks: list[Check] = field(default_factory=list)
+    errors: dict[str, str] = field(default_factory=dict)
+    timings_s: dict[str, float] = field(default_factory=dict)
 
     def output(self, name: str) -> Path:
         """Path of an output file ``name`` in this log's work folder."""
@@ -116,6 +125,9 @@ class Stage:
         one (identification: a flight without excitation still has its EKF consistency and
         the paper's figures) records its error, the log becomes ``partial``, and the later
         stages run without its result.
+    warm : callable, optional
+        ``warm() -> None``, called once in the batch process before local worker processes are
+        forked (imports, caches), so each worker does not pay it again.
     """
 
     name: str
@@ -124,6 +136,7 @@ class Stage:
     applies: Callable[[StageContext], bool] = always
     version: str = "1"
     required: bool = True
+    warm: Callable[[], None] | None = None
 
     def __post_init__(self) -> None:
         if not self.name or not self.name.replace("_", "").replace("-", "").isalnum():

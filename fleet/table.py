@@ -103,19 +103,26 @@ def build_fleet_table(results: str | os.PathLike[str]) -> pd.DataFrame:
         table = pd.DataFrame(columns=[*IDENTITY_COLUMNS, "passed", "log_sha256", "result"])
     front = [c for c in IDENTITY_COLUMNS if c in table.columns]
     tail = [c for c in ("passed", "log_sha256", "result") if c in table.columns]
-    middle = [c for c in table.columns if c not in front and c not in tail]
-    table = table[front + middle + tail]
+    pcols = [c for n in params for c in (n, f"{n}_std") if c in table.columns]
+    ccols = [c for n in checks for c in (n, f"{n}_pass") if c in table.columns]
+    grouped = set(front) | set(tail) | set(pcols) | set(ccols)
+    fields = [c for c in table.columns if c not in grouped]
+    table = table[front + fields + pcols + ccols + tail]
     table = table.sort_values(["vehicle", "t0_utc", "log", "result"], na_position="last",
                               kind="stable").reset_index(drop=True)
+    columns: dict[str, pd.Series] = {}
     for col in table.columns:
-        vals = table[col].dropna()
+        series = table[col]
+        vals = series.dropna()
         if col == "passed" or col.endswith("_pass"):
-            table[col] = table[col].astype("boolean")
+            series = series.astype("boolean")
         elif col == "error_exit_code":
-            table[col] = table[col].astype("Int64")
+            series = series.astype("Int64")
         elif len(vals) and all(isinstance(v, (int, float, np.number)) and not isinstance(v, bool)
                                for v in vals):
-            table[col] = pd.to_numeric(table[col], errors="coerce").astype("float64")
+            series = pd.to_numeric(series, errors="coerce").astype("float64")
+        columns[col] = series
+    table = pd.DataFrame(columns, index=table.index)
     table.attrs["parameters"] = list(params)
     table.attrs["units"] = params
     table.attrs["checks"] = checks

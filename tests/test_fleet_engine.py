@@ -136,9 +136,13 @@ def test_rerun_does_no_work_and_changes_rerun_only_what_changed(fleet_dir: Path,
     out = tmp_path / "out"
     run_batch([fleet_dir], out, stages=FAKE, jobs=1)
     before = _mtimes(out)
+    outputs = {p.name: p.stat().st_mtime_ns for p in out.glob("fleet.*")}
     again = run_batch([fleet_dir], out, stages=FAKE, jobs=1)
     assert len(again.up_to_date) == 8 and not again.ran
     assert _mtimes(out) == before  # not one result file rewritten
+    # nor the fleet table and report: they were made from the same table
+    assert {p.name: p.stat().st_mtime_ns for p in out.glob("fleet.*")} == outputs
+    assert {"fleet.parquet", "fleet.csv", "fleet.html"} <= set(outputs)
     assert len(again.failed) == 2  # a recorded failure is still reported
     # one log's content changes: only that log runs again
     _log(fleet_dir / "vehicle_a" / "a0.mcap", vehicle_id="A7", t0_ns=1_700_000_000 * 10**9,
@@ -146,9 +150,12 @@ def test_rerun_does_no_work_and_changes_rerun_only_what_changed(fleet_dir: Path,
     third = run_batch([fleet_dir], out, stages=FAKE, jobs=1)
     assert [Path(s.log).name for s in third.ran] == ["a0.mcap"]
     assert third.table.set_index("log").loc["a0.mcap", "b_phi"] == 10.5
-    # settings that change results rerun everything; the report's threshold does not
+    # settings that change results rerun everything; the report's threshold only the report
+    html_before = (out / "fleet.html").stat().st_mtime_ns
     assert not run_batch([fleet_dir], out, stages=FAKE, jobs=1,
                          settings=BatchSettings(jump_sigma=3.0)).ran
+    assert (out / "fleet.html").stat().st_mtime_ns != html_before
+    assert "|p2 - p1| &gt; 3 sqrt" in (out / "fleet.html").read_text(encoding="utf-8")
     assert len(run_batch([fleet_dir], out, stages=FAKE, jobs=1,
                          settings=BatchSettings(smooth=False)).ran) == 8
     # retry_failed runs exactly the failed ones

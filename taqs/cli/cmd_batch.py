@@ -51,7 +51,8 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--ekf-config", metavar="NOISE.toml", default=None,
                    help="EKF noise configuration (its content is part of the up-to-date key)")
     p.add_argument("--no-log-reports", dest="log_reports", action="store_false",
-                   help="skip each log's HTML report (summary.json is still written)")
+                   help="skip each log's report.html and summary.json (the slowest stage); "
+                   "the fleet table and report do not need them")
     p.add_argument("--jump-sigma", type=float, default=2.0, metavar="K",
                    help="flag a parameter change between consecutive flights of a vehicle when "
                    "|p2 - p1| > K sqrt(s1^2 + s2^2) (default 2)")
