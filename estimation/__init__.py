@@ -15,6 +15,10 @@ Results
 EstimationResult, StateTrajectory, InnovationTrace, SensorConsistency, NeesSummary,
 AccuracySummary
 
+Output topics (for flightlog.write_flight)
+------------------------------------------
+result_topics(result) -> (topics, types); register_types()
+
 Checks against ground truth
 ---------------------------
 accuracy_against_truth, nees_against_truth, truth_on_time_base
@@ -25,10 +29,12 @@ rotation   quaternions, SO(3) exp/log, ZYX Euler angles (numba)
 models     propagation and measurement models with their Jacobians (numba)
 kernels    the compiled forward filter and RTS backward pass
 reference  the same filter on filterpy's ExtendedKalmanFilter (the reference and baseline)
+messages   the output topics and their message types
 events     from DataFrames to IMU arrays, measurement events and the initial state
 """
 
 from estimation.api import BACKENDS, run_ekf
+from estimation.messages import result_topics, register_types
 from estimation.config import EkfConfig
 from estimation.consistency import (accuracy_against_truth, nees_against_truth,
                                     truth_on_time_base)
@@ -48,4 +54,8 @@ __all__ = [
     "accuracy_against_truth",
     "nees_against_truth",
     "truth_on_time_base",
+    "result_topics",
+    "register_types",
 ]
+
+register_types()  # taqs_msgs/msg/EkfInnovation, EkfStatus: readable wherever estimation is

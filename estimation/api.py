@@ -128,6 +128,8 @@ def run_ekf(flight: Any, config: EkfConfig | None = None, *, smooth: bool = True
     if backend not in BACKENDS:
         raise ConfigError(f"backend must be one of {BACKENDS}, not {backend!r}")
     topics = _topics(flight)
+    if hasattr(flight, "require"):
+        flight.require("/imu", needed_by="ekf-replay")
     if "/imu" not in topics:
         raise MissingTopicError("topic missing (needed by ekf-replay)", topic="/imu")
     imu = imu_from_table(topics["/imu"], cfg)
