@@ -28,8 +28,14 @@ from typing import Literal
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-__all__ = ["FrameKind", "px4_to_taqs", "quaternion_from_euler_zyx", "euler_zyx_from_quaternion",
-           "rotation_from_quaternion", "wrap_angle"]
+__all__ = [
+    "FrameKind",
+    "euler_zyx_from_quaternion",
+    "px4_to_taqs",
+    "quaternion_from_euler_zyx",
+    "rotation_from_quaternion",
+    "wrap_angle",
+]
 
 FrameKind = Literal["body", "world", "position", "quaternion", "euler", "yaw", "yaw_rate"]
 

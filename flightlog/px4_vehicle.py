@@ -16,7 +16,7 @@ from collections.abc import Mapping
 
 import numpy as np
 
-__all__ = ["MULTICOPTER_MAV_TYPES", "MAV_TYPE_NAMES", "vehicle_kind", "rotor_geometry_metadata"]
+__all__ = ["MAV_TYPE_NAMES", "MULTICOPTER_MAV_TYPES", "rotor_geometry_metadata", "vehicle_kind"]
 
 #: MAV_TYPE values of multicopters (MAVLink common.xml)
 MULTICOPTER_MAV_TYPES: frozenset[int] = frozenset({2, 3, 13, 14, 15, 29, 35})

@@ -293,3 +293,28 @@ def test_directory_and_progress(tmp_path: Path) -> None:
     calls: list[tuple[int, int]] = []
     import_ulog(APPENDED, progress=lambda d, t: calls.append((d, t)))
     assert calls[-1][0] == calls[-1][1] and [d for d, _ in calls] == list(range(1, len(calls) + 1))
+
+
+def test_x500_torque_commands_accelerate_the_body_rates_the_same_way(x500: Flight) -> None:
+    """Independent of sysid: on the real flight, the angular acceleration about each FLU axis
+    (gyro, low-passed at 10 Hz) rises with the torque command about that axis, 40 ms later
+    (motor response). A sign error between /imu and /control makes a gain negative.
+    Measured: gains 16.9 / 9.5 / 13.4 rad/s^2 per unit, held-out VAF 15 / 11 / 7 %."""
+    from scipy.signal import butter, filtfilt
+
+    imu, c = x500.topics["/imu"], x500.topics["/control"]
+    armed = c.index[c["armed"].to_numpy()]
+    t = np.arange(armed[0] + 2.0, armed[-1] - 2.0, 0.005)
+    b, a = butter(2, 10.0 / 100.0)
+    n = t.size
+    for axis, u in (("x", "u1_n"), ("y", "u2_n"), ("z", "u3_n")):
+        w = filtfilt(b, a, np.interp(t, imu.index, imu[f"gyro_{axis}_rad_s"]))
+        dw = np.gradient(w, t)
+        uf = filtfilt(b, a, np.interp(t - 0.04, c.index, c[u]))
+        X = np.column_stack([uf, np.ones(n)])
+        k = int(0.75 * n)
+        coef = np.linalg.lstsq(X[:k], dw[:k], rcond=None)[0]
+        r = dw[k:] - X[k:] @ coef
+        vaf = 1.0 - r.var() / dw[k:].var()
+        # a positive gain of the expected order (5 to 40) that also predicts held-out data
+        assert 5.0 < coef[0] < 40.0 and vaf > 0.03, (axis, coef, vaf)
