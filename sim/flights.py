@@ -147,6 +147,7 @@ class SimResult:
             "controller": self.controller,
             "seed": self.seed,
             "vehicle": self.truth.to_dict(),
+            "parameters": self.truth.identifiable(),
             "sensors": _jsonable(dataclasses.asdict(self.sensors)),
             "mag_field_t_W": self.sensors.mag_field_T_W().tolist(),
             "wind": dataclasses.asdict(self.wind),

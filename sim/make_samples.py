@@ -4,7 +4,9 @@ Each sample is one :func:`sim.simulate` call with a fixed seed, written with
 ``flightlog.write_flight`` (zstd chunks) plus its truth (``<stem>.truth.json``). The list below
 is the one place the samples are defined; ``data/samples/README.md`` describes them.
 
-Options: ``--out DIR`` (default ``data/samples`` of the repository), ``--only NAME ...``.
+Options: ``--out DIR`` (default ``data/samples`` of the repository), ``--only NAME ...``,
+``--check`` (write nothing; exit 1 if a committed sample differs from what the code makes now,
+e.g. after a change of the controller or the writer).
 """
 
 from __future__ import annotations
@@ -47,7 +49,11 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--out", type=Path, default=_DEFAULT_OUT, help="output folder")
     parser.add_argument("--only", nargs="*", default=None, metavar="NAME",
                         help=f"only these samples ({', '.join(s.name for s in SAMPLES)})")
+    parser.add_argument("--check", action="store_true",
+                        help="compare with the files in --out instead of writing them")
     args = parser.parse_args(argv)
+    import tempfile
+
     from sim.flights import simulate
     from taqs.cli.cmd_simulate import write_simulation
 
@@ -56,17 +62,28 @@ def main(argv: list[str] | None = None) -> int:
         unknown = sorted(set(args.only) - names)
         if unknown:
             parser.error(f"unknown sample(s) {', '.join(unknown)}")
-    args.out.mkdir(parents=True, exist_ok=True)
-    for s in SAMPLES:
-        if args.only and s.name not in args.only:
-            continue
-        result = simulate(s.case, s.seed, controller=s.controller)
-        path = args.out / f"{s.name}.mcap"
-        write_simulation(result, path, s.encoding)
-        size = path.stat().st_size / 1e6
-        print(f"{path}: {s.case} ({s.controller}, seed {s.seed}, {s.encoding}), "
-              f"{result.spec.duration_s:.0f} s, {size:.1f} MB", file=sys.stderr)
-    return 0
+    if not args.check:
+        args.out.mkdir(parents=True, exist_ok=True)
+    stale = []
+    with tempfile.TemporaryDirectory() as tmp:
+        for s in SAMPLES:
+            if args.only and s.name not in args.only:
+                continue
+            result = simulate(s.case, s.seed, controller=s.controller)
+            target = args.out / f"{s.name}.mcap"
+            path = Path(tmp) / target.name if args.check else target
+            tp = write_simulation(result, path, s.encoding)
+            if args.check:
+                same = all(a.exists() and a.read_bytes() == b.read_bytes() for a, b in (
+                    (target, path), (target.with_name(tp.name), tp)))
+                if not same:
+                    stale.append(s.name)
+                print(f"{target}: {'up to date' if same else 'STALE'}", file=sys.stderr)
+                continue
+            size = path.stat().st_size / 1e6
+            print(f"{path}: {s.case} ({s.controller}, seed {s.seed}, {s.encoding}), "
+                  f"{result.spec.duration_s:.0f} s, {size:.1f} MB", file=sys.stderr)
+    return 1 if stale else 0
 
 
 if __name__ == "__main__":

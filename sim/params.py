@@ -149,6 +149,29 @@ class VehicleParams:
         return np.array([-self.com_offset_y_m * t, self.com_offset_x_m * t,
                          self.yaw_cant_m * t])
 
+    def identifiable(self) -> dict[str, dict[str, object]]:
+        """The truth under the names of the identification output (PARAMS.json), with units.
+
+        ``d_*`` are the constant disturbance angular accelerations at hover thrust
+        (``J^-1 tau_dist``); ``delay`` is the transport delay from the ``/control`` stamp to the
+        motor model's input; ``drag_z`` is ``drag_z_n_s_m / m``.
+        """
+        b = self.b_coefficients()
+        d = np.linalg.solve(self.inertia_kg_m2, self.disturbance_torque_hover_n_m_B())
+        vals = {
+            "b_phi": (b["b_phi"], "rad/s^2/N"), "b_theta": (b["b_theta"], "rad/s^2/N"),
+            "b_psi": (b["b_psi"], "rad/s^2/N"), "a_phi1": (b["a_phi1"], "rad/s^2/(N m)"),
+            "a_theta1": (b["a_theta1"], "rad/s^2/(N m)"), "a_psi1": (b["a_psi1"], "rad/s^2/(N m)"),
+            "tau_m": (self.motor_tau_s, "s"), "delay": (self.motor_delay_s, "s"),
+            "mass_eff": (self.mass_kg, "kg"), "thrust_to_mass": (1.0 / self.mass_kg, "1/kg"),
+            "d_phi": (float(d[0]), "rad/s^2"), "d_theta": (float(d[1]), "rad/s^2"),
+            "d_psi": (float(d[2]), "rad/s^2"),
+            "drag_x_n_s_m": (self.drag_xy_n_s_m, "N s/m"),
+            "drag_y_n_s_m": (self.drag_xy_n_s_m, "N s/m"),
+            "drag_z": (self.drag_z_n_s_m / self.mass_kg, "1/s"),
+        }
+        return {k: {"value": float(v), "unit": u} for k, (v, u) in vals.items()}
+
     def to_dict(self) -> dict[str, object]:
         """Every field plus the derived quantities, for the truth JSON."""
         d: dict[str, object] = dict(asdict(self))

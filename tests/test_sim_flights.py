@@ -113,6 +113,8 @@ def test_cli_writes_log_and_truth(tmp_path, capsys) -> None:
     assert truth["vehicle"]["mass_kg"] == pytest.approx(1.53)
     assert truth["vehicle"]["b_phi"] == pytest.approx(0.325 / 0.0312, rel=1e-3)
     assert truth["seed"] == 3 and truth["case"] == "hover"
+    assert truth["parameters"]["b_theta"]["value"] == pytest.approx(truth["vehicle"]["b_theta"])
+    assert truth["parameters"]["tau_m"] == {"value": 0.035, "unit": "s"}
     assert taqs_main(["simulate", "hover", "--out", str(tmp_path / "no" / "x.mcap")]) == 4
 
 
