@@ -167,6 +167,7 @@ def decode_channel(types: Mapping[str, MsgType], main: str, mtype: MessageType,
     lengths = pay.lengths
     remaining = np.arange(n)
     layouts = 0
+    undecodable: list[int] = []
     # vectorised groups of equal size and equal length prefixes
     while remaining.size and layouts < MAX_LAYOUTS and not string_paths:
         first = int(remaining[0])
@@ -174,7 +175,8 @@ def decode_channel(types: Mapping[str, MsgType], main: str, mtype: MessageType,
         try:
             lay = message_layout(types, main, pay.payload(first))
         except ValueError as exc:
-            reason = str(exc)
+            reason = reason or str(exc)
+            undecodable.append(first)
             remaining = remaining[1:]
             continue
         layouts += 1
@@ -203,9 +205,10 @@ def decode_channel(types: Mapping[str, MsgType], main: str, mtype: MessageType,
             v = rec[f"f{k + 2}"]
             arr[rows] = (v != 0) if arr.dtype == bool else v.astype(arr.dtype)
         ok[rows] = True
-        remaining = np.setdiff1d(remaining, rows, assume_unique=True)
+        left = np.ones(remaining.size, bool)
+        left[np.searchsorted(remaining, rows)] = False
+        remaining = remaining[left]
     # generic per-message decoding for the rest
-    undecodable: list[int] = []
     for i in remaining.tolist():
         try:
             vals = _generic_values(types, main, pay.payload(i), [_SEC, _NSEC] + paths)
@@ -221,7 +224,7 @@ def decode_channel(types: Mapping[str, MsgType], main: str, mtype: MessageType,
     if kept.size != n:
         stamp = stamp[kept]
         out = [a[kept] for a in out]
-    return DecodedChannel(stamp, dict(zip(cols, out)), undecodable, reason, {}, kept)
+    return DecodedChannel(stamp, dict(zip(cols, out)), sorted(undecodable), reason, {}, kept)
 
 
 # --------------------------------------------------------------------------- encoding

@@ -11,6 +11,7 @@ code                     severity  meaning
                                    JSON, wrong field type); they are dropped
 ``non_monotonic_stamp``  error     ``header.stamp`` goes backwards within a topic
 ``wrong_type``           error     a profile topic carries another schema; the topic is skipped
+``truncated_summary``    warning   the file ends inside the summary section, after all the data
 ``duplicate_stamp``      warning   two consecutive messages of a topic share a stamp
 ``gap``                  warning   no message for more than 3 median periods (each listed)
 ``dropout``              warning   single missing messages (1.5 to 3 periods), or a topic that
@@ -45,7 +46,7 @@ __all__ = ["CODES", "quality_findings", "time_ranges"]
 CODES: dict[str, str] = {
     "truncated": "error", "corrupt_chunk": "error", "undecodable": "error",
     "non_monotonic_stamp": "error", "wrong_type": "error",
-    "duplicate_stamp": "warning", "gap": "warning", "dropout": "warning", "rate": "warning",
+    "truncated_summary": "warning", "duplicate_stamp": "warning", "gap": "warning", "dropout": "warning", "rate": "warning",
     "non_finite": "warning", "missing_topic": "warning", "orphan_messages": "warning",
     "no_profile_topics": "warning",
     "sonar_no_echo": "info", "flow_quality_zero": "info", "unsupported_encoding": "info",
@@ -91,6 +92,8 @@ def _timing(topic: str, t: np.ndarray, t_log: tuple[float, float]) -> list[Findi
         out.append(Finding("warning", "duplicate_stamp", topic,
                            f"{i.size} message(s) repeat the previous stamp, first at "
                            f"t = {t[i[0]]:.6f} s", float(t[i[0]]), float(t[i[-1]])))
+    # gaps and dropouts from the running maximum, so a stamp stepping back is not a gap
+    dt = np.diff(np.maximum.accumulate(t))
     pos = dt[dt > 0]
     if pos.size == 0:
         return out
@@ -109,25 +112,26 @@ def _timing(topic: str, t: np.ndarray, t_log: tuple[float, float]) -> list[Findi
             out.append(Finding("warning", "rate", topic,
                                f"rate {rate:.1f} Hz, nominal {spec.rate_hz:g} Hz",
                                float(t.min()), float(t.max())))
+    tmax = np.maximum.accumulate(t)
     gap = dt > 3 * period
     if gap.any():
         idx = np.flatnonzero(gap)
         for i in idx[:MAX_LISTED_GAPS].tolist():
             out.append(Finding("warning", "gap", topic,
                                f"no message for {dt[i]:.3f} s ({dt[i] / period:.0f} periods) "
-                               f"from t = {t[i]:.3f} s", float(t[i]), float(t[i + 1])))
+                               f"from t = {tmax[i]:.3f} s", float(tmax[i]), float(t[i + 1])))
         if idx.size > MAX_LISTED_GAPS:
             rest = idx[MAX_LISTED_GAPS:]
             out.append(Finding("warning", "gap", topic,
                                f"{rest.size} more gaps of up to {dt[rest].max():.3f} s",
-                               float(t[rest[0]]), float(t[rest[-1] + 1])))
+                               float(tmax[rest[0]]), float(t[rest[-1] + 1])))
     drop = (dt > 1.5 * period) & ~gap
     if drop.any():
         idx = np.flatnonzero(drop)
         missing = int(np.sum(np.round(dt[idx] / period) - 1))
         out.append(Finding("warning", "dropout", topic,
                            f"{idx.size} dropout(s), about {missing} message(s) missing",
-                           float(t[idx[0]]), float(t[idx[-1] + 1])))
+                           float(tmax[idx[0]]), float(t[idx[-1] + 1])))
     edge = max(1.0, 5 * period)
     if t.min() - t_log[0] > edge:
         out.append(Finding("warning", "dropout", topic,

@@ -113,6 +113,7 @@ class McapScan:
     has_summary: bool = False
     has_message_index: bool = False
     truncated_at: int | None = None
+    summary_truncated_at: int | None = None  # cut after the data section: all data present
     corrupt_chunks: list[CorruptChunk] = field(default_factory=list)
     orphan_messages: int = 0  # messages on a channel id never defined
     payloads: dict[int, ChannelPayloads] = field(default_factory=dict)
@@ -439,16 +440,19 @@ def _scan(p: str, size: int, mm: mmap.mmap, want, progress) -> McapScan:
             done = True
             scan.has_summary = bool(int(stops[0]) + 1 < ops.size and
                                     np.any(ops[int(stops[0]) + 1:] != OP_FOOTER))
+        # a complete file ends with the footer record and the magic again
+        complete = bool(np.any(ops == OP_FOOTER)) and stop == size - len(MAGIC) and \
+            mm[stop:size] == MAGIC
+        if done and not complete:
+            scan.summary_truncated_at = int(stop)
         ops, offs, lens = ops[:end_idx], offs[:end_idx], lens[:end_idx]
         _records(scan, col, buf, mv, ops, offs, lens, top=True, on_chunk=on_chunk)
         msg = ops == OP_MESSAGE
         if msg.any():
             col.add(buf, offs[msg], lens[msg])
         if not done:
-            footer_ok = stop == size
-            if not footer_ok or not np.any(ops == OP_FOOTER):
-                scan.truncated_at = int(stop)
-                _partial_tail(scan, col, mv, int(stop), size)
+            scan.truncated_at = int(stop)
+            _partial_tail(scan, col, mv, int(stop), size)
         col.finish()
     finally:
         del buf

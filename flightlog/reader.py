@@ -165,6 +165,10 @@ def read_log(path: str | os.PathLike[str], topics: Iterable[str] | None = None,
         all_findings.append(Finding("error", "truncated", None,
                                     f"truncated at byte {scan.truncated_at} of {scan.size}, "
                                     f"{tail}", t_end, None))
+    if scan.summary_truncated_at is not None:
+        all_findings.append(Finding("warning", "truncated_summary", None,
+                                    f"truncated at byte {scan.summary_truncated_at} of "
+                                    f"{scan.size}, after the data section: all data present"))
     for cc in scan.corrupt_chunks:
         if cc.end_ns:
             a, b = (cc.start_ns - t0) / 1e9, (cc.end_ns - t0) / 1e9

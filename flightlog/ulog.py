@@ -230,6 +230,9 @@ def import_ulog(path: str | os.PathLike[str], force: bool = False, *,
     for n in geo_notes:
         findings.append(Finding("info", "ulog_rotor_geometry", None, n))
     vehicle["control_units"] = "normalised"
+    uuid = ulog.msg_info_dict.get("sys_uuid")
+    if isinstance(uuid, str) and uuid.strip():  # the flight computer's hardware id: stable
+        vehicle["vehicle_id"] = f"px4-{ulog.msg_info_dict.get('ver_hw', 'unknown')}-{uuid.strip()}"
     hover = _hover_thrust(ulog, params)
     if hover is not None:
         vehicle["hover_thrust_normalised"] = repr(hover)
