@@ -74,6 +74,9 @@ def test_x500_contents(x500: Flight) -> None:
     assert {"ulog_parser_warning", "ulog_corrupt"} <= codes  # the unregistered msg_id 32812
     fl = x500.metadata["taqs.flight"]
     assert fl["px4_version"].startswith("v1.17.0") and fl["time_base"].startswith("utc")
+    # the fleet groups flights by vehicle_id: the flight computer's hardware id (sys_uuid)
+    assert x500.metadata["taqs.vehicle"]["vehicle_id"] == \
+        "px4-PX4_FMU_V6XRT-000900000000000000008292b37f290f080e"
     assert 90.0 < float(fl["armed_s"]) < 100.0  # the README's "about 94 s armed"
     # t0 is UTC (2026-03-20, boot_time_utc_us + first stamp), not seconds since boot
     assert pd.Timestamp(x500.t0_ns, unit="ns").year == 2026
