@@ -41,7 +41,7 @@ from .filters import differentiate, lowpass
 from .segments import runs
 from .uncertainty import choose_bandwidth, hac_covariance, naive_covariance
 
-__all__ = ["AttitudeDesign", "AttitudeFit", "build_design", "fit_equation_error",
+__all__ = ["AttitudeDesign", "AttitudeFit", "build_design", "fit_at", "fit_equation_error",
            "fit_output_error", "predict", "CHANNELS", "N_FIXED", "param_names"]
 
 CHANNELS = ("phi", "theta", "psi")
@@ -167,11 +167,12 @@ class AttitudeDesign:
                     # removing the window means (a measured start value carries gyro noise
                     # that the feedback has put into the inputs: a bias)
                     Yw = p.data.rates_rad_s[r].copy()
-                    _, inv, cnt = np.unique(a, return_inverse=True, return_counts=True)
+                    # rows are in time order, so each window is a contiguous block of rows
+                    starts = np.flatnonzero(np.r_[True, a[1:] != a[:-1]])
+                    cnt = np.diff(np.r_[starts, a.size])
                     for M in (Yw, Zw):
-                        sums = np.zeros((cnt.size, M.shape[1]))
-                        np.add.at(sums, inv, M)
-                        M -= (sums / cnt[:, None])[inv]
+                        means = np.add.reduceat(M, starts, axis=0) / cnt[:, None]
+                        M -= np.repeat(means, cnt, axis=0)
                     Ys.append(Yw)
                 else:                       # "oe_ic": from the low-passed measured start
                     Ys.append(p.data.rates_rad_s[r] - p.rates_ic[a])
@@ -222,6 +223,20 @@ def _window_starts(n: int, rows: np.ndarray, n_w: int) -> np.ndarray:
     return ws
 
 
+def _orthonormal_basis(W: np.ndarray) -> np.ndarray:
+    """An orthonormal basis (n, r) of the columns of W (n, m), n >> m.
+
+    From the eigen-decomposition of the (column-scaled) Gram matrix: O(n m^2) and a single
+    pass over W, several times faster than a Householder QR of a tall matrix; directions
+    with eigenvalues below 1e-10 of the largest are dropped.
+    """
+    norms = np.sqrt(np.einsum("ij,ij->j", W, W))
+    Ws = W / np.where(norms > 0, norms, 1.0)
+    evals, evecs = np.linalg.eigh(Ws.T @ Ws)
+    keep = evals > 1e-10 * max(float(evals.max()), 1e-300)
+    return Ws @ (evecs[:, keep] / np.sqrt(evals[keep]))
+
+
 def build_design(flights: list[tuple[ChannelData, np.ndarray]],
                  config: IdentificationConfig) -> AttitudeDesign:
     """Prepare each flight once (filters run over the whole flight: no edge transients).
@@ -270,9 +285,7 @@ def build_design(flights: list[tuple[ChannelData, np.ndarray]],
             Ws.append(np.hstack(cols))
         W = np.vstack(Ws)
         W = W[:, np.any(W != 0, axis=0)]
-        Q, R = np.linalg.qr(W)
-        keep = np.abs(np.diag(R)) > 1e-10 * max(np.abs(np.diag(R)).max(), 1e-300)
-        design.Q = Q[:, keep]
+        design.Q = _orthonormal_basis(W)
     return design
 
 
@@ -459,6 +472,19 @@ def _fit(design: AttitudeDesign, kind: str, x0: np.ndarray, loss: str, max_nfev:
                        residual_rms=rms, success=ok, message=msg, n_rows=design.n_rows)
 
 
+def _thinned(design: AttitudeDesign, max_rows: int) -> AttitudeDesign:
+    """The same flights with at most about ``max_rows`` rows: every k-th 2 s block kept."""
+    if design.n_rows <= max_rows:
+        return design
+    k = int(np.ceil(design.n_rows / max_rows))
+    pieces = []
+    for p in design.pieces:
+        block = max(1, int(round(2.0 / p.data.dt_s)))
+        keep = (p.rows // block) % k == 0
+        pieces.append(replace(p, rows=p.rows[keep]))
+    return AttitudeDesign(pieces=pieces, config=design.config, channels=design.channels)
+
+
 def fit_equation_error(design: AttitudeDesign) -> AttitudeFit:
     """Equation error (module docstring).
 
@@ -469,6 +495,8 @@ def fit_equation_error(design: AttitudeDesign) -> AttitudeFit:
        covariance of everything, the actuator columns included.
     """
     cfg = design.config
+    full = design
+    design = _thinned(design, 20000)     # two parameters: 200 s of data choose them well
     taus, delays = cfg.tau_m_grid_s, cfg.delay_grid_s
     cost = np.zeros((len(taus), len(delays)))
     Y0, _ = design.reduced(0.0, 0.0, "sel")
@@ -489,7 +517,8 @@ def fit_equation_error(design: AttitudeDesign) -> AttitudeFit:
     i, j = np.unravel_index(int(np.argmin(cost)), cost.shape)
     tau, dl = float(taus[i]), float(delays[j])
     sel = _fit(design, "sel", _pack(design, tau, dl, _solve_linear(design, tau, dl, "sel")),
-               "linear", 30, "selection")
+               "linear", 20, "selection")
+    design = full
     x0 = _pack(design, sel.tau_m_s, sel.delay_s,
                _solve_linear(design, sel.tau_m_s, sel.delay_s, "ee"))
     fit = _fit(design, "ee", x0, "linear", 0, "equation_error", optimize_actuator=False)
@@ -501,6 +530,16 @@ def fit_output_error(design: AttitudeDesign, start: AttitudeFit) -> AttitudeFit:
     x0 = _pack(design, start.tau_m_s, start.delay_s, start.theta)
     fit = _fit(design, "oe", x0, design.config.loss, 40, "output_error")
     return replace(fit, grid_cost=start.grid_cost)
+
+
+def fit_at(design: AttitudeDesign, tau_m_s: float, delay_s: float, method: str
+           ) -> AttitudeFit:
+    """theta (and covariance) at a given (tau_m, delay), by ``method``
+    (``"equation_error"`` or ``"output_error"``)."""
+    kind = "ee" if method == "equation_error" else "oe"
+    x0 = _pack(design, tau_m_s, delay_s, _solve_linear(design, tau_m_s, delay_s, kind))
+    loss = "linear" if kind == "ee" else design.config.loss
+    return _fit(design, kind, x0, loss, 0, method, optimize_actuator=False)
 
 
 def predict(design: AttitudeDesign, fit: AttitudeFit, k: int, kind: str

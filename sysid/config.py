@@ -141,8 +141,8 @@ class IdentificationConfig:
 
     cutoff_hz: float | None = None
     filter_order: int = 4
-    tau_m_grid_s: tuple[float, ...] = (0.005, 0.015, 0.025, 0.035, 0.05, 0.07, 0.1)
-    delay_grid_s: tuple[float, ...] = (0.0, 0.01, 0.02, 0.03, 0.045)
+    tau_m_grid_s: tuple[float, ...] = (0.01, 0.025, 0.04, 0.06, 0.09)
+    delay_grid_s: tuple[float, ...] = (0.0, 0.01, 0.02, 0.035)
     output_error: bool = True
     oe_window_s: float = 0.25
     loss: str = "soft_l1"

@@ -8,16 +8,23 @@ every regressor (a linear time-invariant filter commutes with the linear model, 
 
 from __future__ import annotations
 
+from functools import lru_cache
+
 import numpy as np
 from scipy import signal
 
 __all__ = ["lowpass", "differentiate", "lowpass_sos"]
 
 
-def lowpass_sos(fs_hz: float, cutoff_hz: float, order: int = 4) -> np.ndarray:
-    """Butterworth low-pass sections; the cutoff is clipped below 0.45 fs."""
-    wn = min(cutoff_hz, 0.45 * fs_hz) / (0.5 * fs_hz)
+@lru_cache(maxsize=64)
+def _sos(wn: float, order: int) -> np.ndarray:
     return signal.butter(order, wn, btype="low", output="sos")
+
+
+def lowpass_sos(fs_hz: float, cutoff_hz: float, order: int = 4) -> np.ndarray:
+    """Butterworth low-pass sections; the cutoff is clipped below 0.45 fs (cached)."""
+    wn = min(cutoff_hz, 0.45 * fs_hz) / (0.5 * fs_hz)
+    return _sos(round(float(wn), 12), int(order))
 
 
 def lowpass(x: np.ndarray, fs_hz: float, cutoff_hz: float, order: int = 4) -> np.ndarray:

@@ -13,11 +13,12 @@ from collections.abc import Sequence
 from dataclasses import asdict, replace
 
 import numpy as np
+from threadpoolctl import threadpool_limits
 
 from taqs.progress import ProgressCallback, null_progress
 
 from .attitude import (CHANNELS, N_FIXED, AttitudeDesign, AttitudeFit, build_design,
-                       fit_equation_error, fit_output_error, param_names, predict)
+                       fit_at, fit_equation_error, fit_output_error, param_names, predict)
 from .config import IdentificationConfig, VehicleConstants
 from .data import ChannelData
 from .result import (ChannelFit, IdentificationResult, IdentificationWarning,
@@ -83,7 +84,13 @@ def _fit_attitude(flights: list[tuple[ChannelData, np.ndarray]], config: Identif
                   ) -> tuple[AttitudeDesign, AttitudeFit, AttitudeFit | None]:
     design = build_design(flights, config)
     ee = fit_equation_error(design)
-    oe = fit_output_error(design, ee) if config.output_error else None
+    oe = None
+    if config.output_error:
+        if config.estimator == "equation_error":
+            # a check of theta only: at equation error's (tau_m, delay), no outer search
+            oe = fit_at(design, ee.tau_m_s, ee.delay_s, "output_error")
+        else:
+            oe = fit_output_error(design, ee)
     return design, ee, oe
 
 
@@ -107,6 +114,15 @@ def identify(flights: Sequence[ChannelData], vehicle: VehicleConstants | None = 
     IdentificationResult
         ``success`` False (and no numbers) when no flight has a usable segment.
     """
+    # the matrices here are tall and narrow: BLAS threads only add synchronisation, and on
+    # a loaded machine their spin-waiting made a run 5 times slower (benchmarks/bench_sysid)
+    with threadpool_limits(limits=1, user_api="blas"):
+        return _identify(flights, vehicle, config, progress)
+
+
+def _identify(flights: Sequence[ChannelData], vehicle: VehicleConstants | None,
+              config: IdentificationConfig | None, progress: ProgressCallback | None
+              ) -> IdentificationResult:
     vehicle = vehicle or VehicleConstants()
     config = config or IdentificationConfig()
     report = progress or null_progress
@@ -229,8 +245,11 @@ def identify(flights: Sequence[ChannelData], vehicle: VehicleConstants | None = 
     fits: dict[str, ChannelFit] = {}
     vfit: AttitudeFit | None = None
     if config.validation_fraction > 0 and all(t.sum() > 0 for t, _ in tr_va):
-        dtr, ee_t, oe_t = _fit_attitude([(d, t) for (d, _), (t, _) in zip(used, tr_va)], config)
-        vfit = oe_t if (oe_t is not None and act is oe) else ee_t
+        # theta refitted on the training part only; tau_m and the delay are kept from the
+        # full fit (re-choosing them would double the run time for a small gain in rigour)
+        dtr = build_design([(d, t) for (d, _), (t, _) in zip(used, tr_va)], config)
+        vfit = fit_at(dtr, act.tau_m_s, act.delay_s,
+                      "output_error" if act is oe else "equation_error")
     report(5, total)
     cfg_pred = replace(config, oe_window_s=config.validation_window_s)
     pred_train = build_design([(d, t) for (d, _), (t, _) in zip(used, tr_va)], cfg_pred)
