@@ -42,7 +42,7 @@ def _closed_loop_rate(duration_s: float, numpy_plant: bool) -> float:
             x = rk4_step(x, ring[(s - (nr - 1)) % nr], wind, dt, v)
         return x
 
-    cl.advance = advance_numpy
+    cl.advance = advance_numpy  # type: ignore[assignment]
     try:
         t0 = time.perf_counter()
         simulate("hover", 1, duration_s=duration_s)

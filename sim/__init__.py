@@ -29,14 +29,14 @@ from sim.flights import CASES, SAMPLE_GAINS, FlightSpec, SimResult, flight_spec,
 from sim.params import GRAVITY_M_S2, SensorParams, VehicleParams, WindParams
 
 __all__ = [
-    "simulate",
-    "SimResult",
     "CASES",
+    "GRAVITY_M_S2",
     "SAMPLE_GAINS",
     "FlightSpec",
-    "flight_spec",
-    "VehicleParams",
     "SensorParams",
+    "SimResult",
+    "VehicleParams",
     "WindParams",
-    "GRAVITY_M_S2",
+    "flight_spec",
+    "simulate",
 ]

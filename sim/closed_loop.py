@@ -204,18 +204,18 @@ def run_closed_loop(controller, make_state, make_setpoint, reference: Reference,
     T = 1.0 / cfg.loop_rate_hz
     n_sub = cfg.plant_steps_per_loop
     dt = T / n_sub
-    n_loop = int(round(duration_s * cfg.loop_rate_hz)) + 1
+    n_loop = round(duration_s * cfg.loop_rate_hz) + 1
     noise = draw_noise(rng, duration_s + 1.0, sensors, wind, cfg.loop_rate_hz)
     p = pack_params(vehicle)
     field_W = sensors.mag_field_T_W()
     hard_iron = np.asarray(sensors.mag_hard_iron_t, float)
-    n_delay = int(round(vehicle.motor_delay_s / dt))
+    n_delay = round(vehicle.motor_delay_s / dt)
     ring = np.zeros((n_delay + 1, 4))
     x = rest_state(vehicle)
     est = OnboardEstimator(eg, T, vehicle.sonar_height_m)
 
     def every(rate: float) -> int:
-        return int(round(cfg.loop_rate_hz / rate))
+        return round(cfg.loop_rate_hz / rate)
 
     k_mag, k_son = every(sensors.mag_rate_hz), every(sensors.sonar_rate_hz)
     k_flow, k_cam = every(sensors.flow_rate_hz), every(sensors.camera_rate_hz)
@@ -223,7 +223,7 @@ def run_closed_loop(controller, make_state, make_setpoint, reference: Reference,
     if every(sensors.imu_rate_hz) != 1:
         raise ConfigError("SensorParams.imu_rate_hz must equal the loop rate (the estimator "
                           "propagates once per IMU sample)")
-    n_win = int(round(cfg.flow_integration_s * cfg.loop_rate_hz))
+    n_win = round(cfg.flow_integration_s * cfg.loop_rate_hz)
     # trapezoidal weights over the n_win + 1 samples of a flow window
     w_trap = np.ones(n_win + 1)
     w_trap[0] = w_trap[-1] = 0.5

@@ -35,8 +35,16 @@ import numpy as np
 
 from sim.params import GRAVITY_M_S2, VehicleParams
 
-__all__ = ["N_STATE", "plant_derivative", "rk4_step", "R_from_quat", "quat_from_euler_zyx",
-           "euler_zyx_from_R", "ground_effect_factor", "rest_state"]
+__all__ = [
+    "N_STATE",
+    "R_from_quat",
+    "euler_zyx_from_R",
+    "ground_effect_factor",
+    "plant_derivative",
+    "quat_from_euler_zyx",
+    "rest_state",
+    "rk4_step",
+]
 
 N_STATE = 17
 

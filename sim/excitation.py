@@ -73,7 +73,7 @@ class ExcitationPlan:
     def table(self, loop_rate_hz: float = 100.0) -> tuple[float, np.ndarray]:
         """The whole signal sampled at the loop rate: (t of row 0, array (n, 3) N)."""
         dt = 1.0 / loop_rate_hz
-        n = int(math.ceil((self.t_end_s - self.t_start_s) / dt)) + 1
+        n = math.ceil((self.t_end_s - self.t_start_s) / dt) + 1
         t = self.t_start_s + dt * np.arange(n)
         out = np.zeros((n, 3))
         rel = t - self.t_start_s
@@ -103,7 +103,7 @@ class ExcitationPlan:
         n = len(rows)
 
         def f(t_s: float):
-            i = int(round((t_s - t0) / dt))
+            i = round((t_s - t0) / dt)
             if 0 <= i < n:
                 return rows[i]
             return None

@@ -35,8 +35,16 @@ from sim.references import SQUARE_X, SQUARE_Y, SQUARE_Z, TAKEOFF_LANDING_Z, Refe
 from taqs.errors import ConfigError
 from taqs.progress import ProgressCallback
 
-__all__ = ["CASES", "FlightSpec", "SimResult", "simulate", "flight_spec", "nominal_vehicle",
-           "SIM_VERSION", "SAMPLE_GAINS"]
+__all__ = [
+    "CASES",
+    "SAMPLE_GAINS",
+    "SIM_VERSION",
+    "FlightSpec",
+    "SimResult",
+    "flight_spec",
+    "nominal_vehicle",
+    "simulate",
+]
 
 SIM_VERSION = "1"
 

@@ -16,7 +16,7 @@ import sys
 from dataclasses import dataclass
 from pathlib import Path
 
-__all__ = ["Sample", "SAMPLES", "main"]
+__all__ = ["SAMPLES", "Sample", "main"]
 
 
 @dataclass(frozen=True)

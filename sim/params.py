@@ -18,8 +18,14 @@ import numpy as np
 
 from taqs.errors import ConfigError
 
-__all__ = ["VehicleParams", "WindParams", "SensorParams", "GRAVITY_M_S2", "pack_params",
-           "N_PARAMS"]
+__all__ = [
+    "GRAVITY_M_S2",
+    "N_PARAMS",
+    "SensorParams",
+    "VehicleParams",
+    "WindParams",
+    "pack_params",
+]
 
 #: standard gravity (m/s^2)
 GRAVITY_M_S2 = 9.80665

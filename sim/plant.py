@@ -16,7 +16,7 @@ from numba import njit
 
 from sim.params import P
 
-__all__ = ["derivative", "rk4", "advance", "specific_force", "rotor_thrusts"]
+__all__ = ["advance", "derivative", "rk4", "rotor_thrusts", "specific_force"]
 
 # indices into the packed parameter vector, frozen as module constants for numba
 _MASS, _G = P["mass"], P["g"]
@@ -62,14 +62,12 @@ def _forces(x, p, wind, out, thrust):
         ry = p[_R1 + 3 * i + 1]
         rz = p[_R1 + 3 * i + 2]
         h = x[2] + r20 * rx + r21 * ry + r22 * rz
-        if h < 1e-6:
-            h = 1e-6
+        h = max(h, 1e-6)
         a = rad / (4.0 * h)
         a2 = a * a
         if a2 < 1.0:
             k = 1.0 / max(1.0 - a2, 1e-12)
-            if k > p[_GEMAX]:
-                k = p[_GEMAX]
+            k = min(k, p[_GEMAX])
         else:
             k = p[_GEMAX]
         fi = x[13 + i]
@@ -117,8 +115,7 @@ def _forces(x, p, wind, out, thrust):
         vy = x[4] + r10 * ox + r11 * oy + r12 * oz
         vz = x[5] + r20 * ox + r21 * oy + r22 * oz
         nf = -p[_GK] * pz - p[_GC] * vz
-        if nf < 0.0:
-            nf = 0.0
+        nf = max(nf, 0.0)
         ftx = -p[_GCV] * vx
         fty = -p[_GCV] * vy
         cap = p[_GMU] * nf

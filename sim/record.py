@@ -7,7 +7,7 @@ import pandas as pd
 
 from sim.closed_loop import LoopLog
 
-__all__ = ["flight_from_log", "T0_NS", "TOPIC_TYPES"]
+__all__ = ["T0_NS", "TOPIC_TYPES", "flight_from_log"]
 
 #: the absolute epoch of t_s = 0 in the simulated logs: 2026-01-01T00:00:00Z
 T0_NS = 1_767_225_600 * 1_000_000_000

@@ -18,8 +18,15 @@ import numpy as np
 
 from taqs.errors import ConfigError
 
-__all__ = ["PaperAxis", "Reference", "SQUARE_X", "SQUARE_Y", "SQUARE_Z", "TAKEOFF_LANDING_Z",
-           "hover_z"]
+__all__ = [
+    "SQUARE_X",
+    "SQUARE_Y",
+    "SQUARE_Z",
+    "TAKEOFF_LANDING_Z",
+    "PaperAxis",
+    "Reference",
+    "hover_z",
+]
 
 
 @dataclass(frozen=True)

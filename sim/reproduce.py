@@ -20,7 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = ["FLIGHTS", "Figure", "measure", "loop_rows", "render", "main"]
+__all__ = ["FLIGHTS", "Figure", "loop_rows", "main", "measure", "render"]
 
 #: (claim id, case, controller) -- each figure measured on the flight it is about
 FLIGHTS: tuple[tuple[str, str, str], ...] = (
@@ -131,19 +131,19 @@ def render(figs: dict[str, list[Figure]], loops: list, seeds: list[int], gains: 
     lines = [
         "# The paper's figures on the TAQS simulator",
         "",
-        "Regenerate: `python -m sim.reproduce` (this page; about a minute). Each figure is the "
+        ("Regenerate: `python -m sim.reproduce` (this page; about a minute). Each figure is the "
         "**95th percentile of the absolute error** over its window, as the report measures it "
         "(`replay.claims`); the maximum is in the last columns. Roll/pitch figures take, per "
         "sample, the larger of |phi - phi_d| and |theta - theta_d|; attitude tracking the "
         "largest of roll, pitch and yaw; position the horizontal distance to the setpoint; "
         "height |z - z_d|. Against the attitude setpoint of `/control` and the position of "
-        "`/setpoint`.",
+        "`/setpoint`."),
         "",
-        f"Seeds {', '.join(map(str, seeds))}: each cell is the median over the seeds "
+        (f"Seeds {', '.join(map(str, seeds))}: each cell is the median over the seeds "
         "(min-max). **true**: the simulator's `/ground_truth`; **onboard**: the flight "
         "computer's own estimate `/state_estimate`, which is what the paper could plot (a "
         "real vehicle has no ground truth). `ok`: the median p95 is inside the band; `no`: it "
-        "is not.",
+        "is not."),
         "",
         "| figure | paper | window | " + " | ".join(
             f"{_LABELS[g]}: true | onboard" for g in figs) + " |",
@@ -170,20 +170,20 @@ def render(figs: dict[str, list[Figure]], loops: list, seeds: list[int], gains: 
     pg, ng = gains["paper"].position, gains["nearest"].position
     lines += [
         "",
-        "Gains. **paper**: Section 5 (`controller.ControllerGains()`): attitude k1p = k2p = 6, "
+        ("Gains. **paper**: Section 5 (`controller.ControllerGains()`): attitude k1p = k2p = 6, "
         "k1d = k2d = 2, k3p = 4, k3d = 2 (N/rad, N s/rad); compensator (4, 20), (5, 20), "
         f"(8, 30) rad/s; position kxp = kyp = {pg.kxp:g}, kxd = kyd = {pg.kxd:g}, "
         f"kzp = {pg.kzp:g}, kzd = {pg.kzd:g}. **paper, height fixed**: the paper's with "
         f"kzp = {ng.kzp:g}, kzd = {ng.kzd:g}. **nearest** (`sim.SAMPLE_GAINS`, flown by the "
-        f"sample flights): the same but also kxp = kyp = {ng.kxp:g}.",
+        f"sample flights): the same but also kxp = kyp = {ng.kxp:g}."),
         "",
         "## Why the paper's gains miss some figures",
         "",
-        "Sampled-data analysis of each loop (`controller.loops`: ZOH at the loop rate, the true "
+        ("Sampled-data analysis of each loop (`controller.loops`: ZOH at the loop rate, the true "
         f"input gains b = ({v.b_coefficients()['b_phi']:.2f}, "
         f"{v.b_coefficients()['b_theta']:.2f}, {v.b_coefficients()['b_psi']:.3f}) rad/s^2/N, "
         f"true mass {v.mass_kg} kg against the nominal 1.5 kg, motor lag "
-        f"{v.motor_tau_s * 1e3:.0f} ms, delay {v.motor_delay_s * 1e3:.0f} ms):",
+        f"{v.motor_tau_s * 1e3:.0f} ms, delay {v.motor_delay_s * 1e3:.0f} ms):"),
         "",
         "| gains | loop | stable | max abs z | min damping |",
         "| --- | --- | --- | ---: | ---: |",
@@ -193,32 +193,32 @@ def render(figs: dict[str, list[Figure]], loops: list, seeds: list[int], gains: 
                      f"{zeta:.2f} |")
     lines += [
         "",
-        "- **Height.** With the dimensionally consistent law (paper-notes), `kzd = 45` 1/s at "
+        ("- **Height.** With the dimensionally consistent law (paper-notes), `kzd = 45` 1/s at "
         "25 Hz with a 35 ms motor lag is unstable (a discrete pole outside the unit circle, "
         "at about 27 rad/s): in simulation the thrust limit-cycles by several newtons around "
         "hover, bounded only by the rotors' limits, while the height stays near its reference. "
         "`kzp = 2.5` 1/s^2 then leaves a steady error of `(m - m^N) g / (m^N kzp)`, about "
         "0.05 m for the 2 % mass error here; the law has no integral action. `kzp = 6`, "
         "`kzd = 5` (continuous poles -2 and -3 rad/s, as `python -m controller.paper_check` "
-        "suggests) are stable and well damped and meet +/-0.04 m.",
-        "- **Horizontal.** `kxp = 0.49`, `kxd = 4.9` put a closed-loop pole at about "
+        "suggests) are stable and well damped and meet +/-0.04 m."),
+        ("- **Horizontal.** `kxp = 0.49`, `kxd = 4.9` put a closed-loop pole at about "
         "-0.1 rad/s: any small acceleration disturbance (an attitude-estimate error of "
         "0.3 deg is 0.05 m/s^2; gusts on the drag) becomes a position error of "
         "`a / kxp`, tenths of a metre, that takes tens of seconds to decay. `kxp = 1.5` "
-        "moves that pole to about -0.35 rad/s and meets +/-0.2 m in hover and on the square.",
-        "- **PD alone, +/-2 deg.** The simulated airframe's centre of mass is "
+        "moves that pole to about -0.35 rad/s and meets +/-0.2 m in hover and on the square."),
+        ("- **PD alone, +/-2 deg.** The simulated airframe's centre of mass is "
         f"{abs(v.com_offset_x_m) * 1e3:.1f} mm / {abs(v.com_offset_y_m) * 1e3:.1f} mm off the "
         f"frame centre: at hover thrust a constant torque ({dist[0]:.3f}, {dist[1]:.3f}) N m, "
         "which PD alone holds with a steady error `tau / (l k_p)`, about 2 deg. That offset is a "
         "modelling choice made to match the figure (the paper gives no Table 1); the "
-        "compensator removes it (F(0) = 1) and what is left is noise and gusts.",
-        "- **Roll/pitch with the compensator, +/-0.6 deg.** Onboard (the estimate the controller "
+        "compensator removes it (F(0) = 1) and what is left is noise and gusts."),
+        ("- **Roll/pitch with the compensator, +/-0.6 deg.** Onboard (the estimate the controller "
         "flies on, what the paper could measure) it is met with margin; against the truth it "
         "also carries the onboard estimator's own tilt error (accelerometer bias, the "
         "complementary filter's lag), a few tenths of a degree, and sits at the band's edge. "
-        "The same holds for PD alone: about 1.8 deg onboard, about 2.1 deg true.",
-        "- **Seeds.** The spread over seeds is real: the turn-on accelerometer and gyro biases "
-        "and the gusts differ per seed; one seed in three may miss a band the median meets.",
+        "The same holds for PD alone: about 1.8 deg onboard, about 2.1 deg true."),
+        ("- **Seeds.** The spread over seeds is real: the turn-on accelerometer and gyro biases "
+        "and the gusts differ per seed; one seed in three may miss a band the median meets."),
         "",
         f"_Generated by `python -m sim.reproduce` in {wall_s:.0f} s._",
         "",

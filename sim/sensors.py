@@ -24,8 +24,17 @@ from numba import njit
 
 from sim.params import SensorParams, WindParams
 
-__all__ = ["imu_ideal", "mag_ideal", "sonar_ideal", "flow_ideal", "flow_quality_ideal",
-           "texture_factor", "flow_quality_scalar", "SensorNoise", "draw_noise"]
+__all__ = [
+    "SensorNoise",
+    "draw_noise",
+    "flow_ideal",
+    "flow_quality_ideal",
+    "flow_quality_scalar",
+    "imu_ideal",
+    "mag_ideal",
+    "sonar_ideal",
+    "texture_factor",
+]
 
 
 def imu_ideal(omega_rad_s_B: np.ndarray, specific_force_m_s2_B: np.ndarray

@@ -43,7 +43,7 @@ def test_numba_derivative_equals_numpy_reference(near_ground: bool) -> None:
 
 
 def test_numba_trajectory_equals_numpy_reference() -> None:
-    rng = np.random.default_rng(2)
+    np.random.default_rng(2)
     x_ref = D.rest_state(V)
     x_nb = x_ref.copy()
     dt = 1e-3
@@ -128,7 +128,7 @@ def test_lift_off_and_touchdown() -> None:
 def test_motor_lag_and_transport_delay() -> None:
     x = D.rest_state(V)
     x[2] = 100.0
-    nd = int(round(V.motor_delay_s / 1e-3))
+    nd = round(V.motor_delay_s / 1e-3)
     ring = np.zeros((nd + 1, 4))
     cmd = np.array([2.0, 3.0, 4.0, 9.0])                 # rotor 4 above thrust_max_n
     f = []

@@ -86,10 +86,10 @@ def test_paper_references() -> None:
 
 def test_excitation_plan_channels_are_orthogonal() -> None:
     plan = ExcitationPlan(t_start_s=0.0)
-    t0, tab = plan.table()
+    _t0, tab = plan.table()
     assert np.abs(tab).max(axis=0) == pytest.approx(
         np.maximum(plan.doublet_amplitude_n, plan.multisine_amplitude_n), rel=0.02)
-    ms = tab[int(round(plan.doublet_end_s * 100)):][:1000]    # one multisine period (10 s)
+    ms = tab[round(plan.doublet_end_s * 100):][:1000]    # one multisine period (10 s)
     c = np.corrcoef(ms.T)
     assert np.abs(c[np.triu_indices(3, 1)]).max() < 0.05   # interleaved harmonics
     assert plan.t_end_s - plan.t_start_s >= 60.0

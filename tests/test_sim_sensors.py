@@ -13,8 +13,7 @@ from sim.closed_loop import truth_quantities
 from sim.dynamics import R_from_quat, quat_from_euler_zyx, rest_state
 from sim.params import GRAVITY_M_S2, pack_params
 from sim.plant import specific_force
-from sim.sensors import (flow_ideal, flow_quality_ideal, flow_quality_scalar, mag_ideal,
-                         sonar_ideal)
+from sim.sensors import flow_ideal, flow_quality_ideal, flow_quality_scalar, mag_ideal, sonar_ideal
 
 S = SensorParams()
 
@@ -138,7 +137,7 @@ def test_logged_flow_is_the_window_mean_stamped_at_its_centre(quiet_flight) -> N
     good = flow[flow["quality"] >= S.flow_quality_threshold]
     assert len(good) > 50
     for ts, row in good.iterrows():
-        k = int(round((ts + 0.02) / 0.01))                # window end = stamp + T/2
+        k = round((ts + 0.02) / 0.01)                # window end = stamp + T/2
         w = np.array([0.5, 1, 1, 1, 0.5]) / 4            # trapezoid over the 40 ms window
         assert t[k] == pytest.approx(ts + 0.02)
         np.testing.assert_allclose([row["flow_x_rad_s"], row["flow_y_rad_s"]],
