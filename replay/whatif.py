@@ -65,14 +65,13 @@ def pd_pole_placement(b: np.ndarray, poles: np.ndarray) -> tuple[np.ndarray, np.
     kp : ndarray, shape (3,)  N/rad
     kd : ndarray, shape (3,)  N s/rad
     """
+    from controller.analysis import place_attitude_gains  # python-control's acker
+
     b = np.asarray(b, float)
     if np.any(b <= 0):
         raise ConfigError("pd_pole_placement: every b_i must be positive")
-    s = -np.sum(poles, axis=1).real          # b kd
-    prod = np.prod(poles, axis=1).real       # b kp
-    if np.any(s <= 0) or np.any(prod <= 0):
-        raise ConfigError("pd_pole_placement: the desired poles must be stable")
-    return prod / b, s / b
+    g = place_attitude_gains(np.asarray(poles), b)
+    return g.kp, g.kd
 
 
 def what_if_cases(kind: str) -> list[str]:

@@ -1,8 +1,8 @@
 """Plots for the report: matplotlib's object API (no pyplot, no global backend), embedded as SVG.
 
-Each figure is returned as a ``data:image/svg+xml;base64,...`` URI, so the report stays one
-self-contained file, the plots stay vector and the ids inside one SVG cannot clash with those of
-another. Long series are decimated by min/max buckets (peaks survive) to keep the file small and
+Each figure is returned as a ``data:image/svg+xml;base64,...`` URI (``image/png`` for plots of
+thousands of markers), so the report stays one self-contained file, line plots stay vector and
+the ids inside one SVG cannot clash with those of another. Long series are decimated by min/max buckets (peaks survive) to keep the file small and
 the report fast; the SVG output is deterministic (fixed hash salt, no date).
 """
 
@@ -104,12 +104,25 @@ def new_figure(nrows: int = 1, ncols: int = 1, *, height_in: float = 2.4,
     return fig, axes
 
 
-def figure_uri(fig: Figure) -> str:
-    """Render ``fig`` to SVG and return it as a base64 data URI."""
+#: resolution of the raster (PNG) plots, dots per inch
+PNG_DPI = 110
+
+
+def figure_uri(fig: Figure, raster: bool = False) -> str:
+    """Render ``fig`` to SVG (or PNG when ``raster``) and return it as a base64 data URI.
+
+    Plots of many markers (NIS, innovations, scatter) are rasterised: SVG writes every marker
+    as an element, which makes them slow to write and heavy to display.
+    """
     buf = io.BytesIO()
     with matplotlib.rc_context(_RC):
-        fig.savefig(buf, format="svg", metadata={"Date": None})
-    return "data:image/svg+xml;base64," + base64.b64encode(buf.getvalue()).decode("ascii")
+        if raster:
+            fig.savefig(buf, format="png", dpi=PNG_DPI, metadata={"Software": None})
+            mime = "image/png"
+        else:
+            fig.savefig(buf, format="svg", metadata={"Date": None})
+            mime = "image/svg+xml"
+    return f"data:{mime};base64," + base64.b64encode(buf.getvalue()).decode("ascii")
 
 
 def _draw(ax, series: Sequence[Series]) -> None:
@@ -127,7 +140,7 @@ def _draw(ax, series: Sequence[Series]) -> None:
             pad = 0.08 * (hi - lo) if hi > lo else 0.1
             ax.set_ylim(lo - pad, hi + pad)
     if any(s.label for s in series):
-        ax.legend(loc="best", ncols=min(len(series), 4))
+        ax.legend(loc="upper right", ncols=min(len(series), 4))
 
 
 def time_plot(panels: Sequence[tuple[str, Sequence[Series]]], *, xlabel: str = "t (s)",
@@ -152,7 +165,8 @@ def time_plot(panels: Sequence[tuple[str, Sequence[Series]]], *, xlabel: str = "
         axes[-1, 0].set_xlabel(xlabel)
         if title:
             fig.suptitle(title)
-        return figure_uri(fig)
+        markers = sum(np.size(s.x) for _, ser in panels for s in ser if s.style.endswith("."))
+        return figure_uri(fig, raster=markers > 2000)
 
 
 def xy_plot(series: Sequence[Series], *, xlabel: str, ylabel: str, title: str = "",
@@ -171,7 +185,7 @@ def xy_plot(series: Sequence[Series], *, xlabel: str, ylabel: str, title: str = 
         ax.set_xlabel(xlabel)
         ax.set_ylabel(ylabel)
         if any(s.label for s in series):
-            ax.legend(loc="best")
+            ax.legend(loc="upper right")
         if title:
             ax.set_title(title)
         return figure_uri(fig)
@@ -199,7 +213,7 @@ def band_plot(panels: Sequence[tuple[str, np.ndarray, np.ndarray, float, float]]
         axes[-1, 0].set_xlabel("t (s)")
         if title:
             fig.suptitle(title)
-        return figure_uri(fig)
+        return figure_uri(fig, raster=True)
 
 
 def scatter_plot(panels: Sequence[tuple[str, np.ndarray, np.ndarray]], *, xlabel: str,
@@ -221,4 +235,4 @@ def scatter_plot(panels: Sequence[tuple[str, np.ndarray, np.ndarray]], *, xlabel
         axes[0, 0].set_ylabel(ylabel)
         if title:
             fig.suptitle(title)
-        return figure_uri(fig)
+        return figure_uri(fig, raster=True)

@@ -27,14 +27,27 @@ def state_comparison(test: Trajectory, ref: Trajectory,
                                 _UNITS, angle_channels=ANGLE_NAMES, window_s=window_s)
 
 
+def display_name(name: str) -> str:
+    """A channel's name in display units: ``phi_rad`` -> ``phi_deg``, ``p_rad_s`` -> ``p_deg_s``."""
+    if name.endswith("_rad_s"):
+        return name[: -len("_rad_s")] + "_deg_s"
+    if name.endswith("_rad"):
+        return name[: -len("_rad")] + "_deg"
+    return name
+
+
 def display_dict(comp: Comparison) -> dict[str, Any]:
-    """``comp.as_dict()`` with angles and rates in degrees (the report's display unit)."""
+    """``comp.as_dict()`` with angles and rates in degrees (the report's display unit), the
+    channel names renamed to say so (``phi_deg``, ``p_deg_s``)."""
     d = comp.as_dict()
+    out: dict[str, Any] = {}
     for name, ch in d["channels"].items():  # type: ignore[union-attr]
         if ch["unit"] in ("rad", "rad/s"):
             for k in ("rms", "max_abs", "p95_abs", "bias"):
                 ch[k] = ch[k] * _DEG
             ch["unit"] = "deg" if ch["unit"] == "rad" else "deg/s"
+        out[display_name(name)] = ch
+    d["channels"] = out
     return d
 
 

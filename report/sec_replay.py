@@ -12,7 +12,7 @@ from replay.trajectory import References
 from report.html import Raw, Section, badge, esc, figure, fmt, table
 from report.inputs import ReportInputs
 from report.plots import Series, time_plot
-from report.sec_ekf import COMPARISON_HEADERS, comparison_rows, display_dict
+from report.sec_ekf import COMPARISON_HEADERS, comparison_rows, display_dict, display_name
 from report.sec_flight import best_trajectory
 
 __all__ = ["replay_section", "claims_section"]
@@ -92,7 +92,7 @@ def replay_section(inp: ReportInputs, summary: dict[str, Any]) -> Section:
         "success": ol.success, "message": ol.message, "horizon_s": ol.horizon_s,
         "windows": ol.n_windows, "elapsed_s": ol.elapsed_s,
         "comparison": display_dict(ol.comparison) if ol.success else None,
-        "vaf_percent": dict(ol.vaf_percent)}
+        "vaf_percent": {display_name(k): v for k, v in ol.vaf_percent.items()}}
     if ol is not None:
         sec.add(Raw(f"<h3>Open loop</h3><p>{esc(ol.message)}: the recorded /control thrusts "
                     "through the model, body rates against the recording (plots in "
@@ -100,8 +100,8 @@ def replay_section(inp: ReportInputs, summary: dict[str, Any]) -> Section:
         if ol.success:
             dd = display_dict(ol.comparison)
             sec.add(table(COMPARISON_HEADERS + ["VAF (%)"],
-                          [(*r, fmt(ol.vaf_percent[name])) for r, name in
-                           zip(comparison_rows(dd), dd["channels"])],
+                          [(*r, fmt(v)) for r, v in
+                           zip(comparison_rows(dd), ol.vaf_percent.values())],
                           numeric=(2, 3, 4, 5, 6, 7)))
     elif "open_loop" in suite.errors:
         sec.add(Raw(f'<h3>Open loop</h3><p class="msg">{esc(suite.errors["open_loop"])}</p>'))
@@ -120,7 +120,7 @@ def replay_section(inp: ReportInputs, summary: dict[str, Any]) -> Section:
                 entry["claims"] = _claims_dict(r.claims)
                 dd = display_dict(r.comparison)["channels"]
                 entry["rms_vs_recording"] = {k: dd[k]["rms"] for k in
-                                             ("x_m", "y_m", "z_m", "phi_rad", "theta_rad")}
+                                             ("x_m", "y_m", "z_m", "phi_deg", "theta_deg")}
                 cells = []
                 for cid in ids:
                     c = next(c for c in r.claims if c.claim.id == cid)

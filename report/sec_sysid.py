@@ -18,6 +18,7 @@ import numpy as np
 from report.html import Raw, Section, esc, figure, fmt, table
 from report.inputs import ReportInputs
 from report.plots import Series, scatter_plot, time_plot
+from report.sec_ekf import display_dict, display_name
 
 __all__ = ["sysid_section", "parameter_rows", "flatten_numbers"]
 
@@ -121,15 +122,16 @@ def sysid_section(inp: ReportInputs, summary: dict[str, Any]) -> Section:
                                             for k, v in flat], numeric=(1,)))
     ol = getattr(inp.replay, "open_loop", None) if inp.replay is not None else None
     if ol is not None and ol.success:
-        comp = ol.comparison.as_dict()
-        check = {"horizon_s": ol.horizon_s, "windows": ol.n_windows,
-                 "vaf_percent": dict(ol.vaf_percent), "comparison": comp}
+        comp = display_dict(ol.comparison)
+        vaf = {display_name(k): v for k, v in ol.vaf_percent.items()}
+        check = {"horizon_s": ol.horizon_s, "windows": ol.n_windows, "vaf_percent": vaf,
+                 "comparison": comp}
         out["model_check"] = check
         names = ("p", "q", "r")
         rows2 = []
-        for j, (name, ch) in enumerate(comp["channels"].items()):  # type: ignore[union-attr]
-            rows2.append((names[j], fmt(ch["rms"] * 180 / np.pi), fmt(ch["p95_abs"] * 180 / np.pi),
-                          fmt(ch["max_abs"] * 180 / np.pi), fmt(ol.vaf_percent[name])))
+        for j, (name, ch) in enumerate(comp["channels"].items()):
+            rows2.append((names[j], fmt(ch["rms"]), fmt(ch["p95_abs"]), fmt(ch["max_abs"]),
+                          fmt(vaf[name])))
         sec.add(Raw(f"<h3>Model check: recorded inputs through the identified model</h3>"
                     f"<p>{ol.n_windows} airborne windows of {fmt(ol.horizon_s)} s, each started "
                     "from the recorded state and run open loop.</p>"),

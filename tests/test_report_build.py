@@ -82,7 +82,8 @@ def test_the_page_is_self_contained(plain_report) -> None:
     assert "<link" not in html.lower()
     assert not re.search(r"""(src|href)\s*=\s*["']?(https?:)?//""", html, re.I)
     srcs = re.findall(r'<img src="([^"]+)"', html)
-    assert srcs and all(s.startswith("data:image/svg+xml;base64,") for s in srcs)
+    assert srcs and all(s.startswith(("data:image/svg+xml;base64,", "data:image/png;base64,"))
+                        for s in srcs)
     assert "url(" not in html                   # no CSS resource either
 
 

@@ -71,7 +71,7 @@ def test_the_replay_follows_the_recording(run) -> None:
     # the replay flies without wind and with perfect state feedback, the recording through
     # gusts and its own estimator: centimetres and tenths of a degree apart, not more
     assert ch["z_m"]["rms"] < 0.05 and ch["x_m"]["rms"] < 0.1 and ch["y_m"]["rms"] < 0.1
-    assert ch["phi_rad"]["rms"] < 1.0 and ch["theta_rad"]["rms"] < 1.0   # deg
+    assert ch["phi_deg"]["rms"] < 1.0 and ch["theta_deg"]["rms"] < 1.0
     ol = s["replay"]["open_loop"]
     assert ol["windows"] > 30
     # the identified model predicts the recorded rates 1 s ahead: most of their variance
