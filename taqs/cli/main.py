@@ -27,6 +27,7 @@ COMMANDS: list[str] = [
     "import_ulog",
     "report",
     "identify_params",
+    "simulate",
     "ekf_replay",
 ]
 
