@@ -112,18 +112,21 @@ def read_log(path: str | os.PathLike[str], topics: Iterable[str] | None = None,
         state = dec.prepare(ch.topic, schema, mtype, p)  # raises MissingFieldError
         types[ch.topic] = mtype.name
         encodings.add(ch.message_encoding)
-        pay = scan.payloads.get(cid)
+        pay = scan.payloads.pop(cid, None)  # released once decoded: lower peak memory
         if pay is None or len(pay) == 0:
             decoded.setdefault(ch.topic, [])
             continue
         wanted_messages += len(pay)
         res = dec.decode(state, pay)
+        lt_bad = pay.log_time_ns[np.asarray(res.undecodable, np.int64)]
+        n_pay = len(pay)
+        del pay
         if res.undecodable:
-            lt = pay.log_time_ns[np.asarray(res.undecodable)]
             findings.append(Finding("error", "undecodable", ch.topic,
-                                    f"{len(res.undecodable)} of {len(pay)} messages do not "
+                                    f"{len(res.undecodable)} of {n_pay} messages do not "
                                     f"decode ({res.undecodable_reason}): dropped",
-                                    _LogTime(int(lt.min())), _LogTime(int(lt.max()))))  # type: ignore[arg-type]
+                                    _LogTime(int(lt_bad.min())),  # type: ignore[arg-type]
+                                    _LogTime(int(lt_bad.max()))))  # type: ignore[arg-type]
         decoded.setdefault(ch.topic, []).append((cid, res.stamp_ns, res.columns))
     if ignored:
         findings.append(Finding("info", "ignored_topic", None,
