@@ -116,6 +116,13 @@ def _interp_columns(t_new: np.ndarray, t: np.ndarray, y: np.ndarray,
     return out
 
 
+def _as_2d(a: np.ndarray, n: int, k: int) -> np.ndarray:
+    arr = np.asarray(a, dtype=float)
+    if arr.size == 0 and n == 0:
+        return np.empty((0, k))
+    return arr.reshape(n, -1)
+
+
 def compare_trajectories(
     t_ref_s: np.ndarray,
     ref: np.ndarray,
@@ -156,9 +163,9 @@ def compare_trajectories(
     """
     t_ref = np.asarray(t_ref_s, dtype=float)
     t_test = np.asarray(t_test_s, dtype=float) - float(lag_s)
-    r = np.asarray(ref, dtype=float).reshape(t_ref.size, -1)
-    x = np.asarray(test, dtype=float).reshape(t_test.size, -1)
     k = len(names)
+    r = _as_2d(ref, t_ref.size, k)
+    x = _as_2d(test, t_test.size, k)
     if r.shape[1] != k or x.shape[1] != k or len(units) != k:
         raise ConfigError(f"compare_trajectories: {k} names but reference has {r.shape[1]} "
                           f"channels, test {x.shape[1]}, units {len(units)}")

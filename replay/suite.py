@@ -19,7 +19,7 @@ from replay.model import IdentifiedModel, identified_model, vehicle_record
 from replay.open_loop import OpenLoopResult, replay_open_loop
 from replay.trajectory import References, Trajectory
 from replay.whatif import WhatIfCase, run_what_if
-from taqs.errors import TaqsError
+from taqs.errors import ProfileError, TaqsError
 from taqs.progress import ProgressCallback
 
 __all__ = ["ReplaySuite", "replay_flight", "resolve_gains", "flown_controller",
@@ -111,6 +111,11 @@ def replay_flight(flight: Any, params: dict[str, Any] | None, *,
     from controller import RobustController, RotorGeometry
 
     md = dict(getattr(flight, "metadata", {}) or {})
+    units = str(md.get("taqs.vehicle", {}).get("control_units", "newton")).strip().lower()
+    if units != "newton":
+        raise ProfileError(f"commands in {units} units (taqs.vehicle control_units): the paper's "
+                           "controller and the plant work in newtons, so the flight cannot be "
+                           "replayed", topic="/control")
     if recorded is None:
         recorded = Trajectory.from_flight(flight, "/state_estimate")
     refs = References.from_flight(flight)

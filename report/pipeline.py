@@ -144,7 +144,9 @@ def prepare_inputs(flight: Any, *, log: LogInfo | None = None,
         inp.ekf = _run("ekf", inp, ekf)
     else:
         inp.stage_errors["ekf"] = "not run (--no-ekf)"
-    recorded = inp.ekf.estimate if inp.ekf is not None else None
+    from report.sec_flight import best_trajectory
+
+    recorded = best_trajectory(inp)
     if params is not None:
         inp.params, inp.params_source = params, params_source
     elif identify:

@@ -13,7 +13,7 @@ from report.inputs import ReportInputs
 from report.plots import Series, time_plot, xy_plot
 
 __all__ = ["log_summary", "best_trajectory", "flight_section", "quality_section",
-           "AIRBORNE_MARGIN_M"]
+           "AIRBORNE_MARGIN_M", "ekf_observes_position"]
 
 #: height above the resting sonar height (0.11 m) taken as airborne
 AIRBORNE_MARGIN_M = 0.05
@@ -45,9 +45,24 @@ def log_summary(inp: ReportInputs) -> dict[str, Any]:
             "topics": _topics(f)}
 
 
+def ekf_observes_position(flight: Any) -> bool:
+    """True when the log has the sensors the EKF needs for height and horizontal motion
+    (sonar, and flow or camera): without them its position is dead reckoning."""
+    topics = getattr(flight, "topics", {})
+
+    def has(name: str) -> bool:
+        df = topics.get(name)
+        return df is not None and len(df) > 0
+
+    return has("/sonar") and (has("/flow") or has("/position"))
+
+
 def best_trajectory(inp: ReportInputs) -> Trajectory | None:
-    """The flight's best state: the EKF's, else the onboard estimate, else the ground truth."""
-    if inp.ekf is not None:
+    """The flight's best state: the EKF's (when the log has its height and horizontal
+    sensors), else the onboard estimate, else the ground truth, else the EKF's anyway."""
+    onboard = inp.flight.topics.get("/state_estimate")
+    has_onboard = onboard is not None and len(onboard) > 0
+    if inp.ekf is not None and (ekf_observes_position(inp.flight) or not has_onboard):
         return inp.ekf.estimate
     for topic in ("/state_estimate", "/ground_truth"):
         df = inp.flight.topics.get(topic)

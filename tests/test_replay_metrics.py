@@ -85,3 +85,12 @@ def test_wrap_angle_range() -> None:
     a = wrap_angle(np.array([np.pi, -np.pi, 3 * np.pi + 0.1, 0.0]))
     assert np.all(a >= -np.pi) and np.all(a < np.pi)
     assert a[2] == pytest.approx(-np.pi + 0.1)
+
+
+def test_empty_trajectories_give_empty_statistics() -> None:
+    e = np.empty(0)
+    comp = compare_trajectories(e, np.empty((0, 2)), e, np.empty((0, 2)), ["a", "b"], ["m", "m"])
+    assert comp["a"].n == 0 and np.isnan(comp["b"].rms)
+    comp2 = compare_trajectories(np.arange(3.0), np.zeros((3, 1)), e, np.empty((0, 1)), ["a"],
+                                 ["m"])
+    assert comp2["a"].n == 0
