@@ -14,7 +14,7 @@ from estimation.config import EkfConfig
 from estimation.consistency import accuracy_against_truth, nees_against_truth, sensor_consistency
 from estimation.events import build_events, imu_from_table, initial_state
 from estimation.result import EstimationResult, InnovationTrace, StateTrajectory
-from estimation.rotation import euler_zyx_from_quat
+from estimation.rotation import euler_zyx_from_quaternions
 from taqs.errors import ConfigError, MissingTopicError
 from taqs.progress import ProgressCallback
 from scipy.stats import chi2
@@ -35,7 +35,7 @@ def _topics(flight: Any) -> Mapping[str, pd.DataFrame]:
 def _trajectory(t: np.ndarray, gyro: np.ndarray, x: np.ndarray, P: np.ndarray,
                 smoothed: bool) -> StateTrajectory:
     q = x[:, 6:10]
-    eul = np.array([euler_zyx_from_quat(qk) for qk in q]) if len(q) else np.zeros((0, 3))
+    eul = euler_zyx_from_quaternions(q)
     sig = np.sqrt(np.maximum(np.einsum("nii->ni", P), 0.0))
     return StateTrajectory(t_s=t, position_m_W=x[:, 0:3].copy(), velocity_m_s_W=x[:, 3:6].copy(),
                            quaternion_WB=q.copy(), euler_rad=eul,

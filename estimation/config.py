@@ -58,7 +58,7 @@ class EkfConfig:
     stationary_accel_m_s2: float = 0.5         #: | |accel| - g | below this around the sample
     stationary_window_s: float = 0.2           #: half width of the stationarity window
     # --- measurement noise adaptation (offline: re-run with NIS-calibrated noises) ---
-    noise_adaptation_iterations: int = 2       #: 0 keeps the sigmas above as given
+    noise_adaptation_iterations: int = 1       #: 0 keeps the sigmas above; 2 changes < 1 %
     # --- gating ---
     gate_probability: float = 0.9999           #: chi-square gate on the NIS
     max_consecutive_rejections: int = 5        #: then re-acquire (sonar, position, zupt:

@@ -106,7 +106,11 @@ def joseph_update(P: np.ndarray, PHT: np.ndarray, K: np.ndarray, S: np.ndarray) 
     ``PHT`` (15, m) is ``P H^T`` of the prior ``P``; ``K`` (15, m) any gain.
     """
     n, m = K.shape
-    KS = K @ S
+    KS = np.zeros((n, m))
+    for i in range(n):
+        for a in range(m):
+            for b in range(m):
+                KS[i, a] += K[i, b] * S[b, a]
     for i in range(n):
         for j in range(i, n):
             v = P[i, j]
@@ -139,17 +143,22 @@ def cholesky_solve_inplace(A: np.ndarray, B: np.ndarray, L: np.ndarray) -> bool:
             for k in range(j):
                 s -= L[i, k] * L[j, k]
             L[i, j] = s / d
-    for c in range(r):
-        for i in range(n):  # L y = b
-            s = B[i, c]
-            for k in range(i):
-                s -= L[i, k] * B[k, c]
-            B[i, c] = s / L[i, i]
-        for i in range(n - 1, -1, -1):  # L^T x = y
-            s = B[i, c]
-            for k in range(i + 1, n):
-                s -= L[k, i] * B[k, c]
-            B[i, c] = s / L[i, i]
+    for i in range(n):  # L Y = B, row by row (contiguous rows of B)
+        for k in range(i):
+            lik = L[i, k]
+            for c in range(r):
+                B[i, c] -= lik * B[k, c]
+        d = 1.0 / L[i, i]
+        for c in range(r):
+            B[i, c] *= d
+    for i in range(n - 1, -1, -1):  # L^T X = Y
+        for k in range(i + 1, n):
+            lki = L[k, i]
+            for c in range(r):
+                B[i, c] -= lki * B[k, c]
+        d = 1.0 / L[i, i]
+        for c in range(r):
+            B[i, c] *= d
     return True
 
 
@@ -158,12 +167,13 @@ def sym_sandwich(Pf: np.ndarray, C: np.ndarray, D: np.ndarray, CD: np.ndarray,
                  out: np.ndarray) -> None:
     """``out = Pf + C D C^T`` (symmetric result, upper triangle computed and mirrored)."""
     n = C.shape[0]
-    for i in range(n):
+    for i in range(n):  # CD = C D, row-oriented (contiguous rows of D)
         for j in range(n):
-            s = 0.0
-            for k in range(n):
-                s += C[i, k] * D[k, j]
-            CD[i, j] = s
+            CD[i, j] = 0.0
+        for k in range(n):
+            cik = C[i, k]
+            for j in range(n):
+                CD[i, j] += cik * D[k, j]
     for i in range(n):
         for j in range(i, n):
             s = 0.0

@@ -17,7 +17,7 @@ from estimation.fastmath_kernels import (cholesky_solve_inplace, joseph_update,
 from estimation.models import (NDX, difference, h_flow, h_heading, h_level, h_position_xy,
                                h_sonar, h_velocity, heading_from_mag, inject, propagate,
                                wrap_angle)
-from estimation.rotation import quat_to_R, skew, so3_exp, so3_right_jacobian
+from estimation.rotation import _mm3, quat_to_R, skew, so3_exp, so3_right_jacobian
 
 __all__ = ["SONAR", "FLOW", "MAG", "POSITION", "ZUPT", "LEVEL", "SENSOR_NAMES", "SENSOR_DOF",
            "USED", "REJECTED", "OUT_OF_RANGE", "FORCED", "pack_params", "forward_pass",
@@ -113,6 +113,53 @@ def _measurement(x, etype, z, aux, params):
 
 
 @njit(cache=True)
+def _pht_s(P, H, Rm):
+    """``P H^T`` (15, m) and ``S = H P H^T + Rm`` (m, m) without BLAS calls."""
+    m = H.shape[0]
+    PHT = np.empty((NDX, m))
+    for i in range(NDX):
+        for a in range(m):
+            s = 0.0
+            for j in range(NDX):
+                s += P[i, j] * H[a, j]
+            PHT[i, a] = s
+    S = Rm.copy()
+    for a in range(m):
+        for b in range(m):
+            s = 0.0
+            for j in range(NDX):
+                s += H[a, j] * PHT[j, b]
+            S[a, b] += s
+    return PHT, S
+
+
+@njit(cache=True)
+def _quad(y, SI):
+    m = y.shape[0]
+    s = 0.0
+    for a in range(m):
+        for b in range(m):
+            s += y[a] * SI[a, b] * y[b]
+    return s
+
+
+@njit(cache=True)
+def _gain(PHT, SI, y):
+    """``K = P H^T S^-1`` and ``dx = K y``."""
+    m = y.shape[0]
+    K = np.empty((NDX, m))
+    dx = np.zeros(NDX)
+    for i in range(NDX):
+        for a in range(m):
+            s = 0.0
+            for b in range(m):
+                s += PHT[i, b] * SI[b, a]
+            K[i, a] = s
+            dx[i] += s * y[a]
+    return K, dx
+
+
+@njit(cache=True)
 def _inflate_pv(P, d):
     """``P <- D P D`` with ``D = d`` on the position and velocity error states, 1 elsewhere."""
     for i in range(NDX):
@@ -142,7 +189,7 @@ def _blocks(x, gm, am, dt):
     R = quat_to_R(x[6:10])
     f = am - x[13:16]
     w = gm - x[10:13]
-    A = -(R @ skew(f))
+    A = -_mm3(R, skew(f))
     E = so3_exp(w * dt).T.copy()
     J = -dt * so3_right_jacobian(w * dt)
     return R, A, E, J
@@ -184,10 +231,9 @@ def forward_pass(x, P, t, gyro, accel, q_shock, ev_k, ev_type, ev_z, ev_aux, par
                 ev_nis[e] = np.nan
                 e += 1
                 continue
-            PHT = P @ H.T
-            S = H @ PHT + Rm
+            PHT, S = _pht_s(P, H, Rm)
             SI = small_inverse(S)
-            nis = y @ SI @ y
+            nis = _quad(y, SI)
             ev_nis[e] = nis
             gate = params[_GATE1] if m == 1 else (params[_GATE2] if m == 2 else params[_GATE3])
             if nis > gate and consec[et] < params[_MAXREJ]:
@@ -205,11 +251,9 @@ def forward_pass(x, P, t, gyro, accel, q_shock, ev_k, ev_type, ev_z, ev_aux, par
                 d = math.sqrt(nis / gate)
                 _inflate_pv(P, d)
                 infl[k] *= d
-                PHT = P @ H.T
-                S = H @ PHT + Rm
+                PHT, S = _pht_s(P, H, Rm)
                 SI = small_inverse(S)
-            K = PHT @ SI
-            dx = K @ y
+            K, dx = _gain(PHT, SI, y)
             joseph_update(P, PHT, K, S)
             x = inject(x, dx)
             e += 1

@@ -19,8 +19,8 @@ import math
 import numpy as np
 from numba import njit
 
-from estimation.rotation import quat_exp, quat_multiply, quat_to_R, skew, so3_exp, so3_log, \
-    so3_right_jacobian
+from estimation.rotation import (_mm3, _mv3, quat_exp, quat_multiply, quat_to_R, skew, so3_exp,
+                                so3_log, so3_right_jacobian)
 
 __all__ = [
     "NX", "NDX", "P", "V", "Q", "BG", "BA", "DP", "DV", "DTH", "DBG", "DBA",
@@ -64,7 +64,7 @@ def propagate(x: np.ndarray, gyro: np.ndarray, accel: np.ndarray, dt: float,
     R = quat_to_R(x[6:10])
     f = accel - x[13:16]
     w = gyro - x[10:13]
-    a = R @ f
+    a = _mv3(R, f)
     a[2] -= g
     out = x.copy()
     out[0:3] = x[0:3] + x[3:6] * dt + 0.5 * dt * dt * a
@@ -82,7 +82,7 @@ def propagation_jacobian(x: np.ndarray, gyro: np.ndarray, accel: np.ndarray,
     f = accel - x[13:16]
     w = gyro - x[10:13]
     F = np.eye(NDX)
-    A = -(R @ skew(f))
+    A = -_mm3(R, skew(f))
     for i in range(3):
         F[i, 3 + i] = dt
     F[0:3, 6:9] = 0.5 * dt * dt * A
@@ -128,11 +128,29 @@ def inject(x: np.ndarray, dx: np.ndarray) -> np.ndarray:
 
 
 @njit(cache=True)
+def _quat_log_unit(q: np.ndarray) -> np.ndarray:
+    """Rotation vector of a unit quaternion (shortest rotation)."""
+    w = q[0]
+    sgn = 1.0
+    if w < 0.0:
+        sgn = -1.0
+        w = -w
+    n = math.sqrt(q[1] * q[1] + q[2] * q[2] + q[3] * q[3])
+    k = 2.0 / w if n < 1e-8 else 2.0 * math.atan2(n, w) / n
+    out = np.empty(3)
+    for i in range(3):
+        out[i] = sgn * k * q[1 + i]
+    return out
+
+
+@njit(cache=True)
 def difference(xa: np.ndarray, xb: np.ndarray) -> np.ndarray:
     """Error state ``xa (-) xb`` (15,), the inverse of :func:`inject`: ``inject(xb, d) == xa``."""
     d = np.empty(NDX)
     d[0:6] = xa[0:6] - xb[0:6]
-    d[6:9] = so3_log(quat_to_R(xb[6:10]).T @ quat_to_R(xa[6:10]))
+    qb = xb[6:10].copy()
+    qb[1:4] = -qb[1:4]  # conjugate: R_b^T
+    d[6:9] = _quat_log_unit(quat_multiply(qb, xa[6:10]))
     d[9:15] = xa[10:16] - xb[10:16]
     return d
 
@@ -164,7 +182,7 @@ def h_flow(x: np.ndarray, gyro_mean: np.ndarray) -> tuple[np.ndarray, np.ndarray
     """
     R = quat_to_R(x[6:10])
     v = x[3:6]
-    vB = R.T @ v
+    vB = _mv3(R.T.copy(), v)
     pz = x[2]
     r22 = R[2, 2]
     c = r22 / pz  # 1 / d
@@ -248,7 +266,7 @@ def heading_from_mag(x: np.ndarray, mag_B: np.ndarray, declination: float) -> tu
     R = quat_to_R(x[6:10])
     psi = math.atan2(R[1, 0], R[0, 0])
     c, s = math.cos(psi), math.sin(psi)
-    mW = R @ mag_B
+    mW = _mv3(R, mag_B)
     # level frame: undo the yaw, m_L = Rz(-psi) m_W
     mlx = c * mW[0] + s * mW[1]
     mly = -s * mW[0] + c * mW[1]

@@ -26,9 +26,29 @@ __all__ = [
     "R_from_euler_zyx",
     "quat_from_euler_zyx",
     "euler_zyx_from_quat",
+    "euler_zyx_from_quaternions",
 ]
 
 _SMALL = 1e-8
+
+
+@njit(cache=True)
+def _mm3(A: np.ndarray, B: np.ndarray) -> np.ndarray:
+    """3x3 matrix product without a BLAS call (small-matrix speed)."""
+    C = np.empty((3, 3))
+    for i in range(3):
+        for j in range(3):
+            C[i, j] = A[i, 0] * B[0, j] + A[i, 1] * B[1, j] + A[i, 2] * B[2, j]
+    return C
+
+
+@njit(cache=True)
+def _mv3(A: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """3x3 matrix times 3-vector without a BLAS call."""
+    out = np.empty(3)
+    for i in range(3):
+        out[i] = A[i, 0] * v[0] + A[i, 1] * v[1] + A[i, 2] * v[2]
+    return out
 
 
 @njit(cache=True)
@@ -56,7 +76,7 @@ def so3_exp(phi: np.ndarray) -> np.ndarray:
         th = math.sqrt(th2)
         a = math.sin(th) / th
         b = (1.0 - math.cos(th)) / th2
-    return np.eye(3) + a * K + b * (K @ K)
+    return np.eye(3) + a * K + b * _mm3(K, K)
 
 
 @njit(cache=True)
@@ -95,7 +115,7 @@ def so3_right_jacobian(phi: np.ndarray) -> np.ndarray:
         th = math.sqrt(th2)
         a = (1.0 - math.cos(th)) / th2
         b = (th - math.sin(th)) / (th2 * th)
-    return np.eye(3) - a * K + b * (K @ K)
+    return np.eye(3) - a * K + b * _mm3(K, K)
 
 
 @njit(cache=True)
@@ -217,3 +237,16 @@ def quat_from_euler_zyx(phi: float, theta: float, psi: float) -> np.ndarray:
 def euler_zyx_from_quat(q: np.ndarray) -> np.ndarray:
     """ZYX Euler angles ``(phi, theta, psi)`` (rad) of a unit quaternion ``q_WB``."""
     return euler_zyx_from_R(quat_to_R(q))
+
+
+def euler_zyx_from_quaternions(q: np.ndarray) -> np.ndarray:
+    """ZYX Euler angles (N, 3) of unit quaternions (N, 4) (w, x, y, z), vectorised NumPy."""
+    q = np.asarray(q, dtype=float)
+    w, x, y, z = q[:, 0], q[:, 1], q[:, 2], q[:, 3]
+    r21 = 2.0 * (y * z + w * x)
+    r22 = 1.0 - 2.0 * (x * x + y * y)
+    r20 = 2.0 * (x * z - w * y)
+    r10 = 2.0 * (x * y + w * z)
+    r00 = 1.0 - 2.0 * (y * y + z * z)
+    return np.column_stack([np.arctan2(r21, r22), -np.arcsin(np.clip(r20, -1.0, 1.0)),
+                            np.arctan2(r10, r00)])

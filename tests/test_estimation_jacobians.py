@@ -118,6 +118,13 @@ def test_rotation_round_trips(seed: int) -> None:
     np.testing.assert_allclose(lhs, rhs, atol=1e-9)
 
 
+def test_vectorised_euler_matches_scalar() -> None:
+    rng = np.random.default_rng(9)
+    q = np.array([rot.quat_from_euler_zyx(*rng.normal(0, [0.5, 0.5, 2.0])) for _ in range(20)])
+    want = np.array([rot.euler_zyx_from_quat(qk) for qk in q])
+    np.testing.assert_allclose(rot.euler_zyx_from_quaternions(q), want, atol=1e-14)
+
+
 def test_euler_convention_matches_profile() -> None:
     # positive pitch tilts the thrust (body +z) towards +x; positive roll towards -y
     zb = rot.R_from_euler_zyx(0.0, 0.1, 0.0)[:, 2]
