@@ -13,6 +13,7 @@ import json
 from pathlib import Path
 
 import numpy as np
+import pandas as pd
 import pytest
 
 from estimation import run_ekf
@@ -36,29 +37,47 @@ def x500_flight(x500_mcap: Path) -> Flight:
     return read_flight(x500_mcap)
 
 
-def _attitude_error_deg(flight: Flight, t_max_s: float) -> np.ndarray:
-    res = run_ekf(flight)
-    assert res.success, res.message
-    s = res.states
-    st = flight.topics["/state_estimate"]
-    t = st.index.to_numpy()
+def _attitude_error_deg(est: pd.DataFrame, onboard: pd.DataFrame,
+                        t_max_s: float) -> np.ndarray:
+    """EKF attitude minus PX4's, at PX4's stamps in (1 s, t_max_s), degrees."""
+    t = onboard.index.to_numpy()
     sel = (t > 1.0) & (t < t_max_s)
-    e = np.column_stack([np.interp(t[sel], s.t_s, np.unwrap(s.euler_rad[:, k]))
-                         for k in range(3)])
-    ref = st[["phi_rad", "theta_rad", "psi_rad"]].to_numpy()[sel]
+    te = est.index.to_numpy()
+    e = np.column_stack([np.interp(t[sel], te, np.unwrap(est[c].to_numpy()))
+                         for c in ("phi_rad", "theta_rad", "psi_rad")])
+    ref = onboard[["phi_rad", "theta_rad", "psi_rad"]].to_numpy()[sel]
     return np.degrees(wrap_angle(e - ref))
+
+
+# the toolkit's EKF (IMU + 2 Hz magnetometer + GNSS fixes as /position) against PX4's EKF2
+# (vehicle_attitude), over the first 30 s (take-off, climb; GNSS not yet spoofed). Measured:
+# rms 0.2-0.4 / 0.3-0.6 / 3-4 deg (roll / pitch / yaw). Bounds: 1.5 deg on roll and pitch (two
+# independent filters on one IMU: a sign or axis error in the import gives tens of degrees),
+# 6 deg on yaw (a 2 Hz magnetometer against PX4's GNSS-aided heading)
+RMS_BOUND_DEG = (1.5, 1.5, 6.0)
 
 
 @pytest.mark.slow
 def test_ekf_replay_matches_px4_attitude_while_gnss_is_good(x500_flight: Flight) -> None:
-    # the toolkit's EKF (IMU + 2 Hz magnetometer + GNSS fixes as /position) against PX4's
-    # EKF2 (vehicle_attitude), over the first 30 s (take-off, climb; GNSS not yet spoofed).
-    # Measured: rms 0.3 / 0.6 / 3 deg (roll / pitch / yaw). Bounds: 1.5 deg on roll and
-    # pitch (two independent filters on one IMU: a sign or axis error in the import gives
-    # tens of degrees), 6 deg on yaw (a 2 Hz magnetometer versus PX4's GNSS-aided heading)
-    err = _attitude_error_deg(x500_flight, 30.0)
+    res = run_ekf(x500_flight)
+    assert res.success, res.message
+    err = _attitude_error_deg(res.states.to_frame(), x500_flight.topics["/state_estimate"], 30.0)
     rms = np.sqrt(np.mean(err ** 2, axis=0))
-    assert rms[0] < 1.5 and rms[1] < 1.5 and rms[2] < 6.0, rms
+    assert np.all(rms < RMS_BOUND_DEG), rms
+
+
+@pytest.mark.slow
+def test_ekf_replay_command_on_the_ulog_itself(x500_flight: Flight, tmp_path: Path) -> None:
+    """``taqs ekf-replay X500.ulg``: the command imports the ULog through import_ulog."""
+    out = tmp_path / "est.mcap"
+    assert main(["ekf-replay", str(X500), "--out", str(out)]) == 0
+    ekf = read_flight(out)
+    est = ekf.require("/state_estimate")
+    # each file's t_s = 0 is its own first stamp (here the first IMU sample; in the imported
+    # flight the first GNSS fix, 0.72 s earlier): compare on the absolute time
+    est.index = est.index + (ekf.t0_ns - x500_flight.t0_ns) / 1e9
+    err = _attitude_error_deg(est, x500_flight.topics["/state_estimate"], 30.0)
+    assert np.all(np.sqrt(np.mean(err ** 2, axis=0)) < RMS_BOUND_DEG)
 
 
 @pytest.mark.slow
