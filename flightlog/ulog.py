@@ -41,16 +41,16 @@ from flightlog.columns import PROFILE_TOPICS, profile_columns
 from flightlog.flight import Finding, Flight
 from flightlog.px4_vehicle import rotor_geometry_metadata, vehicle_kind
 from flightlog.ulog_source import open_ulog, topic_instances
-from taqs.errors import LogError, LogUnusableError
+from taqs.errors import LogError, LogUnusableError, UnsupportedVehicleError
 from taqs.progress import ProgressCallback
 
 __all__ = ["EXIT_NOT_MULTICOPTER", "NotMulticopterError", "import_ulog"]
 
 #: exit code of a refused non-multicopter log (distinct from taqs.errors' codes 1-6)
-EXIT_NOT_MULTICOPTER = 7
+EXIT_NOT_MULTICOPTER = UnsupportedVehicleError.exit_code
 
 
-class NotMulticopterError(LogError):
+class NotMulticopterError(UnsupportedVehicleError):
     """The ULog's vehicle is not a multicopter (fixed wing, VTOL, rover ...); ``force`` imports it."""
 
     exit_code = EXIT_NOT_MULTICOPTER

@@ -12,6 +12,7 @@ code   class                          meaning
 4      ``ConfigError``                a bad argument, config file or parameter file
 5      ``DataQualityError``           strict mode: a finding of severity error
 6      ``NotIdentifiableError``       the data cannot support the requested estimate
+7      ``UnsupportedVehicleError``    not a multicopter (VTOL, fixed wing): ``--force``
 64     (argparse usage)               the command line itself is malformed
 =====  ============================  ==================================================
 """
@@ -28,6 +29,7 @@ __all__ = [
     "ConfigError",
     "DataQualityError",
     "NotIdentifiableError",
+    "UnsupportedVehicleError",
 ]
 
 
@@ -78,6 +80,12 @@ class MissingFieldError(ProfileError):
     """A schema lacks a field that is needed."""
 
     exit_code = 3
+
+
+class UnsupportedVehicleError(LogError):
+    """The log is of a vehicle the toolkit does not model (fixed wing, VTOL, rover)."""
+
+    exit_code = 7
 
 
 class ConfigError(TaqsError, ValueError):
