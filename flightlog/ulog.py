@@ -41,7 +41,7 @@ from flightlog.columns import PROFILE_TOPICS, profile_columns
 from flightlog.flight import Finding, Flight
 from flightlog.px4_vehicle import rotor_geometry_metadata, vehicle_kind
 from flightlog.ulog_source import open_ulog, topic_instances
-from taqs.errors import LogError, LogUnusableError, UnsupportedVehicleError
+from taqs.errors import LogUnusableError, UnsupportedVehicleError
 from taqs.progress import ProgressCallback
 
 __all__ = ["EXIT_NOT_MULTICOPTER", "NotMulticopterError", "import_ulog"]
