@@ -418,41 +418,78 @@ def scan_mcap(path: str | os.PathLike[str],
                 pass
 
 
+def _summary_chunks(mm: mmap.mmap, buf: np.ndarray, size: int) -> list[tuple[int, int, int, int]]:
+    """Chunk indexes of the summary section: (offset, length, start_ns, end_ns), or []."""
+    foot = size - len(MAGIC) - 29
+    if foot < len(MAGIC) or mm[size - len(MAGIC):size] != MAGIC or mm[foot] != OP_FOOTER:
+        return []
+    length, summary_start = struct.unpack_from("<QQ", mm, foot + 1)
+    if length != 20 or not (len(MAGIC) < summary_start < foot):
+        return []
+    ops, offs, lens, stop = _walk(buf, summary_start, foot)
+    out = []
+    for j in np.flatnonzero(ops == OP_CHUNK_INDEX).tolist():
+        o = int(offs[j])
+        if lens[j] >= 32:
+            t0, t1, off, n = struct.unpack_from("<QQQQ", mm, o)
+            out.append((int(off), int(n), int(t0), int(t1)))
+    return sorted(out)
+
+
 def _scan(p: str, size: int, mm: mmap.mmap, want, progress) -> McapScan:
     scan = McapScan(path=p, size=size)
     col = _Collector(scan, want)
     buf = np.frombuffer(mm, dtype=np.uint8)
     mv = memoryview(mm)
+    index: list[tuple[int, int, int, int]] | None = None
     try:
-        ops, offs, lens, stop = _walk(buf, len(MAGIC), size)
-        done = False
-
         def on_chunk(j: int, o: int, n: int) -> None:
             _chunk(scan, col, mv, o, n, partial=False)
             if progress is not None:
                 progress(o + n, size)
 
-        # process in file order: runs of messages between non-message records
-        end_idx = ops.size
-        stops = np.flatnonzero((ops == OP_DATA_END) | (ops == OP_FOOTER))
-        if stops.size:
-            end_idx = int(stops[0]) + 1
-            done = True
-            scan.has_summary = bool(int(stops[0]) + 1 < ops.size and
-                                    np.any(ops[int(stops[0]) + 1:] != OP_FOOTER))
-        # a complete file ends with the footer record and the magic again
-        complete = bool(np.any(ops == OP_FOOTER)) and stop == size - len(MAGIC) and \
-            mm[stop:size] == MAGIC
-        if done and not complete:
-            scan.summary_truncated_at = int(stop)
-        ops, offs, lens = ops[:end_idx], offs[:end_idx], lens[:end_idx]
-        _records(scan, col, buf, mv, ops, offs, lens, top=True, on_chunk=on_chunk)
-        msg = ops == OP_MESSAGE
-        if msg.any():
-            col.add(buf, offs[msg], lens[msg])
-        if not done:
-            scan.truncated_at = int(stop)
-            _partial_tail(scan, col, mv, int(stop), size)
+        pos = len(MAGIC)
+        while True:
+            ops, offs, lens, stop = _walk(buf, pos, size)
+            done = False
+            end_idx = ops.size
+            stops = np.flatnonzero((ops == OP_DATA_END) | (ops == OP_FOOTER))
+            if stops.size:
+                end_idx = int(stops[0]) + 1
+                done = True
+                scan.has_summary = bool(int(stops[0]) + 1 < ops.size and
+                                        np.any(ops[int(stops[0]) + 1:] != OP_FOOTER))
+                # a complete file ends with the footer record and the magic again
+                complete = bool(np.any(ops == OP_FOOTER)) and stop == size - len(MAGIC) \
+                    and mm[stop:size] == MAGIC
+                if not complete:
+                    scan.summary_truncated_at = int(stop)
+            seg = slice(0, end_idx)
+            _records(scan, col, buf, mv, ops[seg], offs[seg], lens[seg], top=True,
+                     on_chunk=on_chunk)
+            msg = ops[seg] == OP_MESSAGE
+            if msg.any():
+                col.add(buf, offs[seg][msg], lens[seg][msg])
+            if done:
+                break
+            # the walk stopped early: a cut file, or a corrupt record length. A file whose
+            # footer and summary are intact resumes at the next indexed chunk.
+            if index is None:
+                index = _summary_chunks(mm, buf, size)
+            nxt = [c for c in index if c[0] > stop]
+            if not nxt:
+                scan.truncated_at = int(stop)
+                _partial_tail(scan, col, mv, int(stop), size)
+                break
+            lost = [c for c in index if c[0] <= stop < c[0] + c[1]] or \
+                [c for c in index if c[0] < nxt[0][0] and c[0] >= pos]
+            if lost:
+                scan.corrupt_chunks.append(CorruptChunk(lost[0][0], lost[0][2], lost[-1][3],
+                                                        "corrupt record length"))
+            else:
+                scan.corrupt_chunks.append(CorruptChunk(int(stop), 0, 0,
+                                                        "corrupt record length"))
+            pos = nxt[0][0]
         col.finish()
     finally:
         del buf

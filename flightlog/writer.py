@@ -66,7 +66,8 @@ def _check_frame(topic: str, df: pd.DataFrame, mt: MessageType) -> None:
 
 
 def write_flight(flight: Flight, path: str | os.PathLike[str], encoding: str = "ros2",
-                 progress: ProgressCallback | None = None) -> None:
+                 progress: ProgressCallback | None = None, *,
+                 chunk_size: int = CHUNK_SIZE) -> None:
     """Write ``flight`` as an MCAP file of the profile.
 
     Parameters
@@ -82,6 +83,8 @@ def write_flight(flight: Flight, path: str | os.PathLike[str], encoding: str = "
         written as ``null``, +-inf as ``1e999`` / ``-1e999``).
     progress : callable, optional
         ``progress(messages_done, messages_total)``.
+    chunk_size : int
+        Uncompressed bytes per chunk (default 1 MiB).
 
     Raises
     ------
@@ -98,6 +101,8 @@ def write_flight(flight: Flight, path: str | os.PathLike[str], encoding: str = "
     """
     if encoding not in ENCODINGS:
         raise ConfigError(f"write_flight: encoding must be 'ros2' or 'json', not {encoding!r}")
+    if chunk_size < 1:
+        raise ConfigError(f"write_flight: chunk_size must be >= 1, not {chunk_size}")
     from mcap.writer import CompressionType, Writer
 
     for name, md in flight.metadata.items():
@@ -130,7 +135,7 @@ def write_flight(flight: Flight, path: str | os.PathLike[str], encoding: str = "
         pos = np.concatenate([np.arange(len(p), dtype=np.int64) for p in payloads])
         order = np.lexsort((which, all_stamps))
     with atomic_output(path, "wb") as fh:
-        w = Writer(fh, chunk_size=CHUNK_SIZE, compression=CompressionType.ZSTD)
+        w = Writer(fh, chunk_size=chunk_size, compression=CompressionType.ZSTD)
         w.start(profile="ros2" if encoding == "ros2" else "", library="taqs flightlog")
         chans: list[int] = []
         schema_ids: dict[str, int] = {}

@@ -388,3 +388,28 @@ def test_unknown_topics_are_ignored(tmp_path: Path, peer_ros2: Path) -> None:
     assert f.topics == {}
     codes = {x.code for x in f.findings}
     assert {"ignored_topic", "wrong_type"} <= codes
+
+
+def test_corrupt_chunk_length_resyncs_through_the_summary(tmp_path: Path,
+                                                          small_logs: dict[str, Path]) -> None:
+    """A flipped byte in a chunk's record length: the chunk is lost, the chunks after it are
+    found again through the summary's chunk index (not reported as a truncation)."""
+    src = rewrite(small_logs["ros2"], tmp_path / "c.mcap", chunk_size=64 << 10)
+    with open(src, "rb") as fh:
+        idx = make_reader(fh).get_summary().chunk_indexes
+    assert len(idx) > 4
+    data = bytearray(src.read_bytes())
+    ci = idx[2]
+    data[ci.chunk_start_offset + 1 + 6] ^= 0x40  # a high byte of the u64 record length
+    bad = tmp_path / "len.mcap"
+    bad.write_bytes(bytes(data))
+    full = flightlog.read_flight(src)
+    f = _read(bad)
+    assert not f.findings_for(code="truncated")
+    cc = f.findings_for(code="corrupt_chunk")
+    assert len(cc) == 1 and "corrupt record length" in cc[0].message
+    assert cc[0].t_start_s == pytest.approx((ci.message_start_time - f.t0_ns) / 1e9, abs=1e-9)
+    n_full = sum(len(v) for v in full.topics.values())
+    n = sum(len(v) for v in f.topics.values())
+    assert 0 < n_full - n and n > 0.6 * n_full  # one chunk of ~8 lost, the others kept
+    assert float(f.topics["/imu"].index.max()) == float(full.topics["/imu"].index.max())

@@ -17,14 +17,15 @@ from taqs.errors import TaqsError
 _DIR = Path(tempfile.mkdtemp(prefix="taqs_fuzz_"))
 
 
-def _small(encoding: str, chunk: bool) -> bytes:
+def _small(encoding: str) -> bytes:
+    """A 0.5 s log in chunks of 4 kB (about a dozen), so that mutations hit one of many."""
     f = synthetic_flight(0.5, np.random.default_rng(11), topics=["/imu", "/sonar", "/flow"])
     p = _DIR / f"seed_{encoding}.mcap"
-    flightlog.write_flight(f, p, encoding=encoding)
+    flightlog.write_flight(f, p, encoding=encoding, chunk_size=4096)
     return p.read_bytes()
 
 
-SEEDS = {"ros2": _small("ros2", True), "json": _small("json", True)}
+SEEDS = {"ros2": _small("ros2"), "json": _small("json")}
 
 mutation = st.one_of(
     st.tuples(st.just("flip"), st.integers(0, 10**6), st.integers(0, 255)),
