@@ -120,7 +120,7 @@ h3{font-size:15px;margin:14px 0 4px}
 table{border-collapse:collapse;margin:6px 0 12px;font-size:13px}
 th,td{border-bottom:1px solid var(--line);padding:4px 10px;text-align:left;vertical-align:top}
 thead th{background:var(--soft);font-weight:600}
-td.num{text-align:right;font-variant-numeric:tabular-nums}
+td.num{text-align:right;font-variant-numeric:tabular-nums;white-space:nowrap}
 table.kv th{font-weight:500;color:var(--muted)}
 figure{margin:8px 0 14px}
 figure img{max-width:100%;height:auto;border:1px solid var(--line);border-radius:4px}

@@ -18,6 +18,21 @@ from report.sec_flight import best_trajectory
 __all__ = ["replay_section", "claims_section"]
 
 
+#: what-if table columns: claim id (or "roll_pitch": the one of the case's controller), header
+_WHAT_IF_COLUMNS = (
+    ("roll_pitch", "roll/pitch (deg)"),
+    ("hover_attitude_tracking", "attitude \u00b11 deg"),
+    ("hover_position", "hover \u00b10.2 m"),
+    ("square_position", "square \u00b10.2 m"),
+    ("takeoff_landing_height", "take-off/landing \u00b10.04 m"),
+)
+
+
+def _small(x: float) -> str:
+    """A claim figure: '< 0.001' below a thousandth of its unit (a replay without noise)."""
+    return "< 0.001" if x == x and abs(x) < 1e-3 else fmt(x)
+
+
 def _claims_dict(claims: list[ClaimResult]) -> dict[str, dict[str, Any]]:
     return {c.claim.id: {"measured": c.measured, "max_abs": c.max_abs, "passed": c.passed,
                          "applicable": c.applicable} for c in claims}
@@ -106,36 +121,46 @@ def replay_section(inp: ReportInputs, summary: dict[str, Any]) -> Section:
     elif "open_loop" in suite.errors:
         sec.add(Raw(f'<h3>Open loop</h3><p class="msg">{esc(suite.errors["open_loop"])}</p>'))
     if suite.what_if:
-        ids = [c.claim.id for c in (cl.claims if cl is not None else
-                                    next((w.result.claims for w in suite.what_if
-                                          if w.result is not None), []))
-               if c.applicable]
+        results = [w.result for w in suite.what_if if w.result is not None]
+        applicable = {c.claim.id for r in results for c in r.claims if c.applicable}
+        cols = [(key, label) for key, label in _WHAT_IF_COLUMNS
+                if (key == "roll_pitch" and applicable & {"hover_roll_pitch_robust",
+                                                          "hover_roll_pitch_pd"})
+                or key in applicable]
         rows, wi = [], []
         for w in suite.what_if:
             r = w.result
             entry: dict[str, Any] = {"name": w.name, "description": w.description,
                                      "success": None if r is None else r.success,
                                      "message": w.message}
+            name_cell = Raw(f"<b>{esc(w.name)}</b><br><small>{esc(w.description)}</small>")
             if r is not None:
                 entry["claims"] = _claims_dict(r.claims)
                 dd = display_dict(r.comparison)["channels"]
                 entry["rms_vs_recording"] = {k: dd[k]["rms"] for k in
                                              ("x_m", "y_m", "z_m", "phi_deg", "theta_deg")}
+                by_id = {c.claim.id: c for c in r.claims}
                 cells = []
-                for cid in ids:
-                    c = next(c for c in r.claims if c.claim.id == cid)
-                    cells.append(Raw(f"{esc(fmt(c.measured))} {badge(c.passed)}"))
-                rows.append((w.name, w.description, badge(r.success, "ok" if r.success
-                                                          else "diverged"), *cells))
+                for key, _ in cols:
+                    if key == "roll_pitch":  # judged against the band of this case's controller
+                        key = "hover_roll_pitch_pd" if w.name == "pd" else \
+                            "hover_roll_pitch_robust"
+                    c = by_id[key]
+                    cells.append(Raw(f"{esc(_small(c.measured))} {badge(c.passed)}")
+                                 if c.applicable else "\u2013")
+                rows.append((name_cell, badge(r.success, "ok" if r.success else "diverged"),
+                             *cells))
             else:
-                rows.append((w.name, w.description, badge(False, "not run"),
-                             *["\u2013"] * len(ids)))
+                rows.append((name_cell, badge(False, "not run"), *["\u2013"] * len(cols)))
             wi.append(entry)
         out["what_if"] = wi
         out["rho"] = suite.rho
-        sec.add(Raw("<h3>What if</h3><p>The paper's figures (95th percentile of the error, "
-                    "claim units) predicted for each case.</p>"),
-                table(["case", "what changes", "replay", *ids], rows))
+        sec.add(Raw("<h3>What if</h3><p>The paper's figures predicted for each case: 95th "
+                    "percentile of the error over the claim's window, against the paper's "
+                    "band (roll/pitch: \u00b10.6 deg with the compensator, \u00b12 deg for PD "
+                    "alone).</p>"),
+                table(["case", "replay", *[label for _, label in cols]], rows,
+                      numeric=tuple(range(2, 2 + len(cols)))))
     else:
         out["what_if"] = []
     for part, msg in suite.errors.items():
@@ -175,11 +200,12 @@ def claims_section(inp: ReportInputs, summary: dict[str, Any]) -> Section:
         d["replay_measured"] = p.measured if p is not None else None
         d["replay_passed"] = p.passed if p is not None else None
         items.append(d)
-        rows.append((c.claim.text, f"\u00b1{fmt(c.claim.band)} {c.claim.unit}",
+        rows.append((c.claim.text, f"\u00b1{fmt(c.claim.band)}\u00a0{c.claim.unit}",
                      fmt(c.measured) if c.applicable else "\u2013",
                      fmt(c.max_abs) if c.applicable else "\u2013",
-                     f"{fmt(c.t_start_s)}\u2013{fmt(c.t_end_s)} s" if c.applicable else "\u2013",
-                     badge(c.passed), fmt(p.measured) if p is not None and p.applicable else "\u2013",
+                     f"{fmt(c.t_start_s)}\u2013{fmt(c.t_end_s)}\u00a0s" if c.applicable else "\u2013",
+                     badge(c.passed), _small(p.measured) if p is not None and p.applicable
+                     else "\u2013",
                      badge(p.passed) if p is not None else badge(None),
                      c.note))
     out["items"] = items

@@ -23,6 +23,7 @@ from report.sec_ekf import display_dict, display_name
 __all__ = ["sysid_section", "parameter_rows", "flatten_numbers"]
 
 Z95 = 1.959963984540054
+DASH = "\u2013"
 
 
 def _num(x: Any) -> float | None:
@@ -72,6 +73,29 @@ def flatten_numbers(obj: Any, prefix: str = "") -> list[tuple[str, Any]]:
     return rows
 
 
+def _fit_rows(fit: Any) -> list[tuple[object, ...]]:
+    """One row per channel and fitted signal, from the schema's
+    ``{channel: {"method", "train": {signal: metrics}, "validation": {signal: metrics}}}``."""
+    rows: list[tuple[object, ...]] = []
+    if not isinstance(fit, Mapping):
+        return rows
+    for ch, f in fit.items():
+        if not isinstance(f, Mapping):
+            continue
+        tr = f.get("train") if isinstance(f.get("train"), Mapping) else {}
+        va = f.get("validation") if isinstance(f.get("validation"), Mapping) else {}
+        for signal in sorted(set(tr) | set(va), key=lambda k: (k != "output", k)):
+            a = tr.get(signal) if isinstance(tr.get(signal), Mapping) else {}
+            b = va.get(signal) if isinstance(va.get(signal), Mapping) else {}
+            if not a and not b:
+                continue
+            rows.append((ch, f.get("method", "\u2013"), signal, fmt(_num(a.get("vaf_pct"))),
+                         fmt(_num(b.get("vaf_pct"))), fmt(_num(a.get("theil_u"))),
+                         fmt(_num(b.get("theil_u"))), fmt(_num(b.get("nrmse"))),
+                         f"{a.get('n_samples', DASH)} / {b.get('n_samples', DASH)}"))
+    return rows
+
+
 def sysid_section(inp: ReportInputs, summary: dict[str, Any]) -> Section:
     """Identified parameters, fit, validation and the open-loop model check."""
     sec = Section("identification", "Identification")
@@ -116,10 +140,18 @@ def sysid_section(inp: ReportInputs, summary: dict[str, Any]) -> Section:
                     + (f", {fmt(dur)} s in all" if dur else "") + ".</p>"))
     fit = params.get("fit")
     if fit:
+        rows_fit = _fit_rows(fit)
+        if rows_fit:
+            sec.add(Raw("<h3>Fit and held-out validation (as identified)</h3>"),
+                    table(["channel", "method", "signal", "VAF train (%)", "VAF validation (%)",
+                           "Theil U train", "Theil U validation", "NRMSE validation",
+                           "samples train / validation"], rows_fit,
+                          numeric=(3, 4, 5, 6, 7)))
         flat = flatten_numbers(fit)
-        sec.add(Raw("<h3>Fit and validation (as identified)</h3>"),
+        sec.add(Raw("<details><summary>Every fit figure of PARAMS.json</summary>"),
                 table(["figure", "value"], [(k, fmt(v) if isinstance(v, float) else v)
-                                            for k, v in flat], numeric=(1,)))
+                                            for k, v in flat], numeric=(1,)),
+                Raw("</details>"))
     ol = getattr(inp.replay, "open_loop", None) if inp.replay is not None else None
     if ol is not None and ol.success:
         comp = display_dict(ol.comparison)
