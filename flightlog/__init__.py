@@ -34,6 +34,7 @@ from flightlog.flight import Finding, Flight
 from flightlog.msgdef import (MessageType, register_message_type, registered_type,
                               registered_types)
 from flightlog.reader import LogRead, read_flight, read_log
+from flightlog.merge import align_flight
 from flightlog.writer import write_flight
 from flightlog.px4_frames import px4_to_taqs
 from flightlog.ulog import NotMulticopterError, import_ulog
