@@ -7,6 +7,8 @@ way the report does (``replay.claims``: the 95th percentile of the absolute erro
 claim's window, the maximum beside it), adds the sampled-loop analysis of
 ``controller.loops`` on the true plant, and writes ``docs/reproduce-paper.md`` (atomically).
 
+A last section shows the search for the nearest gains (one parameter at a time).
+
 Options: ``--seeds N`` (default 3), ``--out PATH``, ``--quick`` (one seed).
 """
 
@@ -20,7 +22,7 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = ["FLIGHTS", "Figure", "loop_rows", "main", "measure", "render"]
+__all__ = ["FLIGHTS", "Figure", "loop_rows", "main", "measure", "render", "sweep"]
 
 #: (claim id, case, controller) -- each figure measured on the flight it is about
 FLIGHTS: tuple[tuple[str, str, str], ...] = (
@@ -114,6 +116,50 @@ def loop_rows(gains, label: str) -> list[tuple[str, str, bool, float, float]]:
     return [(label, la.name, la.stable, la.spectral_radius, la.min_damping) for la in loops]
 
 
+def sweep(base, seeds: list[int], progress=None) -> list[tuple[str, str, str, str]]:
+    """The search for the nearest gains, one parameter at a time from the paper's.
+
+    Rows (parameter, value, loop analysis on the true plant, measured figure):
+    ``kzd`` with ``kzp = 6`` and ``kzp`` with ``kzd = 5`` against the take-off and landing
+    height; ``kxp = kyp`` (height fixed) against the hover and square horizontal figures.
+    """
+    from controller.loops import PlantModel, height_loop, horizontal_loop
+    from sim.flights import nominal_vehicle, simulate
+    from sim.params import VehicleParams
+
+    v = VehicleParams()
+    b = v.b_coefficients()
+    nom = nominal_vehicle()
+    plant = PlantModel(b=(b["b_phi"], b["b_theta"], b["b_psi"]), mass_kg=v.mass_kg,
+                       motor_time_constant_s=v.motor_tau_s, delay_s=v.motor_delay_s)
+
+    def fig(gains, case: str, claim: str) -> str:
+        vals = []
+        for seed in seeds:
+            f = simulate(case, seed, gains=gains).flight
+            vals.append(_claims(f, "robust", "/ground_truth")[claim][0])
+            if progress is not None:
+                progress("sweep", case, "robust", seed)
+        return _fmt(np.array(vals), "m")
+
+    rows = []
+    for kzp, kzd in ((6.0, 45.0), (6.0, 20.0), (6.0, 12.0), (6.0, 5.0), (2.5, 5.0), (4.0, 5.0)):
+        g = replace(base, position=replace(base.position, kzp=kzp, kzd=kzd))
+        la = height_loop(g.position, plant, mass_nominal_kg=nom.mass_kg)
+        ana = f"{'stable' if la.stable else 'UNSTABLE'}, max abs z {la.spectral_radius:.3f}, " \
+              f"min damping {la.min_damping:.2f}"
+        rows.append(("kzp, kzd", f"{kzp:g}, {kzd:g}", ana,
+                     f"height p95 {fig(g, 'takeoff_landing', 'takeoff_landing_height')} m"))
+    for kxp in (0.49, 1.0, 1.5, 2.0):
+        g = replace(base, position=replace(base.position, kzp=6.0, kzd=5.0, kxp=kxp, kyp=kxp))
+        la = horizontal_loop(g, nom, plant, use_compensator=True)
+        ana = f"max abs z {la.spectral_radius:.3f}, min damping {la.min_damping:.2f}"
+        rows.append(("kxp = kyp", f"{kxp:g}", ana,
+                     (f"hover p95 {fig(g, 'hover', 'hover_position')} m, square p95 "
+                     f"{fig(g, 'square', 'square_position')} m")))
+    return rows
+
+
 def _fmt(a: np.ndarray, unit: str) -> str:
     d = 2 if unit == "deg" else 3
     if a.size == 1:
@@ -122,7 +168,7 @@ def _fmt(a: np.ndarray, unit: str) -> str:
 
 
 def render(figs: dict[str, list[Figure]], loops: list, seeds: list[int], gains: dict,
-           wall_s: float) -> str:
+           wall_s: float, sweep_rows: list | None = None) -> str:
     """The Markdown page."""
     from sim.params import VehicleParams
 
@@ -220,6 +266,24 @@ def render(figs: dict[str, list[Figure]], loops: list, seeds: list[int], gains: 
         ("- **Seeds.** The spread over seeds is real: the turn-on accelerometer and gyro biases "
         "and the gusts differ per seed; one seed in three may miss a band the median meets."),
         "",
+        "## The nearest gains: the search",
+        "",
+        ("One parameter at a time from the paper's gains: the height pair with the paper's "
+         "horizontal gains, then kxp = kyp with the height fixed (kzp = 6, kzd = 5). Figures "
+         "true, median (min-max) over the seeds. Chosen: the smallest change that meets the "
+         "band for every seed with every sampled loop damped (min damping >= 0.5 where the "
+         "paper's own loop allows it). Height: the figure is set by kzp (steady error "
+         "`(m - m^N) g / (m^N kzp)`); kzd = 45 meets it but is unstable (a thrust limit "
+         "cycle, which costs the attitude figures above); kzd = 5 is the controller's "
+         "suggested design (poles -2, -3 rad/s; kzd up to about 10 keeps damping >= 0.5). "
+         "Horizontal: kxp = 1 meets the bands in the median but not for every seed; 1.5 does. "
+         "The horizontal loop's damping (0.27) is set by the attitude loop inside it, not by "
+         "kxp."),
+        "",
+        "| parameter | value | sampled loop on the true plant | figure |",
+        "| --- | --- | --- | --- |",
+        *[f"| {a} | {b} | {c} | {d} |" for a, b, c, d in (sweep_rows or [])],
+        "",
         f"_Generated by `python -m sim.reproduce` in {wall_s:.0f} s._",
         "",
     ]
@@ -251,7 +315,8 @@ def main(argv: list[str] | None = None) -> int:
 
     figs = {label: measure(g, label, seeds, report) for label, g in gains.items()}
     loops = loop_rows(gains["paper"], "paper") + loop_rows(gains["nearest"], "nearest")
-    text = render(figs, loops, seeds, gains, time.perf_counter() - t0)
+    rows = sweep(paper, seeds, report)
+    text = render(figs, loops, seeds, gains, time.perf_counter() - t0, rows)
     write_text_atomic(args.out, text)
     print(f"{args.out}: written", file=sys.stderr)
     return 0

@@ -145,3 +145,17 @@ def test_excitation_is_in_the_applied_input() -> None:
     np.testing.assert_allclose(applied, pd_sc + du, atol=1e-9)
     assert np.abs(du[:, 0]).max() == pytest.approx(plan.doublet_amplitude_n[0])
     assert r.flight.metadata["taqs.flight"]["excitation_start_s"] == repr(14.0)
+
+
+def test_reproduce_page_claims_hold_for_the_loops() -> None:
+    # docs/reproduce-paper.md says: the paper's height loop is unstable on the true plant at
+    # 25 Hz, the nearest gains' is stable and damped; every loop of the nearest gains is stable
+    from controller import ControllerGains
+    from sim.reproduce import loop_rows
+
+    paper = {name: (stable, zeta) for _, name, stable, _, zeta in
+             loop_rows(ControllerGains(), "paper")}
+    near = {name: (stable, zeta) for _, name, stable, _, zeta in loop_rows(SAMPLE_GAINS, "n")}
+    assert paper["height"][0] is False
+    assert near["height"][0] is True and near["height"][1] > 0.5
+    assert all(stable for stable, _ in near.values())
