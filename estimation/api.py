@@ -74,7 +74,8 @@ def _forward(backend: str, init, params: np.ndarray, imu, ev, report) -> tuple[n
 
 
 #: sensor code -> index of its sigma in the packed parameters (the adapted noises)
-_SIGMA_INDEX = {kn.SONAR: kn._SON, kn.FLOW: kn._FLOW, kn.MAG: kn._MAG, kn.POSITION: kn._POS}
+_SIGMA_INDEX = {kn.SONAR: kn._SON, kn.FLOW: kn._FLOW, kn.MAG: kn._MAG, kn.POSITION: kn._POS,
+                kn.POSITION_Z: kn._POSZ}
 
 
 def _adapt_noise(params: np.ndarray, ev, status: np.ndarray, nis: np.ndarray) -> np.ndarray:
@@ -82,7 +83,8 @@ def _adapt_noise(params: np.ndarray, ev, status: np.ndarray, nis: np.ndarray) ->
 
     Offline the whole flight is available: the noise a sensor actually has is read off its
     own innovations (robustly: the median ignores spikes), and the pass is run again. The
-    factor is clipped to [1/3, 3] per iteration; sensors with fewer than 20 used events keep
+    factor is clipped to [1/10, 10] per iteration (a camera's 2 cm default against a GNSS
+    receiver's metres is corrected in one pass); sensors with fewer than 20 used events keep
     their sigma.
     """
     out = params.copy()
@@ -92,7 +94,7 @@ def _adapt_noise(params: np.ndarray, ev, status: np.ndarray, nis: np.ndarray) ->
             continue
         dof = kn.SENSOR_DOF[code]
         ratio = float(np.median(nis[used])) / float(chi2.median(dof))
-        out[idx] = params[idx] * float(np.clip(np.sqrt(ratio), 1 / 3, 3.0))
+        out[idx] = params[idx] * float(np.clip(np.sqrt(ratio), 0.1, 10.0))
     return out
 
 
@@ -196,5 +198,6 @@ def run_ekf(flight: Any, config: EkfConfig | None = None, *, smooth: bool = True
                                    "sonar_sigma_m": float(params[kn._SON]),
                                    "flow_sigma_rad_s": float(params[kn._FLOW]),
                                    "mag_sigma_t": float(params[kn._MAG]),
-                                   "position_sigma_m": float(params[kn._POS])},
+                                   "position_sigma_m": float(params[kn._POS]),
+                                   "position_z_sigma_m": float(params[kn._POSZ])},
                             success=finite, message=msg, config=cfg)

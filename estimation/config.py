@@ -49,6 +49,9 @@ class EkfConfig:
     mag_learn_s: float = 1.0                   #: first seconds of /mag that learn the field
     # --- camera position ---
     position_sigma_m: float = 0.02             #: peer logs: 1.4..1.9 cm
+    position_use_z: bool = False               #: profile: /position z is ignored; an imported
+    #: PX4 log holds the GNSS altitude there (the only height aid without sonar or baro)
+    position_z_sigma_m: float = 3.0            #: GNSS altitude noise
     # --- landed: zero velocity and (profile) level attitude ---
     zupt_sigma_m_s: float = 0.003             #: velocity while landed
     level_when_landed: bool = True             #: profile: the floor is flat and level
@@ -102,6 +105,20 @@ class EkfConfig:
             raise ConfigError("EkfConfig.mag_learn_s: must be > 0")
         if not 0 <= self.flow_min_quality <= 255 or not 1 <= self.flow_good_quality <= 255:
             raise ConfigError("EkfConfig.flow_min_quality, flow_good_quality: must be in 0..255")
+
+    @classmethod
+    def for_imported_px4(cls, **overrides: object) -> EkfConfig:
+        """Defaults for a PX4 log brought in by ``flightlog.import_ulog`` (no sonar, no flow).
+
+        The floor is not assumed level, nothing is "landed" on a sonar, /position is a GNSS
+        fix (metres, its z the only height aid), and the IMU sees the vibration of spinning
+        rotors (measured on the X500 log: ~0.3 m/s^2 and ~0.01 rad/s per sample at 200 Hz).
+        """
+        base = dict(assume_level_start=False, level_when_landed=False, position_use_z=True,
+                    position_sigma_m=2.0, position_z_sigma_m=3.0,
+                    accel_nsd_m_s2_rt_hz=0.05, gyro_nsd_rad_s_rt_hz=0.003)
+        base.update(overrides)
+        return cls(**base)  # type: ignore[arg-type]
 
     @classmethod
     def from_mapping(cls, values: dict[str, object], base: EkfConfig | None = None,

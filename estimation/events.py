@@ -16,7 +16,7 @@ import numpy as np
 import pandas as pd
 
 from estimation.config import EkfConfig
-from estimation.kernels import FLOW, LEVEL, MAG, POSITION, SONAR, ZUPT
+from estimation.kernels import FLOW, LEVEL, MAG, POSITION, POSITION_Z, SONAR, ZUPT
 from estimation.rotation import quat_from_R, quat_to_R
 from taqs.errors import MissingFieldError, ProfileError
 
@@ -210,6 +210,11 @@ def build_events(topics: dict[str, pd.DataFrame], imu: ImuData, cfg: EkfConfig) 
         ok = np.isfinite(a).all(axis=1) & inside(t)
         skipped["position"] = {"invalid": int((~ok).sum())}
         add(POSITION, t[ok], a[ok], None, np.flatnonzero(ok))
+        if cfg.position_use_z and "z_m" in pos.columns:
+            zz = pos["z_m"].to_numpy(dtype=float)
+            okz = np.isfinite(zz) & inside(t)
+            skipped["position_z"] = {"invalid": int((~okz).sum())}
+            add(POSITION_Z, t[okz], zz[okz, None], None, np.flatnonzero(okz))
     if not parts:
         return EventData(np.zeros(0, np.int64), np.zeros(0, np.int64), np.zeros(0),
                          np.zeros((0, 3)), np.zeros((0, 3)), np.zeros(0, np.int64), skipped)
@@ -238,10 +243,13 @@ def initial_state(imu: ImuData, mag: pd.DataFrame | None, sonar: pd.DataFrame | 
     n = max(2, int(np.searchsorted(t, t[0] + cfg.init_window_s)))
     g_mean = imu.gyro_rad_s[:n].mean(axis=0)
     a_mean = imu.accel_m_s2[:n].mean(axis=0)
-    static = bool(np.all(np.linalg.norm(imu.gyro_rad_s[:n] - g_mean, axis=1)
-                         < cfg.stationary_gyro_rad_s)
-                  and np.all(np.abs(np.linalg.norm(imu.accel_m_s2[:n], axis=1) - cfg.gravity_m_s2)
-                             < cfg.stationary_accel_m_s2))
+    # at rest (motors may spin: vibration is noise, not motion): a quiet mean gyro and a
+    # specific force of g on average, with moderate spread
+    anorm = np.linalg.norm(imu.accel_m_s2[:n], axis=1)
+    static = bool(np.linalg.norm(imu.gyro_rad_s[:n] - g_mean, axis=1).mean()
+                  < 0.5 * cfg.stationary_gyro_rad_s
+                  and abs(anorm.mean() - cfg.gravity_m_s2) < 0.5 * cfg.stationary_accel_m_s2
+                  and anorm.std() < 2.0 * cfg.stationary_accel_m_s2)
     x0 = np.zeros(16)
     sig = np.empty(15)
     if static and cfg.assume_level_start:

@@ -14,26 +14,27 @@ from numba import njit
 
 from estimation.fastmath_kernels import (cholesky_solve_inplace, joseph_update,
                                          predict_covariance, small_inverse, sym_sandwich)
-from estimation.models import (NDX, difference, h_flow, h_heading, h_level, h_position_xy,
+from estimation.models import (NDX, difference, h_flow, h_heading, h_height, h_level,
+                               h_position_xy,
                                h_sonar, h_velocity, heading_from_mag, inject, propagate,
                                wrap_angle)
 from estimation.rotation import _mm3, quat_to_R, skew, so3_exp, so3_right_jacobian
 
-__all__ = ["SONAR", "FLOW", "MAG", "POSITION", "ZUPT", "LEVEL", "SENSOR_NAMES", "SENSOR_DOF",
+__all__ = ["SONAR", "FLOW", "MAG", "POSITION", "ZUPT", "LEVEL", "POSITION_Z", "SENSOR_NAMES", "SENSOR_DOF",
            "USED", "REJECTED", "OUT_OF_RANGE", "FORCED", "pack_params", "forward_pass",
            "backward_pass", "imu_interval"]
 
 # event types (the order is the processing order within one IMU step)
-SONAR, FLOW, MAG, POSITION, ZUPT, LEVEL = 0, 1, 2, 3, 4, 5
-SENSOR_NAMES = ("sonar", "flow", "mag", "position", "zupt", "level")
-SENSOR_DOF = (1, 2, 1, 2, 3, 2)
+SONAR, FLOW, MAG, POSITION, ZUPT, LEVEL, POSITION_Z = 0, 1, 2, 3, 4, 5, 6
+SENSOR_NAMES = ("sonar", "flow", "mag", "position", "zupt", "level", "position_z")
+SENSOR_DOF = (1, 2, 1, 2, 3, 2, 1)
 # event outcomes
 USED, REJECTED, OUT_OF_RANGE, FORCED = 0, 1, 2, 3
 
 # params layout
 _G, _ANSD, _GNSD, _BARW, _BGRW, _SON, _FLOW, _FMIN, _FMAX, _MAG, _POS, _ZUPT, _DECL, \
-    _GATE1, _GATE2, _MAXREJ, _LEVEL, _GATE3 = range(18)
-N_PARAMS = 18
+    _GATE1, _GATE2, _MAXREJ, _LEVEL, _GATE3, _POSZ = range(19)
+N_PARAMS = 19
 
 
 def pack_params(cfg, declination_rad: float) -> np.ndarray:
@@ -57,6 +58,7 @@ def pack_params(cfg, declination_rad: float) -> np.ndarray:
     p[_GATE3] = cfg.gate(3)
     p[_MAXREJ] = cfg.max_consecutive_rejections
     p[_LEVEL] = cfg.level_sigma_rad
+    p[_POSZ] = cfg.position_z_sigma_m
     return p
 
 
@@ -100,6 +102,12 @@ def _measurement(x, etype, z, aux, params):
         h, H = h_position_xy(x)
         y = z[0:2] - h
         Rm = np.eye(2) * params[_POS] ** 2
+        return y, H, Rm, True
+    if etype == POSITION_Z:
+        h, H = h_height(x)
+        y = np.empty(1)
+        y[0] = z[0] - h[0]
+        Rm = np.full((1, 1), params[_POSZ] ** 2)
         return y, H, Rm, True
     if etype == ZUPT:
         h, H = h_velocity(x)
@@ -243,7 +251,7 @@ def forward_pass(x, P, t, gyro, accel, q_shock, ev_k, ev_type, ev_z, ev_aux, par
                 continue
             ev_status[e] = USED if nis <= gate else FORCED
             consec[et] = 0
-            if nis > gate and (et == SONAR or et == POSITION or et == ZUPT):
+            if nis > gate and (et == SONAR or et == POSITION or et == ZUPT or et == POSITION_Z):
                 # re-acquisition after a run of rejections of an absolute sensor: the filter,
                 # not the sensor, is off.
                 # Inflate the position/velocity block (D P D, D = sqrt(nis/gate) on 0..5)

@@ -25,7 +25,7 @@ from estimation.rotation import (_mm3, _mv3, quat_exp, quat_multiply, quat_to_R,
 __all__ = [
     "NX", "NDX", "P", "V", "Q", "BG", "BA", "DP", "DV", "DTH", "DBG", "DBA",
     "propagate", "propagation_jacobian", "process_noise", "inject", "difference",
-    "h_sonar", "h_flow", "h_heading", "h_position_xy", "h_velocity", "h_level",
+    "h_sonar", "h_flow", "h_heading", "h_position_xy", "h_velocity", "h_level", "h_height",
     "heading_from_mag", "wrap_angle",
 ]
 
@@ -227,6 +227,15 @@ def h_position_xy(x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     H = np.zeros((2, NDX))
     H[0, 0] = 1.0
     H[1, 1] = 1.0
+    return h, H
+
+
+@njit(cache=True)
+def h_height(x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Height ``p_z`` (m, W) -- a GNSS altitude of an imported log -- and its (1, 15) H."""
+    h = x[2:3].copy()
+    H = np.zeros((1, NDX))
+    H[0, 2] = 1.0
     return h, H
 
 

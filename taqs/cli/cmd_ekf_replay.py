@@ -18,7 +18,8 @@ examples:
   taqs ekf-replay data/peer/hover_robust_ros2.mcap --out est.mcap
   taqs ekf-replay flight.mcap --out est.mcap --no-smooth --config noise.toml --csv
   taqs ekf-replay flight.mcap --out est.mcap --set flow_sigma_rad_s=0.03 --set level_when_landed=false
-  taqs ekf-replay x500.ulg --out est.mcap        (a PX4 ULog, imported on the fly)
+  taqs ekf-replay x500.ulg --out est.mcap        (a PX4 ULog, imported on the fly, with
+                                                 EkfConfig.for_imported_px4() defaults)
 
 Writes EST.mcap with /state_estimate (taqs_msgs/msg/VehicleState; smoothed unless
 --no-smooth), /ekf/status (biases, one-sigma) and /ekf/innovation/<sensor>
@@ -69,11 +70,12 @@ def _parse_override(text: str) -> dict[str, Any]:
             raise ConfigError(f"--set {text!r}: {exc}") from None
 
 
-def load_config(path: str | None, overrides: list[str]):
-    """The EKF config: defaults, then the TOML file, then ``--set`` arguments."""
+def load_config(path: str | None, overrides: list[str], px4: bool = False):
+    """The EKF config: defaults (``EkfConfig.for_imported_px4()`` for a ULog), then the TOML
+    file, then ``--set`` arguments."""
     from estimation import EkfConfig
 
-    cfg = EkfConfig()
+    cfg = EkfConfig.for_imported_px4() if px4 else EkfConfig()
     if path:
         try:
             with open(path, "rb") as fh:
@@ -108,7 +110,8 @@ def run(args: argparse.Namespace) -> int:
     from flightlog import Flight, atomic_output, write_flight
     from estimation.messages import result_topics
 
-    cfg = load_config(args.config, args.overrides)
+    cfg = load_config(args.config, args.overrides,
+                      px4=Path(args.log).suffix.lower() == ".ulg")
     out = Path(args.out)
     if not out.parent.exists():
         raise ConfigError(f"--out {out}: folder {out.parent} does not exist")
