@@ -166,3 +166,23 @@ def test_a_given_params_file_is_used_and_bad_arguments_are_refused(run, tmp_path
     assert main(["report", str(peer_ros2), "--out", str(out), "--rho", "1.5"]) == 4
     assert main(["report", str(peer_ros2), "--out", str(peer_ros2)]) == 4
     assert main(["report", str(tmp_path / "missing.mcap"), "--out", str(out)]) == 2
+
+
+def test_a_gains_file_overrides_the_log(tmp_path, peer_ros2) -> None:
+    gains = tmp_path / "gains.toml"
+    gains.write_text("[attitude]\nk1p = 7.5\n[position]\nkzd = 8.0\n")
+    out, summ = tmp_path / "r.html", tmp_path / "s.json"
+    rc = main(["report", str(peer_ros2), "--gains", str(gains), "--out", str(out),
+               "--summary", str(summ), "--no-ekf", "--no-identify", "--what-if", "none",
+               "--quiet"])
+    assert rc == 0
+    s = json.loads(summ.read_text())
+    assert s["replay"]["gains_source"] == "argument"
+    assert s["replay"]["gains"]["attitude"]["k1p"] == 7.5
+    assert s["replay"]["gains"]["position"]["kzd"] == 8.0
+    assert s["replay"]["gains"]["attitude"]["k2p"] == 6.0        # the rest: defaults
+    assert s["identification"]["status"] == "missing"
+    assert s["replay"]["model"]["sources"]["ixx_kg_m2"] == "metadata"   # nominal vehicle
+    bad = tmp_path / "bad.toml"
+    bad.write_text("[attitude]\nk9p = 1\n")
+    assert main(["report", str(peer_ros2), "--gains", str(bad), "--out", str(out)]) == 4
