@@ -62,10 +62,11 @@ def _best(fn, repeat: int) -> float:
 
 
 def main(argv: list[str]) -> None:
-    import flightlog
-    from flightlog.synthetic import synthetic_flight
     from mcap.reader import make_reader
     from mcap_ros2.decoder import DecoderFactory
+
+    import flightlog
+    from flightlog.synthetic import synthetic_flight
 
     quick = "--quick" in argv
     duration = 120.0 if quick else 600.0

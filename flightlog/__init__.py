@@ -21,6 +21,7 @@ Layers (plug-ins, as in the MCAP library)
 
 Outputs
     atomic_output, write_bytes_atomic, write_text_atomic   (flightlog.atomic)
+    align_flight(flight)                       every topic on the IMU time base (flightlog.merge)
 
 PX4 ULog import (docs/ulog-import.md)
     import_ulog(path, force=False) -> Flight   pyulog; raises NotMulticopterError (exit 7)
@@ -31,13 +32,12 @@ from flightlog.atomic import atomic_output, write_bytes_atomic, write_text_atomi
 from flightlog.columns import PROFILE_TOPICS, PROFILE_TYPES, TopicSpec, profile_columns
 from flightlog.findings import CODES as FINDING_CODES
 from flightlog.flight import Finding, Flight
-from flightlog.msgdef import (MessageType, register_message_type, registered_type,
-                              registered_types)
-from flightlog.reader import LogRead, read_flight, read_log
 from flightlog.merge import align_flight
-from flightlog.writer import write_flight
+from flightlog.msgdef import MessageType, register_message_type, registered_type, registered_types
 from flightlog.px4_frames import px4_to_taqs
+from flightlog.reader import LogRead, read_flight, read_log
 from flightlog.ulog import NotMulticopterError, import_ulog
+from flightlog.writer import write_flight
 
 __all__ = [
     "read_flight",
@@ -55,6 +55,7 @@ __all__ = [
     "PROFILE_TYPES",
     "TopicSpec",
     "profile_columns",
+    "align_flight",
     "atomic_output",
     "write_bytes_atomic",
     "write_text_atomic",

@@ -24,8 +24,14 @@ import numpy as np
 from flightlog.mcap_scan import ChannelPayloads
 from flightlog.msgdef import PRIMITIVES, LeafSpec, MessageType, MsgType
 
-__all__ = ["Layout", "message_layout", "decode_channel", "DecodedChannel", "encode_messages",
-           "MAX_LAYOUTS"]
+__all__ = [
+    "MAX_LAYOUTS",
+    "DecodedChannel",
+    "Layout",
+    "decode_channel",
+    "encode_messages",
+    "message_layout",
+]
 
 MAX_LAYOUTS = 16
 _ORIGIN = 4  # alignment origin: after the encapsulation header

@@ -16,9 +16,21 @@ from dataclasses import dataclass
 
 from flightlog.msgdef import MessageType, register_message_type
 
-__all__ = ["TopicSpec", "PROFILE_TOPICS", "PROFILE_TYPES", "profile_columns", "topic_spec",
-           "IMU", "MAG", "RANGE", "OPTICAL_FLOW", "POINT_STAMPED", "SETPOINT",
-           "CONTROL_OUTPUT", "VEHICLE_STATE"]
+__all__ = [
+    "CONTROL_OUTPUT",
+    "IMU",
+    "MAG",
+    "OPTICAL_FLOW",
+    "POINT_STAMPED",
+    "PROFILE_TOPICS",
+    "PROFILE_TYPES",
+    "RANGE",
+    "SETPOINT",
+    "VEHICLE_STATE",
+    "TopicSpec",
+    "profile_columns",
+    "topic_spec",
+]
 
 
 @dataclass(frozen=True)

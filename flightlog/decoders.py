@@ -20,11 +20,17 @@ from typing import Any, Protocol
 from flightlog import cdr, jsoncodec
 from flightlog.cdr import DecodedChannel
 from flightlog.mcap_scan import ChannelPayloads, Schema
-from flightlog.msgdef import LeafSpec, MessageType, MsgType, normalize_type_name, parse_ros2msg
-from flightlog.msgdef import resolve_path
+from flightlog.msgdef import (
+    LeafSpec,
+    MessageType,
+    MsgType,
+    normalize_type_name,
+    parse_ros2msg,
+    resolve_path,
+)
 from taqs.errors import MissingFieldError, ProfileError
 
-__all__ = ["Decoder", "DECODERS", "register_decoder", "CdrDecoder", "JsonDecoder"]
+__all__ = ["DECODERS", "CdrDecoder", "Decoder", "JsonDecoder", "register_decoder"]
 
 
 class Decoder(Protocol):
@@ -139,7 +145,7 @@ class JsonDecoder:
         return jsoncodec.decode_channel(state.mtype, payloads)
 
 
-DECODERS: dict[str, Decoder] = {"cdr": CdrDecoder(), "json": JsonDecoder()}
+DECODERS: dict[str, Decoder] = {"cdr": CdrDecoder(), "json": JsonDecoder()}  # type: ignore[dict-item]
 
 
 def register_decoder(message_encoding: str, decoder: Decoder) -> None:

@@ -10,7 +10,7 @@ import pandas as pd
 
 from taqs.errors import MissingTopicError
 
-__all__ = ["Flight", "Finding", "Severity"]
+__all__ = ["Finding", "Flight", "Severity"]
 
 Severity = Literal["info", "warning", "error"]
 

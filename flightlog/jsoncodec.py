@@ -16,7 +16,6 @@ read back as they were.
 from __future__ import annotations
 
 import json
-import math
 from collections.abc import Mapping
 from typing import Any
 
@@ -29,15 +28,18 @@ from flightlog.msgdef import PRIMITIVES, MessageType
 
 __all__ = ["decode_channel", "encode_messages", "json_schema_text", "schema_has_path"]
 
-_STAMP = [("header", None), ("stamp", None)]
+_STAMP: list[tuple[str, int | None]] = [("header", None), ("stamp", None)]
 
 
-def _payload_list(pay: ChannelPayloads) -> list[bytes]:
-    mv = memoryview(pay.data)
+def _payload_list(pay: ChannelPayloads) -> list[memoryview]:
+    mv = memoryview(pay.data)  # type: ignore[arg-type]
     return [mv[s:s + n] for s, n in zip(pay.starts.tolist(), pay.lengths.tolist())]
 
 
-def _steps(path: str) -> list[tuple[str, int | None]]:
+Steps = list[tuple[str, int | None]]
+
+
+def _steps(path: str) -> Steps:
     out: list[tuple[str, int | None]] = []
     for part in path.split("."):
         if "[" in part:
@@ -133,8 +135,8 @@ def _decode_arrow(mtype: MessageType, pay: ChannelPayloads) -> DecodedChannel | 
     import pyarrow.json as pj
 
     n = len(pay)
-    paths = [("__sec", _STAMP + [("sec", None)], "int64"),
-             ("__nsec", _STAMP + [("nanosec", None)], "int64")]
+    paths: list[tuple[str, Steps, str]] = [("__sec", _STAMP + [("sec", None)], "int64"),
+                                           ("__nsec", _STAMP + [("nanosec", None)], "int64")]
     paths += [(c, _steps(p), mtype.leaves[p].type) for c, p in mtype.columns]
     try:
         schema = _arrow_schema([(st, k) for _, st, k in paths])
@@ -181,7 +183,7 @@ def _decode_arrow(mtype: MessageType, pay: ChannelPayloads) -> DecodedChannel | 
                 arr = pc.fill_null(arr, False if kind == "bool" else 0)
             raw = arr.to_numpy(zero_copy_only=False)
             if dt != bool:
-                info = np.iinfo(dt)
+                info = np.iinfo(dt)  # type: ignore[type-var]
                 if raw.size and (raw.min() < info.min or raw.max() > info.max):
                     return None
             v = raw.astype(dt)
@@ -219,7 +221,8 @@ def decode_channel(mtype: MessageType, pay: ChannelPayloads) -> DecodedChannel:
                 reason = reason or "not a JSON object"
                 m = None
             msgs.append(m)
-    paths = [("__sec", _STAMP + [("sec", None)]), ("__nsec", _STAMP + [("nanosec", None)])]
+    paths: list[tuple[str, Steps]] = [("__sec", _STAMP + [("sec", None)]),
+                                      ("__nsec", _STAMP + [("nanosec", None)])]
     paths += [(c, _steps(p)) for c, p in mtype.columns]
     kinds = ["int64", "int64"] + [mtype.leaves[p].type for _, p in mtype.columns]
     values: dict[str, list[Any]] = {}
@@ -305,14 +308,13 @@ def _to_array(vals: list[Any], kind: str, stamp: bool) -> tuple[np.ndarray, np.n
     arr = np.zeros(n, dt)
     valid = np.ones(n, bool)
     n_null = 0
-    info = np.iinfo(dt) if dt != bool else None
+    info = None if dt == bool else np.iinfo(dt)  # type: ignore[type-var]
     for i, v in enumerate(vals):
         tv = type(v)
         if v is None and not stamp:
             n_null += 1
-        elif kind == "bool" and tv is bool:
-            arr[i] = v
-        elif tv is int and info is not None and info.min <= v <= info.max:
+        elif (kind == "bool" and tv is bool) or \
+                (tv is int and info is not None and info.min <= v <= info.max):
             arr[i] = v
         elif tv is float and info is not None and v.is_integer() and info.min <= v <= info.max:
             arr[i] = int(v)
@@ -379,7 +381,7 @@ def _strs(arr: np.ndarray, kind: str) -> list[str]:
             for i in np.flatnonzero(~np.isfinite(vals)).tolist():
                 v = vals[i]
                 # JSON has no NaN: null. inf as an overflowing number, which parsers read as inf
-                out[i] = "null" if v != v else ("1e999" if v > 0 else "-1e999")
+                out[i] = "null" if np.isnan(v) else ("1e999" if v > 0 else "-1e999")
         return out
     if kind == "bool":
         return ["true" if v else "false" for v in np.asarray(arr).tolist()]

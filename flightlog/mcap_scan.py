@@ -33,8 +33,15 @@ from numba import njit
 from taqs.errors import LogUnusableError
 from taqs.progress import ProgressCallback
 
-__all__ = ["MAGIC", "Schema", "Channel", "ChannelPayloads", "CorruptChunk", "McapScan",
-           "scan_mcap"]
+__all__ = [
+    "MAGIC",
+    "Channel",
+    "ChannelPayloads",
+    "CorruptChunk",
+    "McapScan",
+    "Schema",
+    "scan_mcap",
+]
 
 MAGIC = b"\x89MCAP0\r\n"
 
@@ -133,7 +140,7 @@ def _walk(buf: np.ndarray, start: int, end: int):  # pragma: no cover - compiled
             length |= np.uint64(buf[pos + 1 + i]) << np.uint64(8 * i)
         if length > np.uint64(end - pos - 9):
             break
-        pos += 9 + np.int64(length)
+        pos += 9 + np.int64(length)  # type: ignore[assignment]
         k += 1
     ops = np.empty(k, np.uint8)
     offs = np.empty(k, np.int64)
@@ -146,7 +153,7 @@ def _walk(buf: np.ndarray, start: int, end: int):  # pragma: no cover - compiled
         ops[j] = buf[pos]
         offs[j] = pos + 9
         lens[j] = np.int64(length)
-        pos += 9 + np.int64(length)
+        pos += 9 + np.int64(length)  # type: ignore[assignment]
     return ops, offs, lens, pos
 
 
@@ -190,7 +197,7 @@ def _gather(buf: np.ndarray, starts: np.ndarray, lens: np.ndarray):  # pragma: n
 # --------------------------------------------------------------------------- record parsing
 
 class _Cursor:
-    __slots__ = ("b", "p", "end")
+    __slots__ = ("b", "end", "p")
 
     def __init__(self, b: memoryview | bytes, p: int = 0, end: int | None = None) -> None:
         self.b = b

@@ -25,7 +25,7 @@ import pandas as pd
 
 from flightlog.flight import Flight
 
-__all__ = ["align_flight", "alignment_rule", "HOLD_TOPICS", "MAX_GAP_PERIODS"]
+__all__ = ["HOLD_TOPICS", "MAX_GAP_PERIODS", "align_flight", "alignment_rule"]
 
 #: topics aligned by previous-value hold (all their columns)
 HOLD_TOPICS = frozenset({"/setpoint", "/control"})

@@ -27,18 +27,18 @@ import numpy as np
 from taqs.errors import ConfigError
 
 __all__ = [
-    "Field",
-    "MsgType",
-    "MessageType",
     "PRIMITIVES",
-    "parse_ros2msg",
+    "Field",
+    "LeafSpec",
+    "MessageType",
+    "MsgType",
     "normalize_type_name",
+    "parse_ros2msg",
     "register_message_type",
     "registered_type",
     "registered_types",
-    "ros2msg_schema_text",
     "resolve_path",
-    "LeafSpec",
+    "ros2msg_schema_text",
 ]
 
 #: primitive ROS 2 type -> (numpy dtype string, size in bytes); ``string`` is handled apart
@@ -156,13 +156,13 @@ def parse_ros2msg(name: str, text: str) -> dict[str, MsgType]:
         If a line cannot be parsed or a nested type is defined nowhere.
     """
     main = normalize_type_name(name)
-    sections = re.split(r"^={10,}\s*$", text, flags=re.M)
+    sections = re.split(r"^={10,}\s*$", text, flags=re.MULTILINE)
     types: dict[str, MsgType] = {}
     for i, sec in enumerate(sections):
         body = sec
         tname = main
         if i > 0:
-            m = re.search(r"^\s*MSG:\s*(\S+)\s*$", sec, flags=re.M)
+            m = re.search(r"^\s*MSG:\s*(\S+)\s*$", sec, flags=re.MULTILINE)
             if m is None:
                 continue
             tname = normalize_type_name(m.group(1))

@@ -18,7 +18,7 @@ from flightlog.msgdef import normalize_type_name, registered_type
 from taqs.errors import DataQualityError, LogUnusableError
 from taqs.progress import ProgressCallback
 
-__all__ = ["read_flight", "read_log", "LogRead"]
+__all__ = ["LogRead", "read_flight", "read_log"]
 
 _ENCODING_NAMES = {"cdr": "ros2", "json": "json"}
 
@@ -206,7 +206,7 @@ def read_log(path: str | os.PathLike[str], topics: Iterable[str] | None = None,
     encoding = None
     if len(encodings) == 1:
         encoding = _ENCODING_NAMES.get(next(iter(encodings)))
-    metadata = {}
+    metadata: dict[str, dict[str, str]] = {}
     for name, md in scan.metadata:
         metadata.setdefault(name, {}).update(md)
     flight = Flight(topics=frames, t0_ns=int(t0), metadata=metadata, findings=all_findings,

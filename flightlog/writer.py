@@ -22,7 +22,7 @@ from flightlog.msgdef import MessageType, registered_type, ros2msg_schema_text
 from taqs.errors import ConfigError
 from taqs.progress import ProgressCallback
 
-__all__ = ["write_flight", "ENCODINGS"]
+__all__ = ["ENCODINGS", "write_flight"]
 
 ENCODINGS = ("ros2", "json")
 CHUNK_SIZE = 1 << 20

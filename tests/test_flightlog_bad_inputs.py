@@ -15,7 +15,7 @@ from mcap.writer import CompressionType, IndexType, Writer
 
 import flightlog
 from flightlog.synthetic import synthetic_flight
-from taqs.errors import (DataQualityError, LogUnusableError, MissingFieldError, TaqsError)
+from taqs.errors import DataQualityError, LogUnusableError, MissingFieldError, TaqsError
 
 Msg = tuple[str, int, int, bytes]  # topic, log_time, publish_time, data
 
@@ -109,7 +109,7 @@ def test_truncation_at_many_offsets(tmp_path: Path, small_logs: dict[str, Path],
             assert f.equals(full)
             continue
         assert len(tr) == 1 and tr[0].severity == "error"
-        assert f"truncated at byte" in tr[0].message
+        assert "truncated at byte" in tr[0].message
         rows = sum(len(v) for v in f.topics.values())
         assert rows >= prev_rows  # a longer prefix never yields fewer messages
         prev_rows = rows

@@ -13,7 +13,7 @@ from flightlog.merge import MAX_GAP_PERIODS, align_flight
 from taqs.errors import ConfigError
 from taqs.progress import terminal_progress
 
-__all__ = ["add_parser", "run", "export_flight", "table_name"]
+__all__ = ["add_parser", "export_flight", "run", "table_name"]
 
 _EXAMPLE = f"""\
 examples:

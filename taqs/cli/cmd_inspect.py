@@ -113,7 +113,7 @@ def _text(doc: dict[str, Any]) -> str:
              f"({', '.join(c or 'uncompressed' for c in doc['compression']) or '-'}), "
              f"summary {'yes' if doc['summary'] else 'no'}"]
     if doc["t0_ns"] is not None:
-        start = _dt.datetime.fromtimestamp(doc["t0_ns"] / 1e9, tz=_dt.timezone.utc)
+        start = _dt.datetime.fromtimestamp(doc["t0_ns"] / 1e9, tz=_dt.UTC)
         lines.append(f"time span: {doc['duration_s']:.3f} s from "
                      f"{start.isoformat(timespec='milliseconds')} (t0_ns {doc['t0_ns']})")
     rows = [("topic", "type", "enc", "count", "rate_hz", "t_start_s", "t_end_s")]
