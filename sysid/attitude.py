@@ -472,6 +472,16 @@ def _fit(design: AttitudeDesign, kind: str, x0: np.ndarray, loss: str, max_nfev:
                        residual_rms=rms, success=ok, message=msg, n_rows=design.n_rows)
 
 
+def _sel_cost(design: AttitudeDesign, tau: float, dl: float, yss: dict[int, float]) -> float:
+    Y, Z = design.reduced(tau, dl, "sel")
+    c = 0.0
+    for k in design.channels:
+        A = Z[:, design.cols(k)]
+        r = Y[:, k] - A @ np.linalg.lstsq(A, Y[:, k], rcond=None)[0]
+        c += float(r @ r) / yss[k]
+    return c
+
+
 def _thinned(design: AttitudeDesign, max_rows: int) -> AttitudeDesign:
     """The same flights with at most about ``max_rows`` rows: every k-th 2 s block kept."""
     if design.n_rows <= max_rows:
@@ -514,10 +524,20 @@ def fit_equation_error(design: AttitudeDesign) -> AttitudeFit:
                 c += rss / yss[k]
             cost[i, j] = c
             design._sys_cache.clear()
-    i, j = np.unravel_index(int(np.argmin(cost)), cost.shape)
-    tau, dl = float(taus[i]), float(delays[j])
-    sel = _fit(design, "sel", _pack(design, tau, dl, _solve_linear(design, tau, dl, "sel")),
-               "linear", 20, "selection")
+    # the cost has a long, kinked valley along tau_m + delay (linear interpolation of the
+    # delay kinks it at whole samples): refine from the three best grid points, keep the best
+    best: AttitudeFit | None = None
+    best_cost = np.inf
+    for flat in np.argsort(cost, axis=None)[:3]:
+        i, j = np.unravel_index(int(flat), cost.shape)
+        tau, dl = float(taus[i]), float(delays[j])
+        cand = _fit(design, "sel", _pack(design, tau, dl, _solve_linear(design, tau, dl, "sel")),
+                    "linear", 15, "selection")
+        c = _sel_cost(design, cand.tau_m_s, cand.delay_s, yss)
+        if c < best_cost:
+            best, best_cost = cand, c
+    assert best is not None
+    sel = best
     design = full
     x0 = _pack(design, sel.tau_m_s, sel.delay_s,
                _solve_linear(design, sel.tau_m_s, sel.delay_s, "ee"))

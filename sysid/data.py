@@ -195,7 +195,7 @@ def channel_data_from_flight(flight: Any, *, estimate: Any | None = None,
         sdf = _clean(sdf)
         ts = sdf.index.to_numpy(dtype=float)
         v_W = _lin(ts, sdf[["vx_m_s", "vy_m_s", "vz_m_s"]].to_numpy(float), t)
-        eul = sdf[["phi_rad", "theta_rad", "psi_rad"]].to_numpy(float)
+        eul = sdf[["phi_rad", "theta_rad", "psi_rad"]].to_numpy(float, copy=True)
         eul[:, 2] = np.unwrap(eul[:, 2])
         euler = _lin(ts, eul, t)
         z = _lin(ts, sdf["z_m"].to_numpy(float), t)
