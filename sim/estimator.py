@@ -321,5 +321,10 @@ class OnboardEstimator:
         return out
 
     @property
+    def gyro_bias_rad_s(self) -> np.ndarray:
+        """The estimated gyro bias, shape (3,), rad/s, B."""
+        return self._e[_BG:_BG + 3].copy()
+
+    @property
     def landed(self) -> bool:
         return bool(self._e[_LANDED] > 0.5)

@@ -177,7 +177,7 @@ def render(figs: dict[str, list[Figure]], loops: list, seeds: list[int], gains: 
     lines = [
         "# The paper's figures on the TAQS simulator",
         "",
-        ("Regenerate: `python -m sim.reproduce` (this page; about a minute). Each figure is the "
+        ("Regenerate: `python -m sim.reproduce` (this page; a few minutes). Each figure is the "
         "**95th percentile of the absolute error** over its window, as the report measures it "
         "(`replay.claims`); the maximum is in the last columns. Roll/pitch figures take, per "
         "sample, the larger of |phi - phi_d| and |theta - theta_d|; attitude tracking the "

@@ -159,3 +159,22 @@ def test_reproduce_page_claims_hold_for_the_loops() -> None:
     assert paper["height"][0] is False
     assert near["height"][0] is True and near["height"][1] > 0.5
     assert all(stable for stable, _ in near.values())
+
+
+@pytest.mark.parametrize("encoding", ["ros2", "json"])
+def test_simulated_flight_survives_write_and_read(hover, tmp_path, encoding) -> None:
+    from flightlog import write_flight
+
+    path = tmp_path / f"h_{encoding}.mcap"
+    write_flight(hover.flight, path, encoding)
+    back = read_flight(path)
+    assert back.metadata == hover.flight.metadata
+    for topic, df in hover.flight.topics.items():
+        got = back.topics[topic]
+        np.testing.assert_array_equal(got.index.values, df.index.values)
+        if topic == "/sonar" and encoding == "ros2":
+            # sensor_msgs/Range holds float32: float32 rounding, NaN (no echo) kept
+            np.testing.assert_allclose(got.values, df.values.astype(np.float32), rtol=0,
+                                       atol=0, equal_nan=True)
+        else:
+            pd.testing.assert_frame_equal(got, df, check_exact=True)
