@@ -95,6 +95,36 @@ def main(argv: list[str]) -> None:
     summary = [Row(k, v, "%" if k.startswith("NIS") else "", target="") for k, v in
                worst.items()]
     print_table("EKF accuracy: worst over all flights", summary)
+    _x500()
+
+
+def _x500() -> None:
+    """The real X500 flight: attitude against PX4's own estimate in flight (> 1 m up)."""
+    from estimation import EkfConfig, run_ekf
+    from estimation.consistency import truth_on_time_base
+    from flightlog import import_ulog
+
+    path = ROOT / "data" / "real" / "ulog" / \
+        "auterion_x500v2_fmuv6xrt_mission_failsafe_badmsgid.ulg"
+    if not path.exists():
+        return
+    flight = import_ulog(path)
+    res = run_ekf(flight, EkfConfig.for_imported_px4(), smooth=True)
+    px4 = flight.topics["/state_estimate"]
+    rows = []
+    for which, traj in (("filter", res.filtered), ("smoother", res.states)):
+        T, valid = truth_on_time_base(px4, traj.t_s)
+        fly = valid & (T[:, 2] > 1.0)
+        e = (traj.euler_rad - T[:, 6:9] + np.pi) % (2 * np.pi) - np.pi
+        rms = np.degrees(np.sqrt(np.mean(e[fly] ** 2, axis=0)))
+        for i, name in enumerate(("roll", "pitch", "yaw")):
+            rows.append(Row(f"{which} RMS {name} vs PX4 vehicle_attitude ({fly.sum()} samples)",
+                            float(rms[i]), "deg", target="<= 1" if i < 2 else ""))
+    for sensor, c in res.consistency.items():
+        rows.append(Row(f"NIS in 95 % bounds: {sensor} (used {c.n_used}, rejected "
+                        f"{c.n_rejected})", 100 * c.within_bounds, "%"))
+    print_table("EKF on the real X500 flight (GNSS + mag, no sonar/flow; "
+                "EkfConfig.for_imported_px4())", rows)
 
 
 if __name__ == "__main__":
