@@ -8,14 +8,22 @@ Where the time goes: the per-stage wall time recorded in each log's ``result.jso
 run), and the part of the batch's wall time that no stage accounts for (start-up, hashing,
 landing, the fleet table and report).
 
+The scaling rows run without the per-log HTML report (``--no-log-reports``; the report is a
+stage of its own package and dominates the time); a second table runs the default. Each
+configuration is the best of ``--repeat`` runs (2; 1 with ``--quick``), with the CPU time it
+got (this process, its reaped children, and the Dask workers), since on a shared machine the
+scaling is bounded by the cores that are free.
+
 ``--quick``: 4 logs of 10 s instead of 8 of 20 s. ``--logs N``, ``--duration S`` override.
 """
 
 from __future__ import annotations
 
 import argparse
+import resource
 import tempfile
 import time
+from dataclasses import dataclass
 from pathlib import Path
 
 from benchmarks.table import Row, print_table
@@ -25,66 +33,145 @@ _SOURCES = [_ROOT / "data" / "peer" / "hover_robust_ros2.mcap",
             _ROOT / "data" / "peer" / "takeoff_landing_json.mcap"]
 
 
-def _run(inputs: Path, out: Path, **kw) -> tuple[float, int, object]:
+def _cpu_s() -> float:
+    """CPU seconds of this process and its reaped children (worker processes)."""
+    a = resource.getrusage(resource.RUSAGE_SELF)
+    b = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return a.ru_utime + a.ru_stime + b.ru_utime + b.ru_stime
+
+
+def _worker_cpu_s(client) -> float:  # noqa: ANN001 - distributed.Client
+    """CPU seconds of every worker process of a running cluster, summed."""
+    def cpu() -> float:
+        import resource as r
+
+        u = r.getrusage(r.RUSAGE_SELF)
+        return u.ru_utime + u.ru_stime
+
+    return float(sum(client.run(cpu).values()))
+
+
+@dataclass
+class Measured:
+    """Best-of-``repeat`` wall time of one configuration, with the CPU it got."""
+
+    wall_s: float
+    cpu_s: float
+    n: int
+    result: object
+
+    @property
+    def rate(self) -> float:
+        return 60.0 * self.n / self.wall_s
+
+    @property
+    def parallelism(self) -> float:
+        return self.cpu_s / self.wall_s
+
+
+def _run(inputs: Path, out: Path, repeat: int = 1, client=None, **kw) -> Measured:  # noqa: ANN001
     from fleet import run_batch
 
-    t = time.perf_counter()
-    res = run_batch([inputs], out, force=True, **kw)
-    return time.perf_counter() - t, len(res.logs), res
+    best: Measured | None = None
+    for _ in range(repeat):
+        c0 = _cpu_s() + (_worker_cpu_s(client) if client is not None else 0.0)
+        t = time.perf_counter()
+        res = run_batch([inputs], out, force=True, **({"dask": client} if client else {}), **kw)
+        wall = time.perf_counter() - t
+        cpu = _cpu_s() + (_worker_cpu_s(client) if client is not None else 0.0) - c0
+        m = Measured(wall, cpu, len(res.logs), res)
+        if best is None or m.wall_s < best.wall_s:
+            best = m
+    assert best is not None
+    return best
 
 
 def main(argv: list[str]) -> None:
+    from distributed import Client, LocalCluster
+
+    from fleet import BatchSettings
     from fleet.demo import make_demo_fleet
     from fleet.executors import available_cores
+    from fleet.pipeline import warm_up
     from fleet.table import stage_timings
 
     ap = argparse.ArgumentParser(prog="bench_fleet")
     ap.add_argument("--quick", action="store_true")
     ap.add_argument("--logs", type=int, default=None)
     ap.add_argument("--duration", type=float, default=None)
+    ap.add_argument("--repeat", type=int, default=None)
     args, _ = ap.parse_known_args(argv)
     n_logs = args.logs or (4 if args.quick else 8)
     duration = args.duration or (10.0 if args.quick else 20.0)
+    repeat = args.repeat or (1 if args.quick else 2)
     cores = available_cores()
+    fast = BatchSettings(report=False)
     with tempfile.TemporaryDirectory(prefix="bench-fleet-") as tmp:
         root = Path(tmp)
         flights = root / "flights"
         make_demo_fleet(_SOURCES, flights, vehicles=2, flights_per_vehicle=(n_logs + 1) // 2,
                         duration_s=duration)
         n = len(list(flights.rglob("*.mcap")))
-        # warm the numba cache and imports once, so no configuration pays the first compile
-        _run(flights, root / "warm", jobs=1)
-        configs: list[tuple[str, dict]] = [("1 process (baseline)", {"jobs": 1})]
+        _run(flights, root / "warm", jobs=1)  # fill the numba cache: nobody pays a compile
+        runs: dict[str, Measured] = {}
+        runs["1 process (baseline)"] = _run(flights, root / "s1", repeat, jobs=1, settings=fast)
         if cores >= 2:
-            configs.append(("2 processes", {"jobs": 2}))
+            runs["2 processes"] = _run(flights, root / "p2", repeat, jobs=2, settings=fast)
         if cores > 2:
-            configs.append((f"{cores} processes (all cores)", {"jobs": cores}))
-        configs.append((f"dask LocalCluster, {cores} workers", {"dask": "local", "jobs": cores}))
-        results: dict[str, tuple[float, int, object]] = {}
-        for name, kw in configs:
-            results[name] = _run(flights, root / name.split()[0].replace(",", ""), **kw)
-        base_s, base_n, base_res = results["1 process (baseline)"]
-        base_rate = 60.0 * base_n / base_s
-        rows = [Row(f"throughput, {name}", 60.0 * cnt / sec, "logs/min",
-                    "1 process", base_rate, True,
-                    "scaling close to the worker count" if name != "1 process (baseline)" else "")
-                for name, (sec, cnt, _) in results.items()]
-        print_table(f"Fleet batch: {n} logs of {duration:g} s, {cores} cores available", rows)
+            runs[f"{cores} processes (all cores)"] = _run(flights, root / "pn", repeat,
+                                                          jobs=cores, settings=fast)
+        runs[f"dask LocalCluster of {cores}, start included"] = _run(
+            flights, root / "dl", repeat, dask="local", jobs=cores, settings=fast)
+        t = time.perf_counter()
+        with LocalCluster(n_workers=cores, threads_per_worker=1, processes=True,
+                          dashboard_address=None, silence_logs=50) as cluster, \
+                Client(cluster) as client:
+            start_s = time.perf_counter() - t
+            client.run(warm_up)
+            _run(flights, root / "dw", client=client, settings=fast)  # warm the workers
+            runs[f"dask, running cluster of {cores} warm workers"] = _run(
+                flights, root / "dr", repeat, client=client, settings=fast)
+        base = runs["1 process (baseline)"]
+        rows = []
+        for name, m in runs.items():
+            ideal = 1 if name.startswith("1 process") else (2 if name.startswith("2 ") else cores)
+            rows.append(Row(f"throughput, {name}", m.rate, "logs/min", "1 process", base.rate,
+                            True, f"{ideal}x if {ideal} cores are free" if ideal > 1 else ""))
+            rows.append(Row(f"  CPU per log, {name}", m.cpu_s / m.n, "s", "1 process",
+                            base.cpu_s / base.n, False))
+            rows.append(Row(f"  cores obtained (CPU / wall), {name}", m.parallelism, "cores",
+                            "1 process", base.parallelism, True))
+        rows.append(Row("dask LocalCluster start", start_s, "s"))
+        print_table(f"Fleet batch without per-log HTML reports: {n} logs of {duration:g} s, "
+                    f"{cores} cores, best of {repeat}", rows)
 
-        timings = stage_timings(root / "1")
+        full1 = _run(flights, root / "r1", 1, jobs=1)
+        fulln = _run(flights, root / "rn", 1, jobs=cores)
+        print_table(f"Fleet batch with per-log HTML reports (the default): {n} logs", [
+            Row("throughput, 1 process", full1.rate, "logs/min", "without reports, 1 process",
+                base.rate, True),
+            Row(f"throughput, {cores} processes", fulln.rate, "logs/min", "1 process",
+                full1.rate, True, f"{cores}x if {cores} cores are free"),
+            Row(f"  cores obtained (CPU / wall), {cores} processes", fulln.parallelism, "cores",
+                "1 process", full1.parallelism, True)])
+
+        timings = stage_timings(root / "r1")
         per_stage = timings[timings["status"] == "ok"].groupby("stage")["seconds"]
         total_stage = float(timings["seconds"].sum())
-        stage_rows = [Row(f"stage {stage}: mean per log", float(s.mean()), "s",
-                          "share of stage time", float(s.sum()) / total_stage if total_stage else 0,
-                          False)
-                      for stage, s in per_stage]
-        stage_rows.append(Row("outside the stages (start, hashing, landing, table, report)",
-                              max(0.0, base_s - total_stage), "s", "batch wall time", base_s,
-                              False))
-        print_table("Where the time goes (serial run, per-stage time from result.json)",
-                    stage_rows)
-        failed = [s for s in base_res.failed]  # type: ignore[attr-defined]
+        stage_rows = [Row(f"stage {stage}: mean per log ({float(ss.sum()) / total_stage:.0%} of "
+                          "stage time)", float(ss.mean()), "s", higher_is_better=False)
+                      for stage, ss in per_stage if total_stage > 0]
+        stage_rows.append(Row("outside the stages (hashing, landing, fleet table and report)",
+                              max(0.0, full1.wall_s - total_stage), "s",
+                              "batch wall time", full1.wall_s, False))
+        print_table("Where the time goes (1 process with reports; stage wall times from "
+                    "result.json)", stage_rows)
+        failed = list(full1.result.failed)  # type: ignore[attr-defined]
         if failed:
-            print(f"\nnote: {len(failed)} of {base_n} logs failed in the benchmark fleet: "
-                  + "; ".join(f"{Path(s.log).name}: {s.error['stage']}: {s.error['message']}"
-                              for s in failed[:3]))
+            print(f"\nnote: {len(failed)} of {full1.n} logs have an error in the benchmark fleet "
+                  "(their other stages ran): "
+                  + "; ".join(f"{Path(x.log).parent.name}/{Path(x.log).name}: "
+                              f"{x.error['stage']}: {x.error['message']}" for x in failed[:3]))
+        print("\nThe machine is shared: 'cores obtained' is the CPU the batch got per second of "
+              "wall time; the scaling ratio cannot exceed it. CPU per log shows the engine's own "
+              "overhead (it should not grow with the worker count).")

@@ -94,17 +94,21 @@ def run_processes(tasks: Sequence[LogTask], jobs: int) -> Iterator[LogOutcome]:
     queue = list(reversed(tasks))
     while queue:
         suspects: list[LogTask] = []
+        broken = False
         with ProcessPoolExecutor(max_workers=min(jobs, len(queue)),
                                  mp_context=_context()) as pool:
             running: dict[Future[LogOutcome], LogTask] = {}
-            while (queue or running) and not suspects:
+            while (queue or running) and not broken:
                 while queue and len(running) < 2 * jobs:
                     task = queue.pop()
                     try:
                         running[pool.submit(process_log, task)] = task
                     except BrokenProcessPool:
-                        queue.append(task)
+                        queue.append(task)  # never started: not a suspect
+                        broken = True
                         break
+                if not running:
+                    break
                 done, _ = wait(running, return_when=FIRST_COMPLETED)
                 for fut in done:
                     task = running.pop(fut)
@@ -112,9 +116,11 @@ def run_processes(tasks: Sequence[LogTask], jobs: int) -> Iterator[LogOutcome]:
                         outcome = fut.result()
                     except BrokenProcessPool:
                         suspects.append(task)
+                        broken = True
                     else:
                         yield outcome
-            suspects.extend(running.values())  # lost with the broken pool
+            if broken:
+                suspects.extend(running.values())  # lost with the broken pool
         for task in suspects:
             yield _isolated(task)
 

@@ -178,6 +178,11 @@ def test_processes_and_dask_give_the_same_table(fleet_dir: Path, tmp_path: Path)
         dask = run_batch([fleet_dir], tmp_path / "dask", stages=FAKE, dask=client)
         assert len(dask.ran) == 8
         assert not run_batch([fleet_dir], tmp_path / "dask", stages=FAKE, dask=client).ran
+        # a scheduler address, as `--dask tcp://host:8786` gives it
+        by_address = run_batch([fleet_dir], tmp_path / "addr", stages=FAKE,
+                               dask=cluster.scheduler_address)
+        assert by_address.backend == f"dask {cluster.scheduler_address}"
+    pd.testing.assert_frame_equal(_comparable(serial.table), _comparable(by_address.table))
     pd.testing.assert_frame_equal(_comparable(serial.table), _comparable(procs.table))
     pd.testing.assert_frame_equal(_comparable(serial.table), _comparable(dask.table))
     # byte-identical CSV: the table holds no timings or host names
@@ -288,6 +293,9 @@ def test_empty_results_and_bad_arguments(tmp_path: Path) -> None:
     build_fleet_report(build_fleet_table(tmp_path))  # renders with nothing in it
     with pytest.raises(ConfigError):
         run_batch([tmp_path], tmp_path / "out", stages=FAKE, jobs=0)
+    (tmp_path / "empty").mkdir()
+    with pytest.raises(ConfigError, match="no .mcap or .ulg log in"):
+        run_batch([tmp_path / "empty"], tmp_path / "out", stages=FAKE)
     with pytest.raises(ConfigError):
         BatchSettings(jump_sigma=0.0)
     with pytest.raises(ConfigError):
