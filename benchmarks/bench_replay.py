@@ -39,9 +39,9 @@ def _setup():
 
 
 def _closed_loop(rec, refs, model, gains, vehicle, t_end_s=None, numpy_plant=False) -> float:
-    import sim.plant as plant
     from controller import RobustController
     from replay import ReplayConfig, replay_closed_loop
+    from sim import plant
 
     original = plant.advance
     if numpy_plant:
@@ -75,8 +75,8 @@ def main(argv: list[str]) -> None:
     base_window = 2.0 if quick else 6.0
     slow = _closed_loop(rec, refs, model, gains, vehicle, t_end_s=base_window, numpy_plant=True)
 
-    from replay import replay_open_loop, run_what_if
     from controller import RobustController
+    from replay import replay_open_loop, run_what_if
 
     ctl = flight.topics["/control"]
     t0 = time.perf_counter()

@@ -34,7 +34,7 @@ import numpy as np
 from replay.metrics import wrap_angle
 from replay.trajectory import References, Trajectory
 
-__all__ = ["Claim", "ClaimResult", "PAPER_CLAIMS", "evaluate_claims", "claim_windows"]
+__all__ = ["PAPER_CLAIMS", "Claim", "ClaimResult", "claim_windows", "evaluate_claims"]
 
 
 @dataclass(frozen=True)

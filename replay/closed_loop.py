@@ -25,8 +25,13 @@ from replay.trajectory import STATE_COLUMNS, References, Trajectory
 from taqs.errors import ConfigError
 from taqs.progress import ProgressCallback
 
-__all__ = ["ReplayConfig", "ClosedLoopResult", "replay_closed_loop", "initial_plant_state",
-           "euler_from_quat"]
+__all__ = [
+    "ClosedLoopResult",
+    "ReplayConfig",
+    "euler_from_quat",
+    "initial_plant_state",
+    "replay_closed_loop",
+]
 
 _UNITS = ("m", "m", "m", "m/s", "m/s", "m/s", "rad", "rad", "rad", "rad/s", "rad/s", "rad/s")
 _ANGLES = ("phi_rad", "theta_rad", "psi_rad")
@@ -140,7 +145,7 @@ def initial_plant_state(traj: Trajectory, i: int, thrust_n: np.ndarray) -> np.nd
 
 
 def replay_closed_loop(recorded: Trajectory, refs: References, model: IdentifiedModel,
-                       controller: object, *, config: ReplayConfig = ReplayConfig(),
+                       controller: object, *, config: ReplayConfig | None = None,
                        controller_name: str | None = None, label: str = "",
                        progress: ProgressCallback | None = None) -> ClosedLoopResult:
     """Fly ``controller`` on ``model`` along the recorded references.
@@ -170,12 +175,13 @@ def replay_closed_loop(recorded: Trajectory, refs: References, model: Identified
     from controller import Setpoint, StateEstimate
     from sim.plant import advance
 
+    config = config or ReplayConfig()
     if recorded.t_s.size < 2:
         raise ConfigError("replay: the recorded trajectory has fewer than 2 samples")
     if refs.t_s.size == 0:
         raise ConfigError("replay: /setpoint is empty")
     dt = 1.0 / config.control_rate_hz
-    n_sub = int(round(config.plant_rate_hz / config.control_rate_hz))
+    n_sub = round(config.plant_rate_hz / config.control_rate_hz)
     dt_plant = 1.0 / config.plant_rate_hz
     t0 = max(float(recorded.t_s[0]), float(refs.t_s[0]))
     t1 = min(float(recorded.t_s[-1]), float(refs.t_s[-1]) + 1.0)
@@ -185,7 +191,7 @@ def replay_closed_loop(recorded: Trajectory, refs: References, model: Identified
         t1 = min(t1, config.t_end_s)
     if t1 <= t0 + dt:
         raise ConfigError(f"replay: empty window [{t0:.3f}, {t1:.3f}] s")
-    n = int(math.floor((t1 - t0) / dt)) + 1
+    n = math.floor((t1 - t0) / dt) + 1
     t = t0 + dt * np.arange(n)
     i0 = int(np.searchsorted(recorded.t_s, t0))
     i0 = min(i0, recorded.t_s.size - 1)
@@ -195,7 +201,7 @@ def replay_closed_loop(recorded: Trajectory, refs: References, model: Identified
                np.full(4, model.vehicle.hover_thrust_n / 4 if armed_rec[0] else 0.0))
     x = initial_plant_state(recorded, i0, thrust0)
     p = model.packed
-    n_delay = int(round(model.delay_s / dt_plant))
+    n_delay = round(model.delay_s / dt_plant)
     ring = np.tile(x[13:17], (n_delay + 1, 1))
     wind = np.zeros(3)
     sp = refs.setpoint_on(t)

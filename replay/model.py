@@ -24,8 +24,14 @@ import numpy as np
 from sim.params import GRAVITY_M_S2, P, VehicleParams, pack_params
 from taqs.errors import ConfigError
 
-__all__ = ["IdentifiedModel", "identified_model", "param_value", "scaled_model",
-           "vehicle_record", "VEHICLE_ALIASES"]
+__all__ = [
+    "VEHICLE_ALIASES",
+    "IdentifiedModel",
+    "identified_model",
+    "param_value",
+    "scaled_model",
+    "vehicle_record",
+]
 
 #: PARAMS.json names tried for each quantity, in order (docs/params-schema.md)
 _NAMES: dict[str, tuple[str, ...]] = {
@@ -62,6 +68,8 @@ def param_value(params: Mapping[str, Any] | None, key: str) -> float | None:
         if name in table:
             v = table[name]
             v = v.get("value") if isinstance(v, Mapping) else v
+            if v is None:
+                continue
             try:
                 f = float(v)
             except (TypeError, ValueError):
@@ -179,10 +187,10 @@ def identified_model(params: Mapping[str, Any] | None, metadata: Mapping[str, An
     for i, (b_key, axis, md_key, lever) in enumerate(
             (("b_phi", "ixx_kg_m2", "ixx_kg_m2", l_m), ("b_theta", "iyy_kg_m2", "iyy_kg_m2", l_m),
              ("b_psi", "izz_kg_m2", "izz_kg_m2", kf))):
-        b = param_value(params, b_key)
-        if b is not None and b <= 0:
-            raise ConfigError(f"PARAMS: {b_key} must be positive, got {b}")
-        j = lever / b if b is not None else None
+        b_id = param_value(params, b_key)
+        if b_id is not None and b_id <= 0:
+            raise ConfigError(f"PARAMS: {b_key} must be positive, got {b_id}")
+        j = lever / b_id if b_id is not None else None
         j = pick(axis, j, md_key, getattr(default, axis))
         inertia[axis] = j / float(b_scale[i])
     kw.update(inertia)
@@ -243,4 +251,5 @@ def scaled_model(params: Mapping[str, Any] | None, metadata: Mapping[str, Any] |
     """:func:`identified_model` with ``b[channel]`` multiplied by ``factor``."""
     scale = [1.0, 1.0, 1.0]
     scale[channel] = float(factor)
-    return identified_model(params, metadata, geometry=geometry, b_scale=tuple(scale))
+    return identified_model(params, metadata, geometry=geometry,
+                            b_scale=(scale[0], scale[1], scale[2]))

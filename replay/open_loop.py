@@ -120,18 +120,18 @@ def replay_open_loop(recorded: Trajectory, t_control_s: np.ndarray, thrust_cmd_n
     if thr.ndim != 2 or thr.shape[1] != 4:
         raise ConfigError(f"replay_open_loop: thrust_cmd_n has shape {thr.shape}, expected (k, 4)")
     dt = 1.0 / control_rate_hz
-    n_sub = int(round(plant_rate_hz / control_rate_hz))
+    n_sub = round(plant_rate_hz / control_rate_hz)
     dtp = 1.0 / plant_rate_hz
     t0 = max(float(recorded.t_s[0]), float(t_control_s[0]))
     t1 = min(float(recorded.t_s[-1]), float(t_control_s[-1]))
-    n = max(int(math.floor((t1 - t0) / dt)) + 1, 0)
+    n = max(math.floor((t1 - t0) / dt) + 1, 0)
     t = t0 + dt * np.arange(n)
     cmd = np.nan_to_num(zoh(t, np.asarray(t_control_s, float), thr), nan=0.0)
     arm = np.nan_to_num(zoh(t, np.asarray(t_control_s, float), np.asarray(armed, float)),
                         nan=0.0) > 0.5
     cmd[~arm] = 0.0
-    n_delay = int(round(model.delay_s / dtp))
-    delay_ctrl = int(round(model.delay_s / dt))
+    n_delay = round(model.delay_s / dtp)
+    delay_ctrl = round(model.delay_s / dt)
     # before the first command: the recorded actual thrust when the log has it, else cmd[0]
     i_first = min(int(np.searchsorted(recorded.t_s, t0)), recorded.t_s.size - 1)
     before = cmd[0] if n else np.zeros(4)
@@ -147,7 +147,7 @@ def replay_open_loop(recorded: Trajectory, t_control_s: np.ndarray, thrust_cmd_n
     air = arm & (rec_z > model.vehicle.sonar_height_m + airborne_margin_m)
     pred = np.full((n, 3), np.nan)
     eul = np.full((n, 3), np.nan)
-    steps = max(int(round(horizon_s / dt)), 1)
+    steps = max(round(horizon_s / dt), 1)
     p = model.packed
     wind = np.zeros(3)
     n_win = 0
@@ -161,7 +161,7 @@ def replay_open_loop(recorded: Trajectory, t_control_s: np.ndarray, thrust_cmd_n
         x = initial_plant_state(recorded, i, motors[k0])
         ring = np.empty((n_delay + 1, 4))
         for r in range(n_delay + 1):  # the commands already on their way to the motors
-            back = int(math.floor(k0 - (n_delay - r) / n_sub))
+            back = math.floor(k0 - (n_delay - r) / n_sub)
             ring[(k0 * n_sub - n_delay + r) % (n_delay + 1)] = cmd[back] if back >= 0 else before
         for k in range(k0, k1):
             pred[k] = x[10:13]

@@ -22,8 +22,13 @@ from replay.whatif import WhatIfCase, run_what_if
 from taqs.errors import ProfileError, TaqsError
 from taqs.progress import ProgressCallback
 
-__all__ = ["ReplaySuite", "replay_flight", "resolve_gains", "flown_controller",
-           "nominal_vehicle"]
+__all__ = [
+    "ReplaySuite",
+    "flown_controller",
+    "nominal_vehicle",
+    "replay_flight",
+    "resolve_gains",
+]
 
 
 @dataclass(frozen=True)
@@ -84,7 +89,7 @@ def flown_controller(metadata: dict[str, Any]) -> str:
 def replay_flight(flight: Any, params: dict[str, Any] | None, *,
                   recorded: Trajectory | None = None, gains: Any = None,
                   what_if: str = "basic", rho: float = 0.3, horizon_s: float = 1.0,
-                  config: ReplayConfig = ReplayConfig(),
+                  config: ReplayConfig | None = None,
                   progress: ProgressCallback | None = None) -> ReplaySuite:
     """Replay a flight on its identified model.
 
@@ -110,6 +115,7 @@ def replay_flight(flight: Any, params: dict[str, Any] | None, *,
     """
     from controller import RobustController, RotorGeometry
 
+    config = config or ReplayConfig()
     md = dict(getattr(flight, "metadata", {}) or {})
     units = str(md.get("taqs.vehicle", {}).get("control_units", "newton")).strip().lower()
     if units != "newton":

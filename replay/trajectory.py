@@ -16,7 +16,7 @@ import pandas as pd
 
 from taqs.errors import MissingTopicError, ProfileError
 
-__all__ = ["Trajectory", "References", "STATE_COLUMNS", "zoh"]
+__all__ = ["STATE_COLUMNS", "References", "Trajectory", "zoh"]
 
 #: columns of a VehicleState table (``/state_estimate``, ``/ground_truth``) in Trajectory order
 STATE_COLUMNS: tuple[str, ...] = (

@@ -25,8 +25,14 @@ from replay.model import IdentifiedModel, identified_model
 from replay.trajectory import References, Trajectory
 from taqs.errors import ConfigError
 
-__all__ = ["WhatIfCase", "pd_pole_placement", "design_poles", "what_if_cases", "run_what_if",
-           "CHANNELS"]
+__all__ = [
+    "CHANNELS",
+    "WhatIfCase",
+    "design_poles",
+    "pd_pole_placement",
+    "run_what_if",
+    "what_if_cases",
+]
 
 CHANNELS = ("phi", "theta", "psi")
 
@@ -70,7 +76,7 @@ def pd_pole_placement(b: np.ndarray, poles: np.ndarray) -> tuple[np.ndarray, np.
     b = np.asarray(b, float)
     if np.any(b <= 0):
         raise ConfigError("pd_pole_placement: every b_i must be positive")
-    g = place_attitude_gains(np.asarray(poles), b)
+    g = place_attitude_gains(np.asarray(poles).tolist(), b.tolist())
     return g.kp, g.kd
 
 
@@ -90,7 +96,7 @@ def what_if_cases(kind: str) -> list[str]:
 def run_what_if(recorded: Trajectory, refs: References, params: Mapping[str, Any] | None,
                 metadata: Mapping[str, Any], make_controller: Callable[..., Any],
                 gains: Any, *, kind: str = "full", rho: float = 0.3,
-                config: ReplayConfig = ReplayConfig(),
+                config: ReplayConfig | None = None,
                 reuse: Mapping[str, ClosedLoopResult] | None = None,
                 progress: Callable[[int, int], None] | None = None) -> list[WhatIfCase]:
     """Run the what-if sweep ``kind``.
@@ -109,6 +115,7 @@ def run_what_if(recorded: Trajectory, refs: References, params: Mapping[str, Any
     """
     if not (0.0 < rho < 1.0):
         raise ConfigError(f"what-if: rho must lie in (0, 1), not {rho!r}")
+    config = config or ReplayConfig()
     names = what_if_cases(kind)
     out: list[WhatIfCase] = []
     base_model = identified_model(params, metadata)
@@ -128,7 +135,8 @@ def run_what_if(recorded: Trajectory, refs: References, params: Mapping[str, Any
             scale[i] = f
             desc = f"b_{ch} x {f:g} (rho = {rho:g}), PD + compensator"
             try:
-                model = identified_model(params, metadata, b_scale=tuple(scale))
+                model = identified_model(params, metadata,
+                                         b_scale=(scale[0], scale[1], scale[2]))
             except ConfigError as exc:
                 out.append(WhatIfCase(name, desc, None, str(exc)))
                 continue

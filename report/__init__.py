@@ -21,7 +21,18 @@ from report.pipeline import ekf_view, prepare_inputs
 from report.summary import SCHEMA_NAME, SCHEMA_VERSION, dumps, json_safe, validate_summary
 
 __all__ = [
-    "prepare_inputs", "ekf_view", "build_report", "write_report", "Report",
-    "ReportInputs", "EkfView", "SensorConsistency", "LogInfo",
-    "SCHEMA_NAME", "SCHEMA_VERSION", "validate_summary", "dumps", "json_safe",
+    "SCHEMA_NAME",
+    "SCHEMA_VERSION",
+    "EkfView",
+    "LogInfo",
+    "Report",
+    "ReportInputs",
+    "SensorConsistency",
+    "build_report",
+    "dumps",
+    "ekf_view",
+    "json_safe",
+    "prepare_inputs",
+    "validate_summary",
+    "write_report",
 ]

@@ -10,8 +10,18 @@ import math
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
 
-__all__ = ["Raw", "Section", "esc", "fmt", "table", "figure", "badge", "paragraph",
-           "render_document", "kv_table"]
+__all__ = [
+    "Raw",
+    "Section",
+    "badge",
+    "esc",
+    "figure",
+    "fmt",
+    "kv_table",
+    "paragraph",
+    "render_document",
+    "table",
+]
 
 
 class Raw(str):

@@ -14,7 +14,7 @@ import numpy as np
 
 from replay.trajectory import Trajectory
 
-__all__ = ["SensorConsistency", "EkfView", "ReportInputs", "LogInfo"]
+__all__ = ["EkfView", "LogInfo", "ReportInputs", "SensorConsistency"]
 
 
 @dataclass(frozen=True)

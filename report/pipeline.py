@@ -23,13 +23,13 @@ from report.inputs import EkfView, LogInfo, ReportInputs, SensorConsistency
 from taqs.errors import NotIdentifiableError, TaqsError
 from taqs.progress import ProgressCallback, null_progress
 
-__all__ = ["prepare_inputs", "ekf_view", "StageProgress"]
+__all__ = ["StageProgress", "ekf_view", "prepare_inputs"]
 
 StageProgress = Callable[[str], AbstractContextManager[ProgressCallback]]
 
 
 @contextlib.contextmanager
-def _quiet(stage: str) -> Iterator[ProgressCallback]:  # noqa: ARG001 - same shape as terminal
+def _quiet(stage: str) -> Iterator[ProgressCallback]:
     yield null_progress
 
 

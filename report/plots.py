@@ -12,18 +12,28 @@ import base64
 import io
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import Any
 
 import matplotlib
 import numpy as np
 from matplotlib.figure import Figure
 
-__all__ = ["Series", "decimate", "figure_uri", "time_plot", "xy_plot", "band_plot",
-           "scatter_plot", "new_figure", "MAX_POINTS"]
+__all__ = [
+    "MAX_POINTS",
+    "Series",
+    "band_plot",
+    "decimate",
+    "figure_uri",
+    "new_figure",
+    "scatter_plot",
+    "time_plot",
+    "xy_plot",
+]
 
 #: points per drawn line after decimation
 MAX_POINTS = 900
 
-_RC = {
+_RC: dict[str, Any] = {
     "svg.hashsalt": "taqs-report",
     "svg.fonttype": "none",
     "font.size": 9,
@@ -35,6 +45,11 @@ _RC = {
     "legend.frameon": False,
     "lines.linewidth": 1.1,
 }
+
+
+def _style() -> Any:
+    """The report's matplotlib style as a context (rcParams restored on exit)."""
+    return matplotlib.rc_context(_RC)  # type: ignore[arg-type]
 
 
 @dataclass(frozen=True)
@@ -93,7 +108,7 @@ def decimate(x: np.ndarray, y: np.ndarray, max_points: int = MAX_POINTS
 def new_figure(nrows: int = 1, ncols: int = 1, *, height_in: float = 2.4,
                width_in: float = 9.0, sharex: bool = True) -> tuple[Figure, np.ndarray]:
     """A figure and its axes array (always 2-D), sized for the report's column."""
-    with matplotlib.rc_context(_RC):
+    with _style():
         h = height_in * nrows
         fig = Figure(figsize=(width_in, h))
         axes = fig.subplots(nrows, ncols, sharex=sharex, squeeze=False)
@@ -115,7 +130,7 @@ def figure_uri(fig: Figure, raster: bool = False) -> str:
     as an element, which makes them slow to write and heavy to display.
     """
     buf = io.BytesIO()
-    with matplotlib.rc_context(_RC):
+    with _style():
         if raster:
             fig.savefig(buf, format="png", dpi=PNG_DPI, metadata={"Software": None})
             mime = "image/png"
@@ -155,7 +170,7 @@ def time_plot(panels: Sequence[tuple[str, Sequence[Series]]], *, xlabel: str = "
     spans : sequence of (t_start_s, t_end_s, color)
         Shaded time spans drawn on every panel (windows, findings).
     """
-    with matplotlib.rc_context(_RC):
+    with _style():
         fig, axes = new_figure(len(panels), 1, height_in=height_in)
         for ax, (ylabel, series) in zip(axes[:, 0], panels):
             for a, b, c in spans:
@@ -172,7 +187,7 @@ def time_plot(panels: Sequence[tuple[str, Sequence[Series]]], *, xlabel: str = "
 def xy_plot(series: Sequence[Series], *, xlabel: str, ylabel: str, title: str = "",
             equal: bool = True, size_in: float = 4.6) -> str:
     """One x-y plot (a path seen from above)."""
-    with matplotlib.rc_context(_RC):
+    with _style():
         fig, axes = new_figure(1, 1, height_in=size_in, width_in=size_in * 1.15, sharex=False)
         ax = axes[0, 0]
         for s in series:
@@ -200,7 +215,7 @@ def band_plot(panels: Sequence[tuple[str, np.ndarray, np.ndarray, float, float]]
     panels : sequence of (label, t_s, value, lower, upper)
         ``t_s`` and ``value`` of shape (n,); the bounds are drawn as horizontal lines.
     """
-    with matplotlib.rc_context(_RC):
+    with _style():
         fig, axes = new_figure(len(panels), 1, height_in=height_in)
         for ax, (label, t, v, lo, hi) in zip(axes[:, 0], panels):
             x, y = decimate(t, v)
@@ -219,7 +234,7 @@ def band_plot(panels: Sequence[tuple[str, np.ndarray, np.ndarray, float, float]]
 def scatter_plot(panels: Sequence[tuple[str, np.ndarray, np.ndarray]], *, xlabel: str,
                  ylabel: str, title: str = "") -> str:
     """Side-by-side scatter panels (predicted against measured), with the identity line."""
-    with matplotlib.rc_context(_RC):
+    with _style():
         fig, axes = new_figure(1, len(panels), height_in=2.8, width_in=9.0, sharex=False)
         for ax, (label, x, y) in zip(axes[0, :], panels):
             k = np.isfinite(x) & np.isfinite(y)

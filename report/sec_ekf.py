@@ -12,8 +12,9 @@ from replay.trajectory import STATE_COLUMNS, Trajectory
 from report.html import Raw, Section, badge, figure, fmt, table
 from report.inputs import ReportInputs, SensorConsistency
 from report.plots import Series, band_plot, time_plot
+from taqs.errors import TaqsError
 
-__all__ = ["ekf_section", "comparison_rows", "state_comparison", "nis_summary", "ANGLE_NAMES"]
+__all__ = ["ANGLE_NAMES", "comparison_rows", "ekf_section", "nis_summary", "state_comparison"]
 
 ANGLE_NAMES = ("phi_rad", "theta_rad", "psi_rad")
 _UNITS = ("m", "m", "m", "m/s", "m/s", "m/s", "rad", "rad", "rad", "rad/s", "rad/s", "rad/s")
@@ -41,7 +42,8 @@ def display_dict(comp: Comparison) -> dict[str, Any]:
     channel names renamed to say so (``phi_deg``, ``p_deg_s``)."""
     d = comp.as_dict()
     out: dict[str, Any] = {}
-    for name, ch in d["channels"].items():  # type: ignore[union-attr]
+    channels: dict[str, dict[str, Any]] = d["channels"]  # type: ignore[assignment]
+    for name, ch in channels.items():
         if ch["unit"] in ("rad", "rad/s"):
             for k in ("rms", "max_abs", "p95_abs", "bias"):
                 ch[k] = ch[k] * _DEG
@@ -85,7 +87,7 @@ def _traj(flight: Any, topic: str) -> Trajectory | None:
         return None
     try:
         return Trajectory.from_frame(df, topic=topic)
-    except Exception:
+    except (TaqsError, KeyError, ValueError):
         return None
 
 
@@ -125,9 +127,13 @@ def ekf_section(inp: ReportInputs, summary: dict[str, Any]) -> Section:
             ser.append(Series(truth.t_s, np.rad2deg(truth.euler_rad[:, j]), "truth", "--",
                               alpha=0.8))
         panels.append((lab, ser))
+    def column(tr: Trajectory, j: int) -> np.ndarray:
+        return tr.velocity_m_s_W[:, j] if j < 2 else tr.position_m_W[:, 2]
+
     for j, lab in enumerate(("vx (m/s)", "vy (m/s)", "z (m)")):
-        col = (lambda tr, j=j: tr.velocity_m_s_W[:, j]) if j < 2 else \
-            (lambda tr: tr.position_m_W[:, 2])
+        def col(tr: Trajectory, j: int = j) -> np.ndarray:
+            return column(tr, j)
+
         ser = [Series(est.t_s, col(est), "EKF")]
         if onboard is not None:
             ser.append(Series(onboard.t_s, col(onboard), "onboard", ":"))

@@ -11,9 +11,16 @@ from replay.trajectory import References, Trajectory
 from report.html import Raw, Section, badge, cards, esc, figure, fmt, kv_table, table
 from report.inputs import ReportInputs
 from report.plots import Series, time_plot, xy_plot
+from taqs.errors import TaqsError
 
-__all__ = ["log_summary", "best_trajectory", "flight_section", "quality_section",
-           "AIRBORNE_MARGIN_M", "ekf_observes_position"]
+__all__ = [
+    "AIRBORNE_MARGIN_M",
+    "best_trajectory",
+    "ekf_observes_position",
+    "flight_section",
+    "log_summary",
+    "quality_section",
+]
 
 #: height above the resting sonar height (0.11 m) taken as airborne
 AIRBORNE_MARGIN_M = 0.05
@@ -25,7 +32,7 @@ def _topics(flight: Any) -> dict[str, dict[str, Any]]:
     for name, df in sorted(getattr(flight, "topics", {}).items()):
         t = df.index.to_numpy(float) if len(df) else np.empty(0)
         span = float(t[-1] - t[0]) if t.size > 1 else 0.0
-        out[name] = {"type": getattr(flight, "types", {}).get(name), "count": int(len(df)),
+        out[name] = {"type": getattr(flight, "types", {}).get(name), "count": len(df),
                      "t_start_s": float(t[0]) if t.size else None,
                      "t_end_s": float(t[-1]) if t.size else None,
                      "rate_hz": (t.size - 1) / span if span > 0 else None}
@@ -36,7 +43,7 @@ def log_summary(inp: ReportInputs) -> dict[str, Any]:
     """The ``log`` object of the summary."""
     f = inp.flight
     t0 = getattr(f, "t0_ns", None)
-    utc = (_dt.datetime.fromtimestamp(t0 / 1e9, tz=_dt.timezone.utc).isoformat()
+    utc = (_dt.datetime.fromtimestamp(t0 / 1e9, tz=_dt.UTC).isoformat()
            if t0 else None)
     return {"path": inp.log.path or getattr(f, "source", None), "sha256": inp.log.sha256,
             "size_bytes": inp.log.size_bytes, "encoding": getattr(f, "encoding", None),
@@ -69,7 +76,7 @@ def best_trajectory(inp: ReportInputs) -> Trajectory | None:
         if df is not None and len(df):
             try:
                 return Trajectory.from_frame(df, topic=topic, label=topic)
-            except Exception:  # a malformed table: the quality section reports it
+            except (TaqsError, KeyError, ValueError):  # malformed: the quality section reports it
                 continue
     return None
 
@@ -80,14 +87,14 @@ def _traj(flight: Any, topic: str) -> Trajectory | None:
         return None
     try:
         return Trajectory.from_frame(df, topic=topic, label=topic)
-    except Exception:
+    except (TaqsError, KeyError, ValueError):
         return None
 
 
 def _refs(flight: Any) -> References | None:
     try:
         return References.from_flight(flight)
-    except Exception:
+    except (TaqsError, KeyError, ValueError):
         return None
 
 
@@ -109,8 +116,9 @@ def flight_section(inp: ReportInputs, summary: dict[str, Any]) -> Section:
                       ("start (UTC)", log["t0_utc"] or "\u2013"),
                       ("case / controller", f"{case or 'unknown'} / {ctrl or 'unknown'}")]))
     if traj is None or traj.t_s.size < 2:
-        sec.status, sec.message = "missing", "no state in the log (/state_estimate, " \
-            "/ground_truth) and no EKF estimate: nothing to plot"
+        sec.status = "missing"
+        sec.message = ("no state in the log (/state_estimate, /ground_truth) and no EKF "
+                       "estimate: nothing to plot")
         out["status"] = "missing"
         out["reason"] = sec.message
         _topics_table(sec, log)

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from dataclasses import asdict, is_dataclass
+import math
 from typing import Any
 
 import numpy as np
@@ -14,8 +14,9 @@ from report.inputs import ReportInputs
 from report.plots import Series, time_plot
 from report.sec_ekf import COMPARISON_HEADERS, comparison_rows, display_dict, display_name
 from report.sec_flight import best_trajectory
+from taqs.errors import TaqsError
 
-__all__ = ["replay_section", "claims_section"]
+__all__ = ["claims_section", "replay_section"]
 
 
 #: what-if table columns: claim id (or "roll_pitch": the one of the case's controller), header
@@ -30,7 +31,7 @@ _WHAT_IF_COLUMNS = (
 
 def _small(x: float) -> str:
     """A claim figure: '< 0.001' below a thousandth of its unit (a replay without noise)."""
-    return "< 0.001" if x == x and abs(x) < 1e-3 else fmt(x)
+    return "< 0.001" if math.isfinite(x) and abs(x) < 1e-3 else fmt(x)
 
 
 def _claims_dict(claims: list[ClaimResult]) -> dict[str, dict[str, Any]]:
@@ -179,7 +180,7 @@ def claims_section(inp: ReportInputs, summary: dict[str, Any]) -> Section:
     traj = best_trajectory(inp)
     try:
         refs = References.from_flight(inp.flight)
-    except Exception as exc:  # no /setpoint: nothing to measure against
+    except TaqsError as exc:  # no /setpoint: nothing to measure against
         out.update({"status": "missing", "reason": str(exc), "items": []})
         sec.status, sec.message = "missing", str(exc)
         return sec

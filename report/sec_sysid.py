@@ -20,7 +20,7 @@ from report.inputs import ReportInputs
 from report.plots import Series, scatter_plot, time_plot
 from report.sec_ekf import display_dict, display_name
 
-__all__ = ["sysid_section", "parameter_rows", "flatten_numbers"]
+__all__ = ["flatten_numbers", "parameter_rows", "sysid_section"]
 
 Z95 = 1.959963984540054
 DASH = "\u2013"
@@ -82,11 +82,15 @@ def _fit_rows(fit: Any) -> list[tuple[object, ...]]:
     for ch, f in fit.items():
         if not isinstance(f, Mapping):
             continue
-        tr = f.get("train") if isinstance(f.get("train"), Mapping) else {}
-        va = f.get("validation") if isinstance(f.get("validation"), Mapping) else {}
+        tr_: Any = f.get("train")
+        va_: Any = f.get("validation")
+        tr: Mapping[str, Any] = tr_ if isinstance(tr_, Mapping) else {}
+        va: Mapping[str, Any] = va_ if isinstance(va_, Mapping) else {}
         for signal in sorted(set(tr) | set(va), key=lambda k: (k != "output", k)):
-            a = tr.get(signal) if isinstance(tr.get(signal), Mapping) else {}
-            b = va.get(signal) if isinstance(va.get(signal), Mapping) else {}
+            a_: Any = tr.get(signal)
+            b_: Any = va.get(signal)
+            a: Mapping[str, Any] = a_ if isinstance(a_, Mapping) else {}
+            b: Mapping[str, Any] = b_ if isinstance(b_, Mapping) else {}
             if not a and not b:
                 continue
             rows.append((ch, f.get("method", "\u2013"), signal, fmt(_num(a.get("vaf_pct"))),

@@ -16,7 +16,7 @@ import numpy as np
 
 from taqs.errors import ConfigError
 
-__all__ = ["SCHEMA_NAME", "SCHEMA_VERSION", "SECTIONS", "json_safe", "dumps", "validate_summary"]
+__all__ = ["SCHEMA_NAME", "SCHEMA_VERSION", "SECTIONS", "dumps", "json_safe", "validate_summary"]
 
 SCHEMA_NAME = "taqs.report.summary"
 SCHEMA_VERSION = 1

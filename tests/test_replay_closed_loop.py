@@ -6,8 +6,16 @@ import numpy as np
 import pytest
 
 from controller import ControllerGains, NominalVehicle, PositionGains, RobustController
-from replay import (References, ReplayConfig, Trajectory, design_poles, identified_model,
-                    pd_pole_placement, replay_closed_loop, replay_open_loop)
+from replay import (
+    References,
+    ReplayConfig,
+    Trajectory,
+    design_poles,
+    identified_model,
+    pd_pole_placement,
+    replay_closed_loop,
+    replay_open_loop,
+)
 from sim.params import GRAVITY_M_S2
 from taqs.errors import ConfigError
 

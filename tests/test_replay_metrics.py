@@ -45,7 +45,7 @@ def test_angles_are_compared_on_the_circle() -> None:
 def test_test_is_interpolated_onto_the_reference_time_base_without_extrapolation() -> None:
     t_ref = np.linspace(0.0, 10.0, 101)
     t_test = np.linspace(2.0, 8.0, 7)       # coarse and shorter
-    ramp = lambda t: 2.0 * t + 1.0          # noqa: E731 - linear: interpolation is exact
+    ramp = lambda t: 2.0 * t + 1.0
     comp = compare_trajectories(t_ref, ramp(t_ref)[:, None], t_test, ramp(t_test)[:, None],
                                 ["x"], ["m"])
     assert comp.t_s[0] == pytest.approx(2.0) and comp.t_s[-1] == pytest.approx(8.0)

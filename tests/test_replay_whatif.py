@@ -4,12 +4,11 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from test_replay_closed_loop import MD, _hover_refs, _params
 
 from controller import ControllerGains, NominalVehicle, PositionGains, RobustController
 from replay import ReplayConfig, identified_model, replay_closed_loop, run_what_if, what_if_cases
 from taqs.errors import ConfigError
-
-from test_replay_closed_loop import MD, _hover_refs, _params
 
 GAINS = ControllerGains(position=PositionGains(kzd=5.0, kzp=4.0))
 

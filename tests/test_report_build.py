@@ -80,7 +80,7 @@ def test_the_page_is_self_contained(plain_report) -> None:
     html = plain_report.html
     assert "<script" not in html.lower()
     assert "<link" not in html.lower()
-    assert not re.search(r"""(src|href)\s*=\s*["']?(https?:)?//""", html, re.I)
+    assert not re.search(r"""(src|href)\s*=\s*["']?(https?:)?//""", html, re.IGNORECASE)
     srcs = re.findall(r'<img src="([^"]+)"', html)
     assert srcs and all(s.startswith(("data:image/svg+xml;base64,", "data:image/png;base64,"))
                         for s in srcs)

@@ -114,7 +114,7 @@ def test_the_report_renders_in_chromium_without_errors(run, tmp_path) -> None:
     dom = subprocess.run(
         [browser, *CHROMIUM_FLAGS, f"--user-data-dir={tmp_path / 'profile-dom'}",
          "--enable-logging=stderr", "--v=0", "--virtual-time-budget=3000", "--dump-dom",
-         hooked.as_uri()], capture_output=True, text=True, timeout=180)
+         hooked.as_uri()], check=False, capture_output=True, text=True, timeout=180)
     assert dom.returncode == 0, dom.stderr[-2000:]
     (OUTPUT / "report_dom.html").write_text(dom.stdout)
     root = re.search(r"<html[^>]*>", dom.stdout)
@@ -134,7 +134,7 @@ def test_the_report_renders_in_chromium_without_errors(run, tmp_path) -> None:
     cap = subprocess.run(
         [browser, *CHROMIUM_FLAGS, f"--user-data-dir={tmp_path / 'profile-shot'}",
          "--hide-scrollbars", "--window-size=1280,4000", f"--screenshot={shot}",
-         html.as_uri()], capture_output=True, text=True, timeout=180)
+         html.as_uri()], check=False, capture_output=True, text=True, timeout=180)
     assert cap.returncode == 0, cap.stderr[-2000:]
     data = shot.read_bytes()
     assert data[:8] == b"\x89PNG\r\n\x1a\n" and len(data) > 50_000

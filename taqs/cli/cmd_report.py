@@ -13,7 +13,7 @@ from typing import Any
 
 from taqs.errors import ConfigError
 
-__all__ = ["add_parser", "run", "load_params_file", "load_gains_file"]
+__all__ = ["add_parser", "load_gains_file", "load_params_file", "run"]
 
 _EXAMPLE = """\
 examples:
@@ -137,9 +137,7 @@ def run(args: argparse.Namespace) -> int:
     params = load_params_file(args.params) if args.params else None
     gains = load_gains_file(args.gains) if args.gains else None
     with terminal_progress("read", unit="msg") as cb:
-        flight = read_flight(src, strict=args.strict, **({"progress": cb}
-                                                         if _accepts_progress(read_flight)
-                                                         else {}))
+        flight = read_flight(src, strict=args.strict, progress=cb)
     info = LogInfo(path=str(src), sha256=_sha256(src), size_bytes=os.path.getsize(src))
 
     def stage(name: str) -> Any:
@@ -162,11 +160,3 @@ def run(args: argparse.Namespace) -> int:
             print(f"{src}: {stage_name}: {msg}", file=sys.stderr)
     return 0
 
-
-def _accepts_progress(fn: Any) -> bool:
-    import inspect
-
-    try:
-        return "progress" in inspect.signature(fn).parameters
-    except (TypeError, ValueError):
-        return False
