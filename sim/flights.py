@@ -22,6 +22,7 @@ from __future__ import annotations
 import dataclasses
 import time
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -34,6 +35,9 @@ from sim.record import flight_from_log
 from sim.references import SQUARE_X, SQUARE_Y, SQUARE_Z, TAKEOFF_LANDING_Z, Reference, hover_z
 from taqs.errors import ConfigError
 from taqs.progress import ProgressCallback
+
+if TYPE_CHECKING:
+    from flightlog import Flight
 
 __all__ = [
     "CASES",
@@ -135,7 +139,7 @@ class SimResult:
         Time the closed loop took.
     """
 
-    flight: object
+    flight: Flight
     truth: VehicleParams
     sensors: SensorParams
     wind: WindParams
@@ -159,7 +163,7 @@ class SimResult:
             "sensors": _jsonable(dataclasses.asdict(self.sensors)),
             "mag_field_t_W": self.sensors.mag_field_T_W().tolist(),
             "wind": dataclasses.asdict(self.wind),
-            "nominal": self.flight.metadata.get("taqs.vehicle", {}),  # type: ignore[attr-defined]
+            "nominal": self.flight.metadata.get("taqs.vehicle", {}),
         }
 
 
