@@ -451,7 +451,8 @@ def _scan(p: str, size: int, mm: mmap.mmap, want, progress) -> McapScan:
     index: list[tuple[int, int, int, int]] | None = None
     try:
         def on_chunk(j: int, o: int, n: int) -> None:
-            _chunk(scan, col, mv, o, n, partial=False)
+            res = _inflate(mv, o, n, False)
+            _ingest(scan, col, res, partial=False)
             if progress is not None:
                 progress(o + n, size)
 
@@ -513,50 +514,82 @@ def _partial_tail(scan: McapScan, col: _Collector, mv: memoryview, pos: int, siz
     _chunk(scan, col, mv, pos + 9, size - pos - 9, partial=True)
 
 
-def _chunk(scan: McapScan, col: _Collector, mv: memoryview, o: int, n: int, *,
-           partial: bool) -> None:
+@dataclass
+class _Inflated:
+    """A chunk decompressed and walked, or why it failed."""
+
+    offset: int
+    header_ok: bool = False
+    t_start: int = 0
+    t_end: int = 0
+    compression: str = ""
+    records: bytes = b""
+    ops: np.ndarray | None = None
+    offs: np.ndarray | None = None
+    lens: np.ndarray | None = None
+    error: str | None = None
+
+
+def _inflate(mv: memoryview, o: int, n: int, partial: bool) -> _Inflated:
+    """Parse, decompress, check and walk one chunk (no shared state: could run in a thread)."""
+    res = _Inflated(o - 9)
     cur = _Cursor(mv, o, o + n)
     try:
-        t_start = cur.u64()
-        t_end = cur.u64()
+        res.t_start = cur.u64()
+        res.t_end = cur.u64()
         usize = cur.u64()
         crc = cur.u32()
-        compression = cur.string()
+        res.compression = cur.string()
         rlen = cur.u64()
     except ValueError:
-        if not partial:
-            scan.corrupt_chunks.append(CorruptChunk(o - 9, 0, 0, "chunk header too short"))
-        return
-    scan.chunk_count += 1
-    scan.compressions.add(compression)
+        res.error = "chunk header too short"
+        return res
+    res.header_ok = True
     avail = o + n - cur.p
     cut = rlen > avail
     if cut and not partial:
-        scan.corrupt_chunks.append(CorruptChunk(o - 9, t_start, t_end,
-                                                "records longer than the chunk"))
-        return
+        res.error = "records longer than the chunk"
+        return res
     comp = mv[cur.p:cur.p + min(rlen, avail)]
     try:
-        records = _decompress(compression, comp, usize, partial=cut)
-    except Exception as exc:  # zstd / lz4 raise their own error types
-        scan.corrupt_chunks.append(CorruptChunk(o - 9, t_start, t_end,
-                                                f"decompression failed ({type(exc).__name__})"))
-        return
+        records = _decompress(res.compression, comp, usize, partial=cut)
+    except Exception as exc:  # noqa: BLE001 - zstd / lz4 raise their own error types
+        res.error = f"decompression failed ({type(exc).__name__})"
+        return res
     if not cut:
         if len(records) != usize:
-            scan.corrupt_chunks.append(CorruptChunk(
-                o - 9, t_start, t_end, f"decompressed to {len(records)} bytes, not {usize}"))
-            return
+            res.error = f"decompressed to {len(records)} bytes, not {usize}"
+            return res
         if crc != 0 and zlib.crc32(records) != crc:
-            scan.corrupt_chunks.append(CorruptChunk(o - 9, t_start, t_end, "CRC mismatch"))
-            return
+            res.error = "CRC mismatch"
+            return res
     rbuf = np.frombuffer(records, dtype=np.uint8)
     ops, offs, lens, stop = _walk(rbuf, 0, rbuf.size)
     if stop != rbuf.size and not cut:
-        scan.corrupt_chunks.append(CorruptChunk(o - 9, t_start, t_end,
-                                                "records do not fill the chunk"))
+        res.error = "records do not fill the chunk"
+        return res
+    res.records, res.ops, res.offs, res.lens = records, ops, offs, lens
+    return res
+
+
+def _ingest(scan: McapScan, col: _Collector, res: _Inflated, partial: bool) -> None:
+    """Record a chunk's definitions and messages (main thread)."""
+    if not res.header_ok:
+        if not partial:
+            scan.corrupt_chunks.append(CorruptChunk(res.offset, 0, 0, res.error or ""))
         return
-    rmv = memoryview(records)
-    _records(scan, col, rbuf, rmv, ops, offs, lens, top=False)
-    msg = ops == OP_MESSAGE
-    col.add(rbuf, offs[msg], lens[msg])
+    scan.chunk_count += 1
+    scan.compressions.add(res.compression)
+    if res.error is not None:
+        scan.corrupt_chunks.append(CorruptChunk(res.offset, res.t_start, res.t_end, res.error))
+        return
+    assert res.ops is not None and res.offs is not None and res.lens is not None
+    rbuf = np.frombuffer(res.records, dtype=np.uint8)
+    _records(scan, col, rbuf, memoryview(res.records), res.ops, res.offs, res.lens, top=False)
+    msg = res.ops == OP_MESSAGE
+    col.add(rbuf, res.offs[msg], res.lens[msg])
+
+
+def _chunk(scan: McapScan, col: _Collector, mv: memoryview, o: int, n: int, *,
+           partial: bool) -> None:
+    _ingest(scan, col, _inflate(mv, o, n, partial), partial)
