@@ -566,10 +566,11 @@ def predict(design: AttitudeDesign, fit: AttitudeFit, k: int, kind: str
             ) -> tuple[np.ndarray, np.ndarray]:
     """Measured and predicted output of channel k on ``design``'s rows.
 
-    ``kind="ee"``: angular acceleration (rad/s^2); ``"oe"``: rate simulated over the OE
-    windows (rad/s). Trims of flights the fit did not see are the mean of its trims.
+    ``kind="ee"``: angular acceleration (rad/s^2); ``"sel"``: the same low-passed at
+    ``selection_cutoff_hz`` (what the model can be judged on: the forward difference of a
+    gyro is mostly noise above it); ``"oe"``: rate simulated over the OE windows (rad/s). Trims of flights the fit did not see are the mean of its trims.
     """
-    y, A = design.system(k, fit.tau_m_s, fit.delay_s, "oe_ic" if kind == "oe" else "ee")
+    y, A = design.system(k, fit.tau_m_s, fit.delay_s, "oe_ic" if kind == "oe" else kind)
     th = fit.theta[k]
     if th.size != A.shape[1]:
         th = np.concatenate([th[:N_FIXED], np.full(A.shape[1] - N_FIXED, th[N_FIXED:].mean())])

@@ -112,8 +112,9 @@ class IdentificationConfig:
         drives the delay to zero. Commands two or more samples old are uncorrelated with that
         noise. Empty: ordinary least squares.
     validation_window_s : float
-        Length of the simulation windows of the held-out rate prediction (s): long enough
-        that a wrong model shows (a 0.25 s window would flatter any model).
+        Length of the simulation windows of the held-out rate prediction (s): a
+        half-second horizon, longer than the OE windows (a wrong gain shows) and short
+        enough that unmodelled slow disturbances (wind outdoors) do not swamp the metric.
     estimator : {"equation_error", "auto", "output_error"}
         Which estimate is reported. ``equation_error`` (default): two-stage least squares,
         unbiased in closed loop; output error still runs, as a check (a warning when it
@@ -148,7 +149,7 @@ class IdentificationConfig:
     loss: str = "soft_l1"
     selection_cutoff_hz: float = 8.0
     instrument_lags: tuple[int, ...] = (2, 3, 4, 6, 9, 14)
-    validation_window_s: float = 2.0
+    validation_window_s: float = 0.5
     estimator: str = "equation_error"
     oe_disagree_sigma: float = 3.0
     validation_fraction: float = 0.25

@@ -18,6 +18,8 @@ import pandas as pd
 
 from taqs.errors import MissingTopicError, NotIdentifiableError, ProfileError
 
+from .filters import lowpass
+
 __all__ = ["ChannelData", "channel_data_from_flight", "channel_data_from_arrays"]
 
 _STATE_COLS = ("x_m", "y_m", "z_m", "vx_m_s", "vy_m_s", "vz_m_s", "phi_rad", "theta_rad",
@@ -144,7 +146,7 @@ def _state_frame(flight: Any, estimate: Any | None) -> tuple[pd.DataFrame | None
 def channel_data_from_flight(flight: Any, *, estimate: Any | None = None,
                              rate_source: str = "gyro", state_source: str = "auto",
                              name: str | None = None) -> ChannelData:
-    """Resample a flight's signals onto its IMU grid.
+    """Resample a flight's signals onto its IMU grid (or the /control grid, if slower).
 
     Parameters
     ----------
@@ -175,7 +177,13 @@ def channel_data_from_flight(flight: Any, *, estimate: Any | None = None,
     imu = _clean(topics["/imu"])
     ctl = _clean(topics["/control"])
     t_imu = imu.index.to_numpy(dtype=float)
-    dt = float(np.median(np.diff(t_imu)))
+    dt_imu = float(np.median(np.diff(t_imu)))
+    dt_ctl = float(np.median(np.diff(ctl.index.to_numpy(dtype=float))))
+    # the grid is the slower of the two: commands logged at a lower rate than the IMU (PX4's
+    # default logging: 50 Hz setpoints, 200 Hz IMU) say nothing between their samples, and a
+    # held command on a fine grid would be a staircase the vehicle never flew
+    dt = max(dt_imu, dt_ctl) if dt_ctl > 1.5 * dt_imu else dt_imu
+    anti_alias = dt > 1.5 * dt_imu
     t0 = max(t_imu[0], ctl.index[0])
     t1 = min(t_imu[-1], ctl.index[-1])
     if not t1 > t0 + 10 * dt:
@@ -201,9 +209,14 @@ def channel_data_from_flight(flight: Any, *, estimate: Any | None = None,
         z = _lin(ts, sdf["z_m"].to_numpy(float), t)
         rates_state = _lin(ts, sdf[["p_rad_s", "q_rad_s", "r_rad_s"]].to_numpy(float), t)
 
+    def imu_cols(cols: list[str]) -> np.ndarray:
+        x = imu[cols].to_numpy(float, copy=True)
+        if anti_alias:     # second order, zero phase, at 0.8 of the grid's Nyquist
+            x = lowpass(np.where(np.isfinite(x), x, 0.0), 1.0 / dt_imu, 0.4 / dt, 2)
+        return _lin(t_imu, x, t)
+
     if rate_source == "gyro":
-        rates = _lin(t_imu, imu[["gyro_x_rad_s", "gyro_y_rad_s", "gyro_z_rad_s"]]
-                     .to_numpy(float), t)
+        rates = imu_cols(["gyro_x_rad_s", "gyro_y_rad_s", "gyro_z_rad_s"])
         rsrc = "/imu"
     elif rate_source in ("state", "ground_truth"):
         if rate_source == "ground_truth":
@@ -222,8 +235,7 @@ def channel_data_from_flight(flight: Any, *, estimate: Any | None = None,
     else:
         raise ValueError(f"rate_source must be 'gyro', 'state' or 'ground_truth', "
                          f"not {rate_source!r}")
-    accel = _lin(t_imu, imu[["accel_x_m_s2", "accel_y_m_s2", "accel_z_m_s2"]]
-                 .to_numpy(float), t)
+    accel = imu_cols(["accel_x_m_s2", "accel_y_m_s2", "accel_z_m_s2"])
 
     tc = ctl.index.to_numpy(dtype=float)
     ucols = ["u1_n", "u2_n", "u3_n", "u4_n"]

@@ -178,12 +178,12 @@ def _identify(flights: Sequence[ChannelData], vehicle: VehicleConstants | None,
     act = oe if oe is not None and all(chosen[k] is oe for k in design.channels) else ee
     act_std = np.sqrt(np.clip(np.diag(act.full_cov[:2, :2]), 0, None))
     for name, val, sd in (("tau_m", act.tau_m_s, act_std[0]), ("delay", act.delay_s, act_std[1])):
-        at_bound = val <= 1e-6
+        at_bound = val <= 1e-3   # under a tenth of a 100 Hz sample: indistinguishable from 0
+        ok = np.isfinite(sd) and sd < 0.5 * max(val, 1e-9) and not at_bound
         params[name] = ParameterEstimate(
-            name, float(val), float(sd), "s", act.method,
-            "identified" if np.isfinite(sd) and (sd < 0.5 * max(val, 1e-9) or at_bound)
-            else "weak", note="at the lower bound 0: the std is not Gaussian" if at_bound
-            else "")
+            name, float(val), float(sd), "s", act.method, "identified" if ok else "weak",
+            note="at (or near) its lower bound 0: the std is not Gaussian, read it as an "
+            "upper bound of about 1 ms" if at_bound else "")
 
     for k in design.channels:
         fit = chosen[k]
@@ -257,11 +257,11 @@ def _identify(flights: Sequence[ChannelData], vehicle: VehicleConstants | None,
     for k in design.channels:
         f = vfit or chosen[k]
         tr_m = fit_metrics(*predict(pred_train, f, k, "oe"))
-        tr_a = fit_metrics(*predict(pred_train, f, k, "ee"))
+        tr_a = fit_metrics(*predict(pred_train, f, k, "sel"))
         va_m = va_a = None
         if vfit is not None and pred_val.n_rows > 0:
             va_m = fit_metrics(*predict(pred_val, f, k, "oe"))
-            va_a = fit_metrics(*predict(pred_val, f, k, "ee"))
+            va_a = fit_metrics(*predict(pred_val, f, k, "sel"))
         fits[CHANNELS[k]] = ChannelFit(
             CHANNELS[k], chosen[k].method, tr_m, va_m, tr_a, va_a,
             residual_rms=chosen[k].residual_rms[k], hac_bandwidth=chosen[k].hac_bandwidth,

@@ -36,8 +36,8 @@ class ChannelFit:
     """Fit metrics of one channel: on the training part and on the held-out part.
 
     For attitude channels ``output`` is the body rate simulated over windows of
-    ``validation_window_s`` (rad/s) and ``accel`` the one-step angular acceleration
-    (rad/s^2); for height and drag, ``output`` is the specific force (m/s^2).
+    ``validation_window_s`` (rad/s) and ``accel`` the angular acceleration low-passed at
+    ``selection_cutoff_hz`` (rad/s^2); for height and drag, ``output`` is the specific force (m/s^2).
     """
 
     channel: str
