@@ -72,7 +72,7 @@ def main(argv: list[str]) -> None:
             rows.append(Row(f"filter RMS {name}", fv, unit, "onboard /state_estimate", base,
                             False, f"<= {target:g}"))
             rows.append(Row(f"smoother RMS {name}", sv, unit, "the filter", fv, False,
-                            f"< filter"))
+                            "< filter"))
             worst[f"filter {name}"] = max(worst.get(f"filter {name}", 0.0), fv)
             worst[f"smoother {name}"] = max(worst.get(f"smoother {name}", 0.0), sv)
         for sensor in REAL_SENSORS:

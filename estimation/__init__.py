@@ -34,28 +34,33 @@ events     from DataFrames to IMU arrays, measurement events and the initial sta
 """
 
 from estimation.api import BACKENDS, run_ekf
-from estimation.messages import result_topics, register_types
 from estimation.config import EkfConfig
-from estimation.consistency import (accuracy_against_truth, nees_against_truth,
-                                    truth_on_time_base)
-from estimation.result import (AccuracySummary, EstimationResult, InnovationTrace, NeesSummary,
-                               SensorConsistency, StateTrajectory)
+from estimation.consistency import accuracy_against_truth, nees_against_truth, truth_on_time_base
+from estimation.messages import register_types, result_topics
+from estimation.result import (
+                                    AccuracySummary,
+                                    EstimationResult,
+                                    InnovationTrace,
+                                    NeesSummary,
+                                    SensorConsistency,
+                                    StateTrajectory,
+)
 
 __all__ = [
-    "run_ekf",
-    "BACKENDS",
-    "EkfConfig",
-    "EstimationResult",
-    "StateTrajectory",
-    "InnovationTrace",
-    "SensorConsistency",
-    "NeesSummary",
-    "AccuracySummary",
-    "accuracy_against_truth",
-    "nees_against_truth",
-    "truth_on_time_base",
-    "result_topics",
-    "register_types",
+                                    "BACKENDS",
+                                    "AccuracySummary",
+                                    "EkfConfig",
+                                    "EstimationResult",
+                                    "InnovationTrace",
+                                    "NeesSummary",
+                                    "SensorConsistency",
+                                    "StateTrajectory",
+                                    "accuracy_against_truth",
+                                    "nees_against_truth",
+                                    "register_types",
+                                    "result_topics",
+                                    "run_ekf",
+                                    "truth_on_time_base",
 ]
 
 register_types()  # taqs_msgs/msg/EkfInnovation, EkfStatus: readable wherever estimation is

@@ -7,6 +7,7 @@ from typing import Any
 
 import numpy as np
 import pandas as pd
+from scipy.stats import chi2
 
 from estimation import kernels as kn
 from estimation import reference as ref
@@ -17,9 +18,8 @@ from estimation.result import EstimationResult, InnovationTrace, StateTrajectory
 from estimation.rotation import euler_zyx_from_quaternions
 from taqs.errors import ConfigError, MissingTopicError
 from taqs.progress import ProgressCallback
-from scipy.stats import chi2
 
-__all__ = ["run_ekf", "BACKENDS"]
+__all__ = ["BACKENDS", "run_ekf"]
 
 BACKENDS = ("numba", "filterpy")
 _CHUNK = 4096

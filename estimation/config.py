@@ -86,10 +86,11 @@ class EkfConfig:
                 continue
             if not isinstance(v, (int, float)) or not math.isfinite(v):
                 raise ConfigError(f"EkfConfig.{f.name}: must be a finite number, not {v!r}")
-            if f.name.startswith(("init_", "stationary_")) or f.name.endswith(
-                    ("_sigma_m", "_sigma_t", "_sigma_rad_s", "_sigma_m_s", "_sigma_rad", "_rt_hz", "_m_s2")):
-                if v <= 0:
-                    raise ConfigError(f"EkfConfig.{f.name}: must be > 0, not {v!r}")
+            positive = f.name.startswith(("init_", "stationary_")) or f.name.endswith(
+                ("_sigma_m", "_sigma_t", "_sigma_rad_s", "_sigma_m_s", "_sigma_rad", "_rt_hz",
+                 "_m_s2", "_s"))
+            if positive and v <= 0:
+                raise ConfigError(f"EkfConfig.{f.name}: must be > 0, not {v!r}")
         for name in ("gate_probability", "nis_probability"):
             p = getattr(self, name)
             if not 0.5 < p < 1.0:
@@ -114,9 +115,10 @@ class EkfConfig:
         fix (metres, its z the only height aid), and the IMU sees the vibration of spinning
         rotors (measured on the X500 log: ~0.3 m/s^2 and ~0.01 rad/s per sample at 200 Hz).
         """
-        base = dict(assume_level_start=False, level_when_landed=False, position_use_z=True,
-                    position_sigma_m=2.0, position_z_sigma_m=3.0,
-                    accel_nsd_m_s2_rt_hz=0.05, gyro_nsd_rad_s_rt_hz=0.003)
+        base: dict[str, object] = {
+            "assume_level_start": False, "level_when_landed": False, "position_use_z": True,
+            "position_sigma_m": 2.0, "position_z_sigma_m": 3.0,
+            "accel_nsd_m_s2_rt_hz": 0.05, "gyro_nsd_rad_s_rt_hz": 0.003}
         base.update(overrides)
         return cls(**base)  # type: ignore[arg-type]
 
@@ -146,7 +148,7 @@ class EkfConfig:
             else:
                 v = float(v)
             clean[k] = v
-        return dataclasses.replace(base, **clean)
+        return dataclasses.replace(base, **clean)  # type: ignore[arg-type]
 
     def gate(self, dof: int) -> float:
         """NIS gate (chi-square quantile ``gate_probability`` of ``dof`` degrees of freedom)."""

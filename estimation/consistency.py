@@ -7,12 +7,21 @@ import pandas as pd
 from scipy.stats import chi2
 
 from estimation.models import difference
-from estimation.result import (AccuracySummary, InnovationTrace, NeesSummary, SensorConsistency,
-                               StateTrajectory)
+from estimation.result import (
+    AccuracySummary,
+    InnovationTrace,
+    NeesSummary,
+    SensorConsistency,
+    StateTrajectory,
+)
 from estimation.rotation import quat_from_euler_zyx
 
-__all__ = ["sensor_consistency", "nees_against_truth", "accuracy_against_truth",
-           "truth_on_time_base"]
+__all__ = [
+    "accuracy_against_truth",
+    "nees_against_truth",
+    "sensor_consistency",
+    "truth_on_time_base",
+]
 
 TRUTH_COLUMNS = ("x_m", "y_m", "z_m", "vx_m_s", "vy_m_s", "vz_m_s", "phi_rad", "theta_rad",
                  "psi_rad")
@@ -105,8 +114,8 @@ def accuracy_against_truth(traj: StateTrajectory, truth: pd.DataFrame,
         return AccuracySummary(0, airborne_height_m, nan, nan, nan, nan, nan, nan)
     e = traj.euler_rad[use]
     t = tr[use]
-    wrap = lambda a: (a + np.pi) % (2 * np.pi) - np.pi  # noqa: E731
-    rms = lambda a: float(np.sqrt(np.mean(np.square(a))))  # noqa: E731
+    wrap = lambda a: (a + np.pi) % (2 * np.pi) - np.pi
+    rms = lambda a: float(np.sqrt(np.mean(np.square(a))))
     return AccuracySummary(
         n=int(use.sum()), airborne_height_m=airborne_height_m,
         roll_deg=np.degrees(rms(wrap(e[:, 0] - t[:, 6]))),

@@ -20,8 +20,15 @@ from estimation.kernels import FLOW, LEVEL, MAG, POSITION, POSITION_Z, SONAR, ZU
 from estimation.rotation import quat_from_R, quat_to_R
 from taqs.errors import MissingFieldError, ProfileError
 
-__all__ = ["ImuData", "EventData", "InitialState", "imu_from_table", "build_events",
-           "initial_state", "IMU_COLUMNS"]
+__all__ = [
+    "IMU_COLUMNS",
+    "EventData",
+    "ImuData",
+    "InitialState",
+    "build_events",
+    "imu_from_table",
+    "initial_state",
+]
 
 IMU_COLUMNS = ("gyro_x_rad_s", "gyro_y_rad_s", "gyro_z_rad_s",
                "accel_x_m_s2", "accel_y_m_s2", "accel_z_m_s2")
@@ -145,7 +152,7 @@ def build_events(topics: dict[str, pd.DataFrame], imu: ImuData, cfg: EkfConfig) 
     t_imu = imu.t_s
     parts: list[tuple[np.ndarray, ...]] = []
     skipped: dict[str, dict[str, int]] = {}
-    inside = lambda t: (t >= t_imu[0]) & (t <= t_imu[-1])  # noqa: E731
+    inside = lambda t: (t >= t_imu[0]) & (t <= t_imu[-1])
 
     def add(kind: int, t: np.ndarray, z: np.ndarray, aux: np.ndarray | None,
             rows: np.ndarray) -> None:

@@ -15,8 +15,13 @@ import math
 import numpy as np
 from numba import njit
 
-__all__ = ["predict_covariance", "joseph_update", "cholesky_solve_inplace", "sym_sandwich",
-           "small_inverse"]
+__all__ = [
+    "cholesky_solve_inplace",
+    "joseph_update",
+    "predict_covariance",
+    "small_inverse",
+    "sym_sandwich",
+]
 
 
 @njit(cache=True)

@@ -12,17 +12,49 @@ import math
 import numpy as np
 from numba import njit
 
-from estimation.fastmath_kernels import (cholesky_solve_inplace, joseph_update,
-                                         predict_covariance, small_inverse, sym_sandwich)
-from estimation.models import (NDX, difference, h_flow, h_heading, h_height, h_level,
-                               h_position_xy,
-                               h_sonar, h_velocity, heading_from_mag, inject, propagate,
-                               wrap_angle)
+from estimation.fastmath_kernels import (
+    cholesky_solve_inplace,
+    joseph_update,
+    predict_covariance,
+    small_inverse,
+    sym_sandwich,
+)
+from estimation.models import (
+    NDX,
+    difference,
+    h_flow,
+    h_heading,
+    h_height,
+    h_level,
+    h_position_xy,
+    h_sonar,
+    h_velocity,
+    heading_from_mag,
+    inject,
+    propagate,
+    wrap_angle,
+)
 from estimation.rotation import _mm3, quat_to_R, skew, so3_exp, so3_right_jacobian
 
-__all__ = ["SONAR", "FLOW", "MAG", "POSITION", "ZUPT", "LEVEL", "POSITION_Z", "SENSOR_NAMES", "SENSOR_DOF",
-           "USED", "REJECTED", "OUT_OF_RANGE", "FORCED", "pack_params", "forward_pass",
-           "backward_pass", "imu_interval"]
+__all__ = [
+    "FLOW",
+    "FORCED",
+    "LEVEL",
+    "MAG",
+    "OUT_OF_RANGE",
+    "POSITION",
+    "POSITION_Z",
+    "REJECTED",
+    "SENSOR_DOF",
+    "SENSOR_NAMES",
+    "SONAR",
+    "USED",
+    "ZUPT",
+    "backward_pass",
+    "forward_pass",
+    "imu_interval",
+    "pack_params",
+]
 
 # event types (the order is the processing order within one IMU step)
 SONAR, FLOW, MAG, POSITION, ZUPT, LEVEL, POSITION_Z = 0, 1, 2, 3, 4, 5, 6

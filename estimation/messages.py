@@ -25,8 +25,14 @@ import pandas as pd
 
 from estimation.result import EstimationResult
 
-__all__ = ["INNOVATION_TYPE", "STATUS_TYPE", "result_topics", "register_types",
-           "STATUS_COLUMNS", "INNOVATION_COLUMNS"]
+__all__ = [
+    "INNOVATION_COLUMNS",
+    "INNOVATION_TYPE",
+    "STATUS_COLUMNS",
+    "STATUS_TYPE",
+    "register_types",
+    "result_topics",
+]
 
 INNOVATION_TYPE = "taqs_msgs/msg/EkfInnovation"
 STATUS_TYPE = "taqs_msgs/msg/EkfStatus"

@@ -19,14 +19,44 @@ import math
 import numpy as np
 from numba import njit
 
-from estimation.rotation import (_mm3, _mv3, quat_exp, quat_multiply, quat_to_R, skew, so3_exp,
-                                so3_log, so3_right_jacobian)
+from estimation.rotation import (
+    _mm3,
+    _mv3,
+    quat_exp,
+    quat_multiply,
+    quat_to_R,
+    skew,
+    so3_exp,
+    so3_right_jacobian,
+)
 
 __all__ = [
-    "NX", "NDX", "P", "V", "Q", "BG", "BA", "DP", "DV", "DTH", "DBG", "DBA",
-    "propagate", "propagation_jacobian", "process_noise", "inject", "difference",
-    "h_sonar", "h_flow", "h_heading", "h_position_xy", "h_velocity", "h_level", "h_height",
-    "heading_from_mag", "wrap_angle",
+    "BA",
+    "BG",
+    "DBA",
+    "DBG",
+    "DP",
+    "DTH",
+    "DV",
+    "NDX",
+    "NX",
+    "P",
+    "Q",
+    "V",
+    "difference",
+    "h_flow",
+    "h_heading",
+    "h_height",
+    "h_level",
+    "h_position_xy",
+    "h_sonar",
+    "h_velocity",
+    "heading_from_mag",
+    "inject",
+    "process_noise",
+    "propagate",
+    "propagation_jacobian",
+    "wrap_angle",
 ]
 
 NX = 16   #: nominal state size

@@ -17,7 +17,7 @@ from filterpy.kalman import ExtendedKalmanFilter
 from estimation import kernels as kn
 from estimation import models as md
 
-__all__ = ["ErrorStateEkf", "forward_reference", "backward_reference"]
+__all__ = ["ErrorStateEkf", "backward_reference", "forward_reference"]
 
 _propagate = md.propagate.py_func
 _jac = md.propagation_jacobian.py_func

@@ -9,8 +9,15 @@ import pandas as pd
 
 from estimation.config import EkfConfig
 
-__all__ = ["StateTrajectory", "InnovationTrace", "SensorConsistency", "NeesSummary",
-           "AccuracySummary", "EstimationResult", "ERROR_STATE_NAMES"]
+__all__ = [
+    "ERROR_STATE_NAMES",
+    "AccuracySummary",
+    "EstimationResult",
+    "InnovationTrace",
+    "NeesSummary",
+    "SensorConsistency",
+    "StateTrajectory",
+]
 
 ERROR_STATE_NAMES = ("x_m", "y_m", "z_m", "vx_m_s", "vy_m_s", "vz_m_s",
                      "dtheta_x_rad", "dtheta_y_rad", "dtheta_z_rad",

@@ -14,19 +14,19 @@ import numpy as np
 from numba import njit
 
 __all__ = [
+    "R_from_euler_zyx",
+    "euler_zyx_from_R",
+    "euler_zyx_from_quat",
+    "euler_zyx_from_quaternions",
+    "quat_exp",
+    "quat_from_R",
+    "quat_from_euler_zyx",
+    "quat_multiply",
+    "quat_to_R",
     "skew",
     "so3_exp",
     "so3_log",
     "so3_right_jacobian",
-    "quat_multiply",
-    "quat_exp",
-    "quat_to_R",
-    "quat_from_R",
-    "euler_zyx_from_R",
-    "R_from_euler_zyx",
-    "quat_from_euler_zyx",
-    "euler_zyx_from_quat",
-    "euler_zyx_from_quaternions",
 ]
 
 _SMALL = 1e-8

@@ -8,7 +8,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
-import estimation  # noqa: F401 - registers the EKF message types
+import estimation
 from flightlog import read_flight, write_flight
 from taqs.cli.cmd_ekf_replay import load_config
 from taqs.cli.main import main

@@ -11,7 +11,7 @@ from typing import Any
 from taqs.errors import ConfigError
 from taqs.progress import terminal_progress
 
-__all__ = ["add_parser", "run", "load_config"]
+__all__ = ["add_parser", "load_config", "run"]
 
 _EXAMPLE = """\
 examples:
@@ -107,8 +107,8 @@ def _fmt(x: float, digits: int = 3) -> str:
 
 def run(args: argparse.Namespace) -> int:
     import estimation
-    from flightlog import Flight, atomic_output, write_flight
     from estimation.messages import result_topics
+    from flightlog import Flight, atomic_output, write_flight
 
     cfg = load_config(args.config, args.overrides,
                       px4=Path(args.log).suffix.lower() == ".ulg")
