@@ -31,7 +31,7 @@ class Segment:
     t_end_s: float
     n_samples: int
     excitation_rms: tuple[float, float, float, float]  # command RMS about its mean, u1..u4
-    saturated_fraction: float                           # share of the raw run saturated
+    saturated_fraction: float        # share of the flight's airborne samples saturated
     min_height_m: float | None
 
     def to_dict(self) -> dict[str, object]:
@@ -112,6 +112,9 @@ def select_segments(data: ChannelData, config: IdentificationConfig,
     mask = np.zeros(data.n, bool)
     segments: list[Segment] = []
     air = airborne_mask(data, config)
+    # share of the flight's airborne samples with a rotor command at its limit (the usable
+    # runs themselves exclude them, so this is reported per flight, on each of its segments)
+    sat_share = float(sat_raw[air].mean()) if air.any() else 0.0
     for a, b in runs(usable):
         a2, b2 = a + edge, b - edge
         if b2 - a2 < min_n:
@@ -120,11 +123,9 @@ def select_segments(data: ChannelData, config: IdentificationConfig,
         u = data.u_cmd[a2:b2]
         exc = tuple(float(np.std(u[:, j])) for j in range(4))
         zseg = data.z_m[a2:b2]
-        air_run = runs(air[a:b])
-        raw_len = sum(e - s for s, e in air_run) or 1
         segments.append(Segment(
             flight=data.name, t_start_s=float(data.t_s[a2]), t_end_s=float(data.t_s[b2 - 1]),
             n_samples=int(b2 - a2), excitation_rms=exc,  # type: ignore[arg-type]
-            saturated_fraction=float(sat_raw[a:b].sum() / raw_len),
+            saturated_fraction=sat_share,
             min_height_m=float(np.nanmin(zseg)) if np.isfinite(zseg).any() else None))
     return mask, segments

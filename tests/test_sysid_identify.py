@@ -127,3 +127,17 @@ def test_params_round_trip(synthetic_result, tmp_path) -> None:
         load_params(bad)
     with pytest.raises(ConfigError, match="b_phi.value"):
         load_params({**doc, "parameters": {"b_phi": {"value": "x", "unit": "1"}}})
+
+
+def test_saturated_stretch_is_excluded_and_warned() -> None:
+    from sysid import select_segments
+    data = synthetic_flight(SyntheticTruth(), np.random.default_rng(0), duration_s=20.0)
+    thr = data.thrust_cmd_n.copy()
+    thr[500:700, 0] = 7.0                       # rotor 1 at its declared limit, 5 s to 7 s
+    sat = replace(data, thrust_cmd_n=thr, thrust_max_n=7.0)
+    mask, segs = select_segments(sat, IdentificationConfig())
+    t = sat.t_s
+    # no used sample within the saturated stretch or the 0.2 s after it
+    assert not mask[(t >= 5.0) & (t < 7.2)].any()
+    assert len(segs) == 2 and segs[0].saturated_fraction == pytest.approx(0.1, abs=0.01)
+    assert any(w.code == "saturation" for w in identify([sat], VEH).warnings)
