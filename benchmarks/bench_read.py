@@ -61,6 +61,30 @@ def _best(fn, repeat: int) -> float:
     return best
 
 
+def _mcap_writer_time(src: Path, dst: Path) -> float:
+    """Seconds the mcap library's Writer takes for the same messages (payloads pre-encoded)."""
+    from mcap.reader import make_reader
+    from mcap.writer import Writer
+
+    with open(src, "rb") as fh:
+        reader = make_reader(fh)
+        summary = reader.get_summary()
+        msgs = [(ch.id, m.log_time, m.data) for _, ch, m in reader.iter_messages()]
+    t = time.perf_counter()
+    with open(dst, "wb") as out:
+        w = Writer(out)
+        w.start()
+        ids = {}
+        for ch in summary.channels.values():
+            sc = summary.schemas[ch.schema_id]
+            sid = w.register_schema(sc.name, sc.encoding, sc.data)
+            ids[ch.id] = w.register_channel(ch.topic, ch.message_encoding, sid)
+        for cid, lt, data in msgs:
+            w.add_message(ids[cid], log_time=lt, data=data, publish_time=lt)
+        w.finish()
+    return time.perf_counter() - t
+
+
 def main(argv: list[str]) -> None:
     from mcap.reader import make_reader
     from mcap_ros2.decoder import DecoderFactory
@@ -78,10 +102,11 @@ def main(argv: list[str]) -> None:
         paths = {}
         for enc in ("ros2", "json"):
             paths[enc] = Path(tmp) / f"ten_minutes_{enc}.mcap"
-            t = time.perf_counter()
-            flightlog.write_flight(flight, paths[enc], encoding=enc)
-            rows.append(Row(f"write_flight {enc} ({n_msgs} msgs)",
-                            n_msgs / (time.perf_counter() - t), "msg/s"))
+            flightlog.write_flight(flight, paths[enc], encoding=enc)  # warm-up (numba)
+            t_w = _best(lambda: flightlog.write_flight(flight, paths[enc], encoding=enc), repeat)
+            t_b = _mcap_writer_time(paths[enc], Path(tmp) / "baseline.mcap")
+            rows.append(Row(f"write_flight {enc} (encode + write)", n_msgs / t_w, "msg/s",
+                            "mcap Writer.add_message, payloads ready", n_msgs / t_b))
         flightlog.read_flight(paths["ros2"])  # compile / load the numba cache
 
         def raw() -> None:
@@ -95,12 +120,16 @@ def main(argv: list[str]) -> None:
                         .iter_decoded_messages():
                     pass
 
-        t_raw = _best(raw, 1 if not quick else 1)
+        t_raw = _best(raw, 1)
         t_dec = _best(decoded, 1)
         t_ros2 = _best(lambda: flightlog.read_flight(paths["ros2"]), repeat)
         t_json = _best(lambda: flightlog.read_flight(paths["json"]), repeat)
-        t_json_raw = _best(lambda: [json.loads(m.data) for _, _, m in
-                                    make_reader(open(paths["json"], "rb")).iter_messages()], 1)
+        def json_each() -> None:
+            with open(paths["json"], "rb") as fh:
+                for _, _, m in make_reader(fh).iter_messages():
+                    json.loads(m.data)
+
+        t_json_raw = _best(json_each, 1)
         rate = n_msgs / t_ros2
         rows += [
             Row("read_flight ros2", rate, "msg/s", "mcap iter_messages (raw)", n_msgs / t_raw,

@@ -28,6 +28,7 @@ __all__ = [
     "MAX_LAYOUTS",
     "DecodedChannel",
     "Layout",
+    "encode_flat",
     "decode_channel",
     "encode_messages",
     "message_layout",
@@ -307,7 +308,16 @@ def encode_one(mtype: MessageType, values: Mapping[str, object],
 
 def encode_messages(mtype: MessageType, stamp_ns: np.ndarray,
                     columns: Mapping[str, np.ndarray], frame_id: str) -> list[bytes]:
-    """CDR payloads of ``len(stamp_ns)`` messages of ``mtype``.
+    """CDR payloads of ``len(stamp_ns)`` messages of ``mtype`` (see :func:`encode_flat`)."""
+    flat, lengths = encode_flat(mtype, stamp_ns, columns, frame_id)
+    ends = np.cumsum(lengths).tolist()
+    raw = flat.tobytes()
+    return [raw[e - n:e] for e, n in zip(ends, lengths.tolist())]
+
+
+def encode_flat(mtype: MessageType, stamp_ns: np.ndarray,
+                columns: Mapping[str, np.ndarray], frame_id: str) -> tuple[np.ndarray, np.ndarray]:
+    """CDR payloads of ``len(stamp_ns)`` messages of ``mtype``, concatenated, and their lengths.
 
     Parameters
     ----------
@@ -325,7 +335,7 @@ def encode_messages(mtype: MessageType, stamp_ns: np.ndarray,
     sec = np.floor_divide(stamp_ns, 1_000_000_000)
     nsec = stamp_ns - sec * 1_000_000_000
     if string_cols:
-        out = []
+        out: list[bytes] = []
         for i in range(n):
             vals = dict(base)
             st = dict(strings)
@@ -336,7 +346,8 @@ def encode_messages(mtype: MessageType, stamp_ns: np.ndarray,
                 else:
                     vals[p] = columns[c][i].item()
             out.append(encode_one(mtype, vals, st))
-        return out
+        return (np.frombuffer(b"".join(out), np.uint8),
+                np.fromiter((len(m) for m in out), np.int64, len(out)))
     template = encode_one(mtype, base, strings)
     lay = message_layout(mtype.types, mtype.name, template)
     L = len(template)
@@ -355,5 +366,4 @@ def encode_messages(mtype: MessageType, stamp_ns: np.ndarray,
     for k, (c, p) in enumerate(mtype.columns):
         v = np.asarray(columns[c])
         rec[f"f{k + 2}"] = v.astype(bool).astype(np.uint8) if mtype.leaves[p].type == "bool" else v
-    flat = mat.tobytes()
-    return [flat[i * L:(i + 1) * L] for i in range(n)]
+    return mat.reshape(-1), np.full(n, L, np.int64)

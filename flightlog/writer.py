@@ -1,6 +1,7 @@
 """``write_flight``: a :class:`Flight` -> an MCAP file of the profile (ROS 2 cdr or JSON).
 
-zstd-compressed chunks with message indexes and a summary, one schema and channel per topic,
+zstd-compressed chunks with message indexes and a summary (:mod:`flightlog.mcap_write`), one
+schema and channel per topic,
 the flight's metadata records, messages interleaved in stamp order with ``log_time`` =
 ``publish_time`` = the stamp. Written through :func:`flightlog.atomic.atomic_output`: a crash
 never leaves a half-written file.
@@ -18,6 +19,7 @@ from flightlog import cdr, jsoncodec
 from flightlog.atomic import atomic_output
 from flightlog.columns import PROFILE_TOPICS
 from flightlog.flight import Flight
+from flightlog.mcap_write import ChannelDef, SchemaDef, write_mcap
 from flightlog.msgdef import MessageType, registered_type, ros2msg_schema_text
 from taqs.errors import ConfigError
 from taqs.progress import ProgressCallback
@@ -26,6 +28,7 @@ __all__ = ["ENCODINGS", "write_flight"]
 
 ENCODINGS = ("ros2", "json")
 CHUNK_SIZE = 1 << 20
+LIBRARY = "taqs flightlog"
 
 
 def _topic_type(flight: Flight, topic: str) -> MessageType:
@@ -82,7 +85,7 @@ def write_flight(flight: Flight, path: str | os.PathLike[str], encoding: str = "
         ROS 2 cdr with ``ros2msg`` schemas, or JSON with ``jsonschema`` schemas (NaN is
         written as ``null``, +-inf as ``1e999`` / ``-1e999``).
     progress : callable, optional
-        ``progress(messages_done, messages_total)``.
+        ``progress(done, total)`` in topics encoded (plus one for writing the file).
     chunk_size : int
         Uncompressed bytes per chunk (default 1 MiB).
 
@@ -103,8 +106,6 @@ def write_flight(flight: Flight, path: str | os.PathLike[str], encoding: str = "
         raise ConfigError(f"write_flight: encoding must be 'ros2' or 'json', not {encoding!r}")
     if chunk_size < 1:
         raise ConfigError(f"write_flight: chunk_size must be >= 1, not {chunk_size}")
-    from mcap.writer import CompressionType, Writer
-
     for name, md in flight.metadata.items():
         if not isinstance(md, Mapping) or not all(isinstance(k, str) and isinstance(v, str)
                                                   for k, v in md.items()):
@@ -114,10 +115,11 @@ def write_flight(flight: Flight, path: str | os.PathLike[str], encoding: str = "
         mt = _topic_type(flight, topic)
         _check_frame(topic, df, mt)
         plans.append((topic, df, mt))
-    # encode per topic (vectorised), then interleave by stamp
-    payloads: list[list[bytes]] = []
+    # encode per topic (vectorised), then interleave all messages by stamp
+    flats: list[np.ndarray] = []
+    lens: list[np.ndarray] = []
     stamps: list[np.ndarray] = []
-    for topic, df, mt in plans:
+    for k, (topic, df, mt) in enumerate(plans):
         t = np.asarray(df.index, dtype=np.float64)
         stamp = int(flight.t0_ns) + np.rint(t * 1e9).astype(np.int64)
         if stamp.size and stamp.min() < 0:
@@ -125,44 +127,47 @@ def write_flight(flight: Flight, path: str | os.PathLike[str], encoding: str = "
         cols = {c: df[c].to_numpy() for c in mt.column_names}
         spec = PROFILE_TOPICS.get(topic)
         frame_id = mt.frame_id or (spec.frame_id if spec else "")
-        enc = cdr.encode_messages if encoding == "ros2" else jsoncodec.encode_messages
-        payloads.append(enc(mt, stamp, cols, frame_id))
+        if encoding == "ros2":
+            flat, ln = cdr.encode_flat(mt, stamp, cols, frame_id)
+        else:
+            msgs = jsoncodec.encode_messages(mt, stamp, cols, frame_id)
+            flat = np.frombuffer(b"".join(msgs), np.uint8)
+            ln = np.fromiter((len(m) for m in msgs), np.int64, len(msgs))
+        flats.append(flat)
+        lens.append(ln)
         stamps.append(stamp)
-    total = sum(len(p) for p in payloads)
-    if total:
-        all_stamps = np.concatenate(stamps)
-        which = np.concatenate([np.full(len(p), k, np.int64) for k, p in enumerate(payloads)])
-        pos = np.concatenate([np.arange(len(p), dtype=np.int64) for p in payloads])
-        order = np.lexsort((which, all_stamps))
+        if progress is not None:
+            progress(k + 1, len(plans) + 1)
+    total = sum(int(x.size) for x in stamps)
+    base = np.cumsum([0] + [int(f.size) for f in flats[:-1]]) if flats else []
+    data = np.concatenate(flats) if flats else np.zeros(0, np.uint8)
+    lengths = np.concatenate(lens) if lens else np.zeros(0, np.int64)
+    starts = np.concatenate([np.concatenate([[0], np.cumsum(ln)[:-1]]).astype(np.int64) + b0
+                             for ln, b0 in zip(lens, base) if ln.size] or
+                            [np.zeros(0, np.int64)])
+    all_stamps = np.concatenate(stamps) if stamps else np.zeros(0, np.int64)
+    which = np.concatenate([np.full(x.size, k, np.int64) for k, x in enumerate(stamps)]) \
+        if stamps else np.zeros(0, np.int64)
+    order = np.lexsort((which, all_stamps))
+    schemas: list[SchemaDef] = []
+    schema_ids: dict[str, int] = {}
+    channels: list[ChannelDef] = []
+    for k, (topic, _, mt) in enumerate(plans):
+        if mt.name not in schema_ids:
+            schema_ids[mt.name] = len(schemas) + 1
+            text = ros2msg_schema_text(mt) if encoding == "ros2" else \
+                jsoncodec.json_schema_text(mt)
+            schemas.append(SchemaDef(schema_ids[mt.name], mt.name,
+                                     "ros2msg" if encoding == "ros2" else "jsonschema",
+                                     text.encode("utf-8")))
+        channels.append(ChannelDef(k + 1, schema_ids[mt.name], topic,
+                                   "cdr" if encoding == "ros2" else "json"))
     with atomic_output(path, "wb") as fh:
-        w = Writer(fh, chunk_size=chunk_size, compression=CompressionType.ZSTD)
-        w.start(profile="ros2" if encoding == "ros2" else "", library="taqs flightlog")
-        chans: list[int] = []
-        schema_ids: dict[str, int] = {}
-        for topic, _, mt in plans:
-            if mt.name not in schema_ids:
-                if encoding == "ros2":
-                    sid = w.register_schema(mt.name, "ros2msg",
-                                            ros2msg_schema_text(mt).encode("utf-8"))
-                else:
-                    sid = w.register_schema(mt.name, "jsonschema",
-                                            jsoncodec.json_schema_text(mt).encode("utf-8"))
-                schema_ids[mt.name] = sid
-            chans.append(w.register_channel(topic, "cdr" if encoding == "ros2" else "json",
-                                            schema_ids[mt.name]))
-        for name, md in flight.metadata.items():
-            w.add_metadata(name, dict(md))
-        if total:
-            seq = np.zeros(len(plans), np.int64)
-            step = max(1, total // 100)
-            for k, i in enumerate(order.tolist()):
-                c = int(which[i])
-                ts = int(all_stamps[i])
-                w.add_message(chans[c], log_time=ts, data=payloads[c][int(pos[i])],
-                              publish_time=ts, sequence=int(seq[c]))
-                seq[c] += 1
-                if progress is not None and k % step == 0:
-                    progress(k, total)
-        w.finish()
+        write_mcap(fh, profile="ros2" if encoding == "ros2" else "", library=LIBRARY,
+                   schemas=schemas, channels=channels,
+                   metadata=[(name, dict(md)) for name, md in flight.metadata.items()],
+                   channel_id=which[order] + 1, log_time_ns=all_stamps[order],
+                   publish_time_ns=all_stamps[order], data=data, starts=starts[order],
+                   lengths=lengths[order], chunk_size=chunk_size)
     if progress is not None:
-        progress(total, total)
+        progress(len(plans) + 1, len(plans) + 1)

@@ -154,3 +154,45 @@ def test_register_rejects_bad_definitions() -> None:
     with pytest.raises(ConfigError, match="already registered"):
         flightlog.register_message_type("sensor_msgs/msg/Imu", "std_msgs/Header header\n"
                                         "float64 x\n", [("x", "x")])
+
+
+@pytest.mark.parametrize("encoding", ENCODINGS)
+def test_written_file_validates_with_the_mcap_library(tmp_path: Path, encoding: str) -> None:
+    """CRCs (chunks, data section, summary), statistics and indexes as the spec asks."""
+    from mcap.reader import SeekingReader
+    from mcap.stream_reader import StreamReader
+
+    f = synthetic_flight(8.0, np.random.default_rng(5))
+    out = tmp_path / "v.mcap"
+    flightlog.write_flight(f, out, encoding=encoding, chunk_size=32 << 10)
+    with open(out, "rb") as fh:
+        reader = SeekingReader(fh, validate_crcs=True)
+        summary = reader.get_summary()
+        assert summary is not None and summary.statistics is not None
+        n = sum(len(df) for df in f.topics.values())
+        assert summary.statistics.message_count == n
+        assert len(summary.chunk_indexes) > 5
+        by_topic = {c.topic: summary.statistics.channel_message_counts[c.id]
+                    for c in summary.channels.values()}
+        assert by_topic == {k: len(v) for k, v in f.topics.items()}
+        # indexed, time-ordered iteration (uses the chunk and message indexes)
+        times = [m.log_time for _, _, m in reader.iter_messages(log_time_order=True)]
+        assert len(times) == n and times == sorted(times)
+        seqs = [m.sequence for _, c, m in reader.iter_messages(topics=["/imu"])]
+        assert seqs == list(range(len(f.topics["/imu"])))
+    with open(out, "rb") as fh:  # the streaming reader checks every record and CRC
+        records = list(StreamReader(fh, validate_crcs=True).records)
+    assert type(records[-1]).__name__ == "Footer"
+
+
+def test_empty_topics_and_empty_flight(tmp_path: Path) -> None:
+    f = synthetic_flight(1.0, np.random.default_rng(6), topics=["/imu", "/sonar"])
+    f.topics["/sonar"] = f.topics["/sonar"].iloc[:0]
+    out = tmp_path / "e.mcap"
+    flightlog.write_flight(f, out)
+    back = flightlog.read_flight(out)
+    _assert_same(f, back)
+    empty = flightlog.Flight(metadata={"taqs.flight": {"case": "hover"}})
+    flightlog.write_flight(empty, out)
+    back = flightlog.read_flight(out)
+    assert back.topics == {} and back.metadata == empty.metadata
