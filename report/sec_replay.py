@@ -9,7 +9,7 @@ import numpy as np
 
 from replay.claims import ClaimResult, evaluate_claims
 from replay.trajectory import References
-from report.html import Raw, Section, badge, esc, figure, fmt, table
+from report.html import Raw, Section, badge, cards, esc, figure, fmt, table
 from report.inputs import ReportInputs
 from report.plots import Series, time_plot
 from report.sec_ekf import COMPARISON_HEADERS, comparison_rows, display_dict, display_name
@@ -170,6 +170,32 @@ def replay_section(inp: ReportInputs, summary: dict[str, Any]) -> Section:
     return sec
 
 
+def _headline(summary: dict[str, Any], claims: dict[str, Any]) -> list[tuple[str, str]]:
+    """The report's answer in a few figures, read from the other sections' summaries."""
+    items = [("claims pass on the recording", f"{claims['passed']} / {claims['judged']}")]
+    if claims.get("replay_judged") is not None:
+        items.append(("claims pass in the replay",
+                      f"{claims['replay_passed']} / {claims['replay_judged']}"))
+    cl = (summary.get("replay") or {}).get("closed_loop") or {}
+    ch = (cl.get("comparison") or {}).get("channels") or {}
+    if ch:
+        xy = float(np.hypot(ch["x_m"]["rms"], ch["y_m"]["rms"]))
+        items.append(("replay vs recording, horizontal RMS", f"{fmt(xy)} m"))
+        items.append(("replay vs recording, height RMS", f"{fmt(ch['z_m']['rms'])} m"))
+        items.append(("replay vs recording, roll/pitch RMS",
+                      f"{fmt(ch['phi_deg']['rms'])} / {fmt(ch['theta_deg']['rms'])} deg"))
+    mc = (summary.get("identification") or {}).get("model_check") or {}
+    if mc.get("vaf_percent"):
+        v = mc["vaf_percent"]
+        items.append(("model check VAF p / q / r",
+                      " / ".join(fmt(v[k], 2) for k in ("p_deg_s", "q_deg_s", "r_deg_s")) + " %"))
+    sensors = (summary.get("ekf") or {}).get("sensors") or {}
+    if sensors:
+        ok = sum(1 for s in sensors.values() if (s.get("fraction_inside_95") or 0) >= 0.9)
+        items.append(("EKF sensors with NIS 90 % inside", f"{ok} / {len(sensors)}"))
+    return items
+
+
 def claims_section(inp: ReportInputs, summary: dict[str, Any]) -> Section:
     """The paper's figures on this flight: measured on the recording, predicted by replay."""
     sec = Section("claims", "The paper's claims")
@@ -213,6 +239,10 @@ def claims_section(inp: ReportInputs, summary: dict[str, Any]) -> Section:
     judged = [c for c in rec if c.passed is not None]
     out["passed"] = sum(1 for c in judged if c.passed)
     out["judged"] = len(judged)
+    pjudged = [p for p in pred.values() if p.passed is not None]
+    out["replay_passed"] = sum(1 for p in pjudged if p.passed) if pred else None
+    out["replay_judged"] = len(pjudged) if pred else None
+    sec.add(cards(_headline(summary, out)))
     sec.add(Raw(f"<p>Measured on <b>{esc(traj.label)}</b> against /setpoint (attitude against "
                 "the /control attitude setpoint). Figure: the 95th percentile of the absolute "
                 f"error over the claim's window. {out['passed']} of {out['judged']} judged "
