@@ -278,7 +278,7 @@ def _identify(flights: Sequence[ChannelData], vehicle: VehicleConstants | None,
     _ground_effect_correction(params, used, design, hall, vehicle)
     if hall is not None:
         correlation["height"] = (hall.names, correlation_from_cov(np.nan_to_num(hall.cov)))
-    mass = params["mass_eff"].value if "mass_eff" in params else vehicle.mass_kg
+    mass = (params["mass_eff"].value if "mass_eff" in params else None) or vehicle.mass_kg
     for axis in (0, 1):
         dv = fit_drag(three, axis, config)
         da = fit_drag(three_all, axis, config)
@@ -299,9 +299,10 @@ def _ground_effect_correction(params: dict[str, ParameterEstimate],
     its free-air value; the fit sees ``b GE``. With kappa identified on the height channel,
     the mean factor over the attitude samples is divided out (0.5 % at 0.5 m on an X650).
     """
-    if hall is None or not np.isfinite(hall.cov[1, 1]) or hall.theta[1] <= 0:
+    kp = params.get("ground_effect_kappa")
+    if hall is None or kp is None or kp.value is None or kp.value <= 0:
         return
-    kappa = float(hall.theta[1])
+    kappa = float(kp.value)
     hs = np.concatenate([p.data.z_m[p.rows] for p in design.pieces])
     hs = hs[np.isfinite(hs)]
     if hs.size == 0:
@@ -344,20 +345,29 @@ def _height_params(params: dict[str, ParameterEstimate], fits: dict[str, Channel
         params["mass_eff"] = ParameterEstimate("mass_eff", 1.0 / t, st / t ** 2, "kg",
                                                "equation_error", stt,
                                                note="1 / thrust_to_mass")
-    if np.isfinite(hall.cov[1, 1]):
+    kst = (_status(float(hall.theta[1]), float(sd[1])) if np.isfinite(hall.cov[1, 1])
+           else "not_identified")
+    if kst != "not_identified":
         params["ground_effect_kappa"] = ParameterEstimate(
             "ground_effect_kappa", float(hall.theta[1]), float(sd[1]), "m^2", "equation_error",
-            _status(float(hall.theta[1]), float(sd[1])) if hall.theta[1] > 0 else "weak",
-            note="thrust factor 1 / (1 - kappa / h^2), kappa = (R/4)^2")
+            kst, note="thrust factor 1 / (1 - kappa / h^2), kappa = (R/4)^2")
+    elif np.isfinite(hall.cov[1, 1]):
+        params["ground_effect_kappa"] = ParameterEstimate(
+            "ground_effect_kappa", None, None, "m^2", "equation_error", "not_identified",
+            note=f"{hall.theta[1]:.3g} +/- {sd[1]:.2g} m^2: not distinguishable from none")
     else:
         params["ground_effect_kappa"] = ParameterEstimate(
             "ground_effect_kappa", None, None, "m^2", "equation_error", "not_identified",
             note=hall.message)
         warnings.append(IdentificationWarning("ground_effect_not_identified", hall.message,
                                               channel="z"))
-    params["drag_z"] = ParameterEstimate("drag_z", float(hall.theta[2]), float(sd[2]), "1/s",
-                                         "equation_error", "identified",
-                                         note="specific force per m/s of body z velocity")
+    kz, sz = float(hall.theta[2]), float(sd[2])
+    stz = _status(kz, sz)
+    okz = stz != "not_identified"
+    params["drag_z"] = ParameterEstimate(
+        "drag_z", kz if okz else None, sz if okz else None, "1/s", "equation_error", stz,
+        note="specific force per m/s of body z velocity" + (
+            "" if okz else f"; not identified: {kz:.3g} +/- {sz:.2g} 1/s"))
     fits["z"] = ChannelFit("z", "equation_error", (hval or hall).train,
                            None if hval is None else hval.validation,
                            n_train=(hval or hall).n_rows, hac_bandwidth=hall.hac_bandwidth)
@@ -371,12 +381,17 @@ def _drag_params(params: dict[str, ParameterEstimate], fits: dict[str, ChannelFi
     name = dall.names[0]
     sd = float(np.sqrt(max(dall.cov[0, 0], 0.0)))
     k = float(dall.theta[0])
-    params[name] = ParameterEstimate(name, k, sd, "1/s", "equation_error", "identified",
-                                     note="linear drag over mass, on body velocity")
+    st = _status(k, sd)
+    ok = st != "not_identified"
+    why = "" if ok else (f"; not identified: {k:.3g} +/- {sd:.2g} 1/s (too little horizontal "
+                         "velocity, or a non-positive drag)")
+    params[name] = ParameterEstimate(name, k if ok else None, sd if ok else None, "1/s",
+                                     "equation_error", st,
+                                     note="linear drag over mass, on body velocity" + why)
     if mass:
-        params[f"{name}_n_s_m"] = ParameterEstimate(f"{name}_n_s_m", k * mass, sd * mass,
-                                                    "N s/m", "equation_error", "identified",
-                                                    note=f"{name} times mass {mass:.4g} kg")
+        params[f"{name}_n_s_m"] = ParameterEstimate(
+            f"{name}_n_s_m", k * mass if ok else None, sd * mass if ok else None, "N s/m",
+            "equation_error", st, note=f"{name} times mass {mass:.4g} kg")
     axis = name[-1]
     fits[axis] = ChannelFit(axis, "equation_error", (dval or dall).train,
                             None if dval is None else dval.validation,
