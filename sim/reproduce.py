@@ -73,26 +73,35 @@ def _claims(flight, controller: str, topic: str) -> dict[str, tuple[float, float
     return {r.claim.id: (r.measured, r.max_abs) for r in res if r.applicable}
 
 
+def _thrust_std(flight) -> float:
+    """Standard deviation of the commanded collective thrust u4 (N) while armed at z_d >= 0.3 m."""
+    c, sp = flight.topics["/control"], flight.topics["/setpoint"]
+    zd = np.interp(c.index.values, sp.index.values, sp["z_m"].values)
+    m = c["armed"].values & (zd >= 0.3)
+    return float(np.std(c["u4_n"].values[m])) if m.any() else float("nan")
+
+
 def measure(gains, label: str, seeds: list[int], progress=None) -> list[Figure]:
     """Fly the flights of :data:`FLIGHTS` for each seed with ``gains``; one Figure per claim."""
     from sim.flights import simulate
 
     cache: dict[tuple[str, str, int], tuple[dict, dict]] = {}
     out = []
-    for claim, case, ctl in FLIGHTS:
+    for claim, case, ctl in (*FLIGHTS, ("u4_std_n", "hover", "robust")):
         t, o, m = [], [], []
         for seed in seeds:
             key = (case, ctl, seed)
             if key not in cache:
                 f = simulate(case, seed, controller=ctl, gains=gains).flight
-                cache[key] = (_claims(f, ctl, "/ground_truth"),
-                              _claims(f, ctl, "/state_estimate"))
+                tru = _claims(f, ctl, "/ground_truth")
+                tru["u4_std_n"] = (_thrust_std(f), float("nan"))
+                cache[key] = (tru, _claims(f, ctl, "/state_estimate"))
                 if progress is not None:
                     progress(label, case, ctl, seed)
             tru, onb = cache[key]
             t.append(tru[claim][0])
             m.append(tru[claim][1])
-            o.append(onb[claim][0])
+            o.append(onb.get(claim, (float("nan"),))[0])
         out.append(Figure(claim, label, np.array(t), np.array(o), np.array(m)))
     return out
 
@@ -222,6 +231,11 @@ def render(figs: dict[str, list[Figure]], loops: list, seeds: list[int], gains: 
         f"kzp = {pg.kzp:g}, kzd = {pg.kzd:g}. **paper, height fixed**: the paper's with "
         f"kzp = {ng.kzp:g}, kzd = {ng.kzd:g}. **nearest** (`sim.SAMPLE_GAINS`, flown by the "
         f"sample flights): the same but also kxp = kyp = {ng.kxp:g}."),
+        "",
+        "Collective thrust u4 commanded in the robust hover (armed, z_d >= 0.3 m), standard "
+        "deviation, median over seeds: " + ", ".join(
+            f"{_LABELS[g]} {np.median(by[g]['u4_std_n'].p95_true):.2f} N" for g in figs)
+        + " (hover thrust about 15 N).",
         "",
         "## Why the paper's gains miss some figures",
         "",
