@@ -124,7 +124,7 @@ def main(argv: list[str]) -> None:
             flights, root / "dl", repeat, dask="local", jobs=cores, settings=fast)
         t = time.perf_counter()
         with LocalCluster(n_workers=cores, threads_per_worker=1, processes=True,
-                          dashboard_address=None, silence_logs=50) as cluster, \
+                          dashboard_address=":0", silence_logs=50) as cluster, \
                 Client(cluster) as client:
             start_s = time.perf_counter() - t
             client.run(warm_up)

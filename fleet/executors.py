@@ -145,7 +145,7 @@ def run_dask(tasks: Sequence[LogTask], dask: Any, *, workers: int | None = None
         elif dask == "local":
             n = workers or available_cores()
             cluster = stack.enter_context(LocalCluster(
-                n_workers=n, threads_per_worker=1, processes=True, dashboard_address=None,
+                n_workers=n, threads_per_worker=1, processes=True, dashboard_address=":0",
                 silence_logs=50))
             client = stack.enter_context(Client(cluster))
         elif isinstance(dask, str) and dask:

@@ -76,26 +76,31 @@ def _trend_figure(vehicle: str, g: pd.DataFrame, params: Sequence[str], units: d
     axes = fig.subplots(n, 1, sharex=True, squeeze=False)[:, 0]
     x = np.arange(len(g))
     logs = g["log"].astype(str).to_list()
+    ids = (g["result"] if "result" in g.columns else g["log"]).astype(str).to_list()
     for ax, name in zip(axes, params, strict=True):
         v = g[name].astype(float).to_numpy()
         s = g[f"{name}_std"].astype(float).to_numpy()
         s2 = np.where(np.isfinite(s), 2.0 * s, 0.0)
-        ax.errorbar(x, v, yerr=s2, fmt="o", ms=4, capsize=3, color="#2563eb", ecolor="#93c5fd",
-                    label="estimate, 2 sigma")
-        jumped = [logs.index(j.log_after) for j in jumps if j.parameter == name]
+        ax.errorbar(x, v, yerr=s2, fmt="o", ms=4, capsize=3, color="#2563eb", ecolor="#93c5fd")
+        jumped = [ids.index(j.result_after) for j in jumps
+                  if j.parameter == name and j.result_after in ids]
         if jumped:
-            ax.plot(x[jumped], v[jumped], "s", mfc="none", mec="#b42318", ms=9, mew=1.6,
-                    label="jump")
-        bad = [i for i, lg in enumerate(logs) if lg in fails]
+            ax.plot(x[jumped], v[jumped], "s", mfc="none", mec="#b42318", ms=9, mew=1.6)
+        bad = [i for i, r in enumerate(ids) if r in fails]
         if bad:
-            ax.plot(x[bad], v[bad], "x", color="#b45309", ms=8, label="fails a band")
+            ax.plot(x[bad], v[bad], "x", color="#b45309", ms=8)
         unit = units.get(name, "")
         ax.set_ylabel(f"{name}" + (f"\n[{unit}]" if unit else ""), fontsize=8)
         ax.grid(alpha=0.3)
         ax.tick_params(labelsize=7)
-    axes[0].set_title(f"vehicle {vehicle}: parameters by flight (error bars: 2 standard errors)",
-                      fontsize=9)
-    axes[0].legend(fontsize=7, loc="best")
+    fig.suptitle(f"vehicle {vehicle}: parameters by flight", fontsize=9, y=1.0 + 0.25 / n)
+    from matplotlib.lines import Line2D
+
+    fig.legend(handles=[
+        Line2D([], [], marker="o", ls="", color="#2563eb", label="estimate +/- 2 s.e."),
+        Line2D([], [], marker="s", ls="", mfc="none", mec="#b42318", label="jump from the previous flight"),
+        Line2D([], [], marker="x", ls="", color="#b45309", label="flight outside a band")],
+        loc="upper center", ncol=3, fontsize=7, frameon=False, bbox_to_anchor=(0.5, 1.0))
     labels = [f"{d or '?'}\n{lg[:18]}" for d, lg in zip(g["date"].to_list(), logs, strict=True)]
     step = max(1, len(x) // 16)
     axes[-1].set_xticks(x[::step], labels[::step], rotation=60, ha="right", fontsize=6)
@@ -134,7 +139,7 @@ def build_fleet_report(table: pd.DataFrame, *, k: float = 2.0, title: str = "Fle
     n_failed = n - n_ok
     n_partial = int((status == "partial").sum())
     vehicles = sorted(table["vehicle"].dropna().astype(str).unique()) if n else []
-    failed_flights = sorted({f.log for f in fails})
+    failed_flights = sorted({f.result for f in fails})
     parts = [f"<!DOCTYPE html><html lang=en><head><meta charset=utf-8><title>{_e(title)}</title>"
              f"<style>{_CSS}</style></head><body><h1>{_e(title)}</h1>"]
     parts.append('<div class="cards">' + "".join(

@@ -50,6 +50,8 @@ class Jump:
     std_after: float
     z: float
     k: float
+    result_before: str = ""
+    result_after: str = ""
 
     @property
     def delta(self) -> float:
@@ -88,6 +90,7 @@ class BandFailure:
     measured: float
     bound: float
     unit: str
+    result: str = ""
 
 
 def jump_z(p1: float, s1: float, p2: float, s2: float) -> float:
@@ -127,11 +130,12 @@ def parameter_jumps(table: pd.DataFrame, k: float = 2.0) -> list[Jump]:
             vals = g[name].astype(float).to_numpy()
             stds = g[std].astype(float).to_numpy()
             logs = g["log"].astype(str).to_numpy()
+            ids = (g["result"] if "result" in g.columns else g["log"]).astype(str).to_numpy()
             for i in range(1, len(g)):
                 z = jump_z(vals[i - 1], stds[i - 1], vals[i], stds[i])
                 if math.isfinite(z) and z > k:
                     jumps.append(Jump(str(vehicle), name, logs[i - 1], logs[i], vals[i - 1],
-                                      stds[i - 1], vals[i], stds[i], z, k))
+                                      stds[i - 1], vals[i], stds[i], z, k, ids[i - 1], ids[i]))
     return jumps
 
 
@@ -180,6 +184,7 @@ def band_failures(table: pd.DataFrame) -> list[BandFailure]:
             r = table.loc[idx]
             fails.append(BandFailure(str(r["vehicle"]), str(r["log"]), name, float(r[name]),
                                      float(info.get("bound", math.nan) or math.nan),
-                                     str(info.get("unit", ""))))
+                                     str(info.get("unit", "")),
+                                     str(r["result"]) if "result" in r.index else str(r["log"])))
     fails.sort(key=lambda f: (f.vehicle, f.log, f.check))
     return fails

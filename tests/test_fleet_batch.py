@@ -1,8 +1,8 @@
 """``taqs batch`` with the toolkit's real stages on a small fleet of sample flights.
 
 The fleet: four short cropped copies of the bundled peer flights on two vehicles
-(``fleet.demo``), one real PX4 ULog (imported first; no ``vehicle_id``, so its vehicle is its
-folder's name) and one log broken on purpose. One batch runs on local processes and one on a
+(``fleet.demo``), one real PX4 ULog (imported first) and one log broken on purpose (no
+metadata, so its vehicle is its folder's name). One batch runs on local processes and one on a
 LocalCluster with two workers; both must give the same table, and a rerun must do no work.
 The batches are module-scoped: each test reads their results.
 """
@@ -51,7 +51,7 @@ def on_dask(fleet_dir: Path):
     from distributed import Client, LocalCluster
 
     with LocalCluster(n_workers=2, threads_per_worker=1, processes=False,
-                      dashboard_address=None) as cluster, Client(cluster) as client:
+                      dashboard_address=":0") as cluster, Client(cluster) as client:
         return run_batch([fleet_dir], fleet_dir.parent / "dask", dask=client, settings=FAST)
 
 
@@ -85,10 +85,14 @@ def test_every_log_has_results_and_the_broken_one_its_error(local, fleet_dir: Pa
     assert ok["ekf_consistent"].notna().all() and ok["passed"].notna().all()
     assert any(c.startswith("claim_") and c.endswith("_pass") for c in t.columns)
     assert any(c.startswith("fit_vaf_") for c in t.columns)
-    # the imported ULog: its vehicle is its folder's name; it has no absolute time (boot clock)
+    # the imported ULog: the importer names the vehicle from PX4's hardware id; the log has no
+    # absolute time (boot clock, no GPS), so no date
     ulog = t[t["log"] == ULOG.name].iloc[0]
-    assert ulog["vehicle"] == "px4" and ulog["vehicle_source"] == "folder"
+    assert ulog["vehicle"].startswith("px4") and ulog["vehicle_source"] == "metadata"
     assert ulog["status"] in ("ok", "partial") and pd.isna(ulog["date"])
+    # the broken log has no metadata to read: its vehicle is its folder's name
+    row = t[t["log"] == "broken.mcap"].iloc[0]
+    assert row["vehicle"] == "veh2" and row["vehicle_source"] == "folder"
     # each stage's output file, and the import's MCAP for the ULog
     base = logs_dir(fleet_dir.parent / "local")
     for key, s in by_log.items():

@@ -174,7 +174,7 @@ def test_processes_and_dask_give_the_same_table(fleet_dir: Path, tmp_path: Path)
     serial = run_batch([fleet_dir], tmp_path / "serial", stages=FAKE, jobs=1)
     procs = run_batch([fleet_dir], tmp_path / "procs", stages=FAKE, jobs=2)
     with LocalCluster(n_workers=2, threads_per_worker=1, processes=False,
-                      dashboard_address=None) as cluster, Client(cluster) as client:
+                      dashboard_address=":0") as cluster, Client(cluster) as client:
         dask = run_batch([fleet_dir], tmp_path / "dask", stages=FAKE, dask=client)
         assert len(dask.ran) == 8
         assert not run_batch([fleet_dir], tmp_path / "dask", stages=FAKE, dask=client).ran
