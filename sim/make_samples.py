@@ -5,8 +5,8 @@ Each sample is one :func:`sim.simulate` call with a fixed seed, written with
 is the one place the samples are defined; ``data/samples/README.md`` describes them.
 
 Options: ``--out DIR`` (default ``data/samples`` of the repository), ``--only NAME ...``,
-``--check`` (write nothing; exit 1 if a committed sample differs from what the code makes now,
-e.g. after a change of the controller or the writer).
+``--check`` (write nothing; exit 1 if a committed sample decodes to another flight than the
+code makes now, e.g. after a change of the controller; the truth files byte for byte).
 """
 
 from __future__ import annotations
@@ -42,6 +42,28 @@ SAMPLES: tuple[Sample, ...] = (
 _DEFAULT_OUT = Path(__file__).resolve().parent.parent / "data" / "samples"
 
 
+def _same_flight(a: Path, b: Path) -> bool:
+    """True when the two logs decode to the same flight (topics, stamps, values, metadata).
+
+    Decoded, not byte for byte: the writer may change its chunking without changing the data.
+    """
+    import pandas as pd
+
+    from flightlog import read_flight
+
+    if not a.exists():
+        return False
+    fa, fb = read_flight(a), read_flight(b)
+    if fa.metadata != fb.metadata or set(fa.topics) != set(fb.topics) or fa.t0_ns != fb.t0_ns:
+        return False
+    for name, df in fa.topics.items():
+        try:
+            pd.testing.assert_frame_equal(df, fb.topics[name], check_exact=True)
+        except AssertionError:
+            return False
+    return True
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m sim.make_samples",
                                      description=__doc__,
@@ -74,8 +96,8 @@ def main(argv: list[str] | None = None) -> int:
             path = Path(tmp) / target.name if args.check else target
             tp = write_simulation(result, path, s.encoding)
             if args.check:
-                same = all(a.exists() and a.read_bytes() == b.read_bytes() for a, b in (
-                    (target, path), (target.with_name(tp.name), tp)))
+                same = _same_flight(target, path) and target.with_name(tp.name).exists() \
+                    and target.with_name(tp.name).read_bytes() == tp.read_bytes()
                 if not same:
                     stale.append(s.name)
                 print(f"{target}: {'up to date' if same else 'STALE'}", file=sys.stderr)
