@@ -30,8 +30,14 @@ def _best_of(fn, n: int = 3) -> float:  # type: ignore[no-untyped-def]
 
 
 def main(argv: list[str]) -> None:
-    from sysid import (IdentificationConfig, SyntheticTruth, VehicleConstants,
-                       channel_data_from_flight, identify, synthetic_flight)
+    from sysid import (
+        IdentificationConfig,
+        SyntheticTruth,
+        VehicleConstants,
+        channel_data_from_flight,
+        identify,
+        synthetic_flight,
+    )
     from sysid.attitude import build_design
     from sysid.segments import select_segments
 

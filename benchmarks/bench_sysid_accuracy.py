@@ -42,8 +42,7 @@ def _vehicle(seed: int):  # type: ignore[no-untyped-def]
 def run_one(case: str, seed: int, duration_s: float | None = None) -> dict[str, object]:
     """Fly one case and identify it twice (ours and the OLS baseline); values and truths."""
     from sim.flights import simulate
-    from sysid import (IdentificationConfig, VehicleConstants, channel_data_from_flight,
-                       identify)
+    from sysid import IdentificationConfig, VehicleConstants, channel_data_from_flight, identify
     vehicle = _vehicle(seed)
     sim = simulate(case, seed, vehicle=vehicle, duration_s=duration_s)
     data = channel_data_from_flight(sim.flight)

@@ -28,7 +28,6 @@ an analytic Jacobian in theta and a finite difference in ``(tau_m, T)`` only.
 
 from __future__ import annotations
 
-from collections.abc import Callable
 from dataclasses import dataclass, field, replace
 
 import numpy as np
@@ -41,8 +40,18 @@ from .filters import differentiate, lowpass
 from .segments import runs
 from .uncertainty import choose_bandwidth, hac_covariance, naive_covariance
 
-__all__ = ["AttitudeDesign", "AttitudeFit", "build_design", "fit_at", "fit_equation_error",
-           "fit_output_error", "predict", "CHANNELS", "N_FIXED", "param_names"]
+__all__ = [
+    "CHANNELS",
+    "N_FIXED",
+    "AttitudeDesign",
+    "AttitudeFit",
+    "build_design",
+    "fit_at",
+    "fit_equation_error",
+    "fit_output_error",
+    "param_names",
+    "predict",
+]
 
 CHANNELS = ("phi", "theta", "psi")
 #: parameters of a channel before its per-flight trims: b, e1, e2, c
@@ -81,7 +90,8 @@ class AttitudeDesign:
     pieces: list[_FlightPiece]
     config: IdentificationConfig
     channels: tuple[int, ...] = (0, 1, 2)
-    _u_cache: dict[tuple[float, float, bool], list[np.ndarray]] = field(default_factory=dict)
+    _u_cache: dict[tuple[float, float, bool | str], list[np.ndarray]] = field(
+        default_factory=dict)
     _sys_cache: dict[tuple[float, float, str], tuple[np.ndarray, np.ndarray]] = field(
         default_factory=dict)
     Q: np.ndarray | None = None     # orthonormal basis of the EE instruments (n, m), or None
@@ -460,16 +470,16 @@ def _fit(design: AttitudeDesign, kind: str, x0: np.ndarray, loss: str, max_nfev:
     ew = e if wts is None else e * wts       # the robust score is rho'(r) r
     cov_s, _ = hac_covariance(G, ew, bw, slices)
     covn_s = naive_covariance(G, ew)
-    cov, covn, rms = {}, {}, {}
+    cov, covn, res_rms = {}, {}, {}
     for i, k in enumerate(chans):
         sl = slice(2 + i * m, 2 + (i + 1) * m)
         cov[k] = cov_s[sl, sl]
         covn[k] = covn_s[sl, sl]
-        rms[k] = float(np.sqrt(np.mean(e[i * nrow:(i + 1) * nrow] ** 2)) * scale[k])
+        res_rms[k] = float(np.sqrt(np.mean(e[i * nrow:(i + 1) * nrow] ** 2)) * scale[k])
     names = ["tau_m", "delay"] + [nm for k in chans for nm in param_names(k, design.n_flights)]
     return AttitudeFit(method=method, tau_m_s=tau, delay_s=dl, theta=th, cov=cov,
                        cov_naive=covn, full_cov=cov_s, full_names=names, hac_bandwidth=int(bw),
-                       residual_rms=rms, success=ok, message=msg, n_rows=design.n_rows)
+                       residual_rms=res_rms, success=ok, message=msg, n_rows=design.n_rows)
 
 
 def _sel_cost(design: AttitudeDesign, tau: float, dl: float, yss: dict[int, float]) -> float:
@@ -529,8 +539,8 @@ def fit_equation_error(design: AttitudeDesign) -> AttitudeFit:
     best: AttitudeFit | None = None
     best_cost = np.inf
     for flat in np.argsort(cost, axis=None)[:3]:
-        i, j = np.unravel_index(int(flat), cost.shape)
-        tau, dl = float(taus[i]), float(delays[j])
+        gi, gj = np.unravel_index(int(flat), cost.shape)
+        tau, dl = float(taus[int(gi)]), float(delays[int(gj)])
         cand = _fit(design, "sel", _pack(design, tau, dl, _solve_linear(design, tau, dl, "sel")),
                     "linear", 15, "selection")
         c = _sel_cost(design, cand.tau_m_s, cand.delay_s, yss)

@@ -8,7 +8,7 @@ from dataclasses import dataclass
 
 from taqs.errors import ConfigError
 
-__all__ = ["VehicleConstants", "IdentificationConfig"]
+__all__ = ["IdentificationConfig", "VehicleConstants"]
 
 
 def _positive_or_none(name: str, value: float | None) -> None:

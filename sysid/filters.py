@@ -13,7 +13,7 @@ from functools import lru_cache
 import numpy as np
 from scipy import signal
 
-__all__ = ["lowpass", "differentiate", "lowpass_sos"]
+__all__ = ["differentiate", "lowpass", "lowpass_sos"]
 
 
 @lru_cache(maxsize=64)

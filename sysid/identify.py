@@ -17,12 +17,21 @@ from threadpoolctl import threadpool_limits
 
 from taqs.progress import ProgressCallback, null_progress
 
-from .attitude import (CHANNELS, N_FIXED, AttitudeDesign, AttitudeFit, build_design,
-                       fit_at, fit_equation_error, fit_output_error, param_names, predict)
+from .attitude import (
+    CHANNELS,
+    N_FIXED,
+    AttitudeDesign,
+    AttitudeFit,
+    build_design,
+    fit_at,
+    fit_equation_error,
+    fit_output_error,
+    param_names,
+    predict,
+)
 from .config import IdentificationConfig, VehicleConstants
 from .data import ChannelData
-from .result import (ChannelFit, IdentificationResult, IdentificationWarning,
-                     ParameterEstimate)
+from .result import ChannelFit, IdentificationResult, IdentificationWarning, ParameterEstimate
 from .segments import Segment, airborne_mask, saturation_mask, select_segments
 from .translational import LinearChannelFit, fit_drag, fit_height
 from .uncertainty import correlation_from_cov
@@ -170,10 +179,11 @@ def _identify(flights: Sequence[ChannelData], vehicle: VehicleConstants | None,
     trims: dict[str, list[float]] = {}
     chosen: dict[int, AttitudeFit] = {}
     for k in design.channels:
-        fit, why = _select_estimate(ee, oe, k, config)
+        fit, disagree = _select_estimate(ee, oe, k, config)
         chosen[k] = fit
-        if why:
-            warnings.append(IdentificationWarning("oe_ee_disagree", why, channel=CHANNELS[k]))
+        if disagree:
+            warnings.append(IdentificationWarning("oe_ee_disagree", disagree,
+                                                  channel=CHANNELS[k]))
     # actuator: from output error when every channel took it, else equation error
     act = oe if oe is not None and all(chosen[k] is oe for k in design.channels) else ee
     act_std = np.sqrt(np.clip(np.diag(act.full_cov[:2, :2]), 0, None))

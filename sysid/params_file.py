@@ -21,7 +21,7 @@ from taqs.errors import ConfigError
 from .result import IdentificationResult
 from .validation import FitMetrics
 
-__all__ = ["SCHEMA", "params_to_dict", "load_params", "IdentifiedParams", "ParamValue"]
+__all__ = ["SCHEMA", "IdentifiedParams", "ParamValue", "load_params", "params_to_dict"]
 
 #: schema identifier written to and required from every PARAMS.json
 SCHEMA = "taqs.params/1"

@@ -9,7 +9,7 @@ import numpy as np
 from .segments import Segment
 from .validation import FitMetrics
 
-__all__ = ["ParameterEstimate", "ChannelFit", "IdentificationWarning", "IdentificationResult"]
+__all__ = ["ChannelFit", "IdentificationResult", "IdentificationWarning", "ParameterEstimate"]
 
 
 @dataclass(frozen=True)

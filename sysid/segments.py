@@ -17,7 +17,7 @@ import numpy as np
 from .config import IdentificationConfig
 from .data import ChannelData
 
-__all__ = ["Segment", "select_segments", "runs", "LANDED_HEIGHT_M"]
+__all__ = ["LANDED_HEIGHT_M", "Segment", "runs", "select_segments"]
 
 LANDED_HEIGHT_M = 0.11  # sonar reading on the ground (log profile)
 

@@ -102,9 +102,9 @@ def synthetic_flight(truth: SyntheticTruth, rng: np.random.Generator, *, duratio
     accel = np.column_stack([np.zeros(n), np.zeros(n), acc_z])
     accel = accel + truth.accel_noise_m_s2 * rng.standard_normal((n, 3))
     v_W = np.column_stack([np.zeros(n), np.zeros(n), vzs])
-    u1, u2, u3, u4 = u_cmd.T
-    thrust = 0.25 * np.column_stack([u4 + 2 * u2 + u3, u4 + 2 * u1 - u3, u4 - 2 * u2 + u3,
-                                     u4 - 2 * u1 - u3])
+    c1, c2, c3, c4 = u_cmd.T       # mixer inverse: f1..f4 from u1..u4
+    thrust = 0.25 * np.column_stack([c4 + 2 * c2 + c3, c4 + 2 * c1 - c3, c4 - 2 * c2 + c3,
+                                     c4 - 2 * c1 - c3])
     return ChannelData(t_s=t, rates_rad_s=gyro, u_cmd=u_cmd, thrust_cmd_n=thrust,
                        accel_B_m_s2=accel, v_W_m_s=v_W, euler_rad=np.zeros((n, 3)), z_m=zs,
                        armed=np.ones(n, bool), name=name, rate_source="synthetic gyro",

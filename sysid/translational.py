@@ -28,7 +28,7 @@ from .segments import runs
 from .uncertainty import choose_bandwidth, hac_covariance
 from .validation import FitMetrics, fit_metrics
 
-__all__ = ["LinearChannelFit", "fit_height", "fit_drag", "velocity_body"]
+__all__ = ["LinearChannelFit", "fit_drag", "fit_height", "velocity_body"]
 
 
 @dataclass(frozen=True)

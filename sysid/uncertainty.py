@@ -18,7 +18,7 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["hac_covariance", "choose_bandwidth", "correlation_from_cov", "naive_covariance"]
+__all__ = ["choose_bandwidth", "correlation_from_cov", "hac_covariance", "naive_covariance"]
 
 
 def choose_bandwidth(r: np.ndarray, max_lag: int | None = None) -> int:

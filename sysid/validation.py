@@ -6,7 +6,7 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
-__all__ = ["FitMetrics", "fit_metrics", "vaf_pct", "theil_u", "nrmse"]
+__all__ = ["FitMetrics", "fit_metrics", "nrmse", "theil_u", "vaf_pct"]
 
 
 def vaf_pct(y: np.ndarray, yhat: np.ndarray) -> float:
@@ -36,7 +36,7 @@ class FitMetrics:
     theil_u: float
     n_samples: int
 
-    def to_dict(self) -> dict[str, float | int]:
+    def to_dict(self) -> dict[str, float | int | None]:
         return {k: (None if isinstance(v, float) and not np.isfinite(v) else v)
                 for k, v in asdict(self).items()}
 

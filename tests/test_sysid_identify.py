@@ -8,8 +8,15 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from sysid import (IdentificationConfig, SyntheticTruth, VehicleConstants, identify,
-                   load_params, params_to_dict, synthetic_flight)
+from sysid import (
+    IdentificationConfig,
+    SyntheticTruth,
+    VehicleConstants,
+    identify,
+    load_params,
+    params_to_dict,
+    synthetic_flight,
+)
 from taqs.errors import ConfigError
 
 VEH = VehicleConstants(arm_length_m=0.325, k_f_m=0.0165)

@@ -79,8 +79,13 @@ def _read(path: Path, progress):  # type: ignore[no-untyped-def]
 
 def run(args: argparse.Namespace) -> int:
     from flightlog import write_text_atomic
-    from sysid import (IdentificationConfig, VehicleConstants, channel_data_from_flight,
-                       identify, params_to_dict)
+    from sysid import (
+        IdentificationConfig,
+        VehicleConstants,
+        channel_data_from_flight,
+        identify,
+        params_to_dict,
+    )
     from taqs.progress import terminal_progress
 
     out = Path(args.out)
