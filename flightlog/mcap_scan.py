@@ -450,9 +450,18 @@ def _scan(p: str, size: int, mm: mmap.mmap, want, progress) -> McapScan:
     mv = memoryview(mm)
     index: list[tuple[int, int, int, int]] | None = None
     try:
+        page = mmap.PAGESIZE
+        dontneed = getattr(mmap, "MADV_DONTNEED", None)
+
         def on_chunk(j: int, o: int, n: int) -> None:
             res = _inflate(mv, o, n, False)
             _ingest(scan, col, res, partial=False)
+            if dontneed is not None:  # the chunk's file pages are no longer needed in memory
+                a = (o // page) * page
+                try:
+                    mm.madvise(dontneed, a, ((o + n) // page) * page - a)
+                except (OSError, ValueError):  # pragma: no cover - advisory only
+                    pass
             if progress is not None:
                 progress(o + n, size)
 
