@@ -155,6 +155,7 @@ def run_dask(tasks: Sequence[LogTask], dask: Any, *, workers: int | None = None
                 raise ConfigError(f"--dask {dask}: cannot reach the scheduler ({exc})") from None
         else:
             raise ConfigError(f"--dask must be a scheduler address or 'local', not {dask!r}")
+        _check_workers(client)
         futures = []
         by_key: dict[str, LogTask] = {}
         for task in tasks:
@@ -178,3 +179,26 @@ def run_dask(tasks: Sequence[LogTask], dask: Any, *, workers: int | None = None
             raise
         finally:
             del futures
+
+
+def _toolkit_version() -> str:
+    from taqs import __version__ as v
+
+    return v
+
+
+def _check_workers(client: Any) -> None:
+    """Every worker runs this toolkit version (the up-to-date key records the worker's)."""
+    try:
+        versions = client.run(_toolkit_version)
+    except Exception as exc:  # the workers cannot import the toolkit at all
+        raise ConfigError(f"dask workers cannot run the toolkit ({type(exc).__name__}: "
+                          f"{(str(exc).splitlines() or [''])[0][:200]}); install taqs-toolkit "
+                          "on every worker") from None
+    if not versions:  # an adaptive cluster scaled to zero: its workers start with the tasks
+        return
+    other = {w: v for w, v in versions.items() if v != __version__}
+    if other:
+        w, v = next(iter(other.items()))
+        raise ConfigError(f"dask worker {w} runs taqs {v}, this client {__version__}: "
+                          "install the same version on every worker")

@@ -322,3 +322,25 @@ def test_drift_test_finds_a_slow_trend_the_jump_test_misses() -> None:
     noisy = table.copy()
     noisy["b_phi"] = noisy["b_phi"] + np.array([0.5, -0.5, 0.5, -0.5, 0.5, -0.5])
     assert not parameter_drifts(noisy)
+
+
+def test_dask_workers_of_another_version_are_refused() -> None:
+    from fleet.executors import _check_workers
+
+    class FakeClient:  # the one method _check_workers uses, with the answers a cluster gives
+        def __init__(self, versions: dict[str, str] | Exception) -> None:
+            self.versions = versions
+
+        def run(self, fn):  # noqa: ANN001, ANN202
+            if isinstance(self.versions, Exception):
+                raise self.versions
+            return self.versions
+
+    from taqs import __version__
+
+    _check_workers(FakeClient({"tcp://a:1": __version__}))
+    _check_workers(FakeClient({}))  # adaptive, scaled to zero: workers come with the tasks
+    with pytest.raises(ConfigError, match=r"tcp://b:2 runs taqs 0\.0\.0"):
+        _check_workers(FakeClient({"tcp://a:1": __version__, "tcp://b:2": "0.0.0"}))
+    with pytest.raises(ConfigError, match="cannot run the toolkit"):
+        _check_workers(FakeClient(ModuleNotFoundError("No module named 'taqs'")))
