@@ -411,12 +411,16 @@ def scan_mcap(path: str | os.PathLike[str],
     with fh:
         if size == 0:
             raise LogUnusableError("empty file", path=p)
+        head = fh.read(len(MAGIC))
+        if head.startswith(b"ULog"):
+            raise LogUnusableError("a PX4 ULog, not an MCAP file: convert it with "
+                                   "'taqs import-ulog'", path=p)
         if size < len(MAGIC):
             raise LogUnusableError("not an MCAP file (shorter than the magic bytes)", path=p)
+        if head != MAGIC:
+            raise LogUnusableError("not an MCAP file (no MCAP magic at the start)", path=p)
         mm = mmap.mmap(fh.fileno(), 0, access=mmap.ACCESS_READ)
         try:
-            if mm[:len(MAGIC)] != MAGIC:
-                raise LogUnusableError("not an MCAP file (no MCAP magic at the start)", path=p)
             return _scan(p, size, mm, want, progress)
         finally:
             try:

@@ -110,6 +110,10 @@ def test_export_needs_imu_for_merged(tmp_path: Path, capsys: pytest.CaptureFixtu
     assert not (tmp_path / "o").exists()  # nothing half-written
     assert main(["export", str(log), "--out", str(tmp_path / "o"), "--no-merged"]) == 0
     assert (tmp_path / "o" / "sonar.parquet").exists()
+    capsys.readouterr()
+    assert main(["export", str(log), "--out", str(tmp_path / "p"), "--no-merged",
+                 "--topics", "/sonar", "/flow"]) == 3  # a topic asked for by name is absent
+    assert "/flow" in capsys.readouterr().err
 
 
 def _alignment_flight() -> flightlog.Flight:

@@ -350,6 +350,7 @@ def test_sonar_no_echo_and_flow_quality_zero(tmp_path: Path) -> None:
     (b"hello, this is a text file\n" * 10, "not an MCAP file"),
     (b"\x89MCAP0\r\n", "truncated at byte 8"),
     (b"\x89MCAP0\r", "not an MCAP file"),
+    (b"ULog\x01\x12\x35\x01" + bytes(100), "a PX4 ULog, not an MCAP file"),
 ])
 def test_unusable_files(tmp_path: Path, content: bytes, match: str) -> None:
     p = tmp_path / "x.mcap"

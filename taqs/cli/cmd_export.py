@@ -96,6 +96,8 @@ def run(args: argparse.Namespace) -> int:
     with terminal_progress("reading", unit="B") as progress:
         flight = read_flight(args.log, topics=args.topics, strict=args.strict,
                              progress=progress)
+    for topic in args.topics or []:
+        flight.require(topic, needed_by="export --topics")  # asked for by name: must be there
     paths = export_flight(flight, args.out, args.format, merged=args.merged)
     for p in paths:
         print(p)
