@@ -23,6 +23,9 @@ __all__ = [
     "truth_on_time_base",
 ]
 
+#: pseudo-measurements (constraints while landed), not sensors
+PSEUDO_SENSORS = ("zupt", "level")
+
 TRUTH_COLUMNS = ("x_m", "y_m", "z_m", "vx_m_s", "vy_m_s", "vz_m_s", "phi_rad", "theta_rad",
                  "psi_rad")
 
@@ -38,7 +41,7 @@ def sensor_consistency(trace: InnovationTrace, skipped: dict[str, int]) -> Senso
         n_forced=int((trace.status == 3).sum()), n_out_of_range=int((trace.status == 2).sum()),
         skipped=dict(skipped), nis_mean=float(nis.mean()) if nis.size else float("nan"),
         within_bounds=float(((nis >= lo) & (nis <= hi)).mean()) if nis.size else float("nan"),
-        bounds=trace.bounds)
+        bounds=trace.bounds, pseudo=trace.sensor in PSEUDO_SENSORS)
 
 
 def truth_on_time_base(truth: pd.DataFrame, t_s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

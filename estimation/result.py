@@ -102,7 +102,9 @@ class SensorConsistency:
 
     ``n_used`` includes forced accepts; ``skipped`` counts what never reached the filter
     (no echo, quality 0, ...); ``within_bounds`` is the fraction of used events whose NIS lies
-    in ``bounds``; ``nis_mean`` should be near ``dof`` for a consistent filter.
+    in ``bounds``; ``nis_mean`` should be near ``dof`` for a consistent filter. ``pseudo``
+    marks the landed constraints (``zupt``, ``level``): near-exact by construction, their NIS
+    sits below the lower bound and is not a consistency check.
     """
 
     sensor: str
@@ -116,6 +118,7 @@ class SensorConsistency:
     nis_mean: float
     within_bounds: float
     bounds: tuple[float, float]
+    pseudo: bool = False
 
 
 @dataclass(frozen=True)

@@ -58,6 +58,12 @@ def test_nis_within_bounds_for_each_sensor(result) -> None:
         assert 0.7 * c.dof < c.nis_mean < 1.5 * c.dof, c
 
 
+def test_landed_constraints_are_marked_pseudo(result) -> None:
+    assert result.consistency["zupt"].pseudo and result.consistency["level"].pseudo
+    assert not any(result.consistency[s].pseudo for s in REAL_SENSORS)
+    assert result.consistency["zupt"].n_used > 50  # before take-off and after landing
+
+
 def test_nees_reported_against_ground_truth(result) -> None:
     for which in ("filtered", "smoothed"):
         for block in ("position", "velocity", "attitude"):
