@@ -8,7 +8,8 @@ Entry point
 run_ekf(flight, config=None, *, smooth=True, backend="numba", progress=None)
     -> EstimationResult (smoothed states on the IMU time base, innovations, NIS, NEES).
 EkfConfig
-    Noise, gating and start parameters (frozen dataclass; ``from_mapping`` for TOML values).
+    Noise, gating and start parameters (frozen dataclass; ``from_mapping`` for TOML values,
+    ``for_imported_px4()`` for PX4 logs without sonar/flow).
 
 Results
 -------
@@ -28,6 +29,7 @@ Modules
 rotation   quaternions, SO(3) exp/log, ZYX Euler angles (numba)
 models     propagation and measurement models with their Jacobians (numba)
 kernels    the compiled forward filter and RTS backward pass
+fastmath_kernels  their allocation-free, structure-exploiting linear algebra
 reference  the same filter on filterpy's ExtendedKalmanFilter (the reference and baseline)
 messages   the output topics and their message types
 events     from DataFrames to IMU arrays, measurement events and the initial state

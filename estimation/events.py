@@ -17,7 +17,7 @@ import pandas as pd
 
 from estimation.config import EkfConfig
 from estimation.kernels import FLOW, LEVEL, MAG, POSITION, POSITION_Z, SONAR, ZUPT
-from estimation.rotation import quat_from_R, quat_to_R
+from estimation.rotation import R_from_euler_zyx, quat_from_R, quat_to_R
 from taqs.errors import MissingFieldError, ProfileError
 
 __all__ = [
@@ -269,8 +269,6 @@ def initial_state(imu: ImuData, mag: pd.DataFrame | None, sonar: pd.DataFrame | 
         f = a_mean if static else imu.accel_m_s2[0]
         phi = math.atan2(f[1], f[2])
         theta = math.atan2(-f[0], math.hypot(f[1], f[2]))
-        from estimation.rotation import R_from_euler_zyx
-
         R0 = R_from_euler_zyx(phi, theta, 0.0)
         ba = np.zeros(3)
         bg = g_mean if static else np.zeros(3)
