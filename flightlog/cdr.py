@@ -212,9 +212,12 @@ def decode_channel(types: Mapping[str, MsgType], main: str, mtype: MessageType,
             v = rec[f"f{k + 2}"]
             arr[rows] = (v != 0) if arr.dtype == bool else v.astype(arr.dtype)
         ok[rows] = True
-        left = np.ones(remaining.size, bool)
-        left[np.searchsorted(remaining, rows)] = False
-        remaining = remaining[left]
+        if rows.size == remaining.size:  # the common case: one layout for the whole channel
+            remaining = remaining[:0]
+        else:
+            left = np.ones(remaining.size, bool)
+            left[np.searchsorted(remaining, rows)] = False
+            remaining = remaining[left]
     # generic per-message decoding for the rest
     for i in remaining.tolist():
         try:
