@@ -51,7 +51,7 @@ def test_propagation_jacobian_matches_finite_differences(seed: int) -> None:
 
 
 @pytest.mark.parametrize("seed", range(5))
-@pytest.mark.parametrize("name", ["h_sonar", "h_heading", "h_position_xy", "h_velocity",
+@pytest.mark.parametrize("name", ["h_sonar", "h_heading", "h_position_xy", "h_velocity", "h_height",
                                   "h_level"])
 def test_measurement_jacobians_match_finite_differences(name: str, seed: int) -> None:
     rng = np.random.default_rng(100 + seed)
@@ -139,3 +139,19 @@ def test_small_angle_branches_are_continuous() -> None:
         a = f(np.array([0.0, 0.0, 0.9e-8]))
         b = f(np.array([0.0, 0.0, 1.1e-8]))
         assert np.max(np.abs(np.asarray(a) - np.asarray(b))) < 1e-8
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_tilt_compensated_heading_recovers_yaw(seed: int) -> None:
+    # a field with declination and inclination, seen from a tilted, yawed body: the heading
+    # from the state's roll and pitch plus the learned declination is the true yaw (1e-12 rad)
+    rng = np.random.default_rng(500 + seed)
+    decl, incl = rng.uniform(-np.pi, np.pi), rng.uniform(-1.2, 1.2)
+    m_W = 5e-5 * np.array([np.cos(incl) * np.cos(decl), np.cos(incl) * np.sin(decl), -np.sin(incl)])
+    phi, theta, psi = rng.normal(0, 0.3), rng.normal(0, 0.3), rng.uniform(-np.pi, np.pi)
+    x = np.zeros(md.NX)
+    x[6:10] = rot.quat_from_euler_zyx(phi, theta, psi)
+    m_B = rot.R_from_euler_zyx(phi, theta, psi).T @ m_W
+    psi_m, horiz = md.heading_from_mag(x, m_B, decl)
+    assert md.wrap_angle(psi_m - psi) == pytest.approx(0.0, abs=1e-12)
+    assert horiz == pytest.approx(5e-5 * np.cos(incl), rel=1e-12)
