@@ -13,6 +13,8 @@ Closed loop (controller + model on the recorded /setpoint)
     :func:`replay_closed_loop`, :class:`ClosedLoopResult`, :class:`ReplayConfig`
 Open loop (recorded /control through the model, windowed)
     :func:`replay_open_loop`, :class:`OpenLoopResult`, :func:`vaf_percent`
+The recorded equivalent disturbance (what the model does not explain), injected into replays
+    :func:`equivalent_disturbance`, :class:`Disturbance`
 What-if (PD against PD + compensator, b_i +/- rho, pole placement)
     :func:`run_what_if`, :class:`WhatIfCase`, :func:`pd_pole_placement`
 The paper's figures
@@ -23,6 +25,7 @@ Everything for one flight
 
 from replay.claims import PAPER_CLAIMS, Claim, ClaimResult, claim_windows, evaluate_claims
 from replay.closed_loop import ClosedLoopResult, ReplayConfig, replay_closed_loop
+from replay.disturbance import Disturbance, equivalent_disturbance
 from replay.metrics import ChannelError, Comparison, compare_trajectories, error_stats, wrap_angle
 from replay.model import IdentifiedModel, identified_model, param_value
 from replay.open_loop import OpenLoopResult, replay_open_loop, vaf_percent
@@ -38,6 +41,7 @@ __all__ = [
     "ClaimResult",
     "ClosedLoopResult",
     "Comparison",
+    "Disturbance",
     "IdentifiedModel",
     "OpenLoopResult",
     "References",
@@ -48,6 +52,7 @@ __all__ = [
     "claim_windows",
     "compare_trajectories",
     "design_poles",
+    "equivalent_disturbance",
     "error_stats",
     "evaluate_claims",
     "flown_controller",

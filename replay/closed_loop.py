@@ -15,6 +15,7 @@ from __future__ import annotations
 import math
 import time
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -22,8 +23,12 @@ from replay.claims import ClaimResult, evaluate_claims
 from replay.metrics import Comparison, compare_trajectories
 from replay.model import IdentifiedModel
 from replay.trajectory import STATE_COLUMNS, References, Trajectory
+from sim.params import P
 from taqs.errors import ConfigError
 from taqs.progress import ProgressCallback
+
+if TYPE_CHECKING:
+    from replay.disturbance import Disturbance
 
 __all__ = [
     "ClosedLoopResult",
@@ -147,6 +152,7 @@ def initial_plant_state(traj: Trajectory, i: int, thrust_n: np.ndarray) -> np.nd
 def replay_closed_loop(recorded: Trajectory, refs: References, model: IdentifiedModel,
                        controller: object, *, config: ReplayConfig | None = None,
                        controller_name: str | None = None, label: str = "",
+                       disturbance: Disturbance | None = None,
                        progress: ProgressCallback | None = None) -> ClosedLoopResult:
     """Fly ``controller`` on ``model`` along the recorded references.
 
@@ -165,6 +171,10 @@ def replay_closed_loop(recorded: Trajectory, refs: References, model: Identified
         Which of the paper's claims apply (default: from ``controller.use_compensator``).
     label : str
         Name of this replay in reports.
+    disturbance : Disturbance, optional
+        An angular-acceleration disturbance to inject (the recorded equivalent disturbance,
+        :func:`replay.equivalent_disturbance`): applied as the torque ``J d(t)`` of a
+        centre-of-mass offset and motor cant that follow it at the rotors' thrust.
     progress : callable, optional
         ``progress(done_steps, total_steps)``.
 
@@ -200,7 +210,7 @@ def replay_closed_loop(recorded: Trajectory, refs: References, model: Identified
                and np.all(np.isfinite(recorded.thrust_n[i0])) else
                np.full(4, model.vehicle.hover_thrust_n / 4 if armed_rec[0] else 0.0))
     x = initial_plant_state(recorded, i0, thrust0)
-    p = model.packed
+    p = model.packed.copy()           # the disturbance moves the rotor arms: a private copy
     n_delay = round(model.delay_s / dt_plant)
     ring = np.tile(x[13:17], (n_delay + 1, 1))
     wind = np.zeros(3)
@@ -231,6 +241,11 @@ def replay_closed_loop(recorded: Trajectory, refs: References, model: Identified
     last_index = -2
     xs = np.empty((n, 17))
     eul = np.empty((n, 3))
+    if disturbance is not None:
+        tau_d = disturbance.on(t) @ model.vehicle.inertia_kg_m2.T     # (n, 3) N m, B
+        ix = [P["r1x"] + 3 * i for i in range(4)]
+        iy = [P["r1y"] + 3 * i for i in range(4)]
+        base_x, base_y, base_cant = p[ix].copy(), p[iy].copy(), float(p[P["yaw_cant"]])
     div2 = config.divergence_m ** 2
     for k in range(n):
         xs[k] = x
@@ -245,6 +260,13 @@ def replay_closed_loop(recorded: Trajectory, refs: References, model: Identified
             setp = Setpoint(sp_pos[k], sp_vel[k], sp_acc[k], sp_yaw[k, 0], sp_yaw[k, 1],
                             sp_yaw[k, 2])
         out = ctrl.step(float(t[k]), est, setp)  # type: ignore[attr-defined]
+        if disturbance is not None:
+            thrust_now = float(x[13:17].sum())
+            if thrust_now > 0.5:     # a torque tau = r x T needs thrust to act through
+                tx, ty, tz = tau_d[k]
+                p[ix] = base_x - ty / thrust_now      # arms moved by -delta: (-dy T, dx T)
+                p[iy] = base_y + tx / thrust_now
+                p[P["yaw_cant"]] = base_cant + tz / thrust_now
         cmd = out.thrust_n
         thrust[k] = cmd
         u[k] = out.u_n

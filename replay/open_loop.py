@@ -26,7 +26,7 @@ from replay.trajectory import Trajectory, zoh
 from taqs.errors import ConfigError, MissingTopicError
 from taqs.progress import ProgressCallback
 
-__all__ = ["OpenLoopResult", "replay_open_loop", "vaf_percent"]
+__all__ = ["OpenLoopResult", "motor_history", "replay_open_loop", "vaf_percent"]
 
 _RATES = ("p_rad_s", "q_rad_s", "r_rad_s")
 
@@ -89,6 +89,40 @@ def _lagged(cmd: np.ndarray, dt: float, tau: float, init: np.ndarray) -> np.ndar
     return out
 
 
+def motor_history(recorded: Trajectory, t_s: np.ndarray, cmd: np.ndarray,
+                  model: IdentifiedModel) -> tuple[np.ndarray, np.ndarray]:
+    """The motor states (actual free-air thrusts, N) at ``t_s`` under the commands ``cmd``.
+
+    Parameters
+    ----------
+    t_s : ndarray, shape (n,)
+        A uniform control-rate time base, s.
+    cmd : ndarray, shape (n, 4)
+        Commanded thrusts held over each step, N.
+
+    Returns
+    -------
+    motors : ndarray, shape (n, 4)
+        The commands through the model's delay and first-order lag.
+    before : ndarray, shape (4,)
+        The thrust assumed before the first command: the recorded actual thrust when the log
+        has it, else the first command.
+    """
+    n = t_s.size
+    if n == 0:
+        return cmd.copy(), np.zeros(4)
+    dt = float(t_s[1] - t_s[0]) if n > 1 else 0.01
+    delay_ctrl = round(model.delay_s / dt)
+    i_first = min(int(np.searchsorted(recorded.t_s, t_s[0])), recorded.t_s.size - 1)
+    before = cmd[0].copy()
+    if recorded.thrust_n is not None and np.all(np.isfinite(recorded.thrust_n[i_first])):
+        before = np.asarray(recorded.thrust_n[i_first], float)
+    delayed = np.vstack([np.repeat(before[None, :], delay_ctrl, axis=0), cmd])[:n]
+    motors = np.vstack([before[None, :], _lagged(delayed, dt, model.vehicle.motor_tau_s,
+                                                 before)])[:n]
+    return motors, before
+
+
 def replay_open_loop(recorded: Trajectory, t_control_s: np.ndarray, thrust_cmd_n: np.ndarray,
                      armed: np.ndarray, model: IdentifiedModel, *, horizon_s: float = 1.0,
                      control_rate_hz: float = 100.0, plant_rate_hz: float = 1000.0,
@@ -131,16 +165,7 @@ def replay_open_loop(recorded: Trajectory, t_control_s: np.ndarray, thrust_cmd_n
                         nan=0.0) > 0.5
     cmd[~arm] = 0.0
     n_delay = round(model.delay_s / dtp)
-    delay_ctrl = round(model.delay_s / dt)
-    # before the first command: the recorded actual thrust when the log has it, else cmd[0]
-    i_first = min(int(np.searchsorted(recorded.t_s, t0)), recorded.t_s.size - 1)
-    before = cmd[0] if n else np.zeros(4)
-    if recorded.thrust_n is not None and np.all(np.isfinite(recorded.thrust_n[i_first])):
-        before = np.asarray(recorded.thrust_n[i_first], float)
-    delayed = np.vstack([np.repeat(before[None, :], delay_ctrl, axis=0), cmd])[:n] if n \
-        else cmd
-    motors = np.vstack([before[None, :], _lagged(delayed, dt, model.vehicle.motor_tau_s,
-                                                 before)])[:n] if n else cmd
+    motors, before = motor_history(recorded, t, cmd, model)
     rec_z = np.interp(t, recorded.t_s, recorded.position_m_W[:, 2])
     rec_rates = np.column_stack([np.interp(t, recorded.t_s, recorded.body_rates_rad_s[:, j])
                                  for j in range(3)])

@@ -15,6 +15,7 @@ from typing import Any
 import numpy as np
 
 from replay.closed_loop import ClosedLoopResult, ReplayConfig, replay_closed_loop
+from replay.disturbance import Disturbance, equivalent_disturbance
 from replay.model import IdentifiedModel, identified_model, vehicle_record
 from replay.open_loop import OpenLoopResult, replay_open_loop
 from replay.trajectory import References, Trajectory
@@ -49,6 +50,7 @@ class ReplaySuite:
     what_if: tuple[WhatIfCase, ...] = ()
     errors: dict[str, str] = field(default_factory=dict)
     rho: float = 0.3
+    disturbance: Disturbance | None = None
 
 
 def resolve_gains(metadata: dict[str, Any], gains: Any = None) -> tuple[Any, str]:
@@ -89,6 +91,7 @@ def flown_controller(metadata: dict[str, Any]) -> str:
 def replay_flight(flight: Any, params: dict[str, Any] | None, *,
                   recorded: Trajectory | None = None, gains: Any = None,
                   what_if: str = "basic", rho: float = 0.3, horizon_s: float = 1.0,
+                  disturbance: bool = True,
                   config: ReplayConfig | None = None,
                   progress: ProgressCallback | None = None) -> ReplaySuite:
     """Replay a flight on its identified model.
@@ -110,6 +113,9 @@ def replay_flight(flight: Any, params: dict[str, Any] | None, *,
         Relative move of each b_i in the full sweep.
     horizon_s : float
         Open-loop window, s.
+    disturbance : bool
+        Inject the recorded equivalent disturbance (:mod:`replay.disturbance`) into the
+        closed-loop replays (needs ``/control``); False replays in still air.
     progress : callable, optional
         ``progress(done, total)`` over the replays run.
     """
@@ -148,20 +154,34 @@ def replay_flight(flight: Any, params: dict[str, Any] | None, *,
         if progress is not None:
             progress(done, len(cases))
 
+    ctl = flight.topics.get("/control") if hasattr(flight, "topics") else None
+    cols = [f"thrust{i}_n" for i in range(1, 5)]
+    dist: Disturbance | None = None
+    if ctl is not None and len(ctl):
+        ctl = ctl[~ctl.index.duplicated(keep="last")].sort_index()
+    if disturbance and ctl is not None and len(ctl) and all(c in ctl.columns for c in cols):
+        armed_c = ctl["armed"].to_numpy(bool) if "armed" in ctl.columns else \
+            np.ones(len(ctl), dtype=bool)
+        try:
+            dist = equivalent_disturbance(recorded, ctl.index.to_numpy(float),
+                                          ctl[cols].to_numpy(float), armed_c, model,
+                                          control_rate_hz=config.control_rate_hz)
+        except TaqsError as exc:
+            errors["disturbance"] = str(exc)
+    elif disturbance:
+        errors["disturbance"] = "no /control thrusts: replayed in still air"
     closed = None
     try:
         closed = replay_closed_loop(recorded, refs, model, make(g, flown == "robust"),
                                     config=config, controller_name=flown,
-                                    label=f"replay ({'PD + compensator' if flown == 'robust' else 'PD'})")
+                                    label=f"replay ({'PD + compensator' if flown == 'robust' else 'PD'})",
+                                    disturbance=dist)
     except TaqsError as exc:
         errors["closed_loop"] = str(exc)
     tick()
     opened = None
-    ctl = flight.topics.get("/control") if hasattr(flight, "topics") else None
     if ctl is not None and len(ctl):
-        cols = [f"thrust{i}_n" for i in range(1, 5)]
         try:
-            ctl = ctl[~ctl.index.duplicated(keep="last")].sort_index()
             armed = ctl["armed"].to_numpy(bool) if "armed" in ctl.columns else \
                 np.ones(len(ctl), dtype=bool)
             opened = replay_open_loop(recorded, ctl.index.to_numpy(float),
@@ -178,10 +198,11 @@ def replay_flight(flight: Any, params: dict[str, Any] | None, *,
     if what_if != "none":
         try:
             sweep = run_what_if(recorded, refs, params, md, make, g, kind=what_if, rho=rho,
-                                config=config, reuse={flown: closed} if closed else None)
+                                config=config, reuse={flown: closed} if closed else None,
+                                disturbance=dist)
         except TaqsError as exc:
             errors["what_if"] = str(exc)
         tick()
     return ReplaySuite(model=model, gains=g, gains_source=g_src, controller=flown,
                        recorded=recorded, closed_loop=closed, open_loop=opened,
-                       what_if=tuple(sweep), errors=errors, rho=rho)
+                       what_if=tuple(sweep), errors=errors, rho=rho, disturbance=dist)

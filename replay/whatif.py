@@ -21,6 +21,7 @@ from typing import Any
 import numpy as np
 
 from replay.closed_loop import ClosedLoopResult, ReplayConfig, replay_closed_loop
+from replay.disturbance import Disturbance
 from replay.model import IdentifiedModel, identified_model
 from replay.trajectory import References, Trajectory
 from taqs.errors import ConfigError
@@ -98,6 +99,7 @@ def run_what_if(recorded: Trajectory, refs: References, params: Mapping[str, Any
                 gains: Any, *, kind: str = "full", rho: float = 0.3,
                 config: ReplayConfig | None = None,
                 reuse: Mapping[str, ClosedLoopResult] | None = None,
+                disturbance: Disturbance | None = None,
                 progress: Callable[[int, int], None] | None = None) -> list[WhatIfCase]:
     """Run the what-if sweep ``kind``.
 
@@ -109,6 +111,8 @@ def run_what_if(recorded: Trajectory, refs: References, params: Mapping[str, Any
         The gains of the flight (the sweep's baseline).
     rho : float
         Relative move of each b_i, in (0, 1).
+    disturbance : Disturbance, optional
+        The flight's equivalent disturbance, injected in every case (the same air).
     reuse : mapping, optional
         Case name -> a replay already run with exactly that case's settings (the flight's own
         closed-loop replay), used instead of running it again.
@@ -158,7 +162,7 @@ def run_what_if(recorded: Trajectory, refs: References, params: Mapping[str, Any
         try:
             res = replay_closed_loop(recorded, refs, model, make_controller(g, use_sc),
                                      config=config, controller_name="robust" if use_sc else "pd",
-                                     label=name)
+                                     label=name, disturbance=disturbance)
             out.append(WhatIfCase(name, desc, res, res.message))
         except ConfigError as exc:
             out.append(WhatIfCase(name, desc, None, str(exc)))

@@ -102,6 +102,7 @@ def prepare_inputs(flight: Any, *, log: LogInfo | None = None,
                    params: dict[str, Any] | None = None, params_source: str = "file",
                    run_ekf: bool = True, identify: bool = True, replay: bool = True,
                    what_if: str = "basic", rho: float = 0.3, gains: Any = None,
+                   disturbance: bool = True,
                    ekf_config: Any = None, progress: StageProgress | None = None
                    ) -> ReportInputs:
     """Everything a report shows, computing what is not given.
@@ -121,6 +122,8 @@ def prepare_inputs(flight: Any, *, log: LogInfo | None = None,
         Relative move of each b_i in the full sweep.
     gains : controller.ControllerGains, optional
         Overrides the log's controller gains.
+    disturbance : bool
+        Inject the recorded equivalent disturbance into the replays.
     ekf_config : estimation.EkfConfig, optional
     progress : callable, optional
         ``progress(stage)`` -> context manager yielding a ``(done, total)`` callback.
@@ -166,7 +169,8 @@ def prepare_inputs(flight: Any, *, log: LogInfo | None = None,
 
             with prog("replay") as cb:
                 return replay_flight(flight, inp.params, recorded=recorded, gains=gains,
-                                     what_if=what_if, rho=rho, progress=cb)
+                                     what_if=what_if, rho=rho, disturbance=disturbance,
+                                     progress=cb)
 
         inp.replay = _run("replay", inp, rep)
     else:

@@ -61,10 +61,20 @@ def replay_section(inp: ReportInputs, summary: dict[str, Any]) -> Section:
                     "izz_kg_m2": v.izz_kg_m2, "motor_tau_s": v.motor_tau_s,
                     "motor_delay_s": m.delay_s, "sources": dict(m.sources)}
     out["errors"] = dict(suite.errors)
+    dist = getattr(suite, "disturbance", None)
+    out["disturbance"] = None if dist is None else {
+        "injected": True, "smooth_s": dist.smooth_s,
+        "rms_rad_s2": {"x": float(dist.rms_rad_s2[0]), "y": float(dist.rms_rad_s2[1]),
+                       "z": float(dist.rms_rad_s2[2])}}
+    air = ("the recorded equivalent disturbance injected (what the identified model does not "
+           "explain of the recorded angular accelerations: RMS "
+           + " / ".join(fmt(float(v)) for v in dist.rms_rad_s2) + " rad/s\u00b2 about x, y, z)"
+           if dist is not None else "in still air (no disturbance injected)")
     sec.add(Raw(f"<p>The paper's controller (<b>{esc('PD + compensator' if suite.controller == 'robust' else 'PD')}"
                 f"</b>, as flown; gains from {esc(suite.gains_source)}) flies the simulator's "
                 "6-DOF plant configured from the identified parameters, from the recorded "
-                "initial state, on the recorded /setpoint. No wind, perfect state feedback.</p>"))
+                f"initial state, on the recorded /setpoint, with {esc(air)}; perfect state "
+                "feedback.</p>"))
     sec.add(table(["model quantity", "value", "from"],
                   [("b_phi (rad/s\u00b2/N)", fmt(float(m.b[0]), 4), m.sources.get("ixx_kg_m2")),
                    ("b_theta (rad/s\u00b2/N)", fmt(float(m.b[1]), 4), m.sources.get("iyy_kg_m2")),

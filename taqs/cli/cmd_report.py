@@ -55,6 +55,9 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
                         "full adds each b_i +/- rho and pole-placement gains")
     p.add_argument("--rho", type=float, default=0.3,
                    help="relative move of each b_i in the full what-if sweep (default 0.3)")
+    p.add_argument("--no-disturbance", action="store_true",
+                   help="replay in still air (default: with the recorded equivalent disturbance, "
+                        "what the identified model does not explain)")
     p.add_argument("--no-ekf", action="store_true",
                    help="skip the EKF (the onboard /state_estimate is used instead)")
     p.add_argument("--no-identify", action="store_true",
@@ -145,7 +148,8 @@ def run(args: argparse.Namespace) -> int:
 
     inp = prepare_inputs(flight, log=info, params=params, run_ekf=not args.no_ekf,
                          identify=not args.no_identify, replay=not args.no_replay,
-                         what_if=args.what_if, rho=args.rho, gains=gains, progress=stage)
+                         what_if=args.what_if, rho=args.rho, gains=gains,
+                         disturbance=not args.no_disturbance, progress=stage)
     with terminal_progress("report", unit="section") as cb:
         rep = build_report(inp, progress=cb)
     write_report(rep, out, args.summary)
