@@ -20,12 +20,12 @@ from benchmarks.table import Row, print_table
 ROOT = Path(__file__).resolve().parent.parent
 
 
-def _best_of(fn, n: int = 3) -> float:  # type: ignore[no-untyped-def]
+def _best_of(fn, n: int = 3, clock=time.perf_counter) -> float:  # type: ignore[no-untyped-def]
     best = np.inf
     for _ in range(n):
-        t0 = time.perf_counter()
+        t0 = clock()
         fn()
-        best = min(best, time.perf_counter() - t0)
+        best = min(best, clock() - t0)
     return float(best)
 
 
@@ -59,9 +59,16 @@ def main(argv: list[str]) -> None:
             np.linalg.lstsq(Z[:, des.cols(k)], Y[:, k], rcond=None)
 
     t_base = _best_of(baseline, 3)
+    # CPU time as well: identify runs on one thread, so on a shared machine its CPU time is
+    # what an idle machine's wall clock would show
+    cpu_full = _best_of(lambda: identify([data], veh, cfg), 1 if quick else 3,
+                        clock=time.process_time)
+    cpu_base = _best_of(baseline, 3, clock=time.process_time)
     rows = [Row(f"identify, {dur / 60:.0f}-min flight (60k samples)" if not quick else
                 f"identify, {dur:.0f} s flight", t_full, "s", "one OLS solve", t_base,
                 higher_is_better=False, target="<= 2 s for 10 min"),
+            Row("  the same, CPU time", cpu_full, "s", "one OLS solve (CPU)", cpu_base,
+                higher_is_better=False, target="<= 2 s"),
             Row("identify without output-error check", t_ee, "s", "one OLS solve", t_base,
                 higher_is_better=False)]
     sample = ROOT / "data" / "samples" / "square.mcap"

@@ -248,13 +248,15 @@ def _orthonormal_basis(W: np.ndarray) -> np.ndarray:
 
 
 def build_design(flights: list[tuple[ChannelData, np.ndarray]],
-                 config: IdentificationConfig) -> AttitudeDesign:
+                 config: IdentificationConfig, *, instruments: bool = True) -> AttitudeDesign:
     """Prepare each flight once (filters run over the whole flight: no edge transients).
 
     Parameters
     ----------
     flights : list of (ChannelData, mask)
         Each flight with its boolean mask (N,) of samples to use.
+    instruments : bool
+        Build the equation-error instruments (not needed for prediction only).
     """
     pieces = []
     for data, mask in flights:
@@ -282,7 +284,7 @@ def build_design(flights: list[tuple[ChannelData, np.ndarray]],
                                    coupling_sel=lowpass(craw, fs, fsel, config.filter_order)))
     design = AttitudeDesign(pieces=pieces, config=config)
     lags = tuple(int(l) for l in config.instrument_lags)
-    if lags and design.n_rows > 0:
+    if instruments and lags and design.n_rows > 0:
         nf = len(pieces)
         Ws = []
         for j, p in enumerate(pieces):
@@ -387,7 +389,7 @@ def _robust_weights(r: np.ndarray, loss: str, f_scale: float) -> np.ndarray | No
 
 
 def _fit(design: AttitudeDesign, kind: str, x0: np.ndarray, loss: str, max_nfev: int,
-         method: str, optimize_actuator: bool = True) -> AttitudeFit:
+         method: str, optimize_actuator: bool = True, covariance: bool = True) -> AttitudeFit:
     """Variable projection over (tau_m, delay); theta by (re)weighted least squares.
 
     The outer problem has two unknowns, so ``scipy.optimize.least_squares`` (with the robust
@@ -440,6 +442,14 @@ def _fit(design: AttitudeDesign, kind: str, x0: np.ndarray, loss: str, max_nfev:
         z, ok, msg = z0, False, f"{method} failed: {exc}"
     tau, dl = float(z[0]), float(z[1])
     th, _ = inner(tau, dl)
+    names = ["tau_m", "delay"] + [nm for k in chans for nm in param_names(k, design.n_flights)]
+    if not covariance:       # a candidate only: its (tau_m, delay) and theta
+        nan = np.full((m, m), np.nan)
+        return AttitudeFit(method=method, tau_m_s=tau, delay_s=dl, theta=th,
+                           cov={k: nan for k in chans}, cov_naive={k: nan for k in chans},
+                           full_cov=np.full((len(names),) * 2, np.nan), full_names=names,
+                           hac_bandwidth=0, residual_rms={k: np.nan for k in chans},
+                           success=ok, message=msg, n_rows=design.n_rows)
     # structural residuals and their Jacobian at the solution (full rows, unprojected)
     Y, Z = design.system_all(tau, dl, kind)
     e = np.concatenate([(Y[:, k] - Z[:, design.cols(k)] @ th[k]) / scale[k] for k in chans])
@@ -493,15 +503,37 @@ def _sel_cost(design: AttitudeDesign, tau: float, dl: float, yss: dict[int, floa
 
 
 def _thinned(design: AttitudeDesign, max_rows: int) -> AttitudeDesign:
-    """The same flights with at most about ``max_rows`` rows: every k-th 2 s block kept."""
+    """The most excited stretch of each flight, about ``max_rows`` rows in all.
+
+    Choosing (tau_m, delay) needs a few minutes of excited data, not a whole long log; taking
+    a *contiguous* stretch (with 2 s of margin for the filters) also shortens the signals the
+    actuator model and the low-pass run over, which is where the time goes.
+    """
     if design.n_rows <= max_rows:
         return design
-    k = int(np.ceil(design.n_rows / max_rows))
+    total = design.n_rows
     pieces = []
     for p in design.pieces:
-        block = max(1, int(round(2.0 / p.data.dt_s)))
-        keep = (p.rows // block) % k == 0
-        pieces.append(replace(p, rows=p.rows[keep]))
+        n = p.data.n
+        L = max(int(max_rows * p.rows.size / total), min(p.rows.size, 500))
+        used = np.zeros(n)
+        used[p.rows] = 1.0
+        u = p.data.u_cmd[:, :3]
+        score = used * np.sum((u - u.mean(axis=0)) ** 2 / (u.var(axis=0) + 1e-30), axis=1)
+        cs = np.concatenate([[0.0], np.cumsum(score)])
+        L = min(L, n)
+        a = int(np.argmax(cs[L:] - cs[:-L])) if n > L else 0
+        margin = int(round(2.0 / p.data.dt_s))
+        lo, hi = max(a - margin, 0), min(a + L + margin, n)
+        sl = slice(lo, hi)
+        rows = p.rows[(p.rows >= a) & (p.rows < a + L)] - lo
+        ws = p.win_start[sl] - lo
+        pieces.append(replace(
+            p, data=p.data.slice(sl), rows=rows, rates_ic=p.rates_ic[sl], accel=p.accel[sl],
+            coupling=p.coupling[sl], coupling_raw=p.coupling_raw[sl],
+            win_start=np.where(p.win_start[sl] >= 0, ws, -1),
+            accel_sel=None if p.accel_sel is None else p.accel_sel[sl],
+            coupling_sel=None if p.coupling_sel is None else p.coupling_sel[sl]))
     return AttitudeDesign(pieces=pieces, config=design.config, channels=design.channels)
 
 
@@ -542,7 +574,7 @@ def fit_equation_error(design: AttitudeDesign) -> AttitudeFit:
         gi, gj = np.unravel_index(int(flat), cost.shape)
         tau, dl = float(taus[int(gi)]), float(delays[int(gj)])
         cand = _fit(design, "sel", _pack(design, tau, dl, _solve_linear(design, tau, dl, "sel")),
-                    "linear", 15, "selection")
+                    "linear", 15, "selection", covariance=False)
         c = _sel_cost(design, cand.tau_m_s, cand.delay_s, yss)
         if c < best_cost:
             best, best_cost = cand, c

@@ -262,8 +262,10 @@ def _identify(flights: Sequence[ChannelData], vehicle: VehicleConstants | None,
                       "output_error" if act is oe else "equation_error")
     report(5, total)
     cfg_pred = replace(config, oe_window_s=config.validation_window_s)
-    pred_train = build_design([(d, t) for (d, _), (t, _) in zip(used, tr_va)], cfg_pred)
-    pred_val = build_design([(d, v) for (d, _), (_, v) in zip(used, tr_va)], cfg_pred)
+    pred_train = build_design([(d, t) for (d, _), (t, _) in zip(used, tr_va)], cfg_pred,
+                              instruments=False)
+    pred_val = build_design([(d, v) for (d, _), (_, v) in zip(used, tr_va)], cfg_pred,
+                            instruments=False)
     for k in design.channels:
         f = vfit or chosen[k]
         tr_m = fit_metrics(*predict(pred_train, f, k, "oe"))
