@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import tempfile
 from pathlib import Path
 
 import numpy as np
@@ -14,18 +13,23 @@ import flightlog
 from flightlog.synthetic import synthetic_flight
 from taqs.errors import TaqsError
 
-_DIR = Path(tempfile.mkdtemp(prefix="taqs_fuzz_"))
 
-
-def _small(encoding: str) -> bytes:
-    """A 0.5 s log in chunks of 4 kB (about a dozen), so that mutations hit one of many."""
+def _small(encoding: str, where: Path) -> bytes:
+    """A 0.5 s log in chunks of 4 kB (a few), so that mutations hit one of several."""
     f = synthetic_flight(0.5, np.random.default_rng(11), topics=["/imu", "/sonar", "/flow"])
-    p = _DIR / f"seed_{encoding}.mcap"
+    p = where / f"seed_{encoding}.mcap"
     flightlog.write_flight(f, p, encoding=encoding, chunk_size=4096)
     return p.read_bytes()
 
 
-SEEDS = {"ros2": _small("ros2"), "json": _small("json")}
+@pytest.fixture(scope="module")
+def workdir(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    return tmp_path_factory.mktemp("fuzz")
+
+
+@pytest.fixture(scope="module")
+def seeds(workdir: Path) -> dict[str, bytes]:
+    return {"ros2": _small("ros2", workdir), "json": _small("json", workdir)}
 
 mutation = st.one_of(
     st.tuples(st.just("flip"), st.integers(0, 10**6), st.integers(0, 255)),
@@ -56,9 +60,10 @@ def _mutate(data: bytes, muts: list[tuple[str, int, int]]) -> bytes:
           derandomize=True)
 @given(enc=st.sampled_from(["ros2", "json"]), muts=st.lists(mutation, min_size=1, max_size=4),
        strict=st.booleans())
-def test_mutated_logs_raise_only_project_errors(enc: str, muts, strict: bool) -> None:
-    path = _DIR / "mutated.mcap"
-    path.write_bytes(_mutate(SEEDS[enc], muts))
+def test_mutated_logs_raise_only_project_errors(workdir: Path, seeds: dict[str, bytes], enc: str,
+                                                muts, strict: bool) -> None:
+    path = workdir / "mutated.mcap"
+    path.write_bytes(_mutate(seeds[enc], muts))
     try:
         f = flightlog.read_flight(path, strict=strict)
     except TaqsError:
@@ -73,8 +78,8 @@ def test_mutated_logs_raise_only_project_errors(enc: str, muts, strict: bool) ->
 
 
 @pytest.mark.parametrize("enc", ["ros2", "json"])
-def test_seed_reads_cleanly(enc: str) -> None:
-    p = _DIR / "seed.mcap"
-    p.write_bytes(SEEDS[enc])
+def test_seed_reads_cleanly(workdir: Path, seeds: dict[str, bytes], enc: str) -> None:
+    p = workdir / "seed.mcap"
+    p.write_bytes(seeds[enc])
     f = flightlog.read_flight(p, strict=True)
     assert len(f.topics["/imu"]) == 51
