@@ -148,3 +148,17 @@ def test_saturated_stretch_is_excluded_and_warned() -> None:
     assert not mask[(t >= 5.0) & (t < 7.2)].any()
     assert len(segs) == 2 and segs[0].saturated_fraction == pytest.approx(0.1, abs=0.01)
     assert any(w.code == "saturation" for w in identify([sat], VEH).warnings)
+
+
+def test_long_flight_chooses_actuator_on_a_stretch_and_fits_all() -> None:
+    # 250 s (25 000 rows > 20 000): (tau_m, delay) chosen on the most excited 200 s
+    truth = replace(SyntheticTruth(), process_noise_rad_s2=0.2)
+    data = synthetic_flight(truth, np.random.default_rng(5), duration_s=250.0)
+    res = identify([data], VEH, IdentificationConfig(validation_fraction=0.0))
+    assert abs(res.value("tau_m") - truth.tau_m_s) < 0.002      # a fifth of a sample
+    assert abs(res.value("delay") - truth.delay_s) < 0.002
+    p = res.parameters["b_phi"]
+    assert abs(p.value - truth.b[0]) < 3 * p.std
+    # theta is fitted on every usable sample, not on the 200 s stretch
+    assert sum(s.n_samples for s in res.segments) > 24_000
+    assert res.fits["phi"].n_train > 24_000
