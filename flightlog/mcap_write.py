@@ -20,12 +20,23 @@ from typing import IO
 import numpy as np
 from numba import njit
 
-from flightlog.mcap_scan import (MAGIC, OP_CHANNEL, OP_CHUNK, OP_CHUNK_INDEX, OP_DATA_END,
-                                 OP_FOOTER, OP_HEADER, OP_MESSAGE_INDEX, OP_METADATA,
-                                 OP_METADATA_INDEX, OP_SCHEMA, OP_STATISTICS,
-                                 OP_SUMMARY_OFFSET)
+from flightlog.mcap_scan import (
+    MAGIC,
+    OP_CHANNEL,
+    OP_CHUNK,
+    OP_CHUNK_INDEX,
+    OP_DATA_END,
+    OP_FOOTER,
+    OP_HEADER,
+    OP_MESSAGE_INDEX,
+    OP_METADATA,
+    OP_METADATA_INDEX,
+    OP_SCHEMA,
+    OP_STATISTICS,
+    OP_SUMMARY_OFFSET,
+)
 
-__all__ = ["SchemaDef", "ChannelDef", "write_mcap"]
+__all__ = ["ChannelDef", "SchemaDef", "write_mcap"]
 
 
 @dataclass(frozen=True)
