@@ -7,7 +7,9 @@ Measured in the same run, on the bundled take-off and landing flight (92 s):
   plain-numpy reference plant (``sim.dynamics``) as the baseline (on a shorter window: it is
   two orders of magnitude slower);
 - the open-loop model check (1 s windows over the whole flight);
-- the full what-if sweep (PD, PD + compensator, each b_i +/- rho, pole placement: 9 replays).
+- the closed-loop replay with the recorded equivalent disturbance (its estimation included);
+- the full what-if sweep (PD, PD + compensator, each b_i +/- rho, pole placement: 9 replays,
+  with the disturbance).
 
 Target (issue 6): replay at least 100x real time. ``--quick`` shortens the baseline window.
 """
@@ -88,14 +90,29 @@ def main(argv: list[str]) -> None:
     def make(g, use_sc):
         return RobustController(g, vehicle, use_compensator=use_sc)
 
+    from replay import ReplayConfig, equivalent_disturbance, replay_closed_loop
+
     t0 = time.perf_counter()
-    cases = run_what_if(rec, refs, None, flight.metadata, make, gains, kind="full")
+    dist = equivalent_disturbance(rec, ctl.index.to_numpy(float),
+                                  ctl[[f"thrust{i}_n" for i in range(1, 5)]].to_numpy(float),
+                                  ctl["armed"].to_numpy(bool), model)
+    t_dist = time.perf_counter() - t0
+    res = replay_closed_loop(rec, refs, model, make(gains, True), config=ReplayConfig(),
+                             disturbance=dist)
+    t_windy = t_dist + res.elapsed_s
+
+    t0 = time.perf_counter()
+    cases = run_what_if(rec, refs, None, flight.metadata, make, gains, kind="full",
+                        disturbance=dist)
     t_wi = time.perf_counter() - t0
     rows = [
         Row(f"closed-loop replay, {duration:.0f} s flight", fast, "x real time",
             "numpy reference plant", slow, True, ">= 100x real time"),
         Row("closed-loop replay, wall time", duration / fast, "s", "flight duration", duration,
             False, ""),
+        Row("closed-loop replay with the recorded disturbance (estimated and injected)",
+            duration / t_windy, "x real time", "still-air replay", fast, True,
+            ">= 100x real time"),
         Row(f"open-loop model check ({ol.n_windows} windows of 1 s)", duration / t_ol,
             "x real time", "closed-loop replay", fast, True, ""),
         Row(f"what-if sweep ({len(cases)} replays)", t_wi, "s", "one closed-loop replay",
