@@ -141,6 +141,9 @@ def main(argv: list[str]) -> None:
                             base.cpu_s / base.n, False))
             rows.append(Row(f"  cores obtained (CPU / wall), {name}", m.parallelism, "cores",
                             "1 process", base.parallelism, True))
+            rows.append(Row(f"  throughput per core obtained, {name}", m.rate / m.parallelism,
+                            "logs/min/core", "1 process", base.rate / base.parallelism, True,
+                            "1x: no engine overhead"))
         rows.append(Row("dask LocalCluster start", start_s, "s"))
         print_table(f"Fleet batch without per-log HTML reports: {n} logs of {duration:g} s, "
                     f"{cores} cores, best of {repeat}", rows)

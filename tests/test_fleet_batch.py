@@ -121,6 +121,11 @@ def test_rerun_does_no_work(local, fleet_dir: Path, capsys: pytest.CaptureFixtur
     assert "6 logs: 0 analysed (0 partial), 0 failed, 6 up to date" in stdout
     after = {p: p.stat().st_mtime_ns for p in logs_dir(out).rglob("*") if p.is_file()}
     assert after == before
+    # --dry-run says the same without running; other settings would run every log
+    assert main([*args, "--dry-run"]) == 0
+    assert "6 logs: 0 to run, 6 up to date, 0 unreadable" in capsys.readouterr().out
+    assert main(["batch", str(fleet_dir), "--out", str(out), "--dry-run", "--no-smooth"]) == 0
+    assert "6 logs: 6 to run, 0 up to date" in capsys.readouterr().out
     # --fail-on-error: the highest exit class among the logs with an error, one line each
     code = main([*args, "--fail-on-error"])
     err = capsys.readouterr().err

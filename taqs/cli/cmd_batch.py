@@ -56,6 +56,8 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--jump-sigma", type=float, default=2.0, metavar="K",
                    help="flag a parameter change between consecutive flights of a vehicle when "
                    "|p2 - p1| > K sqrt(s1^2 + s2^2) (default 2)")
+    p.add_argument("--dry-run", action="store_true",
+                   help="list the logs that would run and those up to date, run nothing")
     p.add_argument("--fail-on-error", action="store_true",
                    help="exit with the highest exit-code class of the failed logs, if any")
     p.set_defaults(func=run)
@@ -67,6 +69,28 @@ def _short(path: str) -> str:
         return str(Path(path).relative_to(Path.cwd()))
     except ValueError:
         return path
+
+
+def _dry_run(args: argparse.Namespace, settings) -> int:  # noqa: ANN001 - BatchSettings
+    from fleet.batch import plan_batch
+    from fleet.discover import find_logs
+    from fleet.pipeline import default_stages
+
+    logs = find_logs(args.inputs, exclude=args.out)
+    if not logs:
+        raise ConfigError(f"no .mcap or .ulg log in {', '.join(args.inputs)}")
+    tasks, skipped, unreadable = plan_batch(logs, args.out, settings, default_stages(settings),
+                                            force=args.force, retry_failed=args.retry_failed)
+    for t in tasks:
+        print(f"run         {_short(t.log_path)}")
+    for o in unreadable:
+        print(f"unreadable  {_short(o.manifest['log']['path'])}: {o.manifest['error']['message']}")
+    for s in skipped:
+        print(f"up to date  {_short(s.log)}" + (f" (recorded: {s.error['stage']} failed, exit "
+                                                f"{s.error['exit_code']})" if s.error else ""))
+    print(f"{len(logs)} logs: {len(tasks)} to run, {len(skipped)} up to date, "
+          f"{len(unreadable)} unreadable")
+    return 0
 
 
 def run(args: argparse.Namespace) -> int:
@@ -83,6 +107,8 @@ def run(args: argparse.Namespace) -> int:
                              report=args.log_reports, jump_sigma=args.jump_sigma)
     if args.jobs is not None and args.jobs < 1:
         raise ConfigError(f"--jobs must be at least 1, not {args.jobs}")
+    if args.dry_run:
+        return _dry_run(args, settings)
     with terminal_progress("batch", unit="log") as progress:
         res = run_batch(args.inputs, args.out, settings=settings, jobs=args.jobs,
                         dask=args.dask, force=args.force, retry_failed=args.retry_failed,
