@@ -49,6 +49,8 @@ def _fit(ctx: StageContext) -> None:
         os._exit(17)  # a worker that dies (segfault, OOM killer)
     if doc.get("bug"):
         raise ZeroDivisionError("float division by zero")
+    if doc.get("interrupt_while") and Path(doc["interrupt_while"]).exists():
+        raise KeyboardInterrupt  # Ctrl-C in the middle of the batch
     for name, (v, s) in doc["params"].items():
         ctx.parameters[name] = Parameter(v, s, "rad/s^2/N")
     ctx.row["vaf_phi"] = float(doc.get("vaf", 0.95))
@@ -344,3 +346,20 @@ def test_dask_workers_of_another_version_are_refused() -> None:
         _check_workers(FakeClient({"tcp://a:1": __version__, "tcp://b:2": "0.0.0"}))
     with pytest.raises(ConfigError, match="cannot run the toolkit"):
         _check_workers(FakeClient(ModuleNotFoundError("No module named 'taqs'")))
+
+
+def test_a_stopped_batch_resumes_without_losing_work(fleet_dir: Path, tmp_path: Path) -> None:
+    marker = tmp_path / "ctrl-c"
+    marker.write_text("")
+    # b0 sorts after a0..a3: the batch is stopped at b0, after four logs landed
+    _log(fleet_dir / "vehicle_b" / "b0.mcap", t0_ns=1_700_000_000 * 10**9,
+         params={"b_phi": [10.0, 0.1]}, interrupt_while=str(marker))
+    out = tmp_path / "out"
+    with pytest.raises(KeyboardInterrupt):
+        run_batch([fleet_dir], out, stages=FAKE, jobs=1)
+    landed = sorted(p.name.split("-")[0] for p in logs_dir(out).iterdir())
+    assert landed == ["a0", "a1", "a2", "a3"]  # nothing half-written, nothing lost
+    marker.unlink()
+    resumed = run_batch([fleet_dir], out, stages=FAKE, jobs=1)
+    assert sorted(Path(s.log).name for s in resumed.up_to_date) == [f"a{i}.mcap" for i in range(4)]
+    assert len(resumed.ran) == 4 and len(resumed.table) == 8
