@@ -89,7 +89,10 @@ def load_params_file(path: str) -> dict[str, Any]:
     except ImportError:  # pragma: no cover - sysid is part of the toolkit
         loader = None
     if loader is not None:
-        obj = loader(str(p))
+        obj = loader(str(p))           # checks the schema (ConfigError naming the field)
+        doc = getattr(obj, "document", None)
+        if isinstance(doc, dict):
+            return dict(doc)
         for attr in ("to_dict", "as_dict"):
             if hasattr(obj, attr):
                 return dict(getattr(obj, attr)())
