@@ -8,6 +8,7 @@ from typing import Any
 import numpy as np
 
 from replay.claims import ClaimResult, evaluate_claims
+from replay.model import param_value
 from replay.trajectory import References
 from report.html import Raw, Section, badge, cards, esc, figure, fmt, table
 from report.inputs import ReportInputs
@@ -61,6 +62,10 @@ def replay_section(inp: ReportInputs, summary: dict[str, Any]) -> Section:
                     "izz_kg_m2": v.izz_kg_m2, "motor_tau_s": v.motor_tau_s,
                     "motor_delay_s": m.delay_s, "sources": dict(m.sources)}
     out["errors"] = dict(suite.errors)
+    d_vals = [param_value(inp.params, k) for k in ("d_phi", "d_theta", "d_psi")]
+    trims = " / ".join(fmt(x) for x in d_vals) if any(x is not None for x in d_vals) else "0"
+    out["model"]["trim_rad_s2"] = {"d_phi": d_vals[0], "d_theta": d_vals[1], "d_psi": d_vals[2]}
+    out["model"]["rotor_radius_m"] = v.rotor_radius_m
     dist = getattr(suite, "disturbance", None)
     out["disturbance"] = None if dist is None else {
         "injected": True, "smooth_s": dist.smooth_s,
@@ -82,7 +87,9 @@ def replay_section(inp: ReportInputs, summary: dict[str, Any]) -> Section:
                    ("mass (kg)", fmt(v.mass_kg, 4), m.sources.get("mass_kg")),
                    ("motor time constant (s)", fmt(v.motor_tau_s), m.sources.get("motor_tau_s")),
                    ("motor delay (s)", fmt(m.delay_s), m.sources.get("motor_delay_s")),
-                   ("trim (disturbance torques)", "", m.sources.get("trim")),
+                   ("trim d_phi / d_theta / d_psi (rad/s\u00b2)", trims, m.sources.get("trim")),
+                   ("ground effect: rotor radius R = 4 sqrt(kappa) (m)", fmt(v.rotor_radius_m),
+                    m.sources.get("ground_effect")),
                    ("drag xy / z (N s/m)", f"{fmt(v.drag_xy_n_s_m)} / {fmt(v.drag_z_n_s_m)}",
                     m.sources.get("drag_xy_n_s_m"))], numeric=(1,)))
     cl = suite.closed_loop
