@@ -121,7 +121,7 @@ border-right:1px solid var(--line);height:100vh;overflow:auto}
 nav a{display:block;color:var(--fg);text-decoration:none;padding:3px 6px;border-radius:4px}
 nav a:hover{background:var(--soft)}
 nav .st{float:right;font-size:11px;color:var(--muted)}
-main{padding:8px 28px 40px;max-width:1080px;flex:1}
+main{padding:8px 28px 40px;max-width:1080px;flex:1;min-width:0;overflow-x:auto}
 section{border-bottom:1px solid var(--line);padding:10px 0 18px}
 h2{font-size:18px;margin:14px 0 6px}
 h3{font-size:15px;margin:14px 0 4px}
