@@ -19,7 +19,7 @@ from replay.disturbance import Disturbance, equivalent_disturbance
 from replay.model import IdentifiedModel, identified_model, vehicle_record
 from replay.open_loop import OpenLoopResult, replay_open_loop
 from replay.trajectory import References, Trajectory
-from replay.whatif import WhatIfCase, run_what_if
+from replay.whatif import WhatIfCase, run_what_if, what_if_cases
 from taqs.errors import ProfileError, TaqsError
 from taqs.progress import ProgressCallback
 
@@ -145,14 +145,19 @@ def replay_flight(flight: Any, params: dict[str, Any] | None, *,
     model = identified_model(params, md, geometry=geometry)
     flown = flown_controller(md)
     errors: dict[str, str] = {}
-    cases = ["closed", "open"] + (["what_if"] if what_if != "none" else [])
+    # progress counts replays: the closed loop, the open loop, each what-if case
+    total = 2 + len(what_if_cases(what_if))
     done = 0
 
     def tick() -> None:
         nonlocal done
         done += 1
         if progress is not None:
-            progress(done, len(cases))
+            progress(min(done, total), total)
+
+    def sweep_tick(k: int, n: int) -> None:
+        if progress is not None:
+            progress(min(2 + k, total), total)
 
     ctl = flight.topics.get("/control") if hasattr(flight, "topics") else None
     cols = [f"thrust{i}_n" for i in range(1, 5)]
@@ -199,10 +204,11 @@ def replay_flight(flight: Any, params: dict[str, Any] | None, *,
         try:
             sweep = run_what_if(recorded, refs, params, md, make, g, kind=what_if, rho=rho,
                                 config=config, reuse={flown: closed} if closed else None,
-                                disturbance=dist)
+                                disturbance=dist, progress=sweep_tick)
         except TaqsError as exc:
             errors["what_if"] = str(exc)
-        tick()
+        if progress is not None:
+            progress(total, total)
     return ReplaySuite(model=model, gains=g, gains_source=g_src, controller=flown,
                        recorded=recorded, closed_loop=closed, open_loop=opened,
                        what_if=tuple(sweep), errors=errors, rho=rho, disturbance=dist)

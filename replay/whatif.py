@@ -158,6 +158,8 @@ def run_what_if(recorded: Trajectory, refs: References, params: Mapping[str, Any
                                 for i in range(3)))
         if reuse and name in reuse:
             out.append(WhatIfCase(name, desc, reuse[name], reuse[name].message))
+            if progress is not None:
+                progress(j + 1, len(names))
             continue
         try:
             res = replay_closed_loop(recorded, refs, model, make_controller(g, use_sc),

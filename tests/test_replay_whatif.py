@@ -60,3 +60,16 @@ def test_sweep_arguments_are_checked() -> None:
     with pytest.raises(ConfigError, match="unknown sweep"):
         what_if_cases("everything")
     assert what_if_cases("none") == []
+
+
+def test_replay_flight_reports_progress_per_replay(peer_ros2) -> None:
+    from flightlog import read_flight
+    from replay import replay_flight
+
+    calls: list[tuple[int, int]] = []
+    suite = replay_flight(read_flight(peer_ros2), None, what_if="basic",
+                          progress=lambda d, t: calls.append((d, t)))
+    assert calls[-1] == (4, 4)                   # closed, open, robust (reused), pd
+    assert [d for d, _ in calls] == sorted(d for d, _ in calls)
+    assert suite.closed_loop is not None and suite.closed_loop.success
+    assert suite.disturbance is not None         # /control present: injected by default
