@@ -1,8 +1,9 @@
 """``taqs batch`` with the toolkit's real stages on a small fleet of sample flights.
 
 The fleet: four short cropped copies of the bundled peer flights on two vehicles
-(``fleet.demo``), one real PX4 ULog (imported first) and one log broken on purpose (no
-metadata, so its vehicle is its folder's name). One batch runs on local processes and one on a
+(``fleet.demo``), the simulator's identification flight (its truth is known), one real PX4 ULog
+(imported first) and one log broken on purpose (no metadata, so its vehicle is its folder's
+name). One batch runs on local processes and one on a
 LocalCluster with two workers; both must give the same table, and a rerun must do no work.
 The batches are module-scoped: each test reads their results.
 """
@@ -24,6 +25,7 @@ from taqs.cli.main import main
 DATA = Path(__file__).resolve().parent.parent / "data"
 SOURCES = [DATA / "peer" / "hover_robust_ros2.mcap", DATA / "peer" / "takeoff_landing_json.mcap"]
 ULOG = DATA / "real" / "ulog" / "pyulog_sample_appended_multiple_fmuv4pro.ulg"
+EXCITATION = DATA / "samples" / "excitation.mcap"  # the simulator's identification flight
 DURATION_S = 12.0  # short flights keep the module fast; long enough to take off and hover
 #: the per-log HTML report is the slowest stage; the batches skip it, one test runs it
 FAST = BatchSettings(report=False)
@@ -35,6 +37,8 @@ def fleet_dir(tmp_path_factory: pytest.TempPathFactory) -> Path:
     make_demo_fleet(SOURCES, d, vehicles=2, flights_per_vehicle=2, duration_s=DURATION_S)
     (d / "px4").mkdir()
     shutil.copy(ULOG, d / "px4" / ULOG.name)
+    (d / "sim").mkdir()
+    shutil.copy(EXCITATION, d / "sim" / EXCITATION.name)
     # broken on purpose: the first 4 kB of a good log, then garbage
     good = (d / "veh1" / "flight1.mcap").read_bytes()
     (d / "veh2" / "broken.mcap").write_bytes(good[:16] + b"\x00garbage" * 512)
@@ -57,7 +61,7 @@ def on_dask(fleet_dir: Path):
 
 def test_every_log_has_results_and_the_broken_one_its_error(local, fleet_dir: Path) -> None:
     by_log = {f"{Path(s.log).parent.name}/{Path(s.log).name}": s for s in local.logs}
-    assert len(by_log) == 6
+    assert len(by_log) == 7
     broken = by_log["veh2/broken.mcap"]
     assert broken.status == "failed"
     assert broken.error["stage"] == "read" and broken.error["exit_code"] == 2
@@ -105,8 +109,21 @@ def test_every_log_has_results_and_the_broken_one_its_error(local, fleet_dir: Pa
     assert (base / by_log[f"px4/{ULOG.name}"].result / "flight.mcap").is_file()
 
 
+def test_the_identification_flight_recovers_the_truth(local) -> None:
+    import json
+
+    truth = json.loads(EXCITATION.with_suffix(".truth.json").read_text())["parameters"]
+    row = local.table[local.table["log"] == EXCITATION.name].iloc[0]
+    assert row["status"] == "ok" and row["case"] == "excitation"
+    for name in ("b_phi", "b_theta", "b_psi", "a_phi1", "a_theta1", "a_psi1"):
+        # 3 standard errors: the table carries the identification's value and its honest
+        # uncertainty (a 2-sigma coverage of 90 % over seeds is sysid's own test)
+        assert abs(row[name] - truth[name]["value"]) < 3.0 * row[f"{name}_std"], name
+    assert row["b_phi_std"] / row["b_phi"] < 0.01  # an excited flight: a sharp estimate
+
+
 def test_dask_gives_the_same_table(local, on_dask, fleet_dir: Path) -> None:
-    assert on_dask.backend == "dask client" and len(on_dask.ran) == 6
+    assert on_dask.backend == "dask client" and len(on_dask.ran) == 7
     pd.testing.assert_frame_equal(local.table, on_dask.table)
     assert ((fleet_dir.parent / "local" / "fleet.csv").read_bytes()
             == (fleet_dir.parent / "dask" / "fleet.csv").read_bytes())
@@ -118,14 +135,14 @@ def test_rerun_does_no_work(local, fleet_dir: Path, capsys: pytest.CaptureFixtur
     args = ["batch", str(fleet_dir), "--out", str(out), "--no-log-reports"]
     assert main(args) == 0
     stdout = capsys.readouterr().out
-    assert "6 logs: 0 analysed (0 partial), 0 failed, 6 up to date" in stdout
+    assert "7 logs: 0 analysed (0 partial), 0 failed, 7 up to date" in stdout
     after = {p: p.stat().st_mtime_ns for p in logs_dir(out).rglob("*") if p.is_file()}
     assert after == before
     # --dry-run says the same without running; other settings would run every log
     assert main([*args, "--dry-run"]) == 0
-    assert "6 logs: 0 to run, 6 up to date, 0 unreadable" in capsys.readouterr().out
+    assert "7 logs: 0 to run, 7 up to date, 0 unreadable" in capsys.readouterr().out
     assert main(["batch", str(fleet_dir), "--out", str(out), "--dry-run", "--no-smooth"]) == 0
-    assert "6 logs: 6 to run, 0 up to date" in capsys.readouterr().out
+    assert "7 logs: 7 to run, 0 up to date" in capsys.readouterr().out
     # --fail-on-error: the highest exit class among the logs with an error, one line each
     code = main([*args, "--fail-on-error"])
     err = capsys.readouterr().err
