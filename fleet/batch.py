@@ -211,8 +211,9 @@ def run_batch(inputs: Sequence[str | os.PathLike[str]], results: str | os.PathLi
     t_start = time.perf_counter()
     settings = settings or BatchSettings()
     if stages is None:
-        from fleet.pipeline import default_stages
+        from fleet.pipeline import check_settings, default_stages
 
+        check_settings(settings)  # a bad EKF config fails the batch, not every log
         stages = default_stages(settings)
     if not stages:
         raise ConfigError("the stage list is empty")

@@ -27,7 +27,7 @@ from fleet.settings import BatchSettings
 from fleet.stage import Check, Parameter, Stage, StageContext
 from taqs.errors import ConfigError, MissingTopicError, NotIdentifiableError
 
-__all__ = ["default_stages", "warm_up", "stage_import", "stage_read", "stage_ekf", "stage_sysid",
+__all__ = ["default_stages", "warm_up", "check_settings", "stage_import", "stage_read", "stage_ekf", "stage_sysid",
            "stage_replay", "stage_claims", "stage_report"]
 
 
@@ -87,17 +87,30 @@ def stage_read(ctx: StageContext) -> None:
 
 
 def _ekf_config(ctx: StageContext) -> Any:
+    """The EKF config as ``taqs ekf-replay`` builds it: the defaults (PX4's for an imported
+    ULog: no sonar or flow, GNSS position, vibrating IMU), then the TOML (top level or
+    ``[ekf]``)."""
     from estimation.config import EkfConfig
 
+    base = EkfConfig.for_imported_px4() if ctx.log_format == "ulog" else EkfConfig()
     text = ctx.settings.ekf_config_toml
     if text is None:
-        return None
+        return base
     try:
         doc = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise ConfigError(f"EKF config: not valid TOML ({exc})") from None
-    values = doc.get("ekf", doc) if isinstance(doc.get("ekf"), dict) else doc
-    return EkfConfig.from_mapping(values, source="EKF config")
+    values = doc["ekf"] if isinstance(doc.get("ekf"), dict) else doc
+    return EkfConfig.from_mapping(values, base, source="EKF config")
+
+
+def check_settings(settings: BatchSettings) -> None:
+    """Fail fast on settings every log would fail on (a bad EKF config: ConfigError, exit 4)."""
+    from pathlib import Path
+
+    if settings.ekf_config_toml is not None:
+        for fmt in ("mcap", "ulog"):
+            _ekf_config(StageContext(Path("settings"), fmt, Path("."), settings))
 
 
 def stage_ekf(ctx: StageContext) -> None:
@@ -138,9 +151,7 @@ def stage_sysid(ctx: StageContext) -> None:
 
     flight = ctx.artifacts["flight"]
     estimate = ctx.artifacts.get("estimate")
-    data = sysid.channel_data_from_flight(
-        flight, estimate=_column_blocks(estimate.states.to_frame()) if estimate is not None
-        else None, name=ctx.log_path.name)
+    data = sysid.channel_data_from_flight(flight, estimate=estimate, name=ctx.log_path.name)
     vehicle = sysid.VehicleConstants.from_metadata(flight.metadata)
     result = sysid.identify([data], vehicle)
     doc = sysid.params_to_dict(result, [{"path": str(ctx.log_path), "sha256": ctx.log_sha256}],
@@ -165,17 +176,6 @@ def stage_sysid(ctx: StageContext) -> None:
             ctx.row[f"fit_vaf_{ch}_pct"] = _finite(val["vaf_pct"])
         if val.get("theil_u") is not None:
             ctx.row[f"fit_theil_u_{ch}"] = _finite(val["theil_u"])
-
-
-def _column_blocks(df: Any) -> Any:
-    """The frame with one block per column, so ``df[cols].to_numpy()`` is a writable copy.
-
-    Works around sysid.data writing into the array it takes from the estimate frame (under
-    pandas 3 copy-on-write a single-block frame hands out read-only views).
-    """
-    import pandas as pd
-
-    return pd.concat([df[c].copy() for c in df.columns], axis=1)
 
 
 def _vehicle_dict(vehicle: Any) -> dict[str, Any]:

@@ -175,3 +175,35 @@ def test_cli_usage_errors(tmp_path: Path, capsys: pytest.CaptureFixture[str]) ->
     assert main(["batch", str(tmp_path / "nothing-here"), "--out", str(tmp_path / "o")]) == 4
     assert "no such file or folder" in capsys.readouterr().err
     assert main(["batch", str(tmp_path), "--out", str(tmp_path / "o"), "--jobs", "0"]) == 4
+
+
+def test_an_ekf_config_is_applied_and_a_bad_one_fails_the_log_with_exit_4(fleet_dir: Path
+                                                                          ) -> None:
+    from fleet.runner import LogTask, process_log
+    from fleet.settings import file_sha256, settings_hash
+
+    stages = tuple(st for st in pipeline.default_stages() if st.name in ("read", "ekf"))
+    log = fleet_dir / "veh1" / "flight1.mcap"
+
+    def run(toml: str):
+        settings = BatchSettings(ekf_config_toml=toml)
+        task = LogTask(str(log), "mcap", "x", file_sha256(str(log)), log.stat().st_size,
+                       settings, settings_hash(settings, stages), stages)
+        return process_log(task).manifest
+
+    ok = run("[ekf]\nnoise_adaptation_iterations = 0\n")
+    assert ok["status"] == "ok" and ok["settings"]["ekf_config_toml"].startswith("[ekf]")
+    bad = run("no_such_parameter = 1\n")
+    assert bad["status"] == "failed" and bad["error"]["stage"] == "ekf"
+    assert bad["error"]["exit_code"] == 4 and "no_such_parameter" in bad["error"]["message"]
+    assert run("this is = not toml [")["error"]["exit_code"] == 4
+
+
+def test_a_bad_ekf_config_stops_the_batch_before_any_log(fleet_dir: Path, tmp_path: Path,
+                                                        capsys: pytest.CaptureFixture[str]
+                                                        ) -> None:
+    cfg = tmp_path / "noise.toml"
+    cfg.write_text("[ekf]\nsonar_sigma = 0.01\n")  # the field is sonar_sigma_m
+    out = tmp_path / "out"
+    assert main(["batch", str(fleet_dir), "--out", str(out), "--ekf-config", str(cfg)]) == 4
+    assert "sonar_sigma" in capsys.readouterr().err and not out.exists()

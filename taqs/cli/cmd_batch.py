@@ -107,6 +107,9 @@ def run(args: argparse.Namespace) -> int:
                              report=args.log_reports, jump_sigma=args.jump_sigma)
     if args.jobs is not None and args.jobs < 1:
         raise ConfigError(f"--jobs must be at least 1, not {args.jobs}")
+    from fleet.pipeline import check_settings
+
+    check_settings(settings)
     if args.dry_run:
         return _dry_run(args, settings)
     with terminal_progress("batch", unit="log") as progress:
