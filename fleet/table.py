@@ -16,7 +16,8 @@ Columns, in order:
 - ``log_sha256``, ``result`` (the result folder's name under ``logs/``).
 
 The table holds no timings or host names, so the same logs give the same table on any
-backend; per-stage timings are in each ``result.json`` (:func:`stage_timings`).
+backend; per-stage timings are in each ``result.json`` (:func:`stage_timings`). The Parquet
+file's schema metadata ``taqs.fleet`` holds the parameters' units and the figures' bands.
 """
 
 from __future__ import annotations
@@ -131,11 +132,21 @@ def build_fleet_table(results: str | os.PathLike[str]) -> pd.DataFrame:
 
 def write_fleet_table(table: pd.DataFrame, results: str | os.PathLike[str]) -> tuple[Path, Path]:
     """Write ``fleet.parquet`` and ``fleet.csv`` into ``results`` atomically; returns both."""
+    import json
+
+    import pyarrow as pa
+    import pyarrow.parquet as papq
+
     out = Path(results)
-    buf = io.BytesIO()
     plain = table.copy()
     plain.attrs = {}
-    plain.to_parquet(buf, index=False, engine="pyarrow")
+    arrow = pa.Table.from_pandas(plain, preserve_index=False)
+    # units of the parameters and bands of the figures travel with the Parquet file
+    meta = dict(arrow.schema.metadata or {})
+    meta[b"taqs.fleet"] = json.dumps({"units": table.attrs.get("units", {}),
+                                      "checks": table.attrs.get("checks", {})}).encode()
+    buf = io.BytesIO()
+    papq.write_table(arrow.replace_schema_metadata(meta), buf)
     pq, csv = out / TABLE_PARQUET, out / TABLE_CSV
     write_bytes_atomic(pq, buf.getvalue())
     write_text_atomic(csv, plain.to_csv(index=False, lineterminator="\n"))

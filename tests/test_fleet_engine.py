@@ -129,6 +129,11 @@ def test_batch_records_failures_and_goes_on(fleet_dir: Path, tmp_path: Path) -> 
     # the table on disk is the table returned
     disk = pd.read_parquet(tmp_path / "out" / "fleet.parquet")
     pd.testing.assert_frame_equal(disk, res.table, check_dtype=False)
+    import pyarrow.parquet as papq
+
+    meta = json.loads(papq.read_schema(tmp_path / "out" / "fleet.parquet").metadata[b"taqs.fleet"])
+    assert meta["units"]["b_phi"] == "rad/s^2/N"
+    assert meta["checks"]["hover_roll_p95_deg"]["bound"] == 0.6
     csv = pd.read_csv(tmp_path / "out" / "fleet.csv")
     assert list(csv.columns) == list(res.table.columns) and len(csv) == 8
 
