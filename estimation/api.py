@@ -110,7 +110,8 @@ def run_ekf(flight: Any, config: EkfConfig | None = None, *, smooth: bool = True
         uses ``/sonar``, ``/flow``, ``/mag``, ``/position`` when present and
         ``/ground_truth`` for NEES and accuracy. Nothing is read from disk.
     config : EkfConfig, optional
-        Noise, gating and start parameters (default ``EkfConfig()``).
+        Noise, gating and start parameters (default ``EkfConfig.default_for(flight)``:
+        the PX4 defaults for an imported PX4 log, else ``EkfConfig()``).
     smooth : bool
         Run the RTS backward pass; ``result.states`` is then the smoothed trajectory.
     backend : {"numba", "filterpy"}
@@ -126,7 +127,7 @@ def run_ekf(flight: Any, config: EkfConfig | None = None, *, smooth: bool = True
         States on the IMU time base (time on axis 0), innovations and NIS per sensor,
         counts of rejected measurements, NEES/accuracy when ``/ground_truth`` exists.
     """
-    cfg = config or EkfConfig()
+    cfg = config or EkfConfig.default_for(flight)
     if backend not in BACKENDS:
         raise ConfigError(f"backend must be one of {BACKENDS}, not {backend!r}")
     topics = _topics(flight)

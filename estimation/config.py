@@ -123,6 +123,16 @@ class EkfConfig:
         return cls(**base)  # type: ignore[arg-type]
 
     @classmethod
+    def default_for(cls, flight: object) -> EkfConfig:
+        """The defaults that fit ``flight``: :meth:`for_imported_px4` for a PX4 import
+        (metadata ``taqs.flight`` ``source = px4_ulog``, as ``flightlog.import_ulog`` writes,
+        kept through an MCAP round trip), else ``EkfConfig()``."""
+        metadata = getattr(flight, "metadata", None) or {}
+        if metadata.get("taqs.flight", {}).get("source") == "px4_ulog":
+            return cls.for_imported_px4()
+        return cls()
+
+    @classmethod
     def from_mapping(cls, values: dict[str, object], base: EkfConfig | None = None,
                      source: str = "config") -> EkfConfig:
         """A config with ``values`` replacing fields of ``base`` (default: the defaults).

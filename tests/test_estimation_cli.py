@@ -87,3 +87,17 @@ def test_log_without_imu_is_exit_3(short_json, tmp_path, capsys) -> None:
     rc = main(["ekf-replay", str(path), "--out", str(tmp_path / "e.mcap")])
     assert rc == 3
     assert "/imu" in capsys.readouterr().err
+
+
+def test_defaults_follow_the_flight_not_the_file_suffix() -> None:
+    """An imported PX4 flight keeps its PX4 EKF defaults after an MCAP round trip: the choice
+    is made from the flight's metadata (taqs.flight source = px4_ulog), not from '.ulg'."""
+    from flightlog import Flight
+
+    px4 = Flight(topics={}, t0_ns=0, metadata={"taqs.flight": {"source": "px4_ulog"}},
+                 findings=[], types={}, encoding="ros2", source="x.mcap")
+    taqs = Flight(topics={}, t0_ns=0, metadata={}, findings=[], types={}, encoding="ros2",
+                  source="y.mcap")
+    assert estimation.EkfConfig.default_for(px4) == estimation.EkfConfig.for_imported_px4()
+    assert estimation.EkfConfig.default_for(taqs) == estimation.EkfConfig()
+    assert estimation.EkfConfig.for_imported_px4() != estimation.EkfConfig()

@@ -70,12 +70,12 @@ def _parse_override(text: str) -> dict[str, Any]:
             raise ConfigError(f"--set {text!r}: {exc}") from None
 
 
-def load_config(path: str | None, overrides: list[str], px4: bool = False):
-    """The EKF config: defaults (``EkfConfig.for_imported_px4()`` for a ULog), then the TOML
-    file, then ``--set`` arguments."""
+def load_config(path: str | None, overrides: list[str], base=None):
+    """The EKF config: the defaults ``base`` (``EkfConfig.default_for(flight)``: the PX4
+    defaults for a ULog or an imported one), then the TOML file, then ``--set`` arguments."""
     from estimation import EkfConfig
 
-    cfg = EkfConfig.for_imported_px4() if px4 else EkfConfig()
+    cfg = base if base is not None else EkfConfig()
     if path:
         try:
             with open(path, "rb") as fh:
@@ -110,12 +110,12 @@ def run(args: argparse.Namespace) -> int:
     from estimation.messages import result_topics
     from flightlog import Flight, atomic_output, write_flight
 
-    cfg = load_config(args.config, args.overrides,
-                      px4=Path(args.log).suffix.lower() == ".ulg")
+    cfg = load_config(args.config, args.overrides)  # bad config fails before the read
     out = Path(args.out)
     if not out.parent.exists():
         raise ConfigError(f"--out {out}: folder {out.parent} does not exist")
     flight = _read(args.log)
+    cfg = load_config(args.config, args.overrides, base=estimation.EkfConfig.default_for(flight))
     with terminal_progress("ekf-replay", unit="samples") as progress:
         res = estimation.run_ekf(flight, cfg, smooth=args.smooth, progress=progress)
     topics, types = result_topics(res)
