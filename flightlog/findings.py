@@ -30,6 +30,9 @@ code                     severity  meaning
 ``multiple_channels``    info      a topic recorded on more than one channel: concatenated
 =======================  ========  =============================================================
 
+The PX4 ULog importer's codes (``ulog_*``) are in ``CODES`` too; their meanings are in
+``docs/ulog-import.md`` ("Findings").
+
 Time ranges are seconds since the flight's ``t0_ns``.
 """
 
@@ -51,6 +54,18 @@ CODES: dict[str, str] = {
     "no_profile_topics": "warning",
     "sonar_no_echo": "info", "flow_quality_zero": "info", "unsupported_encoding": "info",
     "ignored_topic": "info", "multiple_channels": "info",
+    # PX4 ULog import (flightlog.ulog; meanings in docs/ulog-import.md, "Findings")
+    "ulog_parser_warning": "warning", "ulog_corrupt": "warning", "ulog_appended_data": "info",
+    "ulog_dropout": "warning", "ulog_out_of_order": "warning", "ulog_bad_stamp": "warning",
+    "ulog_instance_selected": "info", "ulog_not_multicopter": "warning",
+    "ulog_vehicle_unknown": "warning", "ulog_starts_airborne": "warning",
+    "ulog_no_valid_position": "warning", "ulog_position_reset": "info",
+    "ulog_gnss_jump": "warning", "ulog_position_from_gnss": "info", "ulog_no_gnss_fix": "info",
+    "ulog_range_not_sonar": "info", "ulog_no_downward_range": "info",
+    "ulog_outputs_uavcan": "info", "ulog_outputs_unknown": "info",
+    "ulog_flow_rotation": "warning", "ulog_field_missing": "warning",
+    "ulog_setpoint_source": "info", "ulog_rate_low": "warning", "ulog_topics_missing": "info",
+    "ulog_rotor_geometry": "info",
 }
 
 MAX_LISTED_GAPS = 10
