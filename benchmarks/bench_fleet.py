@@ -40,7 +40,7 @@ def _cpu_s() -> float:
     return a.ru_utime + a.ru_stime + b.ru_utime + b.ru_stime
 
 
-def _worker_cpu_s(client) -> float:  # noqa: ANN001 - distributed.Client
+def _worker_cpu_s(client) -> float:
     """CPU seconds of every worker process of a running cluster, summed."""
     def cpu() -> float:
         import resource as r
@@ -69,7 +69,7 @@ class Measured:
         return self.cpu_s / self.wall_s
 
 
-def _run(inputs: Path, out: Path, repeat: int = 1, client=None, **kw) -> Measured:  # noqa: ANN001
+def _run(inputs: Path, out: Path, repeat: int = 1, client=None, **kw) -> Measured:
     from fleet import run_batch
 
     best: Measured | None = None

@@ -33,7 +33,7 @@ from flightlog.atomic import write_text_atomic
 from taqs.errors import ConfigError
 from taqs.progress import ProgressCallback
 
-__all__ = ["run_batch", "BatchResult", "LogStatus", "plan_batch"]
+__all__ = ["BatchResult", "LogStatus", "plan_batch", "run_batch"]
 
 
 @dataclass(frozen=True)

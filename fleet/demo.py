@@ -16,12 +16,12 @@ from pathlib import Path
 
 from taqs.errors import ConfigError
 
-__all__ = ["make_demo_fleet", "crop_flight"]
+__all__ = ["crop_flight", "make_demo_fleet"]
 
 _DAY_NS = 86_400 * 10**9
 
 
-def crop_flight(flight, duration_s: float):  # noqa: ANN001, ANN201 - flightlog.Flight
+def crop_flight(flight, duration_s: float):
     """A copy of ``flight`` with every topic cut to ``0 <= t_s <= duration_s``."""
     if not duration_s > 0:
         raise ConfigError(f"duration_s must be > 0, not {duration_s!r}")

@@ -15,7 +15,7 @@ from pathlib import Path
 
 from taqs.errors import ConfigError
 
-__all__ = ["LogFile", "find_logs", "LOG_SUFFIXES"]
+__all__ = ["LOG_SUFFIXES", "LogFile", "find_logs"]
 
 #: file suffix -> log format
 LOG_SUFFIXES: dict[str, str] = {".mcap": "mcap", ".ulg": "ulog"}

@@ -23,7 +23,7 @@ from fleet.settings import PIPELINE_VERSION
 from taqs import __version__
 from taqs.errors import ConfigError
 
-__all__ = ["available_cores", "run_serial", "run_processes", "run_dask", "failed_outcome"]
+__all__ = ["available_cores", "failed_outcome", "run_dask", "run_processes", "run_serial"]
 
 
 def available_cores() -> int:
@@ -168,7 +168,7 @@ def run_dask(tasks: Sequence[LogTask], dask: Any, *, workers: int | None = None
                 task = by_key[fut.key]
                 try:
                     yield fut.result()
-                except Exception as exc:  # KilledWorker, lost connection: the log fails
+                except Exception as exc:  # noqa: BLE001 - KilledWorker, lost link: log fails
                     first = (str(exc).splitlines() or [""])[0][:300]
                     yield failed_outcome(task, "worker", f"dask task failed "
                                          f"({type(exc).__name__}: {first})")
@@ -191,7 +191,7 @@ def _check_workers(client: Any) -> None:
     """Every worker runs this toolkit version (the up-to-date key records the worker's)."""
     try:
         versions = client.run(_toolkit_version)
-    except Exception as exc:  # the workers cannot import the toolkit at all
+    except Exception as exc:  # noqa: BLE001 - the workers cannot import the toolkit at all
         raise ConfigError(f"dask workers cannot run the toolkit ({type(exc).__name__}: "
                           f"{(str(exc).splitlines() or [''])[0][:200]}); install taqs-toolkit "
                           "on every worker") from None

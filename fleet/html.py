@@ -21,7 +21,7 @@ from fleet.table import parameter_names
 from fleet.trends import Jump, band_failures, parameter_drifts, parameter_jumps
 from taqs import __version__
 
-__all__ = ["build_fleet_report", "REPORT_HTML", "TREND_PARAMETERS"]
+__all__ = ["REPORT_HTML", "TREND_PARAMETERS", "build_fleet_report"]
 
 REPORT_HTML = "fleet.html"
 
@@ -31,14 +31,17 @@ TREND_PARAMETERS = ("b_phi", "b_theta", "b_psi", "a_phi1", "a_theta1", "a_psi1",
                     "delay", "thrust_to_mass", "mass_eff", "ground_effect_kappa")
 
 _CSS = """
-body{font-family:system-ui,-apple-system,Segoe UI,Roboto,sans-serif;margin:2em auto;max-width:1200px;
+body{font-family:system-ui,-apple-system,Segoe UI,Roboto,sans-serif;margin:2em auto;
+max-width:1200px;
 color:#222;padding:0 1em}
-h1{font-size:1.6em}h2{font-size:1.25em;border-bottom:1px solid #ccc;padding-bottom:.2em;margin-top:1.8em}
+h1{font-size:1.6em}
+h2{font-size:1.25em;border-bottom:1px solid #ccc;padding-bottom:.2em;margin-top:1.8em}
 table{border-collapse:collapse;font-size:.85em;margin:.5em 0}
 td,th{border:1px solid #ddd;padding:.25em .5em;text-align:right}
 th{background:#f4f4f4}td.l,th.l{text-align:left}
 .ok{color:#1a7f37}.bad{color:#b42318;font-weight:600}.muted{color:#777}
-.cards{display:flex;gap:1em;flex-wrap:wrap}.card{border:1px solid #ddd;border-radius:6px;padding:.6em 1em}
+.cards{display:flex;gap:1em;flex-wrap:wrap}
+.card{border:1px solid #ddd;border-radius:6px;padding:.6em 1em}
 .card b{font-size:1.4em;display:block}.scroll{overflow-x:auto}img{max-width:100%}
 """
 
@@ -98,7 +101,8 @@ def _trend_figure(vehicle: str, g: pd.DataFrame, params: Sequence[str], units: d
 
     fig.legend(handles=[
         Line2D([], [], marker="o", ls="", color="#2563eb", label="estimate +/- 2 s.e."),
-        Line2D([], [], marker="s", ls="", mfc="none", mec="#b42318", label="jump from the previous flight"),
+        Line2D([], [], marker="s", ls="", mfc="none", mec="#b42318",
+               label="jump from the previous flight"),
         Line2D([], [], marker="x", ls="", color="#b45309", label="flight outside a band")],
         loc="upper center", ncol=3, fontsize=7, frameon=False, bbox_to_anchor=(0.5, 1.0))
     labels = [f"{d or '?'}\n{lg[:18]}" for d, lg in zip(g["date"].to_list(), logs, strict=True)]
@@ -140,8 +144,9 @@ def build_fleet_report(table: pd.DataFrame, *, k: float = 2.0, title: str = "Fle
     n_partial = int((status == "partial").sum())
     vehicles = sorted(table["vehicle"].dropna().astype(str).unique()) if n else []
     failed_flights = sorted({f.result for f in fails})
-    parts = [f"<!DOCTYPE html><html lang=en><head><meta charset=utf-8><title>{_e(title)}</title>"
-             f"<style>{_CSS}</style></head><body><h1>{_e(title)}</h1>"]
+    head = (f"<!DOCTYPE html><html lang=en><head><meta charset=utf-8><title>{_e(title)}</title>"
+            f"<style>{_CSS}</style></head><body><h1>{_e(title)}</h1>")
+    parts = [head]
     parts.append('<div class="cards">' + "".join(
         f'<div class="card"><b class="{cls}">{val}</b>{_e(lab)}</div>' for val, lab, cls in [
             (n, "flights", ""), (len(vehicles), "vehicles", ""), (n_ok, "analysed", "ok"),

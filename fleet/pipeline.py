@@ -27,8 +27,18 @@ from fleet.settings import BatchSettings
 from fleet.stage import Check, Parameter, Stage, StageContext
 from taqs.errors import ConfigError, MissingTopicError, NotIdentifiableError
 
-__all__ = ["default_stages", "warm_up", "check_settings", "stage_import", "stage_read", "stage_ekf", "stage_sysid",
-           "stage_replay", "stage_claims", "stage_report"]
+__all__ = [
+    "check_settings",
+    "default_stages",
+    "stage_claims",
+    "stage_ekf",
+    "stage_import",
+    "stage_read",
+    "stage_replay",
+    "stage_report",
+    "stage_sysid",
+    "warm_up",
+]
 
 
 def _is_ulog(ctx: StageContext) -> bool:

@@ -37,8 +37,17 @@ from fleet.runner import MANIFEST_SCHEMA, LogOutcome
 from taqs import __version__
 from taqs.errors import ConfigError
 
-__all__ = ["result_name", "logs_dir", "read_manifest", "is_up_to_date", "land", "recover",
-           "batch_lock", "iter_manifests", "MANIFEST"]
+__all__ = [
+    "MANIFEST",
+    "batch_lock",
+    "is_up_to_date",
+    "iter_manifests",
+    "land",
+    "logs_dir",
+    "read_manifest",
+    "recover",
+    "result_name",
+]
 
 MANIFEST = "result.json"
 _TMP = ".tmp-"
@@ -120,7 +129,8 @@ def land(outcome: LogOutcome, results: str | os.PathLike[str]) -> Path:
     try:
         for fname, data in outcome.files.items():
             if fname == MANIFEST or Path(fname).name != fname:
-                raise ConfigError(f"{outcome.name}: a stage wrote a reserved or nested file {fname!r}")
+                raise ConfigError(f"{outcome.name}: a stage wrote a reserved or nested file "
+                                  f"{fname!r}")
             _write_file(tmp / fname, data)
         text = json.dumps(_clean_json(outcome.manifest), indent=1)  # order kept: stage order
         _write_file(tmp / MANIFEST, text.encode("utf-8"))

@@ -13,12 +13,16 @@ from __future__ import annotations
 import os
 import platform
 import shutil
+import signal
 import tempfile
+import threading
 import time
 import traceback
 import warnings
+from collections.abc import Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass, field
-from datetime import datetime, timezone
+from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
 
@@ -27,8 +31,14 @@ from fleet.stage import Stage, StageContext
 from taqs import __version__
 from taqs.errors import TaqsError
 
-__all__ = ["LogTask", "LogOutcome", "process_log", "error_record", "finish_identity",
-           "MANIFEST_SCHEMA"]
+__all__ = [
+    "MANIFEST_SCHEMA",
+    "LogOutcome",
+    "LogTask",
+    "error_record",
+    "finish_identity",
+    "process_log",
+]
 
 MANIFEST_SCHEMA = "taqs.fleet.result/1"
 _MAX_WARNINGS = 20
@@ -111,9 +121,38 @@ def finish_identity(row: dict[str, Any], log_path: Path) -> None:
     t0_ns = row.get("t0_ns")
     # a log without absolute time (a PX4 log with no GPS fix starts at boot: 1970) has no date
     if isinstance(t0_ns, int) and t0_ns >= _EPOCH_2000_NS and "date" not in row:
-        t0 = datetime.fromtimestamp(t0_ns / 1e9, tz=timezone.utc)
+        t0 = datetime.fromtimestamp(t0_ns / 1e9, tz=UTC)
         row["t0_utc"] = t0.isoformat(timespec="milliseconds")
         row["date"] = t0.date().isoformat()
+
+
+class LogTimeout(BaseException):
+    """Raised by SIGALRM when a log exceeds its time limit.
+
+    A BaseException, like KeyboardInterrupt, so that a stage's own ``except Exception`` cannot
+    swallow it; :func:`process_log` catches it and records the log as timed out.
+    """
+
+
+def _on_alarm(signum: int, frame: Any) -> None:
+    raise LogTimeout
+
+
+@contextmanager
+def _time_limit(seconds: float | None) -> Iterator[bool]:
+    """SIGALRM after ``seconds`` in the main thread; yields whether the limit is armed."""
+    usable = (seconds is not None and hasattr(signal, "SIGALRM")
+              and threading.current_thread() is threading.main_thread())
+    if not usable:
+        yield False
+        return
+    previous = signal.signal(signal.SIGALRM, _on_alarm)
+    signal.setitimer(signal.ITIMER_REAL, float(seconds))  # type: ignore[arg-type]
+    try:
+        yield True
+    finally:
+        signal.setitimer(signal.ITIMER_REAL, 0.0)
+        signal.signal(signal.SIGALRM, previous)
 
 
 def process_log(task: LogTask) -> LogOutcome:
@@ -127,7 +166,7 @@ def process_log(task: LogTask) -> LogOutcome:
         the pipeline, else the first optional stage's, and ``manifest["stage_errors"]`` lists
         every stage error. The files are every file the stages wrote.
     """
-    started = datetime.now(tz=timezone.utc)
+    started = datetime.now(tz=UTC)
     t_start = time.perf_counter()
     log_path = Path(task.log_path)
     work = Path(tempfile.mkdtemp(prefix="taqs-fleet-"))
@@ -138,39 +177,58 @@ def process_log(task: LogTask) -> LogOutcome:
     stage_errors: list[dict[str, Any]] = []
     caught: list[str] = []
     try:
-        with warnings.catch_warnings(record=True) as wlist:
-            warnings.simplefilter("always")
-            for stage in task.stages:
-                t = time.perf_counter()
-                try:
-                    if not stage.applies(ctx):
-                        records.append({"name": stage.name, "status": "skipped", "seconds": 0.0})
-                        continue
-                    stage.run(ctx)
-                    missing = [o for o in stage.outputs if not ctx.output(o).is_file()]
-                    if missing:
-                        raise RuntimeError(f"stage {stage.name} did not write {', '.join(missing)}")
-                except Exception as exc:  # a log's failure is data, not a crash of the batch
-                    rec = error_record(stage.name, exc)
-                    stage_errors.append(rec)
-                    ctx.errors[stage.name] = rec["message"]
-                    ctx.timings_s[stage.name] = time.perf_counter() - t
-                    with open(work / "traceback.txt", "a", encoding="utf-8") as fh:
-                        fh.write(f"--- stage {stage.name}\n")
-                        fh.write("".join(traceback.format_exception(exc)))
-                    records.append({"name": stage.name, "status": "failed",
-                                    "seconds": time.perf_counter() - t})
-                    if stage.required:
-                        error = rec
+        try:
+            with warnings.catch_warnings(record=True) as wlist, \
+                    _time_limit(task.settings.timeout_s):
+                warnings.simplefilter("always")
+                for stage in task.stages:
+                    t = time.perf_counter()
+                    try:
+                        if not stage.applies(ctx):
+                            records.append({"name": stage.name, "status": "skipped",
+                                            "seconds": 0.0})
+                            continue
+                        stage.run(ctx)
+                        missing = [o for o in stage.outputs if not ctx.output(o).is_file()]
+                        if missing:
+                            raise RuntimeError(f"stage {stage.name} did not write "
+                                               f"{', '.join(missing)}")
+                    except LogTimeout:
+                        error = {"stage": stage.name, "exit_code": 1, "kind": "Timeout",
+                                 "message": f"timed out in stage {stage.name} after "
+                                            f"{task.settings.timeout_s:g} s (the batch's per-log "
+                                            "time limit)"}
+                        stage_errors.append(error)
+                        records.append({"name": stage.name, "status": "failed",
+                                        "seconds": time.perf_counter() - t})
                         break
-                    continue
-                ctx.timings_s[stage.name] = time.perf_counter() - t
-                records.append({"name": stage.name, "status": "ok",
-                                "seconds": ctx.timings_s[stage.name]})
-            for w in wlist:
-                text = f"{w.category.__name__}: {str(w.message).splitlines()[0] if str(w.message) else ''}"
-                if text not in caught and len(caught) < _MAX_WARNINGS:
-                    caught.append(text)
+                    except Exception as exc:  # noqa: BLE001 - a failure is data, not a crash
+                        rec = error_record(stage.name, exc)
+                        stage_errors.append(rec)
+                        ctx.errors[stage.name] = rec["message"]
+                        ctx.timings_s[stage.name] = time.perf_counter() - t
+                        with open(work / "traceback.txt", "a", encoding="utf-8") as fh:
+                            fh.write(f"--- stage {stage.name}\n")
+                            fh.write("".join(traceback.format_exception(exc)))
+                        records.append({"name": stage.name, "status": "failed",
+                                        "seconds": time.perf_counter() - t})
+                        if stage.required:
+                            error = rec
+                            break
+                        continue
+                    ctx.timings_s[stage.name] = time.perf_counter() - t
+                    records.append({"name": stage.name, "status": "ok",
+                                    "seconds": ctx.timings_s[stage.name]})
+                for w in wlist:
+                    first = (str(w.message).splitlines() or [""])[0]
+                    text = f"{w.category.__name__}: {first}"
+                    if text not in caught and len(caught) < _MAX_WARNINGS:
+                        caught.append(text)
+        except LogTimeout:  # the limit struck between two stages
+            if error is None:
+                error = {"stage": "pipeline", "exit_code": 1, "kind": "Timeout",
+                         "message": f"timed out after {task.settings.timeout_s:g} s"}
+                stage_errors.append(error)
         files = {p.name: p.read_bytes() for p in sorted(work.iterdir()) if p.is_file()}
     finally:
         shutil.rmtree(work, ignore_errors=True)

@@ -20,7 +20,7 @@ from taqs.errors import ConfigError
 if TYPE_CHECKING:
     from fleet.pipeline import Stage
 
-__all__ = ["BatchSettings", "PIPELINE_VERSION", "settings_hash", "file_sha256"]
+__all__ = ["PIPELINE_VERSION", "BatchSettings", "file_sha256", "settings_hash"]
 
 #: bump when the engine's own outputs (manifest layout, table row fields) change meaning
 PIPELINE_VERSION = "1"
@@ -58,10 +58,13 @@ class BatchSettings:
     ekf_config_toml: str | None = None
     report: bool = True
     jump_sigma: float = 2.0
+    timeout_s: float | None = None
 
     def __post_init__(self) -> None:
         if not (self.jump_sigma > 0.0):
             raise ConfigError(f"jump_sigma must be > 0, not {self.jump_sigma!r}")
+        if self.timeout_s is not None and not (self.timeout_s > 0.0):
+            raise ConfigError(f"timeout_s must be > 0 s, not {self.timeout_s!r}")
         if self.ekf_config_toml is not None and not isinstance(self.ekf_config_toml, str):
             raise ConfigError("ekf_config_toml must be the text of a TOML file or None")
 
@@ -69,6 +72,7 @@ class BatchSettings:
         """The fields that change a log's results (everything but the fleet-report ones)."""
         d = asdict(self)
         d.pop("jump_sigma")
+        d.pop("timeout_s")
         return d
 
 

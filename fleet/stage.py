@@ -23,7 +23,7 @@ from typing import Any
 from fleet.settings import BatchSettings
 from taqs.errors import ConfigError
 
-__all__ = ["Stage", "StageContext", "Parameter", "Check", "always"]
+__all__ = ["Check", "Parameter", "Stage", "StageContext", "always"]
 
 
 @dataclass(frozen=True)
@@ -99,7 +99,7 @@ class StageContext:
         return self.work_dir / name
 
 
-def always(ctx: StageContext) -> bool:  # noqa: ARG001 - the default predicate
+def always(ctx: StageContext) -> bool:
     """A stage that applies to every log."""
     return True
 

@@ -6,8 +6,8 @@ Columns, in order:
   ``taqs.vehicle`` record has ``vehicle_id``, else ``folder``: the log's parent folder name),
   ``date`` (UTC, from the log's t0), ``t0_utc``, ``case``, ``controller``;
 - status: ``status`` (``ok`` | ``partial``: an optional stage such as identification failed,
-  the rest ran | ``failed``: a required stage failed), ``error_stage``, ``error_exit_code`` (the exit-code
-  class of :mod:`taqs.errors`), ``error_kind``, ``error`` (one line);
+  the rest ran | ``failed``: a required stage failed), ``error_stage``, ``error_exit_code``
+  (the exit-code class of :mod:`taqs.errors`), ``error_kind``, ``error`` (one line);
 - the stages' row fields (fit, EKF consistency, data quality, ...), in the order they appear;
 - parameters: ``<name>`` and ``<name>_std`` (standard error) for each identified parameter;
 - the paper's figures: ``<check>`` (measured) and ``<check>_pass``; ``passed`` is True when
@@ -33,8 +33,16 @@ import pandas as pd
 from fleet.results import iter_manifests
 from flightlog.atomic import write_bytes_atomic, write_text_atomic
 
-__all__ = ["build_fleet_table", "write_fleet_table", "stage_timings", "parameter_names",
-           "check_names", "IDENTITY_COLUMNS", "TABLE_PARQUET", "TABLE_CSV"]
+__all__ = [
+    "IDENTITY_COLUMNS",
+    "TABLE_CSV",
+    "TABLE_PARQUET",
+    "build_fleet_table",
+    "check_names",
+    "parameter_names",
+    "stage_timings",
+    "write_fleet_table",
+]
 
 TABLE_PARQUET = "fleet.parquet"
 TABLE_CSV = "fleet.csv"
@@ -92,7 +100,7 @@ def build_fleet_table(results: str | os.PathLike[str]) -> pd.DataFrame:
     params: dict[str, str] = {}
     checks: dict[str, dict[str, Any]] = {}
     for folder, m in iter_manifests(results):
-        row, pnames, cnames = _row(folder, m)
+        row, pnames, _ = _row(folder, m)
         rows.append(row)
         for n in pnames:
             params.setdefault(n, (m["parameters"][n].get("unit") or ""))

@@ -32,8 +32,15 @@ import pandas as pd
 from fleet.table import check_names, parameter_names
 from taqs.errors import ConfigError
 
-__all__ = ["Jump", "Drift", "BandFailure", "parameter_jumps", "parameter_drifts", "band_failures",
-           "jump_z"]
+__all__ = [
+    "BandFailure",
+    "Drift",
+    "Jump",
+    "band_failures",
+    "jump_z",
+    "parameter_drifts",
+    "parameter_jumps",
+]
 
 
 @dataclass(frozen=True)
@@ -169,7 +176,7 @@ def parameter_drifts(table: pd.DataFrame, k: float = 2.0) -> list[Drift]:
             z = abs(b) / se
             if z > k:
                 drifts.append(Drift(str(vehicle), name, float(b), float(se),
-                                    float(x.max() - x.min()), int(len(x)), float(z), k))
+                                    float(x.max() - x.min()), len(x), float(z), k))
     return drifts
 
 

@@ -16,8 +16,7 @@ from pathlib import Path
 import pandas as pd
 import pytest
 
-from fleet import BatchSettings, run_batch
-from fleet import pipeline
+from fleet import BatchSettings, pipeline, run_batch
 from fleet.demo import make_demo_fleet
 from fleet.results import logs_dir
 from taqs.cli.main import main

@@ -11,20 +11,31 @@ from __future__ import annotations
 
 import json
 import os
+import time
 from pathlib import Path
 
 import numpy as np
 import pandas as pd
 import pytest
 
-from fleet import (BatchSettings, Check, Parameter, Stage, StageContext, build_fleet_report,
-                   parameter_drifts,
-                   build_fleet_table, find_logs, parameter_jumps, run_batch, stage_timings)
+from fleet import (
+    BatchSettings,
+    Check,
+    Parameter,
+    Stage,
+    StageContext,
+    build_fleet_report,
+    build_fleet_table,
+    find_logs,
+    parameter_drifts,
+    parameter_jumps,
+    run_batch,
+    stage_timings,
+)
 from fleet.results import batch_lock, land, logs_dir, recover, result_name
 from fleet.runner import LogOutcome
 from fleet.trends import band_failures, jump_z
 from taqs.errors import ConfigError, LogUnusableError, NotIdentifiableError
-
 
 # --- a fake pipeline: module-level functions so they pickle to worker processes -------------
 
@@ -51,6 +62,11 @@ def _fit(ctx: StageContext) -> None:
         raise ZeroDivisionError("float division by zero")
     if doc.get("interrupt_while") and Path(doc["interrupt_while"]).exists():
         raise KeyboardInterrupt  # Ctrl-C in the middle of the batch
+    if doc.get("hang"):
+        try:
+            time.sleep(60.0)  # a log that never finishes
+        except Exception:  # noqa: BLE001, S110 - swallows every error, yet not the timeout
+            pass
     for name, (v, s) in doc["params"].items():
         ctx.parameters[name] = Parameter(v, s, "rad/s^2/N")
     ctx.row["vaf_phi"] = float(doc.get("vaf", 0.95))
@@ -338,7 +354,7 @@ def test_dask_workers_of_another_version_are_refused() -> None:
         def __init__(self, versions: dict[str, str] | Exception) -> None:
             self.versions = versions
 
-        def run(self, fn):  # noqa: ANN001, ANN202
+        def run(self, fn):
             if isinstance(self.versions, Exception):
                 raise self.versions
             return self.versions
@@ -368,3 +384,18 @@ def test_a_stopped_batch_resumes_without_losing_work(fleet_dir: Path, tmp_path: 
     resumed = run_batch([fleet_dir], out, stages=FAKE, jobs=1)
     assert sorted(Path(s.log).name for s in resumed.up_to_date) == [f"a{i}.mcap" for i in range(4)]
     assert len(resumed.ran) == 4 and len(resumed.table) == 8
+
+
+@pytest.mark.parametrize("jobs", [1, 2])
+def test_a_log_over_the_time_limit_fails_alone(fleet_dir: Path, tmp_path: Path, jobs: int) -> None:
+    _log(fleet_dir / "vehicle_b" / "hang.mcap", t0_ns=0, hang=True, params={})
+    t = time.perf_counter()
+    res = run_batch([fleet_dir], tmp_path / "out", stages=FAKE, jobs=jobs,
+                    settings=BatchSettings(timeout_s=1.0))
+    assert time.perf_counter() - t < 30.0  # not the 60 s of the hanging stage
+    by_log = {Path(s.log).name: s for s in res.logs}
+    err = by_log["hang.mcap"].error
+    assert err["kind"] == "Timeout" and err["stage"] == "fit"
+    assert by_log["hang.mcap"].status == "failed"
+    assert "after 1 s" in err["message"]
+    assert all(by_log[f"a{i}.mcap"].error is None for i in range(4))

@@ -56,6 +56,9 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--jump-sigma", type=float, default=2.0, metavar="K",
                    help="flag a parameter change between consecutive flights of a vehicle when "
                    "|p2 - p1| > K sqrt(s1^2 + s2^2) (default 2)")
+    p.add_argument("--timeout", type=float, default=None, metavar="S",
+                   help="per-log time limit in seconds: a log over it is recorded as failed "
+                   "and the batch goes on (local processes and --jobs 1; not on Dask)")
     p.add_argument("--dry-run", action="store_true",
                    help="list the logs that would run and those up to date, run nothing")
     p.add_argument("--fail-on-error", action="store_true",
@@ -71,7 +74,7 @@ def _short(path: str) -> str:
         return path
 
 
-def _dry_run(args: argparse.Namespace, settings) -> int:  # noqa: ANN001 - BatchSettings
+def _dry_run(args: argparse.Namespace, settings) -> int:
     from fleet.batch import plan_batch
     from fleet.discover import find_logs
     from fleet.pipeline import default_stages
@@ -104,7 +107,8 @@ def run(args: argparse.Namespace) -> int:
         except OSError as exc:
             raise ConfigError(f"{args.ekf_config}: cannot read ({exc.strerror or exc})") from None
     settings = BatchSettings(strict=args.strict, smooth=args.smooth, ekf_config_toml=ekf_text,
-                             report=args.log_reports, jump_sigma=args.jump_sigma)
+                             report=args.log_reports, jump_sigma=args.jump_sigma,
+                             timeout_s=args.timeout)
     if args.jobs is not None and args.jobs < 1:
         raise ConfigError(f"--jobs must be at least 1, not {args.jobs}")
     from fleet.pipeline import check_settings
