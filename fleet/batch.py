@@ -224,7 +224,7 @@ def run_batch(inputs: Sequence[str | os.PathLike[str]], results: str | os.PathLi
         raise ConfigError(f"{out}: results must be a folder")
     logs = find_logs(inputs, exclude=out)
     if not logs:
-        raise ConfigError(f"no .mcap or .ulg log in {', '.join(map(os.fspath, inputs))}")
+        raise ConfigError(f"no .mcap or .ulg log in {', '.join(str(i) for i in inputs)}")
     out.mkdir(parents=True, exist_ok=True)
     n_jobs = jobs or available_cores()
     backend = (f"dask {dask if isinstance(dask, str) else 'client'}" if dask is not None

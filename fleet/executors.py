@@ -157,7 +157,7 @@ def run_dask(tasks: Sequence[LogTask], dask: Any, *, workers: int | None = None
             raise ConfigError(f"--dask must be a scheduler address or 'local', not {dask!r}")
         _check_workers(client)
         futures = []
-        by_key: dict[str, LogTask] = {}
+        by_key: dict[Any, LogTask] = {}
         for task in tasks:
             fut = client.submit(process_log, task, pure=False, key=f"taqs-log-{task.name}-"
                                 f"{task.sha256[:8]}{task.settings_sha256[:8]}")

@@ -191,7 +191,9 @@ def stage_sysid(ctx: StageContext) -> None:
 def _vehicle_dict(vehicle: Any) -> dict[str, Any]:
     import dataclasses
 
-    return dataclasses.asdict(vehicle) if dataclasses.is_dataclass(vehicle) else {}
+    if dataclasses.is_dataclass(vehicle) and not isinstance(vehicle, type):
+        return dataclasses.asdict(vehicle)
+    return {}
 
 
 def _has_params(ctx: StageContext) -> bool:
@@ -223,8 +225,8 @@ def stage_replay(ctx: StageContext) -> None:
         doc["open_loop"] = {"success": bool(ol.success), "message": ol.message,
                             "vaf_percent": _clean(dict(ol.vaf_percent)),
                             "comparison": _clean(ol.comparison.as_dict())}
-        for ch, v in ol.vaf_percent.items():
-            ctx.row[f"replay_open_loop_vaf_{ch}_pct"] = _finite(v)
+        for channel, v in ol.vaf_percent.items():
+            ctx.row[f"replay_open_loop_vaf_{channel}_pct"] = _finite(v)
     doc["what_if"] = [{"name": c.name, "description": c.description, "message": c.message,
                        "claims": [_clean(x.as_dict()) for x in c.result.claims]
                        if c.result is not None else []} for c in suite.what_if]
