@@ -197,8 +197,14 @@ def _vehicle_dict(vehicle: Any) -> dict[str, Any]:
 
 
 def _has_params(ctx: StageContext) -> bool:
-    """The replay needs identified parameters (a nominal-model replay would mislead)."""
-    return "params" in ctx.artifacts
+    """The replay needs identified parameters (a nominal-model replay would mislead) and
+    commands in newtons (an imported PX4 log's normalised commands cannot drive the paper's
+    controller and plant: the replay does not apply, which is not a failure of the log)."""
+    if "params" not in ctx.artifacts:
+        return False
+    flight = ctx.artifacts["flight"]
+    units = flight.metadata.get("taqs.vehicle", {}).get("control_units", "newton")
+    return str(units).strip().lower() != "normalised"
 
 
 def stage_replay(ctx: StageContext) -> None:
@@ -341,7 +347,8 @@ def default_stages(settings: BatchSettings | None = None) -> tuple[Stage, ...]:
         Stage("read", stage_read, ("findings.json",)),
         Stage("ekf", stage_ekf, ("estimate.parquet",)),
         Stage("sysid", stage_sysid, ("PARAMS.json",), required=False),
-        Stage("replay", stage_replay, ("replay.json",), applies=_has_params, required=False),
+        Stage("replay", stage_replay, ("replay.json",), applies=_has_params, required=False,
+              version="2"),  # 2: not applied to normalised (PX4) commands
         Stage("claims", stage_claims, ("claims.json",)),
         Stage("report", stage_report, ("summary.json", "report.html"), applies=_wants_report,
               required=False),
