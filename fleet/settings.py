@@ -14,6 +14,7 @@ from collections.abc import Sequence
 from dataclasses import asdict, dataclass
 from typing import TYPE_CHECKING
 
+from flightlog.fileinfo import file_sha256
 from taqs import __version__
 from taqs.errors import ConfigError
 
@@ -24,8 +25,6 @@ __all__ = ["PIPELINE_VERSION", "BatchSettings", "file_sha256", "settings_hash"]
 
 #: bump when the engine's own outputs (manifest layout, table row fields) change meaning
 PIPELINE_VERSION = "1"
-
-_HASH_BLOCK = 1 << 20
 
 
 @dataclass(frozen=True)
@@ -86,12 +85,3 @@ def settings_hash(settings: BatchSettings, stages: Sequence[Stage]) -> str:
     }
     text = json.dumps(payload, sort_keys=True, separators=(",", ":"))
     return hashlib.sha256(text.encode("utf-8")).hexdigest()
-
-
-def file_sha256(path: str) -> str:
-    """SHA-256 (hex) of a file's content, read in 1 MiB blocks (the file is only read)."""
-    h = hashlib.sha256()
-    with open(path, "rb") as fh:
-        while block := fh.read(_HASH_BLOCK):
-            h.update(block)
-    return h.hexdigest()

@@ -30,6 +30,7 @@ PX4 ULog import (docs/ulog-import.md)
 
 from flightlog.atomic import atomic_output, write_bytes_atomic, write_text_atomic
 from flightlog.columns import PROFILE_TOPICS, PROFILE_TYPES, TopicSpec, profile_columns
+from flightlog.fileinfo import file_sha256
 from flightlog.findings import CODES as FINDING_CODES
 from flightlog.flight import Finding, Flight
 from flightlog.merge import align_flight
@@ -57,6 +58,7 @@ __all__ = [
     "profile_columns",
     "align_flight",
     "atomic_output",
+    "file_sha256",
     "write_bytes_atomic",
     "write_text_atomic",
     "import_ulog",

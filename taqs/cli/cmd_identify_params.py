@@ -3,11 +3,11 @@
 from __future__ import annotations
 
 import argparse
-import hashlib
 import json
 import sys
 from pathlib import Path
 
+from flightlog.fileinfo import file_sha256
 from taqs.errors import ConfigError, NotIdentifiableError
 
 __all__ = ["add_parser", "run"]
@@ -61,14 +61,6 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     p.set_defaults(func=run)
 
 
-def _sha256(path: Path) -> str:
-    h = hashlib.sha256()
-    with open(path, "rb") as fh:
-        for block in iter(lambda: fh.read(1 << 20), b""):
-            h.update(block)
-    return h.hexdigest()
-
-
 def _read(path: Path, progress):  # type: ignore[no-untyped-def]
     if path.suffix.lower() == ".ulg":
         from flightlog.ulog import import_ulog
@@ -114,7 +106,7 @@ def run(args: argparse.Namespace) -> int:
                 estimate = run_ekf(flight, smooth=True, progress=progress)
         datas.append(channel_data_from_flight(flight, estimate=estimate,
                                               rate_source=args.rate_source, name=str(s)))
-        logs.append({"path": str(s), "sha256": _sha256(s)})
+        logs.append({"path": str(s), "sha256": file_sha256(s)})
         v = VehicleConstants.from_metadata(flight.metadata, arm_length_m=args.arm_length_m,
                                            k_f_m=args.k_f_m)
         if vehicle is None:
