@@ -75,7 +75,50 @@ def _forward(backend: str, init, params: np.ndarray, imu, ev, report) -> tuple[n
 
 #: sensor code -> index of its sigma in the packed parameters (the adapted noises)
 _SIGMA_INDEX = {kn.SONAR: kn._SON, kn.FLOW: kn._FLOW, kn.MAG: kn._MAG, kn.POSITION: kn._POS,
-                kn.POSITION_Z: kn._POSZ}
+                kn.POSITION_Z: kn._POSZ, kn.DRAG: kn._DRAG}
+
+
+def learn_drag(params: np.ndarray, ev, x_hist: np.ndarray, P_hist: np.ndarray,
+               max_velocity_sigma_m_s: float = 0.5,
+               min_events: int = 50) -> tuple[np.ndarray, str]:
+    """Fit the rotor-drag coefficient ``k`` (1/s) and its noise from a forward pass.
+
+    Least squares of ``f_xy - b_a,xy = -k v_B,xy`` over the drag events in flight (height at
+    least the config's ``drag_min_height_m``) where the pass knew the velocity (horizontal
+    one-sigma below ``max_velocity_sigma_m_s``, i.e. aided by position fixes); the noise is
+    the residuals' robust scatter (1.4826 MAD). Returns the parameters with ``k`` and the
+    sigma set, and a message; ``k`` stays 0 (drag not fused) when there are fewer than
+    ``min_events`` such events or the fit is not positive.
+    """
+    out = params.copy()
+    sel = np.flatnonzero(ev.kind == kn.DRAG)
+    if sel.size == 0:
+        return out, "no drag events"
+    k = ev.k[sel]
+    x = x_hist[k]
+    sig_v = np.sqrt(np.maximum(P_hist[k, 3, 3], 0.0) + np.maximum(P_hist[k, 4, 4], 0.0))
+    use = (x[:, 2] >= params[kn._DRAGH]) & (sig_v < max_velocity_sigma_m_s)
+    if use.sum() < min_events:
+        return out, f"drag not learned: {int(use.sum())} aided events in flight (< {min_events})"
+    from estimation.rotation import quat_to_R
+
+    x = x[use]
+    vB = np.array([quat_to_R(q).T @ v for q, v in zip(x[:, 6:10], x[:, 3:6])])[:, :2]
+    y = ev.z[sel[use], :2] - x[:, 13:15]
+    # y_i = -k vB_i + c_i: one slope, an intercept per axis (the hover specific force: the
+    # thrust axis is not exactly the IMU's z axis)
+    vc = vB - vB.mean(axis=0)
+    kd = -float(np.sum((y - y.mean(axis=0)) * vc)) / max(float(np.sum(vc * vc)), 1e-12)
+    if not kd > 0.0:
+        return out, f"drag not learned: fitted coefficient {kd:.3g} 1/s is not positive"
+    c = (y + kd * vB).mean(axis=0)
+    r = (y + kd * vB - c).ravel()
+    sigma = max(1.4826 * float(np.median(np.abs(r - np.median(r)))), 1e-3)
+    out[kn._DRAGK] = kd
+    out[kn._DRAG] = sigma
+    out[kn._DRAGCX], out[kn._DRAGCY] = float(c[0]), float(c[1])
+    return out, (f"drag learned from {int(use.sum())} events: k {kd:.3f} 1/s, hover offset "
+                 f"({c[0]:.3f}, {c[1]:.3f}) m/s^2, sigma {sigma:.3f} m/s^2")
 
 
 def _adapt_noise(params: np.ndarray, ev, status: np.ndarray, nis: np.ndarray) -> np.ndarray:
@@ -143,14 +186,19 @@ def run_ekf(flight: Any, config: EkfConfig | None = None, *, smooth: bool = True
     params[kn._ANSD] = init.accel_nsd_m_s2_rt_hz
     t, gyro, accel = imu.t_s, imu.gyro_rad_s, imu.accel_m_s2
     n = t.size
-    passes = cfg.noise_adaptation_iterations + 1
+    learn = cfg.drag_aiding and cfg.drag_learn and bool((ev.kind == kn.DRAG).any())
+    # the drag is learned from a pass with the calibrated noises (its own extra pass)
+    passes = cfg.noise_adaptation_iterations + 1 + (1 if learn else 0)
+    drag_msg = ""
     total = passes * n + (n if smooth else 0)
     report = progress or (lambda done, tot: None)
     report(0, total)
     for it in range(passes):
         out = _forward(backend, init, params, imu, ev, lambda d, it=it: report(it * n + d, total))
-        if it + 1 < passes:
+        if it < cfg.noise_adaptation_iterations:
             params = _adapt_noise(params, ev, out[5], out[4])
+        elif learn and it == passes - 2:
+            params, drag_msg = learn_drag(params, ev, out[0], out[1])
     x_hist, P_hist, infl, innov, nis, status = out
     finite = bool(np.isfinite(x_hist).all() and np.isfinite(P_hist).all())
     filtered = _trajectory(t, gyro, x_hist, P_hist, smoothed=False)
@@ -191,6 +239,8 @@ def run_ekf(flight: Any, config: EkfConfig | None = None, *, smooth: bool = True
         innovations[name] = tr
         consistency[name] = sensor_consistency(tr, ev.skipped.get(name, {}))
     msg = init.message if finite else "filter diverged: non-finite state or covariance"
+    if drag_msg and finite:
+        msg = f"{msg}; {drag_msg}"
     return EstimationResult(states=states, filtered=filtered, innovations=innovations,
                             consistency=consistency, nees=nees, accuracy=acc,
                             declination_rad=init.declination_rad, start=init.message,
@@ -200,5 +250,7 @@ def run_ekf(flight: Any, config: EkfConfig | None = None, *, smooth: bool = True
                                    "flow_sigma_rad_s": float(params[kn._FLOW]),
                                    "mag_sigma_t": float(params[kn._MAG]),
                                    "position_sigma_m": float(params[kn._POS]),
-                                   "position_z_sigma_m": float(params[kn._POSZ])},
+                                   "position_z_sigma_m": float(params[kn._POSZ]),
+                                   "drag_coefficient_1_s": float(params[kn._DRAGK]),
+                                   "drag_sigma_m_s2": float(params[kn._DRAG])},
                             success=finite, message=msg, config=cfg)

@@ -52,6 +52,15 @@ class EkfConfig:
     position_use_z: bool = False               #: profile: /position z is ignored; an imported
     #: PX4 log holds the GNSS altitude there (the only height aid without sonar or baro)
     position_z_sigma_m: float = 3.0            #: GNSS altitude noise
+    # --- rotor drag (multicopter specific-force model; no sonar/flow: imported PX4 logs) ---
+    drag_aiding: bool = False                  #: fuse f_xy = -k v_B,xy + b_a,xy in flight
+    drag_learn: bool = True                    #: learn k from the first pass (GNSS-aided)
+    drag_coefficient_1_s: float = 0.15         #: k when not learned (PX4 EKF2_MCOEF default)
+    drag_sigma_m_s2: float = 0.3               #: per window; replaced by the fit's scatter
+    drag_window_s: float = 0.1                 #: accelerometer mean over this (10 Hz events)
+    drag_min_height_m: float = 1.0             #: in flight: between the first and last fix
+    #: this high above W's origin
+    drag_unaided_gap_s: float = 3.0            #: fused only farther than this from a fix
     # --- landed: zero velocity and (profile) level attitude ---
     zupt_sigma_m_s: float = 0.003             #: velocity while landed
     level_when_landed: bool = True             #: profile: the floor is flat and level

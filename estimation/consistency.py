@@ -47,16 +47,23 @@ def sensor_consistency(trace: InnovationTrace, skipped: dict[str, int]) -> Senso
 def truth_on_time_base(truth: pd.DataFrame, t_s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Ground truth (``TRUTH_COLUMNS``) interpolated to ``t_s``: (N, 9) and a validity mask.
 
-    Yaw is unwrapped before interpolating. Samples outside the truth's time span are invalid.
+    Yaw is unwrapped before interpolating. Each column is interpolated over its own finite
+    samples (a reference such as PX4's estimate can lack position for a while and still carry
+    attitude: dropping whole rows would interpolate the attitude across the gap). Samples
+    outside the span of the rows where every column is finite are invalid; a column with no
+    finite sample is NaN.
     """
-    tt = truth.index.to_numpy(dtype=float)
-    a = truth.loc[:, list(TRUTH_COLUMNS)].to_numpy(dtype=float)
-    ok = np.isfinite(a).all(axis=1)
-    tt, a = tt[ok], a[ok]
-    a[:, 8] = np.unwrap(a[:, 8])
-    out = np.empty((t_s.size, 9))
+    tt_all = truth.index.to_numpy(dtype=float)
+    a_all = truth.loc[:, list(TRUTH_COLUMNS)].to_numpy(dtype=float)
+    ok = np.isfinite(a_all).all(axis=1)
+    tt = tt_all[ok]
+    out = np.full((t_s.size, 9), np.nan)
     for i in range(9):
-        out[:, i] = np.interp(t_s, tt, a[:, i])
+        fin = np.isfinite(a_all[:, i]) & np.isfinite(tt_all)
+        if not fin.any():
+            continue
+        col = np.unwrap(a_all[fin, i]) if i == 8 else a_all[fin, i]
+        out[:, i] = np.interp(t_s, tt_all[fin], col)
     valid = (t_s >= tt[0]) & (t_s <= tt[-1]) if tt.size else np.zeros(t_s.size, bool)
     return out, valid
 

@@ -16,7 +16,7 @@ import numpy as np
 import pandas as pd
 
 from estimation.config import EkfConfig
-from estimation.kernels import FLOW, LEVEL, MAG, POSITION, POSITION_Z, SONAR, ZUPT
+from estimation.kernels import DRAG, FLOW, LEVEL, MAG, POSITION, POSITION_Z, SONAR, ZUPT
 from estimation.rotation import R_from_euler_zyx, quat_from_R, quat_to_R
 from taqs.errors import MissingFieldError, ProfileError
 
@@ -147,6 +147,52 @@ def _stationary(imu: ImuData, t: np.ndarray, cfg: EkfConfig) -> np.ndarray:
     return (loud_cum[hi] - loud_cum[lo] == 0) & (hi > lo)
 
 
+def _in_flight(pos: pd.DataFrame | None, min_height_m: float) -> tuple[float, float]:
+    """The flight's airborne span (s): from the first to the last position fix at least
+    ``min_height_m`` above W's origin (GNSS height; no sonar in such logs). Without fixes with
+    a height, the whole log (the model is then the user's choice)."""
+    if pos is None or "z_m" not in pos.columns:
+        return -np.inf, np.inf
+    z = pos["z_m"].to_numpy(dtype=float)
+    up = np.flatnonzero(np.isfinite(z) & (z >= min_height_m))
+    if up.size == 0:
+        return np.inf, -np.inf
+    t = pos.index.to_numpy(dtype=float)
+    return float(t[up[0]]), float(t[up[-1]])
+
+
+def _near_fix(pos: pd.DataFrame | None, t: np.ndarray, gap_s: float) -> np.ndarray:
+    """Whether a horizontal position fix lies within ``gap_s`` of each time in ``t``."""
+    if pos is None or not len(pos):
+        return np.zeros(t.size, bool)
+    ok = np.isfinite(pos[["x_m", "y_m"]].to_numpy(dtype=float)).all(axis=1)
+    tf = np.sort(pos.index.to_numpy(dtype=float)[ok])
+    if tf.size == 0:
+        return np.zeros(t.size, bool)
+    j = np.searchsorted(tf, t)
+    before = np.abs(t - tf[np.clip(j - 1, 0, tf.size - 1)])
+    after = np.abs(tf[np.clip(j, 0, tf.size - 1)] - t)
+    return np.minimum(before, after) <= gap_s
+
+
+def _drag_windows(imu: ImuData, window_s: float) -> tuple[np.ndarray, np.ndarray]:
+    """Rotor-drag events: the accelerometer's x, y mean over consecutive windows.
+
+    Returns the IMU index of each window's centre sample (M,) and (M, 3): the mean specific
+    force x, y (m/s^2, B) and a noise factor 1 (the sigma is the config's, or the learned
+    fit's scatter). The mean of ``n`` samples averages the rotors' vibration down.
+    """
+    t = imu.t_s
+    dt = float(np.median(np.diff(t)))
+    n = max(1, int(round(window_s / dt)))
+    m = t.size // n
+    if m == 0:
+        return np.zeros(0, np.int64), np.zeros((0, 3))
+    a = imu.accel_m_s2[: m * n, :2].reshape(m, n, 2).mean(axis=1)
+    k = np.arange(m) * n + n // 2
+    return k.astype(np.int64), np.column_stack([a, np.ones(m)])
+
+
 def build_events(topics: dict[str, pd.DataFrame], imu: ImuData, cfg: EkfConfig) -> EventData:
     """The measurement events of a flight's tables (see the module docstring)."""
     t_imu = imu.t_s
@@ -222,6 +268,17 @@ def build_events(topics: dict[str, pd.DataFrame], imu: ImuData, cfg: EkfConfig) 
             okz = np.isfinite(zz) & inside(t)
             skipped["position_z"] = {"invalid": int((~okz).sum())}
             add(POSITION_Z, t[okz], zz[okz, None], None, np.flatnonzero(okz))
+    if cfg.drag_aiding:
+        k_ev, z_ev = _drag_windows(imu, cfg.drag_window_s)
+        t0, t1 = _in_flight(topics.get("/position"), cfg.drag_min_height_m)
+        te = t_imu[k_ev]
+        fly = (te >= t0) & (te <= t1)
+        aided = _near_fix(topics.get("/position"), te, cfg.drag_unaided_gap_s) & fly
+        skipped["drag"] = {"not_in_flight": int((~fly).sum())}
+        use = fly & ~aided
+        learn = fly & aided  # in flight with fixes: where the model is learned
+        add(DRAG, te[use | learn], np.column_stack([z_ev[use | learn, :2],
+            np.where(learn[use | learn], -1.0, 1.0)]), None, k_ev[use | learn])
     if not parts:
         return EventData(np.zeros(0, np.int64), np.zeros(0, np.int64), np.zeros(0),
                          np.zeros((0, 3)), np.zeros((0, 3)), np.zeros(0, np.int64), skipped)

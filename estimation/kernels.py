@@ -22,6 +22,7 @@ from estimation.fastmath_kernels import (
 from estimation.models import (
     NDX,
     difference,
+    h_drag,
     h_flow,
     h_heading,
     h_height,
@@ -37,6 +38,7 @@ from estimation.models import (
 from estimation.rotation import _mm3, quat_to_R, skew, so3_exp, so3_right_jacobian
 
 __all__ = [
+    "DRAG",
     "FLOW",
     "FORCED",
     "LEVEL",
@@ -57,16 +59,17 @@ __all__ = [
 ]
 
 # event types (the order is the processing order within one IMU step)
-SONAR, FLOW, MAG, POSITION, ZUPT, LEVEL, POSITION_Z = 0, 1, 2, 3, 4, 5, 6
-SENSOR_NAMES = ("sonar", "flow", "mag", "position", "zupt", "level", "position_z")
-SENSOR_DOF = (1, 2, 1, 2, 3, 2, 1)
+SONAR, FLOW, MAG, POSITION, ZUPT, LEVEL, POSITION_Z, DRAG = 0, 1, 2, 3, 4, 5, 6, 7
+SENSOR_NAMES = ("sonar", "flow", "mag", "position", "zupt", "level", "position_z", "drag")
+SENSOR_DOF = (1, 2, 1, 2, 3, 2, 1, 2)
 # event outcomes
 USED, REJECTED, OUT_OF_RANGE, FORCED = 0, 1, 2, 3
 
 # params layout
 _G, _ANSD, _GNSD, _BARW, _BGRW, _SON, _FLOW, _FMIN, _FMAX, _MAG, _POS, _ZUPT, _DECL, \
-    _GATE1, _GATE2, _MAXREJ, _LEVEL, _GATE3, _POSZ = range(19)
-N_PARAMS = 19
+    _GATE1, _GATE2, _MAXREJ, _LEVEL, _GATE3, _POSZ, _DRAGK, _DRAG, _DRAGH, _DRAGCX, \
+    _DRAGCY = range(24)
+N_PARAMS = 24
 
 
 def pack_params(cfg, declination_rad: float) -> np.ndarray:
@@ -91,6 +94,12 @@ def pack_params(cfg, declination_rad: float) -> np.ndarray:
     p[_MAXREJ] = cfg.max_consecutive_rejections
     p[_LEVEL] = cfg.level_sigma_rad
     p[_POSZ] = cfg.position_z_sigma_m
+    # rotor drag: the coefficient (0 until learned: the events are then out of range)
+    p[_DRAGK] = 0.0 if cfg.drag_learn else cfg.drag_coefficient_1_s
+    p[_DRAG] = cfg.drag_sigma_m_s2
+    p[_DRAGH] = cfg.drag_min_height_m
+    p[_DRAGCX] = 0.0  # hover offset of f_xy (thrust axis vs. IMU axes), learned with k
+    p[_DRAGCY] = 0.0
     return p
 
 
@@ -141,6 +150,16 @@ def _measurement(x, etype, z, aux, params):
         y[0] = z[0] - h[0]
         Rm = np.full((1, 1), params[_POSZ] ** 2)
         return y, H, Rm, True
+    if etype == DRAG:
+        h, H = h_drag(x, params[_DRAGK])
+        # with a coefficient, and not where position fixes aid (z[2] < 0: those events only
+        # learn the model); the events exist only in flight (events.build_events)
+        ok = params[_DRAGK] > 0.0 and z[2] > 0.0
+        y = np.empty(2)
+        y[0] = z[0] - params[_DRAGCX] - h[0]
+        y[1] = z[1] - params[_DRAGCY] - h[1]
+        Rm = np.eye(2) * (params[_DRAG] * z[2]) ** 2  # z[2]: the window's vibration factor
+        return y, H, Rm, ok
     if etype == ZUPT:
         h, H = h_velocity(x)
         y = -h

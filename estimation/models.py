@@ -44,6 +44,7 @@ __all__ = [
     "Q",
     "V",
     "difference",
+    "h_drag",
     "h_flow",
     "h_heading",
     "h_height",
@@ -233,6 +234,30 @@ def h_flow(x: np.ndarray, gyro_mean: np.ndarray) -> tuple[np.ndarray, np.ndarray
             H[i, 6 + j] = -c * S[i, j] - vB[i] * dr22[j] / pz
     H[0, DBG + 1] = -1.0  # omega_y = gyro_y - b_gy
     H[1, DBG + 0] = 1.0   # -omega_x
+    return h, H
+
+
+@njit(cache=True)
+def h_drag(x: np.ndarray, k_drag: float) -> tuple[np.ndarray, np.ndarray]:
+    """Horizontal specific force (m/s^2, B) of a multicopter in flight, and its (2, 15) H.
+
+    Rotor (momentum) drag: the rotors' horizontal force opposes the air-relative velocity,
+    ``f_xy = -k_drag (R^T v_W)_xy`` (still air; ``k_drag`` 1/s, per unit mass), and the
+    accelerometer reads it plus its bias: ``h = -k_drag v_B,xy + b_a,xy``. Thrust is along
+    body z, so nothing else acts in x, y.
+    """
+    R = quat_to_R(x[6:10])
+    vB = _mv3(R.T.copy(), x[3:6])
+    h = np.empty(2)
+    h[0] = -k_drag * vB[0] + x[13]
+    h[1] = -k_drag * vB[1] + x[14]
+    H = np.zeros((2, NDX))
+    S = skew(vB)  # d vB / d theta = [vB]x (R = R_hat Exp(dtheta))
+    for i in range(2):
+        for j in range(3):
+            H[i, 3 + j] = -k_drag * R[j, i]
+            H[i, 6 + j] = -k_drag * S[i, j]
+        H[i, DBA + i] = 1.0
     return h, H
 
 

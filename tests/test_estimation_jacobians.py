@@ -72,6 +72,27 @@ def test_flow_jacobian_matches_finite_differences(seed: int) -> None:
     np.testing.assert_allclose(H, Hd, atol=TOL)
 
 
+@pytest.mark.parametrize("seed", range(5))
+def test_drag_jacobian_matches_finite_differences(seed: int) -> None:
+    rng = np.random.default_rng(300 + seed)
+    x = _random_state(rng)
+    x[3:6] = rng.normal(0, 5.0, 3)  # flight speeds: the attitude columns are then O(1)
+    k = rng.uniform(0.05, 0.5)
+    _, H = md.h_drag(x, k)
+    Hd = _fd(lambda xx: md.h_drag(xx, k)[0], x, lambda y: y)
+    np.testing.assert_allclose(H, Hd, atol=TOL)
+
+
+def test_drag_model_opposes_the_body_velocity() -> None:
+    # yaw 90 deg, level, flying +y in W at 2 m/s: v_B = (2, 0, 0), f_xy = (-2 k, 0) + b_a,xy
+    x = np.zeros(md.NX)
+    x[4] = 2.0
+    x[6:10] = rot.quat_from_euler_zyx(0.0, 0.0, np.radians(90))
+    x[13:16] = [0.01, -0.02, 0.3]
+    h, _ = md.h_drag(x, 0.25)
+    np.testing.assert_allclose(h, [-0.5 + 0.01, -0.02], atol=1e-12)  # exact up to round-off
+
+
 def test_flow_model_is_the_profile_formula() -> None:
     # level, yaw 30 deg, at 0.5 m: flow_x = -v_Bx / d + omega_y, flow_y = -v_By / d - omega_x
     x = np.zeros(md.NX)
