@@ -13,6 +13,9 @@ Closed loop (controller + model on the recorded /setpoint)
     :func:`replay_closed_loop`, :class:`ClosedLoopResult`, :class:`ReplayConfig`
 Open loop (recorded /control through the model, windowed)
     :func:`replay_open_loop`, :class:`OpenLoopResult`, :func:`vaf_percent`
+Flights in normalised units (PX4 imports): replayed in rotor-command units
+    :func:`px4_allocation`, :func:`normalised_replay_inputs`, :func:`normalised_control`,
+    :func:`rescaled_gains`, :class:`NormalisedUnits`
 The recorded equivalent disturbance (what the model does not explain), injected into replays
     :func:`equivalent_disturbance`, :class:`Disturbance`
 What-if (PD against PD + compensator, b_i +/- rho, pole placement)
@@ -28,6 +31,13 @@ from replay.closed_loop import ClosedLoopResult, ReplayConfig, replay_closed_loo
 from replay.disturbance import Disturbance, equivalent_disturbance
 from replay.metrics import ChannelError, Comparison, compare_trajectories, error_stats, wrap_angle
 from replay.model import IdentifiedModel, identified_model, param_value
+from replay.normalised import (
+    NormalisedUnits,
+    normalised_control,
+    normalised_replay_inputs,
+    px4_allocation,
+    rescaled_gains,
+)
 from replay.open_loop import OpenLoopResult, replay_open_loop, vaf_percent
 from replay.suite import ReplaySuite, flown_controller, replay_flight, resolve_gains
 from replay.trajectory import STATE_COLUMNS, References, Trajectory
@@ -43,6 +53,7 @@ __all__ = [
     "Comparison",
     "Disturbance",
     "IdentifiedModel",
+    "NormalisedUnits",
     "OpenLoopResult",
     "References",
     "ReplayConfig",
@@ -57,11 +68,15 @@ __all__ = [
     "evaluate_claims",
     "flown_controller",
     "identified_model",
+    "normalised_control",
+    "normalised_replay_inputs",
     "param_value",
     "pd_pole_placement",
+    "px4_allocation",
     "replay_closed_loop",
     "replay_flight",
     "replay_open_loop",
+    "rescaled_gains",
     "resolve_gains",
     "run_what_if",
     "vaf_percent",

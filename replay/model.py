@@ -225,6 +225,16 @@ def identified_model(params: Mapping[str, Any] | None, metadata: Mapping[str, An
     kw["thrust_max_n"] = pick("thrust_max_n", None, "thrust_max_n", default.thrust_max_n)
     kw["arm_length_m"] = l_m
     kw["k_f_m"] = kf
+    normalised = str(rec.get("control_units", "newton")).strip().lower() == "normalised"
+    if normalised:
+        # rotor-command units: forces are in full motor commands, so what is assumed in
+        # newtons (landing gear, unidentified drag) keeps its dynamics per unit of mass
+        ratio = kw["mass_kg"] / default.mass_kg
+        for name in ("gear_stiffness_n_m", "gear_damping_n_s_m", "gear_viscous_n_s_m"):
+            kw[name] = getattr(default, name) * ratio
+        for name in ("drag_xy_n_s_m", "drag_z_n_s_m"):
+            if src.get(name) == "assumed":
+                kw[name] = getattr(default, name) * ratio
     try:
         vehicle = dataclasses.replace(default, **kw)
     except ConfigError as exc:
@@ -240,6 +250,15 @@ def identified_model(params: Mapping[str, Any] | None, metadata: Mapping[str, An
         packed[P["r1x"] + 3 * i] = pos[i, 0] - off[0]
         packed[P["r1y"] + 3 * i] = pos[i, 1] - off[1]
         packed[P["s1"] + i] = geometry.spin[i]
+    if normalised:
+        # rotor-command units (replay.normalised): the inertias are l / b, k_f / b per unit of
+        # a full motor command, not kg m^2, and their ratios are not the airframe's; the
+        # gyroscopic term w x J w is left out (J isotropic in it), as in the paper's model
+        for name in ("jxx", "jyy", "jzz"):
+            packed[P[name]] = 1.0
+        for name in ("jxy", "jxz", "jyz"):
+            packed[P[name]] = 0.0
+        src["gyroscopic_coupling"] = "none (normalised units)"
     b = np.array([l_m / inertia["ixx_kg_m2"], l_m / inertia["iyy_kg_m2"],
                   kf / inertia["izz_kg_m2"]])
     return IdentifiedModel(vehicle=vehicle, packed=packed, delay_s=float(delay), b=b,

@@ -4,11 +4,14 @@ Gains, in order of precedence: the ``gains`` argument (the CLI reads a config fi
 the log's ``taqs.controller`` metadata record, the paper's Section 5 values. The controller
 replayed as "flown" is the one the log's ``taqs.flight`` record names (``pd`` or ``robust``;
 ``robust`` when it says nothing). The nominal vehicle the controller is given is the log's
-``taqs.vehicle`` record, as on the vehicle.
+``taqs.vehicle`` record, as on the vehicle. A flight in normalised units (PX4) is replayed in
+rotor-command units with the paper's PD gains rescaled to the identified b
+(:mod:`replay.normalised`).
 """
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -17,6 +20,13 @@ import numpy as np
 from replay.closed_loop import ClosedLoopResult, ReplayConfig, replay_closed_loop
 from replay.disturbance import Disturbance, equivalent_disturbance
 from replay.model import IdentifiedModel, identified_model, vehicle_record
+from replay.normalised import (
+    NormalisedUnits,
+    control_units,
+    normalised_control,
+    normalised_replay_inputs,
+    rescaled_gains,
+)
 from replay.open_loop import OpenLoopResult, replay_open_loop
 from replay.trajectory import References, Trajectory
 from replay.whatif import WhatIfCase, run_what_if, what_if_cases
@@ -37,7 +47,9 @@ class ReplaySuite:
     """The replays of one flight.
 
     ``errors`` maps a part (``"closed_loop"``, ``"open_loop"``, ``"what_if"``) that could not
-    run to the one-line reason.
+    run to the one-line reason. ``normalised`` is set for a flight in normalised units
+    (:mod:`replay.normalised`): then the model, gains, thrusts and ``u`` of every replay are in
+    rotor-command units (one "newton" is one full motor command).
     """
 
     model: IdentifiedModel
@@ -51,6 +63,7 @@ class ReplaySuite:
     errors: dict[str, str] = field(default_factory=dict)
     rho: float = 0.3
     disturbance: Disturbance | None = None
+    normalised: NormalisedUnits | None = None
 
 
 def resolve_gains(metadata: dict[str, Any], gains: Any = None) -> tuple[Any, str]:
@@ -88,6 +101,19 @@ def flown_controller(metadata: dict[str, Any]) -> str:
     return "pd" if c == "pd" else "robust"
 
 
+#: a recorded position moving faster than this (m/s) is an invalid estimate, not a flight
+_MAX_SPEED_M_S = 100.0
+
+
+def implausible_from(recorded: Trajectory) -> float | None:
+    """The first time (s) where the recorded position jumps faster than
+    :data:`_MAX_SPEED_M_S` (PX4's estimate after a failsafe), or None."""
+    dt = np.diff(recorded.t_s)
+    step = np.linalg.norm(np.diff(recorded.position_m_W, axis=0), axis=1)
+    bad = np.nonzero((dt > 0) & (step > _MAX_SPEED_M_S * np.maximum(dt, 1e-6)))[0]
+    return float(recorded.t_s[bad[0]]) if bad.size else None
+
+
 def replay_flight(flight: Any, params: dict[str, Any] | None, *,
                   recorded: Trajectory | None = None, gains: Any = None,
                   what_if: str = "basic", rho: float = 0.3, horizon_s: float = 1.0,
@@ -123,28 +149,49 @@ def replay_flight(flight: Any, params: dict[str, Any] | None, *,
 
     config = config or ReplayConfig()
     md = dict(getattr(flight, "metadata", {}) or {})
-    units = str(md.get("taqs.vehicle", {}).get("control_units", "newton")).strip().lower()
-    if units != "newton":
-        raise ProfileError(f"commands in {units} units (taqs.vehicle control_units): the paper's "
-                           "controller and the plant work in newtons, so the flight cannot be "
-                           "replayed", topic="/control")
+    units = control_units(md)
+    if units not in ("newton", "normalised"):
+        raise ProfileError(f"commands in {units} units (taqs.vehicle control_units): the replay "
+                           "knows newton and normalised", topic="/control")
     if recorded is None:
         recorded = Trajectory.from_flight(flight, "/state_estimate")
     refs = References.from_flight(flight)
     g, g_src = resolve_gains(md, gains)
-    vehicle = nominal_vehicle(md)
     try:
         geometry = RotorGeometry.from_metadata(md) if md.get("taqs.vehicle") else None
     except TaqsError:
         geometry = None
+    norm: NormalisedUnits | None = None
+    errors: dict[str, str] = {}
+    if units == "normalised":
+        if geometry is None:
+            raise ProfileError("commands in normalised units need the rotor geometry "
+                               "(taqs.vehicle rotor{i}_x_m/_y_m/_spin) to be replayed",
+                               topic="/control")
+        params, md, norm = normalised_replay_inputs(params, md, geometry)
+        recorded = recorded.finite_filled()    # PX4's estimate has invalid stretches (NaN)
+        t_bad = implausible_from(recorded)
+        if t_bad is not None and (config.t_end_s is None or t_bad < config.t_end_s):
+            config = dataclasses.replace(config, t_end_s=t_bad)
+            errors["recording"] = (f"the recorded position jumps faster than "
+                                   f"{_MAX_SPEED_M_S:g} m/s at t = {t_bad:.2f} s (an invalid "
+                                   "estimate): the replay stops there")
+        refs = refs.velocity_only_filled(recorded)
+        if g_src.startswith("paper"):
+            g = rescaled_gains(g, norm)
+            g_src = ("paper (Section 5), PD gains rescaled by b^N (paper) / b (identified) "
+                     "to keep the paper's attitude poles")
+    vehicle = nominal_vehicle(md)
 
     def make(gains_: Any, use_sc: bool) -> RobustController:
+        # a PX4 mission turns its heading: the paper's simplified law assumes psi near 0, so
+        # a normalised (PX4) flight is flown with it in the heading frame (controller docs)
         return RobustController(gains_, vehicle, geometry, use_compensator=use_sc,
+                                position_law="heading" if norm is not None else "simplified",
                                 attitude_rate_hz=config.control_rate_hz)
 
     model = identified_model(params, md, geometry=geometry)
     flown = flown_controller(md)
-    errors: dict[str, str] = {}
     # progress counts replays: the closed loop, the open loop, each what-if case
     total = 2 + len(what_if_cases(what_if))
     done = 0
@@ -164,6 +211,8 @@ def replay_flight(flight: Any, params: dict[str, Any] | None, *,
     dist: Disturbance | None = None
     if ctl is not None and len(ctl):
         ctl = ctl[~ctl.index.duplicated(keep="last")].sort_index()
+        if norm is not None:     # the torque setpoints through PX4's allocation (rotor units)
+            ctl = normalised_control(ctl, norm)
     if disturbance and ctl is not None and len(ctl) and all(c in ctl.columns for c in cols):
         armed_c = ctl["armed"].to_numpy(bool) if "armed" in ctl.columns else \
             np.ones(len(ctl), dtype=bool)
@@ -211,4 +260,5 @@ def replay_flight(flight: Any, params: dict[str, Any] | None, *,
             progress(total, total)
     return ReplaySuite(model=model, gains=g, gains_source=g_src, controller=flown,
                        recorded=recorded, closed_loop=closed, open_loop=opened,
-                       what_if=tuple(sweep), errors=errors, rho=rho, disturbance=dist)
+                       what_if=tuple(sweep), errors=errors, rho=rho, disturbance=dist,
+                       normalised=norm)

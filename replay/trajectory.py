@@ -114,6 +114,25 @@ class Trajectory:
             raise MissingTopicError(f"topic {topic} is missing or empty", topic=topic)
         return cls.from_frame(df, topic=topic)
 
+    def finite_filled(self) -> Trajectory:
+        """This trajectory with NaN states (an estimator's invalid stretches) interpolated
+        linearly from the finite samples around them (held at the ends); the yaw is
+        interpolated unwrapped. Returned as it is when every state is finite."""
+        st = self.states
+        if np.all(np.isfinite(st)):
+            return self
+        out = st.copy()
+        t = np.asarray(self.t_s, float)
+        for j in range(12):
+            ok = np.isfinite(st[:, j])
+            if ok.all() or not ok.any():
+                continue
+            y = np.unwrap(st[ok, j]) if j == 8 else st[ok, j]
+            v = np.interp(t, t[ok], y)
+            out[:, j] = (v + np.pi) % (2 * np.pi) - np.pi if j == 8 else v
+            out[ok, j] = st[ok, j]
+        return Trajectory.from_states(t, out, thrust_n=self.thrust_n, label=self.label)
+
     def window(self, t_start_s: float, t_end_s: float) -> Trajectory:
         """The samples with ``t_start_s <= t_s <= t_end_s``."""
         k = (self.t_s >= t_start_s) & (self.t_s <= t_end_s)
@@ -186,6 +205,53 @@ class References:
         else:
             tc, att, armed = np.empty(0), np.empty((0, 3)), np.empty(0, dtype=bool)
         return cls(t, pos, vel, acc, yaw[:, 0], yaw[:, 1], yaw[:, 2], tc, att, armed)
+
+    def velocity_only_filled(self, recorded: Trajectory) -> References:
+        """These references with PX4's unused axes (NaN) given values the paper's controller
+        can track.
+
+        PX4 leaves the position setpoint NaN where it flies by velocity (take-off, land,
+        failsafe descent). There the position reference is the velocity setpoint integrated
+        from the recorded position at the start of the stretch (per axis, trapezoidal); a NaN
+        velocity is zero, a NaN acceleration zero, a NaN yaw the last finite one (else the
+        recorded heading). Finite values are kept, so a log without NaN is returned as it is.
+
+        Parameters
+        ----------
+        recorded : Trajectory
+            The recorded trajectory (the position the integration starts from), W.
+        """
+        t = self.t_s
+        pos = self.position_m_W.copy()
+        vel = np.nan_to_num(self.velocity_m_s_W, nan=0.0)
+        if not (np.isnan(self.position_m_W).any() or np.isnan(self.velocity_m_s_W).any()
+                or np.isnan(self.yaw_rad).any() or np.isnan(self.acceleration_m_s2_W).any()):
+            return self
+        for j in range(3):
+            bad = ~np.isfinite(pos[:, j])
+            k = 0
+            while k < t.size:
+                if not bad[k]:
+                    k += 1
+                    continue
+                start = k
+                while k < t.size and bad[k]:
+                    k += 1
+                x0 = float(np.interp(t[start], recorded.t_s, recorded.position_m_W[:, j]))
+                seg = slice(start, k)
+                steps = np.diff(t[seg]) * 0.5 * (vel[seg][1:, j] + vel[seg][:-1, j])
+                pos[seg, j] = x0 + np.concatenate([[0.0], np.cumsum(steps)])
+        yaw = self.yaw_rad.copy()
+        last = float(recorded.euler_rad[0, 2]) if recorded.t_s.size else 0.0
+        for k in range(yaw.size):
+            if np.isfinite(yaw[k]):
+                last = float(yaw[k])
+            else:
+                yaw[k] = last
+        return References(t, pos, vel, np.nan_to_num(self.acceleration_m_s2_W, nan=0.0), yaw,
+                          np.nan_to_num(self.yaw_rate_rad_s, nan=0.0),
+                          np.nan_to_num(self.yaw_acc_rad_s2, nan=0.0), self.t_control_s,
+                          self.attitude_setpoint_rad, self.armed)
 
     def setpoint_on(self, t_s: np.ndarray) -> dict[str, np.ndarray]:
         """The references held onto ``t_s``: keys position, velocity, acceleration (n, 3), yaw,

@@ -80,17 +80,40 @@ def replay_section(inp: ReportInputs, summary: dict[str, Any]) -> Section:
                 "6-DOF plant configured from the identified parameters, from the recorded "
                 f"initial state, on the recorded /setpoint, with {esc(air)}; perfect state "
                 "feedback.</p>"))
+    norm = getattr(suite, "normalised", None)
+    out["normalised"] = None if norm is None else norm.to_dict()
+    per, mass_label = "N", "mass (kg)"
+    if norm is not None:
+        per, mass_label = "unit", "virtual mass (units per m/s\u00b2)"
+        bn = norm.b_normalised
+        sec.add(Raw(
+            "<p><b>Normalised units (PX4 log).</b> This flight's /control holds PX4's normalised "
+            "torque and thrust setpoints, so the replay runs in rotor-command units: one unit is "
+            "one full motor command (each rotor 0..1, the mixer's limits), with the log's rotor "
+            "geometry and PX4's own allocation carrying the identified model over (b per "
+            "normalised unit " + " / ".join(fmt(float(x), 4) for x in bn) + " rad/s\u00b2 "
+            "become " + " / ".join(fmt(float(x), 4) for x in norm.b_replay) + " per unit of "
+            "the geometry's u; u scale " + " / ".join(fmt(float(x), 3) for x in norm.u_scale)
+            + "). The paper's PD gains are rescaled by b<sup>N</sup> (paper) / b (identified) "
+            "= " + " / ".join(fmt(float(x), 3) for x in norm.gain_scale) + ", which keeps the "
+            "paper's attitude poles on this vehicle. PX4, not the paper's controller, flew "
+            "this flight: the closed loop <i>predicts</i> how the paper's controller would fly "
+            "this vehicle on the recorded references (PX4's velocity-only stretches integrated "
+            "into position references), and its difference from the recording is PX4's "
+            "flying against the paper's, not a model error. The <b>open loop</b> (the recorded "
+            "torque setpoints through the model) is the model check of identification and the "
+            "meaningful comparison with the recording.</p>"))
     sec.add(table(["model quantity", "value", "from"],
-                  [("b_phi (rad/s\u00b2/N)", fmt(float(m.b[0]), 4), m.sources.get("ixx_kg_m2")),
-                   ("b_theta (rad/s\u00b2/N)", fmt(float(m.b[1]), 4), m.sources.get("iyy_kg_m2")),
-                   ("b_psi (rad/s\u00b2/N)", fmt(float(m.b[2]), 4), m.sources.get("izz_kg_m2")),
-                   ("mass (kg)", fmt(v.mass_kg, 4), m.sources.get("mass_kg")),
+                  [(f"b_phi (rad/s\u00b2/{per})", fmt(float(m.b[0]), 4), m.sources.get("ixx_kg_m2")),
+                   (f"b_theta (rad/s\u00b2/{per})", fmt(float(m.b[1]), 4), m.sources.get("iyy_kg_m2")),
+                   (f"b_psi (rad/s\u00b2/{per})", fmt(float(m.b[2]), 4), m.sources.get("izz_kg_m2")),
+                   (mass_label, fmt(v.mass_kg, 4), m.sources.get("mass_kg")),
                    ("motor time constant (s)", fmt(v.motor_tau_s), m.sources.get("motor_tau_s")),
                    ("motor delay (s)", fmt(m.delay_s), m.sources.get("motor_delay_s")),
                    ("trim d_phi / d_theta / d_psi (rad/s\u00b2)", trims, m.sources.get("trim")),
                    ("ground effect: rotor radius R = 4 sqrt(kappa) (m)", fmt(v.rotor_radius_m),
                     m.sources.get("ground_effect")),
-                   ("drag xy / z (N s/m)", f"{fmt(v.drag_xy_n_s_m)} / {fmt(v.drag_z_n_s_m)}",
+                   (f"drag xy / z ({per} s/m)", f"{fmt(v.drag_xy_n_s_m)} / {fmt(v.drag_z_n_s_m)}",
                     m.sources.get("drag_xy_n_s_m"))], numeric=(1,)))
     cl = suite.closed_loop
     if cl is None:
@@ -127,8 +150,10 @@ def replay_section(inp: ReportInputs, summary: dict[str, Any]) -> Section:
         "comparison": display_dict(ol.comparison) if ol.success else None,
         "vaf_percent": {display_name(k): v for k, v in ol.vaf_percent.items()}}
     if ol is not None:
-        sec.add(Raw(f"<h3>Open loop</h3><p>{esc(ol.message)}: the recorded /control thrusts "
-                    "through the model, body rates against the recording (plots in "
+        what = ("torque and thrust setpoints through PX4's allocation and the model"
+                if norm is not None else "thrusts through the model")
+        sec.add(Raw(f"<h3>Open loop</h3><p>{esc(ol.message)}: the recorded /control {what}, "
+                    "body rates against the recording (plots in "
                     "<a href=\"#identification\">Identification</a>).</p>"))
         if ol.success:
             dd = display_dict(ol.comparison)

@@ -104,11 +104,30 @@ def test_identification_and_report_run_on_the_real_flight(x500_mcap: Path,
         assert any(ch in k for k in fit), fit.keys()
     report = tmp_path / "report.html"
     summary = tmp_path / "summary.json"
-    # --no-replay: replay_open_loop fails on this flight when b_phi/b_theta are not
-    # identified (replay.metrics.compare_trajectories on empty arrays, 2026-12-13): reported
-    # to the lead; the identification and EKF sections are what this flight supports
+    # the replay runs in rotor-command units (replay.normalised, docs/deviations.md)
     assert main(["report", str(x500_mcap), "--out", str(report), "--summary", str(summary),
-                 "--params", str(params), "--what-if", "none", "--no-replay", "-q"]) == 0
+                 "--params", str(params), "--what-if", "none", "-q"]) == 0
     s = json.loads(summary.read_text())
     assert s["ekf"]["status"] == "ok"
+    rep = s["replay"]
+    if any(doc["parameters"][n]["value"] is None for n in ("b_phi", "b_theta", "b_psi")):
+        # a b_i not identified: the replay says so rather than borrowing a nominal value
+        assert rep["status"] == "missing" and "not identified" in rep["reason"]
+    else:
+        assert rep["status"] == "ok"
+        assert rep["normalised"]["u_scale"] == pytest.approx([2.0, 2.0, 4.0, 4.0], rel=1e-9)
+        ol = rep["open_loop"]
+        assert ol["success"] and ol["windows"] > 50
+        # the model check over 1 s windows: the yaw rate is predicted better than its mean
+        # (measured VAF 27 %); roll and pitch are not (VAF -185 / -198 %: the wind and the
+        # unmodelled torques, about 1 rad/s^2 RMS, integrate over 1 s) -- so the bar is yaw's
+        assert ol["vaf_percent"]["r_deg_s"] > 0.0, ol["vaf_percent"]
+        cl = rep["closed_loop"]
+        # the paper's controller flies the whole mission on the recorded references without
+        # losing the vehicle; PX4 flew it, so the horizontal distance to the recording is
+        # the two controllers' difference: measured RMS 0.68 / 0.49 m, bound 2 m
+        assert cl["success"], cl["message"]
+        assert cl["comparison"]["t_end_s"] - cl["comparison"]["t_start_s"] > 85.0
+        for c in ("x_m", "y_m"):
+            assert cl["comparison"]["channels"][c]["rms"] < 2.0, cl["comparison"]["channels"][c]
     assert report.stat().st_size > 10_000
