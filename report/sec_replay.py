@@ -142,7 +142,8 @@ def replay_section(inp: ReportInputs, summary: dict[str, Any]) -> Section:
                                           Series(tr.t_s, np.rad2deg(tr.euler_rad[:, j]),
                                                  "replay")]))
         sec.add(figure(time_plot(panels, height_in=1.5),
-                       "Replayed against recorded trajectory (recorded = EKF estimate)."))
+                       f"Replayed against recorded trajectory (recorded = {rec.label or 'EKF estimate'}); "
+                       "setpoint = the references the replay flew."))
     ol = suite.open_loop
     out["open_loop"] = None if ol is None else {
         "success": ol.success, "message": ol.message, "horizon_s": ol.horizon_s,

@@ -29,6 +29,13 @@ model check), the paper's controller replayed on the identified model against th
 Whatever is missing runs first: the EKF always (unless --no-ekf), identification unless
 --params is given. summary.json holds every number of the report (docs/summary-schema.md).
 
+A PX4 log (imported by taqs import-ulog: /control in normalised units) is replayed in
+rotor-command units (one unit = one full motor command) through PX4's allocation of the log's
+rotor geometry, with the paper's PD gains rescaled to the identified b (same poles); PX4, not
+the paper's controller, flew it, so the open loop is the model check that compares with the
+recording and the closed loop predicts the paper's controller on this vehicle
+(docs/deviations.md, "Replay and report").
+
 Exit codes: 0 written, 2 unusable log, 3 a topic the report cannot do without, 4 bad
 arguments or PARAMS.json/gains file."""
 
@@ -49,7 +56,7 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
                         "them from this log")
     p.add_argument("--gains", metavar="GAINS.toml|json",
                    help="controller gains for the replay (default: the log's metadata, else "
-                        "the paper's)")
+                        "the paper's; for a PX4 log in the replay's rotor-command units)")
     p.add_argument("--what-if", choices=("none", "basic", "full"), default="basic",
                    help="what-if replays: basic = PD against PD + compensator (default); "
                         "full adds each b_i +/- rho and pole-placement gains")
