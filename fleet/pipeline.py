@@ -197,14 +197,10 @@ def _vehicle_dict(vehicle: Any) -> dict[str, Any]:
 
 
 def _has_params(ctx: StageContext) -> bool:
-    """The replay needs identified parameters (a nominal-model replay would mislead) and
-    commands in newtons (an imported PX4 log's normalised commands cannot drive the paper's
-    controller and plant: the replay does not apply, which is not a failure of the log)."""
-    if "params" not in ctx.artifacts:
-        return False
-    flight = ctx.artifacts["flight"]
-    units = flight.metadata.get("taqs.vehicle", {}).get("control_units", "newton")
-    return str(units).strip().lower() != "normalised"
+    """The replay needs identified parameters (a nominal-model replay would mislead). An
+    imported PX4 log (normalised commands) is replayed in rotor-command units
+    (``replay.normalised``)."""
+    return "params" in ctx.artifacts
 
 
 def stage_replay(ctx: StageContext) -> None:
