@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from collections.abc import Mapping
 from typing import Any
 
@@ -75,7 +76,48 @@ def _forward(backend: str, init, params: np.ndarray, imu, ev, report) -> tuple[n
 
 #: sensor code -> index of its sigma in the packed parameters (the adapted noises)
 _SIGMA_INDEX = {kn.SONAR: kn._SON, kn.FLOW: kn._FLOW, kn.MAG: kn._MAG, kn.POSITION: kn._POS,
-                kn.POSITION_Z: kn._POSZ, kn.DRAG: kn._DRAG}
+                kn.POSITION_Z: kn._POSZ, kn.DRAG: kn._DRAG, kn.MAG_VECTOR: kn._MAG}
+
+
+def _correlation_factor(series: np.ndarray, max_lag: int = 200) -> float:
+    """``1 + 2 sum_{lag >= 1} rho(lag)`` of the columns of ``series`` (M, d; NaN = gap),
+    the autocorrelation summed up to its first non-positive value (at least 1)."""
+    total = 0.0
+    for lag in range(1, min(max_lag, series.shape[0] - 2)):
+        a, b = series[:-lag].ravel(), series[lag:].ravel()
+        ok = np.isfinite(a) & np.isfinite(b)
+        if ok.sum() < 10:
+            break
+        rho = float(np.corrcoef(a[ok], b[ok])[0, 1])
+        if not rho > 0.0:
+            break
+        total += rho
+    return 1.0 + 2.0 * total
+
+
+def refine_mag_field(params: np.ndarray, ev, x_hist: np.ndarray, P_hist: np.ndarray,
+                     status: np.ndarray) -> np.ndarray:
+    """The field vector in W re-learned from a whole forward pass: the mean of ``R_k m_B,k``
+    over the magnetometer samples the pass used where its roll and pitch were best known (the
+    half with the smaller tilt sigma: aided by fixes; the first seconds alone hold a few noisy
+    samples).
+    ``R_k`` is the pass's attitude; the field keeps its direction on average (yaw comes from
+    the magnetometer itself), its inclination and strength are averaged over the flight."""
+    from estimation.rotation import quat_to_R
+
+    out = params.copy()
+    k_all = ev.k
+    tilt_sig = np.sqrt(np.maximum(P_hist[k_all, 6, 6], 0.0) + np.maximum(P_hist[k_all, 7, 7], 0.0))
+    used = ((ev.kind == kn.MAG_VECTOR) | (ev.kind == kn.MAG)) & (status == kn.USED)
+    if used.sum() < 40:
+        return out
+    sel = np.flatnonzero(used & (tilt_sig <= np.median(tilt_sig[used])))
+    if sel.size < 20:
+        return out
+    q = x_hist[ev.k[sel], 6:10]
+    mW = np.mean([quat_to_R(qq) @ m for qq, m in zip(q, ev.z[sel])], axis=0)
+    out[kn._MW0], out[kn._MW1], out[kn._MW2] = mW
+    return out
 
 
 def learn_drag(params: np.ndarray, ev, x_hist: np.ndarray, P_hist: np.ndarray,
@@ -114,6 +156,13 @@ def learn_drag(params: np.ndarray, ev, x_hist: np.ndarray, P_hist: np.ndarray,
     c = (y + kd * vB).mean(axis=0)
     r = (y + kd * vB - c).ravel()
     sigma = max(1.4826 * float(np.median(np.abs(r - np.median(r)))), 1e-3)
+    # the residuals (gusts, wind, rotor dynamics) are correlated over seconds, the events are
+    # 10 Hz: as independent samples they would be believed far too much. The sigma is raised
+    # by sqrt(1 + 2 sum rho), the integral time scale of the residuals over the window
+    # (rho summed to its first zero), the variance of a mean of correlated samples.
+    series = np.full((sel.size, 2), np.nan)
+    series[use] = y + kd * vB - c
+    sigma *= math.sqrt(_correlation_factor(series))
     out[kn._DRAGK] = kd
     out[kn._DRAG] = sigma
     out[kn._DRAGCX], out[kn._DRAGCY] = float(c[0]), float(c[1])
@@ -131,12 +180,17 @@ def _adapt_noise(params: np.ndarray, ev, status: np.ndarray, nis: np.ndarray) ->
     their sigma.
     """
     out = params.copy()
-    for code, idx in _SIGMA_INDEX.items():
-        used = (ev.kind == code) & ((status == kn.USED) | (status == kn.FORCED))
-        if used.sum() < 20:
+    for idx in sorted(set(_SIGMA_INDEX.values())):
+        # sensors sharing a sigma (the magnetometer as heading and as 3-axis vector) pool
+        # their NIS, each divided by its chi-square median
+        scaled = []
+        for code in (c for c, i in _SIGMA_INDEX.items() if i == idx):
+            used = (ev.kind == code) & ((status == kn.USED) | (status == kn.FORCED))
+            scaled.append(nis[used] / float(chi2.median(kn.SENSOR_DOF[code])))
+        pooled = np.concatenate(scaled)
+        if pooled.size < 20:
             continue
-        dof = kn.SENSOR_DOF[code]
-        ratio = float(np.median(nis[used])) / float(chi2.median(dof))
+        ratio = float(np.median(pooled))
         out[idx] = params[idx] * float(np.clip(np.sqrt(ratio), 0.1, 10.0))
     return out
 
@@ -181,7 +235,7 @@ def run_ekf(flight: Any, config: EkfConfig | None = None, *, smooth: bool = True
     imu = imu_from_table(topics["/imu"], cfg)
     init = initial_state(imu, topics.get("/mag"), topics.get("/sonar"), cfg)
     ev = build_events(dict(topics), imu, cfg)
-    params = kn.pack_params(cfg, init.declination_rad)
+    params = kn.pack_params(cfg, init.declination_rad, init.mag_field_W_t)
     params[kn._GNSD] = init.gyro_nsd_rad_s_rt_hz
     params[kn._ANSD] = init.accel_nsd_m_s2_rt_hz
     t, gyro, accel = imu.t_s, imu.gyro_rad_s, imu.accel_m_s2
@@ -197,6 +251,8 @@ def run_ekf(flight: Any, config: EkfConfig | None = None, *, smooth: bool = True
         out = _forward(backend, init, params, imu, ev, lambda d, it=it: report(it * n + d, total))
         if it < cfg.noise_adaptation_iterations:
             params = _adapt_noise(params, ev, out[5], out[4])
+            if it == 0 and cfg.mag_vector and cfg.mag_refine_field:
+                params = refine_mag_field(params, ev, out[0], out[1], out[5])
         elif learn and it == passes - 2:
             params, drag_msg = learn_drag(params, ev, out[0], out[1])
     x_hist, P_hist, infl, innov, nis, status = out

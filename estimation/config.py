@@ -47,6 +47,12 @@ class EkfConfig:
     # --- magnetometer ---
     mag_sigma_t: float = 4e-7                  #: peer logs: 3e-7 T per axis
     mag_learn_s: float = 1.0                   #: first seconds of /mag that learn the field
+    mag_vector: bool = False                   #: fuse the 3 axes against the learned field
+    #: vector (tilt and yaw) instead of a tilt-compensated heading (yaw only)
+    mag_vector_unaided_only: bool = True       #: with mag_vector: the 3 axes only away from
+    #: position fixes (unaided_gap_s), the heading near them
+    mag_refine_field: bool = True              #: with mag_vector: re-learn the field vector
+    #: from the first (noise-calibration) pass
     # --- camera position ---
     position_sigma_m: float = 0.02             #: peer logs: 1.4..1.9 cm
     position_use_z: bool = False               #: profile: /position z is ignored; an imported
@@ -60,7 +66,8 @@ class EkfConfig:
     drag_window_s: float = 0.1                 #: accelerometer mean over this (10 Hz events)
     drag_min_height_m: float = 1.0             #: in flight: between the first and last fix
     #: this high above W's origin
-    drag_unaided_gap_s: float = 3.0            #: fused only farther than this from a fix
+    unaided_gap_s: float = 3.0                 #: "no position aid": farther than this from
+    #: a fix (drag and, with mag_vector_unaided_only, the 3-axis magnetometer only there)
     # --- landed: zero velocity and (profile) level attitude ---
     zupt_sigma_m_s: float = 0.003             #: velocity while landed
     level_when_landed: bool = True             #: profile: the floor is flat and level
@@ -123,11 +130,15 @@ class EkfConfig:
         The floor is not assumed level, nothing is "landed" on a sonar, /position is a GNSS
         fix (metres, its z the only height aid), and the IMU sees the vibration of spinning
         rotors (measured on the X500 log: ~0.3 m/s^2 and ~0.01 rad/s per sample at 200 Hz).
+        Without flow or sonar nothing but the 1 Hz fixes holds the tilt, and they drop out:
+        the magnetometer is fused as a 3-axis vector (its inclination holds roll and pitch)
+        and, in flight away from fixes, the rotor-drag model (learned from the flight).
         """
         base: dict[str, object] = {
             "assume_level_start": False, "level_when_landed": False, "position_use_z": True,
             "position_sigma_m": 2.0, "position_z_sigma_m": 3.0,
-            "accel_nsd_m_s2_rt_hz": 0.05, "gyro_nsd_rad_s_rt_hz": 0.003}
+            "accel_nsd_m_s2_rt_hz": 0.05, "gyro_nsd_rad_s_rt_hz": 0.003,
+            "mag_vector": True, "drag_aiding": True}
         base.update(overrides)
         return cls(**base)  # type: ignore[arg-type]
 

@@ -16,7 +16,17 @@ import numpy as np
 import pandas as pd
 
 from estimation.config import EkfConfig
-from estimation.kernels import DRAG, FLOW, LEVEL, MAG, POSITION, POSITION_Z, SONAR, ZUPT
+from estimation.kernels import (
+    DRAG,
+    FLOW,
+    LEVEL,
+    MAG,
+    MAG_VECTOR,
+    POSITION,
+    POSITION_Z,
+    SONAR,
+    ZUPT,
+)
 from estimation.rotation import R_from_euler_zyx, quat_from_R, quat_to_R
 from taqs.errors import MissingFieldError, ProfileError
 
@@ -69,8 +79,9 @@ class EventData:
 @dataclass(frozen=True)
 class InitialState:
     """Start of the filter: ``x0`` (16,), ``P0`` (15, 15), ``declination_rad`` of the field in
-    W, ``static`` whether the first samples were at rest, a ``message``, and the IMU noise
-    densities used (the config's, raised to the noise measured at rest)."""
+    W, ``static`` whether the first samples were at rest, a ``message``, the IMU noise
+    densities used (the config's, raised to the noise measured at rest), and the learned
+    field vector in W (T; zero without /mag)."""
 
     x0: np.ndarray
     P0: np.ndarray
@@ -79,6 +90,7 @@ class InitialState:
     message: str
     gyro_nsd_rad_s_rt_hz: float
     accel_nsd_m_s2_rt_hz: float
+    mag_field_W_t: np.ndarray = field(default_factory=lambda: np.zeros(3))  #: (3,) T, W
 
 
 def _cols(df: pd.DataFrame, topic: str, cols: tuple[str, ...]) -> np.ndarray:
@@ -255,6 +267,12 @@ def build_events(topics: dict[str, pd.DataFrame], imu: ImuData, cfg: EkfConfig) 
         learn = ok & (t <= t[ok][0] + cfg.mag_learn_s) if ok.any() else ok
         use = ok & ~learn
         skipped["mag"] = {"learning_field": int(learn.sum()), "invalid": int((~ok).sum())}
+        if cfg.mag_vector:
+            vec = use.copy()
+            if cfg.mag_vector_unaided_only:
+                vec &= ~_near_fix(topics.get("/position"), t, cfg.unaided_gap_s)
+            add(MAG_VECTOR, t[vec], a[vec], None, np.flatnonzero(vec))
+            use &= ~vec
         add(MAG, t[use], a[use], None, np.flatnonzero(use))
     pos = topics.get("/position")
     if pos is not None and len(pos):
@@ -273,7 +291,7 @@ def build_events(topics: dict[str, pd.DataFrame], imu: ImuData, cfg: EkfConfig) 
         t0, t1 = _in_flight(topics.get("/position"), cfg.drag_min_height_m)
         te = t_imu[k_ev]
         fly = (te >= t0) & (te <= t1)
-        aided = _near_fix(topics.get("/position"), te, cfg.drag_unaided_gap_s) & fly
+        aided = _near_fix(topics.get("/position"), te, cfg.unaided_gap_s) & fly
         skipped["drag"] = {"not_in_flight": int((~fly).sum())}
         use = fly & ~aided
         learn = fly & aided  # in flight with fixes: where the model is learned
@@ -359,6 +377,7 @@ def initial_state(imu: ImuData, mag: pd.DataFrame | None, sonar: pd.DataFrame | 
     sig[12:15] = cfg.init_sigma_accel_bias_m_s2
     P0 = np.diag(sig ** 2)
     decl = 0.0
+    mW = np.zeros(3)
     if mag is not None and len(mag):
         m = mag.loc[:, ["mag_x_t", "mag_y_t", "mag_z_t"]].to_numpy(dtype=float)
         tm = mag.index.to_numpy(dtype=float)
@@ -372,4 +391,4 @@ def initial_state(imu: ImuData, mag: pd.DataFrame | None, sonar: pd.DataFrame | 
         dt = float(np.median(np.diff(t[:n])))
         gyro_nsd = max(gyro_nsd, float(imu.gyro_rad_s[:n].std(axis=0).mean()) * math.sqrt(dt))
         accel_nsd = max(accel_nsd, float(imu.accel_m_s2[:n].std(axis=0).mean()) * math.sqrt(dt))
-    return InitialState(x0, P0, decl, static, msg, gyro_nsd, accel_nsd)
+    return InitialState(x0, P0, decl, static, msg, gyro_nsd, accel_nsd, mW)

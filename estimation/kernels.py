@@ -27,6 +27,7 @@ from estimation.models import (
     h_heading,
     h_height,
     h_level,
+    h_mag_vector,
     h_position_xy,
     h_sonar,
     h_velocity,
@@ -43,6 +44,7 @@ __all__ = [
     "FORCED",
     "LEVEL",
     "MAG",
+    "MAG_VECTOR",
     "OUT_OF_RANGE",
     "POSITION",
     "POSITION_Z",
@@ -59,21 +61,23 @@ __all__ = [
 ]
 
 # event types (the order is the processing order within one IMU step)
-SONAR, FLOW, MAG, POSITION, ZUPT, LEVEL, POSITION_Z, DRAG = 0, 1, 2, 3, 4, 5, 6, 7
-SENSOR_NAMES = ("sonar", "flow", "mag", "position", "zupt", "level", "position_z", "drag")
-SENSOR_DOF = (1, 2, 1, 2, 3, 2, 1, 2)
+SONAR, FLOW, MAG, POSITION, ZUPT, LEVEL, POSITION_Z, DRAG, MAG_VECTOR = range(9)
+SENSOR_NAMES = ("sonar", "flow", "mag", "position", "zupt", "level", "position_z", "drag",
+                "mag_vector")
+SENSOR_DOF = (1, 2, 1, 2, 3, 2, 1, 2, 3)
 # event outcomes
 USED, REJECTED, OUT_OF_RANGE, FORCED = 0, 1, 2, 3
 
 # params layout
 _G, _ANSD, _GNSD, _BARW, _BGRW, _SON, _FLOW, _FMIN, _FMAX, _MAG, _POS, _ZUPT, _DECL, \
     _GATE1, _GATE2, _MAXREJ, _LEVEL, _GATE3, _POSZ, _DRAGK, _DRAG, _DRAGH, _DRAGCX, \
-    _DRAGCY = range(24)
-N_PARAMS = 24
+    _DRAGCY, _MW0, _MW1, _MW2 = range(27)
+N_PARAMS = 27
 
 
-def pack_params(cfg, declination_rad: float) -> np.ndarray:
-    """The config as the float array the kernels read (see the ``_G ...`` layout)."""
+def pack_params(cfg, declination_rad: float, mag_field_W_t=None) -> np.ndarray:
+    """The config as the float array the kernels read (see the ``_G ...`` layout);
+    ``mag_field_W_t`` (3,) the learned field in W (T) for the 3-axis magnetometer update."""
     p = np.zeros(N_PARAMS)
     p[_G] = cfg.gravity_m_s2
     p[_ANSD] = cfg.accel_nsd_m_s2_rt_hz
@@ -100,6 +104,8 @@ def pack_params(cfg, declination_rad: float) -> np.ndarray:
     p[_DRAGH] = cfg.drag_min_height_m
     p[_DRAGCX] = 0.0  # hover offset of f_xy (thrust axis vs. IMU axes), learned with k
     p[_DRAGCY] = 0.0
+    if mag_field_W_t is not None:
+        p[_MW0], p[_MW1], p[_MW2] = mag_field_W_t[0], mag_field_W_t[1], mag_field_W_t[2]
     return p
 
 
@@ -150,6 +156,13 @@ def _measurement(x, etype, z, aux, params):
         y[0] = z[0] - h[0]
         Rm = np.full((1, 1), params[_POSZ] ** 2)
         return y, H, Rm, True
+    if etype == MAG_VECTOR:
+        mW = np.empty(3)
+        mW[0], mW[1], mW[2] = params[_MW0], params[_MW1], params[_MW2]
+        h, H = h_mag_vector(x, mW)
+        y = z[0:3] - h
+        Rm = np.eye(3) * params[_MAG] ** 2
+        return y, H, Rm, mW[0] * mW[0] + mW[1] * mW[1] + mW[2] * mW[2] > 0.0
     if etype == DRAG:
         h, H = h_drag(x, params[_DRAGK])
         # with a coefficient, and not where position fixes aid (z[2] < 0: those events only

@@ -49,6 +49,7 @@ __all__ = [
     "h_heading",
     "h_height",
     "h_level",
+    "h_mag_vector",
     "h_position_xy",
     "h_sonar",
     "h_velocity",
@@ -258,6 +259,23 @@ def h_drag(x: np.ndarray, k_drag: float) -> tuple[np.ndarray, np.ndarray]:
             H[i, 3 + j] = -k_drag * R[j, i]
             H[i, 6 + j] = -k_drag * S[i, j]
         H[i, DBA + i] = 1.0
+    return h, H
+
+
+@njit(cache=True)
+def h_mag_vector(x: np.ndarray, mag_W: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Magnetometer (T, B) for a field ``mag_W`` (3,) (T, W): ``R^T m_W``, and its (3, 15) H.
+
+    The three axes: the field's direction constrains yaw and, through its vertical part (the
+    inclination), roll and pitch. ``d(R^T m)/dtheta = [R^T m]x`` (``R = R_hat Exp(dtheta)``).
+    """
+    R = quat_to_R(x[6:10])
+    h = _mv3(R.T.copy(), mag_W)
+    S = skew(h)
+    H = np.zeros((3, NDX))
+    for i in range(3):
+        for j in range(3):
+            H[i, 6 + j] = S[i, j]
     return h, H
 
 

@@ -75,19 +75,20 @@ def test_run_ekf_backends_agree(segment) -> None:
     assert a.noise == pytest.approx(b.noise, abs=1e-12)
 
 
-def test_drag_update_agrees_with_filterpy(data_dir) -> None:
-    # the rotor-drag update (imported PX4 logs) on the X500's take-off and hover, 0 .. 12 s:
-    # a fixed coefficient and fused between the 1 Hz fixes too, so most events are used
+def test_drag_and_mag_vector_updates_agree_with_filterpy(data_dir) -> None:
+    # the rotor-drag and 3-axis magnetometer updates (imported PX4 logs) on the X500's take-off
+    # and hover, 0 .. 12 s: a fixed drag coefficient, fused between the 1 Hz fixes too, so
+    # most drag events are used
     from flightlog import import_ulog
 
     flight = import_ulog(data_dir / "real/ulog/auterion_x500v2_fmuv6xrt_mission_failsafe_badmsgid.ulg")
     topics = {k: v.loc[v.index < 12.0] for k, v in flight.topics.items()}
     cfg = EkfConfig.for_imported_px4(drag_aiding=True, drag_learn=False,
-                                     drag_unaided_gap_s=0.3)
+                                     unaided_gap_s=0.3, mag_vector=True)
     imu = imu_from_table(topics["/imu"], cfg)
     init = initial_state(imu, topics.get("/mag"), None, cfg)
     ev = build_events(topics, imu, cfg)
-    params = kn.pack_params(cfg, init.declination_rad)
+    params = kn.pack_params(cfg, init.declination_rad, init.mag_field_W_t)
     params[kn._DRAGCY] = -0.5  # a hover offset: exercised in both paths
     t, g, a, qs = imu.t_s, imu.gyro_rad_s, imu.accel_m_s2, imu.q_shock
     xr, Pr, ir, yr, nr, sr = ref.forward_reference(init.x0, init.P0, t, g, a, qs, ev.k, ev.kind,
@@ -99,7 +100,8 @@ def test_drag_update_agrees_with_filterpy(data_dir) -> None:
     kn.forward_pass(init.x0.copy(), init.P0.copy(), t, g, a, qs, ev.k, ev.kind, ev.z, ev.aux,
                     params, 0, n, 0, np.zeros(len(kn.SENSOR_NAMES)), xk, Pk, ik, yk, nk, sk)
     drag = ev.kind == kn.DRAG
-    assert (sk[drag] == kn.USED).sum() > 20  # the update did run
+    assert (sk[drag] == kn.USED).sum() > 20  # the updates did run
+    assert (sk[ev.kind == kn.MAG_VECTOR] == kn.USED).sum() > 10
     np.testing.assert_array_equal(sk, sr)
     np.testing.assert_allclose(xk, xr, atol=TOL, rtol=0)
     np.testing.assert_allclose(Pk, Pr, atol=TOL, rtol=0)

@@ -83,6 +83,16 @@ def test_drag_jacobian_matches_finite_differences(seed: int) -> None:
     np.testing.assert_allclose(H, Hd, atol=TOL)
 
 
+@pytest.mark.parametrize("seed", range(5))
+def test_mag_vector_jacobian_matches_finite_differences(seed: int) -> None:
+    rng = np.random.default_rng(400 + seed)
+    x = _random_state(rng)
+    mW = np.array([-5e-6, 18e-6, -47e-6]) * 1e5  # X500's field, scaled to O(1) entries
+    _, H = md.h_mag_vector(x, mW)
+    Hd = _fd(lambda xx: md.h_mag_vector(xx, mW)[0], x, lambda y: y)
+    np.testing.assert_allclose(H, Hd, atol=TOL)
+
+
 def test_drag_model_opposes_the_body_velocity() -> None:
     # yaw 90 deg, level, flying +y in W at 2 m/s: v_B = (2, 0, 0), f_xy = (-2 k, 0) + b_a,xy
     x = np.zeros(md.NX)

@@ -2,10 +2,12 @@
 
 Reference: PX4's own estimate (``vehicle_attitude``, imported as ``/state_estimate``) in
 flight (more than 1 m above the start). Issue target: attitude within 1 deg RMS. Measured
-(docs/estimation.md): smoothed roll 0.5, pitch 1.0 deg; the forward filter alone is 4.7 deg
-off in roll over the flight because of a 39 s GNSS outage (spoofed fixes dropped), 0.4 / 0.7
-deg while GNSS is there. The asserted tolerances sit
-just above the measured values (the replay is deterministic), so a regression fails.
+(docs/estimation.md, ``EkfConfig.for_imported_px4()``: 3-axis magnetometer and rotor drag
+away from the fixes): forward filter roll 0.61, pitch 0.66, smoother 0.47 / 0.37 deg over the
+whole flight, its 39 s GNSS outage included (before those aids the filter drifted 10 deg in
+roll there); yaw 1.8 / 1.7 deg, most of it the 20 s after PX4's own 8.9 deg heading reset at
+take-off. The asserted tolerances sit just above the measured values (the replay is
+deterministic), so a regression fails.
 """
 
 from __future__ import annotations
@@ -38,12 +40,14 @@ def test_smoothed_attitude_agrees_with_px4_in_flight(x500) -> None:
     assert res.success, res.message
     assert "sonar" not in res.consistency and "flow" not in res.consistency
     roll, pitch, yaw = _rms_vs_px4(res.states, x500.topics["/state_estimate"])
-    assert roll < 0.7 and pitch < 1.1, (roll, pitch)  # target 1 deg; measured 0.5 / 1.0
-    assert yaw < 3.0, yaw  # 2 Hz magnetometer only (PX4 also fuses GNSS heading)
-    assert np.sqrt(roll ** 2 + pitch ** 2) < 1.3
+    assert roll < 0.55 and pitch < 0.45, (roll, pitch)  # target 1 deg; measured 0.47 / 0.37
+    assert yaw < 1.9, yaw  # measured 1.68: PX4's heading reset at take-off (see the docs)
+    # the drag model was learned from the flight, with a physically sensible coefficient
+    assert 0.1 < res.noise["drag_coefficient_1_s"] < 0.4, res.noise
+    assert res.consistency["drag"].n_used > 200 and res.consistency["mag_vector"].n_used > 50
 
 
-def test_forward_filter_agrees_with_px4_while_gnss_is_there(x500) -> None:
+def test_forward_filter_agrees_with_px4_with_and_without_gnss(x500) -> None:
     res = run_ekf(x500, EkfConfig.for_imported_px4(), smooth=False)
     t_fix = x500.topics["/position"].index.to_numpy()
     gap = int(np.argmax(np.diff(t_fix)))
@@ -51,10 +55,27 @@ def test_forward_filter_agrees_with_px4_while_gnss_is_there(x500) -> None:
     px4 = x500.topics["/state_estimate"]
     T, valid = truth_on_time_base(px4, res.states.t_s)
     t = res.states.t_s
-    with_gnss = valid & (T[:, 2] > 1.0) & ((t < t_fix[gap]) | (t > t_fix[gap + 1]))
-    e = (res.states.euler_rad - T[:, 6:9] + np.pi) % (2 * np.pi) - np.pi
-    roll, pitch = np.degrees(np.sqrt(np.mean(e[with_gnss, :2] ** 2, axis=0)))
-    assert roll < 0.6 and pitch < 0.9, (roll, pitch)  # measured 0.40 / 0.67
-    # in the outage the filter knows it is lost: its roll sigma grows past 2 deg
-    out = (t > t_fix[gap] + 20) & (t < t_fix[gap + 1])
-    assert np.degrees(res.states.sigma[out, 6]).max() > 2.0
+    fly = valid & (T[:, 2] > 1.0)
+    outage = (t > t_fix[gap]) & (t < t_fix[gap + 1])
+    e = np.degrees((res.states.euler_rad - T[:, 6:9] + np.pi) % (2 * np.pi) - np.pi)
+    roll, pitch = np.sqrt(np.mean(e[fly & ~outage, :2] ** 2, axis=0))
+    assert roll < 0.35 and pitch < 0.5, (roll, pitch)  # measured 0.29 / 0.43 (was 0.40 / 0.67)
+    roll, pitch = np.sqrt(np.mean(e[fly & outage, :2] ** 2, axis=0))
+    assert roll < 1.0 and pitch < 1.0, (roll, pitch)  # measured 0.84 / 0.85 (was 6.9 / 1.7)
+    roll, pitch = np.sqrt(np.mean(e[fly, :2] ** 2, axis=0))
+    assert roll < 0.7 and pitch < 0.75, (roll, pitch)  # measured 0.61 / 0.66 (was 4.7 / 1.2)
+    # in the outage the tilt stays held (sigma under 1 deg, was 3.7). Its sigma is somewhat
+    # optimistic there: the roll error (against PX4, itself ~0.3 deg off ours in roll even
+    # with GNSS) is within 3 sigma 87 % of the time (pitch 95 %), measured
+    sig = np.degrees(res.states.sigma[:, 6:8])
+    assert sig[outage].max() < 1.0
+    inside = np.abs(e[fly & outage, :2]) < 3 * sig[fly & outage]
+    assert inside[:, 0].mean() > 0.85 and inside[:, 1].mean() > 0.93, inside.mean(axis=0)
+
+
+def test_without_the_new_aids_the_filter_drifts_in_the_outage(x500) -> None:
+    # the aids are what holds the tilt: switched off, the outage drift is back
+    res = run_ekf(x500, EkfConfig.for_imported_px4(mag_vector=False, drag_aiding=False),
+                  smooth=False)
+    roll, _, _ = _rms_vs_px4(res.states, x500.topics["/state_estimate"])
+    assert roll > 3.0, roll  # measured 4.7
