@@ -51,10 +51,11 @@ def _attitude_error_deg(est: pd.DataFrame, onboard: pd.DataFrame,
 
 # the toolkit's EKF (IMU + 2 Hz magnetometer + GNSS fixes as /position) against PX4's EKF2
 # (vehicle_attitude), over the first 30 s (take-off, climb; GNSS not yet spoofed). Measured:
-# rms 0.2-0.4 / 0.3-0.6 / 3-4 deg (roll / pitch / yaw). Bounds: 1.5 deg on roll and pitch (two
-# independent filters on one IMU: a sign or axis error in the import gives tens of degrees),
-# 6 deg on yaw (a 2 Hz magnetometer against PX4's GNSS-aided heading)
-RMS_BOUND_DEG = (1.5, 1.5, 6.0)
+# rms 0.41 / 0.23 / 2.75 deg (roll / pitch / yaw; the yaw mostly PX4's own 8.9 deg heading
+# reset at take-off, docs/estimation.md). Bounds: 1 deg on roll and pitch (the issue's target;
+# two independent filters on one IMU: a sign or axis error in the import gives tens of
+# degrees), 4 deg on yaw (a 2 Hz magnetometer against PX4's reset and GNSS-aided heading)
+RMS_BOUND_DEG = (1.0, 1.0, 4.0)
 
 
 @pytest.mark.slow
