@@ -225,7 +225,11 @@ def run_batch(inputs: Sequence[str | os.PathLike[str]], results: str | os.PathLi
     logs = find_logs(inputs, exclude=out)
     if not logs:
         raise ConfigError(f"no .mcap or .ulg log in {', '.join(str(i) for i in inputs)}")
-    out.mkdir(parents=True, exist_ok=True)
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:  # a file on the path, no permission: a bad --out, not a bug
+        raise ConfigError(f"{out}: cannot create the results folder "
+                          f"({exc.strerror or exc})") from None
     n_jobs = jobs or available_cores()
     backend = (f"dask {dask if isinstance(dask, str) else 'client'}" if dask is not None
                else ("serial" if n_jobs == 1 else f"{n_jobs} processes"))

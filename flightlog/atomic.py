@@ -1,7 +1,10 @@
 """Atomic output files: write to a temporary file beside the target, then rename.
 
 A crash (or an exception) while writing leaves the target untouched and removes the
-temporary file, so no reader ever sees a half-written output.
+temporary file, so no reader ever sees a half-written output. An output that cannot be written
+(its folder is missing or is a file, no permission, the target is a folder, disk full) raises
+:class:`OutputError`: a :class:`taqs.errors.ConfigError` (exit 4, one line naming the path) that
+is also an :class:`OSError`.
 """
 
 from __future__ import annotations
@@ -13,7 +16,17 @@ from contextlib import contextmanager
 from pathlib import Path
 from typing import IO
 
-__all__ = ["atomic_output", "write_bytes_atomic", "write_text_atomic"]
+from taqs.errors import ConfigError
+
+__all__ = ["OutputError", "atomic_output", "write_bytes_atomic", "write_text_atomic"]
+
+
+class OutputError(ConfigError, OSError):
+    """An output file cannot be written; the message names the path and the reason."""
+
+
+def _output_error(target: Path, exc: OSError) -> OutputError:
+    return OutputError(f"{target}: cannot write the output ({exc.strerror or exc})")
 
 
 def _default_mode() -> int:
@@ -37,14 +50,24 @@ def atomic_output(path: str | os.PathLike[str], mode: str = "wb") -> Iterator[IO
     if mode not in ("wb", "w"):
         raise ValueError(f"mode must be 'wb' or 'w', not {mode!r}")
     target = Path(path)
-    fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".tmp", dir=target.parent or ".")
+    try:
+        fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".tmp",
+                                   dir=target.parent or ".")
+    except OSError as exc:
+        raise _output_error(target, exc) from exc
     try:
         with os.fdopen(fd, mode, **({"encoding": "utf-8"} if mode == "w" else {})) as fh:
             yield fh
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.chmod(tmp, _default_mode())  # mkstemp makes 0600; outputs are ordinary files
-        os.replace(tmp, target)
+            try:
+                fh.flush()
+                os.fsync(fh.fileno())
+            except OSError as exc:
+                raise _output_error(target, exc) from exc
+        try:
+            os.chmod(tmp, _default_mode())  # mkstemp makes 0600; outputs are ordinary files
+            os.replace(tmp, target)
+        except OSError as exc:
+            raise _output_error(target, exc) from exc
     except BaseException:
         try:
             os.unlink(tmp)

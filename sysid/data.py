@@ -172,8 +172,8 @@ def channel_data_from_flight(flight: Any, *, estimate: Any | None = None,
     topics: Mapping[str, pd.DataFrame] = flight.topics
     for topic in ("/imu", "/control"):
         if topic not in topics or len(topics[topic]) < 3:
-            raise MissingTopicError(f"{label}: {topic}: needed by identify-params and missing "
-                                    "or empty", topic=topic)
+            raise MissingTopicError("needed by identify-params and missing or empty",
+                                    path=label, topic=topic)
     imu = _clean(topics["/imu"])
     ctl = _clean(topics["/control"])
     t_imu = imu.index.to_numpy(dtype=float)

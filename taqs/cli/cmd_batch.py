@@ -113,7 +113,12 @@ def run(args: argparse.Namespace) -> int:
         raise ConfigError(f"--jobs must be at least 1, not {args.jobs}")
     from fleet.pipeline import check_settings
 
-    check_settings(settings)
+    try:
+        check_settings(settings)
+    except ConfigError as exc:  # name the file the bad settings came from
+        if args.ekf_config is None:
+            raise
+        raise ConfigError(f"{args.ekf_config}: {exc}") from None
     if args.dry_run:
         return _dry_run(args, settings)
     with terminal_progress("batch", unit="log") as progress:

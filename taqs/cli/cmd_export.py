@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import os
+import sys
 from pathlib import Path
 
 import pandas as pd
@@ -98,6 +99,9 @@ def run(args: argparse.Namespace) -> int:
                              progress=progress)
     for topic in args.topics or []:
         flight.require(topic, needed_by="export --topics")  # asked for by name: must be there
+    for f in flight.findings:  # what could not be read (a truncated or corrupt log)
+        if f.severity == "error":
+            print(f"{args.log}: {f}", file=sys.stderr)
     paths = export_flight(flight, args.out, args.format, merged=args.merged)
     for p in paths:
         print(p)

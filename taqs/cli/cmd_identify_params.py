@@ -8,7 +8,7 @@ import sys
 from pathlib import Path
 
 from flightlog.fileinfo import file_sha256
-from taqs.errors import ConfigError, NotIdentifiableError
+from taqs.errors import ConfigError, LogUnusableError, NotIdentifiableError
 
 __all__ = ["add_parser", "run"]
 
@@ -83,12 +83,13 @@ def run(args: argparse.Namespace) -> int:
     out = Path(args.out)
     srcs = [Path(p) for p in args.logs]
     for s in srcs:
-        if not s.exists():
-            raise ConfigError(f"{s}: no such file")
+        if not s.exists():  # an unusable log (exit 2), as for every command reading a log
+            raise LogUnusableError("cannot open: no such file", path=str(s))
         if out.exists() and out.resolve() == s.resolve():
             raise ConfigError(f"{out}: --out would overwrite an input log")
-    if str(out.parent) not in ("", ".") and not out.parent.exists():
-        raise ConfigError(f"{out}: the output folder {out.parent} does not exist")
+    if not out.parent.is_dir():  # before the work: missing, or a file on the path
+        raise ConfigError(f"{out}: the output folder {out.parent} "
+                          + ("is a file" if out.parent.exists() else "does not exist"))
     try:
         config = IdentificationConfig(cutoff_hz=args.cutoff_hz, estimator=args.estimator,
                                       validation_fraction=args.validation_fraction)
@@ -99,6 +100,10 @@ def run(args: argparse.Namespace) -> int:
     for s in srcs:
         with terminal_progress(f"read {s.name}", unit="B") as progress:
             flight = _read(s, progress)
+        if not args.quiet:  # say what could not be read (a truncated or corrupt log)
+            for f in flight.findings:
+                if f.severity == "error":
+                    print(f"{s}: {f}", file=sys.stderr)
         estimate = None
         if args.ekf:
             from estimation import run_ekf

@@ -52,8 +52,9 @@ def run(args: argparse.Namespace) -> int:
     src, out = Path(args.log), Path(args.out)
     if out.exists() and src.exists() and out.resolve() == src.resolve():
         raise ConfigError(f"{out}: --out would overwrite the input log")
-    if not out.parent.exists() and str(out.parent) not in ("", "."):
-        raise ConfigError(f"{out}: the output folder {out.parent} does not exist")
+    if not out.parent.is_dir():  # before the work: missing, or a file on the path
+        raise ConfigError(f"{out}: the output folder {out.parent} "
+                          + ("is a file" if out.parent.exists() else "does not exist"))
     with terminal_progress("import", unit="step") as progress:
         flight = import_ulog(src, force=args.force, progress=progress)
     with terminal_progress("write", unit="msg") as progress:

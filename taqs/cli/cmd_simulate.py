@@ -84,8 +84,9 @@ def run(args: argparse.Namespace) -> int:
     from taqs.progress import terminal_progress
 
     out = Path(args.out)
-    if not out.parent.exists() and str(out.parent) not in ("", "."):
-        raise ConfigError(f"{out}: the output folder {out.parent} does not exist")
+    if not out.parent.is_dir():  # before the work: missing, or a file on the path
+        raise ConfigError(f"{out}: the output folder {out.parent} "
+                          + ("is a file" if out.parent.exists() else "does not exist"))
     if args.seed < 0:
         raise ConfigError(f"--seed must be >= 0, not {args.seed}")
     base = ControllerGains() if args.paper_gains else SAMPLE_GAINS

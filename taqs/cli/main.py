@@ -11,11 +11,12 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import os
 import sys
 from collections.abc import Sequence
 
 from taqs import __version__
-from taqs.errors import TaqsError
+from taqs.errors import ConfigError, TaqsError
 
 __all__ = ["main", "identify_params_main", "build_parser", "COMMANDS", "EXIT_USAGE"]
 
@@ -58,6 +59,23 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def _check_outputs(args: argparse.Namespace) -> None:
+    """Refuse an output (``--out``, ``--summary``) that is one of the input logs.
+
+    Inputs are never modified: a command that would replace its own input with its output
+    fails (ConfigError, exit 4) before it reads anything, whatever the command.
+    """
+    inputs = [getattr(args, "log", None), *(getattr(args, "logs", None) or [])]
+    outputs = [getattr(args, "out", None), getattr(args, "summary", None)]
+    for o in outputs:
+        if not isinstance(o, str):
+            continue
+        for i in inputs:
+            if isinstance(i, str) and os.path.isfile(i) and os.path.exists(o) \
+                    and os.path.samefile(i, o):
+                raise ConfigError(f"{o}: the output would overwrite the input log {i}")
+
+
 def _run(parser: argparse.ArgumentParser, argv: Sequence[str] | None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     debug = "--debug" in argv  # accepted anywhere on the line, before or after the command
@@ -66,6 +84,7 @@ def _run(parser: argparse.ArgumentParser, argv: Sequence[str] | None) -> int:
         parser.print_help(sys.stderr)
         return EXIT_USAGE
     try:
+        _check_outputs(args)
         return int(args.func(args) or 0)
     except TaqsError as exc:
         if debug:
