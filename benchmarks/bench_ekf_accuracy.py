@@ -99,7 +99,11 @@ def main(argv: list[str]) -> None:
 
 
 def _x500() -> None:
-    """The real X500 flight: attitude against PX4's own estimate in flight (> 1 m up)."""
+    """The real X500 flight: attitude against PX4's own estimate in flight (> 1 m up), over
+    the whole flight, with GNSS, and in its 39 s GNSS outage; before the new aids (heading
+    only, no rotor drag) as the baseline, measured in the same run."""
+    import time
+
     from estimation import EkfConfig, run_ekf
     from estimation.consistency import truth_on_time_base
     from flightlog import import_ulog
@@ -109,20 +113,42 @@ def _x500() -> None:
     if not path.exists():
         return
     flight = import_ulog(path)
+    t0 = time.process_time()
     res = run_ekf(flight, EkfConfig.for_imported_px4(), smooth=True)
+    cpu = time.process_time() - t0
+    old = run_ekf(flight, EkfConfig.for_imported_px4(mag_vector=False, drag_aiding=False),
+                  smooth=True)
     px4 = flight.topics["/state_estimate"]
+    t_fix = flight.topics["/position"].index.to_numpy()
+    gap = int(np.argmax(np.diff(t_fix)))
     rows = []
-    for which, traj in (("filter", res.filtered), ("smoother", res.states)):
+
+    def rms(traj):
         T, valid = truth_on_time_base(px4, traj.t_s)
         fly = valid & (T[:, 2] > 1.0)
+        out = (traj.t_s > t_fix[gap]) & (traj.t_s < t_fix[gap + 1])
         e = (traj.euler_rad - T[:, 6:9] + np.pi) % (2 * np.pi) - np.pi
-        rms = np.degrees(np.sqrt(np.mean(e[fly] ** 2, axis=0)))
-        for i, name in enumerate(("roll", "pitch", "yaw")):
-            rows.append(Row(f"{which} RMS {name} vs PX4 vehicle_attitude ({fly.sum()} samples)",
-                            float(rms[i]), "deg", target="<= 1" if i < 2 else ""))
+        sets = {"whole flight": fly, "with GNSS": fly & ~out, "GNSS outage": fly & out,
+                "after 30 s": fly & (traj.t_s > 30.0)}
+        return {k: np.degrees(np.sqrt(np.mean(e[m] ** 2, axis=0))) for k, m in sets.items()}
+
+    for which, new, base in (("filter", res.filtered, old.filtered),
+                             ("smoother", res.states, old.states)):
+        rn, rb = rms(new), rms(base)
+        for part in rn:
+            for i, name in enumerate(("roll", "pitch", "yaw")):
+                if part == "after 30 s" and i < 2:
+                    continue
+                rows.append(Row(f"{which} RMS {name} vs PX4 vehicle_attitude, {part}",
+                                float(rn[part][i]), "deg", "heading-only mag, no drag",
+                                float(rb[part][i]), False,
+                                "<= 1" if i < 2 and part == "whole flight" else ""))
     for sensor, c in res.consistency.items():
         rows.append(Row(f"NIS in 95 % bounds: {sensor} (used {c.n_used}, rejected "
                         f"{c.n_rejected})", 100 * c.within_bounds, "%"))
+    n = res.states.t_s.size
+    rows.append(Row(f"replay speed, one core CPU (3 forward passes + smoother; {res.message.split('; ')[-1]})",
+                    n / max(cpu, 1e-9), "IMU samples/s"))
     print_table("EKF on the real X500 flight (GNSS + mag, no sonar/flow; "
                 "EkfConfig.for_imported_px4())", rows)
 

@@ -12,8 +12,9 @@ topic                      type                             content
                                                             gate, outcome
 =========================  ===============================  =====================================
 
-Sensors ``<s>``: ``sonar``, ``flow``, ``mag``, ``position`` and the landed pseudo-measurements
-``zupt``, ``level``. The types are registered with ``flightlog.register_message_type`` when
+Sensors ``<s>``: ``sonar``, ``flow``, ``mag`` (heading), ``mag_vector`` (3 axes),
+``position``, ``position_z``, the landed pseudo-measurements ``zupt``, ``level`` and the
+rotor-drag model ``drag``. The types are registered with ``flightlog.register_message_type`` when
 this module is imported, so ``read_flight`` decodes them in any process that imports
 ``estimation``.
 """

@@ -103,8 +103,9 @@ class SensorConsistency:
     ``n_used`` includes forced accepts; ``skipped`` counts what never reached the filter
     (no echo, quality 0, ...); ``within_bounds`` is the fraction of used events whose NIS lies
     in ``bounds``; ``nis_mean`` should be near ``dof`` for a consistent filter. ``pseudo``
-    marks the landed constraints (``zupt``, ``level``): near-exact by construction, their NIS
-    sits below the lower bound and is not a consistency check.
+    marks the landed constraints (``zupt``, ``level``: near-exact by construction) and the
+    rotor-drag model (``drag``: sigma raised for correlated residuals); their NIS sits below
+    the lower bound and is not a consistency check.
     """
 
     sensor: str
