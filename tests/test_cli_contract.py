@@ -30,6 +30,7 @@ import termios
 from dataclasses import dataclass
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 import flightlog
@@ -37,6 +38,7 @@ from taqs.cli.main import COMMANDS, EXIT_USAGE, main
 
 ROOT = Path(__file__).resolve().parent.parent
 SAMPLE = ROOT / "data" / "samples" / "excitation.mcap"
+PEER = ROOT / "data" / "peer" / "takeoff_landing_json.mcap"
 ULOG = ROOT / "data" / "real" / "ulog" / "pyulog_sample_auavx21_bench_first600k.ulg"
 BIN = Path(sys.executable).parent
 TAQS = BIN / "taqs"
@@ -64,7 +66,7 @@ def logs(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
     d = tmp_path_factory.mktemp("contract_inputs")
     flight = flightlog.read_flight(SAMPLE)
     paths = {name: d / f"{name}.mcap" for name in
-             ("short", "noimu", "nocontrol", "tiny", "empty", "text", "magic", "trunc",
+             ("short", "noimu", "nocontrol", "tiny", "empty", "text", "magic", "junk", "trunc",
               "tinytrunc")}
     flightlog.write_flight(_slice(flight, 30.0), paths["short"])
     flightlog.write_flight(_slice(flight, 30.0, ("/imu",)), paths["noimu"])
@@ -76,12 +78,19 @@ def logs(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
     paths["empty"].write_bytes(b"")
     paths["text"].write_text("time,roll,pitch\n0.0,0.1,0.2\n", encoding="utf-8")
     paths["magic"].write_bytes(b"\x89MCAP0\r\n")
+    junk = np.random.default_rng(7).bytes(5000)
+    paths["junk"].write_bytes(b"\x89MCAP0\r\n" + junk)  # the magic, then garbage
     paths["missing"] = d / "no_such_flight.mcap"
     ulog = ULOG.read_bytes()
     paths["ulog"] = d / "bench.ulg"
     paths["ulog"].write_bytes(ulog)
     paths["trunc_ulog"] = d / "bench_cut.ulg"
     paths["trunc_ulog"].write_bytes(ulog[: len(ulog) // 2])
+    paths["ulog_head"] = d / "header_only.ulg"
+    paths["ulog_head"].write_bytes(ulog[:16])  # the ULog file header, no definitions
+    peer = PEER.read_bytes()
+    paths["peer_cut"] = d / "peer_cut.mcap"
+    paths["peer_cut"].write_bytes(peer[:400_000])  # the independent recorder's JSON log, cut
     paths["bad_toml"] = d / "noise.toml"
     paths["bad_toml"].write_text("sonar_sigma_m = [oops\n", encoding="utf-8")
     paths["bad_key_toml"] = d / "gains.toml"
@@ -183,7 +192,7 @@ LOG_COMMANDS = ["inspect", "export", "ekf-replay", "identify-params", "report", 
 #: (command, input case) -> the exit code; the error line names the input file
 BAD_INPUTS: dict[tuple[str, str], int] = {}
 for _cmd in LOG_COMMANDS:
-    for _case in ("missing", "empty", "text", "magic"):
+    for _case in ("missing", "empty", "text", "magic", "junk", "ulog_head"):
         BAD_INPUTS[_cmd, _case] = 2
 BAD_INPUTS["batch", "missing"] = 4          # a path that selects no log: a bad argument
 for _cmd in ("export", "ekf-replay", "identify-params", "batch"):
@@ -343,6 +352,25 @@ def test_strict_refuses_a_truncated_log(cmd, logs, tmp_path, capsys):
     assert snapshot(log) == before
 
 
+@pytest.mark.parametrize("cmd", ["inspect", "export"])
+def test_cut_peer_log_is_read_up_to_the_cut(cmd, logs, tmp_path, capsys):
+    """The independent recorder's JSON log, cut at 400 kB: what is there is read, the cut is
+    said (inspect: in its findings on stdout; export: one line on stderr)."""
+    log, out = logs["peer_cut"], tmp_path / "out"
+    out.mkdir()
+    before = snapshot(log)
+    argv, _ = argv_for(cmd, log, out)
+    r = run_in(argv, capsys)
+    assert r.rc == 0, r.err
+    said = r.out if cmd == "inspect" else r.err
+    assert "truncated" in said and "data ends at t =" in said
+    if cmd == "export":
+        assert r.err.splitlines() == [line for line in r.err.splitlines()
+                                      if line.startswith(f"{log}: error: truncated")]
+        assert len(r.err.splitlines()) == 1 and "merged.parquet" in tree(out / "tables")
+    assert snapshot(log) == before
+
+
 def test_batch_truncated_runs_and_records_the_finding(logs, tmp_path):
     """The 8 s slice, truncated: the batch goes on (identification fails: too short) and the
     log's findings.json holds the truncation."""
@@ -418,6 +446,17 @@ def test_unwritable_output(cmd, logs, tmp_path, capsys):
     before = snapshot(log) if log else {}
     assert_one_line_error(run_in(argv, capsys), 4, out)
     assert tree(tmp_path) == {"blocker"} and blocker.read_text() == "a file, not a folder\n"
+    assert (snapshot(log) if log else {}) == before
+
+
+@pytest.mark.parametrize("cmd", sorted(FILE_OUTPUT))
+def test_output_that_is_a_folder(cmd, logs, tmp_path, capsys):
+    out = tmp_path / "a_folder"
+    out.mkdir()
+    argv, log = _file_cmd(cmd, logs, out)
+    before = snapshot(log) if log else {}
+    assert_one_line_error(run_in(argv, capsys), 4, out)
+    assert tree(tmp_path) == {"a_folder"}
     assert (snapshot(log) if log else {}) == before
 
 

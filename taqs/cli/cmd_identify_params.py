@@ -90,6 +90,8 @@ def run(args: argparse.Namespace) -> int:
     if not out.parent.is_dir():  # before the work: missing, or a file on the path
         raise ConfigError(f"{out}: the output folder {out.parent} "
                           + ("is a file" if out.parent.exists() else "does not exist"))
+    if out.is_dir():
+        raise ConfigError(f"{out}: is a folder; --out names the file to write")
     try:
         config = IdentificationConfig(cutoff_hz=args.cutoff_hz, estimator=args.estimator,
                                       validation_fraction=args.validation_fraction)

@@ -87,6 +87,8 @@ def run(args: argparse.Namespace) -> int:
     if not out.parent.is_dir():  # before the work: missing, or a file on the path
         raise ConfigError(f"{out}: the output folder {out.parent} "
                           + ("is a file" if out.parent.exists() else "does not exist"))
+    if out.is_dir():
+        raise ConfigError(f"{out}: is a folder; --out names the file to write")
     if args.seed < 0:
         raise ConfigError(f"--seed must be >= 0, not {args.seed}")
     base = ControllerGains() if args.paper_gains else SAMPLE_GAINS
