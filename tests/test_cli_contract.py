@@ -460,6 +460,38 @@ def test_output_that_is_a_folder(cmd, logs, tmp_path, capsys):
     assert (snapshot(log) if log else {}) == before
 
 
+def test_simulate_never_leaves_a_log_without_its_truth(tmp_path, capsys):
+    (tmp_path / "h.truth.json").mkdir()  # where the truth must go
+    assert_one_line_error(run_in(["simulate", "hover", "--duration", "1", "--out",
+                                  tmp_path / "h.mcap"], capsys), 4, "h.truth.json")
+    assert tree(tmp_path) == {"h.truth.json"}
+
+
+def test_simulate_removes_the_log_when_the_truth_fails(tmp_path, monkeypatch):
+    """The library path (sim.make_samples uses it): the truth write fails after the log."""
+    import sim
+    from flightlog.atomic import OutputError
+    from taqs.cli import cmd_simulate
+
+    result = sim.simulate("hover", 0, duration_s=1.0)
+
+    def refuse(path, text):
+        raise OutputError(f"{path}: cannot write the output (disk full)")
+
+    monkeypatch.setattr(flightlog, "write_text_atomic", refuse)
+    with pytest.raises(OutputError):
+        cmd_simulate.write_simulation(result, tmp_path / "h.mcap")
+    assert tree(tmp_path) == set()
+
+
+@pytest.mark.parametrize("bad", ["empty", "missing"])
+def test_identify_params_names_the_bad_one_of_several_logs(bad, logs, tmp_path, capsys):
+    out = tmp_path / "p.json"
+    r = run_in(["identify-params", logs["tiny"], logs[bad], "--out", out], capsys)
+    assert_one_line_error(r, 2, logs[bad])
+    assert tree(tmp_path) == set()
+
+
 def test_unwritable_output_subprocess(logs, tmp_path):
     blocker = tmp_path / "blocker"
     blocker.write_text("x")

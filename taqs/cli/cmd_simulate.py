@@ -44,13 +44,19 @@ def write_simulation(result, path: str | os.PathLike[str], encoding: str = "ros2
                      progress=None) -> Path:
     """Write a :class:`sim.SimResult`'s flight to ``path`` and its truth beside it (atomic).
 
-    Returns the path of the truth file.
+    Returns the path of the truth file. If the truth cannot be written, the log just written
+    is removed again: a log is never left without its truth.
     """
     from flightlog import write_flight, write_text_atomic
 
-    write_flight(result.flight, path, encoding=encoding, progress=progress)
     tp = truth_path(path)
-    write_text_atomic(tp, json.dumps(result.truth_dict(), indent=2, sort_keys=True) + "\n")
+    text = json.dumps(result.truth_dict(), indent=2, sort_keys=True) + "\n"
+    write_flight(result.flight, path, encoding=encoding, progress=progress)
+    try:
+        write_text_atomic(tp, text)
+    except BaseException:
+        Path(path).unlink(missing_ok=True)
+        raise
     return tp
 
 
@@ -89,6 +95,8 @@ def run(args: argparse.Namespace) -> int:
                           + ("is a file" if out.parent.exists() else "does not exist"))
     if out.is_dir():
         raise ConfigError(f"{out}: is a folder; --out names the file to write")
+    if truth_path(out).is_dir():
+        raise ConfigError(f"{truth_path(out)}: is a folder; the truth of {out} goes there")
     if args.seed < 0:
         raise ConfigError(f"--seed must be >= 0, not {args.seed}")
     base = ControllerGains() if args.paper_gains else SAMPLE_GAINS
