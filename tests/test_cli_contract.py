@@ -523,6 +523,31 @@ def test_output_that_is_the_input_subprocess(logs, tmp_path):
     assert snapshot(log) == before and tree(tmp_path) == {"flight.mcap"}
 
 
+def test_export_writes_all_tables_or_none(logs, tmp_path, capsys, monkeypatch):
+    out = tmp_path / "tables"
+    (out / "sonar.parquet").mkdir(parents=True)  # a folder where a table must go
+    r = run_in(["export", logs["short"], "--out", out], capsys)
+    assert_one_line_error(r, 4, out / "sonar.parquet")
+    assert tree(out) == {"sonar.parquet"}
+    # a failure while writing the third table: the two written are removed again
+    from taqs.cli import cmd_export
+
+    calls = []
+    real = cmd_export._write
+
+    def fail_third(df, path, fmt):
+        calls.append(path)
+        if len(calls) == 3:
+            raise flightlog.atomic.OutputError(f"{path}: cannot write the output (disk full)")
+        real(df, path, fmt)
+
+    monkeypatch.setattr(cmd_export, "_write", fail_third)
+    out2 = tmp_path / "t2"
+    assert_one_line_error(run_in(["export", logs["short"], "--out", out2], capsys), 4,
+                          "disk full")
+    assert len(calls) == 3 and tree(out2) == set()
+
+
 def test_export_creates_its_output_folder(logs, tmp_path, capsys):
     out = tmp_path / "a" / "b"
     r = run_in(["export", logs["short"], "--out", out, "--topics", "/imu", "/sonar"], capsys)

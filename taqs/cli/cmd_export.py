@@ -81,15 +81,21 @@ def export_flight(flight, out: str | os.PathLike[str], fmt: str = "parquet",
         out_dir.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
         raise ConfigError(f"export: cannot create {out_dir}: {exc.strerror or exc}") from None
-    written: list[Path] = []
-    for topic, df in flight.topics.items():
-        path = out_dir / f"{table_name(topic)}.{fmt}"
-        _write(df.reset_index(), path, fmt)
-        written.append(path)
+    tables = [(out_dir / f"{table_name(topic)}.{fmt}", df) for topic, df in flight.topics.items()]
     if merged_df is not None:
-        path = out_dir / f"merged.{fmt}"
-        _write(merged_df.reset_index(), path, fmt)
-        written.append(path)
+        tables.append((out_dir / f"merged.{fmt}", merged_df))
+    for path, _ in tables:  # before writing anything: a folder in a table's place
+        if path.is_dir():
+            raise ConfigError(f"{path}: is a folder; export cannot write this table")
+    written: list[Path] = []
+    try:
+        for path, df in tables:
+            _write(df.reset_index(), path, fmt)
+            written.append(path)
+    except BaseException:  # all tables or none: a failed export leaves no partial set
+        for path in written:
+            path.unlink(missing_ok=True)
+        raise
     return written
 
 
