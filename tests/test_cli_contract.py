@@ -548,6 +548,26 @@ def test_export_writes_all_tables_or_none(logs, tmp_path, capsys, monkeypatch):
     assert len(calls) == 3 and tree(out2) == set()
 
 
+@pytest.mark.xfail(strict=True, reason="cmd_ekf_replay: when EST.csv cannot be written "
+                   "(here a folder is in its place) EST.mcap is already written and stays: "
+                   "the outputs are not all-or-none (check both targets before the EKF, or "
+                   "remove EST.mcap on failure)")
+def test_ekf_replay_outputs_all_or_none(logs, tmp_path, capsys):
+    (tmp_path / "est.csv").mkdir()
+    r = run_in(["ekf-replay", logs["tiny"], "--out", tmp_path / "est.mcap", "--csv"], capsys)
+    assert_one_line_error(r, 4, tmp_path / "est.csv")
+    assert tree(tmp_path) == {"est.csv"}
+
+
+def test_report_outputs_all_or_none(logs, tmp_path, capsys):
+    (tmp_path / "s.json").mkdir()
+    r = run_in(["report", logs["tiny"], "--out", tmp_path / "r.html", "--summary",
+                tmp_path / "s.json", "--no-ekf", "--no-identify", "--no-replay", "--what-if",
+                "none"], capsys)
+    assert_one_line_error(r, 4, tmp_path / "s.json")
+    assert tree(tmp_path) == {"s.json"}
+
+
 def test_export_creates_its_output_folder(logs, tmp_path, capsys):
     out = tmp_path / "a" / "b"
     r = run_in(["export", logs["short"], "--out", out, "--topics", "/imu", "/sonar"], capsys)
