@@ -286,7 +286,9 @@ def run_ekf(flight: Any, config: EkfConfig | None = None, *, smooth: bool = True
     consistency = {}
     for code, name in enumerate(kn.SENSOR_NAMES):
         sel = ev.kind == code
-        if not sel.any() and name not in ev.skipped:
+        # a sensor without events is listed only for its skip counts (a topic whose every
+        # sample was refused); the drag model without events (never in flight) is not
+        if not sel.any() and (name not in ev.skipped or name == "drag"):
             continue
         dof = kn.SENSOR_DOF[code]
         tr = InnovationTrace(sensor=name, dof=dof, t_s=ev.t_s[sel], innovation=innov[sel, :dof],

@@ -273,6 +273,8 @@ def build_events(topics: dict[str, pd.DataFrame], imu: ImuData, cfg: EkfConfig) 
                 vec &= ~_near_fix(topics.get("/position"), t, cfg.unaided_gap_s)
             add(MAG_VECTOR, t[vec], a[vec], None, np.flatnonzero(vec))
             use &= ~vec
+            if not use.any():  # all 3-axis: the counts go with the events
+                skipped["mag_vector"] = skipped.pop("mag")
         add(MAG, t[use], a[use], None, np.flatnonzero(use))
     pos = topics.get("/position")
     if pos is not None and len(pos):

@@ -79,3 +79,20 @@ def test_without_the_new_aids_the_filter_drifts_in_the_outage(x500) -> None:
                   smooth=False)
     roll, _, _ = _rms_vs_px4(res.states, x500.topics["/state_estimate"])
     assert roll > 3.0, roll  # measured 4.7
+
+
+def test_px4_bench_log_without_fixes_has_no_empty_sensor_traces(data_dir) -> None:
+    # a PX4 log on the bench (no GNSS fix, never flown): the magnetometer goes 3-axis (no fixes
+    # anywhere), the drag model cannot be learned (no aided velocity) and is never fused; no
+    # sensor is listed without events unless it has skip counts (consumers reshape the traces)
+    from flightlog import import_ulog
+
+    flight = import_ulog(data_dir / "real/ulog/pyulog_sample_appended_multiple_fmuv4pro.ulg")
+    res = run_ekf(flight)
+    assert res.success, res.message
+    assert "drag not learned" in res.message
+    assert res.consistency["mag_vector"].n_used > 100 and "mag" not in res.consistency
+    for name, tr in res.innovations.items():
+        assert tr.t_s.size > 0 or sum(res.consistency[name].skipped.values()) > 0, name
+    if "drag" in res.consistency:
+        assert res.consistency["drag"].n_used == 0
