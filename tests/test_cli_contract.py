@@ -72,6 +72,14 @@ def logs(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
     flightlog.write_flight(_slice(flight, 30.0, ("/imu",)), paths["noimu"])
     flightlog.write_flight(_slice(flight, 30.0, ("/control",)), paths["nocontrol"])
     flightlog.write_flight(_slice(flight, 8.0), paths["tiny"])
+    from test_flightlog_bad_inputs import rewrite  # the log-editing helper
+
+    # a schema without a field the profile needs (/imu linear_acceleration misspelt)
+    field, misspelt = (b"geometry_msgs/Vector3 linear_acceleration\n",
+                       b"geometry_msgs/Vector3 linear_accelerXtion\n")
+    paths["nofield"] = rewrite(paths["tiny"], d / "nofield.mcap",
+                               schema_fn=lambda topic, name, data: data.replace(field, misspelt))
+    assert paths["nofield"].read_bytes() != paths["tiny"].read_bytes()
     for whole, cut in (("short", "trunc"), ("tiny", "tinytrunc")):
         data = paths[whole].read_bytes()
         paths[cut].write_bytes(data[: len(data) * 2 // 3])  # ends inside a chunk
@@ -197,6 +205,9 @@ for _cmd in LOG_COMMANDS:
 BAD_INPUTS["batch", "missing"] = 4          # a path that selects no log: a bad argument
 for _cmd in ("export", "ekf-replay", "identify-params", "batch"):
     BAD_INPUTS[_cmd, "noimu"] = 3
+for _cmd in ("inspect", "export", "ekf-replay", "identify-params", "report", "batch"):
+    BAD_INPUTS[_cmd, "nofield"] = 3         # a profile violation: exit 3 naming the field
+BAD_INPUTS["import-ulog", "nofield"] = 2
 BAD_INPUTS["identify-params", "nocontrol"] = 3
 BAD_INPUTS["batch", "nocontrol"] = 3        # the identification stage fails (partial)
 BAD_INPUTS["import-ulog", "noimu"] = 2      # an MCAP is not a ULog
@@ -219,7 +230,9 @@ def _check_bad_input(r: Ran, cmd: str, case: str, log: Path, out: Path,
     else:
         msg = assert_one_line_error(r, code, log)
         if code == 3:
-            assert ("/imu" if case == "noimu" else "/control") in msg
+            assert {"noimu": "/imu", "nocontrol": "/control",
+                    "nofield": "/imu: schema sensor_msgs/msg/Imu has no field "
+                               "linear_acceleration"}[case] in msg
         assert tree(out) == set(), f"left behind: {tree(out)}"
     assert snapshot(log) == before
 
