@@ -673,6 +673,17 @@ def test_help_has_an_example(cmd, capsys):
     assert any(line.strip().startswith((f"taqs {cmd} ", f"{cmd} ")) for line in lines), r.out
 
 
+def test_identify_params_console_script_errors(logs, tmp_path):
+    """The console script is a command of its own: its errors say identify-params."""
+    r = run_sub([logs["missing"], "--out", "p.json"], cwd=tmp_path, exe=IDENTIFY)
+    msg = assert_one_line_error(r, 2, logs["missing"])
+    assert msg.startswith("identify-params: error: ")
+    r = run_sub([logs["short"], "--out", "p.json", "--estimator", "magic"], cwd=tmp_path,
+                exe=IDENTIFY)
+    assert_one_line_error(r, EXIT_USAGE, "--estimator", "magic", usage=True)
+    assert tree(tmp_path) == set()
+
+
 def test_identify_params_console_script_help(tmp_path):
     r = run_sub(["--help"], cwd=tmp_path, exe=IDENTIFY)
     assert r.rc == 0 and "examples:" in r.out and "identify-params flight.mcap" in r.out

@@ -110,7 +110,9 @@ def main(argv: Sequence[str] | None = None) -> int:
 def identify_params_main(argv: Sequence[str] | None = None) -> int:
     """Run ``identify-params`` (the same as ``taqs identify-params``)."""
     argv = list(sys.argv[1:] if argv is None else argv)
-    return main(["identify-params", *argv])
+    parser = build_parser()
+    parser.prog = "identify-params"  # errors name the command the user typed
+    return _run(parser, ["identify-params", *argv])
 
 
 if __name__ == "__main__":
