@@ -623,6 +623,10 @@ BAD_OPTIONS = [
     (["identify-params", "{short}", "--out", "{out}/p.json", "--validation-fraction", "2"],
      4, ["validation_fraction"], False),
     (["inspect"], 64, ["LOG"], True),
+    (["export", "{short}", "--out", "{out}/t", "--topics", "/nope"], 3, ["{short}", "/nope"],
+     False),
+    (["report", "{short}", "--out", "{out}/r.html", "--what-if", "most"], 64, ["--what-if"],
+     True),
 ]
 
 
