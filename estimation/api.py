@@ -121,13 +121,14 @@ def refine_mag_field(params: np.ndarray, ev, x_hist: np.ndarray, P_hist: np.ndar
 
 
 def learn_drag(params: np.ndarray, ev, x_hist: np.ndarray, P_hist: np.ndarray,
-               max_velocity_sigma_m_s: float = 0.5,
+               max_velocity_sigma_m_s: float = 1.0,
                min_events: int = 50) -> tuple[np.ndarray, str]:
     """Fit the rotor-drag coefficient ``k`` (1/s) and its noise from a forward pass.
 
-    Least squares of ``f_xy - b_a,xy = -k v_B,xy`` over the drag events in flight (height at
-    least the config's ``drag_min_height_m``) where the pass knew the velocity (horizontal
-    one-sigma below ``max_velocity_sigma_m_s``, i.e. aided by position fixes); the noise is
+    Least squares of ``f_xy - b_a,xy = -k v_B,xy + c`` over the drag events near position
+    fixes (the ones not fused, ``z[2] < 0``; all are in flight) where the pass's state is
+    above ``drag_min_height_m`` and its horizontal velocity one-sigma below
+    ``max_velocity_sigma_m_s``; the noise is
     the residuals' robust scatter (1.4826 MAD). Returns the parameters with ``k`` and the
     sigma set, and a message; ``k`` stays 0 (drag not fused) when there are fewer than
     ``min_events`` such events or the fit is not positive.
@@ -139,7 +140,8 @@ def learn_drag(params: np.ndarray, ev, x_hist: np.ndarray, P_hist: np.ndarray,
     k = ev.k[sel]
     x = x_hist[k]
     sig_v = np.sqrt(np.maximum(P_hist[k, 3, 3], 0.0) + np.maximum(P_hist[k, 4, 4], 0.0))
-    use = (x[:, 2] >= params[kn._DRAGH]) & (sig_v < max_velocity_sigma_m_s)
+    use = ((ev.z[sel, 2] < 0.0) & (x[:, 2] >= params[kn._DRAGH])
+           & (sig_v < max_velocity_sigma_m_s))
     if use.sum() < min_events:
         return out, f"drag not learned: {int(use.sum())} aided events in flight (< {min_events})"
     from estimation.rotation import quat_to_R

@@ -110,3 +110,22 @@ def test_drag_and_mag_vector_updates_agree_with_filterpy(data_dir) -> None:
     kn.backward_pass(t, g, a, qs, params, xk, Pk, ik, n - 1, 0)
     np.testing.assert_allclose(xk, xr, atol=TOL, rtol=0)
     np.testing.assert_allclose(Pk, Pr, atol=TOL, rtol=0)
+
+
+def test_run_ekf_backends_agree_on_an_imported_px4_log(data_dir) -> None:
+    # the public path with the PX4 defaults: drag learned on its own pass, the 3-axis
+    # magnetometer and its field refinement; the X500's first 42 s (the move at 3-4 m/s from
+    # 31 s makes k identifiable; the fixes' 2-3 s gaps leave events unaided with a 1.2 s gap)
+    from flightlog import import_ulog
+
+    flight = import_ulog(data_dir / "real/ulog/auterion_x500v2_fmuv6xrt_mission_failsafe_badmsgid.ulg")
+    topics = {k: v.loc[v.index < 42.0] for k, v in flight.topics.items()}
+    cfg = EkfConfig.for_imported_px4(unaided_gap_s=1.2)
+    a = run_ekf(topics, cfg, backend="numba")
+    b = run_ekf(topics, cfg, backend="filterpy")
+    assert "drag learned" in a.message and a.message == b.message
+    assert a.consistency["drag"].n_used > 0 and a.consistency["mag_vector"].n_used > 0
+    for f in ("position_m_W", "velocity_m_s_W", "quaternion_WB", "gyro_bias_rad_s",
+              "accel_bias_m_s2", "sigma"):
+        np.testing.assert_allclose(getattr(a.states, f), getattr(b.states, f), atol=TOL, rtol=0)
+    assert a.noise == pytest.approx(b.noise, abs=1e-12)

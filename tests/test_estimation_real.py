@@ -3,9 +3,9 @@
 Reference: PX4's own estimate (``vehicle_attitude``, imported as ``/state_estimate``) in
 flight (more than 1 m above the start). Issue target: attitude within 1 deg RMS. Measured
 (docs/estimation.md, ``EkfConfig.for_imported_px4()``: 3-axis magnetometer and rotor drag
-away from the fixes): forward filter roll 0.61, pitch 0.66, smoother 0.47 / 0.37 deg over the
+away from the fixes): forward filter roll 0.61, pitch 0.64, smoother 0.46 / 0.35 deg over the
 whole flight, its 39 s GNSS outage included (before those aids the filter drifted 10 deg in
-roll there); yaw 1.8 / 1.7 deg, most of it the 20 s after PX4's own 8.9 deg heading reset at
+roll there); yaw 1.76 / 1.67 deg, most of it the 20 s after PX4's own 8.9 deg heading reset at
 take-off. The asserted tolerances sit just above the measured values (the replay is
 deterministic), so a regression fails.
 """
@@ -40,8 +40,8 @@ def test_smoothed_attitude_agrees_with_px4_in_flight(x500) -> None:
     assert res.success, res.message
     assert "sonar" not in res.consistency and "flow" not in res.consistency
     roll, pitch, yaw = _rms_vs_px4(res.states, x500.topics["/state_estimate"])
-    assert roll < 0.55 and pitch < 0.45, (roll, pitch)  # target 1 deg; measured 0.47 / 0.37
-    assert yaw < 1.9, yaw  # measured 1.68: PX4's heading reset at take-off (see the docs)
+    assert roll < 0.55 and pitch < 0.45, (roll, pitch)  # target 1 deg; measured 0.46 / 0.35
+    assert yaw < 1.9, yaw  # measured 1.67: PX4's heading reset at take-off (see the docs)
     # the drag model was learned from the flight, with a physically sensible coefficient
     assert 0.1 < res.noise["drag_coefficient_1_s"] < 0.4, res.noise
     assert res.consistency["drag"].n_used > 200 and res.consistency["mag_vector"].n_used > 50
@@ -59,11 +59,11 @@ def test_forward_filter_agrees_with_px4_with_and_without_gnss(x500) -> None:
     outage = (t > t_fix[gap]) & (t < t_fix[gap + 1])
     e = np.degrees((res.states.euler_rad - T[:, 6:9] + np.pi) % (2 * np.pi) - np.pi)
     roll, pitch = np.sqrt(np.mean(e[fly & ~outage, :2] ** 2, axis=0))
-    assert roll < 0.35 and pitch < 0.5, (roll, pitch)  # measured 0.29 / 0.43 (was 0.40 / 0.67)
+    assert roll < 0.35 and pitch < 0.5, (roll, pitch)  # measured 0.29 / 0.42 (was 0.40 / 0.67)
     roll, pitch = np.sqrt(np.mean(e[fly & outage, :2] ** 2, axis=0))
-    assert roll < 1.0 and pitch < 1.0, (roll, pitch)  # measured 0.84 / 0.85 (was 6.9 / 1.7)
+    assert roll < 1.0 and pitch < 1.0, (roll, pitch)  # measured 0.84 / 0.83 (was 6.9 / 1.7)
     roll, pitch = np.sqrt(np.mean(e[fly, :2] ** 2, axis=0))
-    assert roll < 0.7 and pitch < 0.75, (roll, pitch)  # measured 0.61 / 0.66 (was 4.7 / 1.2)
+    assert roll < 0.7 and pitch < 0.75, (roll, pitch)  # measured 0.61 / 0.64 (was 4.7 / 1.2)
     # in the outage the tilt stays held (sigma under 1 deg, was 3.7). Its sigma is somewhat
     # optimistic there: the roll error (against PX4, itself ~0.3 deg off ours in roll even
     # with GNSS) is within 3 sigma 87 % of the time (pitch 95 %), measured
