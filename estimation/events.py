@@ -196,7 +196,7 @@ def _drag_windows(imu: ImuData, window_s: float) -> tuple[np.ndarray, np.ndarray
     """
     t = imu.t_s
     dt = float(np.median(np.diff(t)))
-    n = max(1, int(round(window_s / dt)))
+    n = max(1, round(window_s / dt))
     m = t.size // n
     if m == 0:
         return np.zeros(0, np.int64), np.zeros((0, 3))

@@ -105,6 +105,7 @@ def test_drag_and_mag_vector_updates_agree_with_filterpy(data_dir) -> None:
     np.testing.assert_array_equal(sk, sr)
     np.testing.assert_allclose(xk, xr, atol=TOL, rtol=0)
     np.testing.assert_allclose(Pk, Pr, atol=TOL, rtol=0)
+    np.testing.assert_allclose(yk, yr, atol=TOL, rtol=0)
     np.testing.assert_allclose(nk, nr, atol=TOL, rtol=0)
     ref.backward_reference(t, g, a, qs, params, xr, Pr, ir)
     kn.backward_pass(t, g, a, qs, params, xk, Pk, ik, n - 1, 0)
