@@ -332,9 +332,6 @@ def test_identify_params_truncated_works_and_says_what_was_lost(logs, tmp_path):
     assert snapshot(logs["trunc"]) == before
 
 
-@pytest.mark.xfail(strict=True, reason="cmd_ekf_replay: on a truncated log it writes "
-                   "EST.mcap and says nothing of the lost data (the truncated finding is not "
-                   "printed, neither on stdout nor on stderr)")
 def test_ekf_replay_truncated_says_what_was_lost(logs, tmp_path, capsys):
     out = tmp_path / "est.mcap"
     r = run_in(["ekf-replay", logs["trunc"], "--out", out, "--no-smooth"], capsys)
@@ -342,9 +339,6 @@ def test_ekf_replay_truncated_says_what_was_lost(logs, tmp_path, capsys):
     assert "data ends at t =" in r.err + r.out  # the truncated finding, as inspect says it
 
 
-@pytest.mark.xfail(strict=True, reason="cmd_report: on a truncated log it writes the report "
-                   "and the terminal gets no word of the lost data (the truncated finding is "
-                   "only inside the HTML)")
 def test_report_truncated_says_what_was_lost(logs, tmp_path, capsys):
     out = tmp_path / "r.html"
     r = run_in(["report", logs["trunc"], "--out", out, "--no-ekf", "--no-identify",
@@ -561,10 +555,6 @@ def test_export_writes_all_tables_or_none(logs, tmp_path, capsys, monkeypatch):
     assert len(calls) == 3 and tree(out2) == set()
 
 
-@pytest.mark.xfail(strict=True, reason="cmd_ekf_replay: when EST.csv cannot be written "
-                   "(here a folder is in its place) EST.mcap is already written and stays: "
-                   "the outputs are not all-or-none (check both targets before the EKF, or "
-                   "remove EST.mcap on failure)")
 def test_ekf_replay_outputs_all_or_none(logs, tmp_path, capsys):
     (tmp_path / "est.csv").mkdir()
     r = run_in(["ekf-replay", logs["tiny"], "--out", tmp_path / "est.mcap", "--csv"], capsys)

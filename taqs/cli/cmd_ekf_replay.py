@@ -8,6 +8,7 @@ import tomllib
 from pathlib import Path
 from typing import Any
 
+from taqs.cli.common import say_read_losses
 from taqs.errors import ConfigError
 from taqs.progress import terminal_progress
 
@@ -114,7 +115,13 @@ def run(args: argparse.Namespace) -> int:
     out = Path(args.out)
     if not out.parent.exists():
         raise ConfigError(f"--out {out}: folder {out.parent} does not exist")
+    table_ext = "csv" if args.csv else "parquet" if args.parquet else None
+    tpath = out.with_suffix(f".{table_ext}") if table_ext else None
+    for o in (out, tpath):
+        if o is not None and o.is_dir():
+            raise ConfigError(f"{o}: cannot write the output (a folder is in its place)")
     flight = _read(args.log)
+    say_read_losses(args.log, flight)  # what could not be read (a truncated or corrupt log)
     cfg = load_config(args.config, args.overrides, base=estimation.EkfConfig.default_for(flight))
     with terminal_progress("ekf-replay", unit="samples") as progress:
         res = estimation.run_ekf(flight, cfg, smooth=args.smooth, progress=progress)
@@ -134,16 +141,18 @@ def run(args: argparse.Namespace) -> int:
     with terminal_progress("writing", unit="msg") as progress:
         write_flight(est, out, encoding=encoding, progress=progress)
     written = [str(out)]
-    if args.csv or args.parquet:
+    if tpath is not None:
         table = res.states.to_frame().reset_index()
-        ext = "csv" if args.csv else "parquet"
-        tpath = out.with_suffix(f".{ext}")
-        if args.csv:
-            with atomic_output(tpath, "w") as fh:
-                table.to_csv(fh, index=False, lineterminator="\n")
-        else:
-            with atomic_output(tpath, "wb") as fh:
-                table.to_parquet(fh, index=False, engine="pyarrow")
+        try:
+            if args.csv:
+                with atomic_output(tpath, "w") as fh:
+                    table.to_csv(fh, index=False, lineterminator="\n")
+            else:
+                with atomic_output(tpath, "wb") as fh:
+                    table.to_parquet(fh, index=False, engine="pyarrow")
+        except BaseException:
+            out.unlink(missing_ok=True)  # all outputs or none
+            raise
         written.append(str(tpath))
     print(f"ekf-replay: {len(res.states.t_s)} IMU samples, "
           f"{'smoothed' if res.states.smoothed else 'filtered'}; {res.start}")

@@ -4,13 +4,13 @@ from __future__ import annotations
 
 import argparse
 import os
-import sys
 from pathlib import Path
 
 import pandas as pd
 
 from flightlog import atomic_output, read_flight
 from flightlog.merge import MAX_GAP_PERIODS, align_flight
+from taqs.cli.common import say_read_losses
 from taqs.errors import ConfigError
 from taqs.progress import terminal_progress
 
@@ -105,9 +105,7 @@ def run(args: argparse.Namespace) -> int:
                              progress=progress)
     for topic in args.topics or []:
         flight.require(topic, needed_by="export --topics")  # asked for by name: must be there
-    for f in flight.findings:  # what could not be read (a truncated or corrupt log)
-        if f.severity == "error":
-            print(f"{args.log}: {f}", file=sys.stderr)
+    say_read_losses(args.log, flight)  # what could not be read (a truncated or corrupt log)
     paths = export_flight(flight, args.out, args.format, merged=args.merged)
     for p in paths:
         print(p)

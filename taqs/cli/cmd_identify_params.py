@@ -8,6 +8,7 @@ import sys
 from pathlib import Path
 
 from flightlog.fileinfo import file_sha256
+from taqs.cli.common import say_read_losses
 from taqs.errors import ConfigError, LogUnusableError, NotIdentifiableError
 
 __all__ = ["add_parser", "run"]
@@ -103,9 +104,7 @@ def run(args: argparse.Namespace) -> int:
         with terminal_progress(f"read {s.name}", unit="B") as progress:
             flight = _read(s, progress)
         if not args.quiet:  # say what could not be read (a truncated or corrupt log)
-            for f in flight.findings:
-                if f.severity == "error":
-                    print(f"{s}: {f}", file=sys.stderr)
+            say_read_losses(str(s), flight)
         estimate = None
         if args.ekf:
             from estimation import run_ekf

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import argparse
-import hashlib
 import json
 import os
 import sys
@@ -11,6 +10,7 @@ import tomllib
 from pathlib import Path
 from typing import Any
 
+from taqs.cli.common import say_read_losses
 from taqs.errors import ConfigError
 
 __all__ = ["add_parser", "load_gains_file", "load_params_file", "run"]
@@ -76,14 +76,6 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     p.set_defaults(func=run)
 
 
-def _sha256(path: Path) -> str:
-    h = hashlib.sha256()
-    with open(path, "rb") as fh:
-        for block in iter(lambda: fh.read(1 << 20), b""):
-            h.update(block)
-    return h.hexdigest()
-
-
 def load_params_file(path: str) -> dict[str, Any]:
     """PARAMS.json as a dict (through ``sysid.load_params`` when it is there)."""
     p = Path(path)
@@ -132,7 +124,7 @@ def load_gains_file(path: str) -> Any:
 
 
 def run(args: argparse.Namespace) -> int:
-    from flightlog import read_flight
+    from flightlog import file_sha256, read_flight
     from report.build import build_report, write_report
     from report.inputs import LogInfo
     from report.pipeline import prepare_inputs
@@ -151,7 +143,9 @@ def run(args: argparse.Namespace) -> int:
     gains = load_gains_file(args.gains) if args.gains else None
     with terminal_progress("read", unit="msg") as cb:
         flight = read_flight(src, strict=args.strict, progress=cb)
-    info = LogInfo(path=str(src), sha256=_sha256(src), size_bytes=os.path.getsize(src))
+    if not args.quiet:
+        say_read_losses(str(src), flight)  # what could not be read (a truncated or corrupt log)
+    info = LogInfo(path=str(src), sha256=file_sha256(src), size_bytes=os.path.getsize(src))
 
     def stage(name: str) -> Any:
         return terminal_progress(name, unit="step")
