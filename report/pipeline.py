@@ -56,7 +56,8 @@ def ekf_view(result: Any) -> EkfView:
         used = (status == 0) | (status == 3)
         cons = result.consistency.get(name)
         rejected = int(cons.n_rejected) if cons is not None else int(np.sum(status == 1))
-        inn = np.asarray(tr.innovation, float).reshape(np.size(tr.t_s), -1)
+        # (n_events, dof), also for a sensor with no events (reshape(0, -1) is ambiguous)
+        inn = np.asarray(tr.innovation, float).reshape(np.size(tr.t_s), max(int(tr.dof), 1))
         sensors.append(SensorConsistency(
             name=name, t_s=np.asarray(tr.t_s, float)[used], innovation=inn[used],
             nis=np.asarray(tr.nis, float)[used], dof=int(tr.dof), rejected=rejected,

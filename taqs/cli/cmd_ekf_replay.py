@@ -163,7 +163,7 @@ def run(args: argparse.Namespace) -> int:
         skipped = sum(c.skipped.values())
         print(f"{name:9s}{c.n_used:6d}{c.n_rejected:10d}{c.n_out_of_range:14d}{skipped:9d}"
               f"  {_fmt(c.nis_mean, 2):>8s} ({c.dof})  {_fmt(100 * c.within_bounds, 1):>9s} %"
-              + ("  (landed constraint: not judged)" if c.pseudo else ""))
+              + ("  (pseudo-measurement: not judged)" if c.pseudo else ""))
     for which, a in res.accuracy.items():
         print(f"vs /ground_truth ({which}, airborne, {a.n} samples): RMS roll "
               f"{_fmt(a.roll_deg)} deg, pitch {_fmt(a.pitch_deg)} deg, yaw {_fmt(a.yaw_deg)} deg, "
