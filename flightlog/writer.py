@@ -139,7 +139,8 @@ def write_flight(flight: Flight, path: str | os.PathLike[str], encoding: str = "
         if progress is not None:
             progress(k + 1, len(plans) + 1)
     total = sum(int(x.size) for x in stamps)
-    base = np.cumsum([0] + [int(f.size) for f in flats[:-1]]) if flats else []
+    base: np.ndarray = (np.cumsum([0] + [int(f.size) for f in flats[:-1]]) if flats
+                        else np.zeros(0, np.int64))
     data = np.concatenate(flats) if flats else np.zeros(0, np.uint8)
     lengths = np.concatenate(lens) if lens else np.zeros(0, np.int64)
     starts = np.concatenate([np.concatenate([[0], np.cumsum(ln)[:-1]]).astype(np.int64) + b0
