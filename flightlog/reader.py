@@ -13,7 +13,7 @@ from flightlog.columns import PROFILE_TOPICS
 from flightlog.decoders import DECODERS
 from flightlog.findings import quality_findings
 from flightlog.flight import Finding, Flight
-from flightlog.mcap_scan import Channel, McapScan, Schema, scan_mcap
+from flightlog.mcap_scan import MAGIC, OP_HEADER, Channel, McapScan, Schema, scan_mcap
 from flightlog.msgdef import normalize_type_name, registered_type
 from taqs.errors import DataQualityError, LogUnusableError
 from taqs.progress import ProgressCallback
@@ -137,6 +137,11 @@ def read_log(path: str | os.PathLike[str], topics: Iterable[str] | None = None,
         raise LogUnusableError("no message of the profile's topics decodes", path=p)
     if not firsts and not sum(scan.message_counts.values()):
         if scan.truncated_at is not None:
+            first_op = _opcode_after_magic(p) if scan.truncated_at == len(MAGIC) else None
+            if first_op is not None and first_op != OP_HEADER:
+                raise LogUnusableError(f"no MCAP header record after the magic (byte "
+                                       f"{len(MAGIC)} holds opcode 0x{first_op:02x}): corrupt, "
+                                       "or not an MCAP file", path=p)
             raise LogUnusableError(f"truncated at byte {scan.truncated_at} of {scan.size}, "
                                    "before any message", path=p)
         if scan.corrupt_chunks:
@@ -229,3 +234,11 @@ def _type_of(ch: Channel, schema: Schema | None):
     if schema is None:
         return None
     return registered_type(normalize_type_name(schema.name))
+
+
+def _opcode_after_magic(path: str | os.PathLike[str]) -> int | None:
+    """The opcode of the first record (a Header, 0x01, in a valid MCAP), or None if absent."""
+    with open(path, "rb") as fh:
+        fh.seek(len(MAGIC))
+        b = fh.read(1)
+    return b[0] if b else None

@@ -349,6 +349,9 @@ def test_sonar_no_echo_and_flow_quality_zero(tmp_path: Path) -> None:
     (b"", "empty file"),
     (b"hello, this is a text file\n" * 10, "not an MCAP file"),
     (b"\x89MCAP0\r\n", "truncated at byte 8"),
+    # the magic, then garbage: not a cut file, a file that is not MCAP after its first 8 bytes
+    (b"\x89MCAP0\r\n" + bytes([0xF4]) + bytes(range(256)) * 4,
+     "no MCAP header record after the magic"),
     (b"\x89MCAP0\r", "not an MCAP file"),
     (b"ULog\x01\x12\x35\x01" + bytes(100), "a PX4 ULog, not an MCAP file"),
 ])
