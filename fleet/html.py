@@ -75,8 +75,12 @@ def _trend_figure(vehicle: str, g: pd.DataFrame, params: Sequence[str], units: d
     from matplotlib.figure import Figure
 
     n = len(params)
-    fig = Figure(figsize=(9.0, 1.9 * n + 0.6))
+    height_in = 1.9 * n + 0.6
+    fig = Figure(figsize=(9.0, height_in))
     axes = fig.subplots(n, 1, sharex=True, squeeze=False)[:, 0]
+    # the title and the legend live in a fixed 0.6 in band at the top, whatever n is (the
+    # default top margin is a fraction of the height: inches of white space on a tall figure)
+    fig.subplots_adjust(top=1.0 - 0.6 / height_in, hspace=0.15)
     x = np.arange(len(g))
     logs = g["log"].astype(str).to_list()
     ids = (g["result"] if "result" in g.columns else g["log"]).astype(str).to_list()
@@ -96,7 +100,8 @@ def _trend_figure(vehicle: str, g: pd.DataFrame, params: Sequence[str], units: d
         ax.set_ylabel(f"{name}" + (f"\n[{unit}]" if unit else ""), fontsize=8)
         ax.grid(alpha=0.3)
         ax.tick_params(labelsize=7)
-    fig.suptitle(f"vehicle {vehicle}: parameters by flight", fontsize=9, y=1.0 + 0.25 / n)
+    fig.suptitle(f"vehicle {vehicle}: parameters by flight", fontsize=9,
+                 y=1.0 - 0.08 / height_in, va="top")
     from matplotlib.lines import Line2D
 
     fig.legend(handles=[
@@ -104,7 +109,8 @@ def _trend_figure(vehicle: str, g: pd.DataFrame, params: Sequence[str], units: d
         Line2D([], [], marker="s", ls="", mfc="none", mec="#b42318",
                label="jump from the previous flight"),
         Line2D([], [], marker="x", ls="", color="#b45309", label="flight outside a band")],
-        loc="upper center", ncol=3, fontsize=7, frameon=False, bbox_to_anchor=(0.5, 1.0))
+        loc="upper center", ncol=3, fontsize=7, frameon=False,
+        bbox_to_anchor=(0.5, 1.0 - 0.28 / height_in))
     labels = [f"{d or '?'}\n{lg[:18]}" for d, lg in zip(g["date"].to_list(), logs, strict=True)]
     step = max(1, len(x) // 16)
     axes[-1].set_xticks(x[::step], labels[::step], rotation=60, ha="right", fontsize=6)

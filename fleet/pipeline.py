@@ -265,8 +265,10 @@ def stage_claims(ctx: StageContext) -> None:
         _json(ctx, "claims.json", {"status": "missing", "reason": str(exc), "items": []})
         return
     controller = str(flight.metadata.get("taqs.flight", {}).get("controller", "")).lower()
+    case = str(flight.metadata.get("taqs.flight", {}).get("case", "")).lower() or None
     rec = evaluate_claims(view.estimate, refs,
-                          controller=controller if controller in ("pd", "robust") else None)
+                          controller=controller if controller in ("pd", "robust") else None,
+                          case=case)
     suite = ctx.artifacts.get("replay")
     cl = suite.closed_loop if suite is not None else None
     pred = {c.claim.id: c for c in cl.claims} if cl is not None else {}

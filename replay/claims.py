@@ -135,8 +135,14 @@ def claim_windows(traj: Trajectory, refs: References, settle_s: float = 5.0
     return {"hover": hover, "square": square, "takeoff_landing": tol}
 
 
+#: flight cases (``taqs.flight`` ``case``) on which the paper's figures are measured but not
+#: judged: an identification flight perturbs the attitude on purpose
+UNJUDGED_CASES = {"excitation": "an identification flight: the attitude is excited on purpose, "
+                                "so the paper's figures are measured, not judged"}
+
+
 def _result(claim: Claim, t: np.ndarray, err: np.ndarray, mask: np.ndarray,
-            controller: str | None) -> ClaimResult:
+            controller: str | None, case: str | None = None) -> ClaimResult:
     e = np.abs(err[mask])
     e = e[np.isfinite(e)]
     nan = float("nan")
@@ -150,12 +156,14 @@ def _result(claim: Claim, t: np.ndarray, err: np.ndarray, mask: np.ndarray,
     note = ""
     if claim.controller is not None and controller is not None and claim.controller != controller:
         passed, note = None, f"claim is for controller {claim.controller!r}, flight flew {controller!r}"
+    elif case in UNJUDGED_CASES:
+        passed, note = None, UNJUDGED_CASES[case]
     return ClaimResult(claim, p95, float(e.max()), float(mask.sum() * dt), float(tm[0]),
                        float(tm[-1]), True, passed, note)
 
 
 def evaluate_claims(traj: Trajectory, refs: References, *, controller: str | None = None,
-                    settle_s: float = 5.0) -> list[ClaimResult]:
+                    settle_s: float = 5.0, case: str | None = None) -> list[ClaimResult]:
     """Measure every claim of :data:`PAPER_CLAIMS` on ``traj`` against ``refs``.
 
     Parameters
@@ -169,6 +177,9 @@ def evaluate_claims(traj: Trajectory, refs: References, *, controller: str | Non
         measured but not judged.
     settle_s : float
         Settling time (s) skipped at the start of each hover or square window.
+    case : str, optional
+        The flight's case (``taqs.flight`` metadata). On an identification flight
+        (``"excitation"``) every claim is measured but not judged (:data:`UNJUDGED_CASES`).
     """
     t = traj.t_s
     win = claim_windows(traj, refs, settle_s)
@@ -190,5 +201,5 @@ def evaluate_claims(traj: Trajectory, refs: References, *, controller: str | Non
             err = e_xy
         else:
             err = e_z
-        out.append(_result(c, t, err, win[c.case], controller))
+        out.append(_result(c, t, err, win[c.case], controller, case))
     return out

@@ -259,7 +259,7 @@ def claims_section(inp: ReportInputs, summary: dict[str, Any]) -> Section:
         return sec
     controller = summary.get("flight", {}).get("controller")
     rec = evaluate_claims(traj, refs, controller=controller if controller in ("pd", "robust")
-                          else None)
+                          else None, case=summary.get("flight", {}).get("case"))
     out["trajectory_source"] = traj.label
     cl = inp.replay.closed_loop if inp.replay is not None else None
     pred = {c.claim.id: c for c in cl.claims} if cl is not None else {}

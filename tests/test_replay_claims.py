@@ -102,3 +102,23 @@ def test_every_paper_claim_is_evaluated_once() -> None:
     assert bands == {"hover_roll_pitch_robust": 0.6, "hover_roll_pitch_pd": 2.0,
                      "hover_attitude_tracking": 1.0, "hover_position": 0.2,
                      "square_position": 0.2, "takeoff_landing_height": 0.04}
+
+
+def test_an_identification_flight_is_measured_not_judged() -> None:
+    """On case 'excitation' the attitude is perturbed on purpose: the same errors that fail a
+    hover are measured (same numbers) but not judged, and the note says why."""
+    t, pos = _hover()
+    refs = _refs(t, pos)
+    euler = np.zeros((t.size, 3))
+    euler[:, 0] = np.deg2rad(3.0)                  # 3 deg: fails every attitude band
+    hover = _by_id(evaluate_claims(_traj(t, pos, euler), refs, controller="robust"))
+    ident = _by_id(evaluate_claims(_traj(t, pos, euler), refs, controller="robust",
+                                   case="excitation"))
+    assert hover["hover_roll_pitch_robust"].passed is False
+    assert ident["hover_roll_pitch_robust"].passed is None
+    assert ident["hover_roll_pitch_robust"].measured == hover["hover_roll_pitch_robust"].measured
+    assert "identification flight" in ident["hover_attitude_tracking"].note
+    assert all(r.passed is None for r in ident.values())
+    # any other case is judged as before
+    other = _by_id(evaluate_claims(_traj(t, pos, euler), refs, controller="robust", case="hover"))
+    assert other["hover_roll_pitch_robust"].passed is False
