@@ -138,6 +138,14 @@ class IdentificationConfig:
         Newey-West lag window (samples); None chooses it from the residual autocorrelation.
     ground_effect_height_m : float
         Heights below this (m) are used for the ground-effect coefficient.
+    gravity_m_s2 : float
+        Local gravity (m/s^2) the landed accelerometer is compared with to calibrate its z
+        bias; standard gravity by default (local gravity differs by up to 0.3 %, which then
+        shows one for one in ``thrust_to_mass``: give it when known).
+    accel_bias_model_error_m_s2 : float
+        Standard deviation (m/s^2) of the z-accelerometer bias left after the landed
+        calibration (drift over the flight, gravity error), propagated into the height
+        channel's covariance; without landed samples 5 times this (an uncalibrated MEMS bias).
     """
 
     cutoff_hz: float | None = None
@@ -158,6 +166,8 @@ class IdentificationConfig:
     saturation_margin: float = 0.02
     hac_bandwidth: int | None = None
     ground_effect_height_m: float = 0.6
+    gravity_m_s2: float = 9.80665
+    accel_bias_model_error_m_s2: float = 0.01
 
     def __post_init__(self) -> None:
         if self.cutoff_hz is not None and not (self.cutoff_hz > 0):
@@ -187,3 +197,10 @@ class IdentificationConfig:
             raise ConfigError("saturation_margin must be in [0, 0.5)")
         if self.hac_bandwidth is not None and self.hac_bandwidth < 0:
             raise ConfigError("hac_bandwidth must be >= 0 samples or None")
+        if not (math.isfinite(self.gravity_m_s2) and 9.7 < self.gravity_m_s2 < 9.9):
+            raise ConfigError("gravity_m_s2 must be in (9.7, 9.9) m/s^2, not "
+                              f"{self.gravity_m_s2!r}")
+        if not (math.isfinite(self.accel_bias_model_error_m_s2)
+                and self.accel_bias_model_error_m_s2 >= 0):
+            raise ConfigError("accel_bias_model_error_m_s2 must be >= 0 m/s^2, not "
+                              f"{self.accel_bias_model_error_m_s2!r}")

@@ -10,8 +10,12 @@ channels (the same motors), ``h`` the height of the centre of mass above the flo
 ``kappa = (R / 4)^2`` the Cheeseman-Bennett ground-effect coefficient (R an equivalent rotor
 radius; hubs sit close to the centre of mass on the TAQS, so h is the sonar height). kappa is
 fitted only when the flight has samples below ``ground_effect_height_m``; otherwise it is not
-identified. No accelerometer bias is fitted in z: at hover it is collinear with the thrust term
-(the bias then shows in m_eff, about 0.4 % per 0.04 m/s^2).
+identified. The accelerometer's z bias cannot be fitted in flight -- at hover it is collinear
+with the thrust term, 0.6 % of m_eff per 0.06 m/s^2 -- so it is calibrated per flight on the
+landed, still samples (``accel_z - g cos(phi) cos(theta)``, :func:`landed_accel_z_bias`) and
+subtracted. What the calibration leaves (its noise, drift over the flight, local gravity) is
+an explicit model-error term ``accel_bias_model_error_m_s2`` per flight, propagated through
+the fit's sensitivity into the covariance on top of the Newey-West sandwich.
 """
 
 from __future__ import annotations
@@ -28,7 +32,7 @@ from .segments import runs
 from .uncertainty import choose_bandwidth, hac_covariance
 from .validation import FitMetrics, fit_metrics
 
-__all__ = ["LinearChannelFit", "fit_drag", "fit_height", "velocity_body"]
+__all__ = ["LinearChannelFit", "fit_drag", "fit_height", "landed_accel_z_bias", "velocity_body"]
 
 
 @dataclass(frozen=True)
@@ -44,6 +48,7 @@ class LinearChannelFit:
     n_rows: int
     success: bool = True
     message: str = ""
+    accel_bias_z_m_s2: tuple[float | None, ...] = ()
 
 
 def velocity_body(v_W: np.ndarray, euler_rad: np.ndarray) -> np.ndarray:
@@ -72,6 +77,34 @@ def _slices(masks: list[np.ndarray]) -> list[slice]:
     return out
 
 
+def landed_accel_z_bias(data: ChannelData, gravity_m_s2: float = 9.80665
+                        ) -> tuple[float, float, int] | None:
+    """z-accelerometer bias from the landed, still samples of one flight.
+
+    Samples disarmed, with body rates under 0.05 rad/s and ``|accel_z - g| < 0.5 m/s^2``
+    (on the gear, not being handled); the bias is ``mean(accel_z - g cos(phi) cos(theta))``.
+
+    Returns
+    -------
+    (bias_m_s2, std_m_s2, n) or None
+        None with fewer than 50 such samples. ``std_m_s2`` is the standard error of the mean
+        from 25-sample block means (the accelerometer noise is not white after its filter).
+    """
+    az = data.accel_B_m_s2[:, 2]
+    eul = np.nan_to_num(data.euler_rad)
+    g = gravity_m_s2 * np.cos(eul[:, 0]) * np.cos(eul[:, 1])
+    still = np.linalg.norm(np.nan_to_num(data.rates_rad_s, nan=1.0), axis=1) < 0.05
+    ok = (~data.armed) & still & np.isfinite(az) & (np.abs(np.nan_to_num(az) - g) < 0.5)
+    n = int(ok.sum())
+    if n < 50:
+        return None
+    e = (az - g)[ok]
+    nb = n // 25
+    blocks = e[: nb * 25].reshape(nb, 25).mean(axis=1)
+    std = float(np.std(blocks, ddof=1) / np.sqrt(nb)) if nb > 1 else float(np.std(e))
+    return float(np.mean(e)), std, n
+
+
 def _height_rows(data: ChannelData, mask: np.ndarray, tau: float, dl: float
                  ) -> tuple[np.ndarray, ...] | None:
     ok = mask & np.isfinite(data.accel_B_m_s2[:, 2]) & np.isfinite(data.z_m)
@@ -91,14 +124,25 @@ def fit_height(flights: list[tuple[ChannelData, np.ndarray, np.ndarray]], tau_m_
     ----------
     flights : list of (ChannelData, train_mask, validation_mask)
     """
-    rows_t = [_height_rows(d, mt, tau_m_s, delay_s) for d, mt, _ in flights]
-    rows_v = [_height_rows(d, mv, tau_m_s, delay_s) for d, _, mv in flights]
+    cal = [landed_accel_z_bias(d, config.gravity_m_s2) for d, _, _ in flights]
+    # per flight: bias subtracted and the std of what is left (model error + calibration)
+    me = config.accel_bias_model_error_m_s2
+    bias = [0.0 if c is None else c[0] for c in cal]
+    bias_sd = [5.0 * me if c is None else float(np.hypot(me, c[1])) for c in cal]
+
+    def rows(j: int, m: np.ndarray) -> tuple[np.ndarray, ...] | None:
+        r = _height_rows(flights[j][0], m, tau_m_s, delay_s)
+        return None if r is None else (r[0] - bias[j],) + r[1:]
+
+    rows_t = [rows(j, mt) for j, (_, mt, _) in enumerate(flights)]
+    rows_v = [rows(j, mv) for j, (_, _, mv) in enumerate(flights)]
     rt = [r for r in rows_t if r is not None]
     if not rt:
         return None
     y, u4, h, vz = (np.concatenate([r[i] for r in rt]) for i in range(4))
-    masks = [r[4][r[4]] for r in rt]  # contiguity within each flight
-    masks = [r[4] for r in rt]
+    masks = [r[4] for r in rt]  # contiguity within each flight
+    owner = np.concatenate([np.full(r[0].size, j) for j, r in enumerate(rows_t)
+                            if r is not None])
     hmin = float(np.min(h))
     fit_ge = hmin < config.ground_effect_height_m
     kmax = 0.8 * hmin ** 2
@@ -130,6 +174,10 @@ def fit_height(flights: list[tuple[ChannelData, np.ndarray, np.ndarray]], tau_m_
         J[:, i] = (fun(xp) - fun(xm)) / (2 * hstep)
     bw = choose_bandwidth(r) if config.hac_bandwidth is None else config.hac_bandwidth
     cov, _ = hac_covariance(J, r, bw, _slices(masks))
+    # the bias left in each flight's accel z shifts the solution by pinv(J) 1_j per m/s^2
+    for j in np.unique(owner):
+        sens = np.linalg.lstsq(J, (owner == j).astype(float), rcond=None)[0]
+        cov = cov + np.outer(sens, sens) * bias_sd[int(j)] ** 2
     full = x if fit_ge else np.array([x[0], 0.0, x[1]])
     if fit_ge:
         covf = cov
@@ -145,6 +193,8 @@ def fit_height(flights: list[tuple[ChannelData, np.ndarray, np.ndarray]], tau_m_
     return LinearChannelFit(names=["thrust_to_mass", "ground_effect_kappa", "drag_z"],
                             theta=full, cov=covf, hac_bandwidth=int(bw), train=train,
                             validation=val, n_rows=int(y.size), success=bool(res.status > 0),
+                            accel_bias_z_m_s2=tuple(None if c is None else c[0]
+                                                    for c in cal),
                             message=("" if fit_ge else
                                      f"no samples below {config.ground_effect_height_m} m: "
                                      "ground effect not identified"))
