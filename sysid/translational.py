@@ -15,7 +15,9 @@ with the thrust term, 0.6 % of m_eff per 0.06 m/s^2 -- so it is calibrated per f
 landed, still samples (``accel_z - g cos(phi) cos(theta)``, :func:`landed_accel_z_bias`) and
 subtracted. What the calibration leaves (its noise, drift over the flight, local gravity) is
 an explicit model-error term ``accel_bias_model_error_m_s2`` per flight, propagated through
-the fit's sensitivity into the covariance on top of the Newey-West sandwich.
+the fit's sensitivity into the covariance on top of the Newey-West sandwich. The term also
+covers what the thrust model leaves: at a near-constant hover height kappa and the thrust
+term trade against each other, and the sonar height is not the hubs' (the ground effect's).
 """
 
 from __future__ import annotations
@@ -82,7 +84,8 @@ def landed_accel_z_bias(data: ChannelData, gravity_m_s2: float = 9.80665
     """z-accelerometer bias from the landed, still samples of one flight.
 
     Samples disarmed, with body rates under 0.05 rad/s and ``|accel_z - g| < 0.5 m/s^2``
-    (on the gear, not being handled); the bias is ``mean(accel_z - g cos(phi) cos(theta))``.
+    (on the gear, not being handled), those before the first arming when there are 50; the
+    bias is ``mean(accel_z - g cos(phi) cos(theta))``.
 
     Returns
     -------
@@ -95,6 +98,12 @@ def landed_accel_z_bias(data: ChannelData, gravity_m_s2: float = 9.80665
     g = gravity_m_s2 * np.cos(eul[:, 0]) * np.cos(eul[:, 1])
     still = np.linalg.norm(np.nan_to_num(data.rates_rad_s, nan=1.0), axis=1) < 0.05
     ok = (~data.armed) & still & np.isfinite(az) & (np.abs(np.nan_to_num(az) - g) < 0.5)
+    if data.armed.any():
+        # the start, before the first arming: after a landing the vehicle may rest tilted
+        # on its gear or on an unlevel spot (0.1-0.2 m/s^2 apart on the sample flights)
+        pre = ok & (np.arange(ok.size) < int(np.argmax(data.armed)))
+        if pre.sum() >= 50:
+            ok = pre
     n = int(ok.sum())
     if n < 50:
         return None
@@ -151,9 +160,11 @@ def fit_height(flights: list[tuple[ChannelData, np.ndarray, np.ndarray]], tau_m_
         ge = 1.0 / (1.0 - np.minimum(x[1], kmax) / np.maximum(h_, 1e-3) ** 2)
         return x[0] * u4_ * ge - x[2] * vz_
 
+    def x3(x: np.ndarray) -> np.ndarray:
+        return x if fit_ge else np.array([x[0], 0.0, x[1]])
+
     def fun(x: np.ndarray) -> np.ndarray:
-        xx = x if fit_ge else np.array([x[0], 0.0, x[1]])
-        return y - model(xx, u4, h, vz)
+        return y - model(x3(x), u4, h, vz)
 
     A = np.column_stack([u4, -vz])
     th0 = np.linalg.lstsq(A, y, rcond=None)[0]
