@@ -75,3 +75,16 @@ def test_simulated_identification_flight_against_truth(tmp_path) -> None:
         # benchmarks/bench_sysid_accuracy.py)
         assert abs(v / t - 1) < 0.03 and abs(v - t) < 3 * s, (name, v, s, t)
     assert abs(p["tau_m"]["value"] - truth["motor_tau_s"]) < 0.005
+
+
+def test_cli_gravity_argument_is_checked_and_recorded(tmp_path, peer_ros2, capsys) -> None:
+    """--gravity-m-s2 reaches the identification (method_settings) and a value outside
+    (9.7, 9.9) m/s^2 is a bad argument (exit 4, one line naming it, nothing written)."""
+    out = tmp_path / "p.json"
+    assert main(["identify-params", str(peer_ros2), "--out", str(out), "--gravity-m-s2", "5",
+                 "-q"]) == 4
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "gravity_m_s2" in err[0] and not out.exists()
+    assert main(["identify-params", str(peer_ros2), "--out", str(out), "--gravity-m-s2", "9.81",
+                 "-q"]) == 0
+    assert json.loads(out.read_text())["method"]["gravity_m_s2"] == 9.81

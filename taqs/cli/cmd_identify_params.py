@@ -58,6 +58,9 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
                    "difference: unbiased in closed loop)")
     p.add_argument("--validation-fraction", type=float, default=0.25,
                    help="share of each flight's usable samples held out (default 0.25)")
+    p.add_argument("--gravity-m-s2", type=float, default=9.80665, metavar="G",
+                   help="local gravity (m/s^2, default 9.80665); its error goes one for one "
+                   "into thrust_to_mass")
     p.add_argument("--quiet", "-q", action="store_true", help="print only errors")
     p.set_defaults(func=run)
 
@@ -95,7 +98,8 @@ def run(args: argparse.Namespace) -> int:
         raise ConfigError(f"{out}: is a folder; --out names the file to write")
     try:
         config = IdentificationConfig(cutoff_hz=args.cutoff_hz, estimator=args.estimator,
-                                      validation_fraction=args.validation_fraction)
+                                      validation_fraction=args.validation_fraction,
+                                      gravity_m_s2=args.gravity_m_s2)
     except ValueError as exc:
         raise ConfigError(str(exc)) from exc
 
