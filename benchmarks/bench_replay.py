@@ -47,18 +47,9 @@ def _closed_loop(rec, refs, model, gains, vehicle, t_end_s=None, numpy_plant=Fal
 
     original = plant.advance
     if numpy_plant:
-        from sim.dynamics import rk4_step
+        from sim.dynamics import numpy_advance
 
-        v = model.vehicle
-
-        def advance_numpy(x, p, cmd, wind, ring, step0, n_steps, dt):
-            nr = ring.shape[0]
-            for s in range(step0, step0 + n_steps):
-                ring[s % nr] = cmd
-                x = rk4_step(x, ring[(s - (nr - 1)) % nr], wind, dt, v)
-            return x
-
-        plant.advance = advance_numpy
+        plant.advance = numpy_advance(model.vehicle)
     try:
         ctrl = RobustController(gains, vehicle)
         res = replay_closed_loop(rec, refs, model, ctrl, config=ReplayConfig(t_end_s=t_end_s))

@@ -29,20 +29,11 @@ def _closed_loop_rate(duration_s: float, numpy_plant: bool) -> float:
         t0 = time.perf_counter()
         simulate("hover", 1, duration_s=duration_s)
         return duration_s / (time.perf_counter() - t0)
-    from sim.dynamics import rk4_step
+    from sim.dynamics import numpy_advance
     from sim.params import VehicleParams
 
-    v = VehicleParams()
     original = cl.advance
-
-    def advance_numpy(x, p, cmd, wind, ring, step0, n_steps, dt):
-        nr = ring.shape[0]
-        for s in range(step0, step0 + n_steps):
-            ring[s % nr] = cmd
-            x = rk4_step(x, ring[(s - (nr - 1)) % nr], wind, dt, v)
-        return x
-
-    cl.advance = advance_numpy  # type: ignore[assignment]
+    cl.advance = numpy_advance(VehicleParams())  # type: ignore[assignment]
     try:
         t0 = time.perf_counter()
         simulate("hover", 1, duration_s=duration_s)

@@ -39,6 +39,7 @@ __all__ = [
     "N_STATE",
     "R_from_quat",
     "euler_zyx_from_R",
+    "numpy_advance",
     "ground_effect_factor",
     "plant_derivative",
     "quat_from_euler_zyx",
@@ -194,3 +195,18 @@ def rest_state(params: VehicleParams) -> np.ndarray:
     x[2] = params.sonar_height_m
     x[6] = 1.0
     return x
+
+
+def numpy_advance(params: VehicleParams):
+    """A drop-in for the compiled ``sim.plant.advance`` that steps :func:`rk4_step` in plain
+    numpy (the reference dynamics): same signature, same delay line; the packed parameter
+    array ``p`` is ignored in favour of ``params``. For benchmarks and equivalence checks."""
+
+    def advance(x, p, cmd, wind, ring, step0, n_steps, dt):  # noqa: ARG001 - same signature
+        nr = ring.shape[0]
+        for s in range(step0, step0 + n_steps):
+            ring[s % nr] = cmd
+            x = rk4_step(x, ring[(s - (nr - 1)) % nr], wind, dt, params)
+        return x
+
+    return advance

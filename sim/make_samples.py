@@ -47,21 +47,11 @@ def _same_flight(a: Path, b: Path) -> bool:
 
     Decoded, not byte for byte: the writer may change its chunking without changing the data.
     """
-    import pandas as pd
-
     from flightlog import read_flight
 
     if not a.exists():
         return False
-    fa, fb = read_flight(a), read_flight(b)
-    if fa.metadata != fb.metadata or set(fa.topics) != set(fb.topics) or fa.t0_ns != fb.t0_ns:
-        return False
-    for name, df in fa.topics.items():
-        try:
-            pd.testing.assert_frame_equal(df, fb.topics[name], check_exact=True)
-        except AssertionError:
-            return False
-    return True
+    return read_flight(a).equals(read_flight(b))
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -57,6 +57,24 @@ def test_numba_trajectory_equals_numpy_reference() -> None:
     assert x_ref[2] > V.sonar_height_m + 1e-3          # it did leave the floor
 
 
+
+def test_numpy_advance_is_a_drop_in_for_the_compiled_delay_line() -> None:
+    """sim.dynamics.numpy_advance (the benchmarks' reference plant) steps the same delay line
+    as the compiled plant.advance: same state after 10 control periods of 10 steps with a
+    12-step transport delay (tolerance: rounding over 100 RK4 steps)."""
+    nr = 13
+    ring_nb, ring_np = np.zeros((nr, 4)), np.zeros((nr, 4))
+    x_nb = x_np = D.rest_state(V)
+    ref = D.numpy_advance(V)
+    wind = np.array([0.2, 0.0, 0.0])
+    for k in range(10):
+        cmd = np.full(4, 4.8) + 0.5 * np.sin(k + np.arange(4))
+        x_nb = P.advance(x_nb, PV, cmd, wind, ring_nb, 10 * k, 10, 1e-3)
+        x_np = ref(x_np, PV, cmd, wind, ring_np, 10 * k, 10, 1e-3)
+    np.testing.assert_allclose(x_np, x_nb, rtol=1e-9, atol=1e-10)
+    np.testing.assert_array_equal(ring_np, ring_nb)
+    assert x_np[2] > V.sonar_height_m                  # the commands reached the rotors
+
 def _free(v: VehicleParams) -> VehicleParams:
     return dataclasses.replace(v, drag_xy_n_s_m=0.0, drag_z_n_s_m=0.0)
 
