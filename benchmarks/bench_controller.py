@@ -13,12 +13,8 @@ import control
 import numpy as np
 
 from benchmarks.table import Row, print_table
-from controller import (
-    ControllerGains,
-    NominalVehicle,
-    RobustController,
-    Setpoint,
-    StateEstimate,
+from taqs.controller import (
+    ControllerGains, NominalVehicle, RobustController, Setpoint, StateEstimate,
     compensator_state_space,
 )
 

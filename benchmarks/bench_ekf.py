@@ -31,9 +31,9 @@ def _rate(fn, n: int, reps: int) -> float:
 
 
 def main(argv: list[str]) -> None:
-    import estimation
-    from estimation import EkfConfig, run_ekf
-    from flightlog import read_flight
+    from taqs import estimation
+    from taqs.estimation import EkfConfig, run_ekf
+    from taqs.flightlog import read_flight
 
     try:  # one core, as the target says: no BLAS worker threads for either side
         from threadpoolctl import threadpool_limits

@@ -32,9 +32,9 @@ def _flights(quick: bool) -> list[Path]:
 
 def _onboard(flight, airborne_height_m: float):
     """The accuracy of the log's own /state_estimate, as a StateTrajectory-like object."""
-    from estimation import accuracy_against_truth
-    from estimation.result import StateTrajectory
-    from estimation.rotation import quat_from_euler_zyx
+    from taqs.estimation import accuracy_against_truth
+    from taqs.estimation import StateTrajectory
+    from taqs.estimation._rotation import quat_from_euler_zyx
 
     se = flight.topics.get("/state_estimate")
     if se is None or len(se) < 2:
@@ -52,8 +52,8 @@ def _onboard(flight, airborne_height_m: float):
 
 
 def main(argv: list[str]) -> None:
-    from estimation import run_ekf
-    from flightlog import read_flight
+    from taqs.estimation import run_ekf
+    from taqs.flightlog import read_flight
 
     quick = "--quick" in argv
     summary: list[Row] = []
@@ -104,9 +104,9 @@ def _x500() -> None:
     only, no rotor drag) as the baseline, measured in the same run."""
     import time
 
-    from estimation import EkfConfig, run_ekf
-    from estimation.consistency import truth_on_time_base
-    from flightlog import import_ulog
+    from taqs.estimation import EkfConfig, run_ekf
+    from taqs.estimation import truth_on_time_base
+    from taqs.flightlog import import_ulog
 
     path = ROOT / "data" / "real" / "ulog" / \
         "auterion_x500v2_fmuv6xrt_mission_failsafe_badmsgid.ulg"

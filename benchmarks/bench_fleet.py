@@ -1,6 +1,6 @@
 """Fleet throughput: logs per minute for 1, 2 and all cores and on a LocalCluster.
 
-The fleet is made from the bundled peer logs (``fleet.demo.make_demo_fleet``: cropped copies on
+The fleet is made from the bundled peer logs (``fleet._demo.make_demo_fleet``: cropped copies on
 several vehicles and days, each with its own content). Every configuration processes the same
 logs from scratch (``force=True``) into its own results folder, with the toolkit's real stages.
 The baseline is one process (``--jobs 1``) measured in the same run; the ratio is the scaling.
@@ -70,7 +70,7 @@ class Measured:
 
 
 def _run(inputs: Path, out: Path, repeat: int = 1, client=None, **kw) -> Measured:
-    from fleet import run_batch
+    from taqs.fleet import run_batch
 
     best: Measured | None = None
     for _ in range(repeat):
@@ -89,11 +89,11 @@ def _run(inputs: Path, out: Path, repeat: int = 1, client=None, **kw) -> Measure
 def main(argv: list[str]) -> None:
     from distributed import Client, LocalCluster
 
-    from fleet import BatchSettings
-    from fleet.demo import make_demo_fleet
-    from fleet.executors import available_cores
-    from fleet.pipeline import warm_up
-    from fleet.table import stage_timings
+    from taqs.fleet import BatchSettings
+    from taqs.fleet._demo import make_demo_fleet
+    from taqs.fleet._executors import available_cores
+    from taqs.fleet._pipeline import warm_up
+    from taqs.fleet import stage_timings
 
     ap = argparse.ArgumentParser(prog="bench_fleet")
     ap.add_argument("--quick", action="store_true")

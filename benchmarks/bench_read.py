@@ -89,8 +89,8 @@ def main(argv: list[str]) -> None:
     from mcap.reader import make_reader
     from mcap_ros2.decoder import DecoderFactory
 
-    import flightlog
-    from flightlog.synthetic import synthetic_flight
+    from taqs import flightlog
+    from taqs.flightlog._synthetic import synthetic_flight
 
     quick = "--quick" in argv
     duration = 120.0 if quick else 600.0

@@ -27,9 +27,9 @@ SAMPLE = Path(__file__).resolve().parent.parent / "data" / "samples" / "takeoff_
 
 
 def _setup():
-    from flightlog import read_flight
-    from replay import References, Trajectory, identified_model
-    from replay.suite import nominal_vehicle, resolve_gains
+    from taqs.flightlog import read_flight
+    from taqs.replay import References, Trajectory, identified_model
+    from taqs.replay._suite import nominal_vehicle, resolve_gains
 
     flight = read_flight(SAMPLE)
     rec = Trajectory.from_flight(flight, "/state_estimate")
@@ -41,13 +41,13 @@ def _setup():
 
 
 def _closed_loop(rec, refs, model, gains, vehicle, t_end_s=None, numpy_plant=False) -> float:
-    from controller import RobustController
-    from replay import ReplayConfig, replay_closed_loop
-    from sim import plant
+    from taqs.controller import RobustController
+    from taqs.replay import ReplayConfig, replay_closed_loop
+    from taqs.sim import _plant as plant
 
     original = plant.advance
     if numpy_plant:
-        from sim.dynamics import numpy_advance
+        from taqs.sim._dynamics import numpy_advance
 
         plant.advance = numpy_advance(model.vehicle)
     try:
@@ -68,8 +68,8 @@ def main(argv: list[str]) -> None:
     base_window = 2.0 if quick else 6.0
     slow = _closed_loop(rec, refs, model, gains, vehicle, t_end_s=base_window, numpy_plant=True)
 
-    from controller import RobustController
-    from replay import replay_open_loop, run_what_if
+    from taqs.controller import RobustController
+    from taqs.replay import replay_open_loop, run_what_if
 
     ctl = flight.topics["/control"]
     t0 = time.perf_counter()
@@ -81,7 +81,7 @@ def main(argv: list[str]) -> None:
     def make(g, use_sc):
         return RobustController(g, vehicle, use_compensator=use_sc)
 
-    from replay import ReplayConfig, equivalent_disturbance, replay_closed_loop
+    from taqs.replay import ReplayConfig, equivalent_disturbance, replay_closed_loop
 
     t0 = time.perf_counter()
     dist = equivalent_disturbance(rec, ctl.index.to_numpy(float),

@@ -22,8 +22,8 @@ SAMPLE = Path(__file__).resolve().parent.parent / "data" / "samples" / "takeoff_
 
 
 def _report(out_dir: Path, what_if: str) -> tuple[float, dict[str, float], float]:
-    from flightlog import read_flight
-    from report import LogInfo, build_report, prepare_inputs, write_report
+    from taqs.flightlog import read_flight
+    from taqs.report import LogInfo, build_report, prepare_inputs, write_report
 
     t0 = time.perf_counter()
     flight = read_flight(SAMPLE)

@@ -21,16 +21,16 @@ from benchmarks.table import Row, print_table
 
 
 def _closed_loop_rate(duration_s: float, numpy_plant: bool) -> float:
-    import sim.closed_loop as cl
-    from sim import simulate
+    import taqs.sim._closed_loop as cl
+    from taqs.sim import simulate
 
     if not numpy_plant:
         simulate("hover", 0, duration_s=1.0)                 # compile / load the numba cache
         t0 = time.perf_counter()
         simulate("hover", 1, duration_s=duration_s)
         return duration_s / (time.perf_counter() - t0)
-    from sim.dynamics import numpy_advance
-    from sim.params import VehicleParams
+    from taqs.sim._dynamics import numpy_advance
+    from taqs.sim import VehicleParams
 
     original = cl.advance
     cl.advance = numpy_advance(VehicleParams())  # type: ignore[assignment]
@@ -43,9 +43,9 @@ def _closed_loop_rate(duration_s: float, numpy_plant: bool) -> float:
 
 
 def _plant_rate(n: int, compiled: bool) -> float:
-    from sim import dynamics as D
-    from sim import plant as P
-    from sim.params import VehicleParams, pack_params
+    from taqs.sim import _dynamics as D
+    from taqs.sim import _plant as P
+    from taqs.sim._params import VehicleParams, pack_params
 
     v = VehicleParams()
     p = pack_params(v)

@@ -30,16 +30,12 @@ def _best_of(fn, n: int = 3, clock=time.perf_counter) -> float:  # type: ignore[
 
 
 def main(argv: list[str]) -> None:
-    from sysid import (
-        IdentificationConfig,
-        SyntheticTruth,
-        VehicleConstants,
-        channel_data_from_flight,
-        identify,
+    from taqs.sysid import (
+        IdentificationConfig, SyntheticTruth, VehicleConstants, channel_data_from_flight, identify,
         synthetic_flight,
     )
-    from sysid.attitude import build_design
-    from sysid.segments import select_segments
+    from taqs.sysid import build_design
+    from taqs.sysid import select_segments
 
     quick = "--quick" in argv
     dur = 120.0 if quick else 600.0
@@ -73,7 +69,7 @@ def main(argv: list[str]) -> None:
                 higher_is_better=False)]
     sample = ROOT / "data" / "samples" / "square.mcap"
     if sample.exists():
-        from flightlog import read_flight
+        from taqs.flightlog import read_flight
         fl = read_flight(sample)
         d = channel_data_from_flight(fl)
         v = VehicleConstants.from_metadata(fl.metadata)

@@ -30,7 +30,7 @@ NAMES = ("b_phi", "b_theta", "b_psi")
 
 
 def _vehicle(seed: int):  # type: ignore[no-untyped-def]
-    from sim.params import VehicleParams
+    from taqs.sim import VehicleParams
     rng = np.random.default_rng(10_000 + seed)
     v = VehicleParams()
     s = rng.uniform(0.85, 1.15, 3)
@@ -41,8 +41,10 @@ def _vehicle(seed: int):  # type: ignore[no-untyped-def]
 
 def run_one(case: str, seed: int, duration_s: float | None = None) -> dict[str, object]:
     """Fly one case and identify it twice (ours and the OLS baseline); values and truths."""
-    from sim.flights import simulate
-    from sysid import IdentificationConfig, VehicleConstants, channel_data_from_flight, identify
+    from taqs.sim import simulate
+    from taqs.sysid import (
+        IdentificationConfig, VehicleConstants, channel_data_from_flight, identify,
+    )
     vehicle = _vehicle(seed)
     sim = simulate(case, seed, vehicle=vehicle, duration_s=duration_s)
     data = channel_data_from_flight(sim.flight)

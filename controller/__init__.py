@@ -19,32 +19,22 @@ Pure laws (``controller.laws``): ``position_simplified``, ``position_full``,
 ``compensator_state_space``, ``discretize_zoh``, ``bumpless_state``.
 
 Analysis with python-control (``controller.analysis``, not imported here so that the step
-never loads python-control): see its docstring. ``python -m controller.paper_check`` prints the
+never loads python-control): see its docstring. ``python -m taqs.controller.paper_check`` prints the
 paper-gain tables of docs/controller.md.
 """
 
-from controller.compensator import bumpless_state, compensator_state_space, discretize_zoh
-from controller.geometry import RotorGeometry
-from controller.laws import (
-    euler_rates_zyx,
-    height_thrust,
-    position_full,
-    position_heading,
-    position_simplified,
-    sat,
+from taqs.controller._compensator import bumpless_state, compensator_state_space, discretize_zoh
+from taqs.controller._geometry import RotorGeometry
+from taqs.controller._laws import (
+    euler_rates_zyx, height_thrust, position_full, position_heading, position_simplified, sat,
 )
-from controller.mixer import Mixer
-from controller.params import (
-    GAINS_RECORD,
-    VEHICLE_RECORD,
-    AttitudeGains,
-    CompensatorGains,
-    ControllerGains,
-    NominalVehicle,
+from taqs.controller._mixer import Mixer
+from taqs.controller._params import (
+    GAINS_RECORD, VEHICLE_RECORD, AttitudeGains, CompensatorGains, ControllerGains, NominalVehicle,
     PositionGains,
 )
-from controller.robust import RobustController
-from controller.types import ControlOutput, Setpoint, StateEstimate
+from taqs.controller._robust import RobustController
+from taqs.controller._types import ControlOutput, Setpoint, StateEstimate
 
 __all__ = [
     "GAINS_RECORD",

@@ -1,5 +1,5 @@
 """Check the paper's gains on a sampled plant with motor lag and delay; find the nearest gains
-that work. ``python -m controller.paper_check`` prints the tables kept in docs/controller.md.
+that work. ``python -m taqs.controller.paper_check`` prints the tables kept in docs/controller.md.
 """
 
 from __future__ import annotations
@@ -10,9 +10,13 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from controller.analysis import attitude_matrices, filter_bandwidth, gamma_theorem1, is_hurwitz
-from controller.loops import LoopAnalysis, PlantModel, attitude_loop, height_loop, horizontal_loop
-from controller.params import ControllerGains, NominalVehicle, PositionGains
+from taqs.controller._analysis import (
+    attitude_matrices, filter_bandwidth, gamma_theorem1, is_hurwitz,
+)
+from taqs.controller._loops import (
+    LoopAnalysis, PlantModel, attitude_loop, height_loop, horizontal_loop,
+)
+from taqs.controller._params import ControllerGains, NominalVehicle, PositionGains
 
 #: (kzp, kzd) pairs tabulated by :func:`main`: the paper's, the mass-carrying reading of eq. 5,
 #: the nearest kzd at kzp = 2.5, the simulator's sample gains and the suggested ones.

@@ -35,17 +35,15 @@ messages   the output topics and their message types
 events     from DataFrames to IMU arrays, measurement events and the initial state
 """
 
-from estimation.api import BACKENDS, run_ekf
-from estimation.config import EkfConfig
-from estimation.consistency import accuracy_against_truth, nees_against_truth, truth_on_time_base
-from estimation.messages import register_types, result_topics
-from estimation.result import (
-                                    AccuracySummary,
-                                    EstimationResult,
-                                    InnovationTrace,
-                                    NeesSummary,
-                                    SensorConsistency,
-                                    StateTrajectory,
+from taqs.estimation._api import BACKENDS, run_ekf
+from taqs.estimation._config import EkfConfig
+from taqs.estimation._consistency import (
+    accuracy_against_truth, nees_against_truth, truth_on_time_base,
+)
+from taqs.estimation._messages import register_types, result_topics
+from taqs.estimation._result import (
+    AccuracySummary, EstimationResult, InnovationTrace, NeesSummary, SensorConsistency,
+    StateTrajectory,
 )
 
 __all__ = [

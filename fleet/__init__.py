@@ -23,15 +23,17 @@ Layout of a results folder and the up-to-date rule: :mod:`fleet.results`; the ba
 :mod:`fleet.executors`; the command: ``taqs batch`` (docs/fleet.md).
 """
 
-from fleet.batch import BatchResult, LogStatus, run_batch
-from fleet.discover import LogFile, find_logs
-from fleet.html import build_fleet_report
-from fleet.pipeline import default_stages
-from fleet.runner import LogOutcome, LogTask, process_log
-from fleet.settings import BatchSettings, settings_hash
-from fleet.stage import Check, Parameter, Stage, StageContext
-from fleet.table import build_fleet_table, stage_timings, write_fleet_table
-from fleet.trends import BandFailure, Drift, Jump, band_failures, parameter_drifts, parameter_jumps
+from taqs.fleet._batch import BatchResult, LogStatus, run_batch
+from taqs.fleet._discover import LogFile, find_logs
+from taqs.fleet._html import build_fleet_report
+from taqs.fleet._pipeline import default_stages
+from taqs.fleet._runner import LogOutcome, LogTask, process_log
+from taqs.fleet._settings import BatchSettings, settings_hash
+from taqs.fleet._stage import Check, Parameter, Stage, StageContext
+from taqs.fleet._table import build_fleet_table, stage_timings, write_fleet_table
+from taqs.fleet._trends import (
+    BandFailure, Drift, Jump, band_failures, parameter_drifts, parameter_jumps,
+)
 
 __all__ = [
     "BandFailure",

@@ -28,17 +28,19 @@ PX4 ULog import (docs/ulog-import.md)
     px4_to_taqs(kind, values, yaw0_rad=, origin_ned_m=, inverse=)   FRD/NED -> FLU/z-up
 """
 
-from flightlog.atomic import atomic_output, write_bytes_atomic, write_text_atomic
-from flightlog.columns import PROFILE_TOPICS, PROFILE_TYPES, TopicSpec, profile_columns
-from flightlog.fileinfo import file_sha256
-from flightlog.findings import CODES as FINDING_CODES
-from flightlog.flight import Finding, Flight
-from flightlog.merge import align_flight
-from flightlog.msgdef import MessageType, register_message_type, registered_type, registered_types
-from flightlog.px4_frames import px4_to_taqs
-from flightlog.reader import LogRead, read_flight, read_log
-from flightlog.ulog import NotMulticopterError, import_ulog
-from flightlog.writer import write_flight
+from taqs.flightlog._atomic import atomic_output, write_bytes_atomic, write_text_atomic
+from taqs.flightlog._columns import PROFILE_TOPICS, PROFILE_TYPES, TopicSpec, profile_columns
+from taqs.flightlog._fileinfo import file_sha256
+from taqs.flightlog._findings import CODES as FINDING_CODES
+from taqs.flightlog._flight import Finding, Flight
+from taqs.flightlog._merge import align_flight
+from taqs.flightlog._msgdef import (
+    MessageType, register_message_type, registered_type, registered_types,
+)
+from taqs.flightlog._px4_frames import px4_to_taqs
+from taqs.flightlog._reader import LogRead, read_flight, read_log
+from taqs.flightlog._ulog import NotMulticopterError, import_ulog
+from taqs.flightlog._writer import write_flight
 
 __all__ = [
     "read_flight",

@@ -26,22 +26,22 @@ Everything for one flight
     :func:`replay_flight`, :class:`ReplaySuite`
 """
 
-from replay.claims import PAPER_CLAIMS, Claim, ClaimResult, claim_windows, evaluate_claims
-from replay.closed_loop import ClosedLoopResult, ReplayConfig, replay_closed_loop
-from replay.disturbance import Disturbance, equivalent_disturbance
-from replay.metrics import ChannelError, Comparison, compare_trajectories, error_stats, wrap_angle
-from replay.model import IdentifiedModel, identified_model, param_value
-from replay.normalised import (
-    NormalisedUnits,
-    normalised_control,
-    normalised_replay_inputs,
-    px4_allocation,
-    rescaled_gains,
+from taqs.replay._claims import PAPER_CLAIMS, Claim, ClaimResult, claim_windows, evaluate_claims
+from taqs.replay._closed_loop import ClosedLoopResult, ReplayConfig, replay_closed_loop
+from taqs.replay._disturbance import Disturbance, equivalent_disturbance
+from taqs.replay._metrics import (
+    ChannelError, Comparison, compare_trajectories, error_stats, wrap_angle,
 )
-from replay.open_loop import OpenLoopResult, replay_open_loop, vaf_percent
-from replay.suite import ReplaySuite, flown_controller, replay_flight, resolve_gains
-from replay.trajectory import STATE_COLUMNS, References, Trajectory
-from replay.whatif import WhatIfCase, design_poles, pd_pole_placement, run_what_if, what_if_cases
+from taqs.replay._model import IdentifiedModel, identified_model, param_value
+from taqs.replay._normalised import (
+    NormalisedUnits, normalised_control, normalised_replay_inputs, px4_allocation, rescaled_gains,
+)
+from taqs.replay._open_loop import OpenLoopResult, replay_open_loop, vaf_percent
+from taqs.replay._suite import ReplaySuite, flown_controller, replay_flight, resolve_gains
+from taqs.replay._trajectory import STATE_COLUMNS, References, Trajectory
+from taqs.replay._whatif import (
+    WhatIfCase, design_poles, pd_pole_placement, run_what_if, what_if_cases,
+)
 
 __all__ = [
     "PAPER_CLAIMS",

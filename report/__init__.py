@@ -15,10 +15,10 @@ identification, replay. Plots: :mod:`report.plots` (matplotlib's object API, inl
 HTML: :mod:`report.html` (inline CSS, no script, nothing fetched).
 """
 
-from report.build import Report, build_report, write_report
-from report.inputs import EkfView, LogInfo, ReportInputs, SensorConsistency
-from report.pipeline import ekf_view, prepare_inputs
-from report.summary import SCHEMA_NAME, SCHEMA_VERSION, dumps, json_safe, validate_summary
+from taqs.report._build import Report, build_report, write_report
+from taqs.report._inputs import EkfView, LogInfo, ReportInputs, SensorConsistency
+from taqs.report._pipeline import ekf_view, prepare_inputs
+from taqs.report._summary import SCHEMA_NAME, SCHEMA_VERSION, dumps, json_safe, validate_summary
 
 __all__ = [
     "SCHEMA_NAME",

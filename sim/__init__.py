@@ -21,12 +21,12 @@ Sensors, estimator, references, excitation
     sim.excitation             ExcitationPlan: doublets and multisines on u1..u3
     sim.closed_loop            run_closed_loop: the 100 Hz loop around the 1 kHz plant
 
-Regenerate the sample flights: ``python -m sim.make_samples``; the paper's figures:
-``python -m sim.reproduce`` (writes docs/reproduce-paper.md).
+Regenerate the sample flights: ``python -m taqs.sim.make_samples``; the paper's figures:
+``python -m taqs.sim.reproduce`` (writes docs/reproduce-paper.md).
 """
 
-from sim.flights import CASES, SAMPLE_GAINS, FlightSpec, SimResult, flight_spec, simulate
-from sim.params import GRAVITY_M_S2, SensorParams, VehicleParams, WindParams
+from taqs.sim._flights import CASES, SAMPLE_GAINS, FlightSpec, SimResult, flight_spec, simulate
+from taqs.sim._params import GRAVITY_M_S2, SensorParams, VehicleParams, WindParams
 
 __all__ = [
     "CASES",

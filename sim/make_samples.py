@@ -1,4 +1,4 @@
-"""Regenerate the sample flights in ``data/samples``: ``python -m sim.make_samples``.
+"""Regenerate the sample flights in ``data/samples``: ``python -m taqs.sim.make_samples``.
 
 Each sample is one :func:`sim.simulate` call with a fixed seed, written with
 ``flightlog.write_flight`` (zstd chunks) plus its truth (``<stem>.truth.json``). The list below
@@ -47,7 +47,7 @@ def _same_flight(a: Path, b: Path) -> bool:
 
     Decoded, not byte for byte: the writer may change its chunking without changing the data.
     """
-    from flightlog import read_flight
+    from taqs.flightlog import read_flight
 
     if not a.exists():
         return False
@@ -55,7 +55,7 @@ def _same_flight(a: Path, b: Path) -> bool:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m sim.make_samples",
+    parser = argparse.ArgumentParser(prog="python -m taqs.sim.make_samples",
                                      description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--out", type=Path, default=_DEFAULT_OUT, help="output folder")
@@ -66,8 +66,8 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     import tempfile
 
-    from sim.flights import simulate
-    from taqs.cli.cmd_simulate import write_simulation
+    from taqs.sim._flights import simulate
+    from taqs.cli._cmd_simulate import write_simulation
 
     names = {s.name for s in SAMPLES}
     if args.only:

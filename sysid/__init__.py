@@ -31,19 +31,20 @@ Numerics
     synthetic_flight(truth, rng)                         a known-parameter flight (tests)
 """
 
-from .actuator import actuator_response
-from .attitude import (CHANNELS, AttitudeDesign, AttitudeFit, build_design,
-                       fit_equation_error, fit_output_error)
-from .config import IdentificationConfig, VehicleConstants
-from .data import ChannelData, channel_data_from_arrays, channel_data_from_flight
-from .identify import identify, split_train_validation
-from .params_file import SCHEMA, IdentifiedParams, ParamValue, load_params, params_to_dict
-from .result import ChannelFit, IdentificationResult, IdentificationWarning, ParameterEstimate
-from .segments import Segment, select_segments
-from .synthetic import SyntheticTruth, synthetic_flight
-from .translational import fit_drag, fit_height
-from .uncertainty import correlation_from_cov, hac_covariance, naive_covariance
-from .validation import FitMetrics, fit_metrics, nrmse, theil_u, vaf_pct
+from ._actuator import actuator_response
+from ._attitude import (
+    CHANNELS, AttitudeDesign, AttitudeFit, build_design, fit_equation_error, fit_output_error,
+)
+from ._config import IdentificationConfig, VehicleConstants
+from ._data import ChannelData, channel_data_from_arrays, channel_data_from_flight
+from ._identify import identify, split_train_validation
+from ._params_file import SCHEMA, IdentifiedParams, ParamValue, load_params, params_to_dict
+from ._result import ChannelFit, IdentificationResult, IdentificationWarning, ParameterEstimate
+from ._segments import Segment, select_segments
+from ._synthetic import SyntheticTruth, synthetic_flight
+from ._translational import fit_drag, fit_height
+from ._uncertainty import correlation_from_cov, hac_covariance, naive_covariance
+from ._validation import FitMetrics, fit_metrics, nrmse, theil_u, vaf_pct
 
 __all__ = [
     "CHANNELS", "AttitudeDesign", "AttitudeFit", "ChannelData", "ChannelFit", "FitMetrics",

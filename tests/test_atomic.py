@@ -7,7 +7,7 @@ import stat
 
 import pytest
 
-from flightlog.atomic import atomic_output, write_text_atomic
+from taqs.flightlog import atomic_output, write_text_atomic
 
 
 def test_success_replaces_target_with_umask_permissions(tmp_path):

@@ -1,6 +1,6 @@
 """The command-line contract, over every command, run as a user runs it.
 
-For bad input each command must: exit with the documented code (taqs/errors.py: 2 unusable
+For bad input each command must: exit with the documented code (core/errors.py: 2 unusable
 log, 3 missing topic or field, 4 bad argument/configuration/output, 64 usage), print exactly
 one line on stderr (argparse usage errors: the usage, then one error line) that names the
 file, topic or option and the reason, show no traceback, leave no output and no temporary
@@ -33,7 +33,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-import flightlog
+from taqs import flightlog
 from taqs.cli.main import COMMANDS, EXIT_USAGE, main
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -476,9 +476,9 @@ def test_simulate_never_leaves_a_log_without_its_truth(tmp_path, capsys):
 
 def test_simulate_removes_the_log_when_the_truth_fails(tmp_path, monkeypatch):
     """The library path (sim.make_samples uses it): the truth write fails after the log."""
-    import sim
-    from flightlog.atomic import OutputError
-    from taqs.cli import cmd_simulate
+    from taqs import sim
+    from taqs.flightlog._atomic import OutputError
+    from taqs.cli import _cmd_simulate as cmd_simulate
 
     result = sim.simulate("hover", 0, duration_s=1.0)
 
@@ -537,7 +537,7 @@ def test_export_writes_all_tables_or_none(logs, tmp_path, capsys, monkeypatch):
     assert_one_line_error(r, 4, out / "sonar.parquet")
     assert tree(out) == {"sonar.parquet"}
     # a failure while writing the third table: the two written are removed again
-    from taqs.cli import cmd_export
+    from taqs.cli import _cmd_export as cmd_export
 
     calls = []
     real = cmd_export._write
@@ -545,7 +545,7 @@ def test_export_writes_all_tables_or_none(logs, tmp_path, capsys, monkeypatch):
     def fail_third(df, path, fmt):
         calls.append(path)
         if len(calls) == 3:
-            raise flightlog.atomic.OutputError(f"{path}: cannot write the output (disk full)")
+            raise flightlog._atomic.OutputError(f"{path}: cannot write the output (disk full)")
         real(df, path, fmt)
 
     monkeypatch.setattr(cmd_export, "_write", fail_third)
@@ -722,7 +722,7 @@ def test_a_terminal_gets_a_progress_bar(logs, tmp_path):
 def test_atomic_output_error_is_a_config_error_and_an_os_error(tmp_path):
     """The library side of 'unwritable output': one error every command maps to exit 4,
     still an OSError for callers that catch that, and no temporary left."""
-    from flightlog.atomic import OutputError, write_text_atomic
+    from taqs.flightlog._atomic import OutputError, write_text_atomic
     from taqs.errors import ConfigError
 
     (tmp_path / "folder").mkdir()

@@ -9,9 +9,9 @@ import numpy as np
 import pandas as pd
 import pytest
 
-import flightlog
-from flightlog.merge import MAX_GAP_PERIODS, align_flight
-from flightlog.synthetic import synthetic_flight
+from taqs import flightlog
+from taqs.flightlog._merge import MAX_GAP_PERIODS, align_flight
+from taqs.flightlog._synthetic import synthetic_flight
 from taqs.cli.main import main
 
 

@@ -10,28 +10,15 @@ import pytest
 from scipy import signal
 from scipy.integrate import solve_ivp
 
-from controller import (
-    AttitudeGains,
-    CompensatorGains,
-    ControllerGains,
-    NominalVehicle,
-    PositionGains,
-    height_thrust,
+from taqs.controller import (
+    AttitudeGains, CompensatorGains, ControllerGains, NominalVehicle, PositionGains, height_thrust,
 )
-from controller.analysis import (
-    PlantModel,
-    attitude_loop,
-    attitude_matrices,
-    compensator_filter,
-    filter_bandwidth,
-    gamma_theorem1,
-    height_loop,
-    horizontal_loop,
-    is_hurwitz,
-    place_attitude_gains,
+from taqs.controller._analysis import (
+    PlantModel, attitude_loop, attitude_matrices, compensator_filter, filter_bandwidth,
+    gamma_theorem1, height_loop, horizontal_loop, is_hurwitz, place_attitude_gains,
     place_position_gains,
 )
-from controller.loops import sampled_plant
+from taqs.controller._loops import sampled_plant
 from taqs.errors import ConfigError
 
 VEH = NominalVehicle()

@@ -7,17 +7,9 @@ import math
 import numpy as np
 import pytest
 
-from controller import (
-    AttitudeGains,
-    CompensatorGains,
-    ControllerGains,
-    Mixer,
-    NominalVehicle,
-    PositionGains,
-    RobustController,
-    RotorGeometry,
-    Setpoint,
-    StateEstimate,
+from taqs.controller import (
+    AttitudeGains, CompensatorGains, ControllerGains, Mixer, NominalVehicle, PositionGains,
+    RobustController, RotorGeometry, Setpoint, StateEstimate,
 )
 from taqs.errors import ConfigError
 
@@ -256,7 +248,7 @@ def test_mixer_per_rotor_limits_hold() -> None:
 
 def test_zoh_discretisation_composes_over_split_intervals() -> None:
     """Exact ZOH: two 5 ms steps with the input held equal one 10 ms step (1e-13)."""
-    from controller import compensator_state_space, discretize_zoh
+    from taqs.controller import compensator_state_space, discretize_zoh
     A, B, _, _ = compensator_state_space(4.0, 20.0, 13.0)
     Ad1, Bd1 = discretize_zoh(A, B, 0.005)
     Ad2, Bd2 = discretize_zoh(A, B, 0.010)

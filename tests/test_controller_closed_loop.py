@@ -7,13 +7,8 @@ import math
 
 import numpy as np
 
-from controller import (
-    ControllerGains,
-    NominalVehicle,
-    PositionGains,
-    RobustController,
-    Setpoint,
-    StateEstimate,
+from taqs.controller import (
+    ControllerGains, NominalVehicle, PositionGains, RobustController, Setpoint, StateEstimate,
     euler_rates_zyx,
 )
 
@@ -139,7 +134,7 @@ def test_full_and_heading_laws_at_nonzero_yaw() -> None:
 
 
 def test_heading_law_equals_simplified_at_zero_yaw() -> None:
-    from controller.laws import position_heading, position_simplified
+    from taqs.controller import position_heading, position_simplified
     rng = np.random.default_rng(3)
     for _ in range(20):
         e = rng.normal(0, 1, 4)

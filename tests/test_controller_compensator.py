@@ -9,16 +9,11 @@ import control
 import numpy as np
 from scipy.integrate import solve_ivp
 
-from controller import (
-    CompensatorGains,
-    ControllerGains,
-    NominalVehicle,
-    RobustController,
-    Setpoint,
-    StateEstimate,
+from taqs.controller import (
+    CompensatorGains, ControllerGains, NominalVehicle, RobustController, Setpoint, StateEstimate,
     compensator_state_space,
 )
-from controller.analysis import compensator_filter
+from taqs.controller._analysis import compensator_filter
 
 B_N = NominalVehicle().b_phi_n      # 13.0 rad/s^2 per N
 B_TRUE = 0.7 * B_N                  # true gain 30 % off nominal (rho = 0.3 < 1)

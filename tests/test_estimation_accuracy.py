@@ -13,7 +13,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from estimation import EkfConfig, run_ekf
+from taqs.estimation import EkfConfig, run_ekf
 from taqs.errors import ConfigError, MissingTopicError
 
 REAL_SENSORS = ("sonar", "flow", "mag", "position")
@@ -21,7 +21,7 @@ REAL_SENSORS = ("sonar", "flow", "mag", "position")
 
 @pytest.fixture(scope="module")
 def flight(peer_ros2):
-    from flightlog import read_flight
+    from taqs.flightlog import read_flight
 
     return read_flight(peer_ros2)
 

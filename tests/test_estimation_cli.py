@@ -8,9 +8,9 @@ import numpy as np
 import pandas as pd
 import pytest
 
-import estimation
-from flightlog import read_flight, write_flight
-from taqs.cli.cmd_ekf_replay import load_config
+from taqs import estimation
+from taqs.flightlog import read_flight, write_flight
+from taqs.cli._cmd_ekf_replay import load_config
 from taqs.cli.main import main
 
 
@@ -92,7 +92,7 @@ def test_log_without_imu_is_exit_3(short_json, tmp_path, capsys) -> None:
 def test_defaults_follow_the_flight_not_the_file_suffix() -> None:
     """An imported PX4 flight keeps its PX4 EKF defaults after an MCAP round trip: the choice
     is made from the flight's metadata (taqs.flight source = px4_ulog), not from '.ulg'."""
-    from flightlog import Flight
+    from taqs.flightlog import Flight
 
     px4 = Flight(topics={}, t0_ns=0, metadata={"taqs.flight": {"source": "px4_ulog"}},
                  findings=[], types={}, encoding="ros2", source="x.mcap")

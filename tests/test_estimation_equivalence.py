@@ -13,17 +13,17 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from estimation import EkfConfig, run_ekf
-from estimation import kernels as kn
-from estimation import reference as ref
-from estimation.events import build_events, imu_from_table, initial_state
+from taqs.estimation import EkfConfig, run_ekf
+from taqs.estimation import _kernels as kn
+from taqs.estimation import _reference as ref
+from taqs.estimation._events import build_events, imu_from_table, initial_state
 
 TOL = 1e-9
 
 
 @pytest.fixture(scope="module")
 def segment(peer_ros2):
-    from flightlog import read_flight
+    from taqs.flightlog import read_flight
 
     flight = read_flight(peer_ros2)
     # 0 .. 6 s: on the ground, take-off at 1.7 s, climb to hover; every sensor present
@@ -79,7 +79,7 @@ def test_drag_and_mag_vector_updates_agree_with_filterpy(data_dir) -> None:
     # the rotor-drag and 3-axis magnetometer updates (imported PX4 logs) on the X500's take-off
     # and hover, 0 .. 12 s: a fixed drag coefficient, fused between the 1 Hz fixes too, so
     # most drag events are used
-    from flightlog import import_ulog
+    from taqs.flightlog import import_ulog
 
     flight = import_ulog(data_dir / "real/ulog/auterion_x500v2_fmuv6xrt_mission_failsafe_badmsgid.ulg")
     topics = {k: v.loc[v.index < 12.0] for k, v in flight.topics.items()}
@@ -117,7 +117,7 @@ def test_run_ekf_backends_agree_on_an_imported_px4_log(data_dir) -> None:
     # the public path with the PX4 defaults: drag learned on its own pass, the 3-axis
     # magnetometer and its field refinement; the X500's first 42 s (the move at 3-4 m/s from
     # 31 s makes k identifiable; the fixes' 2-3 s gaps leave events unaided with a 1.2 s gap)
-    from flightlog import import_ulog
+    from taqs.flightlog import import_ulog
 
     flight = import_ulog(data_dir / "real/ulog/auterion_x500v2_fmuv6xrt_mission_failsafe_badmsgid.ulg")
     topics = {k: v.loc[v.index < 42.0] for k, v in flight.topics.items()}

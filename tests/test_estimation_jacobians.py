@@ -11,8 +11,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from estimation import models as md
-from estimation import rotation as rot
+from taqs.estimation import _models as md
+from taqs.estimation import _rotation as rot
 
 STEP = 1e-6
 TOL = 1e-6

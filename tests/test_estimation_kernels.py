@@ -9,11 +9,11 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from estimation import EkfConfig
-from estimation import fastmath_kernels as fk
-from estimation import models as md
-from estimation import rotation as rot
-from estimation.kernels import _blocks, _fill_process_noise, pack_params
+from taqs.estimation import EkfConfig
+from taqs.estimation import _fastmath_kernels as fk
+from taqs.estimation import _models as md
+from taqs.estimation import _rotation as rot
+from taqs.estimation._kernels import _blocks, _fill_process_noise, pack_params
 
 
 def _spd(rng: np.random.Generator, n: int) -> np.ndarray:

@@ -15,15 +15,15 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from estimation import EkfConfig, run_ekf
-from estimation.consistency import truth_on_time_base
+from taqs.estimation import EkfConfig, run_ekf
+from taqs.estimation import truth_on_time_base
 
 X500 = "real/ulog/auterion_x500v2_fmuv6xrt_mission_failsafe_badmsgid.ulg"
 
 
 @pytest.fixture(scope="module")
 def x500(data_dir):
-    from flightlog import import_ulog
+    from taqs.flightlog import import_ulog
 
     return import_ulog(data_dir / X500)
 
@@ -85,7 +85,7 @@ def test_px4_bench_log_without_fixes_has_no_empty_sensor_traces(data_dir) -> Non
     # a PX4 log on the bench (no GNSS fix, never flown): the magnetometer goes 3-axis (no fixes
     # anywhere), the drag model cannot be learned (no aided velocity) and is never fused; no
     # sensor is listed without events unless it has skip counts (consumers reshape the traces)
-    from flightlog import import_ulog
+    from taqs.flightlog import import_ulog
 
     flight = import_ulog(data_dir / "real/ulog/pyulog_sample_appended_multiple_fmuv4pro.ulg")
     res = run_ekf(flight)

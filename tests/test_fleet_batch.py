@@ -16,9 +16,9 @@ from pathlib import Path
 import pandas as pd
 import pytest
 
-from fleet import BatchSettings, pipeline, run_batch
-from fleet.demo import make_demo_fleet
-from fleet.results import logs_dir
+from taqs.fleet import BatchSettings, _pipeline as pipeline, run_batch
+from taqs.fleet._demo import make_demo_fleet
+from taqs.fleet._results import logs_dir
 from taqs.cli.main import main
 
 DATA = Path(__file__).resolve().parent.parent / "data"
@@ -151,8 +151,8 @@ def test_rerun_does_no_work(local, fleet_dir: Path, capsys: pytest.CaptureFixtur
 
 def test_the_report_stage_writes_the_logs_report(fleet_dir: Path, tmp_path: Path) -> None:
     """The per-log report, wired: its claims table holds the same figures as the claims stage."""
-    from fleet.runner import LogTask, process_log
-    from fleet.settings import file_sha256, settings_hash
+    from taqs.fleet import LogTask, process_log
+    from taqs.fleet._settings import file_sha256, settings_hash
 
     stages = tuple(st for st in pipeline.default_stages() if st.name != "replay")
     log = fleet_dir / "veh1" / "flight1.mcap"
@@ -178,8 +178,8 @@ def test_cli_usage_errors(tmp_path: Path, capsys: pytest.CaptureFixture[str]) ->
 
 def test_an_ekf_config_is_applied_and_a_bad_one_fails_the_log_with_exit_4(fleet_dir: Path
                                                                           ) -> None:
-    from fleet.runner import LogTask, process_log
-    from fleet.settings import file_sha256, settings_hash
+    from taqs.fleet import LogTask, process_log
+    from taqs.fleet._settings import file_sha256, settings_hash
 
     stages = tuple(st for st in pipeline.default_stages() if st.name in ("read", "ekf"))
     log = fleet_dir / "veh1" / "flight1.mcap"

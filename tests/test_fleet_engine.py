@@ -18,23 +18,13 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from fleet import (
-    BatchSettings,
-    Check,
-    Parameter,
-    Stage,
-    StageContext,
-    build_fleet_report,
-    build_fleet_table,
-    find_logs,
-    parameter_drifts,
-    parameter_jumps,
-    run_batch,
-    stage_timings,
+from taqs.fleet import (
+    BatchSettings, Check, Parameter, Stage, StageContext, build_fleet_report, build_fleet_table,
+    find_logs, parameter_drifts, parameter_jumps, run_batch, stage_timings,
 )
-from fleet.results import batch_lock, land, logs_dir, recover, result_name
-from fleet.runner import LogOutcome
-from fleet.trends import band_failures, jump_z
+from taqs.fleet._results import batch_lock, land, logs_dir, recover, result_name
+from taqs.fleet import LogOutcome
+from taqs.fleet._trends import band_failures, jump_z
 from taqs.errors import ConfigError, LogUnusableError, NotIdentifiableError
 
 # --- a fake pipeline: module-level functions so they pickle to worker processes -------------
@@ -348,7 +338,7 @@ def test_drift_test_finds_a_slow_trend_the_jump_test_misses() -> None:
 
 
 def test_dask_workers_of_another_version_are_refused() -> None:
-    from fleet.executors import _check_workers
+    from taqs.fleet._executors import _check_workers
 
     class FakeClient:  # the one method _check_workers uses, with the answers a cluster gives
         def __init__(self, versions: dict[str, str] | Exception) -> None:

@@ -13,8 +13,8 @@ import pytest
 from mcap.reader import make_reader
 from mcap.writer import CompressionType, IndexType, Writer
 
-import flightlog
-from flightlog.synthetic import synthetic_flight
+from taqs import flightlog
+from taqs.flightlog._synthetic import synthetic_flight
 from taqs.errors import DataQualityError, LogUnusableError, MissingFieldError, TaqsError
 
 Msg = tuple[str, int, int, bytes]  # topic, log_time, publish_time, data

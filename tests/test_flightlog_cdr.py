@@ -7,10 +7,10 @@ import struct
 import numpy as np
 import pytest
 
-from flightlog import cdr
-from flightlog.columns import IMU, POINT_STAMPED, RANGE
-from flightlog.mcap_scan import ChannelPayloads
-from flightlog.msgdef import ros2msg_schema_text
+from taqs.flightlog import _cdr as cdr
+from taqs.flightlog._columns import IMU, POINT_STAMPED, RANGE
+from taqs.flightlog._mcap_scan import ChannelPayloads
+from taqs.flightlog._msgdef import ros2msg_schema_text
 
 
 def _payloads(items: list[bytes]) -> ChannelPayloads:

@@ -12,9 +12,9 @@ from pathlib import Path
 
 import pytest
 
-import flightlog
-from flightlog.mcap_scan import scan_mcap
-from taqs.cli.cmd_inspect import summarize
+from taqs import flightlog
+from taqs.flightlog._mcap_scan import scan_mcap
+from taqs.cli._cmd_inspect import summarize
 
 ROOT = Path(__file__).resolve().parent.parent / "data" / "real" / "mcap_conformance"
 FILES = sorted(ROOT.glob("*/*.mcap"))

@@ -9,8 +9,8 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-import flightlog
-from flightlog.synthetic import synthetic_flight
+from taqs import flightlog
+from taqs.flightlog._synthetic import synthetic_flight
 from taqs.errors import TaqsError
 
 

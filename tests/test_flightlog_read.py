@@ -11,8 +11,8 @@ import pytest
 from mcap.reader import make_reader
 from mcap_ros2.decoder import DecoderFactory
 
-import flightlog
-from flightlog.columns import PROFILE_TOPICS, PROFILE_TYPES
+from taqs import flightlog
+from taqs.flightlog import PROFILE_TOPICS, PROFILE_TYPES
 from taqs.errors import MissingTopicError
 
 ROOT = Path(__file__).resolve().parent.parent

@@ -10,8 +10,8 @@ import pytest
 from mcap.reader import make_reader
 from mcap_ros2.decoder import DecoderFactory
 
-import flightlog
-from flightlog.synthetic import synthetic_flight
+from taqs import flightlog
+from taqs.flightlog._synthetic import synthetic_flight
 from taqs.errors import ConfigError
 
 ENCODINGS = ["ros2", "json"]

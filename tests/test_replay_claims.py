@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from replay.claims import PAPER_CLAIMS, claim_windows, evaluate_claims
-from replay.trajectory import References, Trajectory
+from taqs.replay import PAPER_CLAIMS, claim_windows, evaluate_claims
+from taqs.replay import References, Trajectory
 
 
 def _refs(t: np.ndarray, pos: np.ndarray) -> References:

@@ -5,18 +5,12 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from controller import ControllerGains, NominalVehicle, PositionGains, RobustController
-from replay import (
-    References,
-    ReplayConfig,
-    Trajectory,
-    design_poles,
-    identified_model,
-    pd_pole_placement,
-    replay_closed_loop,
-    replay_open_loop,
+from taqs.controller import ControllerGains, NominalVehicle, PositionGains, RobustController
+from taqs.replay import (
+    References, ReplayConfig, Trajectory, design_poles, identified_model, pd_pole_placement,
+    replay_closed_loop, replay_open_loop,
 )
-from sim.params import GRAVITY_M_S2
+from taqs.sim import GRAVITY_M_S2
 from taqs.errors import ConfigError
 
 MD = {"taqs.vehicle": {"mass_kg": "1.5", "arm_length_m": "0.325", "k_f_m": "0.016",
@@ -53,7 +47,7 @@ def _controller(use_sc: bool = True) -> RobustController:
 
 
 def test_the_model_has_the_identified_input_gains() -> None:
-    from sim.plant import derivative
+    from taqs.sim._plant import derivative
 
     m = identified_model(_params(), MD)
     assert m.sources["ixx_kg_m2"] == "identified" and m.sources["mass_kg"] == "metadata"

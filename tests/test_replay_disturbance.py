@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from test_replay_closed_loop import MD, _controller, _hover_refs, _params
 
-from replay import Disturbance, equivalent_disturbance, identified_model, replay_closed_loop
+from taqs.replay import Disturbance, equivalent_disturbance, identified_model, replay_closed_loop
 from taqs.errors import ConfigError
 
 

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from replay.metrics import compare_trajectories, error_stats, wrap_angle
+from taqs.replay import compare_trajectories, error_stats, wrap_angle
 from taqs.errors import ConfigError
 
 

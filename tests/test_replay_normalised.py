@@ -1,5 +1,5 @@
 """Replay of flights in normalised units (PX4 imports): allocation, unit conversion, gains,
-references, and the open loop on the real X500 flight (replay/normalised.py)."""
+references, and the open loop on the real X500 flight (replay/_normalised.py)."""
 
 from __future__ import annotations
 
@@ -8,14 +8,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from controller import NominalVehicle, RotorGeometry
-from flightlog import Flight, import_ulog
-from replay import References, Trajectory, replay_flight
-from replay.normalised import (
-    normalised_replay_inputs,
-    px4_allocation,
-    rescaled_gains,
-)
+from taqs.controller import NominalVehicle, RotorGeometry
+from taqs.flightlog import Flight, import_ulog
+from taqs.replay import References, Trajectory, replay_flight
+from taqs.replay import normalised_replay_inputs, px4_allocation, rescaled_gains
 from taqs.errors import ConfigError
 
 X500 = (Path(__file__).resolve().parent.parent / "data" / "real" / "ulog"
@@ -75,7 +71,7 @@ def test_units_and_gains_keep_the_identified_model_and_the_papers_poles() -> Non
     nominal = NominalVehicle.from_metadata(md2)
     np.testing.assert_allclose(nominal.b_n, units.b_replay, rtol=1e-12)
     assert (nominal.thrust_min_n, nominal.thrust_max_n) == (0.0, 1.0)
-    from controller import ControllerGains
+    from taqs.controller import ControllerGains
     paper = ControllerGains()
     g = rescaled_gains(paper, units)
     bn = NominalVehicle().b_n

@@ -6,8 +6,10 @@ import numpy as np
 import pytest
 from test_replay_closed_loop import MD, _hover_refs, _params
 
-from controller import ControllerGains, NominalVehicle, PositionGains, RobustController
-from replay import ReplayConfig, identified_model, replay_closed_loop, run_what_if, what_if_cases
+from taqs.controller import ControllerGains, NominalVehicle, PositionGains, RobustController
+from taqs.replay import (
+    ReplayConfig, identified_model, replay_closed_loop, run_what_if, what_if_cases,
+)
 from taqs.errors import ConfigError
 
 GAINS = ControllerGains(position=PositionGains(kzd=5.0, kzp=4.0))
@@ -63,8 +65,8 @@ def test_sweep_arguments_are_checked() -> None:
 
 
 def test_replay_flight_reports_progress_per_replay(peer_ros2) -> None:
-    from flightlog import read_flight
-    from replay import replay_flight
+    from taqs.flightlog import read_flight
+    from taqs.replay import replay_flight
 
     calls: list[tuple[int, int]] = []
     suite = replay_flight(read_flight(peer_ros2), None, what_if="basic",

@@ -9,11 +9,11 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from flightlog import Finding, Flight
-from replay.trajectory import STATE_COLUMNS
-from report import ReportInputs, build_report, dumps, json_safe, validate_summary, write_report
-from report.html import esc, fmt
-from report.plots import decimate
+from taqs.flightlog import Finding, Flight
+from taqs.replay import STATE_COLUMNS
+from taqs.report import ReportInputs, build_report, dumps, json_safe, validate_summary, write_report
+from taqs.report._html import esc, fmt
+from taqs.report._plots import decimate
 from taqs.errors import ConfigError
 
 

@@ -12,7 +12,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from report import validate_summary
+from taqs.report import validate_summary
 from taqs.cli.main import main
 
 ROOT = Path(__file__).resolve().parent.parent

@@ -6,10 +6,10 @@ import dataclasses
 
 import numpy as np
 
-import estimation
-from estimation.result import InnovationTrace
-from flightlog import Flight, read_flight
-from report.pipeline import ekf_view
+from taqs import estimation
+from taqs.estimation import InnovationTrace
+from taqs.flightlog import Flight, read_flight
+from taqs.report import ekf_view
 
 
 def _short_flight(path, t_end_s: float = 12.0) -> Flight:

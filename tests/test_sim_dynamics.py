@@ -7,9 +7,9 @@ import dataclasses
 import numpy as np
 import pytest
 
-from sim import dynamics as D
-from sim import plant as P
-from sim.params import GRAVITY_M_S2, VehicleParams, pack_params
+from taqs.sim import _dynamics as D
+from taqs.sim import _plant as P
+from taqs.sim._params import GRAVITY_M_S2, VehicleParams, pack_params
 from taqs.errors import ConfigError
 
 V = VehicleParams()

@@ -7,8 +7,8 @@ import math
 import numpy as np
 import pytest
 
-from sim.estimator import EstimatorGains, OnboardEstimator
-from sim.params import GRAVITY_M_S2, SensorParams
+from taqs.sim._estimator import EstimatorGains, OnboardEstimator
+from taqs.sim import GRAVITY_M_S2, SensorParams
 from taqs.errors import ConfigError
 
 S = SensorParams()

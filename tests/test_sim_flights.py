@@ -8,10 +8,10 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from flightlog import profile_columns, read_flight
-from sim import SAMPLE_GAINS, simulate
-from sim.excitation import ExcitationPlan
-from sim.references import SQUARE_X, SQUARE_Y, SQUARE_Z, TAKEOFF_LANDING_Z
+from taqs.flightlog import profile_columns, read_flight
+from taqs.sim import SAMPLE_GAINS, simulate
+from taqs.sim._excitation import ExcitationPlan
+from taqs.sim._references import SQUARE_X, SQUARE_Y, SQUARE_Z, TAKEOFF_LANDING_Z
 from taqs.cli.main import main as taqs_main
 from taqs.errors import ConfigError
 
@@ -119,7 +119,7 @@ def test_cli_writes_log_and_truth(tmp_path, capsys) -> None:
 
 
 def test_committed_samples_are_there_and_small(data_dir) -> None:
-    from sim.make_samples import SAMPLES
+    from taqs.sim.make_samples import SAMPLES
 
     total = 0
     for s in SAMPLES:
@@ -150,8 +150,8 @@ def test_excitation_is_in_the_applied_input() -> None:
 def test_reproduce_page_claims_hold_for_the_loops() -> None:
     # docs/reproduce-paper.md says: the paper's height loop is unstable on the true plant at
     # 25 Hz, the nearest gains' is stable and damped; every loop of the nearest gains is stable
-    from controller import ControllerGains
-    from sim.reproduce import loop_rows
+    from taqs.controller import ControllerGains
+    from taqs.sim.reproduce import loop_rows
 
     paper = {name: (stable, zeta) for _, name, stable, _, zeta in
              loop_rows(ControllerGains(), "paper")}
@@ -163,7 +163,7 @@ def test_reproduce_page_claims_hold_for_the_loops() -> None:
 
 @pytest.mark.parametrize("encoding", ["ros2", "json"])
 def test_simulated_flight_survives_write_and_read(hover, tmp_path, encoding) -> None:
-    from flightlog import write_flight
+    from taqs.flightlog import write_flight
 
     path = tmp_path / f"h_{encoding}.mcap"
     write_flight(hover.flight, path, encoding)

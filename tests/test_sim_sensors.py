@@ -8,12 +8,14 @@ import math
 import numpy as np
 import pytest
 
-from sim import SensorParams, VehicleParams, WindParams, simulate
-from sim.closed_loop import truth_quantities
-from sim.dynamics import R_from_quat, quat_from_euler_zyx, rest_state
-from sim.params import GRAVITY_M_S2, pack_params
-from sim.plant import specific_force
-from sim.sensors import flow_ideal, flow_quality_ideal, flow_quality_scalar, mag_ideal, sonar_ideal
+from taqs.sim import SensorParams, VehicleParams, WindParams, simulate
+from taqs.sim._closed_loop import truth_quantities
+from taqs.sim._dynamics import R_from_quat, quat_from_euler_zyx, rest_state
+from taqs.sim._params import GRAVITY_M_S2, pack_params
+from taqs.sim._plant import specific_force
+from taqs.sim._sensors import (
+    flow_ideal, flow_quality_ideal, flow_quality_scalar, mag_ideal, sonar_ideal,
+)
 
 S = SensorParams()
 

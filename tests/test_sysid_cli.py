@@ -6,7 +6,7 @@ import hashlib
 import json
 from pathlib import Path
 
-from flightlog import read_flight, write_flight
+from taqs.flightlog import read_flight, write_flight
 from taqs.cli.main import identify_params_main, main
 
 DATA = Path(__file__).resolve().parent.parent / "data"

@@ -15,9 +15,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from flightlog import read_flight
-from sysid import IdentificationConfig, VehicleConstants, channel_data_from_flight, identify
-from sysid.translational import landed_accel_z_bias
+from taqs.flightlog import read_flight
+from taqs.sysid import IdentificationConfig, VehicleConstants, channel_data_from_flight, identify
+from taqs.sysid._translational import landed_accel_z_bias
 
 SAMPLES = Path(__file__).resolve().parent.parent / "data" / "samples"
 VEH = VehicleConstants(arm_length_m=0.325, k_f_m=0.0165, mass_kg=1.5)

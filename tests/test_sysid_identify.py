@@ -8,13 +8,8 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from sysid import (
-    IdentificationConfig,
-    SyntheticTruth,
-    VehicleConstants,
-    identify,
-    load_params,
-    params_to_dict,
+from taqs.sysid import (
+    IdentificationConfig, SyntheticTruth, VehicleConstants, identify, load_params, params_to_dict,
     synthetic_flight,
 )
 from taqs.errors import ConfigError
@@ -137,7 +132,7 @@ def test_params_round_trip(synthetic_result, tmp_path) -> None:
 
 
 def test_saturated_stretch_is_excluded_and_warned() -> None:
-    from sysid import select_segments
+    from taqs.sysid import select_segments
     data = synthetic_flight(SyntheticTruth(), np.random.default_rng(0), duration_s=20.0)
     thr = data.thrust_cmd_n.copy()
     thr[500:700, 0] = 7.0                       # rotor 1 at its declared limit, 5 s to 7 s

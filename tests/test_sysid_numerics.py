@@ -5,10 +5,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from sysid import actuator_response, fit_metrics, hac_covariance, naive_covariance
-from sysid.segments import runs
-from sysid.translational import velocity_body
-from sysid.uncertainty import _bartlett_meat, choose_bandwidth
+from taqs.sysid import actuator_response, fit_metrics, hac_covariance, naive_covariance
+from taqs.sysid._segments import runs
+from taqs.sysid._translational import velocity_body
+from taqs.sysid._uncertainty import _bartlett_meat, choose_bandwidth
 from taqs.errors import ConfigError
 
 
@@ -112,7 +112,7 @@ def test_runs() -> None:
 
 
 def test_config_checks() -> None:
-    from sysid import IdentificationConfig, VehicleConstants
+    from taqs.sysid import IdentificationConfig, VehicleConstants
     with pytest.raises(ConfigError):
         IdentificationConfig(estimator="magic")
     with pytest.raises(ConfigError):

@@ -11,9 +11,9 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from sim.flights import simulate
-from sim.params import VehicleParams
-from sysid import VehicleConstants, channel_data_from_flight, identify
+from taqs.sim import simulate
+from taqs.sim import VehicleParams
+from taqs.sysid import VehicleConstants, channel_data_from_flight, identify
 
 
 def _vehicle(seed: int) -> VehicleParams:

@@ -6,7 +6,7 @@ from pathlib import Path
 
 import pytest
 
-from flightlog import read_flight
+from taqs.flightlog import read_flight
 from taqs.cli.main import main
 
 ULOG_DIR = Path(__file__).resolve().parent.parent / "data" / "real" / "ulog"

@@ -16,9 +16,9 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from estimation import run_ekf
-from flightlog import Flight, import_ulog, read_flight, write_flight
-from flightlog.px4_frames import wrap_angle
+from taqs.estimation import run_ekf
+from taqs.flightlog import Flight, import_ulog, read_flight, write_flight
+from taqs.flightlog._px4_frames import wrap_angle
 from taqs.cli.main import main
 
 X500 = (Path(__file__).resolve().parent.parent / "data" / "real" / "ulog"

@@ -5,7 +5,7 @@ from __future__ import annotations
 import re
 from pathlib import Path
 
-import flightlog
+from taqs import flightlog
 
 ROOT = Path(__file__).resolve().parent.parent
 

@@ -5,11 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from flightlog.px4_frames import (
-    euler_zyx_from_quaternion,
-    px4_to_taqs,
-    quaternion_from_euler_zyx,
-    rotation_from_quaternion,
+from taqs.flightlog._px4_frames import (
+    euler_zyx_from_quaternion, px4_to_taqs, quaternion_from_euler_zyx, rotation_from_quaternion,
     wrap_angle,
 )
 

@@ -9,10 +9,10 @@ import pandas as pd
 import pytest
 from pyulog import ULog
 
-from flightlog import Flight, read_flight, write_flight
-from flightlog.columns import profile_columns
-from flightlog.px4_frames import px4_to_taqs, quaternion_from_euler_zyx
-from flightlog.ulog import EXIT_NOT_MULTICOPTER, NotMulticopterError, import_ulog
+from taqs.flightlog import Flight, read_flight, write_flight
+from taqs.flightlog import profile_columns
+from taqs.flightlog._px4_frames import px4_to_taqs, quaternion_from_euler_zyx
+from taqs.flightlog._ulog import EXIT_NOT_MULTICOPTER, NotMulticopterError, import_ulog
 from taqs.errors import LogUnusableError
 
 ULOG_DIR = Path(__file__).resolve().parent.parent / "data" / "real" / "ulog"
@@ -255,7 +255,7 @@ def test_flipped_bytes_import_with_findings(tmp_path: Path) -> None:
 
 def test_x500_geometry_drives_the_allocation(x500: Flight) -> None:
     """The X500's CA_ROTOR* layout, read by controller.RotorGeometry, allocates as PX4 did."""
-    from controller import RotorGeometry
+    from taqs.controller import RotorGeometry
 
     geo = RotorGeometry.from_metadata(x500.metadata)
     assert geo.frame == "x" and geo.n_rotors == 4

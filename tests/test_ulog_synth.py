@@ -13,9 +13,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from controller import RotorGeometry
-from flightlog.px4_frames import px4_to_taqs, quaternion_from_euler_zyx
-from flightlog.ulog import import_ulog
+from taqs.controller import RotorGeometry
+from taqs.flightlog._px4_frames import px4_to_taqs, quaternion_from_euler_zyx
+from taqs.flightlog import import_ulog
 
 # --------------------------------------------------------------------------- a ULog writer
 
@@ -417,7 +417,7 @@ def test_not_a_multicopter_by_vehicle_status(tmp_path: Path) -> None:
             ("vehicle_status", 0, {"timestamp": T_US[:2], "is_rotary_wing": np.zeros(2, bool)})]
     p = tmp_path / "fw.ulg"
     write_ulog(p, topics, data, {"SYS_AUTOSTART": 2100})
-    from flightlog.ulog import NotMulticopterError
+    from taqs.flightlog import NotMulticopterError
     with pytest.raises(NotMulticopterError, match="is_rotary_wing=0"):
         import_ulog(p)
     assert import_ulog(p, force=True).findings_for(code="ulog_not_multicopter")

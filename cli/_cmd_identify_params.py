@@ -1,0 +1,148 @@
+"""``taqs identify-params``: identify b_i, a_i1, motor dynamics, height and drag from logs."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+from taqs.flightlog import file_sha256
+from taqs.cli._common import say_read_losses
+from taqs.errors import ConfigError, LogUnusableError, NotIdentifiableError
+
+__all__ = ["add_parser", "run"]
+
+_EXAMPLE = """\
+examples:
+  identify-params flight.mcap --out PARAMS.json
+  taqs identify-params f1.mcap f2.mcap --out PARAMS.json --arm-length-m 0.325 --k-f-m 0.0165
+  taqs identify-params x500.ulg --out x500.json         a PX4 ULog (normalised torque units)
+  taqs identify-params flight.mcap --out P.json --ekf   states from the EKF + RTS smoother
+
+All logs must come from one vehicle; each gets its own trim. The output (written atomically)
+follows docs/params-schema.md: parameters with value, std (Newey-West, corrected for
+coloured residuals), unit and status; per-channel fit on the training part and on the
+held-out last quarter (VAF, NRMSE, Theil's U); the segments used; warnings; the source logs'
+sha256 and the toolkit version.
+
+Exit codes: 0 written (read the warnings), 6 nothing identifiable (no file written; e.g. the
+vehicle never left the ground), 2/3 unreadable log or missing /imu or /control, 4 bad
+arguments."""
+
+
+def add_parser(subparsers: argparse._SubParsersAction) -> None:
+    p = subparsers.add_parser(
+        "identify-params", help="identify b_i, a_i1, motor lag/delay, thrust/mass, ground "
+        "effect and drag from flight logs", description=__doc__, epilog=_EXAMPLE,
+        formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("logs", nargs="+", metavar="LOG", help="MCAP logs of the TAQS profile "
+                   "(or PX4 .ulg files), one vehicle; never modified")
+    p.add_argument("--out", required=True, metavar="PARAMS.json", help="output file "
+                   "(atomically written; replaced if it exists)")
+    p.add_argument("--arm-length-m", type=float, default=None,
+                   help="arm length l for a_phi1 = b_phi/l (default: taqs.vehicle metadata)")
+    p.add_argument("--k-f-m", type=float, default=None,
+                   help="yaw torque per newton k_f for a_psi1 = b_psi/k_f (default: metadata)")
+    p.add_argument("--ekf", action="store_true",
+                   help="take velocity, attitude and height from the EKF with RTS smoother "
+                   "(estimation.run_ekf) instead of the log's /state_estimate")
+    p.add_argument("--rate-source", choices=("gyro", "state", "ground_truth"), default="gyro",
+                   help="body rates from the IMU gyro (default), the state used, or the "
+                   "simulator's truth")
+    p.add_argument("--estimator", choices=("auto", "equation_error", "output_error"),
+                   default="equation_error", help="which estimate is reported (default "
+                   "equation_error; output error always runs as a check; docs/identification.md)")
+    p.add_argument("--cutoff-hz", type=float, default=None,
+                   help="low-pass the equation error at this corner (default: none, forward "
+                   "difference: unbiased in closed loop)")
+    p.add_argument("--validation-fraction", type=float, default=0.25,
+                   help="share of each flight's usable samples held out (default 0.25)")
+    p.add_argument("--gravity-m-s2", type=float, default=9.80665, metavar="G",
+                   help="local gravity (m/s^2, default 9.80665); its error goes one for one "
+                   "into thrust_to_mass")
+    p.add_argument("--quiet", "-q", action="store_true", help="print only errors")
+    p.set_defaults(func=run)
+
+
+def _read(path: Path, progress):  # type: ignore[no-untyped-def]
+    if path.suffix.lower() == ".ulg":
+        from taqs.flightlog import import_ulog
+        return import_ulog(path, progress=progress)
+    from taqs.flightlog import read_flight
+    return read_flight(path, progress=progress)
+
+
+def run(args: argparse.Namespace) -> int:
+    from taqs.flightlog import write_text_atomic
+    from taqs.sysid import (
+        IdentificationConfig, VehicleConstants, channel_data_from_flight, identify, params_to_dict,
+    )
+    from taqs.progress import terminal_progress
+
+    out = Path(args.out)
+    srcs = [Path(p) for p in args.logs]
+    for s in srcs:
+        if not s.exists():  # an unusable log (exit 2), as for every command reading a log
+            raise LogUnusableError("cannot open: no such file", path=str(s))
+        if out.exists() and out.resolve() == s.resolve():
+            raise ConfigError(f"{out}: --out would overwrite an input log")
+    if not out.parent.is_dir():  # before the work: missing, or a file on the path
+        raise ConfigError(f"{out}: the output folder {out.parent} "
+                          + ("is a file" if out.parent.exists() else "does not exist"))
+    if out.is_dir():
+        raise ConfigError(f"{out}: is a folder; --out names the file to write")
+    try:
+        config = IdentificationConfig(cutoff_hz=args.cutoff_hz, estimator=args.estimator,
+                                      validation_fraction=args.validation_fraction,
+                                      gravity_m_s2=args.gravity_m_s2)
+    except ValueError as exc:
+        raise ConfigError(str(exc)) from exc
+
+    datas, logs, vehicle = [], [], None
+    for s in srcs:
+        with terminal_progress(f"read {s.name}", unit="B") as progress:
+            flight = _read(s, progress)
+        if not args.quiet:  # say what could not be read (a truncated or corrupt log)
+            say_read_losses(str(s), flight)
+        estimate = None
+        if args.ekf:
+            from taqs.estimation import run_ekf
+            with terminal_progress(f"EKF {s.name}", unit="sample") as progress:
+                estimate = run_ekf(flight, smooth=True, progress=progress)
+        datas.append(channel_data_from_flight(flight, estimate=estimate,
+                                              rate_source=args.rate_source, name=str(s)))
+        logs.append({"path": str(s), "sha256": file_sha256(s)})
+        v = VehicleConstants.from_metadata(flight.metadata, arm_length_m=args.arm_length_m,
+                                           k_f_m=args.k_f_m)
+        if vehicle is None:
+            vehicle = v
+        elif v.control_units != vehicle.control_units:
+            raise ConfigError(f"{s}: control_units {v.control_units!r} differ from the first "
+                              f"log's {vehicle.control_units!r}: logs of one vehicle only")
+    assert vehicle is not None
+    with terminal_progress("identify", unit="stage") as progress:
+        result = identify(datas, vehicle, config, progress=progress)
+    for w in result.warnings:
+        if not args.quiet:
+            print(f"identify-params: warning: {w.code}: {w.message}", file=sys.stderr)
+    if not result.success:
+        raise NotIdentifiableError(f"{', '.join(map(str, srcs))}: {result.message}")
+    doc = params_to_dict(result, logs, vehicle={
+        "arm_length_m": vehicle.arm_length_m, "k_f_m": vehicle.k_f_m,
+        "mass_kg": vehicle.mass_kg, "control_units": vehicle.control_units})
+    write_text_atomic(out, json.dumps(doc, indent=2, allow_nan=False) + "\n")
+    if not args.quiet:
+        for name in ("b_phi", "b_theta", "b_psi", "tau_m", "delay", "mass_eff"):
+            p = result.parameters.get(name)
+            if p is None:
+                continue
+            val = "not identified" if p.value is None else f"{p.value:.5g} +/- {p.std:.2g}"
+            print(f"  {name:8s} {val} {p.unit} ({p.status})", file=sys.stderr)
+        for ch, f in result.fits.items():
+            if f.validation is not None and f.validation.vaf_pct is not None:
+                print(f"  fit {ch:5s} held-out VAF {f.validation.vaf_pct:6.1f} %  "
+                      f"Theil U {f.validation.theil_u:.3f}", file=sys.stderr)
+        print(f"{out}: written ({len(result.segments)} segments, "
+              f"{len(result.warnings)} warnings)", file=sys.stderr)
+    return 0

@@ -1,0 +1,318 @@
+"""``run_ekf``: the EKF replay of a flight (forward filter, optional RTS smoother)."""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+from typing import Any
+
+import numpy as np
+import pandas as pd
+from scipy.stats import chi2
+
+from taqs.estimation import _kernels as kn
+from taqs.estimation import _reference as ref
+from taqs.estimation._config import EkfConfig
+from taqs.estimation._consistency import (
+    accuracy_against_truth, nees_against_truth, sensor_consistency,
+)
+from taqs.estimation._events import build_events, imu_from_table, initial_state
+from taqs.estimation._result import EstimationResult, InnovationTrace, StateTrajectory
+from taqs.estimation._rotation import euler_zyx_from_quaternions
+from taqs.errors import ConfigError, MissingTopicError
+from taqs.progress import ProgressCallback
+
+__all__ = ["BACKENDS", "run_ekf"]
+
+BACKENDS = ("numba", "filterpy")
+_CHUNK = 4096
+
+
+def _topics(flight: Any) -> Mapping[str, pd.DataFrame]:
+    topics = getattr(flight, "topics", flight)
+    if not isinstance(topics, Mapping):
+        raise TypeError("flight must be a flightlog.Flight or a mapping of topic -> DataFrame")
+    return topics
+
+
+def _trajectory(t: np.ndarray, gyro: np.ndarray, x: np.ndarray, P: np.ndarray,
+                smoothed: bool) -> StateTrajectory:
+    q = x[:, 6:10]
+    eul = euler_zyx_from_quaternions(q)
+    sig = np.sqrt(np.maximum(np.einsum("nii->ni", P), 0.0))
+    return StateTrajectory(t_s=t, position_m_W=x[:, 0:3].copy(), velocity_m_s_W=x[:, 3:6].copy(),
+                           quaternion_WB=q.copy(), euler_rad=eul,
+                           body_rates_rad_s=gyro - x[:, 10:13], gyro_bias_rad_s=x[:, 10:13].copy(),
+                           accel_bias_m_s2=x[:, 13:16].copy(), sigma=sig, smoothed=smoothed)
+
+
+def _blocks(P: np.ndarray) -> np.ndarray:
+    return np.stack([P[:, 0:3, 0:3], P[:, 3:6, 3:6], P[:, 6:9, 6:9]], axis=1).copy()
+
+
+def _forward(backend: str, init, params: np.ndarray, imu, ev, report) -> tuple[np.ndarray, ...]:
+    """One forward pass: ``(x_hist, P_hist, inflation, innovations, nis, status)``."""
+    t, gyro, accel = imu.t_s, imu.gyro_rad_s, imu.accel_m_s2
+    n, m = t.size, ev.k.size
+    if backend == "filterpy":
+        out = ref.forward_reference(init.x0, init.P0, t, gyro, accel, imu.q_shock, ev.k,
+                                    ev.kind, ev.z, ev.aux, params)
+        report(n)
+        return out
+    x_hist = np.empty((n, 16))
+    P_hist = np.empty((n, 15, 15))
+    innov = np.full((m, 3), np.nan)
+    nis = np.full(m, np.nan)
+    status = np.zeros(m, np.int64)
+    consec = np.zeros(len(kn.SENSOR_NAMES))
+    infl = np.ones(n)
+    x, P, e = init.x0.copy(), init.P0.copy(), 0
+    for k0 in range(0, n, _CHUNK):
+        k1 = min(n, k0 + _CHUNK)
+        x, P, e = kn.forward_pass(x, P, t, gyro, accel, imu.q_shock, ev.k, ev.kind, ev.z, ev.aux,
+                                  params, k0, k1, e, consec, x_hist, P_hist, infl, innov, nis,
+                                  status)
+        report(k1)
+    return x_hist, P_hist, infl, innov, nis, status
+
+
+#: sensor code -> index of its sigma in the packed parameters (the adapted noises)
+_SIGMA_INDEX = {kn.SONAR: kn._SON, kn.FLOW: kn._FLOW, kn.MAG: kn._MAG, kn.POSITION: kn._POS,
+                kn.POSITION_Z: kn._POSZ, kn.DRAG: kn._DRAG, kn.MAG_VECTOR: kn._MAG}
+
+
+def _correlation_factor(series: np.ndarray, max_lag: int = 200) -> float:
+    """``1 + 2 sum_{lag >= 1} rho(lag)`` of the columns of ``series`` (M, d; NaN = gap),
+    the autocorrelation summed up to its first non-positive value (at least 1)."""
+    total = 0.0
+    for lag in range(1, min(max_lag, series.shape[0] - 2)):
+        a, b = series[:-lag].ravel(), series[lag:].ravel()
+        ok = np.isfinite(a) & np.isfinite(b)
+        if ok.sum() < 10:
+            break
+        rho = float(np.corrcoef(a[ok], b[ok])[0, 1])
+        if not rho > 0.0:
+            break
+        total += rho
+    return 1.0 + 2.0 * total
+
+
+def refine_mag_field(params: np.ndarray, ev, x_hist: np.ndarray, P_hist: np.ndarray,
+                     status: np.ndarray) -> np.ndarray:
+    """The field vector in W re-learned from a whole forward pass: the mean of ``R_k m_B,k``
+    over the magnetometer samples the pass used where its roll and pitch were best known (the
+    half with the smaller tilt sigma: aided by fixes; the first seconds alone hold a few noisy
+    samples).
+    ``R_k`` is the pass's attitude; the field keeps its direction on average (yaw comes from
+    the magnetometer itself), its inclination and strength are averaged over the flight."""
+    from taqs.estimation._rotation import quat_to_R
+
+    out = params.copy()
+    k_all = ev.k
+    tilt_sig = np.sqrt(np.maximum(P_hist[k_all, 6, 6], 0.0) + np.maximum(P_hist[k_all, 7, 7], 0.0))
+    used = ((ev.kind == kn.MAG_VECTOR) | (ev.kind == kn.MAG)) & (status == kn.USED)
+    if used.sum() < 40:
+        return out
+    sel = np.flatnonzero(used & (tilt_sig <= np.median(tilt_sig[used])))
+    if sel.size < 20:
+        return out
+    q = x_hist[ev.k[sel], 6:10]
+    mW = np.mean([quat_to_R(qq) @ m for qq, m in zip(q, ev.z[sel])], axis=0)
+    out[kn._MW0], out[kn._MW1], out[kn._MW2] = mW
+    return out
+
+
+def learn_drag(params: np.ndarray, ev, x_hist: np.ndarray, P_hist: np.ndarray,
+               max_velocity_sigma_m_s: float = 1.0,
+               min_events: int = 50) -> tuple[np.ndarray, str]:
+    """Fit the rotor-drag coefficient ``k`` (1/s) and its noise from a forward pass.
+
+    Least squares of ``f_xy - b_a,xy = -k v_B,xy + c`` over the drag events near position
+    fixes (the ones not fused, ``z[2] < 0``; all are in flight) where the pass's state is
+    above ``drag_min_height_m`` and its horizontal velocity one-sigma below
+    ``max_velocity_sigma_m_s``; the noise is
+    the residuals' robust scatter (1.4826 MAD). Returns the parameters with ``k`` and the
+    sigma set, and a message; ``k`` stays 0 (drag not fused) when there are fewer than
+    ``min_events`` such events or the fit is not positive.
+    """
+    out = params.copy()
+    sel = np.flatnonzero(ev.kind == kn.DRAG)
+    if sel.size == 0:
+        return out, "no drag events"
+    k = ev.k[sel]
+    x = x_hist[k]
+    sig_v = np.sqrt(np.maximum(P_hist[k, 3, 3], 0.0) + np.maximum(P_hist[k, 4, 4], 0.0))
+    use = ((ev.z[sel, 2] < 0.0) & (x[:, 2] >= params[kn._DRAGH])
+           & (sig_v < max_velocity_sigma_m_s))
+    if use.sum() < min_events:
+        return out, f"drag not learned: {int(use.sum())} aided events in flight (< {min_events})"
+    from taqs.estimation._rotation import quat_to_R
+
+    x = x[use]
+    vB = np.array([quat_to_R(q).T @ v for q, v in zip(x[:, 6:10], x[:, 3:6])])[:, :2]
+    y = ev.z[sel[use], :2] - x[:, 13:15]
+    # y_i = -k vB_i + c_i: one slope, an intercept per axis (the hover specific force: the
+    # thrust axis is not exactly the IMU's z axis)
+    vc = vB - vB.mean(axis=0)
+    kd = -float(np.sum((y - y.mean(axis=0)) * vc)) / max(float(np.sum(vc * vc)), 1e-12)
+    if not kd > 0.0:
+        return out, f"drag not learned: fitted coefficient {kd:.3g} 1/s is not positive"
+    c = (y + kd * vB).mean(axis=0)
+    r = (y + kd * vB - c).ravel()
+    sigma = max(1.4826 * float(np.median(np.abs(r - np.median(r)))), 1e-3)
+    # the residuals (gusts, wind, rotor dynamics) are correlated over seconds, the events are
+    # 10 Hz: as independent samples they would be believed far too much. The sigma is raised
+    # by sqrt(1 + 2 sum rho), the integral time scale of the residuals over the window
+    # (rho summed to its first zero), the variance of a mean of correlated samples.
+    series = np.full((sel.size, 2), np.nan)
+    series[use] = y + kd * vB - c
+    sigma *= math.sqrt(_correlation_factor(series))
+    out[kn._DRAGK] = kd
+    out[kn._DRAG] = sigma
+    out[kn._DRAGCX], out[kn._DRAGCY] = float(c[0]), float(c[1])
+    return out, (f"drag learned from {int(use.sum())} events: k {kd:.3f} 1/s, hover offset "
+                 f"({c[0]:.3f}, {c[1]:.3f}) m/s^2, sigma {sigma:.3f} m/s^2")
+
+
+def _adapt_noise(params: np.ndarray, ev, status: np.ndarray, nis: np.ndarray) -> np.ndarray:
+    """Scale each sensor's sigma so that its median NIS matches the chi-square median.
+
+    Offline the whole flight is available: the noise a sensor actually has is read off its
+    own innovations (robustly: the median ignores spikes), and the pass is run again. The
+    factor is clipped to [1/10, 10] per iteration (a camera's 2 cm default against a GNSS
+    receiver's metres is corrected in one pass); sensors with fewer than 20 used events keep
+    their sigma.
+    """
+    out = params.copy()
+    for idx in sorted(set(_SIGMA_INDEX.values())):
+        # sensors sharing a sigma (the magnetometer as heading and as 3-axis vector) pool
+        # their NIS, each divided by its chi-square median
+        scaled = []
+        for code in (c for c, i in _SIGMA_INDEX.items() if i == idx):
+            used = (ev.kind == code) & ((status == kn.USED) | (status == kn.FORCED))
+            scaled.append(nis[used] / float(chi2.median(kn.SENSOR_DOF[code])))
+        pooled = np.concatenate(scaled)
+        if pooled.size < 20:
+            continue
+        ratio = float(np.median(pooled))
+        out[idx] = params[idx] * float(np.clip(np.sqrt(ratio), 0.1, 10.0))
+    return out
+
+
+def run_ekf(flight: Any, config: EkfConfig | None = None, *, smooth: bool = True,
+            backend: str = "numba", progress: ProgressCallback | None = None,
+            airborne_height_m: float = 0.15) -> EstimationResult:
+    """Replay the navigation EKF on a flight; smooth it with a fixed-interval RTS pass.
+
+    Parameters
+    ----------
+    flight : flightlog.Flight or Mapping[str, pandas.DataFrame]
+        The flight's tables (``docs/architecture.md`` columns, index ``t_s``). Needs ``/imu``;
+        uses ``/sonar``, ``/flow``, ``/mag``, ``/position`` when present and
+        ``/ground_truth`` for NEES and accuracy. Nothing is read from disk.
+    config : EkfConfig, optional
+        Noise, gating and start parameters (default ``EkfConfig.default_for(flight)``:
+        the PX4 defaults for an imported PX4 log, else ``EkfConfig()``).
+    smooth : bool
+        Run the RTS backward pass; ``result.states`` is then the smoothed trajectory.
+    backend : {"numba", "filterpy"}
+        The compiled kernels (fast) or the filterpy reference (slow, same numbers to 1e-9).
+    progress : callable(done, total), optional
+        Called with IMU samples processed (forward and backward passes count separately).
+    airborne_height_m : float
+        True height above which accuracy is measured (ground truth only).
+
+    Returns
+    -------
+    EstimationResult
+        States on the IMU time base (time on axis 0), innovations and NIS per sensor,
+        counts of rejected measurements, NEES/accuracy when ``/ground_truth`` exists.
+    """
+    cfg = config or EkfConfig.default_for(flight)
+    if backend not in BACKENDS:
+        raise ConfigError(f"backend must be one of {BACKENDS}, not {backend!r}")
+    topics = _topics(flight)
+    if hasattr(flight, "require"):
+        flight.require("/imu", needed_by="ekf-replay")
+    if "/imu" not in topics:
+        raise MissingTopicError("topic missing (needed by ekf-replay)", topic="/imu")
+    imu = imu_from_table(topics["/imu"], cfg)
+    init = initial_state(imu, topics.get("/mag"), topics.get("/sonar"), cfg)
+    ev = build_events(dict(topics), imu, cfg)
+    params = kn.pack_params(cfg, init.declination_rad, init.mag_field_W_t)
+    params[kn._GNSD] = init.gyro_nsd_rad_s_rt_hz
+    params[kn._ANSD] = init.accel_nsd_m_s2_rt_hz
+    t, gyro, accel = imu.t_s, imu.gyro_rad_s, imu.accel_m_s2
+    n = t.size
+    learn = cfg.drag_aiding and cfg.drag_learn and bool((ev.kind == kn.DRAG).any())
+    # the drag is learned from a pass with the calibrated noises (its own extra pass)
+    passes = cfg.noise_adaptation_iterations + 1 + (1 if learn else 0)
+    drag_msg = ""
+    total = passes * n + (n if smooth else 0)
+    report = progress or (lambda done, tot: None)
+    report(0, total)
+    for it in range(passes):
+        out = _forward(backend, init, params, imu, ev, lambda d, it=it: report(it * n + d, total))
+        if it < cfg.noise_adaptation_iterations:
+            params = _adapt_noise(params, ev, out[5], out[4])
+            if it == 0 and cfg.mag_vector and cfg.mag_refine_field:
+                params = refine_mag_field(params, ev, out[0], out[1], out[5])
+        elif learn and it == passes - 2:
+            params, drag_msg = learn_drag(params, ev, out[0], out[1])
+    x_hist, P_hist, infl, innov, nis, status = out
+    finite = bool(np.isfinite(x_hist).all() and np.isfinite(P_hist).all())
+    filtered = _trajectory(t, gyro, x_hist, P_hist, smoothed=False)
+    truth = topics.get("/ground_truth")
+    has_truth = truth is not None and len(truth) > 1
+    nees: dict = {}
+    acc: dict = {}
+    if has_truth and finite:
+        nees["filtered"] = nees_against_truth(filtered, _blocks(P_hist), truth,
+                                              probability=cfg.nis_probability)
+        acc["filtered"] = accuracy_against_truth(filtered, truth, airborne_height_m)
+    states = filtered
+    if smooth and finite:
+        xs, Ps = x_hist, P_hist  # smoothed in place
+        if backend == "numba":
+            for k_hi in range(n - 1, 0, -_CHUNK):
+                k_lo = max(0, k_hi - _CHUNK)
+                kn.backward_pass(t, gyro, accel, imu.q_shock, params, xs, Ps, infl, k_hi, k_lo)
+                report(passes * n + (n - k_lo), total)
+        else:
+            ref.backward_reference(t, gyro, accel, imu.q_shock, params, xs, Ps, infl)
+        report(total, total)
+        states = _trajectory(t, gyro, xs, Ps, smoothed=True)
+        if has_truth and np.isfinite(xs).all():
+            nees["smoothed"] = nees_against_truth(states, _blocks(Ps), truth,
+                                                  probability=cfg.nis_probability)
+            acc["smoothed"] = accuracy_against_truth(states, truth, airborne_height_m)
+    innovations = {}
+    consistency = {}
+    for code, name in enumerate(kn.SENSOR_NAMES):
+        sel = ev.kind == code
+        # a sensor without events is listed only for its skip counts (a topic whose every
+        # sample was refused); the drag model without events (never in flight) is not
+        if not sel.any() and (name not in ev.skipped or name == "drag"):
+            continue
+        dof = kn.SENSOR_DOF[code]
+        tr = InnovationTrace(sensor=name, dof=dof, t_s=ev.t_s[sel], innovation=innov[sel, :dof],
+                             nis=nis[sel], status=status[sel], gate=float(params[kn.gate_index(dof)]),
+                             bounds=cfg.nis_bounds(dof))
+        innovations[name] = tr
+        consistency[name] = sensor_consistency(tr, ev.skipped.get(name, {}))
+    msg = init.message if finite else "filter diverged: non-finite state or covariance"
+    if drag_msg and finite:
+        msg = f"{msg}; {drag_msg}"
+    return EstimationResult(states=states, filtered=filtered, innovations=innovations,
+                            consistency=consistency, nees=nees, accuracy=acc,
+                            declination_rad=init.declination_rad, start=init.message,
+                            noise={"gyro_nsd_rad_s_rt_hz": float(params[kn._GNSD]),
+                                   "accel_nsd_m_s2_rt_hz": float(params[kn._ANSD]),
+                                   "sonar_sigma_m": float(params[kn._SON]),
+                                   "flow_sigma_rad_s": float(params[kn._FLOW]),
+                                   "mag_sigma_t": float(params[kn._MAG]),
+                                   "position_sigma_m": float(params[kn._POS]),
+                                   "position_z_sigma_m": float(params[kn._POSZ]),
+                                   "drag_coefficient_1_s": float(params[kn._DRAGK]),
+                                   "drag_sigma_m_s2": float(params[kn._DRAG])},
+                            success=finite, message=msg, config=cfg)

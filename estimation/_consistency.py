@@ -1,0 +1,133 @@
+"""Consistency and accuracy: NIS per sensor, NEES and RMS errors against ground truth."""
+
+from __future__ import annotations
+
+import numpy as np
+import pandas as pd
+from scipy.stats import chi2
+
+from taqs.estimation._models import difference
+from taqs.estimation._result import (
+    AccuracySummary, InnovationTrace, NeesSummary, SensorConsistency, StateTrajectory,
+)
+from taqs.estimation._rotation import quat_from_euler_zyx
+
+__all__ = [
+    "accuracy_against_truth",
+    "nees_against_truth",
+    "sensor_consistency",
+    "truth_on_time_base",
+]
+
+#: pseudo-measurements (constraints while landed; the rotor-drag model, whose sigma is raised
+#: for its time-correlated residuals so its NIS sits low by construction), not sensors
+PSEUDO_SENSORS = ("zupt", "level", "drag")
+
+TRUTH_COLUMNS = ("x_m", "y_m", "z_m", "vx_m_s", "vy_m_s", "vz_m_s", "phi_rad", "theta_rad",
+                 "psi_rad")
+
+
+def sensor_consistency(trace: InnovationTrace, skipped: dict[str, int]) -> SensorConsistency:
+    """Counts and NIS statistics of one sensor's :class:`InnovationTrace`."""
+    used = (trace.status == 0) | (trace.status == 3)
+    nis = trace.nis[used]
+    lo, hi = trace.bounds
+    return SensorConsistency(
+        sensor=trace.sensor, dof=trace.dof, n_events=int(trace.status.size),
+        n_used=int(used.sum()), n_rejected=int((trace.status == 1).sum()),
+        n_forced=int((trace.status == 3).sum()), n_out_of_range=int((trace.status == 2).sum()),
+        skipped=dict(skipped), nis_mean=float(nis.mean()) if nis.size else float("nan"),
+        within_bounds=float(((nis >= lo) & (nis <= hi)).mean()) if nis.size else float("nan"),
+        bounds=trace.bounds, pseudo=trace.sensor in PSEUDO_SENSORS)
+
+
+def truth_on_time_base(truth: pd.DataFrame, t_s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Ground truth (``TRUTH_COLUMNS``) interpolated to ``t_s``: (N, 9) and a validity mask.
+
+    Yaw is unwrapped before interpolating. Each column is interpolated over its own finite
+    samples (a reference such as PX4's estimate can lack position for a while and still carry
+    attitude: dropping whole rows would interpolate the attitude across the gap). Samples
+    outside the span of the rows where every column is finite are invalid; a column with no
+    finite sample is NaN.
+    """
+    tt_all = truth.index.to_numpy(dtype=float)
+    a_all = truth.loc[:, list(TRUTH_COLUMNS)].to_numpy(dtype=float)
+    ok = np.isfinite(a_all).all(axis=1)
+    tt = tt_all[ok]
+    out = np.full((t_s.size, 9), np.nan)
+    for i in range(9):
+        fin = np.isfinite(a_all[:, i]) & np.isfinite(tt_all)
+        if not fin.any():
+            continue
+        col = np.unwrap(a_all[fin, i]) if i == 8 else a_all[fin, i]
+        out[:, i] = np.interp(t_s, tt_all[fin], col)
+    valid = (t_s >= tt[0]) & (t_s <= tt[-1]) if tt.size else np.zeros(t_s.size, bool)
+    return out, valid
+
+
+def _errors(traj: StateTrajectory, truth: np.ndarray) -> np.ndarray:
+    """Error states (N, 9): truth (-) estimate for position, velocity, attitude (body side)."""
+    n = traj.t_s.size
+    d = np.empty((n, 9))
+    xe = np.zeros(16)
+    xt = np.zeros(16)
+    for k in range(n):
+        xe[0:3] = traj.position_m_W[k]
+        xe[3:6] = traj.velocity_m_s_W[k]
+        xe[6:10] = traj.quaternion_WB[k]
+        xt[0:6] = truth[k, 0:6]
+        xt[6:10] = quat_from_euler_zyx(truth[k, 6], truth[k, 7], truth[k, 8])
+        d[k] = difference(xt, xe)[0:9]
+    return d
+
+
+def nees_against_truth(traj: StateTrajectory, cov_blocks: np.ndarray, truth: pd.DataFrame,
+                       mask: np.ndarray | None = None,
+                       probability: float = 0.95) -> dict[str, NeesSummary]:
+    """NEES of the position, velocity and attitude blocks against ``/ground_truth``.
+
+    Parameters
+    ----------
+    traj : the estimate.
+    cov_blocks : (N, 3, 3, 3) covariance blocks (position, velocity, attitude) of the estimate.
+    truth : the ``/ground_truth`` table.
+    mask : (N,) samples to use (default: all within the truth's span).
+    probability : two-sided bounds of a single 3-dof NEES sample.
+    """
+    tr, valid = truth_on_time_base(truth, traj.t_s)
+    use = valid if mask is None else (valid & mask)
+    d = _errors(traj, tr)
+    lo, hi = chi2.ppf((1 - probability) / 2, 3), chi2.ppf(1 - (1 - probability) / 2, 3)
+    out: dict[str, NeesSummary] = {}
+    for b, name in enumerate(("position", "velocity", "attitude")):
+        e = d[use, 3 * b: 3 * b + 3]
+        C = cov_blocks[use, b]
+        if e.shape[0] == 0:
+            out[name] = NeesSummary(name, 0, float("nan"), float("nan"), (lo, hi))
+            continue
+        nees = np.einsum("ni,ni->n", e, np.linalg.solve(C, e[:, :, None])[:, :, 0])
+        out[name] = NeesSummary(name, int(e.shape[0]), float(nees.mean()),
+                                float(((nees >= lo) & (nees <= hi)).mean()), (float(lo), float(hi)))
+    return out
+
+
+def accuracy_against_truth(traj: StateTrajectory, truth: pd.DataFrame,
+                           airborne_height_m: float = 0.15) -> AccuracySummary:
+    """RMS errors over the samples where the true height exceeds ``airborne_height_m``."""
+    tr, valid = truth_on_time_base(truth, traj.t_s)
+    use = valid & (tr[:, 2] > airborne_height_m)
+    if not use.any():
+        nan = float("nan")
+        return AccuracySummary(0, airborne_height_m, nan, nan, nan, nan, nan, nan)
+    e = traj.euler_rad[use]
+    t = tr[use]
+    wrap = lambda a: (a + np.pi) % (2 * np.pi) - np.pi
+    rms = lambda a: float(np.sqrt(np.mean(np.square(a))))
+    return AccuracySummary(
+        n=int(use.sum()), airborne_height_m=airborne_height_m,
+        roll_deg=np.degrees(rms(wrap(e[:, 0] - t[:, 6]))),
+        pitch_deg=np.degrees(rms(wrap(e[:, 1] - t[:, 7]))),
+        yaw_deg=np.degrees(rms(wrap(e[:, 2] - t[:, 8]))),
+        velocity_h_m_s=rms(np.linalg.norm(traj.velocity_m_s_W[use, :2] - t[:, 3:5], axis=1)),
+        height_m=rms(traj.position_m_W[use, 2] - t[:, 2]),
+        position_h_m=rms(np.linalg.norm(traj.position_m_W[use, :2] - t[:, 0:2], axis=1)))

@@ -1,0 +1,388 @@
+"""From the Flight's tables to the arrays the filter runs on: IMU, measurement events, start.
+
+Each measurement becomes an *event* at the IMU sample nearest its stamp (the filter's time
+grid). What can be decided without the state is decided here and counted: sonar "no echo"
+(outside ``[min_range, max_range]``, NaN, inf), flow of quality below the minimum, magnetometer
+samples spent learning the field. The landed zero-velocity events come from the sonar (near
+the landed height) and a quiet IMU around it.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+import pandas as pd
+
+from taqs.estimation._config import EkfConfig
+from taqs.estimation._kernels import (
+    DRAG, FLOW, LEVEL, MAG, MAG_VECTOR, POSITION, POSITION_Z, SONAR, ZUPT,
+)
+from taqs.estimation._rotation import R_from_euler_zyx, quat_from_R, quat_to_R
+from taqs.errors import MissingFieldError, ProfileError
+
+__all__ = [
+    "IMU_COLUMNS",
+    "EventData",
+    "ImuData",
+    "InitialState",
+    "build_events",
+    "imu_from_table",
+    "initial_state",
+]
+
+IMU_COLUMNS = ("gyro_x_rad_s", "gyro_y_rad_s", "gyro_z_rad_s",
+               "accel_x_m_s2", "accel_y_m_s2", "accel_z_m_s2")
+
+
+@dataclass(frozen=True)
+class ImuData:
+    """IMU samples: ``t_s`` (N,), ``gyro_rad_s`` (N, 3, B), ``accel_m_s2`` (N, 3, B), and
+    ``q_shock`` (N,): extra velocity variance (m^2/s^2) of the interval ending at each sample
+    where the specific force exceeds ``shock_accel_m_s2`` (an impact the 100 Hz samples
+    cannot integrate: touch-down on the gear)."""
+
+    t_s: np.ndarray
+    gyro_rad_s: np.ndarray
+    accel_m_s2: np.ndarray
+    q_shock: np.ndarray
+
+
+@dataclass(frozen=True)
+class EventData:
+    """Measurement events sorted by IMU index (then stamp, then sensor).
+
+    ``k`` (M,) IMU index, ``kind`` (M,) sensor code, ``t_s`` (M,) stamp, ``z`` (M, 3) value
+    (sonar range m; flow rad/s; mag tesla B; position m W; zero), ``aux`` (M, 3) the gyro mean
+    over the flow window (rad/s, B), ``row`` (M,) row in its topic table. ``skipped`` counts
+    per sensor what never became an event and why.
+    """
+
+    k: np.ndarray
+    kind: np.ndarray
+    t_s: np.ndarray
+    z: np.ndarray
+    aux: np.ndarray
+    row: np.ndarray
+    skipped: dict[str, dict[str, int]] = field(default_factory=dict)
+
+
+@dataclass(frozen=True)
+class InitialState:
+    """Start of the filter: ``x0`` (16,), ``P0`` (15, 15), ``declination_rad`` of the field in
+    W, ``static`` whether the first samples were at rest, a ``message``, the IMU noise
+    densities used (the config's, raised to the noise measured at rest), and the learned
+    field vector in W (T; zero without /mag)."""
+
+    x0: np.ndarray
+    P0: np.ndarray
+    declination_rad: float
+    static: bool
+    message: str
+    gyro_nsd_rad_s_rt_hz: float
+    accel_nsd_m_s2_rt_hz: float
+    mag_field_W_t: np.ndarray = field(default_factory=lambda: np.zeros(3))  #: (3,) T, W
+
+
+def _cols(df: pd.DataFrame, topic: str, cols: tuple[str, ...]) -> np.ndarray:
+    missing = [c for c in cols if c not in df.columns]
+    if missing:
+        raise MissingFieldError(f"column {missing[0]!r} missing (needed by ekf-replay)",
+                                topic=topic, field=missing[0])
+    return df.loc[:, list(cols)].to_numpy(dtype=float)
+
+
+def imu_from_table(imu: pd.DataFrame, cfg: EkfConfig | None = None) -> ImuData:
+    """Check and convert the ``/imu`` table (finite, increasing stamps, >= 2 samples)."""
+    cfg = cfg or EkfConfig()
+    a = _cols(imu, "/imu", IMU_COLUMNS)
+    t = imu.index.to_numpy(dtype=float)
+    good = np.isfinite(a).all(axis=1) & np.isfinite(t)
+    a, t = a[good], t[good]
+    if t.size >= 2:
+        keep = np.concatenate([[True], np.diff(t) > 0])  # drop repeated / backward stamps
+        a, t = a[keep], t[keep]
+    if t.size < 2:
+        raise ProfileError("fewer than 2 usable IMU samples (needed by ekf-replay)", topic="/imu")
+    shock = np.linalg.norm(a[:, 3:], axis=1) > cfg.shock_accel_m_s2
+    hit = shock.copy()
+    hit[1:] |= shock[:-1]  # the interval ending at k uses samples k-1 and k
+    q_shock = np.where(hit, cfg.shock_velocity_sigma_m_s ** 2, 0.0)
+    return ImuData(t, np.ascontiguousarray(a[:, :3]), np.ascontiguousarray(a[:, 3:]), q_shock)
+
+
+def _nearest(t_imu: np.ndarray, t: np.ndarray) -> np.ndarray:
+    j = np.clip(np.searchsorted(t_imu, t), 1, t_imu.size - 1)
+    left = t - t_imu[j - 1] <= t_imu[j] - t
+    return np.where(left, j - 1, j)
+
+
+def _window_mean(t_imu: np.ndarray, x: np.ndarray, t0: np.ndarray, t1: np.ndarray) -> np.ndarray:
+    """Mean of the piecewise-linear signal ``x`` (N, 3) over [t0, t1] (trapezoid integral)."""
+    cum = np.concatenate([np.zeros((1, x.shape[1])),
+                          np.cumsum(0.5 * (x[1:] + x[:-1]) * np.diff(t_imu)[:, None], axis=0)])
+    out = np.empty((t0.size, x.shape[1]))
+    for i in range(x.shape[1]):
+        def integral(tt: np.ndarray, i: int = i) -> np.ndarray:
+            tt = np.clip(tt, t_imu[0], t_imu[-1])
+            j = np.clip(np.searchsorted(t_imu, tt, side="right") - 1, 0, t_imu.size - 2)
+            frac = tt - t_imu[j]
+            slope = (x[j + 1, i] - x[j, i]) / (t_imu[j + 1] - t_imu[j])
+            return cum[j, i] + x[j, i] * frac + 0.5 * slope * frac * frac
+        span = np.maximum(t1 - t0, 1e-12)
+        out[:, i] = (integral(t1) - integral(t0)) / span
+    zero = t1 - t0 <= 0
+    if zero.any():
+        for i in range(x.shape[1]):
+            out[zero, i] = np.interp(t0[zero], t_imu, x[:, i])
+    return out
+
+
+def _stationary(imu: ImuData, t: np.ndarray, cfg: EkfConfig) -> np.ndarray:
+    """Whether the IMU is quiet within ``stationary_window_s`` of each time in ``t``."""
+    wn = np.linalg.norm(imu.gyro_rad_s, axis=1)
+    an = np.abs(np.linalg.norm(imu.accel_m_s2, axis=1) - cfg.gravity_m_s2)
+    quiet = (wn < cfg.stationary_gyro_rad_s) & (an < cfg.stationary_accel_m_s2)
+    # a sample is stationary if no loud IMU sample lies within the window
+    loud_cum = np.concatenate([[0], np.cumsum(~quiet)])
+    lo = np.searchsorted(imu.t_s, t - cfg.stationary_window_s, side="left")
+    hi = np.searchsorted(imu.t_s, t + cfg.stationary_window_s, side="right")
+    return (loud_cum[hi] - loud_cum[lo] == 0) & (hi > lo)
+
+
+def _in_flight(pos: pd.DataFrame | None, min_height_m: float) -> tuple[float, float]:
+    """The flight's airborne span (s): from the first to the last position fix at least
+    ``min_height_m`` above W's origin (GNSS height; no sonar in such logs). Without fixes with
+    a height, the whole log (the model is then the user's choice)."""
+    if pos is None or "z_m" not in pos.columns:
+        return -np.inf, np.inf
+    z = pos["z_m"].to_numpy(dtype=float)
+    up = np.flatnonzero(np.isfinite(z) & (z >= min_height_m))
+    if up.size == 0:
+        return np.inf, -np.inf
+    t = pos.index.to_numpy(dtype=float)
+    return float(t[up[0]]), float(t[up[-1]])
+
+
+def _near_fix(pos: pd.DataFrame | None, t: np.ndarray, gap_s: float) -> np.ndarray:
+    """Whether a horizontal position fix lies within ``gap_s`` of each time in ``t``."""
+    if pos is None or not len(pos):
+        return np.zeros(t.size, bool)
+    ok = np.isfinite(pos[["x_m", "y_m"]].to_numpy(dtype=float)).all(axis=1)
+    tf = np.sort(pos.index.to_numpy(dtype=float)[ok])
+    if tf.size == 0:
+        return np.zeros(t.size, bool)
+    j = np.searchsorted(tf, t)
+    before = np.abs(t - tf[np.clip(j - 1, 0, tf.size - 1)])
+    after = np.abs(tf[np.clip(j, 0, tf.size - 1)] - t)
+    return np.minimum(before, after) <= gap_s
+
+
+def _drag_windows(imu: ImuData, window_s: float) -> tuple[np.ndarray, np.ndarray]:
+    """Rotor-drag events: the accelerometer's x, y mean over consecutive windows.
+
+    Returns the IMU index of each window's centre sample (M,) and (M, 3): the mean specific
+    force x, y (m/s^2, B) and a noise factor 1 (the sigma is the config's, or the learned
+    fit's scatter). The mean of ``n`` samples averages the rotors' vibration down.
+    """
+    t = imu.t_s
+    dt = float(np.median(np.diff(t)))
+    n = max(1, round(window_s / dt))
+    m = t.size // n
+    if m == 0:
+        return np.zeros(0, np.int64), np.zeros((0, 3))
+    a = imu.accel_m_s2[: m * n, :2].reshape(m, n, 2).mean(axis=1)
+    k = np.arange(m) * n + n // 2
+    return k.astype(np.int64), np.column_stack([a, np.ones(m)])
+
+
+def build_events(topics: dict[str, pd.DataFrame], imu: ImuData, cfg: EkfConfig) -> EventData:
+    """The measurement events of a flight's tables (see the module docstring)."""
+    t_imu = imu.t_s
+    parts: list[tuple[np.ndarray, ...]] = []
+    skipped: dict[str, dict[str, int]] = {}
+    inside = lambda t: (t >= t_imu[0]) & (t <= t_imu[-1])
+
+    def add(kind: int, t: np.ndarray, z: np.ndarray, aux: np.ndarray | None,
+            rows: np.ndarray) -> None:
+        zz = np.zeros((t.size, 3))
+        zz[:, : z.shape[1]] = z
+        parts.append((np.full(t.size, kind), t, zz,
+                      np.zeros((t.size, 3)) if aux is None else aux, rows))
+
+    son = topics.get("/sonar")
+    if son is not None and len(son):
+        a = _cols(son, "/sonar", ("range_m", "min_range_m", "max_range_m"))
+        t = son.index.to_numpy(dtype=float)
+        r, lo, hi = a[:, 0], a[:, 1], a[:, 2]
+        with np.errstate(invalid="ignore"):
+            lo = np.where(np.isfinite(lo), lo, 0.0)
+            hi = np.where(np.isfinite(hi), hi, np.inf)
+            echo = np.isfinite(r) & (r >= lo) & (r <= hi)
+        ok = echo & inside(t)
+        rows = np.flatnonzero(ok)
+        skipped["sonar"] = {"no_echo": int((~echo).sum()), "outside_imu": int((echo & ~inside(t)).sum())}
+        add(SONAR, t[ok], r[ok, None], None, rows)
+        # landed: near the landed height with a quiet IMU -> horizontal zero velocity
+        near = ok & (np.abs(r - cfg.landed_height_m) <= cfg.landed_tolerance_m)
+        if near.any():
+            landed = np.zeros_like(near)
+            landed[near] = _stationary(imu, t[near], cfg)
+            add(ZUPT, t[landed], np.zeros((int(landed.sum()), 2)), None, np.flatnonzero(landed))
+            if cfg.level_when_landed:
+                add(LEVEL, t[landed], np.zeros((int(landed.sum()), 2)), None,
+                    np.flatnonzero(landed))
+    flow = topics.get("/flow")
+    if flow is not None and len(flow):
+        a = _cols(flow, "/flow", ("integration_time_s", "flow_x_rad_s", "flow_y_rad_s"))
+        if "quality" not in flow.columns:
+            raise MissingFieldError("column 'quality' missing (needed by ekf-replay)",
+                                    topic="/flow", field="quality")
+        q = flow["quality"].to_numpy()
+        t = flow.index.to_numpy(dtype=float)
+        finite = np.isfinite(a[:, 1:]).all(axis=1)
+        good_q = q >= max(cfg.flow_min_quality, 1)
+        ok = finite & good_q & inside(t)
+        T = np.where(np.isfinite(a[:, 0]) & (a[:, 0] > 0), a[:, 0], 0.0)
+        gm = _window_mean(t_imu, imu.gyro_rad_s, t[ok] - 0.5 * T[ok], t[ok] + 0.5 * T[ok])
+        skipped["flow"] = {"low_quality": int((~good_q).sum()),
+                           "not_finite": int((good_q & ~finite).sum()),
+                           "outside_imu": int((good_q & finite & ~inside(t)).sum())}
+        scale = np.maximum(1.0, cfg.flow_good_quality / np.maximum(q[ok].astype(float), 1.0))
+        add(FLOW, t[ok], np.column_stack([a[ok, 1:3], scale]), gm, np.flatnonzero(ok))
+    mag = topics.get("/mag")
+    if mag is not None and len(mag):
+        a = _cols(mag, "/mag", ("mag_x_t", "mag_y_t", "mag_z_t"))
+        t = mag.index.to_numpy(dtype=float)
+        ok = np.isfinite(a).all(axis=1) & inside(t) & (np.linalg.norm(a, axis=1) > 0)
+        learn = ok & (t <= t[ok][0] + cfg.mag_learn_s) if ok.any() else ok
+        use = ok & ~learn
+        skipped["mag"] = {"learning_field": int(learn.sum()), "invalid": int((~ok).sum())}
+        if cfg.mag_vector:
+            vec = use.copy()
+            if cfg.mag_vector_unaided_only:
+                vec &= ~_near_fix(topics.get("/position"), t, cfg.unaided_gap_s)
+            add(MAG_VECTOR, t[vec], a[vec], None, np.flatnonzero(vec))
+            use &= ~vec
+            if not use.any():  # all 3-axis: the counts go with the events
+                skipped["mag_vector"] = skipped.pop("mag")
+        add(MAG, t[use], a[use], None, np.flatnonzero(use))
+    pos = topics.get("/position")
+    if pos is not None and len(pos):
+        a = _cols(pos, "/position", ("x_m", "y_m"))
+        t = pos.index.to_numpy(dtype=float)
+        ok = np.isfinite(a).all(axis=1) & inside(t)
+        skipped["position"] = {"invalid": int((~ok).sum())}
+        add(POSITION, t[ok], a[ok], None, np.flatnonzero(ok))
+        if cfg.position_use_z and "z_m" in pos.columns:
+            zz = pos["z_m"].to_numpy(dtype=float)
+            okz = np.isfinite(zz) & inside(t)
+            skipped["position_z"] = {"invalid": int((~okz).sum())}
+            add(POSITION_Z, t[okz], zz[okz, None], None, np.flatnonzero(okz))
+    if cfg.drag_aiding:
+        k_ev, z_ev = _drag_windows(imu, cfg.drag_window_s)
+        t0, t1 = _in_flight(topics.get("/position"), cfg.drag_min_height_m)
+        te = t_imu[k_ev]
+        fly = (te >= t0) & (te <= t1)
+        aided = _near_fix(topics.get("/position"), te, cfg.unaided_gap_s) & fly
+        skipped["drag"] = {"not_in_flight": int((~fly).sum())}
+        use = fly & ~aided
+        learn = fly & aided  # in flight with fixes: where the model is learned
+        add(DRAG, te[use | learn], np.column_stack([z_ev[use | learn, :2],
+            np.where(learn[use | learn], -1.0, 1.0)]), None, k_ev[use | learn])
+    if not parts:
+        return EventData(np.zeros(0, np.int64), np.zeros(0, np.int64), np.zeros(0),
+                         np.zeros((0, 3)), np.zeros((0, 3)), np.zeros(0, np.int64), skipped)
+    kind = np.concatenate([p[0] for p in parts]).astype(np.int64)
+    t = np.concatenate([p[1] for p in parts])
+    z = np.concatenate([p[2] for p in parts])
+    aux = np.concatenate([p[3] for p in parts])
+    rows = np.concatenate([p[4] for p in parts]).astype(np.int64)
+    k = _nearest(t_imu, t).astype(np.int64)
+    order = np.lexsort((kind, t, k))
+    return EventData(k[order], kind[order], t[order], np.ascontiguousarray(z[order]),
+                     np.ascontiguousarray(aux[order]), rows[order], skipped)
+
+
+def initial_state(imu: ImuData, mag: pd.DataFrame | None, sonar: pd.DataFrame | None,
+                  cfg: EkfConfig) -> InitialState:
+    """The filter's start: at rest on the ground if the first ``init_window_s`` are static.
+
+    Static start: gyro bias = the mean gyro; with ``assume_level_start`` (the profile: roll =
+    pitch = 0 on a level floor) the attitude is level with yaw 0 and the accelerometer bias is
+    the mean specific force minus ``g e_z``; otherwise roll and pitch come from the mean
+    specific force. Height: the first valid sonar reading (tilt-corrected) or the landed
+    height. The field's declination in W is learned from the first ``mag_learn_s`` of /mag.
+    """
+    t = imu.t_s
+    n = max(2, int(np.searchsorted(t, t[0] + cfg.init_window_s)))
+    g_mean = imu.gyro_rad_s[:n].mean(axis=0)
+    a_mean = imu.accel_m_s2[:n].mean(axis=0)
+    # at rest (motors may spin: vibration is noise, not motion): a quiet mean gyro and a
+    # specific force of g on average, with moderate spread
+    anorm = np.linalg.norm(imu.accel_m_s2[:n], axis=1)
+    static = bool(np.linalg.norm(imu.gyro_rad_s[:n] - g_mean, axis=1).mean()
+                  < 0.5 * cfg.stationary_gyro_rad_s
+                  and abs(anorm.mean() - cfg.gravity_m_s2) < 0.5 * cfg.stationary_accel_m_s2
+                  and anorm.std() < 2.0 * cfg.stationary_accel_m_s2)
+    x0 = np.zeros(16)
+    sig = np.empty(15)
+    if static and cfg.assume_level_start:
+        R0 = np.eye(3)
+        ba = a_mean - np.array([0.0, 0.0, cfg.gravity_m_s2])
+        bg = g_mean
+        att_sig = cfg.init_sigma_attitude_rad
+        msg = f"static level start ({n} IMU samples set the biases)"
+    else:
+        f = a_mean if static else imu.accel_m_s2[0]
+        phi = math.atan2(f[1], f[2])
+        theta = math.atan2(-f[0], math.hypot(f[1], f[2]))
+        R0 = R_from_euler_zyx(phi, theta, 0.0)
+        ba = np.zeros(3)
+        bg = g_mean if static else np.zeros(3)
+        att_sig = cfg.init_sigma_attitude_rad if static else math.radians(5.0)
+        msg = ("static start, tilt from the accelerometer" if static
+               else "moving start: attitude from the first accelerometer sample")
+    x0[6:10] = quat_from_R(R0)
+    x0[10:13] = bg
+    x0[13:16] = ba
+    z0 = cfg.landed_height_m
+    if sonar is not None and len(sonar) and "range_m" in sonar.columns:
+        r = sonar["range_m"].to_numpy(dtype=float)
+        lo = sonar["min_range_m"].to_numpy(dtype=float) if "min_range_m" in sonar else 0 * r
+        hi = sonar["max_range_m"].to_numpy(dtype=float) if "max_range_m" in sonar else 0 * r + np.inf
+        with np.errstate(invalid="ignore"):
+            ok = np.flatnonzero(np.isfinite(r) & (r >= lo) & (r <= hi))
+        if ok.size:
+            z0 = float(r[ok[0]] * R0[2, 2]) if static else float(r[ok[0]])
+            if static and abs(z0 - cfg.landed_height_m) <= cfg.landed_tolerance_m:
+                z0 = cfg.landed_height_m  # on the ground: the profile's landed height exactly
+    x0[2] = z0
+    landed = static and z0 == cfg.landed_height_m
+    sig[0:3] = cfg.init_sigma_position_landed_m if landed else cfg.init_sigma_position_m
+    sig[3:6] = cfg.init_sigma_velocity_m_s if static else 0.5
+    sig[6:9] = att_sig
+    sig[8] = cfg.init_sigma_yaw_rad  # W's x axis is the start heading: yaw 0 by definition
+    sig[9:12] = cfg.init_sigma_gyro_bias_rad_s
+    if static:  # the mean of n samples at rest: 3 standard errors, at least 0.5 mrad/s
+        se = imu.gyro_rad_s[:n].std(axis=0) / math.sqrt(n)
+        sig[9:12] = np.minimum(sig[9:12], np.maximum(3.0 * se, 5e-4))
+    sig[12:15] = cfg.init_sigma_accel_bias_m_s2
+    P0 = np.diag(sig ** 2)
+    decl = 0.0
+    mW = np.zeros(3)
+    if mag is not None and len(mag):
+        m = mag.loc[:, ["mag_x_t", "mag_y_t", "mag_z_t"]].to_numpy(dtype=float)
+        tm = mag.index.to_numpy(dtype=float)
+        ok = np.isfinite(m).all(axis=1) & (np.linalg.norm(m, axis=1) > 0) & (tm >= t[0])
+        if ok.any():
+            m = m[ok & (tm <= tm[ok][0] + cfg.mag_learn_s)]
+            mW = quat_to_R(x0[6:10]) @ m.mean(axis=0)
+            decl = math.atan2(mW[1], mW[0])
+    gyro_nsd, accel_nsd = cfg.gyro_nsd_rad_s_rt_hz, cfg.accel_nsd_m_s2_rt_hz
+    if static and cfg.imu_noise_from_static and n >= 10:
+        dt = float(np.median(np.diff(t[:n])))
+        gyro_nsd = max(gyro_nsd, float(imu.gyro_rad_s[:n].std(axis=0).mean()) * math.sqrt(dt))
+        accel_nsd = max(accel_nsd, float(imu.accel_m_s2[:n].std(axis=0).mean()) * math.sqrt(dt))
+    return InitialState(x0, P0, decl, static, msg, gyro_nsd, accel_nsd, mW)

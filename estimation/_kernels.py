@@ -1,0 +1,365 @@
+"""The compiled hot loops: the error-state EKF forward pass and the RTS backward pass.
+
+Both follow, operation for operation, the filterpy reference in :mod:`estimation.reference`
+(``tests/test_estimation_equivalence.py`` holds them to 1e-9). The event arrays come from
+:mod:`estimation.events`; ``params`` is :func:`pack_params` of the config.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+from taqs.estimation._fastmath_kernels import (
+    cholesky_solve_inplace, joseph_update, predict_covariance, small_inverse, sym_sandwich,
+)
+from taqs.estimation._models import (
+    NDX, difference, h_drag, h_flow, h_heading, h_height, h_level, h_mag_vector, h_position_xy,
+    h_sonar, h_velocity, heading_from_mag, inject, propagate, wrap_angle,
+)
+from taqs.estimation._rotation import _mm3, quat_to_R, skew, so3_exp, so3_right_jacobian
+
+__all__ = [
+    "DRAG",
+    "FLOW",
+    "FORCED",
+    "LEVEL",
+    "MAG",
+    "MAG_VECTOR",
+    "OUT_OF_RANGE",
+    "POSITION",
+    "POSITION_Z",
+    "REJECTED",
+    "SENSOR_DOF",
+    "SENSOR_NAMES",
+    "SONAR",
+    "USED",
+    "ZUPT",
+    "backward_pass",
+    "forward_pass",
+    "imu_interval",
+    "pack_params",
+]
+
+# event types (the order is the processing order within one IMU step)
+SONAR, FLOW, MAG, POSITION, ZUPT, LEVEL, POSITION_Z, DRAG, MAG_VECTOR = range(9)
+SENSOR_NAMES = ("sonar", "flow", "mag", "position", "zupt", "level", "position_z", "drag",
+                "mag_vector")
+SENSOR_DOF = (1, 2, 1, 2, 3, 2, 1, 2, 3)
+# event outcomes
+USED, REJECTED, OUT_OF_RANGE, FORCED = 0, 1, 2, 3
+
+# params layout
+_G, _ANSD, _GNSD, _BARW, _BGRW, _SON, _FLOW, _FMIN, _FMAX, _MAG, _POS, _ZUPT, _DECL, \
+    _GATE1, _GATE2, _MAXREJ, _LEVEL, _GATE3, _POSZ, _DRAGK, _DRAG, _DRAGH, _DRAGCX, \
+    _DRAGCY, _MW0, _MW1, _MW2 = range(27)
+N_PARAMS = 27
+
+
+def pack_params(cfg, declination_rad: float, mag_field_W_t=None) -> np.ndarray:
+    """The config as the float array the kernels read (see the ``_G ...`` layout);
+    ``mag_field_W_t`` (3,) the learned field in W (T) for the 3-axis magnetometer update."""
+    p = np.zeros(N_PARAMS)
+    p[_G] = cfg.gravity_m_s2
+    p[_ANSD] = cfg.accel_nsd_m_s2_rt_hz
+    p[_GNSD] = cfg.gyro_nsd_rad_s_rt_hz
+    p[_BARW] = cfg.accel_bias_rw_m_s3_rt_hz
+    p[_BGRW] = cfg.gyro_bias_rw_rad_s2_rt_hz
+    p[_SON] = cfg.sonar_sigma_m
+    p[_FLOW] = cfg.flow_sigma_rad_s
+    p[_FMIN] = cfg.flow_min_height_m
+    p[_FMAX] = cfg.flow_max_height_m
+    p[_MAG] = cfg.mag_sigma_t
+    p[_POS] = cfg.position_sigma_m
+    p[_ZUPT] = cfg.zupt_sigma_m_s
+    p[_DECL] = declination_rad
+    p[_GATE1] = cfg.gate(1)
+    p[_GATE2] = cfg.gate(2)
+    p[_GATE3] = cfg.gate(3)
+    p[_MAXREJ] = cfg.max_consecutive_rejections
+    p[_LEVEL] = cfg.level_sigma_rad
+    p[_POSZ] = cfg.position_z_sigma_m
+    # rotor drag: the coefficient (0 until learned: the events are then out of range)
+    p[_DRAGK] = 0.0 if cfg.drag_learn else cfg.drag_coefficient_1_s
+    p[_DRAG] = cfg.drag_sigma_m_s2
+    p[_DRAGH] = cfg.drag_min_height_m
+    p[_DRAGCX] = 0.0  # hover offset of f_xy (thrust axis vs. IMU axes), learned with k
+    p[_DRAGCY] = 0.0
+    if mag_field_W_t is not None:
+        p[_MW0], p[_MW1], p[_MW2] = mag_field_W_t[0], mag_field_W_t[1], mag_field_W_t[2]
+    return p
+
+
+def gate_index(dof: int) -> int:
+    """Index in the packed parameters of the NIS gate of a ``dof``-dimensional measurement."""
+    return {1: _GATE1, 2: _GATE2, 3: _GATE3}[dof]
+
+
+@njit(cache=True)
+def imu_interval(t: np.ndarray, gyro: np.ndarray, accel: np.ndarray, k: int):
+    """IMU input of the interval [t[k], t[k+1]]: the mean of its two end samples, and dt."""
+    return 0.5 * (gyro[k] + gyro[k + 1]), 0.5 * (accel[k] + accel[k + 1]), t[k + 1] - t[k]
+
+
+@njit(cache=True)
+def _measurement(x, etype, z, aux, params):
+    """Innovation ``y``, Jacobian ``H``, noise ``Rm`` of one event; ok=False if out of range."""
+    if etype == SONAR:
+        h, H = h_sonar(x)
+        y = np.empty(1)
+        y[0] = z[0] - h[0]
+        Rm = np.full((1, 1), params[_SON] ** 2)
+        return y, H, Rm, True
+    if etype == FLOW:
+        h, H = h_flow(x, aux)
+        # heights outside the sensor's working range: no information
+        d = h_sonar(x)[0][0]
+        ok = params[_FMIN] <= d <= params[_FMAX]
+        y = z[0:2] - h
+        Rm = np.eye(2) * (params[_FLOW] * z[2]) ** 2  # z[2]: the quality's noise factor
+        return y, H, Rm, ok
+    if etype == MAG:
+        h, H = h_heading(x)
+        psi_m, horiz = heading_from_mag(x, z, params[_DECL])
+        y = np.empty(1)
+        y[0] = wrap_angle(psi_m - h[0])
+        s = params[_MAG] / max(horiz, 1e-12)
+        Rm = np.full((1, 1), s * s)
+        return y, H, Rm, horiz > 0.0
+    if etype == POSITION:
+        h, H = h_position_xy(x)
+        y = z[0:2] - h
+        Rm = np.eye(2) * params[_POS] ** 2
+        return y, H, Rm, True
+    if etype == POSITION_Z:
+        h, H = h_height(x)
+        y = np.empty(1)
+        y[0] = z[0] - h[0]
+        Rm = np.full((1, 1), params[_POSZ] ** 2)
+        return y, H, Rm, True
+    if etype == MAG_VECTOR:
+        mW = np.empty(3)
+        mW[0], mW[1], mW[2] = params[_MW0], params[_MW1], params[_MW2]
+        h, H = h_mag_vector(x, mW)
+        y = z[0:3] - h
+        Rm = np.eye(3) * params[_MAG] ** 2
+        return y, H, Rm, mW[0] * mW[0] + mW[1] * mW[1] + mW[2] * mW[2] > 0.0
+    if etype == DRAG:
+        h, H = h_drag(x, params[_DRAGK])
+        # with a coefficient, and not where position fixes aid (z[2] < 0: those events only
+        # learn the model); the events exist only in flight (events.build_events)
+        ok = params[_DRAGK] > 0.0 and z[2] > 0.0
+        y = np.empty(2)
+        y[0] = z[0] - params[_DRAGCX] - h[0]
+        y[1] = z[1] - params[_DRAGCY] - h[1]
+        Rm = np.eye(2) * (params[_DRAG] * z[2]) ** 2  # z[2]: the window's vibration factor
+        return y, H, Rm, ok
+    if etype == ZUPT:
+        h, H = h_velocity(x)
+        y = -h
+        Rm = np.eye(3) * params[_ZUPT] ** 2
+        return y, H, Rm, True
+    h, H = h_level(x)
+    y = -h
+    Rm = np.eye(2) * params[_LEVEL] ** 2
+    return y, H, Rm, True
+
+
+@njit(cache=True)
+def _pht_s(P, H, Rm):
+    """``P H^T`` (15, m) and ``S = H P H^T + Rm`` (m, m) without BLAS calls."""
+    m = H.shape[0]
+    PHT = np.empty((NDX, m))
+    for i in range(NDX):
+        for a in range(m):
+            s = 0.0
+            for j in range(NDX):
+                s += P[i, j] * H[a, j]
+            PHT[i, a] = s
+    S = Rm.copy()
+    for a in range(m):
+        for b in range(m):
+            s = 0.0
+            for j in range(NDX):
+                s += H[a, j] * PHT[j, b]
+            S[a, b] += s
+    return PHT, S
+
+
+@njit(cache=True)
+def _quad(y, SI):
+    m = y.shape[0]
+    s = 0.0
+    for a in range(m):
+        for b in range(m):
+            s += y[a] * SI[a, b] * y[b]
+    return s
+
+
+@njit(cache=True)
+def _gain(PHT, SI, y):
+    """``K = P H^T S^-1`` and ``dx = K y``."""
+    m = y.shape[0]
+    K = np.empty((NDX, m))
+    dx = np.zeros(NDX)
+    for i in range(NDX):
+        for a in range(m):
+            s = 0.0
+            for b in range(m):
+                s += PHT[i, b] * SI[b, a]
+            K[i, a] = s
+            dx[i] += s * y[a]
+    return K, dx
+
+
+@njit(cache=True)
+def _inflate_pv(P, d):
+    """``P <- D P D`` with ``D = d`` on the position and velocity error states, 1 elsewhere."""
+    for i in range(NDX):
+        for j in range(NDX):
+            if i < 6:
+                P[i, j] *= d
+            if j < 6:
+                P[i, j] *= d
+
+
+@njit(cache=True)
+def _fill_process_noise(Qd, dt, params, q_shock):
+    qa = params[_ANSD] * params[_ANSD]
+    for i in range(3):
+        Qd[i, i] = qa * dt * dt * dt / 3.0
+        Qd[i, 3 + i] = qa * dt * dt / 2.0
+        Qd[3 + i, i] = qa * dt * dt / 2.0
+        Qd[3 + i, 3 + i] = qa * dt + q_shock
+        Qd[6 + i, 6 + i] = params[_GNSD] * params[_GNSD] * dt
+        Qd[9 + i, 9 + i] = params[_BGRW] * params[_BGRW] * dt
+        Qd[12 + i, 12 + i] = params[_BARW] * params[_BARW] * dt
+
+
+@njit(cache=True)
+def _blocks(x, gm, am, dt):
+    """The blocks of the propagation Jacobian at ``x``: R, A = -R [f]x, E, J."""
+    R = quat_to_R(x[6:10])
+    f = am - x[13:16]
+    w = gm - x[10:13]
+    A = -_mm3(R, skew(f))
+    E = so3_exp(w * dt).T.copy()
+    J = -dt * so3_right_jacobian(w * dt)
+    return R, A, E, J
+
+
+@njit(cache=True)
+def forward_pass(x, P, t, gyro, accel, q_shock, ev_k, ev_type, ev_z, ev_aux, params, k_start,
+                 k_end, e_start, consec, x_hist, P_hist, infl, ev_innov, ev_nis, ev_status):
+    """Run the filter over IMU indices ``k_start <= k < k_end`` (resumable, for progress).
+
+    ``x`` (16,), ``P`` (15, 15) are the state at ``k_start - 1`` (or the initial state when
+    ``k_start == 0``); ``P`` is updated in place. ``e_start`` is the first event not yet
+    processed; ``consec`` (6,) the consecutive rejections per sensor (updated in place);
+    ``q_shock`` (N,) extra velocity variance (m^2/s^2) of the interval ending at k (a shock
+    the IMU samples cannot follow, e.g. touch-down). Writes ``x_hist[k]``, ``P_hist[k]``
+    (after the updates of step k), ``infl[k]`` (the re-acquisition inflation applied at k,
+    1 if none) and, per event, the innovation, NIS and outcome. Returns ``(x, P, e)``.
+    """
+    n_ev = ev_k.shape[0]
+    e = e_start
+    FP = np.empty((NDX, NDX))
+    Qd = np.zeros((NDX, NDX))
+    for k in range(k_start, k_end):
+        if k > 0:
+            gm, am, dt = imu_interval(t, gyro, accel, k - 1)
+            R, A, E, J = _blocks(x, gm, am, dt)
+            _fill_process_noise(Qd, dt, params, q_shock[k])
+            x = propagate(x, gm, am, dt, params[_G])
+            predict_covariance(P, FP, dt, A, R, E, J, Qd)
+        infl[k] = 1.0
+        while e < n_ev and ev_k[e] == k:
+            et = ev_type[e]
+            y, H, Rm, ok = _measurement(x, et, ev_z[e], ev_aux[e], params)
+            m = y.shape[0]
+            for i in range(m):
+                ev_innov[e, i] = y[i]
+            if not ok:
+                ev_status[e] = OUT_OF_RANGE
+                ev_nis[e] = np.nan
+                e += 1
+                continue
+            PHT, S = _pht_s(P, H, Rm)
+            SI = small_inverse(S)
+            nis = _quad(y, SI)
+            ev_nis[e] = nis
+            gate = params[_GATE1] if m == 1 else (params[_GATE2] if m == 2 else params[_GATE3])
+            if nis > gate and consec[et] < params[_MAXREJ]:
+                consec[et] += 1
+                ev_status[e] = REJECTED
+                e += 1
+                continue
+            ev_status[e] = USED if nis <= gate else FORCED
+            consec[et] = 0
+            if nis > gate and (et == SONAR or et == POSITION or et == ZUPT or et == POSITION_Z):
+                # re-acquisition after a run of rejections of an absolute sensor: the filter,
+                # not the sensor, is off.
+                # Inflate the position/velocity block (D P D, D = sqrt(nis/gate) on 0..5)
+                # so that the measurement is believed, then update as usual.
+                d = math.sqrt(nis / gate)
+                _inflate_pv(P, d)
+                infl[k] *= d
+                PHT, S = _pht_s(P, H, Rm)
+                SI = small_inverse(S)
+            K, dx = _gain(PHT, SI, y)
+            joseph_update(P, PHT, K, S)
+            x = inject(x, dx)
+            e += 1
+        x_hist[k] = x
+        P_hist[k] = P
+    return x, P, e
+
+
+@njit(cache=True)
+def backward_pass(t, gyro, accel, q_shock, params, x_hist, P_hist, infl, k_hi, k_lo):
+    """RTS backward pass over ``k_hi > k >= k_lo`` in place (resumable, for progress).
+
+    On entry ``x_hist[k_hi]``, ``P_hist[k_hi]`` hold the smoothed state there and rows below
+    it the filtered ones; each step ``k`` re-predicts ``k -> k+1`` from the filtered state
+    exactly as the forward pass did, gains ``C = P+ F^T (P-)^-1`` and overwrites row ``k`` with
+    ``x+ (+) C (xs_{k+1} (-) x-)``, ``P+ + C (Ps_{k+1} - P-) C^T``. A re-acquisition
+    inflation ``infl[k+1]`` of the forward pass counts as process noise: ``P- <- D P- D``.
+    """
+    FP = np.empty((NDX, NDX))
+    Pp = np.empty((NDX, NDX))
+    CT = np.empty((NDX, NDX))
+    L = np.zeros((NDX, NDX))
+    D = np.empty((NDX, NDX))
+    CD = np.empty((NDX, NDX))
+    Pf = np.empty((NDX, NDX))
+    C = np.empty((NDX, NDX))
+    Qd = np.zeros((NDX, NDX))
+    cdx = np.empty(NDX)
+    for k in range(k_hi - 1, k_lo - 1, -1):
+        xf = x_hist[k].copy()
+        Pf[:, :] = P_hist[k]
+        gm, am, dt = imu_interval(t, gyro, accel, k)
+        R, A, E, J = _blocks(xf, gm, am, dt)
+        _fill_process_noise(Qd, dt, params, q_shock[k + 1])
+        xp = propagate(xf, gm, am, dt, params[_G])
+        Pp[:, :] = Pf
+        predict_covariance(Pp, FP, dt, A, R, E, J, Qd)  # Pp = F Pf F^T + Q, FP = F Pf
+        if infl[k + 1] != 1.0:
+            _inflate_pv(Pp, infl[k + 1])
+        CT[:, :] = FP
+        if not cholesky_solve_inplace(Pp, CT, L):  # C^T = Pp^-1 F Pf
+            CT[:, :] = np.linalg.solve(Pp, FP)
+        dx = difference(x_hist[k + 1], xp)
+        for i in range(NDX):
+            s = 0.0
+            for j in range(NDX):
+                C[i, j] = CT[j, i]
+                s += CT[j, i] * dx[j]
+            cdx[i] = s
+        x_hist[k] = inject(xf, cdx)
+        for i in range(NDX):
+            for j in range(NDX):
+                D[i, j] = P_hist[k + 1, i, j] - Pp[i, j]
+        sym_sandwich(Pf, C, D, CD, P_hist[k])

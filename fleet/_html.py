@@ -1,0 +1,239 @@
+"""The fleet report: one self-contained HTML page (plots embedded as PNG, no network, no JS).
+
+Sections: the batch at a glance; logs that failed (stage, exit-code class, message); flights
+outside the paper's bands; parameter jumps between consecutive flights of a vehicle (the test
+and its threshold stated); per vehicle, every identified parameter against flight order with
+its 2-sigma interval; the fleet table itself.
+"""
+
+from __future__ import annotations
+
+import base64
+import html
+import io
+import math
+from collections.abc import Sequence
+
+import numpy as np
+import pandas as pd
+
+from taqs.fleet._table import parameter_names
+from taqs.fleet._trends import Jump, band_failures, parameter_drifts, parameter_jumps
+from taqs import __version__
+
+__all__ = ["REPORT_HTML", "TREND_PARAMETERS", "build_fleet_report"]
+
+REPORT_HTML = "fleet.html"
+
+#: parameters plotted per vehicle (those present, in this order); every parameter is in the
+#: jump and drift tests and in the fleet table
+TREND_PARAMETERS = ("b_phi", "b_theta", "b_psi", "a_phi1", "a_theta1", "a_psi1", "tau_m",
+                    "delay", "thrust_to_mass", "mass_eff", "ground_effect_kappa")
+
+_CSS = """
+body{font-family:system-ui,-apple-system,Segoe UI,Roboto,sans-serif;margin:2em auto;
+max-width:1200px;
+color:#222;padding:0 1em}
+h1{font-size:1.6em}
+h2{font-size:1.25em;border-bottom:1px solid #ccc;padding-bottom:.2em;margin-top:1.8em}
+table{border-collapse:collapse;font-size:.85em;margin:.5em 0}
+td,th{border:1px solid #ddd;padding:.25em .5em;text-align:right}
+th{background:#f4f4f4}td.l,th.l{text-align:left}
+.ok{color:#1a7f37}.bad{color:#b42318;font-weight:600}.muted{color:#777}
+.cards{display:flex;gap:1em;flex-wrap:wrap}
+.card{border:1px solid #ddd;border-radius:6px;padding:.6em 1em}
+.card b{font-size:1.4em;display:block}.scroll{overflow-x:auto}img{max-width:100%}
+"""
+
+
+def _e(x: object) -> str:
+    return html.escape("" if x is None else str(x))
+
+
+def _fmt(x: object, digits: int = 4) -> str:
+    try:
+        v = float(x)  # type: ignore[arg-type]
+    except (TypeError, ValueError):
+        return _e(x)
+    if not math.isfinite(v):
+        return "-"
+    return f"{v:.{digits}g}"
+
+
+def _png(fig) -> str:
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+
+    FigureCanvasAgg(fig)
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=90, bbox_inches="tight",
+                metadata={"Software": None})
+    return base64.b64encode(buf.getvalue()).decode("ascii")
+
+
+def _trend_figure(vehicle: str, g: pd.DataFrame, params: Sequence[str], units: dict[str, str],
+                  jumps: Sequence[Jump], fails: set[str]) -> str:
+    from matplotlib.figure import Figure
+
+    n = len(params)
+    height_in = 1.9 * n + 0.6
+    fig = Figure(figsize=(9.0, height_in))
+    axes = fig.subplots(n, 1, sharex=True, squeeze=False)[:, 0]
+    # the title and the legend live in a fixed 0.6 in band at the top, whatever n is (the
+    # default top margin is a fraction of the height: inches of white space on a tall figure)
+    fig.subplots_adjust(top=1.0 - 0.6 / height_in, hspace=0.15)
+    x = np.arange(len(g))
+    logs = g["log"].astype(str).to_list()
+    ids = (g["result"] if "result" in g.columns else g["log"]).astype(str).to_list()
+    for ax, name in zip(axes, params, strict=True):
+        v = g[name].astype(float).to_numpy()
+        s = g[f"{name}_std"].astype(float).to_numpy()
+        s2 = np.where(np.isfinite(s), 2.0 * s, 0.0)
+        ax.errorbar(x, v, yerr=s2, fmt="o", ms=4, capsize=3, color="#2563eb", ecolor="#93c5fd")
+        jumped = [ids.index(j.result_after) for j in jumps
+                  if j.parameter == name and j.result_after in ids]
+        if jumped:
+            ax.plot(x[jumped], v[jumped], "s", mfc="none", mec="#b42318", ms=9, mew=1.6)
+        bad = [i for i, r in enumerate(ids) if r in fails]
+        if bad:
+            ax.plot(x[bad], v[bad], "x", color="#b45309", ms=8)
+        unit = units.get(name, "")
+        ax.set_ylabel(f"{name}" + (f"\n[{unit}]" if unit else ""), fontsize=8)
+        ax.grid(alpha=0.3)
+        ax.tick_params(labelsize=7)
+    fig.suptitle(f"vehicle {vehicle}: parameters by flight", fontsize=9,
+                 y=1.0 - 0.08 / height_in, va="top")
+    from matplotlib.lines import Line2D
+
+    fig.legend(handles=[
+        Line2D([], [], marker="o", ls="", color="#2563eb", label="estimate +/- 2 s.e."),
+        Line2D([], [], marker="s", ls="", mfc="none", mec="#b42318",
+               label="jump from the previous flight"),
+        Line2D([], [], marker="x", ls="", color="#b45309", label="flight outside a band")],
+        loc="upper center", ncol=3, fontsize=7, frameon=False,
+        bbox_to_anchor=(0.5, 1.0 - 0.28 / height_in))
+    labels = [f"{d or '?'}\n{lg[:18]}" for d, lg in zip(g["date"].to_list(), logs, strict=True)]
+    step = max(1, len(x) // 16)
+    axes[-1].set_xticks(x[::step], labels[::step], rotation=60, ha="right", fontsize=6)
+    axes[-1].set_xlabel("flight (in order of t0)", fontsize=8)
+    return _png(fig)
+
+
+def _table(headers: Sequence[str], rows: Sequence[Sequence[str]], left: int = 1) -> str:
+    th = "".join(f'<th class="{"l" if i < left else ""}">{_e(h)}</th>'
+                 for i, h in enumerate(headers))
+    body = "".join("<tr>" + "".join(f'<td class="{"l" if i < left else ""}">{c}</td>'
+                                    for i, c in enumerate(r)) + "</tr>" for r in rows)
+    return f'<div class="scroll"><table><tr>{th}</tr>{body}</table></div>'
+
+
+def build_fleet_report(table: pd.DataFrame, *, k: float = 2.0, title: str = "Fleet report"
+                       ) -> str:
+    """The fleet report of a fleet table, as one self-contained HTML document.
+
+    Parameters
+    ----------
+    table : DataFrame
+        The fleet table (:func:`fleet.build_fleet_table`).
+    k : float
+        Jump threshold in standard errors of the difference (see :mod:`fleet.trends`).
+    """
+    jumps = parameter_jumps(table, k)
+    drifts = parameter_drifts(table, k)
+    fails = band_failures(table)
+    params = parameter_names(table)
+    units: dict[str, str] = table.attrs.get("units", {})
+    n = len(table)
+    status = table["status"] if "status" in table.columns else pd.Series(dtype=object)
+    analysed = status.isin(("ok", "partial"))
+    n_ok = int(analysed.sum())
+    n_failed = n - n_ok
+    n_partial = int((status == "partial").sum())
+    vehicles = sorted(table["vehicle"].dropna().astype(str).unique()) if n else []
+    failed_flights = sorted({f.result for f in fails})
+    head = (f"<!DOCTYPE html><html lang=en><head><meta charset=utf-8><title>{_e(title)}</title>"
+            f"<style>{_CSS}</style></head><body><h1>{_e(title)}</h1>")
+    parts = [head]
+    parts.append('<div class="cards">' + "".join(
+        f'<div class="card"><b class="{cls}">{val}</b>{_e(lab)}</div>' for val, lab, cls in [
+            (n, "flights", ""), (len(vehicles), "vehicles", ""), (n_ok, "analysed", "ok"),
+            (n_failed, "logs failed", "bad" if n_failed else "ok"),
+            (n_partial, "partial (a stage failed)", "bad" if n_partial else "ok"),
+            (len(failed_flights), "flights outside a band", "bad" if failed_flights else "ok"),
+            (len(jumps), "parameter jumps", "bad" if jumps else "ok"),
+            (len(drifts), "parameter drifts", "bad" if drifts else "ok")]) + "</div>")
+    parts.append(f'<p class="muted">taqs {_e(__version__)}. Jump test between consecutive '
+                 f"analysed flights of a vehicle: |p2 - p1| &gt; {k:g} sqrt(s1^2 + s2^2), with s "
+                 "the standard errors (k = 2: about 4.6 % false alarms per pair and parameter "
+                 "for independent Gaussian estimates). Drift test per vehicle: weighted (1/s^2) "
+                 f"straight line against flight time, |slope| &gt; {k:g} se(slope), se inflated by "
+                 "the Birge ratio when the scatter exceeds the standard errors.</p>")
+
+    parts.append("<h2>Logs that failed or are partial</h2>")
+    bad = table[status != "ok"] if n else table
+    if len(bad):
+        parts.append(_table(["log", "vehicle", "status", "stage", "exit code", "kind", "error"], [
+            [_e(r["log"]), _e(r["vehicle"]), _e(r["status"]), _e(r.get("error_stage")),
+             _e(r.get("error_exit_code")), _e(r.get("error_kind")), _e(r.get("error"))]
+            for _, r in bad.iterrows()], left=7))
+    else:
+        parts.append('<p class="ok">None.</p>')
+
+    parts.append("<h2>Flights outside the paper's bands</h2>")
+    if fails:
+        parts.append(_table(["vehicle", "log", "figure", "measured", "band", "unit"], [
+            [_e(f.vehicle), _e(f.log), _e(f.check), _fmt(f.measured), _fmt(f.bound), _e(f.unit)]
+            for f in fails], left=3))
+    else:
+        parts.append('<p class="ok">None.</p>')
+
+    parts.append("<h2>Parameter jumps beyond their uncertainty</h2>")
+    if jumps:
+        parts.append(_table(["vehicle", "parameter", "from", "to", "before", "after", "delta",
+                             "z", "k"], [
+            [_e(j.vehicle), _e(j.parameter), _e(j.log_before), _e(j.log_after),
+             f"{_fmt(j.value_before)} &plusmn; {_fmt(j.std_before, 2)}",
+             f"{_fmt(j.value_after)} &plusmn; {_fmt(j.std_after, 2)}", _fmt(j.delta),
+             _fmt(j.z, 3), _fmt(j.k, 3)] for j in jumps], left=4))
+    else:
+        parts.append('<p class="ok">None.</p>')
+
+    parts.append("<h2>Parameter drifts over a vehicle's flights</h2>")
+    if drifts:
+        parts.append(_table(["vehicle", "parameter", "slope per day", "se", "z", "flights",
+                             "span (days)", "fitted change"], [
+            [_e(d.vehicle), _e(d.parameter), _fmt(d.slope_per_day), _fmt(d.se_per_day, 2),
+             _fmt(d.z, 3), str(d.n), _fmt(d.span_days, 3), _fmt(d.change)] for d in drifts],
+            left=2))
+    else:
+        parts.append('<p class="ok">None.</p>')
+
+    parts.append("<h2>Parameter trends per vehicle</h2>")
+    parts.append('<p class="muted">The headline parameters; every parameter is in the jump and '
+                 "drift tests above and in the fleet table below.</p>")
+    ok = table[analysed] if n else table
+    fail_logs = set(failed_flights)
+    any_plot = False
+    for vehicle in vehicles:
+        g = ok[ok["vehicle"].astype(str) == vehicle]
+        g = g.assign(_k=g["t0_utc"].fillna("~") if "t0_utc" in g.columns else "~")
+        g = g.sort_values(["_k", "log"], kind="stable")
+        plotted = [p for p in TREND_PARAMETERS if p in params] or list(params)[:8]
+        shown = [p for p in plotted if np.isfinite(g[p].astype(float)).any()] if len(g) else []
+        if not shown:
+            continue
+        any_plot = True
+        img = _trend_figure(vehicle, g, shown, units,
+                            [j for j in jumps if j.vehicle == vehicle], fail_logs)
+        parts.append(f"<h3>{_e(vehicle)}</h3><img alt=\"parameter trends of {_e(vehicle)}\" "
+                     f'src="data:image/png;base64,{img}">')
+    if not any_plot:
+        parts.append('<p class="muted">No identified parameters yet.</p>')
+
+    parts.append("<h2>Fleet table</h2>")
+    shown_cols = [c for c in table.columns if c not in ("log_sha256",)]
+    parts.append('<div class="scroll">' + table[shown_cols].to_html(
+        index=False, na_rep="-", escape=True, float_format=lambda v: f"{v:.4g}",
+        border=0) + "</div>")
+    parts.append("</body></html>\n")
+    return "".join(parts)
+

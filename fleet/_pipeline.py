@@ -1,0 +1,354 @@
+"""The toolkit's stages for a batch: one function per stage, each calling that stage's library.
+
+=========  ======================================  ========================================
+stage      library call                            output in the log's result folder
+=========  ======================================  ========================================
+import     ``flightlog.import_ulog`` (ULogs)  ``flight.mcap`` (the imported flight)
+read       ``flightlog.read_flight`` (MCAP)        ``findings.json`` (data-quality findings)
+ekf        ``estimation.run_ekf`` (+ smoother)     ``estimate.parquet`` (the states)
+sysid      ``sysid.identify``, ``params_to_dict``  ``PARAMS.json`` (docs/params-schema.md)
+replay     ``replay.replay_flight``                ``replay.json`` (closed/open loop, what-if)
+claims     ``replay.evaluate_claims``              ``claims.json`` (the paper's figures)
+report     ``report.build_report``                 ``summary.json``, ``report.html``
+=========  ======================================  ========================================
+
+Each stage hands its in-memory result to the next through ``ctx.artifacts`` and adds what the
+fleet table needs to ``ctx.row`` / ``ctx.parameters`` / ``ctx.checks``.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import tomllib
+from typing import Any
+
+from taqs.fleet._settings import BatchSettings
+from taqs.fleet._stage import Check, Parameter, Stage, StageContext
+from taqs.errors import ConfigError, MissingTopicError, NotIdentifiableError
+
+__all__ = [
+    "check_settings",
+    "default_stages",
+    "stage_claims",
+    "stage_ekf",
+    "stage_import",
+    "stage_read",
+    "stage_replay",
+    "stage_report",
+    "stage_sysid",
+    "warm_up",
+]
+
+
+def _is_ulog(ctx: StageContext) -> bool:
+    return ctx.log_format == "ulog"
+
+
+def _json(ctx: StageContext, name: str, doc: Any) -> None:
+    ctx.output(name).write_text(json.dumps(doc, indent=1, sort_keys=True, allow_nan=False,
+                                           default=str) + "\n", encoding="utf-8")
+
+
+def stage_import(ctx: StageContext) -> None:
+    """ULog -> Flight (``flightlog.import_ulog``), written as ``flight.mcap``."""
+    from taqs.flightlog import write_flight
+    from taqs.flightlog import import_ulog
+
+    flight = import_ulog(ctx.log_path)
+    write_flight(flight, ctx.output("flight.mcap"))
+    ctx.artifacts["flight"] = flight
+
+
+#: the EKF's real sensors (the zero-velocity and level pseudo-measurements are not judged)
+EKF_SENSORS = ("sonar", "flow", "mag", "position")
+#: a sensor is consistent when this fraction of its NIS lies inside the 95 % bounds (issue 4)
+EKF_NIS_FRACTION = 0.9
+
+
+def _finite(x: Any) -> float:
+    try:
+        v = float(x)
+    except (TypeError, ValueError):
+        return float("nan")
+    return v if math.isfinite(v) else float("nan")
+
+
+def stage_read(ctx: StageContext) -> None:
+    """Read the MCAP log (or take the imported flight); identity and data quality to the row."""
+    from taqs.flightlog import read_flight
+
+    flight = ctx.artifacts.get("flight")
+    if flight is None:
+        flight = read_flight(ctx.log_path, strict=ctx.settings.strict)
+        ctx.artifacts["flight"] = flight
+    _json(ctx, "findings.json", [f.to_dict() for f in flight.findings])
+    vehicle = flight.metadata.get("taqs.vehicle", {})
+    record = flight.metadata.get("taqs.flight", {})
+    if vehicle.get("vehicle_id", "").strip():
+        ctx.row["vehicle"] = vehicle["vehicle_id"].strip()
+    ctx.row["t0_ns"] = int(flight.t0_ns)
+    ctx.row["case"] = record.get("case") or None
+    ctx.row["controller"] = record.get("controller") or None
+    ends = [float(df.index[-1]) for df in flight.topics.values() if len(df)]
+    ctx.row["duration_s"] = max(ends) if ends else float("nan")
+    for sev in ("error", "warning"):
+        ctx.row[f"findings_{sev}"] = sum(1 for f in flight.findings if f.severity == sev)
+
+
+def _ekf_config(ctx: StageContext) -> Any:
+    """The EKF config as ``taqs ekf-replay`` builds it: the defaults (PX4's for an imported
+    ULog: no sonar or flow, GNSS position, vibrating IMU), then the TOML (top level or
+    ``[ekf]``)."""
+    from taqs.estimation import EkfConfig
+
+    base = EkfConfig.for_imported_px4() if ctx.log_format == "ulog" else EkfConfig()
+    text = ctx.settings.ekf_config_toml
+    if text is None:
+        return base
+    try:
+        doc = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError(f"EKF config: not valid TOML ({exc})") from None
+    values = doc["ekf"] if isinstance(doc.get("ekf"), dict) else doc
+    return EkfConfig.from_mapping(values, base, source="EKF config")
+
+
+def check_settings(settings: BatchSettings) -> None:
+    """Fail fast on settings every log would fail on (a bad EKF config: ConfigError, exit 4)."""
+    from pathlib import Path
+
+    if settings.ekf_config_toml is not None:
+        for fmt in ("mcap", "ulog"):
+            _ekf_config(StageContext(Path("settings"), fmt, Path("."), settings))
+
+
+def stage_ekf(ctx: StageContext) -> None:
+    """EKF and RTS smoother (``estimation.run_ekf``); states and NIS consistency."""
+    from taqs.estimation import run_ekf
+
+    flight = ctx.artifacts["flight"]
+    result = run_ekf(flight, _ekf_config(ctx), smooth=ctx.settings.smooth)
+    if not result.success:
+        raise NotIdentifiableError(f"EKF diverged: {result.message}")
+    from taqs.report import ekf_view
+
+    ctx.artifacts["estimate"] = result
+    ctx.artifacts["ekf_view"] = ekf_view(result)  # the EKF as replay and report take it
+    result.states.to_frame().to_parquet(ctx.output("estimate.parquet"))
+    consistent = True
+    for name in EKF_SENSORS:
+        c = result.consistency.get(name)
+        if c is None or c.n_used == 0:
+            continue
+        ctx.row[f"ekf_nis95_{name}"] = _finite(c.within_bounds)
+        ctx.row[f"ekf_rejected_{name}"] = int(c.n_rejected)
+        consistent = consistent and _finite(c.within_bounds) >= EKF_NIS_FRACTION
+    ctx.row["ekf_consistent"] = bool(consistent)
+    acc = result.accuracy.get("smoothed" if ctx.settings.smooth else "filtered")
+    if acc is not None:  # only logs with /ground_truth (simulated)
+        for key in ("roll_deg", "pitch_deg", "yaw_deg", "velocity_h_m_s", "height_m"):
+            ctx.row[f"ekf_rms_{key}"] = _finite(getattr(acc, key))
+
+
+def stage_sysid(ctx: StageContext) -> None:
+    """Identification (``sysid.identify``) from the flight and the EKF's (smoothed) states.
+
+    PARAMS.json is written even when nothing could be identified (its warnings say why);
+    the stage then raises :class:`NotIdentifiableError` (exit class 6) and the log is partial.
+    """
+    from taqs import sysid
+
+    flight = ctx.artifacts["flight"]
+    estimate = ctx.artifacts.get("estimate")
+    data = sysid.channel_data_from_flight(flight, estimate=estimate, name=ctx.log_path.name)
+    vehicle = sysid.VehicleConstants.from_metadata(flight.metadata)
+    result = sysid.identify([data], vehicle)
+    doc = sysid.params_to_dict(result, [{"path": str(ctx.log_path), "sha256": ctx.log_sha256}],
+                               vehicle=_vehicle_dict(vehicle))
+    _json(ctx, "PARAMS.json", doc)
+    codes = sorted({w.get("code", "") for w in doc.get("warnings", [])})
+    ctx.row["sysid_warnings"] = ";".join(c for c in codes if c) or None
+    if not result.success:
+        raise NotIdentifiableError(f"{ctx.log_path.name}: {result.message or 'nothing identified'}")
+    ctx.artifacts["params"] = doc
+    ctx.artifacts["sysid_result"] = result
+    for name, entry in doc.get("parameters", {}).items():
+        if entry.get("value") is None:  # not identified: no number (the table shows NaN)
+            continue
+        std = entry.get("std")
+        ctx.parameters[name] = Parameter(float(entry["value"]),
+                                         float(std) if std is not None else float("nan"),
+                                         str(entry.get("unit", "")))
+    for ch, fit in doc.get("fit", {}).items():
+        val = (fit.get("validation") or {}).get("output") or {}
+        if val.get("vaf_pct") is not None:
+            ctx.row[f"fit_vaf_{ch}_pct"] = _finite(val["vaf_pct"])
+        if val.get("theil_u") is not None:
+            ctx.row[f"fit_theil_u_{ch}"] = _finite(val["theil_u"])
+
+
+def _vehicle_dict(vehicle: Any) -> dict[str, Any]:
+    import dataclasses
+
+    if dataclasses.is_dataclass(vehicle) and not isinstance(vehicle, type):
+        return dataclasses.asdict(vehicle)
+    return {}
+
+
+def _has_params(ctx: StageContext) -> bool:
+    """The replay needs identified parameters (a nominal-model replay would mislead). An
+    imported PX4 log (normalised commands) is replayed in rotor-command units
+    (``replay.normalised``)."""
+    return "params" in ctx.artifacts
+
+
+def stage_replay(ctx: StageContext) -> None:
+    """Closed- and open-loop replay on the identified model (``replay.replay_flight``)."""
+    from taqs.replay import replay_flight
+
+    flight = ctx.artifacts["flight"]
+    view = ctx.artifacts["ekf_view"]
+    suite = replay_flight(flight, ctx.artifacts.get("params"), recorded=view.estimate,
+                          what_if="basic")
+    ctx.artifacts["replay"] = suite
+    doc: dict[str, Any] = {"controller": suite.controller, "gains_source": suite.gains_source,
+                           "errors": dict(suite.errors)}
+    cl = suite.closed_loop
+    if cl is not None:
+        doc["closed_loop"] = {"success": bool(cl.success), "message": cl.message,
+                              "realtime_factor": _finite(cl.realtime_factor),
+                              "comparison": _clean(cl.comparison.as_dict())}
+        for ch in cl.comparison.channels:
+            if ch.name in REPLAY_CHANNELS:
+                ctx.row[f"replay_rms_{ch.name}"] = _finite(ch.rms)
+    ol = suite.open_loop
+    if ol is not None:
+        doc["open_loop"] = {"success": bool(ol.success), "message": ol.message,
+                            "vaf_percent": _clean(dict(ol.vaf_percent)),
+                            "comparison": _clean(ol.comparison.as_dict())}
+        for channel, v in ol.vaf_percent.items():
+            ctx.row[f"replay_open_loop_vaf_{channel}_pct"] = _finite(v)
+    doc["what_if"] = [{"name": c.name, "description": c.description, "message": c.message,
+                       "claims": [_clean(x.as_dict()) for x in c.result.claims]
+                       if c.result is not None else []} for c in suite.what_if]
+    _json(ctx, "replay.json", doc)
+
+
+#: closed-loop replay channels summarised in the fleet table
+REPLAY_CHANNELS = ("x_m", "y_m", "z_m", "phi_rad", "theta_rad", "psi_rad")
+
+
+def _clean(x: Any) -> Any:
+    """JSON-safe (NaN/inf to None, numpy to Python), via the report's own helper."""
+    from taqs.report import json_safe
+
+    return json_safe(x)
+
+
+def stage_claims(ctx: StageContext) -> None:
+    """The paper's figures on the flight (``replay.evaluate_claims`` on the EKF trajectory).
+
+    The same evaluation as the report's claims section: the 95th percentile of the absolute
+    error over each claim's window, against ``/setpoint`` (attitude against the ``/control``
+    attitude setpoint); the replay's prediction beside it when the replay ran. A claim that
+    does not apply to the flight (empty window, other controller) is not a check. A flight
+    without ``/setpoint`` has no figures (``claims.json`` says so).
+    """
+    from taqs.replay import References, evaluate_claims
+
+    flight = ctx.artifacts["flight"]
+    view = ctx.artifacts["ekf_view"]
+    try:
+        refs = References.from_flight(flight)
+    except MissingTopicError as exc:
+        _json(ctx, "claims.json", {"status": "missing", "reason": str(exc), "items": []})
+        return
+    controller = str(flight.metadata.get("taqs.flight", {}).get("controller", "")).lower()
+    case = str(flight.metadata.get("taqs.flight", {}).get("case", "")).lower() or None
+    rec = evaluate_claims(view.estimate, refs,
+                          controller=controller if controller in ("pd", "robust") else None,
+                          case=case)
+    suite = ctx.artifacts.get("replay")
+    cl = suite.closed_loop if suite is not None else None
+    pred = {c.claim.id: c for c in cl.claims} if cl is not None else {}
+    items = []
+    for c in rec:
+        d = c.as_dict()
+        p = pred.get(c.claim.id)
+        d["replay_measured"] = p.measured if p is not None else None
+        d["replay_passed"] = p.passed if p is not None else None
+        items.append(d)
+        if c.passed is None:
+            continue
+        name = f"claim_{c.claim.id}"
+        ctx.checks.append(Check(name, _finite(c.measured), _finite(c.claim.band), c.claim.unit,
+                                bool(c.passed), c.claim.text))
+        if p is not None and p.applicable:
+            ctx.row[f"{name}_replay"] = _finite(p.measured)
+    _json(ctx, "claims.json", {"status": "ok", "statistic": "p95_abs",
+                               "trajectory_source": view.estimate.label,
+                               "items": _clean(items)})
+
+
+def _wants_report(ctx: StageContext) -> bool:
+    return bool(ctx.settings.report)
+
+
+def stage_report(ctx: StageContext) -> None:
+    """The log's report (``report.build_report``): ``report.html`` and ``summary.json``."""
+    from taqs.report import build_report
+    from taqs.report import EkfView, LogInfo, ReportInputs
+    from taqs.report import dumps
+
+    flight = ctx.artifacts["flight"]
+    view = ctx.artifacts.get("ekf_view")
+    if view is not None:
+        view = EkfView(view.estimate, view.sensors, view.smoothed, view.filtered,
+                       ctx.timings_s.get("ekf"))
+    inp = ReportInputs(
+        flight=flight, log=LogInfo(path=str(ctx.log_path), sha256=ctx.log_sha256 or None,
+                                   size_bytes=ctx.log_path.stat().st_size),
+        ekf=view, params=ctx.artifacts.get("params"),
+        params_source="identified" if "params" in ctx.artifacts else None,
+        sysid_result=ctx.artifacts.get("sysid_result"), replay=ctx.artifacts.get("replay"),
+        stage_errors=dict(ctx.errors), timings_s={k: float(v) for k, v in ctx.timings_s.items()})
+    if "params" not in ctx.artifacts:
+        inp.stage_errors.setdefault("identification", ctx.errors.get("sysid", "not run"))
+    rep = build_report(inp)
+    ctx.output("summary.json").write_text(dumps(rep.summary), encoding="utf-8")
+    ctx.output("report.html").write_text(rep.html, encoding="utf-8")
+
+
+def warm_up() -> None:
+    """Import the stages' libraries (and matplotlib's Agg backend) once, before workers fork."""
+    import importlib
+
+    for name in ("taqs.flightlog", "taqs.flightlog._ulog", "taqs.estimation._api", "taqs.sysid", "taqs.replay",
+                 "taqs.report._build", "taqs.report._pipeline", "matplotlib.figure",
+                 "matplotlib.backends.backend_agg"):
+        importlib.import_module(name)
+
+
+def default_stages(settings: BatchSettings | None = None) -> tuple[Stage, ...]:
+    """The toolkit's per-log pipeline.
+
+    import, read, EKF and the paper's figures are required (a failure ends the log:
+    ``failed``); identification, replay and the per-log report are optional (a failure leaves
+    the log ``partial`` with its EKF consistency and figures; the replay runs only on
+    identified parameters; the report only when ``settings.report``).
+    ``settings`` is read by the stages themselves (through ``ctx.settings``).
+    """
+    settings = settings or BatchSettings()
+    stages = [
+        Stage("import", stage_import, ("flight.mcap",), applies=_is_ulog, warm=warm_up),
+        Stage("read", stage_read, ("findings.json",)),
+        Stage("ekf", stage_ekf, ("estimate.parquet",)),
+        Stage("sysid", stage_sysid, ("PARAMS.json",), required=False),
+        Stage("replay", stage_replay, ("replay.json",), applies=_has_params, required=False,
+              version="2"),  # 2: not applied to normalised (PX4) commands
+        Stage("claims", stage_claims, ("claims.json",)),
+        Stage("report", stage_report, ("summary.json", "report.html"), applies=_wants_report,
+              required=False),
+    ]
+    return tuple(stages)

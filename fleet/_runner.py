@@ -1,0 +1,262 @@
+"""One log through the pipeline, in a worker: run the stages, time them, catch their errors.
+
+:func:`process_log` is what a worker process or a Dask worker executes. It never raises for a
+bad log: a stage's exception ends that log's pipeline and becomes an error record (stage, exit
+code class, one-line message; the traceback goes to ``traceback.txt``). The stages write into
+a private temporary folder on the worker; :func:`process_log` returns the folder's files as
+bytes with the manifest, and the batch client lands them atomically in the results folder, so
+workers need no write access to it (they do need to read the logs at the same path).
+"""
+
+from __future__ import annotations
+
+import os
+import platform
+import shutil
+import signal
+import tempfile
+import threading
+import time
+import traceback
+import warnings
+from collections.abc import Iterator
+from contextlib import contextmanager
+from dataclasses import dataclass, field
+from datetime import UTC, datetime
+from pathlib import Path
+from typing import Any
+
+from taqs.fleet._settings import PIPELINE_VERSION, BatchSettings
+from taqs.fleet._stage import Stage, StageContext
+from taqs import __version__
+from taqs.errors import TaqsError
+
+__all__ = [
+    "MANIFEST_SCHEMA",
+    "LogOutcome",
+    "LogTask",
+    "error_record",
+    "finish_identity",
+    "process_log",
+]
+
+MANIFEST_SCHEMA = "taqs.fleet.result/1"
+_MAX_WARNINGS = 20
+_MAX_MESSAGE = 400
+_EPOCH_2000_NS = 946_684_800 * 10**9
+
+
+@dataclass(frozen=True)
+class LogTask:
+    """Everything a worker needs to process one log (picklable).
+
+    ``name`` is the log's result-folder name; ``sha256`` the log's content hash and
+    ``settings_sha256`` the hash of settings and stages, both recorded in the manifest.
+    """
+
+    log_path: str
+    log_format: str
+    name: str
+    sha256: str
+    size_bytes: int
+    settings: BatchSettings
+    settings_sha256: str
+    stages: tuple[Stage, ...]
+
+
+@dataclass
+class LogOutcome:
+    """What a worker sends back: the manifest and the result files (name -> bytes)."""
+
+    name: str
+    manifest: dict[str, Any]
+    files: dict[str, bytes] = field(default_factory=dict)
+
+    @property
+    def ok(self) -> bool:
+        """True unless a required stage failed (a ``partial`` log has results)."""
+        return self.manifest.get("status") in ("ok", "partial")
+
+
+def error_record(stage: str, exc: BaseException) -> dict[str, Any]:
+    """The one-line record of a stage's error: stage, exit-code class, kind and message.
+
+    A :class:`taqs.errors.TaqsError` carries its exit code (2 unusable log, 3 profile, 4
+    config, 5 strict data quality, 6 not identifiable); anything else is a bug (1).
+    """
+    first = (str(exc).strip().splitlines() or [""])[0]
+    if isinstance(exc, TaqsError):
+        code = int(exc.exit_code)
+        message = first or type(exc).__name__
+    else:
+        code = 1
+        message = f"internal error ({type(exc).__name__}: {first})"
+    if len(message) > _MAX_MESSAGE:
+        message = message[: _MAX_MESSAGE - 3] + "..."
+    return {"stage": stage, "exit_code": code, "kind": type(exc).__name__, "message": message}
+
+
+def _jsonable(value: Any) -> Any:
+    """Plain JSON scalars (numpy scalars to Python, non-finite floats kept as float)."""
+    if hasattr(value, "item") and callable(value.item):
+        try:
+            value = value.item()
+        except (TypeError, ValueError):
+            pass
+    if isinstance(value, (bool, int, float, str)) or value is None:
+        return value
+    return str(value)
+
+
+def finish_identity(row: dict[str, Any], log_path: Path) -> None:
+    """Vehicle (metadata ``vehicle_id``, else the log's folder name) and date (from t0).
+
+    A t0 before 2000-01-01 is a boot-relative clock, not a date: ``date`` stays empty.
+    """
+    if row.get("vehicle") in (None, ""):
+        row["vehicle"] = log_path.parent.name or "unknown"
+        row["vehicle_source"] = "folder"
+    else:
+        row.setdefault("vehicle_source", "metadata")
+    t0_ns = row.get("t0_ns")
+    # a log without absolute time (a PX4 log with no GPS fix starts at boot: 1970) has no date
+    if isinstance(t0_ns, int) and t0_ns >= _EPOCH_2000_NS and "date" not in row:
+        t0 = datetime.fromtimestamp(t0_ns / 1e9, tz=UTC)
+        row["t0_utc"] = t0.isoformat(timespec="milliseconds")
+        row["date"] = t0.date().isoformat()
+
+
+class LogTimeout(BaseException):
+    """Raised by SIGALRM when a log exceeds its time limit.
+
+    A BaseException, like KeyboardInterrupt, so that a stage's own ``except Exception`` cannot
+    swallow it; :func:`process_log` catches it and records the log as timed out.
+    """
+
+
+def _on_alarm(signum: int, frame: Any) -> None:
+    raise LogTimeout
+
+
+@contextmanager
+def _time_limit(seconds: float | None) -> Iterator[bool]:
+    """SIGALRM after ``seconds`` in the main thread; yields whether the limit is armed."""
+    usable = (seconds is not None and hasattr(signal, "SIGALRM")
+              and threading.current_thread() is threading.main_thread())
+    if not usable:
+        yield False
+        return
+    previous = signal.signal(signal.SIGALRM, _on_alarm)
+    signal.setitimer(signal.ITIMER_REAL, float(seconds))  # type: ignore[arg-type]
+    try:
+        yield True
+    finally:
+        signal.setitimer(signal.ITIMER_REAL, 0.0)
+        signal.signal(signal.SIGALRM, previous)
+
+
+def process_log(task: LogTask) -> LogOutcome:
+    """Run every stage of ``task`` on its log; never raises for a log's own failure.
+
+    Returns
+    -------
+    LogOutcome
+        ``manifest["status"]`` is ``"ok"``, ``"partial"`` (an optional stage failed) or
+        ``"failed"`` (a required stage failed); ``manifest["error"]`` is the failure that ended
+        the pipeline, else the first optional stage's, and ``manifest["stage_errors"]`` lists
+        every stage error. The files are every file the stages wrote.
+    """
+    started = datetime.now(tz=UTC)
+    t_start = time.perf_counter()
+    log_path = Path(task.log_path)
+    work = Path(tempfile.mkdtemp(prefix="taqs-fleet-"))
+    ctx = StageContext(log_path=log_path, log_format=task.log_format, work_dir=work,
+                       settings=task.settings, log_sha256=task.sha256)
+    records: list[dict[str, Any]] = []
+    error: dict[str, Any] | None = None
+    stage_errors: list[dict[str, Any]] = []
+    caught: list[str] = []
+    try:
+        try:
+            with warnings.catch_warnings(record=True) as wlist, \
+                    _time_limit(task.settings.timeout_s):
+                warnings.simplefilter("always")
+                for stage in task.stages:
+                    t = time.perf_counter()
+                    try:
+                        if not stage.applies(ctx):
+                            records.append({"name": stage.name, "status": "skipped",
+                                            "seconds": 0.0})
+                            continue
+                        stage.run(ctx)
+                        missing = [o for o in stage.outputs if not ctx.output(o).is_file()]
+                        if missing:
+                            raise RuntimeError(f"stage {stage.name} did not write "
+                                               f"{', '.join(missing)}")
+                    except LogTimeout:
+                        error = {"stage": stage.name, "exit_code": 1, "kind": "Timeout",
+                                 "message": f"timed out in stage {stage.name} after "
+                                            f"{task.settings.timeout_s:g} s (the batch's per-log "
+                                            "time limit)"}
+                        stage_errors.append(error)
+                        records.append({"name": stage.name, "status": "failed",
+                                        "seconds": time.perf_counter() - t})
+                        break
+                    except Exception as exc:  # noqa: BLE001 - a failure is data, not a crash
+                        rec = error_record(stage.name, exc)
+                        stage_errors.append(rec)
+                        ctx.errors[stage.name] = rec["message"]
+                        ctx.timings_s[stage.name] = time.perf_counter() - t
+                        with open(work / "traceback.txt", "a", encoding="utf-8") as fh:
+                            fh.write(f"--- stage {stage.name}\n")
+                            fh.write("".join(traceback.format_exception(exc)))
+                        records.append({"name": stage.name, "status": "failed",
+                                        "seconds": time.perf_counter() - t})
+                        if stage.required:
+                            error = rec
+                            break
+                        continue
+                    ctx.timings_s[stage.name] = time.perf_counter() - t
+                    records.append({"name": stage.name, "status": "ok",
+                                    "seconds": ctx.timings_s[stage.name]})
+                for w in wlist:
+                    first = (str(w.message).splitlines() or [""])[0]
+                    text = f"{w.category.__name__}: {first}"
+                    if text not in caught and len(caught) < _MAX_WARNINGS:
+                        caught.append(text)
+        except LogTimeout:  # the limit struck between two stages
+            if error is None:
+                error = {"stage": "pipeline", "exit_code": 1, "kind": "Timeout",
+                         "message": f"timed out after {task.settings.timeout_s:g} s"}
+                stage_errors.append(error)
+        files = {p.name: p.read_bytes() for p in sorted(work.iterdir()) if p.is_file()}
+    finally:
+        shutil.rmtree(work, ignore_errors=True)
+
+    row = {k: _jsonable(v) for k, v in ctx.row.items()}
+    finish_identity(row, log_path)
+    manifest: dict[str, Any] = {
+        "schema": MANIFEST_SCHEMA,
+        "log": {"path": str(log_path), "name": log_path.name, "format": task.log_format,
+                "sha256": task.sha256, "size_bytes": task.size_bytes},
+        "settings_sha256": task.settings_sha256,
+        "settings": task.settings.per_log(),
+        "toolkit_version": __version__,
+        "pipeline_version": PIPELINE_VERSION,
+        "status": "failed" if error else ("partial" if stage_errors else "ok"),
+        "error": error or (stage_errors[0] if stage_errors else None),
+        "stage_errors": stage_errors,
+        "stages": records,
+        "elapsed_s": time.perf_counter() - t_start,
+        "started_utc": started.isoformat(timespec="seconds"),
+        "worker": f"{platform.node()}:{os.getpid()}",
+        "row": row,
+        "parameters": {k: {"value": float(p.value), "std": float(p.std), "unit": p.unit}
+                       for k, p in ctx.parameters.items()},
+        "checks": [{"name": c.name, "measured": float(c.measured), "bound": float(c.bound),
+                    "unit": c.unit, "passed": bool(c.passed), "claim": c.claim}
+                   for c in ctx.checks],
+        "warnings": caught,
+        "files": sorted(files),
+    }
+    return LogOutcome(name=task.name, manifest=manifest, files=files)

@@ -1,0 +1,244 @@
+"""``read_flight``: an MCAP file of the profile -> :class:`Flight`, with data-quality findings."""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Iterable
+from dataclasses import dataclass
+
+import numpy as np
+import pandas as pd
+
+from taqs.flightlog._columns import PROFILE_TOPICS
+from taqs.flightlog._decoders import DECODERS
+from taqs.flightlog._findings import quality_findings
+from taqs.flightlog._flight import Finding, Flight
+from taqs.flightlog._mcap_scan import MAGIC, OP_HEADER, Channel, McapScan, Schema, scan_mcap
+from taqs.flightlog._msgdef import normalize_type_name, registered_type
+from taqs.errors import DataQualityError, LogUnusableError
+from taqs.progress import ProgressCallback
+
+__all__ = ["LogRead", "read_flight", "read_log"]
+
+_ENCODING_NAMES = {"cdr": "ros2", "json": "json"}
+
+
+@dataclass
+class LogRead:
+    """A flight and the scan it came from (channels, counts: what ``taqs inspect`` shows)."""
+
+    flight: Flight
+    scan: McapScan
+
+
+def read_flight(path: str | os.PathLike[str], topics: Iterable[str] | None = None,
+                strict: bool = False, progress: ProgressCallback | None = None) -> Flight:
+    """Read a flight log of the TAQS profile (MCAP, ROS 2 cdr or JSON).
+
+    Parameters
+    ----------
+    path : path-like
+        The MCAP file (opened read-only).
+    topics : iterable of str, optional
+        Topics to read (default: every topic whose type is registered: the profile's and
+        :func:`flightlog.register_message_type`'s). Others are only counted.
+    strict : bool
+        Raise :class:`taqs.errors.DataQualityError` (exit 5) if any finding has severity
+        ``error`` (truncation, corrupt chunk, undecodable messages, stamps going backwards).
+    progress : callable, optional
+        ``progress(bytes_done, bytes_total)``.
+
+    Returns
+    -------
+    Flight
+        One DataFrame per topic read, indexed by ``t_s`` (see ``docs/architecture.md``).
+
+    Raises
+    ------
+    LogUnusableError
+        Empty file, not MCAP, or messages of the wanted topics exist but none decodes (exit 2).
+    MissingFieldError
+        A schema lacks a field the columns need (exit 3), naming topic and field.
+    DataQualityError
+        ``strict=True`` and an error finding.
+    """
+    return read_log(path, topics, strict, progress).flight
+
+
+def read_log(path: str | os.PathLike[str], topics: Iterable[str] | None = None,
+             strict: bool = False, progress: ProgressCallback | None = None) -> LogRead:
+    """:func:`read_flight`, also returning the :class:`McapScan` (all channels and counts)."""
+    p = os.fspath(path)
+    selected = None if topics is None else set(topics)
+    findings: list[Finding] = []
+
+    def want(ch: Channel, schema: Schema | None) -> bool:
+        if selected is not None and ch.topic not in selected:
+            return False
+        return _type_of(ch, schema) is not None
+
+    scan = scan_mcap(p, want=want, progress=progress)
+    decoded: dict[str, list[tuple[int, np.ndarray, dict[str, np.ndarray]]]] = {}
+    types: dict[str, str] = {}
+    encodings: set[str] = set()
+    ignored: list[str] = []
+    wanted_messages = 0
+    for cid, ch in sorted(scan.channels.items()):
+        if selected is not None and ch.topic not in selected:
+            continue
+        schema = scan.schemas.get(ch.schema_id)
+        mtype = _type_of(ch, schema)
+        spec = PROFILE_TOPICS.get(ch.topic)
+        if mtype is None:
+            sname = schema.name if schema else "(no schema)"
+            if spec is not None:
+                findings.append(Finding("error", "wrong_type", ch.topic,
+                                        f"schema {sname} is not the profile's {spec.type}: "
+                                        "topic skipped"))
+            else:
+                ignored.append(f"{ch.topic} ({sname})")
+            continue
+        if spec is not None and mtype.name != spec.type:
+            findings.append(Finding("error", "wrong_type", ch.topic,
+                                    f"schema {mtype.name} is not the profile's {spec.type}: "
+                                    "topic skipped"))
+            continue
+        dec = DECODERS.get(ch.message_encoding)
+        if dec is None:
+            findings.append(Finding("info", "unsupported_encoding", ch.topic,
+                                    f"message encoding {ch.message_encoding!r} has no decoder: "
+                                    "ignored"))
+            continue
+        state = dec.prepare(ch.topic, schema, mtype, p)  # raises MissingFieldError
+        types[ch.topic] = mtype.name
+        encodings.add(ch.message_encoding)
+        pay = scan.payloads.pop(cid, None)  # released once decoded: lower peak memory
+        if pay is None or len(pay) == 0:
+            decoded.setdefault(ch.topic, [])
+            continue
+        wanted_messages += len(pay)
+        res = dec.decode(state, pay)
+        lt_bad = pay.log_time_ns[np.asarray(res.undecodable, np.int64)]
+        n_pay = len(pay)
+        del pay
+        if res.undecodable:
+            findings.append(Finding("error", "undecodable", ch.topic,
+                                    f"{len(res.undecodable)} of {n_pay} messages do not "
+                                    f"decode ({res.undecodable_reason}): dropped",
+                                    _LogTime(int(lt_bad.min())),  # type: ignore[arg-type]
+                                    _LogTime(int(lt_bad.max()))))  # type: ignore[arg-type]
+        decoded.setdefault(ch.topic, []).append((cid, res.stamp_ns, res.columns))
+    if ignored:
+        findings.append(Finding("info", "ignored_topic", None,
+                                f"channels of unregistered types ignored: {', '.join(ignored)}"))
+    # t0: first stamp among the topics read
+    firsts = [int(s.min()) for parts in decoded.values() for _, s, _ in parts if s.size]
+    if wanted_messages and not firsts:
+        raise LogUnusableError("no message of the profile's topics decodes", path=p)
+    if not firsts and not sum(scan.message_counts.values()):
+        if scan.truncated_at is not None:
+            first_op = _opcode_after_magic(p) if scan.truncated_at == len(MAGIC) else None
+            if first_op is not None and first_op != OP_HEADER:
+                raise LogUnusableError(f"no MCAP header record after the magic (byte "
+                                       f"{len(MAGIC)} holds opcode 0x{first_op:02x}): corrupt, "
+                                       "or not an MCAP file", path=p)
+            raise LogUnusableError(f"truncated at byte {scan.truncated_at} of {scan.size}, "
+                                   "before any message", path=p)
+        if scan.corrupt_chunks:
+            raise LogUnusableError(f"all {len(scan.corrupt_chunks)} chunk(s) corrupt "
+                                   f"({scan.corrupt_chunks[0].reason}): nothing decodable",
+                                   path=p)
+    t0 = min(firsts) if firsts else 0
+    frames: dict[str, pd.DataFrame] = {}
+    for topic, parts in decoded.items():
+        mtype = registered_type(types[topic])
+        assert mtype is not None
+        if len(parts) > 1:
+            findings.append(Finding("info", "multiple_channels", topic,
+                                    f"recorded on {len(parts)} channels: concatenated"))
+        if parts:
+            stamp = np.concatenate([s for _, s, _ in parts]) if len(parts) > 1 else parts[0][1]
+            cols = {c: (np.concatenate([cc[c] for _, _, cc in parts]) if len(parts) > 1
+                        else parts[0][2][c]) for c in mtype.column_names}
+        else:
+            stamp = np.zeros(0, np.int64)
+            cols = {c: np.zeros(0, mtype.column_dtype(c)) for c in mtype.column_names}
+        index = pd.Index((stamp - t0) / 1e9, name="t_s", dtype=np.float64)
+        frames[topic] = pd.DataFrame(cols, index=index, copy=False)
+    # scan-level findings, with times relative to t0
+    all_findings: list[Finding] = []
+    t_end = max((float(df.index.max()) for df in frames.values() if len(df)), default=None)
+    if scan.truncated_at is not None:
+        tail = f"data ends at t = {t_end:.3f} s" if t_end is not None else "no data before it"
+        all_findings.append(Finding("error", "truncated", None,
+                                    f"truncated at byte {scan.truncated_at} of {scan.size}, "
+                                    f"{tail}", t_end, None))
+    if scan.summary_truncated_at is not None:
+        all_findings.append(Finding("warning", "truncated_summary", None,
+                                    f"truncated at byte {scan.summary_truncated_at} of "
+                                    f"{scan.size}, after the data section: all data present"))
+    for cc in scan.corrupt_chunks:
+        if cc.end_ns:
+            a, b = (cc.start_ns - t0) / 1e9, (cc.end_ns - t0) / 1e9
+            lost = f"log time t = {a:.3f} to {b:.3f} s lost"
+        else:
+            a = b = None  # type: ignore[assignment]
+            lost = "time range unknown"
+        all_findings.append(Finding("error", "corrupt_chunk", None,
+                                    f"chunk at byte {cc.offset} skipped ({cc.reason}): {lost}",
+                                    a, b))
+    if scan.orphan_messages:
+        all_findings.append(Finding("warning", "orphan_messages", None,
+                                    f"{scan.orphan_messages} message record(s) on an undefined "
+                                    "channel or too short: ignored"))
+    for f in findings:
+        if isinstance(f.t_start_s, _LogTime):
+            f = Finding(f.severity, f.code, f.topic, f.message + " (log time "
+                        f"{(int(f.t_start_s) - t0) / 1e9:.3f} to "
+                        f"{(int(f.t_end_s) - t0) / 1e9:.3f} s)",  # type: ignore[arg-type]
+                        (int(f.t_start_s) - t0) / 1e9, (int(f.t_end_s) - t0) / 1e9)  # type: ignore[arg-type]
+        all_findings.append(f)
+    present = {ch.topic for ch in scan.channels.values()}
+    if not any(t in PROFILE_TOPICS for t in present):
+        all_findings.append(Finding("warning", "no_profile_topics", None,
+                                    "no channel of the TAQS profile in the file"))
+    else:
+        for topic, spec in PROFILE_TOPICS.items():
+            if spec.required and topic not in present and (selected is None or topic in selected):
+                all_findings.append(Finding("warning", "missing_topic", topic,
+                                            f"required topic ({spec.type}) is not in the log"))
+    all_findings.extend(quality_findings(frames))
+    encoding = None
+    if len(encodings) == 1:
+        encoding = _ENCODING_NAMES.get(next(iter(encodings)))
+    metadata: dict[str, dict[str, str]] = {}
+    for name, md in scan.metadata:
+        metadata.setdefault(name, {}).update(md)
+    flight = Flight(topics=frames, t0_ns=int(t0), metadata=metadata, findings=all_findings,
+                    types=types, encoding=encoding, source=p)
+    if strict:
+        errors = [f for f in all_findings if f.severity == "error"]
+        if errors:
+            more = f" (and {len(errors) - 1} more error findings)" if len(errors) > 1 else ""
+            raise DataQualityError(f"strict: {errors[0].code}: "
+                                   f"{(errors[0].topic + ': ') if errors[0].topic else ''}"
+                                   f"{errors[0].message}{more}", path=p)
+    return LogRead(flight, scan)
+
+
+class _LogTime(int):
+    """A log time (ns) in a finding awaiting conversion to t_s."""
+
+
+def _type_of(ch: Channel, schema: Schema | None):
+    if schema is None:
+        return None
+    return registered_type(normalize_type_name(schema.name))
+
+
+def _opcode_after_magic(path: str | os.PathLike[str]) -> int | None:
+    """The opcode of the first record (a Header, 0x01, in a valid MCAP), or None if absent."""
+    with open(path, "rb") as fh:
+        fh.seek(len(MAGIC))
+        b = fh.read(1)
+    return b[0] if b else None

@@ -1,0 +1,174 @@
+"""``write_flight``: a :class:`Flight` -> an MCAP file of the profile (ROS 2 cdr or JSON).
+
+zstd-compressed chunks with message indexes and a summary (:mod:`flightlog.mcap_write`), one
+schema and channel per topic,
+the flight's metadata records, messages interleaved in stamp order with ``log_time`` =
+``publish_time`` = the stamp. Written through :func:`flightlog.atomic_output`: a crash
+never leaves a half-written file.
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Mapping
+
+import numpy as np
+import pandas as pd
+
+from taqs.flightlog import _cdr as cdr, _jsoncodec as jsoncodec
+from taqs.flightlog._atomic import atomic_output
+from taqs.flightlog._columns import PROFILE_TOPICS
+from taqs.flightlog._flight import Flight
+from taqs.flightlog._mcap_write import ChannelDef, SchemaDef, write_mcap
+from taqs.flightlog._msgdef import MessageType, registered_type, ros2msg_schema_text
+from taqs.errors import ConfigError
+from taqs.progress import ProgressCallback
+
+__all__ = ["ENCODINGS", "write_flight"]
+
+ENCODINGS = ("ros2", "json")
+CHUNK_SIZE = 1 << 20
+LIBRARY = "taqs flightlog"
+
+
+def _topic_type(flight: Flight, topic: str) -> MessageType:
+    name = flight.types.get(topic)
+    if name is None:
+        spec = PROFILE_TOPICS.get(topic)
+        if spec is None:
+            raise ConfigError(f"write_flight: {topic}: no message type (set flight.types[topic] "
+                              "to a registered type)")
+        name = spec.type
+    mt = registered_type(name)
+    if mt is None:
+        raise ConfigError(f"write_flight: {topic}: message type {name} is not registered "
+                          "(flightlog.register_message_type)")
+    return mt
+
+
+def _check_frame(topic: str, df: pd.DataFrame, mt: MessageType) -> None:
+    want = mt.column_names
+    have = [str(c) for c in df.columns]
+    missing = [c for c in want if c not in have]
+    extra = [c for c in have if c not in want]
+    if missing or extra:
+        parts = []
+        if missing:
+            parts.append(f"missing column(s) {', '.join(missing)}")
+        if extra:
+            parts.append(f"unknown column(s) {', '.join(extra)}")
+        raise ConfigError(f"write_flight: {topic}: {'; '.join(parts)} for {mt.name}")
+    t = np.asarray(df.index, dtype=np.float64)
+    if not np.isfinite(t).all():
+        raise ConfigError(f"write_flight: {topic}: non-finite t_s in the index")
+    for c in want:
+        dt = mt.column_dtype(c)
+        v = df[c].to_numpy()
+        if dt.kind in "iub" and v.dtype.kind == "f" and not np.isfinite(v).all():
+            raise ConfigError(f"write_flight: {topic}: column {c} ({dt}) has NaN/inf")
+
+
+def write_flight(flight: Flight, path: str | os.PathLike[str], encoding: str = "ros2",
+                 progress: ProgressCallback | None = None, *,
+                 chunk_size: int = CHUNK_SIZE) -> None:
+    """Write ``flight`` as an MCAP file of the profile.
+
+    Parameters
+    ----------
+    flight : Flight
+        Topics whose type is ``flight.types[topic]`` or, for profile topics, the profile's;
+        each DataFrame has exactly the registered columns, index ``t_s`` (s since
+        ``flight.t0_ns``).
+    path : path-like
+        Output file; written atomically.
+    encoding : {"ros2", "json"}
+        ROS 2 cdr with ``ros2msg`` schemas, or JSON with ``jsonschema`` schemas (NaN is
+        written as ``null``, +-inf as ``1e999`` / ``-1e999``).
+    progress : callable, optional
+        ``progress(done, total)`` in topics encoded (plus one for writing the file).
+    chunk_size : int
+        Uncompressed bytes per chunk (default 1 MiB).
+
+    Raises
+    ------
+    ConfigError
+        Unknown encoding, an unregistered type, wrong columns, non-finite stamps.
+
+    Notes
+    -----
+    ``read_flight(write_flight(f))`` equals ``f`` (values bit for bit, index, dtypes, metadata,
+    types) when ``f``'s earliest stamp is at ``t_s = 0`` and its ``t_s`` are whole nanoseconds
+    divided by 1e9, as every flight read from a file is: stamps are written as
+    ``t0_ns + rint(t_s * 1e9)`` and the reader puts ``t0_ns`` at the first stamp. float32
+    fields of the ROS 2 types (``sensor_msgs/Range``) hold float32 precision in cdr.
+    """
+    if encoding not in ENCODINGS:
+        raise ConfigError(f"write_flight: encoding must be 'ros2' or 'json', not {encoding!r}")
+    if chunk_size < 1:
+        raise ConfigError(f"write_flight: chunk_size must be >= 1, not {chunk_size}")
+    for name, md in flight.metadata.items():
+        if not isinstance(md, Mapping) or not all(isinstance(k, str) and isinstance(v, str)
+                                                  for k, v in md.items()):
+            raise ConfigError(f"write_flight: metadata {name!r}: values must be str -> str")
+    plans = []
+    for topic, df in flight.topics.items():
+        mt = _topic_type(flight, topic)
+        _check_frame(topic, df, mt)
+        plans.append((topic, df, mt))
+    # encode per topic (vectorised), then interleave all messages by stamp
+    flats: list[np.ndarray] = []
+    lens: list[np.ndarray] = []
+    stamps: list[np.ndarray] = []
+    for k, (topic, df, mt) in enumerate(plans):
+        t = np.asarray(df.index, dtype=np.float64)
+        stamp = int(flight.t0_ns) + np.rint(t * 1e9).astype(np.int64)
+        if stamp.size and stamp.min() < 0:
+            raise ConfigError(f"write_flight: {topic}: stamps before the epoch")
+        cols = {c: df[c].to_numpy() for c in mt.column_names}
+        spec = PROFILE_TOPICS.get(topic)
+        frame_id = mt.frame_id or (spec.frame_id if spec else "")
+        if encoding == "ros2":
+            flat, ln = cdr.encode_flat(mt, stamp, cols, frame_id)
+        else:
+            msgs = jsoncodec.encode_messages(mt, stamp, cols, frame_id)
+            flat = np.frombuffer(b"".join(msgs), np.uint8)
+            ln = np.fromiter((len(m) for m in msgs), np.int64, len(msgs))
+        flats.append(flat)
+        lens.append(ln)
+        stamps.append(stamp)
+        if progress is not None:
+            progress(k + 1, len(plans) + 1)
+    total = sum(int(x.size) for x in stamps)
+    base: np.ndarray = (np.cumsum([0] + [int(f.size) for f in flats[:-1]]) if flats
+                        else np.zeros(0, np.int64))
+    data = np.concatenate(flats) if flats else np.zeros(0, np.uint8)
+    lengths = np.concatenate(lens) if lens else np.zeros(0, np.int64)
+    starts = np.concatenate([np.concatenate([[0], np.cumsum(ln)[:-1]]).astype(np.int64) + b0
+                             for ln, b0 in zip(lens, base) if ln.size] or
+                            [np.zeros(0, np.int64)])
+    all_stamps = np.concatenate(stamps) if stamps else np.zeros(0, np.int64)
+    which = np.concatenate([np.full(x.size, k, np.int64) for k, x in enumerate(stamps)]) \
+        if stamps else np.zeros(0, np.int64)
+    order = np.lexsort((which, all_stamps))
+    schemas: list[SchemaDef] = []
+    schema_ids: dict[str, int] = {}
+    channels: list[ChannelDef] = []
+    for k, (topic, _, mt) in enumerate(plans):
+        if mt.name not in schema_ids:
+            schema_ids[mt.name] = len(schemas) + 1
+            text = ros2msg_schema_text(mt) if encoding == "ros2" else \
+                jsoncodec.json_schema_text(mt)
+            schemas.append(SchemaDef(schema_ids[mt.name], mt.name,
+                                     "ros2msg" if encoding == "ros2" else "jsonschema",
+                                     text.encode("utf-8")))
+        channels.append(ChannelDef(k + 1, schema_ids[mt.name], topic,
+                                   "cdr" if encoding == "ros2" else "json"))
+    with atomic_output(path, "wb") as fh:
+        write_mcap(fh, profile="ros2" if encoding == "ros2" else "", library=LIBRARY,
+                   schemas=schemas, channels=channels,
+                   metadata=[(name, dict(md)) for name, md in flight.metadata.items()],
+                   channel_id=which[order] + 1, log_time_ns=all_stamps[order],
+                   publish_time_ns=all_stamps[order], data=data, starts=starts[order],
+                   lengths=lengths[order], chunk_size=chunk_size)
+    if progress is not None:
+        progress(len(plans) + 1, len(plans) + 1)

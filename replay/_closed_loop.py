@@ -1,0 +1,312 @@
+"""Closed-loop replay: the paper's controller flies the identified model on the recorded references.
+
+From the recorded initial state (the EKF estimate at the start), the controller
+(:class:`controller.RobustController`) runs at the attitude-loop rate on the replayed plant's
+state (perfect state feedback: the replay asks what the *model* does under this controller,
+not what the estimator adds), with the recorded ``/setpoint`` held between its samples. It arms
+when the recording armed (``/control`` ``armed``), and its own landing cut-off stops it as on
+the vehicle. The plant is the simulator's compiled 6-DOF plant (``sim.plant``) configured from
+the identification (:mod:`replay.model`), at 1 kHz RK4, no wind. The replayed trajectory is
+compared with the recorded one channel by channel (:mod:`replay.metrics`).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+from taqs.replay._claims import ClaimResult, evaluate_claims
+from taqs.replay._metrics import Comparison, compare_trajectories
+from taqs.replay._model import IdentifiedModel
+from taqs.replay._trajectory import STATE_COLUMNS, References, Trajectory
+from taqs.sim._params import P
+from taqs.errors import ConfigError
+from taqs.progress import ProgressCallback
+
+if TYPE_CHECKING:
+    from taqs.replay._disturbance import Disturbance
+
+__all__ = [
+    "ClosedLoopResult",
+    "ReplayConfig",
+    "euler_from_quat",
+    "initial_plant_state",
+    "replay_closed_loop",
+]
+
+_UNITS = ("m", "m", "m", "m/s", "m/s", "m/s", "rad", "rad", "rad", "rad/s", "rad/s", "rad/s")
+_ANGLES = ("phi_rad", "theta_rad", "psi_rad")
+
+
+@dataclass(frozen=True)
+class ReplayConfig:
+    """Settings of a replay.
+
+    Attributes
+    ----------
+    control_rate_hz : float
+        Attitude-loop rate the controller is stepped at, Hz (100 in the paper).
+    plant_rate_hz : float
+        RK4 rate of the plant, Hz; must be a multiple of ``control_rate_hz``.
+    t_start_s, t_end_s : float or None
+        Replay window (s); default the span of /setpoint within the recorded trajectory.
+    divergence_m : float
+        Stop (``success=False``) when the replayed position leaves the recorded one by this
+        much, m: a model or a controller that loses the vehicle.
+    """
+
+    control_rate_hz: float = 100.0
+    plant_rate_hz: float = 1000.0
+    t_start_s: float | None = None
+    t_end_s: float | None = None
+    divergence_m: float = 20.0
+
+    def __post_init__(self) -> None:
+        for name in ("control_rate_hz", "plant_rate_hz", "divergence_m"):
+            v = getattr(self, name)
+            if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
+                raise ConfigError(f"ReplayConfig.{name} must be positive, not {v!r}")
+        ratio = self.plant_rate_hz / self.control_rate_hz
+        if abs(ratio - round(ratio)) > 1e-9 or round(ratio) < 1:
+            raise ConfigError("ReplayConfig.plant_rate_hz must be a whole multiple of "
+                              "control_rate_hz")
+
+
+@dataclass(frozen=True)
+class ClosedLoopResult:
+    """A closed-loop replay.
+
+    Attributes
+    ----------
+    trajectory : Trajectory
+        The replayed state at each controller step (``thrust_n``: the actual rotor thrusts,
+        the plant's motor states, without ground effect).
+    thrust_cmd_n : ndarray, shape (n, 4)
+        Commanded rotor thrusts, N.
+    u_n : ndarray, shape (n, 4)
+        Applied u1..u4, N.
+    attitude_setpoint_rad : ndarray, shape (n, 3)
+        The replayed position loop's attitude setpoint, rad.
+    armed : ndarray of bool, shape (n,)
+    comparison : Comparison
+        Replayed minus recorded, per state channel (recorded time base).
+    claims : list of ClaimResult
+        The paper's figures measured on the replay.
+    elapsed_s : float
+        Wall-clock time of the simulation, s.
+    realtime_factor : float
+        Simulated seconds per wall-clock second.
+    success : bool
+    message : str
+    references : References
+        The recorded /setpoint with the replay's own attitude setpoint and arming.
+    label : str
+        What was replayed ("PD + compensator", ...).
+    """
+
+    trajectory: Trajectory
+    thrust_cmd_n: np.ndarray = field(repr=False)
+    u_n: np.ndarray = field(repr=False)
+    attitude_setpoint_rad: np.ndarray = field(repr=False)
+    armed: np.ndarray = field(repr=False)
+    comparison: Comparison
+    claims: list[ClaimResult]
+    elapsed_s: float
+    realtime_factor: float
+    success: bool
+    message: str
+    references: References = field(repr=False)
+    label: str = ""
+
+
+def euler_from_quat(q: np.ndarray) -> tuple[float, float, float]:
+    """ZYX Euler angles (phi, theta, psi) of a unit quaternion q_WB = (w, x, y, z)."""
+    w, x, y, z = q.tolist() if isinstance(q, np.ndarray) else q
+    r20 = 2.0 * (x * z - w * y)
+    r21 = 2.0 * (y * z + w * x)
+    r22 = 1.0 - 2.0 * (x * x + y * y)
+    r10 = 2.0 * (x * y + w * z)
+    r00 = 1.0 - 2.0 * (y * y + z * z)
+    theta = -math.asin(max(-1.0, min(1.0, r20)))
+    return math.atan2(r21, r22), theta, math.atan2(r10, r00)
+
+
+def initial_plant_state(traj: Trajectory, i: int, thrust_n: np.ndarray) -> np.ndarray:
+    """The 17-state of the plant at sample ``i`` of ``traj`` with motor thrusts ``thrust_n``."""
+    from taqs.sim._dynamics import quat_from_euler_zyx
+
+    x = np.zeros(17)
+    x[0:3] = traj.position_m_W[i]
+    x[3:6] = traj.velocity_m_s_W[i]
+    phi, theta, psi = traj.euler_rad[i]
+    x[6:10] = quat_from_euler_zyx(float(phi), float(theta), float(psi))
+    x[10:13] = traj.body_rates_rad_s[i]
+    x[13:17] = np.clip(np.nan_to_num(thrust_n, nan=0.0), 0.0, None)
+    return x
+
+
+def replay_closed_loop(recorded: Trajectory, refs: References, model: IdentifiedModel,
+                       controller: object, *, config: ReplayConfig | None = None,
+                       controller_name: str | None = None, label: str = "",
+                       disturbance: Disturbance | None = None,
+                       progress: ProgressCallback | None = None) -> ClosedLoopResult:
+    """Fly ``controller`` on ``model`` along the recorded references.
+
+    Parameters
+    ----------
+    recorded : Trajectory
+        The recorded trajectory (the EKF estimate): the initial state and the comparison.
+    refs : References
+        The recording's references (``/setpoint``) and arming (``/control``).
+    model : IdentifiedModel
+        The plant (:func:`replay.identified_model`).
+    controller : controller.RobustController
+        A fresh controller (it is reset here).
+    config : ReplayConfig
+    controller_name : {"pd", "robust"}, optional
+        Which of the paper's claims apply (default: from ``controller.use_compensator``).
+    label : str
+        Name of this replay in reports.
+    disturbance : Disturbance, optional
+        An angular-acceleration disturbance to inject (the recorded equivalent disturbance,
+        :func:`replay.equivalent_disturbance`): applied as the torque ``J d(t)`` of a
+        centre-of-mass offset and motor cant that follow it at the rotors' thrust.
+    progress : callable, optional
+        ``progress(done_steps, total_steps)``.
+
+    Returns
+    -------
+    ClosedLoopResult
+    """
+    from taqs.controller import Setpoint, StateEstimate
+    from taqs.sim._plant import advance
+
+    config = config or ReplayConfig()
+    if recorded.t_s.size < 2:
+        raise ConfigError("replay: the recorded trajectory has fewer than 2 samples")
+    if refs.t_s.size == 0:
+        raise ConfigError("replay: /setpoint is empty")
+    dt = 1.0 / config.control_rate_hz
+    n_sub = round(config.plant_rate_hz / config.control_rate_hz)
+    dt_plant = 1.0 / config.plant_rate_hz
+    t0 = max(float(recorded.t_s[0]), float(refs.t_s[0]))
+    t1 = min(float(recorded.t_s[-1]), float(refs.t_s[-1]) + 1.0)
+    if config.t_start_s is not None:
+        t0 = max(t0, config.t_start_s)
+    if config.t_end_s is not None:
+        t1 = min(t1, config.t_end_s)
+    if t1 <= t0 + dt:
+        raise ConfigError(f"replay: empty window [{t0:.3f}, {t1:.3f}] s")
+    n = math.floor((t1 - t0) / dt) + 1
+    t = t0 + dt * np.arange(n)
+    i0 = int(np.searchsorted(recorded.t_s, t0))
+    i0 = min(i0, recorded.t_s.size - 1)
+    armed_rec = refs.armed_on(t)
+    thrust0 = (recorded.thrust_n[i0] if recorded.thrust_n is not None
+               and np.all(np.isfinite(recorded.thrust_n[i0])) else
+               np.full(4, model.vehicle.hover_thrust_n / 4 if armed_rec[0] else 0.0))
+    x = initial_plant_state(recorded, i0, thrust0)
+    p = model.packed.copy()           # the disturbance moves the rotor arms: a private copy
+    n_delay = round(model.delay_s / dt_plant)
+    ring = np.tile(x[13:17], (n_delay + 1, 1))
+    wind = np.zeros(3)
+    sp = refs.setpoint_on(t)
+    sp_pos = np.nan_to_num(sp["position"], nan=0.0)
+    sp_vel = np.nan_to_num(sp["velocity"], nan=0.0)
+    sp_acc = np.nan_to_num(sp["acceleration"], nan=0.0)
+    sp_yaw = np.nan_to_num(np.column_stack([sp["yaw"], sp["yaw_rate"], sp["yaw_acc"]]), nan=0.0)
+    # the recording's position at each step, for the divergence check
+    rec_pos = np.column_stack([np.interp(t, recorded.t_s, recorded.position_m_W[:, j])
+                               for j in range(3)])
+    states = np.full((n, 12), np.nan)
+    thrust = np.zeros((n, 4))
+    motor = np.zeros((n, 4))
+    u = np.zeros((n, 4))
+    att_sp = np.zeros((n, 3))
+    armed = np.zeros(n, dtype=bool)
+    ctrl = controller
+    ctrl.reset(t0, None, armed=False)  # type: ignore[attr-defined]
+    was_armed = False
+    success, message = True, "replayed the whole window"
+    tick = max(n // 50, 1)
+    wall0 = time.perf_counter()
+    last = n
+    # the setpoint changes at its own rate (25 Hz): one Setpoint object per recorded sample
+    sp_index = np.searchsorted(refs.t_s, t, side="right") - 1
+    setp = None
+    last_index = -2
+    xs = np.empty((n, 17))
+    eul = np.empty((n, 3))
+    if disturbance is not None:
+        tau_d = disturbance.on(t) @ model.vehicle.inertia_kg_m2.T     # (n, 3) N m, B
+        ix = [P["r1x"] + 3 * i for i in range(4)]
+        iy = [P["r1y"] + 3 * i for i in range(4)]
+        base_x, base_y, base_cant = p[ix].copy(), p[iy].copy(), float(p[P["yaw_cant"]])
+    div2 = config.divergence_m ** 2
+    for k in range(n):
+        xs[k] = x
+        phi, theta, psi = euler_from_quat(x[6:10])
+        eul[k] = (phi, theta, psi)
+        if armed_rec[k] and not was_armed:
+            ctrl.reset(float(t[k]), None, armed=True)  # type: ignore[attr-defined]
+            was_armed = True
+        est = StateEstimate(x[0:3], x[3:6], np.array((phi, theta, psi)), x[10:13])
+        if sp_index[k] != last_index:
+            last_index = sp_index[k]
+            setp = Setpoint(sp_pos[k], sp_vel[k], sp_acc[k], sp_yaw[k, 0], sp_yaw[k, 1],
+                            sp_yaw[k, 2])
+        out = ctrl.step(float(t[k]), est, setp)  # type: ignore[attr-defined]
+        if disturbance is not None:
+            thrust_now = float(x[13:17].sum())
+            if thrust_now > 0.5:     # a torque tau = r x T needs thrust to act through
+                tx, ty, tz = tau_d[k]
+                p[ix] = base_x - ty / thrust_now      # arms moved by -delta: (-dy T, dx T)
+                p[iy] = base_y + tx / thrust_now
+                p[P["yaw_cant"]] = base_cant + tz / thrust_now
+        cmd = out.thrust_n
+        thrust[k] = cmd
+        u[k] = out.u_n
+        att_sp[k] = out.attitude_setpoint_rad
+        armed[k] = out.armed
+        x = advance(x, p, cmd, wind, ring, k * n_sub, n_sub, dt_plant)
+        if k % 10 == 9:  # every 0.1 s: lost the vehicle, or numbers went bad
+            d = x[0:3] - rec_pos[k]
+            dd = float(d @ d)
+            if not dd <= div2 or not math.isfinite(float(x.sum())):
+                success = False
+                message = (f"replay diverged at t = {t[k]:.2f} s (more than "
+                           f"{config.divergence_m:g} m from the recording, or not finite)")
+                last = k + 1
+                break
+        if progress is not None and k % tick == 0:
+            progress(k, n)
+    sl0 = slice(0, last)
+    states[sl0, 0:6] = xs[sl0, 0:6]
+    states[sl0, 6:9] = eul[sl0]
+    states[sl0, 9:12] = xs[sl0, 10:13]
+    motor[sl0] = xs[sl0, 13:17]
+    elapsed = time.perf_counter() - wall0
+    if progress is not None:
+        progress(n, n)
+    sl = slice(0, last)
+    traj = Trajectory.from_states(t[sl], states[sl], thrust_n=motor[sl],
+                                  label=label or "replay")
+    comp = compare_trajectories(recorded.t_s, recorded.states, traj.t_s, traj.states,
+                                STATE_COLUMNS, _UNITS, angle_channels=_ANGLES)
+    replay_refs = References(refs.t_s, refs.position_m_W, refs.velocity_m_s_W,
+                             refs.acceleration_m_s2_W, refs.yaw_rad, refs.yaw_rate_rad_s,
+                             refs.yaw_acc_rad_s2, t[sl], att_sp[sl], armed[sl])
+    if controller_name is None:
+        controller_name = "robust" if getattr(ctrl, "use_compensator", True) else "pd"
+    claims = evaluate_claims(traj, replay_refs, controller=controller_name)
+    sim_s = float(t[last - 1] - t[0]) if last > 1 else 0.0
+    return ClosedLoopResult(trajectory=traj, thrust_cmd_n=thrust[sl], u_n=u[sl],
+                            attitude_setpoint_rad=att_sp[sl], armed=armed[sl], comparison=comp,
+                            claims=claims, elapsed_s=elapsed,
+                            realtime_factor=sim_s / elapsed if elapsed > 0 else float("inf"),
+                            success=success, message=message, references=replay_refs,
+                            label=label)

@@ -1,0 +1,139 @@
+"""The recorded equivalent disturbance: what the identified model does not explain.
+
+The paper writes each attitude channel as ``eta_i'' = b_i^N u_i + q_i`` with ``q_i`` the
+*equivalent disturbance* (model error, gusts, trim). Given the identified model, the part of the
+recorded body angular acceleration that the model does not produce from the recorded inputs is
+the disturbance the vehicle actually met:
+
+    d(t) = omega'_recorded(t) - omega'_model(x_recorded(t), f_motor(t))      (B, rad/s^2)
+
+``omega'_model`` is the simulator plant's own derivative (``sim._plant.derivative``) at the
+recorded state with the motor states the recorded commands produce through the model's lag and
+delay, so the identified trim, the gyroscopic coupling and the ground effect are already in the
+model and not in ``d``. ``omega'_recorded`` is the derivative of the recorded body rates by a
+Savitzky-Golay filter (quadratic, ``smooth_s`` wide): differentiation amplifies the estimate's
+noise, and the filter trades bandwidth for it. On the ground (not armed, or within
+``airborne_margin_m`` of the resting height) the gear holds the vehicle and ``d`` is zero.
+
+Replaying the flight with ``d`` injected (``ReplayConfig`` ``disturbance``) makes the replayed
+vehicle meet the recorded disturbances; the what-if cases then answer "what would PD alone have
+done *in this flight's air*".
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy.signal import savgol_filter
+
+from taqs.replay._model import IdentifiedModel
+from taqs.replay._open_loop import motor_history
+from taqs.replay._trajectory import Trajectory, zoh
+from taqs.errors import ConfigError, MissingTopicError
+
+__all__ = ["Disturbance", "equivalent_disturbance"]
+
+
+@dataclass(frozen=True)
+class Disturbance:
+    """An angular-acceleration disturbance in B over time.
+
+    Attributes
+    ----------
+    t_s : ndarray, shape (n,)
+        Uniform time base, s.
+    accel_rad_s2_B : ndarray, shape (n, 3)
+        Disturbance angular acceleration about x_B, y_B, z_B, rad/s^2 (zero on the ground).
+    smooth_s : float
+        Width of the differentiating filter, s.
+    """
+
+    t_s: np.ndarray = field(repr=False)
+    accel_rad_s2_B: np.ndarray = field(repr=False)
+    smooth_s: float = 0.0
+
+    def __post_init__(self) -> None:
+        a = np.asarray(self.accel_rad_s2_B)
+        if a.shape != (np.size(self.t_s), 3):
+            raise ConfigError(f"Disturbance.accel_rad_s2_B has shape {a.shape}, expected "
+                              f"({np.size(self.t_s)}, 3)")
+
+    def on(self, t_s: np.ndarray) -> np.ndarray:
+        """(n, 3) disturbance held onto ``t_s``; zero outside its span."""
+        out = zoh(t_s, self.t_s, self.accel_rad_s2_B)
+        out[np.asarray(t_s) > self.t_s[-1] + 1e-9] = 0.0
+        return np.nan_to_num(out, nan=0.0)
+
+    @property
+    def rms_rad_s2(self) -> np.ndarray:
+        """(3,) RMS of each axis, rad/s^2."""
+        return np.sqrt(np.mean(self.accel_rad_s2_B ** 2, axis=0))
+
+
+def equivalent_disturbance(recorded: Trajectory, t_control_s: np.ndarray,
+                           thrust_cmd_n: np.ndarray, armed: np.ndarray,
+                           model: IdentifiedModel, *, control_rate_hz: float = 100.0,
+                           smooth_s: float = 0.09, airborne_margin_m: float = 0.05
+                           ) -> Disturbance:
+    """The recorded equivalent disturbance of a flight under an identified model.
+
+    Parameters
+    ----------
+    recorded : Trajectory
+        The recorded trajectory (the smoothed EKF estimate).
+    t_control_s : ndarray, shape (k,)
+        ``/control`` stamps, s.
+    thrust_cmd_n : ndarray, shape (k, 4)
+        Recorded commanded rotor thrusts, N.
+    armed : ndarray of bool, shape (k,)
+    model : IdentifiedModel
+    smooth_s : float
+        Width of the Savitzky-Golay differentiator, s (at least 5 samples).
+
+    Returns
+    -------
+    Disturbance
+    """
+    from taqs.sim._dynamics import quat_from_euler_zyx
+    from taqs.sim._plant import derivative
+
+    if np.size(t_control_s) < 2:
+        raise MissingTopicError("equivalent_disturbance: /control is missing or empty",
+                                topic="/control")
+    if not (math.isfinite(smooth_s) and smooth_s > 0):
+        raise ConfigError(f"equivalent_disturbance: smooth_s must be positive, not {smooth_s!r}")
+    dt = 1.0 / control_rate_hz
+    t0 = max(float(recorded.t_s[0]), float(t_control_s[0]))
+    t1 = min(float(recorded.t_s[-1]), float(t_control_s[-1]))
+    n = max(math.floor((t1 - t0) / dt) + 1, 0)
+    t = t0 + dt * np.arange(n)
+    tc = np.asarray(t_control_s, float)
+    cmd = np.nan_to_num(zoh(t, tc, np.asarray(thrust_cmd_n, float)), nan=0.0)
+    arm = np.nan_to_num(zoh(t, tc, np.asarray(armed, float)), nan=0.0) > 0.5
+    cmd[~arm] = 0.0
+    motors, _ = motor_history(recorded, t, cmd, model)
+    # the motor state acts after the delay: the plant sees the delayed command's lagged value
+    st = np.column_stack([np.interp(t, recorded.t_s, recorded.states[:, j]) for j in range(12)])
+    psi = np.unwrap(recorded.euler_rad[:, 2])
+    st[:, 8] = np.interp(t, recorded.t_s, psi)
+    window = max(5, 2 * round(smooth_s / dt / 2) + 1)
+    if n < window:
+        return Disturbance(t, np.zeros((n, 3)), smooth_s)
+    rates = st[:, 9:12]
+    acc_rec = savgol_filter(rates, window, 2, deriv=1, delta=dt, axis=0)
+    acc_model = np.empty((n, 3))
+    x = np.zeros(17)
+    wind = np.zeros(3)
+    p = model.packed
+    for k in range(n):
+        x[0:6] = st[k, 0:6]
+        x[6:10] = quat_from_euler_zyx(float(st[k, 6]), float(st[k, 7]), float(st[k, 8]))
+        x[10:13] = st[k, 9:12]
+        x[13:17] = motors[k]
+        acc_model[k] = derivative(x, p, cmd[k], wind)[10:13]
+    d = acc_rec - acc_model
+    air = arm & (st[:, 2] > model.vehicle.sonar_height_m + airborne_margin_m)
+    d[~air] = 0.0
+    return Disturbance(t, d, float(window * dt))

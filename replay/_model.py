@@ -1,0 +1,274 @@
+"""The identified model as a plant: the simulator's 6-DOF plant configured from PARAMS.json.
+
+Replay does not write a second plant. The paper's attitude model ``eta_i'' = b_i u_i + q_i`` is
+the simulator's rigid body with inertias ``I_xx = l / b_phi``, ``I_yy = l / b_theta``,
+``I_zz = k_f / b_psi`` (so ``a_i1 = 1 / I``), motors of the identified time constant and delay,
+and the identified constant disturbance accelerations ``d_i`` (trim) as the torque of an offset
+centre of mass (roll, pitch) and of canted motors (yaw) at hover thrust. The identified
+ground effect ``1 / (1 - kappa / h^2)`` is the simulator's Cheeseman-Bennett factor with rotor
+radius ``R = 4 sqrt(kappa)``, the identified drag (per unit mass) times the mass its drag.
+Whatever the identification did not estimate comes from the log's nominal ``taqs.vehicle`` record, and what
+that lacks (landing gear, rotor radius, drag) from the simulator's X650-class defaults; the
+:class:`IdentifiedModel` lists where each value came from, and the report shows it.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from taqs.sim._params import GRAVITY_M_S2, P, VehicleParams, pack_params
+from taqs.errors import ConfigError
+
+__all__ = [
+    "VEHICLE_ALIASES",
+    "IdentifiedModel",
+    "identified_model",
+    "param_value",
+    "scaled_model",
+    "vehicle_record",
+]
+
+#: PARAMS.json names tried for each quantity, in order (docs/params-schema.md)
+_NAMES: dict[str, tuple[str, ...]] = {
+    "b_phi": ("b_phi",),
+    "b_theta": ("b_theta",),
+    "b_psi": ("b_psi",),
+    "tau_m": ("tau_m", "tau_m_s", "motor_tau_s"),
+    "delay": ("delay", "delay_s", "t_delay", "motor_delay_s"),
+    "d_phi": ("d_phi", "q_phi", "trim_phi"),
+    "d_theta": ("d_theta", "q_theta", "trim_theta"),
+    "d_psi": ("d_psi", "q_psi", "trim_psi"),
+    "mass": ("mass_eff", "mass_kg", "mass_eff_kg"),
+    "drag_x_n_s_m": ("drag_x_n_s_m",),
+    "drag_y_n_s_m": ("drag_y_n_s_m",),
+    "drag_x": ("drag_x",),            # 1/s: specific force per m/s (times mass: N s/m)
+    "drag_y": ("drag_y",),
+    "drag_z": ("drag_z",),            # 1/s
+    "ground_effect_kappa": ("ground_effect_kappa",),   # m^2: 1 / (1 - kappa / h^2)
+}
+
+
+def param_value(params: Mapping[str, Any] | None, key: str) -> float | None:
+    """The value of quantity ``key`` (a key of the table above) in a PARAMS.json mapping.
+
+    Accepts the whole document (``{"parameters": {...}}``) or its ``parameters`` object;
+    entries may be ``{"value": x, ...}`` objects or plain numbers. None when absent or not finite.
+    """
+    if not params:
+        return None
+    table = params.get("parameters", params)
+    if not isinstance(table, Mapping):
+        return None
+    for name in _NAMES.get(key, (key,)):
+        if name in table:
+            v = table[name]
+            v = v.get("value") if isinstance(v, Mapping) else v
+            if v is None:
+                continue
+            try:
+                f = float(v)
+            except (TypeError, ValueError):
+                continue
+            if np.isfinite(f):
+                return f
+    return None
+
+
+@dataclass(frozen=True)
+class IdentifiedModel:
+    """A plant for replay.
+
+    Attributes
+    ----------
+    vehicle : sim.VehicleParams
+        The vehicle the plant flies.
+    packed : ndarray, shape (N_PARAMS,)
+        ``vehicle`` packed for the compiled plant, with the log's rotor geometry.
+    delay_s : float
+        Transport delay from command to motor, s.
+    b : ndarray, shape (3,)
+        ``(b_phi, b_theta, b_psi)`` of the model, rad/s^2 per N.
+    sources : dict
+        Quantity -> ``"identified"`` | ``"metadata"`` | ``"assumed"``.
+    """
+
+    vehicle: VehicleParams
+    packed: np.ndarray = field(repr=False)
+    delay_s: float
+    b: np.ndarray
+    sources: dict[str, str]
+
+
+#: other spellings of ``taqs.vehicle`` keys written by other recorders -> the architecture's
+VEHICLE_ALIASES = {"ixx_kgm2": "ixx_kg_m2", "iyy_kgm2": "iyy_kg_m2", "izz_kgm2": "izz_kg_m2",
+                   "f_max_n": "thrust_max_n", "b_phi_n": "b_phi_n", "b_theta_n": "b_theta_n",
+                   "b_psi_n": "b_psi_n", "gravity_mps2": "g_m_s2"}
+
+
+def vehicle_record(metadata: Mapping[str, Any] | None) -> dict[str, Any]:
+    """The ``taqs.vehicle`` record with other recorders' key spellings mapped to ours.
+
+    Accepts the whole ``Flight.metadata`` or the record itself; keys already spelt our way
+    win over aliases.
+    """
+    md = dict(metadata or {})
+    rec = md.get("taqs.vehicle", md)
+    rec = dict(rec) if isinstance(rec, Mapping) else {}
+    for k, v in list(rec.items()):
+        name = VEHICLE_ALIASES.get(k.lower())
+        if name is not None and name != k and name not in rec:
+            rec[name] = v
+    return rec
+
+
+def _md_float(record: Mapping[str, Any], key: str) -> float | None:
+    try:
+        v = float(record[key])
+    except (KeyError, TypeError, ValueError):
+        return None
+    return v if np.isfinite(v) and v > 0 else None
+
+
+def identified_model(params: Mapping[str, Any] | None, metadata: Mapping[str, Any] | None = None,
+                     *, geometry: Any = None, b_scale: tuple[float, float, float] = (1, 1, 1)
+                     ) -> IdentifiedModel:
+    """The replay plant of an identification result.
+
+    Parameters
+    ----------
+    params : mapping or None
+        PARAMS.json content (``docs/params-schema.md``). None flies the nominal vehicle of the
+        metadata (a model check of the nominal values).
+    metadata : mapping, optional
+        ``Flight.metadata`` (or its ``taqs.vehicle`` record).
+    geometry : controller.RotorGeometry, optional
+        Rotor layout (default: from the metadata, else the profile's '+' frame).
+    b_scale : (float, float, float)
+        Multiply each ``b_i`` (the robustness sweep moves each by ``1 +/- rho``).
+
+    Raises
+    ------
+    ConfigError
+        A non-positive b_i, or a model the simulator's checks refuse (cannot lift its mass).
+    """
+    from taqs.controller import RotorGeometry  # controller imports nothing of replay
+
+    md = dict(metadata or {})
+    rec = vehicle_record(md)
+    if geometry is None:
+        try:
+            geometry = RotorGeometry.from_metadata(md) if rec else RotorGeometry.plus()
+        except ConfigError:
+            geometry = RotorGeometry.plus()
+    default = VehicleParams()
+    src: dict[str, str] = {}
+    kw: dict[str, Any] = {}
+
+    def pick(name: str, ident: float | None, md_key: str | None, fallback: float) -> float:
+        if ident is not None:
+            src[name] = "identified"
+            return ident
+        v = _md_float(rec, md_key) if md_key else None
+        if v is not None:
+            src[name] = "metadata"
+            return v
+        src[name] = "assumed"
+        return fallback
+
+    l_m, kf = geometry.arm_length_m, geometry.k_f_m
+    src["arm_length_m"] = src["k_f_m"] = "metadata" if rec else "assumed"
+    kw["mass_kg"] = pick("mass_kg", param_value(params, "mass"), "mass_kg", default.mass_kg)
+    inertia = {}
+    for i, (b_key, axis, md_key, lever) in enumerate(
+            (("b_phi", "ixx_kg_m2", "ixx_kg_m2", l_m), ("b_theta", "iyy_kg_m2", "iyy_kg_m2", l_m),
+             ("b_psi", "izz_kg_m2", "izz_kg_m2", kf))):
+        b_id = param_value(params, b_key)
+        if b_id is not None and b_id <= 0:
+            raise ConfigError(f"PARAMS: {b_key} must be positive, got {b_id}")
+        j = lever / b_id if b_id is not None else None
+        j = pick(axis, j, md_key, getattr(default, axis))
+        inertia[axis] = j / float(b_scale[i])
+    kw.update(inertia)
+    kw["ixz_kg_m2"] = 0.0
+    src["products_of_inertia"] = "assumed"
+    kw["motor_tau_s"] = pick("motor_tau_s", param_value(params, "tau_m"),
+                             "motor_time_constant_s", default.motor_tau_s)
+    kw["motor_tau_s"] = max(kw["motor_tau_s"], 1e-3)  # the plant needs tau > 0
+    delay = pick("motor_delay_s", param_value(params, "delay"), "motor_delay_s", 0.0)
+    kw["motor_delay_s"] = delay
+    thrust_hover = kw["mass_kg"] * GRAVITY_M_S2
+    d = [param_value(params, k) for k in ("d_phi", "d_theta", "d_psi")]
+    kw["com_offset_y_m"] = -(d[0] or 0.0) * inertia["ixx_kg_m2"] / thrust_hover
+    kw["com_offset_x_m"] = (d[1] or 0.0) * inertia["iyy_kg_m2"] / thrust_hover
+    kw["yaw_cant_m"] = (d[2] or 0.0) * inertia["izz_kg_m2"] / thrust_hover
+    src["trim"] = "identified" if any(v is not None for v in d) else "assumed (zero)"
+    mass = kw["mass_kg"]
+    dxy = [param_value(params, f"drag_{a}_n_s_m") for a in "xy"]
+    dxy = [v if v is not None else (None if param_value(params, f"drag_{a}") is None
+                                    else param_value(params, f"drag_{a}") * mass)  # type: ignore[operator]
+           for v, a in zip(dxy, "xy")]
+    got = [v for v in dxy if v is not None and v >= 0]
+    kw["drag_xy_n_s_m"] = pick("drag_xy_n_s_m", float(np.mean(got)) if got else None, None,
+                               default.drag_xy_n_s_m)
+    dz = param_value(params, "drag_z")
+    kw["drag_z_n_s_m"] = pick("drag_z_n_s_m", dz * mass if dz is not None and dz >= 0 else None,
+                              None, default.drag_z_n_s_m)
+    kappa = param_value(params, "ground_effect_kappa")
+    kw["rotor_radius_m"] = pick("ground_effect", 4.0 * float(np.sqrt(kappa))
+                                if kappa is not None and kappa > 0 else None, None,
+                                default.rotor_radius_m)
+    kw["thrust_max_n"] = pick("thrust_max_n", None, "thrust_max_n", default.thrust_max_n)
+    kw["arm_length_m"] = l_m
+    kw["k_f_m"] = kf
+    normalised = str(rec.get("control_units", "newton")).strip().lower() == "normalised"
+    if normalised:
+        # rotor-command units: forces are in full motor commands, so what is assumed in
+        # newtons (landing gear, unidentified drag) keeps its dynamics per unit of mass
+        ratio = kw["mass_kg"] / default.mass_kg
+        for name in ("gear_stiffness_n_m", "gear_damping_n_s_m", "gear_viscous_n_s_m"):
+            kw[name] = getattr(default, name) * ratio
+        for name in ("drag_xy_n_s_m", "drag_z_n_s_m"):
+            if src.get(name) == "assumed":
+                kw[name] = getattr(default, name) * ratio
+    try:
+        vehicle = dataclasses.replace(default, **kw)
+    except ConfigError as exc:
+        raise ConfigError(f"PARAMS: the identified model is not flyable: {exc}") from None
+    packed = pack_params(vehicle)
+    # the log's rotor layout (the simulator's VehicleParams knows only the '+' frame)
+    pos = geometry.positions_m_B
+    if pos.shape[0] != 4:
+        raise ConfigError(f"replay: the simulator's plant has 4 rotors, the log's vehicle "
+                          f"{pos.shape[0]}")
+    off = np.array([vehicle.com_offset_x_m, vehicle.com_offset_y_m])
+    for i in range(4):
+        packed[P["r1x"] + 3 * i] = pos[i, 0] - off[0]
+        packed[P["r1y"] + 3 * i] = pos[i, 1] - off[1]
+        packed[P["s1"] + i] = geometry.spin[i]
+    if normalised:
+        # rotor-command units (replay.normalised): the inertias are l / b, k_f / b per unit of
+        # a full motor command, not kg m^2, and their ratios are not the airframe's; the
+        # gyroscopic term w x J w is left out (J isotropic in it), as in the paper's model
+        for name in ("jxx", "jyy", "jzz"):
+            packed[P[name]] = 1.0
+        for name in ("jxy", "jxz", "jyz"):
+            packed[P[name]] = 0.0
+        src["gyroscopic_coupling"] = "none (normalised units)"
+    b = np.array([l_m / inertia["ixx_kg_m2"], l_m / inertia["iyy_kg_m2"],
+                  kf / inertia["izz_kg_m2"]])
+    return IdentifiedModel(vehicle=vehicle, packed=packed, delay_s=float(delay), b=b,
+                           sources=src)
+
+
+def scaled_model(params: Mapping[str, Any] | None, metadata: Mapping[str, Any] | None,
+                 channel: int, factor: float, *, geometry: Any = None) -> IdentifiedModel:
+    """:func:`identified_model` with ``b[channel]`` multiplied by ``factor``."""
+    scale = [1.0, 1.0, 1.0]
+    scale[channel] = float(factor)
+    return identified_model(params, metadata, geometry=geometry,
+                            b_scale=(scale[0], scale[1], scale[2]))

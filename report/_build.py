@@ -1,0 +1,84 @@
+"""Assemble the report: the sections in order, the summary beside them, atomic outputs."""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass
+from typing import Any
+
+from taqs.flightlog import write_text_atomic
+from taqs.report._html import Section, render_document
+from taqs.report._inputs import ReportInputs
+from taqs.report._sec_ekf import ekf_section
+from taqs.report._sec_flight import flight_section, log_summary, quality_section
+from taqs.report._sec_replay import claims_section, replay_section
+from taqs.report._sec_sysid import sysid_section
+from taqs.report._summary import SCHEMA_NAME, SCHEMA_VERSION, dumps, validate_summary
+from taqs.progress import ProgressCallback
+
+__all__ = ["Report", "build_report", "write_report"]
+
+
+@dataclass(frozen=True)
+class Report:
+    """A rendered report: the HTML page and the summary (every number of the page)."""
+
+    html: str
+    summary: dict[str, Any]
+
+
+_SECTIONS = (flight_section, quality_section, ekf_section, sysid_section, replay_section,
+             claims_section)
+
+
+def build_report(inp: ReportInputs, *, title: str | None = None,
+                 progress: ProgressCallback | None = None) -> Report:
+    """Render ``inp`` as a :class:`Report`.
+
+    The sections are the flight, data quality, the EKF, identification, replay and the
+    paper's claims; a section whose inputs are missing says why instead of failing the report.
+    """
+    from taqs import __version__
+
+    summary: dict[str, Any] = {
+        "schema": SCHEMA_NAME, "schema_version": SCHEMA_VERSION,
+        "generated_by": {"tool": "taqs", "version": __version__,
+                         "stages_s": dict(inp.timings_s)},
+    }
+    summary["log"] = log_summary(inp)
+    sections: list[Section] = []
+    for i, fn in enumerate(_SECTIONS):
+        sections.append(fn(inp, summary))
+        if progress is not None:
+            progress(i + 1, len(_SECTIONS))
+    # the claims table leads: it is the answer to the user's question
+    order = ["claims", "flight", "quality", "ekf", "identification", "replay"]
+    sections.sort(key=lambda s: order.index(s.id) if s.id in order else len(order))
+    summary["generated_by"]["status"] = {s.id: s.status for s in sections}
+    validate_summary(summary)
+    path = summary["log"]["path"]
+    name = os.path.basename(path) if path else "flight"
+    md = summary["log"]["metadata"].get("taqs.flight", {})
+    meta = [name]
+    if md.get("case"):
+        meta.append(f"case {md['case']}")
+    if md.get("controller"):
+        meta.append(f"controller {md['controller']}")
+    if summary["log"].get("t0_utc"):
+        meta.append(f"recorded {summary['log']['t0_utc']}")
+    dur = summary.get("flight", {}).get("duration_s")
+    if dur:
+        meta.append(f"{dur:.1f} s")
+    html = render_document(title or f"TAQS flight report: {name}", meta, sections,
+                           footer=f"taqs {__version__}; every number of this page is in "
+                                  "summary.json (docs/summary-schema.md).")
+    return Report(html=html, summary=summary)
+
+
+def write_report(report: Report, html_path: str | os.PathLike[str],
+                 summary_path: str | os.PathLike[str] | None = None) -> None:
+    """Write the HTML (and the summary JSON) atomically: the summary first, then the page."""
+    if summary_path is not None:
+        write_text_atomic(summary_path, dumps(report.summary))
+    write_text_atomic(html_path, report.html)
+

@@ -1,0 +1,179 @@
+"""Report section: the EKF against the onboard estimate (and the truth), innovations, NIS bands."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+from scipy import stats
+
+from taqs.replay import Comparison, compare_trajectories
+from taqs.replay import STATE_COLUMNS, Trajectory
+from taqs.report._html import Raw, Section, badge, figure, fmt, table
+from taqs.report._inputs import ReportInputs, SensorConsistency
+from taqs.report._plots import Series, band_plot, time_plot
+from taqs.errors import TaqsError
+
+__all__ = ["ANGLE_NAMES", "comparison_rows", "ekf_section", "nis_summary", "state_comparison"]
+
+ANGLE_NAMES = ("phi_rad", "theta_rad", "psi_rad")
+_UNITS = ("m", "m", "m", "m/s", "m/s", "m/s", "rad", "rad", "rad", "rad/s", "rad/s", "rad/s")
+_DEG = 180.0 / np.pi
+
+
+def state_comparison(test: Trajectory, ref: Trajectory,
+                     window_s: tuple[float, float] | None = None) -> Comparison:
+    """Per state channel errors of ``test`` against ``ref`` (test on ref's time base)."""
+    return compare_trajectories(ref.t_s, ref.states, test.t_s, test.states, STATE_COLUMNS,
+                                _UNITS, angle_channels=ANGLE_NAMES, window_s=window_s)
+
+
+def display_name(name: str) -> str:
+    """A channel's name in display units: ``phi_rad`` -> ``phi_deg``, ``p_rad_s`` -> ``p_deg_s``."""
+    if name.endswith("_rad_s"):
+        return name[: -len("_rad_s")] + "_deg_s"
+    if name.endswith("_rad"):
+        return name[: -len("_rad")] + "_deg"
+    return name
+
+
+def display_dict(comp: Comparison) -> dict[str, Any]:
+    """``comp.as_dict()`` with angles and rates in degrees (the report's display unit), the
+    channel names renamed to say so (``phi_deg``, ``p_deg_s``)."""
+    d = comp.as_dict()
+    out: dict[str, Any] = {}
+    channels: dict[str, dict[str, Any]] = d["channels"]  # type: ignore[assignment]
+    for name, ch in channels.items():
+        if ch["unit"] in ("rad", "rad/s"):
+            for k in ("rms", "max_abs", "p95_abs", "bias"):
+                ch[k] = ch[k] * _DEG
+            ch["unit"] = "deg" if ch["unit"] == "rad" else "deg/s"
+        out[display_name(name)] = ch
+    d["channels"] = out
+    return d
+
+
+def comparison_rows(d: dict[str, Any]) -> list[tuple[object, ...]]:
+    """Table rows (channel, unit, RMS, p95, max, bias) of a :func:`display_dict`."""
+    return [(name, ch["unit"], fmt(ch["rms"]), fmt(ch["p95_abs"]), fmt(ch["max_abs"]),
+             fmt(ch["bias"]), ch["n"]) for name, ch in d["channels"].items()]
+
+
+COMPARISON_HEADERS = ["channel", "unit", "RMS", "95th pct |e|", "max |e|", "bias", "samples"]
+
+
+def nis_summary(s: SensorConsistency) -> dict[str, Any]:
+    """NIS statistics of one sensor with its chi-square 95 % bounds."""
+    nis = np.asarray(s.nis, dtype=float)
+    nis = nis[np.isfinite(nis)]
+    lo, hi = stats.chi2.ppf([0.025, 0.975], s.dof)
+    n = nis.size
+    out: dict[str, Any] = {"dof": s.dof, "updates": int(n), "rejected": int(s.rejected),
+                           "bound95_low": float(lo), "bound95_high": float(hi)}
+    if n:
+        m_lo, m_hi = stats.chi2.ppf([0.025, 0.975], n * s.dof) / n
+        out.update({"mean": float(nis.mean()), "fraction_inside_95": float(
+            np.mean((nis >= lo) & (nis <= hi))), "mean_bound95_low": float(m_lo),
+            "mean_bound95_high": float(m_hi), "fraction_above_95": float(np.mean(nis > hi))})
+    else:
+        out.update({"mean": None, "fraction_inside_95": None, "mean_bound95_low": None,
+                    "mean_bound95_high": None, "fraction_above_95": None})
+    return out
+
+
+def _traj(flight: Any, topic: str) -> Trajectory | None:
+    df = flight.topics.get(topic)
+    if df is None or not len(df):
+        return None
+    try:
+        return Trajectory.from_frame(df, topic=topic)
+    except (TaqsError, KeyError, ValueError):
+        return None
+
+
+def ekf_section(inp: ReportInputs, summary: dict[str, Any]) -> Section:
+    """The EKF estimate against the onboard one and the truth, innovations and NIS."""
+    sec = Section("ekf", "Navigation (EKF)")
+    out: dict[str, Any] = {"status": "ok"}
+    summary["ekf"] = out
+    if inp.ekf is None:
+        reason = inp.stage_errors.get("ekf", "the EKF did not run")
+        sec.status, sec.message = "missing", reason
+        out.update({"status": "missing", "reason": reason})
+        return sec
+    est = inp.ekf.estimate
+    out["smoothed"] = inp.ekf.smoothed
+    out["elapsed_s"] = inp.ekf.elapsed_s
+    sec.add(Raw(f"<p>Estimate: <b>{'RTS-smoothed' if inp.ekf.smoothed else 'filtered'}</b>, "
+                f"{est.t_s.size} samples over {fmt(est.duration_s)} s.</p>"))
+    onboard = _traj(inp.flight, "/state_estimate")
+    truth = _traj(inp.flight, "/ground_truth")
+    for key, ref, title in (("vs_onboard", onboard, "Against the onboard estimate"),
+                            ("vs_ground_truth", truth, "Against the ground truth")):
+        if ref is None:
+            out[key] = None
+            continue
+        d = display_dict(state_comparison(est, ref))
+        out[key] = d
+        sec.add(Raw(f"<h3>{title} ({'/state_estimate' if key == 'vs_onboard' else '/ground_truth'}"
+                    ")</h3>"), table(COMPARISON_HEADERS, comparison_rows(d),
+                                     numeric=(2, 3, 4, 5, 6)))
+    panels = []
+    for j, lab in enumerate(("phi (deg)", "theta (deg)", "psi (deg)")):
+        ser = [Series(est.t_s, np.rad2deg(est.euler_rad[:, j]), "EKF")]
+        if onboard is not None:
+            ser.append(Series(onboard.t_s, np.rad2deg(onboard.euler_rad[:, j]), "onboard", ":"))
+        if truth is not None:
+            ser.append(Series(truth.t_s, np.rad2deg(truth.euler_rad[:, j]), "truth", "--",
+                              alpha=0.8))
+        panels.append((lab, ser))
+    def column(tr: Trajectory, j: int) -> np.ndarray:
+        return tr.velocity_m_s_W[:, j] if j < 2 else tr.position_m_W[:, 2]
+
+    for j, lab in enumerate(("vx (m/s)", "vy (m/s)", "z (m)")):
+        def col(tr: Trajectory, j: int = j) -> np.ndarray:
+            return column(tr, j)
+
+        ser = [Series(est.t_s, col(est), "EKF")]
+        if onboard is not None:
+            ser.append(Series(onboard.t_s, col(onboard), "onboard", ":"))
+        if truth is not None:
+            ser.append(Series(truth.t_s, col(truth), "truth", "--", alpha=0.8))
+        panels.append((lab, ser))
+    sec.add(Raw("<h3>Estimate</h3>"), figure(time_plot(panels, height_in=1.6),
+                                             "EKF estimate against the onboard estimate and, "
+                                             "where the log has it, the ground truth."))
+    sensors: dict[str, Any] = {}
+    out["sensors"] = sensors
+    rows, nis_panels, innov_panels = [], [], []
+    for s in inp.ekf.sensors:
+        ns = nis_summary(s)
+        sensors[s.name] = ns
+        inside = ns["fraction_inside_95"]
+        rows.append((s.name, s.dof, ns["updates"], ns["rejected"], fmt(ns["mean"]),
+                     f"[{fmt(ns['mean_bound95_low'])}, {fmt(ns['mean_bound95_high'])}]",
+                     fmt(None if inside is None else 100 * inside),
+                     badge(None if inside is None else inside >= 0.9)))
+        if np.size(s.t_s):
+            nis_panels.append((f"NIS {s.name}", np.asarray(s.t_s), np.asarray(s.nis),
+                               ns["bound95_low"], ns["bound95_high"]))
+            inn = np.asarray(s.innovation).reshape(np.size(s.t_s), -1)
+            labels = s.labels or tuple(f"{s.name}[{k}]" for k in range(inn.shape[1]))
+            unit = s.units[0] if s.units else ""
+            innov_panels.append((f"{s.name} ({unit})", [Series(s.t_s, inn[:, k], labels[k], ".")
+                                                        for k in range(inn.shape[1])]))
+    if rows:
+        sec.add(Raw("<h3>Consistency (NIS)</h3>"),
+                table(["sensor", "dof", "updates", "rejected", "mean NIS", "95 % band of the mean",
+                       "% inside 95 % band", "\u2265 90 % inside"], rows,
+                      numeric=(1, 2, 3, 4, 6)))
+        sec.add(figure(band_plot(nis_panels), "NIS of each update with its chi-square 95 % "
+                       "bounds (dashed)."))
+        sec.add(Raw("<h3>Innovations</h3>"),
+                figure(time_plot(innov_panels, height_in=1.5),
+                       "Innovation (measurement minus prediction) of each sensor update."))
+    else:
+        sec.status = "partial"
+        sec.message = "the EKF reported no innovations"
+        out["status"] = "partial"
+    return sec

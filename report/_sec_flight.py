@@ -1,0 +1,246 @@
+"""Report sections: the log, the flight (path, height, attitude against setpoints), data quality."""
+
+from __future__ import annotations
+
+import datetime as _dt
+from typing import Any
+
+import numpy as np
+
+from taqs.replay import References, Trajectory
+from taqs.report._html import Raw, Section, badge, cards, esc, figure, fmt, kv_table, table
+from taqs.report._inputs import ReportInputs
+from taqs.report._plots import Series, time_plot, xy_plot
+from taqs.errors import TaqsError
+
+__all__ = [
+    "AIRBORNE_MARGIN_M",
+    "best_trajectory",
+    "ekf_observes_position",
+    "flight_section",
+    "log_summary",
+    "quality_section",
+]
+
+#: height above the resting sonar height (0.11 m) taken as airborne
+AIRBORNE_MARGIN_M = 0.05
+REST_HEIGHT_M = 0.11
+
+
+def _topics(flight: Any) -> dict[str, dict[str, Any]]:
+    out: dict[str, dict[str, Any]] = {}
+    for name, df in sorted(getattr(flight, "topics", {}).items()):
+        t = df.index.to_numpy(float) if len(df) else np.empty(0)
+        span = float(t[-1] - t[0]) if t.size > 1 else 0.0
+        out[name] = {"type": getattr(flight, "types", {}).get(name), "count": len(df),
+                     "t_start_s": float(t[0]) if t.size else None,
+                     "t_end_s": float(t[-1]) if t.size else None,
+                     "rate_hz": (t.size - 1) / span if span > 0 else None}
+    return out
+
+
+def log_summary(inp: ReportInputs) -> dict[str, Any]:
+    """The ``log`` object of the summary."""
+    f = inp.flight
+    t0 = getattr(f, "t0_ns", None)
+    utc = (_dt.datetime.fromtimestamp(t0 / 1e9, tz=_dt.UTC).isoformat()
+           if t0 else None)
+    return {"path": inp.log.path or getattr(f, "source", None), "sha256": inp.log.sha256,
+            "size_bytes": inp.log.size_bytes, "encoding": getattr(f, "encoding", None),
+            "t0_ns": t0, "t0_utc": utc,
+            "metadata": {k: dict(v) for k, v in getattr(f, "metadata", {}).items()},
+            "topics": _topics(f)}
+
+
+def ekf_observes_position(flight: Any) -> bool:
+    """True when the log has the sensors the EKF needs for height and horizontal motion
+    (sonar, and flow or camera): without them its position is dead reckoning."""
+    topics = getattr(flight, "topics", {})
+
+    def has(name: str) -> bool:
+        df = topics.get(name)
+        return df is not None and len(df) > 0
+
+    return has("/sonar") and (has("/flow") or has("/position"))
+
+
+def best_trajectory(inp: ReportInputs) -> Trajectory | None:
+    """The flight's best state: the EKF's (when the log has its height and horizontal
+    sensors), else the onboard estimate, else the ground truth, else the EKF's anyway."""
+    onboard = inp.flight.topics.get("/state_estimate")
+    has_onboard = onboard is not None and len(onboard) > 0
+    if inp.ekf is not None and (ekf_observes_position(inp.flight) or not has_onboard):
+        return inp.ekf.estimate
+    for topic in ("/state_estimate", "/ground_truth"):
+        df = inp.flight.topics.get(topic)
+        if df is not None and len(df):
+            try:
+                return Trajectory.from_frame(df, topic=topic, label=topic)
+            except (TaqsError, KeyError, ValueError):  # malformed: the quality section reports it
+                continue
+    return None
+
+
+def _traj(flight: Any, topic: str) -> Trajectory | None:
+    df = flight.topics.get(topic)
+    if df is None or not len(df):
+        return None
+    try:
+        return Trajectory.from_frame(df, topic=topic, label=topic)
+    except (TaqsError, KeyError, ValueError):
+        return None
+
+
+def _refs(flight: Any) -> References | None:
+    try:
+        return References.from_flight(flight)
+    except (TaqsError, KeyError, ValueError):
+        return None
+
+
+def flight_section(inp: ReportInputs, summary: dict[str, Any]) -> Section:
+    """Path, height and attitude against the setpoints; headline figures."""
+    sec = Section("flight", "The flight")
+    f = inp.flight
+    md = getattr(f, "metadata", {})
+    case = md.get("taqs.flight", {}).get("case")
+    ctrl = md.get("taqs.flight", {}).get("controller")
+    traj = best_trajectory(inp)
+    refs = _refs(f)
+    out: dict[str, Any] = {"status": "ok", "case": case, "controller": ctrl,
+                           "state_source": traj.label if traj is not None else None}
+    summary["flight"] = out
+    log = summary["log"]
+    sec.add(kv_table([("log", log["path"] or "\u2013"), ("sha256", log["sha256"] or "\u2013"),
+                      ("encoding", log["encoding"] or "\u2013"),
+                      ("start (UTC)", log["t0_utc"] or "\u2013"),
+                      ("case / controller", f"{case or 'unknown'} / {ctrl or 'unknown'}")]))
+    if traj is None or traj.t_s.size < 2:
+        sec.status = "missing"
+        sec.message = ("no state in the log (/state_estimate, /ground_truth) and no EKF "
+                       "estimate: nothing to plot")
+        out["status"] = "missing"
+        out["reason"] = sec.message
+        _topics_table(sec, log)
+        return sec
+    t = traj.t_s
+    z = traj.position_m_W[:, 2]
+    air = z > REST_HEIGHT_M + AIRBORNE_MARGIN_M
+    dt = np.diff(t, prepend=t[0])
+    steps = np.linalg.norm(np.diff(traj.position_m_W, axis=0), axis=1)
+    speed_h = np.linalg.norm(traj.velocity_m_s_W[:, :2], axis=1)
+    tilt = np.rad2deg(np.arccos(np.clip(np.cos(traj.euler_rad[:, 0])
+                                        * np.cos(traj.euler_rad[:, 1]), -1, 1)))
+    out.update({
+        "t_start_s": float(t[0]), "t_end_s": float(t[-1]), "duration_s": traj.duration_s,
+        "airborne_s": float(dt[air].sum()),
+        "takeoff_t_s": float(t[np.argmax(air)]) if air.any() else None,
+        "landing_t_s": float(t[len(air) - 1 - np.argmax(air[::-1])]) if air.any() else None,
+        "max_height_m": float(np.nanmax(z)), "path_length_m": float(np.nansum(steps)),
+        "max_horizontal_speed_m_s": float(np.nanmax(speed_h)),
+        "max_tilt_deg": float(np.nanmax(tilt)),
+    })
+    sec.add(cards([("duration", f"{fmt(out['duration_s'])} s"),
+                   ("airborne", f"{fmt(out['airborne_s'])} s"),
+                   ("max height", f"{fmt(out['max_height_m'])} m"),
+                   ("path length", f"{fmt(out['path_length_m'])} m"),
+                   ("max horizontal speed", f"{fmt(out['max_horizontal_speed_m_s'])} m/s"),
+                   ("max tilt", f"{fmt(out['max_tilt_deg'])} deg")]))
+    onboard = _traj(f, "/state_estimate") if traj.label != "/state_estimate" else None
+    truth = _traj(f, "/ground_truth") if traj.label != "/ground_truth" else None
+    others = [(o, st) for o, st in ((onboard, ":"), (truth, "--")) if o is not None]
+    xy = [Series(traj.position_m_W[:, 0], traj.position_m_W[:, 1], traj.label or "estimate")]
+    xy += [Series(o.position_m_W[:, 0], o.position_m_W[:, 1], o.label, st) for o, st in others]
+    if refs is not None:
+        xy.append(Series(refs.position_m_W[:, 0], refs.position_m_W[:, 1], "setpoint", "k--",
+                         alpha=0.7))
+    sec.add(Raw("<h3>Path</h3>"), figure(xy_plot(xy, xlabel="x (m, W)", ylabel="y (m, W)"),
+                                         "Path seen from above (W frame, x = initial heading)."))
+    hz = [Series(t, z, traj.label or "estimate")]
+    hz += [Series(o.t_s, o.position_m_W[:, 2], o.label, st) for o, st in others]
+    if refs is not None:
+        hz.append(Series(refs.t_s, refs.position_m_W[:, 2], "z_d", "k--", alpha=0.8))
+    son = f.topics.get("/sonar")
+    if son is not None and len(son) and "range_m" in son.columns:
+        hz.append(Series(son.index.to_numpy(float), son["range_m"].to_numpy(float), "sonar range",
+                         ".", color="tab:gray", alpha=0.35, autoscale=False))
+    panels = [("height z (m)", hz)]
+    if refs is not None:
+        for j, c in enumerate("xy"):
+            panels.append((f"{c} (m)", [Series(t, traj.position_m_W[:, j], traj.label),
+                                       Series(refs.t_s, refs.position_m_W[:, j], f"{c}_d", "k--")]))
+    sec.add(Raw("<h3>Height and position against the setpoint</h3>"),
+            figure(time_plot(panels), "Position in W against /setpoint; sonar raw range "
+                   "(along body -z) in grey."))
+    att = []
+    names = [("roll phi", 0), ("pitch theta", 1), ("yaw psi", 2)]
+    for lab, j in names:
+        ser = [Series(t, np.rad2deg(traj.euler_rad[:, j]), traj.label or "estimate")]
+        if refs is not None and refs.t_control_s.size:
+            ser.append(Series(refs.t_control_s, np.rad2deg(refs.attitude_setpoint_rad[:, j]),
+                              "setpoint (/control)", "k--", alpha=0.8))
+        att.append((f"{lab} (deg)", ser))
+    sec.add(Raw("<h3>Attitude against the attitude setpoint</h3>"),
+            figure(time_plot(att), "ZYX Euler angles against the setpoint the position loop "
+                   "commanded (/control attitude_setpoint)."))
+    ctl = f.topics.get("/control")
+    if ctl is not None and len(ctl) and "thrust1_n" in ctl.columns:
+        tc = ctl.index.to_numpy(float)
+        thr = [Series(tc, ctl[f"thrust{i}_n"].to_numpy(float), f"f{i}") for i in range(1, 5)]
+        us = [Series(tc, ctl[f"u{i}_n"].to_numpy(float), f"u{i}") for i in range(1, 4)
+              if f"u{i}_n" in ctl.columns]
+        sec.add(Raw("<h3>Commands</h3>"),
+                figure(time_plot([("rotor thrust (N)", thr), ("u1..u3 (N)", us)]),
+                       "Commanded rotor thrusts and the roll, pitch and yaw inputs (/control)."))
+    _topics_table(sec, log)
+    return sec
+
+
+def _topics_table(sec: Section, log: dict[str, Any]) -> None:
+    rows = [(name, v["type"] or "\u2013", v["count"], fmt(v["rate_hz"]),
+             fmt(v["t_start_s"]), fmt(v["t_end_s"])) for name, v in log["topics"].items()]
+    sec.add(Raw("<h3>Topics</h3>"),
+            table(["topic", "type", "messages", "rate (Hz)", "first (s)", "last (s)"], rows,
+                  numeric=(2, 3, 4, 5)))
+    md = log["metadata"]
+    if md:
+        rows2 = [(rec, k, v) for rec, kv in md.items() for k, v in kv.items()]
+        sec.add(Raw("<details><summary>Metadata records</summary>"),
+                table(["record", "key", "value"], rows2), Raw("</details>"))
+
+
+#: findings shown in the page (all are in summary.json)
+MAX_FINDING_ROWS = 200
+
+
+def quality_section(inp: ReportInputs, summary: dict[str, Any]) -> Section:
+    """The reader's data-quality findings, most severe first."""
+    sec = Section("quality", "Data quality")
+    findings = list(getattr(inp.flight, "findings", []) or [])
+    rows = []
+    for fd in findings:
+        rows.append({k: getattr(fd, k, None) for k in
+                     ("severity", "code", "topic", "message", "t_start_s", "t_end_s")})
+    order = {"error": 0, "warning": 1, "info": 2}
+    rows.sort(key=lambda r: (order.get(str(r["severity"]), 3), r["t_start_s"] or 0.0))
+    counts = {s: sum(1 for r in rows if r["severity"] == s) for s in ("error", "warning", "info")}
+    summary["data_quality"] = {"status": "ok", "counts": counts, "findings": rows}
+    if inp.stage_errors:
+        summary["data_quality"]["stage_errors"] = dict(inp.stage_errors)
+    verdict = badge(counts["error"] == 0, "no errors" if counts["error"] == 0
+                    else f"{counts['error']} error(s)")
+    sec.add(Raw(f"<p>{verdict} {counts['warning']} warning(s), {counts['info']} note(s).</p>"))
+    if rows:
+        shown = rows[:MAX_FINDING_ROWS]
+        sec.add(table(["severity", "code", "topic", "from (s)", "to (s)", "message"],
+                      [(Raw(f'<span class="sev-{esc(r["severity"])}">{esc(r["severity"])}</span>'),
+                        r["code"], r["topic"] or "\u2013", fmt(r["t_start_s"]),
+                        fmt(r["t_end_s"]), r["message"]) for r in shown], numeric=(3, 4)))
+        if len(rows) > len(shown):
+            sec.add(Raw(f'<p class="msg">{len(rows) - len(shown)} more in summary.json.</p>'))
+    else:
+        sec.add(Raw('<p class="msg">The reader found nothing to report.</p>'))
+    if inp.stage_errors:
+        sec.add(Raw("<h3>Steps that could not run</h3>"),
+                table(["step", "reason"], sorted(inp.stage_errors.items())))
+    return sec

@@ -1,0 +1,343 @@
+"""The closed loop: plant (1 kHz RK4), sensors, onboard estimator and controller (100 Hz).
+
+One loop period ``T = 10 ms`` (the attitude loop and the IMU):
+
+1. the sensors sample the true state at ``t_k`` (IMU every period; magnetometer, sonar,
+   optical flow and camera at their rates, all dividing 100 Hz);
+2. the onboard estimator takes them (``sim.estimator``);
+3. the controller steps on the estimate and the setpoint (its position loop runs every fourth
+   call, at 25 Hz, on the setpoint of that tick);
+4. the commanded thrusts enter the motors' delay line and the plant advances ten RK4 steps of
+   1 ms with them and the wind of the period.
+
+Everything random is drawn up front from one ``np.random.Generator`` (``sim._sensors.draw_noise``)
+so a flight is a deterministic function of its seed.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import numpy as np
+from numba import njit
+
+from taqs.sim._dynamics import rest_state
+from taqs.sim._estimator import EstimatorGains, OnboardEstimator, estimate_vector, imu_update
+from taqs.sim._params import SensorParams, VehicleParams, WindParams, pack_params
+from taqs.sim._plant import advance, rotor_thrusts, specific_force
+from taqs.sim._references import Reference
+from taqs.sim._sensors import draw_noise, flow_quality_scalar
+from taqs.errors import ConfigError
+from taqs.progress import ProgressCallback
+
+__all__ = ["LoopConfig", "LoopLog", "run_closed_loop", "truth_quantities"]
+
+#: u_offset_n(t_s) -> (du1, du2, du3) in N, or None
+Excitation = Callable[[float], "tuple[float, float, float] | None"]
+
+
+@dataclass(frozen=True)
+class LoopConfig:
+    """Rates and steps of the closed loop."""
+
+    loop_rate_hz: float = 100.0          # attitude loop and IMU (paper)
+    plant_steps_per_loop: int = 10       # RK4 at 1 kHz
+    position_rate_hz: float = 25.0       # position loop and /setpoint (paper)
+    flow_integration_s: float = 0.04     # one flow frame = one 25 Hz period
+
+    def __post_init__(self) -> None:
+        if not (self.loop_rate_hz > 0 and self.plant_steps_per_loop >= 1):
+            raise ConfigError("LoopConfig: loop_rate_hz must be > 0 and "
+                              "plant_steps_per_loop >= 1")
+        r = self.loop_rate_hz / self.position_rate_hz
+        if abs(r - round(r)) > 1e-9:
+            raise ConfigError("LoopConfig.position_rate_hz must divide loop_rate_hz")
+        w = self.flow_integration_s * self.loop_rate_hz
+        if abs(w - round(w)) > 1e-9 or round(w) < 1:
+            raise ConfigError("LoopConfig.flow_integration_s must be whole loop periods")
+
+
+@njit(cache=True)
+def truth_quantities(x, p, wind, field_W):
+    """What the sensors see of the true state ``x`` (17,), as one vector (22,).
+
+    ``[0:3]`` ZYX Euler angles (rad); ``[3:6]`` specific force (m/s^2, B); ``[6:10]`` actual
+    rotor thrusts (N); ``[10:13]`` the site field in B (T); ``[13]`` the range along body -z
+    to the floor (m; inf facing away); ``[14:16]`` instantaneous flow (rad/s); ``[16]``
+    R_WB[2, 2]; ``[17:20]`` velocity in B (m/s); ``[20:22]`` spare.
+    """
+    out = np.zeros(22)
+    qw, qx, qy, qz = x[6], x[7], x[8], x[9]
+    r00 = 1 - 2 * (qy * qy + qz * qz)
+    r01 = 2 * (qx * qy - qw * qz)
+    r02 = 2 * (qx * qz + qw * qy)
+    r10 = 2 * (qx * qy + qw * qz)
+    r11 = 1 - 2 * (qx * qx + qz * qz)
+    r12 = 2 * (qy * qz - qw * qx)
+    r20 = 2 * (qx * qz - qw * qy)
+    r21 = 2 * (qy * qz + qw * qx)
+    r22 = 1 - 2 * (qx * qx + qy * qy)
+    out[0] = math.atan2(r21, r22)
+    out[1] = -math.asin(max(-1.0, min(1.0, r20)))
+    out[2] = math.atan2(r10, r00)
+    sf = specific_force(x, p, wind)
+    out[3:6] = sf
+    out[6:10] = rotor_thrusts(x, p)
+    out[10] = r00 * field_W[0] + r10 * field_W[1] + r20 * field_W[2]
+    out[11] = r01 * field_W[0] + r11 * field_W[1] + r21 * field_W[2]
+    out[12] = r02 * field_W[0] + r12 * field_W[1] + r22 * field_W[2]
+    d = x[2] / r22 if r22 > 1e-6 else np.inf
+    out[13] = d
+    vbx = r00 * x[3] + r10 * x[4] + r20 * x[5]
+    vby = r01 * x[3] + r11 * x[4] + r21 * x[5]
+    vbz = r02 * x[3] + r12 * x[4] + r22 * x[5]
+    if r22 > 1e-6 and d > 1e-6:
+        out[14] = -vbx / d + x[11]
+        out[15] = -vby / d - x[10]
+    out[16] = r22
+    out[17] = vbx
+    out[18] = vby
+    out[19] = vbz
+    return out
+
+
+@njit(cache=True)
+def _sense_fast(x, p, wind, field_W, gyro_noise, accel_noise, est_e, est_g, mag_err, dt,
+                gt_row, imu_row, est_row, gyro_hist, flow_hist, h):
+    """The every-period work in one compiled call: truth, IMU, estimator propagation, rows.
+
+    Writes the ground-truth row (16,), the IMU row (6,) and the estimate row (first 12 of
+    16) in place, and slot ``h`` of the gyro and flow histories; returns the truth vector.
+    """
+    tq = truth_quantities(x, p, wind, field_W)
+    for i in range(6):
+        gt_row[i] = x[i]
+    for i in range(3):
+        gt_row[6 + i] = tq[i]
+        gt_row[9 + i] = x[10 + i]
+        imu_row[i] = x[10 + i] + gyro_noise[i]
+        imu_row[3 + i] = tq[3 + i] + accel_noise[i]
+        gyro_hist[h, i] = imu_row[i]
+    for i in range(4):
+        gt_row[12 + i] = tq[6 + i]
+    flow_hist[h, 0] = tq[14]
+    flow_hist[h, 1] = tq[15]
+    imu_update(est_e, est_g, imu_row[0:3], imu_row[3:6], mag_err, dt)
+    estimate_vector(est_e, est_row)
+    return tq
+
+
+@dataclass
+class LoopLog:
+    """The arrays of one closed-loop run (time on axis 0); ``sim.record`` turns them into a Flight.
+
+    Each topic is ``(t_s (n,), values (n, k))``; columns in the order of the profile.
+    """
+
+    imu: tuple[np.ndarray, np.ndarray]
+    mag: tuple[np.ndarray, np.ndarray]
+    sonar: tuple[np.ndarray, np.ndarray]
+    flow: tuple[np.ndarray, np.ndarray]
+    position: tuple[np.ndarray, np.ndarray]
+    setpoint: tuple[np.ndarray, np.ndarray]
+    control: tuple[np.ndarray, np.ndarray]
+    state_estimate: tuple[np.ndarray, np.ndarray]
+    ground_truth: tuple[np.ndarray, np.ndarray]
+    final_state: np.ndarray
+    estimator_counts: dict[str, int] = field(default_factory=dict)
+    wall_time_s: float = 0.0
+
+
+class _Rows:
+    """A preallocated table filled row by row."""
+
+    def __init__(self, n: int, k: int) -> None:
+        self.t = np.empty(n)
+        self.v = np.empty((n, k))
+        self.n = 0
+
+    def add(self, t: float, row) -> None:
+        self.t[self.n] = t
+        self.v[self.n] = row
+        self.n += 1
+
+    def out(self) -> tuple[np.ndarray, np.ndarray]:
+        return self.t[: self.n].copy(), self.v[: self.n].copy()
+
+
+def run_closed_loop(controller, make_state, make_setpoint, reference: Reference,
+                    duration_s: float, arm_time_s: float, vehicle: VehicleParams,
+                    sensors: SensorParams, wind: WindParams, rng: np.random.Generator,
+                    *, estimator_gains: EstimatorGains | None = None,
+                    excitation: Excitation | None = None, config: LoopConfig | None = None,
+                    progress: ProgressCallback | None = None) -> LoopLog:
+    """Fly the closed loop for ``duration_s`` from rest on the floor.
+
+    Parameters
+    ----------
+    controller
+        An object with the ``controller.RobustController`` interface (``reset``, ``step``).
+    make_state, make_setpoint
+        The controller's ``StateEstimate`` and ``Setpoint`` classes.
+    reference : Reference
+        Position references (W).
+    duration_s, arm_time_s : float
+        Length of the flight and the time the controller is armed, s.
+    vehicle, sensors, wind
+        The truth.
+    rng : numpy.random.Generator
+        The flight's only source of randomness.
+    excitation : callable, optional
+        ``excitation(t_s) -> (du1, du2, du3)`` N added to u1..u3 (the controller's
+        ``u_offset_n``), or None.
+    progress : callable, optional
+        ``progress(done, total)`` in loop periods.
+    """
+    cfg = config or LoopConfig()
+    if not (duration_s > 0 and math.isfinite(duration_s)):
+        raise ConfigError(f"duration_s must be positive, not {duration_s!r}")
+    eg = estimator_gains or EstimatorGains()
+    wall0 = time.perf_counter()
+    T = 1.0 / cfg.loop_rate_hz
+    n_sub = cfg.plant_steps_per_loop
+    dt = T / n_sub
+    n_loop = round(duration_s * cfg.loop_rate_hz) + 1
+    noise = draw_noise(rng, duration_s + 1.0, sensors, wind, cfg.loop_rate_hz)
+    p = pack_params(vehicle)
+    field_W = sensors.mag_field_T_W()
+    hard_iron = np.asarray(sensors.mag_hard_iron_t, float)
+    n_delay = round(vehicle.motor_delay_s / dt)
+    ring = np.zeros((n_delay + 1, 4))
+    x = rest_state(vehicle)
+    est = OnboardEstimator(eg, T, vehicle.sonar_height_m)
+
+    def every(rate: float) -> int:
+        return round(cfg.loop_rate_hz / rate)
+
+    k_mag, k_son = every(sensors.mag_rate_hz), every(sensors.sonar_rate_hz)
+    k_flow, k_cam = every(sensors.flow_rate_hz), every(sensors.camera_rate_hz)
+    k_pos = every(cfg.position_rate_hz)
+    if every(sensors.imu_rate_hz) != 1:
+        raise ConfigError("SensorParams.imu_rate_hz must equal the loop rate (the estimator "
+                          "propagates once per IMU sample)")
+    n_win = round(cfg.flow_integration_s * cfg.loop_rate_hz)
+    # trapezoidal weights over the n_win + 1 samples of a flow window
+    w_trap = np.ones(n_win + 1)
+    w_trap[0] = w_trap[-1] = 0.5
+    w_trap /= n_win
+    flow_hist = np.zeros((n_win + 1, 2))
+    gyro_hist = np.zeros((n_win + 1, 3))
+
+    imu = _Rows(n_loop, 6)
+    mag = _Rows(n_loop // k_mag + 2, 3)
+    son = _Rows(n_loop // k_son + 2, 3)
+    flo = _Rows(n_loop // k_flow + 2, 4)
+    cam = _Rows(n_loop // k_cam + 2, 3)
+    spr = _Rows(n_loop // k_pos + 2, 12)
+    ctl = _Rows(n_loop, 18)
+    sest = _Rows(n_loop, 16)
+    sest.v[:, 12:16] = np.nan                      # the onboard estimate knows no thrusts
+    gt = _Rows(n_loop, 16)
+    cos_max_tilt = math.cos(sensors.sonar_max_tilt_rad)
+    tex_c = (float(sensors.poor_texture_center_m[0]), float(sensors.poor_texture_center_m[1]))
+    tex_r = float(sensors.poor_texture_radius_m)
+    armed_once = False
+    sp = None
+    gyro_noise = noise.gyro_bias_rad_s + noise.gyro_white_rad_s
+    accel_noise = noise.accel_bias_m_s2 + noise.accel_white_m_s2
+    nh = n_win + 1
+    i_mag = i_son = i_flow = i_cam = 0
+    wind_all = noise.wind_m_s_W
+    gt_v, imu_v, sest_v, ctl_v = gt.v, imu.v, sest.v, ctl.v
+    est_e, est_g = est._e, est._g
+    step = controller.step
+    t_all = T * np.arange(n_loop)
+    for rows in (imu, gt, sest, ctl):
+        rows.t[:] = t_all
+        rows.n = n_loop
+    for k in range(n_loop):
+        t = k * T
+        wind_k = wind_all[k]
+        h = k % nh
+        # ---- truth, IMU, estimator propagation (compiled) --------------------------------
+        tq = _sense_fast(x, p, wind_k, field_W, gyro_noise[k], accel_noise[k], est_e, est_g,
+                         est._mag_err, T, gt_v[k], imu_v[k], sest_v[k], gyro_hist, flow_hist, h)
+        # ---- magnetometer ---------------------------------------------------------------
+        if k % k_mag == 0:
+            m = tq[10:13] + hard_iron + noise.mag_white_t[i_mag]
+            i_mag += 1
+            mag.add(t, m)
+            est.mag(m)
+        # ---- sonar ---------------------------------------------------------------------
+        if k % k_son == 0:
+            j = i_son
+            i_son += 1
+            if tq[16] < cos_max_tilt or noise.sonar_dropout[j]:
+                r = math.nan
+            elif noise.sonar_spike[j]:
+                r = float(noise.sonar_spike_value_m[j])
+            else:
+                r = float(tq[13] + noise.sonar_white_m[j])
+                if r > sensors.sonar_max_m:
+                    r = math.nan
+            son.add(t, (r, sensors.sonar_min_m, sensors.sonar_max_m))
+            est.sonar(r, sensors.sonar_min_m, sensors.sonar_max_m, k_son * T)
+        # ---- optical flow (a window ending now, stamped at its centre) ------------------
+        if k % k_flow == 0 and k >= n_win:
+            j = i_flow
+            i_flow += 1
+            order = (np.arange(nh) + h + 1) % nh          # oldest to newest
+            mean = w_trap @ flow_hist[order]
+            q = flow_quality_scalar(x[0], x[1], tq[13], tex_c[0], tex_c[1], tex_r,
+                                    sensors.flow_min_height_m, sensors.flow_full_height_m) \
+                * noise.flow_quality_jitter[j]
+            q = 0.0 if noise.flow_dropout[j] else min(max(q, 0.0), 255.0)
+            qi = int(q)
+            if qi < sensors.flow_quality_threshold:
+                fx, fy = noise.flow_garbage_rad_s[j]
+            else:
+                s = sensors.flow_noise_rad_s * math.sqrt(255.0 / qi)
+                fx = mean[0] + s * noise.flow_white_rad_s[j, 0]
+                fy = mean[1] + s * noise.flow_white_rad_s[j, 1]
+            flo.add(t - 0.5 * n_win * T, (cfg.flow_integration_s, fx, fy, qi))
+            est.flow(fx, fy, qi, w_trap @ gyro_hist[order])
+        # ---- camera ----------------------------------------------------------------------
+        if k % k_cam == 0:
+            j = i_cam
+            i_cam += 1
+            if not noise.camera_dropout[j]:
+                cx = x[0] + noise.camera_white_m[j, 0]
+                cy = x[1] + noise.camera_white_m[j, 1]
+                cam.add(t, (cx, cy, 0.0))
+                est.camera(cx, cy, k_cam * T)
+        # ---- estimate -> controller -----------------------------------------------------------
+        ev = sest_v[k]
+        if k % k_flow == 0 or k % k_son == 0 or k % k_cam == 0:
+            estimate_vector(est_e, ev)                     # after this period's updates
+        state = make_state(ev[0:3].copy(), ev[3:6].copy(), ev[6:9].copy(), ev[9:12].copy())
+        if k % k_pos == 0 or sp is None:
+            ref = reference.at(t)
+            sp = make_setpoint(ref[0], ref[1], ref[2], 0.0, 0.0, 0.0)
+            spr.add(t, np.concatenate((ref.ravel(), (0.0, 0.0, 0.0))))
+        if not armed_once and t >= arm_time_s - 1e-9:
+            controller.reset(t, state, armed=True)
+            armed_once = True
+        du = excitation(t) if (excitation is not None and armed_once) else None
+        out = step(t, state, sp, u_offset_n=du) if du is not None else step(t, state, sp)
+        cmd = np.asarray(out.thrust_n, dtype=float)
+        row = ctl_v[k]
+        row[0:4] = cmd
+        row[4:8] = out.u_n
+        row[8:11] = out.attitude_setpoint_rad
+        row[11:14] = out.u_pd_n
+        row[14:17] = out.u_sc_n
+        row[17] = 1.0 if out.armed else 0.0
+        # ---- plant ------------------------------------------------------------------------
+        x = advance(x, p, cmd, wind_k, ring, k * n_sub, n_sub, dt)
+        if progress is not None and (k % 500 == 0 or k == n_loop - 1):
+            progress(k + 1, n_loop)
+    return LoopLog(imu.out(), mag.out(), son.out(), flo.out(), cam.out(), spr.out(), ctl.out(),
+                   sest.out(), gt.out(), x, dict(est.counts), time.perf_counter() - wall0)

@@ -1,0 +1,252 @@
+"""The compiled TAQS plant (numba): the same model as :mod:`sim.dynamics`, written in scalars.
+
+:mod:`sim.dynamics` is the readable numpy reference; this module is what the closed loop runs
+(the 1 kHz RK4 in numpy costs about 40x more). ``tests/test_sim_dynamics.py`` checks that the
+two agree to rounding error, derivative by derivative and along whole trajectories.
+
+Parameters reach the compiled code as the flat vector of :func:`sim._params.pack_params`.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+from taqs.sim._params import P
+
+__all__ = ["advance", "derivative", "rk4", "rotor_thrusts", "specific_force"]
+
+# indices into the packed parameter vector, frozen as module constants for numba
+_MASS, _G = P["mass"], P["g"]
+_J = (P["jxx"], P["jxy"], P["jxz"], P["jyy"], P["jyz"], P["jzz"])
+_JI = P["ji00"]
+_R1 = P["r1x"]
+_S1 = P["s1"]
+_KF, _YC, _RAD, _GEMAX = P["kf"], P["yaw_cant"], P["rotor_radius"], P["ge_max"]
+_TAU, _FMIN, _FMAX, _DXY, _DZ = P["motor_tau"], P["fmin"], P["fmax"], P["drag_xy"], P["drag_z"]
+_FOOT, _SPAN, _GK, _GC, _GMU, _GCV = (P["foot_len"], P["gear_span"], P["gear_k"], P["gear_c"],
+                                      P["gear_mu"], P["gear_cv"])
+_JXX, _JXY, _JXZ, _JYY, _JYZ, _JZZ = _J
+
+
+@njit(cache=True, fastmath=False)
+def _forces(x, p, wind, out, thrust):
+    """Write xdot into ``out`` (17,), actual thrusts into ``thrust`` (4,); return specific force."""
+    qw, qx, qy, qz = x[6], x[7], x[8], x[9]
+    n = math.sqrt(qw * qw + qx * qx + qy * qy + qz * qz)
+    qw /= n
+    qx /= n
+    qy /= n
+    qz /= n
+    r00 = 1 - 2 * (qy * qy + qz * qz)
+    r01 = 2 * (qx * qy - qw * qz)
+    r02 = 2 * (qx * qz + qw * qy)
+    r10 = 2 * (qx * qy + qw * qz)
+    r11 = 1 - 2 * (qx * qx + qz * qz)
+    r12 = 2 * (qy * qz - qw * qx)
+    r20 = 2 * (qx * qz - qw * qy)
+    r21 = 2 * (qy * qz + qw * qx)
+    r22 = 1 - 2 * (qx * qx + qy * qy)
+    wx, wy, wz = x[10], x[11], x[12]
+    m = p[_MASS]
+    # rotors: ground effect per hub, thrust and torque
+    fz = 0.0
+    tx = 0.0
+    ty = 0.0
+    tz = 0.0
+    rad = p[_RAD]
+    for i in range(4):
+        rx = p[_R1 + 3 * i]
+        ry = p[_R1 + 3 * i + 1]
+        rz = p[_R1 + 3 * i + 2]
+        h = x[2] + r20 * rx + r21 * ry + r22 * rz
+        h = max(h, 1e-6)
+        a = rad / (4.0 * h)
+        a2 = a * a
+        if a2 < 1.0:
+            k = 1.0 / max(1.0 - a2, 1e-12)
+            k = min(k, p[_GEMAX])
+        else:
+            k = p[_GEMAX]
+        fi = x[13 + i]
+        ti = k * fi
+        thrust[i] = ti
+        fz += ti
+        tx += ry * ti
+        ty -= rx * ti
+        tz += p[_S1 + i] * p[_KF] * fi
+    tz += p[_YC] * fz
+    # drag on the air-relative velocity in B
+    ux = x[3] - wind[0]
+    uy = x[4] - wind[1]
+    uz = x[5] - wind[2]
+    bx = r00 * ux + r10 * uy + r20 * uz
+    by = r01 * ux + r11 * uy + r21 * uz
+    bz = r02 * ux + r12 * uy + r22 * uz
+    fbx = -p[_DXY] * bx
+    fby = -p[_DXY] * by
+    fbz = fz - p[_DZ] * bz
+    # landing gear
+    a = p[_SPAN]
+    L = p[_FOOT]
+    cwx = 0.0
+    cwy = 0.0
+    cwz = 0.0
+    for j in range(4):
+        if j == 0:
+            cx, cy = a, 0.0
+        elif j == 1:
+            cx, cy = -a, 0.0
+        elif j == 2:
+            cx, cy = 0.0, a
+        else:
+            cx, cy = 0.0, -a
+        cz = -L
+        pz = x[2] + r20 * cx + r21 * cy + r22 * cz
+        if pz >= 0.0:
+            continue
+        # foot velocity: v + R (w x c)
+        ox = wy * cz - wz * cy
+        oy = wz * cx - wx * cz
+        oz = wx * cy - wy * cx
+        vx = x[3] + r00 * ox + r01 * oy + r02 * oz
+        vy = x[4] + r10 * ox + r11 * oy + r12 * oz
+        vz = x[5] + r20 * ox + r21 * oy + r22 * oz
+        nf = -p[_GK] * pz - p[_GC] * vz
+        nf = max(nf, 0.0)
+        ftx = -p[_GCV] * vx
+        fty = -p[_GCV] * vy
+        cap = p[_GMU] * nf
+        nrm = math.sqrt(ftx * ftx + fty * fty)
+        if nrm > cap:
+            s = cap / nrm
+            ftx *= s
+            fty *= s
+        cwx += ftx
+        cwy += fty
+        cwz += nf
+        # torque c x (R^T F)
+        gx = r00 * ftx + r10 * fty + r20 * nf
+        gy = r01 * ftx + r11 * fty + r21 * nf
+        gz = r02 * ftx + r12 * fty + r22 * nf
+        tx += cy * gz - cz * gy
+        ty += cz * gx - cx * gz
+        tz += cx * gy - cy * gx
+    # Newton in W
+    out[0] = x[3]
+    out[1] = x[4]
+    out[2] = x[5]
+    out[3] = (r00 * fbx + r01 * fby + r02 * fbz + cwx) / m
+    out[4] = (r10 * fbx + r11 * fby + r12 * fbz + cwy) / m
+    out[5] = (r20 * fbx + r21 * fby + r22 * fbz + cwz) / m - p[_G]
+    # attitude kinematics
+    out[6] = 0.5 * (-qx * wx - qy * wy - qz * wz)
+    out[7] = 0.5 * (qw * wx + qy * wz - qz * wy)
+    out[8] = 0.5 * (qw * wy - qx * wz + qz * wx)
+    out[9] = 0.5 * (qw * wz + qx * wy - qy * wx)
+    # Euler: J w' = tau - w x J w
+    jxx, jxy, jxz, jyy, jyz, jzz = p[_JXX], p[_JXY], p[_JXZ], p[_JYY], p[_JYZ], p[_JZZ]
+    hx = jxx * wx + jxy * wy + jxz * wz
+    hy = jxy * wx + jyy * wy + jyz * wz
+    hz = jxz * wx + jyz * wy + jzz * wz
+    ex = tx - (wy * hz - wz * hy)
+    ey = ty - (wz * hx - wx * hz)
+    ez = tz - (wx * hy - wy * hx)
+    out[10] = p[_JI] * ex + p[_JI + 1] * ey + p[_JI + 2] * ez
+    out[11] = p[_JI + 3] * ex + p[_JI + 4] * ey + p[_JI + 5] * ez
+    out[12] = p[_JI + 6] * ex + p[_JI + 7] * ey + p[_JI + 8] * ez
+    # specific force in B: (F_B + R^T F_contact) / m
+    sx = (fbx + r00 * cwx + r10 * cwy + r20 * cwz) / m
+    sy = (fby + r01 * cwx + r11 * cwy + r21 * cwz) / m
+    sz = (fbz + r02 * cwx + r12 * cwy + r22 * cwz) / m
+    return sx, sy, sz
+
+
+@njit(cache=True)
+def _motor(x, p, cmd, out):
+    for i in range(4):
+        c = cmd[i]
+        if c < p[_FMIN]:
+            c = p[_FMIN]
+        elif c > p[_FMAX]:
+            c = p[_FMAX]
+        out[13 + i] = (c - x[13 + i]) / p[_TAU]
+
+
+@njit(cache=True)
+def derivative(x, p, cmd, wind):
+    """xdot (17,) of state ``x`` (17,) with delayed command ``cmd`` (4,, N) and wind (3,, m/s W)."""
+    out = np.empty(17)
+    thrust = np.empty(4)
+    _forces(x, p, wind, out, thrust)
+    _motor(x, p, cmd, out)
+    return out
+
+
+@njit(cache=True)
+def specific_force(x, p, wind):
+    """What an ideal accelerometer at the centre of mass reads, (3,), m/s^2, B."""
+    out = np.empty(17)
+    thrust = np.empty(4)
+    s = _forces(x, p, wind, out, thrust)
+    return np.array([s[0], s[1], s[2]])
+
+
+@njit(cache=True)
+def rotor_thrusts(x, p):
+    """Actual rotor thrusts (ground effect included), (4,), N."""
+    out = np.empty(17)
+    thrust = np.empty(4)
+    _forces(x, p, np.zeros(3), out, thrust)
+    return thrust
+
+
+@njit(cache=True)
+def rk4(x, p, cmd, wind, dt):
+    """One RK4 step of ``dt`` s with ``cmd`` and ``wind`` held; renormalises the quaternion."""
+    k1 = derivative(x, p, cmd, wind)
+    k2 = derivative(x + 0.5 * dt * k1, p, cmd, wind)
+    k3 = derivative(x + 0.5 * dt * k2, p, cmd, wind)
+    k4 = derivative(x + dt * k3, p, cmd, wind)
+    y = x + dt / 6.0 * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
+    n = math.sqrt(y[6] ** 2 + y[7] ** 2 + y[8] ** 2 + y[9] ** 2)
+    for i in range(6, 10):
+        y[i] /= n
+    return y
+
+
+@njit(cache=True)
+def advance(x, p, cmd, wind, ring, step0, n_steps, dt):
+    """Advance ``n_steps`` plant steps of ``dt`` with the command through a delay line.
+
+    Parameters
+    ----------
+    x : ndarray (17,)
+        State at plant step ``step0``.
+    p : ndarray (N_PARAMS,)
+        Packed parameters.
+    cmd : ndarray (4,)
+        Command issued now (N), held over the steps.
+    wind : ndarray (3,)
+        Wind over the steps, m/s, W.
+    ring : ndarray (n_delay + 1, 4)
+        Delay line of past commands (modified in place); a delay of ``n_delay`` plant steps.
+    step0 : int
+        Global index of the first plant step (indexes the ring).
+
+    Returns
+    -------
+    ndarray (17,)
+        State after the steps.
+    """
+    nr = ring.shape[0]
+    nd = nr - 1
+    for s in range(step0, step0 + n_steps):
+        w = s % nr
+        for i in range(4):
+            ring[w, i] = cmd[i]
+        r = (s - nd) % nr
+        x = rk4(x, p, ring[r], wind, dt)
+    return x

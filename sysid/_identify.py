@@ -1,0 +1,402 @@
+"""The identification pipeline: segments, equation error, output error, validation.
+
+:func:`identify` takes channel data of one or more flights of one vehicle (see
+:func:`sysid.channel_data_from_flight`) and returns an :class:`IdentificationResult`.
+The parameters are fitted on all selected samples; the held-out metrics come from a second
+fit on the first ``1 - validation_fraction`` of each flight's selected samples, predicting
+the rest (so the validation numbers are honest out-of-sample figures).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import asdict, replace
+
+import numpy as np
+from threadpoolctl import threadpool_limits
+
+from taqs.progress import ProgressCallback, null_progress
+
+from ._attitude import (
+    CHANNELS, N_FIXED, AttitudeDesign, AttitudeFit, build_design, fit_at, fit_equation_error,
+    fit_output_error, param_names, predict,
+)
+from ._config import IdentificationConfig, VehicleConstants
+from ._data import ChannelData
+from ._result import ChannelFit, IdentificationResult, IdentificationWarning, ParameterEstimate
+from ._segments import Segment, airborne_mask, saturation_mask, select_segments
+from ._translational import LinearChannelFit, fit_drag, fit_height
+from ._uncertainty import correlation_from_cov
+from ._validation import fit_metrics
+
+__all__ = ["identify", "split_train_validation"]
+
+_WEAK_REL = 0.05
+_NOT_ID_REL = 0.25
+
+
+def split_train_validation(mask: np.ndarray, fraction: float) -> tuple[np.ndarray, np.ndarray]:
+    """Train = the first ``1 - fraction`` of the True samples in time, validation = the rest."""
+    idx = np.nonzero(mask)[0]
+    train, val = np.zeros_like(mask), np.zeros_like(mask)
+    if idx.size == 0:
+        return train, val
+    cut = int(round(idx.size * (1.0 - fraction)))
+    train[idx[:cut]] = True
+    val[idx[cut:]] = True
+    return train, val
+
+
+def _status(value: float, std: float) -> str:
+    if not (np.isfinite(value) and np.isfinite(std)):
+        return "not_identified"
+    rel = std / abs(value) if value != 0 else np.inf
+    if rel > _NOT_ID_REL or value <= 0:
+        return "not_identified"
+    return "weak" if rel > _WEAK_REL else "identified"
+
+
+def _units(vehicle: VehicleConstants) -> dict[str, str]:
+    per_u = "rad/s^2/N" if vehicle.control_units == "newton" else "rad/s^2/unit"
+    return {"b": per_u, "e": per_u, "a": "rad/s^2/(N m)", "c": "1", "d": "rad/s^2",
+            "s": "s"}
+
+
+def _select_estimate(ee: AttitudeFit, oe: AttitudeFit | None, k: int, config: IdentificationConfig
+                     ) -> tuple[AttitudeFit, str | None]:
+    """The fit reported for channel k and, if the two methods disagree, what to say."""
+    if oe is None:
+        return ee, None
+    if config.estimator == "output_error":
+        return oe, None
+    if not oe.success:
+        return ee, f"output error did not converge ({oe.message}): equation error reported"
+    s_ee = float(np.sqrt(ee.cov[k][0, 0]))
+    diff = abs(oe.theta[k][0] - ee.theta[k][0])
+    if s_ee > 0 and diff > config.oe_disagree_sigma * s_ee:
+        return ee, (f"output error b_{CHANNELS[k]} = {oe.theta[k][0]:.5g} differs from "
+                    f"equation error {ee.theta[k][0]:.5g} by {diff / s_ee:.1f} standard errors "
+                    "(closed-loop noise and disturbances bias output error): equation error "
+                    "reported")
+    return (ee if config.estimator == "equation_error" else oe), None
+
+
+def _fit_attitude(flights: list[tuple[ChannelData, np.ndarray]], config: IdentificationConfig
+                  ) -> tuple[AttitudeDesign, AttitudeFit, AttitudeFit | None]:
+    design = build_design(flights, config)
+    ee = fit_equation_error(design)
+    oe = None
+    if config.output_error:
+        if config.estimator == "equation_error":
+            # a check of theta only: at equation error's (tau_m, delay), no outer search
+            oe = fit_at(design, ee.tau_m_s, ee.delay_s, "output_error")
+        else:
+            oe = fit_output_error(design, ee)
+    return design, ee, oe
+
+
+def identify(flights: Sequence[ChannelData], vehicle: VehicleConstants | None = None,
+             config: IdentificationConfig | None = None, *,
+             progress: ProgressCallback | None = None) -> IdentificationResult:
+    """Identify the attitude, actuator, height and drag parameters of one vehicle.
+
+    Parameters
+    ----------
+    flights : sequence of ChannelData
+        One or more flights of the same vehicle (time on axis 0, uniform grid each).
+    vehicle : VehicleConstants, optional
+        Arm length and k_f for a_i1 (None: only b_i), control units.
+    config : IdentificationConfig, optional
+    progress : callable(done, total), optional
+        Called after each of the pipeline's stages.
+
+    Returns
+    -------
+    IdentificationResult
+        ``success`` False (and no numbers) when no flight has a usable segment.
+    """
+    # the matrices here are tall and narrow: BLAS threads only add synchronisation, and on
+    # a loaded machine their spin-waiting made a run 5 times slower (benchmarks/bench_sysid)
+    with threadpool_limits(limits=1, user_api="blas"):
+        return _identify(flights, vehicle, config, progress)
+
+
+def _identify(flights: Sequence[ChannelData], vehicle: VehicleConstants | None,
+              config: IdentificationConfig | None, progress: ProgressCallback | None
+              ) -> IdentificationResult:
+    vehicle = vehicle or VehicleConstants()
+    config = config or IdentificationConfig()
+    report = progress or null_progress
+    if not flights:
+        raise ValueError("flights must hold at least one ChannelData")
+    total = 7
+    warnings: list[IdentificationWarning] = []
+    segments: list[Segment] = []
+    used: list[tuple[ChannelData, np.ndarray]] = []
+    for data in flights:
+        mask, segs = select_segments(data, config)
+        air = airborne_mask(data, config)
+        sat = saturation_mask(data, config.saturation_margin)
+        if air.any() and sat[air].mean() > 0.02:
+            warnings.append(IdentificationWarning(
+                "saturation", f"{100 * sat[air].mean():.1f} % of the airborne samples have a "
+                "rotor command at its limit; those samples (and 0.2 s after) are not used",
+                flight=data.name))
+        if not segs:
+            why = ("it never leaves the ground (no airborne, armed stretch of "
+                   f"{config.min_segment_s} s)" if not air.any() else
+                   "no airborne stretch long enough without saturation")
+            warnings.append(IdentificationWarning("no_segments", f"{data.name}: nothing usable: "
+                                                  f"{why}", flight=data.name))
+            continue
+        segments.extend(segs)
+        used.append((data, mask))
+    report(1, total)
+    units = _units(vehicle)
+    if not used:
+        return IdentificationResult(parameters={}, fits={}, segments=[], warnings=warnings,
+                                    success=False, message="no flight has a usable segment "
+                                    "(airborne, armed, not saturated): nothing identified",
+                                    method_settings=_settings(config))
+    n_total = sum(int(m.sum()) for _, m in used)
+    if n_total * used[0][0].dt_s < 10.0:
+        warnings.append(IdentificationWarning(
+            "short_data", f"only {n_total * used[0][0].dt_s:.1f} s of usable data: "
+            "standard errors are rough"))
+
+    design, ee, oe = _fit_attitude(used, config)
+    report(3, total)
+    nf = design.n_flights
+    params: dict[str, ParameterEstimate] = {}
+    trims: dict[str, list[float]] = {}
+    chosen: dict[int, AttitudeFit] = {}
+    for k in design.channels:
+        fit, disagree = _select_estimate(ee, oe, k, config)
+        chosen[k] = fit
+        if disagree:
+            warnings.append(IdentificationWarning("oe_ee_disagree", disagree,
+                                                  channel=CHANNELS[k]))
+    # actuator: from output error when every channel took it, else equation error
+    act = oe if oe is not None and all(chosen[k] is oe for k in design.channels) else ee
+    act_std = np.sqrt(np.clip(np.diag(act.full_cov[:2, :2]), 0, None))
+    for name, val, sd in (("tau_m", act.tau_m_s, act_std[0]), ("delay", act.delay_s, act_std[1])):
+        at_bound = val <= 1e-3   # under a tenth of a 100 Hz sample: indistinguishable from 0
+        ok = np.isfinite(sd) and sd < 0.5 * max(val, 1e-9) and not at_bound
+        params[name] = ParameterEstimate(
+            name, float(val), float(sd), "s", act.method, "identified" if ok else "weak",
+            note="at (or near) its lower bound 0: the std is not Gaussian, read it as an "
+            "upper bound of about 1 ms" if at_bound else "")
+
+    for k in design.channels:
+        fit = chosen[k]
+        names = param_names(k, nf)
+        th, cov, covn = fit.theta[k], fit.cov[k], fit.cov_naive[k]
+        sd = np.sqrt(np.clip(np.diag(cov), 0, None))
+        sdn = np.sqrt(np.clip(np.diag(covn), 0, None))
+        ch = CHANNELS[k]
+        st = _status(float(th[0]), float(sd[0]))
+        exc = float(np.std(np.concatenate([d.u_cmd[m, k] for d, m in used])))
+        if st == "not_identified":
+            warnings.append(IdentificationWarning(
+                "not_identified", f"b_{ch}: relative standard error "
+                f"{sd[0] / max(abs(th[0]), 1e-30):.0%} (input u{k + 1} RMS {exc:.3g}): too "
+                "little excitation for a number", channel=ch))
+        elif st == "weak":
+            warnings.append(IdentificationWarning(
+                "low_excitation", f"b_{ch}: relative standard error "
+                f"{sd[0] / abs(th[0]):.1%}: excite u{k + 1} more for a sharper estimate",
+                channel=ch))
+        corr = correlation_from_cov(cov)
+        for i in range(1, N_FIXED):
+            if abs(corr[0, i]) > 0.95:
+                warnings.append(IdentificationWarning(
+                    "collinear", f"b_{ch} and {names[i]} are correlated "
+                    f"({corr[0, i]:+.2f}): their inputs move together", channel=ch))
+        ok = st != "not_identified"
+        params[f"b_{ch}"] = ParameterEstimate(f"b_{ch}", float(th[0]) if ok else None,
+                                              float(sd[0]) if ok else None, units["b"],
+                                              fit.method, st, float(sdn[0]) if ok else None)
+        lk = vehicle.arm_length_m if k < 2 else vehicle.k_f_m
+        a_name = f"a_{ch}1"
+        if ok and lk and vehicle.control_units == "newton":
+            params[a_name] = ParameterEstimate(a_name, float(th[0] / lk), float(sd[0] / lk),
+                                               units["a"], fit.method, st,
+                                               note=f"b_{ch} / {'l' if k < 2 else 'k_f'}"
+                                               f" with {'l' if k < 2 else 'k_f'} = {lk:g} m")
+        else:
+            params[a_name] = ParameterEstimate(
+                a_name, None, None, units["a"], fit.method, "not_identified",
+                note="needs b_i and the arm length / k_f in newton units" if ok or not lk
+                else "b not identified")
+        for i, nm in enumerate(names[1:N_FIXED], start=1):
+            unit = units["c"] if nm.startswith("c_") else units["e"]
+            params[nm] = ParameterEstimate(nm, float(th[i]), float(sd[i]), unit, fit.method,
+                                           "identified", float(sdn[i]))
+        dvals = th[N_FIXED:]
+        dsd = sd[N_FIXED:]
+        w = 1.0 / np.maximum(dsd, 1e-30) ** 2
+        params[f"d_{ch}"] = ParameterEstimate(
+            f"d_{ch}", float(np.sum(w * dvals) / np.sum(w)), float(np.sqrt(1.0 / np.sum(w))),
+            units["d"], fit.method, "identified",
+            note="trim (constant disturbance torque / inertia); per flight in 'trims'")
+        trims[f"d_{ch}"] = [float(v) for v in dvals]
+    report(4, total)
+
+    # held-out validation: refit on the first part, predict the rest
+    tr_va = [split_train_validation(m, config.validation_fraction) for _, m in used]
+    fits: dict[str, ChannelFit] = {}
+    vfit: AttitudeFit | None = None
+    if config.validation_fraction > 0 and all(t.sum() > 0 for t, _ in tr_va):
+        # theta refitted on the training part only; tau_m and the delay are kept from the
+        # full fit (re-choosing them would double the run time for a small gain in rigour)
+        dtr = build_design([(d, t) for (d, _), (t, _) in zip(used, tr_va)], config)
+        vfit = fit_at(dtr, act.tau_m_s, act.delay_s,
+                      "output_error" if act is oe else "equation_error")
+    report(5, total)
+    cfg_pred = replace(config, oe_window_s=config.validation_window_s)
+    pred_train = build_design([(d, t) for (d, _), (t, _) in zip(used, tr_va)], cfg_pred,
+                              instruments=False)
+    pred_val = build_design([(d, v) for (d, _), (_, v) in zip(used, tr_va)], cfg_pred,
+                            instruments=False)
+    for k in design.channels:
+        f = vfit or chosen[k]
+        tr_m = fit_metrics(*predict(pred_train, f, k, "oe"))
+        tr_a = fit_metrics(*predict(pred_train, f, k, "sel"))
+        va_m = va_a = None
+        if vfit is not None and pred_val.n_rows > 0:
+            va_m = fit_metrics(*predict(pred_val, f, k, "oe"))
+            va_a = fit_metrics(*predict(pred_val, f, k, "sel"))
+        fits[CHANNELS[k]] = ChannelFit(
+            CHANNELS[k], chosen[k].method, tr_m, va_m, tr_a, va_a,
+            residual_rms=chosen[k].residual_rms[k], hac_bandwidth=chosen[k].hac_bandwidth,
+            n_train=pred_train.n_rows, n_validation=pred_val.n_rows)
+    correlation = {"attitude": (act.full_names, correlation_from_cov(act.full_cov))}
+
+    # height, ground effect, drag
+    three = [(d, t, v) for (d, _), (t, v) in zip(used, tr_va)]
+    three_all = [(d, m, v) for (d, m), (_, v) in zip(used, tr_va)]
+    hfit = fit_height(three, act.tau_m_s, act.delay_s, config)
+    hall = fit_height(three_all, act.tau_m_s, act.delay_s, config)
+    report(6, total)
+    _height_params(params, fits, warnings, hfit, hall, vehicle)
+    _ground_effect_correction(params, used, design, hall, vehicle)
+    if hall is not None:
+        correlation["height"] = (hall.names, correlation_from_cov(np.nan_to_num(hall.cov)))
+    mass = (params["mass_eff"].value if "mass_eff" in params else None) or vehicle.mass_kg
+    for axis in (0, 1):
+        dv = fit_drag(three, axis, config)
+        da = fit_drag(three_all, axis, config)
+        _drag_params(params, fits, dv, da, mass)
+    report(7, total)
+    return IdentificationResult(parameters=params, fits=fits, segments=segments,
+                                warnings=warnings, correlation=correlation, trims=trims,
+                                success=True, message="", method_settings=_settings(config))
+
+
+def _ground_effect_correction(params: dict[str, ParameterEstimate],
+                              used: list[tuple[ChannelData, np.ndarray]],
+                              design: AttitudeDesign, hall: LinearChannelFit | None,
+                              vehicle: VehicleConstants) -> None:
+    """Refer b_i (and a_i1) to free air: divide by the mean ground-effect thrust factor.
+
+    Every rotor's thrust, and so every torque, is ``GE(h) = 1 / (1 - kappa / h^2)`` times
+    its free-air value; the fit sees ``b GE``. With kappa identified on the height channel,
+    the mean factor over the attitude samples is divided out (0.5 % at 0.5 m on an X650).
+    """
+    kp = params.get("ground_effect_kappa")
+    if hall is None or kp is None or kp.value is None or kp.value <= 0:
+        return
+    kappa = float(kp.value)
+    hs = np.concatenate([p.data.z_m[p.rows] for p in design.pieces])
+    hs = hs[np.isfinite(hs)]
+    if hs.size == 0:
+        return
+    ge = float(np.mean(1.0 / (1.0 - np.minimum(kappa / np.maximum(hs, 1e-3) ** 2, 0.5))))
+    for ch in CHANNELS:
+        for name in (f"b_{ch}", f"a_{ch}1"):
+            p = params.get(name)
+            if p is None or p.value is None:
+                continue
+            note = (p.note + "; " if p.note else "") + (
+                f"referred to free air: divided by the mean ground-effect factor {ge:.5f}")
+            params[name] = replace(p, value=p.value / ge, std=(p.std or 0.0) / ge,
+                                   std_naive=None if p.std_naive is None
+                                   else p.std_naive / ge, note=note)
+
+
+def _settings(config: IdentificationConfig) -> dict[str, object]:
+    d = asdict(config)
+    return {k: (list(v) if isinstance(v, tuple) else v) for k, v in d.items()}
+
+
+def _height_params(params: dict[str, ParameterEstimate], fits: dict[str, ChannelFit],
+                   warnings: list[IdentificationWarning], hval: LinearChannelFit | None,
+                   hall: LinearChannelFit | None, vehicle: VehicleConstants) -> None:
+    if hall is None:
+        warnings.append(IdentificationWarning(
+            "height_not_identified", "no accelerometer, height and attitude on the used "
+            "samples: thrust-to-mass ratio, ground effect and z drag not identified",
+            channel="z"))
+        return
+    sd = np.sqrt(np.clip(np.diag(hall.cov), 0, None))
+    unit_t = "1/kg" if vehicle.control_units == "newton" else "m/s^2/unit"
+    t, st = float(hall.theta[0]), float(sd[0])
+    stt = _status(t, st)
+    params["thrust_to_mass"] = ParameterEstimate("thrust_to_mass", t, st, unit_t,
+                                                 "equation_error", stt,
+                                                 note="specific force per newton of thrust")
+    if vehicle.control_units == "newton" and t > 0:
+        params["mass_eff"] = ParameterEstimate("mass_eff", 1.0 / t, st / t ** 2, "kg",
+                                               "equation_error", stt,
+                                               note="1 / thrust_to_mass")
+    kst = (_status(float(hall.theta[1]), float(sd[1])) if np.isfinite(hall.cov[1, 1])
+           else "not_identified")
+    if kst != "not_identified":
+        params["ground_effect_kappa"] = ParameterEstimate(
+            "ground_effect_kappa", float(hall.theta[1]), float(sd[1]), "m^2", "equation_error",
+            kst, note="thrust factor 1 / (1 - kappa / h^2), kappa = (R/4)^2")
+    elif np.isfinite(hall.cov[1, 1]):
+        params["ground_effect_kappa"] = ParameterEstimate(
+            "ground_effect_kappa", None, None, "m^2", "equation_error", "not_identified",
+            note=f"{hall.theta[1]:.3g} +/- {sd[1]:.2g} m^2: not distinguishable from none")
+    else:
+        params["ground_effect_kappa"] = ParameterEstimate(
+            "ground_effect_kappa", None, None, "m^2", "equation_error", "not_identified",
+            note=hall.message)
+        warnings.append(IdentificationWarning("ground_effect_not_identified", hall.message,
+                                              channel="z"))
+    kz, sz = float(hall.theta[2]), float(sd[2])
+    stz = _status(kz, sz)
+    okz = stz != "not_identified"
+    params["drag_z"] = ParameterEstimate(
+        "drag_z", kz if okz else None, sz if okz else None, "1/s", "equation_error", stz,
+        note="specific force per m/s of body z velocity" + (
+            "" if okz else f"; not identified: {kz:.3g} +/- {sz:.2g} 1/s"))
+    fits["z"] = ChannelFit("z", "equation_error", (hval or hall).train,
+                           None if hval is None else hval.validation,
+                           n_train=(hval or hall).n_rows, hac_bandwidth=hall.hac_bandwidth)
+
+
+def _drag_params(params: dict[str, ParameterEstimate], fits: dict[str, ChannelFit],
+                 dval: LinearChannelFit | None, dall: LinearChannelFit | None,
+                 mass: float | None) -> None:
+    if dall is None:
+        return
+    name = dall.names[0]
+    sd = float(np.sqrt(max(dall.cov[0, 0], 0.0)))
+    k = float(dall.theta[0])
+    st = _status(k, sd)
+    ok = st != "not_identified"
+    why = "" if ok else (f"; not identified: {k:.3g} +/- {sd:.2g} 1/s (too little horizontal "
+                         "velocity, or a non-positive drag)")
+    params[name] = ParameterEstimate(name, k if ok else None, sd if ok else None, "1/s",
+                                     "equation_error", st,
+                                     note="linear drag over mass, on body velocity" + why)
+    if mass:
+        params[f"{name}_n_s_m"] = ParameterEstimate(
+            f"{name}_n_s_m", k * mass if ok else None, sd * mass if ok else None, "N s/m",
+            "equation_error", st, note=f"{name} times mass {mass:.4g} kg")
+    axis = name[-1]
+    fits[axis] = ChannelFit(axis, "equation_error", (dval or dall).train,
+                            None if dval is None else dval.validation,
+                            n_train=(dval or dall).n_rows, hac_bandwidth=dall.hac_bandwidth)
