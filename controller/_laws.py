@@ -1,7 +1,7 @@
 """The control laws as pure functions of floats (paper eq. 4 to 9), used by the controller.
 
 Conventions: W z-up, ZYX Euler angles (phi, theta, psi); positive pitch tilts the thrust to +x,
-positive roll to -y (log-profile.md), so ``x'' ~ g theta`` and ``y'' ~ -g phi`` near hover.
+positive roll to -y (docs/log-profile.md), so ``x'' ~ g theta`` and ``y'' ~ -g phi`` near hover.
 """
 
 from __future__ import annotations

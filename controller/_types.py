@@ -1,6 +1,6 @@
 """Inputs and output of :meth:`controller.RobustController.step` (frozen dataclasses).
 
-Frames per ``log-profile.md``: W is z-up with x the initial heading, B is FLU, Euler angles are
+Frames per ``docs/log-profile.md``: W is z-up with x the initial heading, B is FLU, Euler angles are
 ZYX (``R_WB = Rz(psi) Ry(theta) Rx(phi)``).
 """
 

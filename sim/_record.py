@@ -12,7 +12,7 @@ __all__ = ["T0_NS", "TOPIC_TYPES", "flight_from_log"]
 #: the absolute epoch of t_s = 0 in the simulated logs: 2026-01-01T00:00:00Z
 T0_NS = 1_767_225_600 * 1_000_000_000
 
-#: topic -> schema name of the simulated logs (log-profile.md)
+#: topic -> schema name of the simulated logs (docs/log-profile.md)
 TOPIC_TYPES: dict[str, str] = {
     "/imu": "sensor_msgs/msg/Imu",
     "/mag": "sensor_msgs/msg/MagneticField",

@@ -5,7 +5,7 @@ Each ``*_ideal`` function is the noiseless formula of one sensor, vectorised ove
 bias random walks, dropouts, spikes, wind gusts -- from one ``np.random.Generator`` in a fixed
 order, so a flight is a deterministic function of its seed.
 
-Frames and conventions (log-profile.md): W z up, B FLU, ``R_WB`` maps B to W; the sonar and
+Frames and conventions (docs/log-profile.md): W z up, B FLU, ``R_WB`` maps B to W; the sonar and
 the optical mouse look along body -z from the centre of mass; the flow is
 
     flow_x = -v_x / d + omega_y,    flow_y = -v_y / d - omega_x

@@ -1,4 +1,4 @@
-"""Sensor models against their formulas (log-profile.md), and the logged sensors of a flight."""
+"""Sensor models against their formulas (docs/log-profile.md), and the logged sensors of a flight."""
 
 from __future__ import annotations
 

@@ -12,7 +12,7 @@ ROOT = Path(__file__).resolve().parent.parent
 
 def test_ulog_codes_are_registered_and_documented() -> None:
     emitted: set[str] = set()
-    for src in sorted((ROOT / "flightlog").glob("ulog*.py")) + [ROOT / "flightlog" / "px4_vehicle.py"]:
+    for src in sorted((ROOT / "flightlog").glob("_ulog*.py")) + [ROOT / "flightlog" / "_px4_vehicle.py"]:
         emitted |= set(re.findall(r'"(ulog_[a-z_]+)"', src.read_text()))
     assert emitted, "the scan found no ulog_* codes: the importer's sources moved?"
     doc = (ROOT / "docs" / "ulog-import.md").read_text()
