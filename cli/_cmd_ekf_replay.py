@@ -93,13 +93,11 @@ def load_config(path: str | None, overrides: list[str], base=None):
     return cfg
 
 
-def _read(path: str):
-    from taqs.flightlog import import_ulog, read_flight
+def _read(path: str):  # type: ignore[no-untyped-def]
+    from taqs.pipeline import read_input
 
-    if Path(path).suffix.lower() == ".ulg":
-        return import_ulog(path)
     with terminal_progress("reading", unit="B") as progress:
-        return read_flight(path, progress=progress)
+        return read_input(path, progress=progress)
 
 
 def _fmt(x: float, digits: int = 3) -> str:
@@ -110,6 +108,7 @@ def run(args: argparse.Namespace) -> int:
     from taqs import estimation
     from taqs.estimation import result_topics
     from taqs.flightlog import Flight, atomic_output, write_flight
+    from taqs.pipeline import ekf_config_for
 
     cfg = load_config(args.config, args.overrides)  # bad config fails before the read
     out = Path(args.out)
@@ -122,7 +121,7 @@ def run(args: argparse.Namespace) -> int:
             raise ConfigError(f"{o}: cannot write the output (a folder is in its place)")
     flight = _read(args.log)
     say_read_losses(args.log, flight)  # what could not be read (a truncated or corrupt log)
-    cfg = load_config(args.config, args.overrides, base=estimation.EkfConfig.default_for(flight))
+    cfg = load_config(args.config, args.overrides, base=ekf_config_for(flight))
     with terminal_progress("ekf-replay", unit="samples") as progress:
         res = estimation.run_ekf(flight, cfg, smooth=args.smooth, progress=progress)
     topics, types = result_topics(res)

@@ -18,7 +18,12 @@ examples:
   identify-params flight.mcap --out PARAMS.json
   taqs identify-params f1.mcap f2.mcap --out PARAMS.json --arm-length-m 0.325 --k-f-m 0.0165
   taqs identify-params x500.ulg --out x500.json         a PX4 ULog (normalised torque units)
-  taqs identify-params flight.mcap --out P.json --ekf   states from the EKF + RTS smoother
+  taqs identify-params flight.mcap --out P.json --state-source onboard   the log's estimate
+
+States (velocity, attitude, height) by the rule every command uses (--state-source auto): the
+EKF with RTS smoother when the log has the EKF's position sensors (sonar, and flow or camera),
+else the log's /state_estimate (an imported PX4 log); the source used is printed and recorded
+in PARAMS.json (source.logs[].state_source).
 
 All logs must come from one vehicle; each gets its own trim. The output (written atomically)
 follows docs/params-schema.md: parameters with value, std (Newey-West, corrected for
@@ -44,9 +49,12 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
                    help="arm length l for a_phi1 = b_phi/l (default: taqs.vehicle metadata)")
     p.add_argument("--k-f-m", type=float, default=None,
                    help="yaw torque per newton k_f for a_psi1 = b_psi/k_f (default: metadata)")
-    p.add_argument("--ekf", action="store_true",
-                   help="take velocity, attitude and height from the EKF with RTS smoother "
-                   "(estimation.run_ekf) instead of the log's /state_estimate")
+    p.add_argument("--state-source", choices=("auto", "ekf", "onboard"), default="auto",
+                   help="states to identify from: auto (default: the EKF with RTS smoother "
+                   "when the log has its position sensors, else the log's /state_estimate), "
+                   "ekf, or onboard (/state_estimate)")
+    p.add_argument("--ekf", dest="state_source", action="store_const", const="ekf",
+                   help="same as --state-source ekf")
     p.add_argument("--rate-source", choices=("gyro", "state", "ground_truth"), default="gyro",
                    help="body rates from the IMU gyro (default), the state used, or the "
                    "simulator's truth")
@@ -65,19 +73,12 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     p.set_defaults(func=run)
 
 
-def _read(path: Path, progress):  # type: ignore[no-untyped-def]
-    if path.suffix.lower() == ".ulg":
-        from taqs.flightlog import import_ulog
-        return import_ulog(path, progress=progress)
-    from taqs.flightlog import read_flight
-    return read_flight(path, progress=progress)
-
-
 def run(args: argparse.Namespace) -> int:
     from taqs.flightlog import write_text_atomic
-    from taqs.sysid import (
-        IdentificationConfig, VehicleConstants, channel_data_from_flight, identify, params_to_dict,
+    from taqs.pipeline import (
+        LogRef, channel_data, choose_state_source, identify_flights, read_input, run_estimation,
     )
+    from taqs.sysid import IdentificationConfig, VehicleConstants
     from taqs.progress import terminal_progress
 
     out = Path(args.out)
@@ -102,17 +103,20 @@ def run(args: argparse.Namespace) -> int:
     datas, logs, vehicle = [], [], None
     for s in srcs:
         with terminal_progress(f"read {s.name}", unit="B") as progress:
-            flight = _read(s, progress)
+            flight = read_input(s, progress=progress)
         if not args.quiet:  # say what could not be read (a truncated or corrupt log)
             say_read_losses(str(s), flight)
         estimate = None
-        if args.ekf:
-            from taqs.estimation import run_ekf
+        if choose_state_source(flight, args.state_source).kind == "ekf":
             with terminal_progress(f"EKF {s.name}", unit="sample") as progress:
-                estimate = run_ekf(flight, smooth=True, progress=progress)
-        datas.append(channel_data_from_flight(flight, estimate=estimate,
-                                              rate_source=args.rate_source, name=str(s)))
-        logs.append({"path": str(s), "sha256": file_sha256(s)})
+                estimate = run_estimation(flight, smooth=True, progress=progress)
+        source = choose_state_source(flight, args.state_source, estimation=estimate,
+                                     ekf_ran=estimate is not None)
+        if not args.quiet:
+            print(f"identify-params: {s}: states from {source}", file=sys.stderr)
+        datas.append(channel_data(flight, source, estimate, rate_source=args.rate_source,
+                                  name=str(s)))
+        logs.append(LogRef(str(s), file_sha256(s), source))
         v = VehicleConstants.from_metadata(flight.metadata, arm_length_m=args.arm_length_m,
                                            k_f_m=args.k_f_m)
         if vehicle is None:
@@ -122,16 +126,14 @@ def run(args: argparse.Namespace) -> int:
                               f"log's {vehicle.control_units!r}: logs of one vehicle only")
     assert vehicle is not None
     with terminal_progress("identify", unit="stage") as progress:
-        result = identify(datas, vehicle, config, progress=progress)
+        ident = identify_flights(datas, logs, vehicle, config, progress=progress)
+    result = ident.result
     for w in result.warnings:
         if not args.quiet:
             print(f"identify-params: warning: {w.code}: {w.message}", file=sys.stderr)
     if not result.success:
         raise NotIdentifiableError(f"{', '.join(map(str, srcs))}: {result.message}")
-    doc = params_to_dict(result, logs, vehicle={
-        "arm_length_m": vehicle.arm_length_m, "k_f_m": vehicle.k_f_m,
-        "mass_kg": vehicle.mass_kg, "control_units": vehicle.control_units})
-    write_text_atomic(out, json.dumps(doc, indent=2, allow_nan=False) + "\n")
+    write_text_atomic(out, json.dumps(ident.document, indent=2, allow_nan=False) + "\n")
     if not args.quiet:
         for name in ("b_phi", "b_theta", "b_psi", "tau_m", "delay", "mass_eff"):
             p = result.parameters.get(name)

@@ -67,6 +67,10 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
                         "what the identified model does not explain)")
     p.add_argument("--no-ekf", action="store_true",
                    help="skip the EKF (the onboard /state_estimate is used instead)")
+    p.add_argument("--state-source", choices=("auto", "ekf", "onboard"), default="auto",
+                   help="states for identification, replay and the claims: auto (default: "
+                   "the EKF when the log has its position sensors, else /state_estimate), "
+                   "ekf, or onboard")
     p.add_argument("--no-identify", action="store_true",
                    help="without --params: do not identify (replay flies the nominal vehicle)")
     p.add_argument("--no-replay", action="store_true", help="skip the controller replay")
@@ -124,7 +128,8 @@ def load_gains_file(path: str) -> Any:
 
 
 def run(args: argparse.Namespace) -> int:
-    from taqs.flightlog import file_sha256, read_flight
+    from taqs.flightlog import file_sha256
+    from taqs.pipeline import read_input
     from taqs.report import build_report, write_report
     from taqs.report import LogInfo
     from taqs.report import prepare_inputs
@@ -142,7 +147,7 @@ def run(args: argparse.Namespace) -> int:
     params = load_params_file(args.params) if args.params else None
     gains = load_gains_file(args.gains) if args.gains else None
     with terminal_progress("read", unit="msg") as cb:
-        flight = read_flight(src, strict=args.strict, progress=cb)
+        flight = read_input(src, strict=args.strict, progress=cb)
     if not args.quiet:
         say_read_losses(str(src), flight)  # what could not be read (a truncated or corrupt log)
     info = LogInfo(path=str(src), sha256=file_sha256(src), size_bytes=os.path.getsize(src))
@@ -153,7 +158,8 @@ def run(args: argparse.Namespace) -> int:
     inp = prepare_inputs(flight, log=info, params=params, run_ekf=not args.no_ekf,
                          identify=not args.no_identify, replay=not args.no_replay,
                          what_if=args.what_if, rho=args.rho, gains=gains,
-                         disturbance=not args.no_disturbance, progress=stage)
+                         disturbance=not args.no_disturbance,
+                         state_source=args.state_source, progress=stage)
     with terminal_progress("report", unit="section") as cb:
         rep = build_report(inp, progress=cb)
     write_report(rep, out, args.summary)
@@ -164,6 +170,8 @@ def run(args: argparse.Namespace) -> int:
         if missing:
             line += f"; incomplete: {', '.join(missing)}"
         print(line)
+        if inp.state_source is not None:
+            print(f"{src}: states from {inp.state_source}", file=sys.stderr)
         for stage_name, msg in inp.stage_errors.items():
             print(f"{src}: {stage_name}: {msg}", file=sys.stderr)
     return 0

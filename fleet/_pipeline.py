@@ -5,15 +5,18 @@ stage      library call                            output in the log's result fo
 =========  ======================================  ========================================
 import     ``flightlog.import_ulog`` (ULogs)  ``flight.mcap`` (the imported flight)
 read       ``flightlog.read_flight`` (MCAP)        ``findings.json`` (data-quality findings)
-ekf        ``estimation.run_ekf`` (+ smoother)     ``estimate.parquet`` (the states)
-sysid      ``sysid.identify``, ``params_to_dict``  ``PARAMS.json`` (docs/params-schema.md)
-replay     ``replay.replay_flight``                ``replay.json`` (closed/open loop, what-if)
-claims     ``replay.evaluate_claims``              ``claims.json`` (the paper's figures)
+ekf        ``pipeline.run_estimation``             ``estimate.parquet`` (the states)
+sysid      ``pipeline.identify_flight``            ``PARAMS.json`` (docs/params-schema.md)
+replay     ``pipeline.replay_on``                  ``replay.json`` (closed/open loop, what-if)
+claims     ``pipeline.judge_claims``               ``claims.json`` (the paper's figures)
 report     ``report.build_report``                 ``summary.json``, ``report.html``
 =========  ======================================  ========================================
 
 Each stage hands its in-memory result to the next through ``ctx.artifacts`` and adds what the
-fleet table needs to ``ctx.row`` / ``ctx.parameters`` / ``ctx.checks``.
+fleet table needs to ``ctx.row`` / ``ctx.parameters`` / ``ctx.checks``. The rules (EKF
+configuration by metadata, state source, EKF verdict, claims, PARAMS.json) are the single-flight
+pipeline's (:mod:`pipeline`): a batch gives the numbers ``taqs report`` and ``identify-params``
+give for the same log.
 """
 
 from __future__ import annotations
@@ -23,9 +26,13 @@ import math
 import tomllib
 from typing import Any
 
+from taqs.estimation import EkfConfig
 from taqs.fleet._settings import BatchSettings
 from taqs.fleet._stage import Check, Parameter, Stage, StageContext
-from taqs.errors import ConfigError, MissingTopicError, NotIdentifiableError
+from taqs.flightlog import Flight
+from taqs.flightlog._records import flight_record, vehicle_record
+from taqs.pipeline import NIS_FRACTION, ekf_config_for
+from taqs.errors import ConfigError, NotIdentifiableError
 
 __all__ = [
     "check_settings",
@@ -60,10 +67,9 @@ def stage_import(ctx: StageContext) -> None:
     ctx.artifacts["flight"] = flight
 
 
-#: the EKF's real sensors (the zero-velocity and level pseudo-measurements are not judged)
-EKF_SENSORS = ("sonar", "flow", "mag", "position")
-#: a sensor is consistent when this fraction of its NIS lies inside the 95 % bounds (issue 4)
-EKF_NIS_FRACTION = 0.9
+#: a sensor is consistent when this fraction of its NIS lies inside the 95 % bounds (issue 4;
+#: the judged sensors are every real one the EKF fused: ``pipeline.ekf_verdict``)
+EKF_NIS_FRACTION = NIS_FRACTION
 
 
 def _finite(x: Any) -> float:
@@ -83,68 +89,70 @@ def stage_read(ctx: StageContext) -> None:
         flight = read_flight(ctx.log_path, strict=ctx.settings.strict)
         ctx.artifacts["flight"] = flight
     _json(ctx, "findings.json", [f.to_dict() for f in flight.findings])
-    vehicle = flight.metadata.get("taqs.vehicle", {})
-    record = flight.metadata.get("taqs.flight", {})
-    if vehicle.get("vehicle_id", "").strip():
-        ctx.row["vehicle"] = vehicle["vehicle_id"].strip()
+    vehicle = vehicle_record(flight)
+    record = flight_record(flight)
+    if vehicle.vehicle_id:
+        ctx.row["vehicle"] = vehicle.vehicle_id
     ctx.row["t0_ns"] = int(flight.t0_ns)
-    ctx.row["case"] = record.get("case") or None
-    ctx.row["controller"] = record.get("controller") or None
+    ctx.row["case"] = record.raw.get("case") or None
+    ctx.row["controller"] = record.raw.get("controller") or None
     ends = [float(df.index[-1]) for df in flight.topics.values() if len(df)]
     ctx.row["duration_s"] = max(ends) if ends else float("nan")
     for sev in ("error", "warning"):
         ctx.row[f"findings_{sev}"] = sum(1 for f in flight.findings if f.severity == sev)
 
 
-def _ekf_config(ctx: StageContext) -> Any:
-    """The EKF config as ``taqs ekf-replay`` builds it: the defaults (PX4's for an imported
-    ULog: no sonar or flow, GNSS position, vibrating IMU), then the TOML (top level or
-    ``[ekf]``)."""
-    from taqs.estimation import EkfConfig
-
-    base = EkfConfig.for_imported_px4() if ctx.log_format == "ulog" else EkfConfig()
-    text = ctx.settings.ekf_config_toml
+def _ekf_values(settings: BatchSettings) -> dict[str, Any] | None:
+    """The EKF values of the settings' TOML (top level or ``[ekf]``), None without one."""
+    text = settings.ekf_config_toml
     if text is None:
-        return base
+        return None
     try:
         doc = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise ConfigError(f"EKF config: not valid TOML ({exc})") from None
-    values = doc["ekf"] if isinstance(doc.get("ekf"), dict) else doc
-    return EkfConfig.from_mapping(values, base, source="EKF config")
+    return doc["ekf"] if isinstance(doc.get("ekf"), dict) else doc
+
+
+def _ekf_config(ctx: StageContext, flight: Flight) -> EkfConfig:
+    """The EKF config as ``taqs ekf-replay`` builds it: the defaults by the flight's metadata
+    (``pipeline.ekf_config_for``: PX4's for an imported PX4 log, whatever its suffix), then
+    the TOML."""
+    return ekf_config_for(flight, _ekf_values(ctx.settings))
 
 
 def check_settings(settings: BatchSettings) -> None:
     """Fail fast on settings every log would fail on (a bad EKF config: ConfigError, exit 4)."""
-    from pathlib import Path
-
-    if settings.ekf_config_toml is not None:
-        for fmt in ("mcap", "ulog"):
-            _ekf_config(StageContext(Path("settings"), fmt, Path("."), settings))
+    values = _ekf_values(settings)
+    if values is not None:
+        for base in (EkfConfig(), EkfConfig.for_imported_px4()):
+            EkfConfig.from_mapping(values, base, source="EKF config")
 
 
 def stage_ekf(ctx: StageContext) -> None:
-    """EKF and RTS smoother (``estimation.run_ekf``); states and NIS consistency."""
-    from taqs.estimation import run_ekf
+    """EKF and RTS smoother (``pipeline.run_estimation``); states, the state source and the
+    EKF verdict (``pipeline.ekf_verdict``: every real sensor the filter fused)."""
+    from taqs.pipeline import choose_state_source, ekf_verdict, run_estimation, state_trajectory
 
     flight = ctx.artifacts["flight"]
-    result = run_ekf(flight, _ekf_config(ctx), smooth=ctx.settings.smooth)
+    result = run_estimation(flight, _ekf_config(ctx, flight), smooth=ctx.settings.smooth)
     if not result.success:
         raise NotIdentifiableError(f"EKF diverged: {result.message}")
     from taqs.report import ekf_view
 
+    source = choose_state_source(flight, estimation=result, ekf_ran=True)
     ctx.artifacts["estimate"] = result
-    ctx.artifacts["ekf_view"] = ekf_view(result)  # the EKF as replay and report take it
+    ctx.artifacts["ekf_view"] = ekf_view(result)  # the EKF as the report takes it
+    ctx.artifacts["state_source"] = source
+    ctx.artifacts["trajectory"] = state_trajectory(flight, source, result)
+    ctx.row["state_source"] = source.label
     result.states.to_frame().to_parquet(ctx.output("estimate.parquet"))
-    consistent = True
-    for name in EKF_SENSORS:
-        c = result.consistency.get(name)
-        if c is None or c.n_used == 0:
-            continue
-        ctx.row[f"ekf_nis95_{name}"] = _finite(c.within_bounds)
-        ctx.row[f"ekf_rejected_{name}"] = int(c.n_rejected)
-        consistent = consistent and _finite(c.within_bounds) >= EKF_NIS_FRACTION
-    ctx.row["ekf_consistent"] = bool(consistent)
+    verdict = ekf_verdict(result)
+    ctx.artifacts["ekf_verdict"] = verdict
+    for name, inside in verdict.inside_95.items():
+        ctx.row[f"ekf_nis95_{name}"] = _finite(inside)
+        ctx.row[f"ekf_rejected_{name}"] = int(verdict.rejected[name])
+    ctx.row["ekf_consistent"] = bool(verdict.consistent)
     acc = result.accuracy.get("smoothed" if ctx.settings.smooth else "filtered")
     if acc is not None:  # only logs with /ground_truth (simulated)
         for key in ("roll_deg", "pitch_deg", "yaw_deg", "velocity_h_m_s", "height_m"):
@@ -152,26 +160,26 @@ def stage_ekf(ctx: StageContext) -> None:
 
 
 def stage_sysid(ctx: StageContext) -> None:
-    """Identification (``sysid.identify``) from the flight and the EKF's (smoothed) states.
+    """Identification (``pipeline.identify_flight``) on the state source's states.
 
     PARAMS.json is written even when nothing could be identified (its warnings say why);
     the stage then raises :class:`NotIdentifiableError` (exit class 6) and the log is partial.
     """
-    from taqs import sysid
+    from taqs.pipeline import LogRef, identify_flight
 
     flight = ctx.artifacts["flight"]
-    estimate = ctx.artifacts.get("estimate")
-    data = sysid.channel_data_from_flight(flight, estimate=estimate, name=ctx.log_path.name)
-    vehicle = sysid.VehicleConstants.from_metadata(flight.metadata)
-    result = sysid.identify([data], vehicle)
-    doc = sysid.params_to_dict(result, [{"path": str(ctx.log_path), "sha256": ctx.log_sha256}],
-                               vehicle=_vehicle_dict(vehicle))
+    source = ctx.artifacts["state_source"]
+    ident = identify_flight(flight, source, ctx.artifacts.get("estimate"),
+                            log=LogRef(str(ctx.log_path), ctx.log_sha256, source))
+    result = ident.result
+    doc = dict(ident.document)
     _json(ctx, "PARAMS.json", doc)
     codes = sorted({w.get("code", "") for w in doc.get("warnings", [])})
     ctx.row["sysid_warnings"] = ";".join(c for c in codes if c) or None
     if not result.success:
         raise NotIdentifiableError(f"{ctx.log_path.name}: {result.message or 'nothing identified'}")
     ctx.artifacts["params"] = doc
+    ctx.artifacts["identified_params"] = ident.params
     ctx.artifacts["sysid_result"] = result
     for name, entry in doc.get("parameters", {}).items():
         if entry.get("value") is None:  # not identified: no number (the table shows NaN)
@@ -188,14 +196,6 @@ def stage_sysid(ctx: StageContext) -> None:
             ctx.row[f"fit_theil_u_{ch}"] = _finite(val["theil_u"])
 
 
-def _vehicle_dict(vehicle: Any) -> dict[str, Any]:
-    import dataclasses
-
-    if dataclasses.is_dataclass(vehicle) and not isinstance(vehicle, type):
-        return dataclasses.asdict(vehicle)
-    return {}
-
-
 def _has_params(ctx: StageContext) -> bool:
     """The replay needs identified parameters (a nominal-model replay would mislead). An
     imported PX4 log (normalised commands) is replayed in rotor-command units
@@ -204,13 +204,13 @@ def _has_params(ctx: StageContext) -> bool:
 
 
 def stage_replay(ctx: StageContext) -> None:
-    """Closed- and open-loop replay on the identified model (``replay.replay_flight``)."""
-    from taqs.replay import replay_flight
+    """Closed- and open-loop replay on the identified model (``pipeline.replay_on``), from
+    the state source's trajectory."""
+    from taqs.pipeline import replay_on
 
     flight = ctx.artifacts["flight"]
-    view = ctx.artifacts["ekf_view"]
-    suite = replay_flight(flight, ctx.artifacts.get("params"), recorded=view.estimate,
-                          what_if="basic")
+    suite = replay_on(flight, ctx.artifacts.get("identified_params"),
+                      ctx.artifacts["trajectory"], what_if="basic")
     ctx.artifacts["replay"] = suite
     doc: dict[str, Any] = {"controller": suite.controller, "gains_source": suite.gains_source,
                            "errors": dict(suite.errors)}
@@ -247,48 +247,34 @@ def _clean(x: Any) -> Any:
 
 
 def stage_claims(ctx: StageContext) -> None:
-    """The paper's figures on the flight (``replay.evaluate_claims`` on the EKF trajectory).
+    """The paper's figures on the flight (``pipeline.judge_claims``): the same
+    :class:`pipeline.Claims` the report shows, on the state source's trajectory.
 
-    The same evaluation as the report's claims section: the 95th percentile of the absolute
-    error over each claim's window, against ``/setpoint`` (attitude against the ``/control``
-    attitude setpoint); the replay's prediction beside it when the replay ran. A claim that
-    does not apply to the flight (empty window, other controller) is not a check. A flight
-    without ``/setpoint`` has no figures (``claims.json`` says so).
+    A claim that does not apply to the flight (empty window, other controller) is not a
+    check. A flight without ``/setpoint`` has no figures (``claims.json`` says so).
     """
-    from taqs.replay import References, evaluate_claims
+    from taqs.pipeline import judge_claims
 
     flight = ctx.artifacts["flight"]
-    view = ctx.artifacts["ekf_view"]
-    try:
-        refs = References.from_flight(flight)
-    except MissingTopicError as exc:
-        _json(ctx, "claims.json", {"status": "missing", "reason": str(exc), "items": []})
+    claims = judge_claims(flight, ctx.artifacts.get("trajectory"), ctx.artifacts.get("replay"))
+    ctx.artifacts["claims"] = claims
+    doc = claims.as_dict()
+    if claims.status != "ok":
+        _json(ctx, "claims.json", {"status": claims.status, "reason": claims.reason,
+                                   "items": []})
         return
-    controller = str(flight.metadata.get("taqs.flight", {}).get("controller", "")).lower()
-    case = str(flight.metadata.get("taqs.flight", {}).get("case", "")).lower() or None
-    rec = evaluate_claims(view.estimate, refs,
-                          controller=controller if controller in ("pd", "robust") else None,
-                          case=case)
-    suite = ctx.artifacts.get("replay")
-    cl = suite.closed_loop if suite is not None else None
-    pred = {c.claim.id: c for c in cl.claims} if cl is not None else {}
-    items = []
-    for c in rec:
-        d = c.as_dict()
-        p = pred.get(c.claim.id)
-        d["replay_measured"] = p.measured if p is not None else None
-        d["replay_passed"] = p.passed if p is not None else None
-        items.append(d)
+    for c in claims.recorded:
         if c.passed is None:
             continue
         name = f"claim_{c.claim.id}"
         ctx.checks.append(Check(name, _finite(c.measured), _finite(c.claim.band), c.claim.unit,
                                 bool(c.passed), c.claim.text))
+        p = claims.predicted.get(c.claim.id)
         if p is not None and p.applicable:
             ctx.row[f"{name}_replay"] = _finite(p.measured)
     _json(ctx, "claims.json", {"status": "ok", "statistic": "p95_abs",
-                               "trajectory_source": view.estimate.label,
-                               "items": _clean(items)})
+                               "trajectory_source": claims.trajectory_source,
+                               "items": _clean(doc["items"])})
 
 
 def _wants_report(ctx: StageContext) -> bool:
@@ -312,7 +298,9 @@ def stage_report(ctx: StageContext) -> None:
         ekf=view, params=ctx.artifacts.get("params"),
         params_source="identified" if "params" in ctx.artifacts else None,
         sysid_result=ctx.artifacts.get("sysid_result"), replay=ctx.artifacts.get("replay"),
-        stage_errors=dict(ctx.errors), timings_s={k: float(v) for k, v in ctx.timings_s.items()})
+        stage_errors=dict(ctx.errors), timings_s={k: float(v) for k, v in ctx.timings_s.items()},
+        state_source=ctx.artifacts.get("state_source"), trajectory=ctx.artifacts.get("trajectory"),
+        claims=ctx.artifacts.get("claims"), ekf_verdict=ctx.artifacts.get("ekf_verdict"))
     if "params" not in ctx.artifacts:
         inp.stage_errors.setdefault("identification", ctx.errors.get("sysid", "not run"))
     rep = build_report(inp)
@@ -325,7 +313,7 @@ def warm_up() -> None:
     import importlib
 
     for name in ("taqs.flightlog", "taqs.flightlog._ulog", "taqs.estimation._api", "taqs.sysid", "taqs.replay",
-                 "taqs.report._build", "taqs.report._pipeline", "matplotlib.figure",
+                 "pipeline", "taqs.report._build", "taqs.report._pipeline", "matplotlib.figure",
                  "matplotlib.backends.backend_agg"):
         importlib.import_module(name)
 
@@ -343,11 +331,12 @@ def default_stages(settings: BatchSettings | None = None) -> tuple[Stage, ...]:
     stages = [
         Stage("import", stage_import, ("flight.mcap",), applies=_is_ulog, warm=warm_up),
         Stage("read", stage_read, ("findings.json",)),
-        Stage("ekf", stage_ekf, ("estimate.parquet",)),
-        Stage("sysid", stage_sysid, ("PARAMS.json",), required=False),
+        # versions 2/3: the single-flight pipeline's rules (state source, verdict, claims)
+        Stage("ekf", stage_ekf, ("estimate.parquet",), version="2"),
+        Stage("sysid", stage_sysid, ("PARAMS.json",), required=False, version="2"),
         Stage("replay", stage_replay, ("replay.json",), applies=_has_params, required=False,
-              version="2"),  # 2: not applied to normalised (PX4) commands
-        Stage("claims", stage_claims, ("claims.json",)),
+              version="3"),  # 2: not applied to normalised (PX4) commands
+        Stage("claims", stage_claims, ("claims.json",), version="2"),
         Stage("report", stage_report, ("summary.json", "report.html"), applies=_wants_report,
               required=False),
     ]

@@ -22,61 +22,61 @@ from typing import Any
 import numpy as np
 
 from taqs.sim._params import GRAVITY_M_S2, P, VehicleParams, pack_params
+from taqs.sysid import IdentifiedParams, ParamValue, load_params
 from taqs.errors import ConfigError
 
 __all__ = [
     "VEHICLE_ALIASES",
     "IdentifiedModel",
+    "ParamsLike",
+    "as_identified_params",
     "identified_model",
     "param_value",
     "scaled_model",
     "vehicle_record",
 ]
 
-#: PARAMS.json names tried for each quantity, in order (docs/params-schema.md)
-_NAMES: dict[str, tuple[str, ...]] = {
-    "b_phi": ("b_phi",),
-    "b_theta": ("b_theta",),
-    "b_psi": ("b_psi",),
-    "tau_m": ("tau_m", "tau_m_s", "motor_tau_s"),
-    "delay": ("delay", "delay_s", "t_delay", "motor_delay_s"),
-    "d_phi": ("d_phi", "q_phi", "trim_phi"),
-    "d_theta": ("d_theta", "q_theta", "trim_theta"),
-    "d_psi": ("d_psi", "q_psi", "trim_psi"),
-    "mass": ("mass_eff", "mass_kg", "mass_eff_kg"),
-    "drag_x_n_s_m": ("drag_x_n_s_m",),
-    "drag_y_n_s_m": ("drag_y_n_s_m",),
-    "drag_x": ("drag_x",),            # 1/s: specific force per m/s (times mass: N s/m)
-    "drag_y": ("drag_y",),
-    "drag_z": ("drag_z",),            # 1/s
-    "ground_effect_kappa": ("ground_effect_kappa",),   # m^2: 1 / (1 - kappa / h^2)
-}
+#: what the replay takes as parameters: the typed result, a PARAMS.json document (or its
+#: ``parameters`` object), or nothing (the nominal vehicle)
+ParamsLike = IdentifiedParams | Mapping[str, Any] | None
 
 
-def param_value(params: Mapping[str, Any] | None, key: str) -> float | None:
-    """The value of quantity ``key`` (a key of the table above) in a PARAMS.json mapping.
+def as_identified_params(params: ParamsLike) -> IdentifiedParams | None:
+    """``params`` as :class:`sysid.IdentifiedParams`.
 
-    Accepts the whole document (``{"parameters": {...}}``) or its ``parameters`` object;
-    entries may be ``{"value": x, ...}`` objects or plain numbers. None when absent or not finite.
+    A document with a ``schema`` is checked by ``sysid.load_params``; a bare mapping (a
+    ``parameters`` object, or a document without schema: tests, hand-written files) is taken
+    by the schema's names only (``docs/params-schema.md``), entries ``{"value": x, ...}`` or
+    plain numbers; a value that is not a finite number counts as not identified.
     """
-    if not params:
-        return None
+    if params is None or isinstance(params, IdentifiedParams):
+        return params
+    if "schema" in params:
+        return load_params(params)
     table = params.get("parameters", params)
-    if not isinstance(table, Mapping):
+    out: dict[str, ParamValue] = {}
+    for name, entry in (table.items() if isinstance(table, Mapping) else ()):
+        e = entry if isinstance(entry, Mapping) else {"value": entry}
+        out[str(name)] = ParamValue(_finite_or_none(e.get("value")),
+                                    _finite_or_none(e.get("std")), str(e.get("unit", "")),
+                                    str(e.get("status", "identified")))
+    return IdentifiedParams(parameters=out, document=params)
+
+
+def _finite_or_none(v: Any) -> float | None:
+    try:
+        f = float(v)
+    except (TypeError, ValueError):
         return None
-    for name in _NAMES.get(key, (key,)):
-        if name in table:
-            v = table[name]
-            v = v.get("value") if isinstance(v, Mapping) else v
-            if v is None:
-                continue
-            try:
-                f = float(v)
-            except (TypeError, ValueError):
-                continue
-            if np.isfinite(f):
-                return f
-    return None
+    return f if np.isfinite(f) else None
+
+
+def param_value(params: ParamsLike, name: str) -> float | None:
+    """The value of PARAMS.json parameter ``name`` (``docs/params-schema.md``; only the names
+    sysid writes), None when absent, not identified or not finite."""
+    p = as_identified_params(params)
+    v = p.get(name) if p is not None else None
+    return v if v is not None and np.isfinite(v) else None
 
 
 @dataclass(frozen=True)
@@ -134,16 +134,16 @@ def _md_float(record: Mapping[str, Any], key: str) -> float | None:
     return v if np.isfinite(v) and v > 0 else None
 
 
-def identified_model(params: Mapping[str, Any] | None, metadata: Mapping[str, Any] | None = None,
+def identified_model(params: ParamsLike, metadata: Mapping[str, Any] | None = None,
                      *, geometry: Any = None, b_scale: tuple[float, float, float] = (1, 1, 1)
                      ) -> IdentifiedModel:
     """The replay plant of an identification result.
 
     Parameters
     ----------
-    params : mapping or None
-        PARAMS.json content (``docs/params-schema.md``). None flies the nominal vehicle of the
-        metadata (a model check of the nominal values).
+    params : sysid.IdentifiedParams, PARAMS.json mapping, or None
+        The identified parameters (:func:`as_identified_params`). None flies the nominal
+        vehicle of the metadata (a model check of the nominal values).
     metadata : mapping, optional
         ``Flight.metadata`` (or its ``taqs.vehicle`` record).
     geometry : controller.RotorGeometry, optional
@@ -158,6 +158,7 @@ def identified_model(params: Mapping[str, Any] | None, metadata: Mapping[str, An
     """
     from taqs.controller import RotorGeometry  # controller imports nothing of replay
 
+    params = as_identified_params(params)
     md = dict(metadata or {})
     rec = vehicle_record(md)
     if geometry is None:
@@ -182,7 +183,7 @@ def identified_model(params: Mapping[str, Any] | None, metadata: Mapping[str, An
 
     l_m, kf = geometry.arm_length_m, geometry.k_f_m
     src["arm_length_m"] = src["k_f_m"] = "metadata" if rec else "assumed"
-    kw["mass_kg"] = pick("mass_kg", param_value(params, "mass"), "mass_kg", default.mass_kg)
+    kw["mass_kg"] = pick("mass_kg", param_value(params, "mass_eff"), "mass_kg", default.mass_kg)
     inertia = {}
     for i, (b_key, axis, md_key, lever) in enumerate(
             (("b_phi", "ixx_kg_m2", "ixx_kg_m2", l_m), ("b_theta", "iyy_kg_m2", "iyy_kg_m2", l_m),
@@ -265,7 +266,7 @@ def identified_model(params: Mapping[str, Any] | None, metadata: Mapping[str, An
                            sources=src)
 
 
-def scaled_model(params: Mapping[str, Any] | None, metadata: Mapping[str, Any] | None,
+def scaled_model(params: ParamsLike, metadata: Mapping[str, Any] | None,
                  channel: int, factor: float, *, geometry: Any = None) -> IdentifiedModel:
     """:func:`identified_model` with ``b[channel]`` multiplied by ``factor``."""
     scale = [1.0, 1.0, 1.0]

@@ -37,7 +37,7 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from taqs.replay._model import param_value
+from taqs.replay._model import ParamsLike, as_identified_params, param_value
 from taqs.sim import GRAVITY_M_S2
 from taqs.errors import ConfigError
 
@@ -147,7 +147,7 @@ class NormalisedUnits:
                 "sources": dict(self.sources)}
 
 
-def normalised_replay_inputs(params: Mapping[str, Any] | None, metadata: Mapping[str, Any],
+def normalised_replay_inputs(params: ParamsLike, metadata: Mapping[str, Any],
                              geometry: Any) -> tuple[dict[str, Any], dict[str, Any],
                                                      NormalisedUnits]:
     """PARAMS.json and metadata carried into rotor-command units, and the conversion.
@@ -180,7 +180,8 @@ def normalised_replay_inputs(params: Mapping[str, Any] | None, metadata: Mapping
     """
     from taqs.controller import NominalVehicle
 
-    if not params:
+    typed = as_identified_params(params)
+    if typed is None or not typed.parameters:
         raise ConfigError("replay: a flight in normalised units needs its identified model "
                           "(PARAMS.json): the nominal vehicle is in newtons")
     A, D = px4_allocation(geometry)
@@ -212,7 +213,7 @@ def normalised_replay_inputs(params: Mapping[str, Any] | None, metadata: Mapping
                           "hover_thrust_normalised (taqs.vehicle)")
     b_rep = b_norm / D[:3]
     mass_v = float(D[3] / ttm)
-    p2: dict[str, Any] = copy.deepcopy(dict(params))
+    p2: dict[str, Any] = copy.deepcopy(dict(typed.document))
     table = p2.setdefault("parameters", {}) if "parameters" in p2 else p2
     for key, v, d in zip(("b_phi", "b_theta", "b_psi"), b_rep, D[:3]):
         entry = table.get(key)

@@ -17,9 +17,10 @@ from typing import Any
 
 import numpy as np
 
+from taqs.flightlog import Flight
 from taqs.replay._closed_loop import ClosedLoopResult, ReplayConfig, replay_closed_loop
 from taqs.replay._disturbance import Disturbance, equivalent_disturbance
-from taqs.replay._model import IdentifiedModel, identified_model, vehicle_record
+from taqs.replay._model import IdentifiedModel, ParamsLike, identified_model, vehicle_record
 from taqs.replay._normalised import (
     NormalisedUnits, control_units, normalised_control, normalised_replay_inputs, rescaled_gains,
 )
@@ -110,7 +111,7 @@ def implausible_from(recorded: Trajectory) -> float | None:
     return float(recorded.t_s[bad[0]]) if bad.size else None
 
 
-def replay_flight(flight: Any, params: dict[str, Any] | None, *,
+def replay_flight(flight: Flight, params: ParamsLike, *,
                   recorded: Trajectory | None = None, gains: Any = None,
                   what_if: str = "basic", rho: float = 0.3, horizon_s: float = 1.0,
                   disturbance: bool = True,
@@ -122,8 +123,8 @@ def replay_flight(flight: Any, params: dict[str, Any] | None, *,
     ----------
     flight : flightlog.Flight
         Needs ``/setpoint`` (closed loop) and ``/control`` (open loop, arming).
-    params : dict or None
-        PARAMS.json content; None replays on the nominal vehicle of the metadata.
+    params : sysid.IdentifiedParams, PARAMS.json mapping, or None
+        The identified parameters; None replays on the nominal vehicle of the metadata.
     recorded : Trajectory, optional
         The recorded trajectory to start from and compare with (the EKF estimate); default
         the log's ``/state_estimate``.

@@ -22,7 +22,7 @@ import numpy as np
 
 from taqs.replay._closed_loop import ClosedLoopResult, ReplayConfig, replay_closed_loop
 from taqs.replay._disturbance import Disturbance
-from taqs.replay._model import IdentifiedModel, identified_model
+from taqs.replay._model import IdentifiedModel, ParamsLike, identified_model
 from taqs.replay._trajectory import References, Trajectory
 from taqs.errors import ConfigError
 
@@ -94,7 +94,7 @@ def what_if_cases(kind: str) -> list[str]:
     raise ConfigError(f"what-if: unknown sweep {kind!r} (none, basic, full)")
 
 
-def run_what_if(recorded: Trajectory, refs: References, params: Mapping[str, Any] | None,
+def run_what_if(recorded: Trajectory, refs: References, params: ParamsLike,
                 metadata: Mapping[str, Any], make_controller: Callable[..., Any],
                 gains: Any, *, kind: str = "full", rho: float = 0.3,
                 config: ReplayConfig | None = None,

@@ -43,7 +43,9 @@ def build_report(inp: ReportInputs, *, title: str | None = None,
     summary: dict[str, Any] = {
         "schema": SCHEMA_NAME, "schema_version": SCHEMA_VERSION,
         "generated_by": {"tool": "taqs", "version": __version__,
-                         "stages_s": dict(inp.timings_s)},
+                         "stages_s": dict(inp.timings_s),
+                         "state_source": (inp.state_source.as_dict()
+                                          if inp.state_source is not None else None)},
     }
     summary["log"] = log_summary(inp)
     sections: list[Section] = []

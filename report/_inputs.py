@@ -12,6 +12,10 @@ from typing import Any
 
 import numpy as np
 
+from taqs.flightlog import Flight
+from taqs.pipeline import Claims
+from taqs.pipeline import EkfVerdict
+from taqs.pipeline import StateSource
 from taqs.replay import Trajectory
 
 __all__ = ["EkfView", "LogInfo", "ReportInputs", "SensorConsistency"]
@@ -80,9 +84,13 @@ class ReportInputs:
     whether it was given (``"file"``) or identified for this report (``"identified"``).
     ``replay`` is a :class:`replay.ReplaySuite` (or None). ``sysid_result`` is the in-process
     identification result when the pipeline ran identification (for its fit plots).
+    ``state_source`` / ``trajectory`` are the states identification, replay and the claims
+    used (:mod:`pipeline.state`); ``claims`` the judged claims and ``ekf_verdict`` the EKF's
+    consistency verdict (:mod:`pipeline`); a report built without them computes them the
+    same way.
     """
 
-    flight: Any
+    flight: Flight
     log: LogInfo = field(default_factory=LogInfo)
     ekf: EkfView | None = None
     params: dict[str, Any] | None = None
@@ -91,3 +99,7 @@ class ReportInputs:
     replay: Any = None
     stage_errors: dict[str, str] = field(default_factory=dict)
     timings_s: dict[str, float] = field(default_factory=dict)
+    state_source: StateSource | None = None
+    trajectory: Trajectory | None = None
+    claims: Claims | None = None
+    ekf_verdict: EkfVerdict | None = None

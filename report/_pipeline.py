@@ -1,55 +1,41 @@
-"""Run what the report needs and is missing: EKF, identification, replay.
+"""The report's inputs from the single-flight pipeline (:func:`pipeline.run_flight`).
 
-Each stage that fails with a :class:`taqs.errors.TaqsError` (a missing topic, data that cannot
-be identified) is recorded in ``ReportInputs.stage_errors`` and the report goes on without it;
-anything else is a bug and propagates. Progress: ``progress(stage)`` returns a context manager
+The report never runs the numerics itself: :func:`prepare_inputs` runs the pipeline on the
+flight and hands its typed results to the renderer as a :class:`ReportInputs`. Each stage that
+fails with a :class:`taqs.errors.TaqsError` is recorded in ``ReportInputs.stage_errors`` and
+the report goes on without it. Progress: ``progress(stage)`` returns a context manager
 yielding a ``(done, total)`` callback for that stage (``taqs.progress.terminal_progress`` has
 that shape).
 """
 
 from __future__ import annotations
 
-import contextlib
-import time
-from collections.abc import Callable, Iterator
-from contextlib import AbstractContextManager
+from collections.abc import Mapping
 from typing import Any
 
 import numpy as np
-import pandas as pd
 
-from taqs.replay import Trajectory
+from taqs.estimation import EkfConfig
+from taqs.estimation import EstimationResult
+from taqs.flightlog import Flight
+from taqs.pipeline import LogRef
+from taqs.pipeline import FlightRun, StageProgress, run_flight
+from taqs.pipeline import ekf_trajectory
 from taqs.report._inputs import EkfView, LogInfo, ReportInputs, SensorConsistency
-from taqs.errors import NotIdentifiableError, TaqsError
-from taqs.progress import ProgressCallback, null_progress
 
-__all__ = ["StageProgress", "ekf_view", "prepare_inputs"]
+__all__ = ["StageProgress", "ekf_view", "inputs_from_run", "prepare_inputs"]
 
-StageProgress = Callable[[str], AbstractContextManager[ProgressCallback]]
-
-
-@contextlib.contextmanager
-def _quiet(stage: str) -> Iterator[ProgressCallback]:
-    yield null_progress
+#: innovation units by sensor (the report's axis labels)
+_UNITS = {"sonar": ("m",), "flow": ("rad/s", "rad/s"), "mag": ("T", "T", "T"),
+          "position": ("m", "m"), "zupt": ("m/s", "m/s", "m/s")}
 
 
-def ekf_view(result: Any) -> EkfView:
+def ekf_view(result: EstimationResult, elapsed_s: float | None = None) -> EkfView:
     """An :class:`estimation.EstimationResult` as the report's :class:`EkfView`.
 
     NIS statistics use the updates the filter used (status 0 and forced accepts); the gate's
     rejections are counted.
     """
-    st = result.states
-    est = Trajectory(np.asarray(st.t_s, float), np.asarray(st.position_m_W, float),
-                     np.asarray(st.velocity_m_s_W, float), np.asarray(st.euler_rad, float),
-                     np.asarray(st.body_rates_rad_s, float),
-                     label="EKF (smoothed)" if st.smoothed else "EKF (filtered)")
-    fl = result.filtered
-    filt = Trajectory(np.asarray(fl.t_s, float), np.asarray(fl.position_m_W, float),
-                      np.asarray(fl.velocity_m_s_W, float), np.asarray(fl.euler_rad, float),
-                      np.asarray(fl.body_rates_rad_s, float), label="EKF (filtered)")
-    units = {"sonar": ("m",), "flow": ("rad/s", "rad/s"), "mag": ("T", "T", "T"),
-             "position": ("m", "m"), "zupt": ("m/s", "m/s", "m/s")}
     sensors = []
     for name, tr in result.innovations.items():
         status = np.asarray(tr.status)
@@ -61,52 +47,38 @@ def ekf_view(result: Any) -> EkfView:
         sensors.append(SensorConsistency(
             name=name, t_s=np.asarray(tr.t_s, float)[used], innovation=inn[used],
             nis=np.asarray(tr.nis, float)[used], dof=int(tr.dof), rejected=rejected,
-            units=units.get(name, ("",) * inn.shape[1])[: inn.shape[1]]))
-    return EkfView(estimate=est, sensors=tuple(sensors), smoothed=bool(st.smoothed),
-                   filtered=filt)
+            units=_UNITS.get(name, ("",) * inn.shape[1])[: inn.shape[1]]))
+    return EkfView(estimate=ekf_trajectory(result), sensors=tuple(sensors),
+                   smoothed=bool(result.states.smoothed),
+                   filtered=ekf_trajectory(result, filtered=True), elapsed_s=elapsed_s,
+                   raw=result)
 
 
-def _run(stage: str, inp: ReportInputs, fn: Callable[[], Any]) -> Any:
-    t0 = time.perf_counter()
-    try:
-        return fn()
-    except TaqsError as exc:
-        inp.stage_errors[stage] = str(exc)
-        return None
-    finally:
-        inp.timings_s[stage] = time.perf_counter() - t0
+def inputs_from_run(run: FlightRun, log: LogInfo | None = None) -> ReportInputs:
+    """A :class:`ReportInputs` of a pipeline run (nothing recomputed)."""
+    ekf = None
+    est = run.estimation
+    if est is not None and est.success:
+        ekf = ekf_view(est, run.timings_s.get("ekf"))
+    ident = run.identification
+    return ReportInputs(
+        flight=run.flight, log=log or LogInfo(path=run.flight.source), ekf=ekf,
+        params=dict(run.params.document) if run.params is not None else None,
+        params_source=run.params_source,
+        sysid_result=ident.result if ident is not None else None, replay=run.replay,
+        stage_errors=dict(run.errors), timings_s=dict(run.timings_s),
+        state_source=run.state_source, trajectory=run.trajectory, claims=run.claims,
+        ekf_verdict=run.verdict if est is not None else None)
 
 
-def _identify(flight: Any, ekf: EkfView | None, log: LogInfo,
-              progress: ProgressCallback) -> tuple[dict, Any]:
-    """PARAMS.json content for one flight (``sysid.identify`` on the smoothed EKF states)."""
-    from taqs import sysid
-
-    estimate = None
-    if ekf is not None and ekf.raw is not None:
-        fr = ekf.raw.states.to_frame()
-        # one array per column (copy=False keeps them apart): sysid writes into the arrays
-        # it selects, which pandas' copy-on-write hands out read-only from a single block
-        estimate = pd.DataFrame({c: fr[c].to_numpy(float, copy=True) for c in fr.columns},
-                                index=fr.index.copy(), copy=False)
-    data = sysid.channel_data_from_flight(flight, estimate=estimate,
-                                          name=log.path or getattr(flight, "source", None))
-    vehicle = sysid.VehicleConstants.from_metadata(getattr(flight, "metadata", {}) or {})
-    result = sysid.identify([data], vehicle, progress=progress)
-    if not result.success:
-        raise NotIdentifiableError(f"identification: {result.message}")
-    logs = [{"path": log.path or "", "sha256": log.sha256 or ""}]
-    return sysid.params_to_dict(result, logs), result
-
-
-def prepare_inputs(flight: Any, *, log: LogInfo | None = None,
-                   params: dict[str, Any] | None = None, params_source: str = "file",
+def prepare_inputs(flight: Flight, *, log: LogInfo | None = None,
+                   params: Mapping[str, Any] | None = None, params_source: str = "file",
                    run_ekf: bool = True, identify: bool = True, replay: bool = True,
                    what_if: str = "basic", rho: float = 0.3, gains: Any = None,
-                   disturbance: bool = True,
-                   ekf_config: Any = None, progress: StageProgress | None = None
+                   disturbance: bool = True, state_source: str = "auto",
+                   ekf_config: EkfConfig | None = None, progress: StageProgress | None = None
                    ) -> ReportInputs:
-    """Everything a report shows, computing what is not given.
+    """Everything a report shows: :func:`pipeline.run_flight` on ``flight``.
 
     Parameters
     ----------
@@ -115,6 +87,8 @@ def prepare_inputs(flight: Any, *, log: LogInfo | None = None,
         Path, hash and size of the log file (gathered by the caller).
     params : dict, optional
         PARAMS.json content; when None and ``identify``, identification runs on this flight.
+    params_source : str
+        What ``params`` is, for the report (default ``"file"``).
     run_ekf, identify, replay : bool
         Stages to run.
     what_if : {"none", "basic", "full"}
@@ -125,55 +99,26 @@ def prepare_inputs(flight: Any, *, log: LogInfo | None = None,
         Overrides the log's controller gains.
     disturbance : bool
         Inject the recorded equivalent disturbance into the replays.
+    state_source : {"auto", "ekf", "onboard"}
+        :func:`pipeline.choose_state_source`.
     ekf_config : estimation.EkfConfig, optional
     progress : callable, optional
         ``progress(stage)`` -> context manager yielding a ``(done, total)`` callback.
+
+    Example
+    -------
+    >>> from flightlog import read_flight
+    >>> inp = prepare_inputs(read_flight("data/samples/hover_robust.mcap"), what_if="none")
+    >>> inp.params_source, inp.state_source.kind, inp.claims.status
+    ('identified', 'ekf', 'ok')
     """
-    prog = progress or _quiet
-    inp = ReportInputs(flight=flight, log=log or LogInfo(path=getattr(flight, "source", None)))
-    if run_ekf:
-        def ekf() -> EkfView:
-            from taqs.estimation import run_ekf as _run_ekf
-
-            with prog("EKF") as cb:
-                t0 = time.perf_counter()
-                res = _run_ekf(flight, ekf_config, smooth=True, progress=cb)
-                view = ekf_view(res)
-            if not res.success:
-                inp.stage_errors["ekf"] = f"the EKF diverged: {res.message}"
-                return None  # type: ignore[return-value]
-            return EkfView(view.estimate, view.sensors, view.smoothed, view.filtered,
-                           time.perf_counter() - t0, raw=res)
-
-        inp.ekf = _run("ekf", inp, ekf)
-    else:
-        inp.stage_errors["ekf"] = "not run (--no-ekf)"
-    from taqs.report._sec_flight import best_trajectory
-
-    recorded = best_trajectory(inp)
+    info = log or LogInfo(path=flight.source)
+    run = run_flight(flight, log=LogRef(info.path or "", info.sha256 or ""), params=params,
+                     run_ekf=run_ekf, identify=identify, replay=replay,
+                     state_source=state_source, ekf_config=ekf_config, what_if=what_if,
+                     rho=rho, gains=gains, disturbance=disturbance, progress=progress)
+    inp = inputs_from_run(run, info)
     if params is not None:
-        inp.params, inp.params_source = params, params_source
-    elif identify:
-        def ident() -> tuple[dict, Any]:
-            with prog("identification") as cb:
-                return _identify(flight, inp.ekf, inp.log, cb)
-
-        got = _run("identification", inp, ident)
-        if got is not None:
-            inp.params, inp.sysid_result = got
-            inp.params_source = "identified"
-    else:
-        inp.stage_errors["identification"] = "no PARAMS.json given and identification not run"
-    if replay:
-        def rep() -> Any:
-            from taqs.replay import replay_flight
-
-            with prog("replay") as cb:
-                return replay_flight(flight, inp.params, recorded=recorded, gains=gains,
-                                     what_if=what_if, rho=rho, disturbance=disturbance,
-                                     progress=cb)
-
-        inp.replay = _run("replay", inp, rep)
-    else:
-        inp.stage_errors["replay"] = "not run (--no-replay)"
+        inp.params_source = params_source
     return inp
+

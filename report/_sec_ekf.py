@@ -7,6 +7,7 @@ from typing import Any
 import numpy as np
 from scipy import stats
 
+from taqs.pipeline import ekf_verdict
 from taqs.replay import Comparison, compare_trajectories
 from taqs.replay import STATE_COLUMNS, Trajectory
 from taqs.report._html import Raw, Section, badge, figure, fmt, table
@@ -103,6 +104,11 @@ def ekf_section(inp: ReportInputs, summary: dict[str, Any]) -> Section:
         return sec
     est = inp.ekf.estimate
     out["smoothed"] = inp.ekf.smoothed
+    verdict = inp.ekf_verdict
+    if verdict is None and inp.ekf.raw is not None:
+        verdict = ekf_verdict(inp.ekf.raw)
+    if verdict is not None:  # the pipeline's one verdict (the fleet table's ekf_consistent)
+        out["verdict"] = verdict.as_dict()
     out["elapsed_s"] = inp.ekf.elapsed_s
     sec.add(Raw(f"<p>Estimate: <b>{'RTS-smoothed' if inp.ekf.smoothed else 'filtered'}</b>, "
                 f"{est.t_s.size} samples over {fmt(est.duration_s)} s.</p>"))

@@ -7,6 +7,8 @@ from typing import Any
 
 import numpy as np
 
+from taqs.flightlog._records import flight_record
+from taqs.pipeline import choose_state_source, ekf_observes_position, state_trajectory
 from taqs.replay import References, Trajectory
 from taqs.report._html import Raw, Section, badge, cards, esc, figure, fmt, kv_table, table
 from taqs.report._inputs import ReportInputs
@@ -52,33 +54,19 @@ def log_summary(inp: ReportInputs) -> dict[str, Any]:
             "topics": _topics(f)}
 
 
-def ekf_observes_position(flight: Any) -> bool:
-    """True when the log has the sensors the EKF needs for height and horizontal motion
-    (sonar, and flow or camera): without them its position is dead reckoning."""
-    topics = getattr(flight, "topics", {})
-
-    def has(name: str) -> bool:
-        df = topics.get(name)
-        return df is not None and len(df) > 0
-
-    return has("/sonar") and (has("/flow") or has("/position"))
-
-
 def best_trajectory(inp: ReportInputs) -> Trajectory | None:
-    """The flight's best state: the EKF's (when the log has its height and horizontal
-    sensors), else the onboard estimate, else the ground truth, else the EKF's anyway."""
-    onboard = inp.flight.topics.get("/state_estimate")
-    has_onboard = onboard is not None and len(onboard) > 0
-    if inp.ekf is not None and (ekf_observes_position(inp.flight) or not has_onboard):
-        return inp.ekf.estimate
-    for topic in ("/state_estimate", "/ground_truth"):
-        df = inp.flight.topics.get(topic)
-        if df is not None and len(df):
-            try:
-                return Trajectory.from_frame(df, topic=topic, label=topic)
-            except (TaqsError, KeyError, ValueError):  # malformed: the quality section reports it
-                continue
-    return None
+    """The flight's states by the pipeline's one rule (:func:`pipeline.choose_state_source`):
+    ``inp.trajectory`` when the pipeline gave it, else the same rule on what ``inp`` holds."""
+    if inp.trajectory is not None:
+        return inp.trajectory
+    est = inp.ekf.raw if inp.ekf is not None else None
+    try:
+        src = choose_state_source(inp.flight, estimation=est, ekf_ran=est is not None)
+        if src.kind == "ekf" and est is None and inp.ekf is not None:
+            return inp.ekf.estimate
+        return state_trajectory(inp.flight, src, est)
+    except (TaqsError, KeyError, ValueError):  # malformed: the quality section reports it
+        return inp.ekf.estimate if inp.ekf is not None else None
 
 
 def _traj(flight: Any, topic: str) -> Trajectory | None:
@@ -102,9 +90,8 @@ def flight_section(inp: ReportInputs, summary: dict[str, Any]) -> Section:
     """Path, height and attitude against the setpoints; headline figures."""
     sec = Section("flight", "The flight")
     f = inp.flight
-    md = getattr(f, "metadata", {})
-    case = md.get("taqs.flight", {}).get("case")
-    ctrl = md.get("taqs.flight", {}).get("controller")
+    rec = flight_record(f)
+    case, ctrl = rec.case, rec.controller
     traj = best_trajectory(inp)
     refs = _refs(f)
     out: dict[str, Any] = {"status": "ok", "case": case, "controller": ctrl,

@@ -7,15 +7,14 @@ from typing import Any
 
 import numpy as np
 
-from taqs.replay import ClaimResult, evaluate_claims
+from taqs.pipeline import judge_claims
+from taqs.replay import ClaimResult
 from taqs.replay import param_value
-from taqs.replay import References
 from taqs.report._html import Raw, Section, badge, cards, esc, figure, fmt, table
 from taqs.report._inputs import ReportInputs
 from taqs.report._plots import Series, time_plot
 from taqs.report._sec_ekf import COMPARISON_HEADERS, comparison_rows, display_dict, display_name
 from taqs.report._sec_flight import best_trajectory
-from taqs.errors import TaqsError
 
 __all__ = ["claims_section", "replay_section"]
 
@@ -232,10 +231,12 @@ def _headline(summary: dict[str, Any], claims: dict[str, Any]) -> list[tuple[str
         v = mc["vaf_percent"]
         items.append(("model check VAF p / q / r",
                       " / ".join(fmt(v[k], 2) for k in ("p_deg_s", "q_deg_s", "r_deg_s")) + " %"))
-    sensors = (summary.get("ekf") or {}).get("sensors") or {}
-    if sensors:
-        ok = sum(1 for s in sensors.values() if (s.get("fraction_inside_95") or 0) >= 0.9)
-        items.append(("EKF sensors with NIS 90 % inside", f"{ok} / {len(sensors)}"))
+    verdict = (summary.get("ekf") or {}).get("verdict") or {}
+    sensors = verdict.get("sensors") or {}
+    if sensors:  # the pipeline's verdict: the real sensors the EKF fused (pipeline.ekf)
+        need = verdict.get("fraction_required", 0.9)
+        ok = sum(1 for s in sensors.values() if (s.get("inside_95") or 0) >= need)
+        items.append((f"EKF sensors with NIS {100 * need:.0f} % inside", f"{ok} / {len(sensors)}"))
     return items
 
 
@@ -246,23 +247,16 @@ def claims_section(inp: ReportInputs, summary: dict[str, Any]) -> Section:
                            "definition": "95th percentile of |error| over the claim's window; "
                                          "pass when inside the paper's band"}
     summary["claims"] = out
-    traj = best_trajectory(inp)
-    try:
-        refs = References.from_flight(inp.flight)
-    except TaqsError as exc:  # no /setpoint: nothing to measure against
-        out.update({"status": "missing", "reason": str(exc), "items": []})
-        sec.status, sec.message = "missing", str(exc)
+    claims = inp.claims if inp.claims is not None else \
+        judge_claims(inp.flight, best_trajectory(inp), inp.replay)
+    if claims.status != "ok":
+        reason = claims.reason or "nothing to measure"
+        out.update({"status": "missing", "reason": reason, "items": []})
+        sec.status, sec.message = "missing", reason
         return sec
-    if traj is None:
-        out.update({"status": "missing", "reason": "no trajectory to measure", "items": []})
-        sec.status, sec.message = "missing", "no trajectory to measure"
-        return sec
-    controller = summary.get("flight", {}).get("controller")
-    rec = evaluate_claims(traj, refs, controller=controller if controller in ("pd", "robust")
-                          else None, case=summary.get("flight", {}).get("case"))
-    out["trajectory_source"] = traj.label
-    cl = inp.replay.closed_loop if inp.replay is not None else None
-    pred = {c.claim.id: c for c in cl.claims} if cl is not None else {}
+    rec = list(claims.recorded)
+    out["trajectory_source"] = claims.trajectory_source
+    pred = dict(claims.predicted)
     items, rows = [], []
     for c in rec:
         d = c.as_dict()
@@ -278,16 +272,13 @@ def claims_section(inp: ReportInputs, summary: dict[str, Any]) -> Section:
                      else "\u2013",
                      badge(p.passed) if p is not None else badge(None),
                      c.note))
+    doc = claims.as_dict()
     out["items"] = items
-    judged = [c for c in rec if c.passed is not None]
-    out["passed"] = sum(1 for c in judged if c.passed)
-    out["judged"] = len(judged)
-    pjudged = [p for p in pred.values() if p.passed is not None]
-    out["replay_passed"] = sum(1 for p in pjudged if p.passed) if pred else None
-    out["replay_judged"] = len(pjudged) if pred else None
+    for key in ("passed", "judged", "replay_passed", "replay_judged"):
+        out[key] = doc[key]
     sec.add(cards(_headline(summary, out)))
-    sec.add(Raw(f"<p>Measured on <b>{esc(traj.label)}</b> against /setpoint (attitude against "
-                "the /control attitude setpoint). Figure: the 95th percentile of the absolute "
+    sec.add(Raw(f"<p>Measured on <b>{esc(claims.trajectory_source or '')}</b> against "
+                "/setpoint (attitude against the /control attitude setpoint). Figure: the 95th percentile of the absolute "
                 f"error over the claim's window. {out['passed']} of {out['judged']} judged "
                 "claims pass.</p>"))
     sec.add(table(["claim", "paper", "measured (p95)", "max", "window", "recording",

@@ -1,0 +1,203 @@
+"""``run_flight``: the single-flight pipeline, Flight -> EstimationResult -> Identification ->
+ReplaySuite -> Claims, with the one rule of each stage (:mod:`pipeline.ekf`,
+:mod:`pipeline.state`, :mod:`pipeline.identification`, :mod:`pipeline.claims`).
+
+A stage that fails with a :class:`taqs.errors.TaqsError` (a missing topic, data that cannot be
+identified) is recorded in ``FlightRun.errors`` and the run goes on without it; anything else
+is a bug and propagates. Progress: ``progress(stage)`` returns a context manager yielding a
+``(done, total)`` callback for that stage (``taqs.progress.terminal_progress`` has that shape).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import time
+from collections.abc import Callable, Iterator, Mapping
+from contextlib import AbstractContextManager
+from dataclasses import dataclass, field
+from typing import Any, TypeVar
+
+from taqs.estimation import EkfConfig
+from taqs.estimation import EstimationResult
+from taqs.flightlog import Flight
+from taqs.pipeline._claims import Claims, judge_claims
+from taqs.pipeline._ekf import EkfVerdict, ekf_verdict, run_estimation
+from taqs.pipeline._identification import (
+    Identification, LogRef, as_params, channel_data, identify_flights,
+)
+from taqs.pipeline._state import StateSource, choose_state_source, state_trajectory
+from taqs.replay import ReplaySuite
+from taqs.replay import Trajectory
+from taqs.sysid import IdentificationConfig, VehicleConstants
+from taqs.sysid import IdentifiedParams
+from taqs.errors import NotIdentifiableError, TaqsError
+from taqs.progress import ProgressCallback, null_progress
+
+__all__ = ["FlightRun", "StageProgress", "identify_flight", "replay_on", "run_flight"]
+
+StageProgress = Callable[[str], AbstractContextManager[ProgressCallback]]
+T = TypeVar("T")
+
+
+@contextlib.contextmanager
+def _quiet(stage: str) -> Iterator[ProgressCallback]:
+    yield null_progress
+
+
+@dataclass
+class FlightRun:
+    """Every stage's typed output for one flight (None where a stage did not run or failed;
+    ``errors`` says why, by stage: ``"ekf"``, ``"identification"``, ``"replay"``, ``"claims"``).
+
+    ``params_source`` is ``"file"`` (given) or ``"identified"`` (by this run).
+    """
+
+    flight: Flight
+    log: LogRef
+    estimation: EstimationResult | None = None
+    verdict: EkfVerdict | None = None
+    state_source: StateSource | None = None
+    trajectory: Trajectory | None = None
+    identification: Identification | None = None
+    params: IdentifiedParams | None = None
+    params_source: str | None = None
+    replay: ReplaySuite | None = None
+    claims: Claims | None = None
+    errors: dict[str, str] = field(default_factory=dict)
+    timings_s: dict[str, float] = field(default_factory=dict)
+
+
+def _stage(run: FlightRun, name: str, fn: Callable[[], T]) -> T | None:
+    t0 = time.perf_counter()
+    try:
+        return fn()
+    except TaqsError as exc:
+        run.errors[name] = str(exc)
+        return None
+    finally:
+        run.timings_s[name] = time.perf_counter() - t0
+
+
+def identify_flight(flight: Flight, source: StateSource,
+                    estimation: EstimationResult | None = None, *, log: LogRef | None = None,
+                    vehicle: VehicleConstants | None = None,
+                    config: IdentificationConfig | None = None, rate_source: str = "gyro",
+                    progress: ProgressCallback | None = None) -> Identification:
+    """Identify the vehicle from one flight on the states of ``source`` (any outcome:
+    ``.success`` says whether anything was identified)."""
+    log = log or LogRef(flight.source or "", "", source)
+    if log.state_source is None:
+        log = LogRef(log.path, log.sha256, source)
+    data = channel_data(flight, source, estimation, rate_source=rate_source,
+                        name=log.path or flight.source)
+    vehicle = vehicle or VehicleConstants.from_metadata(flight.metadata)
+    return identify_flights([data], [log], vehicle, config, progress=progress)
+
+
+def replay_on(flight: Flight, params: IdentifiedParams | None, trajectory: Trajectory, *,
+              what_if: str = "basic", rho: float = 0.3, gains: Any = None,
+              disturbance: bool = True, progress: ProgressCallback | None = None
+              ) -> ReplaySuite:
+    """``replay.replay_flight`` from the state source's trajectory."""
+    from taqs.replay import replay_flight
+
+    return replay_flight(flight, params, recorded=trajectory, gains=gains,
+                         what_if=what_if, rho=rho, disturbance=disturbance, progress=progress)
+
+
+def run_flight(flight: Flight, *, log: LogRef | None = None,
+               params: IdentifiedParams | Mapping[str, Any] | None = None,
+               run_ekf: bool = True, identify: bool = True, replay: bool = True,
+               state_source: str = "auto", ekf_config: EkfConfig | None = None,
+               smooth: bool = True, what_if: str = "basic", rho: float = 0.3,
+               gains: Any = None, disturbance: bool = True,
+               progress: StageProgress | None = None) -> FlightRun:
+    """Run the toolkit on one flight.
+
+    Parameters
+    ----------
+    flight : flightlog.Flight
+    log : LogRef, optional
+        Path and sha256 of the log file (recorded in PARAMS.json).
+    params : IdentifiedParams or PARAMS.json document, optional
+        Given parameters (``params_source = "file"``); else identified when ``identify``.
+    run_ekf, identify, replay : bool
+        Stages to run.
+    state_source : {"auto", "ekf", "onboard"}
+        :func:`pipeline.choose_state_source`.
+    ekf_config : estimation.EkfConfig, optional
+        Default :func:`pipeline.ekf_config_for` (by metadata).
+    what_if, rho, gains, disturbance
+        The replay's settings (:func:`replay.replay_flight`).
+    progress : callable, optional
+        ``progress(stage)`` -> context manager yielding a ``(done, total)`` callback.
+
+    Example
+    -------
+    >>> from flightlog import read_flight
+    >>> run = run_flight(read_flight("data/samples/hover_robust.mcap"), what_if="none")
+    >>> run.state_source.kind, run.verdict.consistent, sorted(run.errors)
+    ('ekf', True, [])
+    >>> round(run.params.require("b_phi"), 1), run.claims.status
+    (24.4, 'ok')
+    """
+    prog = progress or _quiet
+    run = FlightRun(flight=flight, log=log or LogRef(flight.source or "", ""))
+    if run_ekf:
+        run.estimation = _stage(run, "ekf", lambda: _ekf(flight, ekf_config, smooth, prog))
+        if run.estimation is not None:
+            run.verdict = ekf_verdict(run.estimation)
+            if not run.estimation.success:
+                run.errors["ekf"] = f"the EKF diverged: {run.estimation.message}"
+    else:
+        run.errors["ekf"] = "not run (--no-ekf)"
+    ok_est = run.estimation if run.estimation is not None and run.estimation.success else None
+    run.state_source = _stage(run, "state", lambda: choose_state_source(
+        flight, state_source, estimation=ok_est, ekf_ran=ok_est is not None))
+    if run.state_source is not None:
+        src = run.state_source
+        run.trajectory = _stage(run, "state", lambda: state_trajectory(flight, src, ok_est))
+        run.log = LogRef(run.log.path, run.log.sha256, src)
+    if params is not None:
+        run.params, run.params_source = as_params(params), "file"
+    elif identify and run.state_source is not None:
+        run.identification = _stage(run, "identification",
+                                    lambda: _identify(run, ok_est, prog))
+        if run.identification is not None:
+            run.params, run.params_source = run.identification.params, "identified"
+    elif identify:
+        run.errors["identification"] = "no state to identify from"
+    else:
+        run.errors["identification"] = "no PARAMS.json given and identification not run"
+    if replay and run.trajectory is not None:
+        traj = run.trajectory
+
+        def rep() -> ReplaySuite:
+            with prog("replay") as cb:
+                return replay_on(flight, run.params, traj, what_if=what_if, rho=rho,
+                                 gains=gains, disturbance=disturbance, progress=cb)
+
+        run.replay = _stage(run, "replay", rep)
+    elif replay:
+        run.errors["replay"] = "no recorded trajectory to replay from"
+    else:
+        run.errors["replay"] = "not run (--no-replay)"
+    run.claims = judge_claims(flight, run.trajectory, run.replay)
+    return run
+
+
+def _ekf(flight: Flight, config: EkfConfig | None, smooth: bool,
+         prog: StageProgress) -> EstimationResult:
+    with prog("EKF") as cb:
+        return run_estimation(flight, config, smooth=smooth, progress=cb)
+
+
+def _identify(run: FlightRun, estimation: EstimationResult | None,
+              prog: StageProgress) -> Identification:
+    assert run.state_source is not None
+    with prog("identification") as cb:
+        ident = identify_flight(run.flight, run.state_source, estimation, log=run.log,
+                                progress=cb)
+    if not ident.success:
+        raise NotIdentifiableError(f"identification: {ident.result.message}")
+    return ident
