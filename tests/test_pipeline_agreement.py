@@ -1,0 +1,125 @@
+"""``identify-params``, ``taqs report`` and ``taqs batch`` give the same numbers for one log.
+
+All three run the single-flight pipeline (``pipeline``): the EKF configuration by metadata,
+one state source, one EKF verdict, one claims judgement, one PARAMS.json writer. The test
+runs the installed console scripts (as a user does) on a sample flight and on the X500 PX4
+ULog imported to MCAP (the case where the batch used to pick the EKF defaults by suffix,
+judge the claims on our EKF and identify from other states), and compares b_i, a_i1, tau_m,
+delay, the claims figures, the EKF verdict and the state source.
+
+Tolerance: exact equality of the numbers as written (PARAMS.json rounds to 8 significant
+digits, the same rounding in every output): the same code on the same input is
+deterministic, so any difference is a drift between the commands.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import subprocess
+import sys
+from pathlib import Path
+from typing import Any
+
+import pandas as pd
+import pytest
+
+ROOT = Path(__file__).resolve().parent.parent
+SAMPLE = ROOT / "data" / "samples" / "hover_robust.mcap"
+X500 = ROOT / "data" / "real" / "ulog" / "auterion_x500v2_fmuv6xrt_mission_failsafe_badmsgid.ulg"
+BIN = Path(sys.executable).parent
+TAQS = str(BIN / "taqs")
+IDENTIFY = str(BIN / "identify-params")
+
+#: the parameters compared (the identified ones of each log; None where not identified)
+PARAMS = ("b_phi", "b_theta", "b_psi", "a_phi1", "a_theta1", "a_psi1", "tau_m", "delay")
+
+
+def _run(*args: str) -> subprocess.CompletedProcess[str]:
+    proc = subprocess.run(list(args), check=False, capture_output=True, text=True,
+                          timeout=900)
+    assert proc.returncode == 0, f"{args}: exit {proc.returncode}\n{proc.stderr[-2000:]}"
+    return proc
+
+
+def _same(a: Any, b: Any) -> bool:
+    if isinstance(a, float) and isinstance(b, float) and math.isnan(a) and math.isnan(b):
+        return True
+    return bool(a == b)
+
+
+def _outputs(log: Path, d: Path) -> dict[str, Any]:
+    """Run the three commands on ``log``; their PARAMS, summaries, claims and fleet row."""
+    idp = _run(IDENTIFY, str(log), "--out", str(d / "P.json"))
+    _run(TAQS, "report", str(log), "--out", str(d / "r.html"), "--summary", str(d / "s.json"),
+         "--what-if", "none")
+    _run(TAQS, "batch", str(log), "--out", str(d / "B"), "--jobs", "1")
+    (folder,) = (d / "B" / "logs").iterdir()
+    def read(p: Path) -> Any:
+        return json.loads(p.read_text(encoding="utf-8"))
+
+    return {"idp": read(d / "P.json"), "idp_stderr": idp.stderr, "summary": read(d / "s.json"),
+            "b_params": read(folder / "PARAMS.json"), "b_summary": read(folder / "summary.json"),
+            "b_claims": read(folder / "claims.json"),
+            "row": pd.read_csv(d / "B" / "fleet.csv").iloc[0].to_dict()}
+
+
+def _check_agreement(o: dict[str, Any]) -> None:
+    idp, rep, bp, bs, bc, row = (o["idp"], o["summary"], o["b_params"], o["b_summary"],
+                                 o["b_claims"], o["row"])
+    # one state source, recorded everywhere, printed by identify-params
+    src = idp["source"]["logs"][0]["state_source"]
+    assert bp["source"]["logs"][0]["state_source"] == src
+    assert rep["generated_by"]["state_source"] == src == bs["generated_by"]["state_source"]
+    assert row["state_source"] == src["label"]
+    assert src["label"] in o["idp_stderr"]
+    # one PARAMS.json writer: identical vehicle block and parameters
+    assert idp["vehicle"] == bp["vehicle"] and set(idp["vehicle"]) == {
+        "arm_length_m", "k_f_m", "mass_kg", "control_units"}
+    for name in PARAMS:
+        v = idp["parameters"].get(name, {}).get("value")
+        assert bp["parameters"].get(name, {}).get("value") == v, name
+        r = rep["identification"].get("parameters", {}).get(name, {}).get("value")
+        assert r == v, (name, r, v)
+        if v is not None:
+            assert row[name] == pytest.approx(v, rel=1e-12), name
+    # one claims judgement: claims.json, summary.json of report and of batch, fleet.csv
+    items = {i["id"]: i for i in rep["claims"]["items"]}
+    assert {i["id"]: i for i in bs["claims"]["items"]} == items
+    assert {i["id"]: (i["measured"], i["passed"]) for i in bc["items"]} == \
+        {k: (i["measured"], i["passed"]) for k, i in items.items()}
+    assert rep["claims"].get("trajectory_source") == bc.get("trajectory_source") == \
+        src["label"]
+    for k, i in items.items():
+        if i["passed"] is not None:
+            assert row[f"claim_{k}"] == pytest.approx(i["measured"], rel=1e-12), k
+            assert bool(row[f"claim_{k}_pass"]) == i["passed"], k
+    # one EKF verdict: the same sensors and outcome in the report and the fleet table
+    verdict = rep["ekf"]["verdict"]
+    assert bs["ekf"]["verdict"] == verdict
+    assert bool(row["ekf_consistent"]) == verdict["consistent"]
+    for name, s in verdict["sensors"].items():
+        assert _same(float(row[f"ekf_nis95_{name}"]),
+                     float("nan") if s["inside_95"] is None else s["inside_95"]), name
+
+
+@pytest.mark.slow
+def test_commands_agree_on_a_sample_flight(tmp_path: Path) -> None:
+    o = _outputs(SAMPLE, tmp_path)
+    _check_agreement(o)
+    # the TAQS profile has the EKF's position sensors: identified from the EKF's states
+    assert o["idp"]["source"]["logs"][0]["state_source"]["kind"] == "ekf"
+    assert o["idp"]["parameters"]["b_phi"]["value"] is not None
+    assert o["summary"]["claims"]["judged"] >= 1
+
+
+@pytest.mark.slow
+def test_commands_agree_on_the_x500_imported(tmp_path: Path) -> None:
+    log = tmp_path / "x500.mcap"  # an imported PX4 log saved as .mcap: rules by metadata
+    _run(TAQS, "import-ulog", str(X500), "--out", str(log))
+    o = _outputs(log, tmp_path)
+    _check_agreement(o)
+    # no sonar or flow: the onboard (PX4) estimate, and the verdict judges every real
+    # sensor the EKF fused with the PX4 defaults (the 3-axis magnetometer, GNSS height)
+    assert o["idp"]["source"]["logs"][0]["state_source"]["kind"] == "onboard"
+    assert {"mag_vector", "position_z"} & set(o["summary"]["ekf"]["verdict"]["sensors"])
