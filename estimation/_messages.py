@@ -14,9 +14,8 @@ topic                      type                             content
 
 Sensors ``<s>``: ``sonar``, ``flow``, ``mag`` (heading), ``mag_vector`` (3 axes),
 ``position``, ``position_z``, the landed pseudo-measurements ``zupt``, ``level`` and the
-rotor-drag model ``drag``. The types are registered with ``flightlog.register_message_type`` when
-this module is imported, so ``read_flight`` decodes them in any process that imports
-``estimation``.
+rotor-drag model ``drag``. The types are the toolkit's own, defined in
+:mod:`flightlog.toolkit_types`: ``read_flight`` decodes them whatever the caller imported.
 """
 
 from __future__ import annotations
@@ -25,6 +24,9 @@ import numpy as np
 import pandas as pd
 
 from taqs.estimation._result import EstimationResult
+from taqs.flightlog._toolkit_types import (
+    EKF_INNOVATION, EKF_STATUS, INNOVATION_COLUMNS, STATUS_COLUMNS,
+)
 
 __all__ = [
     "INNOVATION_COLUMNS",
@@ -35,37 +37,8 @@ __all__ = [
     "result_topics",
 ]
 
-INNOVATION_TYPE = "taqs_msgs/msg/EkfInnovation"
-STATUS_TYPE = "taqs_msgs/msg/EkfStatus"
-
-_INNOVATION_DEF = (
-    "std_msgs/Header header\n"
-    "uint8 dof                 # dimension of the measurement\n"
-    "float64[3] innovation     # measured - predicted, sensor units; NaN past dof\n"
-    "float64 nis               # y^T S^-1 y; NaN when out of the working range\n"
-    "float64 nis_lower         # two-sided 95 % bounds of one NIS sample\n"
-    "float64 nis_upper\n"
-    "float64 gate              # NIS above: rejected\n"
-    "uint8 status              # 0 used, 1 rejected, 2 out of range, 3 re-acquired\n")
-INNOVATION_COLUMNS = [("dof", "dof"), ("innovation_0", "innovation[0]"),
-                      ("innovation_1", "innovation[1]"), ("innovation_2", "innovation[2]"),
-                      ("nis", "nis"), ("nis_lower", "nis_lower"), ("nis_upper", "nis_upper"),
-                      ("gate", "gate"), ("status", "status")]
-
-_STATUS_DEF = (
-    "std_msgs/Header header\n"
-    "geometry_msgs/Vector3 gyro_bias        # rad/s, B\n"
-    "geometry_msgs/Vector3 accel_bias       # m/s^2, B\n"
-    "geometry_msgs/Vector3 position_sigma   # m, W\n"
-    "geometry_msgs/Vector3 velocity_sigma   # m/s, W\n"
-    "geometry_msgs/Vector3 attitude_sigma   # rad, body-side rotation vector\n"
-    "bool smoothed\n")
-STATUS_COLUMNS = ([(f"bg_{a}_rad_s", f"gyro_bias.{a}") for a in "xyz"]
-                  + [(f"ba_{a}_m_s2", f"accel_bias.{a}") for a in "xyz"]
-                  + [(f"sigma_{a}_m", f"position_sigma.{a}") for a in "xyz"]
-                  + [(f"sigma_v{a}_m_s", f"velocity_sigma.{a}") for a in "xyz"]
-                  + [(f"sigma_att_{a}_rad", f"attitude_sigma.{a}") for a in "xyz"]
-                  + [("smoothed", "smoothed")])
+INNOVATION_TYPE = EKF_INNOVATION.name
+STATUS_TYPE = EKF_STATUS.name
 
 _VEHICLE_STATE_COLUMNS = ["x_m", "y_m", "z_m", "vx_m_s", "vy_m_s", "vz_m_s", "phi_rad",
                           "theta_rad", "psi_rad", "p_rad_s", "q_rad_s", "r_rad_s",
@@ -73,12 +46,8 @@ _VEHICLE_STATE_COLUMNS = ["x_m", "y_m", "z_m", "vx_m_s", "vy_m_s", "vz_m_s", "ph
 
 
 def register_types() -> None:
-    """Register the two message types with flightlog (idempotent)."""
-    from taqs.flightlog import register_message_type
-
-    register_message_type(INNOVATION_TYPE, _INNOVATION_DEF, INNOVATION_COLUMNS,
-                          frame_id="ekf")
-    register_message_type(STATUS_TYPE, _STATUS_DEF, STATUS_COLUMNS, frame_id="ekf")
+    """Kept for callers: the two types are the toolkit's own, defined (and registered) by
+    :mod:`flightlog.toolkit_types`, which ``read_flight`` always decodes."""
 
 
 def result_topics(result: EstimationResult) -> tuple[dict[str, pd.DataFrame], dict[str, str]]:

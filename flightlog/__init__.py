@@ -12,6 +12,8 @@ Types
 Message types (one mechanism for the profile's and everybody else's)
     register_message_type(type_name, definition, columns)
     registered_type(name), registered_types()
+    default_message_types()                    what read_flight decodes by default: the profile's,
+                                               the toolkit's own (/ekf/*), the registered ones
     PROFILE_TOPICS, profile_columns(topic)     the profile's topics and columns (flightlog.columns)
 
 Layers (plug-ins, as in the MCAP library)
@@ -39,31 +41,33 @@ from taqs.flightlog._msgdef import (
 )
 from taqs.flightlog._px4_frames import px4_to_taqs
 from taqs.flightlog._reader import LogRead, read_flight, read_log
+from taqs.flightlog._toolkit_types import default_message_types
 from taqs.flightlog._ulog import NotMulticopterError, import_ulog
 from taqs.flightlog._writer import write_flight
 
 __all__ = [
+    "FINDING_CODES",
+    "PROFILE_TOPICS",
+    "PROFILE_TYPES",
+    "Finding",
+    "Flight",
+    "LogRead",
+    "MessageType",
+    "NotMulticopterError",
+    "TopicSpec",
+    "align_flight",
+    "atomic_output",
+    "default_message_types",
+    "file_sha256",
+    "import_ulog",
+    "profile_columns",
+    "px4_to_taqs",
     "read_flight",
     "read_log",
-    "LogRead",
-    "write_flight",
-    "Flight",
-    "Finding",
-    "FINDING_CODES",
     "register_message_type",
     "registered_type",
     "registered_types",
-    "MessageType",
-    "PROFILE_TOPICS",
-    "PROFILE_TYPES",
-    "TopicSpec",
-    "profile_columns",
-    "align_flight",
-    "atomic_output",
-    "file_sha256",
     "write_bytes_atomic",
+    "write_flight",
     "write_text_atomic",
-    "import_ulog",
-    "NotMulticopterError",
-    "px4_to_taqs",
 ]

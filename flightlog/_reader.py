@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import os
-from collections.abc import Iterable
+from collections.abc import Iterable, Mapping
 from dataclasses import dataclass
 
 import numpy as np
@@ -14,7 +14,8 @@ from taqs.flightlog._decoders import DECODERS
 from taqs.flightlog._findings import quality_findings
 from taqs.flightlog._flight import Finding, Flight
 from taqs.flightlog._mcap_scan import MAGIC, OP_HEADER, Channel, McapScan, Schema, scan_mcap
-from taqs.flightlog._msgdef import normalize_type_name, registered_type
+from taqs.flightlog._msgdef import MessageType, normalize_type_name
+from taqs.flightlog._toolkit_types import default_message_types
 from taqs.errors import DataQualityError, LogUnusableError
 from taqs.progress import ProgressCallback
 
@@ -32,7 +33,8 @@ class LogRead:
 
 
 def read_flight(path: str | os.PathLike[str], topics: Iterable[str] | None = None,
-                strict: bool = False, progress: ProgressCallback | None = None) -> Flight:
+                strict: bool = False, progress: ProgressCallback | None = None, *,
+                types: Mapping[str, MessageType] | None = None) -> Flight:
     """Read a flight log of the TAQS profile (MCAP, ROS 2 cdr or JSON).
 
     Parameters
@@ -40,13 +42,17 @@ def read_flight(path: str | os.PathLike[str], topics: Iterable[str] | None = Non
     path : path-like
         The MCAP file (opened read-only).
     topics : iterable of str, optional
-        Topics to read (default: every topic whose type is registered: the profile's and
-        :func:`flightlog.register_message_type`'s). Others are only counted.
+        Topics to read (default: every topic of a known type). Others are only counted.
     strict : bool
         Raise :class:`taqs.errors.DataQualityError` (exit 5) if any finding has severity
         ``error`` (truncation, corrupt chunk, undecodable messages, stamps going backwards).
     progress : callable, optional
         ``progress(bytes_done, bytes_total)``.
+    types : mapping of schema name to MessageType, optional
+        The message types to decode (default
+        :func:`flightlog.default_message_types`: the profile's, the toolkit's
+        own ``/ekf/*`` types and any registered with :func:`flightlog.register_message_type`,
+        whatever the caller imported). Channels of other types are only counted.
 
     Returns
     -------
@@ -61,101 +67,150 @@ def read_flight(path: str | os.PathLike[str], topics: Iterable[str] | None = Non
         A schema lacks a field the columns need (exit 3), naming topic and field.
     DataQualityError
         ``strict=True`` and an error finding.
+
+    Example
+    -------
+    >>> flight = read_flight("data/samples/hover_robust.mcap", topics=["/imu", "/control"])
+    >>> sorted(flight.topics), flight.types["/imu"]
+    (['/control', '/imu'], 'sensor_msgs/msg/Imu')
     """
-    return read_log(path, topics, strict, progress).flight
+    return read_log(path, topics, strict, progress, types=types).flight
+
+
+@dataclass
+class _Decoded:
+    """What decoding the wanted channels gave: per topic ``(channel, stamps, columns)``."""
+
+    parts: dict[str, list[tuple[int, np.ndarray, dict[str, np.ndarray]]]]
+    types: dict[str, str]
+    encodings: set[str]
+    findings: list[Finding]
+    wanted_messages: int
 
 
 def read_log(path: str | os.PathLike[str], topics: Iterable[str] | None = None,
-             strict: bool = False, progress: ProgressCallback | None = None) -> LogRead:
+             strict: bool = False, progress: ProgressCallback | None = None, *,
+             types: Mapping[str, MessageType] | None = None) -> LogRead:
     """:func:`read_flight`, also returning the :class:`McapScan` (all channels and counts)."""
     p = os.fspath(path)
     selected = None if topics is None else set(topics)
-    findings: list[Finding] = []
+    catalog = dict(types) if types is not None else default_message_types()
 
     def want(ch: Channel, schema: Schema | None) -> bool:
         if selected is not None and ch.topic not in selected:
             return False
-        return _type_of(ch, schema) is not None
+        return _type_of(ch, schema, catalog) is not None
 
     scan = scan_mcap(p, want=want, progress=progress)
-    decoded: dict[str, list[tuple[int, np.ndarray, dict[str, np.ndarray]]]] = {}
-    types: dict[str, str] = {}
-    encodings: set[str] = set()
+    dec = _decode_channels(scan, selected, catalog, p)
+    firsts = [int(s.min()) for parts in dec.parts.values() for _, s, _ in parts if s.size]
+    _check_usable(scan, p, bool(dec.wanted_messages), bool(firsts))
+    t0 = min(firsts) if firsts else 0  # t0: first stamp among the topics read
+    frames = _frames(dec, t0, catalog)
+    all_findings = _scan_findings(scan, frames, t0)
+    all_findings.extend(_relative(f, t0) for f in dec.findings)
+    all_findings.extend(_profile_findings(scan, selected))
+    all_findings.extend(quality_findings(frames))
+    encoding = None
+    if len(dec.encodings) == 1:
+        encoding = _ENCODING_NAMES.get(next(iter(dec.encodings)))
+    metadata: dict[str, dict[str, str]] = {}
+    for name, md in scan.metadata:
+        metadata.setdefault(name, {}).update(md)
+    flight = Flight(topics=frames, t0_ns=int(t0), metadata=metadata, findings=all_findings,
+                    types=dec.types, encoding=encoding, source=p)
+    if strict:
+        _raise_if_errors(all_findings, p)
+    return LogRead(flight, scan)
+
+
+def _decode_channels(scan: McapScan, selected: set[str] | None,
+                     catalog: Mapping[str, MessageType], p: str) -> _Decoded:
+    """Decode every wanted channel (payloads released as they are decoded)."""
+    out = _Decoded({}, {}, set(), [], 0)
     ignored: list[str] = []
-    wanted_messages = 0
     for cid, ch in sorted(scan.channels.items()):
         if selected is not None and ch.topic not in selected:
             continue
         schema = scan.schemas.get(ch.schema_id)
-        mtype = _type_of(ch, schema)
+        mtype = _type_of(ch, schema, catalog)
         spec = PROFILE_TOPICS.get(ch.topic)
         if mtype is None:
             sname = schema.name if schema else "(no schema)"
             if spec is not None:
-                findings.append(Finding("error", "wrong_type", ch.topic,
-                                        f"schema {sname} is not the profile's {spec.type}: "
-                                        "topic skipped"))
+                out.findings.append(Finding("error", "wrong_type", ch.topic,
+                                            f"schema {sname} is not the profile's {spec.type}: "
+                                            "topic skipped"))
             else:
                 ignored.append(f"{ch.topic} ({sname})")
             continue
         if spec is not None and mtype.name != spec.type:
-            findings.append(Finding("error", "wrong_type", ch.topic,
-                                    f"schema {mtype.name} is not the profile's {spec.type}: "
-                                    "topic skipped"))
+            out.findings.append(Finding("error", "wrong_type", ch.topic,
+                                        f"schema {mtype.name} is not the profile's "
+                                        f"{spec.type}: topic skipped"))
             continue
-        dec = DECODERS.get(ch.message_encoding)
-        if dec is None:
-            findings.append(Finding("info", "unsupported_encoding", ch.topic,
-                                    f"message encoding {ch.message_encoding!r} has no decoder: "
-                                    "ignored"))
+        codec = DECODERS.get(ch.message_encoding)
+        if codec is None:
+            out.findings.append(Finding("info", "unsupported_encoding", ch.topic,
+                                        f"message encoding {ch.message_encoding!r} has no "
+                                        "decoder: ignored"))
             continue
-        state = dec.prepare(ch.topic, schema, mtype, p)  # raises MissingFieldError
-        types[ch.topic] = mtype.name
-        encodings.add(ch.message_encoding)
+        state = codec.prepare(ch.topic, schema, mtype, p)  # raises MissingFieldError
+        out.types[ch.topic] = mtype.name
+        out.encodings.add(ch.message_encoding)
         pay = scan.payloads.pop(cid, None)  # released once decoded: lower peak memory
         if pay is None or len(pay) == 0:
-            decoded.setdefault(ch.topic, [])
+            out.parts.setdefault(ch.topic, [])
             continue
-        wanted_messages += len(pay)
-        res = dec.decode(state, pay)
+        out.wanted_messages += len(pay)
+        res = codec.decode(state, pay)
         lt_bad = pay.log_time_ns[np.asarray(res.undecodable, np.int64)]
         n_pay = len(pay)
         del pay
         if res.undecodable:
-            findings.append(Finding("error", "undecodable", ch.topic,
-                                    f"{len(res.undecodable)} of {n_pay} messages do not "
-                                    f"decode ({res.undecodable_reason}): dropped",
-                                    _LogTime(int(lt_bad.min())),  # type: ignore[arg-type]
-                                    _LogTime(int(lt_bad.max()))))  # type: ignore[arg-type]
-        decoded.setdefault(ch.topic, []).append((cid, res.stamp_ns, res.columns))
+            out.findings.append(Finding("error", "undecodable", ch.topic,
+                                        f"{len(res.undecodable)} of {n_pay} messages do not "
+                                        f"decode ({res.undecodable_reason}): dropped",
+                                        _LogTime(int(lt_bad.min())),  # type: ignore[arg-type]
+                                        _LogTime(int(lt_bad.max()))))  # type: ignore[arg-type]
+        out.parts.setdefault(ch.topic, []).append((cid, res.stamp_ns, res.columns))
     if ignored:
-        findings.append(Finding("info", "ignored_topic", None,
-                                f"channels of unregistered types ignored: {', '.join(ignored)}"))
-    # t0: first stamp among the topics read
-    firsts = [int(s.min()) for parts in decoded.values() for _, s, _ in parts if s.size]
-    if wanted_messages and not firsts:
+        out.findings.append(Finding("info", "ignored_topic", None,
+                                    "channels of unregistered types ignored: "
+                                    f"{', '.join(ignored)}"))
+    return out
+
+
+def _check_usable(scan: McapScan, p: str, wanted: bool, any_stamp: bool) -> None:
+    """LogUnusableError when nothing of the log can be read, naming why."""
+    if wanted and not any_stamp:
         raise LogUnusableError("no message of the profile's topics decodes", path=p)
-    if not firsts and not sum(scan.message_counts.values()):
-        if scan.truncated_at is not None:
-            first_op = _opcode_after_magic(p) if scan.truncated_at == len(MAGIC) else None
-            if first_op is not None and first_op != OP_HEADER:
-                raise LogUnusableError(f"no MCAP header record after the magic (byte "
-                                       f"{len(MAGIC)} holds opcode 0x{first_op:02x}): corrupt, "
-                                       "or not an MCAP file", path=p)
-            raise LogUnusableError(f"truncated at byte {scan.truncated_at} of {scan.size}, "
-                                   "before any message", path=p)
-        if scan.corrupt_chunks:
-            raise LogUnusableError(f"all {len(scan.corrupt_chunks)} chunk(s) corrupt "
-                                   f"({scan.corrupt_chunks[0].reason}): nothing decodable",
-                                   path=p)
-    t0 = min(firsts) if firsts else 0
+    n_messages: int = sum(scan.message_counts.values())
+    if any_stamp or n_messages:
+        return
+    if scan.truncated_at is not None:
+        first_op = _opcode_after_magic(p) if scan.truncated_at == len(MAGIC) else None
+        if first_op is not None and first_op != OP_HEADER:
+            raise LogUnusableError(f"no MCAP header record after the magic (byte "
+                                   f"{len(MAGIC)} holds opcode 0x{first_op:02x}): corrupt, "
+                                   "or not an MCAP file", path=p)
+        raise LogUnusableError(f"truncated at byte {scan.truncated_at} of {scan.size}, "
+                               "before any message", path=p)
+    if scan.corrupt_chunks:
+        raise LogUnusableError(f"all {len(scan.corrupt_chunks)} chunk(s) corrupt "
+                               f"({scan.corrupt_chunks[0].reason}): nothing decodable",
+                               path=p)
+
+
+def _frames(dec: _Decoded, t0: int, catalog: Mapping[str, MessageType]
+            ) -> dict[str, pd.DataFrame]:
+    """One DataFrame per topic (channels of one topic concatenated), index t_s from t0."""
     frames: dict[str, pd.DataFrame] = {}
-    for topic, parts in decoded.items():
-        mtype = registered_type(types[topic])
-        assert mtype is not None
+    for topic, parts in dec.parts.items():
+        mtype = catalog[dec.types[topic]]
         if len(parts) > 1:
-            findings.append(Finding("info", "multiple_channels", topic,
-                                    f"recorded on {len(parts)} channels: concatenated"))
+            dec.findings.append(Finding("info", "multiple_channels", topic,
+                                        f"recorded on {len(parts)} channels: concatenated"))
         if parts:
             stamp = np.concatenate([s for _, s, _ in parts]) if len(parts) > 1 else parts[0][1]
             cols = {c: (np.concatenate([cc[c] for _, _, cc in parts]) if len(parts) > 1
@@ -165,18 +220,23 @@ def read_log(path: str | os.PathLike[str], topics: Iterable[str] | None = None,
             cols = {c: np.zeros(0, mtype.column_dtype(c)) for c in mtype.column_names}
         index = pd.Index((stamp - t0) / 1e9, name="t_s", dtype=np.float64)
         frames[topic] = pd.DataFrame(cols, index=index, copy=False)
-    # scan-level findings, with times relative to t0
-    all_findings: list[Finding] = []
+    return frames
+
+
+def _scan_findings(scan: McapScan, frames: Mapping[str, pd.DataFrame], t0: int
+                   ) -> list[Finding]:
+    """Scan-level findings (truncation, corrupt chunks, orphans), times relative to t0."""
+    out: list[Finding] = []
     t_end = max((float(df.index.max()) for df in frames.values() if len(df)), default=None)
     if scan.truncated_at is not None:
         tail = f"data ends at t = {t_end:.3f} s" if t_end is not None else "no data before it"
-        all_findings.append(Finding("error", "truncated", None,
-                                    f"truncated at byte {scan.truncated_at} of {scan.size}, "
-                                    f"{tail}", t_end, None))
+        out.append(Finding("error", "truncated", None,
+                           f"truncated at byte {scan.truncated_at} of {scan.size}, {tail}",
+                           t_end, None))
     if scan.summary_truncated_at is not None:
-        all_findings.append(Finding("warning", "truncated_summary", None,
-                                    f"truncated at byte {scan.summary_truncated_at} of "
-                                    f"{scan.size}, after the data section: all data present"))
+        out.append(Finding("warning", "truncated_summary", None,
+                           f"truncated at byte {scan.summary_truncated_at} of "
+                           f"{scan.size}, after the data section: all data present"))
     for cc in scan.corrupt_chunks:
         if cc.end_ns:
             a, b = (cc.start_ns - t0) / 1e9, (cc.end_ns - t0) / 1e9
@@ -184,56 +244,55 @@ def read_log(path: str | os.PathLike[str], topics: Iterable[str] | None = None,
         else:
             a = b = None  # type: ignore[assignment]
             lost = "time range unknown"
-        all_findings.append(Finding("error", "corrupt_chunk", None,
-                                    f"chunk at byte {cc.offset} skipped ({cc.reason}): {lost}",
-                                    a, b))
+        out.append(Finding("error", "corrupt_chunk", None,
+                           f"chunk at byte {cc.offset} skipped ({cc.reason}): {lost}", a, b))
     if scan.orphan_messages:
-        all_findings.append(Finding("warning", "orphan_messages", None,
-                                    f"{scan.orphan_messages} message record(s) on an undefined "
-                                    "channel or too short: ignored"))
-    for f in findings:
-        if isinstance(f.t_start_s, _LogTime):
-            f = Finding(f.severity, f.code, f.topic, f.message + " (log time "
-                        f"{(int(f.t_start_s) - t0) / 1e9:.3f} to "
-                        f"{(int(f.t_end_s) - t0) / 1e9:.3f} s)",  # type: ignore[arg-type]
-                        (int(f.t_start_s) - t0) / 1e9, (int(f.t_end_s) - t0) / 1e9)  # type: ignore[arg-type]
-        all_findings.append(f)
+        out.append(Finding("warning", "orphan_messages", None,
+                           f"{scan.orphan_messages} message record(s) on an undefined "
+                           "channel or too short: ignored"))
+    return out
+
+
+def _relative(f: Finding, t0: int) -> Finding:
+    """A decoding finding with its log times (ns) turned into t_s."""
+    if not isinstance(f.t_start_s, _LogTime):
+        return f
+    return Finding(f.severity, f.code, f.topic, f.message + " (log time "
+                   f"{(int(f.t_start_s) - t0) / 1e9:.3f} to "
+                   f"{(int(f.t_end_s) - t0) / 1e9:.3f} s)",  # type: ignore[arg-type]
+                   (int(f.t_start_s) - t0) / 1e9, (int(f.t_end_s) - t0) / 1e9)  # type: ignore[arg-type]
+
+
+def _profile_findings(scan: McapScan, selected: set[str] | None) -> list[Finding]:
+    """No profile topic at all, or a required one missing."""
     present = {ch.topic for ch in scan.channels.values()}
     if not any(t in PROFILE_TOPICS for t in present):
-        all_findings.append(Finding("warning", "no_profile_topics", None,
-                                    "no channel of the TAQS profile in the file"))
-    else:
-        for topic, spec in PROFILE_TOPICS.items():
-            if spec.required and topic not in present and (selected is None or topic in selected):
-                all_findings.append(Finding("warning", "missing_topic", topic,
-                                            f"required topic ({spec.type}) is not in the log"))
-    all_findings.extend(quality_findings(frames))
-    encoding = None
-    if len(encodings) == 1:
-        encoding = _ENCODING_NAMES.get(next(iter(encodings)))
-    metadata: dict[str, dict[str, str]] = {}
-    for name, md in scan.metadata:
-        metadata.setdefault(name, {}).update(md)
-    flight = Flight(topics=frames, t0_ns=int(t0), metadata=metadata, findings=all_findings,
-                    types=types, encoding=encoding, source=p)
-    if strict:
-        errors = [f for f in all_findings if f.severity == "error"]
-        if errors:
-            more = f" (and {len(errors) - 1} more error findings)" if len(errors) > 1 else ""
-            raise DataQualityError(f"strict: {errors[0].code}: "
-                                   f"{(errors[0].topic + ': ') if errors[0].topic else ''}"
-                                   f"{errors[0].message}{more}", path=p)
-    return LogRead(flight, scan)
+        return [Finding("warning", "no_profile_topics", None,
+                        "no channel of the TAQS profile in the file")]
+    return [Finding("warning", "missing_topic", topic,
+                    f"required topic ({spec.type}) is not in the log")
+            for topic, spec in PROFILE_TOPICS.items()
+            if spec.required and topic not in present and (selected is None or topic in selected)]
+
+
+def _raise_if_errors(findings: list[Finding], p: str) -> None:
+    errors = [f for f in findings if f.severity == "error"]
+    if errors:
+        more = f" (and {len(errors) - 1} more error findings)" if len(errors) > 1 else ""
+        raise DataQualityError(f"strict: {errors[0].code}: "
+                               f"{(errors[0].topic + ': ') if errors[0].topic else ''}"
+                               f"{errors[0].message}{more}", path=p)
 
 
 class _LogTime(int):
     """A log time (ns) in a finding awaiting conversion to t_s."""
 
 
-def _type_of(ch: Channel, schema: Schema | None):
+def _type_of(ch: Channel, schema: Schema | None,
+             catalog: Mapping[str, MessageType]) -> MessageType | None:
     if schema is None:
         return None
-    return registered_type(normalize_type_name(schema.name))
+    return catalog.get(normalize_type_name(schema.name))
 
 
 def _opcode_after_magic(path: str | os.PathLike[str]) -> int | None:
