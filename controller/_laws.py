@@ -8,6 +8,8 @@ from __future__ import annotations
 
 import math
 
+from taqs.rotation import wrap_angle_scalar
+
 __all__ = [
     "euler_rates_zyx",
     "height_thrust",
@@ -120,6 +122,5 @@ def euler_rates_zyx(phi: float, theta: float, p: float, q: float, r: float
     return p + a * math.sin(theta) / ct, q * cphi - r * sphi, a / ct
 
 
-def wrap_angle(a: float) -> float:
-    """Angle wrapped to [-pi, pi), rad."""
-    return (a + math.pi) % (2.0 * math.pi) - math.pi
+#: angle wrapped to [-pi, pi), rad (the shared ``taqs.rotation`` form)
+wrap_angle = wrap_angle_scalar

@@ -22,6 +22,7 @@ from numba import njit
 from taqs.estimation._rotation import (
     _mm3, _mv3, quat_exp, quat_multiply, quat_to_R, skew, so3_exp, so3_right_jacobian,
 )
+from taqs.rotation import wrap_angle_scalar
 
 __all__ = [
     "BA",
@@ -62,10 +63,8 @@ P, V, Q, BG, BA = slice(0, 3), slice(3, 6), slice(6, 10), slice(10, 13), slice(1
 DP, DV, DTH, DBG, DBA = 0, 3, 6, 9, 12
 
 
-@njit(cache=True)
-def wrap_angle(a: float) -> float:
-    """Wrap an angle (rad) to [-pi, pi)."""
-    return (a + math.pi) % (2.0 * math.pi) - math.pi
+#: one angle wrapped to [-pi, pi) (the kernel's compiled ``taqs.rotation.wrap_angle_scalar``)
+wrap_angle = njit(cache=True)(wrap_angle_scalar)
 
 
 @njit(cache=True)

@@ -13,6 +13,8 @@ import math
 import numpy as np
 from numba import njit
 
+from taqs.rotation import euler_zyx_from_quaternion
+
 __all__ = [
     "R_from_euler_zyx",
     "euler_zyx_from_R",
@@ -240,13 +242,6 @@ def euler_zyx_from_quat(q: np.ndarray) -> np.ndarray:
 
 
 def euler_zyx_from_quaternions(q: np.ndarray) -> np.ndarray:
-    """ZYX Euler angles (N, 3) of unit quaternions (N, 4) (w, x, y, z), vectorised NumPy."""
-    q = np.asarray(q, dtype=float)
-    w, x, y, z = q[:, 0], q[:, 1], q[:, 2], q[:, 3]
-    r21 = 2.0 * (y * z + w * x)
-    r22 = 1.0 - 2.0 * (x * x + y * y)
-    r20 = 2.0 * (x * z - w * y)
-    r10 = 2.0 * (x * y + w * z)
-    r00 = 1.0 - 2.0 * (y * y + z * z)
-    return np.column_stack([np.arctan2(r21, r22), -np.arcsin(np.clip(r20, -1.0, 1.0)),
-                            np.arctan2(r10, r00)])
+    """ZYX Euler angles (N, 3) of unit quaternions (N, 4) (w, x, y, z), vectorised NumPy
+    (``taqs.rotation.euler_zyx_from_quaternion``)."""
+    return euler_zyx_from_quaternion(np.asarray(q, dtype=float).reshape(-1, 4))

@@ -28,6 +28,8 @@ from typing import Literal
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from taqs.rotation import euler_zyx_from_quaternion, wrap_angle
+
 __all__ = [
     "FrameKind",
     "euler_zyx_from_quaternion",
@@ -40,12 +42,6 @@ __all__ = [
 FrameKind = Literal["body", "world", "position", "quaternion", "euler", "yaw", "yaw_rate"]
 
 _F = np.diag([1.0, -1.0, -1.0])
-
-
-def wrap_angle(angle_rad: ArrayLike) -> NDArray[np.float64]:
-    """Wrap angles to [-pi, pi). NaN stays NaN."""
-    a = np.asarray(angle_rad, dtype=np.float64)
-    return (a + np.pi) % (2.0 * np.pi) - np.pi
 
 
 def _rz(yaw_rad: float) -> NDArray[np.float64]:
@@ -91,26 +87,6 @@ def rotation_from_quaternion(q: ArrayLike) -> NDArray[np.float64]:
         np.stack([2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)], -1),
         np.stack([2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)], -1),
     ], -2)
-
-
-def euler_zyx_from_quaternion(q: ArrayLike) -> NDArray[np.float64]:
-    """ZYX Euler angles ``(phi, theta, psi)`` (rad) of ``R = Rz(psi) Ry(theta) Rx(phi)``.
-
-    Parameters
-    ----------
-    q : array_like, shape (..., 4)
-        ``[w, x, y, z]``.
-
-    Returns
-    -------
-    ndarray, shape (..., 3)
-        roll, pitch in [-pi/2, pi/2], yaw in (-pi, pi].
-    """
-    R = rotation_from_quaternion(q)
-    phi = np.arctan2(R[..., 2, 1], R[..., 2, 2])
-    theta = -np.arcsin(np.clip(R[..., 2, 0], -1.0, 1.0))
-    psi = np.arctan2(R[..., 1, 0], R[..., 0, 0])
-    return np.stack([phi, theta, psi], axis=-1)
 
 
 def quaternion_from_euler_zyx(euler_rad: ArrayLike) -> NDArray[np.float64]:

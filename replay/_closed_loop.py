@@ -26,6 +26,7 @@ from taqs.replay._trajectory import STATE_COLUMNS, References, Trajectory
 from taqs.sim._params import P
 from taqs.errors import ConfigError
 from taqs.progress import ProgressCallback
+from taqs.rotation import euler_zyx_from_unit_quaternion
 
 if TYPE_CHECKING:
     from taqs.replay._disturbance import Disturbance
@@ -123,16 +124,8 @@ class ClosedLoopResult:
     label: str = ""
 
 
-def euler_from_quat(q: np.ndarray) -> tuple[float, float, float]:
-    """ZYX Euler angles (phi, theta, psi) of a unit quaternion q_WB = (w, x, y, z)."""
-    w, x, y, z = q.tolist() if isinstance(q, np.ndarray) else q
-    r20 = 2.0 * (x * z - w * y)
-    r21 = 2.0 * (y * z + w * x)
-    r22 = 1.0 - 2.0 * (x * x + y * y)
-    r10 = 2.0 * (x * y + w * z)
-    r00 = 1.0 - 2.0 * (y * y + z * z)
-    theta = -math.asin(max(-1.0, min(1.0, r20)))
-    return math.atan2(r21, r22), theta, math.atan2(r10, r00)
+#: ZYX Euler angles (phi, theta, psi) of a unit quaternion q_WB = (w, x, y, z)
+euler_from_quat = euler_zyx_from_unit_quaternion
 
 
 def initial_plant_state(traj: Trajectory, i: int, thrust_n: np.ndarray) -> np.ndarray:

@@ -14,13 +14,9 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from taqs.errors import ConfigError
+from taqs.rotation import wrap_angle
 
 __all__ = ["ChannelError", "Comparison", "compare_trajectories", "error_stats", "wrap_angle"]
-
-
-def wrap_angle(a: np.ndarray) -> np.ndarray:
-    """Wrap angles (rad) to [-pi, pi)."""
-    return (np.asarray(a, dtype=float) + np.pi) % (2.0 * np.pi) - np.pi
 
 
 @dataclass(frozen=True)

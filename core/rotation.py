@@ -1,0 +1,73 @@
+"""Angles and rotations every package shares (one place): wrapping, quaternion to Euler.
+
+Conventions (``docs/architecture.md``): Euler ZYX, ``R_WB = Rz(psi) Ry(theta) Rx(phi)``;
+quaternions ``q_WB = [w, x, y, z]`` (Hamilton). The numba kernels compile the scalar forms
+here (``numba.njit(wrap_angle_scalar)``) rather than restating them.
+
+>>> round(wrap_angle_scalar(3 * math.pi / 2), 12) == round(-math.pi / 2, 12)
+True
+>>> euler_zyx_from_unit_quaternion([1.0, 0.0, 0.0, 0.0])
+(0.0, -0.0, 0.0)
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from typing import overload
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+__all__ = ["euler_zyx_from_quaternion", "euler_zyx_from_unit_quaternion", "wrap_angle",
+           "wrap_angle_scalar"]
+
+
+def wrap_angle_scalar(a: float) -> float:
+    """One angle (rad) wrapped to [-pi, pi) (plain arithmetic: numba compiles it as it is)."""
+    return (a + math.pi) % (2.0 * math.pi) - math.pi
+
+
+@overload
+def wrap_angle(a: float) -> float: ...
+@overload
+def wrap_angle(a: ArrayLike) -> NDArray[np.float64]: ...
+def wrap_angle(a):  # type: ignore[no-untyped-def]
+    """Angles (rad) wrapped to [-pi, pi): a float for a float, else a float64 array.
+    NaN stays NaN."""
+    if isinstance(a, float | int) and not isinstance(a, bool):
+        return wrap_angle_scalar(float(a))
+    return (np.asarray(a, dtype=np.float64) + np.pi) % (2.0 * np.pi) - np.pi
+
+
+def euler_zyx_from_quaternion(q: ArrayLike) -> NDArray[np.float64]:
+    """ZYX Euler angles ``(phi, theta, psi)`` (rad) of quaternions ``[w, x, y, z]``.
+
+    Parameters
+    ----------
+    q : array_like, shape (..., 4)
+        Normalised here (q and -q give the same angles).
+
+    Returns
+    -------
+    ndarray, shape (..., 3)
+        roll, pitch in [-pi/2, pi/2], yaw in (-pi, pi].
+    """
+    qa = np.asarray(q, dtype=np.float64)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        qa = qa / np.linalg.norm(qa, axis=-1, keepdims=True)
+    w, x, y, z = np.moveaxis(qa, -1, 0)
+    phi = np.arctan2(2 * (y * z + w * x), 1 - 2 * (x * x + y * y))
+    theta = -np.arcsin(np.clip(2 * (x * z - w * y), -1.0, 1.0))
+    psi = np.arctan2(2 * (x * y + w * z), 1 - 2 * (y * y + z * z))
+    return np.stack([phi, theta, psi], axis=-1)
+
+
+def euler_zyx_from_unit_quaternion(q: Sequence[float] | NDArray[np.float64]
+                                   ) -> tuple[float, float, float]:
+    """:func:`euler_zyx_from_quaternion` of one unit quaternion, in plain floats (the fast
+    path of step-by-step loops)."""
+    w, x, y, z = q.tolist() if isinstance(q, np.ndarray) else (float(v) for v in q)
+    theta = -math.asin(max(-1.0, min(1.0, 2.0 * (x * z - w * y))))
+    return (math.atan2(2.0 * (y * z + w * x), 1.0 - 2.0 * (x * x + y * y)), theta,
+            math.atan2(2.0 * (x * y + w * z), 1.0 - 2.0 * (y * y + z * z)))
