@@ -11,6 +11,7 @@ from taqs.estimation._result import (
     AccuracySummary, InnovationTrace, NeesSummary, SensorConsistency, StateTrajectory,
 )
 from taqs.estimation._rotation import quat_from_euler_zyx
+from taqs.flightlog._columns import STATE_KINEMATIC_COLUMNS
 
 __all__ = [
     "accuracy_against_truth",
@@ -23,8 +24,7 @@ __all__ = [
 #: for its time-correlated residuals so its NIS sits low by construction), not sensors
 PSEUDO_SENSORS = ("zupt", "level", "drag")
 
-TRUTH_COLUMNS = ("x_m", "y_m", "z_m", "vx_m_s", "vy_m_s", "vz_m_s", "phi_rad", "theta_rad",
-                 "psi_rad")
+TRUTH_COLUMNS = STATE_KINEMATIC_COLUMNS[:9]  # position, velocity, Euler
 
 
 def sensor_consistency(trace: InnovationTrace, skipped: dict[str, int]) -> SensorConsistency:

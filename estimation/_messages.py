@@ -24,6 +24,7 @@ import numpy as np
 import pandas as pd
 
 from taqs.estimation._result import EstimationResult
+from taqs.flightlog._columns import VEHICLE_STATE_COLUMNS
 from taqs.flightlog._toolkit_types import (
     EKF_INNOVATION, EKF_STATUS, INNOVATION_COLUMNS, STATUS_COLUMNS,
 )
@@ -40,9 +41,7 @@ __all__ = [
 INNOVATION_TYPE = EKF_INNOVATION.name
 STATUS_TYPE = EKF_STATUS.name
 
-_VEHICLE_STATE_COLUMNS = ["x_m", "y_m", "z_m", "vx_m_s", "vy_m_s", "vz_m_s", "phi_rad",
-                          "theta_rad", "psi_rad", "p_rad_s", "q_rad_s", "r_rad_s",
-                          "thrust1_n", "thrust2_n", "thrust3_n", "thrust4_n"]
+_VEHICLE_STATE_COLUMNS = list(VEHICLE_STATE_COLUMNS)
 
 
 def register_types() -> None:

@@ -26,7 +26,9 @@ __all__ = [
     "PROFILE_TYPES",
     "RANGE",
     "SETPOINT",
+    "STATE_KINEMATIC_COLUMNS",
     "VEHICLE_STATE",
+    "VEHICLE_STATE_COLUMNS",
     "TopicSpec",
     "profile_columns",
     "topic_spec",
@@ -160,6 +162,11 @@ VEHICLE_STATE: MessageType = register_message_type(
     + [(f"thrust{i + 1}_n", f"thrust[{i}]") for i in range(4)],
     frame_id="world",
 )
+
+#: columns of a VehicleState table (``/state_estimate``, ``/ground_truth``), message order
+VEHICLE_STATE_COLUMNS: tuple[str, ...] = tuple(VEHICLE_STATE.column_names)
+#: its kinematic part (position W, velocity W, ZYX Euler, body rates B), without the thrusts
+STATE_KINEMATIC_COLUMNS: tuple[str, ...] = VEHICLE_STATE_COLUMNS[:12]
 
 PROFILE_TYPES: dict[str, MessageType] = {mt.name: mt for mt in (
     IMU, MAG, RANGE, OPTICAL_FLOW, POINT_STAMPED, SETPOINT, CONTROL_OUTPUT, VEHICLE_STATE)}

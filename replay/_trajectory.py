@@ -14,15 +14,13 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
+from taqs.flightlog._columns import STATE_KINEMATIC_COLUMNS
 from taqs.errors import MissingTopicError, ProfileError
 
 __all__ = ["STATE_COLUMNS", "References", "Trajectory", "zoh"]
 
 #: columns of a VehicleState table (``/state_estimate``, ``/ground_truth``) in Trajectory order
-STATE_COLUMNS: tuple[str, ...] = (
-    "x_m", "y_m", "z_m", "vx_m_s", "vy_m_s", "vz_m_s", "phi_rad", "theta_rad", "psi_rad",
-    "p_rad_s", "q_rad_s", "r_rad_s",
-)
+STATE_COLUMNS: tuple[str, ...] = STATE_KINEMATIC_COLUMNS
 
 
 def zoh(t_new: np.ndarray, t: np.ndarray, y: np.ndarray) -> np.ndarray:

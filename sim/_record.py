@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pandas as pd
 
+from taqs.flightlog import PROFILE_TOPICS, profile_columns
 from taqs.sim._closed_loop import LoopLog
 
 __all__ = ["T0_NS", "TOPIC_TYPES", "flight_from_log"]
@@ -25,25 +26,9 @@ TOPIC_TYPES: dict[str, str] = {
     "/ground_truth": "taqs_msgs/msg/VehicleState",
 }
 
-_STATE_COLS = ["x_m", "y_m", "z_m", "vx_m_s", "vy_m_s", "vz_m_s", "phi_rad", "theta_rad",
-               "psi_rad", "p_rad_s", "q_rad_s", "r_rad_s", "thrust1_n", "thrust2_n",
-               "thrust3_n", "thrust4_n"]
-#: column names per topic, in the order the loop records them (docs/architecture.md)
-COLUMNS: dict[str, list[str]] = {
-    "/imu": ["gyro_x_rad_s", "gyro_y_rad_s", "gyro_z_rad_s", "accel_x_m_s2", "accel_y_m_s2",
-             "accel_z_m_s2"],
-    "/mag": ["mag_x_t", "mag_y_t", "mag_z_t"],
-    "/sonar": ["range_m", "min_range_m", "max_range_m"],
-    "/flow": ["integration_time_s", "flow_x_rad_s", "flow_y_rad_s", "quality"],
-    "/position": ["x_m", "y_m", "z_m"],
-    "/setpoint": ["x_m", "y_m", "z_m", "vx_m_s", "vy_m_s", "vz_m_s", "ax_m_s2", "ay_m_s2",
-                  "az_m_s2", "yaw_rad", "yaw_rate_rad_s", "yaw_acc_rad_s2"],
-    "/control": ["thrust1_n", "thrust2_n", "thrust3_n", "thrust4_n", "u1_n", "u2_n", "u3_n",
-                 "u4_n", "phi_d_rad", "theta_d_rad", "psi_d_rad", "u_pd1_n", "u_pd2_n",
-                 "u_pd3_n", "u_sc1_n", "u_sc2_n", "u_sc3_n", "armed"],
-    "/state_estimate": _STATE_COLS,
-    "/ground_truth": _STATE_COLS,
-}
+#: column names per topic, in the order the loop records them: the profile's (one place,
+#: ``flightlog.columns``)
+COLUMNS: dict[str, list[str]] = {t: profile_columns(t) for t in PROFILE_TOPICS}
 
 
 def _frame(t: np.ndarray, v: np.ndarray, cols: list[str]) -> pd.DataFrame:

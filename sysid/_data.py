@@ -16,14 +16,14 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
+from taqs.flightlog._columns import STATE_KINEMATIC_COLUMNS
 from taqs.errors import MissingTopicError, NotIdentifiableError, ProfileError
 
 from ._filters import lowpass
 
 __all__ = ["ChannelData", "channel_data_from_arrays", "channel_data_from_flight"]
 
-_STATE_COLS = ("x_m", "y_m", "z_m", "vx_m_s", "vy_m_s", "vz_m_s", "phi_rad", "theta_rad",
-               "psi_rad", "p_rad_s", "q_rad_s", "r_rad_s")
+_STATE_COLS = STATE_KINEMATIC_COLUMNS
 
 
 @dataclass(frozen=True)
