@@ -4,10 +4,10 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import sys
 from pathlib import Path
 
+from taqs.sim._files import truth_path, write_simulation
 from taqs.errors import ConfigError
 
 __all__ = ["add_parser", "run", "truth_path", "write_simulation"]
@@ -32,32 +32,6 @@ the controller was given, not the truth. Same seed, same flight.
 ({"position": {"kzd": 20}} or {"kzd": 20}); fields left out keep their defaults: the
 simulator's sample gains (the paper's, but kzp = 6, kzd = 5 and kxp = kyp = 1.5; see
 docs/reproduce-paper.md), or with --paper-gains the paper's own."""
-
-
-def truth_path(log_path: str | os.PathLike[str]) -> Path:
-    """Where the truth of ``log_path`` goes: its stem + ``.truth.json`` in the same folder."""
-    p = Path(log_path)
-    return p.with_name(p.stem + ".truth.json")
-
-
-def write_simulation(result, path: str | os.PathLike[str], encoding: str = "ros2",
-                     progress=None) -> Path:
-    """Write a :class:`sim.SimResult`'s flight to ``path`` and its truth beside it (atomic).
-
-    Returns the path of the truth file. If the truth cannot be written, the log just written
-    is removed again: a log is never left without its truth.
-    """
-    from taqs.flightlog import write_flight, write_text_atomic
-
-    tp = truth_path(path)
-    text = json.dumps(result.truth_dict(), indent=2, sort_keys=True) + "\n"
-    write_flight(result.flight, path, encoding=encoding, progress=progress)
-    try:
-        write_text_atomic(tp, text)
-    except BaseException:
-        Path(path).unlink(missing_ok=True)
-        raise
-    return tp
 
 
 def add_parser(subparsers: argparse._SubParsersAction) -> None:

@@ -22,7 +22,7 @@ Sensors, estimator, references, excitation
     sim.closed_loop            run_closed_loop: the 100 Hz loop around the 1 kHz plant
 
 Regenerate the sample flights: ``python -m taqs.sim.make_samples``; the paper's figures:
-``python -m taqs.sim.reproduce`` (writes docs/reproduce-paper.md).
+``python -m taqs.replay.reproduce`` (writes docs/reproduce-paper.md).
 """
 
 from taqs.sim._flights import CASES, SAMPLE_GAINS, FlightSpec, SimResult, flight_spec, simulate

@@ -66,8 +66,8 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     import tempfile
 
+    from taqs.sim._files import write_simulation
     from taqs.sim._flights import simulate
-    from taqs.cli._cmd_simulate import write_simulation
 
     names = {s.name for s in SAMPLES}
     if args.only:

@@ -151,7 +151,7 @@ def test_reproduce_page_claims_hold_for_the_loops() -> None:
     # docs/reproduce-paper.md says: the paper's height loop is unstable on the true plant at
     # 25 Hz, the nearest gains' is stable and damped; every loop of the nearest gains is stable
     from taqs.controller import ControllerGains
-    from taqs.sim.reproduce import loop_rows
+    from taqs.replay.reproduce import loop_rows
 
     paper = {name: (stable, zeta) for _, name, stable, _, zeta in
              loop_rows(ControllerGains(), "paper")}
