@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping
-from typing import Any
 
 import numpy as np
 import pandas as pd
@@ -19,6 +18,7 @@ from taqs.estimation._consistency import (
 from taqs.estimation._events import build_events, imu_from_table, initial_state
 from taqs.estimation._result import EstimationResult, InnovationTrace, StateTrajectory
 from taqs.estimation._rotation import euler_zyx_from_quaternions
+from taqs.flightlog import Flight
 from taqs.errors import ConfigError, MissingTopicError
 from taqs.progress import ProgressCallback
 
@@ -28,7 +28,7 @@ BACKENDS = ("numba", "filterpy")
 _CHUNK = 4096
 
 
-def _topics(flight: Any) -> Mapping[str, pd.DataFrame]:
+def _topics(flight: Flight) -> Mapping[str, pd.DataFrame]:
     topics = getattr(flight, "topics", flight)
     if not isinstance(topics, Mapping):
         raise TypeError("flight must be a flightlog.Flight or a mapping of topic -> DataFrame")
@@ -199,7 +199,7 @@ def _adapt_noise(params: np.ndarray, ev, status: np.ndarray, nis: np.ndarray) ->
     return out
 
 
-def run_ekf(flight: Any, config: EkfConfig | None = None, *, smooth: bool = True,
+def run_ekf(flight: Flight, config: EkfConfig | None = None, *, smooth: bool = True,
             backend: str = "numba", progress: ProgressCallback | None = None,
             airborne_height_m: float = 0.15) -> EstimationResult:
     """Replay the navigation EKF on a flight; smooth it with a fixed-interval RTS pass.

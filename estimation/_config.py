@@ -12,6 +12,7 @@ import dataclasses
 import math
 from dataclasses import dataclass, fields
 
+from taqs.flightlog import Flight
 from taqs.errors import ConfigError
 
 __all__ = ["EkfConfig"]
@@ -143,7 +144,7 @@ class EkfConfig:
         return cls(**base)  # type: ignore[arg-type]
 
     @classmethod
-    def default_for(cls, flight: object) -> EkfConfig:
+    def default_for(cls, flight: Flight) -> EkfConfig:
         """The defaults that fit ``flight``: :meth:`for_imported_px4` for a PX4 import
         (metadata ``taqs.flight`` ``source = px4_ulog``, as ``flightlog.import_ulog`` writes,
         kept through an MCAP round trip), else ``EkfConfig()``."""

@@ -15,6 +15,7 @@ import numpy as np
 import pandas as pd
 
 from taqs.flightlog._columns import STATE_KINEMATIC_COLUMNS
+from taqs.flightlog import Flight
 from taqs.errors import MissingTopicError, ProfileError
 
 __all__ = ["STATE_COLUMNS", "References", "Trajectory", "zoh"]
@@ -35,7 +36,7 @@ def zoh(t_new: np.ndarray, t: np.ndarray, y: np.ndarray) -> np.ndarray:
     return out
 
 
-def _frame(flight: Any, topic: str) -> pd.DataFrame | None:
+def _frame(flight: Flight, topic: str) -> pd.DataFrame | None:
     df = flight.topics.get(topic) if hasattr(flight, "topics") else None
     return df if df is not None and len(df) else None
 
@@ -105,7 +106,7 @@ class Trajectory:
                                thrust_n=thr, label=label or topic)
 
     @classmethod
-    def from_flight(cls, flight: Any, topic: str = "/state_estimate") -> Trajectory:
+    def from_flight(cls, flight: Flight, topic: str = "/state_estimate") -> Trajectory:
         """The trajectory recorded on ``topic`` of a :class:`flightlog.Flight`."""
         df = _frame(flight, topic)
         if df is None:
@@ -174,7 +175,7 @@ class References:
     armed: np.ndarray = field(default_factory=lambda: np.empty(0, dtype=bool))
 
     @classmethod
-    def from_flight(cls, flight: Any) -> References:
+    def from_flight(cls, flight: Flight) -> References:
         """From ``/setpoint`` (required) and ``/control`` (optional) of a Flight."""
         sp = _frame(flight, "/setpoint")
         if sp is None:

@@ -7,6 +7,7 @@ from typing import Any
 import numpy as np
 from scipy import stats
 
+from taqs.flightlog import Flight
 from taqs.pipeline import ekf_verdict
 from taqs.replay import Comparison, compare_trajectories
 from taqs.replay import STATE_COLUMNS, Trajectory
@@ -82,7 +83,7 @@ def nis_summary(s: SensorConsistency) -> dict[str, Any]:
     return out
 
 
-def _traj(flight: Any, topic: str) -> Trajectory | None:
+def _traj(flight: Flight, topic: str) -> Trajectory | None:
     df = flight.topics.get(topic)
     if df is None or not len(df):
         return None

@@ -7,6 +7,7 @@ from typing import Any
 
 import numpy as np
 
+from taqs.flightlog import Flight
 from taqs.flightlog._records import flight_record
 from taqs.pipeline import choose_state_source, ekf_observes_position, state_trajectory
 from taqs.replay import References, Trajectory
@@ -29,7 +30,7 @@ AIRBORNE_MARGIN_M = 0.05
 REST_HEIGHT_M = 0.11
 
 
-def _topics(flight: Any) -> dict[str, dict[str, Any]]:
+def _topics(flight: Flight) -> dict[str, dict[str, Any]]:
     out: dict[str, dict[str, Any]] = {}
     for name, df in sorted(getattr(flight, "topics", {}).items()):
         t = df.index.to_numpy(float) if len(df) else np.empty(0)
@@ -69,7 +70,7 @@ def best_trajectory(inp: ReportInputs) -> Trajectory | None:
         return inp.ekf.estimate if inp.ekf is not None else None
 
 
-def _traj(flight: Any, topic: str) -> Trajectory | None:
+def _traj(flight: Flight, topic: str) -> Trajectory | None:
     df = flight.topics.get(topic)
     if df is None or not len(df):
         return None
@@ -79,7 +80,7 @@ def _traj(flight: Any, topic: str) -> Trajectory | None:
         return None
 
 
-def _refs(flight: Any) -> References | None:
+def _refs(flight: Flight) -> References | None:
     try:
         return References.from_flight(flight)
     except (TaqsError, KeyError, ValueError):

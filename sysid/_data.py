@@ -17,6 +17,7 @@ import numpy as np
 import pandas as pd
 
 from taqs.flightlog._columns import STATE_KINEMATIC_COLUMNS
+from taqs.flightlog import Flight
 from taqs.errors import MissingTopicError, NotIdentifiableError, ProfileError
 
 from ._filters import lowpass
@@ -124,7 +125,7 @@ def _clean(df: pd.DataFrame) -> pd.DataFrame:
     return df[~df.index.duplicated(keep="last")]
 
 
-def _state_frame(flight: Any, estimate: Any | None) -> tuple[pd.DataFrame | None, str]:
+def _state_frame(flight: Flight, estimate: Any | None) -> tuple[pd.DataFrame | None, str]:
     if estimate is not None:
         if isinstance(estimate, pd.DataFrame):
             return estimate, "estimate"
@@ -143,7 +144,7 @@ def _state_frame(flight: Any, estimate: Any | None) -> tuple[pd.DataFrame | None
     return None, "none"
 
 
-def channel_data_from_flight(flight: Any, *, estimate: Any | None = None,
+def channel_data_from_flight(flight: Flight, *, estimate: Any | None = None,
                              rate_source: str = "gyro", state_source: str = "auto",
                              name: str | None = None) -> ChannelData:
     """Resample a flight's signals onto its IMU grid (or the /control grid, if slower).
