@@ -142,10 +142,72 @@ def replay_flight(flight: Flight, params: ParamsLike, *,
     progress : callable, optional
         ``progress(done, total)`` over the replays run.
     """
-    from taqs.controller import RobustController, RotorGeometry
-
     config = config or ReplayConfig()
-    md = dict(getattr(flight, "metadata", {}) or {})
+    setup = _setup(flight, params, recorded, gains, config)
+    config, recorded, params = setup.config, setup.recorded, setup.params
+    errors = setup.errors
+    model = identified_model(params, setup.metadata, geometry=setup.geometry)
+    flown = flown_controller(setup.metadata)
+    make = _controller_factory(setup)
+    # progress counts replays: the closed loop, the open loop, each what-if case
+    total = 2 + len(what_if_cases(what_if))
+
+    def tick(done: int) -> None:
+        if progress is not None:
+            progress(min(done, total), total)
+
+    ctl = _recorded_control(flight, setup.norm)
+    dist = _disturbance(recorded, ctl, model, config, errors) if disturbance else None
+    closed = None
+    try:
+        label = f"replay ({'PD + compensator' if flown == 'robust' else 'PD'})"
+        closed = replay_closed_loop(recorded, setup.refs, model,
+                                    make(setup.gains, flown == "robust"), config=config,
+                                    controller_name=flown, label=label, disturbance=dist)
+    except TaqsError as exc:
+        errors["closed_loop"] = str(exc)
+    tick(1)
+    opened = _open_loop(recorded, ctl, model, config, horizon_s, errors)
+    tick(2)
+    sweep: list[WhatIfCase] = []
+    if what_if != "none":
+        try:
+            sweep = run_what_if(recorded, setup.refs, params, setup.metadata, make, setup.gains,
+                                kind=what_if, rho=rho, config=config,
+                                reuse={flown: closed} if closed else None, disturbance=dist,
+                                progress=lambda k, n: tick(2 + k))
+        except TaqsError as exc:
+            errors["what_if"] = str(exc)
+        tick(total)
+    return ReplaySuite(model=model, gains=setup.gains, gains_source=setup.gains_source,
+                       controller=flown, recorded=recorded, closed_loop=closed,
+                       open_loop=opened, what_if=tuple(sweep), errors=errors, rho=rho,
+                       disturbance=dist, normalised=setup.norm)
+
+
+@dataclass
+class _Setup:
+    """What every replay of a flight shares: the inputs in the replay's units."""
+
+    metadata: dict[str, Any]
+    params: ParamsLike
+    recorded: Trajectory
+    refs: References
+    gains: Any
+    gains_source: str
+    geometry: Any
+    norm: NormalisedUnits | None
+    config: ReplayConfig
+    errors: dict[str, str]
+
+
+def _setup(flight: Flight, params: ParamsLike, recorded: Trajectory | None, gains: Any,
+           config: ReplayConfig) -> _Setup:
+    """Units, recording, references, gains and rotor geometry of the replay; a flight in
+    normalised units carried into rotor-command units (:mod:`replay.normalised`)."""
+    from taqs.controller import RotorGeometry
+
+    md = dict(flight.metadata or {})
     units = control_units(md)
     if units not in ("newton", "normalised"):
         raise ProfileError(f"commands in {units} units (taqs.vehicle control_units): the replay "
@@ -158,104 +220,99 @@ def replay_flight(flight: Flight, params: ParamsLike, *,
         geometry = RotorGeometry.from_metadata(md) if md.get("taqs.vehicle") else None
     except TaqsError:
         geometry = None
-    norm: NormalisedUnits | None = None
-    errors: dict[str, str] = {}
+    setup = _Setup(md, params, recorded, refs, g, g_src, geometry, None, config, {})
     if units == "normalised":
-        if geometry is None:
-            raise ProfileError("commands in normalised units need the rotor geometry "
-                               "(taqs.vehicle rotor{i}_x_m/_y_m/_spin) to be replayed",
-                               topic="/control")
-        params, md, norm = normalised_replay_inputs(params, md, geometry)
-        recorded = recorded.finite_filled()    # PX4's estimate has invalid stretches (NaN)
-        t_bad = implausible_from(recorded)
-        if t_bad is not None and (config.t_end_s is None or t_bad < config.t_end_s):
-            config = dataclasses.replace(config, t_end_s=t_bad)
-            errors["recording"] = (f"the recorded position jumps faster than "
-                                   f"{_MAX_SPEED_M_S:g} m/s at t = {t_bad:.2f} s (an invalid "
-                                   "estimate): the replay stops there")
-        refs = refs.velocity_only_filled(recorded)
-        if g_src.startswith("paper"):
-            g = rescaled_gains(g, norm)
-            g_src = ("paper (Section 5), PD gains rescaled by b^N (paper) / b (identified) "
-                     "to keep the paper's attitude poles")
-    vehicle = nominal_vehicle(md)
+        _to_rotor_units(setup)
+    return setup
+
+
+def _to_rotor_units(setup: _Setup) -> None:
+    """A PX4 flight (normalised commands): parameters, metadata and gains in rotor-command
+    units, the invalid stretches of PX4's estimate filled, the replay stopped where it jumps."""
+    if setup.geometry is None:
+        raise ProfileError("commands in normalised units need the rotor geometry "
+                           "(taqs.vehicle rotor{i}_x_m/_y_m/_spin) to be replayed",
+                           topic="/control")
+    setup.params, setup.metadata, setup.norm = normalised_replay_inputs(
+        setup.params, setup.metadata, setup.geometry)
+    setup.recorded = setup.recorded.finite_filled()  # PX4's estimate has invalid stretches
+    t_bad = implausible_from(setup.recorded)
+    config = setup.config
+    if t_bad is not None and (config.t_end_s is None or t_bad < config.t_end_s):
+        setup.config = dataclasses.replace(config, t_end_s=t_bad)
+        setup.errors["recording"] = (f"the recorded position jumps faster than "
+                                     f"{_MAX_SPEED_M_S:g} m/s at t = {t_bad:.2f} s (an invalid "
+                                     "estimate): the replay stops there")
+    setup.refs = setup.refs.velocity_only_filled(setup.recorded)
+    if setup.gains_source.startswith("paper"):
+        setup.gains = rescaled_gains(setup.gains, setup.norm)
+        setup.gains_source = ("paper (Section 5), PD gains rescaled by b^N (paper) / b "
+                              "(identified) to keep the paper's attitude poles")
+
+
+def _controller_factory(setup: _Setup) -> Any:
+    """``make(gains, use_compensator) -> RobustController`` on the nominal vehicle."""
+    from taqs.controller import RobustController
+
+    vehicle = nominal_vehicle(setup.metadata)
+    norm, geometry, rate = setup.norm, setup.geometry, setup.config.control_rate_hz
 
     def make(gains_: Any, use_sc: bool) -> RobustController:
         # a PX4 mission turns its heading: the paper's simplified law assumes psi near 0, so
         # a normalised (PX4) flight is flown with it in the heading frame (controller docs)
         return RobustController(gains_, vehicle, geometry, use_compensator=use_sc,
                                 position_law="heading" if norm is not None else "simplified",
-                                attitude_rate_hz=config.control_rate_hz)
+                                attitude_rate_hz=rate)
 
-    model = identified_model(params, md, geometry=geometry)
-    flown = flown_controller(md)
-    # progress counts replays: the closed loop, the open loop, each what-if case
-    total = 2 + len(what_if_cases(what_if))
-    done = 0
+    return make
 
-    def tick() -> None:
-        nonlocal done
-        done += 1
-        if progress is not None:
-            progress(min(done, total), total)
 
-    def sweep_tick(k: int, n: int) -> None:
-        if progress is not None:
-            progress(min(2 + k, total), total)
+_THRUST_COLUMNS = [f"thrust{i}_n" for i in range(1, 5)]
 
-    ctl = flight.topics.get("/control") if hasattr(flight, "topics") else None
-    cols = [f"thrust{i}_n" for i in range(1, 5)]
-    dist: Disturbance | None = None
+
+def _recorded_control(flight: Flight, norm: NormalisedUnits | None) -> Any:
+    """``/control`` without repeated stamps, sorted (rotor units for a PX4 flight); None if
+    the log has none."""
+    ctl = flight.topics.get("/control")
     if ctl is not None and len(ctl):
         ctl = ctl[~ctl.index.duplicated(keep="last")].sort_index()
         if norm is not None:     # the torque setpoints through PX4's allocation (rotor units)
             ctl = normalised_control(ctl, norm)
-    if disturbance and ctl is not None and len(ctl) and all(c in ctl.columns for c in cols):
-        armed_c = ctl["armed"].to_numpy(bool) if "armed" in ctl.columns else \
-            np.ones(len(ctl), dtype=bool)
-        try:
-            dist = equivalent_disturbance(recorded, ctl.index.to_numpy(float),
-                                          ctl[cols].to_numpy(float), armed_c, model,
-                                          control_rate_hz=config.control_rate_hz)
-        except TaqsError as exc:
-            errors["disturbance"] = str(exc)
-    elif disturbance:
+    return ctl
+
+
+def _armed(ctl: Any) -> np.ndarray:
+    return ctl["armed"].to_numpy(bool) if "armed" in ctl.columns else \
+        np.ones(len(ctl), dtype=bool)
+
+
+def _disturbance(recorded: Trajectory, ctl: Any, model: IdentifiedModel, config: ReplayConfig,
+                 errors: dict[str, str]) -> Disturbance | None:
+    """The recorded equivalent disturbance (None, with the reason in ``errors``, without
+    /control thrusts)."""
+    if ctl is None or not len(ctl) or not all(c in ctl.columns for c in _THRUST_COLUMNS):
         errors["disturbance"] = "no /control thrusts: replayed in still air"
-    closed = None
+        return None
     try:
-        closed = replay_closed_loop(recorded, refs, model, make(g, flown == "robust"),
-                                    config=config, controller_name=flown,
-                                    label=f"replay ({'PD + compensator' if flown == 'robust' else 'PD'})",
-                                    disturbance=dist)
+        return equivalent_disturbance(recorded, ctl.index.to_numpy(float),
+                                      ctl[_THRUST_COLUMNS].to_numpy(float), _armed(ctl), model,
+                                      control_rate_hz=config.control_rate_hz)
     except TaqsError as exc:
-        errors["closed_loop"] = str(exc)
-    tick()
-    opened = None
-    if ctl is not None and len(ctl):
-        try:
-            armed = ctl["armed"].to_numpy(bool) if "armed" in ctl.columns else \
-                np.ones(len(ctl), dtype=bool)
-            opened = replay_open_loop(recorded, ctl.index.to_numpy(float),
-                                      ctl[cols].to_numpy(float), armed, model,
-                                      horizon_s=horizon_s,
-                                      control_rate_hz=config.control_rate_hz,
-                                      plant_rate_hz=config.plant_rate_hz)
-        except (TaqsError, KeyError) as exc:
-            errors["open_loop"] = str(exc)
-    else:
+        errors["disturbance"] = str(exc)
+        return None
+
+
+def _open_loop(recorded: Trajectory, ctl: Any, model: IdentifiedModel, config: ReplayConfig,
+               horizon_s: float, errors: dict[str, str]) -> OpenLoopResult | None:
+    """The open-loop replay of the recorded commands (None, with the reason in ``errors``)."""
+    if ctl is None or not len(ctl):
         errors["open_loop"] = "no /control topic: the recorded inputs are needed"
-    tick()
-    sweep: list[WhatIfCase] = []
-    if what_if != "none":
-        try:
-            sweep = run_what_if(recorded, refs, params, md, make, g, kind=what_if, rho=rho,
-                                config=config, reuse={flown: closed} if closed else None,
-                                disturbance=dist, progress=sweep_tick)
-        except TaqsError as exc:
-            errors["what_if"] = str(exc)
-        if progress is not None:
-            progress(total, total)
-    return ReplaySuite(model=model, gains=g, gains_source=g_src, controller=flown,
-                       recorded=recorded, closed_loop=closed, open_loop=opened,
-                       what_if=tuple(sweep), errors=errors, rho=rho, disturbance=dist,
-                       normalised=norm)
+        return None
+    try:
+        return replay_open_loop(recorded, ctl.index.to_numpy(float),
+                                ctl[_THRUST_COLUMNS].to_numpy(float), _armed(ctl), model,
+                                horizon_s=horizon_s, control_rate_hz=config.control_rate_hz,
+                                plant_rate_hz=config.plant_rate_hz)
+    except (TaqsError, KeyError) as exc:
+        errors["open_loop"] = str(exc)
+        return None
