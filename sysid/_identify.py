@@ -124,12 +124,50 @@ def identify(flights: Sequence[ChannelData], vehicle: VehicleConstants | None = 
 def _identify(flights: Sequence[ChannelData], vehicle: VehicleConstants | None,
               config: IdentificationConfig | None, progress: ProgressCallback | None
               ) -> IdentificationResult:
+    """The stages of :func:`identify` (below, in order)."""
     vehicle = vehicle or VehicleConstants()
     config = config or IdentificationConfig()
     report = progress or null_progress
     if not flights:
         raise ValueError("flights must hold at least one ChannelData")
     total = 7
+    warnings, segments, used = _usable_segments(flights, config)
+    report(1, total)
+    units = _units(vehicle)
+    if not used:
+        return IdentificationResult(parameters={}, fits={}, segments=[], warnings=warnings,
+                                    success=False, message="no flight has a usable segment "
+                                    "(airborne, armed, not saturated): nothing identified",
+                                    method_settings=_settings(config))
+    n_total = sum(int(m.sum()) for _, m in used)
+    if n_total * used[0][0].dt_s < 10.0:
+        warnings.append(IdentificationWarning(
+            "short_data", f"only {n_total * used[0][0].dt_s:.1f} s of usable data: "
+            "standard errors are rough"))
+    design, ee, oe = _fit_attitude(used, config)
+    report(3, total)
+    params: dict[str, ParameterEstimate] = {}
+    trims: dict[str, list[float]] = {}
+    chosen, act = _actuator_params(design, ee, oe, config, params, warnings)
+    _channel_params(design, chosen, used, vehicle, units, params, trims, warnings)
+    report(4, total)
+    tr_va = [split_train_validation(m, config.validation_fraction) for _, m in used]
+    vfit = _validation_fit(used, tr_va, act, oe, config)
+    report(5, total)
+    fits = _channel_fits(design, chosen, vfit, used, tr_va, config)
+    correlation = {"attitude": (act.full_names, correlation_from_cov(act.full_cov))}
+    _translational_params(used, tr_va, design, act, config, vehicle, params, fits, warnings,
+                          correlation, report, total)
+    report(7, total)
+    return IdentificationResult(parameters=params, fits=fits, segments=segments,
+                                warnings=warnings, correlation=correlation, trims=trims,
+                                success=True, message="", method_settings=_settings(config))
+
+
+def _usable_segments(flights: Sequence[ChannelData], config: IdentificationConfig
+                     ) -> tuple[list[IdentificationWarning], list[Segment],
+                                list[tuple[ChannelData, np.ndarray]]]:
+    """Segments of each flight (airborne, armed, not saturated), with the warnings."""
     warnings: list[IdentificationWarning] = []
     segments: list[Segment] = []
     used: list[tuple[ChannelData, np.ndarray]] = []
@@ -151,24 +189,14 @@ def _identify(flights: Sequence[ChannelData], vehicle: VehicleConstants | None,
             continue
         segments.extend(segs)
         used.append((data, mask))
-    report(1, total)
-    units = _units(vehicle)
-    if not used:
-        return IdentificationResult(parameters={}, fits={}, segments=[], warnings=warnings,
-                                    success=False, message="no flight has a usable segment "
-                                    "(airborne, armed, not saturated): nothing identified",
-                                    method_settings=_settings(config))
-    n_total = sum(int(m.sum()) for _, m in used)
-    if n_total * used[0][0].dt_s < 10.0:
-        warnings.append(IdentificationWarning(
-            "short_data", f"only {n_total * used[0][0].dt_s:.1f} s of usable data: "
-            "standard errors are rough"))
+    return warnings, segments, used
 
-    design, ee, oe = _fit_attitude(used, config)
-    report(3, total)
-    nf = design.n_flights
-    params: dict[str, ParameterEstimate] = {}
-    trims: dict[str, list[float]] = {}
+
+def _actuator_params(design: AttitudeDesign, ee: AttitudeFit, oe: AttitudeFit | None,
+                     config: IdentificationConfig, params: dict[str, ParameterEstimate],
+                     warnings: list[IdentificationWarning]
+                     ) -> tuple[dict[int, AttitudeFit], AttitudeFit]:
+    """The estimate reported per channel, and tau_m and the delay (into ``params``)."""
     chosen: dict[int, AttitudeFit] = {}
     for k in design.channels:
         fit, disagree = _select_estimate(ee, oe, k, config)
@@ -186,7 +214,16 @@ def _identify(flights: Sequence[ChannelData], vehicle: VehicleConstants | None,
             name, float(val), float(sd), "s", act.method, "identified" if ok else "weak",
             note="at (or near) its lower bound 0: the std is not Gaussian, read it as an "
             "upper bound of about 1 ms" if at_bound else "")
+    return chosen, act
 
+
+def _channel_params(design: AttitudeDesign, chosen: dict[int, AttitudeFit],
+                    used: list[tuple[ChannelData, np.ndarray]], vehicle: VehicleConstants,
+                    units: dict[str, str], params: dict[str, ParameterEstimate],
+                    trims: dict[str, list[float]], warnings: list[IdentificationWarning]
+                    ) -> None:
+    """b_i, a_i1, the cross gains, gyroscopic terms and trims of each channel."""
+    nf = design.n_flights
     for k in design.channels:
         fit = chosen[k]
         names = param_names(k, nf)
@@ -240,11 +277,12 @@ def _identify(flights: Sequence[ChannelData], vehicle: VehicleConstants | None,
             units["d"], fit.method, "identified",
             note="trim (constant disturbance torque / inertia); per flight in 'trims'")
         trims[f"d_{ch}"] = [float(v) for v in dvals]
-    report(4, total)
 
-    # held-out validation: refit on the first part, predict the rest
-    tr_va = [split_train_validation(m, config.validation_fraction) for _, m in used]
-    fits: dict[str, ChannelFit] = {}
+
+def _validation_fit(used: list[tuple[ChannelData, np.ndarray]],
+                    tr_va: list[tuple[np.ndarray, np.ndarray]], act: AttitudeFit,
+                    oe: AttitudeFit | None, config: IdentificationConfig) -> AttitudeFit | None:
+    """Held-out validation: theta refitted on the first part (None without a split)."""
     vfit: AttitudeFit | None = None
     if config.validation_fraction > 0 and all(t.sum() > 0 for t, _ in tr_va):
         # theta refitted on the training part only; tau_m and the delay are kept from the
@@ -252,7 +290,15 @@ def _identify(flights: Sequence[ChannelData], vehicle: VehicleConstants | None,
         dtr = build_design([(d, t) for (d, _), (t, _) in zip(used, tr_va)], config)
         vfit = fit_at(dtr, act.tau_m_s, act.delay_s,
                       "output_error" if act is oe else "equation_error")
-    report(5, total)
+    return vfit
+
+
+def _channel_fits(design: AttitudeDesign, chosen: dict[int, AttitudeFit],
+                  vfit: AttitudeFit | None, used: list[tuple[ChannelData, np.ndarray]],
+                  tr_va: list[tuple[np.ndarray, np.ndarray]], config: IdentificationConfig
+                  ) -> dict[str, ChannelFit]:
+    """Fit metrics of each attitude channel on the training and the held-out part."""
+    fits: dict[str, ChannelFit] = {}
     cfg_pred = replace(config, oe_window_s=config.validation_window_s)
     pred_train = build_design([(d, t) for (d, _), (t, _) in zip(used, tr_va)], cfg_pred,
                               instruments=False)
@@ -270,9 +316,17 @@ def _identify(flights: Sequence[ChannelData], vehicle: VehicleConstants | None,
             CHANNELS[k], chosen[k].method, tr_m, va_m, tr_a, va_a,
             residual_rms=chosen[k].residual_rms[k], hac_bandwidth=chosen[k].hac_bandwidth,
             n_train=pred_train.n_rows, n_validation=pred_val.n_rows)
-    correlation = {"attitude": (act.full_names, correlation_from_cov(act.full_cov))}
+    return fits
 
-    # height, ground effect, drag
+
+def _translational_params(used: list[tuple[ChannelData, np.ndarray]],
+                          tr_va: list[tuple[np.ndarray, np.ndarray]], design: AttitudeDesign,
+                          act: AttitudeFit, config: IdentificationConfig,
+                          vehicle: VehicleConstants, params: dict[str, ParameterEstimate],
+                          fits: dict[str, ChannelFit], warnings: list[IdentificationWarning],
+                          correlation: dict[str, tuple[list[str], np.ndarray]],
+                          report: ProgressCallback, total: int) -> None:
+    """Height, ground effect and drag (into ``params``, ``fits``, ``correlation``)."""
     three = [(d, t, v) for (d, _), (t, v) in zip(used, tr_va)]
     three_all = [(d, m, v) for (d, m), (_, v) in zip(used, tr_va)]
     hfit = fit_height(three, act.tau_m_s, act.delay_s, config)
@@ -287,10 +341,6 @@ def _identify(flights: Sequence[ChannelData], vehicle: VehicleConstants | None,
         dv = fit_drag(three, axis, config)
         da = fit_drag(three_all, axis, config)
         _drag_params(params, fits, dv, da, mass)
-    report(7, total)
-    return IdentificationResult(parameters=params, fits=fits, segments=segments,
-                                warnings=warnings, correlation=correlation, trims=trims,
-                                success=True, message="", method_settings=_settings(config))
 
 
 def _ground_effect_correction(params: dict[str, ParameterEstimate],
