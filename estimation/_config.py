@@ -13,6 +13,7 @@ import math
 from dataclasses import dataclass, fields
 
 from taqs.flightlog import Flight
+from taqs.flightlog._records import flight_record
 from taqs.errors import ConfigError
 
 __all__ = ["EkfConfig"]
@@ -148,8 +149,7 @@ class EkfConfig:
         """The defaults that fit ``flight``: :meth:`for_imported_px4` for a PX4 import
         (metadata ``taqs.flight`` ``source = px4_ulog``, as ``flightlog.import_ulog`` writes,
         kept through an MCAP round trip), else ``EkfConfig()``."""
-        metadata = getattr(flight, "metadata", None) or {}
-        if metadata.get("taqs.flight", {}).get("source") == "px4_ulog":
+        if flight_record(flight).imported_px4:
             return cls.for_imported_px4()
         return cls()
 

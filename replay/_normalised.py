@@ -37,6 +37,7 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
+from taqs.flightlog._records import vehicle_record
 from taqs.replay._model import ParamsLike, as_identified_params, param_value
 from taqs.sim import GRAVITY_M_S2
 from taqs.errors import ConfigError
@@ -53,8 +54,7 @@ __all__ = [
 
 def control_units(metadata: Mapping[str, Any] | None) -> str:
     """``"newton"`` (the default) or the ``taqs.vehicle`` record's ``control_units``."""
-    rec = (metadata or {}).get("taqs.vehicle", {}) or {}
-    return str(rec.get("control_units", "newton")).strip().lower()
+    return vehicle_record(metadata or {}).control_units
 
 
 def px4_allocation(geometry: Any) -> tuple[np.ndarray, np.ndarray]:
@@ -195,7 +195,7 @@ def normalised_replay_inputs(params: ParamsLike, metadata: Mapping[str, Any],
         b.append(v)
         src[key] = "identified"
     b_norm = np.array(b)
-    rec = dict((metadata or {}).get("taqs.vehicle", {}) or {})
+    rec = dict(vehicle_record(metadata or {}).raw)
     hover: float | None = None
     try:
         h = float(rec["hover_thrust_normalised"])

@@ -18,6 +18,8 @@ from typing import Any
 import numpy as np
 
 from taqs.flightlog import Flight
+from taqs.flightlog._records import flight_record
+from taqs.flightlog._records import vehicle_record as vehicle_record_of
 from taqs.replay._closed_loop import ClosedLoopResult, ReplayConfig, replay_closed_loop
 from taqs.replay._disturbance import Disturbance, equivalent_disturbance
 from taqs.replay._model import IdentifiedModel, ParamsLike, identified_model, vehicle_record
@@ -74,7 +76,7 @@ def resolve_gains(metadata: dict[str, Any], gains: Any = None) -> tuple[Any, str
     if rec:
         return ControllerGains.from_metadata(metadata), f"log metadata ({GAINS_RECORD})"
     # some recorders put them in the flight record as "gain.<name>"
-    flight_rec = metadata.get("taqs.flight", {}) or {}
+    flight_rec = flight_record(metadata).raw
     alt = {k[len("gain."):]: v for k, v in flight_rec.items() if k.startswith("gain.")}
     if alt:
         return ControllerGains.from_metadata(alt, source="taqs.flight gain.*"), \
@@ -94,8 +96,7 @@ def nominal_vehicle(metadata: dict[str, Any]) -> Any:
 
 def flown_controller(metadata: dict[str, Any]) -> str:
     """``"pd"`` or ``"robust"``: what the log says was flown (default robust)."""
-    c = str(metadata.get("taqs.flight", {}).get("controller", "robust")).strip().lower()
-    return "pd" if c == "pd" else "robust"
+    return flight_record(metadata).flown_controller
 
 
 #: a recorded position moving faster than this (m/s) is an invalid estimate, not a flight
@@ -217,7 +218,7 @@ def _setup(flight: Flight, params: ParamsLike, recorded: Trajectory | None, gain
     refs = References.from_flight(flight)
     g, g_src = resolve_gains(md, gains)
     try:
-        geometry = RotorGeometry.from_metadata(md) if md.get("taqs.vehicle") else None
+        geometry = RotorGeometry.from_metadata(md) if vehicle_record_of(md) else None
     except TaqsError:
         geometry = None
     setup = _Setup(md, params, recorded, refs, g, g_src, geometry, None, config, {})

@@ -7,6 +7,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from taqs.flightlog import write_text_atomic
+from taqs.flightlog._records import flight_record
 from taqs.report._html import Section, render_document
 from taqs.report._inputs import ReportInputs
 from taqs.report._sec_ekf import ekf_section
@@ -60,12 +61,12 @@ def build_report(inp: ReportInputs, *, title: str | None = None,
     validate_summary(summary)
     path = summary["log"]["path"]
     name = os.path.basename(path) if path else "flight"
-    md = summary["log"]["metadata"].get("taqs.flight", {})
+    rec = flight_record(inp.flight)
     meta = [name]
-    if md.get("case"):
-        meta.append(f"case {md['case']}")
-    if md.get("controller"):
-        meta.append(f"controller {md['controller']}")
+    if rec.case:
+        meta.append(f"case {rec.case}")
+    if rec.controller:
+        meta.append(f"controller {rec.controller}")
     if summary["log"].get("t0_utc"):
         meta.append(f"recorded {summary['log']['t0_utc']}")
     dur = summary.get("flight", {}).get("duration_s")

@@ -27,6 +27,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from taqs.controller import ControllerGains, PositionGains
+from taqs.flightlog._records import vehicle_record
 from taqs.sim._closed_loop import LoopConfig, LoopLog, run_closed_loop
 from taqs.sim._estimator import EstimatorGains
 from taqs.sim._excitation import ExcitationPlan
@@ -163,7 +164,7 @@ class SimResult:
             "sensors": _jsonable(dataclasses.asdict(self.sensors)),
             "mag_field_t_W": self.sensors.mag_field_T_W().tolist(),
             "wind": dataclasses.asdict(self.wind),
-            "nominal": self.flight.metadata.get("taqs.vehicle", {}),
+            "nominal": dict(vehicle_record(self.flight).raw),
         }
 
 

@@ -6,6 +6,7 @@ import math
 from collections.abc import Mapping
 from dataclasses import dataclass
 
+from taqs.flightlog._records import vehicle_record
 from taqs.errors import ConfigError
 
 __all__ = ["IdentificationConfig", "VehicleConstants"]
@@ -53,7 +54,8 @@ class VehicleConstants:
                       arm_length_m: float | None = None, k_f_m: float | None = None,
                       mass_kg: float | None = None) -> VehicleConstants:
         """Constants from a flight's ``taqs.vehicle`` record; explicit arguments win."""
-        md = metadata.get("taqs.vehicle", {}) if metadata else {}
+        record = vehicle_record(metadata or {})
+        md = record.raw
 
         def num(key: str, given: float | None) -> float | None:
             if given is not None:
@@ -67,10 +69,9 @@ class VehicleConstants:
                 raise ConfigError(f"taqs.vehicle/{key}: not a number: {raw!r}") from exc
             return value if math.isfinite(value) and value > 0 else None
 
-        units = md.get("control_units", "newton") or "newton"
         return cls(arm_length_m=num("arm_length_m", arm_length_m),
                    k_f_m=num("k_f_m", k_f_m), mass_kg=num("mass_kg", mass_kg),
-                   control_units="normalised" if units.startswith("normali") else "newton")
+                   control_units="normalised" if record.normalised else "newton")
 
 
 @dataclass(frozen=True)

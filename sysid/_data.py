@@ -18,6 +18,7 @@ import pandas as pd
 
 from taqs.flightlog._columns import STATE_KINEMATIC_COLUMNS
 from taqs.flightlog import Flight
+from taqs.flightlog._records import vehicle_record
 from taqs.errors import MissingTopicError, NotIdentifiableError, ProfileError
 
 from ._filters import lowpass
@@ -248,9 +249,8 @@ def channel_data_from_flight(flight: Flight, *, estimate: Any | None = None,
            else np.full((t.size, 4), np.nan))
     armed = (_zoh(tc, ctl["armed"].to_numpy(dtype=bool), t) if "armed" in ctl.columns
              else np.ones(t.size, dtype=bool))
-    md = getattr(flight, "metadata", {}) or {}
-    fmax = md.get("taqs.vehicle", {}).get("f_max_N") or md.get("taqs.vehicle", {}).get(
-        "f_max_n")
+    rec = vehicle_record(flight).raw
+    fmax = rec.get("f_max_N") or rec.get("f_max_n")
     try:
         thrust_max = float(fmax) if fmax else None
     except ValueError:
