@@ -23,6 +23,7 @@ from taqs.replay._claims import ClaimResult, evaluate_claims
 from taqs.replay._metrics import Comparison, compare_trajectories
 from taqs.replay._model import IdentifiedModel
 from taqs.replay._trajectory import STATE_COLUMNS, References, Trajectory
+from taqs.sim._dynamics import S_POS, S_QUAT, S_RATE, S_THRUST, S_VEL
 from taqs.sim._params import P
 from taqs.errors import ConfigError
 from taqs.progress import ProgressCallback
@@ -133,12 +134,12 @@ def initial_plant_state(traj: Trajectory, i: int, thrust_n: np.ndarray) -> np.nd
     from taqs.sim._dynamics import quat_from_euler_zyx
 
     x = np.zeros(17)
-    x[0:3] = traj.position_m_W[i]
-    x[3:6] = traj.velocity_m_s_W[i]
+    x[S_POS] = traj.position_m_W[i]
+    x[S_VEL] = traj.velocity_m_s_W[i]
     phi, theta, psi = traj.euler_rad[i]
-    x[6:10] = quat_from_euler_zyx(float(phi), float(theta), float(psi))
-    x[10:13] = traj.body_rates_rad_s[i]
-    x[13:17] = np.clip(np.nan_to_num(thrust_n, nan=0.0), 0.0, None)
+    x[S_QUAT] = quat_from_euler_zyx(float(phi), float(theta), float(psi))
+    x[S_RATE] = traj.body_rates_rad_s[i]
+    x[S_THRUST] = np.clip(np.nan_to_num(thrust_n, nan=0.0), 0.0, None)
     return x
 
 
@@ -205,7 +206,7 @@ def replay_closed_loop(recorded: Trajectory, refs: References, model: Identified
     x = initial_plant_state(recorded, i0, thrust0)
     p = model.packed.copy()           # the disturbance moves the rotor arms: a private copy
     n_delay = round(model.delay_s / dt_plant)
-    ring = np.tile(x[13:17], (n_delay + 1, 1))
+    ring = np.tile(x[S_THRUST], (n_delay + 1, 1))
     wind = np.zeros(3)
     sp = refs.setpoint_on(t)
     sp_pos = np.nan_to_num(sp["position"], nan=0.0)
@@ -242,19 +243,19 @@ def replay_closed_loop(recorded: Trajectory, refs: References, model: Identified
     div2 = config.divergence_m ** 2
     for k in range(n):
         xs[k] = x
-        phi, theta, psi = euler_from_quat(x[6:10])
+        phi, theta, psi = euler_from_quat(x[S_QUAT])
         eul[k] = (phi, theta, psi)
         if armed_rec[k] and not was_armed:
             ctrl.reset(float(t[k]), None, armed=True)  # type: ignore[attr-defined]
             was_armed = True
-        est = StateEstimate(x[0:3], x[3:6], np.array((phi, theta, psi)), x[10:13])
+        est = StateEstimate(x[S_POS], x[S_VEL], np.array((phi, theta, psi)), x[S_RATE])
         if sp_index[k] != last_index:
             last_index = sp_index[k]
             setp = Setpoint(sp_pos[k], sp_vel[k], sp_acc[k], sp_yaw[k, 0], sp_yaw[k, 1],
                             sp_yaw[k, 2])
         out = ctrl.step(float(t[k]), est, setp)  # type: ignore[attr-defined]
         if disturbance is not None:
-            thrust_now = float(x[13:17].sum())
+            thrust_now = float(x[S_THRUST].sum())
             if thrust_now > 0.5:     # a torque tau = r x T needs thrust to act through
                 tx, ty, tz = tau_d[k]
                 p[ix] = base_x - ty / thrust_now      # arms moved by -delta: (-dy T, dx T)
@@ -267,7 +268,7 @@ def replay_closed_loop(recorded: Trajectory, refs: References, model: Identified
         armed[k] = out.armed
         x = advance(x, p, cmd, wind, ring, k * n_sub, n_sub, dt_plant)
         if k % 10 == 9:  # every 0.1 s: lost the vehicle, or numbers went bad
-            d = x[0:3] - rec_pos[k]
+            d = x[S_POS] - rec_pos[k]
             dd = float(d @ d)
             if not dd <= div2 or not math.isfinite(float(x.sum())):
                 success = False

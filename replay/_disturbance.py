@@ -31,6 +31,7 @@ from scipy.signal import savgol_filter
 from taqs.replay._model import IdentifiedModel
 from taqs.replay._open_loop import motor_history
 from taqs.replay._trajectory import Trajectory, zoh
+from taqs.sim._dynamics import S_POS, S_QUAT, S_RATE, S_THRUST, S_VEL
 from taqs.errors import ConfigError, MissingTopicError
 
 __all__ = ["Disturbance", "equivalent_disturbance"]
@@ -128,11 +129,12 @@ def equivalent_disturbance(recorded: Trajectory, t_control_s: np.ndarray,
     wind = np.zeros(3)
     p = model.packed
     for k in range(n):
-        x[0:6] = st[k, 0:6]
-        x[6:10] = quat_from_euler_zyx(float(st[k, 6]), float(st[k, 7]), float(st[k, 8]))
-        x[10:13] = st[k, 9:12]
-        x[13:17] = motors[k]
-        acc_model[k] = derivative(x, p, cmd[k], wind)[10:13]
+        x[S_POS] = st[k, 0:3]
+        x[S_VEL] = st[k, 3:6]
+        x[S_QUAT] = quat_from_euler_zyx(float(st[k, 6]), float(st[k, 7]), float(st[k, 8]))
+        x[S_RATE] = st[k, 9:12]
+        x[S_THRUST] = motors[k]
+        acc_model[k] = derivative(x, p, cmd[k], wind)[S_RATE]
     d = acc_rec - acc_model
     air = arm & (st[:, 2] > model.vehicle.sonar_height_m + airborne_margin_m)
     d[~air] = 0.0

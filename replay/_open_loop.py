@@ -23,6 +23,7 @@ from taqs.replay._closed_loop import euler_from_quat, initial_plant_state
 from taqs.replay._metrics import Comparison, compare_trajectories
 from taqs.replay._model import IdentifiedModel
 from taqs.replay._trajectory import Trajectory, zoh
+from taqs.sim._dynamics import S_QUAT, S_RATE
 from taqs.errors import ConfigError, MissingTopicError
 from taqs.progress import ProgressCallback
 
@@ -189,8 +190,8 @@ def replay_open_loop(recorded: Trajectory, t_control_s: np.ndarray, thrust_cmd_n
             back = math.floor(k0 - (n_delay - r) / n_sub)
             ring[(k0 * n_sub - n_delay + r) % (n_delay + 1)] = cmd[back] if back >= 0 else before
         for k in range(k0, k1):
-            pred[k] = x[10:13]
-            eul[k] = euler_from_quat(x[6:10])
+            pred[k] = x[S_RATE]
+            eul[k] = euler_from_quat(x[S_QUAT])
             x = advance(x, p, cmd[k], wind, ring, k * n_sub, n_sub, dtp)
         n_win += 1
         if progress is not None:

@@ -37,10 +37,15 @@ from taqs.sim._params import GRAVITY_M_S2, VehicleParams
 
 __all__ = [
     "N_STATE",
+    "S_POS",
+    "S_QUAT",
+    "S_RATE",
+    "S_THRUST",
+    "S_VEL",
     "R_from_quat",
     "euler_zyx_from_R",
-    "numpy_advance",
     "ground_effect_factor",
+    "numpy_advance",
     "plant_derivative",
     "quat_from_euler_zyx",
     "rest_state",
@@ -48,6 +53,10 @@ __all__ = [
 ]
 
 N_STATE = 17
+#: the plant state's layout (named slices of the 17-vector): position m (W), velocity m/s (W),
+#: attitude quaternion q_WB (w, x, y, z), body rates rad/s (B), rotor thrusts N
+S_POS, S_VEL, S_QUAT, S_RATE, S_THRUST = (slice(0, 3), slice(3, 6), slice(6, 10),
+                                          slice(10, 13), slice(13, 17))
 
 
 def R_from_quat(q: np.ndarray) -> np.ndarray:
@@ -129,7 +138,7 @@ def plant_derivative(t_s: float, x: np.ndarray, f_cmd_n: np.ndarray, wind_m_s_W:
         mass reads).
     """
     del t_s
-    p, v, q, w, f = x[0:3], x[3:6], x[6:10], x[10:13], x[13:17]
+    p, v, q, w, f = x[S_POS], x[S_VEL], x[S_QUAT], x[S_RATE], x[S_THRUST]
     q = q / np.linalg.norm(q)
     R = R_from_quat(q)
     m = params.mass_kg
@@ -202,7 +211,7 @@ def numpy_advance(params: VehicleParams):
     numpy (the reference dynamics): same signature, same delay line; the packed parameter
     array ``p`` is ignored in favour of ``params``. For benchmarks and equivalence checks."""
 
-    def advance(x, p, cmd, wind, ring, step0, n_steps, dt):  # noqa: ARG001 - same signature
+    def advance(x, p, cmd, wind, ring, step0, n_steps, dt):
         nr = ring.shape[0]
         for s in range(step0, step0 + n_steps):
             ring[s % nr] = cmd
