@@ -18,7 +18,10 @@ def test_cli_peer_log_writes_schema(tmp_path, peer_ros2, capsys) -> None:
     doc = json.loads(out.read_text())
     assert doc["schema"] == "taqs.params/1"
     sha = hashlib.sha256(peer_ros2.read_bytes()).hexdigest()
-    assert doc["source"]["logs"] == [{"path": str(peer_ros2), "sha256": sha}]
+    (log,) = doc["source"]["logs"]
+    assert (log["path"], log["sha256"]) == (str(peer_ros2), sha)
+    # the states it was identified from, by the pipeline's rule (the profile: the EKF's)
+    assert log["state_source"]["kind"] == "ekf" and log["state_source"]["reason"]
     p = doc["parameters"]
     # the peer vehicle's nominal b (taqs.vehicle b_phi_N = 11.4, b_theta_N = 12.6) is not
     # its truth; the robust design assumes |b - b_N| / b_N < 1: the estimate must be
