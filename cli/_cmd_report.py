@@ -8,10 +8,13 @@ import os
 import sys
 import tomllib
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from taqs.cli._common import say_read_losses
 from taqs.errors import ConfigError
+
+if TYPE_CHECKING:
+    from taqs.sysid import IdentifiedParams
 
 __all__ = ["add_parser", "load_gains_file", "load_params_file", "run"]
 
@@ -80,34 +83,15 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     p.set_defaults(func=run)
 
 
-def load_params_file(path: str) -> dict[str, Any]:
-    """PARAMS.json as a dict (through ``sysid.load_params`` when it is there)."""
+def load_params_file(path: str) -> IdentifiedParams:
+    """PARAMS.json as typed parameters (``sysid.load_params``: the schema is checked and a
+    bad file is a ConfigError naming the file and the field)."""
+    from taqs.sysid import load_params
+
     p = Path(path)
     if not p.is_file():
         raise ConfigError(f"{path}: no such PARAMS.json")
-    try:
-        from taqs import sysid
-
-        loader = getattr(sysid, "load_params", None)
-    except ImportError:  # pragma: no cover - sysid is part of the toolkit
-        loader = None
-    if loader is not None:
-        obj = loader(str(p))           # checks the schema (ConfigError naming the field)
-        doc = getattr(obj, "document", None)
-        if isinstance(doc, dict):
-            return dict(doc)
-        for attr in ("to_dict", "as_dict"):
-            if hasattr(obj, attr):
-                return dict(getattr(obj, attr)())
-        if isinstance(obj, dict):
-            return obj
-    try:
-        data = json.loads(p.read_text(encoding="utf-8"))
-    except (UnicodeDecodeError, json.JSONDecodeError) as exc:
-        raise ConfigError(f"{path}: not valid JSON ({exc})") from None
-    if not isinstance(data, dict) or not isinstance(data.get("parameters"), dict):
-        raise ConfigError(f"{path}: no \"parameters\" object (docs/params-schema.md)")
-    return data
+    return load_params(p)
 
 
 def load_gains_file(path: str) -> Any:

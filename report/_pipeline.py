@@ -22,6 +22,7 @@ from taqs.pipeline import LogRef
 from taqs.pipeline import FlightRun, StageProgress, run_flight
 from taqs.pipeline import ekf_trajectory
 from taqs.report._inputs import EkfView, LogInfo, ReportInputs, SensorConsistency
+from taqs.sysid import IdentifiedParams
 
 __all__ = ["StageProgress", "ekf_view", "inputs_from_run", "prepare_inputs"]
 
@@ -72,7 +73,8 @@ def inputs_from_run(run: FlightRun, log: LogInfo | None = None) -> ReportInputs:
 
 
 def prepare_inputs(flight: Flight, *, log: LogInfo | None = None,
-                   params: Mapping[str, Any] | None = None, params_source: str = "file",
+                   params: IdentifiedParams | Mapping[str, Any] | None = None,
+                   params_source: str = "file",
                    run_ekf: bool = True, identify: bool = True, replay: bool = True,
                    what_if: str = "basic", rho: float = 0.3, gains: Any = None,
                    disturbance: bool = True, state_source: str = "auto",
@@ -85,8 +87,8 @@ def prepare_inputs(flight: Flight, *, log: LogInfo | None = None,
     flight : flightlog.Flight
     log : LogInfo, optional
         Path, hash and size of the log file (gathered by the caller).
-    params : dict, optional
-        PARAMS.json content; when None and ``identify``, identification runs on this flight.
+    params : sysid.IdentifiedParams or PARAMS.json document, optional
+        Given parameters; when None and ``identify``, identification runs on this flight.
     params_source : str
         What ``params`` is, for the report (default ``"file"``).
     run_ekf, identify, replay : bool
