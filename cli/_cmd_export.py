@@ -8,7 +8,7 @@ from pathlib import Path
 
 import pandas as pd
 
-from taqs.flightlog import atomic_output, read_flight
+from taqs.flightlog import Flight, atomic_output, read_flight
 from taqs.flightlog._merge import MAX_GAP_PERIODS, align_flight
 from taqs.cli._common import say_read_losses
 from taqs.errors import ConfigError
@@ -70,7 +70,7 @@ def _write(df: pd.DataFrame, path: Path, fmt: str) -> None:
             df.to_csv(fh, index=False, lineterminator="\n")
 
 
-def export_flight(flight, out: str | os.PathLike[str], fmt: str = "parquet",
+def export_flight(flight: Flight, out: str | os.PathLike[str], fmt: str = "parquet",
                   merged: bool = True) -> list[Path]:
     """Write the tables of ``flight`` into ``out``; returns the paths written."""
     if fmt not in ("parquet", "csv"):

@@ -14,6 +14,7 @@ import os
 from collections.abc import Sequence
 from pathlib import Path
 
+from taqs.flightlog import Flight
 from taqs.errors import ConfigError
 
 __all__ = ["crop_flight", "make_demo_fleet"]
@@ -21,7 +22,7 @@ __all__ = ["crop_flight", "make_demo_fleet"]
 _DAY_NS = 86_400 * 10**9
 
 
-def crop_flight(flight, duration_s: float):
+def crop_flight(flight: Flight, duration_s: float) -> Flight:
     """A copy of ``flight`` with every topic cut to ``0 <= t_s <= duration_s``."""
     if not duration_s > 0:
         raise ConfigError(f"duration_s must be > 0, not {duration_s!r}")

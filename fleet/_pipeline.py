@@ -24,15 +24,15 @@ from __future__ import annotations
 import json
 import math
 import tomllib
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
-from taqs.estimation import EkfConfig
 from taqs.fleet._settings import BatchSettings
 from taqs.fleet._stage import Check, Parameter, Stage, StageContext
-from taqs.flightlog import Flight
-from taqs.flightlog._records import flight_record, vehicle_record
-from taqs.pipeline import NIS_FRACTION, ekf_config_for
 from taqs.errors import ConfigError, NotIdentifiableError
+
+if TYPE_CHECKING:  # the stages import their libraries when they run (warm_up before forking)
+    from taqs.estimation import EkfConfig
+    from taqs.flightlog import Flight
 
 __all__ = [
     "check_settings",
@@ -67,9 +67,6 @@ def stage_import(ctx: StageContext) -> None:
     ctx.artifacts["flight"] = flight
 
 
-#: a sensor is consistent when this fraction of its NIS lies inside the 95 % bounds (issue 4;
-#: the judged sensors are every real one the EKF fused: ``pipeline.ekf_verdict``)
-EKF_NIS_FRACTION = NIS_FRACTION
 
 
 def _finite(x: Any) -> float:
@@ -83,6 +80,7 @@ def _finite(x: Any) -> float:
 def stage_read(ctx: StageContext) -> None:
     """Read the MCAP log (or take the imported flight); identity and data quality to the row."""
     from taqs.flightlog import read_flight
+    from taqs.flightlog._records import flight_record, vehicle_record
 
     flight = ctx.artifacts.get("flight")
     if flight is None:
@@ -118,11 +116,15 @@ def _ekf_config(ctx: StageContext, flight: Flight) -> EkfConfig:
     """The EKF config as ``taqs ekf-replay`` builds it: the defaults by the flight's metadata
     (``pipeline.ekf_config_for``: PX4's for an imported PX4 log, whatever its suffix), then
     the TOML."""
+    from taqs.pipeline import ekf_config_for
+
     return ekf_config_for(flight, _ekf_values(ctx.settings))
 
 
 def check_settings(settings: BatchSettings) -> None:
     """Fail fast on settings every log would fail on (a bad EKF config: ConfigError, exit 4)."""
+    from taqs.estimation import EkfConfig
+
     values = _ekf_values(settings)
     if values is not None:
         for base in (EkfConfig(), EkfConfig.for_imported_px4()):

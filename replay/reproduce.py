@@ -22,6 +22,8 @@ from pathlib import Path
 
 import numpy as np
 
+from taqs.flightlog import Flight
+
 __all__ = ["FLIGHTS", "Figure", "loop_rows", "main", "measure", "render", "sweep"]
 
 #: (claim id, case, controller) -- each figure measured on the flight it is about
@@ -64,7 +66,7 @@ class Figure:
     max_true: np.ndarray
 
 
-def _claims(flight, controller: str, topic: str) -> dict[str, tuple[float, float]]:
+def _claims(flight: Flight, controller: str, topic: str) -> dict[str, tuple[float, float]]:
     from taqs.replay._claims import evaluate_claims
     from taqs.replay._trajectory import References, Trajectory
 
@@ -73,7 +75,7 @@ def _claims(flight, controller: str, topic: str) -> dict[str, tuple[float, float
     return {r.claim.id: (r.measured, r.max_abs) for r in res if r.applicable}
 
 
-def _thrust_std(flight) -> float:
+def _thrust_std(flight: Flight) -> float:
     """Standard deviation of the commanded collective thrust u4 (N) while armed at z_d >= 0.3 m."""
     c, sp = flight.topics["/control"], flight.topics["/setpoint"]
     zd = np.interp(c.index.values, sp.index.values, sp["z_m"].values)
