@@ -105,10 +105,9 @@ def _fmt(x: float, digits: int = 3) -> str:
 
 
 def run(args: argparse.Namespace) -> int:
-    from taqs import estimation
     from taqs.estimation import result_topics
     from taqs.flightlog import Flight, atomic_output, write_flight
-    from taqs.pipeline import ekf_config_for
+    from taqs.pipeline import ekf_config_for, run_estimation
 
     cfg = load_config(args.config, args.overrides)  # bad config fails before the read
     out = Path(args.out)
@@ -123,7 +122,7 @@ def run(args: argparse.Namespace) -> int:
     say_read_losses(args.log, flight)  # what could not be read (a truncated or corrupt log)
     cfg = load_config(args.config, args.overrides, base=ekf_config_for(flight))
     with terminal_progress("ekf-replay", unit="samples") as progress:
-        res = estimation.run_ekf(flight, cfg, smooth=args.smooth, progress=progress)
+        res = run_estimation(flight, cfg, smooth=args.smooth, progress=progress)
     topics, types = result_topics(res)
     encoding = args.encoding or (flight.encoding if flight.encoding in ("ros2", "json")
                                  else "ros2")
