@@ -112,8 +112,6 @@ def run(args: argparse.Namespace) -> int:
                 estimate = run_estimation(flight, smooth=True, progress=progress)
         source = choose_state_source(flight, args.state_source, estimation=estimate,
                                      ekf_ran=estimate is not None)
-        if not args.quiet:
-            print(f"identify-params: {s}: states from {source}", file=sys.stderr)
         datas.append(channel_data(flight, source, estimate, rate_source=args.rate_source,
                                   name=str(s)))
         logs.append(LogRef(str(s), file_sha256(s), source))
@@ -135,6 +133,9 @@ def run(args: argparse.Namespace) -> int:
         raise NotIdentifiableError(f"{', '.join(map(str, srcs))}: {result.message}")
     write_text_atomic(out, json.dumps(ident.document, indent=2, allow_nan=False) + "\n")
     if not args.quiet:
+        for ref in logs:  # which states each log was identified from (the pipeline's rule)
+            print(f"identify-params: {ref.path}: states from {ref.state_source}",
+                  file=sys.stderr)
         for name in ("b_phi", "b_theta", "b_psi", "tau_m", "delay", "mass_eff"):
             p = result.parameters.get(name)
             if p is None:
