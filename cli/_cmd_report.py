@@ -8,10 +8,13 @@ import os
 import sys
 import tomllib
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from taqs.cli._common import say_read_losses
 from taqs.errors import ConfigError
+
+if TYPE_CHECKING:
+    from taqs.sysid import IdentifiedParams
 
 __all__ = ["add_parser", "load_gains_file", "load_params_file", "run"]
 
@@ -67,6 +70,10 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
                         "what the identified model does not explain)")
     p.add_argument("--no-ekf", action="store_true",
                    help="skip the EKF (the onboard /state_estimate is used instead)")
+    p.add_argument("--state-source", choices=("auto", "ekf", "onboard"), default="auto",
+                   help="states for identification, replay and the claims: auto (default: "
+                   "the EKF when the log has its position sensors, else /state_estimate), "
+                   "ekf, or onboard")
     p.add_argument("--no-identify", action="store_true",
                    help="without --params: do not identify (replay flies the nominal vehicle)")
     p.add_argument("--no-replay", action="store_true", help="skip the controller replay")
@@ -76,34 +83,15 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     p.set_defaults(func=run)
 
 
-def load_params_file(path: str) -> dict[str, Any]:
-    """PARAMS.json as a dict (through ``sysid.load_params`` when it is there)."""
+def load_params_file(path: str) -> IdentifiedParams:
+    """PARAMS.json as typed parameters (``sysid.load_params``: the schema is checked and a
+    bad file is a ConfigError naming the file and the field)."""
+    from taqs.sysid import load_params
+
     p = Path(path)
     if not p.is_file():
         raise ConfigError(f"{path}: no such PARAMS.json")
-    try:
-        from taqs import sysid
-
-        loader = getattr(sysid, "load_params", None)
-    except ImportError:  # pragma: no cover - sysid is part of the toolkit
-        loader = None
-    if loader is not None:
-        obj = loader(str(p))           # checks the schema (ConfigError naming the field)
-        doc = getattr(obj, "document", None)
-        if isinstance(doc, dict):
-            return dict(doc)
-        for attr in ("to_dict", "as_dict"):
-            if hasattr(obj, attr):
-                return dict(getattr(obj, attr)())
-        if isinstance(obj, dict):
-            return obj
-    try:
-        data = json.loads(p.read_text(encoding="utf-8"))
-    except (UnicodeDecodeError, json.JSONDecodeError) as exc:
-        raise ConfigError(f"{path}: not valid JSON ({exc})") from None
-    if not isinstance(data, dict) or not isinstance(data.get("parameters"), dict):
-        raise ConfigError(f"{path}: no \"parameters\" object (docs/params-schema.md)")
-    return data
+    return load_params(p)
 
 
 def load_gains_file(path: str) -> Any:
@@ -124,7 +112,8 @@ def load_gains_file(path: str) -> Any:
 
 
 def run(args: argparse.Namespace) -> int:
-    from taqs.flightlog import file_sha256, read_flight
+    from taqs.flightlog import file_sha256
+    from taqs.pipeline import read_input
     from taqs.report import build_report, write_report
     from taqs.report import LogInfo
     from taqs.report import prepare_inputs
@@ -142,7 +131,7 @@ def run(args: argparse.Namespace) -> int:
     params = load_params_file(args.params) if args.params else None
     gains = load_gains_file(args.gains) if args.gains else None
     with terminal_progress("read", unit="msg") as cb:
-        flight = read_flight(src, strict=args.strict, progress=cb)
+        flight = read_input(src, strict=args.strict, progress=cb)
     if not args.quiet:
         say_read_losses(str(src), flight)  # what could not be read (a truncated or corrupt log)
     info = LogInfo(path=str(src), sha256=file_sha256(src), size_bytes=os.path.getsize(src))
@@ -153,7 +142,8 @@ def run(args: argparse.Namespace) -> int:
     inp = prepare_inputs(flight, log=info, params=params, run_ekf=not args.no_ekf,
                          identify=not args.no_identify, replay=not args.no_replay,
                          what_if=args.what_if, rho=args.rho, gains=gains,
-                         disturbance=not args.no_disturbance, progress=stage)
+                         disturbance=not args.no_disturbance,
+                         state_source=args.state_source, progress=stage)
     with terminal_progress("report", unit="section") as cb:
         rep = build_report(inp, progress=cb)
     write_report(rep, out, args.summary)
@@ -164,6 +154,8 @@ def run(args: argparse.Namespace) -> int:
         if missing:
             line += f"; incomplete: {', '.join(missing)}"
         print(line)
+        if inp.state_source is not None:
+            print(f"{src}: states from {inp.state_source}", file=sys.stderr)
         for stage_name, msg in inp.stage_errors.items():
             print(f"{src}: {stage_name}: {msg}", file=sys.stderr)
     return 0

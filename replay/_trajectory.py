@@ -14,15 +14,14 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
+from taqs.flightlog._columns import STATE_KINEMATIC_COLUMNS
+from taqs.flightlog import Flight
 from taqs.errors import MissingTopicError, ProfileError
 
 __all__ = ["STATE_COLUMNS", "References", "Trajectory", "zoh"]
 
 #: columns of a VehicleState table (``/state_estimate``, ``/ground_truth``) in Trajectory order
-STATE_COLUMNS: tuple[str, ...] = (
-    "x_m", "y_m", "z_m", "vx_m_s", "vy_m_s", "vz_m_s", "phi_rad", "theta_rad", "psi_rad",
-    "p_rad_s", "q_rad_s", "r_rad_s",
-)
+STATE_COLUMNS: tuple[str, ...] = STATE_KINEMATIC_COLUMNS
 
 
 def zoh(t_new: np.ndarray, t: np.ndarray, y: np.ndarray) -> np.ndarray:
@@ -37,7 +36,7 @@ def zoh(t_new: np.ndarray, t: np.ndarray, y: np.ndarray) -> np.ndarray:
     return out
 
 
-def _frame(flight: Any, topic: str) -> pd.DataFrame | None:
+def _frame(flight: Flight, topic: str) -> pd.DataFrame | None:
     df = flight.topics.get(topic) if hasattr(flight, "topics") else None
     return df if df is not None and len(df) else None
 
@@ -107,7 +106,7 @@ class Trajectory:
                                thrust_n=thr, label=label or topic)
 
     @classmethod
-    def from_flight(cls, flight: Any, topic: str = "/state_estimate") -> Trajectory:
+    def from_flight(cls, flight: Flight, topic: str = "/state_estimate") -> Trajectory:
         """The trajectory recorded on ``topic`` of a :class:`flightlog.Flight`."""
         df = _frame(flight, topic)
         if df is None:
@@ -176,7 +175,7 @@ class References:
     armed: np.ndarray = field(default_factory=lambda: np.empty(0, dtype=bool))
 
     @classmethod
-    def from_flight(cls, flight: Any) -> References:
+    def from_flight(cls, flight: Flight) -> References:
         """From ``/setpoint`` (required) and ``/control`` (optional) of a Flight."""
         sp = _frame(flight, "/setpoint")
         if sp is None:

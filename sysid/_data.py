@@ -16,14 +16,16 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
+from taqs.flightlog._columns import STATE_KINEMATIC_COLUMNS
+from taqs.flightlog import Flight
+from taqs.flightlog._records import vehicle_record
 from taqs.errors import MissingTopicError, NotIdentifiableError, ProfileError
 
 from ._filters import lowpass
 
 __all__ = ["ChannelData", "channel_data_from_arrays", "channel_data_from_flight"]
 
-_STATE_COLS = ("x_m", "y_m", "z_m", "vx_m_s", "vy_m_s", "vz_m_s", "phi_rad", "theta_rad",
-               "psi_rad", "p_rad_s", "q_rad_s", "r_rad_s")
+_STATE_COLS = STATE_KINEMATIC_COLUMNS
 
 
 @dataclass(frozen=True)
@@ -124,7 +126,7 @@ def _clean(df: pd.DataFrame) -> pd.DataFrame:
     return df[~df.index.duplicated(keep="last")]
 
 
-def _state_frame(flight: Any, estimate: Any | None) -> tuple[pd.DataFrame | None, str]:
+def _state_frame(flight: Flight, estimate: Any | None) -> tuple[pd.DataFrame | None, str]:
     if estimate is not None:
         if isinstance(estimate, pd.DataFrame):
             return estimate, "estimate"
@@ -143,7 +145,7 @@ def _state_frame(flight: Any, estimate: Any | None) -> tuple[pd.DataFrame | None
     return None, "none"
 
 
-def channel_data_from_flight(flight: Any, *, estimate: Any | None = None,
+def channel_data_from_flight(flight: Flight, *, estimate: Any | None = None,
                              rate_source: str = "gyro", state_source: str = "auto",
                              name: str | None = None) -> ChannelData:
     """Resample a flight's signals onto its IMU grid (or the /control grid, if slower).
@@ -247,9 +249,8 @@ def channel_data_from_flight(flight: Any, *, estimate: Any | None = None,
            else np.full((t.size, 4), np.nan))
     armed = (_zoh(tc, ctl["armed"].to_numpy(dtype=bool), t) if "armed" in ctl.columns
              else np.ones(t.size, dtype=bool))
-    md = getattr(flight, "metadata", {}) or {}
-    fmax = md.get("taqs.vehicle", {}).get("f_max_N") or md.get("taqs.vehicle", {}).get(
-        "f_max_n")
+    rec = vehicle_record(flight).raw
+    fmax = rec.get("f_max_N") or rec.get("f_max_n")
     try:
         thrust_max = float(fmax) if fmax else None
     except ValueError:
