@@ -29,7 +29,7 @@ def ekf_config_for(flight: Flight, values: Mapping[str, object] | None = None, *
     """The EKF configuration of ``flight``: defaults by metadata, then ``values``.
 
     >>> import numpy as np
-    >>> from flightlog.synthetic import synthetic_flight
+    >>> from taqs.flightlog._synthetic import synthetic_flight
     >>> flight = synthetic_flight(1.0, np.random.default_rng(0))   # a TAQS-profile flight
     >>> ekf_config_for(flight) == EkfConfig()
     True

@@ -134,7 +134,7 @@ def run_flight(flight: Flight, *, log: LogRef | None = None,
 
     Example
     -------
-    >>> from flightlog import read_flight
+    >>> from taqs.flightlog import read_flight
     >>> run = run_flight(read_flight("data/samples/hover_robust.mcap"), what_if="none")
     >>> run.state_source.kind, run.verdict.consistent, sorted(run.errors)
     ('ekf', True, [])

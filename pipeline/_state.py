@@ -77,7 +77,7 @@ def choose_state_source(flight: Flight, requested: str = "auto", *,
     the EKF yet asks whether it needs to).
 
     >>> import numpy as np
-    >>> from flightlog.synthetic import synthetic_flight
+    >>> from taqs.flightlog._synthetic import synthetic_flight
     >>> choose_state_source(synthetic_flight(1.0, np.random.default_rng(0))).kind
     'ekf'
     >>> choose_state_source(synthetic_flight(1.0, np.random.default_rng(0),

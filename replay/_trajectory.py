@@ -9,7 +9,6 @@ References are sampled by zero-order hold, as the controller sees them between u
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Any
 
 import numpy as np
 import pandas as pd

@@ -109,7 +109,7 @@ def prepare_inputs(flight: Flight, *, log: LogInfo | None = None,
 
     Example
     -------
-    >>> from flightlog import read_flight
+    >>> from taqs.flightlog import read_flight
     >>> inp = prepare_inputs(read_flight("data/samples/hover_robust.mcap"), what_if="none")
     >>> inp.params_source, inp.state_source.kind, inp.claims.status
     ('identified', 'ekf', 'ok')
