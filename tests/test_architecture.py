@@ -1,10 +1,10 @@
-"""The package graph follows the pipeline: no cycle, no import against its direction.
+"""The architecture as tests: one installed package, imports that follow the pipeline, a pinned API.
 
 Every ``import`` of every module (also those inside functions, which hide a cycle from the
-interpreter) is read from the source with :mod:`ast`. Layers, lowest first; a package may
-import only packages of lower layers (and itself)::
+interpreter) is read from the source with :mod:`ast`. Layers, lowest first; a package may import
+only packages of lower layers (and itself)::
 
-    taqs (kernel: errors, progress, rotation)
+    taqs (core/: the kernel: errors, progress, rotation)
     flightlog
     estimation, controller
     sysid, sim
@@ -12,77 +12,175 @@ import only packages of lower layers (and itself)::
     pipeline
     report
     fleet
-    taqs.cli (the command line, on top of everything)
+    testing, taqs.cli (cli/: the command line, on top of everything)
 
-Run: ``python -m pytest tests/test_architecture.py -q`` (prints the offending imports).
+``python tests/test_architecture.py`` prints the package import graph (the command that shows
+there is no arrow against the pipeline and no cycle); ``python -m pytest
+tests/test_architecture.py`` fails on the first one, naming the file and line.
 """
 
 from __future__ import annotations
 
 import ast
+import importlib
+import os
+import subprocess
+import sys
+import zipfile
+from collections import defaultdict
 from pathlib import Path
+
+import pytest
 
 ROOT = Path(__file__).resolve().parent.parent
 
-#: package -> layer (higher may import lower)
-LAYERS = {"taqs": 0, "flightlog": 1, "estimation": 2, "controller": 2, "sysid": 3, "sim": 3,
-          "replay": 4, "pipeline": 5, "report": 6, "fleet": 7, "taqs.cli": 8}
+#: repository folder -> layer: a package may import itself and packages of lower layers only.
+#: `core/` is the `taqs` package root (the kernel); `cli/` is the command line at the edge.
+LAYER = {"core": 0, "flightlog": 1, "estimation": 2, "controller": 2, "sysid": 3, "sim": 3,
+         "replay": 4, "pipeline": 5, "report": 6, "fleet": 7, "testing": 8, "cli": 8}
+LAYERS = list(LAYER)
+#: folders of the repository -> installed package
+INSTALLED = {"core": "taqs", **{f: f"taqs.{f}" for f in LAYERS if f != "core"}}
+#: entry points at the very top: `python -m taqs` runs the CLI
+EXEMPT = {("core", "__main__.py")}
 
 
-def _package(module: str) -> str | None:
-    if module.startswith("taqs.cli") or module == "taqs.__main__":
-        return "taqs.cli"
-    top = module.split(".")[0]
-    return top if top in LAYERS else None
+def _folders() -> list[str]:
+    return [f for f in LAYERS if (ROOT / f / "__init__.py").exists()]
 
 
-def _imports() -> list[tuple[str, str, str, int]]:
-    """(importing package, imported package, file, line) for every cross-package import."""
-    out = []
-    for pkg in LAYERS:
-        folder = ROOT / pkg.replace(".", "/")
-        for path in sorted(folder.rglob("*.py")):
-            rel = path.relative_to(ROOT)
-            mod = ".".join(rel.with_suffix("").parts)
-            src = _package(mod)
-            if src != pkg:
-                continue  # taqs/cli files are listed under taqs.cli only
-            for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):
-                names: list[str] = []
+def _stage_of(module: str) -> str | None:
+    """The repository folder a dotted import lands in (None: not ours)."""
+    parts = module.split(".")
+    if parts[0] != "taqs":
+        return None
+    if len(parts) > 1 and parts[1] in LAYERS and parts[1] != "core":
+        return parts[1]
+    return "core"
+
+
+def import_graph() -> dict[tuple[str, str], list[str]]:
+    """(importer folder, imported folder) -> the 'file:line' sites, for every taqs import."""
+    edges: dict[tuple[str, str], list[str]] = defaultdict(list)
+    for folder in _folders():
+        for f in sorted((ROOT / folder).glob("*.py")):
+            if (folder, f.name) in EXEMPT:
+                continue
+            tree = ast.parse(f.read_text(encoding="utf-8"))
+            for node in ast.walk(tree):
+                targets: list[str] = []
                 if isinstance(node, ast.Import):
-                    names = [a.name for a in node.names]
+                    targets = [a.name for a in node.names]
                 elif isinstance(node, ast.ImportFrom) and node.level == 0 and node.module:
-                    names = [node.module]
-                for name in names:
-                    dst = _package(name)
-                    if dst is not None and dst != src:
-                        out.append((src, dst, str(rel), node.lineno))
-    return out
+                    if node.module == "taqs":   # from taqs import sysid, __version__
+                        targets = [f"taqs.{a.name}" if a.name in LAYERS else "taqs"
+                                   for a in node.names]
+                    else:
+                        targets = [node.module]
+                for t in targets:
+                    stage = _stage_of(t)
+                    if stage is not None and stage != folder:
+                        edges[(folder, stage)].append(f"{folder}/{f.name}:{node.lineno}")
+    return edges
 
 
 def test_no_import_against_the_pipeline() -> None:
-    bad = [f"{f}:{line}: {src} imports {dst}" for src, dst, f, line in _imports()
-           if LAYERS[dst] >= LAYERS[src]]
-    assert not bad, "imports against the layers:\n" + "\n".join(bad)
+    against = {f"{a} -> {b}": sites for (a, b), sites in import_graph().items()
+               if LAYER[b] >= LAYER[a]}
+    assert not against, f"imports against the pipeline's direction: {against}"
 
 
 def test_no_package_cycle() -> None:
-    graph: dict[str, set[str]] = {p: set() for p in LAYERS}
-    for src, dst, _, _ in _imports():
-        graph[src].add(dst)
-    state: dict[str, int] = {}
+    graph: dict[str, set[str]] = defaultdict(set)
+    for a, b in import_graph():
+        graph[a].add(b)
+    seen: dict[str, int] = {}
 
-    def visit(p: str, path: list[str]) -> list[str] | None:
-        state[p] = 1
-        for q in sorted(graph[p]):
-            if state.get(q) == 1:
-                return [*path, p, q]
-            if q not in state and (cyc := visit(q, [*path, p])) is not None:
-                return cyc
-        state[p] = 2
-        return None
+    def visit(n: str, path: list[str]) -> None:
+        seen[n] = 1
+        for m in sorted(graph[n]):
+            if seen.get(m) == 1:
+                raise AssertionError(f"package cycle: {' -> '.join(path + [n, m])}")
+            if m not in seen:
+                visit(m, path + [n])
+        seen[n] = 2
 
-    for p in LAYERS:
-        if p not in state:
-            cyc = visit(p, [])
-            assert cyc is None, "package cycle: " + " -> ".join(cyc)
+    for n in sorted(graph):
+        if n not in seen:
+            visit(n, [])
+
+
+def test_modules_are_private_behind_the_package() -> None:
+    """Every module of a stage is `_name.py`, except runnable scripts (`python -m taqs.sim.x`)."""
+    public = []
+    for folder in _folders():
+        if folder == "core":
+            continue
+        for f in (ROOT / folder).glob("*.py"):
+            if f.name.startswith("_"):
+                continue
+            if 'if __name__ == "__main__":' not in f.read_text(encoding="utf-8"):
+                public.append(f"{folder}/{f.name}")
+    assert not public, f"public modules (rename to _name.py, export from __init__): {public}"
+
+
+@pytest.mark.parametrize("folder", [f for f in _folders() if f != "core"])
+def test_every_public_name_exists(folder: str) -> None:
+    mod = importlib.import_module(INSTALLED[folder])
+    missing = [n for n in getattr(mod, "__all__", []) if not hasattr(mod, n)]
+    assert not missing, f"{INSTALLED[folder]}.__all__ names what it does not define: {missing}"
+
+
+def test_public_api_is_pinned() -> None:
+    """The curated public API. A change here is an API change: update the list on purpose."""
+    pinned = (ROOT / "tests" / "public_api.txt").read_text(encoding="utf-8").split()
+    now = _current_api()
+    added, removed = sorted(set(now) - set(pinned)), sorted(set(pinned) - set(now))
+    assert not added and not removed, (
+        f"public API changed: added {added}, removed {removed} "
+        "(regenerate with `python tests/test_architecture.py --update` if it is meant)")
+
+
+def test_one_top_level_package_in_the_wheel(tmp_path: Path) -> None:
+    """`pip install .` puts one package, `taqs`, into site-packages (plus its dist-info)."""
+    r = subprocess.run([sys.executable, "-m", "pip", "wheel", "--no-deps", "--quiet", "-w",
+                        str(tmp_path), str(ROOT)], capture_output=True, text=True, check=False,
+                       cwd=tmp_path, timeout=600)
+    assert r.returncode == 0, r.stderr
+    (wheel,) = tmp_path.glob("*.whl")
+    tops = {n.split("/")[0] for n in zipfile.ZipFile(wheel).namelist()}
+    assert {t for t in tops if not t.endswith(".dist-info")} == {"taqs"}, tops
+    names = zipfile.ZipFile(wheel).namelist()
+    assert "taqs/sysid/__init__.py" in names and "taqs/cli/main.py" in names
+
+
+def test_files_named_like_our_stages_in_the_working_folder_break_nothing(tmp_path: Path) -> None:
+    """A user's own controller.py / report.py / sysid.py beside their logs is not our package."""
+    for name in ("controller", "report", "sysid", "replay", "sim", "fleet", "flightlog",
+                 "estimation", "errors", "cli", "core"):
+        (tmp_path / f"{name}.py").write_text(f"raise ImportError('the user\\'s own {name}.py')\n")
+    env = {k: v for k, v in os.environ.items() if k != "PYTHONPATH"}
+    code = ("import taqs.report, taqs.controller, taqs.sysid, taqs.replay, taqs.fleet, "
+            "taqs.flightlog, taqs.estimation, taqs.sim, taqs.cli.main; print('ok')")
+    r = subprocess.run([sys.executable, "-c", code], cwd=tmp_path, capture_output=True,
+                       text=True, env=env, check=False, timeout=300)
+    assert r.returncode == 0 and r.stdout.strip() == "ok", r.stderr
+    taqs_exe = Path(sys.executable).parent / "taqs"
+    r = subprocess.run([str(taqs_exe), "--help"], cwd=tmp_path, capture_output=True, text=True,
+                       env=env, check=False, timeout=300)
+    assert r.returncode == 0 and "usage" in r.stdout.lower(), r.stderr
+
+
+def _current_api() -> list[str]:
+    return sorted(f"{INSTALLED[f]}.{n}" for f in _folders()
+                  for n in getattr(importlib.import_module(INSTALLED[f]), "__all__", []))
+
+
+if __name__ == "__main__":
+    if "--update" in sys.argv:
+        (ROOT / "tests" / "public_api.txt").write_text("\n".join(_current_api()) + "\n",
+                                                       encoding="utf-8")
+        print("tests/public_api.txt updated")
+    else:
+        for (a, b), sites in sorted(import_graph().items()):
+            print(f"{a:>10} -> {b:<10} {len(sites):3d}  e.g. {sites[0]}")
