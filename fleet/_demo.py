@@ -22,14 +22,12 @@ _DAY_NS = 86_400 * 10**9
 
 
 def crop_flight(flight, duration_s: float):
-    """A copy of ``flight`` with every topic cut to ``0 <= t_s <= duration_s``."""
+    """A copy of ``flight`` cut to its first ``duration_s`` seconds (``flightlog.crop``)."""
+    from taqs.flightlog import crop_flight as crop
+
     if not duration_s > 0:
         raise ConfigError(f"duration_s must be > 0, not {duration_s!r}")
-    out = copy.copy(flight)
-    out.topics = {k: df[df.index <= duration_s].copy() for k, df in flight.topics.items()}
-    out.metadata = {k: dict(v) for k, v in flight.metadata.items()}
-    out.findings = []
-    return out
+    return crop(flight, None, float(duration_s))
 
 
 def make_demo_fleet(sources: Sequence[str | os.PathLike[str]], out_dir: str | os.PathLike[str],
@@ -70,9 +68,9 @@ def make_demo_fleet(sources: Sequence[str | os.PathLike[str]], out_dir: str | os
             src = flights[k % len(flights)]
             k += 1
             f = crop_flight(src, duration_s) if duration_s is not None else copy.copy(src)
-            f.metadata = {key: dict(val) for key, val in src.metadata.items()}
+            f.metadata = {key: dict(val) for key, val in f.metadata.items()}
             f.metadata.setdefault("taqs.vehicle", {})["vehicle_id"] = f"demo-{v + 1:02d}"
-            f.t0_ns = int(src.t0_ns) + j * _DAY_NS
+            f.t0_ns = int(f.t0_ns) + j * _DAY_NS
             path = folder / f"flight{j + 1}.mcap"
             write_flight(f, path, encoding=src.encoding or "ros2")
             written.append(path)

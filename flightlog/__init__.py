@@ -19,6 +19,9 @@ Layers (plug-ins, as in the MCAP library)
     flightlog.decoders                         message-encoding plug-ins: cdr, json
     flightlog.cdr, flightlog.jsoncodec         the codecs (vectorised per channel)
 
+Cutting (docs/crop.md)
+    crop_flight(flight, start_s, end_s, topics=None, anonymise=False) -> Flight   (flightlog.crop)
+
 Outputs
     atomic_output, write_bytes_atomic, write_text_atomic   (flightlog.atomic)
     align_flight(flight)                       every topic on the IMU time base (flightlog.merge)
@@ -30,6 +33,7 @@ PX4 ULog import (docs/ulog-import.md)
 
 from taqs.flightlog._atomic import atomic_output, write_bytes_atomic, write_text_atomic
 from taqs.flightlog._columns import PROFILE_TOPICS, PROFILE_TYPES, TopicSpec, profile_columns
+from taqs.flightlog._crop import crop_flight
 from taqs.flightlog._fileinfo import file_sha256
 from taqs.flightlog._findings import CODES as FINDING_CODES
 from taqs.flightlog._flight import Finding, Flight
@@ -59,6 +63,7 @@ __all__ = [
     "TopicSpec",
     "profile_columns",
     "align_flight",
+    "crop_flight",
     "atomic_output",
     "file_sha256",
     "write_bytes_atomic",

@@ -191,11 +191,13 @@ def argv_for(cmd: str, log: Path, out: Path) -> tuple[list[object], list[Path]]:
                  "--fail-on-error"], [out / "results"])
     if cmd == "import-ulog":
         return ["import-ulog", log, "--out", out / "x.mcap"], [out / "x.mcap"]
+    if cmd == "crop":
+        return ["crop", log, "--end", "1", "--out", out / "c.mcap"], [out / "c.mcap"]
     raise AssertionError(cmd)
 
 
 LOG_COMMANDS = ["inspect", "export", "ekf-replay", "identify-params", "report", "batch",
-                "import-ulog"]
+                "import-ulog", "crop"]
 
 #: (command, input case) -> the exit code; the error line names the input file
 BAD_INPUTS: dict[tuple[str, str], int] = {}
@@ -205,7 +207,7 @@ for _cmd in LOG_COMMANDS:
 BAD_INPUTS["batch", "missing"] = 4          # a path that selects no log: a bad argument
 for _cmd in ("export", "ekf-replay", "identify-params", "batch"):
     BAD_INPUTS[_cmd, "noimu"] = 3
-for _cmd in ("inspect", "export", "ekf-replay", "identify-params", "report", "batch"):
+for _cmd in ("inspect", "export", "ekf-replay", "identify-params", "report", "batch", "crop"):
     BAD_INPUTS[_cmd, "nofield"] = 3         # a profile violation: exit 3 naming the field
 BAD_INPUTS["import-ulog", "nofield"] = 2
 BAD_INPUTS["identify-params", "nocontrol"] = 3
@@ -215,7 +217,7 @@ BAD_INPUTS["import-ulog", "noimu"] = 2      # an MCAP is not a ULog
 #: the cases that also run as a subprocess: at least one per command
 SUBPROCESS_CASES = {("inspect", "magic"), ("export", "noimu"), ("ekf-replay", "noimu"),
                     ("identify-params", "nocontrol"), ("report", "text"),
-                    ("batch", "empty"), ("import-ulog", "magic")}
+                    ("batch", "empty"), ("import-ulog", "magic"), ("crop", "junk")}
 
 
 def _check_bad_input(r: Ran, cmd: str, case: str, log: Path, out: Path,
@@ -417,6 +419,7 @@ FILE_OUTPUT = {
     "identify-params": ("identify-params", "short", []),
     "report": ("report", "short", ["--no-replay", "--what-if", "none"]),
     "import-ulog": ("import-ulog", "ulog", []),
+    "crop": ("crop", "short", ["--end", "1"]),
     "simulate": ("simulate", None, ["hover", "--duration", "1"]),
 }
 
@@ -509,7 +512,7 @@ def test_unwritable_output_subprocess(logs, tmp_path):
 
 
 @pytest.mark.parametrize("cmd", ["export", "ekf-replay", "identify-params", "report",
-                                 "import-ulog"])
+                                 "import-ulog", "crop"])
 def test_output_that_is_the_input_is_refused(cmd, logs, tmp_path, capsys):
     """--out naming the input log: refused before anything runs; the input is untouched."""
     src = logs["ulog"] if cmd == "import-ulog" else logs["short"]
