@@ -13,6 +13,7 @@ import pytest
 from taqs.flightlog import Flight, import_ulog, read_flight, write_flight
 from taqs.flightlog._crop import ANON_ORIGIN, ANON_T0_NS, crop_flight, shift_gnss
 from taqs.sysid import VehicleConstants, channel_data_from_flight, identify
+from taqs.testing import assert_params_close
 
 ROOT = Path(__file__).resolve().parent.parent
 SAMPLE = ROOT / "data" / "samples" / "excitation.mcap"
@@ -21,9 +22,10 @@ WINDOW = (20.0, 50.0)   # inside the excitation (14 s to 74 s), airborne through
 B = ("b_phi", "b_theta", "b_psi")
 
 
-@pytest.fixture(scope="module")
-def sample() -> Flight:
-    return read_flight(SAMPLE, strict=True)
+@pytest.fixture
+def sample(taqs_sample) -> Flight:
+    """The identification sample, through the project's own pytest plugin (``testing``)."""
+    return taqs_sample("excitation")
 
 
 def _all_metadata_text(f: Flight) -> str:
@@ -54,7 +56,8 @@ def test_cropped_sample_reads_back_strictly_and_equals_the_crop(sample, tmp_path
     assert out.stat().st_size < SAMPLE.stat().st_size / 3
 
 
-def test_cropped_sample_identifies_the_same_b_as_the_full_flight_window(sample, tmp_path):
+def test_cropped_sample_identifies_the_same_b_as_the_full_flight_window(sample, tmp_path,
+                                                                       taqs_sample_truth):
     """Identification of the written crop equals that of the full flight cut to the same window.
 
     Two ways to take the full flight's window. (1) ``crop_flight`` in memory, then identify:
@@ -76,6 +79,8 @@ def test_cropped_sample_identifies_the_same_b_as_the_full_flight_window(sample, 
     assert from_file.success and in_memory.success
     for k in B:
         assert abs(from_file.parameters[k].value - in_memory.parameters[k].value) <= 1e-9, k
+    # and 30 s of the excitation still hold the truth within 3 standard errors
+    assert_params_close(from_file, taqs_sample_truth("excitation"), sigmas=3, names=B)
 
     cd_full = channel_data_from_flight(sample)
     i0 = int(np.searchsorted(cd_full.t_s, WINDOW[0] - 1e-9))
