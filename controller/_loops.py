@@ -30,6 +30,7 @@ __all__ = [
     "LoopAnalysis",
     "PlantModel",
     "attitude_loop",
+    "attitude_step",
     "height_loop",
     "horizontal_loop",
     "sampled_plant",
@@ -265,6 +266,41 @@ def attitude_loop(gains: ControllerGains, vehicle: NominalVehicle, plant: PlantM
     design = np.roots([1.0, b_n * kd, b_n * kp])
     name = ("roll", "pitch", "yaw")[channel] + (" PD+SC" if use_compensator else " PD")
     return _analysis(name, A_cl, T, design)
+
+
+def attitude_step(gains: ControllerGains, vehicle: NominalVehicle, plant: PlantModel, *,
+                  channel: int = 0, rate_hz: float = 100.0, use_compensator: bool = True,
+                  duration_s: float = 2.0) -> tuple[np.ndarray, np.ndarray]:
+    """Unit step response of one attitude channel: angle setpoint (rad) to angle (rad).
+
+    The sampled loop of :func:`attitude_loop` (plant with motor lag and exact delay, PD and
+    compensator as the controller runs them), driven by a unit step of the setpoint at
+    ``t = 0`` from rest.
+
+    Returns
+    -------
+    t_s : ndarray, shape (n,)
+        0, T, 2T, ... up to ``duration_s``.
+    angle : ndarray, shape (n,)
+        The angle (rad per rad of setpoint step) at those samples.
+    """
+    if channel not in (0, 1, 2):
+        raise ConfigError(f"channel: expected 0, 1 or 2, got {channel!r}")
+    if not duration_s > 0:
+        raise ConfigError(f"duration_s must be > 0, not {duration_s!r}")
+    T = 1.0 / rate_hz
+    Ac, Bc, ia = _attitude_plant(plant.b[channel], plant.motor_time_constant_s)
+    Phi, G = sampled_plant(Ac, Bc, T, plant.delay_s)
+    Kx, Kc, Kr, Acz, Bx, Bu, Br = _attitude_controller(gains, channel, float(vehicle.b_n[channel]),
+                                                       T, Ac.shape[0], ia, use_compensator)
+    A_cl, B_r = _close(Phi, G, Kx, Kc, Kr, Acz, Bx, Bu, Br)
+    n = round(duration_s / T) + 1
+    x = np.zeros(A_cl.shape[0])
+    y = np.empty(n)
+    for k in range(n):
+        y[k] = x[ia]
+        x = A_cl @ x + B_r
+    return T * np.arange(n), y
 
 
 def height_loop(position: PositionGains, plant: PlantModel, *, rate_hz: float = 25.0,

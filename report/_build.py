@@ -12,6 +12,7 @@ from taqs.report._inputs import ReportInputs
 from taqs.report._sec_ekf import ekf_section
 from taqs.report._sec_flight import flight_section, log_summary, quality_section
 from taqs.report._sec_replay import claims_section, replay_section
+from taqs.report._sec_step import step_section
 from taqs.report._sec_sysid import sysid_section
 from taqs.report._summary import SCHEMA_NAME, SCHEMA_VERSION, dumps, validate_summary
 from taqs.progress import ProgressCallback
@@ -28,7 +29,7 @@ class Report:
 
 
 _SECTIONS = (flight_section, quality_section, ekf_section, sysid_section, replay_section,
-             claims_section)
+             claims_section, step_section)
 
 
 def build_report(inp: ReportInputs, *, title: str | None = None,
@@ -52,7 +53,7 @@ def build_report(inp: ReportInputs, *, title: str | None = None,
         if progress is not None:
             progress(i + 1, len(_SECTIONS))
     # the claims table leads: it is the answer to the user's question
-    order = ["claims", "flight", "quality", "ekf", "identification", "replay"]
+    order = ["claims", "flight", "quality", "ekf", "identification", "step_response", "replay"]
     sections.sort(key=lambda s: order.index(s.id) if s.id in order else len(order))
     summary["generated_by"]["status"] = {s.id: s.status for s in sections}
     validate_summary(summary)

@@ -53,7 +53,7 @@ def test_the_command_writes_the_report_and_a_valid_summary(run) -> None:
     validate_summary(s)
     assert s["generated_by"]["status"] == {k: "ok" for k in
                                            ("claims", "flight", "quality", "ekf",
-                                            "identification", "replay")}
+                                            "identification", "replay", "step_response")}
     assert s["identification"]["source"] == "identified"
     b = s["identification"]["parameters"]["b_phi"]
     assert b["value"] > 0 and b["ci95"][0] < b["value"] < b["ci95"][1]

@@ -1,0 +1,130 @@
+"""Step responses: the metrics on closed forms, the deconvolution on a known loop, the samples
+against the simulator's true closed loop, and the report section on a real PX4 flight."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+from scipy import signal
+
+from taqs.controller import ControllerGains, NominalVehicle
+from taqs.controller._loops import PlantModel, attitude_step
+from taqs.flightlog import import_ulog, read_flight
+from taqs.report import ReportInputs
+from taqs.report._sec_step import step_section
+from taqs.sysid._step_response import (
+    deconvolve_step, flight_step_responses, model_step_responses, params_plant, step_metrics,
+)
+
+ROOT = Path(__file__).resolve().parent.parent
+SAMPLES = ROOT / "data" / "samples"
+X500 = ROOT / "data" / "real" / "ulog" / "auterion_x500v2_fmuv6xrt_mission_failsafe_badmsgid.ulg"
+
+
+def test_metrics_of_closed_forms():
+    t = np.linspace(0, 10, 100_001)
+    m = step_metrics(t, 1 - np.exp(-t / 0.5))           # first order, tau 0.5 s
+    # final value: the mean of the last fifth (t >= 8 s: 1 - 3e-8)
+    assert m.rise_time_s == pytest.approx(0.5 * np.log(9), abs=1e-3)
+    assert m.overshoot_pct == pytest.approx(0.0, abs=1e-5)      # % (final 1 - 3e-8)
+    assert m.settling_time_s == pytest.approx(0.5 * np.log(20), abs=1e-3)
+    zeta, wn = 0.3, 4.0
+    _, y = signal.step(([wn**2], [1, 2 * zeta * wn, wn**2]), T=t)
+    m = step_metrics(t, y)
+    assert m.overshoot_pct == pytest.approx(100 * np.exp(-zeta * np.pi / np.sqrt(1 - zeta**2)),
+                                            rel=1e-3)
+
+
+def test_deconvolution_recovers_a_known_loop():
+    """A random setpoint through a known discrete loop plus measurement noise (10 % of the
+    output's spread), 600 s in 16 s windows: the mean response matches the loop's step response
+    to 0.02 (measured 0.009; 8 s windows: 0.03, the Wiener term shrinks the low frequencies).
+    The band is the 95 % interval of the mean over windows: it narrows with more windows and
+    does not contain that bias (it held the truth at only 42 % of the samples here; stated in
+    docs/deviations.md)."""
+    rng = np.random.default_rng(4)
+    dt, n = 0.01, 60_000
+    t = dt * np.arange(n)
+    sp = np.repeat(rng.normal(0, 0.05, n // 25), 25)      # held at 4 Hz, like a position loop
+    A = np.array([[0.0, 1.0], [-36.0, -8.4]])      # wn 6 rad/s, zeta 0.7
+    Ad, Bd, Cd, Dd, _ = signal.cont2discrete((A, np.array([[0.0], [36.0]]),
+                                              np.array([[1.0, 0.0]]), np.zeros((1, 1))), dt)
+    _, y, _ = signal.dlsim((Ad, Bd, Cd, Dd, dt), sp)
+    y = np.ravel(y)
+    y = y + rng.normal(0, 0.1 * np.std(y), n)
+    r = deconvolve_step(t, sp, y, response_s=1.0, window_s=16.0)
+    _, y_true, _ = signal.dlsim((Ad, Bd, Cd, Dd, dt), np.ones(r.t_s.size))
+    y_true = np.ravel(y_true)
+    assert r.success and r.n_windows > 50
+    assert np.max(np.abs(r.step - y_true)) < 0.02
+    width = r.band_hi - r.band_lo
+    assert np.all(width[1:] > 0) and np.max(width) < 0.05
+    assert r.metrics.rise_time_s == pytest.approx(step_metrics(r.t_s, y_true).rise_time_s,
+                                                  rel=0.05)
+
+
+def test_a_loop_without_a_moving_setpoint_has_no_windows():
+    t = 0.01 * np.arange(5000)
+    r = deconvolve_step(t, np.zeros_like(t), np.sin(t), response_s=0.5)
+    assert not r.success and r.n_windows == 0 and "no window" in r.message
+
+
+def test_attitude_step_settles_at_one():
+    g, v = ControllerGains(), NominalVehicle()
+    for ch in range(3):
+        _, y = attitude_step(g, v, PlantModel.from_vehicle(v), channel=ch, duration_s=30.0)
+        assert y[0] == 0.0 and abs(y[-1] - 1.0) < 1e-3, ch
+
+
+def _true(name: str, flight, response_s: float):
+    truth = json.loads((SAMPLES / f"{name}.truth.json").read_text())
+    b, tau, delay = params_plant(truth)
+    return model_step_responses(ControllerGains.from_metadata(flight.metadata),
+                                NominalVehicle.from_metadata(flight.metadata), b, tau, delay,
+                                use_compensator=truth["controller"] == "robust",
+                                response_s=response_s)
+
+
+@pytest.mark.parametrize("name", ["hover_pd", "hover_robust", "square", "takeoff_landing"])
+def test_measured_step_response_agrees_with_the_true_closed_loop(name):
+    """Rise time within 15 % of the simulator's true closed loop (its sampled attitude loop on
+    the true b_i, motor lag and delay, with the gains flown: controller._loops.attitude_step).
+    Overshoot: the true loop barely overshoots (0.1 % to 0.25 %), where 15 % of it (0.04
+    percentage points) is far below what 60 s of hover can resolve; it must agree within the
+    measurement's own 95 % band at the peak (3 to 9 % of the final value here; measured
+    differences 0.1 to 1.5 points)."""
+    flight = read_flight(SAMPLES / f"{name}.mcap", topics=["/control", "/state_estimate"])
+    measured = flight_step_responses(flight, response_s=2.0)
+    true = _true(name, flight, 2.0)
+    for axis in ("roll", "pitch"):
+        m, t = measured[axis].metrics, true[axis].metrics
+        assert measured[axis].n_windows >= 4, axis
+        assert m.rise_time_s == pytest.approx(t.rise_time_s, rel=0.15), axis
+        r = measured[axis]
+        half_pct = 100 * (r.band_hi - r.band_lo)[np.argmax(r.step)] / 2 / m.final_value
+        assert abs(m.overshoot_pct - t.overshoot_pct) <= half_pct, axis
+    # the yaw setpoint never moves in these flights: no windows, said so
+    assert measured["yaw"].n_windows == 0
+
+
+def test_the_excitation_flight_is_not_deconvolved_during_its_excitation():
+    flight = read_flight(SAMPLES / "excitation.mcap", topics=["/control", "/state_estimate"])
+    r = flight_step_responses(flight, response_s=2.0)
+    assert r["roll"].n_windows == 0      # 16 s windows do not fit outside 14 s to 74 s
+
+
+def test_the_report_section_draws_the_x500():
+    summary: dict = {}
+    sec = step_section(ReportInputs(flight=import_ulog(X500)), summary)
+    out = summary["step_response"]
+    assert sec.status == "ok" and out["response_s"] == 1.0
+    html = "".join(sec.body)
+    assert html.count("<img") == 1 and "data:image/svg+xml;base64," in html
+    for axis in ("roll", "pitch"):
+        row = out["axes"][axis]
+        assert row["n_windows"] >= 10 and row["predicted"] is None
+        assert 0.1 < row["measured"]["rise_time_s"] < 1.0
+    assert "normalised" in out["prediction"]
