@@ -27,7 +27,9 @@ Writes EST.mcap with /state_estimate (taqs_msgs/msg/VehicleState; smoothed unles
 (taqs_msgs/msg/EkfInnovation: innovation, NIS, its 95 % bounds, gate, outcome) for sonar,
 flow, mag, position and the landed pseudo-measurements zupt and level; the encoding of the
 input unless --encoding. --csv / --parquet also write EST.csv / EST.parquet (states, biases,
-sigmas on the IMU time base). Prints the NIS and rejection counts per sensor, and the RMS
+sigmas on the IMU time base). --layout writes EST.layout.json, a Foxglove layout (open
+EST.mcap in Foxglove, then import the layout: plots of the estimate against the recording,
+the innovations and NIS, a 3D panel of /ekf/pose; docs/foxglove.md). Prints the NIS and rejection counts per sensor, and the RMS
 errors against /ground_truth when the log has it.
 
 NOISE.toml: any field of estimation.EkfConfig, at the top level or under [ekf], e.g.
@@ -52,6 +54,10 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
                    help="override one EKF parameter (TOML value syntax); repeatable")
     p.add_argument("--encoding", choices=("ros2", "json"), default=None,
                    help="output encoding (default: the input's; ros2 if mixed or ULog)")
+    p.add_argument("--layout", action="store_true",
+                   help="also write EST.layout.json, a Foxglove layout (estimate against the "
+                   "recording, innovations, 3D pose); EST.mcap then also carries the recording "
+                   "(its onboard estimate as /onboard/state_estimate) and /ekf/pose")
     fmt = p.add_mutually_exclusive_group()
     fmt.add_argument("--csv", action="store_true", help="also write EST.csv")
     fmt.add_argument("--parquet", action="store_true", help="also write EST.parquet")
@@ -109,7 +115,7 @@ def _fmt(x: float, digits: int = 3) -> str:
 def run(args: argparse.Namespace) -> int:
     from taqs import estimation
     from taqs.estimation import result_topics
-    from taqs.flightlog import Flight, atomic_output, write_flight
+    from taqs.flightlog import Flight, atomic_output, write_flight, write_text_atomic
 
     cfg = load_config(args.config, args.overrides)  # bad config fails before the read
     out = Path(args.out)
@@ -126,6 +132,12 @@ def run(args: argparse.Namespace) -> int:
     with terminal_progress("ekf-replay", unit="samples") as progress:
         res = estimation.run_ekf(flight, cfg, smooth=args.smooth, progress=progress)
     topics, types = result_topics(res)
+    if args.layout:  # the layout's recording and 3D panels read these (estimation.foxglove)
+        from taqs.estimation._foxglove import pose_topic, recording_topics, register_pose_type
+        register_pose_type()
+        rec, rec_types = recording_topics(flight)
+        topics = {**rec, **topics, "/ekf/pose": pose_topic(topics["/state_estimate"])}
+        types = {**rec_types, **types, "/ekf/pose": "geometry_msgs/msg/PoseStamped"}
     encoding = args.encoding or (flight.encoding if flight.encoding in ("ros2", "json")
                                  else "ros2")
     md = {k: dict(v) for k, v in flight.metadata.items()}
@@ -141,6 +153,13 @@ def run(args: argparse.Namespace) -> int:
     with terminal_progress("writing", unit="msg") as progress:
         write_flight(est, out, encoding=encoding, progress=progress)
     written = [str(out)]
+    if args.layout:
+        import json
+
+        from taqs.estimation._foxglove import layout_json
+        lpath = out.with_suffix(".layout.json")
+        write_text_atomic(lpath, json.dumps(layout_json(), indent=2) + "\n")
+        written.append(str(lpath))
     if tpath is not None:
         table = res.states.to_frame().reset_index()
         try:
