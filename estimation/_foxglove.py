@@ -103,7 +103,8 @@ def recording_topics(flight: Any) -> tuple[dict[str, pd.DataFrame], dict[str, st
 
 def layout_json() -> dict[str, Any]:
     """The shipped layout (a fresh copy)."""
-    text = resources.files("estimation").joinpath(LAYOUT_RESOURCE).read_text(encoding="utf-8")
+    package = __package__ or __name__.rpartition(".")[0]   # no package name in a string
+    text = resources.files(package).joinpath(LAYOUT_RESOURCE).read_text(encoding="utf-8")
     return json.loads(text)
 
 

@@ -107,8 +107,8 @@ def test_every_panel_names_a_topic_and_field_the_output_has(replay):
 
 
 def test_the_layout_is_package_data():
-    from importlib import resources
-    assert resources.files("estimation").joinpath(LAYOUT_RESOURCE).is_file()
+    import taqs.estimation._foxglove as fox
+    assert (Path(fox.__file__).parent / LAYOUT_RESOURCE).is_file()
     text = (ROOT / "pyproject.toml").read_text()
     assert '"estimation" = ["data/*.json"]' in text
 
