@@ -16,8 +16,8 @@ Anonymisation (``anonymise=True``) follows one rule, :data:`ANONYMISE_RULE` (doc
 
 - absolute time: ``t0_ns`` becomes :data:`ANON_T0_NS` (2000-01-01T00:00:00Z); only time since
   the first kept stamp survives;
-- GNSS position: every fix of a topic with ``latitude*``/``longitude*`` columns (the profile's
-  ``/gnss``) is moved rigidly so that the first finite fix sits at :data:`ANON_ORIGIN`
+- GNSS position: every fix of a topic with ``lat*``/``lon*`` columns (the profile's
+  ``/gnss``; a ``NavSatFix`` topic without them is an error, never copied as it is) is moved rigidly so that the first finite fix sits at :data:`ANON_ORIGIN`
   (0 deg N, 0 deg E, 0 m above the ellipsoid): the track keeps its shape (local east-north-up
   offsets from the first fix are kept exactly, to float rounding), not where it was;
 - metadata: an allow-list. Only the keys in :data:`ANON_KEEP` (physical constants of the
@@ -151,10 +151,12 @@ def shift_gnss(lat_deg: np.ndarray, lon_deg: np.ndarray, alt_m: np.ndarray,
 
 
 def _gnss_columns(df: pd.DataFrame) -> tuple[str, str, str | None] | None:
+    """The latitude, longitude (and altitude) columns: names starting ``lat``/``lon``/``alt``
+    (``latitude_deg``, ``lat_deg``, ...)."""
     cols = [str(c) for c in df.columns]
-    lat = next((c for c in cols if c.startswith("latitude")), None)
-    lon = next((c for c in cols if c.startswith("longitude")), None)
-    alt = next((c for c in cols if c.startswith("altitude")), None)
+    lat = next((c for c in cols if c.startswith("lat")), None)
+    lon = next((c for c in cols if c.startswith("lon")), None)
+    alt = next((c for c in cols if c.startswith("alt")), None)
     return (lat, lon, alt) if lat and lon else None
 
 
@@ -257,6 +259,9 @@ def crop_flight(flight: Flight, start_s: float | None = None, end_s: float | Non
         for name, df in out_topics.items():
             cols = _gnss_columns(df)
             if cols is None:
+                if flight.types.get(name) == "sensor_msgs/msg/NavSatFix":  # never leak a fix
+                    raise ConfigError(f"crop --anonymise: {name}: a NavSatFix topic without "
+                                      "latitude/longitude columns; cannot move it")
                 continue
             lat_c, lon_c, alt_c = cols
             alt = df[alt_c].to_numpy(float) if alt_c else np.zeros(len(df))

@@ -130,6 +130,13 @@ def test_anonymise_moves_a_gnss_topic_and_drops_identifying_metadata(sample):
     assert g["longitude_deg"].abs().max() < 1e-3 and g["latitude_deg"].abs().max() < 1e-3
     assert "px4.info" not in a.metadata and "serial" not in a.metadata["taqs.vehicle"]
     assert f.topics["/gnss"]["latitude_deg"].iloc[1] == pytest.approx(47.4 + 1.5e-5)  # input kept
+    # a NavSatFix whose position columns are not recognised is refused, never copied
+    from taqs.errors import ConfigError
+    f.topics["/gnss"] = f.topics["/gnss"].rename(columns={"latitude_deg": "y_deg",
+                                                          "longitude_deg": "x_deg"})
+    f.types["/gnss"] = "sensor_msgs/msg/NavSatFix"
+    with pytest.raises(ConfigError, match="NavSatFix"):
+        crop_flight(f, 1, 9, anonymise=True)
 
 
 def test_cropped_real_ulog_reads_back_strictly_without_identifying_data(tmp_path):
