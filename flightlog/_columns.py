@@ -18,8 +18,10 @@ from taqs.flightlog._msgdef import MessageType, register_message_type
 
 __all__ = [
     "CONTROL_OUTPUT",
+    "FLUID_PRESSURE",
     "IMU",
     "MAG",
+    "NAV_SAT_FIX",
     "OPTICAL_FLOW",
     "POINT_STAMPED",
     "PROFILE_TOPICS",
@@ -161,8 +163,39 @@ VEHICLE_STATE: MessageType = register_message_type(
     frame_id="world",
 )
 
+# profile version 1.1: the barometer and the GNSS receiver (imported, outdoor flights)
+FLUID_PRESSURE: MessageType = register_message_type(
+    "sensor_msgs/msg/FluidPressure",
+    "std_msgs/Header header\n"
+    "float64 fluid_pressure\n"
+    "float64 variance\n",
+    [("pressure_pa", "fluid_pressure"), ("variance_pa2", "variance")],
+    frame_id="base_link",
+)
+
+NAV_SAT_FIX: MessageType = register_message_type(
+    "sensor_msgs/msg/NavSatFix",
+    "uint8 COVARIANCE_TYPE_UNKNOWN=0\n"
+    "uint8 COVARIANCE_TYPE_APPROXIMATED=1\n"
+    "uint8 COVARIANCE_TYPE_DIAGONAL_KNOWN=2\n"
+    "uint8 COVARIANCE_TYPE_KNOWN=3\n"
+    "std_msgs/Header header\n"
+    "sensor_msgs/NavSatStatus status\n"
+    "float64 latitude\n"
+    "float64 longitude\n"
+    "float64 altitude\n"
+    "float64[9] position_covariance\n"
+    "uint8 position_covariance_type\n",
+    [("status", "status.status"), ("latitude_deg", "latitude"),
+     ("longitude_deg", "longitude"), ("altitude_m", "altitude"),
+     ("cov_east_m2", "position_covariance[0]"), ("cov_north_m2", "position_covariance[4]"),
+     ("cov_up_m2", "position_covariance[8]"), ("covariance_type", "position_covariance_type")],
+    frame_id="gnss",
+)
+
 PROFILE_TYPES: dict[str, MessageType] = {mt.name: mt for mt in (
-    IMU, MAG, RANGE, OPTICAL_FLOW, POINT_STAMPED, SETPOINT, CONTROL_OUTPUT, VEHICLE_STATE)}
+    IMU, MAG, RANGE, OPTICAL_FLOW, POINT_STAMPED, SETPOINT, CONTROL_OUTPUT, VEHICLE_STATE,
+    FLUID_PRESSURE, NAV_SAT_FIX)}
 
 #: the profile's topics, in the profile's order
 PROFILE_TOPICS: dict[str, TopicSpec] = {s.topic: s for s in (
@@ -175,6 +208,8 @@ PROFILE_TOPICS: dict[str, TopicSpec] = {s.topic: s for s in (
     TopicSpec("/control", CONTROL_OUTPUT.name, 100.0, None, False, "base_link"),
     TopicSpec("/state_estimate", VEHICLE_STATE.name, None, None, False, "world"),
     TopicSpec("/ground_truth", VEHICLE_STATE.name, 100.0, (100.0, float("inf")), False, "world"),
+    TopicSpec("/baro", FLUID_PRESSURE.name, None, (10.0, 100.0), False, "base_link"),
+    TopicSpec("/gnss", NAV_SAT_FIX.name, None, (1.0, 10.0), False, "gnss"),
 )}
 
 

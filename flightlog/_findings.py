@@ -66,6 +66,9 @@ CODES: dict[str, str] = {
     "ulog_flow_rotation": "warning", "ulog_field_missing": "warning",
     "ulog_setpoint_source": "info", "ulog_rate_low": "warning", "ulog_topics_missing": "info",
     "ulog_rotor_geometry": "info",
+    "ulog_stamp_outside_log": "warning", "ulog_estimate_invalid": "info",
+    "ulog_gnss_without_reference": "info", "ulog_gnss_msl": "info",
+    "ulog_baro_from_altitude": "info",
 }
 
 MAX_LISTED_GAPS = 10

@@ -66,6 +66,7 @@ BUILTIN_DEFINITIONS: dict[str, str] = {
     "geometry_msgs/msg/Vector3": "float64 x\nfloat64 y\nfloat64 z\n",
     "geometry_msgs/msg/Point": "float64 x\nfloat64 y\nfloat64 z\n",
     "geometry_msgs/msg/Quaternion": "float64 x 0\nfloat64 y 0\nfloat64 z 0\nfloat64 w 1\n",
+    "sensor_msgs/msg/NavSatStatus": "int8 status\nuint16 service\n",
 }
 
 

@@ -13,6 +13,7 @@ north-west-up) and ``psi0`` the PX4 heading (NED yaw) of the vehicle at the star
 - body vectors: ``v_B = F v_FRD``
 - world vectors (velocity, acceleration): ``v_W = Rz(psi0) F v_NED``
 - world positions: ``p_W = Rz(psi0) F (p_NED - p0_NED)``
+  (horizontal and vertical stay apart: NaN in x/y, an invalid horizontal estimate, leaves z)
 - attitude: ``R_WB = Rz(psi0) F R_NF F``, i.e. the quaternion ``q_z(psi0) * [w, x, -y, -z]``
 - Euler angles (ZYX both sides): ``(phi, theta, psi) = (roll, -pitch, wrap(psi0 - yaw))``
 - heading rates (yaw speed, yaw acceleration about the world vertical): ``-yaw_rate``
@@ -23,6 +24,7 @@ importer goes through it, and ``inverse=True`` undoes it (the round trip is test
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from typing import Literal
 
 import numpy as np
@@ -133,6 +135,18 @@ def quaternion_from_euler_zyx(euler_rad: ArrayLike) -> NDArray[np.float64]:
     return _canonical(q)
 
 
+def _per_axis(v: NDArray[np.float64],
+              f: Callable[[NDArray[np.float64]], NDArray[np.float64]]) -> NDArray[np.float64]:
+    """``f`` (a map that keeps the horizontal pair and the vertical axis apart, as ``Rz F``
+    does) applied so that NaN stays on its own axes: an invalid x/y never erases a valid z."""
+    bad_h = np.isnan(v[..., :2]).any(axis=-1)
+    bad_z = np.isnan(v[..., 2])
+    out = f(np.where(np.isnan(v), 0.0, v))
+    out[..., :2][bad_h] = np.nan
+    out[..., 2][bad_z] = np.nan
+    return out
+
+
 def px4_to_taqs(kind: FrameKind, values: ArrayLike, *, yaw0_rad: float = 0.0,
                 origin_ned_m: ArrayLike = (0.0, 0.0, 0.0),
                 inverse: bool = False) -> NDArray[np.float64]:
@@ -172,13 +186,13 @@ def px4_to_taqs(kind: FrameKind, values: ArrayLike, *, yaw0_rad: float = 0.0,
         return v @ _F.T  # F is its own inverse
     if kind == "world":
         M = _rz(yaw0) @ _F
-        return v @ (M.T if not inverse else M)  # M^-1 = M^T
+        return _per_axis(v, lambda u: u @ (M.T if not inverse else M))  # M^-1 = M^T
     if kind == "position":
         M = _rz(yaw0) @ _F
         o = np.asarray(origin_ned_m, dtype=np.float64)
         if o.shape != (3,):
             raise ValueError(f"px4_to_taqs: origin_ned_m must have shape (3,), got {o.shape}")
-        return (v - o) @ M.T if not inverse else v @ M + o
+        return _per_axis(v, lambda u: (u - o) @ M.T if not inverse else u @ M + o)
     if kind == "quaternion":
         qz = np.array([np.cos(0.5 * yaw0), 0.0, 0.0, np.sin(0.5 * yaw0)])
         flip = np.array([1.0, 1.0, -1.0, -1.0])

@@ -19,6 +19,7 @@ __all__ = ["NOMINAL_RATES_HZ", "synthetic_flight"]
 NOMINAL_RATES_HZ: dict[str, float] = {
     "/imu": 100.0, "/mag": 50.0, "/sonar": 20.0, "/flow": 25.0, "/position": 25.0,
     "/setpoint": 25.0, "/control": 100.0, "/state_estimate": 100.0, "/ground_truth": 100.0,
+    "/baro": 20.0, "/gnss": 5.0,
 }
 
 

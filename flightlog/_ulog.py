@@ -16,14 +16,18 @@ profile topic       PX4 source
                     ``actuator_outputs``): normalised units, ``control_units=normalised``
 ``/position``       GNSS fixes (``sensor_gps`` / ``vehicle_gps_position``) projected into W
 ``/setpoint``       ``trajectory_setpoint`` (else ``vehicle_local_position_setpoint``)
+``/baro``           ``vehicle_air_data.baro_pressure_pa`` (else ``sensor_baro``), Pa
+``/gnss``           ``vehicle_gps_position`` (else ``sensor_gps``), WGS-84, kept even when
+                    PX4 never set a local reference
 ``/state_estimate`` ``vehicle_attitude`` + ``vehicle_local_position`` +
                     ``vehicle_angular_velocity``
 ==================  ==================================================================
 
 The world frame W (z up, x along the initial heading, origin under the vehicle at the start)
 is placed in PX4's NED frame by :func:`flightlog._ulog_topics.alignment`; every frame change
-goes through :func:`flightlog.px4_frames.px4_to_taqs`. Time: ``t_s = 0`` at the first stamp of
-any imported topic; ``t0_ns`` is UTC when the log knows its boot time in UTC
+goes through :func:`flightlog.px4_frames.px4_to_taqs`. Time: ``t_s = 0`` at the log's start
+(the ULog header's ``start_timestamp``); messages stamped before it, or more than 1 s after
+its last message, are dropped with a finding (``ulog_stamp_outside_log``); ``t0_ns`` is UTC when the log knows its boot time in UTC
 (``boot_time_utc_us``, or a GPS fix), else time since boot (``taqs.flight`` says which).
 """
 
@@ -37,7 +41,7 @@ import pandas as pd
 from pyulog import ULog
 
 from taqs.flightlog import _ulog_topics as conv
-from taqs.flightlog._columns import PROFILE_TOPICS, profile_columns
+from taqs.flightlog._columns import PROFILE_TOPICS, PROFILE_TYPES, profile_columns
 from taqs.flightlog._flight import Finding, Flight
 from taqs.flightlog._px4_vehicle import rotor_geometry_metadata, vehicle_kind
 from taqs.flightlog._ulog_source import open_ulog, topic_instances
@@ -99,17 +103,55 @@ def _utc_offset_us(ulog: ULog) -> tuple[int, str]:
     return 0, "boot (time since the flight computer booted; no UTC reference in the log)"
 
 
+#: a message stamped more than this (s) after the log's last message is outside its span
+_SPAN_TOLERANCE_S = 1.0
+
+
+def _log_span_ns(ulog: ULog, present: Mapping[str, conv.Table]) -> tuple[int, int]:
+    """The log's span (boot ns): from the ULog header's start (``start_timestamp``) to its
+    last message. A header start of 0 (some logs) is replaced by the median first stamp of
+    the imported topics less 5 s, so one stale message cannot stretch the flight."""
+    end = int(ulog.last_timestamp) * 1000
+    if ulog.start_timestamp > 0:
+        return int(ulog.start_timestamp) * 1000, end
+    firsts = np.array([int(t.stamp_ns[0]) for t in present.values()], dtype=np.int64)
+    return max(int(np.median(firsts)) - 5_000_000_000, 0), end
+
+
+def _drop_outside_span(present: Mapping[str, conv.Table], start_ns: int, end_ns: int,
+                       notes: conv.Notes) -> dict[str, conv.Table]:
+    """Rows stamped before the log's start or more than ``_SPAN_TOLERANCE_S`` after its end
+    are dropped with a finding (a stale message published before logging began would else
+    move t = 0); a table with nothing left is dropped."""
+    out: dict[str, conv.Table] = {}
+    lim = end_ns + int(_SPAN_TOLERANCE_S * 1e9)
+    for k, t in present.items():
+        keep = (t.stamp_ns >= start_ns) & (t.stamp_ns <= lim)
+        if not keep.all():
+            early, late = t.stamp_ns < start_ns, t.stamp_ns > lim
+            parts = []
+            if early.any():
+                parts.append(f"{int(early.sum())} stamped before the log's start (up to "
+                             f"{(start_ns - int(t.stamp_ns[early].min())) / 1e9:.3g} s early)")
+            if late.any():
+                parts.append(f"{int(late.sum())} stamped after its end (up to "
+                             f"{(int(t.stamp_ns[late].max()) - end_ns) / 1e9:.3g} s late)")
+            stale = (start_ns - int(t.stamp_ns.min())) > _SPAN_TOLERANCE_S * 1e9 or late.any()
+            notes.add("warning" if stale else "info", "ulog_stamp_outside_log", k,
+                      f"{t.source}: {' and '.join(parts)}: dropped (t = 0 is the log's start)")
+        if keep.any():
+            out[k] = t if keep.all() else conv.Table(
+                t.stamp_ns[keep], {c: np.asarray(v)[keep] for c, v in t.columns.items()},
+                t.source)
+    return out
+
+
 def _frame(table: conv.Table, topic: str, t0_boot_ns: int) -> pd.DataFrame:
     t_s = (table.stamp_ns - t0_boot_ns).astype(np.int64) / 1e9
+    mt = PROFILE_TYPES[PROFILE_TOPICS[topic].type]
     cols: dict[str, np.ndarray] = {}
     for c in profile_columns(topic):
-        v = table.columns[c]
-        if c == "quality":
-            cols[c] = np.asarray(v, dtype=np.uint8)
-        elif c == "armed":
-            cols[c] = np.asarray(v, dtype=bool)
-        else:
-            cols[c] = np.asarray(v, dtype=np.float64)
+        cols[c] = np.asarray(table.columns[c], dtype=mt.column_dtype(c))
     return pd.DataFrame(cols, index=pd.Index(t_s, name="t_s", dtype=np.float64))
 
 
@@ -169,7 +211,7 @@ def import_ulog(path: str | os.PathLike[str], force: bool = False, *,
     vehicle_desc, vf = _check_vehicle(ulog, p, force)
     findings += vf
     notes = conv.Notes()
-    steps = 9
+    steps = 11
     done = 0
 
     def step() -> None:
@@ -197,11 +239,25 @@ def import_ulog(path: str | os.PathLike[str], force: bool = False, *,
     step()
     tables["/state_estimate"] = conv.state_estimate(ulog, al, notes)
     step()
+    tables["/baro"] = conv.baro(ulog, notes)
+    step()
+    tables["/gnss"] = conv.gnss(ulog, notes)
+    step()
+    if tables["/position"] is None and tables["/gnss"] is not None:
+        notes.add("info", "ulog_gnss_without_reference", "/position",
+                  "PX4's estimator never set a local reference (vehicle_local_position.ref_lat "
+                  f"= 0): no /position, the fixes are in /gnss ({tables['/gnss'].source})")
     present = {k: v for k, v in tables.items() if v is not None and v.stamp_ns.size}
     if not present:
         raise LogUnusableError("no topic of the profile can be made from this ULog (no "
                                "sensor_combined, vehicle_attitude, setpoints ...)", path=p)
-    t0_boot_ns = min(int(t.stamp_ns[0]) for t in present.values())
+    start_ns, end_ns = _log_span_ns(ulog, present)
+    present = _drop_outside_span(present, start_ns, end_ns, notes)
+    if not present:
+        raise LogUnusableError("every message of the profile's topics is stamped outside the "
+                               "log's span", path=p)
+    t0_boot_ns = start_ns if ulog.start_timestamp > 0 else \
+        min(int(t.stamp_ns[0]) for t in present.values())
     offset_us, time_base = _utc_offset_us(ulog)
 
     def rel(ns: int | None) -> float | None:
@@ -211,6 +267,8 @@ def import_ulog(path: str | os.PathLike[str], force: bool = False, *,
         findings.append(Finding(sev, code, topic or None, msg, rel(a), rel(b)))  # type: ignore[arg-type]
     for d in ulog.dropouts:
         a = int(d.timestamp) * 1000
+        if a < t0_boot_ns:  # before the log's start: not in the flight
+            continue
         findings.append(Finding("warning", "ulog_dropout", None,
                                 f"the logger dropped {int(d.duration)} ms of data",
                                 rel(a), rel(a + int(d.duration) * 1_000_000)))
@@ -243,6 +301,7 @@ def import_ulog(path: str | os.PathLike[str], force: bool = False, *,
         "px4_vehicle": vehicle_desc,
         "px4_sys_autostart": str(int(params.get("SYS_AUTOSTART", -1))),
         "time_base": time_base,
+        "log_duration_s": f"{(end_ns - t0_boot_ns) / 1e9:.3f}",
         "px4_yaw0_rad": repr(al.yaw0_rad),
         "px4_origin_ned_m": ",".join(repr(v) for v in al.origin_ned_m),
         "px4_rates_hz": ",".join(f"{k}={conv._rate_hz(t.stamp_ns):.1f}"

@@ -24,8 +24,10 @@ __all__ = [
     "Notes",
     "Table",
     "alignment",
+    "baro",
     "control",
     "flow",
+    "gnss",
     "imu",
     "mag",
     "position",
@@ -378,22 +380,30 @@ def alignment(ulog: ULog, notes: Notes) -> Alignment:
         return Alignment(yaw0, (0.0, 0.0, 0.0), int(s_att[0] // 1000))
     s_lp = lp.stamps_us()
     order = np.argsort(s_lp, kind="stable")
-    valid = np.ones(len(lp), bool)
-    for f in ("xy_valid", "z_valid"):
-        v = lp.get(f)
-        if v is not None:
-            valid &= v > 0
     x, y, z = lp.col("x"), lp.col("y"), lp.col("z")
-    valid &= np.isfinite(x) & np.isfinite(y) & np.isfinite(z)
-    good = order[valid[order]]
-    if good.size == 0:
-        notes.add("warning", "ulog_no_valid_position", "/state_estimate",
-                  "vehicle_local_position never has a valid position: W's origin is PX4's")
-        i0 = int(order[0])
-        origin = (0.0, 0.0, 0.0)
-    else:
+    # the horizontal and the vertical origin each from the first sample valid on that axis
+    vxy = np.isfinite(x) & np.isfinite(y)
+    vz = np.isfinite(z)
+    if lp.get("xy_valid") is not None:
+        vxy &= lp.col("xy_valid") > 0
+    if lp.get("z_valid") is not None:
+        vz &= lp.col("z_valid") > 0
+    good = order[(vxy & vz)[order]]
+    good_xy, good_z = order[vxy[order]], order[vz[order]]
+    if good.size:
         i0 = int(good[0])
         origin = (float(x[i0]), float(y[i0]), float(z[i0]))
+    else:
+        i0 = int(good_z[0]) if good_z.size else int(good_xy[0]) if good_xy.size \
+            else int(order[0])
+        ox, oy = (float(x[good_xy[0]]), float(y[good_xy[0]])) if good_xy.size else (0.0, 0.0)
+        oz = float(z[good_z[0]]) if good_z.size else 0.0
+        origin = (ox, oy, oz)
+        lost = "horizontal position" if good_z.size else "position"
+        notes.add("warning", "ulog_no_valid_position", "/state_estimate",
+                  f"vehicle_local_position never has a valid {lost}: W's horizontal origin "
+                  "is PX4's" + ("" if good_xy.size or not good_z.size else
+                                "; its height origin is the first valid height"))
     t0_us = int(s_lp[i0])
     if s_att.size:
         k = int(np.argmin(np.abs(s_att - t0_us * 1000)))
@@ -591,11 +601,20 @@ def state_estimate(ulog: ULog, al: Alignment, notes: Notes) -> Table | None:
         sl, il = _sorted(lp, notes, "/state_estimate")
         p = vector_of(lp, ("x", "y", "z"))[il]
         v = vector_of(lp, ("vx", "vy", "vz"))[il]
-        for f in ("xy_valid", "z_valid"):
+        # each axis by its own flag: an invalid horizontal estimate keeps a valid height,
+        # and the velocity has flags of its own (v_xy_valid, v_z_valid)
+        for arr, f, cols_ in ((p, "xy_valid", [0, 1]), (p, "z_valid", [2]),
+                              (v, "v_xy_valid", [0, 1]), (v, "v_z_valid", [2])):
             ok = lp.get(f)
             if ok is not None:
-                cols_ = np.array([0, 1] if f == "xy_valid" else [2])
-                p[np.ix_(~(ok[il] > 0), cols_)] = np.nan
+                arr[np.ix_(~(ok[il] > 0), np.array(cols_))] = np.nan
+        for f, what in (("xy_valid", "horizontal position"), ("v_xy_valid", "horizontal velocity"),
+                        ("z_valid", "height"), ("v_z_valid", "vertical velocity")):
+            ok = lp.get(f)
+            if ok is not None and not np.any(ok > 0):
+                notes.add("info", "ulog_estimate_invalid", "/state_estimate",
+                          f"vehicle_local_position.{f} is never set: PX4's {what} is NaN "
+                          "throughout (the other axes are kept)")
         for f, what in (("xy_reset_counter", "horizontal position"),
                         ("z_reset_counter", "height")):
             rc = lp.get(f)
@@ -743,3 +762,96 @@ def control(ulog: ULog, al: Alignment, params: Mapping[str, float],
     else:
         cols["armed"] = np.zeros(n, bool)
     return Table(s, cols, source)
+
+
+# ---------------------------------------------------------------------------- profile 1.1
+
+#: ISA sea-level pressure (Pa) and the barometric formula's constants (troposphere)
+_P0_PA, _H_SCALE_M, _EXP = 101325.0, 44330.77, 5.255876
+
+
+def baro(ulog: ULog, notes: Notes) -> Table | None:
+    """``/baro`` (static pressure, Pa) from ``vehicle_air_data.baro_pressure_pa`` (the
+    pressure PX4's estimator used), else ``sensor_baro.pressure`` (Pa since v1.13, millibar
+    before: a median below 2000 is read as millibar), else the 2016 layout's
+    ``sensor_combined.baro_alt_meter`` turned back into pressure by the ISA formula."""
+    for name, fld in (("vehicle_air_data", "baro_pressure_pa"), ("sensor_baro", "pressure")):
+        t = _pick(ulog, name, notes, "/baro")
+        if t is None or t.get(fld) is None:
+            continue
+        p = t.col(fld)
+        finite = p[np.isfinite(p)]
+        if finite.size == 0:
+            continue
+        if float(np.median(finite)) < 2000.0:  # millibar (PX4 before v1.13)
+            p = p * 100.0
+        s, idx = _sorted(t, notes, "/baro")
+        return Table(s, {"pressure_pa": p[idx], "variance_pa2": np.full(s.size, np.nan)},
+                     f"{name}.{fld}")
+    sc = _pick(ulog, "sensor_combined", NotesSink(), "/baro")
+    if sc is not None and sc.get("baro_alt_meter") is not None:
+        s, idx = _sorted(sc, NotesSink(), "/baro")
+        h = sc.col("baro_alt_meter")[idx]
+        p = _P0_PA * np.power(np.clip(1.0 - h / _H_SCALE_M, 1e-6, None), _EXP)
+        notes.add("info", "ulog_baro_from_altitude", "/baro",
+                  "/baro is sensor_combined.baro_alt_meter turned into pressure (ISA)")
+        return Table(s, {"pressure_pa": p, "variance_pa2": np.full(s.size, np.nan)},
+                     "sensor_combined.baro_alt_meter")
+    return None
+
+
+def _fix_status(fix: NDArray[np.float64] | None, n: int) -> NDArray[np.int8]:
+    """NavSatStatus from PX4's ``fix_type``: below 3 (no 3D fix) -1, 3 (3D) 0 (FIX),
+    4 (DGPS) 1 (SBAS_FIX), 5/6 (RTK float/fixed) 2 (GBAS_FIX)."""
+    if fix is None:
+        return np.zeros(n, np.int8)
+    f = np.nan_to_num(fix, nan=0.0)
+    return np.select([f < 3, f < 4, f < 5], [-1, 0, 1], 2).astype(np.int8)
+
+
+def gnss(ulog: ULog, notes: Notes) -> Table | None:
+    """``/gnss`` (WGS-84 fixes) from ``vehicle_gps_position`` (the receiver PX4 used), else
+    ``sensor_gps``; kept whether or not PX4's estimator ever set a local reference.
+
+    Latitude/longitude in 1e-7 deg (``lat``/``lon``) or degrees (``latitude_deg``...);
+    altitude above the ellipsoid from ``alt_ellipsoid`` (mm) or ``altitude_ellipsoid_m``,
+    else the MSL altitude (a finding says so). The covariance is diagonal, approximated
+    from ``eph`` (per horizontal axis) and ``epv`` (m): ``position_covariance_type`` 1.
+    A fix below 3D has status -1 (the profile's "no fix") and its altitude NaN.
+    """
+    for name in ("vehicle_gps_position", "sensor_gps"):
+        g = _pick(ulog, name, notes, "/gnss")
+        if g is None:
+            continue
+        if g.has("latitude_deg", "longitude_deg"):
+            lat, lon = g.col("latitude_deg"), g.col("longitude_deg")
+        elif g.has("lat", "lon"):
+            lat, lon = g.col("lat") * 1e-7, g.col("lon") * 1e-7
+        else:
+            continue
+        alt = g.get("altitude_ellipsoid_m")
+        if alt is None and g.has("alt_ellipsoid"):
+            alt = g.col("alt_ellipsoid") * 1e-3
+        if alt is None or not np.any(np.abs(alt) > 0):
+            msl = g.get("altitude_msl_m")
+            alt = msl if msl is not None else (g.col("alt") * 1e-3 if g.has("alt")
+                                               else np.full(lat.size, np.nan))
+            notes.add("info", "ulog_gnss_msl", "/gnss",
+                      f"{name} has no ellipsoid height: /gnss altitude is above mean sea level")
+        status = _fix_status(g.get("fix_type"), lat.size)
+        bad = (status < 0) | ~np.isfinite(lat) | ~np.isfinite(lon) | \
+            ((np.abs(lat) < 1e-9) & (np.abs(lon) < 1e-9))
+        status = np.where(bad, -1, status).astype(np.int8)
+        if not np.any(status >= 0):
+            notes.add("info", "ulog_no_gnss_fix", "/gnss", f"{name} has no 3D fix")
+        eph, epv = g.get("eph"), g.get("epv")
+        n = lat.size
+        eph = np.full(n, np.nan) if eph is None else eph
+        epv = np.full(n, np.nan) if epv is None else epv
+        s, idx = _sorted(g, notes, "/gnss")
+        cols: dict[str, NDArray] = {"status": status[idx], "latitude_deg": lat[idx], "longitude_deg": lon[idx],
+                "altitude_m": np.where(status[idx] >= 0, alt[idx], np.nan),
+                "cov_east_m2": eph[idx] ** 2, "cov_north_m2": eph[idx] ** 2,
+                "cov_up_m2": epv[idx] ** 2, "covariance_type": np.ones(s.size, np.uint8)}
+        return Table(s, cols, name)
+    return None

@@ -31,6 +31,8 @@ EXPECTED = {
     "auterion_bad_actuator_armed_size_cuav7nano_bench.ulg": "refuse",  # MAV_TYPE 0, bench
     "auterion_bad_format_not_utf8_fixedwing.ulg": "refuse",            # MAV_TYPE 1
     "pyulog_sample_log_small_cubeorange_vtol.ulg": "refuse",           # MAV_TYPE 22
+    "fsyrh_cubeorange_octocoax12001_v1.14_log61_gps.ulg": "import",
+    "toopazo_fmuv5_quad4060_v1.9dev_housefly_log149.ulg": "import",
 }
 
 
@@ -61,7 +63,13 @@ def test_every_ulog_imports_or_is_refused_cleanly(name: str) -> None:
         assert list(df.columns) == profile_columns(topic)
         assert df.index.name == "t_s" and df.index.dtype == np.float64
         assert bool(np.all(np.diff(df.index.to_numpy()) >= 0)), topic
-    assert min(float(df.index[0]) for df in flight.topics.values()) == 0.0
+    # t = 0 is the log's start (the ULog header's; the first stamp when the header has 0):
+    # every kept stamp is at or after it, and the first topics begin within 5 s of it (the
+    # rangefinder log's header starts 4.3 s before its first sensor message)
+    first = min(float(df.index[0]) for df in flight.topics.values())
+    assert 0.0 <= first < 5.0
+    span = max(float(df.index[-1]) for df in flight.topics.values())
+    assert span <= float(flight.metadata["taqs.flight"]["log_duration_s"]) + 1.0
     assert flight.metadata["taqs.vehicle"]["control_units"] == "normalised"
     for f in flight.findings:
         assert "\n" not in f.message
@@ -69,7 +77,7 @@ def test_every_ulog_imports_or_is_refused_cleanly(name: str) -> None:
 
 def test_x500_contents(x500: Flight) -> None:
     assert set(x500.topics) == {"/imu", "/mag", "/position", "/control", "/setpoint",
-                                "/state_estimate"}
+                                "/state_estimate", "/baro", "/gnss"}
     codes = {f.code for f in x500.findings}
     assert {"ulog_parser_warning", "ulog_corrupt"} <= codes  # the unregistered msg_id 32812
     fl = x500.metadata["taqs.flight"]
