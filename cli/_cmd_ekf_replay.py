@@ -3,13 +3,14 @@
 from __future__ import annotations
 
 import argparse
+import json
 import math
 import tomllib
 from pathlib import Path
 from typing import Any
 
 from taqs.cli._common import say_read_losses
-from taqs.errors import ConfigError
+from taqs.errors import ConfigError, EstimationUnhealthyError
 from taqs.progress import terminal_progress
 
 __all__ = ["add_parser", "load_config", "run"]
@@ -34,7 +35,10 @@ NOISE.toml: any field of estimation.EkfConfig, at the top level or under [ekf], 
   sonar_sigma_m = 0.01
   noise_adaptation_iterations = 0
 Precedence: --set, then the file, then the defaults.
-Exit 0 on success, 2 unusable log, 3 no /imu, 4 bad config, 64 usage."""
+The health verdict of the run (ok / degraded: which states are unobservable, from when /
+diverged) is printed and written to the metadata (taqs.ekf health, health.detail).
+Exit 0 on success, 2 unusable log, 3 no /imu, 4 bad config, 8 with --strict when the run
+is not ok (the output is still written), 64 usage."""
 
 
 def add_parser(subparsers: argparse._SubParsersAction) -> None:
@@ -52,6 +56,9 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
                    help="override one EKF parameter (TOML value syntax); repeatable")
     p.add_argument("--encoding", choices=("ros2", "json"), default=None,
                    help="output encoding (default: the input's; ros2 if mixed or ULog)")
+    p.add_argument("--strict", action="store_true",
+                   help="exit 8 when the run's health verdict is not ok (degraded or "
+                   "diverged); the output is written either way")
     fmt = p.add_mutually_exclusive_group()
     fmt.add_argument("--csv", action="store_true", help="also write EST.csv")
     fmt.add_argument("--parquet", action="store_true", help="also write EST.parquet")
@@ -132,7 +139,10 @@ def run(args: argparse.Namespace) -> int:
     md["taqs.ekf"] = {
         "source": str(args.log), "smoothed": str(res.states.smoothed).lower(),
         "start": res.start, "success": str(res.success).lower(), "message": res.message,
-        "declination_rad": repr(res.declination_rad),
+        "mag_field_direction_W_rad": repr(res.declination_rad),
+        **_declination(flight, res.declination_rad),
+        "health": res.health.verdict, "health.detail": res.health.summary(),
+        "health.json": json.dumps(res.health.to_dict(), sort_keys=True),
         **{f"noise.{k}": repr(v) for k, v in res.noise.items()},
         **{f"rejected.{k}": str(c.n_rejected) for k, c in res.consistency.items()},
     }
@@ -158,6 +168,7 @@ def run(args: argparse.Namespace) -> int:
           f"{'smoothed' if res.states.smoothed else 'filtered'}; {res.start}")
     if not res.success:
         print(f"ekf-replay: warning: {res.message}")
+    print(f"ekf-replay: health {res.health.summary()}")
     print("sensor    used  rejected  out-of-range  skipped  NIS mean (dof)  in 95% bounds")
     for name, c in res.consistency.items():
         skipped = sum(c.skipped.values())
@@ -171,4 +182,22 @@ def run(args: argparse.Namespace) -> int:
               f"{_fmt(a.height_m, 4)} m")
     for p in written:
         print(p)
+    if args.strict and res.health.verdict != "ok":
+        raise EstimationUnhealthyError(f"{args.log}: strict: the EKF run is "
+                                       f"{res.health.summary()}")
     return 0
+
+
+def _declination(flight: Any, direction_W_rad: float) -> dict[str, str]:
+    """The magnetic declination (rad, east of true north) when W's heading is known (a PX4
+    import's ``px4_yaw0_rad``): the learned field direction in W is CCW from W's x, so
+    ``declination = yaw0 - direction``. Without it only the direction in W is known."""
+    v = (getattr(flight, "metadata", None) or {}).get("taqs.flight", {}).get("px4_yaw0_rad")
+    try:
+        yaw0 = float(v) if v is not None else math.nan
+    except ValueError:
+        yaw0 = math.nan
+    if not math.isfinite(yaw0):
+        return {}
+    d = (yaw0 - direction_W_rad + math.pi) % (2 * math.pi) - math.pi
+    return {"mag_declination_rad": repr(d)}

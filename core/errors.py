@@ -13,6 +13,7 @@ code   class                          meaning
 5      ``DataQualityError``           strict mode: a finding of severity error
 6      ``NotIdentifiableError``       the data cannot support the requested estimate
 7      ``UnsupportedVehicleError``    not a multicopter (VTOL, fixed wing): ``--force``
+8      ``EstimationUnhealthyError``   ``ekf-replay --strict``: the EKF run is not ``ok``
 64     (argparse usage)               the command line itself is malformed
 =====  ============================  ==================================================
 """
@@ -20,15 +21,16 @@ code   class                          meaning
 from __future__ import annotations
 
 __all__ = [
-    "TaqsError",
-    "LogError",
-    "LogUnusableError",
-    "ProfileError",
-    "MissingTopicError",
-    "MissingFieldError",
     "ConfigError",
     "DataQualityError",
+    "EstimationUnhealthyError",
+    "LogError",
+    "LogUnusableError",
+    "MissingFieldError",
+    "MissingTopicError",
     "NotIdentifiableError",
+    "ProfileError",
+    "TaqsError",
     "UnsupportedVehicleError",
 ]
 
@@ -104,3 +106,9 @@ class NotIdentifiableError(TaqsError, ValueError):
     """The data cannot support the estimate asked for (no excitation, collinear inputs)."""
 
     exit_code = 6
+
+
+class EstimationUnhealthyError(TaqsError, RuntimeError):
+    """Strict EKF replay: the run's health verdict is ``degraded`` or ``diverged``."""
+
+    exit_code = 8

@@ -17,6 +17,7 @@ from taqs.estimation._consistency import (
     accuracy_against_truth, nees_against_truth, sensor_consistency,
 )
 from taqs.estimation._events import build_events, imu_from_table, initial_state
+from taqs.estimation._health import assess_health
 from taqs.estimation._result import EstimationResult, InnovationTrace, StateTrajectory
 from taqs.estimation._rotation import euler_zyx_from_quaternions
 from taqs.errors import ConfigError, MissingTopicError
@@ -199,6 +200,20 @@ def _adapt_noise(params: np.ndarray, ev, status: np.ndarray, nis: np.ndarray) ->
     return out
 
 
+def _w_heading(flight: Any, init: Any) -> float:
+    """NED yaw (rad) of W's x axis, to rotate the GNSS tangent plane into W: the PX4 heading at
+    the start when the flight is a PX4 import (``taqs.flight`` ``px4_yaw0_rad``), else the
+    magnetometer's (W's x from magnetic north: off by the local declination)."""
+    md = getattr(flight, "metadata", None) or {}
+    v = md.get("taqs.flight", {}).get("px4_yaw0_rad")
+    try:
+        if v is not None and math.isfinite(float(v)):
+            return float(v)
+    except ValueError:
+        pass
+    return float(init.declination_rad)
+
+
 def run_ekf(flight: Any, config: EkfConfig | None = None, *, smooth: bool = True,
             backend: str = "numba", progress: ProgressCallback | None = None,
             airborne_height_m: float = 0.15) -> EstimationResult:
@@ -238,7 +253,8 @@ def run_ekf(flight: Any, config: EkfConfig | None = None, *, smooth: bool = True
         raise MissingTopicError("topic missing (needed by ekf-replay)", topic="/imu")
     imu = imu_from_table(topics["/imu"], cfg)
     init = initial_state(imu, topics.get("/mag"), topics.get("/sonar"), cfg)
-    ev = build_events(dict(topics), imu, cfg)
+    ev = build_events(dict(topics), imu, cfg, gnss_heading_rad=_w_heading(flight, init),
+                      z0_m=float(init.x0[2]))
     params = kn.pack_params(cfg, init.declination_rad, init.mag_field_W_t)
     params[kn._GNSD] = init.gyro_nsd_rad_s_rt_hz
     params[kn._ANSD] = init.accel_nsd_m_s2_rt_hz
@@ -300,6 +316,7 @@ def run_ekf(flight: Any, config: EkfConfig | None = None, *, smooth: bool = True
                              bounds=cfg.nis_bounds(dof))
         innovations[name] = tr
         consistency[name] = sensor_consistency(tr, ev.skipped.get(name, {}))
+    health = assess_health(finite, t, x_hist, P_hist, ev.kind, ev.t_s, status, cfg)
     msg = init.message if finite else "filter diverged: non-finite state or covariance"
     if drag_msg and finite:
         msg = f"{msg}; {drag_msg}"
@@ -315,4 +332,4 @@ def run_ekf(flight: Any, config: EkfConfig | None = None, *, smooth: bool = True
                                    "position_z_sigma_m": float(params[kn._POSZ]),
                                    "drag_coefficient_1_s": float(params[kn._DRAGK]),
                                    "drag_sigma_m_s2": float(params[kn._DRAG])},
-                            success=finite, message=msg, config=cfg)
+                            success=finite, message=msg, config=cfg, health=health)

@@ -68,6 +68,29 @@ class EkfConfig:
     #: this high above W's origin
     unaided_gap_s: float = 3.0                 #: "no position aid": farther than this from
     #: a fix (drag and, with mag_vector_unaided_only, the 3-axis magnetometer only there)
+    # --- barometer (profile 1.1 /baro: imported and outdoor flights) ---
+    baro_aiding: bool = True                   #: fuse /baro as height when present
+    baro_sigma_m: float = 0.5                  #: per sample; rotor wash and gusts (EKF2's
+    #: EKF2_BARO_NOISE is 3.5 m at its 10 Hz fusion; this is fused at the logged rate)
+    baro_offset_rw_m_rt_s: float = 0.02        #: random walk of the pressure-height offset
+    #: (weather, temperature): ~0.2 m per 100 s; learned against the GNSS height when present
+    # --- GNSS receiver (profile 1.1 /gnss) ---
+    gnss_aiding: bool = True                   #: fuse /gnss (replaces a GNSS /position)
+    gnss_sigma_h_m: float = 0.5                #: floor of the horizontal noise (EKF2_GPS_P_NOISE)
+    gnss_sigma_v_m: float = 1.5                #: floor of the vertical noise (used without baro)
+    gnss_latency_s: float = 0.11               #: fix time = stamp - latency (EKF2_GPS_DELAY)
+    gnss_lever_x_m: float = 0.0                #: antenna position in B (FLU) from the IMU, m
+    gnss_lever_y_m: float = 0.0
+    gnss_lever_z_m: float = 0.0
+    # --- no horizontal aiding (EKF2's fake position) ---
+    fake_position_when_unaided: bool = False   #: hold the last position (noaid_sigma_m) where
+    #: nothing aids the horizontal states for unaided_gap_s (imported logs; the TAQS has flow)
+    noaid_sigma_m: float = 10.0                #: EKF2_NOAID_NOISE
+    fake_position_period_s: float = 0.2        #: one pseudo-measurement per this
+    # --- health verdict ---
+    health_max_speed_m_s: float = 40.0         #: a multicopter's speed above this: diverged
+    health_max_position_sigma_m: float = 50.0  #: a position sigma above this: diverged
+    health_max_rejected_fraction: float = 0.5  #: an absolute sensor rejected more: diverged
     # --- landed: zero velocity and (profile) level attitude ---
     zupt_sigma_m_s: float = 0.003             #: velocity while landed
     level_when_landed: bool = True             #: profile: the floor is flat and level
@@ -105,6 +128,10 @@ class EkfConfig:
             positive = f.name.startswith(("init_", "stationary_")) or f.name.endswith(
                 ("_sigma_m", "_sigma_t", "_sigma_rad_s", "_sigma_m_s", "_sigma_rad", "_rt_hz",
                  "_m_s2", "_s"))
+            if f.name == "gnss_latency_s":
+                positive = False
+                if v < 0:
+                    raise ConfigError(f"EkfConfig.{f.name}: must be >= 0, not {v!r}")
             if positive and v <= 0:
                 raise ConfigError(f"EkfConfig.{f.name}: must be > 0, not {v!r}")
         for name in ("gate_probability", "nis_probability"):
@@ -138,7 +165,7 @@ class EkfConfig:
             "assume_level_start": False, "level_when_landed": False, "position_use_z": True,
             "position_sigma_m": 2.0, "position_z_sigma_m": 3.0,
             "accel_nsd_m_s2_rt_hz": 0.05, "gyro_nsd_rad_s_rt_hz": 0.003,
-            "mag_vector": True, "drag_aiding": True}
+            "mag_vector": True, "drag_aiding": True, "fake_position_when_unaided": True}
         base.update(overrides)
         return cls(**base)  # type: ignore[arg-type]
 

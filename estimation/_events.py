@@ -17,12 +17,15 @@ import pandas as pd
 
 from taqs.estimation._config import EkfConfig
 from taqs.estimation._kernels import (
-    DRAG, FLOW, LEVEL, MAG, MAG_VECTOR, POSITION, POSITION_Z, SONAR, ZUPT,
+    BARO, DRAG, FAKE_POSITION, FLOW, GNSS, GNSS_Z, LEVEL, MAG, MAG_VECTOR, POSITION, POSITION_Z,
+    SONAR, ZUPT,
 )
 from taqs.estimation._rotation import R_from_euler_zyx, quat_from_R, quat_to_R
 from taqs.errors import MissingFieldError, ProfileError
 
 __all__ = [
+    "BARO_COLUMNS",
+    "GNSS_COLUMNS",
     "IMU_COLUMNS",
     "EventData",
     "ImuData",
@@ -34,6 +37,11 @@ __all__ = [
 
 IMU_COLUMNS = ("gyro_x_rad_s", "gyro_y_rad_s", "gyro_z_rad_s",
                "accel_x_m_s2", "accel_y_m_s2", "accel_z_m_s2")
+BARO_COLUMNS = ("pressure_pa",)
+GNSS_COLUMNS = ("status", "latitude_deg", "longitude_deg", "altitude_m", "cov_north_m2",
+                "cov_up_m2")
+#: mean Earth radius (m) of the local tangent plane's small-area projection
+EARTH_RADIUS_M = 6371000.0
 
 
 @dataclass(frozen=True)
@@ -197,12 +205,103 @@ def _drag_windows(imu: ImuData, window_s: float) -> tuple[np.ndarray, np.ndarray
     return k.astype(np.int64), np.column_stack([a, np.ones(m)])
 
 
-def build_events(topics: dict[str, pd.DataFrame], imu: ImuData, cfg: EkfConfig) -> EventData:
-    """The measurement events of a flight's tables (see the module docstring)."""
+def baro_height_m(pressure_pa: np.ndarray, reference_pa: float) -> np.ndarray:
+    """Height (m) above the level of ``reference_pa`` by the ISA troposphere formula."""
+    return 44330.77 * (1.0 - np.power(pressure_pa / reference_pa, 0.190263))
+
+
+def gnss_in_w(gnss: pd.DataFrame, heading_rad: float) -> pd.DataFrame:
+    """The good fixes of a ``/gnss`` table in W: the local tangent plane at the first good fix
+    (north, east by a small-area projection), rotated into W by ``heading_rad``, the NED yaw of
+    W's x axis (``v_W = Rz(heading) diag(1, -1, -1) v_NED``). Columns ``x_m``, ``y_m``, ``up_m``
+    (altitude above the first fix's), ``eph_m``, ``epv_m``, ``row``; index the stamps."""
+    a = _cols(gnss, "/gnss", GNSS_COLUMNS)
+    t = gnss.index.to_numpy(dtype=float)
+    good = (a[:, 0] >= 0) & np.isfinite(a[:, 1:3]).all(axis=1)
+    rows = np.flatnonzero(good)
+    if rows.size == 0:
+        return pd.DataFrame({c: np.zeros(0) for c in ("x_m", "y_m", "up_m", "eph_m",
+                                                      "epv_m", "row")})
+    lat, lon, alt = a[rows, 1], a[rows, 2], a[rows, 3]
+    lat0, lon0 = lat[0], lon[0]
+    north = np.deg2rad(lat - lat0) * EARTH_RADIUS_M
+    east = np.deg2rad(lon - lon0) * EARTH_RADIUS_M * math.cos(math.radians(lat0))
+    c, s = math.cos(heading_rad), math.sin(heading_rad)
+    alt_ok = np.flatnonzero(np.isfinite(alt))
+    up = alt - alt[alt_ok[0]] if alt_ok.size else np.full(rows.size, np.nan)
+    with np.errstate(invalid="ignore"):
+        eph = np.sqrt(np.where(np.isfinite(a[rows, 4]), a[rows, 4], 0.0))
+        epv = np.sqrt(np.where(np.isfinite(a[rows, 5]), a[rows, 5], 0.0))
+    return pd.DataFrame({"x_m": c * north + s * east, "y_m": s * north - c * east, "up_m": up,
+                         "eph_m": eph, "epv_m": epv, "row": rows},
+                        index=pd.Index(t[rows], name="t_s"))
+
+
+def _baro_offset(t_b: np.ndarray, h_b: np.ndarray, fixes: pd.DataFrame | None,
+                 cfg: EkfConfig) -> tuple[np.ndarray, np.ndarray]:
+    """The barometric height's offset (m) and its variance (m^2) at the baro stamps.
+
+    The offset is zero at the start (the reference pressure is the first samples') and drifts
+    as a random walk (``baro_offset_rw_m_rt_s``). With GNSS heights it is tracked by a scalar
+    Kalman filter of ``h_baro - h_gnss`` (noise ``epv``, gated at 3 sigma), as EKF2's baro bias
+    estimator does: a separate one-state filter instead of a 16th error state."""
+    q = cfg.baro_offset_rw_m_rt_s ** 2
+    p0 = 0.1 ** 2
+    if fixes is None or not len(fixes) or not np.isfinite(fixes["up_m"]).any():
+        return np.zeros(t_b.size), p0 + q * np.maximum(t_b - t_b[0], 0.0)
+    tg = fixes.index.to_numpy(dtype=float)
+    ok = np.isfinite(fixes["up_m"].to_numpy()) & (tg >= t_b[0]) & (tg <= t_b[-1])
+    tg = tg[ok]
+    up = fixes["up_m"].to_numpy()[ok]
+    epv = np.maximum(fixes["epv_m"].to_numpy()[ok], cfg.gnss_sigma_v_m)
+    m = np.interp(tg, t_b, h_b) - (up + h_b[0])
+    b, P, tl = 0.0, p0, float(t_b[0])
+    bs, Ps = np.zeros(tg.size), np.zeros(tg.size)
+    for i in range(tg.size):
+        P += q * (tg[i] - tl)
+        tl = float(tg[i])
+        r = epv[i] ** 2
+        innov = m[i] - b
+        if innov * innov <= 9.0 * (P + r):
+            k = P / (P + r)
+            b += k * innov
+            P *= 1.0 - k
+        bs[i], Ps[i] = b, P
+    if tg.size == 0:
+        return np.zeros(t_b.size), p0 + q * np.maximum(t_b - t_b[0], 0.0)
+    j = np.searchsorted(tg, t_b, side="right") - 1
+    off = np.where(j >= 0, bs[np.maximum(j, 0)], 0.0)
+    var = np.where(j >= 0, Ps[np.maximum(j, 0)], p0) + q * (t_b - np.where(
+        j >= 0, tg[np.maximum(j, 0)], t_b[0]))
+    return off, var
+
+
+def build_events(topics: dict[str, pd.DataFrame], imu: ImuData, cfg: EkfConfig, *,
+                 gnss_heading_rad: float = 0.0, z0_m: float = 0.0) -> EventData:
+    """The measurement events of a flight's tables (see the module docstring).
+
+    ``gnss_heading_rad`` is the NED yaw of W's x axis (the GNSS tangent plane is rotated into
+    W by it); ``z0_m`` the filter's start height (the barometric height's zero).
+    """
     t_imu = imu.t_s
     parts: list[tuple[np.ndarray, ...]] = []
     skipped: dict[str, dict[str, int]] = {}
     inside = lambda t: (t >= t_imu[0]) & (t <= t_imu[-1])
+    fixes: pd.DataFrame | None = None
+    g = topics.get("/gnss")
+    if cfg.gnss_aiding and g is not None and len(g):
+        fixes = gnss_in_w(g, gnss_heading_rad)
+        fixes.index = fixes.index - cfg.gnss_latency_s  # the fix's time, not its arrival
+        if not len(fixes):
+            skipped["gnss"] = {"no_fix": len(g)}
+            fixes = None
+    aid_pos = topics.get("/position")
+    if fixes is not None:
+        # the fixes as the horizontal aid (drag windows, fake position); a /position made
+        # of the same receiver's fixes (the ULog importer's) is not fused a second time
+        aid_pos = pd.DataFrame({"x_m": fixes["x_m"].to_numpy(),
+                                "y_m": fixes["y_m"].to_numpy(),
+                                "z_m": fixes["up_m"].to_numpy() + z0_m}, index=fixes.index)
 
     def add(kind: int, t: np.ndarray, z: np.ndarray, aux: np.ndarray | None,
             rows: np.ndarray) -> None:
@@ -262,30 +361,77 @@ def build_events(topics: dict[str, pd.DataFrame], imu: ImuData, cfg: EkfConfig) 
         if cfg.mag_vector:
             vec = use.copy()
             if cfg.mag_vector_unaided_only:
-                vec &= ~_near_fix(topics.get("/position"), t, cfg.unaided_gap_s)
+                vec &= ~_near_fix(aid_pos, t, cfg.unaided_gap_s)
             add(MAG_VECTOR, t[vec], a[vec], None, np.flatnonzero(vec))
             use &= ~vec
             if not use.any():  # all 3-axis: the counts go with the events
                 skipped["mag_vector"] = skipped.pop("mag")
         add(MAG, t[use], a[use], None, np.flatnonzero(use))
     pos = topics.get("/position")
+    if fixes is not None and pos is not None and len(pos):
+        skipped["position"] = {"replaced_by_gnss": len(pos)}
+        pos = None
+    height_aid = False
+    b = topics.get("/baro")
+    if cfg.baro_aiding and b is not None and len(b):
+        pr = _cols(b, "/baro", BARO_COLUMNS)[:, 0]
+        t = b.index.to_numpy(dtype=float)
+        ok = np.isfinite(pr) & (pr > 0) & inside(t)
+        if ok.sum() >= 2:
+            tb = t[ok]
+            ref = float(np.median(pr[ok][tb <= tb[0] + cfg.init_window_s]))
+            hb = baro_height_m(pr[ok], ref) + z0_m
+            off, var = _baro_offset(tb, hb, fixes, cfg)
+            add(BARO, tb, np.column_stack([hb - off, var]), None, np.flatnonzero(ok))
+            height_aid = True
+        skipped["baro"] = {"invalid": int((~(np.isfinite(pr) & (pr > 0))).sum()),
+                           "outside_imu": int((np.isfinite(pr) & ~inside(t)).sum())}
+    if fixes is not None:
+        t = fixes.index.to_numpy(dtype=float)
+        ok = inside(t)
+        rows = fixes["row"].to_numpy().astype(np.int64)
+        n_msgs = len(g) if g is not None else 0
+        skipped["gnss"] = {"no_fix": n_msgs - len(fixes), "outside_imu": int((~ok).sum())}
+        add(GNSS, t[ok], fixes[["x_m", "y_m", "eph_m"]].to_numpy()[ok], None, rows[ok])
+        up = fixes["up_m"].to_numpy()
+        okz = ok & np.isfinite(up)
+        if not height_aid and okz.any():  # the GNSS height only without a barometer
+            add(GNSS_Z, t[okz], np.column_stack([up[okz] + z0_m, fixes["epv_m"].to_numpy()[okz]]),
+                None, rows[okz])
     if pos is not None and len(pos):
         a = _cols(pos, "/position", ("x_m", "y_m"))
         t = pos.index.to_numpy(dtype=float)
         ok = np.isfinite(a).all(axis=1) & inside(t)
         skipped["position"] = {"invalid": int((~ok).sum())}
         add(POSITION, t[ok], a[ok], None, np.flatnonzero(ok))
-        if cfg.position_use_z and "z_m" in pos.columns:
+        if cfg.position_use_z and "z_m" in pos.columns and not height_aid:
             zz = pos["z_m"].to_numpy(dtype=float)
             okz = np.isfinite(zz) & inside(t)
             skipped["position_z"] = {"invalid": int((~okz).sum())}
             add(POSITION_Z, t[okz], zz[okz, None], None, np.flatnonzero(okz))
+    if cfg.fake_position_when_unaided:
+        grid = np.arange(t_imu[0], t_imu[-1], cfg.fake_position_period_s)
+        aided = _near_fix(aid_pos, grid, cfg.unaided_gap_s)
+        fl = topics.get("/flow")
+        if fl is not None and len(fl):  # optical flow aids the horizontal velocity
+            aided |= _near_fix(pd.DataFrame({"x_m": 0.0, "y_m": 0.0}, index=fl.index),
+                               grid, cfg.unaided_gap_s)
+        held = np.zeros((grid.size, 2))
+        if aid_pos is not None and len(aid_pos):
+            xy = aid_pos[["x_m", "y_m"]].to_numpy(dtype=float)
+            okp = np.isfinite(xy).all(axis=1)
+            tp = aid_pos.index.to_numpy(dtype=float)[okp]
+            if tp.size:
+                j = np.searchsorted(tp, grid, side="right") - 1
+                held = np.where((j >= 0)[:, None], xy[okp][np.maximum(j, 0)], 0.0)
+        un = ~aided
+        add(FAKE_POSITION, grid[un], held[un], None, np.flatnonzero(un))
     if cfg.drag_aiding:
         k_ev, z_ev = _drag_windows(imu, cfg.drag_window_s)
-        t0, t1 = _in_flight(topics.get("/position"), cfg.drag_min_height_m)
+        t0, t1 = _in_flight(aid_pos, cfg.drag_min_height_m)
         te = t_imu[k_ev]
         fly = (te >= t0) & (te <= t1)
-        aided = _near_fix(topics.get("/position"), te, cfg.unaided_gap_s) & fly
+        aided = _near_fix(aid_pos, te, cfg.unaided_gap_s) & fly
         skipped["drag"] = {"not_in_flight": int((~fly).sum())}
         use = fly & ~aided
         learn = fly & aided  # in flight with fixes: where the model is learned

@@ -16,15 +16,20 @@ from taqs.estimation._fastmath_kernels import (
     cholesky_solve_inplace, joseph_update, predict_covariance, small_inverse, sym_sandwich,
 )
 from taqs.estimation._models import (
-    NDX, difference, h_drag, h_flow, h_heading, h_height, h_level, h_mag_vector, h_position_xy,
-    h_sonar, h_velocity, heading_from_mag, inject, propagate, wrap_angle,
+    NDX, difference, h_drag, h_flow, h_gnss, h_heading, h_height, h_level, h_mag_vector,
+    h_position_xy, h_sonar, h_velocity, heading_from_mag, inject, propagate, wrap_angle,
 )
 from taqs.estimation._rotation import _mm3, quat_to_R, skew, so3_exp, so3_right_jacobian
 
 __all__ = [
+    "ABSOLUTE",
+    "BARO",
     "DRAG",
+    "FAKE_POSITION",
     "FLOW",
     "FORCED",
+    "GNSS",
+    "GNSS_Z",
     "LEVEL",
     "MAG",
     "MAG_VECTOR",
@@ -44,18 +49,21 @@ __all__ = [
 ]
 
 # event types (the order is the processing order within one IMU step)
-SONAR, FLOW, MAG, POSITION, ZUPT, LEVEL, POSITION_Z, DRAG, MAG_VECTOR = range(9)
+SONAR, FLOW, MAG, POSITION, ZUPT, LEVEL, POSITION_Z, DRAG, MAG_VECTOR, BARO, GNSS, GNSS_Z, \
+    FAKE_POSITION = range(13)
 SENSOR_NAMES = ("sonar", "flow", "mag", "position", "zupt", "level", "position_z", "drag",
-                "mag_vector")
-SENSOR_DOF = (1, 2, 1, 2, 3, 2, 1, 2, 3)
+                "mag_vector", "baro", "gnss", "gnss_z", "fake_position")
+SENSOR_DOF = (1, 2, 1, 2, 3, 2, 1, 2, 3, 1, 2, 1, 2)
+#: sensors that hold the position absolutely: a run of rejections ends in a re-acquisition
+ABSOLUTE = (SONAR, POSITION, ZUPT, POSITION_Z, BARO, GNSS, GNSS_Z)
 # event outcomes
 USED, REJECTED, OUT_OF_RANGE, FORCED = 0, 1, 2, 3
 
 # params layout
 _G, _ANSD, _GNSD, _BARW, _BGRW, _SON, _FLOW, _FMIN, _FMAX, _MAG, _POS, _ZUPT, _DECL, \
     _GATE1, _GATE2, _MAXREJ, _LEVEL, _GATE3, _POSZ, _DRAGK, _DRAG, _DRAGH, _DRAGCX, \
-    _DRAGCY, _MW0, _MW1, _MW2 = range(27)
-N_PARAMS = 27
+    _DRAGCY, _MW0, _MW1, _MW2, _BARO, _GNSH, _GNSV, _GLX, _GLY, _GLZ, _NOAID = range(34)
+N_PARAMS = 34
 
 
 def pack_params(cfg, declination_rad: float, mag_field_W_t=None) -> np.ndarray:
@@ -87,6 +95,11 @@ def pack_params(cfg, declination_rad: float, mag_field_W_t=None) -> np.ndarray:
     p[_DRAGH] = cfg.drag_min_height_m
     p[_DRAGCX] = 0.0  # hover offset of f_xy (thrust axis vs. IMU axes), learned with k
     p[_DRAGCY] = 0.0
+    p[_BARO] = cfg.baro_sigma_m
+    p[_GNSH] = cfg.gnss_sigma_h_m
+    p[_GNSV] = cfg.gnss_sigma_v_m
+    p[_GLX], p[_GLY], p[_GLZ] = cfg.gnss_lever_x_m, cfg.gnss_lever_y_m, cfg.gnss_lever_z_m
+    p[_NOAID] = cfg.noaid_sigma_m
     if mag_field_W_t is not None:
         p[_MW0], p[_MW1], p[_MW2] = mag_field_W_t[0], mag_field_W_t[1], mag_field_W_t[2]
     return p
@@ -156,6 +169,36 @@ def _measurement(x, etype, z, aux, params):
         y[1] = z[1] - params[_DRAGCY] - h[1]
         Rm = np.eye(2) * (params[_DRAG] * z[2]) ** 2  # z[2]: the window's vibration factor
         return y, H, Rm, ok
+    if etype == BARO:
+        # z[0]: the barometric height with the offset removed, z[1]: the offset's variance
+        h, H = h_height(x)
+        y = np.empty(1)
+        y[0] = z[0] - h[0]
+        Rm = np.full((1, 1), params[_BARO] ** 2 + z[1])
+        return y, H, Rm, True
+    if etype == GNSS or etype == GNSS_Z:
+        lever = np.empty(3)
+        lever[0], lever[1], lever[2] = params[_GLX], params[_GLY], params[_GLZ]
+        h3, H3 = h_gnss(x, lever)
+        if etype == GNSS:  # z[0:2] the antenna's x, y in W, z[2] the receiver's eph
+            y = z[0:2] - h3[0:2]
+            H = H3[0:2].copy()
+            s = max(params[_GNSH], z[2])
+            Rm = np.eye(2) * s * s
+            return y, H, Rm, True
+        y = np.empty(1)  # z[0] the antenna's height in W, z[1] the receiver's epv
+        y[0] = z[0] - h3[2]
+        H = H3[2:3].copy()
+        s = max(params[_GNSV], z[1])
+        Rm = np.full((1, 1), s * s)
+        return y, H, Rm, True
+    if etype == FAKE_POSITION:
+        # no horizontal aiding: the last known position held with a large noise (EKF2's
+        # "fake position"), which bounds the velocity and keeps the tilt observable
+        h, H = h_position_xy(x)
+        y = z[0:2] - h
+        Rm = np.eye(2) * params[_NOAID] ** 2
+        return y, H, Rm, True
     if etype == ZUPT:
         h, H = h_velocity(x)
         y = -h
@@ -298,7 +341,8 @@ def forward_pass(x, P, t, gyro, accel, q_shock, ev_k, ev_type, ev_z, ev_aux, par
                 continue
             ev_status[e] = USED if nis <= gate else FORCED
             consec[et] = 0
-            if nis > gate and (et == SONAR or et == POSITION or et == ZUPT or et == POSITION_Z):
+            if nis > gate and (et == SONAR or et == POSITION or et == ZUPT or et == POSITION_Z
+                               or et == BARO or et == GNSS or et == GNSS_Z):
                 # re-acquisition after a run of rejections of an absolute sensor: the filter,
                 # not the sensor, is off.
                 # Inflate the position/velocity block (D P D, D = sqrt(nis/gate) on 0..5)

@@ -39,6 +39,7 @@ __all__ = [
     "difference",
     "h_drag",
     "h_flow",
+    "h_gnss",
     "h_heading",
     "h_height",
     "h_level",
@@ -302,6 +303,21 @@ def h_height(x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     h = x[2:3].copy()
     H = np.zeros((1, NDX))
     H[0, 2] = 1.0
+    return h, H
+
+
+@njit(cache=True)
+def h_gnss(x: np.ndarray, lever_B: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Antenna position (m, W) ``p + R l`` for a lever arm ``l`` (3,) (m, B, from the IMU to
+    the antenna), and its (3, 15) H: ``d/dp = I``, ``d(R Exp(dtheta) l)/dtheta = -R [l]x``."""
+    R = quat_to_R(x[6:10])
+    h = x[0:3] + _mv3(R, lever_B)
+    M = _mm3(R, skew(lever_B))
+    H = np.zeros((3, NDX))
+    for i in range(3):
+        H[i, i] = 1.0
+        for j in range(3):
+            H[i, 6 + j] = -M[i, j]
     return h, H
 
 

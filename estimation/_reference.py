@@ -85,7 +85,7 @@ class ErrorStateEkf:
             return y, nis, kn.REJECTED
         outcome = kn.USED if nis <= gate else kn.FORCED
         self.consec[kind] = 0
-        if nis > gate and kind in (kn.SONAR, kn.POSITION, kn.ZUPT, kn.POSITION_Z):  # re-acquisition: inflate the position/velocity block, D P D
+        if nis > gate and kind in kn.ABSOLUTE:  # re-acquisition: inflate the position/velocity block, D P D
             D = np.ones(md.NDX)
             D[:6] = np.sqrt(nis / gate)
             self.kf.P = self.kf.P * D[:, None] * D[None, :]

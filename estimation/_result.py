@@ -8,6 +8,7 @@ import numpy as np
 import pandas as pd
 
 from taqs.estimation._config import EkfConfig
+from taqs.estimation._health import EkfHealth
 
 __all__ = [
     "ERROR_STATE_NAMES",
@@ -161,6 +162,8 @@ class EstimationResult:
     rest and the NIS-based measurement-noise adaptation), ``declination_rad`` the learned
     direction of the magnetic field in W.
     ``success`` is False with a ``message`` when the filter diverged (non-finite state).
+    ``health`` is the run's verdict (:class:`estimation._health.EkfHealth`: ``ok``,
+    ``degraded`` with the unobservable states and their spans, ``diverged``).
     """
 
     states: StateTrajectory
@@ -175,3 +178,4 @@ class EstimationResult:
     success: bool = True
     message: str = ""
     config: EkfConfig = field(default_factory=EkfConfig)
+    health: EkfHealth = field(default_factory=EkfHealth)

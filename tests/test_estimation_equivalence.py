@@ -83,8 +83,11 @@ def test_drag_and_mag_vector_updates_agree_with_filterpy(data_dir) -> None:
 
     flight = import_ulog(data_dir / "real/ulog/auterion_x500v2_fmuv6xrt_mission_failsafe_badmsgid.ulg")
     topics = {k: v.loc[v.index < 12.0] for k, v in flight.topics.items()}
+    # on the 1 Hz /position fixes (GNSS and baro off: their gaps are what leaves the
+    # magnetometer unaided here; the profile-1.1 updates have their own test below)
     cfg = EkfConfig.for_imported_px4(drag_aiding=True, drag_learn=False,
-                                     unaided_gap_s=0.3, mag_vector=True)
+                                     unaided_gap_s=0.3, mag_vector=True, gnss_aiding=False,
+                                     baro_aiding=False, fake_position_when_unaided=False)
     imu = imu_from_table(topics["/imu"], cfg)
     init = initial_state(imu, topics.get("/mag"), None, cfg)
     ev = build_events(topics, imu, cfg)
@@ -130,3 +133,47 @@ def test_run_ekf_backends_agree_on_an_imported_px4_log(data_dir) -> None:
               "accel_bias_m_s2", "sigma"):
         np.testing.assert_allclose(getattr(a.states, f), getattr(b.states, f), atol=TOL, rtol=0)
     assert a.noise == pytest.approx(b.noise, abs=1e-12)
+
+
+TOOPAZO = "real/ulog/toopazo_fmuv5_quad4060_v1.9dev_housefly_log149.ulg"
+
+
+@pytest.mark.parametrize("drop", [(), ("/baro",), ("/gnss",)],
+                         ids=["baro+gnss", "gnss-height", "fake-position"])
+def test_baro_gnss_and_fake_position_updates_agree_with_filterpy(data_dir, drop) -> None:
+    # the profile-1.1 updates on the v1.9 quad's first 8 s (250 Hz IMU, 67 Hz baro, 5 Hz
+    # GNSS): the barometric height with its offset variance, the GNSS fix with a lever arm
+    # (its attitude columns in use), the GNSS height without a barometer, and EKF2's fake
+    # position without GNSS; forward and backward passes to 1e-9 as the other updates
+    from taqs.flightlog import import_ulog
+
+    flight = import_ulog(data_dir / TOOPAZO)
+    topics = {k: v.loc[v.index < 8.0] for k, v in flight.topics.items() if k not in drop}
+    cfg = EkfConfig.for_imported_px4(gnss_lever_x_m=0.1, gnss_lever_y_m=-0.05,
+                                     gnss_lever_z_m=0.2, drag_aiding=False)
+    imu = imu_from_table(topics["/imu"], cfg)
+    init = initial_state(imu, topics.get("/mag"), None, cfg)
+    ev = build_events(topics, imu, cfg, gnss_heading_rad=0.3, z0_m=float(init.x0[2]))
+    expect = {(): {kn.BARO, kn.GNSS}, ("/baro",): {kn.GNSS_Z, kn.GNSS},
+              ("/gnss",): {kn.BARO, kn.FAKE_POSITION}}[drop]
+    assert expect <= set(np.unique(ev.kind).tolist())
+    params = kn.pack_params(cfg, init.declination_rad, init.mag_field_W_t)
+    t, g, a, qs = imu.t_s, imu.gyro_rad_s, imu.accel_m_s2, imu.q_shock
+    xr, Pr, ir, yr, nr, sr = ref.forward_reference(init.x0, init.P0, t, g, a, qs, ev.k, ev.kind,
+                                                   ev.z, ev.aux, params)
+    n, m = t.size, ev.k.size
+    xk, Pk = np.empty((n, 16)), np.empty((n, 15, 15))
+    yk, nk, sk = np.full((m, 3), np.nan), np.full(m, np.nan), np.zeros(m, np.int64)
+    ik = np.ones(n)
+    kn.forward_pass(init.x0.copy(), init.P0.copy(), t, g, a, qs, ev.k, ev.kind, ev.z, ev.aux,
+                    params, 0, n, 0, np.zeros(len(kn.SENSOR_NAMES)), xk, Pk, ik, yk, nk, sk)
+    for code in expect:
+        assert (sk[ev.kind == code] == kn.USED).sum() > 5  # the updates did run
+    np.testing.assert_array_equal(sk, sr)
+    np.testing.assert_allclose(xk, xr, atol=TOL, rtol=0)
+    np.testing.assert_allclose(Pk, Pr, atol=TOL, rtol=0)
+    np.testing.assert_allclose(yk, yr, atol=TOL, rtol=0, equal_nan=True)
+    ref.backward_reference(t, g, a, qs, params, xr, Pr, ir)
+    kn.backward_pass(t, g, a, qs, params, xk, Pk, ik, n - 1, 0)
+    np.testing.assert_allclose(xk, xr, atol=TOL, rtol=0)
+    np.testing.assert_allclose(Pk, Pr, atol=TOL, rtol=0)

@@ -186,3 +186,15 @@ def test_tilt_compensated_heading_recovers_yaw(seed: int) -> None:
     psi_m, horiz = md.heading_from_mag(x, m_B, decl)
     assert md.wrap_angle(psi_m - psi) == pytest.approx(0.0, abs=1e-12)
     assert horiz == pytest.approx(5e-5 * np.cos(incl), rel=1e-12)
+
+
+@pytest.mark.parametrize("seed", range(5))
+def test_gnss_lever_arm_jacobian_matches_finite_differences(seed: int) -> None:
+    # the antenna position p + R l: the attitude columns are -R [l]x, exercised with a lever
+    # arm of tens of centimetres in each axis
+    rng = np.random.default_rng(400 + seed)
+    x = _random_state(rng)
+    lever = rng.normal(0, 0.3, 3)
+    _, H = md.h_gnss(x, lever)
+    Hd = _fd(lambda xx: md.h_gnss(xx, lever)[0], x, lambda y: y)
+    np.testing.assert_allclose(H, Hd, atol=TOL)
