@@ -33,7 +33,7 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
         description="List a flight log's topics, types, encodings, message counts, rates, "
         "time span and data-quality findings.", epilog=_EXAMPLE,
         formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("log", metavar="LOG", help="MCAP flight log")
+    p.add_argument("log", metavar="LOG", help="MCAP flight log, or a PX4 .ulg")
     p.add_argument("--json", action="store_true",
                    help='print JSON: {"topics": {"/imu": {"count", "type", "rate_hz", ...}}, '
                    '"findings": [...], ...}')
@@ -103,16 +103,47 @@ def summarize(res: LogRead) -> dict[str, Any]:
     }
 
 
+def summarize_ulog(path: str) -> dict[str, Any]:
+    """The ``inspect`` document of a PX4 ULog: the profile topics its import makes (the ULog
+    is imported as ``import-ulog`` would; the MCAP-only keys are None)."""
+    import os
+
+    from taqs.flightlog import import_ulog
+
+    flight = import_ulog(path)
+    topics: dict[str, dict[str, Any]] = {}
+    for topic, df in flight.topics.items():
+        t = df.index.to_numpy()
+        topics[topic] = {"count": len(df), "type": flight.types.get(topic), "encoding": None,
+                         "schema_encoding": None, "decoded": True, "rows": len(df),
+                         "rate_hz": _rate(len(df), float(t.max() - t.min())) if len(df) else None,
+                         "t_start_s": float(t.min()) if len(df) else None,
+                         "t_end_s": float(t.max()) if len(df) else None,
+                         "profile": topic in PROFILE_TOPICS}
+    return {"path": path, "size_bytes": os.path.getsize(path), "profile": "px4 ulog",
+            "library": None, "encoding": None, "t0_ns": flight.t0_ns if flight.topics else None,
+            "duration_s": flight.duration_s, "chunks": None, "compression": [],
+            "summary": None, "attachments": None, "topics": topics,
+            "metadata": flight.metadata, "findings": [f.to_dict() for f in flight.findings]}
+
+
 def _fmt(x: float | None, spec: str) -> str:
     return "-" if x is None else format(x, spec)
 
 
 def _text(doc: dict[str, Any]) -> str:
-    lines = [f"{doc['path']}: {doc['size_bytes']} bytes, profile {doc['profile']!r}, "
-             f"encoding {doc['encoding'] or 'mixed/none'}, {doc['chunks']} chunk(s) "
-             f"({', '.join(c or 'uncompressed' for c in doc['compression']) or '-'}), "
-             f"summary {'yes' if doc['summary'] else 'no'}"]
-    if doc["t0_ns"] is not None:
+    if doc["chunks"] is None:  # a PX4 ULog: no MCAP container facts
+        lines = [f"{doc['path']}: {doc['size_bytes']} bytes, {doc['profile']}, imported"]
+    else:
+        lines = [(f"{doc['path']}: {doc['size_bytes']} bytes, profile {doc['profile']!r}, "
+                  f"encoding {doc['encoding'] or 'mixed/none'}, {doc['chunks']} chunk(s) "
+                  f"({', '.join(c or 'uncompressed' for c in doc['compression']) or '-'}), "
+                  f"summary {'yes' if doc['summary'] else 'no'}")]
+    boot = str(doc["metadata"].get("taqs.flight", {}).get("time_base", "")).startswith("boot")
+    if doc["t0_ns"] is not None and boot:
+        lines.append(f"time span: {doc['duration_s']:.3f} s from {doc['t0_ns'] / 1e9:.3f} s "
+                     "after the flight computer's boot (the log has no UTC time)")
+    elif doc["t0_ns"] is not None:
         start = _dt.datetime.fromtimestamp(doc["t0_ns"] / 1e9, tz=_dt.UTC)
         lines.append(f"time span: {doc['duration_s']:.3f} s from "
                      f"{start.isoformat(timespec='milliseconds')} (t0_ns {doc['t0_ns']})")
@@ -139,9 +170,12 @@ def _text(doc: dict[str, Any]) -> str:
 
 
 def run(args: argparse.Namespace) -> int:
-    with terminal_progress("reading", unit="B") as progress:
-        res = read_log(args.log, strict=args.strict, progress=progress)
-    doc = summarize(res)
+    if str(args.log).lower().endswith(".ulg"):  # a PX4 ULog, as ekf-replay and batch take it
+        doc = summarize_ulog(args.log)
+    else:
+        with terminal_progress("reading", unit="B") as progress:
+            res = read_log(args.log, strict=args.strict, progress=progress)
+        doc = summarize(res)
     if args.json:
         json.dump(doc, sys.stdout, indent=2, allow_nan=False, default=str)
         sys.stdout.write("\n")

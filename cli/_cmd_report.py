@@ -142,7 +142,12 @@ def run(args: argparse.Namespace) -> int:
     params = load_params_file(args.params) if args.params else None
     gains = load_gains_file(args.gains) if args.gains else None
     with terminal_progress("read", unit="msg") as cb:
-        flight = read_flight(src, strict=args.strict, progress=cb)
+        if src.suffix.lower() == ".ulg":  # a PX4 ULog, as ekf-replay and batch take it
+            from taqs.flightlog import import_ulog
+
+            flight = import_ulog(src, progress=cb)
+        else:
+            flight = read_flight(src, strict=args.strict, progress=cb)
     if not args.quiet:
         say_read_losses(str(src), flight)  # what could not be read (a truncated or corrupt log)
     info = LogInfo(path=str(src), sha256=file_sha256(src), size_bytes=os.path.getsize(src))

@@ -145,6 +145,7 @@ def stage_ekf(ctx: StageContext) -> None:
         ctx.row[f"ekf_rejected_{name}"] = int(c.n_rejected)
         consistent = consistent and _finite(c.within_bounds) >= EKF_NIS_FRACTION
     ctx.row["ekf_consistent"] = bool(consistent)
+    ctx.row["ekf_health"] = result.health.verdict  # ok | degraded | diverged
     acc = result.accuracy.get("smoothed" if ctx.settings.smooth else "filtered")
     if acc is not None:  # only logs with /ground_truth (simulated)
         for key in ("roll_deg", "pitch_deg", "yaw_deg", "velocity_h_m_s", "height_m"):

@@ -303,6 +303,8 @@ def import_ulog(path: str | os.PathLike[str], force: bool = False, *,
         "time_base": time_base,
         "log_duration_s": f"{(end_ns - t0_boot_ns) / 1e9:.3f}",
         "px4_yaw0_rad": repr(al.yaw0_rad),
+        # the low-pass of PX4's rate loop input (vehicle_angular_velocity), Hz
+        "px4_gyro_cutoff_hz": repr(float(params.get("IMU_GYRO_CUTOFF", 30.0))),
         "px4_origin_ned_m": ",".join(repr(v) for v in al.origin_ned_m),
         "px4_rates_hz": ",".join(f"{k}={conv._rate_hz(t.stamp_ns):.1f}"
                                  for k, t in present.items()),

@@ -126,6 +126,7 @@ section{border-bottom:1px solid var(--line);padding:10px 0 18px}
 h2{font-size:18px;margin:14px 0 6px}
 h3{font-size:15px;margin:14px 0 4px}
 .msg{color:var(--muted);font-style:italic}
+.banner{padding:.4em .6em;border:1px solid var(--muted);border-radius:4px}
 .warn{color:#8a5300}
 table{border-collapse:collapse;margin:6px 0 12px;font-size:13px}
 th,td{border-bottom:1px solid var(--line);padding:4px 10px;text-align:left;vertical-align:top}

@@ -63,7 +63,7 @@ def ekf_view(result: Any) -> EkfView:
             nis=np.asarray(tr.nis, float)[used], dof=int(tr.dof), rejected=rejected,
             units=units.get(name, ("",) * inn.shape[1])[: inn.shape[1]]))
     return EkfView(estimate=est, sensors=tuple(sensors), smoothed=bool(st.smoothed),
-                   filtered=filt)
+                   filtered=filt, raw=result)
 
 
 def _run(stage: str, inp: ReportInputs, fn: Callable[[], Any]) -> Any:

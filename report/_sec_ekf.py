@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 from typing import Any
 
 import numpy as np
@@ -14,7 +15,8 @@ from taqs.report._inputs import ReportInputs, SensorConsistency
 from taqs.report._plots import Series, band_plot, time_plot
 from taqs.errors import TaqsError
 
-__all__ = ["ANGLE_NAMES", "comparison_rows", "ekf_section", "nis_summary", "state_comparison"]
+__all__ = ["ANGLE_NAMES", "comparison_rows", "ekf_section", "nis_summary", "rate_loop_signal",
+           "state_comparison"]
 
 ANGLE_NAMES = ("phi_rad", "theta_rad", "psi_rad")
 _UNITS = ("m", "m", "m", "m/s", "m/s", "m/s", "rad", "rad", "rad", "rad/s", "rad/s", "rad/s")
@@ -91,6 +93,35 @@ def _traj(flight: Any, topic: str) -> Trajectory | None:
         return None
 
 
+def rate_loop_signal(est: Trajectory, flight: Any) -> tuple[Trajectory, str]:
+    """``est`` with its body rates as PX4's rate loop saw them, for the comparison with an
+    imported flight's ``/state_estimate`` rates (``vehicle_angular_velocity``): the EKF's rates
+    are the raw gyro less its bias, PX4's are low-passed at ``IMU_GYRO_CUTOFF`` (the
+    ``taqs.flight`` ``px4_gyro_cutoff_hz``), so the EKF's go through the same causal
+    second-order Butterworth at the IMU rate. Unchanged (with an empty note) for other logs,
+    or when the cutoff is at or above 0.45 of the IMU rate."""
+    md = (getattr(flight, "metadata", None) or {}).get("taqs.flight", {})
+    try:
+        fc = float(md.get("px4_gyro_cutoff_hz", "nan"))
+    except ValueError:
+        fc = float("nan")
+    t = np.asarray(est.t_s, float)
+    if not np.isfinite(fc) or fc <= 0 or t.size < 10:
+        return est, ""
+    fs = 1.0 / float(np.median(np.diff(t)))
+    if fc >= 0.45 * fs:
+        return est, ""
+    from scipy.signal import butter, lfilter
+
+    b, a = butter(2, fc / (0.5 * fs))
+    rates = np.asarray(est.body_rates_rad_s, float)
+    x = np.where(np.isfinite(rates), rates, 0.0)
+    filt = lfilter(b, a, x - x[0], axis=0) + x[0]
+    out = dataclasses.replace(est, body_rates_rad_s=filt)
+    return out, (f"the EKF's rates low-passed at {fc:g} Hz (IMU_GYRO_CUTOFF, 2nd-order "
+                 "Butterworth) as PX4's rate loop input vehicle_angular_velocity is")
+
+
 def ekf_section(inp: ReportInputs, summary: dict[str, Any]) -> Section:
     """The EKF estimate against the onboard one and the truth, innovations and NIS."""
     sec = Section("ekf", "Navigation (EKF)")
@@ -102,6 +133,16 @@ def ekf_section(inp: ReportInputs, summary: dict[str, Any]) -> Section:
         out.update({"status": "missing", "reason": reason})
         return sec
     est = inp.ekf.estimate
+    health = getattr(inp.ekf.raw, "health", None)
+    if health is not None:
+        from taqs.report._sec_flight import health_banner
+
+        out["health"] = health.to_dict()
+        sec.add(health_banner(health))
+        if health.verdict != "ok":
+            sec.status = "partial"
+            sec.message = f"EKF {health.summary()}"
+            out["status"] = "partial"
     out["smoothed"] = inp.ekf.smoothed
     out["elapsed_s"] = inp.ekf.elapsed_s
     sec.add(Raw(f"<p>Estimate: <b>{'RTS-smoothed' if inp.ekf.smoothed else 'filtered'}</b>, "
@@ -113,11 +154,17 @@ def ekf_section(inp: ReportInputs, summary: dict[str, Any]) -> Section:
         if ref is None:
             out[key] = None
             continue
-        d = display_dict(state_comparison(est, ref))
+        test, note = (rate_loop_signal(est, inp.flight) if key == "vs_onboard"
+                      else (est, ""))
+        d = display_dict(state_comparison(test, ref))
+        if note:
+            d["rates_note"] = note
         out[key] = d
         sec.add(Raw(f"<h3>{title} ({'/state_estimate' if key == 'vs_onboard' else '/ground_truth'}"
                     ")</h3>"), table(COMPARISON_HEADERS, comparison_rows(d),
                                      numeric=(2, 3, 4, 5, 6)))
+        if note:
+            sec.add(Raw(f'<p class="msg">Body rates: {note}.</p>'))
     panels = []
     for j, lab in enumerate(("phi (deg)", "theta (deg)", "psi (deg)")):
         ser = [Series(est.t_s, np.rad2deg(est.euler_rad[:, j]), "EKF")]

@@ -8,6 +8,11 @@ whole flight, its 39 s GNSS outage included (before those aids the filter drifte
 roll there); yaw 1.76 / 1.67 deg, most of it the 20 s after PX4's own 8.9 deg heading reset at
 take-off. The asserted tolerances sit just above the measured values (the replay is
 deterministic), so a regression fails.
+
+These tests run the /position path (``LEGACY``: GNSS and baro off): the importer's /position
+drops 21 of the sensor_gps fixes as jumps, which makes the 39 s outage they are about. The
+profile-1.1 path (/gnss from vehicle_gps_position, /baro) has no outage on this flight; it is
+measured in ``tests/test_real_flights.py``.
 """
 
 from __future__ import annotations
@@ -19,6 +24,7 @@ from taqs.estimation import EkfConfig, run_ekf
 from taqs.estimation import truth_on_time_base
 
 X500 = "real/ulog/auterion_x500v2_fmuv6xrt_mission_failsafe_badmsgid.ulg"
+LEGACY = {"gnss_aiding": False, "baro_aiding": False, "fake_position_when_unaided": False}
 
 
 @pytest.fixture(scope="module")
@@ -36,7 +42,7 @@ def _rms_vs_px4(traj, px4) -> np.ndarray:
 
 
 def test_smoothed_attitude_agrees_with_px4_in_flight(x500) -> None:
-    res = run_ekf(x500, EkfConfig.for_imported_px4(), smooth=True)
+    res = run_ekf(x500, EkfConfig.for_imported_px4(**LEGACY), smooth=True)
     assert res.success, res.message
     assert "sonar" not in res.consistency and "flow" not in res.consistency
     roll, pitch, yaw = _rms_vs_px4(res.states, x500.topics["/state_estimate"])
@@ -48,7 +54,7 @@ def test_smoothed_attitude_agrees_with_px4_in_flight(x500) -> None:
 
 
 def test_forward_filter_agrees_with_px4_with_and_without_gnss(x500) -> None:
-    res = run_ekf(x500, EkfConfig.for_imported_px4(), smooth=False)
+    res = run_ekf(x500, EkfConfig.for_imported_px4(**LEGACY), smooth=False)
     t_fix = x500.topics["/position"].index.to_numpy()
     gap = int(np.argmax(np.diff(t_fix)))
     assert np.diff(t_fix)[gap] > 30  # the outage of this log
@@ -75,8 +81,8 @@ def test_forward_filter_agrees_with_px4_with_and_without_gnss(x500) -> None:
 
 def test_without_the_new_aids_the_filter_drifts_in_the_outage(x500) -> None:
     # the aids are what holds the tilt: switched off, the outage drift is back
-    res = run_ekf(x500, EkfConfig.for_imported_px4(mag_vector=False, drag_aiding=False),
-                  smooth=False)
+    res = run_ekf(x500, EkfConfig.for_imported_px4(mag_vector=False, drag_aiding=False,
+                                                   **LEGACY), smooth=False)
     roll, _, _ = _rms_vs_px4(res.states, x500.topics["/state_estimate"])
     assert roll > 3.0, roll  # measured 4.7
 

@@ -1,0 +1,200 @@
+"""Real PX4 flights told truthfully (issue 14): the report's figures against PX4's own record.
+
+Flights: the two added for the issue (an octocopter with GNSS; a v1.9 quad whose PX4 never had a
+local position) and the X500 mission. The references come from the raw ULog read here with
+pyulog, not through the importer:
+
+- duration: the ULog's span (header start to last message; the first message when the header
+  says 0);
+- airborne: PX4's land detector (``vehicle_land_detected.landed`` false);
+- height: the barometer's rise (``vehicle_air_data``, ISA height, 1 s running median: raw
+  samples spike by metres in rotor wash) above its first two seconds;
+- attitude: ``vehicle_attitude`` (the report's EKF-against-onboard comparison).
+
+Tolerances, from the issue's "Done when": duration 2 %, airborne 25 %, max height 40 % or
+1.5 m, roll and pitch 1.5 deg RMS. Measured (this commit; docs/deviations.md): see the table
+in each test's comment. The 9 Hz-IMU rangefinder log cannot be replayed (a 9 Hz IMU does not
+carry the attitude): its run must be called diverged, never ok.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import io
+import json
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pandas as pd
+import pytest
+from pyulog import ULog
+
+from taqs import estimation
+from taqs.estimation._events import baro_height_m
+from taqs.flightlog import Flight
+from taqs.flightlog import import_ulog
+from taqs.report import build_report
+from taqs.report import prepare_inputs
+from taqs.cli.main import main
+
+ULOG = Path(__file__).resolve().parent.parent / "data" / "real" / "ulog"
+FSYRH = "fsyrh_cubeorange_octocoax12001_v1.14_log61_gps.ulg"
+TOOPAZO = "toopazo_fmuv5_quad4060_v1.9dev_housefly_log149.ulg"
+X500 = "auterion_x500v2_fmuv6xrt_mission_failsafe_badmsgid.ulg"
+RANGEFINDER = "auterion_fmuv3_quad_uavcan_rangefinder.ulg"
+FLOWN = (FSYRH, TOOPAZO, X500)
+
+
+def _px4_reference(path: Path) -> dict[str, float]:
+    with contextlib.redirect_stdout(io.StringIO()):
+        u = ULog(str(path), message_name_filter_list=["vehicle_land_detected",
+                                                     "vehicle_air_data"])
+    first = min(int(d.data["timestamp"][0]) for d in u.data_list)
+    start = u.start_timestamp if u.start_timestamp > 0 else first
+    out = {"duration_s": (u.last_timestamp - start) / 1e6}
+    ld = u.get_dataset("vehicle_land_detected").data
+    t = np.append(ld["timestamp"].astype(np.int64), u.last_timestamp) / 1e6
+    out["airborne_s"] = float(np.sum(np.diff(t)[~ld["landed"].astype(bool)]))
+    ad = u.get_dataset("vehicle_air_data").data
+    tb = ad["timestamp"].astype(np.int64) / 1e6
+    h = baro_height_m(ad["baro_pressure_pa"].astype(float),
+                      float(np.median(ad["baro_pressure_pa"][tb < tb[0] + 1.0])))
+    med = pd.Series(h, index=pd.to_timedelta(tb, unit="s")).rolling("1s").median().to_numpy()
+    out["baro_rise_m"] = float(med.max() - np.median(h[tb < tb[0] + 2.0]))
+    return out
+
+
+@pytest.fixture(scope="module")
+def reports() -> dict[str, tuple[Flight, dict[str, Any], Any]]:
+    out = {}
+    for name in FLOWN + (RANGEFINDER,):
+        flight = import_ulog(ULOG / name)
+        inp = prepare_inputs(flight, identify=False, replay=False)
+        out[name] = (flight, build_report(inp).summary, inp)
+    return out
+
+
+@pytest.mark.parametrize("name", FLOWN + (RANGEFINDER,))
+def test_report_duration_is_the_ulogs(reports, name: str) -> None:
+    # measured: 78.87 / 78.90 s, 43.32 / 43.34, 95.82 / 96.66, 43.94 / 43.97 (a stale stamp
+    # made one flight 136.6 s instead of 92.5 before)
+    ref = _px4_reference(ULOG / name)
+    got = reports[name][1]["flight"]["duration_s"]
+    assert abs(got / ref["duration_s"] - 1.0) < 0.02, (got, ref["duration_s"])
+
+
+@pytest.mark.parametrize("name", FLOWN)
+def test_airborne_time_and_max_height_follow_px4_and_the_barometer(reports, name: str) -> None:
+    # measured: airborne 68.5 / 74.5 s (land detector), 11.6 / 13.5, 88.4 / 89.1; max height
+    # 7.9 / 10.0 m (baro rise), 0.24 / 0.22, 19.3 / 19.4 -- PX4's own estimate said 7.0, NaN
+    # ("0 s airborne", "max height -" before the per-axis validity) and 16
+    ref = _px4_reference(ULOG / name)
+    fl = reports[name][1]["flight"]
+    assert abs(fl["airborne_s"] / ref["airborne_s"] - 1.0) < 0.25, (fl["airborne_s"], ref)
+    dh = abs(fl["max_height_m"] - ref["baro_rise_m"])
+    assert dh < max(0.4 * ref["baro_rise_m"], 1.5), (fl["max_height_m"], ref)
+    assert fl["height_source"].startswith("the EKF's fused height")
+
+
+@pytest.mark.parametrize("name", FLOWN)
+def test_ekf_attitude_speed_and_height_are_bounded_and_ok(reports, name: str) -> None:
+    # measured roll / pitch RMS against vehicle_attitude (deg): 0.70 / 0.68, 0.10 / 0.14 (the
+    # quad PX4 never positioned: fused on raw GNSS and the barometer), 0.24 / 0.32
+    flight, summary, inp = reports[name]
+    ch = summary["ekf"]["vs_onboard"]["channels"]
+    assert ch["phi_deg"]["rms"] < 1.5 and ch["theta_deg"]["rms"] < 1.5, ch
+    assert summary["ekf"]["health"]["verdict"] == "ok"
+    est = inp.ekf.estimate
+    speed = np.linalg.norm(est.velocity_m_s_W, axis=1)
+    assert speed.max() < 15.0  # hover and slow mission flights: 7.8, 0.2 (hover), 5.3 m/s
+    rise = _px4_reference(ULOG / name)["baro_rise_m"]
+    z = est.position_m_W[:, 2]
+    assert z.min() > -3.0 and z.max() < rise + 5.0  # no runaway (was -423 ... -686 m)
+
+
+def test_rate_comparison_uses_px4s_rate_loop_signal(reports) -> None:
+    # the EKF's rates low-passed at IMU_GYRO_CUTOFF before the comparison with
+    # vehicle_angular_velocity (the raw gyro against PX4's filtered rates gave 11-16 deg/s)
+    d = reports[FSYRH][1]["ekf"]["vs_onboard"]
+    assert "IMU_GYRO_CUTOFF" in d["rates_note"] and "40 Hz" in d["rates_note"]
+    flight = reports[FSYRH][0]
+    est = reports[FSYRH][2].ekf.estimate
+    from taqs.report._sec_ekf import rate_loop_signal, state_comparison
+    from taqs.replay import Trajectory
+
+    ref = Trajectory.from_frame(flight.topics["/state_estimate"], topic="/state_estimate")
+    raw = state_comparison(est, ref).as_dict()["channels"]
+    filt = state_comparison(rate_loop_signal(est, flight)[0], ref).as_dict()["channels"]
+    for c in ("p_rad_s", "q_rad_s"):
+        assert filt[c]["rms"] < raw[c]["rms"], (c, filt[c]["rms"], raw[c]["rms"])
+
+
+def test_a_9hz_imu_log_is_never_called_ok(reports) -> None:
+    # the rangefinder log's IMU is logged at 9 Hz: no attitude propagation can follow it (roll
+    # 20-40 deg off PX4's); the verdict says so instead of a number called ok
+    summary = reports[RANGEFINDER][1]
+    assert summary["ekf"]["health"]["verdict"] == "diverged"
+    assert summary["ekf"]["status"] == "partial"
+
+
+def _without(flight: Flight, drop: tuple[str, ...]) -> Flight:
+    topics = {k: v for k, v in flight.topics.items() if k not in drop}
+    return Flight(topics=topics, t0_ns=flight.t0_ns, metadata=flight.metadata, findings=[],
+                  types={k: flight.types[k] for k in topics}, encoding=None, source=None)
+
+
+@pytest.mark.parametrize("name", (TOOPAZO, FSYRH))
+def test_removing_the_aiding_is_never_called_ok(reports, name: str) -> None:
+    flight = reports[name][0]
+    se = flight.topics["/state_estimate"]
+    unaided = _without(flight, ("/gnss", "/position"))
+    res = estimation.run_ekf(unaided, smooth=False)
+    h = res.health
+    assert h.verdict == "degraded", h.summary()
+    assert {"horizontal position", "horizontal velocity"} <= h.unobservable
+    span = [d for d in h.degraded if "horizontal position" in d.states][0]
+    assert span.t_end_s - span.t_start_s > 0.9 * flight.duration_s
+    assert res.consistency["fake_position"].n_used > 100  # EKF2's fake position held
+    v = np.linalg.norm(res.filtered.velocity_m_s_W, axis=1)
+    assert v.max() < 15.0  # bounded: measured 1.2 (quad), 10.7 m/s (octocopter in wind)
+    if name == TOOPAZO:  # the hover keeps its attitude unaided: measured 1.25 / 0.14 deg
+        t = res.filtered.t_s
+        for col, j in (("phi_rad", 0), ("theta_rad", 1)):
+            ref = np.interp(t, se.index.to_numpy(), se[col].to_numpy())
+            e = np.degrees(np.angle(np.exp(1j * (res.filtered.euler_rad[:, j] - ref))))
+            assert np.sqrt(np.mean(e ** 2)) < 1.5
+    # and without the barometer the height is declared unobservable as well
+    res2 = estimation.run_ekf(_without(flight, ("/gnss", "/position", "/baro")), smooth=False)
+    assert res2.health.verdict != "ok" and "height" in res2.health.unobservable
+
+
+def test_ekf_replay_strict_exits_8_when_not_ok(tmp_path: Path, capsys) -> None:
+    src = str(ULOG / TOOPAZO)
+    out = tmp_path / "est.mcap"
+    assert main(["ekf-replay", src, "--out", str(out), "--no-smooth", "--strict"]) == 0
+    from taqs.flightlog import read_flight
+
+    md = read_flight(out).metadata["taqs.ekf"]
+    assert md["health"] == "ok" and json.loads(md["health.json"])["verdict"] == "ok"
+    assert "mag_declination_rad" in md  # W's heading is known for a PX4 import
+    out2 = tmp_path / "unaided.mcap"
+    code = main(["ekf-replay", src, "--out", str(out2), "--no-smooth", "--strict",
+                 "--set", "gnss_aiding=false"])
+    assert code == 8
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "degraded" in err[0] and "horizontal position" in err[0]
+    assert read_flight(out2).metadata["taqs.ekf"]["health"] == "degraded"  # written anyway
+
+
+def test_inspect_and_report_accept_a_ulog(tmp_path: Path, capsys) -> None:
+    src = str(ULOG / TOOPAZO)
+    assert main(["inspect", src, "--json"]) == 0
+    doc = json.loads(capsys.readouterr().out)
+    assert {"/imu", "/baro", "/gnss", "/state_estimate"} <= set(doc["topics"])
+    html, summ = tmp_path / "r.html", tmp_path / "s.json"
+    assert main(["report", src, "--out", str(html), "--summary", str(summ), "--no-identify",
+                 "--no-replay", "-q"]) == 0
+    s = json.loads(summ.read_text())
+    assert s["ekf"]["health"]["verdict"] == "ok" and s["flight"]["ekf_health"] == "ok"
+    assert "EKF ok" in html.read_text()
