@@ -198,3 +198,19 @@ def test_inspect_and_report_accept_a_ulog(tmp_path: Path, capsys) -> None:
     s = json.loads(summ.read_text())
     assert s["ekf"]["health"]["verdict"] == "ok" and s["flight"]["ekf_health"] == "ok"
     assert "EKF ok" in html.read_text()
+
+
+def test_boot_timed_logs_are_shown_as_time_since_boot(reports) -> None:
+    # a log without UTC (no GNSS time, no boot_time_utc_us) was shown as "recorded 1970-01-01"
+    from dataclasses import replace as _replace
+
+    from taqs.report._sec_flight import log_summary
+
+    flight, _, inp = reports[TOOPAZO]
+    md = {k: dict(v) for k, v in flight.metadata.items()}
+    md["taqs.flight"]["time_base"] = "boot (time since the flight computer booted)"
+    boot = Flight(topics=flight.topics, t0_ns=16_721_753_000, metadata=md,
+                  findings=[], types=flight.types, encoding=None, source=None)
+    s = log_summary(_replace(inp, flight=boot))
+    assert s["t0_utc"] is None and s["t0_since_boot_s"] == pytest.approx(16.721753)
+    assert log_summary(inp)["t0_utc"].startswith("2020-12-14")  # GNSS time: UTC

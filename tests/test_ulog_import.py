@@ -329,3 +329,96 @@ def test_x500_torque_commands_accelerate_the_body_rates_the_same_way(x500: Fligh
         vaf = 1.0 - r.var() / dw[k:].var()
         # a positive gain of the expected order (5 to 40) that also predicts held-out data
         assert 5.0 < coef[0] < 40.0 and vaf > 0.03, (axis, coef, vaf)
+
+
+# ---------------------------------------------------------------- issue 14: real flights
+
+TOOPAZO = ULOG_DIR / "toopazo_fmuv5_quad4060_v1.9dev_housefly_log149.ulg"
+FSYRH = ULOG_DIR / "fsyrh_cubeorange_octocoax12001_v1.14_log61_gps.ulg"
+
+
+@pytest.fixture(scope="module")
+def toopazo() -> Flight:
+    return import_ulog(TOOPAZO)
+
+
+def test_height_kept_when_the_horizontal_estimate_is_invalid(toopazo: Flight) -> None:
+    # PX4 v1.9 never had a horizontal position here (xy_valid, v_xy_valid false throughout)
+    # but z_valid is set: z is kept (it was NaN in every row), x, y and vx, vy are NaN
+    st = toopazo.topics["/state_estimate"]
+    assert st["x_m"].isna().all() and st["y_m"].isna().all()
+    assert st["vx_m_s"].isna().all() and st["vy_m_s"].isna().all()
+    assert st["z_m"].notna().mean() > 0.99
+    codes = [f.message for f in toopazo.findings if f.code == "ulog_estimate_invalid"]
+    assert any("xy_valid" in m for m in codes) and any("v_xy_valid" in m for m in codes)
+
+
+def test_px4_frames_keep_nan_on_its_own_axes() -> None:
+    v = np.array([[np.nan, np.nan, -2.0], [1.0, 2.0, np.nan]])
+    p = px4_to_taqs("position", v, yaw0_rad=0.7, origin_ned_m=(0.0, 0.0, -1.0))
+    assert np.isnan(p[0, :2]).all() and p[0, 2] == pytest.approx(1.0)
+    assert np.isfinite(p[1, :2]).all() and np.isnan(p[1, 2])
+    w = px4_to_taqs("world", v, yaw0_rad=0.7)
+    assert np.isnan(w[0, :2]).all() and w[0, 2] == pytest.approx(2.0)
+
+
+def test_gnss_and_baro_kept_without_a_px4_reference(toopazo: Flight) -> None:
+    # ref_lat = 0 throughout: no /position, but every fix of vehicle_gps_position is in /gnss
+    assert "/position" not in toopazo.topics
+    g = toopazo.topics["/gnss"]
+    assert len(g) >= 200 and (g["status"] >= 0).all()
+    assert g["latitude_deg"].between(40.8, 40.9).all()  # the README's site, 3D fixes
+    assert toopazo.findings_for(code="ulog_gnss_without_reference")
+    b = toopazo.topics["/baro"]
+    assert len(b) > 2000 and b["pressure_pa"].between(90_000, 105_000).all()
+    assert toopazo.types["/gnss"] == "sensor_msgs/msg/NavSatFix"
+    assert toopazo.types["/baro"] == "sensor_msgs/msg/FluidPressure"
+
+
+def test_profile_1_1_topics_round_trip_through_mcap(toopazo: Flight, tmp_path: Path) -> None:
+    for enc in ("ros2", "json"):
+        out = tmp_path / f"t_{enc}.mcap"
+        write_flight(toopazo, out, encoding=enc)
+        back = read_flight(out)
+        for topic in ("/gnss", "/baro"):
+            a, b = toopazo.topics[topic], back.topics[topic]
+            np.testing.assert_allclose(b.to_numpy(float), a.to_numpy(float), rtol=0,
+                                       atol=1e-9, equal_nan=True)
+
+
+def test_t0_is_the_log_start_and_stale_messages_are_dropped() -> None:
+    # a trajectory_setpoint stamped 44 s before the log's start (as on one of the issue's
+    # flights) is dropped with a warning; t = 0 stays the start; an in-span table is untouched
+    from taqs.flightlog import _ulog_topics as conv
+    from taqs.flightlog._ulog import _drop_outside_span
+
+    start, end = 100_000_000_000, 192_500_000_000
+    stale = conv.Table(np.array([start - 44_000_000_000, start + 5, start + 10], np.int64),
+                       {"x_m": np.array([1.0, 2.0, 3.0])}, "trajectory_setpoint")
+    late = conv.Table(np.array([start + 1, end + 5_000_000_000], np.int64),
+                      {"x_m": np.array([1.0, 2.0])}, "vehicle_gps_position")
+    fine = conv.Table(np.array([start + 1, end], np.int64), {"x_m": np.array([1.0, 2.0])},
+                      "sensor_combined")
+    notes = conv.Notes()
+    out = _drop_outside_span({"/setpoint": stale, "/gnss": late, "/imu": fine}, start, end,
+                             notes)
+    assert out["/setpoint"].stamp_ns.tolist() == [start + 5, start + 10]
+    assert out["/setpoint"].columns["x_m"].tolist() == [2.0, 3.0]
+    assert out["/gnss"].stamp_ns.tolist() == [start + 1]
+    assert out["/imu"] is fine
+    msgs = [(sev, code, msg) for sev, code, _, msg, _, _ in notes.items]
+    assert len(msgs) == 2 and all(s == "warning" and c == "ulog_stamp_outside_log"
+                                  for s, c, _ in msgs)
+    assert "44 s early" in msgs[0][2]
+
+
+def test_real_flight_t0_and_duration_are_the_ulogs(toopazo: Flight) -> None:
+    # toopazo's first GNSS message is stamped 0.2 s before the header's start: dropped with an
+    # info finding, t = 0 is the start, the flight spans the ULog's 43.34 s
+    raw = ULog(str(TOOPAZO), message_name_filter_list=["sensor_combined"])
+    f = toopazo.findings_for(code="ulog_stamp_outside_log")
+    assert len(f) == 1 and f[0].severity == "info" and f[0].topic == "/gnss"
+    dur = (raw.last_timestamp - raw.start_timestamp) / 1e6
+    assert float(toopazo.metadata["taqs.flight"]["log_duration_s"]) == pytest.approx(dur, abs=1e-3)
+    end = max(float(df.index[-1]) for df in toopazo.topics.values())
+    assert end == pytest.approx(dur, abs=0.01)
