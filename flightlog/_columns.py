@@ -1,6 +1,6 @@
 """The profile's topics and the column table, as data (the one place they are defined).
 
-:data:`PROFILE_TOPICS` lists each topic of ``log-profile.md`` with its schema name, nominal
+:data:`PROFILE_TOPICS` lists each topic of ``docs/log-profile.md`` with its schema name, nominal
 rate and whether it is required. Each profile type is registered with
 :func:`flightlog.register_message_type` (the same mechanism other packages use for their
 own types): its definition as the profile writes it and ``(column, field path)`` pairs.

@@ -5,7 +5,7 @@ frame of its estimator (x north, y east, z down, origin at the estimator's refer
 attitude as the quaternion ``q = [w, x, y, z]`` that rotates FRD into NED (Hamilton
 convention, ``v_N = R(q) v_FRD``). The TAQS profile uses body FLU and a world frame W with
 z up whose x axis is the vehicle's heading and whose origin is under the vehicle at the
-start of the log (``log-profile.md``).
+start of the log (``docs/log-profile.md``).
 
 With ``F = diag(1, -1, -1)`` (a half turn about x; it maps FRD to FLU and NED to
 north-west-up) and ``psi0`` the PX4 heading (NED yaw) of the vehicle at the start:
