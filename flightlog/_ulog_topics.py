@@ -629,6 +629,7 @@ def state_estimate(ulog: ULog, al: Alignment, notes: Notes) -> Table | None:
                           origin_ned_m=al.origin_ned_m)
         vel = px4_to_taqs("world", _interp(sl, v, s), yaw0_rad=al.yaw0_rad)
     rates = None
+    rate_src = "vehicle_angular_velocity"
     av = _pick(ulog, "vehicle_angular_velocity", notes, "/state_estimate")
     if av is not None:
         w = vector(av, ("xyz[0]", "xyz[1]", "xyz[2]"))
@@ -639,6 +640,7 @@ def state_estimate(ulog: ULog, al: Alignment, notes: Notes) -> Table | None:
         w = vector(va, ("rollspeed", "pitchspeed", "yawspeed"))
         if w is not None:
             rates = w[np.argsort(va.stamps_us() * 1000, kind="stable")]
+            rate_src = "vehicle_attitude.rollspeed"
     rates_b = px4_to_taqs("body", rates) if rates is not None else np.full((n, 3), np.nan)
     cols = {"x_m": pos[:, 0], "y_m": pos[:, 1], "z_m": pos[:, 2],
             "vx_m_s": vel[:, 0], "vy_m_s": vel[:, 1], "vz_m_s": vel[:, 2],
@@ -646,7 +648,7 @@ def state_estimate(ulog: ULog, al: Alignment, notes: Notes) -> Table | None:
             "p_rad_s": rates_b[:, 0], "q_rad_s": rates_b[:, 1], "r_rad_s": rates_b[:, 2]}
     for i in range(4):
         cols[f"thrust{i + 1}_n"] = np.full(n, np.nan)
-    return Table(s, cols, "vehicle_attitude+vehicle_local_position+vehicle_angular_velocity")
+    return Table(s, cols, f"vehicle_attitude+vehicle_local_position+{rate_src}")
 
 
 def _motor_commands(ulog: ULog, params: Mapping[str, float],

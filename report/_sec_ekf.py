@@ -95,12 +95,14 @@ def _traj(flight: Any, topic: str) -> Trajectory | None:
 
 def rate_loop_signal(est: Trajectory, flight: Any) -> tuple[Trajectory, str]:
     """``est`` with its body rates as PX4's rate loop saw them, for the comparison with an
-    imported flight's ``/state_estimate`` rates (``vehicle_angular_velocity``): the EKF's rates
+    imported flight's ``/state_estimate`` rates from ``vehicle_angular_velocity``: the EKF's rates
     are the raw gyro less its bias, PX4's are low-passed at ``IMU_GYRO_CUTOFF`` (the
     ``taqs.flight`` ``px4_gyro_cutoff_hz``), so the EKF's go through the same causal
     second-order Butterworth at the IMU rate. Unchanged (with an empty note) for other logs,
     or when the cutoff is at or above 0.45 of the IMU rate."""
     md = (getattr(flight, "metadata", None) or {}).get("taqs.flight", {})
+    if not str(md.get("px4_source_state_estimate", "")).endswith("vehicle_angular_velocity"):
+        return est, ""  # before v1.10 the rates are the (driver-filtered) gyro's, as ours
     try:
         fc = float(md.get("px4_gyro_cutoff_hz", "nan"))
     except ValueError:

@@ -56,7 +56,8 @@ def test_peer_log_matches_mcap_library(name: str, json_enc: bool) -> None:
     path = ROOT / "data" / "peer" / name
     flight = flightlog.read_flight(path)
     ref = _reference(path, json_enc)
-    assert set(flight.topics) == set(PROFILE_TOPICS) == set(ref)
+    # a version-1 log: every topic but profile 1.1's /baro and /gnss
+    assert set(flight.topics) == set(PROFILE_TOPICS) - {"/baro", "/gnss"} == set(ref)
     assert flight.encoding == ("json" if json_enc else "ros2")
     t0 = min(min(s) for s, _ in ref.values())
     assert flight.t0_ns == t0
@@ -89,6 +90,8 @@ def test_dtypes_and_columns_follow_architecture(peer_ros2: Path) -> None:
     flight = flightlog.read_flight(peer_ros2)
     for topic, cols in table.items():
         assert flightlog.profile_columns(topic) == cols
+        if topic in ("/baro", "/gnss"):  # profile 1.1: not in the (version 1) peer log
+            continue
         assert list(flight.topics[topic].columns) == cols
         for c in cols:
             want = {"quality": np.uint8, "armed": np.bool_}.get(c, np.float64)

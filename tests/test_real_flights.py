@@ -214,3 +214,31 @@ def test_boot_timed_logs_are_shown_as_time_since_boot(reports) -> None:
     s = log_summary(_replace(inp, flight=boot))
     assert s["t0_utc"] is None and s["t0_since_boot_s"] == pytest.approx(16.721753)
     assert log_summary(inp)["t0_utc"].startswith("2020-12-14")  # GNSS time: UTC
+
+
+#: the World Magnetic Model's declination (deg, east of true north) at the three sites and dates:
+#: State College PA 2020-12, Shenzhen 2024-02, Chicago 2026-03
+WMM_DECLINATION_DEG = {TOOPAZO: -11.3, FSYRH: -3.1, X500: -3.4}
+
+
+@pytest.mark.parametrize("name", FLOWN)
+def test_magnetic_declination_is_read_as_a_declination(reports, name: str) -> None:
+    # the learned field direction is CCW from W's x (it was printed as a 102 deg
+    # "declination"); with PX4's start heading it is the site's declination: measured -11.2,
+    # -2.9, -4.0 deg; 1.5 deg covers the magnetometer's calibration and the site's anomaly
+    import math
+
+    from taqs.cli._cmd_ekf_replay import _declination
+
+    flight, _, inp = reports[name]
+    d = math.degrees(float(_declination(flight, inp.ekf.raw.declination_rad)
+                           ["mag_declination_rad"]))
+    assert abs(d - WMM_DECLINATION_DEG[name]) < 1.5, d
+
+
+def test_no_accelerometer_warning_on_a_185hz_imu(tmp_path: Path, capsys) -> None:
+    # the octocopter's IMU is logged at 185-200 Hz: identification used to warn "no
+    # accelerometer, height and attitude" because the height was NaN (now kept per axis)
+    main(["identify-params", str(ULOG / FSYRH), "--out", str(tmp_path / "p.json")])
+    err = capsys.readouterr().err
+    assert "no accelerometer" not in err and "height_not_identified" not in err
