@@ -49,7 +49,8 @@ def ekf_view(result: Any) -> EkfView:
                       np.asarray(fl.velocity_m_s_W, float), np.asarray(fl.euler_rad, float),
                       np.asarray(fl.body_rates_rad_s, float), label="EKF (filtered)")
     units = {"sonar": ("m",), "flow": ("rad/s", "rad/s"), "mag": ("T", "T", "T"),
-             "position": ("m", "m"), "zupt": ("m/s", "m/s", "m/s")}
+             "position": ("m", "m"), "zupt": ("m/s", "m/s", "m/s"), "baro": ("m",),
+             "gnss": ("m", "m"), "gnss_z": ("m",), "fake_position": ("m", "m")}
     sensors = []
     for name, tr in result.innovations.items():
         status = np.asarray(tr.status)

@@ -101,7 +101,7 @@ def test_airborne_time_and_max_height_follow_px4_and_the_barometer(reports, name
 def test_ekf_attitude_speed_and_height_are_bounded_and_ok(reports, name: str) -> None:
     # measured roll / pitch RMS against vehicle_attitude (deg): 0.70 / 0.68, 0.10 / 0.14 (the
     # quad PX4 never positioned: fused on raw GNSS and the barometer), 0.24 / 0.32
-    flight, summary, inp = reports[name]
+    _, summary, inp = reports[name]
     ch = summary["ekf"]["vs_onboard"]["channels"]
     assert ch["phi_deg"]["rms"] < 1.5 and ch["theta_deg"]["rms"] < 1.5, ch
     assert summary["ekf"]["health"]["verdict"] == "ok"
@@ -120,8 +120,8 @@ def test_rate_comparison_uses_px4s_rate_loop_signal(reports) -> None:
     assert "IMU_GYRO_CUTOFF" in d["rates_note"] and "40 Hz" in d["rates_note"]
     flight = reports[FSYRH][0]
     est = reports[FSYRH][2].ekf.estimate
-    from taqs.report._sec_ekf import rate_loop_signal, state_comparison
     from taqs.replay import Trajectory
+    from taqs.report._sec_ekf import rate_loop_signal, state_comparison
 
     ref = Trajectory.from_frame(flight.topics["/state_estimate"], topic="/state_estimate")
     raw = state_comparison(est, ref).as_dict()["channels"]
@@ -153,7 +153,7 @@ def test_removing_the_aiding_is_never_called_ok(reports, name: str) -> None:
     h = res.health
     assert h.verdict == "degraded", h.summary()
     assert {"horizontal position", "horizontal velocity"} <= h.unobservable
-    span = [d for d in h.degraded if "horizontal position" in d.states][0]
+    span = next(d for d in h.degraded if "horizontal position" in d.states)
     assert span.t_end_s - span.t_start_s > 0.9 * flight.duration_s
     assert res.consistency["fake_position"].n_used > 100  # EKF2's fake position held
     v = np.linalg.norm(res.filtered.velocity_m_s_W, axis=1)
