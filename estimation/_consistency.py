@@ -20,8 +20,9 @@ __all__ = [
 ]
 
 #: pseudo-measurements (constraints while landed; the rotor-drag model, whose sigma is raised
-#: for its time-correlated residuals so its NIS sits low by construction), not sensors
-PSEUDO_SENSORS = ("zupt", "level", "drag")
+#: for its time-correlated residuals so its NIS sits low by construction; EKF2's fake position
+#: without horizontal aiding), not sensors
+PSEUDO_SENSORS = ("zupt", "level", "drag", "fake_position")
 
 TRUTH_COLUMNS = ("x_m", "y_m", "z_m", "vx_m_s", "vy_m_s", "vz_m_s", "phi_rad", "theta_rad",
                  "psi_rad")
