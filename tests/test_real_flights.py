@@ -242,3 +242,15 @@ def test_no_accelerometer_warning_on_a_185hz_imu(tmp_path: Path, capsys) -> None
     main(["identify-params", str(ULOG / FSYRH), "--out", str(tmp_path / "p.json")])
     err = capsys.readouterr().err
     assert "no accelerometer" not in err and "height_not_identified" not in err
+
+
+def test_fleet_table_carries_the_ekf_health(tmp_path: Path) -> None:
+    import shutil
+
+    src = tmp_path / "in"
+    src.mkdir()
+    shutil.copy(ULOG / TOOPAZO, src / TOOPAZO)
+    out = tmp_path / "out"
+    main(["batch", str(src), "--out", str(out), "--jobs", "1"])  # partial (no b): exit != 0
+    table = pd.read_csv(out / "fleet.csv")
+    assert table["ekf_health"].tolist() == ["ok"]
