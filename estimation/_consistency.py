@@ -21,8 +21,9 @@ __all__ = [
 ]
 
 #: pseudo-measurements (constraints while landed; the rotor-drag model, whose sigma is raised
-#: for its time-correlated residuals so its NIS sits low by construction), not sensors
-PSEUDO_SENSORS = ("zupt", "level", "drag")
+#: for its time-correlated residuals so its NIS sits low by construction; EKF2's fake position
+#: without horizontal aiding), not sensors
+PSEUDO_SENSORS = ("zupt", "level", "drag", "fake_position")
 
 TRUTH_COLUMNS = STATE_KINEMATIC_COLUMNS[:9]  # position, velocity, Euler
 

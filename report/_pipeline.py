@@ -28,7 +28,8 @@ __all__ = ["StageProgress", "ekf_view", "inputs_from_run", "prepare_inputs"]
 
 #: innovation units by sensor (the report's axis labels)
 _UNITS = {"sonar": ("m",), "flow": ("rad/s", "rad/s"), "mag": ("T", "T", "T"),
-          "position": ("m", "m"), "zupt": ("m/s", "m/s", "m/s")}
+          "position": ("m", "m"), "zupt": ("m/s", "m/s", "m/s"), "baro": ("m",),
+          "gnss": ("m", "m"), "gnss_z": ("m",), "fake_position": ("m", "m")}
 
 
 def ekf_view(result: EstimationResult, elapsed_s: float | None = None) -> EkfView:
