@@ -52,6 +52,10 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--version", action="version", version=f"taqs {__version__}")
     parser.add_argument("--debug", action="store_true",
                         help="show tracebacks of errors (accepted anywhere on the line)")
+    parser.add_argument("--max-memory", metavar="SIZE",
+                        help="bound on the decompressed data a log may make the reader hold "
+                        "(e.g. 2G; default half the physical memory; accepted anywhere on the "
+                        "line)")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
     for name in COMMANDS:
         module = importlib.import_module(f"taqs.cli._cmd_{name}")
@@ -76,9 +80,34 @@ def _check_outputs(args: argparse.Namespace) -> None:
                 raise ConfigError(f"{o}: the output would overwrite the input log {i}")
 
 
+def _take_max_memory(argv: list[str]) -> list[str]:
+    """Remove ``--max-memory SIZE`` (anywhere on the line) and put it in the environment, where
+    the readers (and batch worker processes) find it (:mod:`flightlog.limits`)."""
+    from taqs.flightlog._limits import ENV_MAX_MEMORY, parse_size
+
+    out: list[str] = []
+    it = iter(argv)
+    for a in it:
+        if a == "--":
+            out.append(a)
+            out.extend(it)
+            break
+        if a == "--max-memory" or a.startswith("--max-memory="):
+            value = a.partition("=")[2] if "=" in a else next(it, "")
+            os.environ[ENV_MAX_MEMORY] = str(parse_size(value))
+            continue
+        out.append(a)
+    return out
+
+
 def _run(parser: argparse.ArgumentParser, argv: Sequence[str] | None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     debug = "--debug" in argv  # accepted anywhere on the line, before or after the command
+    try:
+        argv = _take_max_memory(argv)
+    except TaqsError as exc:
+        print(f"{parser.prog}: error: {exc}", file=sys.stderr)
+        return exc.exit_code
     args = parser.parse_args([a for a in argv if a != "--debug"])
     if getattr(args, "func", None) is None:
         parser.print_help(sys.stderr)

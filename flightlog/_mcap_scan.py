@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import mmap
 import os
+import stat
 import struct
 import zlib
 from collections.abc import Callable
@@ -30,6 +31,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from numba import njit
 
+from taqs.flightlog._limits import ReadLimits, read_limits
 from taqs.errors import LogUnusableError
 from taqs.progress import ProgressCallback
 
@@ -123,6 +125,13 @@ class McapScan:
     summary_truncated_at: int | None = None  # cut after the data section: all data present
     corrupt_chunks: list[CorruptChunk] = field(default_factory=list)
     orphan_messages: int = 0  # messages on a channel id never defined
+    decompressed_bytes: int = 0  # chunk records decompressed and kept so far
+    limits: ReadLimits = field(default_factory=read_limits)
+
+    @property
+    def decompress_budget(self) -> int:
+        """Decompressed bytes the whole file may produce (:mod:`flightlog.limits`)."""
+        return self.limits.decompress_budget(self.size)
     payloads: dict[int, ChannelPayloads] = field(default_factory=dict)
 
 
@@ -130,7 +139,14 @@ class McapScan:
 
 @njit(cache=True, nogil=True)
 def _walk(buf: np.ndarray, start: int, end: int):  # pragma: no cover - compiled
-    """Records in ``buf[start:end]``: opcodes, content offsets, content lengths, stop offset."""
+    """Records in ``buf[start:end]``: opcodes, content offsets, content lengths, stop offset,
+    and how many message records were too short to hold a message header.
+
+    Only records the reader handles are returned (opcodes 0x01-0x0F; message records of at
+    least 22 bytes): the arrays are bounded by what the bytes can hold (a message record takes
+    31 bytes or more), whatever the record count a hostile file packs in (1 GiB of zeros is
+    119 million empty records).
+    """
     # first pass: count complete records
     pos = start
     k = 0
@@ -140,21 +156,31 @@ def _walk(buf: np.ndarray, start: int, end: int):  # pragma: no cover - compiled
             length |= np.uint64(buf[pos + 1 + i]) << np.uint64(8 * i)
         if length > np.uint64(end - pos - 9):
             break
+        op = buf[pos]
+        if 1 <= op <= 15 and not (op == 5 and length < np.uint64(22)):
+            k += 1
         pos += 9 + np.int64(length)  # type: ignore[assignment]
-        k += 1
+    stop = pos
     ops = np.empty(k, np.uint8)
     offs = np.empty(k, np.int64)
     lens = np.empty(k, np.int64)
     pos = start
-    for j in range(k):
+    j = 0
+    short = 0
+    while pos < stop:
         length = np.uint64(0)
         for i in range(8):
             length |= np.uint64(buf[pos + 1 + i]) << np.uint64(8 * i)
-        ops[j] = buf[pos]
-        offs[j] = pos + 9
-        lens[j] = np.int64(length)
+        op = buf[pos]
+        if 1 <= op <= 15 and not (op == 5 and length < np.uint64(22)):
+            ops[j] = op
+            offs[j] = pos + 9
+            lens[j] = np.int64(length)
+            j += 1
+        elif op == 5:
+            short += 1
         pos += 9 + np.int64(length)  # type: ignore[assignment]
-    return ops, offs, lens, pos
+    return ops, offs, lens, stop, short
 
 
 @njit(cache=True, nogil=True)
@@ -310,20 +336,48 @@ class _Collector:
             pieces.clear()
 
 
-def _decompress(compression: str, data: bytes | memoryview, size: int, partial: bool) -> bytes:
+class _TooLarge(Exception):
+    """A chunk's stream produced more than it may (its declared size, or the budget)."""
+
+
+def _decompress(compression: str, data: bytes | memoryview, cap: int, partial: bool) -> bytes:
+    """Decompress a chunk's records as a stream, never producing more than ``cap`` bytes.
+
+    A complete chunk is decoded into a buffer of exactly ``cap`` (its declared, already
+    bounded, size) bytes; one byte more raises :class:`_TooLarge`. A cut stream (``partial``)
+    yields what decodes, at most ``cap`` bytes.
+    """
     if compression == "":
+        if len(data) > cap:
+            raise _TooLarge(len(data))
         return bytes(data)
     if compression == "zstd":
         import zstandard
-        if partial:
-            return zstandard.ZstdDecompressor().decompressobj().decompress(bytes(data))
-        return zstandard.ZstdDecompressor().decompress(bytes(data), max_output_size=max(size, 1))
+        out = bytearray()
+        try:
+            for piece in zstandard.ZstdDecompressor().read_to_iter(bytes(data),
+                                                                  write_size=1 << 20):
+                if len(out) + len(piece) > cap:
+                    raise _TooLarge(len(out) + len(piece))
+                out += piece
+        except zstandard.ZstdError:
+            if not partial:
+                raise
+        return bytes(out)
     if compression == "lz4":
         import lz4.frame
-        if partial:
-            dec = lz4.frame.LZ4FrameDecompressor()
-            return dec.decompress(bytes(data))
-        return lz4.frame.decompress(bytes(data))
+        dec = lz4.frame.LZ4FrameDecompressor()
+        try:
+            res = dec.decompress(bytes(data), max_length=cap + 1)
+        except RuntimeError:
+            if not partial:
+                raise
+            return b""
+        if len(res) > cap:
+            raise _TooLarge(len(res))
+        if not partial and not dec.eof:
+            raise ValueError("lz4 frame incomplete")
+        return res
     raise ValueError(f"unsupported chunk compression {compression!r}")
 
 
@@ -380,7 +434,8 @@ def _records(scan: McapScan, col: _Collector, buf: np.ndarray, mv: memoryview,
 
 def scan_mcap(path: str | os.PathLike[str],
               want: Callable[[Channel, Schema | None], bool] | None = None,
-              progress: ProgressCallback | None = None) -> McapScan:
+              progress: ProgressCallback | None = None,
+              limits: ReadLimits | None = None) -> McapScan:
     """Walk an MCAP file and gather the payloads of the wanted channels.
 
     Parameters
@@ -392,6 +447,10 @@ def scan_mcap(path: str | os.PathLike[str],
         channel is still counted.
     progress : callable, optional
         ``progress(bytes_done, bytes_total)``.
+    limits : ReadLimits, optional
+        Bounds on decompression (default :func:`flightlog._limits.read_limits`). A chunk
+        declaring or producing more is a corrupt chunk; a file whose chunks together exceed
+        the budget is refused.
 
     Returns
     -------
@@ -400,11 +459,15 @@ def scan_mcap(path: str | os.PathLike[str],
     Raises
     ------
     LogUnusableError
-        If the file is empty, does not start with the MCAP magic, or cannot be opened.
+        If the file is empty, does not start with the MCAP magic, cannot be opened, is not a
+        regular file, or decompresses beyond ``limits``.
     """
     p = os.fspath(path)
     try:
-        size = os.path.getsize(p)
+        st = os.stat(p)
+        if not stat.S_ISREG(st.st_mode):  # a FIFO or device would block or never end
+            raise LogUnusableError("not a regular file", path=p)
+        size = st.st_size
         fh = open(p, "rb")
     except OSError as exc:
         raise LogUnusableError(f"cannot open: {exc.strerror or exc}", path=p) from None
@@ -421,7 +484,7 @@ def scan_mcap(path: str | os.PathLike[str],
             raise LogUnusableError("not an MCAP file (no MCAP magic at the start)", path=p)
         mm = mmap.mmap(fh.fileno(), 0, access=mmap.ACCESS_READ)
         try:
-            return _scan(p, size, mm, want, progress)
+            return _scan(p, size, mm, want, progress, limits or read_limits())
         finally:
             try:
                 mm.close()
@@ -437,18 +500,20 @@ def _summary_chunks(mm: mmap.mmap, buf: np.ndarray, size: int) -> list[tuple[int
     length, summary_start = struct.unpack_from("<QQ", mm, foot + 1)
     if length != 20 or not (len(MAGIC) < summary_start < foot):
         return []
-    ops, offs, lens, stop = _walk(buf, summary_start, foot)
+    ops, offs, lens, _stop, _ = _walk(buf, summary_start, foot)
     out = []
     for j in np.flatnonzero(ops == OP_CHUNK_INDEX).tolist():
         o = int(offs[j])
         if lens[j] >= 32:
             t0, t1, off, n = struct.unpack_from("<QQQQ", mm, o)
-            out.append((int(off), int(n), int(t0), int(t1)))
+            # offsets and lengths come from the file: only those inside the data section
+            if len(MAGIC) <= off and off + 9 <= summary_start and n <= summary_start - off:
+                out.append((int(off), int(n), int(t0), int(t1)))
     return sorted(out)
 
 
-def _scan(p: str, size: int, mm: mmap.mmap, want, progress) -> McapScan:
-    scan = McapScan(path=p, size=size)
+def _scan(p: str, size: int, mm: mmap.mmap, want, progress, limits: ReadLimits) -> McapScan:
+    scan = McapScan(path=p, size=size, limits=limits)
     col = _Collector(scan, want)
     buf = np.frombuffer(mm, dtype=np.uint8)
     mv = memoryview(mm)
@@ -458,7 +523,7 @@ def _scan(p: str, size: int, mm: mmap.mmap, want, progress) -> McapScan:
         dontneed = getattr(mmap, "MADV_DONTNEED", None)
 
         def on_chunk(j: int, o: int, n: int) -> None:
-            res = _inflate(mv, o, n, False)
+            res = _inflate(mv, o, n, False, _chunk_budget(scan))
             _ingest(scan, col, res, partial=False)
             if dontneed is not None:  # the chunk's file pages are no longer needed in memory
                 a = (o // page) * page
@@ -471,7 +536,8 @@ def _scan(p: str, size: int, mm: mmap.mmap, want, progress) -> McapScan:
 
         pos = len(MAGIC)
         while True:
-            ops, offs, lens, stop = _walk(buf, pos, size)
+            ops, offs, lens, stop, short = _walk(buf, pos, size)
+            scan.orphan_messages += short
             done = False
             end_idx = ops.size
             stops = np.flatnonzero((ops == OP_DATA_END) | (ops == OP_FOOTER))
@@ -541,10 +607,19 @@ class _Inflated:
     offs: np.ndarray | None = None
     lens: np.ndarray | None = None
     error: str | None = None
+    kept_prefix: bool = False  # error after a run of good records, which are kept
+    short_messages: int = 0  # message records too short for a message header
 
 
-def _inflate(mv: memoryview, o: int, n: int, partial: bool) -> _Inflated:
-    """Parse, decompress, check and walk one chunk (no shared state: could run in a thread)."""
+def _inflate(mv: memoryview, o: int, n: int, partial: bool,
+             budget: tuple[int, int, str]) -> _Inflated:
+    """Parse, decompress, check and walk one chunk (no shared state: could run in a thread).
+
+    ``budget`` is (the file's whole decompression budget, what is left of it, the file's path).
+    A chunk declaring more than the whole budget is refused (a corrupt chunk) before anything
+    is allocated; one declaring more than what is left ends the read (exit 2); one producing
+    more than it declares is stopped one byte past the declared size.
+    """
     res = _Inflated(o - 9)
     cur = _Cursor(mv, o, o + n)
     try:
@@ -558,6 +633,15 @@ def _inflate(mv: memoryview, o: int, n: int, partial: bool) -> _Inflated:
         res.error = "chunk header too short"
         return res
     res.header_ok = True
+    total, left, path = budget
+    if usize > total:
+        res.error = (f"declares {usize} bytes decompressed, above the reader's limit of "
+                     f"{total} bytes: a decompression bomb? (see --max-memory)")
+        return res
+    if usize > left:
+        raise LogUnusableError(f"decompresses to more than {total} bytes, the reader's limit "
+                               "(see --max-memory): a decompression bomb, or raise "
+                               "--max-memory", path=path)
     avail = o + n - cur.p
     cut = rlen > avail
     if cut and not partial:
@@ -566,6 +650,9 @@ def _inflate(mv: memoryview, o: int, n: int, partial: bool) -> _Inflated:
     comp = mv[cur.p:cur.p + min(rlen, avail)]
     try:
         records = _decompress(res.compression, comp, usize, partial=cut)
+    except _TooLarge:
+        res.error = f"decompresses to more than the {usize} bytes it declares"
+        return res
     except Exception as exc:  # noqa: BLE001 - zstd / lz4 raise their own error types
         res.error = f"decompression failed ({type(exc).__name__})"
         return res
@@ -577,10 +664,13 @@ def _inflate(mv: memoryview, o: int, n: int, partial: bool) -> _Inflated:
             res.error = "CRC mismatch"
             return res
     rbuf = np.frombuffer(records, dtype=np.uint8)
-    ops, offs, lens, stop = _walk(rbuf, 0, rbuf.size)
+    ops, offs, lens, stop, short = _walk(rbuf, 0, rbuf.size)
+    res.short_messages = short
     if stop != rbuf.size and not cut:
-        res.error = "records do not fill the chunk"
-        return res
+        # a bad record length: the records before it are whole (and the CRC, if any, held)
+        res.error = (f"bad record length at byte {stop} of {rbuf.size} decompressed: "
+                     f"{ops.size} records before it kept, the rest lost")
+        res.kept_prefix = True
     res.records, res.ops, res.offs, res.lens = records, ops, offs, lens
     return res
 
@@ -593,16 +683,30 @@ def _ingest(scan: McapScan, col: _Collector, res: _Inflated, partial: bool) -> N
         return
     scan.chunk_count += 1
     scan.compressions.add(res.compression)
-    if res.error is not None:
+    if res.error is not None and not res.kept_prefix:
         scan.corrupt_chunks.append(CorruptChunk(res.offset, res.t_start, res.t_end, res.error))
         return
     assert res.ops is not None and res.offs is not None and res.lens is not None
+    scan.decompressed_bytes += len(res.records)
+    scan.orphan_messages += res.short_messages
     rbuf = np.frombuffer(res.records, dtype=np.uint8)
     _records(scan, col, rbuf, memoryview(res.records), res.ops, res.offs, res.lens, top=False)
     msg = res.ops == OP_MESSAGE
     col.add(rbuf, res.offs[msg], res.lens[msg])
+    if res.error is not None:  # kept the records before a bad one: the rest of the chunk lost
+        t_from = res.t_start
+        if msg.any():
+            _, lt = _messages(rbuf, res.offs[msg], res.lens[msg])
+            t_from = int(lt.max())
+        scan.corrupt_chunks.append(CorruptChunk(res.offset, t_from, res.t_end, res.error))
 
 
 def _chunk(scan: McapScan, col: _Collector, mv: memoryview, o: int, n: int, *,
            partial: bool) -> None:
-    _ingest(scan, col, _inflate(mv, o, n, partial), partial)
+    _ingest(scan, col, _inflate(mv, o, n, partial, _chunk_budget(scan)), partial)
+
+
+def _chunk_budget(scan: McapScan) -> tuple[int, int, str]:
+    """(whole budget, what is left, path) for the next chunk (see :func:`_inflate`)."""
+    total = scan.decompress_budget
+    return total, total - scan.decompressed_bytes, scan.path
