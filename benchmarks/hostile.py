@@ -131,3 +131,31 @@ def message_count(records: bytes) -> int:
         k += records[pos] == OP_MESSAGE
         pos += 9 + n
     return k
+
+
+def ulog_with_formats(good: Path, dst: Path, formats: list[str], subscribe: str) -> Path:
+    """``good`` (a ULog) with the format messages ``formats`` ("name:type[n] field;...") and a
+    subscription to ``subscribe`` spliced in before its first add-logged message, the data cut
+    to 2 KB after it (the definitions are all the importer needs to hang)."""
+    b = Path(good).read_bytes()
+    pos = 16
+    while True:
+        size, kind = struct.unpack_from("<HB", b, pos)
+        if kind == ord("A"):
+            break
+        pos += 3 + size
+    extra = []
+    for text in formats:
+        body = text.encode()
+        extra.append(struct.pack("<HB", len(body), ord("F")) + body)
+    sub = struct.pack("<BH", 0, 65000) + subscribe.encode()
+    extra.append(struct.pack("<HB", len(sub), ord("A")) + sub)
+    dst.write_bytes(b[:pos] + b"".join(extra) + b[pos:pos + 2048])
+    return dst
+
+
+def ulog_nest_bomb(good: Path, dst: Path, depth: int = 4, n: int = 255) -> Path:
+    """Formats ``nest1 = uint64_t[n]``, ``nestk = nest(k-1)[n]``: n^depth values a message."""
+    fmts = [f"nest{k}:{'uint64_t' if k == 1 else f'nest{k - 1}'}[{n}] f;"
+            for k in range(1, depth + 1)]
+    return ulog_with_formats(good, dst, fmts, f"nest{depth}")

@@ -21,6 +21,7 @@ from numpy.typing import NDArray
 from pyulog import ULog
 
 from taqs.flightlog._flight import Finding
+from taqs.flightlog._ulog_limits import check_ulog_formats
 from taqs.errors import LogUnusableError
 
 __all__ = ["RELATIVE_INVALID", "ULOG_MAGIC", "Topic", "open_ulog", "topic_instances", "vector"]
@@ -118,6 +119,7 @@ def open_ulog(path: str | os.PathLike[str]) -> tuple[ULog, list[Finding]]:
     """
     p = Path(path)
     _check_file(p)
+    check_ulog_formats(p)  # nested formats bounded before pyulog expands them
     out = io.StringIO()
     try:
         with contextlib.redirect_stdout(out), warnings.catch_warnings(record=True) as caught:

@@ -186,3 +186,36 @@ def test_fifo_is_not_read(tmp_path: Path) -> None:
     r = subprocess.run(["taqs", "inspect", str(fifo)], check=False, capture_output=True, text=True,
                        timeout=60)
     assert r.returncode == 2 and "not a regular file" in r.stderr
+
+
+ULOG = Path(__file__).resolve().parent.parent / "data" / "real" / "ulog"
+
+
+def test_ulog_nested_formats_are_bounded(tmp_path: Path) -> None:
+    """255^4 uint64 per message (33 GB) made pyulog expand fields for hours: now exit 2."""
+    from benchmarks.hostile import ulog_nest_bomb
+    from taqs.flightlog._ulog_limits import check_ulog_formats
+
+    good = ULOG / "pyulog_sample_appended_multiple_fmuv4pro.ulg"
+    check_ulog_formats(good)  # real formats pass
+    p = ulog_nest_bomb(good, tmp_path / "nest.ulg")
+    with pytest.raises(LogUnusableError, match="flattens to more than 65535 bytes"):
+        flightlog.import_ulog(p)
+    r = subprocess.run(["taqs", "import-ulog", str(p), "--out", str(tmp_path / "o.mcap")],
+                       check=False, capture_output=True, text=True, timeout=120)
+    assert r.returncode == 2 and r.stderr.count("\n") == 1
+    assert "ULog format 'nest2' flattens to more than 65535 bytes" in r.stderr
+    assert not (tmp_path / "o.mcap").exists()
+
+
+def test_ulog_format_cycle_and_depth(tmp_path: Path) -> None:
+    from benchmarks.hostile import ulog_nest_bomb, ulog_with_formats
+    from taqs.flightlog._ulog_limits import check_ulog_formats
+
+    good = ULOG / "pyulog_sample_appended_multiple_fmuv4pro.ulg"
+    p = ulog_nest_bomb(good, tmp_path / "deep.ulg", depth=12, n=1)  # tiny but 12 deep
+    with pytest.raises(LogUnusableError, match="nests formats more than 8 deep"):
+        check_ulog_formats(p)
+    p = ulog_with_formats(good, tmp_path / "cycle.ulg", ["c1:c2 a;", "c2:uint8_t b;c1 c;"], "c1")
+    with pytest.raises(LogUnusableError, match="'c1' contains itself"):
+        check_ulog_formats(p)
