@@ -3,15 +3,14 @@
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import sys
-import tomllib
 from pathlib import Path
 from typing import Any
 
 from taqs.cli._common import say_read_losses
 from taqs.errors import ConfigError
+from taqs.userfiles import load_json_file, load_toml_file
 
 __all__ = ["add_parser", "load_gains_file", "load_params_file", "run"]
 
@@ -97,10 +96,7 @@ def load_params_file(path: str) -> dict[str, Any]:
                 return dict(getattr(obj, attr)())
         if isinstance(obj, dict):
             return obj
-    try:
-        data = json.loads(p.read_text(encoding="utf-8"))
-    except (UnicodeDecodeError, json.JSONDecodeError) as exc:
-        raise ConfigError(f"{path}: not valid JSON ({exc})") from None
+    data = load_json_file(p, "PARAMS")
     if not isinstance(data, dict) or not isinstance(data.get("parameters"), dict):
         raise ConfigError(f"{path}: no \"parameters\" object (docs/params-schema.md)")
     return data
@@ -113,13 +109,8 @@ def load_gains_file(path: str) -> Any:
     p = Path(path)
     if not p.is_file():
         raise ConfigError(f"{path}: no such gains file")
-    try:
-        if p.suffix.lower() == ".toml":
-            data = tomllib.loads(p.read_text(encoding="utf-8"))
-        else:
-            data = json.loads(p.read_text(encoding="utf-8"))
-    except (UnicodeDecodeError, ValueError) as exc:
-        raise ConfigError(f"{path}: cannot parse ({exc})") from None
+    data = (load_toml_file(p, "gains") if p.suffix.lower() == ".toml"
+            else load_json_file(p, "gains"))  # size, UTF-8, depth and integer limits
     return ControllerGains.from_dict(data, source=str(p))
 
 

@@ -9,6 +9,7 @@ import sys
 from pathlib import Path
 
 from taqs.errors import ConfigError
+from taqs.userfiles import load_json_file
 
 __all__ = ["add_parser", "run", "truth_path", "write_simulation"]
 
@@ -103,12 +104,7 @@ def run(args: argparse.Namespace) -> int:
     gains = base
     if args.gains:
         gp = Path(args.gains)
-        try:
-            data = json.loads(gp.read_text(encoding="utf-8"))
-        except FileNotFoundError:
-            raise ConfigError(f"{gp}: no such file") from None
-        except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
-            raise ConfigError(f"{gp}: not a JSON file of gains ({exc})") from None
+        data = load_json_file(gp, "gains")  # size, UTF-8, depth and integer limits
         merged = base.to_dict()
         flat = {k: v for grp in merged.values() for k, v in grp.items()}
         if isinstance(data, dict):

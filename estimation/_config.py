@@ -176,6 +176,9 @@ class EkfConfig:
             elif isinstance(v, bool) or not isinstance(v, (int, float)):
                 raise ConfigError(f"{source}: {k} must be a number, not {v!r}")
             else:
+                if isinstance(v, int) and abs(v) > 1e300:  # float() would overflow
+                    raise ConfigError(f"{source}: {k} must be a finite number, not an integer "
+                                      "that large")
                 v = float(v)
             clean[k] = v
         return dataclasses.replace(base, **clean)  # type: ignore[arg-type]

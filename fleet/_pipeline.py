@@ -20,12 +20,12 @@ from __future__ import annotations
 
 import json
 import math
-import tomllib
 from typing import Any
 
 from taqs.fleet._settings import BatchSettings
 from taqs.fleet._stage import Check, Parameter, Stage, StageContext
-from taqs.errors import ConfigError, MissingTopicError, NotIdentifiableError
+from taqs.errors import MissingTopicError, NotIdentifiableError
+from taqs.userfiles import parse_toml
 
 __all__ = [
     "check_settings",
@@ -106,10 +106,7 @@ def _ekf_config(ctx: StageContext) -> Any:
     text = ctx.settings.ekf_config_toml
     if text is None:
         return base
-    try:
-        doc = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
-        raise ConfigError(f"EKF config: not valid TOML ({exc})") from None
+    doc = parse_toml(text, "EKF config")  # depth and integer limits
     values = doc["ekf"] if isinstance(doc.get("ekf"), dict) else doc
     return EkfConfig.from_mapping(values, base, source="EKF config")
 

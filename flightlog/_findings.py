@@ -18,6 +18,8 @@ code                     severity  meaning
                                    starts late or stops early relative to the log
 ``rate``                 warning   measured rate outside the profile's accepted range or more
                                    than 20 % off the nominal rate
+``non_physical``         warning   values beyond any vehicle's range (1e300 m/s^2): set to NaN
+                                   (bounds per unit: ``flightlog/_physical.py``)
 ``non_finite``           warning   NaN, inf or JSON null values (info for the thrusts of
                                    ``/state_estimate`` / ``/ground_truth``: NaN = unknown)
 ``missing_topic``        warning   a required topic of the profile is absent
@@ -50,7 +52,7 @@ CODES: dict[str, str] = {
     "truncated": "error", "corrupt_chunk": "error", "undecodable": "error",
     "non_monotonic_stamp": "error", "wrong_type": "error",
     "truncated_summary": "warning", "duplicate_stamp": "warning", "gap": "warning", "dropout": "warning", "rate": "warning",
-    "non_finite": "warning", "missing_topic": "warning", "orphan_messages": "warning",
+    "non_finite": "warning", "non_physical": "warning", "missing_topic": "warning", "orphan_messages": "warning",
     "no_profile_topics": "warning",
     "sonar_no_echo": "info", "flow_quality_zero": "info", "unsupported_encoding": "info",
     "ignored_topic": "info", "multiple_channels": "info",

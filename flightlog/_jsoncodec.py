@@ -190,7 +190,10 @@ def _decode_arrow(mtype: MessageType, pay: ChannelPayloads) -> DecodedChannel | 
         if n_null:
             nulls[col] = int(n_null)
         cols[col] = v
-    stamp = cols.pop("__sec") * 1_000_000_000 + cols.pop("__nsec")
+    sec, nsec = cols.pop("__sec"), cols.pop("__nsec")
+    if np.any(np.abs(sec) > _SEC_MAX) or np.any((nsec < 0) | (nsec >= 2**32)):
+        return None  # the generic path says which messages
+    stamp = sec * 1_000_000_000 + nsec
     return DecodedChannel(stamp, cols, [], "", nulls, np.arange(n))
 
 
@@ -253,6 +256,14 @@ def decode_channel(mtype: MessageType, pay: ChannelPayloads) -> DecodedChannel:
     if not ok.all():
         reason = reason or "a field is missing or has the wrong JSON type"
         bad.extend(good_idx[j] for j in np.flatnonzero(~ok).tolist())
+    # a stamp beyond int64 nanoseconds (after 2262, before 1678) would wrap: undecodable
+    in_range = (np.abs(arrays["__sec"]) <= _SEC_MAX) & (arrays["__nsec"] >= 0) & \
+        (arrays["__nsec"] < 2**32)
+    if not in_range[ok].all():
+        reason = reason or ("header.stamp outside the int64-nanosecond range (years 1678 to "
+                            "2262) or nanosec outside [0, 2^32)")
+        bad.extend(good_idx[j] for j in np.flatnonzero(ok & ~in_range).tolist())
+        ok &= in_range
     kept = np.asarray(good_idx, np.int64)[ok]
     sec = arrays.pop("__sec")[ok]
     nsec = arrays.pop("__nsec")[ok]
@@ -263,6 +274,11 @@ def decode_channel(mtype: MessageType, pay: ChannelPayloads) -> DecodedChannel:
 
 class _Missing:
     pass
+
+
+_FLOAT_MAX = int(np.finfo(np.float64).max)
+#: header.stamp.sec bounds that keep sec * 1e9 + nanosec inside int64 ns (years 1678-2262)
+_SEC_MAX = (2**63 - 1) // 1_000_000_000 - 1
 
 
 _MISSING = _Missing()
@@ -279,7 +295,7 @@ def _to_array(vals: list[Any], kind: str, stamp: bool) -> tuple[np.ndarray, np.n
             valid = np.ones(n, bool)
             n_null = sum(1 for v in vals if v is None) if np.isnan(arr).any() else 0
             return arr, valid, n_null
-        except (ValueError, TypeError):
+        except (ValueError, TypeError, OverflowError):  # OverflowError: a 400-digit integer
             pass
         arr = np.full(n, np.nan)
         valid = np.ones(n, bool)
@@ -287,8 +303,10 @@ def _to_array(vals: list[Any], kind: str, stamp: bool) -> tuple[np.ndarray, np.n
         for i, v in enumerate(vals):
             if v is None:
                 n_null += 1
-            elif type(v) in (int, float):
+            elif type(v) is float or (type(v) is int and -_FLOAT_MAX <= v <= _FLOAT_MAX):
                 arr[i] = v
+            elif type(v) is int:  # beyond float64: +/-inf, as pyarrow's parser gives
+                arr[i] = np.inf if v > 0 else -np.inf
             else:
                 valid[i] = False
         return arr, valid, n_null

@@ -15,6 +15,7 @@ from taqs.flightlog._findings import quality_findings
 from taqs.flightlog._flight import Finding, Flight
 from taqs.flightlog._mcap_scan import MAGIC, OP_HEADER, Channel, McapScan, Schema, scan_mcap
 from taqs.flightlog._msgdef import normalize_type_name, registered_type
+from taqs.flightlog._physical import mask_non_physical
 from taqs.errors import DataQualityError, LogUnusableError
 from taqs.progress import ProgressCallback
 
@@ -207,6 +208,7 @@ def read_log(path: str | os.PathLike[str], topics: Iterable[str] | None = None,
             if spec.required and topic not in present and (selected is None or topic in selected):
                 all_findings.append(Finding("warning", "missing_topic", topic,
                                             f"required topic ({spec.type}) is not in the log"))
+    all_findings.extend(mask_non_physical(frames))  # before the checks: 1e300 is not data
     all_findings.extend(quality_findings(frames))
     encoding = None
     if len(encodings) == 1:

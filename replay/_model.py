@@ -68,7 +68,7 @@ def param_value(params: Mapping[str, Any] | None, key: str) -> float | None:
         if name in table:
             v = table[name]
             v = v.get("value") if isinstance(v, Mapping) else v
-            if v is None:
+            if v is None or isinstance(v, bool):  # true is no value (1.0 would be silent)
                 continue
             try:
                 f = float(v)

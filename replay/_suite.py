@@ -151,6 +151,9 @@ def replay_flight(flight: Any, params: dict[str, Any] | None, *,
                            "knows newton and normalised", topic="/control")
     if recorded is None:
         recorded = Trajectory.from_flight(flight, "/state_estimate")
+    if int(np.isfinite(np.asarray(recorded.states, float)).any(axis=1).sum()) < 2:
+        raise ProfileError("fewer than 2 finite recorded states (NaN, or non-physical values "
+                           "the reader set to NaN): nothing to replay", topic="/state_estimate")
     refs = References.from_flight(flight)
     g, g_src = resolve_gains(md, gains)
     try:

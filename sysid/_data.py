@@ -70,6 +70,7 @@ class ChannelData:
     rate_source: str = "gyro"
     state_source: str = "none"
     thrust_max_n: float | None = None
+    u_known: np.ndarray | None = None  # (N,) bool: u1..u4 all finite in the log (None: all)
 
     def __post_init__(self) -> None:
         n = self.t_s.shape[0]
@@ -100,7 +101,8 @@ class ChannelData:
                               ("t_s", "rates_rad_s", "u_cmd", "thrust_cmd_n", "accel_B_m_s2",
                                "v_W_m_s", "euler_rad", "z_m", "armed")}
         return ChannelData(**kw, name=self.name, rate_source=self.rate_source,
-                           state_source=self.state_source, thrust_max_n=self.thrust_max_n)
+                           state_source=self.state_source, thrust_max_n=self.thrust_max_n,
+                           u_known=None if self.u_known is None else self.u_known[sl])
 
 
 def _zoh(t_src: np.ndarray, x: np.ndarray, t: np.ndarray) -> np.ndarray:
@@ -257,7 +259,9 @@ def channel_data_from_flight(flight: Any, *, estimate: Any | None = None,
     return ChannelData(t_s=t, rates_rad_s=rates, u_cmd=np.nan_to_num(u), thrust_cmd_n=thr,
                        accel_B_m_s2=accel, v_W_m_s=v_W, euler_rad=euler, z_m=z,
                        armed=armed.astype(bool), name=str(label), rate_source=rsrc,
-                       state_source=sname, thrust_max_n=thrust_max)
+                       state_source=sname, thrust_max_n=thrust_max,
+                       # NaN commands are zeros for the filters, but never usable samples
+                       u_known=np.isfinite(u).all(axis=1))
 
 
 def channel_data_from_arrays(t_s: np.ndarray, rates_rad_s: np.ndarray, u_cmd: np.ndarray, *,

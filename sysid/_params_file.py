@@ -17,6 +17,7 @@ from typing import Any
 
 from taqs import __version__
 from taqs.errors import ConfigError
+from taqs.userfiles import load_json_file
 
 from ._result import IdentificationResult
 from ._validation import FitMetrics
@@ -136,17 +137,11 @@ def load_params(path_or_dict: str | os.PathLike[str] | Mapping[str, Any]) -> Ide
         file and the field).
     """
     where = "PARAMS"
-    if isinstance(path_or_dict, Mapping):
-        doc: Any = path_or_dict
+    if not isinstance(path_or_dict, (str, os.PathLike)):
+        doc: Any = path_or_dict  # a parsed document (checked below: an object)
     else:
         where = os.fspath(path_or_dict)
-        try:
-            with open(where, encoding="utf-8") as fh:
-                doc = json.load(fh)
-        except OSError as exc:
-            raise ConfigError(f"{where}: cannot read: {exc.strerror or exc}") from exc
-        except json.JSONDecodeError as exc:
-            raise ConfigError(f"{where}: not JSON: {exc.msg} at line {exc.lineno}") from exc
+        doc = load_json_file(where, "PARAMS")  # size, UTF-8, depth and integer limits
     if not isinstance(doc, Mapping):
         raise ConfigError(f"{where}: expected a JSON object")
     if doc.get("schema") != SCHEMA:
@@ -160,12 +155,34 @@ def load_params(path_or_dict: str | os.PathLike[str] | Mapping[str, Any]) -> Ide
             raise ConfigError(f"{where}: parameters.{name}: needs 'value' and 'unit'")
         val, std = p.get("value"), p.get("std")
         for fld, v in (("value", val), ("std", std)):
-            if v is not None and not (isinstance(v, (int, float)) and math.isfinite(v)):
+            if v is not None and (isinstance(v, bool) or not isinstance(v, (int, float))
+                                  or not math.isfinite(v) or abs(v) > 1e300):
                 raise ConfigError(f"{where}: parameters.{name}.{fld}: not a finite number")
         out[name] = ParamValue(None if val is None else float(val),
                                None if std is None else float(std), str(p["unit"]),
                                str(p.get("status", "identified")))
+    missing = [k for k in _REQUIRED if k not in out]
+    if missing:
+        raise ConfigError(f"{where}: parameters.{missing[0]}: missing (identify-params always "
+                          "writes it, null when not identified); nothing is filled in")
+    for block, kind in (("fit", Mapping), ("segments", list), ("warnings", list)):
+        if doc.get(block) is not None and not isinstance(doc[block], kind):
+            want = "an object" if kind is Mapping else "a list"
+            raise ConfigError(f"{where}: {block}: expected {want}, found "
+                              f"{type(doc[block]).__name__}")
+    for ch, f in (doc.get("fit") or {}).items():
+        if not isinstance(f, Mapping) or not all(
+                isinstance(f.get(k, {}), Mapping) for k in ("train", "validation")):
+            raise ConfigError(f"{where}: fit.{ch}: expected an object with 'train' and "
+                              "'validation' objects")
+    for i, w in enumerate(doc.get("warnings") or []):
+        if not isinstance(w, Mapping):
+            raise ConfigError(f"{where}: warnings[{i}]: expected an object")
     return IdentifiedParams(parameters=out, document=doc)
+
+
+#: parameters a PARAMS.json must name (their value may be null: not identified)
+_REQUIRED = ("b_phi", "b_theta", "b_psi")
 
 
 _ = json.dumps  # the CLI serialises with json.dumps(params_to_dict(...), indent=2)

@@ -107,6 +107,8 @@ def select_segments(data: ChannelData, config: IdentificationConfig,
     sat = _dilate(sat_raw, int(round(0.2 * fs)))
     usable = airborne_mask(data, config) & ~sat
     usable &= np.isfinite(data.rates_rad_s).all(axis=1) & np.isfinite(data.u_cmd).all(axis=1)
+    if data.u_known is not None:  # commands NaN in the log (zero-filled for the filters)
+        usable &= data.u_known
     edge = int(round(edge_s * fs))
     min_n = int(round(config.min_segment_s * fs))
     mask = np.zeros(data.n, bool)
