@@ -11,6 +11,7 @@ from typing import Any
 from taqs.cli._common import say_read_losses
 from taqs.errors import ConfigError
 from taqs.progress import terminal_progress
+from taqs.userfiles import load_toml_file
 
 __all__ = ["add_parser", "load_config", "run"]
 
@@ -78,13 +79,7 @@ def load_config(path: str | None, overrides: list[str], base=None):
 
     cfg = base if base is not None else EkfConfig()
     if path:
-        try:
-            with open(path, "rb") as fh:
-                data = tomllib.load(fh)
-        except FileNotFoundError:
-            raise ConfigError(f"{path}: no such config file") from None
-        except (OSError, tomllib.TOMLDecodeError) as exc:
-            raise ConfigError(f"{path}: not a readable TOML file ({exc})") from None
+        data = load_toml_file(path, "config")  # size, UTF-8, depth and integer limits
         if "ekf" in data and isinstance(data["ekf"], dict):
             data = data["ekf"]
         cfg = EkfConfig.from_mapping(data, cfg, source=path)
@@ -109,7 +104,8 @@ def _fmt(x: float, digits: int = 3) -> str:
 def run(args: argparse.Namespace) -> int:
     from taqs import estimation
     from taqs.estimation import result_topics
-    from taqs.flightlog import Flight, atomic_output, write_flight
+    from taqs.flightlog import Flight, write_flight
+    from taqs.flightlog._atomic import atomic_outputs
 
     cfg = load_config(args.config, args.overrides)  # bad config fails before the read
     out = Path(args.out)
@@ -138,22 +134,17 @@ def run(args: argparse.Namespace) -> int:
     }
     est = Flight(topics=topics, t0_ns=flight.t0_ns, metadata=md, types=types,
                  encoding=encoding, source=None)
-    with terminal_progress("writing", unit="msg") as progress:
-        write_flight(est, out, encoding=encoding, progress=progress)
-    written = [str(out)]
-    if tpath is not None:
-        table = res.states.to_frame().reset_index()
-        try:
+    written = [str(out)] + ([str(tpath)] if tpath is not None else [])
+    with atomic_outputs([out, tpath]) as (out_tmp, t_tmp):  # all outputs or none
+        assert out_tmp is not None
+        with terminal_progress("writing", unit="msg") as progress:
+            write_flight(est, out_tmp, encoding=encoding, progress=progress)
+        if t_tmp is not None:
+            table = res.states.to_frame().reset_index()
             if args.csv:
-                with atomic_output(tpath, "w") as fh:
-                    table.to_csv(fh, index=False, lineterminator="\n")
+                table.to_csv(t_tmp, index=False, lineterminator="\n")
             else:
-                with atomic_output(tpath, "wb") as fh:
-                    table.to_parquet(fh, index=False, engine="pyarrow")
-        except BaseException:
-            out.unlink(missing_ok=True)  # all outputs or none
-            raise
-        written.append(str(tpath))
+                table.to_parquet(t_tmp, index=False, engine="pyarrow")
     print(f"ekf-replay: {len(res.states.t_s)} IMU samples, "
           f"{'smoothed' if res.states.smoothed else 'filtered'}; {res.start}")
     if not res.success:

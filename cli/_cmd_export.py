@@ -10,7 +10,7 @@ import pandas as pd
 
 from taqs.flightlog import atomic_output, read_flight
 from taqs.flightlog._merge import MAX_GAP_PERIODS, align_flight
-from taqs.cli._common import say_read_losses
+from taqs.cli._common import check_tables, say_read_losses
 from taqs.errors import ConfigError
 from taqs.progress import terminal_progress
 
@@ -84,6 +84,7 @@ def export_flight(flight, out: str | os.PathLike[str], fmt: str = "parquet",
     tables = [(out_dir / f"{table_name(topic)}.{fmt}", df) for topic, df in flight.topics.items()]
     if merged_df is not None:
         tables.append((out_dir / f"merged.{fmt}", merged_df))
+    check_tables(flight, [p for p, _ in tables])  # two topics, one file; or an input's place
     for path, _ in tables:  # before writing anything: a folder in a table's place
         if path.is_dir():
             raise ConfigError(f"{path}: is a folder; export cannot write this table")

@@ -10,6 +10,7 @@ from typing import Any
 
 from taqs.flightlog import PROFILE_TOPICS, read_log
 from taqs.flightlog import LogRead
+from taqs.cli._common import safe_text
 from taqs.progress import terminal_progress
 
 __all__ = ["add_parser", "run", "summarize"]
@@ -146,5 +147,5 @@ def run(args: argparse.Namespace) -> int:
         json.dump(doc, sys.stdout, indent=2, allow_nan=False, default=str)
         sys.stdout.write("\n")
     else:
-        print(_text(doc))
+        print(safe_text(_text(doc)))  # metadata and names from the log: no escape sequences
     return 0

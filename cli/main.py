@@ -10,12 +10,14 @@ shows its traceback only with ``--debug``.
 from __future__ import annotations
 
 import argparse
+import errno
 import importlib
 import os
 import sys
 from collections.abc import Sequence
 
 from taqs import __version__
+from taqs.cli._common import command_paths, refuse_overlap, safe_text
 from taqs.errors import ConfigError, TaqsError
 
 __all__ = ["main", "identify_params_main", "build_parser", "COMMANDS", "EXIT_USAGE"]
@@ -64,20 +66,13 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def _check_outputs(args: argparse.Namespace) -> None:
-    """Refuse an output (``--out``, ``--summary``) that is one of the input logs.
+    """Refuse an output (``--out``, ``--summary``, a ``--csv`` table, a truth file) that is
+    one of the inputs (the logs, ``--params``, ``--config``, ``--gains``).
 
-    Inputs are never modified: a command that would replace its own input with its output
+    Inputs are never modified: a command that would replace one of its inputs with an output
     fails (ConfigError, exit 4) before it reads anything, whatever the command.
     """
-    inputs = [getattr(args, "log", None), *(getattr(args, "logs", None) or [])]
-    outputs = [getattr(args, "out", None), getattr(args, "summary", None)]
-    for o in outputs:
-        if not isinstance(o, str):
-            continue
-        for i in inputs:
-            if isinstance(i, str) and os.path.isfile(i) and os.path.exists(o) \
-                    and os.path.samefile(i, o):
-                raise ConfigError(f"{o}: the output would overwrite the input log {i}")
+    refuse_overlap(*command_paths(args))
 
 
 def _take_max_memory(argv: list[str]) -> list[str]:
@@ -106,7 +101,7 @@ def _run(parser: argparse.ArgumentParser, argv: Sequence[str] | None) -> int:
     try:
         argv = _take_max_memory(argv)
     except TaqsError as exc:
-        print(f"{parser.prog}: error: {exc}", file=sys.stderr)
+        _say(parser, f"error: {exc}")
         return exc.exit_code
     args = parser.parse_args([a for a in argv if a != "--debug"])
     if getattr(args, "func", None) is None:
@@ -118,17 +113,58 @@ def _run(parser: argparse.ArgumentParser, argv: Sequence[str] | None) -> int:
     except TaqsError as exc:
         if debug:
             raise
-        print(f"{parser.prog}: error: {exc}", file=sys.stderr)
+        _say(parser, f"error: {exc}")
         return exc.exit_code
     except KeyboardInterrupt:
-        print(f"{parser.prog}: interrupted", file=sys.stderr)
+        _say(parser, "interrupted")
         return 130
+    except BrokenPipeError:  # `taqs inspect | head`: the reader went away; end quietly
+        _silence_stdout()
+        return EXIT_BROKEN_PIPE
+    except OSError as exc:
+        if debug:
+            raise
+        if exc.errno in _OUTPUT_ERRNOS:  # a full disk, a file size limit, a read-only folder
+            where = f"{exc.filename}: " if exc.filename else ""
+            _say(parser, f"error: {where}cannot write the output "
+                 f"({exc.strerror or errno.errorcode.get(exc.errno or 0, exc)})")
+            return ConfigError.exit_code
+        _say(parser, f"internal error ({type(exc).__name__}: {exc}); "
+             "rerun with --debug for the traceback")
+        return 1
     except Exception as exc:  # a bug: say so in one line unless --debug
         if debug:
             raise
-        print(f"{parser.prog}: internal error ({type(exc).__name__}: {exc}); "
-              "rerun with --debug for the traceback", file=sys.stderr)
+        _say(parser, f"internal error ({type(exc).__name__}: {exc}); "
+             "rerun with --debug for the traceback")
         return 1
+
+
+#: exit status when stdout's reader closed the pipe (as a program killed by SIGPIPE)
+EXIT_BROKEN_PIPE = 128 + 13
+
+#: OSError numbers that mean "the output cannot be written": exit 4 like OutputError
+_OUTPUT_ERRNOS = {errno.ENOSPC, errno.EFBIG, errno.EDQUOT, errno.EROFS, errno.EACCES,
+                  errno.EPERM}
+
+
+def _say(parser: argparse.ArgumentParser, message: str) -> None:
+    """One line on stderr, control characters escaped (text from a log cannot drive the
+    terminal); quiet if stderr itself is gone."""
+    try:
+        print(safe_text(f"{parser.prog}: {message}", newlines=False), file=sys.stderr)
+    except (BrokenPipeError, OSError):  # pragma: no cover - stderr closed
+        pass
+
+
+def _silence_stdout() -> None:
+    """Point stdout at /dev/null, so the interpreter's final flush does not fail again."""
+    try:
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+        os.close(devnull)
+    except (OSError, ValueError):  # pragma: no cover - no stdout at all
+        pass
 
 
 def main(argv: Sequence[str] | None = None) -> int:

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import glob
 import os
+import re
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -50,6 +51,59 @@ def _walk(folder: Path) -> Iterable[Path]:
             yield Path(root) / f
 
 
+def _glob(pattern: str) -> list[Path]:
+    """``glob.glob(pattern, recursive=True)`` without following symlinks to folders (a link
+    ``a -> .`` made glob's ``**`` recurse without end): the folder before the first wildcard
+    is walked with ``os.walk`` (links not followed) and every path matched against the
+    pattern (``**`` any folders, ``*``/``?``/``[..]`` within one name)."""
+    parts = Path(pattern).parts
+    k = next(i for i, part in enumerate(parts) if glob.has_magic(part))
+    base = Path(*parts[:k]) if k else Path(".")
+    rest = "/".join(parts[k:])
+    rx = re.compile(_translate(rest))
+    hidden = rest.startswith(".") or "/." in rest
+    out: list[Path] = []
+    if not base.is_dir():
+        return out
+    for root, dirs, files in os.walk(base):  # followlinks=False: no loops
+        dirs.sort()
+        rel_root = Path(root).relative_to(base)
+        for name in [*dirs, *sorted(files)]:
+            rel = (rel_root / name).as_posix()
+            if not hidden and any(c.startswith(".") for c in rel.split("/")):
+                continue  # as glob: wildcards do not match hidden names
+            if rx.fullmatch(rel):
+                out.append(base / rel if k else Path(rel))
+    return sorted(out)
+
+
+def _translate(pat: str) -> str:
+    """A glob pattern (``/``-separated) as a regular expression."""
+    i, n, out = 0, len(pat), []
+    while i < n:
+        if pat.startswith("**/", i):
+            out.append("(?:[^/]*/)*")
+            i += 3
+        elif pat.startswith("**", i):
+            out.append(".*")
+            i += 2
+        elif pat[i] == "*":
+            out.append("[^/]*")
+            i += 1
+        elif pat[i] == "?":
+            out.append("[^/]")
+            i += 1
+        elif pat[i] == "[" and "]" in pat[i + 2:]:
+            j = pat.index("]", i + 2)
+            body = pat[i + 1:j].replace("\\", "\\\\")
+            out.append("[^" + body[1:] + "]" if body.startswith("!") else "[" + body + "]")
+            i = j + 1
+        else:
+            out.append(re.escape(pat[i]))
+            i += 1
+    return "".join(out)
+
+
 def find_logs(inputs: Sequence[str | os.PathLike[str]], *,
               exclude: str | os.PathLike[str] | None = None) -> list[LogFile]:
     """The logs named by ``inputs``, each once, sorted by path.
@@ -81,7 +135,7 @@ def find_logs(inputs: Sequence[str | os.PathLike[str]], *,
                 raise ConfigError(f"{text}: not a log (expected .mcap or .ulg)")
             candidates = [p]
         elif glob.has_magic(text):
-            matches = [Path(m) for m in sorted(glob.glob(text, recursive=True))]
+            matches = _glob(text)
             candidates = []
             for m in matches:
                 if m.is_dir():

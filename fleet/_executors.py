@@ -11,6 +11,8 @@ from __future__ import annotations
 
 import multiprocessing
 import os
+import signal
+import sys
 from collections.abc import Iterator, Sequence
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 from concurrent.futures.process import BrokenProcessPool
@@ -68,9 +70,25 @@ def _context() -> multiprocessing.context.BaseContext:
     return multiprocessing.get_context("spawn")
 
 
+def _die_with_parent() -> None:
+    """Worker initializer: the kernel kills this worker when the batch process dies (Linux
+    ``PR_SET_PDEATHSIG``), so a killed ``taqs batch`` leaves no worker running."""
+    if not sys.platform.startswith("linux"):  # pragma: no cover
+        return
+    try:
+        import ctypes
+
+        libc = ctypes.CDLL(None, use_errno=True)
+        libc.prctl(1, signal.SIGKILL, 0, 0, 0)  # PR_SET_PDEATHSIG
+    except (OSError, AttributeError):  # pragma: no cover - no prctl
+        return
+    if os.getppid() == 1:  # the parent died before the signal was armed
+        os._exit(1)
+
+
 def _isolated(task: LogTask) -> LogOutcome:
     """Run one log alone in a fresh worker process: a crash then is this log's own."""
-    with ProcessPoolExecutor(max_workers=1, mp_context=_context()) as pool:
+    with ProcessPoolExecutor(max_workers=1, mp_context=_context(), initializer=_die_with_parent) as pool:
         try:
             return pool.submit(process_log, task).result()
         except BrokenProcessPool:
@@ -96,7 +114,7 @@ def run_processes(tasks: Sequence[LogTask], jobs: int) -> Iterator[LogOutcome]:
         suspects: list[LogTask] = []
         broken = False
         with ProcessPoolExecutor(max_workers=min(jobs, len(queue)),
-                                 mp_context=_context()) as pool:
+                                 mp_context=_context(), initializer=_die_with_parent) as pool:
             running: dict[Future[LogOutcome], LogTask] = {}
             while (queue or running) and not broken:
                 while queue and len(running) < 2 * jobs:

@@ -29,6 +29,8 @@ code                     severity  meaning
 ``flow_quality_zero``    info      optical-flow messages with quality 0 (no information)
 ``unsupported_encoding`` info      a channel whose message encoding has no decoder: ignored
 ``ignored_topic``        info      channels of types that are not registered: ignored
+``channels_not_decoded`` info      channels beyond the first 256 outside the profile: counted
+                                   only (``flightlog._reader.MAX_EXTRA_CHANNELS``)
 ``multiple_channels``    info      a topic recorded on more than one channel: concatenated
 =======================  ========  =============================================================
 
@@ -55,7 +57,7 @@ CODES: dict[str, str] = {
     "non_finite": "warning", "non_physical": "warning", "missing_topic": "warning", "orphan_messages": "warning",
     "no_profile_topics": "warning",
     "sonar_no_echo": "info", "flow_quality_zero": "info", "unsupported_encoding": "info",
-    "ignored_topic": "info", "multiple_channels": "info",
+    "ignored_topic": "info", "multiple_channels": "info", "channels_not_decoded": "info",
     # PX4 ULog import (flightlog.ulog; meanings in docs/ulog-import.md, "Findings")
     "ulog_parser_warning": "warning", "ulog_corrupt": "warning", "ulog_appended_data": "info",
     "ulog_dropout": "warning", "ulog_out_of_order": "warning", "ulog_bad_stamp": "warning",

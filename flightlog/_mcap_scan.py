@@ -303,9 +303,13 @@ class _Collector:
         bad = ch < 0
         if bad.any():
             self.scan.orphan_messages += int(bad.sum())
-        ids, counts = np.unique(ch[~bad], return_counts=True)
-        for cid, cnt in zip(ids.tolist(), counts.tolist()):
-            sel = ch == cid
+        # group by channel with one stable sort (a mask per channel was O(channels x
+        # messages): 65,000 channels took minutes)
+        order = np.argsort(ch, kind="stable")
+        order = order[~bad[order]]
+        ids, first, counts = np.unique(ch[order], return_index=True, return_counts=True)
+        for cid, a, cnt in zip(ids.tolist(), first.tolist(), counts.tolist()):
+            sel = order[a:a + cnt]  # this channel's records, in file order
             tl = lt[sel]
             if cid not in self.scan.channels:
                 self.scan.orphan_messages += cnt

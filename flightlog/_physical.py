@@ -19,7 +19,7 @@ import pandas as pd
 
 from taqs.flightlog._flight import Finding
 
-__all__ = ["UNIT_BOUNDS", "bound_of", "mask_non_physical"]
+__all__ = ["UNIT_BOUNDS", "bound_of", "mask_columns", "mask_non_physical"]
 
 #: |value| bound per unit suffix of a column name (longest suffix first)
 UNIT_BOUNDS: dict[str, float] = {
@@ -47,31 +47,41 @@ def _fmt(t: np.ndarray) -> str:
     return f"{t.min():.3f} to {t.max():.3f} s" if t.size else "-"
 
 
+def mask_columns(topic: str, t_s: np.ndarray, cols: dict[str, np.ndarray]) -> Finding | None:
+    """Set non-physical float values of ``cols`` to NaN (replacing the arrays in the dict);
+    a warning finding naming the columns, or None. ``t_s``: the rows' times (s)."""
+    hits: list[str] = []
+    rows: np.ndarray | None = None
+    for col, v in cols.items():
+        b = bound_of(str(col))
+        if b is None or v.dtype.kind != "f":
+            continue
+        # finite but huge; inf keeps its meaning (a sonar's +inf: no echo; non_finite)
+        with np.errstate(invalid="ignore"):
+            bad = np.isfinite(v) & (np.abs(v) > b)
+        if bad.any():
+            hits.append(f"{col} ({int(bad.sum())} beyond +/-{b:g})")
+            rows = bad if rows is None else rows | bad
+            v = v.copy()
+            v[bad] = np.nan
+            cols[col] = v
+    if not hits or rows is None:
+        return None
+    t = np.asarray(t_s, dtype=float)[rows]
+    return Finding("warning", "non_physical", topic,
+                   f"values beyond any vehicle's physical range set to NaN (not measured): "
+                   f"{', '.join(hits)}, at {_fmt(t)}", float(t.min()), float(t.max()))
+
+
 def mask_non_physical(frames: dict[str, pd.DataFrame]) -> list[Finding]:
-    """Set non-physical float values to NaN, in place; one warning finding per topic."""
+    """:func:`mask_columns` over every frame, in place; one warning finding per topic."""
     out: list[Finding] = []
     for topic, df in frames.items():
-        hits: list[str] = []
-        rows = np.zeros(len(df), bool)
-        for col in df.columns:
-            b = bound_of(str(col))
-            if b is None or df[col].dtype.kind != "f":
-                continue
-            v = df[col].to_numpy()
-            # finite but huge; inf keeps its meaning (a sonar's +inf: no echo; non_finite)
-            with np.errstate(invalid="ignore"):
-                bad = np.isfinite(v) & (np.abs(v) > b)
-            if bad.any():
-                n = int(bad.sum())
-                hits.append(f"{col} ({n} beyond +/-{b:g})")
-                rows |= bad
-                v = v.copy()
-                v[bad] = np.nan
-                df[col] = v
-        if hits:
-            t = df.index.to_numpy(dtype=float)[rows]
-            out.append(Finding("warning", "non_physical", topic,
-                               f"values beyond any vehicle's physical range set to NaN (not "
-                               f"measured): {', '.join(hits)}, at {_fmt(t)}",
-                               float(t.min()), float(t.max())))
+        cols = {str(c): df[c].to_numpy() for c in df.columns}
+        f = mask_columns(topic, df.index.to_numpy(dtype=float), cols)
+        if f is not None:
+            for c, v in cols.items():
+                if v is not df[c].to_numpy():
+                    df[c] = v
+            out.append(f)
     return out

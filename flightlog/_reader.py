@@ -15,13 +15,16 @@ from taqs.flightlog._findings import quality_findings
 from taqs.flightlog._flight import Finding, Flight
 from taqs.flightlog._mcap_scan import MAGIC, OP_HEADER, Channel, McapScan, Schema, scan_mcap
 from taqs.flightlog._msgdef import normalize_type_name, registered_type
-from taqs.flightlog._physical import mask_non_physical
+from taqs.flightlog._physical import mask_columns
 from taqs.errors import DataQualityError, LogUnusableError
 from taqs.progress import ProgressCallback
 
 __all__ = ["LogRead", "read_flight", "read_log"]
 
 _ENCODING_NAMES = {"cdr": "ros2", "json": "json"}
+
+#: channels outside the profile decoded when no topics are named (the rest are counted)
+MAX_EXTRA_CHANNELS = 256
 
 
 @dataclass
@@ -73,16 +76,31 @@ def read_log(path: str | os.PathLike[str], topics: Iterable[str] | None = None,
     selected = None if topics is None else set(topics)
     findings: list[Finding] = []
 
+    extra: set[int] = set()  # channels decoded that are not the profile's (bounded)
+
     def want(ch: Channel, schema: Schema | None) -> bool:
         if selected is not None and ch.topic not in selected:
             return False
-        return _type_of(ch, schema) is not None
+        if _type_of(ch, schema) is None:
+            return False
+        return _room_for(ch)
+
+    def _room_for(ch: Channel) -> bool:
+        """Every profile channel; other channels (when no topics are named) up to
+        MAX_EXTRA_CHANNELS: 65,000 one-message channels would cost a DataFrame each."""
+        if selected is not None or ch.topic in PROFILE_TOPICS or ch.id in extra:
+            return True
+        if len(extra) >= MAX_EXTRA_CHANNELS:
+            return False
+        extra.add(ch.id)
+        return True
 
     scan = scan_mcap(p, want=want, progress=progress)
     decoded: dict[str, list[tuple[int, np.ndarray, dict[str, np.ndarray]]]] = {}
     types: dict[str, str] = {}
     encodings: set[str] = set()
     ignored: list[str] = []
+    not_decoded = 0
     wanted_messages = 0
     for cid, ch in sorted(scan.channels.items()):
         if selected is not None and ch.topic not in selected:
@@ -90,6 +108,9 @@ def read_log(path: str | os.PathLike[str], topics: Iterable[str] | None = None,
         schema = scan.schemas.get(ch.schema_id)
         mtype = _type_of(ch, schema)
         spec = PROFILE_TOPICS.get(ch.topic)
+        if mtype is not None and not _room_for(ch):
+            not_decoded += 1
+            continue
         if mtype is None:
             sname = schema.name if schema else "(no schema)"
             if spec is not None:
@@ -129,9 +150,17 @@ def read_log(path: str | os.PathLike[str], topics: Iterable[str] | None = None,
                                     _LogTime(int(lt_bad.min())),  # type: ignore[arg-type]
                                     _LogTime(int(lt_bad.max()))))  # type: ignore[arg-type]
         decoded.setdefault(ch.topic, []).append((cid, res.stamp_ns, res.columns))
+    if not_decoded:
+        findings.append(Finding("info", "channels_not_decoded", None,
+                                f"{not_decoded} channel(s) of registered types beyond the first "
+                                f"{MAX_EXTRA_CHANNELS} outside the profile: counted, not "
+                                "decoded (name them with topics= / --topics)"))
     if ignored:
         findings.append(Finding("info", "ignored_topic", None,
-                                f"channels of unregistered types ignored: {', '.join(ignored)}"))
+                                "channels of unregistered types ignored: "
+                                + ", ".join(ignored[:20])
+                                + (f" and {len(ignored) - 20} more" if len(ignored) > 20
+                                   else "")))
     # t0: first stamp among the topics read
     firsts = [int(s.min()) for parts in decoded.values() for _, s, _ in parts if s.size]
     if wanted_messages and not firsts:
@@ -151,6 +180,7 @@ def read_log(path: str | os.PathLike[str], topics: Iterable[str] | None = None,
                                    path=p)
     t0 = min(firsts) if firsts else 0
     frames: dict[str, pd.DataFrame] = {}
+    physical: list[Finding] = []
     for topic, parts in decoded.items():
         mtype = registered_type(types[topic])
         assert mtype is not None
@@ -164,7 +194,11 @@ def read_log(path: str | os.PathLike[str], topics: Iterable[str] | None = None,
         else:
             stamp = np.zeros(0, np.int64)
             cols = {c: np.zeros(0, mtype.column_dtype(c)) for c in mtype.column_names}
-        index = pd.Index((stamp - t0) / 1e9, name="t_s", dtype=np.float64)
+        t_s = (stamp - t0) / 1e9
+        bad = mask_columns(topic, t_s, cols)  # before the checks: 1e300 is not data
+        if bad is not None:
+            physical.append(bad)
+        index = pd.Index(t_s, name="t_s", dtype=np.float64)
         frames[topic] = pd.DataFrame(cols, index=index, copy=False)
     # scan-level findings, with times relative to t0
     all_findings: list[Finding] = []
@@ -208,7 +242,7 @@ def read_log(path: str | os.PathLike[str], topics: Iterable[str] | None = None,
             if spec.required and topic not in present and (selected is None or topic in selected):
                 all_findings.append(Finding("warning", "missing_topic", topic,
                                             f"required topic ({spec.type}) is not in the log"))
-    all_findings.extend(mask_non_physical(frames))  # before the checks: 1e300 is not data
+    all_findings.extend(physical)  # values set to NaN above: 1e300 is not data
     all_findings.extend(quality_findings(frames))
     encoding = None
     if len(encodings) == 1:

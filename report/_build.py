@@ -6,7 +6,7 @@ import os
 from dataclasses import dataclass
 from typing import Any
 
-from taqs.flightlog import write_text_atomic
+from taqs.flightlog._atomic import atomic_outputs
 from taqs.report._html import Section, render_document
 from taqs.report._inputs import ReportInputs
 from taqs.report._sec_ekf import ekf_section
@@ -77,8 +77,11 @@ def build_report(inp: ReportInputs, *, title: str | None = None,
 
 def write_report(report: Report, html_path: str | os.PathLike[str],
                  summary_path: str | os.PathLike[str] | None = None) -> None:
-    """Write the HTML (and the summary JSON) atomically: the summary first, then the page."""
-    if summary_path is not None:
-        write_text_atomic(summary_path, dumps(report.summary))
-    write_text_atomic(html_path, report.html)
+    """Write the HTML (and the summary JSON) atomically, both or neither (a full disk at the
+    page leaves the old summary and the old page)."""
+    with atomic_outputs([html_path, summary_path]) as (html_tmp, summary_tmp):
+        if summary_tmp is not None:
+            summary_tmp.write_text(dumps(report.summary), encoding="utf-8")
+        assert html_tmp is not None
+        html_tmp.write_text(report.html, encoding="utf-8")
 

@@ -44,6 +44,8 @@ _RC: dict[str, Any] = {
     "legend.fontsize": 8,
     "legend.frameon": False,
     "lines.linewidth": 1.1,
+    # text from logs (a vehicle id, a file name like "$\\frac$") is never mathtext
+    "text.parse_math": False,
 }
 
 
