@@ -61,7 +61,7 @@ def test_json_400_digit_integer_is_inf_not_overflow(small_json: Path, tmp_path: 
     for mixed in (False, True):
         k = {"n": 0}
 
-        def edit(doc):
+        def edit(doc, k=k, mixed=mixed):
             k["n"] += 1
             doc["angular_velocity"]["x"] = "x" if (mixed and k["n"] == 1) else 10**400
         p = _edit_imu(small_json, tmp_path / f"big{mixed}.mcap", edit)
@@ -278,7 +278,7 @@ def test_fuzz_ekf_toml_config(key: str, value: object, nested: int) -> None:
     elif isinstance(value, bool):
         lit = "true" if value else "false"
     elif isinstance(value, float):
-        lit = "nan" if value != value else ("inf" if value == float("inf") else
+        lit = "nan" if np.isnan(value) else ("inf" if value == float("inf") else
                                             "-inf" if value == float("-inf") else repr(value))
     else:
         lit = str(value)
