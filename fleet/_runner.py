@@ -155,6 +155,33 @@ def _time_limit(seconds: float | None) -> Iterator[bool]:
         signal.signal(signal.SIGALRM, previous)
 
 
+def sweep_dead_work_dirs() -> list[Path]:
+    """Remove the per-log work folders (``taqs-fleet-PID-*`` in the temporary folder) of
+    worker processes that are gone; returns what was removed."""
+    removed: list[Path] = []
+    try:
+        entries = list(os.scandir(tempfile.gettempdir()))
+    except OSError:  # pragma: no cover
+        return removed
+    for e in entries:
+        if not e.name.startswith("taqs-fleet-"):
+            continue
+        pid = e.name[len("taqs-fleet-"):].split("-", 1)[0]
+        if not pid.isdigit():
+            continue
+        try:
+            os.kill(int(pid), 0)
+            continue  # alive (or not ours to judge)
+        except ProcessLookupError:
+            pass
+        except (PermissionError, OverflowError):
+            continue
+        if e.is_dir(follow_symlinks=False):
+            shutil.rmtree(e.path, ignore_errors=True)
+            removed.append(Path(e.path))
+    return removed
+
+
 def process_log(task: LogTask) -> LogOutcome:
     """Run every stage of ``task`` on its log; never raises for a log's own failure.
 
@@ -169,7 +196,8 @@ def process_log(task: LogTask) -> LogOutcome:
     started = datetime.now(tz=UTC)
     t_start = time.perf_counter()
     log_path = Path(task.log_path)
-    work = Path(tempfile.mkdtemp(prefix="taqs-fleet-"))
+    sweep_dead_work_dirs()  # left by a batch that was killed (SIGKILL cannot clean up)
+    work = Path(tempfile.mkdtemp(prefix=f"taqs-fleet-{os.getpid()}-"))
     ctx = StageContext(log_path=log_path, log_format=task.log_format, work_dir=work,
                        settings=task.settings, log_sha256=task.sha256)
     records: list[dict[str, Any]] = []

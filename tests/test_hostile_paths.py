@@ -339,3 +339,19 @@ def test_many_channels_are_counted_not_each_decoded(tmp_path: Path) -> None:
     assert sum(res.scan.message_counts.values()) == n  # every channel still counted
     nd = [f for f in res.flight.findings if f.code == "channels_not_decoded"]
     assert nd and nd[0].message.startswith("300 channel(s)")
+
+
+def test_work_folders_of_killed_batch_workers_are_swept(tmp_path: Path) -> None:
+    import tempfile
+
+    from taqs.fleet._runner import sweep_dead_work_dirs
+    dead = subprocess.Popen([sys.executable, "-c", "pass"])
+    dead.wait()
+    stale = Path(tempfile.mkdtemp(prefix=f"taqs-fleet-{dead.pid}-"))
+    (stale / "x.json").write_text("{}")
+    mine = Path(tempfile.mkdtemp(prefix=f"taqs-fleet-{os.getpid()}-"))
+    try:
+        assert stale in sweep_dead_work_dirs()
+        assert not stale.exists() and mine.exists()
+    finally:
+        mine.rmdir()
