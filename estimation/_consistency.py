@@ -106,7 +106,11 @@ def nees_against_truth(traj: StateTrajectory, cov_blocks: np.ndarray, truth: pd.
         if e.shape[0] == 0:
             out[name] = NeesSummary(name, 0, float("nan"), float("nan"), (lo, hi))
             continue
-        nees = np.einsum("ni,ni->n", e, np.linalg.solve(C, e[:, :, None])[:, :, 0])
+        try:
+            sol = np.linalg.solve(C, e[:, :, None])[:, :, 0]
+        except np.linalg.LinAlgError:  # a block with zero variance somewhere: pseudo-inverse
+            sol = np.einsum("nij,nj->ni", np.linalg.pinv(C), e)
+        nees = np.einsum("ni,ni->n", e, sol)
         out[name] = NeesSummary(name, int(e.shape[0]), float(nees.mean()),
                                 float(((nees >= lo) & (nees <= hi)).mean()), (float(lo), float(hi)))
     return out

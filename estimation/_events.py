@@ -112,7 +112,7 @@ def imu_from_table(imu: pd.DataFrame, cfg: EkfConfig | None = None) -> ImuData:
         keep = np.concatenate([[True], np.diff(t) > 0])  # drop repeated / backward stamps
         a, t = a[keep], t[keep]
     if t.size < 2:
-        raise ProfileError("fewer than 2 usable IMU samples (needed by ekf-replay)", topic="/imu")
+        raise ProfileError("fewer than 2 usable IMU samples: the EKF cannot run", topic="/imu")
     shock = np.linalg.norm(a[:, 3:], axis=1) > cfg.shock_accel_m_s2
     hit = shock.copy()
     hit[1:] |= shock[:-1]  # the interval ending at k uses samples k-1 and k

@@ -23,12 +23,12 @@ from __future__ import annotations
 
 import json
 import math
-import tomllib
 from typing import TYPE_CHECKING, Any
 
 from taqs.fleet._settings import BatchSettings
 from taqs.fleet._stage import Check, Parameter, Stage, StageContext
-from taqs.errors import ConfigError, NotIdentifiableError
+from taqs.errors import NotIdentifiableError
+from taqs.userfiles import parse_toml
 
 if TYPE_CHECKING:  # the stages import their libraries when they run (warm_up before forking)
     from taqs.estimation import EkfConfig
@@ -105,10 +105,7 @@ def _ekf_values(settings: BatchSettings) -> dict[str, Any] | None:
     text = settings.ekf_config_toml
     if text is None:
         return None
-    try:
-        doc = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
-        raise ConfigError(f"EKF config: not valid TOML ({exc})") from None
+    doc = parse_toml(text, "EKF config")  # depth and integer limits
     return doc["ekf"] if isinstance(doc.get("ekf"), dict) else doc
 
 

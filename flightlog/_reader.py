@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import os
-from collections.abc import Iterable, Mapping
+from collections.abc import Callable, Iterable, Mapping
 from dataclasses import dataclass
 
 import numpy as np
@@ -15,6 +15,7 @@ from taqs.flightlog._findings import quality_findings
 from taqs.flightlog._flight import Finding, Flight
 from taqs.flightlog._mcap_scan import MAGIC, OP_HEADER, Channel, McapScan, Schema, scan_mcap
 from taqs.flightlog._msgdef import MessageType, normalize_type_name
+from taqs.flightlog._physical import mask_columns
 from taqs.flightlog._toolkit_types import default_message_types
 from taqs.errors import DataQualityError, LogUnusableError
 from taqs.progress import ProgressCallback
@@ -22,6 +23,9 @@ from taqs.progress import ProgressCallback
 __all__ = ["LogRead", "read_flight", "read_log"]
 
 _ENCODING_NAMES = {"cdr": "ros2", "json": "json"}
+
+#: channels outside the profile decoded when no topics are named (the rest are counted)
+MAX_EXTRA_CHANNELS = 256
 
 
 @dataclass
@@ -96,20 +100,34 @@ def read_log(path: str | os.PathLike[str], topics: Iterable[str] | None = None,
     selected = None if topics is None else set(topics)
     catalog = dict(types) if types is not None else default_message_types()
 
+    extra: set[int] = set()  # channels decoded that are not the profile's (bounded)
+
+    def room_for(ch: Channel) -> bool:
+        """Every profile channel; other channels (when no topics are named) up to
+        MAX_EXTRA_CHANNELS: 65,000 one-message channels would cost a DataFrame each."""
+        if selected is not None or ch.topic in PROFILE_TOPICS or ch.id in extra:
+            return True
+        if len(extra) >= MAX_EXTRA_CHANNELS:
+            return False
+        extra.add(ch.id)
+        return True
+
     def want(ch: Channel, schema: Schema | None) -> bool:
         if selected is not None and ch.topic not in selected:
             return False
-        return _type_of(ch, schema, catalog) is not None
+        return _type_of(ch, schema, catalog) is not None and room_for(ch)
 
     scan = scan_mcap(p, want=want, progress=progress)
-    dec = _decode_channels(scan, selected, catalog, p)
+    dec = _decode_channels(scan, selected, catalog, p, room_for)
     firsts = [int(s.min()) for parts in dec.parts.values() for _, s, _ in parts if s.size]
     _check_usable(scan, p, bool(dec.wanted_messages), bool(firsts))
     t0 = min(firsts) if firsts else 0  # t0: first stamp among the topics read
-    frames = _frames(dec, t0, catalog)
+    physical: list[Finding] = []
+    frames = _frames(dec, t0, catalog, physical)
     all_findings = _scan_findings(scan, frames, t0)
     all_findings.extend(_relative(f, t0) for f in dec.findings)
     all_findings.extend(_profile_findings(scan, selected))
+    all_findings.extend(physical)  # values set to NaN: 1e300 is not data
     all_findings.extend(quality_findings(frames))
     encoding = None
     if len(dec.encodings) == 1:
@@ -125,16 +143,22 @@ def read_log(path: str | os.PathLike[str], topics: Iterable[str] | None = None,
 
 
 def _decode_channels(scan: McapScan, selected: set[str] | None,
-                     catalog: Mapping[str, MessageType], p: str) -> _Decoded:
-    """Decode every wanted channel (payloads released as they are decoded)."""
+                     catalog: Mapping[str, MessageType], p: str,
+                     room_for: Callable[[Channel], bool]) -> _Decoded:
+    """Decode every wanted channel (payloads released as they are decoded); channels beyond
+    ``room_for``'s bound are counted, not decoded."""
     out = _Decoded({}, {}, set(), [], 0)
     ignored: list[str] = []
+    not_decoded = 0
     for cid, ch in sorted(scan.channels.items()):
         if selected is not None and ch.topic not in selected:
             continue
         schema = scan.schemas.get(ch.schema_id)
         mtype = _type_of(ch, schema, catalog)
         spec = PROFILE_TOPICS.get(ch.topic)
+        if mtype is not None and not room_for(ch):
+            not_decoded += 1
+            continue
         if mtype is None:
             sname = schema.name if schema else "(no schema)"
             if spec is not None:
@@ -174,10 +198,17 @@ def _decode_channels(scan: McapScan, selected: set[str] | None,
                                         _LogTime(int(lt_bad.min())),  # type: ignore[arg-type]
                                         _LogTime(int(lt_bad.max()))))  # type: ignore[arg-type]
         out.parts.setdefault(ch.topic, []).append((cid, res.stamp_ns, res.columns))
+    if not_decoded:
+        out.findings.append(Finding("info", "channels_not_decoded", None,
+                                    f"{not_decoded} channel(s) of registered types beyond the "
+                                    f"first {MAX_EXTRA_CHANNELS} outside the profile: counted, "
+                                    "not decoded (name them with topics= / --topics)"))
     if ignored:
         out.findings.append(Finding("info", "ignored_topic", None,
                                     "channels of unregistered types ignored: "
-                                    f"{', '.join(ignored)}"))
+                                    + ", ".join(ignored[:20])
+                                    + (f" and {len(ignored) - 20} more" if len(ignored) > 20
+                                       else "")))
     return out
 
 
@@ -202,9 +233,10 @@ def _check_usable(scan: McapScan, p: str, wanted: bool, any_stamp: bool) -> None
                                path=p)
 
 
-def _frames(dec: _Decoded, t0: int, catalog: Mapping[str, MessageType]
-            ) -> dict[str, pd.DataFrame]:
-    """One DataFrame per topic (channels of one topic concatenated), index t_s from t0."""
+def _frames(dec: _Decoded, t0: int, catalog: Mapping[str, MessageType],
+            physical: list[Finding]) -> dict[str, pd.DataFrame]:
+    """One DataFrame per topic (channels of one topic concatenated), index t_s from t0;
+    non-physical values become NaN, with their findings appended to ``physical``."""
     frames: dict[str, pd.DataFrame] = {}
     for topic, parts in dec.parts.items():
         mtype = catalog[dec.types[topic]]
@@ -218,7 +250,11 @@ def _frames(dec: _Decoded, t0: int, catalog: Mapping[str, MessageType]
         else:
             stamp = np.zeros(0, np.int64)
             cols = {c: np.zeros(0, mtype.column_dtype(c)) for c in mtype.column_names}
-        index = pd.Index((stamp - t0) / 1e9, name="t_s", dtype=np.float64)
+        t_s = (stamp - t0) / 1e9
+        bad = mask_columns(topic, t_s, cols)  # before the checks: 1e300 is not data
+        if bad is not None:
+            physical.append(bad)
+        index = pd.Index(t_s, name="t_s", dtype=np.float64)
         frames[topic] = pd.DataFrame(cols, index=index, copy=False)
     return frames
 
