@@ -14,11 +14,13 @@ from taqs.estimation import _kernels as kn
 from taqs.estimation import _reference as ref
 from taqs.estimation._config import EkfConfig
 from taqs.estimation._consistency import (
-    accuracy_against_truth, nees_against_truth, sensor_consistency,
+    accuracy_against_truth, nees_summary, sensor_consistency, truth_on_time_base,
 )
 from taqs.estimation._events import build_events, imu_from_table, initial_state
-from taqs.estimation._result import EstimationResult, InnovationTrace, StateTrajectory
-from taqs.estimation._rotation import euler_zyx_from_quaternions
+from taqs.estimation._result import EstimationResult, InnovationTrace
+from taqs.estimation._smoother import (
+    EventStates, ForwardResult, TrajectoryBuffer, forward_stream, smooth_stream,
+)
 from taqs.errors import ConfigError, MissingTopicError
 from taqs.progress import ProgressCallback
 
@@ -35,45 +37,27 @@ def _topics(flight: Any) -> Mapping[str, pd.DataFrame]:
     return topics
 
 
-def _trajectory(t: np.ndarray, gyro: np.ndarray, x: np.ndarray, P: np.ndarray,
-                smoothed: bool) -> StateTrajectory:
-    q = x[:, 6:10]
-    eul = euler_zyx_from_quaternions(q)
-    sig = np.sqrt(np.maximum(np.einsum("nii->ni", P), 0.0))
-    return StateTrajectory(t_s=t, position_m_W=x[:, 0:3].copy(), velocity_m_s_W=x[:, 3:6].copy(),
-                           quaternion_WB=q.copy(), euler_rad=eul,
-                           body_rates_rad_s=gyro - x[:, 10:13], gyro_bias_rad_s=x[:, 10:13].copy(),
-                           accel_bias_m_s2=x[:, 13:16].copy(), sigma=sig, smoothed=smoothed)
-
-
-def _blocks(P: np.ndarray) -> np.ndarray:
-    return np.stack([P[:, 0:3, 0:3], P[:, 3:6, 3:6], P[:, 6:9, 6:9]], axis=1).copy()
-
-
-def _forward(backend: str, init, params: np.ndarray, imu, ev, report) -> tuple[np.ndarray, ...]:
-    """One forward pass: ``(x_hist, P_hist, inflation, innovations, nis, status)``."""
-    t, gyro, accel = imu.t_s, imu.gyro_rad_s, imu.accel_m_s2
-    n, m = t.size, ev.k.size
+def _forward(backend: str, init, params: np.ndarray, imu, ev, report, *,
+             output: TrajectoryBuffer | None = None, checkpoints: bool = False
+             ) -> tuple[ForwardResult, tuple[np.ndarray, ...] | None]:
+    """One forward pass: its :class:`~estimation._smoother.ForwardResult` and, for the
+    filterpy reference only, the full histories ``(x_hist, P_hist, inflation)`` its NumPy RTS
+    pass needs (the compiled path keeps checkpoints instead: bounded memory)."""
     if backend == "filterpy":
-        out = ref.forward_reference(init.x0, init.P0, t, gyro, accel, imu.q_shock, ev.k,
-                                    ev.kind, ev.z, ev.aux, params)
-        report(n)
-        return out
-    x_hist = np.empty((n, 16))
-    P_hist = np.empty((n, 15, 15))
-    innov = np.full((m, 3), np.nan)
-    nis = np.full(m, np.nan)
-    status = np.zeros(m, np.int64)
-    consec = np.zeros(len(kn.SENSOR_NAMES))
-    infl = np.ones(n)
-    x, P, e = init.x0.copy(), init.P0.copy(), 0
-    for k0 in range(0, n, _CHUNK):
-        k1 = min(n, k0 + _CHUNK)
-        x, P, e = kn.forward_pass(x, P, t, gyro, accel, imu.q_shock, ev.k, ev.kind, ev.z, ev.aux,
-                                  params, k0, k1, e, consec, x_hist, P_hist, infl, innov, nis,
-                                  status)
-        report(k1)
-    return x_hist, P_hist, infl, innov, nis, status
+        x_hist, P_hist, infl, innov, nis, status = ref.forward_reference(
+            init.x0, init.P0, imu.t_s, imu.gyro_rad_s, imu.accel_m_s2, imu.q_shock, ev.k,
+            ev.kind, ev.z, ev.aux, params)
+        states = EventStates.empty(ev.kind)
+        states.write(0, ev.k, x_hist, P_hist)
+        if output is not None:
+            output.write(0, x_hist, P_hist)
+        report(imu.t_s.size)
+        finite = bool(np.isfinite(x_hist).all() and np.isfinite(P_hist).all())
+        fwd = ForwardResult(innov=innov, nis=nis, status=status, states=states, finite=finite,
+                            checkpoints=[], x_last=x_hist[-1].copy(), P_last=P_hist[-1].copy())
+        return fwd, (x_hist, P_hist, infl)
+    return forward_stream(init.x0, init.P0, imu, ev, params, output=output,
+                          checkpoints=checkpoints, segment=_CHUNK, report=report), None
 
 
 #: sensor code -> index of its sigma in the packed parameters (the adapted noises)
@@ -97,32 +81,32 @@ def _correlation_factor(series: np.ndarray, max_lag: int = 200) -> float:
     return 1.0 + 2.0 * total
 
 
-def refine_mag_field(params: np.ndarray, ev, x_hist: np.ndarray, P_hist: np.ndarray,
+def refine_mag_field(params: np.ndarray, ev, states: EventStates,
                      status: np.ndarray) -> np.ndarray:
     """The field vector in W re-learned from a whole forward pass: the mean of ``R_k m_B,k``
     over the magnetometer samples the pass used where its roll and pitch were best known (the
     half with the smaller tilt sigma: aided by fixes; the first seconds alone hold a few noisy
     samples).
     ``R_k`` is the pass's attitude; the field keeps its direction on average (yaw comes from
-    the magnetometer itself), its inclination and strength are averaged over the flight."""
+    the magnetometer itself), its inclination and strength are averaged over the flight.
+    ``states`` holds the pass's state and tilt variance at the magnetometer events."""
     from taqs.estimation._rotation import quat_to_R
 
     out = params.copy()
-    k_all = ev.k
-    tilt_sig = np.sqrt(np.maximum(P_hist[k_all, 6, 6], 0.0) + np.maximum(P_hist[k_all, 7, 7], 0.0))
+    tilt_sig = np.sqrt(states.tilt_var)
     used = ((ev.kind == kn.MAG_VECTOR) | (ev.kind == kn.MAG)) & (status == kn.USED)
     if used.sum() < 40:
         return out
     sel = np.flatnonzero(used & (tilt_sig <= np.median(tilt_sig[used])))
     if sel.size < 20:
         return out
-    q = x_hist[ev.k[sel], 6:10]
+    q = states.state(sel)[:, 6:10]
     mW = np.mean([quat_to_R(qq) @ m for qq, m in zip(q, ev.z[sel])], axis=0)
     out[kn._MW0], out[kn._MW1], out[kn._MW2] = mW
     return out
 
 
-def learn_drag(params: np.ndarray, ev, x_hist: np.ndarray, P_hist: np.ndarray,
+def learn_drag(params: np.ndarray, ev, states: EventStates,
                max_velocity_sigma_m_s: float = 1.0,
                min_events: int = 50) -> tuple[np.ndarray, str]:
     """Fit the rotor-drag coefficient ``k`` (1/s) and its noise from a forward pass.
@@ -139,9 +123,8 @@ def learn_drag(params: np.ndarray, ev, x_hist: np.ndarray, P_hist: np.ndarray,
     sel = np.flatnonzero(ev.kind == kn.DRAG)
     if sel.size == 0:
         return out, "no drag events"
-    k = ev.k[sel]
-    x = x_hist[k]
-    sig_v = np.sqrt(np.maximum(P_hist[k, 3, 3], 0.0) + np.maximum(P_hist[k, 4, 4], 0.0))
+    x = states.state(sel)
+    sig_v = np.sqrt(states.vel_var[sel])
     use = ((ev.z[sel, 2] < 0.0) & (x[:, 2] >= params[kn._DRAGH])
            & (sig_v < max_velocity_sigma_m_s))
     if use.sum() < min_events:
@@ -251,40 +234,49 @@ def run_ekf(flight: Any, config: EkfConfig | None = None, *, smooth: bool = True
     total = passes * n + (n if smooth else 0)
     report = progress or (lambda done, tot: None)
     report(0, total)
-    for it in range(passes):
-        out = _forward(backend, init, params, imu, ev, lambda d, it=it: report(it * n + d, total))
-        if it < cfg.noise_adaptation_iterations:
-            params = _adapt_noise(params, ev, out[5], out[4])
-            if it == 0 and cfg.mag_vector and cfg.mag_refine_field:
-                params = refine_mag_field(params, ev, out[0], out[1], out[5])
-        elif learn and it == passes - 2:
-            params, drag_msg = learn_drag(params, ev, out[0], out[1])
-    x_hist, P_hist, infl, innov, nis, status = out
-    finite = bool(np.isfinite(x_hist).all() and np.isfinite(P_hist).all())
-    filtered = _trajectory(t, gyro, x_hist, P_hist, smoothed=False)
     truth = topics.get("/ground_truth")
     has_truth = truth is not None and len(truth) > 1
+    # ground truth on the IMU time base: the per-sample NEES is evaluated segment by segment
+    if has_truth:
+        truth_t, valid = truth_on_time_base(truth, t)
+    else:
+        truth_t, valid = None, np.zeros(n, bool)
+    filt_buf = TrajectoryBuffer(n, truth_t)
+    for it in range(passes):
+        last = it == passes - 1
+        fwd, full = _forward(backend, init, params, imu, ev,
+                             lambda d, it=it: report(it * n + d, total),
+                             output=filt_buf if last else None, checkpoints=last and smooth)
+        if it < cfg.noise_adaptation_iterations:
+            params = _adapt_noise(params, ev, fwd.status, fwd.nis)
+            if it == 0 and cfg.mag_vector and cfg.mag_refine_field:
+                params = refine_mag_field(params, ev, fwd.states, fwd.status)
+        elif learn and it == passes - 2:
+            params, drag_msg = learn_drag(params, ev, fwd.states)
+    innov, nis, status = fwd.innov, fwd.nis, fwd.status
+    finite = fwd.finite
+    filtered = filt_buf.trajectory(t, gyro, smoothed=False)
     nees: dict = {}
     acc: dict = {}
     if has_truth and finite:
-        nees["filtered"] = nees_against_truth(filtered, _blocks(P_hist), truth,
-                                              probability=cfg.nis_probability)
+        nees["filtered"] = nees_summary(filt_buf.nees, valid, probability=cfg.nis_probability)
         acc["filtered"] = accuracy_against_truth(filtered, truth, airborne_height_m)
     states = filtered
     if smooth and finite:
-        xs, Ps = x_hist, P_hist  # smoothed in place
-        if backend == "numba":
-            for k_hi in range(n - 1, 0, -_CHUNK):
-                k_lo = max(0, k_hi - _CHUNK)
-                kn.backward_pass(t, gyro, accel, imu.q_shock, params, xs, Ps, infl, k_hi, k_lo)
-                report(passes * n + (n - k_lo), total)
-        else:
+        smooth_buf = TrajectoryBuffer(n, truth_t)
+        if full is None:  # compiled: segments re-filtered from the checkpoints
+            smooth_stream(fwd, imu, ev, params, smooth_buf, segment=_CHUNK,
+                          report=lambda d: report(passes * n + d, total))
+        else:  # the filterpy reference: a NumPy RTS pass over the full histories
+            xs, Ps, infl = full
             ref.backward_reference(t, gyro, accel, imu.q_shock, params, xs, Ps, infl)
+            smooth_buf.write(0, xs, Ps)
+            del xs, Ps, full
         report(total, total)
-        states = _trajectory(t, gyro, xs, Ps, smoothed=True)
-        if has_truth and np.isfinite(xs).all():
-            nees["smoothed"] = nees_against_truth(states, _blocks(Ps), truth,
-                                                  probability=cfg.nis_probability)
+        states = smooth_buf.trajectory(t, gyro, smoothed=True)
+        if has_truth and np.isfinite(smooth_buf.x).all():
+            nees["smoothed"] = nees_summary(smooth_buf.nees, valid,
+                                            probability=cfg.nis_probability)
             acc["smoothed"] = accuracy_against_truth(states, truth, airborne_height_m)
     innovations = {}
     consistency = {}

@@ -15,6 +15,8 @@ from taqs.estimation._rotation import quat_from_euler_zyx
 __all__ = [
     "accuracy_against_truth",
     "nees_against_truth",
+    "nees_summary",
+    "nees_values",
     "sensor_consistency",
     "truth_on_time_base",
 ]
@@ -67,18 +69,56 @@ def truth_on_time_base(truth: pd.DataFrame, t_s: np.ndarray) -> tuple[np.ndarray
 
 def _errors(traj: StateTrajectory, truth: np.ndarray) -> np.ndarray:
     """Error states (N, 9): truth (-) estimate for position, velocity, attitude (body side)."""
-    n = traj.t_s.size
+    return _errors_of(traj.position_m_W, traj.velocity_m_s_W, traj.quaternion_WB, truth)
+
+
+def _errors_of(position_m_W: np.ndarray, velocity_m_s_W: np.ndarray, quaternion_WB: np.ndarray,
+               truth: np.ndarray) -> np.ndarray:
+    n = position_m_W.shape[0]
     d = np.empty((n, 9))
     xe = np.zeros(16)
     xt = np.zeros(16)
     for k in range(n):
-        xe[0:3] = traj.position_m_W[k]
-        xe[3:6] = traj.velocity_m_s_W[k]
-        xe[6:10] = traj.quaternion_WB[k]
+        xe[0:3] = position_m_W[k]
+        xe[3:6] = velocity_m_s_W[k]
+        xe[6:10] = quaternion_WB[k]
         xt[0:6] = truth[k, 0:6]
         xt[6:10] = quat_from_euler_zyx(truth[k, 6], truth[k, 7], truth[k, 8])
         d[k] = difference(xt, xe)[0:9]
     return d
+
+
+def nees_values(position_m_W: np.ndarray, velocity_m_s_W: np.ndarray, quaternion_WB: np.ndarray,
+                cov_blocks: np.ndarray, truth: np.ndarray) -> np.ndarray:
+    """Per-sample NEES (N, 3) of the position, velocity and attitude blocks.
+
+    ``position_m_W``, ``velocity_m_s_W`` (N, 3) W, ``quaternion_WB`` (N, 4) the estimate;
+    ``cov_blocks`` (N, 3, 3, 3) its covariance blocks; ``truth`` (N, 9)
+    :func:`truth_on_time_base` rows (NaN rows give NaN). Rows are independent, so a flight can
+    be evaluated in pieces (the bounded-memory smoother does).
+    """
+    d = _errors_of(position_m_W, velocity_m_s_W, quaternion_WB, truth)
+    out = np.empty((d.shape[0], 3))
+    for b in range(3):
+        e = d[:, 3 * b: 3 * b + 3]
+        out[:, b] = np.einsum("ni,ni->n", e,
+                              np.linalg.solve(cov_blocks[:, b], e[:, :, None])[:, :, 0])
+    return out
+
+
+def nees_summary(nees: np.ndarray, use: np.ndarray,
+                 probability: float = 0.95) -> dict[str, NeesSummary]:
+    """:class:`NeesSummary` per block from per-sample NEES ``nees`` (N, 3) over rows ``use``."""
+    lo, hi = chi2.ppf((1 - probability) / 2, 3), chi2.ppf(1 - (1 - probability) / 2, 3)
+    out: dict[str, NeesSummary] = {}
+    for b, name in enumerate(("position", "velocity", "attitude")):
+        v = nees[use, b]
+        if v.shape[0] == 0:
+            out[name] = NeesSummary(name, 0, float("nan"), float("nan"), (lo, hi))
+            continue
+        out[name] = NeesSummary(name, int(v.shape[0]), float(v.mean()),
+                                float(((v >= lo) & (v <= hi)).mean()), (float(lo), float(hi)))
+    return out
 
 
 def nees_against_truth(traj: StateTrajectory, cov_blocks: np.ndarray, truth: pd.DataFrame,
@@ -96,19 +136,9 @@ def nees_against_truth(traj: StateTrajectory, cov_blocks: np.ndarray, truth: pd.
     """
     tr, valid = truth_on_time_base(truth, traj.t_s)
     use = valid if mask is None else (valid & mask)
-    d = _errors(traj, tr)
-    lo, hi = chi2.ppf((1 - probability) / 2, 3), chi2.ppf(1 - (1 - probability) / 2, 3)
-    out: dict[str, NeesSummary] = {}
-    for b, name in enumerate(("position", "velocity", "attitude")):
-        e = d[use, 3 * b: 3 * b + 3]
-        C = cov_blocks[use, b]
-        if e.shape[0] == 0:
-            out[name] = NeesSummary(name, 0, float("nan"), float("nan"), (lo, hi))
-            continue
-        nees = np.einsum("ni,ni->n", e, np.linalg.solve(C, e[:, :, None])[:, :, 0])
-        out[name] = NeesSummary(name, int(e.shape[0]), float(nees.mean()),
-                                float(((nees >= lo) & (nees <= hi)).mean()), (float(lo), float(hi)))
-    return out
+    nees = nees_values(traj.position_m_W[use], traj.velocity_m_s_W[use],
+                       traj.quaternion_WB[use], cov_blocks[use], tr[use])
+    return nees_summary(nees, np.ones(nees.shape[0], bool), probability)
 
 
 def accuracy_against_truth(traj: StateTrajectory, truth: pd.DataFrame,

@@ -1,0 +1,278 @@
+"""Bounded-memory forward filter and RTS smoother: checkpoints instead of histories.
+
+The fixed-interval RTS pass needs, at each IMU step ``k``, the filtered state and covariance
+of that step. Storing them for the whole flight costs 1,928 bytes per IMU sample (16 + 225
+float64): 6.9 GB for an hour at 1 kHz. Here the forward pass keeps only
+
+* a *checkpoint* every ``segment`` IMU samples: the state, covariance, next event and
+  rejection counters the compiled pass resumes from (about 2 kB per checkpoint);
+* what the result is made of (the filtered trajectory, per-event innovations) and, for the
+  calibration passes, the few per-event quantities the noise and model learning read.
+
+The backward pass walks the segments from the end: it re-runs the forward kernel over one
+segment from its checkpoint into a segment-sized buffer (the same compiled code on the same
+inputs: bit-identical states), replaces the buffer's last row by the smoothed state that
+closes the segment, and runs the compiled RTS kernel over it. Memory grows with the flight
+only by the outputs; the price is one more forward pass (the smoother's recomputation).
+
+The kernels are unchanged and index their arrays absolutely; a segment is handed to them as
+contiguous slices (IMU arrays from one sample before the segment, event arrays re-based), so
+no new kernel signature (nor compilation) is needed.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from taqs.estimation import _kernels as kn
+from taqs.estimation._consistency import nees_values
+from taqs.estimation._result import StateTrajectory
+from taqs.estimation._rotation import euler_zyx_from_quaternions
+
+__all__ = ["SEGMENT", "EventStates", "ForwardResult", "TrajectoryBuffer", "forward_stream",
+           "smooth_stream"]
+
+#: IMU samples per segment (checkpoint spacing and buffer length: 4097 x 1,928 B = 7.9 MB)
+SEGMENT = 4096
+
+#: event kinds whose filter state the calibration passes read (magnetic field, drag)
+_STATE_KINDS = (kn.MAG, kn.MAG_VECTOR, kn.DRAG)
+
+
+@dataclass
+class TrajectoryBuffer:
+    """The output arrays of one trajectory (N rows), filled segment by segment.
+
+    ``nees`` (N, 3) holds the per-sample NEES of the position, velocity and attitude blocks
+    when ground truth ``truth`` (N, 9, on the IMU time base) is given, else it is empty.
+    """
+
+    n: int
+    truth: np.ndarray | None = None
+    x: np.ndarray = field(init=False)
+    sigma: np.ndarray = field(init=False)
+    nees: np.ndarray = field(init=False)
+
+    def __post_init__(self) -> None:
+        self.x = np.empty((self.n, 16))
+        self.sigma = np.empty((self.n, 15))
+        self.nees = np.empty((self.n if self.truth is not None else 0, 3))
+
+    def write(self, k0: int, x: np.ndarray, P: np.ndarray) -> None:
+        """Rows ``k0 .. k0 + len(x)`` from states ``x`` (L, 16) and covariances ``P`` (L, 15, 15)."""
+        k1 = k0 + x.shape[0]
+        self.x[k0:k1] = x
+        self.sigma[k0:k1] = np.sqrt(np.maximum(np.einsum("nii->ni", P), 0.0))
+        if self.truth is not None and not (np.isfinite(x).all() and np.isfinite(P).all()):
+            self.nees[k0:k1] = np.nan  # a diverged filter: no NEES (nor a singular solve)
+        elif self.truth is not None:
+            blocks = np.stack([P[:, 0:3, 0:3], P[:, 3:6, 3:6], P[:, 6:9, 6:9]], axis=1)
+            self.nees[k0:k1] = nees_values(x[:, 0:3], x[:, 3:6], x[:, 6:10], blocks,
+                                           self.truth[k0:k1])
+
+    def trajectory(self, t: np.ndarray, gyro: np.ndarray, smoothed: bool) -> StateTrajectory:
+        """The :class:`StateTrajectory` of the buffer (the arrays are handed over, not copied)."""
+        x = self.x
+        q = x[:, 6:10]
+        return StateTrajectory(t_s=t, position_m_W=x[:, 0:3], velocity_m_s_W=x[:, 3:6],
+                               quaternion_WB=q, euler_rad=euler_zyx_from_quaternions(q),
+                               body_rates_rad_s=gyro - x[:, 10:13],
+                               gyro_bias_rad_s=x[:, 10:13], accel_bias_m_s2=x[:, 13:16],
+                               sigma=self.sigma, smoothed=smoothed)
+
+
+@dataclass
+class EventStates:
+    """What the calibration steps read of the filter at the events (M events).
+
+    ``x`` (M, 16) the state after the updates of the event's IMU step, filled only for the
+    magnetometer and drag events (NaN elsewhere is not stored: rows of other kinds are
+    absent and ``row`` maps an event to its row, -1 if none); ``tilt_var`` (M,)
+    ``max(P66, 0) + max(P77, 0)`` (rad^2) and ``vel_var`` (M,) ``max(P33, 0) + max(P44, 0)``
+    (m^2/s^2), NaN for the events of other kinds.
+    """
+
+    row: np.ndarray
+    x: np.ndarray
+    tilt_var: np.ndarray
+    vel_var: np.ndarray
+
+    @classmethod
+    def empty(cls, kind: np.ndarray) -> EventStates:
+        sel = np.isin(kind, _STATE_KINDS)
+        row = np.full(kind.size, -1, np.int64)
+        row[sel] = np.arange(int(sel.sum()))
+        return cls(row=row, x=np.full((int(sel.sum()), 16), np.nan),
+                   tilt_var=np.full(kind.size, np.nan), vel_var=np.full(kind.size, np.nan))
+
+    def write(self, e0: int, k_local: np.ndarray, x: np.ndarray, P: np.ndarray) -> None:
+        """Events ``e0 .. e0 + len(k_local)`` at buffer rows ``k_local``."""
+        idx = np.arange(e0, e0 + k_local.size)
+        keep = self.row[idx] >= 0
+        idx, kl = idx[keep], k_local[keep]
+        if idx.size == 0:
+            return
+        self.x[self.row[idx]] = x[kl]
+        self.tilt_var[idx] = np.maximum(P[kl, 6, 6], 0.0) + np.maximum(P[kl, 7, 7], 0.0)
+        self.vel_var[idx] = np.maximum(P[kl, 3, 3], 0.0) + np.maximum(P[kl, 4, 4], 0.0)
+
+    def state(self, e: np.ndarray) -> np.ndarray:
+        """States (len(e), 16) at events ``e`` (all of a stored kind)."""
+        return self.x[self.row[e]]
+
+
+@dataclass
+class _Checkpoint:
+    """Where the forward kernel resumes at IMU index ``k``: the state after step ``k - 1``."""
+
+    k: int
+    x: np.ndarray
+    P: np.ndarray
+    e: int
+    consec: np.ndarray
+
+
+@dataclass
+class ForwardResult:
+    """One forward pass: per-event ``innov`` (M, 3), ``nis`` (M,), ``status`` (M,); the event
+    states for calibration; ``finite`` whether every state and covariance was finite;
+    ``checkpoints`` (for the smoother) and ``x_last``, ``P_last`` (the state at N - 1)."""
+
+    innov: np.ndarray
+    nis: np.ndarray
+    status: np.ndarray
+    states: EventStates
+    finite: bool
+    checkpoints: list[_Checkpoint]
+    x_last: np.ndarray
+    P_last: np.ndarray
+
+
+class _Workspace:
+    """Segment-sized buffers the kernels write into (reused across segments and passes)."""
+
+    def __init__(self, rows: int) -> None:
+        self.x = np.empty((rows, 16))
+        self.P = np.empty((rows, 15, 15))
+        self.infl = np.ones(rows)
+
+
+def _run_segment(ws: _Workspace, x: np.ndarray, P: np.ndarray, e: int, consec: np.ndarray,
+                 imu, ev, params: np.ndarray, k0: int, k1: int,
+                 innov: np.ndarray, nis: np.ndarray, status: np.ndarray):
+    """The compiled forward pass over IMU steps ``k0 <= k < k1`` into the workspace.
+
+    Buffer row ``k - base`` holds step ``k`` (``base = max(k0 - 1, 0)``: the kernel reads the
+    IMU interval ending at ``k0``). Returns ``(x, P, e, base)`` after step ``k1 - 1``.
+    """
+    base = max(k0 - 1, 0)
+    e1 = int(np.searchsorted(ev.k, k1, side="left"))
+    L = k1 - base
+    x, P, e_loc = kn.forward_pass(
+        x, P, imu.t_s[base:k1], imu.gyro_rad_s[base:k1], imu.accel_m_s2[base:k1],
+        imu.q_shock[base:k1], ev.k[e:e1] - base, ev.kind[e:e1], ev.z[e:e1], ev.aux[e:e1],
+        params, k0 - base, k1 - base, 0, consec, ws.x[:L], ws.P[:L], ws.infl[:L],
+        innov[e:e1], nis[e:e1], status[e:e1])
+    return x, P, e + int(e_loc), base
+
+
+def forward_stream(x0: np.ndarray, P0: np.ndarray, imu, ev, params: np.ndarray, *,
+                   output: TrajectoryBuffer | None = None, checkpoints: bool = False,
+                   segment: int = SEGMENT,
+                   report: Callable[[int], None] = lambda done: None) -> ForwardResult:
+    """One forward pass of the compiled filter without a per-sample history.
+
+    Parameters
+    ----------
+    x0 : (16,) initial state; P0 : (15, 15) its covariance.
+    imu : events.ImuData; ev : events.EventData; params : kernels.pack_params layout.
+    output : the filtered trajectory is written here when given.
+    checkpoints : keep a checkpoint every ``segment`` samples (for :func:`smooth_stream`).
+    report : called with the IMU samples processed.
+    """
+    n, m = imu.t_s.size, ev.k.size
+    innov = np.full((m, 3), np.nan)
+    nis = np.full(m, np.nan)
+    status = np.zeros(m, np.int64)
+    states = EventStates.empty(ev.kind)
+    consec = np.zeros(len(kn.SENSOR_NAMES))
+    ws = _Workspace(segment + 1)
+    x, P, e = x0.copy(), P0.copy(), 0
+    cks: list[_Checkpoint] = []
+    finite = True
+    for k0 in range(0, n, segment):
+        k1 = min(n, k0 + segment)
+        if checkpoints:
+            cks.append(_Checkpoint(k0, x.copy(), P.copy(), e, consec.copy()))
+        e_start = e
+        x, P, e, base = _run_segment(ws, x, P, e, consec, imu, ev, params, k0, k1, innov, nis,
+                                     status)
+        lo, hi = k0 - base, k1 - base
+        xs, Ps = ws.x[lo:hi], ws.P[lo:hi]
+        finite = finite and bool(np.isfinite(xs).all() and np.isfinite(Ps).all())
+        states.write(e_start, ev.k[e_start:e] - base, ws.x, ws.P)
+        if output is not None:
+            output.write(k0, xs, Ps)
+        report(k1)
+    return ForwardResult(innov=innov, nis=nis, status=status, states=states, finite=finite,
+                         checkpoints=cks, x_last=x, P_last=P)
+
+
+def smooth_stream(fwd: ForwardResult, imu, ev, params: np.ndarray, output: TrajectoryBuffer,
+                  *, segment: int = SEGMENT,
+                  report: Callable[[int], None] = lambda done: None) -> None:
+    """The RTS backward pass over the checkpointed forward pass ``fwd``, written to ``output``.
+
+    Each segment ``[k_lo, k_hi]`` (``k_hi`` the first sample of the next one, or N - 1) is
+    re-filtered from its checkpoint into the workspace (step ``k_hi`` included: its
+    re-acquisition inflation is process noise of the step into it); row ``k_hi`` is then
+    replaced by the smoothed state there and :func:`kernels.backward_pass` smooths the rest.
+    ``report`` gets the samples smoothed so far.
+    """
+    n = imu.t_s.size
+    if not fwd.checkpoints:
+        raise ValueError("smooth_stream needs a forward pass run with checkpoints=True")
+    ws = _Workspace(segment + 2)
+    scratch_innov = np.empty((0, 3))
+    xs_hi, Ps_hi = fwd.x_last.copy(), fwd.P_last.copy()  # smoothed = filtered at N - 1
+    output.write(n - 1, xs_hi[None], Ps_hi[None])
+    k_hi = n - 1
+    for ck in reversed(fwd.checkpoints):
+        k_lo = ck.k
+        if k_lo >= k_hi:
+            continue
+        e1 = int(np.searchsorted(ev.k, k_hi + 1, side="left"))
+        m_seg = e1 - ck.e
+        if scratch_innov.shape[0] < m_seg:
+            scratch_innov = np.empty((m_seg, 3))
+        innov = scratch_innov[:m_seg]
+        nis = np.empty(m_seg)
+        status = np.empty(m_seg, np.int64)
+        base = max(k_lo - 1, 0)
+        # re-filter [k_lo, k_hi]; the kernel sees event indices re-based to the checkpoint
+        seg_ev = _Shifted(ev, ck.e)
+        _run_segment(ws, ck.x.copy(), ck.P.copy(), 0, ck.consec.copy(), imu, seg_ev, params,
+                     k_lo, k_hi + 1, innov, nis, status)
+        lo, hi = k_lo - base, k_hi - base
+        ws.x[hi] = xs_hi
+        ws.P[hi] = Ps_hi
+        kn.backward_pass(imu.t_s[base:k_hi + 1], imu.gyro_rad_s[base:k_hi + 1],
+                         imu.accel_m_s2[base:k_hi + 1], imu.q_shock[base:k_hi + 1], params,
+                         ws.x[:hi + 1], ws.P[:hi + 1], ws.infl[:hi + 1], hi, lo)
+        output.write(k_lo, ws.x[lo:hi], ws.P[lo:hi])
+        xs_hi, Ps_hi = ws.x[lo].copy(), ws.P[lo].copy()
+        k_hi = k_lo
+        report(n - k_lo)
+
+
+class _Shifted:
+    """The events from index ``e0`` on (views), so a segment's kernel call starts at event 0."""
+
+    def __init__(self, ev, e0: int) -> None:
+        self.k = ev.k[e0:]
+        self.kind = ev.kind[e0:]
+        self.z = ev.z[e0:]
+        self.aux = ev.aux[e0:]

@@ -1,0 +1,78 @@
+"""The bounded-memory smoother against the full-history RTS pass it replaces.
+
+The checkpointed pass re-runs the same compiled forward kernel over each segment from its
+checkpoint, on the same inputs, so it must reproduce the full-history pass exactly (bit for
+bit: no tolerance). Segments of 97 samples make the 6 s peer segment (600 samples at 100 Hz)
+cross many segment boundaries, re-acquisitions and events included.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from taqs.estimation import EkfConfig
+from taqs.estimation import _kernels as kn
+from taqs.estimation._events import build_events, imu_from_table, initial_state
+from taqs.estimation._smoother import TrajectoryBuffer, forward_stream, smooth_stream
+
+
+@pytest.fixture(scope="module")
+def segment(peer_ros2):
+    from taqs.flightlog import read_flight
+
+    flight = read_flight(peer_ros2)
+    return {k: v.loc[v.index < 6.0] for k, v in flight.topics.items()}
+
+
+def _full(imu, init, ev, params):
+    t, g, a, qs = imu.t_s, imu.gyro_rad_s, imu.accel_m_s2, imu.q_shock
+    n, m = t.size, ev.k.size
+    xk, Pk = np.empty((n, 16)), np.empty((n, 15, 15))
+    yk, nk, sk = np.full((m, 3), np.nan), np.full(m, np.nan), np.zeros(m, np.int64)
+    ik = np.ones(n)
+    kn.forward_pass(init.x0.copy(), init.P0.copy(), t, g, a, qs, ev.k, ev.kind, ev.z, ev.aux,
+                    params, 0, n, 0, np.zeros(len(kn.SENSOR_NAMES)), xk, Pk, ik, yk, nk, sk)
+    xf, Pf = xk.copy(), Pk.copy()
+    kn.backward_pass(t, g, a, qs, params, xk, Pk, ik, n - 1, 0)
+    return xf, Pf, xk, Pk, yk, nk, sk
+
+
+@pytest.mark.parametrize("seg", [97, 4096])
+def test_checkpointed_smoother_equals_the_full_history_pass(segment, seg) -> None:
+    cfg = EkfConfig()
+    imu = imu_from_table(segment["/imu"], cfg)
+    init = initial_state(imu, segment.get("/mag"), segment.get("/sonar"), cfg)
+    ev = build_events(segment, imu, cfg)
+    params = kn.pack_params(cfg, init.declination_rad)
+    xf, Pf, xs, Ps, yk, nk, sk = _full(imu, init, ev, params)
+    filt, smooth = TrajectoryBuffer(imu.t_s.size), TrajectoryBuffer(imu.t_s.size)
+    done: list[int] = []
+    fwd = forward_stream(init.x0, init.P0, imu, ev, params, output=filt, checkpoints=True,
+                         segment=seg)
+    smooth_stream(fwd, imu, ev, params, smooth, segment=seg, report=done.append)
+    assert len(fwd.checkpoints) == -(-imu.t_s.size // seg) and done[-1] == imu.t_s.size
+    sig = lambda P: np.sqrt(np.maximum(np.einsum("nii->ni", P), 0.0))
+    np.testing.assert_array_equal(filt.x, xf)
+    np.testing.assert_array_equal(filt.sigma, sig(Pf))
+    np.testing.assert_array_equal(smooth.x, xs)
+    np.testing.assert_array_equal(smooth.sigma, sig(Ps))
+    np.testing.assert_array_equal(fwd.innov, yk)
+    np.testing.assert_array_equal(fwd.nis, nk)
+    np.testing.assert_array_equal(fwd.status, sk)
+    # what the calibration steps read at the magnetometer events
+    mag = np.flatnonzero(ev.kind == kn.MAG)
+    np.testing.assert_array_equal(fwd.states.state(mag), xf[ev.k[mag]])
+    np.testing.assert_array_equal(fwd.states.tilt_var[mag],
+                                  np.maximum(Pf[ev.k[mag], 6, 6], 0) + np.maximum(Pf[ev.k[mag], 7, 7], 0))
+
+
+def test_smoothing_needs_checkpoints(segment) -> None:
+    cfg = EkfConfig()
+    imu = imu_from_table(segment["/imu"], cfg)
+    init = initial_state(imu, segment.get("/mag"), segment.get("/sonar"), cfg)
+    ev = build_events(segment, imu, cfg)
+    params = kn.pack_params(cfg, init.declination_rad)
+    fwd = forward_stream(init.x0, init.P0, imu, ev, params)
+    with pytest.raises(ValueError, match="checkpoints"):
+        smooth_stream(fwd, imu, ev, params, TrajectoryBuffer(imu.t_s.size))
