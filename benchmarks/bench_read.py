@@ -130,6 +130,13 @@ def main(argv: list[str]) -> None:
                     json.loads(m.data)
 
         t_json_raw = _best(json_each, 1)
+        from taqs.flightlog import _jsonfast as jsonfast
+
+        jsonfast.FAST_PATH = False  # the generic path (pyarrow's JSON reader), same run
+        try:
+            t_json_generic = _best(lambda: flightlog.read_flight(paths["json"]), repeat)
+        finally:
+            jsonfast.FAST_PATH = True
         rate = n_msgs / t_ros2
         rows += [
             Row("read_flight ros2", rate, "msg/s", "mcap iter_messages (raw)", n_msgs / t_raw,
@@ -137,7 +144,12 @@ def main(argv: list[str]) -> None:
             Row("read_flight ros2", rate, "msg/s", "mcap_ros2 iter_decoded_messages",
                 n_msgs / t_dec, target="~40x"),
             Row("read_flight json", n_msgs / t_json, "msg/s",
-                "mcap iter_messages + json.loads each", n_msgs / t_json_raw),
+                "mcap iter_messages + json.loads each", n_msgs / t_json_raw,
+                target=">= 0.6e6 msg/s and >= 10x"),
+            Row("read_flight json (fixed-layout fast path)", n_msgs / t_json, "msg/s",
+                "read_flight json, generic path (pyarrow reader)", n_msgs / t_json_generic),
+            Row("read_flight json", n_msgs / t_json, "msg/s", "read_flight ros2 (cdr)",
+                rate, target="cdr speed"),
         ]
         for enc, topics in (("ros2", None), ("ros2", ["/imu"]), ("json", None)):
             res = subprocess.run([sys.executable, "-c", _MEM_SCRIPT, str(paths[enc]),

@@ -23,6 +23,7 @@ import numpy as np
 from numba import njit
 
 from taqs.flightlog._cdr import DecodedChannel
+from taqs.flightlog._jsonfast import decode_fixed_layout
 from taqs.flightlog._mcap_scan import ChannelPayloads
 from taqs.flightlog._msgdef import PRIMITIVES, MessageType
 
@@ -197,7 +198,9 @@ def _decode_arrow(mtype: MessageType, pay: ChannelPayloads) -> DecodedChannel | 
 def decode_channel(mtype: MessageType, pay: ChannelPayloads) -> DecodedChannel:
     """Decode every JSON payload of a channel into ``mtype``'s columns."""
     n = len(pay)
-    fast = _decode_arrow(mtype, pay) if n else None
+    fast = decode_fixed_layout(mtype, pay) if n else None  # one compiled scan per channel
+    if fast is None and n:
+        fast = _decode_arrow(mtype, pay)
     if fast is not None:
         return fast
     raw = _payload_list(pay)

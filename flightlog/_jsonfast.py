@@ -1,0 +1,385 @@
+"""A fixed-layout fast path for the profile's JSON: one compiled scan per channel.
+
+A recorder writes every message of a channel from one template (this project's writer, the
+TAQS peer recorder, most ROS bridges): the same keys in the same order, only the numbers
+change. The first payload is parsed in Python into that template -- the literal text between
+the scalar values and the field path of each value -- and a numba kernel then walks every
+payload of the channel, checks each literal byte for byte and parses the values in place.
+
+Numbers are parsed exactly. A decimal mantissa of at most 2^53 with a power of ten within
+10^+-22 takes Clinger's fast path (both are exact doubles: one correctly rounded multiply or
+divide, in the kernel); the other floats (17-digit round-trip reprs, large exponents) are
+copied out and converted in one pyarrow cast (C++ fast_float, correctly rounded). The result
+is bit-identical to ``json.loads``.
+
+Anything irregular returns ``None`` and the caller uses the generic path
+(:mod:`flightlog.jsoncodec`), which decides what the value means: a layout that differs
+from the first message (a changed string, a missing key, whitespace, arrays of another
+length), ``null``, ``NaN``, a float where an integer belongs, an integer of more than 18
+digits, a float that overflows to inf, a stamp outside 1970..2262 or a nanosecond field out
+of range, a wanted string field, an integer out of its type's range.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+from numba import njit
+
+from taqs.flightlog._cdr import DecodedChannel
+from taqs.flightlog._mcap_scan import ChannelPayloads
+from taqs.flightlog._msgdef import PRIMITIVES, MessageType
+
+__all__ = ["decode_fixed_layout"]
+
+Steps = tuple[tuple[str, int | None], ...]
+
+# slot kinds: a number not read, a float, an integer, a bool not read, a bool
+_SKIP_NUM, _FLOAT, _INT, _SKIP_BOOL, _BOOL = range(5)
+
+#: switch for benchmarks (the generic path measured in the same run); not a user option
+FAST_PATH = True
+
+#: 10^0 .. 10^22, each an exact double
+_POW10 = np.array([float(10**i) for i in range(23)])
+
+
+class _Irregular(Exception):
+    """The first payload is not a template this path handles."""
+
+
+def _template(doc: bytes) -> tuple[list[bytes], list[tuple[Steps, str]]]:
+    """Literal segments (one more than the slots) and each slot's (path, token kind)."""
+    pos = 0
+    lits: list[bytes] = []
+    slots: list[tuple[Steps, str]] = []
+    lit_start = 0
+    n = len(doc)
+
+    def value(path: Steps) -> None:
+        nonlocal pos, lit_start
+        if pos >= n:
+            raise _Irregular
+        c = doc[pos]
+        if c == ord("{"):
+            pos += 1
+            if doc[pos:pos + 1] == b"}":
+                pos += 1
+                return
+            while True:
+                if doc[pos:pos + 1] != b'"':
+                    raise _Irregular
+                end = doc.index(b'"', pos + 1)
+                key = doc[pos + 1:end]
+                if b"\\" in key:
+                    raise _Irregular
+                pos = end + 1
+                if doc[pos:pos + 1] != b":":
+                    raise _Irregular
+                pos += 1
+                value(path + ((key.decode(), None),))
+                if doc[pos:pos + 1] == b",":
+                    pos += 1
+                    continue
+                if doc[pos:pos + 1] == b"}":
+                    pos += 1
+                    return
+                raise _Irregular
+        if c == ord("["):
+            pos += 1
+            if doc[pos:pos + 1] == b"]":
+                pos += 1
+                return
+            i = 0
+            while True:
+                if not path or path[-1][1] is not None:
+                    raise _Irregular  # arrays of arrays: not a profile layout
+                value(path[:-1] + ((path[-1][0], i),))
+                i += 1
+                if doc[pos:pos + 1] == b",":
+                    pos += 1
+                    continue
+                if doc[pos:pos + 1] == b"]":
+                    pos += 1
+                    return
+                raise _Irregular
+        if c == ord('"'):
+            end = doc.index(b'"', pos + 1)
+            if b"\\" in doc[pos:end]:
+                raise _Irregular
+            pos = end + 1  # a string stays literal text (it must not change)
+            return
+        if doc.startswith(b"true", pos) or doc.startswith(b"false", pos):
+            lits.append(doc[lit_start:pos])
+            slots.append((path, "bool"))
+            pos += 4 if doc[pos] == ord("t") else 5
+            lit_start = pos
+            return
+        if c in b"-0123456789":
+            end = pos
+            while end < n and doc[end] in b"+-.eE0123456789":
+                end += 1
+            lits.append(doc[lit_start:pos])
+            slots.append((path, "number"))
+            pos = end
+            lit_start = pos
+            return
+        raise _Irregular  # null, NaN, whitespace: the generic path
+
+    try:
+        value(())
+    except (ValueError, IndexError):
+        raise _Irregular from None
+    if pos != n:
+        raise _Irregular
+    lits.append(doc[lit_start:])
+    return lits, slots
+
+
+@njit(cache=True, nogil=True)
+def _scan(data, starts, lengths, lit, lit_off, kinds, out_col, n_float, n_int,
+          fvals, ivals, slow, sbuf):  # pragma: no cover - compiled; tested through decode
+    """Walk every payload against the template; returns the number of slow floats, or -1
+    when a payload does not fit (the caller then uses the generic path).
+
+    ``fvals`` (n, n_float) and ``ivals`` (n, n_int) receive the wanted values (bools as 0/1
+    in ``ivals``); ``slow`` (cap, 4) rows ``(message, column, token start, token end)`` of
+    the floats left to a full parser (their text copied into ``sbuf``, back to back: row
+    ``i`` ends at ``slow[i, 3]``). ``kinds``/``out_col`` per slot.
+    """
+    n_slots = kinds.size
+    n_slow = 0
+    q = 0
+    for m in range(starts.size):
+        p = starts[m]
+        end = p + lengths[m]
+        for s in range(n_slots + 1):
+            a, b = lit_off[s], lit_off[s + 1]
+            if p + (b - a) > end:
+                return -1
+            for j in range(b - a):
+                if data[p + j] != lit[a + j]:
+                    return -1
+            p += b - a
+            if s == n_slots:
+                break
+            k = kinds[s]
+            if k == 3 or k == 4:  # bool
+                if p + 4 <= end and data[p] == 116 and data[p + 1] == 114 \
+                        and data[p + 2] == 117 and data[p + 3] == 101:
+                    v = 1
+                    p += 4
+                elif p + 5 <= end and data[p] == 102 and data[p + 1] == 97 \
+                        and data[p + 2] == 108 and data[p + 3] == 115 and data[p + 4] == 101:
+                    v = 0
+                    p += 5
+                else:
+                    return -1
+                if k == 4:
+                    ivals[m, out_col[s]] = v
+                continue
+            # a JSON number: -?(0|[1-9][0-9]*)(.[0-9]+)?([eE][+-]?[0-9]+)?
+            t0 = p
+            neg = False
+            if p < end and data[p] == 45:
+                neg = True
+                p += 1
+            mant = 0
+            nd = 0  # significant digits in mant (leading zeros not counted)
+            d0 = p
+            while p < end and 48 <= data[p] <= 57:
+                if mant != 0 or data[p] != 48:
+                    nd += 1
+                if nd <= 18:
+                    mant = mant * 10 + (data[p] - 48)
+                p += 1
+            n_int_digits = p - d0
+            if n_int_digits == 0 or (n_int_digits > 1 and data[d0] == 48):
+                return -1
+            frac = 0
+            is_float = False
+            if p < end and data[p] == 46:
+                is_float = True
+                p += 1
+                f0 = p
+                while p < end and 48 <= data[p] <= 57:
+                    if mant != 0 or data[p] != 48:
+                        nd += 1
+                    if nd <= 18:
+                        mant = mant * 10 + (data[p] - 48)
+                        frac += 1
+                    p += 1
+                if p == f0:
+                    return -1
+            exp = 0
+            if p < end and (data[p] == 101 or data[p] == 69):
+                is_float = True
+                p += 1
+                eneg = False
+                if p < end and (data[p] == 43 or data[p] == 45):
+                    eneg = data[p] == 45
+                    p += 1
+                e0 = p
+                while p < end and 48 <= data[p] <= 57:
+                    if exp < 100000:
+                        exp = exp * 10 + (data[p] - 48)
+                    p += 1
+                if p == e0:
+                    return -1
+                if eneg:
+                    exp = -exp
+            if k == 0:
+                continue
+            if k == 2:  # an integer field: plain digits, at most 18 of them
+                if is_float or nd > 18:
+                    return -1
+                ivals[m, out_col[s]] = -mant if neg else mant
+                continue
+            e10 = exp - frac
+            if nd <= 18 and mant <= 9007199254740992 and -22 <= e10 <= 22:
+                # Clinger's fast path: mant <= 2^53 and 10^|e10| are exact doubles
+                v = float(mant)
+                if e10 < 0:
+                    v = v / _POW10[-e10]
+                elif e10 > 0:
+                    v = v * _POW10[e10]
+                fvals[m, out_col[s]] = -v if neg else v
+            else:
+                if n_slow >= slow.shape[0] or q + (p - t0) > sbuf.size:
+                    return -2  # the caller retries with room for every float
+                slow[n_slow, 0] = m
+                slow[n_slow, 1] = out_col[s]
+                for j in range(p - t0):
+                    sbuf[q + j] = data[t0 + j]
+                q += p - t0
+                slow[n_slow, 3] = q
+                n_slow += 1
+        if p != end:
+            return -1
+    return n_slow
+
+
+def _parse_floats(buf: np.ndarray, ends: np.ndarray) -> np.ndarray | None:
+    """The JSON numbers ``buf[ends[i-1]:ends[i]]`` as float64, correctly rounded (pyarrow's
+    string-to-double cast: the fast_float algorithm, in C++)."""
+    import pyarrow as pa
+    import pyarrow.compute as pc
+
+    if int(ends[-1]) >= 2**31:
+        return None
+    off = np.zeros(ends.size + 1, np.int32)
+    off[1:] = ends
+    arr = pa.StringArray.from_buffers(int(ends.size), pa.py_buffer(off),
+                                      pa.py_buffer(buf[: int(ends[-1])]))
+    try:
+        return np.asarray(pc.cast(arr, pa.float64()).to_numpy(zero_copy_only=False))
+    except pa.ArrowException:
+        return None
+
+
+def _paths(mtype: MessageType) -> list[tuple[str, Steps, str]]:
+    from taqs.flightlog._jsoncodec import _steps
+
+    out: list[tuple[str, Steps, str]] = [
+        ("__sec", (("header", None), ("stamp", None), ("sec", None)), "int64"),
+        ("__nsec", (("header", None), ("stamp", None), ("nanosec", None)), "int64")]
+    out += [(c, tuple(_steps(p)), mtype.leaves[p].type) for c, p in mtype.columns]
+    return out
+
+
+def decode_fixed_layout(mtype: MessageType, pay: ChannelPayloads) -> DecodedChannel | None:
+    """Decode a channel whose payloads share the first one's layout; None if they do not
+    (or a value is one the generic path must judge, see the module docstring)."""
+    n = len(pay)
+    if n == 0 or not FAST_PATH:
+        return None
+    s0, l0 = int(pay.starts[0]), int(pay.lengths[0])
+    try:
+        lits, slots = _template(bytes(pay.data[s0:s0 + l0]))
+    except _Irregular:
+        return None
+    where = {path: i for i, (path, _) in enumerate(slots)}
+    kinds = np.full(len(slots), _SKIP_NUM, np.int64)
+    for i, (_, tok) in enumerate(slots):
+        if tok == "bool":
+            kinds[i] = _SKIP_BOOL
+    out_col = np.full(len(slots), -1, np.int64)
+    wanted = _paths(mtype)
+    n_float = n_int = 0
+    col_place: list[tuple[str, str, int]] = []  # (column, kind, index in fvals/ivals)
+    for col, steps, kind in wanted:
+        i = where.get(steps, -1)
+        if i < 0 or out_col[i] >= 0:
+            return None  # missing (or read twice): the generic path reports it
+        tok = slots[i][1]
+        if kind in ("float32", "float64"):
+            if tok != "number":
+                return None
+            kinds[i], out_col[i] = _FLOAT, n_float
+            col_place.append((col, kind, n_float))
+            n_float += 1
+        elif kind == "bool":
+            if tok != "bool":
+                return None
+            kinds[i], out_col[i] = _BOOL, n_int
+            col_place.append((col, kind, n_int))
+            n_int += 1
+        elif kind in PRIMITIVES and kind not in ("string", "wstring"):
+            if tok != "number":
+                return None
+            kinds[i], out_col[i] = _INT, n_int
+            col_place.append((col, kind, n_int))
+            n_int += 1
+        else:
+            return None  # strings: the generic path
+    lit_bytes = b"".join(lits)
+    lit = np.frombuffer(lit_bytes, np.uint8) if lit_bytes else np.zeros(0, np.uint8)
+    lit_off = np.zeros(len(lits) + 1, np.int64)
+    lit_off[1:] = np.cumsum([len(x) for x in lits])
+    fvals = np.empty((n, n_float))
+    ivals = np.zeros((n, n_int), np.int64)
+    data = np.asarray(pay.data)
+    starts = np.ascontiguousarray(pay.starts, np.int64)
+    lengths = np.ascontiguousarray(pay.lengths, np.int64)
+    slow = np.empty((max(64, n * n_float), 4), np.int64)
+    sbuf = np.empty(max(1024, int(lengths.sum()) // 2), np.uint8)
+    n_slow = _scan(data, starts, lengths, lit, lit_off, kinds, out_col, n_float, n_int,
+                   fvals, ivals, slow, sbuf)
+    if n_slow == -2:
+        sbuf = np.empty(int(lengths.sum()), np.uint8)
+        n_slow = _scan(data, starts, lengths, lit, lit_off, kinds, out_col, n_float, n_int,
+                       fvals, ivals, slow, sbuf)
+    if n_slow < 0:
+        return None
+    if n_slow:
+        v = _parse_floats(sbuf, slow[:n_slow, 3])
+        if v is None or not np.isfinite(v).all():
+            return None  # 1e999 and the like: the generic path decides
+        fvals[slow[:n_slow, 0], slow[:n_slow, 1]] = v
+    cols: dict[str, np.ndarray] = {}
+    sec = nsec = np.zeros(0, np.int64)
+    for col, kind, j in col_place:
+        if col == "__sec":
+            sec = ivals[:, j]
+        elif col == "__nsec":
+            nsec = ivals[:, j]
+        elif kind in ("float32", "float64"):
+            cols[col] = fvals[:, j].copy()
+        elif kind == "bool":
+            cols[col] = ivals[:, j].astype(bool)
+        else:
+            dt: Any = np.dtype(PRIMITIVES[kind][0])
+            info = np.iinfo(dt)
+            v = ivals[:, j]
+            if v.size and (v.min() < info.min or v.max() > info.max):
+                return None
+            cols[col] = v.astype(dt)
+    # stamps in 1970 .. 2262 (int64 nanoseconds), nanoseconds within their second
+    if (sec.min() < 0 or sec.max() > 9_223_372_035 or nsec.min() < 0
+            or nsec.max() >= 1_000_000_000):
+        return None
+    stamp = sec * 1_000_000_000 + nsec
+    if stamp.min() < 0 or (sec.max() == 9_223_372_035 and stamp.max() < 0):
+        return None
+    return DecodedChannel(stamp, cols, [], "", {}, np.arange(n))
