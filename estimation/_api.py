@@ -14,7 +14,7 @@ from taqs.estimation import _kernels as kn
 from taqs.estimation import _reference as ref
 from taqs.estimation._config import EkfConfig
 from taqs.estimation._consistency import (
-    accuracy_against_truth, nees_summary, sensor_consistency, truth_on_time_base,
+    TruthInterpolant, accuracy_against_truth, nees_summary, sensor_consistency,
 )
 from taqs.estimation._events import build_events, imu_from_table, initial_state
 from taqs.estimation._result import EstimationResult, InnovationTrace
@@ -237,11 +237,9 @@ def run_ekf(flight: Any, config: EkfConfig | None = None, *, smooth: bool = True
     truth = topics.get("/ground_truth")
     has_truth = truth is not None and len(truth) > 1
     # ground truth on the IMU time base: the per-sample NEES is evaluated segment by segment
-    if has_truth:
-        truth_t, valid = truth_on_time_base(truth, t)
-    else:
-        truth_t, valid = None, np.zeros(n, bool)
-    filt_buf = TrajectoryBuffer(n, truth_t)
+    truth_at = TruthInterpolant(truth) if has_truth else None
+    valid = truth_at.valid(t) if truth_at is not None else np.zeros(n, bool)
+    filt_buf = TrajectoryBuffer(n, truth_at, t)
     for it in range(passes):
         last = it == passes - 1
         fwd, full = _forward(backend, init, params, imu, ev,
@@ -263,7 +261,7 @@ def run_ekf(flight: Any, config: EkfConfig | None = None, *, smooth: bool = True
         acc["filtered"] = accuracy_against_truth(filtered, truth, airborne_height_m)
     states = filtered
     if smooth and finite:
-        smooth_buf = TrajectoryBuffer(n, truth_t)
+        smooth_buf = TrajectoryBuffer(n, truth_at, t)
         if full is None:  # compiled: segments re-filtered from the checkpoints
             smooth_stream(fwd, imu, ev, params, smooth_buf, segment=_CHUNK,
                           report=lambda d: report(passes * n + d, total))

@@ -13,6 +13,7 @@ from taqs.estimation._result import (
 from taqs.estimation._rotation import quat_from_euler_zyx
 
 __all__ = [
+    "TruthInterpolant",
     "accuracy_against_truth",
     "nees_against_truth",
     "nees_summary",
@@ -52,19 +53,41 @@ def truth_on_time_base(truth: pd.DataFrame, t_s: np.ndarray) -> tuple[np.ndarray
     outside the span of the rows where every column is finite are invalid; a column with no
     finite sample is NaN.
     """
-    tt_all = truth.index.to_numpy(dtype=float)
-    a_all = truth.loc[:, list(TRUTH_COLUMNS)].to_numpy(dtype=float)
-    ok = np.isfinite(a_all).all(axis=1)
-    tt = tt_all[ok]
-    out = np.full((t_s.size, 9), np.nan)
-    for i in range(9):
-        fin = np.isfinite(a_all[:, i]) & np.isfinite(tt_all)
-        if not fin.any():
-            continue
-        col = np.unwrap(a_all[fin, i]) if i == 8 else a_all[fin, i]
-        out[:, i] = np.interp(t_s, tt_all[fin], col)
-    valid = (t_s >= tt[0]) & (t_s <= tt[-1]) if tt.size else np.zeros(t_s.size, bool)
-    return out, valid
+    return TruthInterpolant(truth)(t_s)
+
+
+class TruthInterpolant:
+    """:func:`truth_on_time_base` prepared once (yaw unwrapped, finite samples per column), to
+    be evaluated on pieces of a time base: each sample's value does not depend on the piece."""
+
+    def __init__(self, truth: pd.DataFrame) -> None:
+        tt_all = truth.index.to_numpy(dtype=float)
+        a_all = truth.loc[:, list(TRUTH_COLUMNS)].to_numpy(dtype=float)
+        ok = np.isfinite(a_all).all(axis=1)
+        tt = tt_all[ok]
+        self.span_s = (float(tt[0]), float(tt[-1])) if tt.size else None
+        self.columns: list[tuple[np.ndarray, np.ndarray] | None] = []
+        for i in range(9):
+            fin = np.isfinite(a_all[:, i]) & np.isfinite(tt_all)
+            if not fin.any():
+                self.columns.append(None)
+                continue
+            col = np.unwrap(a_all[fin, i]) if i == 8 else a_all[fin, i]
+            self.columns.append((tt_all[fin], col))
+
+    def __call__(self, t_s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """``(truth (N, 9), valid (N,))`` at ``t_s`` (s)."""
+        out = np.full((t_s.size, 9), np.nan)
+        for i, c in enumerate(self.columns):
+            if c is not None:
+                out[:, i] = np.interp(t_s, c[0], c[1])
+        return out, self.valid(t_s)
+
+    def valid(self, t_s: np.ndarray) -> np.ndarray:
+        """(N,) whether ``t_s`` lies in the span of the rows where every column is finite."""
+        if self.span_s is None:
+            return np.zeros(t_s.size, bool)
+        return (t_s >= self.span_s[0]) & (t_s <= self.span_s[1])
 
 
 def _errors(traj: StateTrajectory, truth: np.ndarray) -> np.ndarray:

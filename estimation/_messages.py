@@ -84,8 +84,19 @@ def register_types() -> None:
 def result_topics(result: EstimationResult) -> tuple[dict[str, pd.DataFrame], dict[str, str]]:
     """``(topics, types)`` of the result: the tables above, index ``t_s``."""
     st = result.states
-    full = st.to_frame()
-    topics: dict[str, pd.DataFrame] = {"/state_estimate": full[_VEHICLE_STATE_COLUMNS].copy()}
+    # the /state_estimate columns straight from the arrays (StateTrajectory.to_frame's table
+    # of every column would be a transient copy of 45 columns per IMU sample)
+    vs: dict[str, np.ndarray] = {}
+    for block, names in ((st.position_m_W, _VEHICLE_STATE_COLUMNS[0:3]),
+                         (st.velocity_m_s_W, _VEHICLE_STATE_COLUMNS[3:6]),
+                         (st.euler_rad, _VEHICLE_STATE_COLUMNS[6:9]),
+                         (st.body_rates_rad_s, _VEHICLE_STATE_COLUMNS[9:12])):
+        for i, c in enumerate(names):
+            vs[c] = block[:, i]
+    for c in _VEHICLE_STATE_COLUMNS[12:16]:
+        vs[c] = np.full(st.t_s.size, np.nan)
+    topics: dict[str, pd.DataFrame] = {
+        "/state_estimate": pd.DataFrame(vs, index=pd.Index(st.t_s, name="t_s"))}
     types = {"/state_estimate": "taqs_msgs/msg/VehicleState"}
     idx = pd.Index(st.t_s, name="t_s")
     status = pd.DataFrame(index=idx)

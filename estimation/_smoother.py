@@ -28,7 +28,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from taqs.estimation import _kernels as kn
-from taqs.estimation._consistency import nees_values
+from taqs.estimation._consistency import TruthInterpolant, nees_values
 from taqs.estimation._result import StateTrajectory
 from taqs.estimation._rotation import euler_zyx_from_quaternions
 
@@ -47,11 +47,13 @@ class TrajectoryBuffer:
     """The output arrays of one trajectory (N rows), filled segment by segment.
 
     ``nees`` (N, 3) holds the per-sample NEES of the position, velocity and attitude blocks
-    when ground truth ``truth`` (N, 9, on the IMU time base) is given, else it is empty.
+    when ground truth ``truth`` is given (evaluated on ``t_s`` (N,) segment by segment, so the
+    truth on the IMU time base is never held whole), else it is empty.
     """
 
     n: int
-    truth: np.ndarray | None = None
+    truth: TruthInterpolant | None = None
+    t_s: np.ndarray | None = None
     x: np.ndarray = field(init=False)
     sigma: np.ndarray = field(init=False)
     nees: np.ndarray = field(init=False)
@@ -70,8 +72,9 @@ class TrajectoryBuffer:
             self.nees[k0:k1] = np.nan  # a diverged filter: no NEES (nor a singular solve)
         elif self.truth is not None:
             blocks = np.stack([P[:, 0:3, 0:3], P[:, 3:6, 3:6], P[:, 6:9, 6:9]], axis=1)
-            self.nees[k0:k1] = nees_values(x[:, 0:3], x[:, 3:6], x[:, 6:10], blocks,
-                                           self.truth[k0:k1])
+            assert self.t_s is not None
+            tr, _ = self.truth(self.t_s[k0:k1])
+            self.nees[k0:k1] = nees_values(x[:, 0:3], x[:, 3:6], x[:, 6:10], blocks, tr)
 
     def trajectory(self, t: np.ndarray, gyro: np.ndarray, smoothed: bool) -> StateTrajectory:
         """The :class:`StateTrajectory` of the buffer (the arrays are handed over, not copied)."""
