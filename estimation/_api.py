@@ -8,11 +8,9 @@ from typing import Any
 
 import numpy as np
 import pandas as pd
-from scipy.stats import chi2
 
 from taqs.estimation import _kernels as kn
-from taqs.estimation import _reference as ref
-from taqs.estimation._config import EkfConfig
+from taqs.estimation._config import EkfConfig, chi2_ppf
 from taqs.estimation._consistency import (
     TruthInterpolant, accuracy_against_truth, nees_summary, sensor_consistency,
 )
@@ -44,6 +42,8 @@ def _forward(backend: str, init, params: np.ndarray, imu, ev, report, *,
     filterpy reference only, the full histories ``(x_hist, P_hist, inflation)`` its NumPy RTS
     pass needs (the compiled path keeps checkpoints instead: bounded memory)."""
     if backend == "filterpy":
+        from taqs.estimation import _reference as ref  # filterpy (and scipy.stats): only when asked
+
         x_hist, P_hist, infl, innov, nis, status = ref.forward_reference(
             init.x0, init.P0, imu.t_s, imu.gyro_rad_s, imu.accel_m_s2, imu.q_shock, ev.k,
             ev.kind, ev.z, ev.aux, params)
@@ -173,7 +173,7 @@ def _adapt_noise(params: np.ndarray, ev, status: np.ndarray, nis: np.ndarray) ->
         scaled = []
         for code in (c for c, i in _SIGMA_INDEX.items() if i == idx):
             used = (ev.kind == code) & ((status == kn.USED) | (status == kn.FORCED))
-            scaled.append(nis[used] / float(chi2.median(kn.SENSOR_DOF[code])))
+            scaled.append(nis[used] / float(chi2_ppf(0.5, kn.SENSOR_DOF[code])))
         pooled = np.concatenate(scaled)
         if pooled.size < 20:
             continue
@@ -267,6 +267,8 @@ def run_ekf(flight: Any, config: EkfConfig | None = None, *, smooth: bool = True
                           report=lambda d: report(passes * n + d, total))
         else:  # the filterpy reference: a NumPy RTS pass over the full histories
             xs, Ps, infl = full
+            from taqs.estimation import _reference as ref
+
             ref.backward_reference(t, gyro, accel, imu.q_shock, params, xs, Ps, infl)
             smooth_buf.write(0, xs, Ps)
             del xs, Ps, full

@@ -11,10 +11,23 @@ from __future__ import annotations
 import dataclasses
 import math
 from dataclasses import dataclass, fields
+from typing import Any
+
+import numpy as np
 
 from taqs.errors import ConfigError
 
-__all__ = ["EkfConfig"]
+__all__ = ["EkfConfig", "chi2_ppf"]
+
+
+def chi2_ppf(p: Any, dof: Any) -> Any:
+    """Chi-square quantile ``p`` of ``dof`` degrees of freedom (float or array).
+
+    ``2 gammaincinv(dof / 2, p)``: what ``scipy.stats.chi2.ppf`` computes, bit for bit, without
+    importing ``scipy.stats`` (about a second of every command's start)."""
+    from scipy.special import gammaincinv
+
+    return 2.0 * gammaincinv(np.asarray(dof, float) / 2.0, p)
 
 
 @dataclass(frozen=True)
@@ -182,14 +195,10 @@ class EkfConfig:
 
     def gate(self, dof: int) -> float:
         """NIS gate (chi-square quantile ``gate_probability`` of ``dof`` degrees of freedom)."""
-        from scipy.stats import chi2
-
-        return float(chi2.ppf(self.gate_probability, dof))
+        return float(chi2_ppf(self.gate_probability, dof))
 
     def nis_bounds(self, dof: int) -> tuple[float, float]:
         """Two-sided ``nis_probability`` bounds of a single NIS sample of ``dof``."""
-        from scipy.stats import chi2
-
         a = (1.0 - self.nis_probability) / 2.0
-        return float(chi2.ppf(a, dof)), float(chi2.ppf(1.0 - a, dof))
+        return float(chi2_ppf(a, dof)), float(chi2_ppf(1.0 - a, dof))
 

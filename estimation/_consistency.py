@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 import pandas as pd
-from scipy.stats import chi2
 
+from taqs.estimation._config import chi2_ppf
 from taqs.estimation._models import difference
 from taqs.estimation._result import (
     AccuracySummary, InnovationTrace, NeesSummary, SensorConsistency, StateTrajectory,
@@ -132,7 +132,7 @@ def nees_values(position_m_W: np.ndarray, velocity_m_s_W: np.ndarray, quaternion
 def nees_summary(nees: np.ndarray, use: np.ndarray,
                  probability: float = 0.95) -> dict[str, NeesSummary]:
     """:class:`NeesSummary` per block from per-sample NEES ``nees`` (N, 3) over rows ``use``."""
-    lo, hi = chi2.ppf((1 - probability) / 2, 3), chi2.ppf(1 - (1 - probability) / 2, 3)
+    lo, hi = chi2_ppf((1 - probability) / 2, 3), chi2_ppf(1 - (1 - probability) / 2, 3)
     out: dict[str, NeesSummary] = {}
     for b, name in enumerate(("position", "velocity", "attitude")):
         v = nees[use, b]

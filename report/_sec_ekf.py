@@ -5,8 +5,8 @@ from __future__ import annotations
 from typing import Any
 
 import numpy as np
-from scipy import stats
 
+from taqs.estimation._config import chi2_ppf
 from taqs.replay import Comparison, compare_trajectories
 from taqs.replay import STATE_COLUMNS, Trajectory
 from taqs.report._html import Raw, Section, badge, figure, fmt, table
@@ -66,12 +66,12 @@ def nis_summary(s: SensorConsistency) -> dict[str, Any]:
     """NIS statistics of one sensor with its chi-square 95 % bounds."""
     nis = np.asarray(s.nis, dtype=float)
     nis = nis[np.isfinite(nis)]
-    lo, hi = stats.chi2.ppf([0.025, 0.975], s.dof)
+    lo, hi = chi2_ppf(np.array([0.025, 0.975]), s.dof)
     n = nis.size
     out: dict[str, Any] = {"dof": s.dof, "updates": int(n), "rejected": int(s.rejected),
                            "bound95_low": float(lo), "bound95_high": float(hi)}
     if n:
-        m_lo, m_hi = stats.chi2.ppf([0.025, 0.975], n * s.dof) / n
+        m_lo, m_hi = chi2_ppf(np.array([0.025, 0.975]), n * s.dof) / n
         out.update({"mean": float(nis.mean()), "fraction_inside_95": float(
             np.mean((nis >= lo) & (nis <= hi))), "mean_bound95_low": float(m_lo),
             "mean_bound95_high": float(m_hi), "fraction_above_95": float(np.mean(nis > hi))})
