@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 import pandas as pd
-from scipy.stats import chi2
 
+from taqs.estimation._config import chi2_ppf
 from taqs.estimation._models import difference
 from taqs.estimation._result import (
     AccuracySummary, InnovationTrace, NeesSummary, SensorConsistency, StateTrajectory,
@@ -14,8 +14,11 @@ from taqs.estimation._rotation import quat_from_euler_zyx
 from taqs.flightlog._columns import STATE_KINEMATIC_COLUMNS
 
 __all__ = [
+    "TruthInterpolant",
     "accuracy_against_truth",
     "nees_against_truth",
+    "nees_summary",
+    "nees_values",
     "sensor_consistency",
     "truth_on_time_base",
 ]
@@ -51,35 +54,99 @@ def truth_on_time_base(truth: pd.DataFrame, t_s: np.ndarray) -> tuple[np.ndarray
     outside the span of the rows where every column is finite are invalid; a column with no
     finite sample is NaN.
     """
-    tt_all = truth.index.to_numpy(dtype=float)
-    a_all = truth.loc[:, list(TRUTH_COLUMNS)].to_numpy(dtype=float)
-    ok = np.isfinite(a_all).all(axis=1)
-    tt = tt_all[ok]
-    out = np.full((t_s.size, 9), np.nan)
-    for i in range(9):
-        fin = np.isfinite(a_all[:, i]) & np.isfinite(tt_all)
-        if not fin.any():
-            continue
-        col = np.unwrap(a_all[fin, i]) if i == 8 else a_all[fin, i]
-        out[:, i] = np.interp(t_s, tt_all[fin], col)
-    valid = (t_s >= tt[0]) & (t_s <= tt[-1]) if tt.size else np.zeros(t_s.size, bool)
-    return out, valid
+    return TruthInterpolant(truth)(t_s)
+
+
+class TruthInterpolant:
+    """:func:`truth_on_time_base` prepared once (yaw unwrapped, finite samples per column), to
+    be evaluated on pieces of a time base: each sample's value does not depend on the piece."""
+
+    def __init__(self, truth: pd.DataFrame) -> None:
+        tt_all = truth.index.to_numpy(dtype=float)
+        a_all = truth.loc[:, list(TRUTH_COLUMNS)].to_numpy(dtype=float)
+        ok = np.isfinite(a_all).all(axis=1)
+        tt = tt_all[ok]
+        self.span_s = (float(tt[0]), float(tt[-1])) if tt.size else None
+        self.columns: list[tuple[np.ndarray, np.ndarray] | None] = []
+        for i in range(9):
+            fin = np.isfinite(a_all[:, i]) & np.isfinite(tt_all)
+            if not fin.any():
+                self.columns.append(None)
+                continue
+            col = np.unwrap(a_all[fin, i]) if i == 8 else a_all[fin, i]
+            self.columns.append((tt_all[fin], col))
+
+    def __call__(self, t_s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """``(truth (N, 9), valid (N,))`` at ``t_s`` (s)."""
+        out = np.full((t_s.size, 9), np.nan)
+        for i, c in enumerate(self.columns):
+            if c is not None:
+                out[:, i] = np.interp(t_s, c[0], c[1])
+        return out, self.valid(t_s)
+
+    def valid(self, t_s: np.ndarray) -> np.ndarray:
+        """(N,) whether ``t_s`` lies in the span of the rows where every column is finite."""
+        if self.span_s is None:
+            return np.zeros(t_s.size, bool)
+        return (t_s >= self.span_s[0]) & (t_s <= self.span_s[1])
 
 
 def _errors(traj: StateTrajectory, truth: np.ndarray) -> np.ndarray:
     """Error states (N, 9): truth (-) estimate for position, velocity, attitude (body side)."""
-    n = traj.t_s.size
+    return _errors_of(traj.position_m_W, traj.velocity_m_s_W, traj.quaternion_WB, truth)
+
+
+def _errors_of(position_m_W: np.ndarray, velocity_m_s_W: np.ndarray, quaternion_WB: np.ndarray,
+               truth: np.ndarray) -> np.ndarray:
+    n = position_m_W.shape[0]
     d = np.empty((n, 9))
     xe = np.zeros(16)
     xt = np.zeros(16)
     for k in range(n):
-        xe[0:3] = traj.position_m_W[k]
-        xe[3:6] = traj.velocity_m_s_W[k]
-        xe[6:10] = traj.quaternion_WB[k]
+        xe[0:3] = position_m_W[k]
+        xe[3:6] = velocity_m_s_W[k]
+        xe[6:10] = quaternion_WB[k]
         xt[0:6] = truth[k, 0:6]
         xt[6:10] = quat_from_euler_zyx(truth[k, 6], truth[k, 7], truth[k, 8])
         d[k] = difference(xt, xe)[0:9]
     return d
+
+
+def nees_values(position_m_W: np.ndarray, velocity_m_s_W: np.ndarray, quaternion_WB: np.ndarray,
+                cov_blocks: np.ndarray, truth: np.ndarray) -> np.ndarray:
+    """Per-sample NEES (N, 3) of the position, velocity and attitude blocks.
+
+    ``position_m_W``, ``velocity_m_s_W`` (N, 3) W, ``quaternion_WB`` (N, 4) the estimate;
+    ``cov_blocks`` (N, 3, 3, 3) its covariance blocks; ``truth`` (N, 9)
+    :func:`truth_on_time_base` rows (NaN rows give NaN). Rows are independent, so a flight can
+    be evaluated in pieces (the bounded-memory smoother does).
+    """
+    d = _errors_of(position_m_W, velocity_m_s_W, quaternion_WB, truth)
+    out = np.empty((d.shape[0], 3))
+    for b in range(3):
+        e = d[:, 3 * b: 3 * b + 3]
+        C = cov_blocks[:, b]
+        try:
+            sol = np.linalg.solve(C, e[:, :, None])[:, :, 0]
+        except np.linalg.LinAlgError:  # a block with zero variance somewhere: pseudo-inverse
+            sol = np.einsum("nij,nj->ni", np.linalg.pinv(C), e)
+        out[:, b] = np.einsum("ni,ni->n", e, sol)
+    return out
+
+
+def nees_summary(nees: np.ndarray, use: np.ndarray,
+                 probability: float = 0.95) -> dict[str, NeesSummary]:
+    """:class:`NeesSummary` per block from per-sample NEES ``nees`` (N, 3) over rows ``use``."""
+    lo, hi = chi2_ppf((1 - probability) / 2, 3), chi2_ppf(1 - (1 - probability) / 2, 3)
+    out: dict[str, NeesSummary] = {}
+    for b, name in enumerate(("position", "velocity", "attitude")):
+        v = nees[use, b]
+        if v.shape[0] == 0:
+            out[name] = NeesSummary(name, 0, float("nan"), float("nan"), (lo, hi))
+            continue
+        out[name] = NeesSummary(name, int(v.shape[0]), float(v.mean()),
+                                float(((v >= lo) & (v <= hi)).mean()), (float(lo), float(hi)))
+    return out
 
 
 def nees_against_truth(traj: StateTrajectory, cov_blocks: np.ndarray, truth: pd.DataFrame,
@@ -97,23 +164,9 @@ def nees_against_truth(traj: StateTrajectory, cov_blocks: np.ndarray, truth: pd.
     """
     tr, valid = truth_on_time_base(truth, traj.t_s)
     use = valid if mask is None else (valid & mask)
-    d = _errors(traj, tr)
-    lo, hi = chi2.ppf((1 - probability) / 2, 3), chi2.ppf(1 - (1 - probability) / 2, 3)
-    out: dict[str, NeesSummary] = {}
-    for b, name in enumerate(("position", "velocity", "attitude")):
-        e = d[use, 3 * b: 3 * b + 3]
-        C = cov_blocks[use, b]
-        if e.shape[0] == 0:
-            out[name] = NeesSummary(name, 0, float("nan"), float("nan"), (lo, hi))
-            continue
-        try:
-            sol = np.linalg.solve(C, e[:, :, None])[:, :, 0]
-        except np.linalg.LinAlgError:  # a block with zero variance somewhere: pseudo-inverse
-            sol = np.einsum("nij,nj->ni", np.linalg.pinv(C), e)
-        nees = np.einsum("ni,ni->n", e, sol)
-        out[name] = NeesSummary(name, int(e.shape[0]), float(nees.mean()),
-                                float(((nees >= lo) & (nees <= hi)).mean()), (float(lo), float(hi)))
-    return out
+    nees = nees_values(traj.position_m_W[use], traj.velocity_m_s_W[use],
+                       traj.quaternion_WB[use], cov_blocks[use], tr[use])
+    return nees_summary(nees, np.ones(nees.shape[0], bool), probability)
 
 
 def accuracy_against_truth(traj: StateTrajectory, truth: pd.DataFrame,

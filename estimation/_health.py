@@ -77,11 +77,12 @@ def _spans(t: np.ndarray, gap_s: float) -> list[tuple[float, float]]:
     return [(float(t[a]), float(t[b])) for a, b in zip(starts, ends)]
 
 
-def assess_health(finite: bool, t_s: np.ndarray, x_hist: np.ndarray, P_hist: np.ndarray,
-                  ev_kind: np.ndarray, ev_t: np.ndarray, status: np.ndarray,
-                  cfg: Any) -> EkfHealth:
-    """The verdict of a forward pass (``x_hist`` (N, 16), ``P_hist`` (N, 15, 15) on ``t_s``;
-    the events' kinds, stamps and outcomes; ``cfg`` the :class:`EkfConfig`)."""
+def assess_health(finite: bool, t_s: np.ndarray, velocity_m_s_W: np.ndarray,
+                  position_sigma_m: np.ndarray, ev_kind: np.ndarray, ev_t: np.ndarray,
+                  status: np.ndarray, cfg: Any) -> EkfHealth:
+    """The verdict of a forward pass: its velocity (N, 3, W) and one-sigma position error
+    (N, 3, m) on ``t_s`` (the filtered trajectory, which the bounded-memory smoother keeps),
+    the events' kinds, stamps and outcomes; ``cfg`` the :class:`EkfConfig`."""
     if not finite:
         return EkfHealth("diverged", (), ("non-finite state or covariance",))
     reasons: list[str] = []
@@ -102,12 +103,12 @@ def assess_health(finite: bool, t_s: np.ndarray, x_hist: np.ndarray, P_hist: np.
     if not height.any():
         degraded.append(DegradedStates(("height", "vertical velocity"), t0, t1,
                                        "no height sensor (sonar, baro, GNSS height)"))
-    speed = np.linalg.norm(x_hist[:, 3:6], axis=1)
+    speed = np.linalg.norm(velocity_m_s_W, axis=1)
     if float(np.max(speed)) > cfg.health_max_speed_m_s:
         k = int(np.argmax(speed > cfg.health_max_speed_m_s))
         reasons.append(f"speed {float(np.max(speed)):.1f} m/s above "
                        f"{cfg.health_max_speed_m_s:g} m/s from t = {float(t_s[k]):.1f} s")
-    sig_p = np.sqrt(np.maximum(np.einsum("nii->ni", P_hist[:, 0:3, 0:3]), 0.0))
+    sig_p = np.asarray(position_sigma_m, float)
     unobs = {s for d in degraded for s in d.states}
     axes = ([] if "horizontal position" in unobs else [0, 1]) + \
         ([] if "height" in unobs else [2])
