@@ -9,6 +9,8 @@ Flights (``sim.flights``)
 
 Truth (``sim.params``)
     VehicleParams, WindParams, SensorParams      frozen dataclasses, X650-class values
+    WorldParams                kind (default of simulate) or hard (WorldParams.hard(seed)):
+                               gyro in the rate loop, turbulence, prop-wash, rotor scatter
 
 Plant
     sim.dynamics               numpy reference: plant_derivative, rk4_step, rest_state, ...
@@ -26,17 +28,21 @@ Regenerate the sample flights: ``python -m taqs.sim.make_samples``; the paper's 
 """
 
 from taqs.sim._flights import CASES, SAMPLE_GAINS, FlightSpec, SimResult, flight_spec, simulate
-from taqs.sim._params import GRAVITY_M_S2, SensorParams, VehicleParams, WindParams
+from taqs.sim._params import (
+    GRAVITY_M_S2, WORLDS, SensorParams, VehicleParams, WindParams, WorldParams,
+)
 
 __all__ = [
     "CASES",
     "GRAVITY_M_S2",
     "SAMPLE_GAINS",
+    "WORLDS",
     "FlightSpec",
     "SensorParams",
     "SimResult",
     "VehicleParams",
     "WindParams",
+    "WorldParams",
     "flight_spec",
     "simulate",
 ]

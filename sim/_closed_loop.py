@@ -26,7 +26,9 @@ from numba import njit
 
 from taqs.sim._dynamics import rest_state
 from taqs.sim._estimator import EstimatorGains, OnboardEstimator, estimate_vector, imu_update
-from taqs.sim._params import SensorParams, VehicleParams, WindParams, pack_params
+from taqs.sim._params import (
+    GRAVITY_M_S2, SensorParams, VehicleParams, WindParams, WorldParams, pack_params,
+)
 from taqs.sim._plant import advance, rotor_thrusts, specific_force
 from taqs.sim._references import Reference
 from taqs.sim._sensors import draw_noise, flow_quality_scalar
@@ -173,7 +175,8 @@ def run_closed_loop(controller, make_state, make_setpoint, reference: Reference,
                     sensors: SensorParams, wind: WindParams, rng: np.random.Generator,
                     *, estimator_gains: EstimatorGains | None = None,
                     excitation: Excitation | None = None, config: LoopConfig | None = None,
-                    progress: ProgressCallback | None = None) -> LoopLog:
+                    progress: ProgressCallback | None = None,
+                    world: WorldParams | None = None) -> LoopLog:
     """Fly the closed loop for ``duration_s`` from rest on the floor.
 
     Parameters
@@ -195,8 +198,13 @@ def run_closed_loop(controller, make_state, make_setpoint, reference: Reference,
         ``u_offset_n``), or None.
     progress : callable, optional
         ``progress(done, total)`` in loop periods.
+    world : WorldParams, optional
+        The kind world by default; a hard world adds turbulence and prop-wash torques (drawn
+        from ``rng`` *after* the sensor noise, so the kind world's stream is unchanged) and
+        feeds the controller the logged gyro sample itself.
     """
     cfg = config or LoopConfig()
+    world = world or WorldParams()
     if not (duration_s > 0 and math.isfinite(duration_s)):
         raise ConfigError(f"duration_s must be positive, not {duration_s!r}")
     eg = estimator_gains or EstimatorGains()
@@ -206,6 +214,10 @@ def run_closed_loop(controller, make_state, make_setpoint, reference: Reference,
     dt = T / n_sub
     n_loop = round(duration_s * cfg.loop_rate_hz) + 1
     noise = draw_noise(rng, duration_s + 1.0, sensors, wind, cfg.loop_rate_hz)
+    turb, gnd = world.draw_torques(rng, n_loop, T)
+    J = vehicle.inertia_kg_m2
+    wind6 = np.zeros(6)
+    hover_n = vehicle.mass_kg * GRAVITY_M_S2
     p = pack_params(vehicle)
     field_W = sensors.mag_field_T_W()
     hard_iron = np.asarray(sensors.mag_hard_iron_t, float)
@@ -261,6 +273,19 @@ def run_closed_loop(controller, make_state, make_setpoint, reference: Reference,
     for k in range(n_loop):
         t = k * T
         wind_k = wind_all[k]
+        if world.has_torques:
+            # turbulence (and, near the floor with the rotors turning, prop-wash) as a
+            # torque J alpha in B, held over the period
+            alpha = turb[k].copy()
+            if world.ground_rms_rad_s2 > 0:
+                share = min(max(float(x[13:17].sum()) / hover_n, 0.0), 1.0)
+                s_g = world.ground_rms_rad_s2 * share * math.exp(
+                    -max(float(x[2]) - vehicle.sonar_height_m, 0.0) / world.ground_height_m)
+                alpha[0] += s_g * gnd[k, 0]
+                alpha[1] += s_g * gnd[k, 1]
+            wind6[0:3] = wind_k
+            wind6[3:6] = J @ alpha
+            wind_k = wind6
         h = k % nh
         # ---- truth, IMU, estimator propagation (compiled) --------------------------------
         tq = _sense_fast(x, p, wind_k, field_W, gyro_noise[k], accel_noise[k], est_e, est_g,
@@ -317,7 +342,10 @@ def run_closed_loop(controller, make_state, make_setpoint, reference: Reference,
         ev = sest_v[k]
         if k % k_flow == 0 or k % k_son == 0 or k % k_cam == 0:
             estimate_vector(est_e, ev)                     # after this period's updates
-        state = make_state(ev[0:3].copy(), ev[3:6].copy(), ev[6:9].copy(), ev[9:12].copy())
+        # the rate loop flies on the bias-corrected rate (kind world) or, as a real flight
+        # controller does, on the logged gyro sample itself (hard world)
+        rates_fb = imu_v[k, 0:3].copy() if world.gyro_in_loop else ev[9:12].copy()
+        state = make_state(ev[0:3].copy(), ev[3:6].copy(), ev[6:9].copy(), rates_fb)
         if k % k_pos == 0 or sp is None:
             ref = reference.at(t)
             sp = make_setpoint(ref[0], ref[1], ref[2], 0.0, 0.0, 0.0)

@@ -116,8 +116,8 @@ def plant_derivative(t_s: float, x: np.ndarray, f_cmd_n: np.ndarray, wind_m_s_W:
         State (see the module docstring).
     f_cmd_n : ndarray, shape (4,)
         Commanded rotor thrusts after the transport delay, N (saturated here).
-    wind_m_s_W : ndarray, shape (3,)
-        Air velocity, m/s, W.
+    wind_m_s_W : ndarray, shape (3,) or (6,)
+        Air velocity, m/s, W; optionally followed by an external torque, N m, B.
     params : VehicleParams
         The true vehicle.
 
@@ -137,11 +137,16 @@ def plant_derivative(t_s: float, x: np.ndarray, f_cmd_n: np.ndarray, wind_m_s_W:
     r = params.rotor_positions_m_B                      # (4, 3)
     h = p[2] + (r @ R.T)[:, 2]                          # hub heights above the floor
     k_ge = ground_effect_factor(h, params.rotor_radius_m, params.ground_effect_max)
-    thrust = k_ge * f                                   # actual rotor thrusts
+    fs = f * np.asarray(params.rotor_thrust_scale, float)   # each rotor's own strength
+    thrust = k_ge * fs                                  # actual rotor thrusts
     F_B = np.array([0.0, 0.0, thrust.sum()])
     tau_B = np.cross(r, np.outer(thrust, [0.0, 0.0, 1.0])).sum(axis=0)
-    tau_B = tau_B + np.array([0.0, 0.0, params.k_f_m * (params.rotor_spin @ f)
+    tau_B = tau_B + np.array([0.0, 0.0, params.k_f_m * (params.rotor_spin @ fs)
                               + params.yaw_cant_m * thrust.sum()])
+    wind_m_s_W = np.asarray(wind_m_s_W, float)
+    if wind_m_s_W.shape[0] >= 6:                        # external torque, N m, B
+        tau_B = tau_B + wind_m_s_W[3:6]
+        wind_m_s_W = wind_m_s_W[:3]
     v_rel_B = R.T @ (v - wind_m_s_W)
     F_B = F_B - np.array([params.drag_xy_n_s_m, params.drag_xy_n_s_m,
                           params.drag_z_n_s_m]) * v_rel_B
@@ -172,7 +177,7 @@ def plant_derivative(t_s: float, x: np.ndarray, f_cmd_n: np.ndarray, wind_m_s_W:
                                  qw * oz + qx * oy - qy * ox])
     xdot[10:13] = np.linalg.solve(J, tau_B - np.cross(w, J @ w))
     f_sat = np.clip(f_cmd_n, params.thrust_min_n, params.thrust_max_n)
-    xdot[13:17] = (f_sat - f) / params.motor_tau_s
+    xdot[13:17] = (f_sat - f) / (params.motor_tau_s * np.asarray(params.rotor_tau_scale, float))
     specific = (F_B + R.T @ F_contact_W) / m
     return xdot, specific
 

@@ -30,7 +30,7 @@ from taqs.controller import ControllerGains, PositionGains
 from taqs.sim._closed_loop import LoopConfig, LoopLog, run_closed_loop
 from taqs.sim._estimator import EstimatorGains
 from taqs.sim._excitation import ExcitationPlan
-from taqs.sim._params import SensorParams, VehicleParams, WindParams
+from taqs.sim._params import WORLDS, SensorParams, VehicleParams, WindParams, WorldParams
 from taqs.sim._record import flight_from_log
 from taqs.sim._references import SQUARE_X, SQUARE_Y, SQUARE_Z, TAKEOFF_LANDING_Z, Reference, hover_z
 from taqs.errors import ConfigError
@@ -149,6 +149,7 @@ class SimResult:
     estimator_counts: dict[str, int] = field(default_factory=dict)
     wall_time_s: float = 0.0
     log: LoopLog | None = None
+    world: WorldParams = field(default_factory=WorldParams)
 
     def truth_dict(self) -> dict[str, object]:
         """The true parameters as JSON-ready data (what ``taqs simulate`` writes beside a log)."""
@@ -164,7 +165,8 @@ class SimResult:
             "mag_field_t_W": self.sensors.mag_field_T_W().tolist(),
             "wind": dataclasses.asdict(self.wind),
             "nominal": self.flight.metadata.get("taqs.vehicle", {}),
-        }
+        } | ({"world": _jsonable(dataclasses.asdict(self.world))}
+             if self.world.name != "kind" else {})
 
 
 def _jsonable(d: dict) -> dict:
@@ -198,7 +200,8 @@ def simulate(case: str, seed: int, *, controller: str = "robust", gains=None,
              vehicle: VehicleParams | None = None, sensors: SensorParams | None = None,
              wind: WindParams | None = None, estimator_gains: EstimatorGains | None = None,
              duration_s: float | None = None, keep_log: bool = False,
-             progress: ProgressCallback | None = None) -> SimResult:
+             progress: ProgressCallback | None = None,
+             world: str | WorldParams = "kind") -> SimResult:
     """Fly one case in simulation.
 
     Parameters
@@ -220,6 +223,13 @@ def simulate(case: str, seed: int, *, controller: str = "robust", gains=None,
         Keep the raw arrays (``SimResult.log``).
     progress : callable, optional
         ``progress(done, total)`` in 10 ms loop periods.
+    world : {"kind", "hard"} or WorldParams
+        ``"kind"`` (the default for the library call): no rotational process noise, the
+        controller on bias-corrected rates, identical rotors. ``"hard"``: drawn per seed by
+        :meth:`WorldParams.hard` -- the gyro in the rate loop, coloured turbulence torques,
+        prop-wash near the floor, rotor thrust and lag scatter (drawn into the vehicle unless
+        ``vehicle`` already sets them). The sample flights and the accuracy benchmark fly
+        the hard world (docs/deviations.md).
 
     Returns
     -------
@@ -233,6 +243,11 @@ def simulate(case: str, seed: int, *, controller: str = "robust", gains=None,
         raise ConfigError(f"seed must be a non-negative integer, not {seed!r}")
     spec = flight_spec(case, duration_s)
     vehicle = vehicle or VehicleParams()
+    if isinstance(world, str):
+        if world not in WORLDS:
+            raise ConfigError(f"world must be one of {', '.join(WORLDS)}, not {world!r}")
+        world = WorldParams.hard(int(seed)) if world == "hard" else WorldParams()
+    vehicle = world.scatter_rotors(vehicle, int(seed))
     sensors = sensors or SensorParams()
     wind = wind or WindParams()
     gains = gains or SAMPLE_GAINS
@@ -245,11 +260,13 @@ def simulate(case: str, seed: int, *, controller: str = "robust", gains=None,
     log = run_closed_loop(ctrl, StateEstimate, Setpoint, spec.reference, spec.duration_s,
                           spec.arm_time_s, vehicle, sensors, wind, rng,
                           estimator_gains=estimator_gains, excitation=exc,
-                          config=LoopConfig(), progress=progress)
+                          config=LoopConfig(), progress=progress, world=world)
     wall = time.perf_counter() - t0
     flight_md = {"case": spec.case, "controller": controller, "seed": str(int(seed)),
                  "simulator": f"taqs sim {SIM_VERSION}", "duration_s": repr(spec.duration_s),
                  "arm_time_s": repr(spec.arm_time_s)}
+    if world.name != "kind":
+        flight_md["world"] = world.name
     if spec.excitation is not None:
         e = spec.excitation
         flight_md["excitation"] = (f"u1..u3 doublets from {e.t_start_s:g} s, multisines "
@@ -261,4 +278,4 @@ def simulate(case: str, seed: int, *, controller: str = "robust", gains=None,
                 "taqs.controller": gains.to_metadata()}
     flight = flight_from_log(log, metadata)
     return SimResult(flight, vehicle, sensors, wind, spec, int(seed), controller,
-                     log.estimator_counts, wall, log if keep_log else None)
+                     log.estimator_counts, wall, log if keep_log else None, world)

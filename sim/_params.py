@@ -21,9 +21,11 @@ from taqs.errors import ConfigError
 __all__ = [
     "GRAVITY_M_S2",
     "N_PARAMS",
+    "WORLDS",
     "SensorParams",
     "VehicleParams",
     "WindParams",
+    "WorldParams",
     "pack_params",
 ]
 
@@ -84,8 +86,18 @@ class VehicleParams:
     gear_damping_n_s_m: float = 60.0         # per foot (choice: well damped)
     gear_friction: float = 0.8               # Coulomb coefficient feet/floor (choice)
     gear_viscous_n_s_m: float = 80.0         # tangential regularisation of friction (choice)
+    #: per-rotor thrust (and reaction torque) factor on the nominal rotor, rotors 1..4
+    #: (hard world: 2-4 % scatter; 1 = identical rotors)
+    rotor_thrust_scale: tuple[float, float, float, float] = (1.0, 1.0, 1.0, 1.0)
+    #: per-rotor factor on ``motor_tau_s`` (hard world: lag scatter)
+    rotor_tau_scale: tuple[float, float, float, float] = (1.0, 1.0, 1.0, 1.0)
 
     def __post_init__(self) -> None:
+        if not all(0.5 < float(s) < 1.5 for s in (*self.rotor_thrust_scale,
+                                                   *self.rotor_tau_scale)) \
+                or len(self.rotor_thrust_scale) != 4 or len(self.rotor_tau_scale) != 4:
+            raise ConfigError("VehicleParams.rotor_thrust_scale / rotor_tau_scale: four "
+                              "factors in (0.5, 1.5)")
         _positive(self, "mass_kg", "ixx_kg_m2", "iyy_kg_m2", "izz_kg_m2", "arm_length_m",
                   "k_f_m", "rotor_radius_m", "thrust_max_n", "motor_tau_s", "ground_effect_max",
                   "sonar_height_m", "gear_half_span_m", "gear_stiffness_n_m")
@@ -145,9 +157,22 @@ class VehicleParams:
         """
         jinv = np.linalg.inv(self.inertia_kg_m2)
         l, kf = self.arm_length_m, self.k_f_m
-        return {"b_phi": float(jinv[0, 0] * l), "b_theta": float(jinv[1, 1] * l),
-                "b_psi": float(jinv[2, 2] * kf), "a_phi1": float(jinv[0, 0]),
-                "a_theta1": float(jinv[1, 1]), "a_psi1": float(jinv[2, 2])}
+        # with rotor scatter the mixer's differential thrust +-u/(2 l) meets rotors of
+        # different strength: the effective lever is the scaled mean of the pair's arms
+        ts = np.asarray(self.rotor_thrust_scale, float)
+        r = self.rotor_positions_m_B
+        l_phi = 0.5 * (r[1, 1] * ts[1] - r[3, 1] * ts[3])
+        l_theta = 0.5 * (-r[0, 0] * ts[0] + r[2, 0] * ts[2])
+        kf_eff = kf * float(ts.mean())
+        return {"b_phi": float(jinv[0, 0] * l_phi), "b_theta": float(jinv[1, 1] * l_theta),
+                "b_psi": float(jinv[2, 2] * kf_eff), "a_phi1": float(jinv[0, 0] * l_phi / l),
+                "a_theta1": float(jinv[1, 1] * l_theta / l),
+                "a_psi1": float(jinv[2, 2] * kf_eff / kf)}
+
+    @property
+    def motor_tau_mean_s(self) -> float:
+        """The rotors' mean motor time constant, s (what one shared tau_m identifies)."""
+        return float(self.motor_tau_s * np.mean(self.rotor_tau_scale))
 
     def disturbance_torque_hover_n_m_B(self) -> np.ndarray:
         """The constant torque at hover thrust from the centre-of-mass offset, shape (3,), N m, B."""
@@ -168,7 +193,7 @@ class VehicleParams:
             "b_phi": (b["b_phi"], "rad/s^2/N"), "b_theta": (b["b_theta"], "rad/s^2/N"),
             "b_psi": (b["b_psi"], "rad/s^2/N"), "a_phi1": (b["a_phi1"], "rad/s^2/(N m)"),
             "a_theta1": (b["a_theta1"], "rad/s^2/(N m)"), "a_psi1": (b["a_psi1"], "rad/s^2/(N m)"),
-            "tau_m": (self.motor_tau_s, "s"), "delay": (self.motor_delay_s, "s"),
+            "tau_m": (self.motor_tau_mean_s, "s"), "delay": (self.motor_delay_s, "s"),
             "mass_eff": (self.mass_kg, "kg"), "thrust_to_mass": (1.0 / self.mass_kg, "1/kg"),
             "d_phi": (float(d[0]), "rad/s^2"), "d_theta": (float(d[1]), "rad/s^2"),
             "d_psi": (float(d[2]), "rad/s^2"),
@@ -185,6 +210,11 @@ class VehicleParams:
         d["inertia_kg_m2"] = self.inertia_kg_m2.tolist()
         d["rotor_positions_m_B"] = self.rotor_positions_m_B.tolist()
         d["rotor_spin"] = self.rotor_spin.tolist()
+        for key in ("rotor_thrust_scale", "rotor_tau_scale"):   # hard world only: the kind
+            if tuple(getattr(self, key)) == (1.0,) * 4:          # world's truth files stay
+                del d[key]
+            else:
+                d[key] = list(getattr(self, key))
         d["disturbance_torque_hover_n_m_B"] = self.disturbance_torque_hover_n_m_B().tolist()
         d["gear_foot_length_m"] = self.gear_foot_length_m
         return d
@@ -208,6 +238,106 @@ class WindParams:
     def __post_init__(self) -> None:
         _positive(self, "gust_tau_s")
         _nonnegative(self, "gust_std_m_s", "vertical_ratio")
+
+
+#: the worlds a flight can be flown in (``sim.simulate(world=...)``)
+WORLDS = ("kind", "hard")
+
+
+@dataclass(frozen=True)
+class WorldParams:
+    """How kind the world is: what real vehicles feel and the kind world leaves out.
+
+    ``WorldParams()`` is the kind world (no rotational process noise, the controller flies
+    on the bias-corrected rates, identical rotors). :meth:`hard` draws a hard world
+    (docs/deviations.md, "The hard world"):
+
+    - ``gyro_in_loop``: the rate feedback is the logged gyro sample itself, bias and noise
+      included (what a real rate loop does); otherwise the estimator's bias-corrected rate.
+    - turbulence torques: per body axis a first-order Gauss-Markov (Dryden-like) angular
+      acceleration of RMS ``turb_rms_rad_s2`` and correlation time ``turb_tau_s``, applied as
+      the torque ``J alpha``;
+    - near-ground prop-wash: a further Gauss-Markov angular acceleration (x, y; correlation
+      ``ground_tau_s``) of RMS ``ground_rms_rad_s2 exp(-(z - z_rest) / ground_height_m)``,
+      scaled by the rotors' share of hover thrust (nothing while they stand still);
+    - rotor scatter: drawn into ``VehicleParams.rotor_thrust_scale`` / ``rotor_tau_scale``
+      by :meth:`hard` (``rotor_thrust_scatter``, ``rotor_tau_scatter``: relative std).
+    """
+
+    name: str = "kind"
+    gyro_in_loop: bool = False
+    turb_rms_rad_s2: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    turb_tau_s: tuple[float, float, float] = (0.3, 0.3, 0.3)
+    ground_rms_rad_s2: float = 0.0
+    ground_height_m: float = 0.15
+    ground_tau_s: float = 0.1
+    rotor_thrust_scatter: float = 0.0
+    rotor_tau_scatter: float = 0.0
+
+    def __post_init__(self) -> None:
+        if self.name not in WORLDS:
+            raise ConfigError(f"WorldParams.name: expected one of {', '.join(WORLDS)}, "
+                              f"not {self.name!r}")
+        if min(self.turb_rms_rad_s2) < 0 or min(self.turb_tau_s) <= 0:
+            raise ConfigError("WorldParams: turbulence RMS must be >= 0 and tau > 0")
+        _positive(self, "ground_height_m", "ground_tau_s")
+        _nonnegative(self, "ground_rms_rad_s2", "rotor_thrust_scatter", "rotor_tau_scatter")
+
+    @property
+    def has_torques(self) -> bool:
+        return max(self.turb_rms_rad_s2) > 0 or self.ground_rms_rad_s2 > 0
+
+    @classmethod
+    def hard(cls, seed: int) -> WorldParams:
+        """A hard world drawn from ``seed`` (its own generator: the flight's noise stream is
+        untouched). Sizes (docs/deviations.md): x, y turbulence RMS U(0.1, 0.5) rad/s^2 and
+        correlation time U(0.15, 0.6) s (issue 12: what an independent simulator and the X500
+        leave unexplained); z a third of the mean of x and y; rotor thrust scatter 3 % and
+        lag scatter 10 % (relative std); prop-wash 0.4 rad/s^2 RMS at rest height, e-folding
+        over 0.15 m (one rotor radius)."""
+        rng = np.random.default_rng([int(seed), 12])
+        rx, ry = rng.uniform(0.1, 0.5, 2)
+        tx, ty, tz = rng.uniform(0.15, 0.6, 3)
+        return cls(name="hard", gyro_in_loop=True,
+                   turb_rms_rad_s2=(float(rx), float(ry), float((rx + ry) / 6.0)),
+                   turb_tau_s=(float(tx), float(ty), float(tz)), ground_rms_rad_s2=0.4,
+                   ground_height_m=0.15, ground_tau_s=0.1, rotor_thrust_scatter=0.03,
+                   rotor_tau_scatter=0.10)
+
+    def scatter_rotors(self, vehicle: VehicleParams, seed: int) -> VehicleParams:
+        """``vehicle`` with rotor thrust and lag factors drawn (unless already set)."""
+        from dataclasses import replace
+        if self.rotor_thrust_scatter == 0 and self.rotor_tau_scatter == 0:
+            return vehicle
+        if (tuple(vehicle.rotor_thrust_scale) != (1.0,) * 4
+                or tuple(vehicle.rotor_tau_scale) != (1.0,) * 4):
+            return vehicle
+        rng = np.random.default_rng([int(seed), 13])
+        ts = np.clip(1.0 + self.rotor_thrust_scatter * rng.standard_normal(4), 0.9, 1.1)
+        tt = np.clip(1.0 + self.rotor_tau_scatter * rng.standard_normal(4), 0.7, 1.3)
+        a, b, c, d = (float(v) for v in ts)
+        e, f, g, h = (float(v) for v in tt)
+        return replace(vehicle, rotor_thrust_scale=(a, b, c, d), rotor_tau_scale=(e, f, g, h))
+
+    def draw_torques(self, rng: np.random.Generator, n: int, dt_s: float
+                     ) -> tuple[np.ndarray, np.ndarray]:
+        """Unit-free draws of the flight: turbulence (n, 3) rad/s^2 and the unit prop-wash
+        process (n, 2) (scaled by the loop with height and thrust). Exact discretisation."""
+        out = np.zeros((n, 3))
+        gnd = np.zeros((n, 2))
+        if not self.has_torques:
+            return out, gnd
+        rms = np.asarray(self.turb_rms_rad_s2, float)
+        a = np.exp(-dt_s / np.asarray(self.turb_tau_s, float))
+        e = rng.standard_normal((n, 3)) * rms * np.sqrt(1 - a * a)
+        ag = math.exp(-dt_s / self.ground_tau_s)
+        eg = rng.standard_normal((n, 2)) * math.sqrt(1 - ag * ag)
+        out[0] = rng.standard_normal(3) * rms
+        gnd[0] = rng.standard_normal(2)
+        for k in range(1, n):
+            out[k] = a * out[k - 1] + e[k]
+            gnd[k] = ag * gnd[k - 1] + eg[k]
+        return out, gnd
 
 
 @dataclass(frozen=True)
@@ -288,7 +418,8 @@ _P_NAMES = ("mass", "g", "jxx", "jxy", "jxz", "jyy", "jyz", "jzz",
             "r1x", "r1y", "r1z", "r2x", "r2y", "r2z", "r3x", "r3y", "r3z", "r4x", "r4y", "r4z",
             "s1", "s2", "s3", "s4", "kf", "yaw_cant", "rotor_radius", "ge_max",
             "motor_tau", "fmin", "fmax", "drag_xy", "drag_z",
-            "foot_len", "gear_span", "gear_k", "gear_c", "gear_mu", "gear_cv")
+            "foot_len", "gear_span", "gear_k", "gear_c", "gear_mu", "gear_cv",
+            "ts1", "ts2", "ts3", "ts4", "tt1", "tt2", "tt3", "tt4")
 N_PARAMS = len(_P_NAMES)
 P = {name: i for i, name in enumerate(_P_NAMES)}
 
@@ -303,7 +434,8 @@ def pack_params(v: VehicleParams) -> np.ndarray:
             v.yaw_cant_m, v.rotor_radius_m, v.ground_effect_max, v.motor_tau_s,
             v.thrust_min_n, v.thrust_max_n, v.drag_xy_n_s_m, v.drag_z_n_s_m,
             v.gear_foot_length_m, v.gear_half_span_m, v.gear_stiffness_n_m,
-            v.gear_damping_n_s_m, v.gear_friction, v.gear_viscous_n_s_m]
+            v.gear_damping_n_s_m, v.gear_friction, v.gear_viscous_n_s_m,
+            *[float(a) for a in v.rotor_thrust_scale], *[float(a) for a in v.rotor_tau_scale]]
     out = np.array(vals, dtype=np.float64)
     assert out.shape == (N_PARAMS,)  # internal layout invariant, not user input
     return out

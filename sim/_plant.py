@@ -28,6 +28,7 @@ _KF, _YC, _RAD, _GEMAX = P["kf"], P["yaw_cant"], P["rotor_radius"], P["ge_max"]
 _TAU, _FMIN, _FMAX, _DXY, _DZ = P["motor_tau"], P["fmin"], P["fmax"], P["drag_xy"], P["drag_z"]
 _FOOT, _SPAN, _GK, _GC, _GMU, _GCV = (P["foot_len"], P["gear_span"], P["gear_k"], P["gear_c"],
                                       P["gear_mu"], P["gear_cv"])
+_TS1, _TT1 = P["ts1"], P["tt1"]
 _JXX, _JXY, _JXZ, _JYY, _JYZ, _JZZ = _J
 
 
@@ -70,7 +71,7 @@ def _forces(x, p, wind, out, thrust):
             k = min(k, p[_GEMAX])
         else:
             k = p[_GEMAX]
-        fi = x[13 + i]
+        fi = x[13 + i] * p[_TS1 + i]          # the rotor's own strength (scatter)
         ti = k * fi
         thrust[i] = ti
         fz += ti
@@ -78,6 +79,10 @@ def _forces(x, p, wind, out, thrust):
         ty -= rx * ti
         tz += p[_S1 + i] * p[_KF] * fi
     tz += p[_YC] * fz
+    if wind.shape[0] >= 6:                   # external torque (N m, B): turbulence
+        tx += wind[3]
+        ty += wind[4]
+        tz += wind[5]
     # drag on the air-relative velocity in B
     ux = x[3] - wind[0]
     uy = x[4] - wind[1]
@@ -172,7 +177,7 @@ def _motor(x, p, cmd, out):
             c = p[_FMIN]
         elif c > p[_FMAX]:
             c = p[_FMAX]
-        out[13 + i] = (c - x[13 + i]) / p[_TAU]
+        out[13 + i] = (c - x[13 + i]) / (p[_TAU] * p[_TT1 + i])
 
 
 @njit(cache=True)
@@ -229,8 +234,9 @@ def advance(x, p, cmd, wind, ring, step0, n_steps, dt):
         Packed parameters.
     cmd : ndarray (4,)
         Command issued now (N), held over the steps.
-    wind : ndarray (3,)
-        Wind over the steps, m/s, W.
+    wind : ndarray (3,) or (6,)
+        Wind over the steps, m/s, W; optionally followed by an external torque, N m, B
+        (the hard world's turbulence).
     ring : ndarray (n_delay + 1, 4)
         Delay line of past commands (modified in place); a delay of ``n_delay`` plant steps.
     step0 : int

@@ -189,3 +189,30 @@ def test_params_are_checked() -> None:
         VehicleParams(thrust_max_n=3.0)
     b = V.b_coefficients()
     assert 8 < b["b_phi"] < 12 and 8 < b["b_theta"] < 12 and 0.1 < b["b_psi"] < 1
+
+
+def test_hard_world_plant_rotor_scatter_and_torque_agree_with_numpy_reference() -> None:
+    """Rotor scatter and an external torque (the hard world's) in both implementations."""
+    v = dataclasses.replace(V, rotor_thrust_scale=(0.97, 1.02, 1.01, 0.985),
+                            rotor_tau_scale=(0.9, 1.1, 1.05, 0.95))
+    pv = pack_params(v)
+    rng = np.random.default_rng(2)
+    for _ in range(30):
+        x = _random_state(rng, False)
+        cmd = rng.random(4) * 7
+        wind = np.concatenate([rng.normal(size=3), 0.02 * rng.normal(size=3)])
+        ref, _ = D.plant_derivative(0.0, x, cmd, wind, v)
+        np.testing.assert_allclose(P.derivative(x, pv, cmd, wind), ref, rtol=1e-11, atol=1e-9)
+    # the torque enters as J^-1 tau: compare with and without it (same state)
+    x = _random_state(rng, False)
+    tau = np.array([0.01, -0.02, 0.005])
+    w3 = rng.normal(size=3)
+    d0 = P.derivative(x, pv, np.full(4, 3.0), w3)
+    d1 = P.derivative(x, pv, np.full(4, 3.0), np.concatenate([w3, tau]))
+    np.testing.assert_allclose(d1[10:13] - d0[10:13], np.linalg.solve(v.inertia_kg_m2, tau),
+                               rtol=1e-9)
+    # the truth's b are the effective ones: a stronger rotor 2 raises b_phi by half its excess
+    b0, b1 = V.b_coefficients(), dataclasses.replace(
+        V, rotor_thrust_scale=(1.0, 1.04, 1.0, 1.0)).b_coefficients()
+    assert b1["b_phi"] / b0["b_phi"] == pytest.approx(1.02, rel=2e-3)   # the arm offset: 1e-3
+    assert b1["b_theta"] == pytest.approx(b0["b_theta"], rel=1e-12)

@@ -178,3 +178,33 @@ def test_simulated_flight_survives_write_and_read(hover, tmp_path, encoding) -> 
                                        atol=0, equal_nan=True)
         else:
             pd.testing.assert_frame_equal(got, df, check_exact=True)
+
+
+def test_hard_world_turbulence_and_gyro_in_the_loop() -> None:
+    """The hard world: drawn per seed within the documented ranges, coloured torques that
+    move the true rates far more than the kind world's, the controller on the logged gyro."""
+    from taqs.sim import WorldParams
+    w = WorldParams.hard(5)
+    assert w.gyro_in_loop and w.name == "hard"
+    assert all(0.1 <= r <= 0.5 for r in w.turb_rms_rad_s2[:2])
+    assert all(0.15 <= t <= 0.6 for t in w.turb_tau_s)
+    turb, _ = w.draw_torques(np.random.default_rng(0), 200_000, 0.01)
+    # RMS within 5 % (200 000 samples of a process correlated over <= 60 samples: ~2 %)
+    np.testing.assert_allclose(turb.std(axis=0), w.turb_rms_rad_s2, rtol=0.05)
+    lag = round(w.turb_tau_s[0] / 0.01)      # autocorrelation e^-1 at one tau
+    c = np.corrcoef(turb[:-lag, 0], turb[lag:, 0])[0, 1]
+    assert c == pytest.approx(np.exp(-1), abs=0.03)
+    kind = simulate("hover", 3, duration_s=20.0)
+    hard = simulate("hover", 3, duration_s=20.0, world="hard")
+    assert hard.flight.metadata["taqs.flight"]["world"] == "hard"
+    assert "world" not in kind.flight.metadata["taqs.flight"]
+    assert hard.truth.rotor_thrust_scale != (1.0,) * 4
+    air = slice(1200, 1800)                     # hovering
+    ax = int(np.argmax(hard.world.turb_rms_rad_s2[:2]))   # the more turbulent axis
+    col = ("p_rad_s", "q_rad_s")[ax]
+    gk = kind.flight.topics["/ground_truth"][col].to_numpy()[air]
+    gh = hard.flight.topics["/ground_truth"][col].to_numpy()[air]
+    # the loop rejects much of it; seed 3 (0.36 rad/s^2 RMS about y): 1.9 times the kind
+    # world's rate RMS, which is mostly the kind world's own gyro-noise jitter
+    assert gh.std() > 1.5 * gk.std()
+    assert hard.truth_dict()["world"]["name"] == "hard"
