@@ -47,8 +47,11 @@ __all__ = [
     "AttitudeFit",
     "build_design",
     "fit_at",
+    "fit_at_channels",
     "fit_equation_error",
     "fit_output_error",
+    "instrument_mode",
+    "instrument_strength",
     "param_names",
     "predict",
 ]
@@ -95,6 +98,13 @@ class AttitudeDesign:
     _sys_cache: dict[tuple[float, float, str], tuple[np.ndarray, np.ndarray]] = field(
         default_factory=dict)
     Q: np.ndarray | None = None     # orthonormal basis of the EE instruments (n, m), or None
+    Qx: np.ndarray | None = None    # basis of the included exogenous columns (coupling, trims)
+    mode: str = "lagged"            # instruments: "excitation", "setpoint" or "lagged"
+
+    @property
+    def consistent(self) -> bool:
+        """True when the instruments are external signals (consistent in closed loop)."""
+        return self.mode in ("excitation", "setpoint")
 
     @property
     def n_flights(self) -> int:
@@ -283,22 +293,105 @@ def build_design(flights: list[tuple[ChannelData, np.ndarray]],
                                    accel_sel=lowpass(acc, fs, fsel, config.filter_order),
                                    coupling_sel=lowpass(craw, fs, fsel, config.filter_order)))
     design = AttitudeDesign(pieces=pieces, config=config)
-    lags = tuple(int(l) for l in config.instrument_lags)
-    if instruments and lags and design.n_rows > 0:
-        nf = len(pieces)
-        Ws = []
-        for j, p in enumerate(pieces):
-            r = p.rows
+    if instruments and design.n_rows > 0:
+        design.mode = instrument_mode(pieces, config)
+        _attach_instruments(design)
+    return design
+
+
+def instrument_mode(pieces: list[_FlightPiece], config: IdentificationConfig) -> str:
+    """Which instruments the flights allow (``IdentificationConfig.instruments``)."""
+    have_exc = all(p.data.excitation_n is not None for p in pieces)
+    have_ref = all(p.data.reference is not None for p in pieces)
+    want = config.instruments
+    if want == "excitation" and have_exc:
+        return "excitation"
+    if want == "setpoint" and have_ref:
+        return "setpoint"
+    if want == "lagged":
+        return "lagged"
+    if have_exc and excitation_rms(pieces).max() > config.min_excitation_n:
+        return "excitation"
+    return "setpoint" if have_ref else "lagged"
+
+
+def excitation_rms(pieces: list[_FlightPiece]) -> np.ndarray:
+    """RMS (N) of the logged external input ``u - u_pd - u_sc`` per channel over the rows."""
+    xs = [p.data.excitation_n[p.rows] for p in pieces if p.data.excitation_n is not None]
+    if not xs or sum(x.shape[0] for x in xs) == 0:
+        return np.zeros(3)
+    x = np.concatenate(xs)
+    return np.sqrt(np.mean((x - x.mean(axis=0)) ** 2, axis=0))
+
+
+def _attach_instruments(design: AttitudeDesign) -> None:
+    """The instrument basis Q (and Qx, the included exogenous columns) of ``design.mode``."""
+    cfg = design.config
+    if design.mode == "lagged" and not cfg.instrument_lags:
+        design.Q = design.Qx = None             # ordinary least squares
+        return
+    nf = len(design.pieces)
+    Ws, Xs = [], []
+    for j, p in enumerate(design.pieces):
+        r = p.rows
+        ind = np.zeros((r.size, nf))
+        ind[:, j] = 1.0
+        if design.mode == "excitation":
+            sig = p.data.excitation_n
+            assert sig is not None
+            cols = [sig[np.clip(r - int(l), 0, None)] for l in cfg.excitation_lags]
+            exo = [p.coupling[r], ind]
+        elif design.mode == "setpoint":
+            ref = p.data.reference
+            assert ref is not None
+            ref = ref - ref[r].mean(axis=0)
+            cols = [ref[np.clip(r - int(l), 0, None)] for l in cfg.reference_lags]
+            exo = [p.coupling[r], ind]
+        else:
+            lags = tuple(int(l) for l in cfg.instrument_lags)
             cols = [p.data.u_cmd[np.clip(r - l, 0, None), :3] for l in lags]
             cols.append(p.coupling_raw[np.clip(r - lags[0], 0, None)])
-            ind = np.zeros((r.size, nf))
-            ind[:, j] = 1.0
-            cols.append(ind)
-            Ws.append(np.hstack(cols))
-        W = np.vstack(Ws)
-        W = W[:, np.any(W != 0, axis=0)]
-        design.Q = _orthonormal_basis(W)
-    return design
+            exo = [ind]
+        Ws.append(np.hstack(cols + exo))
+        Xs.append(np.hstack(exo))
+    W = np.vstack(Ws)
+    W = W[:, np.any(W != 0, axis=0)]
+    design.Q = _orthonormal_basis(W)
+    X = np.vstack(Xs)
+    design.Qx = _orthonormal_basis(X[:, np.any(X != 0, axis=0)])
+
+
+def instrument_strength(design: AttitudeDesign, tau_m_s: float, delay_s: float
+                        ) -> dict[int, tuple[float, float]]:
+    """First stage of each channel's own input: (partial R^2, effective F).
+
+    The actual input u_k,act is projected on the instruments after the included exogenous
+    columns (coupling, trims) are partialled out; F uses the effective sample count
+    ``n / l_c`` with ``l_c`` the first-stage residual's integrated autocorrelation time:
+    serially correlated rows are not independent evidence. Weak instruments (F below ~10) bias IV towards least squares and
+    make its interval too narrow.
+    """
+    out: dict[int, tuple[float, float]] = {}
+    if design.Q is None:
+        return {k: (float("nan"), float("nan")) for k in design.channels}
+    Y, Z = design.system_all(tau_m_s, delay_s, "ee")
+    Q, Qx = design.Q, design.Qx
+    m_ex = Q.shape[1] - (0 if Qx is None else Qx.shape[1])
+    for k in design.channels:
+        u = Z[:, k]
+        a = Q.T @ u
+        ax = Qx.T @ u if Qx is not None else np.zeros(0)
+        tot = float(u @ u - ax @ ax)
+        expl = float(a @ a - ax @ ax)
+        if tot <= 0 or m_ex <= 0:
+            out[k] = (0.0, 0.0)
+            continue
+        r2 = min(max(expl / tot, 0.0), 1.0)
+        resid = u - Q @ a
+        n_eff = u.size / _correlation_time(resid)
+        f = (r2 / m_ex) / max((1.0 - r2) / max(n_eff - m_ex, 1.0), 1e-300)
+        out[k] = (r2, float(f))
+    return out
 
 
 @dataclass(frozen=True)
@@ -325,6 +418,19 @@ class AttitudeFit:
     message: str = ""
     grid_cost: np.ndarray | None = None
     n_rows: int = 0
+    mode: str = "lagged"
+    #: per channel: (partial R^2, effective first-stage F) of its own input on the instruments
+    strength: dict[int, tuple[float, float]] = field(default_factory=dict)
+    #: per channel (IV): its own (tau_m, delay) and their 2x2 covariance; each channel's
+    #: torque comes from its own rotor pair (roll 2 and 4, pitch 1 and 3, yaw all four), whose
+    #: lags differ from rotor to rotor. ``tau_m_s``/``delay_s`` are then the mean of roll's and
+    #: pitch's (all four rotors).
+    channel_actuator: dict[int, tuple[float, float]] = field(default_factory=dict)
+    channel_actuator_cov: dict[int, np.ndarray] = field(default_factory=dict)
+
+    def actuator_of(self, k: int) -> tuple[float, float]:
+        """(tau_m, delay) s of channel k's equation."""
+        return self.channel_actuator.get(k, (self.tau_m_s, self.delay_s))
 
     @property
     def actuator_cov(self) -> np.ndarray:
@@ -474,8 +580,13 @@ def _fit(design: AttitudeDesign, kind: str, x0: np.ndarray, loss: str, max_nfev:
     base = _flight_slices(design)
     slices = [slice(s.start + i * nrow, s.stop + i * nrow) for i in range(len(chans))
               for s in base]
-    bw = (max(choose_bandwidth(e[i * nrow:(i + 1) * nrow]) for i in range(len(chans)))
-          if cfg.hac_bandwidth is None else cfg.hac_bandwidth)
+    if cfg.hac_bandwidth is not None:
+        bw = cfg.hac_bandwidth
+    elif kind == "ee" and design.consistent:
+        bw = max(_score_bandwidth(G[i * nrow:(i + 1) * nrow, 2 + i * m] * e[i * nrow:(i + 1) * nrow])
+                 for i in range(len(chans)))
+    else:
+        bw = max(choose_bandwidth(e[i * nrow:(i + 1) * nrow]) for i in range(len(chans)))
     wts = _robust_weights(e, loss, f_scale)
     ew = e if wts is None else e * wts       # the robust score is rho'(r) r
     cov_s, _ = hac_covariance(G, ew, bw, slices)
@@ -490,6 +601,38 @@ def _fit(design: AttitudeDesign, kind: str, x0: np.ndarray, loss: str, max_nfev:
     return AttitudeFit(method=method, tau_m_s=tau, delay_s=dl, theta=th, cov=cov,
                        cov_naive=covn, full_cov=cov_s, full_names=names, hac_bandwidth=int(bw),
                        residual_rms=res_rms, success=ok, message=msg, n_rows=design.n_rows)
+
+
+def _correlation_time(x: np.ndarray, max_lag: int = 2000) -> float:
+    """Integrated autocorrelation time ``1 + 2 sum_l rho_l`` (samples), summed up to the
+    first lag where rho falls below 0.05; at least 1."""
+    x = np.asarray(x, float) - float(np.mean(x))
+    n = x.size
+    if n < 8:
+        return 1.0
+    nfft = 1 << int(np.ceil(np.log2(2 * n)))
+    f = np.fft.rfft(x, nfft)
+    acf = np.fft.irfft(f * np.conj(f), nfft)[: min(max_lag, n // 4) + 1]
+    if acf[0] <= 0:
+        return 1.0
+    acf = acf / acf[0]
+    below = np.nonzero(acf < 0.05)[0]
+    stop = int(below[0]) if below.size else acf.size
+    return float(max(1.0 + 2.0 * acf[1:stop].sum(), 1.0))
+
+
+def _score_bandwidth(score: np.ndarray) -> int:
+    """Newey-West window (samples) for an IV score series ``z_hat_t e_t``.
+
+    The equation error of a differenced gyro is a negatively correlated MA(1) (the gyro
+    noise) plus, in real air, a slowly correlated turbulence; the first hides the second
+    from the autocorrelation rule. The window is the larger of the rule on the scores and
+    on their 10-sample moving sums (which cancel the MA(1) part and show the slow one).
+    """
+    k = 10
+    c = np.cumsum(np.concatenate([[0.0], score]))
+    ms = c[k:] - c[:-k]
+    return int(max(choose_bandwidth(score), choose_bandwidth(ms) + k))
 
 
 def _sel_cost(design: AttitudeDesign, tau: float, dl: float, yss: dict[int, float]) -> float:
@@ -534,7 +677,11 @@ def _thinned(design: AttitudeDesign, max_rows: int) -> AttitudeDesign:
             win_start=np.where(p.win_start[sl] >= 0, ws, -1),
             accel_sel=None if p.accel_sel is None else p.accel_sel[sl],
             coupling_sel=None if p.coupling_sel is None else p.coupling_sel[sl]))
-    return AttitudeDesign(pieces=pieces, config=design.config, channels=design.channels)
+    out = AttitudeDesign(pieces=pieces, config=design.config, channels=design.channels,
+                         mode=design.mode)
+    if design.Q is not None:
+        _attach_instruments(out)
+    return out
 
 
 def fit_equation_error(design: AttitudeDesign) -> AttitudeFit:
@@ -546,6 +693,8 @@ def fit_equation_error(design: AttitudeDesign) -> AttitudeFit:
        difference, instruments the lagged commands (``instrument_lags``); Newey-West
        covariance of everything, the actuator columns included.
     """
+    if design.consistent:
+        return _fit_iv(design)
     cfg = design.config
     full = design
     design = _thinned(design, 20000)     # two parameters: 200 s of data choose them well
@@ -584,7 +733,125 @@ def fit_equation_error(design: AttitudeDesign) -> AttitudeFit:
     x0 = _pack(design, sel.tau_m_s, sel.delay_s,
                _solve_linear(design, sel.tau_m_s, sel.delay_s, "ee"))
     fit = _fit(design, "ee", x0, "linear", 0, "equation_error", optimize_actuator=False)
-    return replace(fit, grid_cost=cost, success=sel.success, message=sel.message)
+    return replace(fit, grid_cost=cost, success=sel.success, message=sel.message,
+                   mode=design.mode,
+                   strength=instrument_strength(design, sel.tau_m_s, sel.delay_s))
+
+
+def _iv_cost(design: AttitudeDesign, tau: float, dl: float, yss: dict[int, float]) -> float:
+    """The instrumented criterion: sum over channels of ||P_Q (y - A theta_IV)||^2 / ||P_Q y||^2."""
+    Y, Z = design.reduced(tau, dl, "ee")
+    c = 0.0
+    for k in design.channels:
+        A = Z[:, design.cols(k)]
+        r = Y[:, k] - A @ np.linalg.lstsq(A, Y[:, k], rcond=None)[0]
+        c += float(r @ r) / yss[k]
+    return c
+
+
+def _fit_iv(design: AttitudeDesign) -> AttitudeFit:
+    """Instrumental variables with external instruments (``design.mode`` excitation or
+    setpoint): ``(tau_m, delay)`` and theta by one criterion, the instrument-projected
+    equation error (nonlinear two-stage least squares: consistent whatever the colour of
+    the disturbance, since the instruments are independent of it); per channel (its own
+    rotor pair's lag), a grid, then variable projection from its three best points;
+    Newey-West sandwich on the projected Jacobian.
+    """
+    cfg = design.config
+    full = design
+    design = _thinned(design, 20000)
+    taus, delays = cfg.tau_m_grid_s, cfg.delay_grid_s
+    Y0, _ = design.reduced(0.0, 0.0, "ee")
+    chans = design.channels
+    cost = np.zeros((len(chans), len(taus), len(delays)))
+    for i, tau in enumerate(taus):
+        for j, dl in enumerate(delays):
+            Y, Z = design.reduced(tau, dl, "ee")
+            for c_i, k in enumerate(chans):
+                A = Z[:, design.cols(k)]
+                r = Y[:, k] - A @ np.linalg.lstsq(A, Y[:, k], rcond=None)[0]
+                cost[c_i, i, j] = float(r @ r) / max(float(Y0[:, k] @ Y0[:, k]), 1e-30)
+            design._sys_cache.clear()
+    fits: dict[int, AttitudeFit] = {}
+    ok, msgs = True, []
+    for c_i, k in enumerate(chans):
+        dk = replace(design, channels=(k,))
+        yss = {k: max(float(Y0[:, k] @ Y0[:, k]), 1e-30)}
+        best: AttitudeFit | None = None
+        best_cost = np.inf
+        for flat in np.argsort(cost[c_i], axis=None)[:3]:
+            gi, gj = np.unravel_index(int(flat), cost[c_i].shape)
+            tau, dl = float(taus[int(gi)]), float(delays[int(gj)])
+            cand = _fit(dk, "ee", _pack(dk, tau, dl, _solve_linear(dk, tau, dl, "ee")),
+                        "linear", 15, "iv_selection", covariance=False)
+            c = _iv_cost(dk, cand.tau_m_s, cand.delay_s, yss)
+            if c < best_cost:
+                best, best_cost = cand, c
+        assert best is not None
+        ok = ok and best.success
+        msgs.append(best.message)
+        fits[k] = _fit_channel_at(full, k, best.tau_m_s, best.delay_s, "instrumental_variable")
+    out = _combine(full, fits, "instrumental_variable")
+    return replace(out, grid_cost=cost.sum(axis=0), success=ok, message="; ".join(msgs))
+
+
+def _fit_channel_at(design: AttitudeDesign, k: int, tau: float, dl: float, method: str
+                    ) -> AttitudeFit:
+    """Channel k alone at a given (tau_m, delay), with its covariance (tau, delay included)."""
+    dk = replace(design, channels=(k,))
+    kind = "ee" if method in ("equation_error", "instrumental_variable") else "oe"
+    x0 = _pack(dk, tau, dl, _solve_linear(dk, tau, dl, kind))
+    loss = "linear" if kind == "ee" else design.config.loss
+    return _fit(dk, kind, x0, loss, 0, method, optimize_actuator=False)
+
+
+def _combine(design: AttitudeDesign, fits: dict[int, AttitudeFit], method: str
+             ) -> AttitudeFit:
+    """One AttitudeFit from per-channel fits (each with its own tau_m, delay).
+
+    The shared ``tau_m``/``delay`` are the mean of roll's and pitch's (between them all four
+    rotors; yaw's alone when they are not fitted), their covariance that of the mean with the
+    channels' estimates taken as independent.
+    """
+    chans = tuple(k for k in design.channels if k in fits)
+    m = design.n_theta
+    pair = [k for k in chans if k < 2] or list(chans)
+    tau = float(np.mean([fits[k].tau_m_s for k in pair]))
+    dl = float(np.mean([fits[k].delay_s for k in pair]))
+    names = ["tau_m", "delay"] + [nm for k in chans for nm in param_names(k, design.n_flights)]
+    full = np.zeros((len(names), len(names)))
+    w = 1.0 / len(pair)
+    for i, k in enumerate(chans):
+        fc = fits[k].full_cov            # [tau_k, delay_k, theta_k]
+        sl = slice(2 + i * m, 2 + (i + 1) * m)
+        full[sl, sl] = fc[2:, 2:]
+        if k in pair:
+            full[:2, :2] += w * w * fc[:2, :2]
+            full[:2, sl] = w * fc[:2, 2:]
+            full[sl, :2] = w * fc[2:, :2]
+    f0 = fits[chans[0]]
+    strength: dict[int, tuple[float, float]] = {}
+    for k in chans:      # each channel's strength at its own actuator
+        if design.Q is not None:
+            strength[k] = instrument_strength(replace(design, channels=(k,)),
+                                              *fits[k].actuator_of(k))[k]
+    return AttitudeFit(
+        method=method, tau_m_s=tau, delay_s=dl,
+        theta={k: fits[k].theta[k] for k in chans}, cov={k: fits[k].cov[k] for k in chans},
+        cov_naive={k: fits[k].cov_naive[k] for k in chans}, full_cov=full, full_names=names,
+        hac_bandwidth=max(fits[k].hac_bandwidth for k in chans),
+        residual_rms={k: fits[k].residual_rms[k] for k in chans},
+        success=all(fits[k].success for k in chans), message=f0.message,
+        n_rows=design.n_rows, mode=design.mode, strength=strength,
+        channel_actuator={k: (fits[k].tau_m_s, fits[k].delay_s) for k in chans},
+        channel_actuator_cov={k: fits[k].full_cov[:2, :2] for k in chans})
+
+
+def fit_at_channels(design: AttitudeDesign, actuator: dict[int, tuple[float, float]],
+                    method: str) -> AttitudeFit:
+    """theta and covariance of every channel at its own (tau_m, delay) (``actuator``)."""
+    fits = {k: _fit_channel_at(design, k, *actuator[k], method) for k in design.channels}
+    return _combine(design, fits, method)
 
 
 def fit_output_error(design: AttitudeDesign, start: AttitudeFit) -> AttitudeFit:
@@ -612,7 +879,8 @@ def predict(design: AttitudeDesign, fit: AttitudeFit, k: int, kind: str
     ``selection_cutoff_hz`` (what the model can be judged on: the forward difference of a
     gyro is mostly noise above it); ``"oe"``: rate simulated over the OE windows (rad/s). Trims of flights the fit did not see are the mean of its trims.
     """
-    y, A = design.system(k, fit.tau_m_s, fit.delay_s, "oe_ic" if kind == "oe" else kind)
+    tau, dl = fit.actuator_of(k)
+    y, A = design.system(k, tau, dl, "oe_ic" if kind == "oe" else kind)
     th = fit.theta[k]
     if th.size != A.shape[1]:
         th = np.concatenate([th[:N_FIXED], np.full(A.shape[1] - N_FIXED, th[N_FIXED:].mean())])

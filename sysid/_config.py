@@ -146,6 +146,24 @@ class IdentificationConfig:
         Standard deviation (m/s^2) of the z-accelerometer bias left after the landed
         calibration (drift over the flight, gravity error), propagated into the height
         channel's covariance; without landed samples 5 times this (an uncalibrated MEMS bias).
+    instruments : {"auto", "excitation", "setpoint", "lagged"}
+        Instruments of the attitude equation error (docs/identification.md). ``excitation``:
+        the logged external input ``u - u_pd - u_sc`` at ``excitation_lags``; ``setpoint``:
+        the ``/setpoint`` position references at ``reference_lags``; both are external
+        signals the disturbance cannot reach, so the fit is consistent in closed loop with
+        coloured disturbances, and ``(tau_m, delay)`` are chosen by the same instrumented
+        criterion. ``lagged``: the commands ``instrument_lags`` old (valid only for white
+        disturbances; chosen by ``auto`` only when the log has neither; statuses are then
+        at best ``weak``). ``auto``: excitation when its airborne RMS exceeds
+        ``min_excitation_n`` on some channel, else the setpoints, else lagged commands.
+    excitation_lags, reference_lags : tuple of int
+        Lags (samples) of the instrument signals.
+    min_excitation_n : float
+        Airborne RMS (N) of ``u - u_pd - u_sc`` above which a flight counts as excited.
+    weak_instrument_f : float
+        First-stage F (effective samples) below which a b is at best ``weak``; below a
+        tenth of it, no number (weak instruments: 2SLS is biased towards OLS and its
+        interval is too narrow).
     """
 
     cutoff_hz: float | None = None
@@ -168,6 +186,11 @@ class IdentificationConfig:
     ground_effect_height_m: float = 0.6
     gravity_m_s2: float = 9.80665
     accel_bias_model_error_m_s2: float = 0.01
+    instruments: str = "auto"
+    excitation_lags: tuple[int, ...] = (0, 1, 2, 3, 5, 8, 12, 18, 27, 40, 60)
+    reference_lags: tuple[int, ...] = (0, 10, 25, 50, 80, 120)
+    min_excitation_n: float = 0.03
+    weak_instrument_f: float = 10.0
 
     def __post_init__(self) -> None:
         if self.cutoff_hz is not None and not (self.cutoff_hz > 0):
@@ -197,6 +220,13 @@ class IdentificationConfig:
             raise ConfigError("saturation_margin must be in [0, 0.5)")
         if self.hac_bandwidth is not None and self.hac_bandwidth < 0:
             raise ConfigError("hac_bandwidth must be >= 0 samples or None")
+        if self.instruments not in ("auto", "excitation", "setpoint", "lagged"):
+            raise ConfigError("instruments must be 'auto', 'excitation', 'setpoint' or "
+                              f"'lagged', not {self.instruments!r}")
+        if any(int(l) < 0 for l in (*self.excitation_lags, *self.reference_lags)):
+            raise ConfigError("excitation_lags and reference_lags must be >= 0 samples")
+        if not (self.min_excitation_n >= 0 and self.weak_instrument_f > 0):
+            raise ConfigError("min_excitation_n must be >= 0 N and weak_instrument_f > 0")
         if not (math.isfinite(self.gravity_m_s2) and 9.7 < self.gravity_m_s2 < 9.9):
             raise ConfigError("gravity_m_s2 must be in (9.7, 9.9) m/s^2, not "
                               f"{self.gravity_m_s2!r}")

@@ -55,6 +55,13 @@ class ChannelData:
         Which topic or estimate gave the rates and the states.
     thrust_max_n : float or None
         Declared maximum rotor thrust (metadata ``f_max_N``), for saturation checks.
+    excitation_n : ndarray, shape (N, 3), or None
+        The part of u1..u3 the controller did not compute from the state,
+        ``u - u_pd - u_sc`` of ``/control`` (N): an external input, the closed-loop-consistent
+        instrument. None when the log has no ``u_pd``/``u_sc``.
+    reference : ndarray, shape (N, 9), or None
+        External position references of ``/setpoint`` (x, y, z m; vx, vy, vz m/s; ax, ay, az
+        m/s^2; W), held; None without ``/setpoint``. The instruments when no excitation.
     """
 
     t_s: np.ndarray
@@ -70,6 +77,8 @@ class ChannelData:
     rate_source: str = "gyro"
     state_source: str = "none"
     thrust_max_n: float | None = None
+    excitation_n: np.ndarray | None = None
+    reference: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         n = self.t_s.shape[0]
@@ -100,7 +109,10 @@ class ChannelData:
                               ("t_s", "rates_rad_s", "u_cmd", "thrust_cmd_n", "accel_B_m_s2",
                                "v_W_m_s", "euler_rad", "z_m", "armed")}
         return ChannelData(**kw, name=self.name, rate_source=self.rate_source,
-                           state_source=self.state_source, thrust_max_n=self.thrust_max_n)
+                           state_source=self.state_source, thrust_max_n=self.thrust_max_n,
+                           excitation_n=None if self.excitation_n is None
+                           else self.excitation_n[sl],
+                           reference=None if self.reference is None else self.reference[sl])
 
 
 def _zoh(t_src: np.ndarray, x: np.ndarray, t: np.ndarray) -> np.ndarray:
@@ -254,10 +266,24 @@ def channel_data_from_flight(flight: Any, *, estimate: Any | None = None,
         thrust_max = float(fmax) if fmax else None
     except ValueError:
         thrust_max = None
+    ecols = [f"u_pd{i}_n" for i in (1, 2, 3)] + [f"u_sc{i}_n" for i in (1, 2, 3)]
+    exc = None
+    if all(c in ctl.columns for c in ecols):
+        # the part of the command the controller did not compute from the state
+        x = ctl[["u1_n", "u2_n", "u3_n"]].to_numpy(float) \
+            - ctl[ecols[:3]].to_numpy(float) - ctl[ecols[3:]].to_numpy(float)
+        exc = np.nan_to_num(_zoh(tc, x, t))
+    ref = None
+    sp = topics.get("/setpoint")
+    rcols = ["x_m", "y_m", "z_m", "vx_m_s", "vy_m_s", "vz_m_s", "ax_m_s2", "ay_m_s2", "az_m_s2"]
+    if sp is not None and len(sp) > 2 and all(c in sp.columns for c in rcols):
+        sp = _clean(sp)
+        ref = np.nan_to_num(_zoh(sp.index.to_numpy(float), sp[rcols].to_numpy(float), t))
     return ChannelData(t_s=t, rates_rad_s=rates, u_cmd=np.nan_to_num(u), thrust_cmd_n=thr,
                        accel_B_m_s2=accel, v_W_m_s=v_W, euler_rad=euler, z_m=z,
                        armed=armed.astype(bool), name=str(label), rate_source=rsrc,
-                       state_source=sname, thrust_max_n=thrust_max)
+                       state_source=sname, thrust_max_n=thrust_max, excitation_n=exc,
+                       reference=ref)
 
 
 def channel_data_from_arrays(t_s: np.ndarray, rates_rad_s: np.ndarray, u_cmd: np.ndarray, *,

@@ -18,8 +18,8 @@ from threadpoolctl import threadpool_limits
 from taqs.progress import ProgressCallback, null_progress
 
 from ._attitude import (
-    CHANNELS, N_FIXED, AttitudeDesign, AttitudeFit, build_design, fit_at, fit_equation_error,
-    fit_output_error, param_names, predict,
+    CHANNELS, N_FIXED, AttitudeDesign, AttitudeFit, build_design, excitation_rms, fit_at,
+    fit_at_channels, fit_equation_error, fit_output_error, param_names, predict,
 )
 from ._config import IdentificationConfig, VehicleConstants
 from ._data import ChannelData
@@ -86,7 +86,10 @@ def _fit_attitude(flights: list[tuple[ChannelData, np.ndarray]], config: Identif
     design = build_design(flights, config)
     ee = fit_equation_error(design)
     oe = None
-    if config.output_error:
+    if config.output_error and ee.channel_actuator:
+        # the check at each channel's own (tau_m, delay)
+        oe = fit_at_channels(design, ee.channel_actuator, "output_error")
+    elif config.output_error:
         if config.estimator == "equation_error":
             # a check of theta only: at equation error's (tau_m, delay), no outer search
             oe = fit_at(design, ee.tau_m_s, ee.delay_s, "output_error")
@@ -179,13 +182,28 @@ def _identify(flights: Sequence[ChannelData], vehicle: VehicleConstants | None,
     # actuator: from output error when every channel took it, else equation error
     act = oe if oe is not None and all(chosen[k] is oe for k in design.channels) else ee
     act_std = np.sqrt(np.clip(np.diag(act.full_cov[:2, :2]), 0, None))
+    dt = used[0][0].dt_s
     for name, val, sd in (("tau_m", act.tau_m_s, act_std[0]), ("delay", act.delay_s, act_std[1])):
-        at_bound = val <= 1e-3   # under a tenth of a 100 Hz sample: indistinguishable from 0
-        ok = np.isfinite(sd) and sd < 0.5 * max(val, 1e-9) and not at_bound
-        params[name] = ParameterEstimate(
-            name, float(val), float(sd), "s", act.method, "identified" if ok else "weak",
-            note="at (or near) its lower bound 0: the std is not Gaussian, read it as an "
-            "upper bound of about 1 ms" if at_bound else "")
+        params[name] = _actuator_estimate(name, float(val), float(sd), dt, act.method,
+                                          "the mean of the roll and pitch channels' (all four "
+                                          "rotors)" if act.channel_actuator else "")
+    for k, (tk, dk) in act.channel_actuator.items():
+        sd2 = np.sqrt(np.clip(np.diag(act.channel_actuator_cov[k]), 0, None))
+        ch = CHANNELS[k]
+        params[f"tau_m_{ch}"] = _actuator_estimate(
+            f"tau_m_{ch}", tk, float(sd2[0]), dt, act.method,
+            f"channel {ch}'s own motor lag (its rotor pair; yaw: all four)")
+        params[f"delay_{ch}"] = _actuator_estimate(f"delay_{ch}", dk, float(sd2[1]), dt,
+                                                   act.method, f"channel {ch}'s own delay")
+    exc_rms = excitation_rms(design.pieces)
+    if design.mode != "excitation":
+        what = ("the position references (/setpoint)" if design.mode == "setpoint" else
+                "commands a few samples old, which are valid only for white disturbances")
+        warnings.append(IdentificationWarning(
+            "no_excitation", "no external excitation in the log (u - u_pd - u_sc RMS "
+            + ", ".join(f"{v:.3g}" for v in exc_rms) + " N on u1..u3): the commands are "
+            f"feedback only; instruments: {what}. See 'excitation advice' "
+            "(identify-params --plan) for what to fly"))
 
     for k in design.channels:
         fit = chosen[k]
@@ -195,6 +213,26 @@ def _identify(flights: Sequence[ChannelData], vehicle: VehicleConstants | None,
         sdn = np.sqrt(np.clip(np.diag(covn), 0, None))
         ch = CHANNELS[k]
         st = _status(float(th[0]), float(sd[0]))
+        r2, f_stat = fit.strength.get(k, (float("nan"), float("nan")))
+        if st != "not_identified" and design.consistent and np.isfinite(f_stat):
+            if f_stat < config.weak_instrument_f / 10.0:
+                st = "not_identified"
+                warnings.append(IdentificationWarning(
+                    "weak_instruments", f"b_{ch}: its input u{k + 1} is hardly driven by the "
+                    f"external signals (first-stage F {f_stat:.2g}, partial R^2 {r2:.2g}): "
+                    "no number", channel=ch))
+            elif f_stat < config.weak_instrument_f:
+                st = "weak"
+                warnings.append(IdentificationWarning(
+                    "weak_instruments", f"b_{ch}: weak instruments (first-stage F "
+                    f"{f_stat:.2g} < {config.weak_instrument_f:g}): at best weak",
+                    channel=ch))
+        if st == "identified" and not design.consistent:
+            st = "weak"
+            warnings.append(IdentificationWarning(
+                "endogenous_instruments", f"b_{ch}: lagged commands as instruments (the log "
+                "has neither an excitation nor setpoints): biased under coloured "
+                "disturbances, so at best weak", channel=ch))
         exc = float(np.std(np.concatenate([d.u_cmd[m, k] for d, m in used])))
         if st == "not_identified":
             warnings.append(IdentificationWarning(
@@ -250,8 +288,12 @@ def _identify(flights: Sequence[ChannelData], vehicle: VehicleConstants | None,
         # theta refitted on the training part only; tau_m and the delay are kept from the
         # full fit (re-choosing them would double the run time for a small gain in rigour)
         dtr = build_design([(d, t) for (d, _), (t, _) in zip(used, tr_va)], config)
-        vfit = fit_at(dtr, act.tau_m_s, act.delay_s,
-                      "output_error" if act is oe else "equation_error")
+        if act.channel_actuator:
+            vfit = fit_at_channels(dtr, act.channel_actuator,
+                                   "output_error" if act is oe else "instrumental_variable")
+        else:
+            vfit = fit_at(dtr, act.tau_m_s, act.delay_s,
+                          "output_error" if act is oe else "equation_error")
     report(5, total)
     cfg_pred = replace(config, oe_window_s=config.validation_window_s)
     pred_train = build_design([(d, t) for (d, _), (t, _) in zip(used, tr_va)], cfg_pred,
@@ -271,6 +313,7 @@ def _identify(flights: Sequence[ChannelData], vehicle: VehicleConstants | None,
             residual_rms=chosen[k].residual_rms[k], hac_bandwidth=chosen[k].hac_bandwidth,
             n_train=pred_train.n_rows, n_validation=pred_val.n_rows)
     correlation = {"attitude": (act.full_names, correlation_from_cov(act.full_cov))}
+    _vaf_check(params, fits, warnings)
 
     # height, ground effect, drag
     three = [(d, t, v) for (d, _), (t, v) in zip(used, tr_va)]
@@ -288,9 +331,60 @@ def _identify(flights: Sequence[ChannelData], vehicle: VehicleConstants | None,
         da = fit_drag(three_all, axis, config)
         _drag_params(params, fits, dv, da, mass)
     report(7, total)
+    settings = _settings(config) | {"instruments_used": design.mode}
+    if not any(params[f"b_{ch}"].value is not None for ch in CHANNELS):
+        # the same answer (exit 6) as a log with no usable segment: no b, nothing to fly on
+        return IdentificationResult(
+            parameters=params, fits=fits, segments=segments, warnings=warnings,
+            correlation=correlation, trims=trims, success=False,
+            message="no b_i identified (" + "; ".join(
+                w.message for w in warnings
+                if w.code in ("not_identified", "weak_instruments", "no_excitation")) + ")",
+            method_settings=settings)
     return IdentificationResult(parameters=params, fits=fits, segments=segments,
                                 warnings=warnings, correlation=correlation, trims=trims,
-                                success=True, message="", method_settings=_settings(config))
+                                success=True, message="", method_settings=settings)
+
+
+def _actuator_estimate(name: str, val: float, sd: float, dt_s: float, method: str,
+                       note: str) -> ParameterEstimate:
+    """tau_m or a delay: ``at_bound`` with a one-sided limit when its interval reaches 0.
+
+    At (or within two standard errors of) the lower bound 0 the Gaussian interval means
+    nothing (the projected Jacobian column vanishes there: stds of 0 or 1e-300); the value
+    is kept for the models that need one, ``std`` is None and ``upper_limit`` is the larger
+    of value + 2 std and one sample step (the resolution of the log).
+    """
+    if not np.isfinite(sd):
+        sd = float("inf")
+    if val <= 1e-3 or val < 2.0 * sd or sd <= 1e-9:
+        lim = max(val + 2.0 * sd if np.isfinite(sd) else val, dt_s)
+        return ParameterEstimate(
+            name, max(float(val), 0.0), None, "s", method, "at_bound",
+            note=(note + "; " if note else "") + f"at (or within 2 std of) its lower bound "
+            f"0: a one-sided limit, below {lim * 1e3:.3g} ms", upper_limit=float(lim))
+    st = "identified" if sd < 0.25 * val else "weak"
+    return ParameterEstimate(name, float(val), float(sd), "s", method, st, note=note)
+
+
+def _vaf_check(params: dict[str, ParameterEstimate], fits: dict[str, ChannelFit],
+               warnings: list[IdentificationWarning]) -> None:
+    """A b whose own channel's held-out rate prediction is worse than none (VAF < 0) is at
+    best ``weak``, and says so (the model explains less than the mean does)."""
+    for ch in CHANNELS:
+        p, f = params.get(f"b_{ch}"), fits.get(ch)
+        if p is None or p.value is None or f is None or f.validation is None:
+            continue
+        vaf = f.validation.vaf_pct
+        if vaf is None or not np.isfinite(vaf) or vaf >= 0:
+            continue
+        params[f"b_{ch}"] = replace(p, status="weak", note=(p.note + "; " if p.note else "")
+                                    + f"held-out VAF {vaf:.0f} %: the model predicts the "
+                                    "held-out rates worse than their mean")
+        warnings.append(IdentificationWarning(
+            "negative_vaf", f"b_{ch}: held-out rate prediction VAF {vaf:.0f} % (< 0): the "
+            "torque model explains less than nothing of the held-out motion; b is at best "
+            "weak", channel=ch))
 
 
 def _ground_effect_correction(params: dict[str, ParameterEstimate],

@@ -60,6 +60,8 @@ def params_to_dict(result: IdentificationResult, logs: Sequence[Mapping[str, str
             entry["std_white"] = _num(p.std_naive, 4)
         if p.note:
             entry["note"] = p.note
+        if p.upper_limit is not None:
+            entry["upper_limit"] = _num(p.upper_limit, 4)
         params[name] = entry
     fit = {}
     for ch, f in result.fits.items():

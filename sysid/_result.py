@@ -16,9 +16,13 @@ __all__ = ["ChannelFit", "IdentificationResult", "IdentificationWarning", "Param
 class ParameterEstimate:
     """One identified parameter. ``value``/``std`` are None when it is not identified.
 
-    ``status``: ``identified``; ``weak`` (relative standard error above 5 %: usable with
-    care); ``not_identified`` (no data or relative standard error above 25 %: no number is
-    given). ``std`` is the Newey-West (autocorrelation-corrected) standard error.
+    ``status``: ``identified`` (an interval to trust: relative standard error at most 5 %,
+    external instruments strong enough); ``weak`` (usable with care: a wider interval, weak
+    instruments, lagged-command instruments, or a held-out VAF below 0); ``not_identified``
+    (no data, relative standard error above 25 % or instruments too weak: no number is
+    given); ``at_bound`` (at or within 2 std of a bound: ``std`` is None and
+    ``upper_limit`` the one-sided limit). ``std`` is the Newey-West
+    (autocorrelation-corrected) standard error.
     """
 
     name: str
@@ -29,6 +33,7 @@ class ParameterEstimate:
     status: str = "identified"
     std_naive: float | None = None
     note: str = ""
+    upper_limit: float | None = None
 
 
 @dataclass(frozen=True)
