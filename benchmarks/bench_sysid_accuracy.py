@@ -1,17 +1,25 @@
-"""Identification accuracy against the simulator's truth, over many seeds (issue 5).
+"""Identification accuracy against the simulator's truth, over many seeds (issues 5 and 12).
 
-For each seed a vehicle is drawn around the X650 truth (inertias x U(0.85, 1.15), motor time
-constant U(25, 45) ms, delay U(6, 18) ms), the case is flown by ``sim.simulate`` and
-``sysid.identify`` runs on the log's gyro, commands and onboard state (no ground truth). Per
-case and b_i: the share of seeds within the issue's bound (3 % for the identification flight,
-10 % for hover and square), the share whose 2-sigma interval covers the truth (target >= 90 %),
-and the median relative std. Baseline in the same run: ordinary least squares on the same
-flights (no instruments) with the white-residual (Cramer-Rao) interval -- what a textbook
-equation-error fit reports.
+For each seed a vehicle is drawn (inertias x U(0.85, 1.15), motor time constant U(20, 60) ms,
+delay U(0, 20) ms), the case is flown by ``sim.simulate`` in the chosen world (``--world``:
+``hard`` -- gyro in the rate loop, coloured turbulence, prop-wash, rotor scatter, drawn per
+seed -- or ``kind``) and ``sysid.identify`` runs on the log's gyro, commands and onboard state
+(no ground truth). Per case and b_i: the share of seeds within the bound (identification
+flights 3 %, b_psi 5 %; ordinary flights 15 %), the share whose interval covers the truth
+(2 sigma on identification flights, 3 sigma on ordinary ones), the share ``identified`` but
+outside 3 sigma (target 0), and the median relative std; on identification flights the motor
+lag (within 10 %) and delay (within 5 ms). Baseline in the same run: the method before issue 12
+(two-stage least squares, commands 2-14 samples old as instruments, one (tau_m, delay) chosen
+on the low-passed equation error).
 
-``python -m benchmarks sysid_accuracy [--seeds=N] [--cases=excitation,hover,square]``
-(default 20 seeds, all three cases; about 10 s of simulation per flight). Results are cached
-per (case, seed) in ``--cache=DIR`` (default: a temporary folder) so a rerun only adds seeds.
+The delay's truth is the simulator's delay line minus half a sample: the identified delay is
+*effective*, from the ``/control`` stamp to the thrust as the 100 Hz log sees it (the command
+is held over the sample; the model's end-of-step convention takes half a step of it).
+
+``python -m benchmarks sysid_accuracy [--world=hard|kind] [--seeds=N]
+[--cases=excitation,square,takeoff_landing,hover] [--duration=S] [--cache=DIR]``
+(default hard, 20 seeds, all four cases). Results are cached per (world, case, seed) in
+``--cache`` (default: a temporary folder) so a rerun only adds seeds.
 """
 
 from __future__ import annotations
@@ -25,8 +33,19 @@ import numpy as np
 
 from benchmarks.table import Row, print_table
 
-BOUNDS = {"excitation": 0.03, "hover": 0.10, "square": 0.10}
+CASES = ("excitation", "square", "takeoff_landing", "hover")
 NAMES = ("b_phi", "b_theta", "b_psi")
+
+
+def bound(case: str, name: str) -> float:
+    """Relative accuracy target of b ``name`` on ``case`` (issue 12)."""
+    if case == "excitation":
+        return 0.05 if name == "b_psi" else 0.03
+    return 0.15
+
+
+def sigmas(case: str) -> float:
+    return 2.0 if case == "excitation" else 3.0
 
 
 def _vehicle(seed: int):  # type: ignore[no-untyped-def]
@@ -35,41 +54,47 @@ def _vehicle(seed: int):  # type: ignore[no-untyped-def]
     v = VehicleParams()
     s = rng.uniform(0.85, 1.15, 3)
     return replace(v, ixx_kg_m2=v.ixx_kg_m2 * s[0], iyy_kg_m2=v.iyy_kg_m2 * s[1],
-                   izz_kg_m2=v.izz_kg_m2 * s[2], motor_tau_s=float(rng.uniform(0.025, 0.045)),
-                   motor_delay_s=float(rng.uniform(0.006, 0.018)))
+                   izz_kg_m2=v.izz_kg_m2 * s[2], motor_tau_s=float(rng.uniform(0.020, 0.060)),
+                   motor_delay_s=float(rng.uniform(0.0, 0.020)))
 
 
-def run_one(case: str, seed: int, duration_s: float | None = None) -> dict[str, object]:
-    """Fly one case and identify it twice (ours and the OLS baseline); values and truths."""
+def _entry(res, name: str) -> dict[str, object]:  # type: ignore[no-untyped-def]
+    p = res.parameters.get(name)
+    if p is None:
+        return {"value": None, "std": None, "status": "absent"}
+    return {"value": p.value, "std": p.std, "status": p.status,
+            "upper_limit": getattr(p, "upper_limit", None)}
+
+
+def run_one(case: str, seed: int, world: str = "hard", duration_s: float | None = None
+            ) -> dict[str, object]:
+    """Fly one case and identify it twice (new and old method); values and truths."""
     from taqs.sim import simulate
     from taqs.sysid import (
         IdentificationConfig, VehicleConstants, channel_data_from_flight, identify,
     )
-    vehicle = _vehicle(seed)
-    sim = simulate(case, seed, vehicle=vehicle, duration_s=duration_s)
+    sim = simulate(case, seed, vehicle=_vehicle(seed), duration_s=duration_s, world=world)
+    vehicle = sim.truth                       # with the hard world's rotor scatter
     data = channel_data_from_flight(sim.flight)
     veh = VehicleConstants.from_metadata(sim.flight.metadata)
-    ours = identify([data], veh)
-    base = identify([data], veh, IdentificationConfig(instrument_lags=(), output_error=False,
-                                                      selection_cutoff_hz=45.0))
+    new = identify([data], veh)
+    old = identify([data], veh, IdentificationConfig(instruments="lagged"))
     truth = vehicle.b_coefficients()
-    out: dict[str, object] = {"case": case, "seed": seed, "truth": {n: truth[n] for n in NAMES},
-                              "tau_m_true": vehicle.motor_tau_s}
-    for label, res, std_key in (("ours", ours, "std"), ("ols", base, "std_naive")):
-        out[label] = {n: {"value": res.parameters[n].value,
-                          "std": getattr(res.parameters[n], std_key),
-                          "status": res.parameters[n].status} for n in NAMES}
-        out[label]["tau_m"] = res.value("tau_m")  # type: ignore[index]
+    out: dict[str, object] = {"case": case, "seed": seed, "world": world,
+                              "truth": {n: truth[n] for n in NAMES},
+                              "tau_m_true": vehicle.motor_tau_mean_s,
+                              "delay_true": vehicle.motor_delay_s - 0.5 * data.dt_s}
+    for label, res in (("new", new), ("old", old)):
+        out[label] = {n: _entry(res, n) for n in (*NAMES, "tau_m", "delay")}
     return out
 
 
-def summarise(results: list[dict], label: str, case: str, name: str
-              ) -> tuple[float, float, float, int, int]:
-    """One b_i of one case: (share within bound, share covered by 2 sigma, median relative
-    std, seeds, seeds with no number). Shares are over the seeds that gave a number: a
-    ``not_identified`` result (value null) is the honest answer to an unexcited channel and
-    is counted separately."""
-    within, cover, rel, n, none = 0, 0, [], 0, 0
+def summarise(results: list[dict], label: str, case: str, name: str) -> dict[str, float]:
+    """One b_i of one case. Shares are over all seeds; a seed with no number counts as
+    "not identified" (the honest answer to an unexcited channel), neither within nor out."""
+    n = within = cover = bad = none = ok = 0
+    rel: list[float] = []
+    k = sigmas(case)
     for r in results:
         if r["case"] != case:
             continue
@@ -77,18 +102,40 @@ def summarise(results: list[dict], label: str, case: str, name: str
         p, t = r[label][name], r["truth"][name]
         if p["value"] is None:
             none += 1
+            ok += 1                     # "or not identified"
             continue
-        within += abs(p["value"] / t - 1) <= BOUNDS[case]
-        cover += p["std"] is not None and abs(p["value"] - t) <= 2 * p["std"]
-        rel.append(p["std"] / abs(p["value"]) if p["std"] else np.nan)
-    k = max(n - none, 1)
-    med = float(np.nanmedian(rel)) if rel else float("nan")
-    return within / k, cover / k, med, n, none
+        err = abs(p["value"] - t)
+        w = err <= bound(case, name) * abs(t)
+        within += w
+        sd = p["std"] or 0.0
+        cover += err <= k * sd
+        ok += bool(w and err <= k * sd)
+        bad += p["status"] == "identified" and err > 3 * sd
+        rel.append(sd / abs(p["value"]) if sd else np.nan)
+    m = max(n, 1)
+    mn = max(n - none, 1)
+    return {"n": n, "none": none, "within": within / m, "cover": cover / mn,
+            "bad": bad / m, "numbered": (n - none) / m, "ok": ok / m,
+            "rel": float(np.nanmedian(rel)) if rel else float("nan")}
+
+
+def actuator(results: list[dict], label: str) -> tuple[float, float, int]:
+    """Share of identification flights with tau_m within 10 % and delay within 5 ms."""
+    tau_ok = dl_ok = n = 0
+    for r in results:
+        if r["case"] != "excitation":
+            continue
+        n += 1
+        t, d = r[label]["tau_m"], r[label]["delay"]
+        tau_ok += t["value"] is not None and abs(t["value"] / r["tau_m_true"] - 1) <= 0.10
+        dl_ok += d["value"] is not None and abs(d["value"] - max(r["delay_true"], 0.0)) <= 0.005
+    m = max(n, 1)
+    return tau_ok / m, dl_ok / m, n
 
 
 def main(argv: list[str]) -> None:
-    seeds = 20
-    cases = list(BOUNDS)
+    seeds, world, duration = 20, "hard", None
+    cases = list(CASES)
     cache = Path(tempfile.gettempdir()) / "taqs_bench_sysid_accuracy"
     for a in argv:     # the runner passes only dash arguments: --seeds=N style
         if a.startswith("--seeds="):
@@ -97,32 +144,54 @@ def main(argv: list[str]) -> None:
             cases = a.split("=", 1)[1].split(",")
         elif a.startswith("--cache="):
             cache = Path(a.split("=", 1)[1])
+        elif a.startswith("--world="):
+            world = a.split("=", 1)[1]
+        elif a.startswith("--duration="):
+            duration = float(a.split("=", 1)[1])
     if "--quick" in argv:
         seeds, cases = 3, ["excitation"]
     cache.mkdir(parents=True, exist_ok=True)
     results = []
     for case in cases:
         for seed in range(seeds):
-            f = cache / f"{case}_{seed}.json"
+            f = cache / f"{world}_{case}_{seed}_{duration}.json"
             if f.exists():
                 results.append(json.loads(f.read_text()))
                 continue
-            r = run_one(case, seed)
+            r = run_one(case, seed, world, duration)
             f.write_text(json.dumps(r))
             results.append(r)
     rows = []
     for case in cases:
         for name in NAMES:
-            w, c, m, n, none = summarise(results, "ours", case, name)
-            wb, cb, mb, _, noneb = summarise(results, "ols", case, name)
-            tag = f"{case} {name} ({n - none}/{n} seeds gave a number)"
-            rows.append(Row(f"{tag}: within {BOUNDS[case]:.0%}", 100 * w, "%",
-                            "OLS equation error", 100 * wb, target="100 %"))
-            rows.append(Row(f"{case} {name}: 2-sigma covers truth", 100 * c, "%",
-                            "OLS + white std", 100 * cb, target=">= 90 %"))
-            rows.append(Row(f"{case} {name}: median relative std", 100 * m, "%",
-                            "OLS white std", 100 * mb, higher_is_better=False))
-    print_table(f"sysid: accuracy against the simulator's truth ({seeds} seeds)", rows)
+            s = summarise(results, "new", case, name)
+            o = summarise(results, "old", case, name)
+            k = sigmas(case)
+            tag = f"{case} {name} ({s['n'] - s['none']}/{s['n']} with a number)"
+            rows.append(Row(f"{tag}: within {bound(case, name):.0%} (of all seeds)",
+                            100 * s["within"], "%", "old method", 100 * o["within"],
+                            target="100 %" if case == "excitation" else ""))
+            rows.append(Row(f"{case} {name}: {k:g}-sigma covers truth (seeds with a number)",
+                            100 * s["cover"], "%", "old method", 100 * o["cover"],
+                            target=">= 90 %" if case == "excitation" else ""))
+            if case != "excitation":
+                rows.append(Row(f"{case} {name}: within 15 % and 3-sigma covers, or no number",
+                                100 * s["ok"], "%", "old method", 100 * o["ok"],
+                                target=">= 95 %"))
+            rows.append(Row(f"{case} {name}: identified but outside 3 sigma", 100 * s["bad"],
+                            "%", "old method", 100 * o["bad"], higher_is_better=False,
+                            target="0 %"))
+            rows.append(Row(f"{case} {name}: median relative std", 100 * s["rel"], "%",
+                            "old method", 100 * o["rel"], higher_is_better=False))
+    if "excitation" in cases:
+        tn, dn, n = actuator(results, "new")
+        to, do, _ = actuator(results, "old")
+        rows.append(Row(f"excitation tau_m within 10 % ({n} seeds)", 100 * tn, "%",
+                        "old method", 100 * to, target="100 %"))
+        rows.append(Row(f"excitation delay within 5 ms ({n} seeds)", 100 * dn, "%",
+                        "old method", 100 * do, target="100 %"))
+    print_table(f"sysid: accuracy against the simulator's truth ({world} world, {seeds} seeds)",
+                rows)
 
 
 if __name__ == "__main__":

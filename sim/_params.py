@@ -292,14 +292,15 @@ class WorldParams:
         """A hard world drawn from ``seed`` (its own generator: the flight's noise stream is
         untouched). Sizes (docs/deviations.md): x, y turbulence RMS U(0.1, 0.5) rad/s^2 and
         correlation time U(0.15, 0.6) s (issue 12: what an independent simulator and the X500
-        leave unexplained); z a third of the mean of x and y; rotor thrust scatter 3 % and
+        leave unexplained); z a tenth of the mean of x and y (no lever arm: turbulence yaws a
+        quadrotor only through the rotors' differential inflow); rotor thrust scatter 3 % and
         lag scatter 10 % (relative std); prop-wash 0.4 rad/s^2 RMS at rest height, e-folding
         over 0.15 m (one rotor radius)."""
         rng = np.random.default_rng([int(seed), 12])
         rx, ry = rng.uniform(0.1, 0.5, 2)
         tx, ty, tz = rng.uniform(0.15, 0.6, 3)
         return cls(name="hard", gyro_in_loop=True,
-                   turb_rms_rad_s2=(float(rx), float(ry), float((rx + ry) / 6.0)),
+                   turb_rms_rad_s2=(float(rx), float(ry), float((rx + ry) / 20.0)),
                    turb_tau_s=(float(tx), float(ty), float(tz)), ground_rms_rad_s2=0.4,
                    ground_height_m=0.15, ground_tau_s=0.1, rotor_thrust_scatter=0.03,
                    rotor_tau_scatter=0.10)

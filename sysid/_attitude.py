@@ -46,6 +46,7 @@ __all__ = [
     "AttitudeDesign",
     "AttitudeFit",
     "build_design",
+    "coloured_rms",
     "fit_at",
     "fit_at_channels",
     "fit_equation_error",
@@ -100,6 +101,11 @@ class AttitudeDesign:
     Q: np.ndarray | None = None     # orthonormal basis of the EE instruments (n, m), or None
     Qx: np.ndarray | None = None    # basis of the included exogenous columns (coupling, trims)
     mode: str = "lagged"            # instruments: "excitation", "setpoint" or "lagged"
+    _red_static: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
+    #: lagged commands used after the residual was found white enough (coloured_rms)
+    white_tested: bool = False
+    #: the lagged-command fit's coloured residual RMS per channel (rad/s^2), when computed
+    coloured: dict[int, float] = field(default_factory=dict)
 
     @property
     def consistent(self) -> bool:
@@ -208,7 +214,15 @@ class AttitudeDesign:
         """The system the estimator minimises: ``Q'Y, Q'Z`` for instrumented EE, else Y, Z."""
         Y, Z = self.system_all(tau_m_s, delay_s, kind)
         if kind == "ee" and self.Q is not None:
-            return self.Q.T @ Y, self.Q.T @ Z
+            # only the three input columns depend on (tau_m, delay): project the rest once
+            st = self._red_static
+            if st is None or st[0] is not self.Q:
+                st = (self.Q, self.Q.T @ Y, self.Q.T @ Z[:, 3:])
+                self._red_static = st
+            QZ = np.empty((self.Q.shape[1], Z.shape[1]))
+            QZ[:, :3] = self.Q.T @ Z[:, :3]
+            QZ[:, 3:] = st[2]
+            return st[1], QZ
         return Y, Z
 
     def system(self, k: int, tau_m_s: float, delay_s: float, kind: str
@@ -359,6 +373,25 @@ def _attach_instruments(design: AttitudeDesign) -> None:
     design.Q = _orthonormal_basis(W)
     X = np.vstack(Xs)
     design.Qx = _orthonormal_basis(X[:, np.any(X != 0, axis=0)])
+
+
+def coloured_rms(design: AttitudeDesign, fit: AttitudeFit, cutoff_hz: float = 3.0
+                 ) -> dict[int, float]:
+    """RMS (rad/s^2) of each channel's equation-error residual below ``cutoff_hz``.
+
+    The forward difference of white gyro noise has almost no power there; what is left is
+    the coloured angular acceleration the model does not explain (turbulence, prop-wash),
+    the very thing that makes lagged commands invalid instruments.
+    """
+    out = {}
+    for k in design.channels:
+        tau, dl = fit.actuator_of(k)
+        y, A = design.system(k, tau, dl, "ee")
+        e = y - A @ fit.theta[k]
+        parts = [lowpass(e[s], 1.0 / design.pieces[0].data.dt_s, cutoff_hz, 2)
+                 for s in _flight_slices(design) if s.stop - s.start > 50]
+        out[k] = float(np.sqrt(np.mean(np.concatenate(parts) ** 2))) if parts else float("nan")
+    return out
 
 
 def instrument_strength(design: AttitudeDesign, tau_m_s: float, delay_s: float
@@ -779,7 +812,9 @@ def _fit_iv(design: AttitudeDesign) -> AttitudeFit:
         yss = {k: max(float(Y0[:, k] @ Y0[:, k]), 1e-30)}
         best: AttitudeFit | None = None
         best_cost = np.inf
-        for flat in np.argsort(cost[c_i], axis=None)[:3]:
+        # refined from the grid's best point (the instrumented cost has one valley here;
+        # three starts cost three times as much for no change on the simulator)
+        for flat in np.argsort(cost[c_i], axis=None)[:1]:
             gi, gj = np.unravel_index(int(flat), cost[c_i].shape)
             tau, dl = float(taus[int(gi)]), float(delays[int(gj)])
             cand = _fit(dk, "ee", _pack(dk, tau, dl, _solve_linear(dk, tau, dl, "ee")),

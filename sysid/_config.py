@@ -160,6 +160,16 @@ class IdentificationConfig:
         Lags (samples) of the instrument signals.
     min_excitation_n : float
         Airborne RMS (N) of ``u - u_pd - u_sc`` above which a flight counts as excited.
+    white_disturbance_rad_s2 : float
+        Without excitation, the lagged-command fit is used (it is far sharper than the
+        setpoint instruments) only when its residual leaves less than this RMS (rad/s^2) of
+        coloured angular acceleration below 3 Hz on roll and pitch: then the disturbance is
+        white enough for commands two samples old to be valid instruments. The simulator's
+        kind world leaves 0.02-0.03, its hard world (0.1-0.5 rad/s^2 turbulence) 0.17-0.28.
+    setpoint_max_rel_std : float
+        With setpoint instruments (no excitation, coloured disturbance) a b gets a number
+        only when its relative standard error is below this (weak instruments bias IV by
+        about its own standard error: a 2-sigma interval of 15 %).
     weak_instrument_f : float
         First-stage F (effective samples) below which a b is at best ``weak``; below a
         tenth of it, no number (weak instruments: 2SLS is biased towards OLS and its
@@ -191,6 +201,8 @@ class IdentificationConfig:
     reference_lags: tuple[int, ...] = (0, 10, 25, 50, 80, 120)
     min_excitation_n: float = 0.03
     weak_instrument_f: float = 10.0
+    white_disturbance_rad_s2: float = 0.06
+    setpoint_max_rel_std: float = 0.075
 
     def __post_init__(self) -> None:
         if self.cutoff_hz is not None and not (self.cutoff_hz > 0):

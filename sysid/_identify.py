@@ -18,8 +18,8 @@ from threadpoolctl import threadpool_limits
 from taqs.progress import ProgressCallback, null_progress
 
 from ._attitude import (
-    CHANNELS, N_FIXED, AttitudeDesign, AttitudeFit, build_design, excitation_rms, fit_at,
-    fit_at_channels, fit_equation_error, fit_output_error, param_names, predict,
+    CHANNELS, N_FIXED, AttitudeDesign, AttitudeFit, build_design, coloured_rms, excitation_rms,
+    fit_at, fit_at_channels, fit_equation_error, fit_output_error, param_names, predict,
 )
 from ._config import IdentificationConfig, VehicleConstants
 from ._data import ChannelData
@@ -84,7 +84,20 @@ def _select_estimate(ee: AttitudeFit, oe: AttitudeFit | None, k: int, config: Id
 def _fit_attitude(flights: list[tuple[ChannelData, np.ndarray]], config: IdentificationConfig
                   ) -> tuple[AttitudeDesign, AttitudeFit, AttitudeFit | None]:
     design = build_design(flights, config)
-    ee = fit_equation_error(design)
+    if design.mode == "setpoint" and config.instruments == "auto":
+        # no excitation: the setpoint instruments are consistent but weak; lagged commands
+        # are sharp and valid if the disturbance is white -- which their residual shows
+        lag = build_design(flights, replace(config, instruments="lagged"))
+        lfit = fit_equation_error(lag)
+        col = coloured_rms(lag, lfit)
+        if max(col.get(0, np.inf), col.get(1, np.inf)) < config.white_disturbance_rad_s2:
+            lag.white_tested = True
+            design, ee = lag, lfit
+        else:
+            ee = fit_equation_error(design)
+        design.coloured = col
+    else:
+        ee = fit_equation_error(design)
     oe = None
     if config.output_error and ee.channel_actuator:
         # the check at each channel's own (tau_m, delay)
@@ -196,8 +209,19 @@ def _identify(flights: Sequence[ChannelData], vehicle: VehicleConstants | None,
         params[f"delay_{ch}"] = _actuator_estimate(f"delay_{ch}", dk, float(sd2[1]), dt,
                                                    act.method, f"channel {ch}'s own delay")
     exc_rms = excitation_rms(design.pieces)
+    col = design.coloured
+    if col:
+        warnings.append(IdentificationWarning(
+            "coloured_disturbance" if not design.white_tested else "white_disturbance",
+            "unexplained angular acceleration below 3 Hz (lagged-command fit): "
+            + ", ".join(f"{CHANNELS[k]} {v:.3g}" for k, v in col.items()) + " rad/s^2; "
+            + ("white enough for lagged commands as instruments" if design.white_tested else
+               f"above {config.white_disturbance_rad_s2:g}: lagged commands would be biased, "
+               "the setpoints are the instruments")))
     if design.mode != "excitation":
         what = ("the position references (/setpoint)" if design.mode == "setpoint" else
+                "commands a few samples old (the residual is white enough)"
+                if design.white_tested else
                 "commands a few samples old, which are valid only for white disturbances")
         warnings.append(IdentificationWarning(
             "no_excitation", "no external excitation in the log (u - u_pd - u_sc RMS "
@@ -227,7 +251,11 @@ def _identify(flights: Sequence[ChannelData], vehicle: VehicleConstants | None,
                     "weak_instruments", f"b_{ch}: weak instruments (first-stage F "
                     f"{f_stat:.2g} < {config.weak_instrument_f:g}): at best weak",
                     channel=ch))
-        if st == "identified" and not design.consistent:
+        rel = float(sd[0]) / abs(float(th[0])) if th[0] != 0 else np.inf
+        if st != "not_identified" and design.mode == "setpoint" \
+                and rel > config.setpoint_max_rel_std:
+            st = "not_identified"
+        if st == "identified" and not design.consistent and not design.white_tested:
             st = "weak"
             warnings.append(IdentificationWarning(
                 "endogenous_instruments", f"b_{ch}: lagged commands as instruments (the log "
