@@ -12,9 +12,9 @@ lag (within 10 %) and delay (within 5 ms). Baseline in the same run: the method 
 (two-stage least squares, commands 2-14 samples old as instruments, one (tau_m, delay) chosen
 on the low-passed equation error).
 
-The delay's truth is the simulator's delay line minus half a sample: the identified delay is
-*effective*, from the ``/control`` stamp to the thrust as the 100 Hz log sees it (the command
-is held over the sample; the model's end-of-step convention takes half a step of it).
+The delay's truth is the simulator's delay line for the new method (its actuator model is the
+mean over the sample step, as the forward difference sees it); the old method's end-of-step
+convention identifies half a sample less (``delay_true_end_of_step``).
 
 ``python -m benchmarks sysid_accuracy [--world=hard|kind] [--seeds=N]
 [--cases=excitation,square,takeoff_landing,hover] [--duration=S] [--cache=DIR]``
@@ -83,7 +83,8 @@ def run_one(case: str, seed: int, world: str = "hard", duration_s: float | None 
     out: dict[str, object] = {"case": case, "seed": seed, "world": world,
                               "truth": {n: truth[n] for n in NAMES},
                               "tau_m_true": vehicle.motor_tau_mean_s,
-                              "delay_true": vehicle.motor_delay_s - 0.5 * data.dt_s}
+                              "delay_true": vehicle.motor_delay_s,
+                              "delay_true_end_of_step": vehicle.motor_delay_s - 0.5 * data.dt_s}
     for label, res in (("new", new), ("old", old)):
         out[label] = {n: _entry(res, n) for n in (*NAMES, "tau_m", "delay")}
     return out
@@ -128,7 +129,10 @@ def actuator(results: list[dict], label: str) -> tuple[float, float, int]:
         n += 1
         t, d = r[label]["tau_m"], r[label]["delay"]
         tau_ok += t["value"] is not None and abs(t["value"] / r["tau_m_true"] - 1) <= 0.10
-        dl_ok += d["value"] is not None and abs(d["value"] - max(r["delay_true"], 0.0)) <= 0.005
+        # the new method's delay is the physical one (interval-mean actuator), the old one's
+        # half a step shorter (end of step)
+        dt = r["delay_true"] if label == "new" else max(r["delay_true_end_of_step"], 0.0)
+        dl_ok += d["value"] is not None and abs(d["value"] - dt) <= 0.005
     m = max(n, 1)
     return tau_ok / m, dl_ok / m, n
 

@@ -134,7 +134,11 @@ class AttitudeDesign:
         if key not in self._u_cache:
             out = []
             for p in self.pieces:
-                ua = actuator_response(p.data.u_cmd[:, :3], p.data.dt_s, tau_m_s, delay_s)
+                # IV: the mean over the sample step (the forward difference's own average), so
+                # that the delay is the physical one, >= 0 (the end-of-step convention of the
+                # lagged fit makes it half a step shorter: negative for fast ESCs)
+                ua = actuator_response(p.data.u_cmd[:, :3], p.data.dt_s, tau_m_s, delay_s,
+                                       interval_mean=self.consistent)
                 if filtered == "sel":
                     ua = lowpass(ua, 1.0 / p.data.dt_s, self.config.selection_cutoff_hz,
                                  self.config.filter_order)
@@ -793,7 +797,10 @@ def _fit_iv(design: AttitudeDesign) -> AttitudeFit:
     cfg = design.config
     full = design
     design = _thinned(design, 20000)
-    taus, delays = cfg.tau_m_grid_s, cfg.delay_grid_s
+    # a finer grid than the lagged fit's: tau_m and a short delay trade along a narrow
+    # valley, and a start on the wrong side of it ends at the delay's bound 0
+    taus = tuple(sorted(set(cfg.tau_m_grid_s) | {0.02, 0.03, 0.05, 0.07}))
+    delays = tuple(sorted(set(cfg.delay_grid_s) | {0.004, 0.007, 0.014}))
     Y0, _ = design.reduced(0.0, 0.0, "ee")
     chans = design.channels
     cost = np.zeros((len(chans), len(taus), len(delays)))

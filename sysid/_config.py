@@ -170,6 +170,12 @@ class IdentificationConfig:
         With setpoint instruments (no excitation, coloured disturbance) a b gets a number
         only when its relative standard error is below this (weak instruments bias IV by
         about its own standard error: a 2-sigma interval of 15 %).
+    b_model_error_rel : float
+        Relative model error of the b_i (1), added in quadrature to their standard error
+        with external instruments. The attitude model is not exact (the actuator's
+        discretisation, the attitude-dependent ground effect, the thrust-dependent torque
+        of an offset centre of mass): on the simulator's kind world with the *true* rates
+        b comes out 0.5-0.7 % high at 8 standard errors, and 1-2 % on short flights.
     weak_instrument_f : float
         First-stage F (effective samples) below which a b is at best ``weak``; below a
         tenth of it, no number (weak instruments: 2SLS is biased towards OLS and its
@@ -202,6 +208,7 @@ class IdentificationConfig:
     min_excitation_n: float = 0.03
     weak_instrument_f: float = 10.0
     white_disturbance_rad_s2: float = 0.06
+    b_model_error_rel: float = 0.01
     setpoint_max_rel_std: float = 0.075
 
     def __post_init__(self) -> None:

@@ -117,7 +117,10 @@ class ChannelData:
 
 def _zoh(t_src: np.ndarray, x: np.ndarray, t: np.ndarray) -> np.ndarray:
     """Zero-order hold of ``x`` (rows at ``t_src``) onto ``t``; before the first: first row."""
-    idx = np.searchsorted(t_src, t, side="right") - 1
+    # a tolerance of a microsecond: the grid ``t0 + dt k`` lands a hair before stamps that
+    # are the same instants, and without it the hold picked the previous command (every
+    # command one sample late: the delay came out one sample short, issue 12)
+    idx = np.searchsorted(t_src, t + 1e-6, side="right") - 1
     return x[np.clip(idx, 0, len(t_src) - 1)]
 
 

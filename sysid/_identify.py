@@ -98,6 +98,13 @@ def _fit_attitude(flights: list[tuple[ChannelData, np.ndarray]], config: Identif
         design.coloured = col
     else:
         ee = fit_equation_error(design)
+        if design.mode == "lagged" and design.Q is not None:
+            # neither excitation nor setpoints: lagged commands are all there is; whether
+            # the disturbance is white enough for them decides what their numbers are worth
+            design.coloured = coloured_rms(design, ee)
+            design.white_tested = max(design.coloured.get(0, np.inf),
+                                      design.coloured.get(1, np.inf)) \
+                < config.white_disturbance_rad_s2
     oe = None
     if config.output_error and ee.channel_actuator:
         # the check at each channel's own (tau_m, delay)
@@ -235,6 +242,10 @@ def _identify(flights: Sequence[ChannelData], vehicle: VehicleConstants | None,
         th, cov, covn = fit.theta[k], fit.cov[k], fit.cov_naive[k]
         sd = np.sqrt(np.clip(np.diag(cov), 0, None))
         sdn = np.sqrt(np.clip(np.diag(covn), 0, None))
+        if design.consistent:
+            # the model's own error (actuator discretisation, attitude-dependent ground
+            # effect, thrust-dependent centre-of-mass torque): an explicit relative floor
+            sd[0] = float(np.hypot(sd[0], config.b_model_error_rel * abs(th[0])))
         ch = CHANNELS[k]
         st = _status(float(th[0]), float(sd[0]))
         r2, f_stat = fit.strength.get(k, (float("nan"), float("nan")))
@@ -315,7 +326,9 @@ def _identify(flights: Sequence[ChannelData], vehicle: VehicleConstants | None,
     if config.validation_fraction > 0 and all(t.sum() > 0 for t, _ in tr_va):
         # theta refitted on the training part only; tau_m and the delay are kept from the
         # full fit (re-choosing them would double the run time for a small gain in rigour)
-        dtr = build_design([(d, t) for (d, _), (t, _) in zip(used, tr_va)], config)
+        # with the instruments the full fit used (not chosen again on the training part)
+        dtr = build_design([(d, t) for (d, _), (t, _) in zip(used, tr_va)],
+                           replace(config, instruments=design.mode))
         if act.channel_actuator:
             vfit = fit_at_channels(dtr, act.channel_actuator,
                                    "output_error" if act is oe else "instrumental_variable")
@@ -346,8 +359,11 @@ def _identify(flights: Sequence[ChannelData], vehicle: VehicleConstants | None,
     # height, ground effect, drag
     three = [(d, t, v) for (d, _), (t, v) in zip(used, tr_va)]
     three_all = [(d, m, v) for (d, m), (_, v) in zip(used, tr_va)]
-    hfit = fit_height(three, act.tau_m_s, act.delay_s, config)
-    hall = fit_height(three_all, act.tau_m_s, act.delay_s, config)
+    # the height channel keeps the end-of-step convention: half a step less delay than the
+    # IV's interval-mean one
+    dl_h = max(act.delay_s - 0.5 * dt, 0.0) if design.consistent else act.delay_s
+    hfit = fit_height(three, act.tau_m_s, dl_h, config)
+    hall = fit_height(three_all, act.tau_m_s, dl_h, config)
     report(6, total)
     _height_params(params, fits, warnings, hfit, hall, vehicle)
     _ground_effect_correction(params, used, design, hall, vehicle)
