@@ -2,7 +2,8 @@
 
 Measures ``sysid.identify`` (segments, equation error with the (tau_m, delay) search,
 output error check, held-out validation refit, height, drag) on a 10-minute synthetic flight
-at 100 Hz (60 000 samples) and on the simulator's 90 s square flight. Baseline, in the same
+at 100 Hz (60 000 samples), on the simulator's 90 s square flight and (issue 12) on a
+hard-world ten-minute flight with one identification block (the instrumental-variable path). Baseline, in the same
 run: one ordinary least-squares solve of the three attitude channels at a fixed
 (tau_m, delay) -- the least any time-domain identification must do.
 """
@@ -76,6 +77,20 @@ def main(argv: list[str]) -> None:
         t_sq = _best_of(lambda: identify([d], v), 1 if quick else 3)
         rows.append(Row("identify, simulated square flight (90 s)", t_sq, "s", "one OLS solve",
                         t_base * d.n / data.n, higher_is_better=False))
+    if not quick:
+        # issue 12: a hard-world ten-minute flight with one identification block (the
+        # instrumental-variable path: excitation instruments, per-channel actuator search)
+        from taqs.sim import simulate
+        hw = simulate("excitation", 7, duration_s=600.0, world="hard").flight
+        dh = channel_data_from_flight(hw)
+        vh = VehicleConstants.from_metadata(hw.metadata)
+        t_hw = _best_of(lambda: identify([dh], vh), 3)
+        c_hw = _best_of(lambda: identify([dh], vh), 3, clock=time.process_time)
+        rows.append(Row("identify, hard-world 10-min flight, one excitation block (IV)", t_hw,
+                        "s", "one OLS solve", t_base * dh.n / data.n, higher_is_better=False,
+                        target="<= 2 s"))
+        rows.append(Row("  the same, CPU time", c_hw, "s", "one OLS solve (CPU)",
+                        cpu_base * dh.n / data.n, higher_is_better=False, target="<= 2 s"))
     print_table("sysid: identification speed (EKF excluded)", rows)
 
 

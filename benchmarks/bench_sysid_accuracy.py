@@ -77,8 +77,10 @@ def run_one(case: str, seed: int, world: str = "hard", duration_s: float | None 
     vehicle = sim.truth                       # with the hard world's rotor scatter
     data = channel_data_from_flight(sim.flight)
     veh = VehicleConstants.from_metadata(sim.flight.metadata)
-    new = identify([data], veh)
-    old = identify([data], veh, IdentificationConfig(instruments="lagged"))
+    # the output-error check does not change a reported number (the estimator is equation
+    # error / IV); it is left out here to halve the run time
+    new = identify([data], veh, IdentificationConfig(output_error=False))
+    old = identify([data], veh, IdentificationConfig(instruments="lagged", output_error=False))
     truth = vehicle.b_coefficients()
     out: dict[str, object] = {"case": case, "seed": seed, "world": world,
                               "truth": {n: truth[n] for n in NAMES},

@@ -53,6 +53,10 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--estimator", choices=("auto", "equation_error", "output_error"),
                    default="equation_error", help="which estimate is reported (default "
                    "equation_error; output error always runs as a check; docs/identification.md)")
+    p.add_argument("--instruments", choices=("auto", "excitation", "setpoint", "lagged"),
+                   default="auto", help="instruments of the attitude fit (default auto: the "
+                   "logged excitation u - u_pd - u_sc, else the setpoints, lagged commands "
+                   "only under a white disturbance; docs/identification.md)")
     p.add_argument("--cutoff-hz", type=float, default=None,
                    help="low-pass the equation error at this corner (default: none, forward "
                    "difference: unbiased in closed loop)")
@@ -95,7 +99,8 @@ def run(args: argparse.Namespace) -> int:
     try:
         config = IdentificationConfig(cutoff_hz=args.cutoff_hz, estimator=args.estimator,
                                       validation_fraction=args.validation_fraction,
-                                      gravity_m_s2=args.gravity_m_s2)
+                                      gravity_m_s2=args.gravity_m_s2,
+                                      instruments=args.instruments)
     except ValueError as exc:
         raise ConfigError(str(exc)) from exc
 

@@ -85,7 +85,16 @@ def test_ekf_replay_command_on_the_ulog_itself(x500_flight: Flight, tmp_path: Pa
 def test_identification_and_report_run_on_the_real_flight(x500_mcap: Path,
                                                           tmp_path: Path) -> None:
     params = tmp_path / "params.json"
-    assert main(["identify-params", str(x500_mcap), "--out", str(params), "-q"]) == 0
+    # issue 12: this GPS mission has no excitation and its lagged-command fit leaves about
+    # 0.7-0.8 rad/s^2 of coloured torque unexplained (wind): lagged commands are no valid
+    # instruments, the setpoints too weak for a number -- no b, the honest exit 6, nothing
+    # written (before: weak b's with held-out VAF -47 to -68 %)
+    assert main(["identify-params", str(x500_mcap), "--out", str(params), "-q"]) == 6
+    assert not params.exists()
+    # the former numbers, on the lagged commands (at best weak, said so): still the check
+    # that /control and /imu share the frame signs
+    assert main(["identify-params", str(x500_mcap), "--out", str(params), "-q",
+                 "--instruments", "lagged"]) == 0
     doc = json.loads(params.read_text())
     identified = 0
     for name in ("b_phi", "b_theta", "b_psi"):
