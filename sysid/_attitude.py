@@ -411,7 +411,7 @@ def instrument_strength(design: AttitudeDesign, tau_m_s: float, delay_s: float
     out: dict[int, tuple[float, float]] = {}
     if design.Q is None:
         return {k: (float("nan"), float("nan")) for k in design.channels}
-    Y, Z = design.system_all(tau_m_s, delay_s, "ee")
+    _, Z = design.system_all(tau_m_s, delay_s, "ee")
     Q, Qx = design.Q, design.Qx
     m_ex = Q.shape[1] - (0 if Qx is None else Qx.shape[1])
     for k in design.channels:

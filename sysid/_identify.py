@@ -233,8 +233,8 @@ def _identify(flights: Sequence[ChannelData], vehicle: VehicleConstants | None,
         warnings.append(IdentificationWarning(
             "no_excitation", "no external excitation in the log (u - u_pd - u_sc RMS "
             + ", ".join(f"{v:.3g}" for v in exc_rms) + " N on u1..u3): the commands are "
-            f"feedback only; instruments: {what}. See 'excitation advice' "
-            "(identify-params --plan) for what to fly"))
+            f"feedback only; instruments: {what}"))
+        warnings.append(IdentificationWarning("excitation_advice", excitation_advice()))
 
     for k in design.channels:
         fit = chosen[k]
@@ -388,6 +388,26 @@ def _identify(flights: Sequence[ChannelData], vehicle: VehicleConstants | None,
     return IdentificationResult(parameters=params, fits=fits, segments=segments,
                                 warnings=warnings, correlation=correlation, trims=trims,
                                 success=True, message="", method_settings=settings)
+
+
+#: what the simulator's hard-world identification flights reach (benchmarks sysid_accuracy):
+#: relative std of b with an orthogonal multisine of this peak amplitude (N) over this time (s)
+_ADVICE_REF = {"phi": (0.012, 0.3, 50.0), "theta": (0.012, 0.3, 50.0), "psi": (0.05, 0.6, 50.0)}
+
+
+def excitation_advice(target_rel: float = 0.02) -> str:
+    """What to fly for b_i within ``target_rel`` (one standard error): per axis, the amplitude
+    and duration of an orthogonal multisine on u_k, scaled from the hard-world identification
+    flights (relative std ~ 1 / (amplitude sqrt(duration)))."""
+    parts = []
+    for ch, (sd, amp, dur) in _ADVICE_REF.items():
+        t = dur * (sd / target_rel) ** 2
+        k = "u1" if ch == "phi" else "u2" if ch == "theta" else "u3"
+        parts.append(f"{ch}: {amp:g} N peak on {k} for {max(t, 10.0):.0f} s")
+    return (f"for b within about {target_rel:.0%} (1 sigma) fly orthogonal multisines "
+            "(0.2-6 Hz, interleaved harmonics, Schroeder phases; sim._excitation.ExcitationPlan"
+            " is one) added to the commands, logged in /control u beside u_pd and u_sc: "
+            + "; ".join(parts) + " (hovering, within the rotor limits; yaw needs the most)")
 
 
 def _actuator_estimate(name: str, val: float, sd: float, dt_s: float, method: str,
