@@ -5,6 +5,9 @@ Each sample is one :func:`sim.simulate` call with a fixed seed, written with
 is the one place the samples are defined; ``data/samples/README.md`` describes them.
 
 Options: ``--out DIR`` (default ``data/samples`` of the repository), ``--only NAME ...``,
+``--world kind|hard`` (the world the samples fly, ``sim.simulate(world=...)``; the committed
+samples are still the kind world's: regenerating them with ``--world hard``, as issue 12 asks,
+changes every figure the report, replay and fleet tests check against them),
 ``--check`` (write nothing; exit 1 if a committed sample decodes to another flight than the
 code makes now, e.g. after a change of the controller; the truth files byte for byte).
 """
@@ -61,6 +64,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--out", type=Path, default=_DEFAULT_OUT, help="output folder")
     parser.add_argument("--only", nargs="*", default=None, metavar="NAME",
                         help=f"only these samples ({', '.join(s.name for s in SAMPLES)})")
+    parser.add_argument("--world", choices=("kind", "hard"), default="kind",
+                        help="the simulator's world (default kind: what the committed samples "
+                        "fly; hard: gyro in the loop, turbulence, rotor scatter)")
     parser.add_argument("--check", action="store_true",
                         help="compare with the files in --out instead of writing them")
     args = parser.parse_args(argv)
@@ -81,7 +87,7 @@ def main(argv: list[str] | None = None) -> int:
         for s in SAMPLES:
             if args.only and s.name not in args.only:
                 continue
-            result = simulate(s.case, s.seed, controller=s.controller)
+            result = simulate(s.case, s.seed, controller=s.controller, world=args.world)
             target = args.out / f"{s.name}.mcap"
             path = Path(tmp) / target.name if args.check else target
             tp = write_simulation(result, path, s.encoding)
