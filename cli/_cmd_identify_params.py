@@ -57,6 +57,12 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
                    default="auto", help="instruments of the attitude fit (default auto: the "
                    "logged excitation u - u_pd - u_sc, else the setpoints, lagged commands "
                    "only under a white disturbance; docs/identification.md)")
+    p.add_argument("--plan", default=None, metavar="PLAN.csv",
+                   help="also write an excitation to fly: orthogonal multisines on u1..u3 "
+                   "(t_s,u1_n,u2_n,u3_n at 100 Hz, added to the commands) for b within "
+                   "--plan-precision; written before the identification runs")
+    p.add_argument("--plan-precision", type=float, default=0.02, metavar="REL",
+                   help="target relative standard error of the b_i for --plan (default 0.02)")
     p.add_argument("--cutoff-hz", type=float, default=None,
                    help="low-pass the equation error at this corner (default: none, forward "
                    "difference: unbiased in closed loop)")
@@ -103,6 +109,8 @@ def run(args: argparse.Namespace) -> int:
                                       instruments=args.instruments)
     except ValueError as exc:
         raise ConfigError(str(exc)) from exc
+    if args.plan:
+        _write_plan(Path(args.plan), args.plan_precision, srcs, args.quiet)
 
     datas, logs, vehicle = [], [], None
     for s in srcs:
@@ -151,3 +159,27 @@ def run(args: argparse.Namespace) -> int:
         print(f"{out}: written ({len(result.segments)} segments, "
               f"{len(result.warnings)} warnings)", file=sys.stderr)
     return 0
+
+
+def _write_plan(path: Path, precision: float, srcs: list[Path], quiet: bool) -> None:
+    """The designed excitation (sysid.plan) as CSV, written atomically."""
+    import sys
+
+    from taqs.flightlog import write_text_atomic
+    from taqs.sysid._plan import plan_table
+
+    if not (0.001 <= precision <= 0.5):
+        raise ConfigError(f"--plan-precision must be in [0.001, 0.5], not {precision!r}")
+    if any(path.exists() and path.resolve() == s.resolve() for s in srcs):
+        raise ConfigError(f"{path}: --plan would overwrite an input log")
+    if not path.parent.is_dir():
+        raise ConfigError(f"{path}: the output folder {path.parent} does not exist")
+    t, u, info = plan_table(precision)
+    lines = ["t_s,u1_n,u2_n,u3_n"] + [f"{a:.2f},{b:.5f},{c:.5f},{d:.5f}"
+                                      for a, (b, c, d) in zip(t, u)]
+    write_text_atomic(path, "\n".join(lines) + "\n")
+    if not quiet:
+        print(f"identify-params: plan: {path}: {info['duration_s']:.0f} s of orthogonal "
+              f"multisines, peaks u1 {info['u1_peak_n']:.2g} N, u2 {info['u2_peak_n']:.2g} N, "
+              f"u3 {info['u3_peak_n']:.2g} N, for b within about {precision:.0%}",
+              file=sys.stderr)
