@@ -256,6 +256,14 @@ def _identify(flights: Sequence[ChannelData], vehicle: VehicleConstants | None,
                     "weak_instruments", f"b_{ch}: its input u{k + 1} is hardly driven by the "
                     f"external signals (first-stage F {f_stat:.2g}, partial R^2 {r2:.2g}): "
                     "no number", channel=ch))
+            elif f_stat < config.weak_instrument_f and design.mode == "setpoint":
+                # weak setpoint instruments: IV is pulled towards least squares and its
+                # interval is too narrow (a hard-world hover: 20 % off at 4 sigma) -- no number
+                st = "not_identified"
+                warnings.append(IdentificationWarning(
+                    "weak_instruments", f"b_{ch}: the setpoints hardly drive u{k + 1} "
+                    f"(first-stage F {f_stat:.2g} < {config.weak_instrument_f:g}): no number",
+                    channel=ch))
             elif f_stat < config.weak_instrument_f:
                 st = "weak"
                 warnings.append(IdentificationWarning(
