@@ -14,7 +14,10 @@ on the low-passed equation error).
 
 The delay's truth is the simulator's delay line for the new method (its actuator model is the
 mean over the sample step, as the forward difference sees it); the old method's end-of-step
-convention identifies half a sample less (``delay_true_end_of_step``).
+convention identifies half a sample more. Both run on the corrected ``/control`` hold (the
+old code took every command one sample late, docs/deviations.md); the old method's statuses
+are those of the new rules (lagged commands under a coloured disturbance: at best weak), its
+values and intervals its own.
 
 ``python -m benchmarks sysid_accuracy [--world=hard|kind] [--seeds=N]
 [--cases=excitation,square,takeoff_landing,hover] [--duration=S] [--cache=DIR]``
@@ -86,7 +89,7 @@ def run_one(case: str, seed: int, world: str = "hard", duration_s: float | None 
                               "truth": {n: truth[n] for n in NAMES},
                               "tau_m_true": vehicle.motor_tau_mean_s,
                               "delay_true": vehicle.motor_delay_s,
-                              "delay_true_end_of_step": vehicle.motor_delay_s - 0.5 * data.dt_s}
+                              "dt_s": data.dt_s}
     for label, res in (("new", new), ("old", old)):
         out[label] = {n: _entry(res, n) for n in (*NAMES, "tau_m", "delay")}
     return out
@@ -132,8 +135,8 @@ def actuator(results: list[dict], label: str) -> tuple[float, float, int]:
         t, d = r[label]["tau_m"], r[label]["delay"]
         tau_ok += t["value"] is not None and abs(t["value"] / r["tau_m_true"] - 1) <= 0.10
         # the new method's delay is the physical one (interval-mean actuator), the old one's
-        # half a step shorter (end of step)
-        dt = r["delay_true"] if label == "new" else max(r["delay_true_end_of_step"], 0.0)
+        # half a step longer (end of step: the end value leads the step's mean)
+        dt = r["delay_true"] + (0.0 if label == "new" else 0.5 * r.get("dt_s", 0.01))
         dl_ok += d["value"] is not None and abs(d["value"] - dt) <= 0.005
     m = max(n, 1)
     return tau_ok / m, dl_ok / m, n

@@ -15,7 +15,9 @@ Settings
 Pipeline
     identify(flights, vehicle, config, progress=None) -> IdentificationResult
     select_segments(data, config) -> (mask, [Segment])
-    build_design / fit_equation_error / fit_output_error     (sysid.attitude)
+    build_design / fit_equation_error / fit_output_error     (sysid.attitude; instruments:
+                                       the logged excitation, else the setpoints, else
+                                       white-tested lagged commands -- docs/identification.md)
     fit_height / fit_drag                                      (sysid.translational)
 
 Results and files
@@ -29,6 +31,10 @@ Numerics
     hac_covariance(J, r, bandwidth)                      Newey-West standard errors
     fit_metrics(y, yhat) -> FitMetrics                   VAF, NRMSE, Theil's U
     synthetic_flight(truth, rng)                         a known-parameter flight (tests)
+
+Excitation design (``sysid.plan``)
+    design_multisine(duration_s, amplitudes_n)           orthogonal Schroeder multisines
+    plan_table(target_rel)                               sized for a precision, rotor limits
 """
 
 from ._actuator import actuator_response

@@ -20,7 +20,10 @@ an analytic Jacobian in theta and a finite difference in ``(tau_m, T)`` only.
 
 - Equation error (EE): ``y`` the forward difference of the rates (or, with ``cutoff_hz``, the
   derivative of the low-passed rates with the same low-pass on A), ``A`` the regressors at the
-  same samples. A (tau_m, T) grid starts it; the joint fit refines all parameters.
+  same samples. With external instruments (the logged excitation, or the setpoints:
+  ``AttitudeDesign.mode``) it is instrumental variables, each channel with its own
+  (tau_m, T) chosen by the instrument-projected criterion (``_fit_iv``); with lagged commands
+  a (tau_m, T) grid on the low-passed equation starts it.
 - Output error (OE): the rates simulated over short windows (each starts from the measured,
   low-passed rate, so an integrator cannot drift), ``A`` the windowed running sums of the
   regressors; robust loss, started from EE.
