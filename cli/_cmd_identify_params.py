@@ -150,7 +150,13 @@ def run(args: argparse.Namespace) -> int:
             p = result.parameters.get(name)
             if p is None:
                 continue
-            val = "not identified" if p.value is None else f"{p.value:.5g} +/- {p.std:.2g}"
+            if p.value is None:
+                val = "not identified"
+            elif p.std is None:       # at_bound: a one-sided limit, no interval
+                val = (f"{p.value:.5g}, below {p.upper_limit:.2g}" if p.upper_limit
+                       is not None else f"{p.value:.5g}")
+            else:
+                val = f"{p.value:.5g} +/- {p.std:.2g}"
             print(f"  {name:8s} {val} {p.unit} ({p.status})", file=sys.stderr)
         for ch, f in result.fits.items():
             if f.validation is not None and f.validation.vaf_pct is not None:
