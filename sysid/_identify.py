@@ -84,7 +84,14 @@ def _select_estimate(ee: AttitudeFit, oe: AttitudeFit | None, k: int, config: Id
 def _fit_attitude(flights: list[tuple[ChannelData, np.ndarray]], config: IdentificationConfig
                   ) -> tuple[AttitudeDesign, AttitudeFit, AttitudeFit | None]:
     design = build_design(flights, config)
-    if design.mode == "setpoint" and config.instruments == "auto":
+    n_s = sum(int(m.sum()) * d.dt_s for d, m in flights)
+    if design.mode == "setpoint" and config.instruments == "auto" and n_s < 5.0:
+        # too short to tell a white disturbance from a coloured one (the 3 Hz test needs
+        # a few seconds) and far too short for setpoint instruments: lagged commands,
+        # untested, so at best weak
+        design = build_design(flights, replace(config, instruments="lagged"))
+        ee = fit_equation_error(design)
+    elif design.mode == "setpoint" and config.instruments == "auto":
         # no excitation: the setpoint instruments are consistent but weak; lagged commands
         # are sharp and valid if the disturbance is white -- which their residual shows
         lag = build_design(flights, replace(config, instruments="lagged"))

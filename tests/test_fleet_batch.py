@@ -118,7 +118,9 @@ def test_the_identification_flight_recovers_the_truth(local) -> None:
         # 3 standard errors: the table carries the identification's value and its honest
         # uncertainty (a 2-sigma coverage of 90 % over seeds is sysid's own test)
         assert abs(row[name] - truth[name]["value"]) < 3.0 * row[f"{name}_std"], name
-    assert row["b_phi_std"] / row["b_phi"] < 0.01  # an excited flight: a sharp estimate
+    # an excited flight: a sharp estimate (issue 12: the instrumental-variable interval
+    # carries a 1 % model-error floor, measured 1.0-1.4 %)
+    assert row["b_phi_std"] / row["b_phi"] < 0.02
 
 
 def test_dask_gives_the_same_table(local, on_dask, fleet_dir: Path) -> None:
