@@ -835,7 +835,11 @@ def _fit_iv(design: AttitudeDesign) -> AttitudeFit:
         assert best is not None
         ok = ok and best.success
         msgs.append(best.message)
-        fits[k] = _fit_channel_at(full, k, best.tau_m_s, best.delay_s, "instrumental_variable")
+        # rounded to 0.1 us: the search's last bits depend on the BLAS threads (a dask worker
+        # thread vs a process gave different 8th digits downstream); theta is then computed
+        # at the same (tau_m, delay) whatever ran the search
+        fits[k] = _fit_channel_at(full, k, round(best.tau_m_s, 7), round(best.delay_s, 7),
+                                  "instrumental_variable")
     out = _combine(full, fits, "instrumental_variable")
     return replace(out, grid_cost=cost.sum(axis=0), success=ok, message="; ".join(msgs))
 
