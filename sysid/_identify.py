@@ -420,8 +420,8 @@ def excitation_advice(target_rel: float = 0.02) -> str:
         k = "u1" if ch == "phi" else "u2" if ch == "theta" else "u3"
         parts.append(f"{ch}: {amp:g} N peak on {k} for {max(t, 10.0):.0f} s")
     return (f"for b within about {target_rel:.0%} (1 sigma) fly orthogonal multisines "
-            "(0.2-6 Hz, interleaved harmonics, Schroeder phases; sim._excitation.ExcitationPlan"
-            " is one) added to the commands, logged in /control u beside u_pd and u_sc: "
+            "(0.2-6 Hz, interleaved harmonics, Schroeder phases: identify-params --plan writes "
+            "one) added to the commands, logged in /control u beside u_pd and u_sc: "
             + "; ".join(parts) + " (hovering, within the rotor limits; yaw needs the most)")
 
 
