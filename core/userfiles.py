@@ -46,6 +46,8 @@ def read_text(path: str | os.PathLike[str], what: str) -> str:
         raise ConfigError(f"{p}: {what}: is a folder, not a file") from None
     except OSError as exc:
         raise ConfigError(f"{p}: {what}: cannot read ({exc.strerror or exc})") from None
+    except ValueError:  # a NUL byte in the name: no file can be named so
+        raise ConfigError(f"{p!r}: {what}: not a file name (it holds a NUL byte)") from None
     try:
         return raw.decode("utf-8")
     except UnicodeDecodeError as exc:

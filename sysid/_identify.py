@@ -18,8 +18,8 @@ from threadpoolctl import threadpool_limits
 from taqs.progress import ProgressCallback, null_progress
 
 from ._attitude import (
-    CHANNELS, N_FIXED, AttitudeDesign, AttitudeFit, build_design, fit_at, fit_equation_error,
-    fit_output_error, param_names, predict,
+    CHANNELS, N_FIXED, AttitudeDesign, AttitudeFit, build_design, coloured_rms, excitation_rms,
+    fit_at, fit_at_channels, fit_equation_error, fit_output_error, param_names, predict,
 )
 from ._config import IdentificationConfig, VehicleConstants
 from ._data import ChannelData
@@ -84,9 +84,39 @@ def _select_estimate(ee: AttitudeFit, oe: AttitudeFit | None, k: int, config: Id
 def _fit_attitude(flights: list[tuple[ChannelData, np.ndarray]], config: IdentificationConfig
                   ) -> tuple[AttitudeDesign, AttitudeFit, AttitudeFit | None]:
     design = build_design(flights, config)
-    ee = fit_equation_error(design)
+    n_s = sum(int(m.sum()) * d.dt_s for d, m in flights)
+    if design.mode == "setpoint" and config.instruments == "auto" and n_s < 5.0:
+        # too short to tell a white disturbance from a coloured one (the 3 Hz test needs
+        # a few seconds) and far too short for setpoint instruments: lagged commands,
+        # untested, so at best weak
+        design = build_design(flights, replace(config, instruments="lagged"))
+        ee = fit_equation_error(design)
+    elif design.mode == "setpoint" and config.instruments == "auto":
+        # no excitation: the setpoint instruments are consistent but weak; lagged commands
+        # are sharp and valid if the disturbance is white -- which their residual shows
+        lag = build_design(flights, replace(config, instruments="lagged"))
+        lfit = fit_equation_error(lag)
+        col = coloured_rms(lag, lfit)
+        if max(col.get(0, np.inf), col.get(1, np.inf)) < config.white_disturbance_rad_s2:
+            lag.white_tested = True
+            design, ee = lag, lfit
+        else:
+            ee = fit_equation_error(design)
+        design.coloured = col
+    else:
+        ee = fit_equation_error(design)
+        if design.mode == "lagged" and design.Q is not None:
+            # neither excitation nor setpoints: lagged commands are all there is; whether
+            # the disturbance is white enough for them decides what their numbers are worth
+            design.coloured = coloured_rms(design, ee)
+            design.white_tested = max(design.coloured.get(0, np.inf),
+                                      design.coloured.get(1, np.inf)) \
+                < config.white_disturbance_rad_s2
     oe = None
-    if config.output_error:
+    if config.output_error and ee.channel_actuator:
+        # the check at each channel's own (tau_m, delay)
+        oe = fit_at_channels(design, ee.channel_actuator, "output_error")
+    elif config.output_error:
         if config.estimator == "equation_error":
             # a check of theta only: at equation error's (tau_m, delay), no outer search
             oe = fit_at(design, ee.tau_m_s, ee.delay_s, "output_error")
@@ -124,50 +154,12 @@ def identify(flights: Sequence[ChannelData], vehicle: VehicleConstants | None = 
 def _identify(flights: Sequence[ChannelData], vehicle: VehicleConstants | None,
               config: IdentificationConfig | None, progress: ProgressCallback | None
               ) -> IdentificationResult:
-    """The stages of :func:`identify` (below, in order)."""
     vehicle = vehicle or VehicleConstants()
     config = config or IdentificationConfig()
     report = progress or null_progress
     if not flights:
         raise ValueError("flights must hold at least one ChannelData")
     total = 7
-    warnings, segments, used = _usable_segments(flights, config)
-    report(1, total)
-    units = _units(vehicle)
-    if not used:
-        return IdentificationResult(parameters={}, fits={}, segments=[], warnings=warnings,
-                                    success=False, message="no flight has a usable segment "
-                                    "(airborne, armed, not saturated): nothing identified",
-                                    method_settings=_settings(config))
-    n_total = sum(int(m.sum()) for _, m in used)
-    if n_total * used[0][0].dt_s < 10.0:
-        warnings.append(IdentificationWarning(
-            "short_data", f"only {n_total * used[0][0].dt_s:.1f} s of usable data: "
-            "standard errors are rough"))
-    design, ee, oe = _fit_attitude(used, config)
-    report(3, total)
-    params: dict[str, ParameterEstimate] = {}
-    trims: dict[str, list[float]] = {}
-    chosen, act = _actuator_params(design, ee, oe, config, params, warnings)
-    _channel_params(design, chosen, used, vehicle, units, params, trims, warnings)
-    report(4, total)
-    tr_va = [split_train_validation(m, config.validation_fraction) for _, m in used]
-    vfit = _validation_fit(used, tr_va, act, oe, config)
-    report(5, total)
-    fits = _channel_fits(design, chosen, vfit, used, tr_va, config)
-    correlation = {"attitude": (act.full_names, correlation_from_cov(act.full_cov))}
-    _translational_params(used, tr_va, design, act, config, vehicle, params, fits, warnings,
-                          correlation, report, total)
-    report(7, total)
-    return IdentificationResult(parameters=params, fits=fits, segments=segments,
-                                warnings=warnings, correlation=correlation, trims=trims,
-                                success=True, message="", method_settings=_settings(config))
-
-
-def _usable_segments(flights: Sequence[ChannelData], config: IdentificationConfig
-                     ) -> tuple[list[IdentificationWarning], list[Segment],
-                                list[tuple[ChannelData, np.ndarray]]]:
-    """Segments of each flight (airborne, armed, not saturated), with the warnings."""
     warnings: list[IdentificationWarning] = []
     segments: list[Segment] = []
     used: list[tuple[ChannelData, np.ndarray]] = []
@@ -189,14 +181,24 @@ def _usable_segments(flights: Sequence[ChannelData], config: IdentificationConfi
             continue
         segments.extend(segs)
         used.append((data, mask))
-    return warnings, segments, used
+    report(1, total)
+    units = _units(vehicle)
+    if not used:
+        return IdentificationResult(parameters={}, fits={}, segments=[], warnings=warnings,
+                                    success=False, message="no flight has a usable segment "
+                                    "(airborne, armed, not saturated): nothing identified",
+                                    method_settings=_settings(config))
+    n_total = sum(int(m.sum()) for _, m in used)
+    if n_total * used[0][0].dt_s < 10.0:
+        warnings.append(IdentificationWarning(
+            "short_data", f"only {n_total * used[0][0].dt_s:.1f} s of usable data: "
+            "standard errors are rough"))
 
-
-def _actuator_params(design: AttitudeDesign, ee: AttitudeFit, oe: AttitudeFit | None,
-                     config: IdentificationConfig, params: dict[str, ParameterEstimate],
-                     warnings: list[IdentificationWarning]
-                     ) -> tuple[dict[int, AttitudeFit], AttitudeFit]:
-    """The estimate reported per channel, and tau_m and the delay (into ``params``)."""
+    design, ee, oe = _fit_attitude(used, config)
+    report(3, total)
+    nf = design.n_flights
+    params: dict[str, ParameterEstimate] = {}
+    trims: dict[str, list[float]] = {}
     chosen: dict[int, AttitudeFit] = {}
     for k in design.channels:
         fit, disagree = _select_estimate(ee, oe, k, config)
@@ -207,31 +209,84 @@ def _actuator_params(design: AttitudeDesign, ee: AttitudeFit, oe: AttitudeFit | 
     # actuator: from output error when every channel took it, else equation error
     act = oe if oe is not None and all(chosen[k] is oe for k in design.channels) else ee
     act_std = np.sqrt(np.clip(np.diag(act.full_cov[:2, :2]), 0, None))
+    dt = used[0][0].dt_s
     for name, val, sd in (("tau_m", act.tau_m_s, act_std[0]), ("delay", act.delay_s, act_std[1])):
-        at_bound = val <= 1e-3   # under a tenth of a 100 Hz sample: indistinguishable from 0
-        ok = np.isfinite(sd) and sd < 0.5 * max(val, 1e-9) and not at_bound
-        params[name] = ParameterEstimate(
-            name, float(val), float(sd), "s", act.method, "identified" if ok else "weak",
-            note="at (or near) its lower bound 0: the std is not Gaussian, read it as an "
-            "upper bound of about 1 ms" if at_bound else "")
-    return chosen, act
+        params[name] = _actuator_estimate(name, float(val), float(sd), dt, act.method,
+                                          "the mean of the roll and pitch channels' (all four "
+                                          "rotors)" if act.channel_actuator else "")
+    for k, (tk, dk) in act.channel_actuator.items():
+        sd2 = np.sqrt(np.clip(np.diag(act.channel_actuator_cov[k]), 0, None))
+        ch = CHANNELS[k]
+        params[f"tau_m_{ch}"] = _actuator_estimate(
+            f"tau_m_{ch}", tk, float(sd2[0]), dt, act.method,
+            f"channel {ch}'s own motor lag (its rotor pair; yaw: all four)")
+        params[f"delay_{ch}"] = _actuator_estimate(f"delay_{ch}", dk, float(sd2[1]), dt,
+                                                   act.method, f"channel {ch}'s own delay")
+    exc_rms = excitation_rms(design.pieces)
+    col = design.coloured
+    if col:
+        warnings.append(IdentificationWarning(
+            "coloured_disturbance" if not design.white_tested else "white_disturbance",
+            "unexplained angular acceleration below 3 Hz (lagged-command fit): "
+            + ", ".join(f"{CHANNELS[k]} {v:.3g}" for k, v in col.items()) + " rad/s^2; "
+            + ("white enough for lagged commands as instruments" if design.white_tested else
+               f"above {config.white_disturbance_rad_s2:g}: lagged commands would be biased, "
+               "the setpoints are the instruments")))
+    if design.mode != "excitation":
+        what = ("the position references (/setpoint)" if design.mode == "setpoint" else
+                "commands a few samples old (the residual is white enough)"
+                if design.white_tested else
+                "commands a few samples old, which are valid only for white disturbances")
+        warnings.append(IdentificationWarning(
+            "no_excitation", "no external excitation in the log (u - u_pd - u_sc RMS "
+            + ", ".join(f"{v:.3g}" for v in exc_rms) + " N on u1..u3): the commands are "
+            f"feedback only; instruments: {what}"))
+        warnings.append(IdentificationWarning("excitation_advice", excitation_advice()))
 
-
-def _channel_params(design: AttitudeDesign, chosen: dict[int, AttitudeFit],
-                    used: list[tuple[ChannelData, np.ndarray]], vehicle: VehicleConstants,
-                    units: dict[str, str], params: dict[str, ParameterEstimate],
-                    trims: dict[str, list[float]], warnings: list[IdentificationWarning]
-                    ) -> None:
-    """b_i, a_i1, the cross gains, gyroscopic terms and trims of each channel."""
-    nf = design.n_flights
     for k in design.channels:
         fit = chosen[k]
         names = param_names(k, nf)
         th, cov, covn = fit.theta[k], fit.cov[k], fit.cov_naive[k]
         sd = np.sqrt(np.clip(np.diag(cov), 0, None))
         sdn = np.sqrt(np.clip(np.diag(covn), 0, None))
+        if design.consistent:
+            # the model's own error (actuator discretisation, attitude-dependent ground
+            # effect, thrust-dependent centre-of-mass torque): an explicit relative floor
+            sd[0] = float(np.hypot(sd[0], config.b_model_error_rel * abs(th[0])))
         ch = CHANNELS[k]
         st = _status(float(th[0]), float(sd[0]))
+        r2, f_stat = fit.strength.get(k, (float("nan"), float("nan")))
+        if st != "not_identified" and design.consistent and np.isfinite(f_stat):
+            if f_stat < config.weak_instrument_f / 10.0:
+                st = "not_identified"
+                warnings.append(IdentificationWarning(
+                    "weak_instruments", f"b_{ch}: its input u{k + 1} is hardly driven by the "
+                    f"external signals (first-stage F {f_stat:.2g}, partial R^2 {r2:.2g}): "
+                    "no number", channel=ch))
+            elif f_stat < config.weak_instrument_f and design.mode == "setpoint":
+                # weak setpoint instruments: IV is pulled towards least squares and its
+                # interval is too narrow (a hard-world hover: 20 % off at 4 sigma) -- no number
+                st = "not_identified"
+                warnings.append(IdentificationWarning(
+                    "weak_instruments", f"b_{ch}: the setpoints hardly drive u{k + 1} "
+                    f"(first-stage F {f_stat:.2g} < {config.weak_instrument_f:g}): no number",
+                    channel=ch))
+            elif f_stat < config.weak_instrument_f:
+                st = "weak"
+                warnings.append(IdentificationWarning(
+                    "weak_instruments", f"b_{ch}: weak instruments (first-stage F "
+                    f"{f_stat:.2g} < {config.weak_instrument_f:g}): at best weak",
+                    channel=ch))
+        rel = float(sd[0]) / abs(float(th[0])) if th[0] != 0 else np.inf
+        if st != "not_identified" and design.mode == "setpoint" \
+                and rel > config.setpoint_max_rel_std:
+            st = "not_identified"
+        if st == "identified" and not design.consistent and not design.white_tested:
+            st = "weak"
+            warnings.append(IdentificationWarning(
+                "endogenous_instruments", f"b_{ch}: lagged commands as instruments (the log "
+                "has neither an excitation nor setpoints): biased under coloured "
+                "disturbances, so at best weak", channel=ch))
         exc = float(np.std(np.concatenate([d.u_cmd[m, k] for d, m in used])))
         if st == "not_identified":
             warnings.append(IdentificationWarning(
@@ -277,28 +332,25 @@ def _channel_params(design: AttitudeDesign, chosen: dict[int, AttitudeFit],
             units["d"], fit.method, "identified",
             note="trim (constant disturbance torque / inertia); per flight in 'trims'")
         trims[f"d_{ch}"] = [float(v) for v in dvals]
+    report(4, total)
 
-
-def _validation_fit(used: list[tuple[ChannelData, np.ndarray]],
-                    tr_va: list[tuple[np.ndarray, np.ndarray]], act: AttitudeFit,
-                    oe: AttitudeFit | None, config: IdentificationConfig) -> AttitudeFit | None:
-    """Held-out validation: theta refitted on the first part (None without a split)."""
+    # held-out validation: refit on the first part, predict the rest
+    tr_va = [split_train_validation(m, config.validation_fraction) for _, m in used]
+    fits: dict[str, ChannelFit] = {}
     vfit: AttitudeFit | None = None
     if config.validation_fraction > 0 and all(t.sum() > 0 for t, _ in tr_va):
         # theta refitted on the training part only; tau_m and the delay are kept from the
         # full fit (re-choosing them would double the run time for a small gain in rigour)
-        dtr = build_design([(d, t) for (d, _), (t, _) in zip(used, tr_va)], config)
-        vfit = fit_at(dtr, act.tau_m_s, act.delay_s,
-                      "output_error" if act is oe else "equation_error")
-    return vfit
-
-
-def _channel_fits(design: AttitudeDesign, chosen: dict[int, AttitudeFit],
-                  vfit: AttitudeFit | None, used: list[tuple[ChannelData, np.ndarray]],
-                  tr_va: list[tuple[np.ndarray, np.ndarray]], config: IdentificationConfig
-                  ) -> dict[str, ChannelFit]:
-    """Fit metrics of each attitude channel on the training and the held-out part."""
-    fits: dict[str, ChannelFit] = {}
+        # with the instruments the full fit used (not chosen again on the training part)
+        dtr = build_design([(d, t) for (d, _), (t, _) in zip(used, tr_va)],
+                           replace(config, instruments=design.mode))
+        if act.channel_actuator:
+            vfit = fit_at_channels(dtr, act.channel_actuator,
+                                   "output_error" if act is oe else "instrumental_variable")
+        else:
+            vfit = fit_at(dtr, act.tau_m_s, act.delay_s,
+                          "output_error" if act is oe else "equation_error")
+    report(5, total)
     cfg_pred = replace(config, oe_window_s=config.validation_window_s)
     pred_train = build_design([(d, t) for (d, _), (t, _) in zip(used, tr_va)], cfg_pred,
                               instruments=False)
@@ -316,21 +368,17 @@ def _channel_fits(design: AttitudeDesign, chosen: dict[int, AttitudeFit],
             CHANNELS[k], chosen[k].method, tr_m, va_m, tr_a, va_a,
             residual_rms=chosen[k].residual_rms[k], hac_bandwidth=chosen[k].hac_bandwidth,
             n_train=pred_train.n_rows, n_validation=pred_val.n_rows)
-    return fits
+    correlation = {"attitude": (act.full_names, correlation_from_cov(act.full_cov))}
+    _vaf_check(params, fits, warnings)
 
-
-def _translational_params(used: list[tuple[ChannelData, np.ndarray]],
-                          tr_va: list[tuple[np.ndarray, np.ndarray]], design: AttitudeDesign,
-                          act: AttitudeFit, config: IdentificationConfig,
-                          vehicle: VehicleConstants, params: dict[str, ParameterEstimate],
-                          fits: dict[str, ChannelFit], warnings: list[IdentificationWarning],
-                          correlation: dict[str, tuple[list[str], np.ndarray]],
-                          report: ProgressCallback, total: int) -> None:
-    """Height, ground effect and drag (into ``params``, ``fits``, ``correlation``)."""
+    # height, ground effect, drag
     three = [(d, t, v) for (d, _), (t, v) in zip(used, tr_va)]
     three_all = [(d, m, v) for (d, m), (_, v) in zip(used, tr_va)]
-    hfit = fit_height(three, act.tau_m_s, act.delay_s, config)
-    hall = fit_height(three_all, act.tau_m_s, act.delay_s, config)
+    # the height channel keeps the end-of-step convention: half a step less delay than the
+    # IV's interval-mean one
+    dl_h = max(act.delay_s - 0.5 * dt, 0.0) if design.consistent else act.delay_s
+    hfit = fit_height(three, act.tau_m_s, dl_h, config)
+    hall = fit_height(three_all, act.tau_m_s, dl_h, config)
     report(6, total)
     _height_params(params, fits, warnings, hfit, hall, vehicle)
     _ground_effect_correction(params, used, design, hall, vehicle)
@@ -341,6 +389,81 @@ def _translational_params(used: list[tuple[ChannelData, np.ndarray]],
         dv = fit_drag(three, axis, config)
         da = fit_drag(three_all, axis, config)
         _drag_params(params, fits, dv, da, mass)
+    report(7, total)
+    settings = _settings(config) | {"instruments_used": design.mode}
+    if not any(params[f"b_{ch}"].value is not None for ch in CHANNELS):
+        # the same answer (exit 6) as a log with no usable segment: no b, nothing to fly on
+        return IdentificationResult(
+            parameters=params, fits=fits, segments=segments, warnings=warnings,
+            correlation=correlation, trims=trims, success=False,
+            message="no b_i identified (" + "; ".join(
+                w.message for w in warnings
+                if w.code in ("not_identified", "weak_instruments", "no_excitation")) + ")",
+            method_settings=settings)
+    return IdentificationResult(parameters=params, fits=fits, segments=segments,
+                                warnings=warnings, correlation=correlation, trims=trims,
+                                success=True, message="", method_settings=settings)
+
+
+#: what the simulator's hard-world identification flights reach (benchmarks sysid_accuracy):
+#: relative std of b with an orthogonal multisine of this peak amplitude (N) over this time (s)
+_ADVICE_REF = {"phi": (0.012, 0.3, 50.0), "theta": (0.012, 0.3, 50.0), "psi": (0.05, 0.6, 50.0)}
+
+
+def excitation_advice(target_rel: float = 0.02) -> str:
+    """What to fly for b_i within ``target_rel`` (one standard error): per axis, the amplitude
+    and duration of an orthogonal multisine on u_k, scaled from the hard-world identification
+    flights (relative std ~ 1 / (amplitude sqrt(duration)))."""
+    parts = []
+    for ch, (sd, amp, dur) in _ADVICE_REF.items():
+        t = dur * (sd / target_rel) ** 2
+        k = "u1" if ch == "phi" else "u2" if ch == "theta" else "u3"
+        parts.append(f"{ch}: {amp:g} N peak on {k} for {max(t, 10.0):.0f} s")
+    return (f"for b within about {target_rel:.0%} (1 sigma) fly orthogonal multisines "
+            "(0.2-6 Hz, interleaved harmonics, Schroeder phases: identify-params --plan writes "
+            "one) added to the commands, logged in /control u beside u_pd and u_sc: "
+            + "; ".join(parts) + " (hovering, within the rotor limits; yaw needs the most)")
+
+
+def _actuator_estimate(name: str, val: float, sd: float, dt_s: float, method: str,
+                       note: str) -> ParameterEstimate:
+    """tau_m or a delay: ``at_bound`` with a one-sided limit when its interval reaches 0.
+
+    At (or within two standard errors of) the lower bound 0 the Gaussian interval means
+    nothing (the projected Jacobian column vanishes there: stds of 0 or 1e-300); the value
+    is kept for the models that need one, ``std`` is None and ``upper_limit`` is the larger
+    of value + 2 std and one sample step (the resolution of the log).
+    """
+    if not np.isfinite(sd):
+        sd = float("inf")
+    if val <= 1e-3 or val < 2.0 * sd or sd <= 1e-9:
+        lim = max(val + 2.0 * sd if np.isfinite(sd) else val, dt_s)
+        return ParameterEstimate(
+            name, max(float(val), 0.0), None, "s", method, "at_bound",
+            note=(note + "; " if note else "") + f"at (or within 2 std of) its lower bound "
+            f"0: a one-sided limit, below {lim * 1e3:.3g} ms", upper_limit=float(lim))
+    st = "identified" if sd < 0.25 * val else "weak"
+    return ParameterEstimate(name, float(val), float(sd), "s", method, st, note=note)
+
+
+def _vaf_check(params: dict[str, ParameterEstimate], fits: dict[str, ChannelFit],
+               warnings: list[IdentificationWarning]) -> None:
+    """A b whose own channel's held-out rate prediction is worse than none (VAF < 0) is at
+    best ``weak``, and says so (the model explains less than the mean does)."""
+    for ch in CHANNELS:
+        p, f = params.get(f"b_{ch}"), fits.get(ch)
+        if p is None or p.value is None or f is None or f.validation is None:
+            continue
+        vaf = f.validation.vaf_pct
+        if vaf is None or not np.isfinite(vaf) or vaf >= 0:
+            continue
+        params[f"b_{ch}"] = replace(p, status="weak", note=(p.note + "; " if p.note else "")
+                                    + f"held-out VAF {vaf:.0f} %: the model predicts the "
+                                    "held-out rates worse than their mean")
+        warnings.append(IdentificationWarning(
+            "negative_vaf", f"b_{ch}: held-out rate prediction VAF {vaf:.0f} % (< 0): the "
+            "torque model explains less than nothing of the held-out motion; b is at best "
+            "weak", channel=ch))
 
 
 def _ground_effect_correction(params: dict[str, ParameterEstimate],

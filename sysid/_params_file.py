@@ -61,6 +61,8 @@ def params_to_dict(result: IdentificationResult, logs: Sequence[Mapping[str, str
             entry["std_white"] = _num(p.std_naive, 4)
         if p.note:
             entry["note"] = p.note
+        if p.upper_limit is not None:
+            entry["upper_limit"] = _num(p.upper_limit, 4)
         params[name] = entry
     units = "rad/s^2/unit" if (vehicle or {}).get("control_units") == "normalised" else "rad/s^2/N"
     for name in _REQUIRED:  # always named: null when not identified (load_params requires it)

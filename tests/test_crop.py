@@ -62,12 +62,10 @@ def test_cropped_sample_identifies_the_same_b_as_the_full_flight_window(sample, 
 
     Two ways to take the full flight's window. (1) ``crop_flight`` in memory, then identify:
     equal to the file's result exactly (tolerance 1e-9 as the issue asks; measured 0).
-    (2) sysid's own window, ``ChannelData.slice`` of the whole flight's grid: b_i differ by up
-    to 4e-5 (4e-6 relative), and the cause is one sample: ``channel_data_from_flight`` builds
-    its grid as ``t0 + dt * k`` with ``dt`` the float median step, so at 20 s the full grid sits
-    4e-13 s before the /control stamp and the zero-order hold takes the previous command; the
-    cropped grid starts on the stamp. Without that first grid sample both agree to 1e-9 (the
-    rest differs by float rounding of the interpolation, 1e-12).
+    (2) sysid's own window, ``ChannelData.slice`` of the whole flight's grid: the same held
+    commands sample for sample (sysid holds /control onto the IMU grid with a 1 us tolerance, so
+    a grid point 4e-13 s before a stamp takes that stamp's command) and the same b_i to 1e-9
+    (the rest differs by float rounding of the interpolation, 1e-12).
     """
     veh = VehicleConstants.from_metadata(sample.metadata)
     out = tmp_path / "small.mcap"
@@ -87,9 +85,9 @@ def test_cropped_sample_identifies_the_same_b_as_the_full_flight_window(sample, 
     i1 = int(np.searchsorted(cd_full.t_s, WINDOW[1] + 1e-9))
     assert i1 - i0 == cd_crop.n
     edge = np.flatnonzero(np.any(cd_full.u_cmd[i0:i1] != cd_crop.u_cmd, axis=1))
-    assert edge.tolist() == [0]           # the one held command that differs (docstring)
-    sliced = identify([cd_full.slice(slice(i0 + 1, i1))], veh)
-    cropped = identify([cd_crop.slice(slice(1, None))], veh)
+    assert edge.tolist() == []            # every held command the same (docstring)
+    sliced = identify([cd_full.slice(slice(i0, i1))], veh)
+    cropped = identify([cd_crop], veh)
     for k in B:
         assert abs(sliced.parameters[k].value - cropped.parameters[k].value) <= 1e-9, k
 
