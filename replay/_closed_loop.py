@@ -2,11 +2,13 @@
 
 From the recorded initial state (the EKF estimate at the start), the controller
 (:class:`controller.RobustController`) runs at the attitude-loop rate on the replayed plant's
-state (perfect state feedback: the replay asks what the *model* does under this controller,
-not what the estimator adds), with the recorded ``/setpoint`` held between its samples. It arms
+state, plus -- when given -- the flight computer's estimate error (``feedback_error``,
+:mod:`replay.feedback`): without it the feedback is perfect and a compensated hover is predicted
+far too good. The recorded ``/setpoint`` is held between its samples. It arms
 when the recording armed (``/control`` ``armed``), and its own landing cut-off stops it as on
 the vehicle. The plant is the simulator's compiled 6-DOF plant (``sim.plant``) configured from
-the identification (:mod:`replay.model`), at 1 kHz RK4, no wind. The replayed trajectory is
+the identification (:mod:`replay.model`), at 1 kHz RK4; the air is the injected disturbance
+(:mod:`replay.disturbance`, torque and force) or still. The replayed trajectory is
 compared with the recorded one channel by channel (:mod:`replay.metrics`).
 """
 
@@ -15,6 +17,7 @@ from __future__ import annotations
 import math
 import time
 from dataclasses import dataclass, field
+from collections.abc import Callable
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -153,6 +156,7 @@ def replay_closed_loop(recorded: Trajectory, refs: References, model: Identified
                        controller: object, *, config: ReplayConfig | None = None,
                        controller_name: str | None = None, label: str = "",
                        disturbance: Disturbance | None = None,
+                       feedback_error: Callable[[np.ndarray], np.ndarray] | None = None,
                        progress: ProgressCallback | None = None) -> ClosedLoopResult:
     """Fly ``controller`` on ``model`` along the recorded references.
 
@@ -174,7 +178,12 @@ def replay_closed_loop(recorded: Trajectory, refs: References, model: Identified
     disturbance : Disturbance, optional
         An angular-acceleration disturbance to inject (the recorded equivalent disturbance,
         :func:`replay.equivalent_disturbance`): applied as the torque ``J d(t)`` of a
-        centre-of-mass offset and motor cant that follow it at the rotors' thrust.
+        centre-of-mass offset and motor cant that follow it at the rotors' thrust; its
+        force part (``accel_m_s2_W``, when set) as the wind whose drag gives that force.
+    feedback_error : callable, optional
+        ``feedback_error(t_s) -> (n, 12)``: what the controller sees beyond the state (the
+        flight computer's estimate error, :mod:`replay.feedback`), added to the plant's state
+        (position W, velocity W, ZYX Euler, body rates B) before each controller step.
     progress : callable, optional
         ``progress(done_steps, total_steps)``.
 
@@ -246,6 +255,19 @@ def replay_closed_loop(recorded: Trajectory, refs: References, model: Identified
         ix = [P["r1x"] + 3 * i for i in range(4)]
         iy = [P["r1y"] + 3 * i for i in range(4)]
         base_x, base_y, base_cant = p[ix].copy(), p[iy].copy(), float(p[P["yaw_cant"]])
+    wind_all = None
+    if disturbance is not None and disturbance.accel_m_s2_W is not None:
+        # a force disturbance as the wind whose drag makes it (level flight: B ~ W up to yaw,
+        # and the drag is the same about x and y)
+        v = model.vehicle
+        drag = np.array([v.drag_xy_n_s_m, v.drag_xy_n_s_m, v.drag_z_n_s_m])
+        if np.all(drag > 0):
+            wind_all = disturbance.force_on(t) * v.mass_kg / drag
+    fb = None
+    if feedback_error is not None:
+        fb = np.nan_to_num(np.asarray(feedback_error(t), float), nan=0.0)
+        if fb.shape != (n, 12):
+            raise ConfigError(f"replay: feedback_error gave shape {fb.shape}, expected ({n}, 12)")
     div2 = config.divergence_m ** 2
     for k in range(n):
         xs[k] = x
@@ -254,7 +276,15 @@ def replay_closed_loop(recorded: Trajectory, refs: References, model: Identified
         if armed_rec[k] and not was_armed:
             ctrl.reset(float(t[k]), None, armed=True)  # type: ignore[attr-defined]
             was_armed = True
-        est = StateEstimate(x[0:3], x[3:6], np.array((phi, theta, psi)), x[10:13])
+        if fb is None:
+            est = StateEstimate(x[0:3], x[3:6], np.array((phi, theta, psi)), x[10:13])
+        else:
+            e = fb[k]
+            est = StateEstimate(x[0:3] + e[0:3], x[3:6] + e[3:6],
+                                np.array((phi + e[6], theta + e[7], psi + e[8])),
+                                x[10:13] + e[9:12])
+        if wind_all is not None:
+            wind = wind_all[k]
         if sp_index[k] != last_index:
             last_index = sp_index[k]
             setp = Setpoint(sp_pos[k], sp_vel[k], sp_acc[k], sp_yaw[k, 0], sp_yaw[k, 1],

@@ -29,11 +29,13 @@ import numpy as np
 from scipy.signal import savgol_filter
 
 from taqs.replay._model import IdentifiedModel
+from taqs.replay._noise import GaussMarkov, fit_gauss_markov, realise_gauss_markov
 from taqs.replay._open_loop import motor_history
 from taqs.replay._trajectory import Trajectory, zoh
 from taqs.errors import ConfigError, MissingTopicError
 
-__all__ = ["Disturbance", "equivalent_disturbance"]
+__all__ = ["Disturbance", "DisturbanceProcess", "equivalent_disturbance",
+           "fit_disturbance_process"]
 
 
 @dataclass(frozen=True)
@@ -53,6 +55,9 @@ class Disturbance:
     t_s: np.ndarray = field(repr=False)
     accel_rad_s2_B: np.ndarray = field(repr=False)
     smooth_s: float = 0.0
+    accel_m_s2_W: np.ndarray | None = field(default=None, repr=False)
+    airborne: np.ndarray | None = field(default=None, repr=False)
+    kind: str = "recorded"
 
     def __post_init__(self) -> None:
         a = np.asarray(self.accel_rad_s2_B)
@@ -65,6 +70,21 @@ class Disturbance:
         out = zoh(t_s, self.t_s, self.accel_rad_s2_B)
         out[np.asarray(t_s) > self.t_s[-1] + 1e-9] = 0.0
         return np.nan_to_num(out, nan=0.0)
+
+    def force_on(self, t_s: np.ndarray) -> np.ndarray:
+        """(n, 3) force disturbance (specific, m/s^2, W) held onto ``t_s``; zero outside."""
+        if self.accel_m_s2_W is None:
+            return np.zeros((np.size(t_s), 3))
+        out = zoh(t_s, self.t_s, self.accel_m_s2_W)
+        out[np.asarray(t_s) > self.t_s[-1] + 1e-9] = 0.0
+        return np.nan_to_num(out, nan=0.0)
+
+    @property
+    def rms_m_s2(self) -> np.ndarray | None:
+        """(3,) RMS of the force disturbance per axis, m/s^2, W (None when not estimated)."""
+        if self.accel_m_s2_W is None:
+            return None
+        return np.sqrt(np.mean(self.accel_m_s2_W ** 2, axis=0))
 
     @property
     def rms_rad_s2(self) -> np.ndarray:
@@ -124,6 +144,7 @@ def equivalent_disturbance(recorded: Trajectory, t_control_s: np.ndarray,
     rates = st[:, 9:12]
     acc_rec = savgol_filter(rates, window, 2, deriv=1, delta=dt, axis=0)
     acc_model = np.empty((n, 3))
+    lin_model = np.empty((n, 3))
     x = np.zeros(17)
     wind = np.zeros(3)
     p = model.packed
@@ -132,8 +153,68 @@ def equivalent_disturbance(recorded: Trajectory, t_control_s: np.ndarray,
         x[6:10] = quat_from_euler_zyx(float(st[k, 6]), float(st[k, 7]), float(st[k, 8]))
         x[10:13] = st[k, 9:12]
         x[13:17] = motors[k]
-        acc_model[k] = derivative(x, p, cmd[k], wind)[10:13]
+        xd = derivative(x, p, cmd[k], wind)
+        acc_model[k] = xd[10:13]
+        lin_model[k] = xd[3:6]
     d = acc_rec - acc_model
+    lin_rec = savgol_filter(st[:, 3:6], window, 2, deriv=1, delta=dt, axis=0)
+    f = lin_rec - lin_model
     air = arm & (st[:, 2] > model.vehicle.sonar_height_m + airborne_margin_m)
     d[~air] = 0.0
-    return Disturbance(t, d, float(window * dt))
+    f[~air] = 0.0
+    return Disturbance(t, d, float(window * dt), f, air)
+
+
+_TORQUE_AXES = ("x", "y", "z")
+
+
+@dataclass(frozen=True)
+class DisturbanceProcess:
+    """The equivalent disturbance as a stochastic process: one first-order Gauss-Markov process
+    per axis of the residual angular acceleration (B) and of the residual specific force (W),
+    fitted on the recording's airborne samples (:func:`fit_disturbance_process`).
+
+    A replay driven by :meth:`realise` meets air with the recorded statistics, not the recorded
+    curve: the recorded curve is one realisation, smoothed by the differentiating filter, and a
+    compensator fed it exactly rejects it far better than it could the real air.
+    """
+
+    torque: tuple[GaussMarkov, GaussMarkov, GaussMarkov]
+    force: tuple[GaussMarkov, GaussMarkov, GaussMarkov] | None
+    dt_s: float
+    smooth_s: float
+
+    def realise(self, like: Disturbance, rng: np.random.Generator) -> Disturbance:
+        """A realisation on ``like``'s time base, zero where ``like`` is on the ground."""
+        n = like.t_s.size
+        air = like.airborne if like.airborne is not None else np.ones(n, dtype=bool)
+        d = realise_gauss_markov(self.torque, n, self.dt_s, rng)
+        d[~air] = 0.0
+        f = None
+        if self.force is not None:
+            f = realise_gauss_markov(self.force, n, self.dt_s, rng)
+            f[~air] = 0.0
+        return Disturbance(like.t_s, d, self.smooth_s, f, air, kind="realisation")
+
+    def to_dict(self) -> dict[str, object]:
+        """JSON-ready parameters with their standard errors (summary and PARAMS-like output)."""
+        out: dict[str, object] = {
+            "model": "first-order Gauss-Markov (AR(1)) per axis, fitted on the airborne "
+                     "residual (what the identified model does not explain)",
+            "torque_rad_s2_B": {a: m.to_dict() for a, m in zip(_TORQUE_AXES, self.torque)},
+            "smooth_s": self.smooth_s}
+        if self.force is not None:
+            out["force_m_s2_W"] = {a: m.to_dict() for a, m in zip(_TORQUE_AXES, self.force)}
+        return out
+
+
+def fit_disturbance_process(d: Disturbance) -> DisturbanceProcess:
+    """Fit :class:`DisturbanceProcess` to a recorded :class:`Disturbance` (airborne samples)."""
+    n = d.t_s.size
+    dt = float(np.median(np.diff(d.t_s))) if n > 1 else 0.01
+    air = d.airborne if d.airborne is not None else np.any(d.accel_rad_s2_B != 0, axis=1)
+    tq = tuple(fit_gauss_markov(d.accel_rad_s2_B[:, j], dt, air) for j in range(3))
+    fc = None
+    if d.accel_m_s2_W is not None:
+        fc = tuple(fit_gauss_markov(d.accel_m_s2_W[:, j], dt, air) for j in range(3))
+    return DisturbanceProcess(tq, fc, dt, d.smooth_s)  # type: ignore[arg-type]

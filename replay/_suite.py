@@ -18,8 +18,14 @@ from typing import Any
 import numpy as np
 
 from taqs.replay._closed_loop import ClosedLoopResult, ReplayConfig, replay_closed_loop
-from taqs.replay._disturbance import Disturbance, equivalent_disturbance
+from taqs.replay._disturbance import (
+    Disturbance, DisturbanceProcess, equivalent_disturbance, fit_disturbance_process,
+)
+from taqs.replay._feedback import FeedbackError, feedback_error
 from taqs.replay._model import IdentifiedModel, identified_model, vehicle_record
+from taqs.replay._montecarlo import (
+    ControllerSpec, McCaseSpec, MonteCarloCase, MonteCarloConfig, run_monte_carlo,
+)
 from taqs.replay._normalised import (
     NormalisedUnits, control_units, normalised_control, normalised_replay_inputs, rescaled_gains,
 )
@@ -60,6 +66,17 @@ class ReplaySuite:
     rho: float = 0.3
     disturbance: Disturbance | None = None
     normalised: NormalisedUnits | None = None
+    feedback: FeedbackError | None = None
+    process: DisturbanceProcess | None = None
+    monte_carlo: tuple[MonteCarloCase, ...] = ()
+    mc_config: MonteCarloConfig | None = None
+
+    def mc_case(self, name: str) -> MonteCarloCase | None:
+        """The Monte Carlo case ``name`` (``"as_flown"``, ``"pd"``, ``"robust"``), or None."""
+        for c in self.monte_carlo:
+            if c.name == name:
+                return c
+        return None
 
 
 def resolve_gains(metadata: dict[str, Any], gains: Any = None) -> tuple[Any, str]:
@@ -115,6 +132,8 @@ def replay_flight(flight: Any, params: dict[str, Any] | None, *,
                   what_if: str = "basic", rho: float = 0.3, horizon_s: float = 1.0,
                   disturbance: bool = True,
                   config: ReplayConfig | None = None,
+                  feedback: bool = True,
+                  monte_carlo: MonteCarloConfig | None | bool = True,
                   progress: ProgressCallback | None = None) -> ReplaySuite:
     """Replay a flight on its identified model.
 
@@ -138,6 +157,15 @@ def replay_flight(flight: Any, params: dict[str, Any] | None, *,
     disturbance : bool
         Inject the recorded equivalent disturbance (:mod:`replay.disturbance`) into the
         closed-loop replays (needs ``/control``); False replays in still air.
+    feedback : bool
+        Feed the replayed controller the flight computer's estimate error
+        (:mod:`replay.feedback`: ``/state_estimate`` minus ``recorded``): recorded where the
+        replay follows the recording (as flown), realised from its spectrum in the what-if
+        cases. Needs ``recorded`` to be another estimate than ``/state_estimate``.
+    monte_carlo : MonteCarloConfig or bool
+        Run the Monte Carlo replays (:mod:`replay.montecarlo`): the flight as flown and the
+        basic what-if pair, each over realisations of the air, the estimate error and b_i;
+        True uses the defaults, False or None skips them.
     progress : callable, optional
         ``progress(done, total)`` over the replays run.
     """
@@ -220,12 +248,45 @@ def replay_flight(flight: Any, params: dict[str, Any] | None, *,
             errors["disturbance"] = str(exc)
     elif disturbance:
         errors["disturbance"] = "no /control thrusts: replayed in still air"
+    fb: FeedbackError | None = None
+    if feedback:
+        air = (dist.t_s, dist.airborne) if dist is not None and dist.airborne is not None \
+            else None
+        try:
+            fb = feedback_error(flight, recorded, control_rate_hz=config.control_rate_hz,
+                                airborne=air)
+        except (TaqsError, KeyError, ValueError) as exc:
+            errors["feedback"] = f"the estimate error could not be measured: {exc}"
+        if fb is None and "feedback" not in errors:
+            errors["feedback"] = ("no onboard estimate to compare with our smoothed state: "
+                                  "perfect state feedback")
+    process: DisturbanceProcess | None = None
+    if dist is not None:
+        process = fit_disturbance_process(dist)
+    mc_cfg: MonteCarloConfig | None
+    if monte_carlo is True:
+        mc_cfg = MonteCarloConfig()
+    elif monte_carlo is False or monte_carlo is None:
+        mc_cfg = None
+    else:
+        mc_cfg = monte_carlo
+    rng = np.random.default_rng(mc_cfg.seed if mc_cfg is not None else 0)
+
+    def fb_realised(t_s: np.ndarray) -> np.ndarray:
+        assert fb is not None
+        return fb.realise(t_s, rng)
+
+    def fb_recorded(t_s: np.ndarray) -> np.ndarray:
+        assert fb is not None
+        return fb.recorded_on(t_s, rng)
+
     closed = None
     try:
         closed = replay_closed_loop(recorded, refs, model, make(g, flown == "robust"),
                                     config=config, controller_name=flown,
                                     label=f"replay ({'PD + compensator' if flown == 'robust' else 'PD'})",
-                                    disturbance=dist)
+                                    disturbance=dist,
+                                    feedback_error=fb_recorded if fb is not None else None)
     except TaqsError as exc:
         errors["closed_loop"] = str(exc)
     tick()
@@ -249,12 +310,39 @@ def replay_flight(flight: Any, params: dict[str, Any] | None, *,
         try:
             sweep = run_what_if(recorded, refs, params, md, make, g, kind=what_if, rho=rho,
                                 config=config, reuse={flown: closed} if closed else None,
-                                disturbance=dist, progress=sweep_tick)
+                                disturbance=dist, progress=sweep_tick,
+                                feedback_error=fb_realised if fb is not None else None)
         except TaqsError as exc:
             errors["what_if"] = str(exc)
         if progress is not None:
             progress(total, total)
+    mc_out: tuple[MonteCarloCase, ...] = ()
+    if mc_cfg is not None and closed is not None:
+        law = "heading" if norm is not None else "simplified"
+
+        def spec(name: str, desc: str, use_sc: bool, fb_mode: str) -> McCaseSpec:
+            return McCaseSpec(name, desc, ControllerSpec(g, vehicle, geometry, use_sc, law,
+                                                         config.control_rate_hz),
+                              "robust" if use_sc else "pd",
+                              fb_mode if fb is not None else "none")
+
+        label = "PD + compensator" if flown == "robust" else "PD"
+        cases = [spec("as_flown", f"{label} as flown: the recorded estimate error, realisations "
+                      "of the air and of b_i", flown == "robust", "recorded")]
+        if what_if != "none":
+            other = "pd" if flown == "robust" else "robust"
+            cases.append(spec(other, ("PD alone" if other == "pd" else "PD + compensator")
+                              + ": realisations of the estimate error, the air and b_i",
+                              other == "robust", "realised"))
+        try:
+            mc_out = tuple(run_monte_carlo(cases, recorded, refs, params, md, geometry=geometry,
+                                           config=config, feedback=fb, process=process,
+                                           like=dist, mc=mc_cfg,
+                                           replay_cost_s=closed.elapsed_s))
+        except TaqsError as exc:
+            errors["monte_carlo"] = str(exc)
     return ReplaySuite(model=model, gains=g, gains_source=g_src, controller=flown,
                        recorded=recorded, closed_loop=closed, open_loop=opened,
                        what_if=tuple(sweep), errors=errors, rho=rho, disturbance=dist,
-                       normalised=norm)
+                       normalised=norm, feedback=fb, process=process, monte_carlo=mc_out,
+                       mc_config=mc_cfg)

@@ -100,7 +100,9 @@ def run_what_if(recorded: Trajectory, refs: References, params: Mapping[str, Any
                 config: ReplayConfig | None = None,
                 reuse: Mapping[str, ClosedLoopResult] | None = None,
                 disturbance: Disturbance | None = None,
-                progress: Callable[[int, int], None] | None = None) -> list[WhatIfCase]:
+                progress: Callable[[int, int], None] | None = None,
+                feedback_error: Callable[[np.ndarray], np.ndarray] | None = None
+                ) -> list[WhatIfCase]:
     """Run the what-if sweep ``kind``.
 
     Parameters
@@ -113,6 +115,10 @@ def run_what_if(recorded: Trajectory, refs: References, params: Mapping[str, Any
         Relative move of each b_i, in (0, 1).
     disturbance : Disturbance, optional
         The flight's equivalent disturbance, injected in every case (the same air).
+    feedback_error : callable, optional
+        ``feedback_error(t_s) -> (n, 12)``: the flight computer's estimate error fed to each
+        case's controller (a realisation of the fitted process: a what-if flies another
+        trajectory than the recording, :mod:`replay.feedback`).
     reuse : mapping, optional
         Case name -> a replay already run with exactly that case's settings (the flight's own
         closed-loop replay), used instead of running it again.
@@ -164,7 +170,8 @@ def run_what_if(recorded: Trajectory, refs: References, params: Mapping[str, Any
         try:
             res = replay_closed_loop(recorded, refs, model, make_controller(g, use_sc),
                                      config=config, controller_name="robust" if use_sc else "pd",
-                                     label=name, disturbance=disturbance)
+                                     label=name, disturbance=disturbance,
+                                     feedback_error=feedback_error)
             out.append(WhatIfCase(name, desc, res, res.message))
         except ConfigError as exc:
             out.append(WhatIfCase(name, desc, None, str(exc)))

@@ -1,0 +1,396 @@
+"""Monte Carlo replays: the paper's figures predicted as intervals, not points.
+
+One replay is one realisation: of the air (:class:`replay._disturbance.DisturbanceProcess`), of
+the flight computer's estimate error where the replay goes beyond the recording
+(:class:`replay._feedback.FeedbackError`), and of the identified ``b_i`` (each drawn from
+``N(value, std)`` of PARAMS.json: the parameter uncertainty propagated). A case (the flight as
+flown, PD alone, PD + compensator, another flight's references) runs ``n`` realisations and
+reports each claim's figure (the p95 of :mod:`replay.claims`) as
+
+* the **median** over the realisations, and
+* a **90 % prediction interval** for one more realisation (one flight): log-normal, ``exp(m +/-
+  t_{0.95, n-1} s sqrt(1 + 1/n))`` with ``m``, ``s`` the mean and standard deviation of the
+  log figures. A p95 is positive and skewed; with the few realisations a report can afford
+  (5 to 20), empirical 5 % / 95 % quantiles would be the sample's extremes and too narrow.
+
+The interval is judged against the paper's band: ``pass`` when it lies inside, ``fail`` when
+it lies outside, ``straddles`` when the band edge is inside it (the prediction cannot decide).
+
+``n`` defaults to what fits a compute budget (:class:`MonteCarloConfig`), estimated from the
+cost of the flight's own replay; realisations run in parallel processes (fork) where the
+machine has more than one core.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import os
+import time
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from taqs.replay._claims import ClaimResult
+from taqs.replay._closed_loop import ReplayConfig, replay_closed_loop
+from taqs.replay._disturbance import Disturbance, DisturbanceProcess
+from taqs.replay._feedback import FeedbackError
+from taqs.replay._model import identified_model
+from taqs.replay._trajectory import References, Trajectory
+from taqs.errors import ConfigError
+
+__all__ = [
+    "ClaimInterval",
+    "ControllerSpec",
+    "MonteCarloCase",
+    "MonteCarloConfig",
+    "McCaseSpec",
+    "auto_realisations",
+    "claim_interval",
+    "run_monte_carlo",
+]
+
+
+@dataclass(frozen=True)
+class MonteCarloConfig:
+    """Settings of the Monte Carlo replays.
+
+    Attributes
+    ----------
+    n_realisations : int or None
+        Realisations per case; None chooses them from ``budget_s`` (:func:`auto_realisations`).
+    budget_s : float
+        Wall-clock budget of all the Monte Carlo replays of one flight, s (the report's time
+        budget is 10 s for a 100 s flight, of which the EKF and identification take most).
+    min_realisations, max_realisations : int
+        Bounds of the automatic choice.
+    seed : int
+        Seeds the realisations (same seed, same figures).
+    workers : int or None
+        Parallel processes; None: the machine's cores, at most 4.
+    interval : float
+        Coverage of the prediction interval (0.9).
+    sample_b : bool
+        Draw each b_i from its identified std.
+    """
+
+    n_realisations: int | None = None
+    budget_s: float = 3.0
+    min_realisations: int = 5
+    max_realisations: int = 40
+    seed: int = 0
+    workers: int | None = None
+    interval: float = 0.90
+    sample_b: bool = True
+
+    def __post_init__(self) -> None:
+        if self.n_realisations is not None and not (isinstance(self.n_realisations, int)
+                                                    and self.n_realisations >= 2):
+            raise ConfigError("MonteCarloConfig.n_realisations must be an integer >= 2, not "
+                              f"{self.n_realisations!r}")
+        if not (0.0 < self.interval < 1.0):
+            raise ConfigError(f"MonteCarloConfig.interval must lie in (0, 1), not "
+                              f"{self.interval!r}")
+        if not (math.isfinite(self.budget_s) and self.budget_s > 0):
+            raise ConfigError(f"MonteCarloConfig.budget_s must be positive, not {self.budget_s!r}")
+        if not 2 <= self.min_realisations <= self.max_realisations:
+            raise ConfigError("MonteCarloConfig: need 2 <= min_realisations <= max_realisations")
+
+
+@dataclass(frozen=True)
+class ControllerSpec:
+    """What a worker needs to build a fresh :class:`controller.RobustController`."""
+
+    gains: Any
+    vehicle: Any
+    geometry: Any
+    use_compensator: bool
+    position_law: str = "simplified"
+    attitude_rate_hz: float = 100.0
+
+    def make(self) -> Any:
+        from taqs.controller import RobustController
+
+        return RobustController(self.gains, self.vehicle, self.geometry,
+                                use_compensator=self.use_compensator,
+                                position_law=self.position_law,
+                                attitude_rate_hz=self.attitude_rate_hz)
+
+
+@dataclass(frozen=True)
+class McCaseSpec:
+    """One Monte Carlo case.
+
+    ``feedback`` is ``"recorded"`` (the replay follows the recording: the recorded estimate
+    error), ``"realised"`` (a realisation of its fitted spectrum) or ``"none"``.
+    ``b_scale`` multiplies the identified b_i before the draw (the robustness sweep).
+    """
+
+    name: str
+    description: str
+    controller: ControllerSpec
+    claims_controller: str
+    feedback: str = "realised"
+    b_scale: tuple[float, float, float] = (1.0, 1.0, 1.0)
+
+
+@dataclass(frozen=True)
+class ClaimInterval:
+    """One claim's figure over the realisations of a case.
+
+    ``verdict`` is ``"pass"`` / ``"fail"`` / ``"straddles"`` (the interval against the band),
+    or None when the claim is not judged (not applicable, or for the other controller);
+    ``passed`` is the median's verdict (a point prediction).
+    """
+
+    claim_id: str
+    band: float
+    unit: str
+    median: float
+    lo: float
+    hi: float
+    n: int
+    values: tuple[float, ...] = field(repr=False)
+    judged: bool
+    verdict: str | None
+    passed: bool | None
+
+    def contains(self, x: float) -> bool:
+        """Whether ``x`` lies inside the interval."""
+        return bool(math.isfinite(x) and self.lo <= x <= self.hi)
+
+    def as_dict(self) -> dict[str, Any]:
+        return {"id": self.claim_id, "band": self.band, "unit": self.unit,
+                "median": self.median, "lo": self.lo, "hi": self.hi, "n": self.n,
+                "verdict": self.verdict, "passed": self.passed,
+                "values": [float(v) for v in self.values]}
+
+
+@dataclass(frozen=True)
+class MonteCarloCase:
+    """The realisations of one case: per claim an interval, and what was drawn."""
+
+    name: str
+    description: str
+    n: int
+    n_ok: int
+    intervals: dict[str, ClaimInterval]
+    elapsed_s: float
+    feedback: str
+    b_sampled: bool
+    messages: tuple[str, ...] = ()
+
+    def as_dict(self) -> dict[str, Any]:
+        return {"name": self.name, "description": self.description, "n": self.n,
+                "n_ok": self.n_ok, "elapsed_s": self.elapsed_s, "feedback": self.feedback,
+                "b_sampled": self.b_sampled, "messages": list(self.messages),
+                "claims": {k: v.as_dict() for k, v in self.intervals.items()}}
+
+
+def claim_interval(values: Sequence[float], coverage: float = 0.90) -> tuple[float, float, float]:
+    """(median, lo, hi) of positive figures: the log-normal prediction interval."""
+    from scipy.stats import t as student_t
+
+    v = np.asarray([x for x in values if math.isfinite(x)], float)
+    if v.size == 0:
+        nan = float("nan")
+        return nan, nan, nan
+    med = float(np.median(v))
+    if v.size == 1:
+        return med, med, med
+    lv = np.log(np.maximum(v, 1e-12))
+    m, s = float(lv.mean()), float(lv.std(ddof=1))
+    k = float(student_t.ppf(0.5 + coverage / 2.0, v.size - 1)) * math.sqrt(1.0 + 1.0 / v.size)
+    return med, float(math.exp(m - k * s)), float(math.exp(m + k * s))
+
+
+def auto_realisations(replay_cost_s: float, n_cases: int, cfg: MonteCarloConfig,
+                      workers: int) -> int:
+    """Realisations per case that fit ``cfg.budget_s`` given one replay's wall time."""
+    if cfg.n_realisations is not None:
+        return cfg.n_realisations
+    if not (math.isfinite(replay_cost_s) and replay_cost_s > 0) or n_cases < 1:
+        return cfg.min_realisations
+    n = math.floor(cfg.budget_s * max(workers, 1) / (replay_cost_s * n_cases))
+    return int(min(max(n, cfg.min_realisations), cfg.max_realisations))
+
+
+def default_workers(cfg: MonteCarloConfig) -> int:
+    if cfg.workers is not None:
+        return max(int(cfg.workers), 1)
+    try:
+        n = len(os.sched_getaffinity(0))
+    except AttributeError:  # not on Linux
+        n = os.cpu_count() or 1
+    return max(1, min(n, 4))
+
+
+@dataclass(frozen=True)
+class _Context:
+    recorded: Trajectory
+    refs: References
+    params: Mapping[str, Any] | None
+    metadata: Mapping[str, Any]
+    geometry: Any
+    config: ReplayConfig
+    feedback: FeedbackError | None
+    process: DisturbanceProcess | None
+    like: Disturbance | None
+    b_std: tuple[float, float, float] | None
+    b_value: tuple[float, float, float] | None
+
+
+#: the context of the running batch (read by forked workers; set only around a pool)
+_CTX: _Context | None = None
+
+
+def _b_draw(ctx: _Context, rng: np.random.Generator) -> tuple[float, float, float]:
+    if ctx.b_std is None or ctx.b_value is None:
+        return (1.0, 1.0, 1.0)
+    out = []
+    for v, s in zip(ctx.b_value, ctx.b_std):
+        f = 1.0 + (rng.standard_normal() * s / v if (math.isfinite(s) and s > 0 and v > 0)
+                   else 0.0)
+        out.append(min(max(f, 0.5), 1.5))
+    return (out[0], out[1], out[2])
+
+
+def _one(args: tuple[McCaseSpec, int]) -> list[ClaimResult] | str:
+    """One realisation of one case (in a worker or in process)."""
+    spec, seed = args
+    ctx = _CTX
+    assert ctx is not None
+    rng = np.random.default_rng(seed)
+    bs = _b_draw(ctx, rng)
+    scale = (bs[0] * spec.b_scale[0], bs[1] * spec.b_scale[1], bs[2] * spec.b_scale[2])
+    try:
+        model = identified_model(ctx.params, ctx.metadata, geometry=ctx.geometry,
+                                 b_scale=scale)
+        dist = ctx.process.realise(ctx.like, rng) if (ctx.process is not None
+                                                      and ctx.like is not None) else None
+        fe = ctx.feedback
+        mode = spec.feedback if fe is not None else "none"
+
+        def feed(t: np.ndarray) -> np.ndarray:
+            assert fe is not None
+            return fe.recorded_on(t, rng) if mode == "recorded" else fe.realise(t, rng)
+        fb = feed if mode in ("recorded", "realised") else None
+        res = replay_closed_loop(ctx.recorded, ctx.refs, model, spec.controller.make(),
+                                 config=ctx.config, controller_name=spec.claims_controller,
+                                 label=spec.name, disturbance=dist, feedback_error=fb)
+    except ConfigError as exc:
+        return str(exc)
+    if not res.success:
+        return res.message
+    return res.claims
+
+
+def _b_of(params: Mapping[str, Any] | None) -> tuple[tuple[float, float, float] | None,
+                                                        tuple[float, float, float] | None]:
+    if not params:
+        return None, None
+    table = params.get("parameters", params)
+    vals, stds = [], []
+    for k in ("b_phi", "b_theta", "b_psi"):
+        e = table.get(k) if isinstance(table, Mapping) else None
+        if not isinstance(e, Mapping):
+            return None, None
+        try:
+            v, s = float(e.get("value")), float(e.get("std"))
+        except (TypeError, ValueError):
+            return None, None
+        if not (math.isfinite(v) and math.isfinite(s) and v > 0 and s >= 0):
+            return None, None
+        vals.append(v)
+        stds.append(s)
+    return (vals[0], vals[1], vals[2]), (stds[0], stds[1], stds[2])
+
+
+def run_monte_carlo(cases: Sequence[McCaseSpec], recorded: Trajectory, refs: References,
+                    params: Mapping[str, Any] | None, metadata: Mapping[str, Any], *,
+                    geometry: Any = None, config: ReplayConfig | None = None,
+                    feedback: FeedbackError | None = None,
+                    process: DisturbanceProcess | None = None,
+                    like: Disturbance | None = None,
+                    mc: MonteCarloConfig | None = None,
+                    replay_cost_s: float | None = None) -> list[MonteCarloCase]:
+    """Run every case's realisations and summarise each claim as an interval.
+
+    Parameters
+    ----------
+    cases : sequence of McCaseSpec
+    recorded, refs : Trajectory, References
+        The flight replayed (start state, references, arming).
+    params, metadata : mapping
+        PARAMS.json content (``b_i`` ``std`` drawn when ``mc.sample_b``) and the log metadata.
+    feedback : FeedbackError, optional
+        The flight computer's estimate error (None: perfect feedback).
+    process, like : DisturbanceProcess, Disturbance, optional
+        The air: realisations of ``process`` on ``like``'s time base and airborne mask.
+    mc : MonteCarloConfig
+    replay_cost_s : float, optional
+        Wall time of one replay of this flight (chooses ``n`` when not given).
+    """
+    global _CTX
+    mc = mc or MonteCarloConfig()
+    config = config or ReplayConfig()
+    b_value, b_std = _b_of(params) if mc.sample_b else (None, None)
+    workers = default_workers(mc)
+    n = auto_realisations(replay_cost_s if replay_cost_s is not None else float("nan"),
+                          len(cases), mc, workers)
+    ctx = _Context(recorded, refs, params, metadata, geometry, config, feedback, process,
+                   like, b_std, b_value)
+    seeds = np.random.SeedSequence(mc.seed).generate_state(len(cases) * n)
+    tasks = [(c, int(seeds[i * n + j])) for i, c in enumerate(cases) for j in range(n)]
+    t0 = time.perf_counter()
+    _CTX = ctx
+    try:
+        results = _map(tasks, workers)
+    finally:
+        _CTX = None
+    wall = time.perf_counter() - t0
+    out = []
+    for i, c in enumerate(cases):
+        got = results[i * n:(i + 1) * n]
+        ok = [g for g in got if not isinstance(g, str)]
+        msgs = tuple(sorted({g for g in got if isinstance(g, str)}))
+        intervals: dict[str, ClaimInterval] = {}
+        if ok:
+            for j, cr in enumerate(ok[0]):
+                cid = cr.claim.id
+                vals = [r[j].measured for r in ok if r[j].applicable]
+                med, lo, hi = claim_interval(vals, mc.interval)
+                judged = cr.applicable and cr.passed is not None
+                band = cr.claim.band
+                verdict: str | None = None
+                passed: bool | None = None
+                if judged and math.isfinite(med):
+                    verdict = "pass" if hi <= band else ("fail" if lo > band else "straddles")
+                    passed = bool(med <= band)
+                intervals[cid] = ClaimInterval(cid, band, cr.claim.unit, med, lo, hi,
+                                               len(vals), tuple(vals), judged, verdict, passed)
+        out.append(MonteCarloCase(c.name, c.description, n, len(ok), intervals,
+                                  wall * n / max(len(tasks), 1), c.feedback,
+                                  b_std is not None, msgs))
+    return out
+
+
+def _map(tasks: list[tuple[McCaseSpec, int]], workers: int) -> list[Any]:
+    if workers <= 1 or len(tasks) < 2:
+        return [_one(t) for t in tasks]
+    import multiprocessing as mp
+    from concurrent.futures import ProcessPoolExecutor
+
+    try:
+        ctx = mp.get_context("fork")
+    except ValueError:           # no fork on this platform: run in process
+        return [_one(t) for t in tasks]
+    with ProcessPoolExecutor(max_workers=min(workers, len(tasks)), mp_context=ctx) as ex:
+        return list(ex.map(_one, tasks, chunksize=max(1, len(tasks) // (4 * workers))))
+
+
+def with_cases(base: McCaseSpec, **changes: Any) -> McCaseSpec:
+    """``base`` with ``changes`` (a convenience for sweeps)."""
+    return dataclasses.replace(base, **changes)
