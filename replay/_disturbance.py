@@ -22,6 +22,7 @@ done *in this flight's air*".
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass, field
 
@@ -208,13 +209,50 @@ class DisturbanceProcess:
         return out
 
 
-def fit_disturbance_process(d: Disturbance) -> DisturbanceProcess:
-    """Fit :class:`DisturbanceProcess` to a recorded :class:`Disturbance` (airborne samples)."""
+def _less_noise(m: GaussMarkov, noise_sigma: float) -> GaussMarkov:
+    """``m`` with the differentiated measurement noise's variance taken out of ``sigma``."""
+    if not (math.isfinite(noise_sigma) and noise_sigma > 0) or m.sigma <= 0:
+        return m
+    sigma = math.sqrt(max(m.sigma ** 2 - noise_sigma ** 2, 0.0))
+    return dataclasses.replace(m, sigma=sigma,
+                               sigma_std=m.sigma_std * m.sigma / max(sigma, 1e-12)
+                               if math.isfinite(m.sigma_std) else m.sigma_std)
+
+
+def fit_disturbance_process(d: Disturbance, recorded: Trajectory | None = None
+                            ) -> DisturbanceProcess:
+    """Fit :class:`DisturbanceProcess` to a recorded :class:`Disturbance` (airborne samples).
+
+    With ``recorded`` (the trajectory ``d`` was computed from), the white noise of its body
+    rates and velocities (second differences, :func:`replay._feedback.white_sigma`) carried
+    through the differentiating filter is taken out of each axis's variance: that part of
+    ``d`` is the estimate's noise differentiated, not air (for a gyro of 0.004 rad/s at 100 Hz
+    and a 9-sample filter, 0.05 rad/s^2 -- most of what a calm hover's residual shows).
+    """
+    from scipy.signal import savgol_coeffs
+
+    from taqs.replay._feedback import white_sigma
+
     n = d.t_s.size
     dt = float(np.median(np.diff(d.t_s))) if n > 1 else 0.01
     air = d.airborne if d.airborne is not None else np.any(d.accel_rad_s2_B != 0, axis=1)
-    tq = tuple(fit_gauss_markov(d.accel_rad_s2_B[:, j], dt, air) for j in range(3))
+    noise_w = np.zeros(3)
+    noise_v = np.zeros(3)
+    if recorded is not None and n > 8:
+        window = max(5, 2 * round(d.smooth_s / dt / 2) + 1)
+        if window % 2 == 0:
+            window += 1
+        gain = float(np.linalg.norm(savgol_coeffs(window, 2, deriv=1, delta=dt)))
+        st = np.column_stack([np.interp(d.t_s, recorded.t_s, recorded.states[:, j])
+                              for j in range(3, 6)] +
+                             [np.interp(d.t_s, recorded.t_s, recorded.states[:, j])
+                              for j in range(9, 12)])
+        noise_v = np.array([white_sigma(st[:, j], air) for j in range(3)]) * gain
+        noise_w = np.array([white_sigma(st[:, 3 + j], air) for j in range(3)]) * gain
+    tq = tuple(_less_noise(fit_gauss_markov(d.accel_rad_s2_B[:, j], dt, air), noise_w[j])
+               for j in range(3))
     fc = None
     if d.accel_m_s2_W is not None:
-        fc = tuple(fit_gauss_markov(d.accel_m_s2_W[:, j], dt, air) for j in range(3))
+        fc = tuple(_less_noise(fit_gauss_markov(d.accel_m_s2_W[:, j], dt, air), noise_v[j])
+                   for j in range(3))
     return DisturbanceProcess(tq, fc, dt, d.smooth_s)  # type: ignore[arg-type]

@@ -22,7 +22,8 @@ it:
 * where the replay follows the recording (the flight as flown), the **recorded series**;
 * where it must go beyond it (what-if cases fly another trajectory, longer runs, another
   flight's prediction), a **realisation** of the per-channel spectrum fitted on the airborne
-  samples (:class:`replay._noise.SpectralNoise`, mean kept).
+  samples (:class:`replay._noise.SpectralNoise`), with a bias drawn per realisation from
+  ``N(0, recorded mean^2)``: the recorded bias is one flight's draw of the sensors' biases.
 
 The smoother's own error is part of ``e``; it is small against the onboard estimate's (the
 smoother uses every sensor both ways), and is the price of not having the truth.
@@ -93,10 +94,16 @@ class FeedbackError:
 
     def realise(self, t_s: np.ndarray, rng: np.random.Generator) -> np.ndarray:
         """(n, 12) a realisation of the fitted error process on the uniform grid ``t_s``
-        (the gyro's missing white noise included)."""
+        (the gyro's missing white noise included).
+
+        The recorded mean (the estimate's bias: sensor turn-on biases, misalignment) is one
+        flight's draw: each realisation draws its own from ``N(0, mean^2)`` per channel.
+        """
         t_s = np.asarray(t_s, float)
         dt = float(t_s[1] - t_s[0]) if t_s.size > 1 else self.model.dt_s
-        return self.model.realise(t_s.size, dt, rng) + self._white(t_s.size, rng)
+        bias = rng.standard_normal(12) * np.abs(self.model.mean)
+        return (self.model.realise(t_s.size, dt, rng, include_mean=False) + bias
+                + self._white(t_s.size, rng))
 
     @property
     def rms(self) -> np.ndarray:

@@ -5,8 +5,8 @@ explicit ``np.random.Generator``:
 
 * :class:`GaussMarkov` -- a first-order Gauss-Markov process (AR(1) when sampled): stationary
   mean, standard deviation ``sigma`` and correlation time ``tau_s``, each with its standard
-  error. Fitted by :func:`fit_gauss_markov` (lag-1 autocorrelation over the samples where both
-  neighbours are valid), realised by :func:`realise_gauss_markov`. The disturbance process of
+  error. Fitted by :func:`fit_gauss_markov` (the correlation time where the masked
+  autocorrelation first falls below 1/e), realised by :func:`realise_gauss_markov`. The disturbance process of
   :mod:`replay.disturbance` is one per axis.
 * :class:`SpectralNoise` -- a per-channel one-sided power spectral density (Welch), realised by
   random-phase synthesis with the same spectrum (:func:`fit_spectral_noise`). The flight
@@ -121,9 +121,28 @@ def fit_gauss_markov(x: np.ndarray, dt_s: float, mask: np.ndarray | None = None
     var = float(np.mean(xc[ok] ** 2))
     if var <= 0:
         return GaussMarkov(mean, 0.0, dt_s, 0.0, float("nan"), n, dt_s)
-    r1 = float(np.sum((xc[1:] * xc[:-1])[pair]) / np.sum(xc[:-1][pair] ** 2))
-    # white (r1 <= 0) to random-walk-like (r1 -> 1): keep the fit a stationary process
-    phi = min(max(r1, math.exp(-1.0)), 1.0 - 1.0 / n)
+    # the correlation time: where the autocorrelation first falls below 1/e (the integral
+    # scale a loop sees), from the masked autocorrelation; white below one sample
+    m = ok.astype(float)
+    nfft = 1 << int(math.ceil(math.log2(2 * x.size)))
+    fx = np.fft.rfft(xc * m, nfft)
+    fm = np.fft.rfft(m, nfft)
+    num = np.fft.irfft(fx * np.conj(fx), nfft)[:x.size]
+    cnt = np.fft.irfft(fm * np.conj(fm), nfft)[:x.size]
+    lags = np.nonzero(cnt > max(MIN_SAMPLES, 0.25 * n))[0]
+    acf = num[lags] / np.maximum(cnt[lags], 1.0) / var
+    below = np.nonzero(acf < math.exp(-1.0))[0]
+    if below.size and below[0] > 0:
+        j = int(below[0])
+        a0, a1 = float(acf[j - 1]), float(acf[j])
+        frac = (a0 - math.exp(-1.0)) / (a0 - a1) if a0 != a1 else 0.0
+        lag = float(lags[j - 1]) + frac * float(lags[j] - lags[j - 1])
+        tau = max(lag, 1.0) * dt_s
+    else:
+        tau = dt_s if not below.size else dt_s
+        if not below.size:          # never decorrelates within the record: its length
+            tau = float(lags[-1]) * dt_s if lags.size else dt_s
+    phi = min(max(math.exp(-dt_s / tau), math.exp(-1.0)), 1.0 - 1.0 / n)
     tau = -dt_s / math.log(phi)
     phi_se = math.sqrt(max(1.0 - phi * phi, 1e-12) / n)
     tau_se = dt_s / (phi * math.log(phi) ** 2) * phi_se

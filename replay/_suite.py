@@ -262,7 +262,7 @@ def replay_flight(flight: Any, params: dict[str, Any] | None, *,
                                   "perfect state feedback")
     process: DisturbanceProcess | None = None
     if dist is not None:
-        process = fit_disturbance_process(dist)
+        process = fit_disturbance_process(dist, recorded)
     mc_cfg: MonteCarloConfig | None
     if monte_carlo is True:
         mc_cfg = MonteCarloConfig()
