@@ -35,6 +35,38 @@ def _small(x: float) -> str:
     return "< 0.001" if math.isfinite(x) and abs(x) < 1e-3 else fmt(x)
 
 
+def _verdict_badge(verdict: str | None) -> Raw:
+    """The interval's verdict against the band: pass / fail / straddles / n/a."""
+    if verdict == "pass":
+        return badge(True)
+    if verdict == "fail":
+        return badge(False)
+    if verdict == "straddles":
+        return Raw('<span class="badge na">straddles</span>')
+    return badge(None)
+
+
+def _interval_text(iv: Any) -> str:
+    """'median [lo, hi]' of a :class:`replay._montecarlo.ClaimInterval`."""
+    return f"{_small(iv.median)} [{_small(iv.lo)}, {_small(iv.hi)}]"
+
+
+#: a recording within this fraction of a band edge is too close to call (agreement statistic)
+EDGE_FRACTION = 0.10
+
+
+def _mc_note(suite: Any) -> str:
+    cfg = getattr(suite, "mc_config", None)
+    cases = getattr(suite, "monte_carlo", ())
+    if cfg is None or not cases:
+        return ""
+    n = cases[0].n
+    return (f"{n} realisations per case (of the air as a Gauss-Markov process, of the flight "
+            "computer's estimate error where the replay goes beyond the recording, and of each "
+            f"b_i from its identified std); median and {round(cfg.interval * 100)} % prediction "
+            "interval (log-normal) of the p95 figure")
+
+
 def _claims_dict(claims: list[ClaimResult]) -> dict[str, dict[str, Any]]:
     return {c.claim.id: {"measured": c.measured, "max_abs": c.max_abs, "passed": c.passed,
                          "applicable": c.applicable} for c in claims}
@@ -71,15 +103,42 @@ def replay_section(inp: ReportInputs, summary: dict[str, Any]) -> Section:
         "injected": True, "smooth_s": dist.smooth_s,
         "rms_rad_s2": {"x": float(dist.rms_rad_s2[0]), "y": float(dist.rms_rad_s2[1]),
                        "z": float(dist.rms_rad_s2[2])}}
+    proc = getattr(suite, "process", None)
+    if proc is not None and out["disturbance"] is not None:
+        out["disturbance"]["process"] = proc.to_dict()
+        if dist is not None and dist.rms_m_s2 is not None:
+            out["disturbance"]["force_rms_m_s2"] = {a: float(x) for a, x in
+                                                    zip("xyz", dist.rms_m_s2)}
+    fbk = getattr(suite, "feedback", None)
+    out["feedback"] = None if fbk is None else fbk.summary()
     air = ("the recorded equivalent disturbance injected (what the identified model does not "
-           "explain of the recorded angular accelerations: RMS "
+           "explain of the recorded angular accelerations and specific forces: RMS "
            + " / ".join(fmt(float(v)) for v in dist.rms_rad_s2) + " rad/s\u00b2 about x, y, z)"
            if dist is not None else "in still air (no disturbance injected)")
+    if fbk is not None:
+        ch = fbk.summary()["channels"]
+        feed = ("the flight computer's recorded estimate error added to the state the "
+                f"controller sees ({fbk.source} minus our smoothed EKF: roll/pitch "
+                f"{fmt(ch['phi_deg']['mean'])}\u00b1{fmt(ch['phi_deg']['std'])} / "
+                f"{fmt(ch['theta_deg']['mean'])}\u00b1{fmt(ch['theta_deg']['std'])} deg, "
+                "plus the gyro's white noise "
+                + " / ".join(fmt(float(np.degrees(v))) for v in fbk.rate_white_rad_s)
+                + " deg/s)")
+    else:
+        feed = "perfect state feedback (" + suite.errors.get(
+            "feedback", "no onboard estimate error in the loop") + ")"
     sec.add(Raw(f"<p>The paper's controller (<b>{esc('PD + compensator' if suite.controller == 'robust' else 'PD')}"
                 f"</b>, as flown; gains from {esc(suite.gains_source)}) flies the simulator's "
                 "6-DOF plant configured from the identified parameters, from the recorded "
-                f"initial state, on the recorded /setpoint, with {esc(air)}; perfect state "
-                "feedback.</p>"))
+                f"initial state, on the recorded /setpoint, with {esc(air)}; {esc(feed)}.</p>"))
+    mcs = getattr(suite, "monte_carlo", ())
+    out["monte_carlo"] = [c.as_dict() for c in mcs]
+    if mcs:
+        sec.add(Raw(f"<p><b>Monte Carlo.</b> {esc(_mc_note(suite))}; the air's process per "
+                    "axis (torque: sigma / correlation time) "
+                    + esc(", ".join(f"{a} {fmt(m.sigma)} rad/s\u00b2 / {fmt(m.tau_s)} s"
+                                    for a, m in zip("xyz", proc.torque)) if proc else "")
+                    + ".</p>"))
     norm = getattr(suite, "normalised", None)
     out["normalised"] = None if norm is None else norm.to_dict()
     per, mass_label = "N", "mass (kg)"
@@ -184,14 +243,24 @@ def replay_section(inp: ReportInputs, summary: dict[str, Any]) -> Section:
                 entry["rms_vs_recording"] = {k: dd[k]["rms"] for k in
                                              ("x_m", "y_m", "z_m", "phi_deg", "theta_deg")}
                 by_id = {c.claim.id: c for c in r.claims}
+                mcase = suite.mc_case("as_flown" if w.name == suite.controller else w.name) \
+                    if hasattr(suite, "mc_case") else None
+                if mcase is not None:
+                    entry["monte_carlo"] = {k: v.as_dict() for k, v in mcase.intervals.items()}
                 cells = []
                 for key, _ in cols:
                     if key == "roll_pitch":  # judged against the band of this case's controller
                         key = "hover_roll_pitch_pd" if w.name == "pd" else \
                             "hover_roll_pitch_robust"
                     c = by_id[key]
-                    cells.append(Raw(f"{esc(_small(c.measured))} {badge(c.passed)}")
-                                 if c.applicable else "\u2013")
+                    iv = mcase.intervals.get(key) if mcase is not None else None
+                    if not c.applicable:
+                        cells.append("\u2013")
+                    elif iv is not None and iv.n:
+                        cells.append(Raw(f"{esc(_interval_text(iv))} "
+                                         f"{_verdict_badge(iv.verdict if c.passed is not None else None)}"))
+                    else:
+                        cells.append(Raw(f"{esc(_small(c.measured))} {badge(c.passed)}"))
                 rows.append((name_cell, badge(r.success, "ok" if r.success else "diverged"),
                              *cells))
             else:
@@ -199,10 +268,14 @@ def replay_section(inp: ReportInputs, summary: dict[str, Any]) -> Section:
             wi.append(entry)
         out["what_if"] = wi
         out["rho"] = suite.rho
+        mc_txt = (" Cases with Monte Carlo replays show the median and the interval "
+                  f"[lo, hi] ({esc(_mc_note(suite))}); the badge judges the whole interval "
+                  "against the band (straddles: the band edge is inside it)."
+                  if getattr(suite, "monte_carlo", ()) else "")
         sec.add(Raw("<h3>What if</h3><p>The paper's figures predicted for each case: 95th "
                     "percentile of the error over the claim's window, against the paper's "
                     "band (roll/pitch: \u00b10.6 deg with the compensator, \u00b12 deg for PD "
-                    "alone).</p>"),
+                    f"alone).{mc_txt}</p>"),
                 table(["case", "replay", *[label for _, label in cols]], rows,
                       numeric=tuple(range(2, 2 + len(cols)))))
     else:
@@ -263,33 +336,66 @@ def claims_section(inp: ReportInputs, summary: dict[str, Any]) -> Section:
     out["trajectory_source"] = traj.label
     cl = inp.replay.closed_loop if inp.replay is not None else None
     pred = {c.claim.id: c for c in cl.claims} if cl is not None else {}
+    mcase = inp.replay.mc_case("as_flown") if inp.replay is not None and \
+        hasattr(inp.replay, "mc_case") else None
+    ivs = mcase.intervals if mcase is not None else {}
     items, rows = [], []
+    rpass: list[bool] = []
+    agree = {"compared": 0, "agree": 0, "near_edge": 0}
     for c in rec:
         d = c.as_dict()
         p = pred.get(c.claim.id)
-        d["replay_measured"] = p.measured if p is not None else None
-        d["replay_passed"] = p.passed if p is not None else None
+        iv = ivs.get(c.claim.id)
+        d["replay_point_measured"] = p.measured if p is not None else None
+        d["replay_point_passed"] = p.passed if p is not None else None
+        if iv is not None and iv.n and p is not None and p.passed is not None:
+            # the prediction is the Monte Carlo's: its median, and the interval's verdict
+            d["replay_measured"] = iv.median
+            d["replay_interval"] = [iv.lo, iv.hi]
+            d["replay_verdict"] = iv.verdict
+            d["replay_passed"] = iv.passed
+            d["recording_inside_interval"] = iv.contains(c.measured)
+            cell = _interval_text(iv)
+            vb = _verdict_badge(iv.verdict)
+        else:
+            d["replay_measured"] = p.measured if p is not None else None
+            d["replay_passed"] = p.passed if p is not None else None
+            cell = _small(p.measured) if p is not None and p.applicable else "\u2013"
+            vb = badge(p.passed) if p is not None else badge(None)
+        if d["replay_passed"] is not None:
+            rpass.append(bool(d["replay_passed"]))
+        if c.passed is not None and d["replay_passed"] is not None:
+            near = abs(c.measured - c.claim.band) <= EDGE_FRACTION * c.claim.band
+            d["recording_near_band_edge"] = bool(near)
+            if near:
+                agree["near_edge"] += 1
+            else:
+                agree["compared"] += 1
+                agree["agree"] += int(bool(d["replay_passed"]) == bool(c.passed))
         items.append(d)
         rows.append((c.claim.text, f"\u00b1{fmt(c.claim.band)}\u00a0{c.claim.unit}",
                      fmt(c.measured) if c.applicable else "\u2013",
                      fmt(c.max_abs) if c.applicable else "\u2013",
                      f"{fmt(c.t_start_s)}\u2013{fmt(c.t_end_s)}\u00a0s" if c.applicable else "\u2013",
-                     badge(c.passed), _small(p.measured) if p is not None and p.applicable
-                     else "\u2013",
-                     badge(p.passed) if p is not None else badge(None),
-                     c.note))
+                     badge(c.passed), cell, vb, c.note))
     out["items"] = items
     judged = [c for c in rec if c.passed is not None]
     out["passed"] = sum(1 for c in judged if c.passed)
     out["judged"] = len(judged)
-    pjudged = [p for p in pred.values() if p.passed is not None]
-    out["replay_passed"] = sum(1 for p in pjudged if p.passed) if pred else None
-    out["replay_judged"] = len(pjudged) if pred else None
+    out["replay_passed"] = sum(rpass) if pred else None
+    out["replay_judged"] = len(rpass) if pred else None
+    out["replay_statistic"] = ("Monte Carlo median" if ivs else "single replay")
+    out["agreement"] = dict(agree, edge_fraction=EDGE_FRACTION)
     sec.add(cards(_headline(summary, out)))
     sec.add(Raw(f"<p>Measured on <b>{esc(traj.label)}</b> against /setpoint (attitude against "
                 "the /control attitude setpoint). Figure: the 95th percentile of the absolute "
                 f"error over the claim's window. {out['passed']} of {out['judged']} judged "
                 "claims pass.</p>"))
+    if ivs:
+        sec.add(Raw(f"<p>Replay: {esc(_mc_note(inp.replay))}; the badge judges the whole "
+                    "interval against the band. Claims pass in the replay when the median "
+                    "does.</p>"))
     sec.add(table(["claim", "paper", "measured (p95)", "max", "window", "recording",
-                   "replay (p95)", "replay", "note"], rows, numeric=(2, 3, 6)))
+                   "replay (p95, median [90 %])" if ivs else "replay (p95)", "replay",
+                   "note"], rows, numeric=(2, 3, 6)))
     return sec

@@ -68,8 +68,8 @@ def test_the_replay_follows_the_recording(run) -> None:
     cl = s["replay"]["closed_loop"]
     assert cl["success"] is True
     ch = cl["comparison"]["channels"]
-    # the replay flies without wind and with perfect state feedback, the recording through
-    # gusts and its own estimator: centimetres and tenths of a degree apart, not more
+    # the replay flies the recorded disturbance and is fed the recorded estimate error (issue
+    # 13): centimetres and tenths of a degree from the recording, not more
     assert ch["z_m"]["rms"] < 0.05 and ch["x_m"]["rms"] < 0.1 and ch["y_m"]["rms"] < 0.1
     assert ch["phi_deg"]["rms"] < 1.0 and ch["theta_deg"]["rms"] < 1.0
     ol = s["replay"]["open_loop"]
@@ -79,10 +79,17 @@ def test_the_replay_follows_the_recording(run) -> None:
     wi = {w["name"]: w for w in s["replay"]["what_if"]}
     assert set(wi) == {"robust", "pd"}
     # the identified trim (d_phi, d_theta) is what the compensator is for: PD alone holds it
-    # with a steady attitude error, PD + compensator does not
+    # with a steady attitude error, PD + compensator does not; what is left with the
+    # compensator is the estimate error fed back (about 0.5 deg here, issue 13), so the ratio
+    # is near 3, not the 20 of a perfect-feedback replay
     pd_e = wi["pd"]["claims"]["hover_attitude_tracking"]["measured"]
     sc_e = wi["robust"]["claims"]["hover_attitude_tracking"]["measured"]
-    assert pd_e > 5 * sc_e
+    assert pd_e > 2 * sc_e
+    # the Monte Carlo as flown and the other controller, each with an interval
+    mc = {c["name"]: c for c in s["replay"]["monte_carlo"]}
+    assert set(mc) == {"as_flown", "pd"} and mc["as_flown"]["n_ok"] >= 5
+    iv = mc["as_flown"]["claims"]["hover_attitude_tracking"]
+    assert iv["lo"] <= iv["median"] <= iv["hi"]
 
 
 def test_the_claims_table_measures_the_recording(run) -> None:
