@@ -30,6 +30,7 @@ COMMANDS: list[str] = [
     "identify_params",
     "simulate",
     "ekf_replay",
+    "predict",
 ]
 
 EXIT_USAGE = 64

@@ -44,9 +44,9 @@ from taqs.errors import ConfigError
 __all__ = [
     "ClaimInterval",
     "ControllerSpec",
+    "McCaseSpec",
     "MonteCarloCase",
     "MonteCarloConfig",
-    "McCaseSpec",
     "auto_realisations",
     "claim_interval",
     "run_monte_carlo",

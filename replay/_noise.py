@@ -124,7 +124,7 @@ def fit_gauss_markov(x: np.ndarray, dt_s: float, mask: np.ndarray | None = None
     # the correlation time: where the autocorrelation first falls below 1/e (the integral
     # scale a loop sees), from the masked autocorrelation; white below one sample
     m = ok.astype(float)
-    nfft = 1 << int(math.ceil(math.log2(2 * x.size)))
+    nfft = 1 << math.ceil(math.log2(2 * x.size))
     fx = np.fft.rfft(xc * m, nfft)
     fm = np.fft.rfft(m, nfft)
     num = np.fft.irfft(fx * np.conj(fx), nfft)[:x.size]
@@ -139,7 +139,7 @@ def fit_gauss_markov(x: np.ndarray, dt_s: float, mask: np.ndarray | None = None
         lag = float(lags[j - 1]) + frac * float(lags[j] - lags[j - 1])
         tau = max(lag, 1.0) * dt_s
     else:
-        tau = dt_s if not below.size else dt_s
+        tau = dt_s                  # white: below 1/e from the first lag
         if not below.size:          # never decorrelates within the record: its length
             tau = float(lags[-1]) * dt_s if lags.size else dt_s
     phi = min(max(math.exp(-dt_s / tau), math.exp(-1.0)), 1.0 - 1.0 / n)
@@ -209,7 +209,7 @@ class SpectralNoise:
         out = np.zeros((n, k))
         if n < 2:
             return out + (self.mean if include_mean else 0.0)
-        m = 1 << max(int(math.ceil(math.log2(n))), 4)
+        m = 1 << max(math.ceil(math.log2(n)), 4)
         f = np.fft.rfftfreq(m, dt_s)
         for j in range(k):
             s = np.interp(f, self.f_hz, self.psd[:, j], right=0.0)
