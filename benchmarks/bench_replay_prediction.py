@@ -20,7 +20,8 @@ samples and peer logs, where the recording is not within 10 % of a band edge.
 
 Options: ``--vehicles=N``, ``--cases=a,b``, ``--n=N`` (realisations), ``--world=NAME`` (passed to
 ``sim.simulate`` when it has a ``world`` keyword: the hard world of issue 12; refused
-otherwise), ``--samples``, ``--quick`` (3 vehicles, shortened flights).
+otherwise), ``--samples``, ``--duration=S`` (hover length, s; default the case's 65 s),
+``--quick`` (3 vehicles, 30 s hovers).
 """
 
 from __future__ import annotations
@@ -144,7 +145,8 @@ def main(argv: list[str]) -> None:
     cases = (_opt(argv, "cases", "hover") or "hover").split(",")
     n_mc = _opt(argv, "n")
     n = int(n_mc) if n_mc else None
-    duration = 30.0 if quick else None
+    dur = _opt(argv, "duration")
+    duration = float(dur) if dur else (30.0 if quick else None)
     for c in cases:
         if c not in FIGURE:
             raise SystemExit(f"replay_prediction: unknown case {c!r} ({', '.join(FIGURE)})")
@@ -152,8 +154,8 @@ def main(argv: list[str]) -> None:
     rows: list[Row] = []
     details: list[str] = []
     for case in cases:
-        if quick and case != "hover":
-            duration = None
+        if case != "hover":
+            duration = None       # the square and the take-off/landing need their whole profile
         as_flown_err, inside, wi_err = [], [], []
         for v in range(n_veh):
             got = {}
