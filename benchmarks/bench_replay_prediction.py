@@ -80,7 +80,7 @@ def _fly(case: str, seed: int, controller: str, world: str | None,
 def _analyse(flight: Any, n: int | None) -> dict[str, Any]:
     from taqs.replay import replay_flight
     from taqs.replay import evaluate_claims
-    from taqs.replay._montecarlo import MonteCarloConfig
+    from taqs.replay import MonteCarloConfig
     from taqs.replay import References
     from taqs.report import prepare_inputs
     from taqs.report._sec_flight import best_trajectory

@@ -57,8 +57,8 @@ def _fmt(x: float) -> str:
 
 def run(args: argparse.Namespace) -> int:
     from taqs.flightlog import read_flight
-    from taqs.replay._montecarlo import MonteCarloConfig
-    from taqs.replay._predict import predict_flight
+    from taqs.replay import MonteCarloConfig
+    from taqs.replay import predict_flight
     from taqs.report._sec_flight import best_trajectory
     from taqs.cli._cmd_report import load_gains_file, load_params_file
 

@@ -18,6 +18,16 @@ Flights in normalised units (PX4 imports): replayed in rotor-command units
     :func:`rescaled_gains`, :class:`NormalisedUnits`
 The recorded equivalent disturbance (what the model does not explain), injected into replays
     :func:`equivalent_disturbance`, :class:`Disturbance`
+The flight computer's estimate error fed to the replayed controller (recorded or realised)
+    :func:`feedback_error`, :class:`FeedbackError`
+Coloured noise models (Gauss-Markov per axis, per-channel spectrum) and the air as a process
+    :class:`GaussMarkov`, :func:`fit_gauss_markov`, :class:`SpectralNoise`,
+    :class:`DisturbanceProcess`, :func:`fit_disturbance_process`
+Monte Carlo replays: medians and 90 % intervals of the paper's figures
+    :func:`run_monte_carlo`, :class:`MonteCarloConfig`, :class:`MonteCarloCase`,
+    :class:`ClaimInterval`
+Cross-flight prediction (``taqs predict``)
+    :func:`predict_flight`, :class:`Prediction`
 What-if (PD against PD + compensator, b_i +/- rho, pole placement)
     :func:`run_what_if`, :class:`WhatIfCase`, :func:`pd_pole_placement`
 The paper's figures
@@ -28,15 +38,21 @@ Everything for one flight
 
 from taqs.replay._claims import PAPER_CLAIMS, Claim, ClaimResult, claim_windows, evaluate_claims
 from taqs.replay._closed_loop import ClosedLoopResult, ReplayConfig, replay_closed_loop
-from taqs.replay._disturbance import Disturbance, equivalent_disturbance
+from taqs.replay._disturbance import (
+    Disturbance, DisturbanceProcess, equivalent_disturbance, fit_disturbance_process,
+)
+from taqs.replay._feedback import FeedbackError, feedback_error
 from taqs.replay._metrics import (
     ChannelError, Comparison, compare_trajectories, error_stats, wrap_angle,
 )
 from taqs.replay._model import IdentifiedModel, identified_model, param_value
+from taqs.replay._montecarlo import ClaimInterval, MonteCarloCase, MonteCarloConfig, run_monte_carlo
+from taqs.replay._noise import GaussMarkov, SpectralNoise, fit_gauss_markov
 from taqs.replay._normalised import (
     NormalisedUnits, normalised_control, normalised_replay_inputs, px4_allocation, rescaled_gains,
 )
 from taqs.replay._open_loop import OpenLoopResult, replay_open_loop, vaf_percent
+from taqs.replay._predict import Prediction, predict_flight
 from taqs.replay._suite import ReplaySuite, flown_controller, replay_flight, resolve_gains
 from taqs.replay._trajectory import STATE_COLUMNS, References, Trajectory
 from taqs.replay._whatif import (
@@ -48,16 +64,24 @@ __all__ = [
     "STATE_COLUMNS",
     "ChannelError",
     "Claim",
+    "ClaimInterval",
     "ClaimResult",
     "ClosedLoopResult",
     "Comparison",
     "Disturbance",
+    "DisturbanceProcess",
+    "FeedbackError",
+    "GaussMarkov",
     "IdentifiedModel",
+    "MonteCarloCase",
+    "MonteCarloConfig",
     "NormalisedUnits",
     "OpenLoopResult",
+    "Prediction",
     "References",
     "ReplayConfig",
     "ReplaySuite",
+    "SpectralNoise",
     "Trajectory",
     "WhatIfCase",
     "claim_windows",
@@ -66,18 +90,23 @@ __all__ = [
     "equivalent_disturbance",
     "error_stats",
     "evaluate_claims",
+    "feedback_error",
+    "fit_disturbance_process",
+    "fit_gauss_markov",
     "flown_controller",
     "identified_model",
     "normalised_control",
     "normalised_replay_inputs",
     "param_value",
     "pd_pole_placement",
+    "predict_flight",
     "px4_allocation",
     "replay_closed_loop",
     "replay_flight",
     "replay_open_loop",
     "rescaled_gains",
     "resolve_gains",
+    "run_monte_carlo",
     "run_what_if",
     "vaf_percent",
     "what_if_cases",

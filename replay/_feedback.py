@@ -22,7 +22,7 @@ it:
 * where the replay follows the recording (the flight as flown), the **recorded series**;
 * where it must go beyond it (what-if cases fly another trajectory, longer runs, another
   flight's prediction), a **realisation** of the per-channel spectrum fitted on the airborne
-  samples (:class:`replay._noise.SpectralNoise`), with a bias drawn per realisation from
+  samples (:class:`replay.SpectralNoise`), with a bias drawn per realisation from
   ``N(0, recorded mean^2)``: the recorded bias is one flight's draw of the sensors' biases.
 
 The smoother's own error is part of ``e``; it is small against the onboard estimate's (the
@@ -203,11 +203,11 @@ def feedback_error(flight: Any, smoothed: Trajectory, *, control_rate_hz: float 
         gyro_err = g - b[:, 9:12]
         gyro_model = fit_spectral_noise(gyro_err, dt, mask, names=("p", "q", "r"))
         # the gyro's white noise at its own rate (second differences cancel the smooth rate)
-        ma = None
+        mi: np.ndarray | None = None
         if airborne is not None:
-            ma = np.interp(ti, np.asarray(airborne[0], float),
+            mi = np.interp(ti, np.asarray(airborne[0], float),
                            np.asarray(airborne[1], float)) > 0.5
-        sg = np.array([white_sigma(imu[c].to_numpy(float), ma) for c in cols])
+        sg = np.array([white_sigma(imu[c].to_numpy(float), mi) for c in cols])
         se = np.array([white_sigma(e[:, 9 + i], mask) for i in range(3)])
         white = np.sqrt(np.maximum(sg ** 2 - se ** 2, 0.0))
     else:

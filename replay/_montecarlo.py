@@ -1,8 +1,8 @@
 """Monte Carlo replays: the paper's figures predicted as intervals, not points.
 
-One replay is one realisation: of the air (:class:`replay._disturbance.DisturbanceProcess`), of
+One replay is one realisation: of the air (:class:`replay.DisturbanceProcess`), of
 the flight computer's estimate error where the replay goes beyond the recording
-(:class:`replay._feedback.FeedbackError`), and of the identified ``b_i`` (each drawn from
+(:class:`replay.FeedbackError`), and of the identified ``b_i`` (each drawn from
 ``N(value, std)`` of PARAMS.json: the parameter uncertainty propagated). A case (the flight as
 flown, PD alone, PD + compensator, another flight's references) runs ``n`` realisations and
 reports each claim's figure (the p95 of :mod:`replay.claims`) as
@@ -298,7 +298,7 @@ def _b_of(params: Mapping[str, Any] | None) -> tuple[tuple[float, float, float] 
         if not isinstance(e, Mapping):
             return None, None
         try:
-            v, s = float(e.get("value")), float(e.get("std"))
+            v, s = float(e.get("value", "nan")), float(e.get("std", "nan"))
         except (TypeError, ValueError):
             return None, None
         if not (math.isfinite(v) and math.isfinite(s) and v > 0 and s >= 0):

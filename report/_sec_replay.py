@@ -47,7 +47,7 @@ def _verdict_badge(verdict: str | None) -> Raw:
 
 
 def _interval_text(iv: Any) -> str:
-    """'median [lo, hi]' of a :class:`replay._montecarlo.ClaimInterval`."""
+    """'median [lo, hi]' of a :class:`replay.ClaimInterval`."""
     return f"{_small(iv.median)} [{_small(iv.lo)}, {_small(iv.hi)}]"
 
 

@@ -9,7 +9,7 @@ import pytest
 from test_replay_closed_loop import MD, _controller, _hover_refs, _params
 
 from taqs.replay import identified_model, replay_closed_loop
-from taqs.replay._disturbance import Disturbance, fit_disturbance_process
+from taqs.replay import Disturbance, fit_disturbance_process
 from taqs.replay._feedback import FeedbackError, white_sigma
 from taqs.replay._montecarlo import (
     ControllerSpec, McCaseSpec, MonteCarloConfig, auto_realisations, claim_interval,

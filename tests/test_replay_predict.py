@@ -2,14 +2,13 @@
 
 from __future__ import annotations
 
-import json
 import subprocess
 import sys
 
 import pytest
 
-from taqs.replay._montecarlo import MonteCarloConfig
-from taqs.replay._predict import predict_flight
+from taqs.replay import MonteCarloConfig
+from taqs.replay import predict_flight
 from taqs.replay import Trajectory
 
 
@@ -50,9 +49,8 @@ def test_a_prediction_says_whether_the_recording_is_inside(pair) -> None:
 
 def test_the_command_refuses_bad_arguments(tmp_path) -> None:
     r = subprocess.run([sys.executable, "-m", "taqs", "predict", "a.mcap", "--against",
-                        "b.mcap", "-n", "1"], capture_output=True, text=True, cwd=tmp_path)
+                        "b.mcap", "-n", "1"], check=False, capture_output=True, text=True, cwd=tmp_path)
     assert r.returncode == 4 and "--realisations" in r.stderr
-    r = subprocess.run([sys.executable, "-m", "taqs", "predict", "--help"],
+    r = subprocess.run([sys.executable, "-m", "taqs", "predict", "--help"], check=False,
                        capture_output=True, text=True)
     assert r.returncode == 0 and "--against" in r.stdout
-    assert json  # noqa: B018  (json used by the e2e below when enabled)
