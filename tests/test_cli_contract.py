@@ -191,11 +191,14 @@ def argv_for(cmd: str, log: Path, out: Path) -> tuple[list[object], list[Path]]:
                  "--fail-on-error"], [out / "results"])
     if cmd == "import-ulog":
         return ["import-ulog", log, "--out", out / "x.mcap"], [out / "x.mcap"]
+    if cmd == "predict":
+        return (["predict", log, "--against", log, "--out", out / "p.json", "-n", "2"],
+                [out / "p.json"])
     raise AssertionError(cmd)
 
 
 LOG_COMMANDS = ["inspect", "export", "ekf-replay", "identify-params", "report", "batch",
-                "import-ulog"]
+                "import-ulog", "predict"]
 
 #: (command, input case) -> the exit code; the error line names the input file
 BAD_INPUTS: dict[tuple[str, str], int] = {}
@@ -205,7 +208,8 @@ for _cmd in LOG_COMMANDS:
 BAD_INPUTS["batch", "missing"] = 4          # a path that selects no log: a bad argument
 for _cmd in ("export", "ekf-replay", "identify-params", "batch"):
     BAD_INPUTS[_cmd, "noimu"] = 3
-for _cmd in ("inspect", "export", "ekf-replay", "identify-params", "report", "batch"):
+for _cmd in ("inspect", "export", "ekf-replay", "identify-params", "report", "batch",
+             "predict"):
     BAD_INPUTS[_cmd, "nofield"] = 3         # a profile violation: exit 3 naming the field
 BAD_INPUTS["import-ulog", "nofield"] = 2
 BAD_INPUTS["identify-params", "nocontrol"] = 3
@@ -215,7 +219,7 @@ BAD_INPUTS["import-ulog", "noimu"] = 2      # an MCAP is not a ULog
 #: the cases that also run as a subprocess: at least one per command
 SUBPROCESS_CASES = {("inspect", "magic"), ("export", "noimu"), ("ekf-replay", "noimu"),
                     ("identify-params", "nocontrol"), ("report", "text"),
-                    ("batch", "empty"), ("import-ulog", "magic")}
+                    ("batch", "empty"), ("import-ulog", "magic"), ("predict", "magic")}
 
 
 def _check_bad_input(r: Ran, cmd: str, case: str, log: Path, out: Path,
