@@ -16,9 +16,9 @@ reports each claim's figure (the p95 of :mod:`replay.claims`) as
 The interval is judged against the paper's band: ``pass`` when it lies inside, ``fail`` when
 it lies outside, ``straddles`` when the band edge is inside it (the prediction cannot decide).
 
-``n`` defaults to what fits a compute budget (:class:`MonteCarloConfig`), estimated from the
-cost of the flight's own replay; realisations run in parallel processes (fork) where the
-machine has more than one core.
+``n`` defaults to what fits a compute budget (:class:`MonteCarloConfig`: seconds of flight
+replayed, so the choice depends on the flight, not on the machine's load); realisations run in
+parallel processes (fork) where the machine has more than one core.
 """
 
 from __future__ import annotations
@@ -60,10 +60,15 @@ class MonteCarloConfig:
     Attributes
     ----------
     n_realisations : int or None
-        Realisations per case; None chooses them from ``budget_s`` (:func:`auto_realisations`).
-    budget_s : float
-        Wall-clock budget of all the Monte Carlo replays of one flight, s (the report's time
-        budget is 10 s for a 100 s flight, of which the EKF and identification take most).
+        Realisations per case; None chooses them from ``flight_s_budget``
+        (:func:`auto_realisations`).
+    flight_s_budget : float
+        Seconds of flight all the Monte Carlo replays of one flight may replay together (s).
+        The closed-loop replay runs at about 250x real time on one idle core of this class of
+        machine, so the default 1400 s is about 3 s of wall time on 2 cores: a 100 s flight
+        gets 7 realisations per case (2 cases) and its report stays within the 10 s budget.
+        The choice depends on the flight only (not on the machine's load): the same log gives
+        the same report everywhere.
     min_realisations, max_realisations : int
         Bounds of the automatic choice.
     seed : int
@@ -77,9 +82,9 @@ class MonteCarloConfig:
     """
 
     n_realisations: int | None = None
-    budget_s: float = 3.0
+    flight_s_budget: float = 1400.0
     min_realisations: int = 5
-    max_realisations: int = 40
+    max_realisations: int = 20
     seed: int = 0
     workers: int | None = None
     interval: float = 0.90
@@ -93,8 +98,9 @@ class MonteCarloConfig:
         if not (0.0 < self.interval < 1.0):
             raise ConfigError(f"MonteCarloConfig.interval must lie in (0, 1), not "
                               f"{self.interval!r}")
-        if not (math.isfinite(self.budget_s) and self.budget_s > 0):
-            raise ConfigError(f"MonteCarloConfig.budget_s must be positive, not {self.budget_s!r}")
+        if not (math.isfinite(self.flight_s_budget) and self.flight_s_budget > 0):
+            raise ConfigError("MonteCarloConfig.flight_s_budget must be positive, not "
+                              f"{self.flight_s_budget!r}")
         if not 2 <= self.min_realisations <= self.max_realisations:
             raise ConfigError("MonteCarloConfig: need 2 <= min_realisations <= max_realisations")
 
@@ -206,14 +212,13 @@ def claim_interval(values: Sequence[float], coverage: float = 0.90) -> tuple[flo
     return med, float(math.exp(m - k * s)), float(math.exp(m + k * s))
 
 
-def auto_realisations(replay_cost_s: float, n_cases: int, cfg: MonteCarloConfig,
-                      workers: int) -> int:
-    """Realisations per case that fit ``cfg.budget_s`` given one replay's wall time."""
+def auto_realisations(duration_s: float, n_cases: int, cfg: MonteCarloConfig) -> int:
+    """Realisations per case that fit ``cfg.flight_s_budget`` for a flight of ``duration_s``."""
     if cfg.n_realisations is not None:
         return cfg.n_realisations
-    if not (math.isfinite(replay_cost_s) and replay_cost_s > 0) or n_cases < 1:
+    if not (math.isfinite(duration_s) and duration_s > 0) or n_cases < 1:
         return cfg.min_realisations
-    n = math.floor(cfg.budget_s * max(workers, 1) / (replay_cost_s * n_cases))
+    n = math.floor(cfg.flight_s_budget / (duration_s * n_cases))
     return int(min(max(n, cfg.min_realisations), cfg.max_realisations))
 
 
@@ -314,8 +319,7 @@ def run_monte_carlo(cases: Sequence[McCaseSpec], recorded: Trajectory, refs: Ref
                     feedback: FeedbackError | None = None,
                     process: DisturbanceProcess | None = None,
                     like: Disturbance | None = None,
-                    mc: MonteCarloConfig | None = None,
-                    replay_cost_s: float | None = None) -> list[MonteCarloCase]:
+                    mc: MonteCarloConfig | None = None) -> list[MonteCarloCase]:
     """Run every case's realisations and summarise each claim as an interval.
 
     Parameters
@@ -330,16 +334,15 @@ def run_monte_carlo(cases: Sequence[McCaseSpec], recorded: Trajectory, refs: Ref
     process, like : DisturbanceProcess, Disturbance, optional
         The air: realisations of ``process`` on ``like``'s time base and airborne mask.
     mc : MonteCarloConfig
-    replay_cost_s : float, optional
-        Wall time of one replay of this flight (chooses ``n`` when not given).
+        ``n`` per case (default from the replayed span of ``refs``, :func:`auto_realisations`).
     """
     global _CTX
     mc = mc or MonteCarloConfig()
     config = config or ReplayConfig()
     b_value, b_std = _b_of(params) if mc.sample_b else (None, None)
     workers = default_workers(mc)
-    n = auto_realisations(replay_cost_s if replay_cost_s is not None else float("nan"),
-                          len(cases), mc, workers)
+    span = float(min(recorded.t_s[-1], refs.t_s[-1] + 1.0) - max(recorded.t_s[0], refs.t_s[0]))
+    n = auto_realisations(span, len(cases), mc)
     ctx = _Context(recorded, refs, params, metadata, geometry, config, feedback, process,
                    like, b_std, b_value)
     seeds = np.random.SeedSequence(mc.seed).generate_state(len(cases) * n)

@@ -117,13 +117,10 @@ def predict_flight(flight_a: Any, params_a: dict[str, Any] | None, recorded_a: T
                           g, nominal_vehicle(md_b), geometry, ctrl == "robust"), ctrl,
                       "realised" if suite_a.feedback is not None else "none")
     like = _template(recorded_b, refs_b, suite_a.model.vehicle.sonar_height_m, 100.0)
-    cost = suite_a.closed_loop.elapsed_s if suite_a.closed_loop is not None else None
-    if cost is not None and recorded_a.duration_s > 0:
-        cost *= recorded_b.duration_s / recorded_a.duration_s
     cases = run_monte_carlo([spec], recorded_b, refs_b, params_a, dict(flight_a.metadata),
                             geometry=geometry, feedback=suite_a.feedback,
                             process=suite_a.process, like=like if suite_a.process else None,
-                            mc=mc, replay_cost_s=cost)
+                            mc=mc)
     case = cases[0]
     if case.n_ok == 0:
         raise ConfigError("predict: no realisation of flight B could be replayed: "

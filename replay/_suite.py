@@ -337,8 +337,7 @@ def replay_flight(flight: Any, params: dict[str, Any] | None, *,
         try:
             mc_out = tuple(run_monte_carlo(cases, recorded, refs, params, md, geometry=geometry,
                                            config=config, feedback=fb, process=process,
-                                           like=dist, mc=mc_cfg,
-                                           replay_cost_s=closed.elapsed_s))
+                                           like=dist, mc=mc_cfg))
         except TaqsError as exc:
             errors["monte_carlo"] = str(exc)
     return ReplaySuite(model=model, gains=g, gains_source=g_src, controller=flown,
