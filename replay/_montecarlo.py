@@ -65,8 +65,8 @@ class MonteCarloConfig:
     flight_s_budget : float
         Seconds of flight all the Monte Carlo replays of one flight may replay together (s).
         The closed-loop replay runs at about 250x real time on one idle core of this class of
-        machine, so the default 1400 s is about 3 s of wall time on 2 cores: a 100 s flight
-        gets 7 realisations per case (2 cases) and its report stays within the 10 s budget.
+        machine, so the default 1000 s is about 2 s of wall time on 2 cores: a 100 s flight
+        gets 5 realisations per case (2 cases) and its report stays within the 10 s budget.
         The choice depends on the flight only (not on the machine's load): the same log gives
         the same report everywhere.
     min_realisations, max_realisations : int
@@ -82,7 +82,7 @@ class MonteCarloConfig:
     """
 
     n_realisations: int | None = None
-    flight_s_budget: float = 1400.0
+    flight_s_budget: float = 1000.0
     min_realisations: int = 5
     max_realisations: int = 20
     seed: int = 0

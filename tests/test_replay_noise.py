@@ -91,6 +91,7 @@ def test_the_interval_covers_new_draws_90_percent_of_the_time() -> None:
 def test_the_budget_chooses_the_realisations() -> None:
     cfg = MonteCarloConfig(flight_s_budget=1400.0, min_realisations=5, max_realisations=20)
     assert auto_realisations(100.0, 2, cfg) == 7            # a 100 s flight, 2 cases
+    assert auto_realisations(100.0, 2, MonteCarloConfig()) == 5     # the default budget
     assert auto_realisations(600.0, 2, cfg) == 5            # the floor
     assert auto_realisations(10.0, 2, cfg) == 20            # the ceiling
     assert auto_realisations(100.0, 2, MonteCarloConfig(n_realisations=9)) == 9
