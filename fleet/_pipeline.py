@@ -210,7 +210,7 @@ def stage_replay(ctx: StageContext) -> None:
     flight = ctx.artifacts["flight"]
     view = ctx.artifacts["ekf_view"]
     suite = replay_flight(flight, ctx.artifacts.get("params"), recorded=view.estimate,
-                          what_if="basic")
+                          what_if="basic", monte_carlo=False)  # the table keeps no intervals
     ctx.artifacts["replay"] = suite
     doc: dict[str, Any] = {"controller": suite.controller, "gains_source": suite.gains_source,
                            "errors": dict(suite.errors)}
