@@ -139,6 +139,10 @@ def run(args: argparse.Namespace) -> int:
     with terminal_progress("identify", unit="stage") as progress:
         ident = identify_flights(datas, logs, vehicle, config, progress=progress)
     result = ident.result
+    if not args.quiet:
+        for ref in logs:  # which states each log was identified from (the pipeline's rule)
+            print(f"identify-params: {ref.path}: states from {ref.state_source}",
+                  file=sys.stderr)
     for w in result.warnings:
         if not args.quiet:
             print(f"identify-params: warning: {w.code}: {w.message}", file=sys.stderr)
@@ -146,9 +150,6 @@ def run(args: argparse.Namespace) -> int:
         raise NotIdentifiableError(f"{', '.join(map(str, srcs))}: {result.message}")
     write_text_atomic(out, json.dumps(ident.document, indent=2, allow_nan=False) + "\n")
     if not args.quiet:
-        for ref in logs:  # which states each log was identified from (the pipeline's rule)
-            print(f"identify-params: {ref.path}: states from {ref.state_source}",
-                  file=sys.stderr)
         for name in ("b_phi", "b_theta", "b_psi", "tau_m", "delay", "mass_eff"):
             p = result.parameters.get(name)
             if p is None:

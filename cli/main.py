@@ -33,6 +33,7 @@ COMMANDS: list[str] = [
     "simulate",
     "ekf_replay",
     "crop",
+    "predict",
 ]
 
 EXIT_USAGE = 64

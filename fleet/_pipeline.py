@@ -210,7 +210,8 @@ def stage_replay(ctx: StageContext) -> None:
 
     flight = ctx.artifacts["flight"]
     suite = replay_on(flight, ctx.artifacts.get("identified_params"),
-                      ctx.artifacts["trajectory"], what_if="basic")
+                      ctx.artifacts["trajectory"], what_if="basic",
+                      monte_carlo=False)  # the fleet table keeps no intervals
     ctx.artifacts["replay"] = suite
     doc: dict[str, Any] = {"controller": suite.controller, "gains_source": suite.gains_source,
                            "errors": dict(suite.errors)}

@@ -96,13 +96,15 @@ def identify_flight(flight: Flight, source: StateSource,
 
 def replay_on(flight: Flight, params: IdentifiedParams | None, trajectory: Trajectory, *,
               what_if: str = "basic", rho: float = 0.3, gains: Any = None,
-              disturbance: bool = True, progress: ProgressCallback | None = None
-              ) -> ReplaySuite:
-    """``replay.replay_flight`` from the state source's trajectory."""
+              disturbance: bool = True, monte_carlo: bool = True,
+              progress: ProgressCallback | None = None) -> ReplaySuite:
+    """``replay.replay_flight`` from the state source's trajectory (``monte_carlo``: the
+    replays as intervals over realisations of the noise, the air and b_i)."""
     from taqs.replay import replay_flight
 
     return replay_flight(flight, params, recorded=trajectory, gains=gains,
-                         what_if=what_if, rho=rho, disturbance=disturbance, progress=progress)
+                         what_if=what_if, rho=rho, disturbance=disturbance,
+                         monte_carlo=monte_carlo, progress=progress)
 
 
 def run_flight(flight: Flight, *, log: LogRef | None = None,

@@ -17,18 +17,23 @@ from typing import Any
 
 import numpy as np
 
-from taqs.flightlog import Flight
-from taqs.flightlog._records import flight_record
-from taqs.flightlog._records import vehicle_record as vehicle_record_of
 from taqs.replay._closed_loop import ClosedLoopResult, ReplayConfig, replay_closed_loop
-from taqs.replay._disturbance import Disturbance, equivalent_disturbance
+from taqs.replay._disturbance import (
+    Disturbance, DisturbanceProcess, equivalent_disturbance, fit_disturbance_process,
+)
+from taqs.replay._feedback import FeedbackError, feedback_error
 from taqs.replay._model import IdentifiedModel, ParamsLike, identified_model, vehicle_record
+from taqs.replay._montecarlo import (
+    ControllerSpec, McCaseSpec, MonteCarloCase, MonteCarloConfig, run_monte_carlo,
+)
 from taqs.replay._normalised import (
     NormalisedUnits, control_units, normalised_control, normalised_replay_inputs, rescaled_gains,
 )
 from taqs.replay._open_loop import OpenLoopResult, replay_open_loop
 from taqs.replay._trajectory import References, Trajectory
 from taqs.replay._whatif import WhatIfCase, run_what_if, what_if_cases
+from taqs.flightlog import Flight
+from taqs.sysid import IdentifiedParams
 from taqs.errors import ProfileError, TaqsError
 from taqs.progress import ProgressCallback
 
@@ -63,6 +68,17 @@ class ReplaySuite:
     rho: float = 0.3
     disturbance: Disturbance | None = None
     normalised: NormalisedUnits | None = None
+    feedback: FeedbackError | None = None
+    process: DisturbanceProcess | None = None
+    monte_carlo: tuple[MonteCarloCase, ...] = ()
+    mc_config: MonteCarloConfig | None = None
+
+    def mc_case(self, name: str) -> MonteCarloCase | None:
+        """The Monte Carlo case ``name`` (``"as_flown"``, ``"pd"``, ``"robust"``), or None."""
+        for c in self.monte_carlo:
+            if c.name == name:
+                return c
+        return None
 
 
 def resolve_gains(metadata: dict[str, Any], gains: Any = None) -> tuple[Any, str]:
@@ -76,7 +92,7 @@ def resolve_gains(metadata: dict[str, Any], gains: Any = None) -> tuple[Any, str
     if rec:
         return ControllerGains.from_metadata(metadata), f"log metadata ({GAINS_RECORD})"
     # some recorders put them in the flight record as "gain.<name>"
-    flight_rec = flight_record(metadata).raw
+    flight_rec = metadata.get("taqs.flight", {}) or {}
     alt = {k[len("gain."):]: v for k, v in flight_rec.items() if k.startswith("gain.")}
     if alt:
         return ControllerGains.from_metadata(alt, source="taqs.flight gain.*"), \
@@ -96,7 +112,8 @@ def nominal_vehicle(metadata: dict[str, Any]) -> Any:
 
 def flown_controller(metadata: dict[str, Any]) -> str:
     """``"pd"`` or ``"robust"``: what the log says was flown (default robust)."""
-    return flight_record(metadata).flown_controller
+    c = str(metadata.get("taqs.flight", {}).get("controller", "robust")).strip().lower()
+    return "pd" if c == "pd" else "robust"
 
 
 #: a recorded position moving faster than this (m/s) is an invalid estimate, not a flight
@@ -117,6 +134,8 @@ def replay_flight(flight: Flight, params: ParamsLike, *,
                   what_if: str = "basic", rho: float = 0.3, horizon_s: float = 1.0,
                   disturbance: bool = True,
                   config: ReplayConfig | None = None,
+                  feedback: bool = True,
+                  monte_carlo: MonteCarloConfig | None | bool = True,
                   progress: ProgressCallback | None = None) -> ReplaySuite:
     """Replay a flight on its identified model.
 
@@ -140,183 +159,193 @@ def replay_flight(flight: Flight, params: ParamsLike, *,
     disturbance : bool
         Inject the recorded equivalent disturbance (:mod:`replay.disturbance`) into the
         closed-loop replays (needs ``/control``); False replays in still air.
+    feedback : bool
+        Feed the replayed controller the flight computer's estimate error
+        (:mod:`replay.feedback`: ``/state_estimate`` minus ``recorded``): recorded where the
+        replay follows the recording (as flown), realised from its spectrum in the what-if
+        cases. Needs ``recorded`` to be another estimate than ``/state_estimate``.
+    monte_carlo : MonteCarloConfig or bool
+        Run the Monte Carlo replays (:mod:`replay.montecarlo`): the flight as flown and the
+        basic what-if pair, each over realisations of the air, the estimate error and b_i;
+        True uses the defaults, False or None skips them.
     progress : callable, optional
         ``progress(done, total)`` over the replays run.
     """
+    from taqs.controller import RobustController, RotorGeometry
+
+    if isinstance(params, IdentifiedParams):
+        params = dict(params.document)  # the stages below read the PARAMS.json document
     config = config or ReplayConfig()
-    setup = _setup(flight, params, recorded, gains, config)
-    config, recorded, params = setup.config, setup.recorded, setup.params
-    errors = setup.errors
-    model = identified_model(params, setup.metadata, geometry=setup.geometry)
-    flown = flown_controller(setup.metadata)
-    make = _controller_factory(setup)
-    # progress counts replays: the closed loop, the open loop, each what-if case
-    total = 2 + len(what_if_cases(what_if))
-
-    def tick(done: int) -> None:
-        if progress is not None:
-            progress(min(done, total), total)
-
-    ctl = _recorded_control(flight, setup.norm)
-    dist = _disturbance(recorded, ctl, model, config, errors) if disturbance else None
-    closed = None
-    try:
-        label = f"replay ({'PD + compensator' if flown == 'robust' else 'PD'})"
-        closed = replay_closed_loop(recorded, setup.refs, model,
-                                    make(setup.gains, flown == "robust"), config=config,
-                                    controller_name=flown, label=label, disturbance=dist)
-    except TaqsError as exc:
-        errors["closed_loop"] = str(exc)
-    tick(1)
-    opened = _open_loop(recorded, ctl, model, config, horizon_s, errors)
-    tick(2)
-    sweep: list[WhatIfCase] = []
-    if what_if != "none":
-        try:
-            sweep = run_what_if(recorded, setup.refs, params, setup.metadata, make, setup.gains,
-                                kind=what_if, rho=rho, config=config,
-                                reuse={flown: closed} if closed else None, disturbance=dist,
-                                progress=lambda k, n: tick(2 + k))
-        except TaqsError as exc:
-            errors["what_if"] = str(exc)
-        tick(total)
-    return ReplaySuite(model=model, gains=setup.gains, gains_source=setup.gains_source,
-                       controller=flown, recorded=recorded, closed_loop=closed,
-                       open_loop=opened, what_if=tuple(sweep), errors=errors, rho=rho,
-                       disturbance=dist, normalised=setup.norm)
-
-
-@dataclass
-class _Setup:
-    """What every replay of a flight shares: the inputs in the replay's units."""
-
-    metadata: dict[str, Any]
-    params: ParamsLike
-    recorded: Trajectory
-    refs: References
-    gains: Any
-    gains_source: str
-    geometry: Any
-    norm: NormalisedUnits | None
-    config: ReplayConfig
-    errors: dict[str, str]
-
-
-def _setup(flight: Flight, params: ParamsLike, recorded: Trajectory | None, gains: Any,
-           config: ReplayConfig) -> _Setup:
-    """Units, recording, references, gains and rotor geometry of the replay; a flight in
-    normalised units carried into rotor-command units (:mod:`replay.normalised`)."""
-    from taqs.controller import RotorGeometry
-
-    md = dict(flight.metadata or {})
+    md = dict(getattr(flight, "metadata", {}) or {})
     units = control_units(md)
     if units not in ("newton", "normalised"):
         raise ProfileError(f"commands in {units} units (taqs.vehicle control_units): the replay "
                            "knows newton and normalised", topic="/control")
     if recorded is None:
         recorded = Trajectory.from_flight(flight, "/state_estimate")
-    if int(np.isfinite(np.asarray(recorded.states, float)).any(axis=1).sum()) < 2:
-        raise ProfileError("fewer than 2 finite recorded states (NaN, or non-physical values "
-                           "the reader set to NaN): nothing to replay", topic="/state_estimate")
     refs = References.from_flight(flight)
     g, g_src = resolve_gains(md, gains)
     try:
-        geometry = RotorGeometry.from_metadata(md) if vehicle_record_of(md) else None
+        geometry = RotorGeometry.from_metadata(md) if md.get("taqs.vehicle") else None
     except TaqsError:
         geometry = None
-    setup = _Setup(md, params, recorded, refs, g, g_src, geometry, None, config, {})
+    norm: NormalisedUnits | None = None
+    errors: dict[str, str] = {}
     if units == "normalised":
-        _to_rotor_units(setup)
-    return setup
-
-
-def _to_rotor_units(setup: _Setup) -> None:
-    """A PX4 flight (normalised commands): parameters, metadata and gains in rotor-command
-    units, the invalid stretches of PX4's estimate filled, the replay stopped where it jumps."""
-    if setup.geometry is None:
-        raise ProfileError("commands in normalised units need the rotor geometry "
-                           "(taqs.vehicle rotor{i}_x_m/_y_m/_spin) to be replayed",
-                           topic="/control")
-    setup.params, setup.metadata, setup.norm = normalised_replay_inputs(
-        setup.params, setup.metadata, setup.geometry)
-    setup.recorded = setup.recorded.finite_filled()  # PX4's estimate has invalid stretches
-    t_bad = implausible_from(setup.recorded)
-    config = setup.config
-    if t_bad is not None and (config.t_end_s is None or t_bad < config.t_end_s):
-        setup.config = dataclasses.replace(config, t_end_s=t_bad)
-        setup.errors["recording"] = (f"the recorded position jumps faster than "
-                                     f"{_MAX_SPEED_M_S:g} m/s at t = {t_bad:.2f} s (an invalid "
-                                     "estimate): the replay stops there")
-    setup.refs = setup.refs.velocity_only_filled(setup.recorded)
-    if setup.gains_source.startswith("paper"):
-        setup.gains = rescaled_gains(setup.gains, setup.norm)
-        setup.gains_source = ("paper (Section 5), PD gains rescaled by b^N (paper) / b "
-                              "(identified) to keep the paper's attitude poles")
-
-
-def _controller_factory(setup: _Setup) -> Any:
-    """``make(gains, use_compensator) -> RobustController`` on the nominal vehicle."""
-    from taqs.controller import RobustController
-
-    vehicle = nominal_vehicle(setup.metadata)
-    norm, geometry, rate = setup.norm, setup.geometry, setup.config.control_rate_hz
+        if geometry is None:
+            raise ProfileError("commands in normalised units need the rotor geometry "
+                               "(taqs.vehicle rotor{i}_x_m/_y_m/_spin) to be replayed",
+                               topic="/control")
+        params, md, norm = normalised_replay_inputs(params, md, geometry)
+        recorded = recorded.finite_filled()    # PX4's estimate has invalid stretches (NaN)
+        t_bad = implausible_from(recorded)
+        if t_bad is not None and (config.t_end_s is None or t_bad < config.t_end_s):
+            config = dataclasses.replace(config, t_end_s=t_bad)
+            errors["recording"] = (f"the recorded position jumps faster than "
+                                   f"{_MAX_SPEED_M_S:g} m/s at t = {t_bad:.2f} s (an invalid "
+                                   "estimate): the replay stops there")
+        refs = refs.velocity_only_filled(recorded)
+        if g_src.startswith("paper"):
+            g = rescaled_gains(g, norm)
+            g_src = ("paper (Section 5), PD gains rescaled by b^N (paper) / b (identified) "
+                     "to keep the paper's attitude poles")
+    vehicle = nominal_vehicle(md)
 
     def make(gains_: Any, use_sc: bool) -> RobustController:
         # a PX4 mission turns its heading: the paper's simplified law assumes psi near 0, so
         # a normalised (PX4) flight is flown with it in the heading frame (controller docs)
         return RobustController(gains_, vehicle, geometry, use_compensator=use_sc,
                                 position_law="heading" if norm is not None else "simplified",
-                                attitude_rate_hz=rate)
+                                attitude_rate_hz=config.control_rate_hz)
 
-    return make
+    model = identified_model(params, md, geometry=geometry)
+    flown = flown_controller(md)
+    # progress counts replays: the closed loop, the open loop, each what-if case
+    total = 2 + len(what_if_cases(what_if))
+    done = 0
 
+    def tick() -> None:
+        nonlocal done
+        done += 1
+        if progress is not None:
+            progress(min(done, total), total)
 
-_THRUST_COLUMNS = [f"thrust{i}_n" for i in range(1, 5)]
+    def sweep_tick(k: int, n: int) -> None:
+        if progress is not None:
+            progress(min(2 + k, total), total)
 
-
-def _recorded_control(flight: Flight, norm: NormalisedUnits | None) -> Any:
-    """``/control`` without repeated stamps, sorted (rotor units for a PX4 flight); None if
-    the log has none."""
-    ctl = flight.topics.get("/control")
+    ctl = flight.topics.get("/control") if hasattr(flight, "topics") else None
+    cols = [f"thrust{i}_n" for i in range(1, 5)]
+    dist: Disturbance | None = None
     if ctl is not None and len(ctl):
         ctl = ctl[~ctl.index.duplicated(keep="last")].sort_index()
         if norm is not None:     # the torque setpoints through PX4's allocation (rotor units)
             ctl = normalised_control(ctl, norm)
-    return ctl
-
-
-def _armed(ctl: Any) -> np.ndarray:
-    return ctl["armed"].to_numpy(bool) if "armed" in ctl.columns else \
-        np.ones(len(ctl), dtype=bool)
-
-
-def _disturbance(recorded: Trajectory, ctl: Any, model: IdentifiedModel, config: ReplayConfig,
-                 errors: dict[str, str]) -> Disturbance | None:
-    """The recorded equivalent disturbance (None, with the reason in ``errors``, without
-    /control thrusts)."""
-    if ctl is None or not len(ctl) or not all(c in ctl.columns for c in _THRUST_COLUMNS):
+    if disturbance and ctl is not None and len(ctl) and all(c in ctl.columns for c in cols):
+        armed_c = ctl["armed"].to_numpy(bool) if "armed" in ctl.columns else \
+            np.ones(len(ctl), dtype=bool)
+        try:
+            dist = equivalent_disturbance(recorded, ctl.index.to_numpy(float),
+                                          ctl[cols].to_numpy(float), armed_c, model,
+                                          control_rate_hz=config.control_rate_hz)
+        except TaqsError as exc:
+            errors["disturbance"] = str(exc)
+    elif disturbance:
         errors["disturbance"] = "no /control thrusts: replayed in still air"
-        return None
+    fb: FeedbackError | None = None
+    if feedback:
+        air = (dist.t_s, dist.airborne) if dist is not None and dist.airborne is not None \
+            else None
+        try:
+            fb = feedback_error(flight, recorded, control_rate_hz=config.control_rate_hz,
+                                airborne=air)
+        except (TaqsError, KeyError, ValueError) as exc:
+            errors["feedback"] = f"the estimate error could not be measured: {exc}"
+        if fb is None and "feedback" not in errors:
+            errors["feedback"] = ("no onboard estimate to compare with our smoothed state: "
+                                  "perfect state feedback")
+    process: DisturbanceProcess | None = None
+    if dist is not None:
+        process = fit_disturbance_process(dist, recorded)
+    mc_cfg: MonteCarloConfig | None
+    if monte_carlo is True:
+        mc_cfg = MonteCarloConfig()
+    elif monte_carlo is False or monte_carlo is None:
+        mc_cfg = None
+    else:
+        mc_cfg = monte_carlo
+    rng = np.random.default_rng(mc_cfg.seed if mc_cfg is not None else 0)
+
+    def fb_realised(t_s: np.ndarray) -> np.ndarray:
+        assert fb is not None
+        return fb.realise(t_s, rng)
+
+    def fb_recorded(t_s: np.ndarray) -> np.ndarray:
+        assert fb is not None
+        return fb.recorded_on(t_s, rng)
+
+    closed = None
     try:
-        return equivalent_disturbance(recorded, ctl.index.to_numpy(float),
-                                      ctl[_THRUST_COLUMNS].to_numpy(float), _armed(ctl), model,
-                                      control_rate_hz=config.control_rate_hz)
+        closed = replay_closed_loop(recorded, refs, model, make(g, flown == "robust"),
+                                    config=config, controller_name=flown,
+                                    label=f"replay ({'PD + compensator' if flown == 'robust' else 'PD'})",
+                                    disturbance=dist,
+                                    feedback_error=fb_recorded if fb is not None else None)
     except TaqsError as exc:
-        errors["disturbance"] = str(exc)
-        return None
-
-
-def _open_loop(recorded: Trajectory, ctl: Any, model: IdentifiedModel, config: ReplayConfig,
-               horizon_s: float, errors: dict[str, str]) -> OpenLoopResult | None:
-    """The open-loop replay of the recorded commands (None, with the reason in ``errors``)."""
-    if ctl is None or not len(ctl):
+        errors["closed_loop"] = str(exc)
+    tick()
+    opened = None
+    if ctl is not None and len(ctl):
+        try:
+            armed = ctl["armed"].to_numpy(bool) if "armed" in ctl.columns else \
+                np.ones(len(ctl), dtype=bool)
+            opened = replay_open_loop(recorded, ctl.index.to_numpy(float),
+                                      ctl[cols].to_numpy(float), armed, model,
+                                      horizon_s=horizon_s,
+                                      control_rate_hz=config.control_rate_hz,
+                                      plant_rate_hz=config.plant_rate_hz)
+        except (TaqsError, KeyError) as exc:
+            errors["open_loop"] = str(exc)
+    else:
         errors["open_loop"] = "no /control topic: the recorded inputs are needed"
-        return None
-    try:
-        return replay_open_loop(recorded, ctl.index.to_numpy(float),
-                                ctl[_THRUST_COLUMNS].to_numpy(float), _armed(ctl), model,
-                                horizon_s=horizon_s, control_rate_hz=config.control_rate_hz,
-                                plant_rate_hz=config.plant_rate_hz)
-    except (TaqsError, KeyError) as exc:
-        errors["open_loop"] = str(exc)
-        return None
+    tick()
+    sweep: list[WhatIfCase] = []
+    if what_if != "none":
+        try:
+            sweep = run_what_if(recorded, refs, params, md, make, g, kind=what_if, rho=rho,
+                                config=config, reuse={flown: closed} if closed else None,
+                                disturbance=dist, progress=sweep_tick,
+                                feedback_error=fb_realised if fb is not None else None)
+        except TaqsError as exc:
+            errors["what_if"] = str(exc)
+        if progress is not None:
+            progress(total, total)
+    mc_out: tuple[MonteCarloCase, ...] = ()
+    if mc_cfg is not None and closed is not None:
+        law = "heading" if norm is not None else "simplified"
+
+        def spec(name: str, desc: str, use_sc: bool, fb_mode: str) -> McCaseSpec:
+            return McCaseSpec(name, desc, ControllerSpec(g, vehicle, geometry, use_sc, law,
+                                                         config.control_rate_hz),
+                              "robust" if use_sc else "pd",
+                              fb_mode if fb is not None else "none")
+
+        label = "PD + compensator" if flown == "robust" else "PD"
+        cases = [spec("as_flown", f"{label} as flown: the recorded estimate error, realisations "
+                      "of the air and of b_i", flown == "robust", "recorded")]
+        if what_if != "none":
+            other = "pd" if flown == "robust" else "robust"
+            cases.append(spec(other, ("PD alone" if other == "pd" else "PD + compensator")
+                              + ": realisations of the estimate error, the air and b_i",
+                              other == "robust", "realised"))
+        try:
+            mc_out = tuple(run_monte_carlo(cases, recorded, refs, params, md, geometry=geometry,
+                                           config=config, feedback=fb, process=process,
+                                           like=dist, mc=mc_cfg))
+        except TaqsError as exc:
+            errors["monte_carlo"] = str(exc)
+    return ReplaySuite(model=model, gains=g, gains_source=g_src, controller=flown,
+                       recorded=recorded, closed_loop=closed, open_loop=opened,
+                       what_if=tuple(sweep), errors=errors, rho=rho, disturbance=dist,
+                       normalised=norm, feedback=fb, process=process, monte_carlo=mc_out,
+                       mc_config=mc_cfg)

@@ -6,7 +6,6 @@ import os
 from dataclasses import dataclass
 from typing import Any
 
-from taqs.flightlog import write_text_atomic
 from taqs.flightlog._records import flight_record
 from taqs.flightlog._atomic import atomic_outputs
 from taqs.report._html import Section, render_document

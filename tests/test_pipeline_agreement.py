@@ -48,15 +48,22 @@ def _same(a: Any, b: Any) -> bool:
     return bool(a == b)
 
 
-def _outputs(log: Path, d: Path) -> dict[str, Any]:
-    """Run the three commands on ``log``; their PARAMS, summaries, claims and fleet row."""
-    idp = _run(IDENTIFY, str(log), "--out", str(d / "P.json"))
+def _outputs(log: Path, d: Path, identify_exit: int = 0) -> dict[str, Any]:
+    """Run the three commands on ``log``; their PARAMS, summaries, claims and fleet row.
+
+    ``identify_exit`` 6: no b is identifiable on the log; identify-params then writes no PARAMS
+    (and says why on stderr), and the agreement is that no command has a b.
+    """
+    idp = subprocess.run([IDENTIFY, str(log), "--out", str(d / "P.json")], check=False,
+                         capture_output=True, text=True, timeout=900)
+    assert idp.returncode == identify_exit, idp.stderr[-2000:]
     _run(TAQS, "report", str(log), "--out", str(d / "r.html"), "--summary", str(d / "s.json"),
          "--what-if", "none")
     _run(TAQS, "batch", str(log), "--out", str(d / "B"), "--jobs", "1")
     (folder,) = (d / "B" / "logs").iterdir()
+
     def read(p: Path) -> Any:
-        return json.loads(p.read_text(encoding="utf-8"))
+        return json.loads(p.read_text(encoding="utf-8")) if p.exists() else None
 
     return {"idp": read(d / "P.json"), "idp_stderr": idp.stderr, "summary": read(d / "s.json"),
             "b_params": read(folder / "PARAMS.json"), "b_summary": read(folder / "summary.json"),
@@ -68,24 +75,43 @@ def _check_agreement(o: dict[str, Any]) -> None:
     idp, rep, bp, bs, bc, row = (o["idp"], o["summary"], o["b_params"], o["b_summary"],
                                  o["b_claims"], o["row"])
     # one state source, recorded everywhere, printed by identify-params
-    src = idp["source"]["logs"][0]["state_source"]
-    assert bp["source"]["logs"][0]["state_source"] == src
-    assert rep["generated_by"]["state_source"] == src == bs["generated_by"]["state_source"]
+    src = rep["generated_by"]["state_source"]
+    assert bs["generated_by"]["state_source"] == src
     assert row["state_source"] == src["label"]
     assert src["label"] in o["idp_stderr"]
-    # one PARAMS.json writer: identical vehicle block and parameters
-    assert idp["vehicle"] == bp["vehicle"] and set(idp["vehicle"]) == {
-        "arm_length_m", "k_f_m", "mass_kg", "control_units"}
-    for name in PARAMS:
-        v = idp["parameters"].get(name, {}).get("value")
-        assert bp["parameters"].get(name, {}).get("value") == v, name
-        r = rep["identification"].get("parameters", {}).get(name, {}).get("value")
-        assert r == v, (name, r, v)
-        if v is not None:
-            assert row[name] == pytest.approx(v, rel=1e-12), name
+    if idp is None:  # nothing identifiable: no command has a b
+        assert bp is None or all(bp["parameters"].get(f"b_{c}", {}).get("value") is None
+                                 for c in ("phi", "theta", "psi"))
+        for c in ("phi", "theta", "psi"):
+            r = rep["identification"].get("parameters", {}).get(f"b_{c}", {}).get("value")
+            assert r is None, (c, r)
+            assert f"b_{c}" not in row or not math.isfinite(float(row[f"b_{c}"])), c
+    else:
+        assert idp["source"]["logs"][0]["state_source"] == src
+        assert bp["source"]["logs"][0]["state_source"] == src
+        # one PARAMS.json writer: identical vehicle block and parameters
+        assert idp["vehicle"] == bp["vehicle"] and set(idp["vehicle"]) == {
+            "arm_length_m", "k_f_m", "mass_kg", "control_units"}
+        for name in PARAMS:
+            v = idp["parameters"].get(name, {}).get("value")
+            assert bp["parameters"].get(name, {}).get("value") == v, name
+            r = rep["identification"].get("parameters", {}).get(name, {}).get("value")
+            assert r == v, (name, r, v)
+            if v is not None:
+                assert row[name] == pytest.approx(v, rel=1e-12), name
     # one claims judgement: claims.json, summary.json of report and of batch, fleet.csv
     items = {i["id"]: i for i in rep["claims"]["items"]}
-    assert {i["id"]: i for i in bs["claims"]["items"]} == items
+    # the report adds the Monte Carlo's interval to each claim; the batch replays once (its
+    # table keeps no intervals) and says so: everything else is the same judgement
+    mc_only = {"replay_measured", "replay_passed", "replay_interval", "replay_verdict",
+               "recording_inside_interval", "recording_near_band_edge"}
+
+    def common(its: list[dict[str, Any]]) -> dict[str, dict[str, Any]]:
+        return {i["id"]: {k: v for k, v in i.items() if k not in mc_only} for i in its}
+
+    assert common(bs["claims"]["items"]) == common(rep["claims"]["items"])
+    assert bs["claims"]["replay_statistic"] == "single replay"
+    assert rep["claims"]["replay_statistic"] in ("Monte Carlo median", "single replay")
     assert {i["id"]: (i["measured"], i["passed"]) for i in bc["items"]} == \
         {k: (i["measured"], i["passed"]) for k, i in items.items()}
     assert rep["claims"].get("trajectory_source") == bc.get("trajectory_source") == \
@@ -117,9 +143,12 @@ def test_commands_agree_on_a_sample_flight(tmp_path: Path) -> None:
 def test_commands_agree_on_the_x500_imported(tmp_path: Path) -> None:
     log = tmp_path / "x500.mcap"  # an imported PX4 log saved as .mcap: rules by metadata
     _run(TAQS, "import-ulog", str(X500), "--out", str(log))
-    o = _outputs(log, tmp_path)
+    # feedback only, with coloured residual torque: no b is identifiable (issue 12's rule)
+    o = _outputs(log, tmp_path, identify_exit=6)
     _check_agreement(o)
     # no sonar or flow: the onboard (PX4) estimate, and the verdict judges every real
-    # sensor the EKF fused with the PX4 defaults (the 3-axis magnetometer, GNSS height)
-    assert o["idp"]["source"]["logs"][0]["state_source"]["kind"] == "onboard"
-    assert {"mag_vector", "position_z"} & set(o["summary"]["ekf"]["verdict"]["sensors"])
+    # sensor the EKF fused with the PX4 defaults
+    assert o["summary"]["generated_by"]["state_source"]["kind"] == "onboard"
+    # (PX4 imports fuse the raw GNSS and the barometer since issue 14; no pseudo-measurement)
+    sensors = set(o["summary"]["ekf"]["verdict"]["sensors"])
+    assert {"gnss", "baro"} <= sensors and not sensors & {"fake_position", "zupt", "level"}
