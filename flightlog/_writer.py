@@ -138,7 +138,6 @@ def write_flight(flight: Flight, path: str | os.PathLike[str], encoding: str = "
         stamps.append(stamp)
         if progress is not None:
             progress(k + 1, len(plans) + 1)
-    total = sum(int(x.size) for x in stamps)
     base: np.ndarray = (np.cumsum([0] + [int(f.size) for f in flats[:-1]]) if flats
                         else np.zeros(0, np.int64))
     data = np.concatenate(flats) if flats else np.zeros(0, np.uint8)
