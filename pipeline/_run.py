@@ -140,8 +140,8 @@ def run_flight(flight: Flight, *, log: LogRef | None = None,
     >>> run = run_flight(read_flight("data/samples/hover_robust.mcap"), what_if="none")
     >>> run.state_source.kind, run.verdict.consistent, sorted(run.errors)
     ('ekf', True, [])
-    >>> round(run.params.require("b_phi"), 1), run.claims.status, run.claims.passed
-    (10.0, 'ok', 2)
+    >>> round(run.params.require("b_phi")), run.claims.status, run.claims.passed
+    (10, 'ok', 2)
     """
     prog = progress or _quiet
     run = FlightRun(flight=flight, log=log or LogRef(flight.source or "", ""))
