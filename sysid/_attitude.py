@@ -675,8 +675,11 @@ def _score_bandwidth(score: np.ndarray) -> int:
     return int(max(choose_bandwidth(score), choose_bandwidth(ms) + k))
 
 
-def _sel_cost(design: AttitudeDesign, tau: float, dl: float, yss: dict[int, float]) -> float:
-    Y, Z = design.reduced(tau, dl, "sel")
+def _projected_cost(design: AttitudeDesign, tau: float, dl: float, yss: dict[int, float],
+                    mode: str) -> float:
+    """Sum over channels of ||P_Q (y - A theta)||^2 / ||P_Q y||^2 on ``design.reduced(tau, dl,
+    mode)``: ``"ee"`` is the instrumented criterion (theta_IV), ``"sel"`` the selection grid's."""
+    Y, Z = design.reduced(tau, dl, mode)
     c = 0.0
     for k in design.channels:
         A = Z[:, design.cols(k)]
@@ -764,7 +767,7 @@ def fit_equation_error(design: AttitudeDesign) -> AttitudeFit:
         tau, dl = float(taus[int(gi)]), float(delays[int(gj)])
         cand = _fit(design, "sel", _pack(design, tau, dl, _solve_linear(design, tau, dl, "sel")),
                     "linear", 15, "selection", covariance=False)
-        c = _sel_cost(design, cand.tau_m_s, cand.delay_s, yss)
+        c = _projected_cost(design, cand.tau_m_s, cand.delay_s, yss, "sel")
         if c < best_cost:
             best, best_cost = cand, c
     assert best is not None
@@ -776,17 +779,6 @@ def fit_equation_error(design: AttitudeDesign) -> AttitudeFit:
     return replace(fit, grid_cost=cost, success=sel.success, message=sel.message,
                    mode=design.mode,
                    strength=instrument_strength(design, sel.tau_m_s, sel.delay_s))
-
-
-def _iv_cost(design: AttitudeDesign, tau: float, dl: float, yss: dict[int, float]) -> float:
-    """The instrumented criterion: sum over channels of ||P_Q (y - A theta_IV)||^2 / ||P_Q y||^2."""
-    Y, Z = design.reduced(tau, dl, "ee")
-    c = 0.0
-    for k in design.channels:
-        A = Z[:, design.cols(k)]
-        r = Y[:, k] - A @ np.linalg.lstsq(A, Y[:, k], rcond=None)[0]
-        c += float(r @ r) / yss[k]
-    return c
 
 
 def _fit_iv(design: AttitudeDesign) -> AttitudeFit:
@@ -829,7 +821,7 @@ def _fit_iv(design: AttitudeDesign) -> AttitudeFit:
             tau, dl = float(taus[int(gi)]), float(delays[int(gj)])
             cand = _fit(dk, "ee", _pack(dk, tau, dl, _solve_linear(dk, tau, dl, "ee")),
                         "linear", 15, "iv_selection", covariance=False)
-            c = _iv_cost(dk, cand.tau_m_s, cand.delay_s, yss)
+            c = _projected_cost(dk, cand.tau_m_s, cand.delay_s, yss, "ee")
             if c < best_cost:
                 best, best_cost = cand, c
         assert best is not None

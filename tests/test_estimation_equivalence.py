@@ -93,27 +93,10 @@ def test_drag_and_mag_vector_updates_agree_with_filterpy(data_dir) -> None:
     ev = build_events(topics, imu, cfg)
     params = kn.pack_params(cfg, init.declination_rad, init.mag_field_W_t)
     params[kn._DRAGCY] = -0.5  # a hover offset: exercised in both paths
-    t, g, a, qs = imu.t_s, imu.gyro_rad_s, imu.accel_m_s2, imu.q_shock
-    xr, Pr, ir, yr, nr, sr = ref.forward_reference(init.x0, init.P0, t, g, a, qs, ev.k, ev.kind,
-                                                   ev.z, ev.aux, params)
-    n, m = t.size, ev.k.size
-    xk, Pk = np.empty((n, 16)), np.empty((n, 15, 15))
-    yk, nk, sk = np.full((m, 3), np.nan), np.full(m, np.nan), np.zeros(m, np.int64)
-    ik = np.ones(n)
-    kn.forward_pass(init.x0.copy(), init.P0.copy(), t, g, a, qs, ev.k, ev.kind, ev.z, ev.aux,
-                    params, 0, n, 0, np.zeros(len(kn.SENSOR_NAMES)), xk, Pk, ik, yk, nk, sk)
+    sk = _forward_both_and_compare(init, imu, ev, params)
     drag = ev.kind == kn.DRAG
     assert (sk[drag] == kn.USED).sum() > 20  # the updates did run
     assert (sk[ev.kind == kn.MAG_VECTOR] == kn.USED).sum() > 10
-    np.testing.assert_array_equal(sk, sr)
-    np.testing.assert_allclose(xk, xr, atol=TOL, rtol=0)
-    np.testing.assert_allclose(Pk, Pr, atol=TOL, rtol=0)
-    np.testing.assert_allclose(yk, yr, atol=TOL, rtol=0)
-    np.testing.assert_allclose(nk, nr, atol=TOL, rtol=0)
-    ref.backward_reference(t, g, a, qs, params, xr, Pr, ir)
-    kn.backward_pass(t, g, a, qs, params, xk, Pk, ik, n - 1, 0)
-    np.testing.assert_allclose(xk, xr, atol=TOL, rtol=0)
-    np.testing.assert_allclose(Pk, Pr, atol=TOL, rtol=0)
 
 
 def test_run_ekf_backends_agree_on_an_imported_px4_log(data_dir) -> None:
@@ -158,6 +141,15 @@ def test_baro_gnss_and_fake_position_updates_agree_with_filterpy(data_dir, drop)
               ("/gnss",): {kn.BARO, kn.FAKE_POSITION}}[drop]
     assert expect <= set(np.unique(ev.kind).tolist())
     params = kn.pack_params(cfg, init.declination_rad, init.mag_field_W_t)
+    sk = _forward_both_and_compare(init, imu, ev, params)
+    for code in expect:
+        assert (sk[ev.kind == code] == kn.USED).sum() > 5  # the updates did run
+
+
+def _forward_both_and_compare(init, imu, ev, params) -> np.ndarray:
+    """The filterpy reference and the compiled kernels over the same events, forward and RTS
+    backward, agreeing to TOL (NaN innovations where an event was skipped); the kernels'
+    per-event status, for the caller's checks that the updates did run."""
     t, g, a, qs = imu.t_s, imu.gyro_rad_s, imu.accel_m_s2, imu.q_shock
     xr, Pr, ir, yr, nr, sr = ref.forward_reference(init.x0, init.P0, t, g, a, qs, ev.k, ev.kind,
                                                    ev.z, ev.aux, params)
@@ -167,8 +159,6 @@ def test_baro_gnss_and_fake_position_updates_agree_with_filterpy(data_dir, drop)
     ik = np.ones(n)
     kn.forward_pass(init.x0.copy(), init.P0.copy(), t, g, a, qs, ev.k, ev.kind, ev.z, ev.aux,
                     params, 0, n, 0, np.zeros(len(kn.SENSOR_NAMES)), xk, Pk, ik, yk, nk, sk)
-    for code in expect:
-        assert (sk[ev.kind == code] == kn.USED).sum() > 5  # the updates did run
     np.testing.assert_array_equal(sk, sr)
     np.testing.assert_allclose(xk, xr, atol=TOL, rtol=0)
     np.testing.assert_allclose(Pk, Pr, atol=TOL, rtol=0)
@@ -178,3 +168,4 @@ def test_baro_gnss_and_fake_position_updates_agree_with_filterpy(data_dir, drop)
     kn.backward_pass(t, g, a, qs, params, xk, Pk, ik, n - 1, 0)
     np.testing.assert_allclose(xk, xr, atol=TOL, rtol=0)
     np.testing.assert_allclose(Pk, Pr, atol=TOL, rtol=0)
+    return sk
