@@ -127,9 +127,17 @@ def sweep_stale_temporaries(target: str | os.PathLike[str]) -> list[Path]:
     except OSError:
         return removed
     for e in entries:
-        if not (e.name.startswith(prefix) and e.name.endswith(".tmp")):
+        if not e.name.endswith(".tmp"):
             continue
-        pid_text = e.name[len(prefix):].split(".", 1)[0]
+        # ".name.PID.x.tmp", or a temporary of that temporary (an atomic writer writing into a
+        # staged output of atomic_outputs): "..name.PID.x.tmp.PID.y.tmp"
+        if e.name.startswith(prefix):
+            rest = e.name[len(prefix):]
+        elif e.name.startswith("." + prefix):
+            rest = e.name[len(prefix) + 1:]
+        else:
+            continue
+        pid_text = rest.split(".", 1)[0]
         if not pid_text.isdigit() or _alive(int(pid_text)):
             continue
         try:

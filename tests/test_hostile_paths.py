@@ -238,6 +238,23 @@ def test_killed_ekf_replay_leaves_no_temporaries_after_the_next_run(log: Path,
     assert sorted(x.name for x in tmp_path.iterdir()) == ["est.csv", "est.mcap"]
 
 
+def test_sweep_removes_temporaries_of_temporaries_of_dead_writers(tmp_path: Path) -> None:
+    """ekf-replay stages EST.mcap with atomic_outputs and write_flight writes that staged file
+    atomically too: a kill there leaves '..est.mcap.PID.x.tmp.PID.y.tmp' (seen in CI)."""
+    from taqs.flightlog._atomic import sweep_stale_temporaries
+    dead = subprocess.Popen([sys.executable, "-c", "pass"])
+    dead.wait()
+    live = os.getpid()
+    names = [f".est.mcap.{dead.pid}.a1.tmp", f"..est.mcap.{dead.pid}.b2.tmp.{dead.pid}.c3.tmp",
+             f".est.mcap.{live}.d4.tmp", f"..est.mcap.{live}.e5.tmp.{live}.f6.tmp",
+             "est.mcap"]
+    for n in names:
+        (tmp_path / n).write_bytes(b"x")
+    removed = sorted(p.name for p in sweep_stale_temporaries(tmp_path / "est.mcap"))
+    assert removed == sorted(names[:2])
+    assert sorted(p.name for p in tmp_path.iterdir()) == sorted(names[2:])
+
+
 def test_atomic_outputs_all_or_none(tmp_path: Path) -> None:
     a, b = tmp_path / "a.txt", tmp_path / "b.txt"
     a.write_text("old a")
