@@ -152,6 +152,9 @@ def test_one_top_level_package_in_the_wheel(tmp_path: Path) -> None:
     assert {t for t in tops if not t.endswith(".dist-info")} == {"taqs"}, tops
     names = zipfile.ZipFile(wheel).namelist()
     assert "taqs/sysid/__init__.py" in names and "taqs/cli/main.py" in names
+    # package data, declared as the data-only package `taqs.estimation.data` (no setuptools
+    # "importable package absent from packages" warning)
+    assert "taqs/estimation/data/foxglove_layout.json" in names
 
 
 def test_files_named_like_our_stages_in_the_working_folder_break_nothing(tmp_path: Path) -> None:
