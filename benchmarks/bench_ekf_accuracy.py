@@ -34,7 +34,7 @@ def _onboard(flight, airborne_height_m: float):
     """The accuracy of the log's own /state_estimate, as a StateTrajectory-like object."""
     from taqs.estimation import accuracy_against_truth
     from taqs.estimation import StateTrajectory
-    from taqs.estimation._rotation import quat_from_euler_zyx
+    from taqs.rotation import quaternion_from_euler_zyx
 
     se = flight.topics.get("/state_estimate")
     if se is None or len(se) < 2:
@@ -44,7 +44,7 @@ def _onboard(flight, airborne_height_m: float):
     traj = StateTrajectory(
         t_s=se.index.to_numpy(float), position_m_W=se[["x_m", "y_m", "z_m"]].to_numpy(float),
         velocity_m_s_W=se[["vx_m_s", "vy_m_s", "vz_m_s"]].to_numpy(float),
-        quaternion_WB=np.array([quat_from_euler_zyx(*r) for r in e]), euler_rad=e,
+        quaternion_WB=quaternion_from_euler_zyx(e), euler_rad=e,
         body_rates_rad_s=se[["p_rad_s", "q_rad_s", "r_rad_s"]].to_numpy(float),
         gyro_bias_rad_s=np.zeros((n, 3)), accel_bias_m_s2=np.zeros((n, 3)),
         sigma=np.full((n, 15), np.nan), smoothed=False)

@@ -75,7 +75,7 @@ def _short(path: str) -> str:
 
 
 def _dry_run(args: argparse.Namespace, settings) -> int:
-    from taqs.fleet._batch import plan_batch
+    from taqs.fleet import plan_batch
     from taqs.fleet import find_logs
     from taqs.fleet import default_stages
 
@@ -111,7 +111,7 @@ def run(args: argparse.Namespace) -> int:
                              timeout_s=args.timeout)
     if args.jobs is not None and args.jobs < 1:
         raise ConfigError(f"--jobs must be at least 1, not {args.jobs}")
-    from taqs.fleet._pipeline import check_settings
+    from taqs.fleet import check_settings
 
     try:
         check_settings(settings)

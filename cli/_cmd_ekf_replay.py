@@ -115,7 +115,7 @@ def _fmt(x: float, digits: int = 3) -> str:
 def run(args: argparse.Namespace) -> int:
     from taqs.estimation import result_topics
     from taqs.flightlog import Flight, write_flight
-    from taqs.flightlog._atomic import atomic_outputs
+    from taqs.flightlog import atomic_outputs
     from taqs.pipeline import ekf_config_for, run_estimation
 
     cfg = load_config(args.config, args.overrides)  # bad config fails before the read
@@ -134,7 +134,7 @@ def run(args: argparse.Namespace) -> int:
         res = run_estimation(flight, cfg, smooth=args.smooth, progress=progress)
     topics, types = result_topics(res)
     if args.layout:  # the layout's recording and 3D panels read these (estimation.foxglove)
-        from taqs.estimation._foxglove import pose_topic, recording_topics, register_pose_type
+        from taqs.estimation import pose_topic, recording_topics, register_pose_type
         register_pose_type()
         rec, rec_types = recording_topics(flight)
         topics = {**rec, **topics, "/ekf/pose": pose_topic(topics["/state_estimate"])}
@@ -161,7 +161,7 @@ def run(args: argparse.Namespace) -> int:
         with terminal_progress("writing", unit="msg") as progress:
             write_flight(est, out_tmp, encoding=encoding, progress=progress)
         if l_tmp is not None:  # the Foxglove layout (estimation/data/foxglove_layout.json)
-            from taqs.estimation._foxglove import layout_json
+            from taqs.estimation import layout_json
             l_tmp.write_text(json.dumps(layout_json(), indent=2) + "\n", encoding="utf-8")
         if t_tmp is not None:
             table = res.states.to_frame().reset_index()

@@ -9,7 +9,7 @@ from pathlib import Path
 import pandas as pd
 
 from taqs.flightlog import Flight, atomic_output, read_flight
-from taqs.flightlog._merge import MAX_GAP_PERIODS, align_flight
+from taqs.flightlog import MAX_GAP_PERIODS, align_flight
 from taqs.cli._common import check_tables, say_read_losses
 from taqs.errors import ConfigError
 from taqs.progress import terminal_progress

@@ -6,10 +6,14 @@ import argparse
 import json
 import sys
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from taqs.flightlog import file_sha256
 from taqs.cli._common import say_read_losses
 from taqs.errors import ConfigError, LogUnusableError, NotIdentifiableError
+
+if TYPE_CHECKING:
+    from taqs.sysid import IdentificationResult
 
 __all__ = ["add_parser", "run"]
 
@@ -93,16 +97,7 @@ def run(args: argparse.Namespace) -> int:
 
     out = Path(args.out)
     srcs = [Path(p) for p in args.logs]
-    for s in srcs:
-        if not s.exists():  # an unusable log (exit 2), as for every command reading a log
-            raise LogUnusableError("cannot open: no such file", path=str(s))
-        if out.exists() and out.resolve() == s.resolve():
-            raise ConfigError(f"{out}: --out would overwrite an input log")
-    if not out.parent.is_dir():  # before the work: missing, or a file on the path
-        raise ConfigError(f"{out}: the output folder {out.parent} "
-                          + ("is a file" if out.parent.exists() else "does not exist"))
-    if out.is_dir():
-        raise ConfigError(f"{out}: is a folder; --out names the file to write")
+    _check_paths(out, srcs)
     try:
         config = IdentificationConfig(cutoff_hz=args.cutoff_hz, estimator=args.estimator,
                                       validation_fraction=args.validation_fraction,
@@ -150,25 +145,44 @@ def run(args: argparse.Namespace) -> int:
         raise NotIdentifiableError(f"{', '.join(map(str, srcs))}: {result.message}")
     write_text_atomic(out, json.dumps(ident.document, indent=2, allow_nan=False) + "\n")
     if not args.quiet:
-        for name in ("b_phi", "b_theta", "b_psi", "tau_m", "delay", "mass_eff"):
-            p = result.parameters.get(name)
-            if p is None:
-                continue
-            if p.value is None:
-                val = "not identified"
-            elif p.std is None:       # at_bound: a one-sided limit, no interval
-                val = (f"{p.value:.5g}, below {p.upper_limit:.2g}" if p.upper_limit
-                       is not None else f"{p.value:.5g}")
-            else:
-                val = f"{p.value:.5g} +/- {p.std:.2g}"
-            print(f"  {name:8s} {val} {p.unit} ({p.status})", file=sys.stderr)
-        for ch, f in result.fits.items():
-            if f.validation is not None and f.validation.vaf_pct is not None:
-                print(f"  fit {ch:5s} held-out VAF {f.validation.vaf_pct:6.1f} %  "
-                      f"Theil U {f.validation.theil_u:.3f}", file=sys.stderr)
-        print(f"{out}: written ({len(result.segments)} segments, "
-              f"{len(result.warnings)} warnings)", file=sys.stderr)
+        _print_summary(result, out)
     return 0
+
+
+def _check_paths(out: Path, srcs: list[Path]) -> None:
+    """The logs exist and ``out`` is a file we may write, before any work."""
+    for s in srcs:
+        if not s.exists():  # an unusable log (exit 2), as for every command reading a log
+            raise LogUnusableError("cannot open: no such file", path=str(s))
+        if out.exists() and out.resolve() == s.resolve():
+            raise ConfigError(f"{out}: --out would overwrite an input log")
+    if not out.parent.is_dir():  # before the work: missing, or a file on the path
+        raise ConfigError(f"{out}: the output folder {out.parent} "
+                          + ("is a file" if out.parent.exists() else "does not exist"))
+    if out.is_dir():
+        raise ConfigError(f"{out}: is a folder; --out names the file to write")
+
+
+def _print_summary(result: IdentificationResult, out: Path) -> None:
+    """The identified parameters with their intervals, the held-out fits (stderr)."""
+    for name in ("b_phi", "b_theta", "b_psi", "tau_m", "delay", "mass_eff"):
+        p = result.parameters.get(name)
+        if p is None:
+            continue
+        if p.value is None:
+            val = "not identified"
+        elif p.std is None:       # at_bound: a one-sided limit, no interval
+            val = (f"{p.value:.5g}, below {p.upper_limit:.2g}" if p.upper_limit
+                   is not None else f"{p.value:.5g}")
+        else:
+            val = f"{p.value:.5g} +/- {p.std:.2g}"
+        print(f"  {name:8s} {val} {p.unit} ({p.status})", file=sys.stderr)
+    for ch, f in result.fits.items():
+        if f.validation is not None and f.validation.vaf_pct is not None:
+            print(f"  fit {ch:5s} held-out VAF {f.validation.vaf_pct:6.1f} %  "
+                  f"Theil U {f.validation.theil_u:.3f}", file=sys.stderr)
+    print(f"{out}: written ({len(result.segments)} segments, "
+          f"{len(result.warnings)} warnings)", file=sys.stderr)
 
 
 def _write_plan(path: Path, precision: float, srcs: list[Path], quiet: bool) -> None:
@@ -176,7 +190,7 @@ def _write_plan(path: Path, precision: float, srcs: list[Path], quiet: bool) -> 
     import sys
 
     from taqs.flightlog import write_text_atomic
-    from taqs.sysid._plan import plan_table
+    from taqs.sysid import plan_table
 
     if not (0.001 <= precision <= 0.5):
         raise ConfigError(f"--plan-precision must be in [0.001, 0.5], not {precision!r}")

@@ -59,7 +59,7 @@ def run(args: argparse.Namespace) -> int:
     from taqs.flightlog import read_flight
     from taqs.replay import MonteCarloConfig
     from taqs.replay import predict_flight
-    from taqs.report._sec_flight import best_trajectory
+    from taqs.report import best_trajectory
     from taqs.cli._cmd_report import load_gains_file, load_params_file
 
     if args.realisations is not None and args.realisations < 2:

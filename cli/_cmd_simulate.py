@@ -6,7 +6,7 @@ import argparse
 import sys
 from pathlib import Path
 
-from taqs.sim._files import truth_path, write_simulation
+from taqs.sim import truth_path, write_simulation
 from taqs.errors import ConfigError
 from taqs.userfiles import load_json_file
 

@@ -80,7 +80,7 @@ def _check_outputs(args: argparse.Namespace) -> None:
 def _take_max_memory(argv: list[str]) -> list[str]:
     """Remove ``--max-memory SIZE`` (anywhere on the line) and put it in the environment, where
     the readers (and batch worker processes) find it (:mod:`flightlog.limits`)."""
-    from taqs.flightlog._limits import ENV_MAX_MEMORY, parse_size
+    from taqs.flightlog import ENV_MAX_MEMORY, parse_size
 
     out: list[str] = []
     it = iter(argv)

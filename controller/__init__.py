@@ -18,10 +18,14 @@ Pure laws (``controller.laws``): ``position_simplified``, ``position_full``,
 ``euler_rates_zyx``, ``sat``. Compensator (``controller.compensator``):
 ``compensator_state_space``, ``discretize_zoh``, ``bumpless_state``.
 
-Analysis with python-control (``controller.analysis``, not imported here so that the step
-never loads python-control): see its docstring. ``python -m taqs.controller.paper_check`` prints the
-paper-gain tables of docs/controller.md.
+Analysis with python-control (``controller.analysis``, loaded on first use so that the step
+never loads python-control): see its docstring. Public from here, loaded when first named:
+``PlantModel``, ``attitude_loop``, ``attitude_step``, ``height_loop``, ``horizontal_loop``
+(the linear loops) and ``place_attitude_gains``. ``python -m taqs.controller.paper_check``
+prints the paper-gain tables of docs/controller.md.
 """
+
+from typing import TYPE_CHECKING, Any
 
 from taqs.controller._compensator import bumpless_state, compensator_state_space, discretize_zoh
 from taqs.controller._geometry import RotorGeometry
@@ -36,25 +40,55 @@ from taqs.controller._params import (
 from taqs.controller._robust import RobustController
 from taqs.controller._types import ControlOutput, Setpoint, StateEstimate
 
+if TYPE_CHECKING:
+    from taqs.controller._analysis import place_attitude_gains
+    from taqs.controller._loops import (
+        PlantModel, attitude_loop, attitude_step, height_loop, horizontal_loop,
+    )
+
+#: public names loaded on first use (PEP 562): their modules import python-control (about a
+#: second), which the step never needs
+_LAZY = {"place_attitude_gains": "taqs.controller._analysis",
+         **{n: "taqs.controller._loops" for n in ("PlantModel", "attitude_loop", "attitude_step",
+                                                  "height_loop", "horizontal_loop")}}
+
+
+def __getattr__(name: str) -> Any:
+    module = _LAZY.get(name)
+    if module is None:
+        raise AttributeError(f"module 'taqs.controller' has no attribute {name!r}")
+    import importlib
+
+    value = getattr(importlib.import_module(module), name)
+    globals()[name] = value
+    return value
+
+
 __all__ = [
-    "GAINS_RECORD",
-    "VEHICLE_RECORD",
     "AttitudeGains",
     "CompensatorGains",
     "ControlOutput",
     "ControllerGains",
+    "GAINS_RECORD",
     "Mixer",
     "NominalVehicle",
+    "PlantModel",
     "PositionGains",
     "RobustController",
     "RotorGeometry",
     "Setpoint",
     "StateEstimate",
+    "VEHICLE_RECORD",
+    "attitude_loop",
+    "attitude_step",
     "bumpless_state",
     "compensator_state_space",
     "discretize_zoh",
     "euler_rates_zyx",
+    "height_loop",
     "height_thrust",
+    "horizontal_loop",
+    "place_attitude_gains",
     "position_full",
     "position_heading",
     "position_simplified",

@@ -236,9 +236,6 @@ class RobustController:
         if total - total != 0.0:     # NaN or inf somewhere: never let it into the filter state
             raise ConfigError(f"RobustController.step: non-finite state estimate or setpoint "
                               f"at t_s = {t_s}")
-        veh = self.vehicle
-        g = veh.g_m_s2
-
         # -- landing cut-off --------------------------------------------------------------
         vzd = float(setpoint.velocity_m_s_W[2])
         if zd >= self.landing_cutoff_m:
@@ -252,39 +249,12 @@ class RobustController:
 
         # -- propagate the compensator over the elapsed interval (ZOH of last x and u) -----
         if self._initialised and self.use_compensator:
-            dt = t_s - self._t_prev  # type: ignore[operator]
-            if dt > 0.0:
-                co = (self._coeffs_nominal if abs(dt - self.attitude_period_s) < 1e-9
-                      else self._coeffs(dt))
-                z = self._z
-                for i in range(3):
-                    a11, a12, a21, a22, bx1, bu1, bx2, bu2 = co[i]
-                    z1, z2 = z[2 * i], z[2 * i + 1]
-                    xi, ui = self._last_x[i], self._last_u[i]
-                    z[2 * i] = a11 * z1 + a12 * z2 + bx1 * xi + bu1 * ui
-                    z[2 * i + 1] = a21 * z1 + a22 * z2 + bx2 * xi + bu2 * ui
+            self._propagate_compensator(t_s - self._t_prev)  # type: ignore[operator]
 
         # -- position loop (25 Hz) -----------------------------------------------------------
         if t_s >= self._t_next_pos - 1e-6 or not self._initialised:
-            kxp, kxd, kyp, kyd, kzp, kzd, c_sat = self._pos
-            vxd, vyd, _ = setpoint.velocity_m_s_W.tolist()
-            axd, ayd, azd = setpoint.acceleration_m_s2_W.tolist()
-            u4 = height_thrust(pz - zd, vz - vzd, azd, phi, theta, veh.mass_kg, kzp, kzd, g)
-            if self.position_law == "simplified":
-                self._att_d = position_simplified(px - xd, py - yd, vx - vxd, vy - vyd,
-                                                  kxp, kxd, kyp, kyd, c_sat, g)
-            elif self.position_law == "heading":
-                self._att_d = position_heading(px - xd, py - yd, vx - vxd, vy - vyd, psi,
-                                               kxp, kxd, kyp, kyd, c_sat, g)
-            else:
-                f = u4 if u4 > 0.0 else veh.hover_thrust_n
-                self._att_d = position_full(px - xd, py - yd, vx - vxd, vy - vyd, axd, ayd,
-                                            phi, theta, psi, f, veh.mass_kg,
-                                            kxp, kxd, kyp, kyd, c_sat)
-            self._u4 = u4
-            self._t_next_pos += self.position_period_s
-            if self._t_next_pos <= t_s:
-                self._t_next_pos = t_s + self.position_period_s
+            self._position_step(t_s, setpoint, px, py, pz, vx, vy, vz, phi, theta, psi,
+                                xd, yd, zd, vzd)
 
         # -- attitude loop (every call) ------------------------------------------------------
         phi_d, theta_d = self._att_d
@@ -322,3 +292,43 @@ class RobustController:
         self._last_att_sp = att_sp
         return ControlOutput(t_s, np.array(thrust), np.array(u_app), att_sp, np.array(u_pd),
                              np.array(u_sc), True, np.array(u_cmd), saturated)
+
+    def _propagate_compensator(self, dt: float) -> None:
+        """The compensator states over ``dt`` s (ZOH of the last x and applied u), in place."""
+        if dt > 0.0:
+            co = (self._coeffs_nominal if abs(dt - self.attitude_period_s) < 1e-9
+                  else self._coeffs(dt))
+            z = self._z
+            for i in range(3):
+                a11, a12, a21, a22, bx1, bu1, bx2, bu2 = co[i]
+                z1, z2 = z[2 * i], z[2 * i + 1]
+                xi, ui = self._last_x[i], self._last_u[i]
+                z[2 * i] = a11 * z1 + a12 * z2 + bx1 * xi + bu1 * ui
+                z[2 * i + 1] = a21 * z1 + a22 * z2 + bx2 * xi + bu2 * ui
+
+    def _position_step(self, t_s: float, setpoint: Setpoint, px: float, py: float, pz: float,
+                       vx: float, vy: float, vz: float, phi: float, theta: float, psi: float,
+                       xd: float, yd: float, zd: float, vzd: float) -> None:
+        """One position-loop step: the attitude setpoint (phi_d, theta_d) and u4 (N) it holds
+        until the next one (position m and velocity m/s in W, Euler angles rad)."""
+        veh = self.vehicle
+        g = veh.g_m_s2
+        kxp, kxd, kyp, kyd, kzp, kzd, c_sat = self._pos
+        vxd, vyd, _ = setpoint.velocity_m_s_W.tolist()
+        axd, ayd, azd = setpoint.acceleration_m_s2_W.tolist()
+        u4 = height_thrust(pz - zd, vz - vzd, azd, phi, theta, veh.mass_kg, kzp, kzd, g)
+        if self.position_law == "simplified":
+            self._att_d = position_simplified(px - xd, py - yd, vx - vxd, vy - vyd,
+                                              kxp, kxd, kyp, kyd, c_sat, g)
+        elif self.position_law == "heading":
+            self._att_d = position_heading(px - xd, py - yd, vx - vxd, vy - vyd, psi,
+                                           kxp, kxd, kyp, kyd, c_sat, g)
+        else:
+            f = u4 if u4 > 0.0 else veh.hover_thrust_n
+            self._att_d = position_full(px - xd, py - yd, vx - vxd, vy - vyd, axd, ayd,
+                                        phi, theta, psi, f, veh.mass_kg,
+                                        kxp, kxd, kyp, kyd, c_sat)
+        self._u4 = u4
+        self._t_next_pos += self.position_period_s
+        if self._t_next_pos <= t_s:
+            self._t_next_pos = t_s + self.position_period_s

@@ -1,4 +1,4 @@
-"""Angles and rotations every package shares (one place): wrapping, quaternion to Euler.
+"""Angles and rotations every package shares (one place): wrapping, quaternion <-> Euler.
 
 Conventions (``docs/architecture.md``): Euler ZYX, ``R_WB = Rz(psi) Ry(theta) Rx(phi)``;
 quaternions ``q_WB = [w, x, y, z]`` (Hamilton). The numba kernels compile the scalar forms
@@ -19,8 +19,8 @@ from typing import overload
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-__all__ = ["euler_zyx_from_quaternion", "euler_zyx_from_unit_quaternion", "wrap_angle",
-           "wrap_angle_scalar"]
+__all__ = ["euler_zyx_from_quaternion", "euler_zyx_from_unit_quaternion",
+           "quaternion_from_euler_zyx", "wrap_angle", "wrap_angle_scalar"]
 
 
 def wrap_angle_scalar(a: float) -> float:
@@ -61,6 +61,30 @@ def euler_zyx_from_quaternion(q: ArrayLike) -> NDArray[np.float64]:
     theta = -np.arcsin(np.clip(2 * (x * z - w * y), -1.0, 1.0))
     psi = np.arctan2(2 * (x * y + w * z), 1 - 2 * (y * y + z * z))
     return np.stack([phi, theta, psi], axis=-1)
+
+
+def quaternion_from_euler_zyx(euler_rad: ArrayLike) -> NDArray[np.float64]:
+    """Unit quaternions ``q_WB = [w, x, y, z]`` of ZYX Euler angles: ``Rz(psi) Ry(theta)
+    Rx(phi)`` (half-angle products; the sign is not canonicalised, q and -q are one rotation).
+
+    Parameters
+    ----------
+    euler_rad : array_like, shape (..., 3)
+        ``(phi, theta, psi)`` in rad.
+
+    Returns
+    -------
+    ndarray, shape (..., 4)
+
+    >>> quaternion_from_euler_zyx([0.0, 0.0, math.pi]).round(12).tolist()
+    [0.0, 0.0, 0.0, 1.0]
+    """
+    e = np.asarray(euler_rad, dtype=np.float64)
+    cr, sr = np.cos(e[..., 0] / 2), np.sin(e[..., 0] / 2)
+    cp, sp = np.cos(e[..., 1] / 2), np.sin(e[..., 1] / 2)
+    cy, sy = np.cos(e[..., 2] / 2), np.sin(e[..., 2] / 2)
+    return np.stack([cy * cp * cr + sy * sp * sr, cy * cp * sr - sy * sp * cr,
+                     cy * sp * cr + sy * cp * sr, sy * cp * cr - cy * sp * sr], axis=-1)
 
 
 def euler_zyx_from_unit_quaternion(q: Sequence[float] | NDArray[np.float64]

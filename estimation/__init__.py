@@ -18,7 +18,15 @@ AccuracySummary
 
 Output topics (for flightlog.write_flight)
 ------------------------------------------
-result_topics(result) -> (topics, types); register_types()
+result_topics(result) -> (topics, types)
+
+Foxglove (``ekf-replay --layout``)
+----------------------------------
+layout_json(), pose_topic(states), recording_topics(flight), register_pose_type()
+
+Statistics
+----------
+chi2_ppf(p, dof)   chi-square quantile without importing scipy.stats
 
 Checks against ground truth
 ---------------------------
@@ -36,31 +44,34 @@ events     from DataFrames to IMU arrays, measurement events and the initial sta
 """
 
 from taqs.estimation._api import BACKENDS, run_ekf
-from taqs.estimation._config import EkfConfig
+from taqs.estimation._config import EkfConfig, chi2_ppf
 from taqs.estimation._consistency import (
     accuracy_against_truth, nees_against_truth, truth_on_time_base,
 )
-from taqs.estimation._messages import register_types, result_topics
+from taqs.estimation._foxglove import layout_json, pose_topic, recording_topics, register_pose_type
+from taqs.estimation._messages import result_topics
 from taqs.estimation._result import (
     AccuracySummary, EstimationResult, InnovationTrace, NeesSummary, SensorConsistency,
     StateTrajectory,
 )
 
 __all__ = [
-                                    "BACKENDS",
-                                    "AccuracySummary",
-                                    "EkfConfig",
-                                    "EstimationResult",
-                                    "InnovationTrace",
-                                    "NeesSummary",
-                                    "SensorConsistency",
-                                    "StateTrajectory",
-                                    "accuracy_against_truth",
-                                    "nees_against_truth",
-                                    "register_types",
-                                    "result_topics",
-                                    "run_ekf",
-                                    "truth_on_time_base",
+    "AccuracySummary",
+    "BACKENDS",
+    "EkfConfig",
+    "EstimationResult",
+    "InnovationTrace",
+    "NeesSummary",
+    "SensorConsistency",
+    "StateTrajectory",
+    "accuracy_against_truth",
+    "chi2_ppf",
+    "layout_json",
+    "nees_against_truth",
+    "pose_topic",
+    "recording_topics",
+    "register_pose_type",
+    "result_topics",
+    "run_ekf",
+    "truth_on_time_base",
 ]
-
-register_types()  # taqs_msgs/msg/EkfInnovation, EkfStatus: readable wherever estimation is

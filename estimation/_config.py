@@ -16,7 +16,7 @@ from typing import Any
 import numpy as np
 
 from taqs.flightlog import Flight
-from taqs.flightlog._records import flight_record
+from taqs.flightlog import flight_record
 from taqs.errors import ConfigError
 
 __all__ = ["EkfConfig", "chi2_ppf"]

@@ -10,8 +10,8 @@ from taqs.estimation._models import difference
 from taqs.estimation._result import (
     AccuracySummary, InnovationTrace, NeesSummary, SensorConsistency, StateTrajectory,
 )
-from taqs.estimation._rotation import quat_from_euler_zyx
-from taqs.flightlog._columns import STATE_KINEMATIC_COLUMNS
+from taqs.flightlog import STATE_KINEMATIC_COLUMNS
+from taqs.rotation import quaternion_from_euler_zyx
 
 __all__ = [
     "TruthInterpolant",
@@ -102,12 +102,13 @@ def _errors_of(position_m_W: np.ndarray, velocity_m_s_W: np.ndarray, quaternion_
     d = np.empty((n, 9))
     xe = np.zeros(16)
     xt = np.zeros(16)
+    q_truth = quaternion_from_euler_zyx(truth[:, 6:9])
     for k in range(n):
         xe[0:3] = position_m_W[k]
         xe[3:6] = velocity_m_s_W[k]
         xe[6:10] = quaternion_WB[k]
         xt[0:6] = truth[k, 0:6]
-        xt[6:10] = quat_from_euler_zyx(truth[k, 6], truth[k, 7], truth[k, 8])
+        xt[6:10] = q_truth[k]
         d[k] = difference(xt, xe)[0:9]
     return d
 

@@ -23,8 +23,9 @@ from collections.abc import Mapping
 from importlib import resources
 from typing import Any
 
-import numpy as np
 import pandas as pd
+
+from taqs.rotation import quaternion_from_euler_zyx
 
 __all__ = ["LAYOUT_RESOURCE", "POSE_TYPE", "layout_json", "layout_paths", "pose_topic",
            "recording_topics", "register_pose_type"]
@@ -69,15 +70,11 @@ def pose_topic(states: pd.DataFrame) -> pd.DataFrame:
     states : DataFrame
         ``/state_estimate`` columns ``x_m y_m z_m phi_rad theta_rad psi_rad``, index ``t_s``.
     """
-    phi, theta, psi = (states[c].to_numpy(float) / 2 for c in ("phi_rad", "theta_rad",
-                                                                "psi_rad"))
-    cr, sr, cp, sp, cy, sy = (np.cos(phi), np.sin(phi), np.cos(theta), np.sin(theta),
-                              np.cos(psi), np.sin(psi))
+    q = quaternion_from_euler_zyx(states[["phi_rad", "theta_rad", "psi_rad"]].to_numpy(float))
     return pd.DataFrame({
         "x_m": states["x_m"].to_numpy(float), "y_m": states["y_m"].to_numpy(float),
         "z_m": states["z_m"].to_numpy(float),
-        "qx": cy * cp * sr - sy * sp * cr, "qy": cy * sp * cr + sy * cp * sr,
-        "qz": sy * cp * cr - cy * sp * sr, "qw": cy * cp * cr + sy * sp * sr,
+        "qx": q[:, 1], "qy": q[:, 2], "qz": q[:, 3], "qw": q[:, 0],
     }, index=states.index.copy())
 
 

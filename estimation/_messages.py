@@ -24,17 +24,14 @@ import numpy as np
 import pandas as pd
 
 from taqs.estimation._result import EstimationResult
-from taqs.flightlog._columns import VEHICLE_STATE_COLUMNS
-from taqs.flightlog._toolkit_types import (
-    EKF_INNOVATION, EKF_STATUS, INNOVATION_COLUMNS, STATUS_COLUMNS,
-)
+from taqs.flightlog import VEHICLE_STATE_COLUMNS
+from taqs.flightlog import EKF_INNOVATION, EKF_STATUS, INNOVATION_COLUMNS, STATUS_COLUMNS
 
 __all__ = [
     "INNOVATION_COLUMNS",
     "INNOVATION_TYPE",
     "STATUS_COLUMNS",
     "STATUS_TYPE",
-    "register_types",
     "result_topics",
 ]
 
@@ -42,11 +39,6 @@ INNOVATION_TYPE = EKF_INNOVATION.name
 STATUS_TYPE = EKF_STATUS.name
 
 _VEHICLE_STATE_COLUMNS = list(VEHICLE_STATE_COLUMNS)
-
-
-def register_types() -> None:
-    """Kept for callers: the two types are the toolkit's own, defined (and registered) by
-    :mod:`flightlog.toolkit_types`, which ``read_flight`` always decodes."""
 
 
 def result_topics(result: EstimationResult) -> tuple[dict[str, pd.DataFrame], dict[str, str]]:

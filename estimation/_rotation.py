@@ -22,7 +22,6 @@ __all__ = [
     "euler_zyx_from_quaternions",
     "quat_exp",
     "quat_from_R",
-    "quat_from_euler_zyx",
     "quat_multiply",
     "quat_to_R",
     "skew",
@@ -227,12 +226,6 @@ def R_from_euler_zyx(phi: float, theta: float, psi: float) -> np.ndarray:
     R[2, 1] = ct * sf
     R[2, 2] = ct * cf
     return R
-
-
-@njit(cache=True)
-def quat_from_euler_zyx(phi: float, theta: float, psi: float) -> np.ndarray:
-    """Unit quaternion ``q_WB`` (w, x, y, z) from ZYX Euler angles (rad)."""
-    return quat_from_R(R_from_euler_zyx(phi, theta, psi))
 
 
 @njit(cache=True)

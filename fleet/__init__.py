@@ -6,6 +6,8 @@ Batch
     :class:`BatchResult`, :class:`LogStatus` -- what a batch did.
     :class:`BatchSettings` -- settings hashed into each log's up-to-date key.
     :func:`find_logs` -- the ``.mcap``/``.ulg`` logs named by folders, globs and files.
+    :func:`plan_batch` -- what a batch would do (``taqs batch --plan``);
+    :func:`check_settings` -- the stages' settings checked before any log runs.
 
 Pipeline (the per-log work; :mod:`fleet.pipeline` wires the toolkit's stages)
     :class:`Stage`, :class:`StageContext`, :class:`Parameter`, :class:`Check` -- the stage
@@ -23,10 +25,10 @@ Layout of a results folder and the up-to-date rule: :mod:`fleet.results`; the ba
 :mod:`fleet.executors`; the command: ``taqs batch`` (docs/fleet.md).
 """
 
-from taqs.fleet._batch import BatchResult, LogStatus, run_batch
+from taqs.fleet._batch import BatchResult, LogStatus, plan_batch, run_batch
 from taqs.fleet._discover import LogFile, find_logs
 from taqs.fleet._html import build_fleet_report
-from taqs.fleet._pipeline import default_stages
+from taqs.fleet._pipeline import check_settings, default_stages
 from taqs.fleet._runner import LogOutcome, LogTask, process_log
 from taqs.fleet._settings import BatchSettings, settings_hash
 from taqs.fleet._stage import Check, Parameter, Stage, StageContext
@@ -52,10 +54,12 @@ __all__ = [
     "band_failures",
     "build_fleet_report",
     "build_fleet_table",
+    "check_settings",
     "default_stages",
     "find_logs",
     "parameter_drifts",
     "parameter_jumps",
+    "plan_batch",
     "process_log",
     "run_batch",
     "settings_hash",

@@ -126,6 +126,29 @@ def _table(headers: Sequence[str], rows: Sequence[Sequence[str]], left: int = 1)
     return f'<div class="scroll"><table><tr>{th}</tr>{body}</table></div>'
 
 
+def _trend_plots(ok: pd.DataFrame, vehicles: list[str], params: list[str],
+                 units: dict[str, str], jumps: list[Jump], fail_logs: set[str]) -> list[str]:
+    """The per-vehicle trend figures of the analysed flights ``ok`` (HTML parts)."""
+    parts = []
+    any_plot = False
+    for vehicle in vehicles:
+        g = ok[ok["vehicle"].astype(str) == vehicle]
+        g = g.assign(_k=g["t0_utc"].fillna("~") if "t0_utc" in g.columns else "~")
+        g = g.sort_values(["_k", "log"], kind="stable")
+        plotted = [p for p in TREND_PARAMETERS if p in params] or list(params)[:8]
+        shown = [p for p in plotted if np.isfinite(g[p].astype(float)).any()] if len(g) else []
+        if not shown:
+            continue
+        any_plot = True
+        img = _trend_figure(vehicle, g, shown, units,
+                            [j for j in jumps if j.vehicle == vehicle], fail_logs)
+        parts.append(f"<h3>{_e(vehicle)}</h3><img alt=\"parameter trends of {_e(vehicle)}\" "
+                     f'src="data:image/png;base64,{img}">')
+    if not any_plot:
+        parts.append('<p class="muted">No identified parameters yet.</p>')
+    return parts
+
+
 def build_fleet_report(table: pd.DataFrame, *, k: float = 2.0, title: str = "Fleet report"
                        ) -> str:
     """The fleet report of a fleet table, as one self-contained HTML document.
@@ -211,23 +234,7 @@ def build_fleet_report(table: pd.DataFrame, *, k: float = 2.0, title: str = "Fle
     parts.append('<p class="muted">The headline parameters; every parameter is in the jump and '
                  "drift tests above and in the fleet table below.</p>")
     ok = table[analysed] if n else table
-    fail_logs = set(failed_flights)
-    any_plot = False
-    for vehicle in vehicles:
-        g = ok[ok["vehicle"].astype(str) == vehicle]
-        g = g.assign(_k=g["t0_utc"].fillna("~") if "t0_utc" in g.columns else "~")
-        g = g.sort_values(["_k", "log"], kind="stable")
-        plotted = [p for p in TREND_PARAMETERS if p in params] or list(params)[:8]
-        shown = [p for p in plotted if np.isfinite(g[p].astype(float)).any()] if len(g) else []
-        if not shown:
-            continue
-        any_plot = True
-        img = _trend_figure(vehicle, g, shown, units,
-                            [j for j in jumps if j.vehicle == vehicle], fail_logs)
-        parts.append(f"<h3>{_e(vehicle)}</h3><img alt=\"parameter trends of {_e(vehicle)}\" "
-                     f'src="data:image/png;base64,{img}">')
-    if not any_plot:
-        parts.append('<p class="muted">No identified parameters yet.</p>')
+    parts.extend(_trend_plots(ok, vehicles, params, units, jumps, set(failed_flights)))
 
     parts.append("<h2>Fleet table</h2>")
     shown_cols = [c for c in table.columns if c not in ("log_sha256",)]

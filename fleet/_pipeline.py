@@ -80,7 +80,7 @@ def _finite(x: Any) -> float:
 def stage_read(ctx: StageContext) -> None:
     """Read the MCAP log (or take the imported flight); identity and data quality to the row."""
     from taqs.flightlog import read_flight
-    from taqs.flightlog._records import flight_record, vehicle_record
+    from taqs.flightlog import flight_record, vehicle_record
 
     flight = ctx.artifacts.get("flight")
     if flight is None:

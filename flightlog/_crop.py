@@ -205,6 +205,38 @@ def crop_flight(flight: Flight, start_s: float | None = None, end_s: float | Non
         raise ConfigError(f"crop: start_s and end_s must be finite, not {start_s!r}, {end_s!r}")
     if not hi > lo:
         raise ConfigError(f"crop: end_s ({end_s}) must be after start_s ({start_s})")
+    chosen, stamps = _in_window(flight, lo, hi, topics)
+    if not chosen:
+        raise ConfigError(f"crop: no message between {lo:g} s and {hi:g} s "
+                          f"(the log spans {flight.duration_s:.3f} s)")
+    first_ns = min(int(s.min()) for s in stamps.values())
+    last_ns = max(int(s.max()) for s in stamps.values())
+    out_topics: dict[str, pd.DataFrame] = {}
+    for name, df in chosen.items():
+        new = df.copy()
+        new.index = pd.Index((stamps[name] - first_ns) / 1e9, name="t_s", dtype=np.float64)
+        out_topics[name] = new
+    metadata = _shifted_metadata(flight, first_ns, last_ns)
+    metadata["taqs.crop"] = {
+        "start_s": _fmt(first_ns / 1e9), "end_s": _fmt(last_ns / 1e9),
+        "topics": ",".join(out_topics), "anonymised": "true" if anonymise else "false"}
+    t0 = int(flight.t0_ns) + first_ns
+    if anonymise:
+        t0 = ANON_T0_NS
+        metadata = _anonymised(flight, metadata, out_topics)
+    out = copy.copy(flight)
+    out.topics = out_topics
+    out.t0_ns = t0
+    out.metadata = metadata
+    out.findings = []
+    out.types = {k: v for k, v in flight.types.items() if k in out_topics}
+    out.source = None
+    return out
+
+
+def _in_window(flight: Flight, lo: float, hi: float, topics: Sequence[str] | None
+               ) -> tuple[dict[str, pd.DataFrame], dict[str, np.ndarray]]:
+    """The chosen topics' rows in ``lo <= t_s <= hi`` and their stamps (ns since ``t0_ns``)."""
     names: Iterable[str] = flight.topics if topics is None else topics
     chosen: dict[str, pd.DataFrame] = {}
     stamps: dict[str, np.ndarray] = {}
@@ -222,16 +254,12 @@ def crop_flight(flight: Flight, start_s: float | None = None, end_s: float | Non
             continue
         chosen[name] = df[sel]
         stamps[name] = np.rint(t[sel] * 1e9).astype(np.int64)
-    if not chosen:
-        raise ConfigError(f"crop: no message between {lo:g} s and {hi:g} s "
-                          f"(the log spans {flight.duration_s:.3f} s)")
-    first_ns = min(int(s.min()) for s in stamps.values())
-    last_ns = max(int(s.max()) for s in stamps.values())
-    out_topics: dict[str, pd.DataFrame] = {}
-    for name, df in chosen.items():
-        new = df.copy()
-        new.index = pd.Index((stamps[name] - first_ns) / 1e9, name="t_s", dtype=np.float64)
-        out_topics[name] = new
+    return chosen, stamps
+
+
+def _shifted_metadata(flight: Flight, first_ns: int, last_ns: int) -> dict[str, dict[str, str]]:
+    """A copy of the metadata with its times re-based to ``first_ns`` and crop-dropped keys
+    removed."""
     shift_s = first_ns / 1e9
     metadata = {k: dict(v) for k, v in flight.metadata.items()}
     fl = metadata.get("taqs.flight")
@@ -246,35 +274,29 @@ def crop_flight(flight: Flight, start_s: float | None = None, end_s: float | Non
             fl.pop(key, None)
         if "duration_s" in fl:
             fl["duration_s"] = _fmt((last_ns - first_ns) / 1e9)
-    metadata["taqs.crop"] = {
-        "start_s": _fmt(shift_s), "end_s": _fmt(last_ns / 1e9),
-        "topics": ",".join(out_topics), "anonymised": "true" if anonymise else "false"}
-    t0 = int(flight.t0_ns) + first_ns
-    if anonymise:
-        t0 = ANON_T0_NS
-        metadata = {rec: {k: v for k, v in md.items() if _keep(rec, k)}
-                    for rec, md in metadata.items() if rec in ANON_KEEP}
-        metadata.setdefault("taqs.vehicle", {})["vehicle_id"] = "anonymous"
-        metadata["taqs.crop"]["rule"] = ANONYMISE_RULE
-        for name, df in out_topics.items():
-            cols = _gnss_columns(df)
-            if cols is None:
-                if flight.types.get(name) == "sensor_msgs/msg/NavSatFix":  # never leak a fix
-                    raise ConfigError(f"crop --anonymise: {name}: a NavSatFix topic without "
-                                      "latitude/longitude columns; cannot move it")
-                continue
-            lat_c, lon_c, alt_c = cols
-            alt = df[alt_c].to_numpy(float) if alt_c else np.zeros(len(df))
-            la, lo_, al = shift_gnss(df[lat_c].to_numpy(float), df[lon_c].to_numpy(float), alt)
-            df[lat_c], df[lon_c] = la, lo_
-            if alt_c:
-                df[alt_c] = al
-        metadata = {k: v for k, v in metadata.items() if v}
-    out = copy.copy(flight)
-    out.topics = out_topics
-    out.t0_ns = t0
-    out.metadata = metadata
-    out.findings = []
-    out.types = {k: v for k, v in flight.types.items() if k in out_topics}
-    out.source = None
-    return out
+    return metadata
+
+
+def _anonymised(flight: Flight, metadata: dict[str, dict[str, str]],
+                out_topics: dict[str, pd.DataFrame]) -> dict[str, dict[str, str]]:
+    """:data:`ANONYMISE_RULE`: the metadata scrubbed; GNSS columns of ``out_topics`` moved
+    in place."""
+    metadata = {rec: {k: v for k, v in md.items() if _keep(rec, k)}
+                for rec, md in metadata.items() if rec in ANON_KEEP}
+    metadata.setdefault("taqs.vehicle", {})["vehicle_id"] = "anonymous"
+    metadata["taqs.crop"]["rule"] = ANONYMISE_RULE
+    for name, df in out_topics.items():
+        cols = _gnss_columns(df)
+        if cols is None:
+            if flight.types.get(name) == "sensor_msgs/msg/NavSatFix":  # never leak a fix
+                raise ConfigError(f"crop --anonymise: {name}: a NavSatFix topic without "
+                                  "latitude/longitude columns; cannot move it")
+            continue
+        lat_c, lon_c, alt_c = cols
+        alt = df[alt_c].to_numpy(float) if alt_c else np.zeros(len(df))
+        la, lo_, al = shift_gnss(df[lat_c].to_numpy(float), df[lon_c].to_numpy(float), alt)
+        df[lat_c], df[lon_c] = la, lo_
+        if alt_c:
+            df[alt_c] = al
+    metadata = {k: v for k, v in metadata.items() if v}
+    return metadata

@@ -36,7 +36,6 @@ __all__ = [
     "FrameKind",
     "euler_zyx_from_quaternion",
     "px4_to_taqs",
-    "quaternion_from_euler_zyx",
     "rotation_from_quaternion",
     "wrap_angle",
 ]
@@ -89,26 +88,6 @@ def rotation_from_quaternion(q: ArrayLike) -> NDArray[np.float64]:
         np.stack([2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)], -1),
         np.stack([2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)], -1),
     ], -2)
-
-
-def quaternion_from_euler_zyx(euler_rad: ArrayLike) -> NDArray[np.float64]:
-    """Quaternion ``[w, x, y, z]`` (w >= 0) of ``Rz(psi) Ry(theta) Rx(phi)``.
-
-    Parameters
-    ----------
-    euler_rad : array_like, shape (..., 3)
-        ``(phi, theta, psi)`` in rad.
-    """
-    e = np.asarray(euler_rad, dtype=np.float64)
-    h = 0.5 * e
-    cr, sr = np.cos(h[..., 0]), np.sin(h[..., 0])
-    cp, sp = np.cos(h[..., 1]), np.sin(h[..., 1])
-    cy, sy = np.cos(h[..., 2]), np.sin(h[..., 2])
-    q = np.stack([cr * cp * cy + sr * sp * sy,
-                  sr * cp * cy - cr * sp * sy,
-                  cr * sp * cy + sr * cp * sy,
-                  cr * cp * sy - sr * sp * cy], axis=-1)
-    return _canonical(q)
 
 
 def _per_axis(v: NDArray[np.float64],

@@ -54,9 +54,10 @@ def read_flight(path: str | os.PathLike[str], topics: Iterable[str] | None = Non
         ``progress(bytes_done, bytes_total)``.
     types : mapping of schema name to MessageType, optional
         The message types to decode (default
-        :func:`flightlog.default_message_types`: the profile's, the toolkit's
-        own ``/ekf/*`` types and any registered with :func:`flightlog.register_message_type`,
-        whatever the caller imported). Channels of other types are only counted.
+        :func:`flightlog.default_message_types`: the profile's and the toolkit's own
+        ``/ekf/*`` types, a fixed set whatever the caller imported or registered; pass a
+        type registered with :func:`flightlog.register_message_type` here to decode it).
+        Channels of other types are only counted.
 
     Returns
     -------

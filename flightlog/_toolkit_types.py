@@ -3,14 +3,16 @@
 ``taqs ekf-replay`` writes ``/ekf/status`` (:data:`EKF_STATUS`) and ``/ekf/innovation/<sensor>``
 (:data:`EKF_INNOVATION`). They are defined here, in the reader's layer, so that
 :func:`flightlog.read_flight` decodes them whatever the caller imported:
-:func:`default_message_types` (its default ``types``) is the profile's, these, and whatever
-was added with :func:`flightlog.register_message_type`.
+:func:`default_message_types` (its default ``types``) is the profile's and these, a fixed set.
+A type registered with :func:`flightlog.register_message_type` is written by ``write_flight``;
+``read_flight`` decodes it only when it is passed in ``types=`` (so what a read returns never
+depends on what some module registered earlier in the process).
 """
 
 from __future__ import annotations
 
 from taqs.flightlog._columns import PROFILE_TYPES
-from taqs.flightlog._msgdef import MessageType, register_message_type, registered_types
+from taqs.flightlog._msgdef import MessageType, register_message_type
 
 __all__ = ["EKF_INNOVATION", "EKF_STATUS", "INNOVATION_COLUMNS", "STATUS_COLUMNS",
            "TOOLKIT_TYPES", "default_message_types"]
@@ -54,10 +56,11 @@ TOOLKIT_TYPES: dict[str, MessageType] = {mt.name: mt for mt in (EKF_INNOVATION, 
 
 
 def default_message_types() -> dict[str, MessageType]:
-    """What ``read_flight`` decodes by default: the profile's types, the toolkit's own
-    (:data:`TOOLKIT_TYPES`) and those registered with ``register_message_type``.
+    """What ``read_flight`` decodes by default (a fixed set, a new dict each call): the
+    profile's types and the toolkit's own (:data:`TOOLKIT_TYPES`). Not those registered with
+    ``register_message_type``: pass ``types={**default_message_types(), mt.name: mt}``.
 
     >>> sorted(t for t in default_message_types() if t.startswith("taqs_msgs"))[:2]
     ['taqs_msgs/msg/ControlOutput', 'taqs_msgs/msg/EkfInnovation']
     """
-    return {**registered_types(), **PROFILE_TYPES, **TOOLKIT_TYPES}
+    return {**PROFILE_TYPES, **TOOLKIT_TYPES}

@@ -78,7 +78,7 @@ def judge_claims(flight: Flight, trajectory: Trajectory | None,
     The controller and case come from the ``taqs.flight`` record; a claim for the other
     controller is measured but not judged.
     """
-    from taqs.flightlog._records import flight_record
+    from taqs.flightlog import flight_record
     from taqs.replay import evaluate_claims
     from taqs.replay import References
 

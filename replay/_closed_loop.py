@@ -26,8 +26,8 @@ from taqs.replay._claims import ClaimResult, evaluate_claims
 from taqs.replay._metrics import Comparison, compare_trajectories
 from taqs.replay._model import IdentifiedModel
 from taqs.replay._trajectory import STATE_COLUMNS, References, Trajectory
-from taqs.sim._dynamics import S_POS, S_QUAT, S_RATE, S_THRUST, S_VEL
-from taqs.sim._params import P
+from taqs.sim import S_POS, S_QUAT, S_RATE, S_THRUST, S_VEL
+from taqs.sim import PARAM_INDEX as P
 from taqs.errors import ConfigError
 from taqs.progress import ProgressCallback
 from taqs.rotation import euler_zyx_from_unit_quaternion
@@ -134,13 +134,13 @@ euler_from_quat = euler_zyx_from_unit_quaternion
 
 def initial_plant_state(traj: Trajectory, i: int, thrust_n: np.ndarray) -> np.ndarray:
     """The 17-state of the plant at sample ``i`` of ``traj`` with motor thrusts ``thrust_n``."""
-    from taqs.sim._dynamics import quat_from_euler_zyx
+    from taqs.rotation import quaternion_from_euler_zyx
 
     x = np.zeros(17)
     x[S_POS] = traj.position_m_W[i]
     x[S_VEL] = traj.velocity_m_s_W[i]
     phi, theta, psi = traj.euler_rad[i]
-    x[S_QUAT] = quat_from_euler_zyx(float(phi), float(theta), float(psi))
+    x[S_QUAT] = quaternion_from_euler_zyx([float(phi), float(theta), float(psi)])
     x[S_RATE] = traj.body_rates_rad_s[i]
     x[S_THRUST] = np.clip(np.nan_to_num(thrust_n, nan=0.0), 0.0, None)
     return x
@@ -186,7 +186,7 @@ def replay_closed_loop(recorded: Trajectory, refs: References, model: Identified
     ClosedLoopResult
     """
     from taqs.controller import Setpoint, StateEstimate
-    from taqs.sim._plant import advance
+    from taqs.sim import compiled_advance as advance
 
     config = config or ReplayConfig()
     if recorded.t_s.size < 2:

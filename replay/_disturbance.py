@@ -33,7 +33,7 @@ from taqs.replay._model import IdentifiedModel
 from taqs.replay._noise import GaussMarkov, fit_gauss_markov, realise_gauss_markov
 from taqs.replay._open_loop import motor_history
 from taqs.replay._trajectory import Trajectory, zoh
-from taqs.sim._dynamics import S_POS, S_QUAT, S_RATE, S_THRUST, S_VEL
+from taqs.sim import S_POS, S_QUAT, S_RATE, S_THRUST, S_VEL
 from taqs.errors import ConfigError, MissingTopicError
 
 __all__ = ["Disturbance", "DisturbanceProcess", "equivalent_disturbance",
@@ -118,8 +118,8 @@ def equivalent_disturbance(recorded: Trajectory, t_control_s: np.ndarray,
     -------
     Disturbance
     """
-    from taqs.sim._dynamics import quat_from_euler_zyx
-    from taqs.sim._plant import derivative
+    from taqs.rotation import quaternion_from_euler_zyx
+    from taqs.sim import compiled_derivative as derivative
 
     if np.size(t_control_s) < 2:
         raise MissingTopicError("equivalent_disturbance: /control is missing or empty",
@@ -153,7 +153,7 @@ def equivalent_disturbance(recorded: Trajectory, t_control_s: np.ndarray,
     for k in range(n):
         x[S_POS] = st[k, 0:3]
         x[S_VEL] = st[k, 3:6]
-        x[S_QUAT] = quat_from_euler_zyx(float(st[k, 6]), float(st[k, 7]), float(st[k, 8]))
+        x[S_QUAT] = quaternion_from_euler_zyx([float(st[k, 6]), float(st[k, 7]), float(st[k, 8])])
         x[S_RATE] = st[k, 9:12]
         x[S_THRUST] = motors[k]
         xd = derivative(x, p, cmd[k], wind)

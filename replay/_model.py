@@ -21,7 +21,7 @@ from typing import Any
 
 import numpy as np
 
-from taqs.sim._params import GRAVITY_M_S2, P, VehicleParams, pack_params
+from taqs.sim import GRAVITY_M_S2, PARAM_INDEX as P, VehicleParams, pack_params
 from taqs.sysid import IdentifiedParams, ParamValue, load_params
 from taqs.errors import ConfigError
 

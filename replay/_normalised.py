@@ -37,7 +37,7 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from taqs.flightlog._records import vehicle_record
+from taqs.flightlog import vehicle_record
 from taqs.replay._model import ParamsLike, as_identified_params, param_value
 from taqs.sim import GRAVITY_M_S2
 from taqs.errors import ConfigError

@@ -23,7 +23,7 @@ from taqs.replay._closed_loop import euler_from_quat, initial_plant_state
 from taqs.replay._metrics import Comparison, compare_trajectories
 from taqs.replay._model import IdentifiedModel
 from taqs.replay._trajectory import Trajectory, zoh
-from taqs.sim._dynamics import S_QUAT, S_RATE
+from taqs.sim import S_QUAT, S_RATE
 from taqs.errors import ConfigError, MissingTopicError
 from taqs.progress import ProgressCallback
 
@@ -144,7 +144,7 @@ def replay_open_loop(recorded: Trajectory, t_control_s: np.ndarray, thrust_cmd_n
     horizon_s : float
         Length of each open-loop window, s.
     """
-    from taqs.sim._plant import advance
+    from taqs.sim import compiled_advance as advance
 
     if not (math.isfinite(horizon_s) and horizon_s > 0):
         raise ConfigError(f"replay_open_loop: horizon_s must be positive, not {horizon_s!r}")

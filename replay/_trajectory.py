@@ -13,7 +13,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import pandas as pd
 
-from taqs.flightlog._columns import STATE_KINEMATIC_COLUMNS
+from taqs.flightlog import STATE_KINEMATIC_COLUMNS
 from taqs.flightlog import Flight
 from taqs.errors import MissingTopicError, ProfileError
 

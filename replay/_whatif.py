@@ -72,7 +72,7 @@ def pd_pole_placement(b: np.ndarray, poles: np.ndarray) -> tuple[np.ndarray, np.
     kp : ndarray, shape (3,)  N/rad
     kd : ndarray, shape (3,)  N s/rad
     """
-    from taqs.controller._analysis import place_attitude_gains  # python-control's acker
+    from taqs.controller import place_attitude_gains  # python-control's acker
 
     b = np.asarray(b, float)
     if np.any(b <= 0):

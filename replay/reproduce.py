@@ -111,8 +111,8 @@ def measure(gains, label: str, seeds: list[int], progress=None) -> list[Figure]:
 def loop_rows(gains, label: str) -> list[tuple[str, str, bool, float, float]]:
     """The sampled loops of ``controller.loops`` on the TRUE plant: (gains, loop, stable,
     max |z|, min damping)."""
-    from taqs.controller._loops import PlantModel, attitude_loop, height_loop, horizontal_loop
-    from taqs.sim._flights import nominal_vehicle
+    from taqs.controller import PlantModel, attitude_loop, height_loop, horizontal_loop
+    from taqs.sim import nominal_vehicle
     from taqs.sim import VehicleParams
 
     v = VehicleParams()
@@ -134,8 +134,8 @@ def sweep(base, seeds: list[int], progress=None) -> list[tuple[str, str, str, st
     ``kzd`` with ``kzp = 6`` and ``kzp`` with ``kzd = 5`` against the take-off and landing
     height; ``kxp = kyp`` (height fixed) against the hover and square horizontal figures.
     """
-    from taqs.controller._loops import PlantModel, height_loop, horizontal_loop
-    from taqs.sim._flights import nominal_vehicle, simulate
+    from taqs.controller import PlantModel, height_loop, horizontal_loop
+    from taqs.sim import nominal_vehicle, simulate
     from taqs.sim import VehicleParams
 
     v = VehicleParams()

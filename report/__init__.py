@@ -3,6 +3,7 @@
 Running what is missing
     :func:`prepare_inputs` (EKF, identification, replay) -> :class:`ReportInputs`
     :func:`ekf_view` (an ``estimation.EstimationResult`` as the report's :class:`EkfView`)
+    :func:`best_trajectory` (the states the report judges, by the pipeline's one rule)
 Rendering and writing
     :func:`build_report` -> :class:`Report` (``html``, ``summary``); :func:`write_report` (atomic)
 summary.json (schema ``docs/summary-schema.md``)
@@ -18,16 +19,18 @@ HTML: :mod:`report.html` (inline CSS, no script, nothing fetched).
 from taqs.report._build import Report, build_report, write_report
 from taqs.report._inputs import EkfView, LogInfo, ReportInputs, SensorConsistency
 from taqs.report._pipeline import ekf_view, prepare_inputs
+from taqs.report._sec_flight import best_trajectory
 from taqs.report._summary import SCHEMA_NAME, SCHEMA_VERSION, dumps, json_safe, validate_summary
 
 __all__ = [
-    "SCHEMA_NAME",
-    "SCHEMA_VERSION",
     "EkfView",
     "LogInfo",
     "Report",
     "ReportInputs",
+    "SCHEMA_NAME",
+    "SCHEMA_VERSION",
     "SensorConsistency",
+    "best_trajectory",
     "build_report",
     "dumps",
     "ekf_view",

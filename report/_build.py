@@ -6,8 +6,8 @@ import os
 from dataclasses import dataclass
 from typing import Any
 
-from taqs.flightlog._records import flight_record
-from taqs.flightlog._atomic import atomic_outputs
+from taqs.flightlog import flight_record
+from taqs.flightlog import atomic_outputs
 from taqs.report._html import Section, render_document
 from taqs.report._inputs import ReportInputs
 from taqs.report._sec_ekf import ekf_section

@@ -9,7 +9,7 @@ import numpy as np
 
 from taqs.flightlog import Flight
 from taqs.pipeline import ekf_verdict
-from taqs.estimation._config import chi2_ppf
+from taqs.estimation import chi2_ppf
 from taqs.replay import Comparison, compare_trajectories
 from taqs.replay import STATE_COLUMNS, Trajectory
 from taqs.report._html import Raw, Section, badge, figure, fmt, table

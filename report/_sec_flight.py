@@ -8,7 +8,7 @@ from typing import Any
 import numpy as np
 
 from taqs.flightlog import Flight
-from taqs.flightlog._records import flight_record
+from taqs.flightlog import flight_record
 from taqs.pipeline import choose_state_source, ekf_observes_position, state_trajectory
 from taqs.replay import References, Trajectory
 from taqs.report._html import Raw, Section, badge, cards, esc, figure, fmt, kv_table, table

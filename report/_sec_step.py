@@ -32,7 +32,7 @@ def _response_s(flight: Any) -> float:
 
 def _predicted(inp: ReportInputs, response_s: float) -> tuple[dict[str, Any], str]:
     from taqs.controller import ControllerGains, NominalVehicle
-    from taqs.sysid._step_response import model_step_responses, params_plant
+    from taqs.sysid import model_step_responses, params_plant
     from taqs.errors import ConfigError
 
     md = getattr(inp.flight, "metadata", None) or {}
@@ -60,7 +60,7 @@ def _num(x: float | None) -> float | None:
 
 def step_summary(inp: ReportInputs) -> tuple[dict[str, Any], dict[str, Any], dict[str, Any]]:
     """(summary block, measured responses, predicted responses) for ``inp``."""
-    from taqs.sysid._step_response import flight_step_responses
+    from taqs.sysid import flight_step_responses
 
     response_s = _response_s(inp.flight)
     measured = flight_step_responses(inp.flight, response_s=response_s)

@@ -144,52 +144,10 @@ def sysid_section(inp: ReportInputs, summary: dict[str, Any]) -> Section:
                     + (f", {fmt(dur)} s in all" if dur else "") + ".</p>"))
     fit = params.get("fit")
     if fit:
-        rows_fit = _fit_rows(fit)
-        if rows_fit:
-            sec.add(Raw("<h3>Fit and held-out validation (as identified)</h3>"),
-                    table(["channel", "method", "signal", "VAF train (%)", "VAF validation (%)",
-                           "Theil U train", "Theil U validation", "NRMSE validation",
-                           "samples train / validation"], rows_fit,
-                          numeric=(3, 4, 5, 6, 7)))
-        flat = flatten_numbers(fit)
-        sec.add(Raw("<details><summary>Every fit figure of PARAMS.json</summary>"),
-                table(["figure", "value"], [(k, fmt(v) if isinstance(v, float) else v)
-                                            for k, v in flat], numeric=(1,)),
-                Raw("</details>"))
+        _add_fit(sec, fit)
     ol = getattr(inp.replay, "open_loop", None) if inp.replay is not None else None
     if ol is not None and ol.success:
-        comp = display_dict(ol.comparison)
-        vaf = {display_name(k): v for k, v in ol.vaf_percent.items()}
-        check = {"horizon_s": ol.horizon_s, "windows": ol.n_windows, "vaf_percent": vaf,
-                 "comparison": comp}
-        out["model_check"] = check
-        names = ("p", "q", "r")
-        rows2 = []
-        for j, (name, ch) in enumerate(comp["channels"].items()):
-            rows2.append((names[j], fmt(ch["rms"]), fmt(ch["p95_abs"]), fmt(ch["max_abs"]),
-                          fmt(vaf[name])))
-        sec.add(Raw(f"<h3>Model check: recorded inputs through the identified model</h3>"
-                    f"<p>{ol.n_windows} airborne windows of {fmt(ol.horizon_s)} s, each started "
-                    "from the recorded state and run open loop.</p>"),
-                table(["rate", "RMS (deg/s)", "95th pct (deg/s)", "max (deg/s)", "VAF (%)"],
-                      rows2, numeric=(1, 2, 3, 4)))
-        panels = []
-        for j, n in enumerate(names):
-            panels.append((f"{n} (deg/s)", [
-                Series(ol.t_s, np.rad2deg(ol.recorded_rad_s[:, j]), "recorded"),
-                Series(ol.t_s, np.rad2deg(ol.predicted_rad_s[:, j]), "model, open loop", "-",
-                       alpha=0.85)]))
-        sec.add(figure(time_plot(panels), "Body rates: recorded (EKF) against the identified "
-                       "model driven by the recorded /control thrusts, re-started each window."))
-        res = [(f"residual {n} (deg/s)", [Series(ol.t_s, np.rad2deg(
-            ol.predicted_rad_s[:, j] - ol.recorded_rad_s[:, j]), "", ".")])
-            for j, n in enumerate(names)]
-        sec.add(figure(time_plot(res, height_in=1.3), "Residuals (model minus recorded)."))
-        sec.add(figure(scatter_plot([(n, np.rad2deg(ol.recorded_rad_s[:, j]),
-                                      np.rad2deg(ol.predicted_rad_s[:, j]))
-                                     for j, n in enumerate(names)],
-                                    xlabel="recorded (deg/s)", ylabel="model (deg/s)"),
-                       "Model against recording; the line is a perfect fit."))
+        out["model_check"] = _add_model_check(sec, ol)
     elif inp.replay is not None:
         err = getattr(inp.replay, "errors", {}).get("open_loop")
         msg = err or (ol.message if ol is not None else "the open-loop check did not run")
@@ -198,3 +156,56 @@ def sysid_section(inp: ReportInputs, summary: dict[str, Any]) -> Section:
         sec.message = f"no model check: {msg}"
         out["status"] = "partial"
     return sec
+
+
+def _add_fit(sec: Section, fit: Any) -> None:
+    """The fit and held-out validation table, and every fit figure of PARAMS.json."""
+    rows_fit = _fit_rows(fit)
+    if rows_fit:
+        sec.add(Raw("<h3>Fit and held-out validation (as identified)</h3>"),
+                table(["channel", "method", "signal", "VAF train (%)", "VAF validation (%)",
+                       "Theil U train", "Theil U validation", "NRMSE validation",
+                       "samples train / validation"], rows_fit,
+                      numeric=(3, 4, 5, 6, 7)))
+    flat = flatten_numbers(fit)
+    sec.add(Raw("<details><summary>Every fit figure of PARAMS.json</summary>"),
+            table(["figure", "value"], [(k, fmt(v) if isinstance(v, float) else v)
+                                        for k, v in flat], numeric=(1,)),
+            Raw("</details>"))
+
+
+def _add_model_check(sec: Section, ol: Any) -> dict[str, Any]:
+    """The open-loop model check (recorded inputs through the identified model): its table
+    and plots; returns its summary.json block."""
+    comp = display_dict(ol.comparison)
+    vaf = {display_name(k): v for k, v in ol.vaf_percent.items()}
+    check = {"horizon_s": ol.horizon_s, "windows": ol.n_windows, "vaf_percent": vaf,
+             "comparison": comp}
+    names = ("p", "q", "r")
+    rows2 = []
+    for j, (name, ch) in enumerate(comp["channels"].items()):
+        rows2.append((names[j], fmt(ch["rms"]), fmt(ch["p95_abs"]), fmt(ch["max_abs"]),
+                      fmt(vaf[name])))
+    sec.add(Raw(f"<h3>Model check: recorded inputs through the identified model</h3>"
+                f"<p>{ol.n_windows} airborne windows of {fmt(ol.horizon_s)} s, each started "
+                "from the recorded state and run open loop.</p>"),
+            table(["rate", "RMS (deg/s)", "95th pct (deg/s)", "max (deg/s)", "VAF (%)"],
+                  rows2, numeric=(1, 2, 3, 4)))
+    panels = []
+    for j, n in enumerate(names):
+        panels.append((f"{n} (deg/s)", [
+            Series(ol.t_s, np.rad2deg(ol.recorded_rad_s[:, j]), "recorded"),
+            Series(ol.t_s, np.rad2deg(ol.predicted_rad_s[:, j]), "model, open loop", "-",
+                   alpha=0.85)]))
+    sec.add(figure(time_plot(panels), "Body rates: recorded (EKF) against the identified "
+                   "model driven by the recorded /control thrusts, re-started each window."))
+    res = [(f"residual {n} (deg/s)", [Series(ol.t_s, np.rad2deg(
+        ol.predicted_rad_s[:, j] - ol.recorded_rad_s[:, j]), "", ".")])
+        for j, n in enumerate(names)]
+    sec.add(figure(time_plot(res, height_in=1.3), "Residuals (model minus recorded)."))
+    sec.add(figure(scatter_plot([(n, np.rad2deg(ol.recorded_rad_s[:, j]),
+                                  np.rad2deg(ol.predicted_rad_s[:, j]))
+                                 for j, n in enumerate(names)],
+                                xlabel="recorded (deg/s)", ylabel="model (deg/s)"),
+                   "Model against recording; the line is a perfect fit."))
+    return check

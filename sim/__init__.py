@@ -15,6 +15,13 @@ Truth (``sim.params``)
 Plant
     sim.dynamics               numpy reference: plant_derivative, rk4_step, rest_state, ...
     sim.plant                  the same model compiled (numba): derivative, rk4, advance
+    S_POS S_VEL S_QUAT S_RATE S_THRUST   the plant state's layout (slices of the 17-vector)
+    pack_params(vehicle), PARAM_INDEX    the flat parameter vector the compiled plant takes
+    compiled_advance, compiled_derivative   sim.plant's advance, derivative (for replay)
+    nominal_vehicle()          the controller's nominal vehicle of the sample flights
+
+Files
+    write_simulation(result, path), truth_path(log_path)   a flight and its truth JSON
 
 Sensors, estimator, references, excitation
     sim.sensors                imu/mag/sonar/flow formulas, draw_noise (all randomness)
@@ -27,22 +34,40 @@ Regenerate the sample flights: ``python -m taqs.sim.make_samples``; the paper's 
 ``python -m taqs.replay.reproduce`` (writes docs/reproduce-paper.md).
 """
 
-from taqs.sim._flights import CASES, SAMPLE_GAINS, FlightSpec, SimResult, flight_spec, simulate
-from taqs.sim._params import (
-    GRAVITY_M_S2, WORLDS, SensorParams, VehicleParams, WindParams, WorldParams,
+from taqs.sim._dynamics import S_POS, S_QUAT, S_RATE, S_THRUST, S_VEL
+from taqs.sim._files import truth_path, write_simulation
+from taqs.sim._flights import (
+    CASES, SAMPLE_GAINS, FlightSpec, SimResult, flight_spec, nominal_vehicle, simulate,
 )
+from taqs.sim._params import (
+    GRAVITY_M_S2, WORLDS, SensorParams, VehicleParams, WindParams, WorldParams, pack_params,
+)
+from taqs.sim._params import P as PARAM_INDEX
+from taqs.sim._plant import advance as compiled_advance, derivative as compiled_derivative
 
 __all__ = [
     "CASES",
-    "GRAVITY_M_S2",
-    "SAMPLE_GAINS",
-    "WORLDS",
     "FlightSpec",
+    "GRAVITY_M_S2",
+    "PARAM_INDEX",
+    "SAMPLE_GAINS",
+    "S_POS",
+    "S_QUAT",
+    "S_RATE",
+    "S_THRUST",
+    "S_VEL",
     "SensorParams",
     "SimResult",
     "VehicleParams",
+    "WORLDS",
     "WindParams",
     "WorldParams",
+    "compiled_advance",
+    "compiled_derivative",
     "flight_spec",
+    "nominal_vehicle",
+    "pack_params",
     "simulate",
+    "truth_path",
+    "write_simulation",
 ]

@@ -47,7 +47,6 @@ __all__ = [
     "ground_effect_factor",
     "numpy_advance",
     "plant_derivative",
-    "quat_from_euler_zyx",
     "rest_state",
     "rk4_step",
 ]
@@ -67,15 +66,6 @@ def R_from_quat(q: np.ndarray) -> np.ndarray:
         [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
         [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
     ])
-
-
-def quat_from_euler_zyx(phi: float, theta: float, psi: float) -> np.ndarray:
-    """q_WB (w, x, y, z) of ZYX Euler angles (rad): R = Rz(psi) Ry(theta) Rx(phi)."""
-    cr, sr = np.cos(phi / 2), np.sin(phi / 2)
-    cp, sp = np.cos(theta / 2), np.sin(theta / 2)
-    cy, sy = np.cos(psi / 2), np.sin(psi / 2)
-    return np.array([cy * cp * cr + sy * sp * sr, cy * cp * sr - sy * sp * cr,
-                     cy * sp * cr + sy * cp * sr, sy * cp * cr - cy * sp * sr])
 
 
 def euler_zyx_from_R(R: np.ndarray) -> np.ndarray:

@@ -27,7 +27,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from taqs.controller import ControllerGains, PositionGains
-from taqs.flightlog._records import vehicle_record
+from taqs.flightlog import vehicle_record
 from taqs.sim._closed_loop import LoopConfig, LoopLog, run_closed_loop
 from taqs.sim._estimator import EstimatorGains
 from taqs.sim._excitation import ExcitationPlan

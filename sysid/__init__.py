@@ -35,6 +35,9 @@ Numerics
 Excitation design (``sysid.plan``)
     design_multisine(duration_s, amplitudes_n)           orthogonal Schroeder multisines
     plan_table(target_rel)                               sized for a precision, rotor limits
+
+Step responses (``sysid.step_response``)
+    flight_step_responses(flight), model_step_responses(params, ...), params_plant(params)
 """
 
 from ._actuator import actuator_response
@@ -45,8 +48,10 @@ from ._config import IdentificationConfig, VehicleConstants
 from ._data import ChannelData, channel_data_from_arrays, channel_data_from_flight
 from ._identify import identify, split_train_validation
 from ._params_file import SCHEMA, IdentifiedParams, ParamValue, load_params, params_to_dict
+from ._plan import plan_table
 from ._result import ChannelFit, IdentificationResult, IdentificationWarning, ParameterEstimate
 from ._segments import Segment, select_segments
+from ._step_response import flight_step_responses, model_step_responses, params_plant
 from ._synthetic import SyntheticTruth, synthetic_flight
 from ._translational import fit_drag, fit_height
 from ._uncertainty import correlation_from_cov, hac_covariance, naive_covariance
@@ -61,4 +66,6 @@ __all__ = [
     "fit_output_error", "hac_covariance", "identify", "load_params", "naive_covariance",
     "nrmse", "params_to_dict", "select_segments", "split_train_validation", "synthetic_flight",
     "theil_u", "vaf_pct",
+    # excitation design, step responses
+    "flight_step_responses", "model_step_responses", "params_plant", "plan_table",
 ]

@@ -6,7 +6,7 @@ import math
 from collections.abc import Mapping
 from dataclasses import dataclass
 
-from taqs.flightlog._records import vehicle_record
+from taqs.flightlog import vehicle_record
 from taqs.errors import ConfigError
 
 __all__ = ["IdentificationConfig", "VehicleConstants"]

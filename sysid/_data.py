@@ -16,9 +16,9 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from taqs.flightlog._columns import STATE_KINEMATIC_COLUMNS
+from taqs.flightlog import STATE_KINEMATIC_COLUMNS
 from taqs.flightlog import Flight
-from taqs.flightlog._records import vehicle_record
+from taqs.flightlog import vehicle_record
 from taqs.errors import MissingTopicError, NotIdentifiableError, ProfileError
 
 from ._filters import lowpass

@@ -31,7 +31,7 @@ import numpy as np
 from taqs.errors import ConfigError
 
 __all__ = ["AXES", "StepMetrics", "StepResponse", "deconvolve_step", "flight_step_responses",
-           "model_step_responses", "step_metrics"]
+           "model_step_responses", "params_plant", "step_metrics"]
 
 #: the three attitude axes: name, /control setpoint column, /state_estimate column
 AXES = (("roll", "phi_d_rad", "phi_rad"), ("pitch", "theta_d_rad", "theta_rad"),
@@ -323,7 +323,7 @@ def model_step_responses(gains: Any, vehicle: Any, b: tuple[float, float, float]
     compensator) with ``gains`` (``controller.ControllerGains``) and ``vehicle``
     (``controller.NominalVehicle``, the controller's nominal ``b^N``).
     """
-    from taqs.controller._loops import PlantModel, attitude_step
+    from taqs.controller import PlantModel, attitude_step
 
     plant = PlantModel(b=b, motor_time_constant_s=max(0.0, float(tau_m_s)),
                        delay_s=max(0.0, float(delay_s)))

@@ -110,6 +110,130 @@ def test_no_package_cycle() -> None:
             visit(n, [])
 
 
+def private_imports() -> list[str]:
+    """'file:line: module' of every import of another package's private module (``_name``).
+
+    A package may use its own private modules; another package -- and the CLI -- only the
+    public names of its ``__init__.__all__`` (``from taqs.sim import VehicleParams``). Read
+    with :mod:`ast`, imports inside functions included; ``from taqs.x import _y`` counts too.
+    Tests are not checked: they test internals and may reach private modules (they prefer
+    public names where a public one exists); benchmarks likewise.
+    """
+    out = []
+    for folder in _folders():
+        own = INSTALLED[folder]
+        for f in sorted((ROOT / folder).glob("*.py")):
+            tree = ast.parse(f.read_text(encoding="utf-8"))
+            for node in ast.walk(tree):
+                if isinstance(node, ast.Import):
+                    mods = [a.name for a in node.names]
+                elif isinstance(node, ast.ImportFrom) and node.level == 0 and node.module:
+                    mods = [node.module] + [f"{node.module}.{a.name}" for a in node.names]
+                else:
+                    continue
+                for m in mods:
+                    parts = m.split(".")
+                    if parts[0] != "taqs":
+                        continue
+                    n = 2 if len(parts) > 1 and parts[1] in INSTALLED and parts[1] != "core" else 1
+                    package, rest = ".".join(parts[:n]), parts[n:]
+                    if package != own and any(p.startswith("_") and not p.startswith("__")
+                                              for p in rest):
+                        out.append(f"{folder}/{f.name}:{node.lineno}: {m}")
+    return out
+
+
+def test_no_import_of_another_packages_private_module() -> None:
+    bad = private_imports()
+    assert not bad, ("imports of another package's private module (use its public names, "
+                     "export them from its __init__.__all__): " + "; ".join(bad))
+
+
+#: the most lines of logic (non-blank, non-comment, non-docstring; a nested function's lines
+#: count in its parent) a function of the installed package may have
+MAX_LOGIC_LINES = 80
+#: Compiled kernels (decorated with numba's ``njit``) are exempt up to this many: they are
+#: written as straight-line scalar code on purpose (one loop body numba compiles without
+#: calls, allocations or tuple returns in the hot path; the readable twins live beside them,
+#: see docs/architecture.md), and splitting them would cost speed and risk their results.
+MAX_KERNEL_LOGIC_LINES = 160
+#: (file, function) over MAX_LOGIC_LINES today, in other helpers' lanes of this round.
+#: This list may only shrink: a new long function fails the test, and so does an entry that is
+#: no longer long (delete it), so the list cannot go stale. The lead empties it after merging.
+KNOWN_LONG = {
+    ("estimation/_api.py", "run_ekf"),
+    ("estimation/_events.py", "build_events"),
+    ("fleet/_runner.py", "process_log"),
+    ("flightlog/_jsonfast.py", "_template"),
+    ("flightlog/_jsonfast.py", "decode_fixed_layout"),
+    ("flightlog/_mcap_write.py", "write_mcap"),
+    ("flightlog/_ulog.py", "import_ulog"),
+    ("replay/_closed_loop.py", "replay_closed_loop"),
+    ("replay/_model.py", "identified_model"),
+    ("replay/_suite.py", "replay_flight"),
+    ("replay/reproduce.py", "render"),
+    ("report/_sec_ekf.py", "ekf_section"),
+    ("report/_sec_flight.py", "flight_section"),
+    ("report/_sec_replay.py", "replay_section"),
+    ("sim/_closed_loop.py", "run_closed_loop"),
+    ("sysid/_attitude.py", "_fit"),
+    ("sysid/_data.py", "channel_data_from_flight"),
+    ("sysid/_identify.py", "_identify"),
+}
+
+
+def logic_lines(node: ast.FunctionDef | ast.AsyncFunctionDef, lines: list[str]) -> int:
+    """Lines of ``node`` that are not blank, not a comment and not its docstring."""
+    doc: set[int] = set()
+    first = node.body[0] if node.body else None
+    if (isinstance(first, ast.Expr) and isinstance(first.value, ast.Constant)
+            and isinstance(first.value.value, str)):
+        doc = set(range(first.lineno, (first.end_lineno or first.lineno) + 1))
+    return sum(1 for i in range(node.lineno, (node.end_lineno or node.lineno) + 1)
+               if i not in doc and lines[i - 1].strip()
+               and not lines[i - 1].strip().startswith("#"))
+
+
+def _is_kernel(node: ast.FunctionDef | ast.AsyncFunctionDef) -> bool:
+    """Decorated with ``njit`` / ``numba.njit`` (called with options or not)."""
+    for d in node.decorator_list:
+        target = d.func if isinstance(d, ast.Call) else d
+        name = target.attr if isinstance(target, ast.Attribute) else getattr(target, "id", "")
+        if name == "njit":
+            return True
+    return False
+
+
+def long_functions() -> dict[tuple[str, str], int]:
+    """(file, function) -> lines of logic, for every function over its limit."""
+    out = {}
+    for folder in _folders():
+        for f in sorted((ROOT / folder).glob("*.py")):
+            text = f.read_text(encoding="utf-8")
+            lines = text.splitlines()
+            for node in ast.walk(ast.parse(text)):
+                if isinstance(node, ast.FunctionDef | ast.AsyncFunctionDef):
+                    n = logic_lines(node, lines)
+                    limit = MAX_KERNEL_LOGIC_LINES if _is_kernel(node) else MAX_LOGIC_LINES
+                    if n > limit:
+                        out[(f"{folder}/{f.name}", node.name)] = n
+    return out
+
+
+def test_no_function_over_80_lines_of_logic() -> None:
+    long = long_functions()
+    new = {f"{f}::{fn}": n for (f, fn), n in long.items() if (f, fn) not in KNOWN_LONG}
+    assert not new, f"functions over {MAX_LOGIC_LINES} lines of logic (split them): {new}"
+    stale = sorted(f"{f}::{fn}" for f, fn in KNOWN_LONG if (f, fn) not in long)
+    assert not stale, f"no longer long, delete from KNOWN_LONG: {stale}"
+
+
+def test_logic_lines_counts_what_it_says() -> None:
+    src = 'def f(x):\n    """Doc\n    string."""\n    # a comment\n\n    y = x\n    return y\n'
+    node = ast.parse(src).body[0]
+    assert isinstance(node, ast.FunctionDef) and logic_lines(node, src.splitlines()) == 3
+
+
 def test_modules_are_private_behind_the_package() -> None:
     """Every module of a stage is `_name.py`, except runnable scripts (`python -m taqs.sim.x`)."""
     public = []

@@ -13,6 +13,7 @@ import pytest
 
 from taqs.estimation import _models as md
 from taqs.estimation import _rotation as rot
+from taqs.rotation import quaternion_from_euler_zyx
 
 STEP = 1e-6
 TOL = 1e-6
@@ -23,7 +24,7 @@ def _random_state(rng: np.random.Generator) -> np.ndarray:
     x[0:2] = rng.normal(0, 1, 2)
     x[2] = rng.uniform(0.3, 2.0)                     # height above ground
     x[3:6] = rng.normal(0, 0.5, 3)
-    x[6:10] = rot.quat_from_euler_zyx(*rng.normal(0, [0.3, 0.3, 2.0]))
+    x[6:10] = quaternion_from_euler_zyx(rng.normal(0, [0.3, 0.3, 2.0]))
     x[10:13] = rng.normal(0, 0.02, 3)
     x[13:16] = rng.normal(0, 0.1, 3)
     return x
@@ -97,7 +98,7 @@ def test_drag_model_opposes_the_body_velocity() -> None:
     # yaw 90 deg, level, flying +y in W at 2 m/s: v_B = (2, 0, 0), f_xy = (-2 k, 0) + b_a,xy
     x = np.zeros(md.NX)
     x[4] = 2.0
-    x[6:10] = rot.quat_from_euler_zyx(0.0, 0.0, np.radians(90))
+    x[6:10] = quaternion_from_euler_zyx([0.0, 0.0, np.radians(90)])
     x[13:16] = [0.01, -0.02, 0.3]
     h, _ = md.h_drag(x, 0.25)
     np.testing.assert_allclose(h, [-0.5 + 0.01, -0.02], atol=1e-12)  # exact up to round-off
@@ -108,7 +109,7 @@ def test_flow_model_is_the_profile_formula() -> None:
     x = np.zeros(md.NX)
     x[2] = 0.5
     x[3:6] = [0.2, -0.1, 0.0]
-    x[6:10] = rot.quat_from_euler_zyx(0.0, 0.0, np.radians(30))
+    x[6:10] = quaternion_from_euler_zyx([0.0, 0.0, np.radians(30)])
     gm = np.array([0.1, -0.2, 0.3])
     vB = rot.R_from_euler_zyx(0.0, 0.0, np.radians(30)).T @ x[3:6]
     h, _ = md.h_flow(x, gm)
@@ -118,7 +119,7 @@ def test_flow_model_is_the_profile_formula() -> None:
 def test_sonar_is_tilt_corrected() -> None:
     x = np.zeros(md.NX)
     x[2] = 0.5
-    x[6:10] = rot.quat_from_euler_zyx(0.2, -0.1, 1.0)
+    x[6:10] = quaternion_from_euler_zyx([0.2, -0.1, 1.0])
     h, _ = md.h_sonar(x)
     assert h[0] == pytest.approx(0.5 / (np.cos(0.2) * np.cos(-0.1)), abs=1e-14)
 
@@ -140,7 +141,7 @@ def test_rotation_round_trips(seed: int) -> None:
     np.testing.assert_allclose(rot.so3_log(R), phi, atol=1e-12)
     np.testing.assert_allclose(rot.quat_to_R(rot.quat_exp(phi)), R, atol=1e-14)
     e = np.array([rng.uniform(-1, 1), rng.uniform(-1.2, 1.2), rng.uniform(-3, 3)])
-    np.testing.assert_allclose(rot.euler_zyx_from_quat(rot.quat_from_euler_zyx(*e)), e,
+    np.testing.assert_allclose(rot.euler_zyx_from_quat(quaternion_from_euler_zyx(e)), e,
                                atol=1e-12)
     # right Jacobian: Exp(phi + d) = Exp(phi) Exp(Jr d) to second order in d
     d = rng.normal(0, 1e-5, 3)
@@ -151,7 +152,7 @@ def test_rotation_round_trips(seed: int) -> None:
 
 def test_vectorised_euler_matches_scalar() -> None:
     rng = np.random.default_rng(9)
-    q = np.array([rot.quat_from_euler_zyx(*rng.normal(0, [0.5, 0.5, 2.0])) for _ in range(20)])
+    q = np.array([quaternion_from_euler_zyx(rng.normal(0, [0.5, 0.5, 2.0])) for _ in range(20)])
     want = np.array([rot.euler_zyx_from_quat(qk) for qk in q])
     np.testing.assert_allclose(rot.euler_zyx_from_quaternions(q), want, atol=1e-14)
 
@@ -181,7 +182,7 @@ def test_tilt_compensated_heading_recovers_yaw(seed: int) -> None:
     m_W = 5e-5 * np.array([np.cos(incl) * np.cos(decl), np.cos(incl) * np.sin(decl), -np.sin(incl)])
     phi, theta, psi = rng.normal(0, 0.3), rng.normal(0, 0.3), rng.uniform(-np.pi, np.pi)
     x = np.zeros(md.NX)
-    x[6:10] = rot.quat_from_euler_zyx(phi, theta, psi)
+    x[6:10] = quaternion_from_euler_zyx([phi, theta, psi])
     m_B = rot.R_from_euler_zyx(phi, theta, psi).T @ m_W
     psi_m, horiz = md.heading_from_mag(x, m_B, decl)
     assert md.wrap_angle(psi_m - psi) == pytest.approx(0.0, abs=1e-12)

@@ -12,8 +12,8 @@ import pytest
 from taqs.estimation import EkfConfig
 from taqs.estimation import _fastmath_kernels as fk
 from taqs.estimation import _models as md
-from taqs.estimation import _rotation as rot
 from taqs.estimation._kernels import _blocks, _fill_process_noise, pack_params
+from taqs.rotation import quaternion_from_euler_zyx
 
 
 def _spd(rng: np.random.Generator, n: int) -> np.ndarray:
@@ -25,7 +25,7 @@ def _spd(rng: np.random.Generator, n: int) -> np.ndarray:
 def test_predict_covariance_equals_dense_F_P_Ft(seed: int) -> None:
     rng = np.random.default_rng(seed)
     x = np.zeros(md.NX)
-    x[6:10] = rot.quat_from_euler_zyx(*rng.normal(0, 0.5, 3))
+    x[6:10] = quaternion_from_euler_zyx(rng.normal(0, 0.5, 3))
     x[10:16] = rng.normal(0, 0.05, 6)
     gm, am, dt = rng.normal(0, 1, 3), rng.normal([0, 0, 9.8], 1, 3), 0.01
     P = _spd(rng, 15)

@@ -133,7 +133,10 @@ def test_registered_type_round_trip(tmp_path: Path, encoding: str) -> None:
     f.types["/ekf/innovation"] = mt.name
     out = tmp_path / "e.mcap"
     flightlog.write_flight(f, out, encoding=encoding)
-    back = flightlog.read_flight(out)
+    # a registered type is decoded when it is passed; the default set stays fixed
+    assert "/ekf/innovation" not in flightlog.read_flight(out).topics
+    assert mt.name not in flightlog.default_message_types()
+    back = flightlog.read_flight(out, types={**flightlog.default_message_types(), mt.name: mt})
     _assert_same(f, back)
     assert back.topics["/ekf/innovation"]["count"].dtype == np.int32
     if encoding == "ros2":

@@ -110,7 +110,8 @@ def test_the_layout_is_package_data():
     import taqs.estimation._foxglove as fox
     assert (Path(fox.__file__).parent / LAYOUT_RESOURCE).is_file()
     text = (ROOT / "pyproject.toml").read_text()
-    assert '"taqs.estimation" = ["data/*.json"]' in text
+    # declared as the data-only package taqs.estimation.data (the wheel test checks the file)
+    assert '"taqs.estimation.data" = ["*.json"]' in text and '"taqs.estimation.data",' in text
 
 
 def test_pose_quaternion_is_the_zyx_rotation():

@@ -20,7 +20,9 @@ from taqs.pipeline import choose_state_source, ekf_verdict
 from taqs.replay import identified_model, param_value
 from taqs.sysid import load_params
 from taqs.errors import MissingTopicError
-from taqs.rotation import euler_zyx_from_quaternion, euler_zyx_from_unit_quaternion, wrap_angle
+from taqs.rotation import (
+    euler_zyx_from_quaternion, euler_zyx_from_unit_quaternion, quaternion_from_euler_zyx, wrap_angle,
+)
 
 
 def _status_flight(n: int = 20) -> Flight:
@@ -36,11 +38,12 @@ def _status_flight(n: int = 20) -> Flight:
 def test_the_toolkits_own_topics_are_read_without_importing_estimation(tmp_path: Path) -> None:
     path = tmp_path / "est.mcap"
     write_flight(_status_flight(), path)
-    code = ("import sys, flightlog; f = flightlog.read_flight(sys.argv[1]); "
-            "assert 'estimation' not in sys.modules, 'estimation imported'; "
+    code = ("import sys, taqs.flightlog as fl; f = fl.read_flight(sys.argv[1]); "
+            "assert 'taqs.estimation' not in sys.modules, 'estimation imported'; "
             "print(len(f.topics['/ekf/status']))")
+    # run outside the repository: its folders must not stand in for the installed package
     out = subprocess.run([sys.executable, "-c", code, str(path)], capture_output=True,
-                         text=True, check=False, timeout=300)
+                         text=True, check=False, timeout=300, cwd=tmp_path)
     assert out.returncode == 0, out.stderr
     assert out.stdout.strip() == "20"
 
@@ -53,6 +56,17 @@ def test_read_flight_decodes_the_types_it_is_given(tmp_path: Path) -> None:
     assert "/ekf/status" not in only_profile.topics and "/imu" in only_profile.topics
     assert any(f.code == "ignored_topic" for f in only_profile.findings)
     assert "taqs_msgs/msg/EkfInnovation" in default_message_types()
+
+
+def test_registering_a_type_does_not_change_what_read_flight_decodes(tmp_path: Path) -> None:
+    """No import-time or call-time global changes the default set (``ekf-replay --layout``
+    registers PoseStamped for writing; a later read in the same process is unaffected)."""
+    from taqs.estimation import register_pose_type
+
+    before = set(default_message_types())
+    register_pose_type()
+    assert set(default_message_types()) == before
+    assert "geometry_msgs/msg/PoseStamped" not in before
 
 
 def test_metadata_records_are_typed() -> None:
@@ -124,18 +138,20 @@ def test_the_state_source_rule() -> None:
 
 
 def test_one_rotation_convention() -> None:
-    from taqs.estimation._rotation import euler_zyx_from_quat, quat_from_euler_zyx
+    from taqs.estimation._rotation import R_from_euler_zyx, euler_zyx_from_quat, quat_to_R
 
     rng = np.random.default_rng(3)
     e = np.column_stack([rng.uniform(-1.4, 1.4, 50), rng.uniform(-1.4, 1.4, 50),
                          rng.uniform(-3.1, 3.1, 50)])
-    q = np.array([quat_from_euler_zyx(*row) for row in e])
+    q = np.array([quaternion_from_euler_zyx(row) for row in e])
     # tolerance: round-off of a rotation matrix round trip (~1e-15 rad), with margin
     np.testing.assert_allclose(euler_zyx_from_quaternion(q), e, atol=1e-12)
     np.testing.assert_allclose(euler_zyx_from_quaternion(-q), e, atol=1e-12)
     for qk, ek in zip(q[:5], e[:5]):
         np.testing.assert_allclose(euler_zyx_from_unit_quaternion(qk), ek, atol=1e-12)
         np.testing.assert_allclose(euler_zyx_from_quat(qk), ek, atol=1e-12)
+        # the one Euler -> quaternion (taqs.rotation) is R_WB = Rz(psi) Ry(theta) Rx(phi)
+        np.testing.assert_allclose(quat_to_R(qk), R_from_euler_zyx(*ek), atol=1e-12)
     assert wrap_angle(3 * np.pi / 2) == pytest.approx(-np.pi / 2)
     np.testing.assert_allclose(wrap_angle([0.0, 2 * np.pi + 0.1, -np.pi]), [0.0, 0.1, -np.pi],
                                atol=1e-12)

@@ -11,6 +11,7 @@ from taqs.sim import _dynamics as D
 from taqs.sim import _plant as P
 from taqs.sim._params import GRAVITY_M_S2, VehicleParams, pack_params
 from taqs.errors import ConfigError
+from taqs.rotation import quaternion_from_euler_zyx
 
 V = VehicleParams()
 PV = pack_params(V)
@@ -21,7 +22,7 @@ def _random_state(rng: np.random.Generator, near_ground: bool) -> np.ndarray:
     x[0:2] = rng.normal(size=2)
     x[2] = 0.09 + 0.05 * rng.random() if near_ground else 0.2 + 2 * rng.random()
     x[3:6] = rng.normal(size=3)
-    x[6:10] = D.quat_from_euler_zyx(*(rng.normal(size=3) * 0.3))
+    x[6:10] = quaternion_from_euler_zyx((rng.normal(size=3) * 0.3))
     x[10:13] = rng.normal(size=3)
     x[13:17] = rng.random(4) * 6
     return x

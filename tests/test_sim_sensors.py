@@ -10,9 +10,10 @@ import pytest
 
 from taqs.sim import SensorParams, VehicleParams, WindParams, simulate
 from taqs.sim._closed_loop import truth_quantities
-from taqs.sim._dynamics import R_from_quat, quat_from_euler_zyx, rest_state
+from taqs.sim._dynamics import R_from_quat, rest_state
 from taqs.sim._params import GRAVITY_M_S2, pack_params
 from taqs.sim._plant import specific_force
+from taqs.rotation import quaternion_from_euler_zyx
 from taqs.sim._sensors import (
     flow_ideal, flow_quality_ideal, flow_quality_scalar, mag_ideal, sonar_ideal,
 )
@@ -21,7 +22,7 @@ S = SensorParams()
 
 
 def _R(phi: float, theta: float, psi: float) -> np.ndarray:
-    return R_from_quat(quat_from_euler_zyx(phi, theta, psi))
+    return R_from_quat(quaternion_from_euler_zyx([phi, theta, psi]))
 
 
 def test_flow_sign_conventions_of_the_profile() -> None:
@@ -85,7 +86,7 @@ def test_compiled_truth_quantities_equal_the_formulas() -> None:
         x = rest_state(v)
         x[2] = 0.3 + rng.random()
         x[3:6] = rng.normal(size=3)
-        x[6:10] = quat_from_euler_zyx(*(rng.normal(size=3) * 0.3))
+        x[6:10] = quaternion_from_euler_zyx((rng.normal(size=3) * 0.3))
         x[10:13] = rng.normal(size=3)
         x[13:17] = 3 + rng.random(4)
         wind = rng.normal(size=3)

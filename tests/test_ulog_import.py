@@ -11,7 +11,8 @@ from pyulog import ULog
 
 from taqs.flightlog import Flight, read_flight, write_flight
 from taqs.flightlog import profile_columns
-from taqs.flightlog._px4_frames import px4_to_taqs, quaternion_from_euler_zyx
+from taqs.flightlog._px4_frames import px4_to_taqs
+from taqs.rotation import quaternion_from_euler_zyx
 from taqs.flightlog._ulog import EXIT_NOT_MULTICOPTER, NotMulticopterError, import_ulog
 from taqs.errors import LogUnusableError
 

@@ -14,7 +14,8 @@ import numpy as np
 import pytest
 
 from taqs.controller import RotorGeometry
-from taqs.flightlog._px4_frames import px4_to_taqs, quaternion_from_euler_zyx
+from taqs.flightlog._px4_frames import px4_to_taqs
+from taqs.rotation import quaternion_from_euler_zyx
 from taqs.flightlog import import_ulog
 
 # --------------------------------------------------------------------------- a ULog writer
