@@ -16,6 +16,7 @@ from taqs.estimation._consistency import (
 )
 from taqs.estimation._events import build_events, imu_from_table, initial_state
 from taqs.estimation._health import assess_health
+from taqs.estimation._models import QUAT, VEL
 from taqs.estimation._result import EstimationResult, InnovationTrace
 from taqs.estimation._smoother import (
     EventStates, ForwardResult, TrajectoryBuffer, forward_stream, smooth_stream,
@@ -102,7 +103,7 @@ def refine_mag_field(params: np.ndarray, ev, states: EventStates,
     sel = np.flatnonzero(used & (tilt_sig <= np.median(tilt_sig[used])))
     if sel.size < 20:
         return out
-    q = states.state(sel)[:, 6:10]
+    q = states.state(sel)[:, QUAT]
     mW = np.mean([quat_to_R(qq) @ m for qq, m in zip(q, ev.z[sel])], axis=0)
     out[kn._MW0], out[kn._MW1], out[kn._MW2] = mW
     return out
@@ -134,7 +135,7 @@ def learn_drag(params: np.ndarray, ev, states: EventStates,
     from taqs.estimation._rotation import quat_to_R
 
     x = x[use]
-    vB = np.array([quat_to_R(q).T @ v for q, v in zip(x[:, 6:10], x[:, 3:6])])[:, :2]
+    vB = np.array([quat_to_R(q).T @ v for q, v in zip(x[:, QUAT], x[:, VEL])])[:, :2]
     y = ev.z[sel[use], :2] - x[:, 13:15]
     # y_i = -k vB_i + c_i: one slope, an intercept per axis (the hover specific force: the
     # thrust axis is not exactly the IMU's z axis)

@@ -6,7 +6,7 @@ import numpy as np
 import pandas as pd
 
 from taqs.estimation._config import chi2_ppf
-from taqs.estimation._models import difference
+from taqs.estimation._models import E_NAV, POS, POS_VEL, QUAT, VEL, difference
 from taqs.estimation._result import (
     AccuracySummary, InnovationTrace, NeesSummary, SensorConsistency, StateTrajectory,
 )
@@ -104,12 +104,12 @@ def _errors_of(position_m_W: np.ndarray, velocity_m_s_W: np.ndarray, quaternion_
     xt = np.zeros(16)
     q_truth = quaternion_from_euler_zyx(truth[:, 6:9])
     for k in range(n):
-        xe[0:3] = position_m_W[k]
-        xe[3:6] = velocity_m_s_W[k]
-        xe[6:10] = quaternion_WB[k]
-        xt[0:6] = truth[k, 0:6]
-        xt[6:10] = q_truth[k]
-        d[k] = difference(xt, xe)[0:9]
+        xe[POS] = position_m_W[k]
+        xe[VEL] = velocity_m_s_W[k]
+        xe[QUAT] = quaternion_WB[k]
+        xt[POS_VEL] = truth[k, 0:6]
+        xt[QUAT] = q_truth[k]
+        d[k] = difference(xt, xe)[E_NAV]
     return d
 
 

@@ -20,6 +20,7 @@ from taqs.estimation._kernels import (
     BARO, DRAG, FAKE_POSITION, FLOW, GNSS, GNSS_Z, LEVEL, MAG, MAG_VECTOR, POSITION, POSITION_Z,
     SONAR, ZUPT,
 )
+from taqs.estimation._models import BA, BG, E_ATT, E_BA, E_BG, E_POS, E_VEL, QUAT
 from taqs.estimation._rotation import R_from_euler_zyx, quat_from_R, quat_to_R
 from taqs.errors import MissingFieldError, ProfileError
 
@@ -490,9 +491,9 @@ def initial_state(imu: ImuData, mag: pd.DataFrame | None, sonar: pd.DataFrame | 
         att_sig = cfg.init_sigma_attitude_rad if static else math.radians(5.0)
         msg = ("static start, tilt from the accelerometer" if static
                else "moving start: attitude from the first accelerometer sample")
-    x0[6:10] = quat_from_R(R0)
-    x0[10:13] = bg
-    x0[13:16] = ba
+    x0[QUAT] = quat_from_R(R0)
+    x0[BG] = bg
+    x0[BA] = ba
     z0 = cfg.landed_height_m
     if sonar is not None and len(sonar) and "range_m" in sonar.columns:
         r = sonar["range_m"].to_numpy(dtype=float)
@@ -506,15 +507,15 @@ def initial_state(imu: ImuData, mag: pd.DataFrame | None, sonar: pd.DataFrame | 
                 z0 = cfg.landed_height_m  # on the ground: the profile's landed height exactly
     x0[2] = z0
     landed = static and z0 == cfg.landed_height_m
-    sig[0:3] = cfg.init_sigma_position_landed_m if landed else cfg.init_sigma_position_m
-    sig[3:6] = cfg.init_sigma_velocity_m_s if static else 0.5
-    sig[6:9] = att_sig
+    sig[E_POS] = cfg.init_sigma_position_landed_m if landed else cfg.init_sigma_position_m
+    sig[E_VEL] = cfg.init_sigma_velocity_m_s if static else 0.5
+    sig[E_ATT] = att_sig
     sig[8] = cfg.init_sigma_yaw_rad  # W's x axis is the start heading: yaw 0 by definition
-    sig[9:12] = cfg.init_sigma_gyro_bias_rad_s
+    sig[E_BG] = cfg.init_sigma_gyro_bias_rad_s
     if static:  # the mean of n samples at rest: 3 standard errors, at least 0.5 mrad/s
         se = imu.gyro_rad_s[:n].std(axis=0) / math.sqrt(n)
-        sig[9:12] = np.minimum(sig[9:12], np.maximum(3.0 * se, 5e-4))
-    sig[12:15] = cfg.init_sigma_accel_bias_m_s2
+        sig[E_BG] = np.minimum(sig[E_BG], np.maximum(3.0 * se, 5e-4))
+    sig[E_BA] = cfg.init_sigma_accel_bias_m_s2
     P0 = np.diag(sig ** 2)
     decl = 0.0
     mW = np.zeros(3)
@@ -524,7 +525,7 @@ def initial_state(imu: ImuData, mag: pd.DataFrame | None, sonar: pd.DataFrame | 
         ok = np.isfinite(m).all(axis=1) & (np.linalg.norm(m, axis=1) > 0) & (tm >= t[0])
         if ok.any():
             m = m[ok & (tm <= tm[ok][0] + cfg.mag_learn_s)]
-            mW = quat_to_R(x0[6:10]) @ m.mean(axis=0)
+            mW = quat_to_R(x0[QUAT]) @ m.mean(axis=0)
             decl = math.atan2(mW[1], mW[0])
     gyro_nsd, accel_nsd = cfg.gyro_nsd_rad_s_rt_hz, cfg.accel_nsd_m_s2_rt_hz
     if static and cfg.imu_noise_from_static and n >= 10:

@@ -16,8 +16,9 @@ from taqs.estimation._fastmath_kernels import (
     cholesky_solve_inplace, joseph_update, predict_covariance, small_inverse, sym_sandwich,
 )
 from taqs.estimation._models import (
-    NDX, difference, h_drag, h_flow, h_gnss, h_heading, h_height, h_level, h_mag_vector,
-    h_position_xy, h_sonar, h_velocity, heading_from_mag, inject, propagate, wrap_angle,
+    BA, BG, NDX, QUAT, difference, h_drag, h_flow, h_gnss, h_heading, h_height, h_level,
+    h_mag_vector, h_position_xy, h_sonar, h_velocity, heading_from_mag, inject, propagate,
+    wrap_angle,
 )
 from taqs.estimation._rotation import _mm3, quat_to_R, skew, so3_exp, so3_right_jacobian
 
@@ -284,9 +285,9 @@ def _fill_process_noise(Qd, dt, params, q_shock):
 @njit(cache=True)
 def _blocks(x, gm, am, dt):
     """The blocks of the propagation Jacobian at ``x``: R, A = -R [f]x, E, J."""
-    R = quat_to_R(x[6:10])
-    f = am - x[13:16]
-    w = gm - x[10:13]
+    R = quat_to_R(x[QUAT])
+    f = am - x[BA]
+    w = gm - x[BG]
     A = -_mm3(R, skew(f))
     E = so3_exp(w * dt).T.copy()
     J = -dt * so3_right_jacobian(w * dt)

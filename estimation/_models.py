@@ -27,16 +27,28 @@ from taqs.rotation import wrap_angle_scalar
 __all__ = [
     "BA",
     "BG",
+    "BIAS",
     "DBA",
     "DBG",
     "DP",
     "DTH",
     "DV",
+    "E_ATT",
+    "E_BA",
+    "E_BG",
+    "E_BIAS",
+    "E_NAV",
+    "E_POS",
+    "E_POS_VEL",
+    "E_VEL",
     "NDX",
     "NX",
-    "P",
-    "Q",
-    "V",
+    "POS",
+    "POS_VEL",
+    "POS_XY",
+    "POS_Z",
+    "QUAT",
+    "VEL",
     "difference",
     "h_drag",
     "h_flow",
@@ -58,9 +70,18 @@ __all__ = [
 
 NX = 16   #: nominal state size
 NDX = 15  #: error state size
-# slices of the nominal state
-P, V, Q, BG, BA = slice(0, 3), slice(3, 6), slice(6, 10), slice(10, 13), slice(13, 16)
-# offsets of the error state blocks
+# The state layouts, one place: every index into x, dx, F, P, Q of the filter, its smoother and
+# its reference is one of these names (numba freezes module-level slices and ints as
+# compile-time constants: ``x[VEL]`` compiles as ``x[3:6]``).
+#: slices of the nominal state x (16,): position m (W), velocity m/s (W), q_WB (w, x, y, z),
+#: gyro bias rad/s (B), accelerometer bias m/s^2 (B); and their unions
+POS, VEL, QUAT, BG, BA = slice(0, 3), slice(3, 6), slice(6, 10), slice(10, 13), slice(13, 16)
+POS_XY, POS_Z, POS_VEL, BIAS = slice(0, 2), slice(2, 3), slice(0, 6), slice(10, 16)
+#: slices of the error state dx (15,): dp, dv, dtheta (body side), db_g, db_a; and unions
+E_POS, E_VEL, E_ATT, E_BG, E_BA = (slice(0, 3), slice(3, 6), slice(6, 9), slice(9, 12),
+                                   slice(12, 15))
+E_POS_VEL, E_NAV, E_BIAS = slice(0, 6), slice(0, 9), slice(9, 15)
+#: offsets of the error state blocks (first index of each E_ slice)
 DP, DV, DTH, DBG, DBA = 0, 3, 6, 9, 12
 
 
@@ -86,16 +107,16 @@ def propagate(x: np.ndarray, gyro: np.ndarray, accel: np.ndarray, dt: float,
     (16,) the state at the end of the interval: ``R+ = R Exp((gyro - b_g) dt)``,
     ``v+ = v + a dt``, ``p+ = p + v dt + a dt^2 / 2`` with ``a = R (accel - b_a) - g e_z``.
     """
-    R = quat_to_R(x[6:10])
-    f = accel - x[13:16]
-    w = gyro - x[10:13]
+    R = quat_to_R(x[QUAT])
+    f = accel - x[BA]
+    w = gyro - x[BG]
     a = _mv3(R, f)
     a[2] -= g
     out = x.copy()
-    out[0:3] = x[0:3] + x[3:6] * dt + 0.5 * dt * dt * a
-    out[3:6] = x[3:6] + a * dt
-    q = quat_multiply(x[6:10], quat_exp(w * dt))
-    out[6:10] = q / math.sqrt(q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3])
+    out[POS] = x[POS] + x[VEL] * dt + 0.5 * dt * dt * a
+    out[VEL] = x[VEL] + a * dt
+    q = quat_multiply(x[QUAT], quat_exp(w * dt))
+    out[QUAT] = q / math.sqrt(q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3])
     return out
 
 
@@ -103,19 +124,19 @@ def propagate(x: np.ndarray, gyro: np.ndarray, accel: np.ndarray, dt: float,
 def propagation_jacobian(x: np.ndarray, gyro: np.ndarray, accel: np.ndarray,
                          dt: float) -> np.ndarray:
     """(15, 15) Jacobian of :func:`propagate` with respect to the error state, at ``x``."""
-    R = quat_to_R(x[6:10])
-    f = accel - x[13:16]
-    w = gyro - x[10:13]
+    R = quat_to_R(x[QUAT])
+    f = accel - x[BA]
+    w = gyro - x[BG]
     F = np.eye(NDX)
     A = -_mm3(R, skew(f))
     for i in range(3):
         F[i, 3 + i] = dt
-    F[0:3, 6:9] = 0.5 * dt * dt * A
-    F[3:6, 6:9] = dt * A
-    F[0:3, 12:15] = -0.5 * dt * dt * R
-    F[3:6, 12:15] = -dt * R
-    F[6:9, 6:9] = so3_exp(w * dt).T
-    F[6:9, 9:12] = -dt * so3_right_jacobian(w * dt)
+    F[E_POS, E_ATT] = 0.5 * dt * dt * A
+    F[E_VEL, E_ATT] = dt * A
+    F[E_POS, E_BA] = -0.5 * dt * dt * R
+    F[E_VEL, E_BA] = -dt * R
+    F[E_ATT, E_ATT] = so3_exp(w * dt).T
+    F[E_ATT, E_BG] = -dt * so3_right_jacobian(w * dt)
     return F
 
 
@@ -145,10 +166,10 @@ def process_noise(dt: float, accel_nsd: float, gyro_nsd: float, accel_bias_rw: f
 def inject(x: np.ndarray, dx: np.ndarray) -> np.ndarray:
     """Nominal state ``x (+) dx``: add the error state (attitude on the body side)."""
     out = x.copy()
-    out[0:6] = x[0:6] + dx[0:6]
-    q = quat_multiply(x[6:10], quat_exp(dx[6:9]))
-    out[6:10] = q / math.sqrt(q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3])
-    out[10:16] = x[10:16] + dx[9:15]
+    out[POS_VEL] = x[POS_VEL] + dx[E_POS_VEL]
+    q = quat_multiply(x[QUAT], quat_exp(dx[E_ATT]))
+    out[QUAT] = q / math.sqrt(q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3])
+    out[BIAS] = x[BIAS] + dx[E_BIAS]
     return out
 
 
@@ -172,18 +193,18 @@ def _quat_log_unit(q: np.ndarray) -> np.ndarray:
 def difference(xa: np.ndarray, xb: np.ndarray) -> np.ndarray:
     """Error state ``xa (-) xb`` (15,), the inverse of :func:`inject`: ``inject(xb, d) == xa``."""
     d = np.empty(NDX)
-    d[0:6] = xa[0:6] - xb[0:6]
-    qb = xb[6:10].copy()
+    d[E_POS_VEL] = xa[POS_VEL] - xb[POS_VEL]
+    qb = xb[QUAT].copy()
     qb[1:4] = -qb[1:4]  # conjugate: R_b^T
-    d[6:9] = _quat_log_unit(quat_multiply(qb, xa[6:10]))
-    d[9:15] = xa[10:16] - xb[10:16]
+    d[E_ATT] = _quat_log_unit(quat_multiply(qb, xa[QUAT]))
+    d[E_BIAS] = xa[BIAS] - xb[BIAS]
     return d
 
 
 @njit(cache=True)
 def h_sonar(x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Sonar range (m) along body -z to flat ground at z = 0: ``p_z / R_22``; and (1, 15) H."""
-    R = quat_to_R(x[6:10])
+    R = quat_to_R(x[QUAT])
     r22 = R[2, 2]
     pz = x[2]
     h = np.empty(1)
@@ -205,13 +226,13 @@ def h_flow(x: np.ndarray, gyro_mean: np.ndarray) -> tuple[np.ndarray, np.ndarray
     ``d = p_z / R_22`` and ``omega = gyro_mean - b_g``, ``gyro_mean`` (3,) the raw gyro averaged
     over the flow's integration window (rad/s, B).
     """
-    R = quat_to_R(x[6:10])
-    v = x[3:6]
+    R = quat_to_R(x[QUAT])
+    v = x[VEL]
     vB = _mv3(R.T.copy(), v)
     pz = x[2]
     r22 = R[2, 2]
     c = r22 / pz  # 1 / d
-    w = gyro_mean - x[10:13]
+    w = gyro_mean - x[BG]
     h = np.empty(2)
     h[0] = -vB[0] * c + w[1]
     h[1] = -vB[1] * c - w[0]
@@ -240,8 +261,8 @@ def h_drag(x: np.ndarray, k_drag: float) -> tuple[np.ndarray, np.ndarray]:
     accelerometer reads it plus its bias: ``h = -k_drag v_B,xy + b_a,xy``. Thrust is along
     body z, so nothing else acts in x, y.
     """
-    R = quat_to_R(x[6:10])
-    vB = _mv3(R.T.copy(), x[3:6])
+    R = quat_to_R(x[QUAT])
+    vB = _mv3(R.T.copy(), x[VEL])
     h = np.empty(2)
     h[0] = -k_drag * vB[0] + x[13]
     h[1] = -k_drag * vB[1] + x[14]
@@ -262,7 +283,7 @@ def h_mag_vector(x: np.ndarray, mag_W: np.ndarray) -> tuple[np.ndarray, np.ndarr
     The three axes: the field's direction constrains yaw and, through its vertical part (the
     inclination), roll and pitch. ``d(R^T m)/dtheta = [R^T m]x`` (``R = R_hat Exp(dtheta)``).
     """
-    R = quat_to_R(x[6:10])
+    R = quat_to_R(x[QUAT])
     h = _mv3(R.T.copy(), mag_W)
     S = skew(h)
     H = np.zeros((3, NDX))
@@ -275,7 +296,7 @@ def h_mag_vector(x: np.ndarray, mag_W: np.ndarray) -> tuple[np.ndarray, np.ndarr
 @njit(cache=True)
 def h_heading(x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Yaw ``psi = atan2(R_10, R_00)`` (rad, ZYX) of the state, and its (1, 15) H."""
-    R = quat_to_R(x[6:10])
+    R = quat_to_R(x[QUAT])
     h = np.empty(1)
     h[0] = math.atan2(R[1, 0], R[0, 0])
     n = R[0, 0] * R[0, 0] + R[1, 0] * R[1, 0]
@@ -289,7 +310,7 @@ def h_heading(x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 @njit(cache=True)
 def h_position_xy(x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Horizontal position (m, W) -- the camera fix -- and its (2, 15) H."""
-    h = x[0:2].copy()
+    h = x[POS_XY].copy()
     H = np.zeros((2, NDX))
     H[0, 0] = 1.0
     H[1, 1] = 1.0
@@ -299,7 +320,7 @@ def h_position_xy(x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 @njit(cache=True)
 def h_height(x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Height ``p_z`` (m, W) -- a GNSS altitude of an imported log -- and its (1, 15) H."""
-    h = x[2:3].copy()
+    h = x[POS_Z].copy()
     H = np.zeros((1, NDX))
     H[0, 2] = 1.0
     return h, H
@@ -309,8 +330,8 @@ def h_height(x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 def h_gnss(x: np.ndarray, lever_B: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Antenna position (m, W) ``p + R l`` for a lever arm ``l`` (3,) (m, B, from the IMU to
     the antenna), and its (3, 15) H: ``d/dp = I``, ``d(R Exp(dtheta) l)/dtheta = -R [l]x``."""
-    R = quat_to_R(x[6:10])
-    h = x[0:3] + _mv3(R, lever_B)
+    R = quat_to_R(x[QUAT])
+    h = x[POS] + _mv3(R, lever_B)
     M = _mm3(R, skew(lever_B))
     H = np.zeros((3, NDX))
     for i in range(3):
@@ -323,7 +344,7 @@ def h_gnss(x: np.ndarray, lever_B: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 @njit(cache=True)
 def h_velocity(x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Velocity (m/s, W) -- zero while landed -- and its (3, 15) H."""
-    h = x[3:6].copy()
+    h = x[VEL].copy()
     H = np.zeros((3, NDX))
     for i in range(3):
         H[i, 3 + i] = 1.0
@@ -334,7 +355,7 @@ def h_velocity(x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 def h_level(x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Horizontal part of the up direction in B, ``(R^T e_z)_xy = (-sin theta, cos theta sin
     phi)`` -- zero while landed on the level floor -- and its (2, 15) H."""
-    R = quat_to_R(x[6:10])
+    R = quat_to_R(x[QUAT])
     r = R[2, :].copy()  # R^T e3
     h = r[0:2].copy()
     S = skew(r)  # d(R^T e3)/dtheta = [R^T e3]x
@@ -353,7 +374,7 @@ def heading_from_mag(x: np.ndarray, mag_B: np.ndarray, declination: float) -> tu
     part at the learned ``declination`` (rad, its direction in W), and the horizontal field
     strength (tesla) that sets the heading noise.
     """
-    R = quat_to_R(x[6:10])
+    R = quat_to_R(x[QUAT])
     psi = math.atan2(R[1, 0], R[0, 0])
     c, s = math.cos(psi), math.sin(psi)
     mW = _mv3(R, mag_B)

@@ -65,7 +65,7 @@ class ErrorStateEkf:
         p = self.params
         self.kf.F = _jac(self.x, gyro, accel, dt)
         self.kf.Q = _qd(dt, p[kn._ANSD], p[kn._GNSD], p[kn._BARW], p[kn._BGRW])
-        self.kf.Q[3:6, 3:6] += q_shock * np.eye(3)
+        self.kf.Q[md.E_VEL, md.E_VEL] += q_shock * np.eye(3)
         self.x = _propagate(self.x, gyro, accel, dt, p[kn._G])
         self.kf.x = np.zeros(md.NDX)
         self.kf.predict()
@@ -141,7 +141,7 @@ def backward_reference(t, gyro, accel, q_shock, params, x_hist, P_hist, infl):
         F = _jac(xf, gm, am, dt)
         Qd = _qd(dt, params[kn._ANSD], params[kn._GNSD], params[kn._BARW], params[kn._BGRW])
         xp = _propagate(xf, gm, am, dt, params[kn._G])
-        Qd[3:6, 3:6] += q_shock[k + 1] * np.eye(3)
+        Qd[md.E_VEL, md.E_VEL] += q_shock[k + 1] * np.eye(3)
         FP = F @ Pf
         Pp = FP @ F.T + Qd
         D = np.ones(md.NDX)

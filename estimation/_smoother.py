@@ -29,6 +29,7 @@ import numpy as np
 
 from taqs.estimation import _kernels as kn
 from taqs.estimation._consistency import TruthInterpolant, nees_values
+from taqs.estimation._models import BA, BG, E_ATT, E_POS, E_VEL, POS, QUAT, VEL
 from taqs.estimation._result import StateTrajectory
 from taqs.estimation._rotation import euler_zyx_from_quaternions
 
@@ -71,19 +72,20 @@ class TrajectoryBuffer:
         if self.truth is not None and not (np.isfinite(x).all() and np.isfinite(P).all()):
             self.nees[k0:k1] = np.nan  # a diverged filter: no NEES (nor a singular solve)
         elif self.truth is not None:
-            blocks = np.stack([P[:, 0:3, 0:3], P[:, 3:6, 3:6], P[:, 6:9, 6:9]], axis=1)
+            blocks = np.stack([P[:, E_POS, E_POS], P[:, E_VEL, E_VEL], P[:, E_ATT, E_ATT]],
+                              axis=1)
             assert self.t_s is not None
             tr, _ = self.truth(self.t_s[k0:k1])
-            self.nees[k0:k1] = nees_values(x[:, 0:3], x[:, 3:6], x[:, 6:10], blocks, tr)
+            self.nees[k0:k1] = nees_values(x[:, POS], x[:, VEL], x[:, QUAT], blocks, tr)
 
     def trajectory(self, t: np.ndarray, gyro: np.ndarray, smoothed: bool) -> StateTrajectory:
         """The :class:`StateTrajectory` of the buffer (the arrays are handed over, not copied)."""
         x = self.x
-        q = x[:, 6:10]
-        return StateTrajectory(t_s=t, position_m_W=x[:, 0:3], velocity_m_s_W=x[:, 3:6],
+        q = x[:, QUAT]
+        return StateTrajectory(t_s=t, position_m_W=x[:, POS], velocity_m_s_W=x[:, VEL],
                                quaternion_WB=q, euler_rad=euler_zyx_from_quaternions(q),
-                               body_rates_rad_s=gyro - x[:, 10:13],
-                               gyro_bias_rad_s=x[:, 10:13], accel_bias_m_s2=x[:, 13:16],
+                               body_rates_rad_s=gyro - x[:, BG],
+                               gyro_bias_rad_s=x[:, BG], accel_bias_m_s2=x[:, BA],
                                sigma=self.sigma, smoothed=smoothed)
 
 
