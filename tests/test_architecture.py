@@ -23,7 +23,9 @@ from __future__ import annotations
 
 import ast
 import importlib
+import importlib.util
 import os
+import re
 import subprocess
 import sys
 import zipfile
@@ -43,6 +45,8 @@ LAYERS = list(LAYER)
 INSTALLED = {"core": "taqs", **{f: f"taqs.{f}" for f in LAYERS if f != "core"}}
 #: entry points at the very top: `python -m taqs` runs the CLI
 EXEMPT = {("core", "__main__.py")}
+#: the kernel's public modules (core/), named in the docs as ``errors.X``, ``rotation.X``
+CORE_MODULES = ["errors", "progress", "rotation", "userfiles"]
 
 
 def _folders() -> list[str]:
@@ -296,6 +300,57 @@ def test_files_named_like_our_stages_in_the_working_folder_break_nothing(tmp_pat
     r = subprocess.run([str(taqs_exe), "--help"], cwd=tmp_path, capture_output=True, text=True,
                        env=env, check=False, timeout=300)
     assert r.returncode == 0 and "usage" in r.stdout.lower(), r.stderr
+
+
+#: a dotted name in a code span of the docs: ``pipeline.run_flight``, ``taqs.flightlog.records``
+_DOC_NAME = re.compile(r"\b(?:taqs\.)?((?:%s)(?:\.[A-Za-z_][A-Za-z0-9_]*)+)"
+                       % "|".join([f for f in LAYERS if f != "core"] + CORE_MODULES))
+_FILE_ENDING = re.compile(r"\.(py|md|json|toml|mcap|csv|html|txt|ulg|parquet|svg|png)$")
+
+
+def _doc_name_exists(dotted: str) -> bool:
+    """``pkg.name[.attr...]`` names a public name of ``taqs.pkg``, or a module of it (the docs
+    call private ``pkg/_records.py`` ``pkg.records``, scripts ``pkg.reproduce``) and then an
+    attribute of that module; ``errors.X`` etc. name the kernel's modules."""
+    parts = dotted.split(".")
+    if parts[0] in CORE_MODULES:
+        obj: object = importlib.import_module(f"taqs.{parts[0]}")
+        rest = parts[1:]
+    else:
+        pkg = importlib.import_module(INSTALLED[parts[0]])
+        if hasattr(pkg, parts[1]):
+            obj, rest = getattr(pkg, parts[1]), parts[2:]
+        else:
+            for candidate in (f"{pkg.__name__}._{parts[1]}", f"{pkg.__name__}.{parts[1]}"):
+                if importlib.util.find_spec(candidate) is not None:
+                    obj, rest = importlib.import_module(candidate), parts[2:]
+                    break
+            else:
+                return False
+    for r in rest:
+        fields = getattr(obj, "__dataclass_fields__", {})
+        if r in fields:
+            return True
+        if not hasattr(obj, r):
+            return False
+        obj = getattr(obj, r)
+    return True
+
+
+def test_docs_name_only_what_exists() -> None:
+    """Every ``package.name`` the docs and README put in code spans exists in the code."""
+    missing = []
+    for f in sorted((ROOT / "docs").glob("*.md")) + [ROOT / "README.md"]:
+        for i, line in enumerate(f.read_text(encoding="utf-8").splitlines(), 1):
+            for code in re.findall(r"`([^`\n]+)`", line):
+                for m in _DOC_NAME.finditer(code):
+                    before = code[m.start() - 1] if m.start() else ""
+                    after = code[m.end()] if m.end() < len(code) else ""
+                    if before in "/-_." or after == "/" or _FILE_ENDING.search(m.group(1)):
+                        continue  # a path, a schema name (taqs.fleet.result/1), a file
+                    if not _doc_name_exists(m.group(1)):
+                        missing.append(f"{f.relative_to(ROOT)}:{i}: {m.group(1)}")
+    assert not missing, f"the docs name what the code does not have: {missing}"
 
 
 def _current_api() -> list[str]:
