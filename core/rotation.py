@@ -1,4 +1,5 @@
-"""Angles and rotations every package shares (one place): wrapping, quaternion <-> Euler.
+"""Angles and rotations every package shares (one place): wrapping, quaternion <-> Euler,
+quaternion -> rotation matrix.
 
 Conventions (``docs/architecture.md``): Euler ZYX, ``R_WB = Rz(psi) Ry(theta) Rx(phi)``;
 quaternions ``q_WB = [w, x, y, z]`` (Hamilton). The numba kernels compile the scalar forms
@@ -20,7 +21,8 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 __all__ = ["euler_zyx_from_quaternion", "euler_zyx_from_unit_quaternion",
-           "quaternion_from_euler_zyx", "wrap_angle", "wrap_angle_scalar"]
+           "quaternion_from_euler_zyx", "rotation_from_quaternion", "wrap_angle",
+           "wrap_angle_scalar"]
 
 
 def wrap_angle_scalar(a: float) -> float:
@@ -61,6 +63,29 @@ def euler_zyx_from_quaternion(q: ArrayLike) -> NDArray[np.float64]:
     theta = -np.arcsin(np.clip(2 * (x * z - w * y), -1.0, 1.0))
     psi = np.arctan2(2 * (x * y + w * z), 1 - 2 * (y * y + z * z))
     return np.stack([phi, theta, psi], axis=-1)
+
+
+def rotation_from_quaternion(q: ArrayLike) -> NDArray[np.float64]:
+    """Rotation matrices ``R_WB`` (``v_W = R_WB v_B``) of quaternions ``q_WB = [w, x, y, z]``.
+
+    Parameters
+    ----------
+    q : array_like, shape (..., 4)
+        Normalised here (q and -q give the same matrix).
+
+    Returns
+    -------
+    ndarray, shape (..., 3, 3)
+    """
+    qa = np.asarray(q, dtype=np.float64)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        qa = qa / np.linalg.norm(qa, axis=-1, keepdims=True)
+    w, x, y, z = np.moveaxis(qa, -1, 0)
+    return np.stack([
+        np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)], -1),
+        np.stack([2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)], -1),
+        np.stack([2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)], -1),
+    ], -2)
 
 
 def quaternion_from_euler_zyx(euler_rad: ArrayLike) -> NDArray[np.float64]:

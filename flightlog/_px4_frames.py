@@ -36,7 +36,6 @@ __all__ = [
     "FrameKind",
     "euler_zyx_from_quaternion",
     "px4_to_taqs",
-    "rotation_from_quaternion",
     "wrap_angle",
 ]
 
@@ -67,27 +66,6 @@ def _canonical(q: NDArray[np.float64]) -> NDArray[np.float64]:
         q = q / n
     sign = np.where(q[..., :1] < 0.0, -1.0, 1.0)
     return q * sign
-
-
-def rotation_from_quaternion(q: ArrayLike) -> NDArray[np.float64]:
-    """Rotation matrices of unit quaternions.
-
-    Parameters
-    ----------
-    q : array_like, shape (..., 4)
-        ``[w, x, y, z]`` (Hamilton); normalised here.
-
-    Returns
-    -------
-    ndarray, shape (..., 3, 3)
-        ``R`` with ``v_to = R v_from``.
-    """
-    w, x, y, z = np.moveaxis(_canonical(np.asarray(q, dtype=np.float64)), -1, 0)
-    return np.stack([
-        np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)], -1),
-        np.stack([2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)], -1),
-        np.stack([2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)], -1),
-    ], -2)
 
 
 def _per_axis(v: NDArray[np.float64],

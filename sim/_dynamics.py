@@ -33,6 +33,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from taqs.rotation import rotation_from_quaternion
 from taqs.sim._params import GRAVITY_M_S2, VehicleParams
 
 __all__ = [
@@ -42,8 +43,6 @@ __all__ = [
     "S_RATE",
     "S_THRUST",
     "S_VEL",
-    "R_from_quat",
-    "euler_zyx_from_R",
     "ground_effect_factor",
     "numpy_advance",
     "plant_derivative",
@@ -56,25 +55,6 @@ N_STATE = 17
 #: attitude quaternion q_WB (w, x, y, z), body rates rad/s (B), rotor thrusts N
 S_POS, S_VEL, S_QUAT, S_RATE, S_THRUST = (slice(0, 3), slice(3, 6), slice(6, 10),
                                           slice(10, 13), slice(13, 17))
-
-
-def R_from_quat(q: np.ndarray) -> np.ndarray:
-    """Rotation matrix R_WB (3, 3) of a unit quaternion q_WB = (w, x, y, z)."""
-    w, x, y, z = q / np.linalg.norm(q)
-    return np.array([
-        [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
-        [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
-        [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
-    ])
-
-
-def euler_zyx_from_R(R: np.ndarray) -> np.ndarray:
-    """ZYX Euler angles (phi, theta, psi), rad, of R_WB (..., 3, 3); returns shape (..., 3)."""
-    R = np.asarray(R)
-    phi = np.arctan2(R[..., 2, 1], R[..., 2, 2])
-    theta = -np.arcsin(np.clip(R[..., 2, 0], -1.0, 1.0))
-    psi = np.arctan2(R[..., 1, 0], R[..., 0, 0])
-    return np.stack([phi, theta, psi], axis=-1)
 
 
 def ground_effect_factor(h_m: np.ndarray | float, rotor_radius_m: float,
@@ -130,7 +110,7 @@ def plant_derivative(t_s: float, x: np.ndarray, f_cmd_n: np.ndarray, wind_m_s_W:
     del t_s
     p, v, q, w, f = x[S_POS], x[S_VEL], x[S_QUAT], x[S_RATE], x[S_THRUST]
     q = q / np.linalg.norm(q)
-    R = R_from_quat(q)
+    R = rotation_from_quaternion(q)
     m = params.mass_kg
     J = params.inertia_kg_m2
     r = params.rotor_positions_m_B                      # (4, 3)

@@ -11,7 +11,9 @@ from taqs.sim import _dynamics as D
 from taqs.sim import _plant as P
 from taqs.sim._params import GRAVITY_M_S2, VehicleParams, pack_params
 from taqs.errors import ConfigError
-from taqs.rotation import quaternion_from_euler_zyx
+from taqs.rotation import (
+    euler_zyx_from_quaternion, quaternion_from_euler_zyx, rotation_from_quaternion,
+)
 
 V = VehicleParams()
 PV = pack_params(V)
@@ -87,12 +89,12 @@ def test_torque_free_spin_conserves_angular_momentum_and_energy() -> None:
     x = D.rest_state(v)
     x[2] = 1000.0                                        # far from the floor
     x[10:13] = [3.0, -5.0, 7.0]                          # not about a principal axis
-    L0 = D.R_from_quat(x[6:10]) @ J @ x[10:13]
+    L0 = rotation_from_quaternion(x[6:10]) @ J @ x[10:13]
     E0 = 0.5 * x[10:13] @ J @ x[10:13]
     zero, still = np.zeros(4), np.zeros(3)
     for _ in range(3000):                                # 3 s at 1 kHz, rotors stopped
         x = P.rk4(x, p, zero, still, 1e-3)
-    L = D.R_from_quat(x[6:10]) @ J @ x[10:13]
+    L = rotation_from_quaternion(x[6:10]) @ J @ x[10:13]
     E = 0.5 * x[10:13] @ J @ x[10:13]
     # RK4 local error O(dt^5) with |w| dt ~ 0.01: drift well below 1e-7 relative
     np.testing.assert_allclose(L, L0, rtol=1e-7, atol=1e-9)
@@ -121,7 +123,7 @@ def test_at_rest_the_sonar_height_is_0_11_m_and_the_accelerometer_reads_g() -> N
     for k in range(300):                                 # 3 s on the floor, rotors stopped
         x = P.advance(x, PV, np.zeros(4), np.zeros(3), ring, 10 * k, 10, 1e-3)
     assert abs(x[2] - 0.11) < 1e-6                       # the gear is preloaded for exactly this
-    np.testing.assert_allclose(D.euler_zyx_from_R(D.R_from_quat(x[6:10])), 0.0, atol=1e-6)
+    np.testing.assert_allclose(euler_zyx_from_quaternion(x[6:10]), 0.0, atol=1e-6)
     np.testing.assert_allclose(P.specific_force(x, PV, np.zeros(3)), [0, 0, GRAVITY_M_S2],
                                atol=1e-6)
 

@@ -10,10 +10,10 @@ import pytest
 
 from taqs.sim import SensorParams, VehicleParams, WindParams, simulate
 from taqs.sim._closed_loop import truth_quantities
-from taqs.sim._dynamics import R_from_quat, rest_state
+from taqs.sim._dynamics import rest_state
 from taqs.sim._params import GRAVITY_M_S2, pack_params
 from taqs.sim._plant import specific_force
-from taqs.rotation import quaternion_from_euler_zyx
+from taqs.rotation import quaternion_from_euler_zyx, rotation_from_quaternion as R_from_quat
 from taqs.sim._sensors import (
     flow_ideal, flow_quality_ideal, flow_quality_scalar, mag_ideal, sonar_ideal,
 )

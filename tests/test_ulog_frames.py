@@ -6,9 +6,9 @@ import numpy as np
 import pytest
 
 from taqs.flightlog._px4_frames import (
-    euler_zyx_from_quaternion, px4_to_taqs, rotation_from_quaternion, wrap_angle,
+    euler_zyx_from_quaternion, px4_to_taqs, wrap_angle,
 )
-from taqs.rotation import quaternion_from_euler_zyx
+from taqs.rotation import quaternion_from_euler_zyx, rotation_from_quaternion
 
 # every conversion is a handful of float64 operations on O(1) numbers: 1e-12 is far above
 # rounding (1e-16 relative) and far below any sign or axis mistake (O(1))
