@@ -23,14 +23,13 @@ from taqs.report._sec_flight import best_trajectory
 from taqs.report._summary import SCHEMA_NAME, SCHEMA_VERSION, dumps, json_safe, validate_summary
 
 __all__ = [
+    "SCHEMA_NAME",
+    "SCHEMA_VERSION",
     "EkfView",
     "LogInfo",
     "Report",
     "ReportInputs",
-    "SCHEMA_NAME",
-    "SCHEMA_VERSION",
     "SensorConsistency",
-    "best_trajectory",
     "build_report",
     "dumps",
     "ekf_view",
@@ -38,4 +37,5 @@ __all__ = [
     "prepare_inputs",
     "validate_summary",
     "write_report",
+    "best_trajectory",
 ]
