@@ -120,8 +120,8 @@ def private_imports() -> list[str]:
     A package may use its own private modules; another package -- and the CLI -- only the
     public names of its ``__init__.__all__`` (``from taqs.sim import VehicleParams``). Read
     with :mod:`ast`, imports inside functions included; ``from taqs.x import _y`` counts too.
-    Tests are not checked: they test internals and may reach private modules (they prefer
-    public names where a public one exists); benchmarks likewise.
+    Tests and benchmarks are not checked: they test and time internals and may import any
+    private module (new tests should use the public names where there are some).
     """
     out = []
     for folder in _folders():
