@@ -101,6 +101,7 @@ class EkfConfig:
     fake_position_when_unaided: bool = False   #: hold the last position (noaid_sigma_m) where
     #: nothing aids the horizontal states for unaided_gap_s (imported logs; the TAQS has flow)
     noaid_sigma_m: float = 10.0                #: EKF2_NOAID_NOISE
+    noaid_ground_sigma_m: float = 0.5          #: EKF2's fake-position noise on the ground
     fake_position_period_s: float = 0.2        #: one pseudo-measurement per this
     # --- health verdict ---
     health_max_speed_m_s: float = 40.0         #: a multicopter's speed above this: diverged

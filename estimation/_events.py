@@ -173,6 +173,13 @@ def _in_flight(pos: pd.DataFrame | None, min_height_m: float) -> tuple[float, fl
     return float(t[up[0]]), float(t[up[-1]])
 
 
+def _baro_airborne(t_b: np.ndarray, h_b: np.ndarray) -> pd.DataFrame:
+    """The barometric height (m above the start, 1 s running median: rotor wash spikes the
+    raw samples by metres) as a ``z_m`` table for :func:`_in_flight` when there are no fixes."""
+    med = pd.Series(h_b, index=pd.to_timedelta(t_b, unit="s")).rolling("1s").median()
+    return pd.DataFrame({"z_m": med.to_numpy()}, index=pd.Index(t_b, name="t_s"))
+
+
 def _near_fix(pos: pd.DataFrame | None, t: np.ndarray, gap_s: float) -> np.ndarray:
     """Whether a horizontal position fix lies within ``gap_s`` of each time in ``t``."""
     if pos is None or not len(pos):
@@ -372,6 +379,7 @@ def build_events(topics: dict[str, pd.DataFrame], imu: ImuData, cfg: EkfConfig, 
         skipped["position"] = {"replaced_by_gnss": len(pos)}
         pos = None
     height_aid = False
+    baro_up: pd.DataFrame | None = None
     b = topics.get("/baro")
     if cfg.baro_aiding and b is not None and len(b):
         pr = _cols(b, "/baro", BARO_COLUMNS)[:, 0]
@@ -384,6 +392,7 @@ def build_events(topics: dict[str, pd.DataFrame], imu: ImuData, cfg: EkfConfig, 
             off, var = _baro_offset(tb, hb, fixes, cfg)
             add(BARO, tb, np.column_stack([hb - off, var]), None, np.flatnonzero(ok))
             height_aid = True
+            baro_up = _baro_airborne(tb, hb - z0_m)
         skipped["baro"] = {"invalid": int((~(np.isfinite(pr) & (pr > 0))).sum()),
                            "outside_imu": int((np.isfinite(pr) & ~inside(t)).sum())}
     if fixes is not None:
@@ -425,7 +434,11 @@ def build_events(topics: dict[str, pd.DataFrame], imu: ImuData, cfg: EkfConfig, 
                 j = np.searchsorted(tp, grid, side="right") - 1
                 held = np.where((j >= 0)[:, None], xy[okp][np.maximum(j, 0)], 0.0)
         un = ~aided
-        add(FAKE_POSITION, grid[un], held[un], None, np.flatnonzero(un))
+        # EKF2: the fake position's noise is EKF2_NOAID_NOISE in the air, 0.5 m on the ground
+        t0, t1 = _in_flight(aid_pos if aid_pos is not None else baro_up, cfg.drag_min_height_m)
+        ground = (grid < t0) | (grid > t1)
+        sig = np.where(ground, cfg.noaid_ground_sigma_m, 0.0)
+        add(FAKE_POSITION, grid[un], np.column_stack([held, sig])[un], None, np.flatnonzero(un))
     if cfg.drag_aiding:
         k_ev, z_ev = _drag_windows(imu, cfg.drag_window_s)
         t0, t1 = _in_flight(aid_pos, cfg.drag_min_height_m)

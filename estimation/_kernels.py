@@ -197,7 +197,8 @@ def _measurement(x, etype, z, aux, params):
         # "fake position"), which bounds the velocity and keeps the tilt observable
         h, H = h_position_xy(x)
         y = z[0:2] - h
-        Rm = np.eye(2) * params[_NOAID] ** 2
+        s = z[2] if z[2] > 0.0 else params[_NOAID]  # z[2]: the event's own sigma (ground)
+        Rm = np.eye(2) * s * s
         return y, H, Rm, True
     if etype == ZUPT:
         h, H = h_velocity(x)

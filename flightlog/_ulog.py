@@ -148,9 +148,10 @@ def _drop_outside_span(present: Mapping[str, conv.Table], start_ns: int, end_ns:
 
 def _frame(table: conv.Table, topic: str, t0_boot_ns: int) -> pd.DataFrame:
     t_s = (table.stamp_ns - t0_boot_ns).astype(np.int64) / 1e9
-    mt = PROFILE_TYPES[PROFILE_TOPICS[topic].type]
+    extra = conv.EXTRA_TOPICS.get(topic)
+    mt = extra if extra is not None else PROFILE_TYPES[PROFILE_TOPICS[topic].type]
     cols: dict[str, np.ndarray] = {}
-    for c in profile_columns(topic):
+    for c in (mt.column_names if extra is not None else profile_columns(topic)):
         cols[c] = np.asarray(table.columns[c], dtype=mt.column_dtype(c))
     return pd.DataFrame(cols, index=pd.Index(t_s, name="t_s", dtype=np.float64))
 
@@ -242,6 +243,7 @@ def import_ulog(path: str | os.PathLike[str], force: bool = False, *,
     tables["/baro"] = conv.baro(ulog, notes)
     step()
     tables["/gnss"] = conv.gnss(ulog, notes)
+    tables["/rates_setpoint"] = conv.rates_setpoint(ulog, notes)
     step()
     if tables["/position"] is None and tables["/gnss"] is not None:
         notes.add("info", "ulog_gnss_without_reference", "/position",
@@ -319,5 +321,6 @@ def import_ulog(path: str | os.PathLike[str], force: bool = False, *,
     return Flight(topics=frames, t0_ns=int(t0_boot_ns + offset_us * 1000),
                   metadata={"taqs.vehicle": vehicle, "taqs.flight": flight_md},
                   findings=findings,
-                  types={k: PROFILE_TOPICS[k].type for k in frames},
+                  types={k: conv.EXTRA_TOPICS[k].name if k in conv.EXTRA_TOPICS
+                         else PROFILE_TOPICS[k].type for k in frames},
                   encoding=None, source=p)

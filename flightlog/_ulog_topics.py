@@ -15,6 +15,7 @@ import numpy as np
 from numpy.typing import NDArray
 from pyulog import ULog
 
+from taqs.flightlog._msgdef import MessageType, register_message_type
 from taqs.flightlog._px4_frames import euler_zyx_from_quaternion, px4_to_taqs, wrap_angle
 from taqs.flightlog._ulog_source import RELATIVE_INVALID, Topic, topic_instances, vector, vector_of
 
@@ -32,6 +33,9 @@ __all__ = [
     "mag",
     "position",
     "setpoint",
+    "rates_setpoint",
+    "RATES_SETPOINT",
+    "EXTRA_TOPICS",
     "sonar",
     "state_estimate",
 ]
@@ -857,3 +861,33 @@ def gnss(ulog: ULog, notes: Notes) -> Table | None:
                 "cov_up_m2": epv[idx] ** 2, "covariance_type": np.ones(s.size, np.uint8)}
         return Table(s, cols, name)
     return None
+
+
+# ------------------------------------------------------------------- outside the profile
+
+#: ``/rates_setpoint``: PX4's body-rate setpoint (the attitude loop's output, the rate loop's
+#: input). The profile (docs/log-profile.md) has no place for it (the paper's controller has no
+#: rate reference): an extra topic, which profile readers ignore (docs/deviations.md).
+RATES_SETPOINT: MessageType = register_message_type(
+    "taqs_msgs/msg/RatesSetpoint",
+    "std_msgs/Header header\n"
+    "geometry_msgs/Vector3 body_rates   # p_d, q_d, r_d, rad/s, B (FLU)\n"
+    "float64 thrust                     # collective thrust command along +z_B, 0..1\n",
+    [("p_d_rad_s", "body_rates.x"), ("q_d_rad_s", "body_rates.y"), ("r_d_rad_s", "body_rates.z"),
+     ("thrust_normalised", "thrust")], frame_id="base_link")
+
+#: topics the importer writes beyond the profile's: topic -> message type
+EXTRA_TOPICS: dict[str, MessageType] = {"/rates_setpoint": RATES_SETPOINT}
+
+
+def rates_setpoint(ulog: ULog, notes: Notes) -> Table | None:
+    """``/rates_setpoint`` from ``vehicle_rates_setpoint`` (``roll pitch yaw`` rad/s FRD ->
+    FLU through ``px4_to_taqs("body")``; thrust ``-thrust_body[2]``, else NaN)."""
+    t = _pick(ulog, "vehicle_rates_setpoint", notes, "/rates_setpoint")
+    if t is None or not t.has("roll", "pitch", "yaw"):
+        return None
+    s, idx = _sorted(t, notes, "/rates_setpoint")
+    w = px4_to_taqs("body", vector_of(t, ("roll", "pitch", "yaw"))[idx])
+    thr = -t.col("thrust_body[2]")[idx] if t.has("thrust_body[2]") else np.full(s.size, np.nan)
+    return Table(s, {"p_d_rad_s": w[:, 0], "q_d_rad_s": w[:, 1], "r_d_rad_s": w[:, 2],
+                     "thrust_normalised": thr}, "vehicle_rates_setpoint")
