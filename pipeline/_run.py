@@ -171,7 +171,13 @@ def run_flight(flight: Flight, *, log: LogRef | None = None,
         run.errors["identification"] = "no state to identify from"
     else:
         run.errors["identification"] = "no PARAMS.json given and identification not run"
-    if replay and run.trajectory is not None:
+    missing_b = _unidentified_b(flight, run)
+    verdict: str | None = None
+    if replay and run.trajectory is not None and missing_b is not None:
+        # normalised units (PX4): no nominal vehicle can stand in for an unidentified b
+        verdict = f"not run: model not identified ({missing_b})"
+        run.errors["replay"] = verdict
+    elif replay and run.trajectory is not None:
         traj = run.trajectory
 
         def rep() -> ReplaySuite:
@@ -184,8 +190,49 @@ def run_flight(flight: Flight, *, log: LogRef | None = None,
         run.errors["replay"] = "no recorded trajectory to replay from"
     else:
         run.errors["replay"] = "not run (--no-replay)"
-    run.claims = judge_claims(flight, run.trajectory, run.replay)
+    if run.replay is not None:
+        verdict = "replayed"
+    elif verdict is None:
+        verdict = f"not run: {run.errors.get('replay', 'replay not requested')}"
+    run.claims = judge_claims(flight, run.trajectory, run.replay, replay_verdict=verdict,
+                              replay_model=_replay_model(run) if run.replay is not None
+                              else None)
     return run
+
+
+#: the input gains the replay needs identified (or given) in normalised units
+REPLAY_GAINS = ("b_phi", "b_theta", "b_psi")
+
+
+def _unidentified_b(flight: Flight, run: FlightRun) -> str | None:
+    """Why the replay of a flight in normalised units cannot run (a b_i neither identified
+    nor given), or None: such a flight has no nominal vehicle to fall back on."""
+    from taqs.flightlog._records import vehicle_record
+
+    if vehicle_record(flight.metadata).control_units != "normalised":
+        return None
+    if run.params is None:
+        why = run.errors.get("identification", "no PARAMS.json")
+        return f"no b_i identified or given: {why}" if len(why) < 200 else \
+            f"no b_i identified or given: {why[:200]}..."
+    doc = run.params.document.get("parameters", {})
+    bad = [b for b in REPLAY_GAINS
+           if (doc.get(b) or {}).get("status") not in ("identified", "weak")
+           or (doc.get(b) or {}).get("value") is None]
+    if bad:
+        return ", ".join(bad) + " not identified (status not identified/weak)"
+    return None
+
+
+def _replay_model(run: FlightRun) -> str:
+    """What the replay ran on: the source of its parameters and their b_i."""
+    if run.params is None:
+        return "the nominal vehicle of the log's taqs.vehicle record (nothing identified)"
+    doc = run.params.document.get("parameters", {})
+    bs = ", ".join(f"{b} = {doc[b]['value']:.3g} ({doc[b].get('status')})" for b in REPLAY_GAINS
+                   if (doc.get(b) or {}).get("value") is not None)
+    src = "PARAMS.json given" if run.params_source == "file" else "identified on this flight"
+    return f"{src}: {bs}" if bs else src
 
 
 def _ekf(flight: Flight, config: EkfConfig | None, smooth: bool,

@@ -158,12 +158,20 @@ def test_removing_the_aiding_is_never_called_ok(reports, name: str) -> None:
     assert res.consistency["fake_position"].n_used > 100  # EKF2's fake position held
     v = np.linalg.norm(res.filtered.velocity_m_s_W, axis=1)
     assert v.max() < 15.0  # bounded: measured 1.2 (quad), 10.7 m/s (octocopter in wind)
-    if name == TOOPAZO:  # the hover keeps its attitude unaided: measured 1.25 / 0.14 deg
-        t = res.filtered.t_s
-        for col, j in (("phi_rad", 0), ("theta_rad", 1)):
-            ref = np.interp(t, se.index.to_numpy(), se[col].to_numpy())
-            e = np.degrees(np.angle(np.exp(1j * (res.filtered.euler_rad[:, j] - ref))))
-            assert np.sqrt(np.mean(e ** 2)) < 1.5
+    t = res.filtered.t_s
+    rms = []
+    for col, j in (("phi_rad", 0), ("theta_rad", 1)):
+        ok = np.isfinite(se[col].to_numpy())
+        ref = np.interp(t, se.index.to_numpy()[ok], se[col].to_numpy()[ok])
+        e = np.degrees(np.angle(np.exp(1j * (res.filtered.euler_rad[:, j] - ref))))
+        rms.append(float(np.sqrt(np.mean(e ** 2))))
+    if name == TOOPAZO:  # the hover keeps its attitude unaided: measured 1.26 / 0.15 deg
+        assert max(rms) < 1.5, rms
+    else:
+        # the octocopter flown by hand at up to 8 m/s: measured 1.39 / 2.57 deg (was 1.54 /
+        # 3.95 before EKF2's 0.5 m fake-position noise on the ground). The issue's 1.5 deg is
+        # NOT met on this flight (docs/estimation.md, "No aiding"); this bound holds the gain
+        assert rms[0] < 1.5 and rms[1] < 3.0, rms
     # and without the barometer the height is declared unobservable as well
     res2 = estimation.run_ekf(_without(flight, ("/gnss", "/position", "/baro")), smooth=False)
     assert res2.health.verdict != "ok" and "height" in res2.health.unobservable
@@ -254,3 +262,105 @@ def test_fleet_table_carries_the_ekf_health(tmp_path: Path) -> None:
     main(["batch", str(src), "--out", str(out), "--jobs", "1"])  # partial (no b): exit != 0
     table = pd.read_csv(out / "fleet.csv")
     assert table["ekf_health"].tolist() == ["ok"]
+
+
+# ----------------------------------------------------------------- the replay on real flights
+
+@pytest.fixture(scope="module")
+def pipeline_runs() -> dict[str, Any]:
+    """``pipeline.run_flight`` on the X500 and the octocopter (identification on; neither
+    identifies a b_i: closed-loop hover and hand flying barely excite the attitude)."""
+    from taqs.pipeline import run_flight
+
+    return {n: run_flight(import_ulog(ULOG / n), what_if="none", smooth=False)
+            for n in (X500, FSYRH)}
+
+
+@pytest.mark.parametrize("name", (X500, FSYRH))
+def test_real_flight_claims_say_who_flew_and_what_the_replay_used(pipeline_runs, name) -> None:
+    run = pipeline_runs[name]
+    c = run.claims.as_dict()
+    assert c["status"] == "ok" and c["flown_by"] == "px4"
+    # no b identified (normalised units, no nominal vehicle to stand in): the replay is not run
+    # and says so, instead of a replay on a guessed model
+    assert run.params is None and run.replay is None
+    assert c["replay_verdict"].startswith("not run: model not identified")
+    assert run.errors["replay"] == c["replay_verdict"]
+    items = {i["id"]: i for i in c["items"]}
+    for cid in ("hover_roll_pitch_robust", "hover_roll_pitch_pd"):  # the paper's controllers
+        assert items[cid]["passed"] is None
+    if name == X500:
+        # PX4's mission as flown, judged against the paper's bands (p95, the EKF's filtered
+        # trajectory against trajectory_setpoint): measured hover position 0.15 m (band 0.2:
+        # pass), attitude tracking 2.4 deg (band 1: fail), square 0.60 m (fail), take-off and
+        # landing height 0.29 m (band 0.04: fail); the bands are the paper's, the numbers
+        # can move by the EKF's centimetres: each is asserted on its side of its band
+        assert c["judged"] == 4 and c["passed"] == 1
+        assert items["hover_position"]["passed"] is True
+        # the mission holds still for 1.0 s after the 5 s settling (measured): a thin window,
+        # shown with its duration
+        assert items["hover_position"]["window_duration_s"] > 0.5
+        assert "flown by PX4's controller" in items["hover_roll_pitch_robust"]["note"]
+    else:
+        # flown by hand in Altitude mode: no held position, a held height only in stretches
+        # shorter than the 5 s settling: no window, and the note says why
+        assert c["judged"] == 0
+        note = items["hover_position"]["note"]
+        assert "horizontal position setpoint over 0 %" in note, note
+
+
+def test_replay_runs_on_a_real_flight_with_given_b(pipeline_runs) -> None:
+    # the replay path of a PX4 flight once b is known (a PARAMS.json given): b from the
+    # least-squares check of test_ulog_e2e (16.9 / 9.5 / 13.4 per normalised unit); the
+    # claims then carry the replay's figures and say what the replay used
+    import copy
+
+    from taqs.pipeline import identify_flight, judge_claims, replay_on
+    from taqs.sysid import load_params
+
+    run = pipeline_runs[X500]
+    ident = identify_flight(run.flight, run.state_source, run.estimation)
+    doc = copy.deepcopy(dict(ident.document))
+    for b, v in (("b_phi", 16.9), ("b_theta", 9.5), ("b_psi", 13.4)):
+        doc["parameters"][b].update(value=v, std=0.1 * v, status="weak")
+    suite = replay_on(run.flight, load_params(doc), run.trajectory, what_if="none",
+                      monte_carlo=False)
+    assert suite.closed_loop is not None and suite.normalised is not None
+    cl = judge_claims(run.flight, run.trajectory, suite, replay_model="PARAMS.json given")
+    items = {i["id"]: i for i in cl.as_dict()["items"]}
+    assert cl.replay_verdict == "replayed"
+    # the paper's controller on the X500's model and air, judged on the replay
+    rp = items["hover_roll_pitch_robust"]
+    assert rp["replay_measured"] is not None and np.isfinite(rp["replay_measured"])
+    assert rp["replay_passed"] is not None
+
+
+def test_rates_setpoint_is_imported_in_flu(reports) -> None:
+    # vehicle_rates_setpoint -> /rates_setpoint (outside the profile: docs/deviations.md):
+    # FRD -> FLU, so PX4's yaw-rate setpoint and our r_d have opposite signs
+    with contextlib.redirect_stdout(io.StringIO()):
+        u = ULog(str(ULOG / FSYRH), message_name_filter_list=["vehicle_rates_setpoint"])
+    raw = u.get_dataset("vehicle_rates_setpoint").data
+    rs = reports[FSYRH][0].topics["/rates_setpoint"]
+    assert len(rs) == len(raw["timestamp"])
+    np.testing.assert_allclose(rs["p_d_rad_s"].to_numpy(), raw["roll"], atol=1e-6)
+    np.testing.assert_allclose(rs["q_d_rad_s"].to_numpy(), -raw["pitch"], atol=1e-6)
+    np.testing.assert_allclose(rs["r_d_rad_s"].to_numpy(), -raw["yaw"], atol=1e-6)
+
+
+def test_attitude_claims_not_judged_where_the_attitude_loop_was_open(pipeline_runs) -> None:
+    # a PX4 flight on rate setpoints alone (Acro): no attitude setpoint, so the attitude
+    # claims would be measured against zero; made from the X500 by erasing its attitude
+    # setpoints
+    from taqs.pipeline import judge_claims
+
+    run = pipeline_runs[X500]
+    ctl = run.flight.topics["/control"].copy()
+    ctl[["phi_d_rad", "theta_d_rad", "psi_d_rad"]] = np.nan
+    acro = Flight(topics={**run.flight.topics, "/control": ctl}, t0_ns=run.flight.t0_ns,
+                  metadata=run.flight.metadata, findings=[], types=run.flight.types,
+                  encoding=None, source=None)
+    items = {i["id"]: i for i in judge_claims(acro, run.trajectory).as_dict()["items"]}
+    a = items["hover_attitude_tracking"]
+    assert a["applicable"] and a["passed"] is None and "rate setpoints alone" in a["note"]
+    assert items["hover_position"]["passed"] is True  # the position claim is unaffected
