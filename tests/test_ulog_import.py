@@ -11,6 +11,7 @@ from pyulog import ULog
 
 from taqs.flightlog import Flight, read_flight, write_flight
 from taqs.flightlog import profile_columns
+from taqs.flightlog import registered_type
 from taqs.flightlog._px4_frames import px4_to_taqs, quaternion_from_euler_zyx
 from taqs.flightlog._ulog import EXIT_NOT_MULTICOPTER, NotMulticopterError, import_ulog
 from taqs.errors import LogUnusableError
@@ -60,7 +61,10 @@ def test_every_ulog_imports_or_is_refused_cleanly(name: str) -> None:
         flight = import_ulog(path)
     assert len(flight.require("/imu")) > 100
     for topic, df in flight.topics.items():
-        assert list(df.columns) == profile_columns(topic)
+        # /rates_setpoint is outside the profile (docs/deviations.md): its registered type's
+        cols = profile_columns(topic) if topic != "/rates_setpoint" else \
+            registered_type(flight.types[topic]).column_names
+        assert list(df.columns) == cols
         assert df.index.name == "t_s" and df.index.dtype == np.float64
         assert bool(np.all(np.diff(df.index.to_numpy()) >= 0)), topic
     # t = 0 is the log's start (the ULog header's; the first stamp when the header has 0):
@@ -77,7 +81,7 @@ def test_every_ulog_imports_or_is_refused_cleanly(name: str) -> None:
 
 def test_x500_contents(x500: Flight) -> None:
     assert set(x500.topics) == {"/imu", "/mag", "/position", "/control", "/setpoint",
-                                "/state_estimate", "/baro", "/gnss"}
+                                "/state_estimate", "/baro", "/gnss", "/rates_setpoint"}
     codes = {f.code for f in x500.findings}
     assert {"ulog_parser_warning", "ulog_corrupt"} <= codes  # the unregistered msg_id 32812
     fl = x500.metadata["taqs.flight"]
