@@ -34,7 +34,7 @@ its last message, are dropped with a finding (``ulog_stamp_outside_log``); ``t0_
 from __future__ import annotations
 
 import os
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 
 import numpy as np
 import pandas as pd
@@ -212,43 +212,7 @@ def import_ulog(path: str | os.PathLike[str], force: bool = False, *,
     vehicle_desc, vf = _check_vehicle(ulog, p, force)
     findings += vf
     notes = conv.Notes()
-    steps = 11
-    done = 0
-
-    def step() -> None:
-        nonlocal done
-        done += 1
-        if progress is not None:
-            progress(done, steps)
-
-    al = conv.alignment(ulog, notes)
-    step()
-    tables: dict[str, conv.Table | None] = {}
-    tables["/imu"] = conv.imu(ulog, notes)
-    step()
-    tables["/mag"] = conv.mag(ulog, notes)
-    step()
-    tables["/sonar"] = conv.sonar(ulog, notes)
-    step()
-    tables["/flow"] = conv.flow(ulog, params, notes)
-    step()
-    tables["/position"] = conv.position(ulog, al, notes)
-    step()
-    tables["/setpoint"] = conv.setpoint(ulog, al, notes)
-    step()
-    tables["/control"] = conv.control(ulog, al, params, notes)
-    step()
-    tables["/state_estimate"] = conv.state_estimate(ulog, al, notes)
-    step()
-    tables["/baro"] = conv.baro(ulog, notes)
-    step()
-    tables["/gnss"] = conv.gnss(ulog, notes)
-    tables["/rates_setpoint"] = conv.rates_setpoint(ulog, notes)
-    step()
-    if tables["/position"] is None and tables["/gnss"] is not None:
-        notes.add("info", "ulog_gnss_without_reference", "/position",
-                  "PX4's estimator never set a local reference (vehicle_local_position.ref_lat "
-                  f"= 0): no /position, the fixes are in /gnss ({tables['/gnss'].source})")
+    al, tables = _convert_topics(ulog, params, notes, progress)
     present = {k: v for k, v in tables.items() if v is not None and v.stamp_ns.size}
     if not present:
         raise LogUnusableError("no topic of the profile can be made from this ULog (no "
@@ -261,34 +225,88 @@ def import_ulog(path: str | os.PathLike[str], force: bool = False, *,
     t0_boot_ns = start_ns if ulog.start_timestamp > 0 else \
         min(int(t.stamp_ns[0]) for t in present.values())
     offset_us, time_base = _utc_offset_us(ulog)
+    findings += _findings(ulog, notes, present, t0_boot_ns)
+    frames = {k: _frame(t, k, t0_boot_ns) for k, t in present.items()}
+    vehicle, geo_notes = _vehicle_metadata(ulog, params)
+    findings += [Finding("info", "ulog_rotor_geometry", None, n) for n in geo_notes]
+    flight_md = _flight_metadata(ulog, params, vehicle_desc, al, present, frames,
+                                 (t0_boot_ns, end_ns), time_base)
+    return Flight(topics=frames, t0_ns=int(t0_boot_ns + offset_us * 1000),
+                  metadata={"taqs.vehicle": vehicle, "taqs.flight": flight_md},
+                  findings=findings,
+                  types={k: conv.EXTRA_TOPICS[k].name if k in conv.EXTRA_TOPICS
+                         else PROFILE_TOPICS[k].type for k in frames},
+                  encoding=None, source=p)
 
+
+def _convert_topics(ulog: ULog, params: Mapping[str, float], notes: conv.Notes,
+                    progress: ProgressCallback | None
+                    ) -> tuple[conv.Alignment, dict[str, conv.Table | None]]:
+    """W's alignment and every topic's converter (``flightlog._ulog_topics``), with
+    progress per step (the alignment is step 1)."""
+    al = conv.alignment(ulog, notes)
+    steps: list[tuple[str, Callable[[], conv.Table | None]]] = [
+        ("/imu", lambda: conv.imu(ulog, notes)),
+        ("/mag", lambda: conv.mag(ulog, notes)),
+        ("/sonar", lambda: conv.sonar(ulog, notes)),
+        ("/flow", lambda: conv.flow(ulog, params, notes)),
+        ("/position", lambda: conv.position(ulog, al, notes)),
+        ("/setpoint", lambda: conv.setpoint(ulog, al, notes)),
+        ("/control", lambda: conv.control(ulog, al, params, notes)),
+        ("/state_estimate", lambda: conv.state_estimate(ulog, al, notes)),
+        ("/baro", lambda: conv.baro(ulog, notes)),
+        ("/gnss", lambda: conv.gnss(ulog, notes)),
+        ("/rates_setpoint", lambda: conv.rates_setpoint(ulog, notes)),
+    ]
+    total = len(steps) + 1
+    if progress is not None:
+        progress(1, total)
+    tables: dict[str, conv.Table | None] = {}
+    for done, (topic, fn) in enumerate(steps, start=2):
+        tables[topic] = fn()
+        if progress is not None:
+            progress(done, total)
+    gnss = tables["/gnss"]
+    if tables["/position"] is None and gnss is not None:
+        notes.add("info", "ulog_gnss_without_reference", "/position",
+                  "PX4's estimator never set a local reference (vehicle_local_position.ref_lat "
+                  f"= 0): no /position, the fixes are in /gnss ({gnss.source})")
+    return al, tables
+
+
+def _findings(ulog: ULog, notes: conv.Notes, present: Mapping[str, conv.Table],
+              t0_boot_ns: int) -> list[Finding]:
+    """The converters' notes, the logger's dropouts, the missing topics and a slow IMU as
+    findings, times relative to ``t0_boot_ns``."""
     def rel(ns: int | None) -> float | None:
         return None if ns is None else (ns - t0_boot_ns) / 1e9
 
-    for sev, code, topic, msg, a, b in notes.items:
-        findings.append(Finding(sev, code, topic or None, msg, rel(a), rel(b)))  # type: ignore[arg-type]
+    out = [Finding(sev, code, topic or None, msg, rel(a), rel(b))  # type: ignore[arg-type]
+           for sev, code, topic, msg, a, b in notes.items]
     for d in ulog.dropouts:
         a = int(d.timestamp) * 1000
         if a < t0_boot_ns:  # before the log's start: not in the flight
             continue
-        findings.append(Finding("warning", "ulog_dropout", None,
-                                f"the logger dropped {int(d.duration)} ms of data",
-                                rel(a), rel(a + int(d.duration) * 1_000_000)))
-    missing = [k for k in PROFILE_TOPICS if k not in present
-               and k != "/ground_truth"]
+        out.append(Finding("warning", "ulog_dropout", None,
+                           f"the logger dropped {int(d.duration)} ms of data",
+                           rel(a), rel(a + int(d.duration) * 1_000_000)))
+    missing = [k for k in PROFILE_TOPICS if k not in present and k != "/ground_truth"]
     if missing:
-        findings.append(Finding("info", "ulog_topics_missing", None,
-                                "no PX4 source in this log for " + ", ".join(missing)))
+        out.append(Finding("info", "ulog_topics_missing", None,
+                           "no PX4 source in this log for " + ", ".join(missing)))
     imu = present.get("/imu")
     if imu is not None and conv._rate_hz(imu.stamp_ns) < 50.0:
-        findings.append(Finding("warning", "ulog_rate_low", "/imu",
-                                f"IMU logged at {conv._rate_hz(imu.stamp_ns):.1f} Hz, below "
-                                "the profile's 50 Hz minimum (a low-rate SDLOG_PROFILE)"))
+        out.append(Finding("warning", "ulog_rate_low", "/imu",
+                           f"IMU logged at {conv._rate_hz(imu.stamp_ns):.1f} Hz, below "
+                           "the profile's 50 Hz minimum (a low-rate SDLOG_PROFILE)"))
+    return out
 
-    frames = {k: _frame(t, k, t0_boot_ns) for k, t in present.items()}
+
+def _vehicle_metadata(ulog: ULog, params: Mapping[str, float]) -> tuple[dict[str, str],
+                                                                         list[str]]:
+    """``taqs.vehicle``: rotor geometry, units, the hardware id, the hover thrust; and the
+    geometry's notes."""
     vehicle, geo_notes = rotor_geometry_metadata(params)
-    for n in geo_notes:
-        findings.append(Finding("info", "ulog_rotor_geometry", None, n))
     vehicle["control_units"] = "normalised"
     uuid = ulog.msg_info_dict.get("sys_uuid")
     if isinstance(uuid, str) and uuid.strip():  # the flight computer's hardware id: stable
@@ -296,6 +314,16 @@ def import_ulog(path: str | os.PathLike[str], force: bool = False, *,
     hover = _hover_thrust(ulog, params)
     if hover is not None:
         vehicle["hover_thrust_normalised"] = repr(hover)
+    return vehicle, geo_notes
+
+
+def _flight_metadata(ulog: ULog, params: Mapping[str, float], vehicle_desc: str,
+                     al: conv.Alignment, present: Mapping[str, conv.Table],
+                     frames: Mapping[str, pd.DataFrame], span_ns: tuple[int, int],
+                     time_base: str) -> dict[str, str]:
+    """``taqs.flight``: the PX4 version and hardware, the time base and span, W's alignment,
+    the rates and sources of the topics, the armed time."""
+    t0_boot_ns, end_ns = span_ns
     flight_md = {
         "source": "px4_ulog",
         "px4_version": _version(ulog),
@@ -318,9 +346,4 @@ def import_ulog(path: str | os.PathLike[str], force: bool = False, *,
         dt = np.diff(ctrl.index.to_numpy())
         armed = ctrl["armed"].to_numpy()[:-1]
         flight_md["armed_s"] = f"{float(np.sum(dt[armed])):.3f}"
-    return Flight(topics=frames, t0_ns=int(t0_boot_ns + offset_us * 1000),
-                  metadata={"taqs.vehicle": vehicle, "taqs.flight": flight_md},
-                  findings=findings,
-                  types={k: conv.EXTRA_TOPICS[k].name if k in conv.EXTRA_TOPICS
-                         else PROFILE_TOPICS[k].type for k in frames},
-                  encoding=None, source=p)
+    return flight_md

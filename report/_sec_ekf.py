@@ -158,6 +158,16 @@ def ekf_section(inp: ReportInputs, summary: dict[str, Any]) -> Section:
                 f"{est.t_s.size} samples over {fmt(est.duration_s)} s.</p>"))
     onboard = _traj(inp.flight, "/state_estimate")
     truth = _traj(inp.flight, "/ground_truth")
+    _comparisons(sec, inp, est, onboard, truth, out)
+    _estimate_plot(sec, est, onboard, truth)
+    _consistency(sec, inp, out)
+    return sec
+
+
+def _comparisons(sec: Section, inp: ReportInputs, est: Trajectory, onboard: Trajectory | None,
+                 truth: Trajectory | None, out: dict[str, Any]) -> None:
+    """The estimate against the onboard estimate (rates through PX4's rate-loop filter) and
+    the truth: tables and ``out["vs_onboard"]``, ``out["vs_ground_truth"]``."""
     for key, ref, title in (("vs_onboard", onboard, "Against the onboard estimate"),
                             ("vs_ground_truth", truth, "Against the ground truth")):
         if ref is None:
@@ -174,6 +184,11 @@ def ekf_section(inp: ReportInputs, summary: dict[str, Any]) -> Section:
                                      numeric=(2, 3, 4, 5, 6)))
         if note:
             sec.add(Raw(f'<p class="msg">Body rates: {note}.</p>'))
+
+
+def _estimate_plot(sec: Section, est: Trajectory, onboard: Trajectory | None,
+                   truth: Trajectory | None) -> None:
+    """Attitude, horizontal velocity and height of the estimate against the references."""
     panels = []
     for j, lab in enumerate(("phi (deg)", "theta (deg)", "psi (deg)")):
         ser = [Series(est.t_s, np.rad2deg(est.euler_rad[:, j]), "EKF")]
@@ -199,6 +214,11 @@ def ekf_section(inp: ReportInputs, summary: dict[str, Any]) -> Section:
     sec.add(Raw("<h3>Estimate</h3>"), figure(time_plot(panels, height_in=1.6),
                                              "EKF estimate against the onboard estimate and, "
                                              "where the log has it, the ground truth."))
+
+
+def _consistency(sec: Section, inp: ReportInputs, out: dict[str, Any]) -> None:
+    """The NIS table and plots and the innovations of each sensor (``out["sensors"]``)."""
+    assert inp.ekf is not None
     sensors: dict[str, Any] = {}
     out["sensors"] = sensors
     rows, nis_panels, innov_panels = [], [], []
@@ -232,4 +252,3 @@ def ekf_section(inp: ReportInputs, summary: dict[str, Any]) -> Section:
         sec.status = "partial"
         sec.message = "the EKF reported no innovations"
         out["status"] = "partial"
-    return sec

@@ -133,8 +133,6 @@ def flight_section(inp: ReportInputs, summary: dict[str, Any]) -> Section:
         out["ekf_health"] = health.verdict
     fig = flight_figures(inp, traj, health)
     out.update(fig)
-    t = traj.t_s
-    z = traj.position_m_W[:, 2]
     sec.add(cards([("duration", f"{fmt(out['duration_s'])} s"),
                    ("airborne", f"{fmt(out['airborne_s'])} s"),
                    ("max height", f"{fmt(out['max_height_m'])} m"),
@@ -145,6 +143,19 @@ def flight_section(inp: ReportInputs, summary: dict[str, Any]) -> Section:
                    ("max tilt", f"{fmt(out['max_tilt_deg'])} deg")]))
     sec.add(Raw(f'<p class="msg">Height from {esc(out["height_source"])}; airborne from '
                 f'{esc(out["airborne_rule"])}.</p>'))
+    _position_plots(sec, inp, traj, refs, out["height_source"])
+    _attitude_plot(sec, traj, refs)
+    _commands_plot(sec, f)
+    _topics_table(sec, log)
+    return sec
+
+
+def _position_plots(sec: Section, inp: ReportInputs, traj: Trajectory, refs: Any,
+                    height_source: str) -> None:
+    """The path from above and the height and position against the setpoint."""
+    f = inp.flight
+    t = traj.t_s
+    z = traj.position_m_W[:, 2]
     onboard = _traj(f, "/state_estimate") if traj.label != "/state_estimate" else None
     truth = _traj(f, "/ground_truth") if traj.label != "/ground_truth" else None
     others = [(o, st) for o, st in ((onboard, ":"), (truth, "--")) if o is not None]
@@ -156,7 +167,7 @@ def flight_section(inp: ReportInputs, summary: dict[str, Any]) -> Section:
     sec.add(Raw("<h3>Path</h3>"), figure(xy_plot(xy, xlabel="x (m, W)", ylabel="y (m, W)"),
                                          "Path seen from above (W frame, x = initial heading)."))
     hz = [Series(t, z, traj.label or "estimate")]
-    if inp.ekf is not None and out["height_source"].startswith("the EKF") and \
+    if inp.ekf is not None and height_source.startswith("the EKF") and \
             traj is not inp.ekf.estimate:
         e = inp.ekf.estimate
         hz.append(Series(e.t_s, e.position_m_W[:, 2], "EKF fused height", "-."))
@@ -175,6 +186,11 @@ def flight_section(inp: ReportInputs, summary: dict[str, Any]) -> Section:
     sec.add(Raw("<h3>Height and position against the setpoint</h3>"),
             figure(time_plot(panels), "Position in W against /setpoint; sonar raw range "
                    "(along body -z) in grey."))
+
+
+def _attitude_plot(sec: Section, traj: Trajectory, refs: Any) -> None:
+    """The attitude against the attitude setpoint of ``/control``."""
+    t = traj.t_s
     att = []
     names = [("roll phi", 0), ("pitch theta", 1), ("yaw psi", 2)]
     for lab, j in names:
@@ -186,6 +202,10 @@ def flight_section(inp: ReportInputs, summary: dict[str, Any]) -> Section:
     sec.add(Raw("<h3>Attitude against the attitude setpoint</h3>"),
             figure(time_plot(att), "ZYX Euler angles against the setpoint the position loop "
                    "commanded (/control attitude_setpoint)."))
+
+
+def _commands_plot(sec: Section, f: Any) -> None:
+    """The commanded rotor thrusts and u1..u3 (``/control``)."""
     ctl = f.topics.get("/control")
     if ctl is not None and len(ctl) and "thrust1_n" in ctl.columns:
         tc = ctl.index.to_numpy(float)
@@ -195,8 +215,6 @@ def flight_section(inp: ReportInputs, summary: dict[str, Any]) -> Section:
         sec.add(Raw("<h3>Commands</h3>"),
                 figure(time_plot([("rotor thrust (N)", thr), ("u1..u3 (N)", us)]),
                        "Commanded rotor thrusts and the roll, pitch and yaw inputs (/control)."))
-    _topics_table(sec, log)
-    return sec
 
 
 def ekf_health(inp: ReportInputs) -> Any:
