@@ -290,18 +290,8 @@ def build_events(topics: dict[str, pd.DataFrame], imu: ImuData, cfg: EkfConfig, 
     ``gnss_heading_rad`` is the NED yaw of W's x axis (the GNSS tangent plane is rotated into
     W by it); ``z0_m`` the filter's start height (the barometric height's zero).
     """
-    t_imu = imu.t_s
-    parts: list[tuple[np.ndarray, ...]] = []
-    skipped: dict[str, dict[str, int]] = {}
-    inside = lambda t: (t >= t_imu[0]) & (t <= t_imu[-1])
-    fixes: pd.DataFrame | None = None
-    g = topics.get("/gnss")
-    if cfg.gnss_aiding and g is not None and len(g):
-        fixes = gnss_in_w(g, gnss_heading_rad)
-        fixes.index = fixes.index - cfg.gnss_latency_s  # the fix's time, not its arrival
-        if not len(fixes):
-            skipped["gnss"] = {"no_fix": len(g)}
-            fixes = None
+    col = _Collector(imu.t_s)
+    fixes = _gnss_fixes(col, topics.get("/gnss"), cfg, gnss_heading_rad)
     aid_pos = topics.get("/position")
     if fixes is not None:
         # the fixes as the horizontal aid (drag windows, fake position); a /position made
@@ -309,159 +299,238 @@ def build_events(topics: dict[str, pd.DataFrame], imu: ImuData, cfg: EkfConfig, 
         aid_pos = pd.DataFrame({"x_m": fixes["x_m"].to_numpy(),
                                 "y_m": fixes["y_m"].to_numpy(),
                                 "z_m": fixes["up_m"].to_numpy() + z0_m}, index=fixes.index)
+    _sonar_events(col, topics.get("/sonar"), imu, cfg)
+    _flow_events(col, topics.get("/flow"), imu, cfg)
+    _mag_events(col, topics.get("/mag"), aid_pos, cfg)
+    pos = topics.get("/position")
+    if fixes is not None and pos is not None and len(pos):
+        col.skipped["position"] = {"replaced_by_gnss": len(pos)}
+        pos = None
+    height_aid, baro_up = _baro_events(col, topics.get("/baro"), fixes, cfg, z0_m)
+    if fixes is not None:
+        _gnss_events(col, fixes, topics.get("/gnss"), height_aid, z0_m)
+    if pos is not None and len(pos):
+        _position_events(col, pos, cfg, height_aid)
+    if cfg.fake_position_when_unaided:
+        _fake_position_events(col, topics.get("/flow"), aid_pos, baro_up, cfg)
+    if cfg.drag_aiding:
+        _drag_events(col, imu, aid_pos, cfg)
+    return col.events()
 
-    def add(kind: int, t: np.ndarray, z: np.ndarray, aux: np.ndarray | None,
+
+class _Collector:
+    """The events of :func:`build_events` as they are made, and the skip counts."""
+
+    def __init__(self, t_imu: np.ndarray) -> None:
+        self.t_imu = t_imu
+        self.parts: list[tuple[np.ndarray, ...]] = []
+        self.skipped: dict[str, dict[str, int]] = {}
+
+    def inside(self, t: np.ndarray) -> np.ndarray:
+        return (t >= self.t_imu[0]) & (t <= self.t_imu[-1])
+
+    def add(self, kind: int, t: np.ndarray, z: np.ndarray, aux: np.ndarray | None,
             rows: np.ndarray) -> None:
         zz = np.zeros((t.size, 3))
         zz[:, : z.shape[1]] = z
-        parts.append((np.full(t.size, kind), t, zz,
-                      np.zeros((t.size, 3)) if aux is None else aux, rows))
+        self.parts.append((np.full(t.size, kind), t, zz,
+                           np.zeros((t.size, 3)) if aux is None else aux, rows))
 
-    son = topics.get("/sonar")
-    if son is not None and len(son):
-        a = _cols(son, "/sonar", ("range_m", "min_range_m", "max_range_m"))
-        t = son.index.to_numpy(dtype=float)
-        r, lo, hi = a[:, 0], a[:, 1], a[:, 2]
-        with np.errstate(invalid="ignore"):
-            lo = np.where(np.isfinite(lo), lo, 0.0)
-            hi = np.where(np.isfinite(hi), hi, np.inf)
-            echo = np.isfinite(r) & (r >= lo) & (r <= hi)
-        ok = echo & inside(t)
-        rows = np.flatnonzero(ok)
-        skipped["sonar"] = {"no_echo": int((~echo).sum()), "outside_imu": int((echo & ~inside(t)).sum())}
-        add(SONAR, t[ok], r[ok, None], None, rows)
-        # landed: near the landed height with a quiet IMU -> horizontal zero velocity
-        near = ok & (np.abs(r - cfg.landed_height_m) <= cfg.landed_tolerance_m)
-        if near.any():
-            landed = np.zeros_like(near)
-            landed[near] = _stationary(imu, t[near], cfg)
-            add(ZUPT, t[landed], np.zeros((int(landed.sum()), 2)), None, np.flatnonzero(landed))
-            if cfg.level_when_landed:
-                add(LEVEL, t[landed], np.zeros((int(landed.sum()), 2)), None,
-                    np.flatnonzero(landed))
-    flow = topics.get("/flow")
-    if flow is not None and len(flow):
-        a = _cols(flow, "/flow", ("integration_time_s", "flow_x_rad_s", "flow_y_rad_s"))
-        if "quality" not in flow.columns:
-            raise MissingFieldError("column 'quality' missing (needed by ekf-replay)",
-                                    topic="/flow", field="quality")
-        q = flow["quality"].to_numpy()
-        t = flow.index.to_numpy(dtype=float)
-        finite = np.isfinite(a[:, 1:]).all(axis=1)
-        good_q = q >= max(cfg.flow_min_quality, 1)
-        ok = finite & good_q & inside(t)
-        T = np.where(np.isfinite(a[:, 0]) & (a[:, 0] > 0), a[:, 0], 0.0)
-        gm = _window_mean(t_imu, imu.gyro_rad_s, t[ok] - 0.5 * T[ok], t[ok] + 0.5 * T[ok])
-        skipped["flow"] = {"low_quality": int((~good_q).sum()),
-                           "not_finite": int((good_q & ~finite).sum()),
-                           "outside_imu": int((good_q & finite & ~inside(t)).sum())}
-        scale = np.maximum(1.0, cfg.flow_good_quality / np.maximum(q[ok].astype(float), 1.0))
-        add(FLOW, t[ok], np.column_stack([a[ok, 1:3], scale]), gm, np.flatnonzero(ok))
-    mag = topics.get("/mag")
-    if mag is not None and len(mag):
-        a = _cols(mag, "/mag", ("mag_x_t", "mag_y_t", "mag_z_t"))
-        t = mag.index.to_numpy(dtype=float)
-        ok = np.isfinite(a).all(axis=1) & inside(t) & (np.linalg.norm(a, axis=1) > 0)
-        learn = ok & (t <= t[ok][0] + cfg.mag_learn_s) if ok.any() else ok
-        use = ok & ~learn
-        skipped["mag"] = {"learning_field": int(learn.sum()), "invalid": int((~ok).sum())}
-        if cfg.mag_vector:
-            vec = use.copy()
-            if cfg.mag_vector_unaided_only:
-                vec &= ~_near_fix(aid_pos, t, cfg.unaided_gap_s)
-            add(MAG_VECTOR, t[vec], a[vec], None, np.flatnonzero(vec))
-            use &= ~vec
-            if not use.any():  # all 3-axis: the counts go with the events
-                skipped["mag_vector"] = skipped.pop("mag")
-        add(MAG, t[use], a[use], None, np.flatnonzero(use))
-    pos = topics.get("/position")
-    if fixes is not None and pos is not None and len(pos):
-        skipped["position"] = {"replaced_by_gnss": len(pos)}
-        pos = None
+    def events(self) -> EventData:
+        """The events sorted by IMU index, then stamp, then sensor."""
+        parts, skipped = self.parts, self.skipped
+        if not parts:
+            return EventData(np.zeros(0, np.int64), np.zeros(0, np.int64), np.zeros(0),
+                             np.zeros((0, 3)), np.zeros((0, 3)), np.zeros(0, np.int64), skipped)
+        kind = np.concatenate([p[0] for p in parts]).astype(np.int64)
+        t = np.concatenate([p[1] for p in parts])
+        z = np.concatenate([p[2] for p in parts])
+        aux = np.concatenate([p[3] for p in parts])
+        rows = np.concatenate([p[4] for p in parts]).astype(np.int64)
+        k = _nearest(self.t_imu, t).astype(np.int64)
+        order = np.lexsort((kind, t, k))
+        return EventData(k[order], kind[order], t[order], np.ascontiguousarray(z[order]),
+                         np.ascontiguousarray(aux[order]), rows[order], skipped)
+
+
+def _gnss_fixes(col: _Collector, g: pd.DataFrame | None, cfg: EkfConfig,
+                heading_rad: float) -> pd.DataFrame | None:
+    """The good GNSS fixes in W at their measurement time (stamp less the latency)."""
+    if not (cfg.gnss_aiding and g is not None and len(g)):
+        return None
+    fixes = gnss_in_w(g, heading_rad)
+    fixes.index = fixes.index - cfg.gnss_latency_s  # the fix's time, not its arrival
+    if not len(fixes):
+        col.skipped["gnss"] = {"no_fix": len(g)}
+        return None
+    return fixes
+
+
+def _sonar_events(col: _Collector, son: pd.DataFrame | None, imu: ImuData,
+                  cfg: EkfConfig) -> None:
+    """Sonar ranges with an echo; landed zero velocity (and level) near the landed height."""
+    if son is None or not len(son):
+        return
+    a = _cols(son, "/sonar", ("range_m", "min_range_m", "max_range_m"))
+    t = son.index.to_numpy(dtype=float)
+    r, lo, hi = a[:, 0], a[:, 1], a[:, 2]
+    with np.errstate(invalid="ignore"):
+        lo = np.where(np.isfinite(lo), lo, 0.0)
+        hi = np.where(np.isfinite(hi), hi, np.inf)
+        echo = np.isfinite(r) & (r >= lo) & (r <= hi)
+    ok = echo & col.inside(t)
+    rows = np.flatnonzero(ok)
+    col.skipped["sonar"] = {"no_echo": int((~echo).sum()), "outside_imu": int((echo & ~col.inside(t)).sum())}
+    col.add(SONAR, t[ok], r[ok, None], None, rows)
+    # landed: near the landed height with a quiet IMU -> horizontal zero velocity
+    near = ok & (np.abs(r - cfg.landed_height_m) <= cfg.landed_tolerance_m)
+    if near.any():
+        landed = np.zeros_like(near)
+        landed[near] = _stationary(imu, t[near], cfg)
+        col.add(ZUPT, t[landed], np.zeros((int(landed.sum()), 2)), None, np.flatnonzero(landed))
+        if cfg.level_when_landed:
+            col.add(LEVEL, t[landed], np.zeros((int(landed.sum()), 2)), None,
+                np.flatnonzero(landed))
+
+
+def _flow_events(col: _Collector, flow: pd.DataFrame | None, imu: ImuData,
+                 cfg: EkfConfig) -> None:
+    """Optical flow of good quality, with the gyro mean over its integration window."""
+    if flow is None or not len(flow):
+        return
+    a = _cols(flow, "/flow", ("integration_time_s", "flow_x_rad_s", "flow_y_rad_s"))
+    if "quality" not in flow.columns:
+        raise MissingFieldError("column 'quality' missing (needed by ekf-replay)",
+                                topic="/flow", field="quality")
+    q = flow["quality"].to_numpy()
+    t = flow.index.to_numpy(dtype=float)
+    finite = np.isfinite(a[:, 1:]).all(axis=1)
+    good_q = q >= max(cfg.flow_min_quality, 1)
+    ok = finite & good_q & col.inside(t)
+    T = np.where(np.isfinite(a[:, 0]) & (a[:, 0] > 0), a[:, 0], 0.0)
+    gm = _window_mean(col.t_imu, imu.gyro_rad_s, t[ok] - 0.5 * T[ok], t[ok] + 0.5 * T[ok])
+    col.skipped["flow"] = {"low_quality": int((~good_q).sum()),
+                       "not_finite": int((good_q & ~finite).sum()),
+                       "outside_imu": int((good_q & finite & ~col.inside(t)).sum())}
+    scale = np.maximum(1.0, cfg.flow_good_quality / np.maximum(q[ok].astype(float), 1.0))
+    col.add(FLOW, t[ok], np.column_stack([a[ok, 1:3], scale]), gm, np.flatnonzero(ok))
+
+
+def _mag_events(col: _Collector, mag: pd.DataFrame | None, aid_pos: pd.DataFrame | None,
+                cfg: EkfConfig) -> None:
+    """The magnetometer: heading, or 3 axes away from position fixes (``mag_vector``)."""
+    if mag is None or not len(mag):
+        return
+    a = _cols(mag, "/mag", ("mag_x_t", "mag_y_t", "mag_z_t"))
+    t = mag.index.to_numpy(dtype=float)
+    ok = np.isfinite(a).all(axis=1) & col.inside(t) & (np.linalg.norm(a, axis=1) > 0)
+    learn = ok & (t <= t[ok][0] + cfg.mag_learn_s) if ok.any() else ok
+    use = ok & ~learn
+    col.skipped["mag"] = {"learning_field": int(learn.sum()), "invalid": int((~ok).sum())}
+    if cfg.mag_vector:
+        vec = use.copy()
+        if cfg.mag_vector_unaided_only:
+            vec &= ~_near_fix(aid_pos, t, cfg.unaided_gap_s)
+        col.add(MAG_VECTOR, t[vec], a[vec], None, np.flatnonzero(vec))
+        use &= ~vec
+        if not use.any():  # all 3-axis: the counts go with the events
+            col.skipped["mag_vector"] = col.skipped.pop("mag")
+    col.add(MAG, t[use], a[use], None, np.flatnonzero(use))
+
+
+def _baro_events(col: _Collector, b: pd.DataFrame | None, fixes: pd.DataFrame | None,
+                 cfg: EkfConfig, z0_m: float) -> tuple[bool, pd.DataFrame | None]:
+    """Barometric height less its tracked offset; returns whether it aids the height and the
+    smoothed barometric height (for the airborne span without fixes)."""
     height_aid = False
     baro_up: pd.DataFrame | None = None
-    b = topics.get("/baro")
     if cfg.baro_aiding and b is not None and len(b):
         pr = _cols(b, "/baro", BARO_COLUMNS)[:, 0]
         t = b.index.to_numpy(dtype=float)
-        ok = np.isfinite(pr) & (pr > 0) & inside(t)
+        ok = np.isfinite(pr) & (pr > 0) & col.inside(t)
         if ok.sum() >= 2:
             tb = t[ok]
             ref = float(np.median(pr[ok][tb <= tb[0] + cfg.init_window_s]))
             hb = baro_height_m(pr[ok], ref) + z0_m
             off, var = _baro_offset(tb, hb, fixes, cfg)
-            add(BARO, tb, np.column_stack([hb - off, var]), None, np.flatnonzero(ok))
+            col.add(BARO, tb, np.column_stack([hb - off, var]), None, np.flatnonzero(ok))
             height_aid = True
             baro_up = _baro_airborne(tb, hb - z0_m)
-        skipped["baro"] = {"invalid": int((~(np.isfinite(pr) & (pr > 0))).sum()),
-                           "outside_imu": int((np.isfinite(pr) & ~inside(t)).sum())}
-    if fixes is not None:
-        t = fixes.index.to_numpy(dtype=float)
-        ok = inside(t)
-        rows = fixes["row"].to_numpy().astype(np.int64)
-        n_msgs = len(g) if g is not None else 0
-        skipped["gnss"] = {"no_fix": n_msgs - len(fixes), "outside_imu": int((~ok).sum())}
-        add(GNSS, t[ok], fixes[["x_m", "y_m", "eph_m"]].to_numpy()[ok], None, rows[ok])
-        up = fixes["up_m"].to_numpy()
-        okz = ok & np.isfinite(up)
-        if not height_aid and okz.any():  # the GNSS height only without a barometer
-            add(GNSS_Z, t[okz], np.column_stack([up[okz] + z0_m, fixes["epv_m"].to_numpy()[okz]]),
-                None, rows[okz])
-    if pos is not None and len(pos):
-        a = _cols(pos, "/position", ("x_m", "y_m"))
-        t = pos.index.to_numpy(dtype=float)
-        ok = np.isfinite(a).all(axis=1) & inside(t)
-        skipped["position"] = {"invalid": int((~ok).sum())}
-        add(POSITION, t[ok], a[ok], None, np.flatnonzero(ok))
-        if cfg.position_use_z and "z_m" in pos.columns and not height_aid:
-            zz = pos["z_m"].to_numpy(dtype=float)
-            okz = np.isfinite(zz) & inside(t)
-            skipped["position_z"] = {"invalid": int((~okz).sum())}
-            add(POSITION_Z, t[okz], zz[okz, None], None, np.flatnonzero(okz))
-    if cfg.fake_position_when_unaided:
-        grid = np.arange(t_imu[0], t_imu[-1], cfg.fake_position_period_s)
-        aided = _near_fix(aid_pos, grid, cfg.unaided_gap_s)
-        fl = topics.get("/flow")
-        if fl is not None and len(fl):  # optical flow aids the horizontal velocity
-            aided |= _near_fix(pd.DataFrame({"x_m": 0.0, "y_m": 0.0}, index=fl.index),
-                               grid, cfg.unaided_gap_s)
-        held = np.zeros((grid.size, 2))
-        if aid_pos is not None and len(aid_pos):
-            xy = aid_pos[["x_m", "y_m"]].to_numpy(dtype=float)
-            okp = np.isfinite(xy).all(axis=1)
-            tp = aid_pos.index.to_numpy(dtype=float)[okp]
-            if tp.size:
-                j = np.searchsorted(tp, grid, side="right") - 1
-                held = np.where((j >= 0)[:, None], xy[okp][np.maximum(j, 0)], 0.0)
-        un = ~aided
-        # EKF2: the fake position's noise is EKF2_NOAID_NOISE in the air, 0.5 m on the ground
-        t0, t1 = _in_flight(aid_pos if aid_pos is not None else baro_up, cfg.drag_min_height_m)
-        ground = (grid < t0) | (grid > t1)
-        sig = np.where(ground, cfg.noaid_ground_sigma_m, 0.0)
-        add(FAKE_POSITION, grid[un], np.column_stack([held, sig])[un], None, np.flatnonzero(un))
-    if cfg.drag_aiding:
-        k_ev, z_ev = _drag_windows(imu, cfg.drag_window_s)
-        t0, t1 = _in_flight(aid_pos, cfg.drag_min_height_m)
-        te = t_imu[k_ev]
-        fly = (te >= t0) & (te <= t1)
-        aided = _near_fix(aid_pos, te, cfg.unaided_gap_s) & fly
-        skipped["drag"] = {"not_in_flight": int((~fly).sum())}
-        use = fly & ~aided
-        learn = fly & aided  # in flight with fixes: where the model is learned
-        add(DRAG, te[use | learn], np.column_stack([z_ev[use | learn, :2],
-            np.where(learn[use | learn], -1.0, 1.0)]), None, k_ev[use | learn])
-    if not parts:
-        return EventData(np.zeros(0, np.int64), np.zeros(0, np.int64), np.zeros(0),
-                         np.zeros((0, 3)), np.zeros((0, 3)), np.zeros(0, np.int64), skipped)
-    kind = np.concatenate([p[0] for p in parts]).astype(np.int64)
-    t = np.concatenate([p[1] for p in parts])
-    z = np.concatenate([p[2] for p in parts])
-    aux = np.concatenate([p[3] for p in parts])
-    rows = np.concatenate([p[4] for p in parts]).astype(np.int64)
-    k = _nearest(t_imu, t).astype(np.int64)
-    order = np.lexsort((kind, t, k))
-    return EventData(k[order], kind[order], t[order], np.ascontiguousarray(z[order]),
-                     np.ascontiguousarray(aux[order]), rows[order], skipped)
+        col.skipped["baro"] = {"invalid": int((~(np.isfinite(pr) & (pr > 0))).sum()),
+                               "outside_imu": int((np.isfinite(pr) & ~col.inside(t)).sum())}
+    return height_aid, baro_up
+
+
+def _gnss_events(col: _Collector, fixes: pd.DataFrame, g: pd.DataFrame | None,
+                 height_aid: bool, z0_m: float) -> None:
+    """GNSS x, y (and the height when there is no barometer)."""
+    t = fixes.index.to_numpy(dtype=float)
+    ok = col.inside(t)
+    rows = fixes["row"].to_numpy().astype(np.int64)
+    n_msgs = len(g) if g is not None else 0
+    col.skipped["gnss"] = {"no_fix": n_msgs - len(fixes), "outside_imu": int((~ok).sum())}
+    col.add(GNSS, t[ok], fixes[["x_m", "y_m", "eph_m"]].to_numpy()[ok], None, rows[ok])
+    up = fixes["up_m"].to_numpy()
+    okz = ok & np.isfinite(up)
+    if not height_aid and okz.any():  # the GNSS height only without a barometer
+        col.add(GNSS_Z, t[okz],
+                np.column_stack([up[okz] + z0_m, fixes["epv_m"].to_numpy()[okz]]), None,
+                rows[okz])
+
+
+def _position_events(col: _Collector, pos: pd.DataFrame, cfg: EkfConfig,
+                     height_aid: bool) -> None:
+    """Camera (or GNSS) ``/position`` x, y, and z with ``position_use_z`` without a baro."""
+    a = _cols(pos, "/position", ("x_m", "y_m"))
+    t = pos.index.to_numpy(dtype=float)
+    ok = np.isfinite(a).all(axis=1) & col.inside(t)
+    col.skipped["position"] = {"invalid": int((~ok).sum())}
+    col.add(POSITION, t[ok], a[ok], None, np.flatnonzero(ok))
+    if cfg.position_use_z and "z_m" in pos.columns and not height_aid:
+        zz = pos["z_m"].to_numpy(dtype=float)
+        okz = np.isfinite(zz) & col.inside(t)
+        col.skipped["position_z"] = {"invalid": int((~okz).sum())}
+        col.add(POSITION_Z, t[okz], zz[okz, None], None, np.flatnonzero(okz))
+
+
+def _fake_position_events(col: _Collector, fl: pd.DataFrame | None,
+                          aid_pos: pd.DataFrame | None, baro_up: pd.DataFrame | None,
+                          cfg: EkfConfig) -> None:
+    """EKF2's fake position wherever there is no horizontal aid (fixes or flow)."""
+    grid = np.arange(col.t_imu[0], col.t_imu[-1], cfg.fake_position_period_s)
+    aided = _near_fix(aid_pos, grid, cfg.unaided_gap_s)
+    if fl is not None and len(fl):  # optical flow aids the horizontal velocity
+        aided |= _near_fix(pd.DataFrame({"x_m": 0.0, "y_m": 0.0}, index=fl.index),
+                           grid, cfg.unaided_gap_s)
+    held = np.zeros((grid.size, 2))
+    if aid_pos is not None and len(aid_pos):
+        xy = aid_pos[["x_m", "y_m"]].to_numpy(dtype=float)
+        okp = np.isfinite(xy).all(axis=1)
+        tp = aid_pos.index.to_numpy(dtype=float)[okp]
+        if tp.size:
+            j = np.searchsorted(tp, grid, side="right") - 1
+            held = np.where((j >= 0)[:, None], xy[okp][np.maximum(j, 0)], 0.0)
+    un = ~aided
+    # EKF2: the fake position's noise is EKF2_NOAID_NOISE in the air, 0.5 m on the ground
+    t0, t1 = _in_flight(aid_pos if aid_pos is not None else baro_up, cfg.drag_min_height_m)
+    ground = (grid < t0) | (grid > t1)
+    sig = np.where(ground, cfg.noaid_ground_sigma_m, 0.0)
+    col.add(FAKE_POSITION, grid[un], np.column_stack([held, sig])[un], None, np.flatnonzero(un))
+
+
+def _drag_events(col: _Collector, imu: ImuData, aid_pos: pd.DataFrame | None,
+                 cfg: EkfConfig) -> None:
+    """Rotor-drag windows in flight: fused away from fixes, learned near them."""
+    k_ev, z_ev = _drag_windows(imu, cfg.drag_window_s)
+    t0, t1 = _in_flight(aid_pos, cfg.drag_min_height_m)
+    te = col.t_imu[k_ev]
+    fly = (te >= t0) & (te <= t1)
+    aided = _near_fix(aid_pos, te, cfg.unaided_gap_s) & fly
+    col.skipped["drag"] = {"not_in_flight": int((~fly).sum())}
+    use = fly & ~aided
+    learn = fly & aided  # in flight with fixes: where the model is learned
+    col.add(DRAG, te[use | learn], np.column_stack([z_ev[use | learn, :2],
+        np.where(learn[use | learn], -1.0, 1.0)]), None, k_ev[use | learn])
 
 
 def initial_state(imu: ImuData, mag: pd.DataFrame | None, sonar: pd.DataFrame | None,
