@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from typing import Any
 
 import numpy as np
@@ -16,7 +16,7 @@ from taqs.estimation._consistency import (
 )
 from taqs.estimation._events import build_events, imu_from_table, initial_state
 from taqs.estimation._health import assess_health
-from taqs.estimation._result import EstimationResult, InnovationTrace
+from taqs.estimation._result import EstimationResult, InnovationTrace, StateTrajectory
 from taqs.estimation._smoother import (
     EventStates, ForwardResult, TrajectoryBuffer, forward_stream, smooth_stream,
 )
@@ -242,7 +242,7 @@ def run_ekf(flight: Flight, config: EkfConfig | None = None, *, smooth: bool = T
     params = kn.pack_params(cfg, init.declination_rad, init.mag_field_W_t)
     params[kn._GNSD] = init.gyro_nsd_rad_s_rt_hz
     params[kn._ANSD] = init.accel_nsd_m_s2_rt_hz
-    t, gyro, accel = imu.t_s, imu.gyro_rad_s, imu.accel_m_s2
+    t, gyro = imu.t_s, imu.gyro_rad_s
     n = t.size
     learn = cfg.drag_aiding and cfg.drag_learn and bool((ev.kind == kn.DRAG).any())
     # the drag is learned from a pass with the calibrated noises (its own extra pass)
@@ -278,23 +278,48 @@ def run_ekf(flight: Flight, config: EkfConfig | None = None, *, smooth: bool = T
         acc["filtered"] = accuracy_against_truth(filtered, truth, airborne_height_m)
     states = filtered
     if smooth and finite:
-        smooth_buf = TrajectoryBuffer(n, truth_at, t)
-        if full is None:  # compiled: segments re-filtered from the checkpoints
-            smooth_stream(fwd, imu, ev, params, smooth_buf, segment=_CHUNK,
-                          report=lambda d: report(passes * n + d, total))
-        else:  # the filterpy reference: a NumPy RTS pass over the full histories
-            xs, Ps, infl = full
-            from taqs.estimation import _reference as ref
-
-            ref.backward_reference(t, gyro, accel, imu.q_shock, params, xs, Ps, infl)
-            smooth_buf.write(0, xs, Ps)
-            del xs, Ps, full
+        states = _smooth(fwd, full, imu, ev, params, truth_at, nees, acc, cfg, valid,
+                         airborne_height_m, truth, lambda d: report(passes * n + d, total))
         report(total, total)
-        states = smooth_buf.trajectory(t, gyro, smoothed=True)
-        if has_truth and np.isfinite(smooth_buf.x).all():
-            nees["smoothed"] = nees_summary(smooth_buf.nees, valid,
-                                            probability=cfg.nis_probability)
-            acc["smoothed"] = accuracy_against_truth(states, truth, airborne_height_m)
+    innovations, consistency = _innovation_traces(ev, innov, nis, status, params, cfg)
+    health = assess_health(finite, t, filtered.velocity_m_s_W, filtered.sigma[:, 0:3], ev.kind,
+                           ev.t_s, status, cfg)
+    msg = init.message if finite else "filter diverged: non-finite state or covariance"
+    if drag_msg and finite:
+        msg = f"{msg}; {drag_msg}"
+    return EstimationResult(states=states, filtered=filtered, innovations=innovations,
+                            consistency=consistency, nees=nees, accuracy=acc,
+                            declination_rad=init.declination_rad, start=init.message,
+                            noise=_noise_used(params),
+                            success=finite, message=msg, config=cfg, health=health)
+
+
+def _smooth(fwd: Any, full: Any, imu: Any, ev: Any, params: np.ndarray, truth_at: Any,
+            nees: dict, acc: dict, cfg: EkfConfig, valid: np.ndarray, airborne_height_m: float,
+            truth: Any, report: Callable[[int], None]) -> StateTrajectory:
+    """The RTS backward pass (compiled: segments re-filtered from the checkpoints; filterpy:
+    over the full histories); fills ``nees``/``acc`` ``"smoothed"`` against the truth."""
+    t, gyro, accel = imu.t_s, imu.gyro_rad_s, imu.accel_m_s2
+    smooth_buf = TrajectoryBuffer(t.size, truth_at, t)
+    if full is None:  # compiled: segments re-filtered from the checkpoints
+        smooth_stream(fwd, imu, ev, params, smooth_buf, segment=_CHUNK, report=report)
+    else:  # the filterpy reference: a NumPy RTS pass over the full histories
+        xs, Ps, infl = full
+        from taqs.estimation import _reference as ref
+
+        ref.backward_reference(t, gyro, accel, imu.q_shock, params, xs, Ps, infl)
+        smooth_buf.write(0, xs, Ps)
+        del xs, Ps, full
+    states = smooth_buf.trajectory(t, gyro, smoothed=True)
+    if truth_at is not None and np.isfinite(smooth_buf.x).all():
+        nees["smoothed"] = nees_summary(smooth_buf.nees, valid, probability=cfg.nis_probability)
+        acc["smoothed"] = accuracy_against_truth(states, truth, airborne_height_m)
+    return states
+
+
+def _innovation_traces(ev: Any, innov: np.ndarray, nis: np.ndarray, status: np.ndarray,
+                       params: np.ndarray, cfg: EkfConfig) -> tuple[dict, dict]:
+    """Per sensor: the innovation trace and its consistency summary."""
     innovations = {}
     consistency = {}
     for code, name in enumerate(kn.SENSOR_NAMES):
@@ -309,21 +334,17 @@ def run_ekf(flight: Flight, config: EkfConfig | None = None, *, smooth: bool = T
                              bounds=cfg.nis_bounds(dof))
         innovations[name] = tr
         consistency[name] = sensor_consistency(tr, ev.skipped.get(name, {}))
-    health = assess_health(finite, t, filtered.velocity_m_s_W, filtered.sigma[:, 0:3], ev.kind,
-                           ev.t_s, status, cfg)
-    msg = init.message if finite else "filter diverged: non-finite state or covariance"
-    if drag_msg and finite:
-        msg = f"{msg}; {drag_msg}"
-    return EstimationResult(states=states, filtered=filtered, innovations=innovations,
-                            consistency=consistency, nees=nees, accuracy=acc,
-                            declination_rad=init.declination_rad, start=init.message,
-                            noise={"gyro_nsd_rad_s_rt_hz": float(params[kn._GNSD]),
-                                   "accel_nsd_m_s2_rt_hz": float(params[kn._ANSD]),
-                                   "sonar_sigma_m": float(params[kn._SON]),
-                                   "flow_sigma_rad_s": float(params[kn._FLOW]),
-                                   "mag_sigma_t": float(params[kn._MAG]),
-                                   "position_sigma_m": float(params[kn._POS]),
-                                   "position_z_sigma_m": float(params[kn._POSZ]),
-                                   "drag_coefficient_1_s": float(params[kn._DRAGK]),
-                                   "drag_sigma_m_s2": float(params[kn._DRAG])},
-                            success=finite, message=msg, config=cfg, health=health)
+    return innovations, consistency
+
+
+def _noise_used(params: np.ndarray) -> dict[str, float]:
+    """The noise parameters the last pass ran with (``EstimationResult.noise``)."""
+    return {"gyro_nsd_rad_s_rt_hz": float(params[kn._GNSD]),
+            "accel_nsd_m_s2_rt_hz": float(params[kn._ANSD]),
+            "sonar_sigma_m": float(params[kn._SON]),
+            "flow_sigma_rad_s": float(params[kn._FLOW]),
+            "mag_sigma_t": float(params[kn._MAG]),
+            "position_sigma_m": float(params[kn._POS]),
+            "position_z_sigma_m": float(params[kn._POSZ]),
+            "drag_coefficient_1_s": float(params[kn._DRAGK]),
+            "drag_sigma_m_s2": float(params[kn._DRAG])}

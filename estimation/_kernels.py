@@ -197,8 +197,8 @@ def _measurement(x, etype, z, aux, params):
         # "fake position"), which bounds the velocity and keeps the tilt observable
         h, H = h_position_xy(x)
         y = z[0:2] - h
-        s = z[2] if z[2] > 0.0 else params[_NOAID]  # z[2]: the event's own sigma (ground)
-        Rm = np.eye(2) * s * s
+        # z[2] > 0: the event's own sigma (EKF2's smaller one on the ground)
+        Rm = np.eye(2) * (z[2] if z[2] > 0.0 else params[_NOAID]) ** 2
         return y, H, Rm, True
     if etype == ZUPT:
         h, H = h_velocity(x)

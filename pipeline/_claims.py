@@ -117,8 +117,8 @@ def judge_claims(flight: Flight, trajectory: Trajectory | None,
                               "normalised units, no nominal vehicle can stand in)")
         else:
             replay_verdict = "not run"
-    info = {"flown_by": flown_by, "replay_verdict": replay_verdict,
-            "replay_model": replay_model}
+    info: dict[str, Any] = {"flown_by": flown_by, "replay_verdict": replay_verdict,
+                            "replay_model": replay_model}
     try:
         refs = References.from_flight(flight)
     except TaqsError as exc:  # no /setpoint: nothing to measure against
