@@ -11,6 +11,7 @@ is a bug and propagates. Progress: ``progress(stage)`` returns a context manager
 from __future__ import annotations
 
 import contextlib
+import re
 import time
 from collections.abc import Callable, Iterator, Mapping
 from contextlib import AbstractContextManager
@@ -213,8 +214,12 @@ def _unidentified_b(flight: Flight, run: FlightRun) -> str | None:
         return None
     if run.params is None:
         why = run.errors.get("identification", "no PARAMS.json")
-        return f"no b_i identified or given: {why}" if len(why) < 200 else \
-            f"no b_i identified or given: {why[:200]}..."
+        rse = re.findall(r"(b_phi|b_theta|b_psi): relative standard error (\d+%)", why)
+        if rse:  # the identification's own reasons, one per b
+            why = ", ".join(f"{b} {e}" for b, e in rse) + " relative standard error"
+        elif len(why) > 200:
+            why = why[:200] + "..."
+        return f"no b_i identified or given: {why}"
     doc = run.params.document.get("parameters", {})
     bad = [b for b in REPLAY_GAINS
            if (doc.get(b) or {}).get("status") not in ("identified", "weak")
