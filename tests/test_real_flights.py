@@ -15,6 +15,11 @@ Tolerances, from the issue's "Done when": duration 2 %, airborne 25 %, max heigh
 1.5 m, roll and pitch 1.5 deg RMS. Measured (this commit; docs/deviations.md): see the table
 in each test's comment. The 9 Hz-IMU rangefinder log cannot be replayed (a 9 Hz IMU does not
 carry the attitude): its run must be called diverged, never ok.
+
+The paper's claims on the X500 and the octocopter go through ``pipeline.run_flight`` (one
+module-scoped run each, the filter only): who flew (PX4), which claims are judged on the
+recording, and the replay's verdict ("not run: model not identified" when no b is); the replay
+path itself runs on the X500 with b given.
 """
 
 from __future__ import annotations
