@@ -14,7 +14,7 @@ from __future__ import annotations
 from taqs.flightlog._columns import PROFILE_TYPES
 from taqs.flightlog._msgdef import MessageType, register_message_type
 
-__all__ = ["EKF_INNOVATION", "EKF_STATUS", "INNOVATION_COLUMNS", "STATUS_COLUMNS",
+__all__ = ["EKF_INNOVATION", "EKF_STATUS", "INNOVATION_COLUMNS", "RATES_SETPOINT", "STATUS_COLUMNS",
            "TOOLKIT_TYPES", "default_message_types"]
 
 _INNOVATION_DEF = (
@@ -51,8 +51,21 @@ EKF_INNOVATION: MessageType = register_message_type(
 EKF_STATUS: MessageType = register_message_type(
     "taqs_msgs/msg/EkfStatus", _STATUS_DEF, STATUS_COLUMNS, frame_id="ekf")
 
-#: the toolkit's output types by schema name
-TOOLKIT_TYPES: dict[str, MessageType] = {mt.name: mt for mt in (EKF_INNOVATION, EKF_STATUS)}
+#: ``/rates_setpoint``: PX4's body-rate setpoint (the attitude loop's output, the rate loop's
+#: input). The profile (docs/log-profile.md) has no place for it (the paper's controller has no
+#: rate reference): an extra topic, which profile readers ignore (docs/deviations.md).
+RATES_SETPOINT: MessageType = register_message_type(
+    "taqs_msgs/msg/RatesSetpoint",
+    "std_msgs/Header header\n"
+    "geometry_msgs/Vector3 body_rates   # p_d, q_d, r_d, rad/s, B (FLU)\n"
+    "float64 thrust                     # collective thrust command along +z_B, 0..1\n",
+    [("p_d_rad_s", "body_rates.x"), ("q_d_rad_s", "body_rates.y"), ("r_d_rad_s", "body_rates.z"),
+     ("thrust_normalised", "thrust")], frame_id="base_link")
+
+#: the toolkit's own types by schema name (its outputs, and what its importers write beyond the
+#: profile)
+TOOLKIT_TYPES: dict[str, MessageType] = {
+    mt.name: mt for mt in (EKF_INNOVATION, EKF_STATUS, RATES_SETPOINT)}
 
 
 def default_message_types() -> dict[str, MessageType]:

@@ -15,6 +15,8 @@ import numpy as np
 from numpy.typing import NDArray
 from pyulog import ULog
 
+from taqs.flightlog._msgdef import MessageType
+from taqs.flightlog._toolkit_types import RATES_SETPOINT
 from taqs.flightlog._px4_frames import euler_zyx_from_quaternion, px4_to_taqs, wrap_angle
 from taqs.flightlog._ulog_source import RELATIVE_INVALID, Topic, topic_instances, vector, vector_of
 
@@ -32,6 +34,9 @@ __all__ = [
     "mag",
     "position",
     "setpoint",
+    "rates_setpoint",
+    "RATES_SETPOINT",
+    "EXTRA_TOPICS",
     "sonar",
     "state_estimate",
 ]
@@ -857,3 +862,22 @@ def gnss(ulog: ULog, notes: Notes) -> Table | None:
                 "cov_up_m2": epv[idx] ** 2, "covariance_type": np.ones(s.size, np.uint8)}
         return Table(s, cols, name)
     return None
+
+
+# ------------------------------------------------------------------- outside the profile
+
+#: topics the importer writes beyond the profile's: topic -> message type
+EXTRA_TOPICS: dict[str, MessageType] = {"/rates_setpoint": RATES_SETPOINT}
+
+
+def rates_setpoint(ulog: ULog, notes: Notes) -> Table | None:
+    """``/rates_setpoint`` from ``vehicle_rates_setpoint`` (``roll pitch yaw`` rad/s FRD ->
+    FLU through ``px4_to_taqs("body")``; thrust ``-thrust_body[2]``, else NaN)."""
+    t = _pick(ulog, "vehicle_rates_setpoint", notes, "/rates_setpoint")
+    if t is None or not t.has("roll", "pitch", "yaw"):
+        return None
+    s, idx = _sorted(t, notes, "/rates_setpoint")
+    w = px4_to_taqs("body", vector_of(t, ("roll", "pitch", "yaw"))[idx])
+    thr = -t.col("thrust_body[2]")[idx] if t.has("thrust_body[2]") else np.full(s.size, np.nan)
+    return Table(s, {"p_d_rad_s": w[:, 0], "q_d_rad_s": w[:, 1], "r_d_rad_s": w[:, 2],
+                     "thrust_normalised": thr}, "vehicle_rates_setpoint")

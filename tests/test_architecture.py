@@ -165,19 +165,14 @@ MAX_KERNEL_LOGIC_LINES = 160
 #: This list may only shrink: a new long function fails the test, and so does an entry that is
 #: no longer long (delete it), so the list cannot go stale. The lead empties it after merging.
 KNOWN_LONG = {
-    ("estimation/_api.py", "run_ekf"),
-    ("estimation/_events.py", "build_events"),
     ("fleet/_runner.py", "process_log"),
     ("flightlog/_jsonfast.py", "_template"),
     ("flightlog/_jsonfast.py", "decode_fixed_layout"),
     ("flightlog/_mcap_write.py", "write_mcap"),
-    ("flightlog/_ulog.py", "import_ulog"),
     ("replay/_closed_loop.py", "replay_closed_loop"),
     ("replay/_model.py", "identified_model"),
     ("replay/_suite.py", "replay_flight"),
     ("replay/reproduce.py", "render"),
-    ("report/_sec_ekf.py", "ekf_section"),
-    ("report/_sec_flight.py", "flight_section"),
     ("report/_sec_replay.py", "replay_section"),
     ("sim/_closed_loop.py", "run_closed_loop"),
     ("sysid/_attitude.py", "_fit"),

@@ -11,6 +11,7 @@ from pyulog import ULog
 
 from taqs.flightlog import Flight, read_flight, write_flight
 from taqs.flightlog import profile_columns
+from taqs.flightlog import registered_type
 from taqs.flightlog._px4_frames import px4_to_taqs
 from taqs.rotation import quaternion_from_euler_zyx
 from taqs.flightlog._ulog import EXIT_NOT_MULTICOPTER, NotMulticopterError, import_ulog
@@ -61,7 +62,10 @@ def test_every_ulog_imports_or_is_refused_cleanly(name: str) -> None:
         flight = import_ulog(path)
     assert len(flight.require("/imu")) > 100
     for topic, df in flight.topics.items():
-        assert list(df.columns) == profile_columns(topic)
+        # /rates_setpoint is outside the profile (docs/deviations.md): its registered type's
+        cols = profile_columns(topic) if topic != "/rates_setpoint" else \
+            registered_type(flight.types[topic]).column_names
+        assert list(df.columns) == cols
         assert df.index.name == "t_s" and df.index.dtype == np.float64
         assert bool(np.all(np.diff(df.index.to_numpy()) >= 0)), topic
     # t = 0 is the log's start (the ULog header's; the first stamp when the header has 0):
@@ -78,7 +82,7 @@ def test_every_ulog_imports_or_is_refused_cleanly(name: str) -> None:
 
 def test_x500_contents(x500: Flight) -> None:
     assert set(x500.topics) == {"/imu", "/mag", "/position", "/control", "/setpoint",
-                                "/state_estimate", "/baro", "/gnss"}
+                                "/state_estimate", "/baro", "/gnss", "/rates_setpoint"}
     codes = {f.code for f in x500.findings}
     assert {"ulog_parser_warning", "ulog_corrupt"} <= codes  # the unregistered msg_id 32812
     fl = x500.metadata["taqs.flight"]
@@ -89,6 +93,19 @@ def test_x500_contents(x500: Flight) -> None:
     assert 90.0 < float(fl["armed_s"]) < 100.0  # the README's "about 94 s armed"
     # t0 is UTC (2026-03-20, boot_time_utc_us + first stamp), not seconds since boot
     assert pd.Timestamp(x500.t0_ns, unit="ns").year == 2026
+
+
+def test_rates_setpoint_survives_an_mcap_round_trip(x500: Flight, tmp_path: Path) -> None:
+    """An imported flight saved as MCAP reads back its /rates_setpoint with the default types
+    (RatesSetpoint is one of the toolkit's own types, not a registration a caller must repeat)."""
+    out = tmp_path / "x500.mcap"
+    write_flight(x500, out)
+    back = read_flight(out)
+    assert "/rates_setpoint" in back.topics
+    a, b = x500.topics["/rates_setpoint"], back.topics["/rates_setpoint"]
+    assert list(b.columns) == list(a.columns) and len(b) == len(a)
+    # float64 through CDR: bit-equal values (NaN where PX4 logged no thrust)
+    np.testing.assert_array_equal(a.to_numpy(), b.to_numpy())
 
 
 def test_x500_imu_at_rest_reads_plus_g_in_flu(x500: Flight) -> None:
