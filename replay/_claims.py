@@ -163,7 +163,8 @@ def _result(claim: Claim, t: np.ndarray, err: np.ndarray, mask: np.ndarray,
 
 
 def evaluate_claims(traj: Trajectory, refs: References, *, controller: str | None = None,
-                    settle_s: float = 5.0, case: str | None = None) -> list[ClaimResult]:
+                    settle_s: float = 5.0, case: str | None = None,
+                    within: tuple[float, float] | None = None) -> list[ClaimResult]:
     """Measure every claim of :data:`PAPER_CLAIMS` on ``traj`` against ``refs``.
 
     Parameters
@@ -180,9 +181,16 @@ def evaluate_claims(traj: Trajectory, refs: References, *, controller: str | Non
     case : str, optional
         The flight's case (``taqs.flight`` metadata). On an identification flight
         (``"excitation"``) every claim is measured but not judged (:data:`UNJUDGED_CASES`).
+    within : (t0_s, t1_s), optional
+        Measure only the part of each window inside ``[t0_s, t1_s)`` (the windows themselves
+        are found on the whole trajectory: a segment of a flight, as the model-form check of
+        :mod:`replay.montecarlo` uses).
     """
     t = traj.t_s
     win = claim_windows(traj, refs, settle_s)
+    if within is not None:
+        seg = (t >= within[0]) & (t < within[1])
+        win = {k: m & seg for k, m in win.items()}
     sp = refs.setpoint_on(t)
     att_d = refs.attitude_setpoint_on(t)
     euler = traj.euler_rad

@@ -185,17 +185,65 @@ def replay_closed_loop(recorded: Trajectory, refs: References, model: Identified
     -------
     ClosedLoopResult
     """
-    from taqs.controller import Setpoint, StateEstimate
-    from taqs.sim._plant import advance
-
     config = config or ReplayConfig()
+    t = _window(recorded, refs, config)
+    n = t.size
+    i0 = min(int(np.searchsorted(recorded.t_s, t[0])), recorded.t_s.size - 1)
+    armed_rec = refs.armed_on(t)
+    thrust0 = (recorded.thrust_n[i0] if recorded.thrust_n is not None
+               and np.all(np.isfinite(recorded.thrust_n[i0])) else
+               np.full(4, model.vehicle.hover_thrust_n / 4 if armed_rec[0] else 0.0))
+    x0 = initial_plant_state(recorded, i0, thrust0)
+    fb = None
+    if feedback_error is not None:
+        fb = np.nan_to_num(np.asarray(feedback_error(t), float), nan=0.0)
+        if fb.shape != (n, 12):
+            raise ConfigError(f"replay: feedback_error gave shape {fb.shape}, expected ({n}, 12)")
+    # the recording's position at each step, for the divergence check
+    rec_pos = np.column_stack([np.interp(t, recorded.t_s, recorded.position_m_W[:, j])
+                               for j in range(3)])
+    wall0 = time.perf_counter()
+    run = _fly(t, x0, refs, armed_rec, model, controller, config,
+               _air(disturbance, model, t), fb, rec_pos, progress)
+    elapsed = time.perf_counter() - wall0
+    if progress is not None:
+        progress(n, n)
+    if controller_name is None:
+        controller_name = "robust" if getattr(controller, "use_compensator", True) else "pd"
+    return _result(recorded, refs, t, run, controller_name, label, elapsed)
+
+
+@dataclass
+class _Run:
+    """What the loop flew: plant states, commands, setpoints, up to ``last`` steps."""
+
+    xs: np.ndarray
+    eul: np.ndarray
+    thrust: np.ndarray
+    u: np.ndarray
+    att_sp: np.ndarray
+    armed: np.ndarray
+    last: int
+    success: bool = True
+    message: str = "replayed the whole window"
+
+
+@dataclass(frozen=True)
+class _Air:
+    """The injected disturbance on the control grid: the torque (moved rotor arms) and the
+    wind whose drag makes the force part."""
+
+    tau_n_m: np.ndarray | None      # (n, 3) N m, B
+    wind_m_s: np.ndarray | None     # (n, 3) m/s, W
+
+
+def _window(recorded: Trajectory, refs: References, config: ReplayConfig) -> np.ndarray:
+    """The control grid of the replay (s): /setpoint's span inside the recording."""
     if recorded.t_s.size < 2:
         raise ConfigError("replay: the recorded trajectory has fewer than 2 samples")
     if refs.t_s.size == 0:
         raise ConfigError("replay: /setpoint is empty")
     dt = 1.0 / config.control_rate_hz
-    n_sub = round(config.plant_rate_hz / config.control_rate_hz)
-    dt_plant = 1.0 / config.plant_rate_hz
     t0 = max(float(recorded.t_s[0]), float(refs.t_s[0]))
     t1 = min(float(recorded.t_s[-1]), float(refs.t_s[-1]) + 1.0)
     if config.t_start_s is not None:
@@ -204,69 +252,60 @@ def replay_closed_loop(recorded: Trajectory, refs: References, model: Identified
         t1 = min(t1, config.t_end_s)
     if t1 <= t0 + dt:
         raise ConfigError(f"replay: empty window [{t0:.3f}, {t1:.3f}] s")
-    n = math.floor((t1 - t0) / dt) + 1
-    t = t0 + dt * np.arange(n)
-    i0 = int(np.searchsorted(recorded.t_s, t0))
-    i0 = min(i0, recorded.t_s.size - 1)
-    armed_rec = refs.armed_on(t)
-    thrust0 = (recorded.thrust_n[i0] if recorded.thrust_n is not None
-               and np.all(np.isfinite(recorded.thrust_n[i0])) else
-               np.full(4, model.vehicle.hover_thrust_n / 4 if armed_rec[0] else 0.0))
-    x = initial_plant_state(recorded, i0, thrust0)
+    return t0 + dt * np.arange(math.floor((t1 - t0) / dt) + 1)
+
+
+def _air(disturbance: Disturbance | None, model: IdentifiedModel, t: np.ndarray) -> _Air:
+    if disturbance is None:
+        return _Air(None, None)
+    tau_d = disturbance.on(t) @ model.vehicle.inertia_kg_m2.T
+    wind = None
+    if disturbance.accel_m_s2_W is not None:
+        # a force disturbance as the wind whose drag makes it (level flight: B ~ W up to yaw,
+        # and the drag is the same about x and y)
+        v = model.vehicle
+        drag = np.array([v.drag_xy_n_s_m, v.drag_xy_n_s_m, v.drag_z_n_s_m])
+        if np.all(drag > 0):
+            wind = disturbance.force_on(t) * v.mass_kg / drag
+    return _Air(tau_d, wind)
+
+
+def _fly(t: np.ndarray, x: np.ndarray, refs: References, armed_rec: np.ndarray,
+         model: IdentifiedModel, ctrl: object, config: ReplayConfig, air: _Air,
+         fb: np.ndarray | None, rec_pos: np.ndarray,
+         progress: ProgressCallback | None) -> _Run:
+    """Step the controller and the plant over the grid ``t`` from the plant state ``x``."""
+    from taqs.controller import Setpoint, StateEstimate
+    from taqs.sim._plant import advance
+
+    n = t.size
+    n_sub = round(config.plant_rate_hz / config.control_rate_hz)
+    dt_plant = 1.0 / config.plant_rate_hz
     p = model.packed.copy()           # the disturbance moves the rotor arms: a private copy
-    n_delay = round(model.delay_s / dt_plant)
-    ring = np.tile(x[S_THRUST], (n_delay + 1, 1))
+    ring = np.tile(x[S_THRUST], (round(model.delay_s / dt_plant) + 1, 1))
     wind = np.zeros(3)
     sp = refs.setpoint_on(t)
     sp_pos = np.nan_to_num(sp["position"], nan=0.0)
     sp_vel = np.nan_to_num(sp["velocity"], nan=0.0)
     sp_acc = np.nan_to_num(sp["acceleration"], nan=0.0)
     sp_yaw = np.nan_to_num(np.column_stack([sp["yaw"], sp["yaw_rate"], sp["yaw_acc"]]), nan=0.0)
-    # the recording's position at each step, for the divergence check
-    rec_pos = np.column_stack([np.interp(t, recorded.t_s, recorded.position_m_W[:, j])
-                               for j in range(3)])
-    states = np.full((n, 12), np.nan)
-    thrust = np.zeros((n, 4))
-    motor = np.zeros((n, 4))
-    u = np.zeros((n, 4))
-    att_sp = np.zeros((n, 3))
-    armed = np.zeros(n, dtype=bool)
-    ctrl = controller
-    ctrl.reset(t0, None, armed=False)  # type: ignore[attr-defined]
+    run = _Run(np.empty((n, 17)), np.empty((n, 3)), np.zeros((n, 4)), np.zeros((n, 4)),
+               np.zeros((n, 3)), np.zeros(n, dtype=bool), n)
+    ctrl.reset(float(t[0]), None, armed=False)  # type: ignore[attr-defined]
     was_armed = False
-    success, message = True, "replayed the whole window"
     tick = max(n // 50, 1)
-    wall0 = time.perf_counter()
-    last = n
     # the setpoint changes at its own rate (25 Hz): one Setpoint object per recorded sample
     sp_index = np.searchsorted(refs.t_s, t, side="right") - 1
     setp = None
     last_index = -2
-    xs = np.empty((n, 17))
-    eul = np.empty((n, 3))
-    if disturbance is not None:
-        tau_d = disturbance.on(t) @ model.vehicle.inertia_kg_m2.T     # (n, 3) N m, B
-        ix = [P["r1x"] + 3 * i for i in range(4)]
-        iy = [P["r1y"] + 3 * i for i in range(4)]
-        base_x, base_y, base_cant = p[ix].copy(), p[iy].copy(), float(p[P["yaw_cant"]])
-    wind_all = None
-    if disturbance is not None and disturbance.accel_m_s2_W is not None:
-        # a force disturbance as the wind whose drag makes it (level flight: B ~ W up to yaw,
-        # and the drag is the same about x and y)
-        v = model.vehicle
-        drag = np.array([v.drag_xy_n_s_m, v.drag_xy_n_s_m, v.drag_z_n_s_m])
-        if np.all(drag > 0):
-            wind_all = disturbance.force_on(t) * v.mass_kg / drag
-    fb = None
-    if feedback_error is not None:
-        fb = np.nan_to_num(np.asarray(feedback_error(t), float), nan=0.0)
-        if fb.shape != (n, 12):
-            raise ConfigError(f"replay: feedback_error gave shape {fb.shape}, expected ({n}, 12)")
+    ix = [P["r1x"] + 3 * i for i in range(4)]
+    iy = [P["r1y"] + 3 * i for i in range(4)]
+    base_x, base_y, base_cant = p[ix].copy(), p[iy].copy(), float(p[P["yaw_cant"]])
     div2 = config.divergence_m ** 2
     for k in range(n):
-        xs[k] = x
+        run.xs[k] = x
         phi, theta, psi = euler_from_quat(x[S_QUAT])
-        eul[k] = (phi, theta, psi)
+        run.eul[k] = (phi, theta, psi)
         if armed_rec[k] and not was_armed:
             ctrl.reset(float(t[k]), None, armed=True)  # type: ignore[attr-defined]
             was_armed = True
@@ -277,60 +316,59 @@ def replay_closed_loop(recorded: Trajectory, refs: References, model: Identified
             est = StateEstimate(x[S_POS] + e[0:3], x[S_VEL] + e[3:6],
                                 np.array((phi + e[6], theta + e[7], psi + e[8])),
                                 x[S_RATE] + e[9:12])
-        if wind_all is not None:
-            wind = wind_all[k]
+        if air.wind_m_s is not None:
+            wind = air.wind_m_s[k]
         if sp_index[k] != last_index:
             last_index = sp_index[k]
             setp = Setpoint(sp_pos[k], sp_vel[k], sp_acc[k], sp_yaw[k, 0], sp_yaw[k, 1],
                             sp_yaw[k, 2])
         out = ctrl.step(float(t[k]), est, setp)  # type: ignore[attr-defined]
-        if disturbance is not None:
+        if air.tau_n_m is not None:
             thrust_now = float(x[S_THRUST].sum())
             if thrust_now > 0.5:     # a torque tau = r x T needs thrust to act through
-                tx, ty, tz = tau_d[k]
+                tx, ty, tz = air.tau_n_m[k]
                 p[ix] = base_x - ty / thrust_now      # arms moved by -delta: (-dy T, dx T)
                 p[iy] = base_y + tx / thrust_now
                 p[P["yaw_cant"]] = base_cant + tz / thrust_now
-        cmd = out.thrust_n
-        thrust[k] = cmd
-        u[k] = out.u_n
-        att_sp[k] = out.attitude_setpoint_rad
-        armed[k] = out.armed
-        x = advance(x, p, cmd, wind, ring, k * n_sub, n_sub, dt_plant)
+        run.thrust[k] = out.thrust_n
+        run.u[k] = out.u_n
+        run.att_sp[k] = out.attitude_setpoint_rad
+        run.armed[k] = out.armed
+        x = advance(x, p, out.thrust_n, wind, ring, k * n_sub, n_sub, dt_plant)
         if k % 10 == 9:  # every 0.1 s: lost the vehicle, or numbers went bad
             d = x[S_POS] - rec_pos[k]
-            dd = float(d @ d)
-            if not dd <= div2 or not math.isfinite(float(x.sum())):
-                success = False
-                message = (f"replay diverged at t = {t[k]:.2f} s (more than "
-                           f"{config.divergence_m:g} m from the recording, or not finite)")
-                last = k + 1
+            if not float(d @ d) <= div2 or not math.isfinite(float(x.sum())):
+                run.success = False
+                run.message = (f"replay diverged at t = {t[k]:.2f} s (more than "
+                               f"{config.divergence_m:g} m from the recording, or not finite)")
+                run.last = k + 1
                 break
         if progress is not None and k % tick == 0:
             progress(k, n)
-    sl0 = slice(0, last)
-    states[sl0, 0:6] = xs[sl0, 0:6]
-    states[sl0, 6:9] = eul[sl0]
-    states[sl0, 9:12] = xs[sl0, 10:13]
-    motor[sl0] = xs[sl0, 13:17]
-    elapsed = time.perf_counter() - wall0
-    if progress is not None:
-        progress(n, n)
+    return run
+
+
+def _result(recorded: Trajectory, refs: References, t: np.ndarray, run: _Run,
+            controller_name: str, label: str, elapsed: float) -> ClosedLoopResult:
+    """The flown steps as a trajectory, compared with the recording and judged."""
+    last = run.last
     sl = slice(0, last)
-    traj = Trajectory.from_states(t[sl], states[sl], thrust_n=motor[sl],
+    states = np.full((last, 12), np.nan)
+    states[:, 0:6] = run.xs[sl, 0:6]
+    states[:, 6:9] = run.eul[sl]
+    states[:, 9:12] = run.xs[sl, 10:13]
+    traj = Trajectory.from_states(t[sl], states, thrust_n=run.xs[sl, 13:17].copy(),
                                   label=label or "replay")
     comp = compare_trajectories(recorded.t_s, recorded.states, traj.t_s, traj.states,
                                 STATE_COLUMNS, _UNITS, angle_channels=_ANGLES)
     replay_refs = References(refs.t_s, refs.position_m_W, refs.velocity_m_s_W,
                              refs.acceleration_m_s2_W, refs.yaw_rad, refs.yaw_rate_rad_s,
-                             refs.yaw_acc_rad_s2, t[sl], att_sp[sl], armed[sl])
-    if controller_name is None:
-        controller_name = "robust" if getattr(ctrl, "use_compensator", True) else "pd"
+                             refs.yaw_acc_rad_s2, t[sl], run.att_sp[sl], run.armed[sl])
     claims = evaluate_claims(traj, replay_refs, controller=controller_name)
     sim_s = float(t[last - 1] - t[0]) if last > 1 else 0.0
-    return ClosedLoopResult(trajectory=traj, thrust_cmd_n=thrust[sl], u_n=u[sl],
-                            attitude_setpoint_rad=att_sp[sl], armed=armed[sl], comparison=comp,
-                            claims=claims, elapsed_s=elapsed,
+    return ClosedLoopResult(trajectory=traj, thrust_cmd_n=run.thrust[sl], u_n=run.u[sl],
+                            attitude_setpoint_rad=run.att_sp[sl], armed=run.armed[sl],
+                            comparison=comp, claims=claims, elapsed_s=elapsed,
                             realtime_factor=sim_s / elapsed if elapsed > 0 else float("inf"),
-                            success=success, message=message, references=replay_refs,
-                            label=label)
+                            success=run.success, message=run.message,
+                            references=replay_refs, label=label)

@@ -43,6 +43,10 @@ from taqs.replay._trajectory import Trajectory
 
 __all__ = ["FEEDBACK_CHANNELS", "FeedbackError", "feedback_error", "white_sigma"]
 
+#: channel pairs (x and y of one sensor triad and one estimator) whose bias and spectrum are
+#: pooled in realisations: position, velocity, roll/pitch, p/q
+POOLED_PAIRS = ((0, 1), (3, 4), (6, 7), (9, 10))
+
 #: the channels of the controller's input, in :data:`replay.STATE_COLUMNS` order
 FEEDBACK_CHANNELS = ("x_m", "y_m", "z_m", "vx_m_s", "vy_m_s", "vz_m_s", "phi_rad", "theta_rad",
                      "psi_rad", "p_rad_s", "q_rad_s", "r_rad_s")
@@ -101,9 +105,19 @@ class FeedbackError:
         """
         t_s = np.asarray(t_s, float)
         dt = float(t_s[1] - t_s[0]) if t_s.size > 1 else self.model.dt_s
-        bias = rng.standard_normal(12) * np.abs(self.model.mean)
-        return (self.model.realise(t_s.size, dt, rng, include_mean=False) + bias
+        bias = rng.standard_normal(12) * self.bias_scale
+        return (pooled_pairs(self.model).realise(t_s.size, dt, rng, include_mean=False) + bias
                 + self._white(t_s.size, rng))
+
+    @property
+    def bias_scale(self) -> np.ndarray:
+        """(12,) standard deviation of the bias drawn per realisation: the recorded mean,
+        pooled over x and y of each pair in :data:`POOLED_PAIRS` (one triad of sensors, one
+        specification: two draws of its bias distribution, not one)."""
+        m = np.abs(np.asarray(self.model.mean, float)).copy()
+        for i, j in POOLED_PAIRS:
+            m[i] = m[j] = math.sqrt(0.5 * (m[i] ** 2 + m[j] ** 2))
+        return m
 
     @property
     def rms(self) -> np.ndarray:
@@ -128,6 +142,21 @@ class FeedbackError:
                                            "std": float(math.degrees(self.gyro_model.std[i]))}
                                        for i, a in enumerate("pqr")}
         return out
+
+
+def pooled_pairs(model: SpectralNoise) -> SpectralNoise:
+    """``model`` with the spectrum and standard deviation of each pair of
+    :data:`POOLED_PAIRS` replaced by the pair's average (the power averaged)."""
+    import dataclasses
+
+    psd = np.array(model.psd, float, copy=True)
+    std = np.array(model.std, float, copy=True)
+    if psd.shape[1] < 12:
+        return model
+    for i, j in POOLED_PAIRS:
+        psd[:, i] = psd[:, j] = 0.5 * (psd[:, i] + psd[:, j])
+        std[i] = std[j] = math.sqrt(0.5 * (std[i] ** 2 + std[j] ** 2))
+    return dataclasses.replace(model, psd=psd, std=std)
 
 
 def _on_grid(traj: Trajectory, t: np.ndarray) -> np.ndarray:

@@ -79,6 +79,10 @@ class MonteCarloConfig:
         Coverage of the prediction interval (0.9).
     sample_b : bool
         Draw each b_i from its identified std.
+    model_form_segments : int
+        Segments of the flight on which the case that follows the recording (feedback
+        ``"recorded"``) is compared with the recording to measure the model-form error
+        (:func:`model_form_log_sd`); its variance widens every case's interval. 0: none.
     """
 
     n_realisations: int | None = None
@@ -89,6 +93,7 @@ class MonteCarloConfig:
     workers: int | None = None
     interval: float = 0.90
     sample_b: bool = True
+    model_form_segments: int = 4
 
     def __post_init__(self) -> None:
         if self.n_realisations is not None and not (isinstance(self.n_realisations, int)
@@ -101,6 +106,10 @@ class MonteCarloConfig:
         if not (math.isfinite(self.flight_s_budget) and self.flight_s_budget > 0):
             raise ConfigError("MonteCarloConfig.flight_s_budget must be positive, not "
                               f"{self.flight_s_budget!r}")
+        if not (isinstance(self.model_form_segments, int) and self.model_form_segments >= 0
+                and self.model_form_segments != 1):
+            raise ConfigError("MonteCarloConfig.model_form_segments must be 0 or an integer "
+                              f">= 2, not {self.model_form_segments!r}")
         if not 2 <= self.min_realisations <= self.max_realisations:
             raise ConfigError("MonteCarloConfig: need 2 <= min_realisations <= max_realisations")
 
@@ -162,6 +171,7 @@ class ClaimInterval:
     judged: bool
     verdict: str | None
     passed: bool | None
+    model_form_log_sd: float = 0.0
 
     def contains(self, x: float) -> bool:
         """Whether ``x`` lies inside the interval."""
@@ -171,6 +181,7 @@ class ClaimInterval:
         return {"id": self.claim_id, "band": self.band, "unit": self.unit,
                 "median": self.median, "lo": self.lo, "hi": self.hi, "n": self.n,
                 "verdict": self.verdict, "passed": self.passed,
+                "model_form_log_sd": self.model_form_log_sd,
                 "values": [float(v) for v in self.values]}
 
 
@@ -195,8 +206,11 @@ class MonteCarloCase:
                 "claims": {k: v.as_dict() for k, v in self.intervals.items()}}
 
 
-def claim_interval(values: Sequence[float], coverage: float = 0.90) -> tuple[float, float, float]:
-    """(median, lo, hi) of positive figures: the log-normal prediction interval."""
+def claim_interval(values: Sequence[float], coverage: float = 0.90,
+                   extra_log_sd: float = 0.0) -> tuple[float, float, float]:
+    """(median, lo, hi) of positive figures: the log-normal prediction interval, its log
+    variance ``s^2 (1 + 1/n) + extra_log_sd^2`` (``extra_log_sd``: the model-form error,
+    :func:`model_form_log_sd`)."""
     from scipy.stats import t as student_t
 
     v = np.asarray([x for x in values if math.isfinite(x)], float)
@@ -208,8 +222,70 @@ def claim_interval(values: Sequence[float], coverage: float = 0.90) -> tuple[flo
         return med, med, med
     lv = np.log(np.maximum(v, 1e-12))
     m, s = float(lv.mean()), float(lv.std(ddof=1))
-    k = float(student_t.ppf(0.5 + coverage / 2.0, v.size - 1)) * math.sqrt(1.0 + 1.0 / v.size)
-    return med, float(math.exp(m - k * s)), float(math.exp(m + k * s))
+    sd = math.sqrt(s * s * (1.0 + 1.0 / v.size) + max(extra_log_sd, 0.0) ** 2)
+    k = float(student_t.ppf(0.5 + coverage / 2.0, v.size - 1)) * sd
+    return med, float(math.exp(m - k)), float(math.exp(m + k))
+
+
+def model_form_log_sd(recorded: Mapping[str, Sequence[float]],
+                      replayed: Sequence[Mapping[str, Sequence[float]]]) -> dict[str, float]:
+    """The model-form error of each claim's figure, as a standard deviation of its log.
+
+    The replay that follows the recording (its estimate error, its references, realisations
+    of the air and of b_i) is compared with the recording on held-out segments of the flight:
+    on segment k the recording's figure ``r_k`` and the realisations' ``y_kj``. If the model
+    were right, ``log r_k`` would be one more draw of ``log y_k.``; what the mismatch has
+    beyond the realisations' own spread is the model's form error:
+
+        sd^2 = max(mean_k (log r_k - mean_j log y_kj)^2 - mean_k var_j(log y_kj) (1 + 1/n), 0)
+
+    (taken as common to the whole flight: not divided by the number of segments). A claim
+    measured on fewer than 2 segments gets no model-form term.
+
+    Parameters
+    ----------
+    recorded : mapping claim id -> per-segment figures of the recording (NaN: not measured)
+    replayed : one such mapping per realisation
+    """
+    out: dict[str, float] = {}
+    for cid, rec in recorded.items():
+        r = np.asarray(rec, float)
+        ys = np.array([np.asarray(y.get(cid, [np.nan] * r.size), float) for y in replayed])
+        if ys.ndim != 2 or ys.shape[0] < 2 or ys.shape[1] != r.size:
+            continue
+        d2, v = [], []
+        for k in range(r.size):
+            y = ys[:, k]
+            y = y[np.isfinite(y) & (y > 0)]
+            if not (math.isfinite(r[k]) and r[k] > 0) or y.size < 2:
+                continue
+            ly = np.log(y)
+            d2.append((math.log(r[k]) - float(ly.mean())) ** 2)
+            v.append(float(ly.var(ddof=1)) * (1.0 + 1.0 / y.size))
+        if len(d2) >= 2:
+            out[cid] = math.sqrt(max(float(np.mean(d2)) - float(np.mean(v)), 0.0))
+    return out
+
+
+def segments_of(t0_s: float, t1_s: float, k: int) -> tuple[tuple[float, float], ...]:
+    """``k`` equal segments of ``[t0_s, t1_s]`` (none for k < 2)."""
+    if k < 2 or not t1_s > t0_s:
+        return ()
+    e = np.linspace(t0_s, t1_s + 1e-9, k + 1)
+    return tuple((float(e[i]), float(e[i + 1])) for i in range(k))
+
+
+def segment_figures(traj: Trajectory, refs: References, segments: Sequence[tuple[float, float]]
+                    ) -> dict[str, list[float]]:
+    """Each claim's figure on each segment of ``traj`` (NaN where not measured)."""
+    from taqs.replay._claims import evaluate_claims
+
+    out: dict[str, list[float]] = {}
+    for seg in segments:
+        for c in evaluate_claims(traj, refs, within=seg):
+            out.setdefault(c.claim.id, []).append(c.measured if c.applicable
+                                                  else float("nan"))
+    return out
 
 
 def auto_realisations(duration_s: float, n_cases: int, cfg: MonteCarloConfig) -> int:
@@ -245,6 +321,7 @@ class _Context:
     like: Disturbance | None
     b_std: tuple[float, float, float] | None
     b_value: tuple[float, float, float] | None
+    segments: tuple[tuple[float, float], ...] = ()
 
 
 #: the context of the running batch (read by forked workers; set only around a pool)
@@ -262,8 +339,12 @@ def _b_draw(ctx: _Context, rng: np.random.Generator) -> tuple[float, float, floa
     return (out[0], out[1], out[2])
 
 
-def _one(args: tuple[McCaseSpec, int]) -> list[ClaimResult] | str:
-    """One realisation of one case (in a worker or in process)."""
+_Outcome = tuple[list[ClaimResult], dict[str, list[float]] | None]
+
+
+def _one(args: tuple[McCaseSpec, int]) -> _Outcome | str:
+    """One realisation of one case (in a worker or in process): its claims and, for the case
+    that follows the recording, each claim's figure on the model-form segments."""
     spec, seed = args
     ctx = _CTX
     assert ctx is not None
@@ -289,7 +370,10 @@ def _one(args: tuple[McCaseSpec, int]) -> list[ClaimResult] | str:
         return str(exc)
     if not res.success:
         return res.message
-    return res.claims
+    segs = None
+    if spec.feedback == "recorded" and ctx.segments:
+        segs = segment_figures(res.trajectory, res.references, ctx.segments)
+    return res.claims, segs
 
 
 def _b_of(params: Mapping[str, Any] | None) -> tuple[tuple[float, float, float] | None,
@@ -341,10 +425,13 @@ def run_monte_carlo(cases: Sequence[McCaseSpec], recorded: Trajectory, refs: Ref
     config = config or ReplayConfig()
     b_value, b_std = _b_of(params) if mc.sample_b else (None, None)
     workers = default_workers(mc)
-    span = float(min(recorded.t_s[-1], refs.t_s[-1] + 1.0) - max(recorded.t_s[0], refs.t_s[0]))
-    n = auto_realisations(span, len(cases), mc)
+    t_a = max(float(recorded.t_s[0]), float(refs.t_s[0]))
+    t_b = min(float(recorded.t_s[-1]), float(refs.t_s[-1]) + 1.0)
+    n = auto_realisations(t_b - t_a, len(cases), mc)
+    follows = any(c.feedback == "recorded" for c in cases)
+    segments = segments_of(t_a, t_b, mc.model_form_segments) if follows else ()
     ctx = _Context(recorded, refs, params, metadata, geometry, config, feedback, process,
-                   like, b_std, b_value)
+                   like, b_std, b_value, segments)
     seeds = np.random.SeedSequence(mc.seed).generate_state(len(cases) * n)
     tasks = [(c, int(seeds[i * n + j])) for i, c in enumerate(cases) for j in range(n)]
     t0 = time.perf_counter()
@@ -354,30 +441,39 @@ def run_monte_carlo(cases: Sequence[McCaseSpec], recorded: Trajectory, refs: Ref
     finally:
         _CTX = None
     wall = time.perf_counter() - t0
-    out = []
-    for i, c in enumerate(cases):
-        got = results[i * n:(i + 1) * n]
-        ok = [g for g in got if not isinstance(g, str)]
-        msgs = tuple(sorted({g for g in got if isinstance(g, str)}))
-        intervals: dict[str, ClaimInterval] = {}
-        if ok:
-            for j, cr in enumerate(ok[0]):
-                cid = cr.claim.id
-                vals = [r[j].measured for r in ok if r[j].applicable]
-                med, lo, hi = claim_interval(vals, mc.interval)
-                judged = cr.applicable and cr.passed is not None
-                band = cr.claim.band
-                verdict: str | None = None
-                passed: bool | None = None
-                if judged and math.isfinite(med):
-                    verdict = "pass" if hi <= band else ("fail" if lo > band else "straddles")
-                    passed = bool(med <= band)
-                intervals[cid] = ClaimInterval(cid, band, cr.claim.unit, med, lo, hi,
-                                               len(vals), tuple(vals), judged, verdict, passed)
-        out.append(MonteCarloCase(c.name, c.description, n, len(ok), intervals,
-                                  wall * n / max(len(tasks), 1), c.feedback,
-                                  b_std is not None, msgs))
-    return out
+    per_case = [results[i * n:(i + 1) * n] for i in range(len(cases))]
+    mf: dict[str, float] = {}
+    if segments:
+        seg_rep = [g[1] for c, got in zip(cases, per_case) if c.feedback == "recorded"
+                   for g in got if not isinstance(g, str) and g[1] is not None]
+        mf = model_form_log_sd(segment_figures(recorded, refs, segments), seg_rep)
+    return [_summarise(c, got, n, mc, mf, wall * n / max(len(tasks), 1), b_std is not None)
+            for c, got in zip(cases, per_case)]
+
+
+def _summarise(case: McCaseSpec, got: Sequence[_Outcome | str], n: int, mc: MonteCarloConfig,
+               model_form: Mapping[str, float], elapsed_s: float, b_sampled: bool
+               ) -> MonteCarloCase:
+    """One case's realisations as an interval per claim (widened by ``model_form``)."""
+    ok = [g[0] for g in got if not isinstance(g, str)]
+    msgs = tuple(sorted({g for g in got if isinstance(g, str)}))
+    intervals: dict[str, ClaimInterval] = {}
+    for j, cr in enumerate(ok[0] if ok else ()):
+        cid = cr.claim.id
+        vals = [r[j].measured for r in ok if r[j].applicable]
+        extra = float(model_form.get(cid, 0.0))
+        med, lo, hi = claim_interval(vals, mc.interval, extra)
+        judged = cr.applicable and cr.passed is not None
+        band = cr.claim.band
+        verdict: str | None = None
+        passed: bool | None = None
+        if judged and math.isfinite(med):
+            verdict = "pass" if hi <= band else ("fail" if lo > band else "straddles")
+            passed = bool(med <= band)
+        intervals[cid] = ClaimInterval(cid, band, cr.claim.unit, med, lo, hi, len(vals),
+                                       tuple(vals), judged, verdict, passed, extra)
+    return MonteCarloCase(case.name, case.description, n, len(ok), intervals, elapsed_s,
+                          case.feedback, b_sampled, msgs)
 
 
 def _map(tasks: list[tuple[McCaseSpec, int]], workers: int) -> list[Any]:
