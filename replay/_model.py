@@ -167,20 +167,9 @@ def identified_model(params: ParamsLike, metadata: Mapping[str, Any] | None = No
         except ConfigError:
             geometry = RotorGeometry.plus()
     default = VehicleParams()
-    src: dict[str, str] = {}
+    pick = _Picker(rec)
+    src = pick.sources
     kw: dict[str, Any] = {}
-
-    def pick(name: str, ident: float | None, md_key: str | None, fallback: float) -> float:
-        if ident is not None:
-            src[name] = "identified"
-            return ident
-        v = _md_float(rec, md_key) if md_key else None
-        if v is not None:
-            src[name] = "metadata"
-            return v
-        src[name] = "assumed"
-        return fallback
-
     l_m, kf = geometry.arm_length_m, geometry.k_f_m
     src["arm_length_m"] = src["k_f_m"] = "metadata" if rec else "assumed"
     kw["mass_kg"] = pick("mass_kg", param_value(params, "mass_eff"), "mass_kg", default.mass_kg)
@@ -208,7 +197,48 @@ def identified_model(params: ParamsLike, metadata: Mapping[str, Any] | None = No
     kw["com_offset_x_m"] = (d[1] or 0.0) * inertia["iyy_kg_m2"] / thrust_hover
     kw["yaw_cant_m"] = (d[2] or 0.0) * inertia["izz_kg_m2"] / thrust_hover
     src["trim"] = "identified" if any(v is not None for v in d) else "assumed (zero)"
-    mass = kw["mass_kg"]
+    kw.update(_drag_and_ground(params, kw["mass_kg"], pick, default))
+    kw["thrust_max_n"] = pick("thrust_max_n", None, "thrust_max_n", default.thrust_max_n)
+    kw["arm_length_m"] = l_m
+    kw["k_f_m"] = kf
+    normalised = str(rec.get("control_units", "newton")).strip().lower() == "normalised"
+    if normalised:
+        _per_unit_mass(kw, src, default)
+    try:
+        vehicle = dataclasses.replace(default, **kw)
+    except ConfigError as exc:
+        raise ConfigError(f"PARAMS: the identified model is not flyable: {exc}") from None
+    packed = _packed_on(vehicle, geometry, normalised, src)
+    b = np.array([l_m / inertia["ixx_kg_m2"], l_m / inertia["iyy_kg_m2"],
+                  kf / inertia["izz_kg_m2"]])
+    return IdentifiedModel(vehicle=vehicle, packed=packed, delay_s=float(delay), b=b,
+                           sources=src)
+
+
+class _Picker:
+    """The identified value, else the metadata's, else the assumed one; records which."""
+
+    def __init__(self, rec: Mapping[str, Any]) -> None:
+        self.rec = rec
+        self.sources: dict[str, str] = {}
+
+    def __call__(self, name: str, ident: float | None, md_key: str | None,
+                 fallback: float) -> float:
+        if ident is not None:
+            self.sources[name] = "identified"
+            return ident
+        v = _md_float(self.rec, md_key) if md_key else None
+        if v is not None:
+            self.sources[name] = "metadata"
+            return v
+        self.sources[name] = "assumed"
+        return fallback
+
+
+def _drag_and_ground(params: Any, mass: float, pick: _Picker, default: VehicleParams
+                     ) -> dict[str, float]:
+    """Drag (N s/m) and the ground effect's rotor radius (m) of the identification."""
+    kw: dict[str, float] = {}
     dxy = [param_value(params, f"drag_{a}_n_s_m") for a in "xy"]
     dxy = [v if v is not None else (None if param_value(params, f"drag_{a}") is None
                                     else param_value(params, f"drag_{a}") * mass)  # type: ignore[operator]
@@ -223,23 +253,23 @@ def identified_model(params: ParamsLike, metadata: Mapping[str, Any] | None = No
     kw["rotor_radius_m"] = pick("ground_effect", 4.0 * float(np.sqrt(kappa))
                                 if kappa is not None and kappa > 0 else None, None,
                                 default.rotor_radius_m)
-    kw["thrust_max_n"] = pick("thrust_max_n", None, "thrust_max_n", default.thrust_max_n)
-    kw["arm_length_m"] = l_m
-    kw["k_f_m"] = kf
-    normalised = str(rec.get("control_units", "newton")).strip().lower() == "normalised"
-    if normalised:
-        # rotor-command units: forces are in full motor commands, so what is assumed in
-        # newtons (landing gear, unidentified drag) keeps its dynamics per unit of mass
-        ratio = kw["mass_kg"] / default.mass_kg
-        for name in ("gear_stiffness_n_m", "gear_damping_n_s_m", "gear_viscous_n_s_m"):
+    return kw
+
+
+def _per_unit_mass(kw: dict[str, Any], src: Mapping[str, str], default: VehicleParams) -> None:
+    """Rotor-command units: forces are in full motor commands, so what is assumed in
+    newtons (landing gear, unidentified drag) keeps its dynamics per unit of mass."""
+    ratio = kw["mass_kg"] / default.mass_kg
+    for name in ("gear_stiffness_n_m", "gear_damping_n_s_m", "gear_viscous_n_s_m"):
+        kw[name] = getattr(default, name) * ratio
+    for name in ("drag_xy_n_s_m", "drag_z_n_s_m"):
+        if src.get(name) == "assumed":
             kw[name] = getattr(default, name) * ratio
-        for name in ("drag_xy_n_s_m", "drag_z_n_s_m"):
-            if src.get(name) == "assumed":
-                kw[name] = getattr(default, name) * ratio
-    try:
-        vehicle = dataclasses.replace(default, **kw)
-    except ConfigError as exc:
-        raise ConfigError(f"PARAMS: the identified model is not flyable: {exc}") from None
+
+
+def _packed_on(vehicle: VehicleParams, geometry: Any, normalised: bool,
+               src: dict[str, str]) -> np.ndarray:
+    """The plant's packed parameters with the log's rotor layout."""
     packed = pack_params(vehicle)
     # the log's rotor layout (the simulator's VehicleParams knows only the '+' frame)
     pos = geometry.positions_m_B
@@ -260,10 +290,7 @@ def identified_model(params: ParamsLike, metadata: Mapping[str, Any] | None = No
         for name in ("jxy", "jxz", "jyz"):
             packed[P[name]] = 0.0
         src["gyroscopic_coupling"] = "none (normalised units)"
-    b = np.array([l_m / inertia["ixx_kg_m2"], l_m / inertia["iyy_kg_m2"],
-                  kf / inertia["izz_kg_m2"]])
-    return IdentifiedModel(vehicle=vehicle, packed=packed, delay_s=float(delay), b=b,
-                           sources=src)
+    return packed
 
 
 def scaled_model(params: ParamsLike, metadata: Mapping[str, Any] | None,

@@ -171,44 +171,16 @@ def replay_flight(flight: Flight, params: ParamsLike, *,
     progress : callable, optional
         ``progress(done, total)`` over the replays run.
     """
-    from taqs.controller import RobustController, RotorGeometry
+    from taqs.controller import RobustController
 
     if isinstance(params, IdentifiedParams):
         params = dict(params.document)  # the stages below read the PARAMS.json document
     config = config or ReplayConfig()
-    md = dict(getattr(flight, "metadata", {}) or {})
-    units = control_units(md)
-    if units not in ("newton", "normalised"):
-        raise ProfileError(f"commands in {units} units (taqs.vehicle control_units): the replay "
-                           "knows newton and normalised", topic="/control")
-    if recorded is None:
-        recorded = Trajectory.from_flight(flight, "/state_estimate")
-    refs = References.from_flight(flight)
-    g, g_src = resolve_gains(md, gains)
-    try:
-        geometry = RotorGeometry.from_metadata(md) if md.get("taqs.vehicle") else None
-    except TaqsError:
-        geometry = None
-    norm: NormalisedUnits | None = None
     errors: dict[str, str] = {}
-    if units == "normalised":
-        if geometry is None:
-            raise ProfileError("commands in normalised units need the rotor geometry "
-                               "(taqs.vehicle rotor{i}_x_m/_y_m/_spin) to be replayed",
-                               topic="/control")
-        params, md, norm = normalised_replay_inputs(params, md, geometry)
-        recorded = recorded.finite_filled()    # PX4's estimate has invalid stretches (NaN)
-        t_bad = implausible_from(recorded)
-        if t_bad is not None and (config.t_end_s is None or t_bad < config.t_end_s):
-            config = dataclasses.replace(config, t_end_s=t_bad)
-            errors["recording"] = (f"the recorded position jumps faster than "
-                                   f"{_MAX_SPEED_M_S:g} m/s at t = {t_bad:.2f} s (an invalid "
-                                   "estimate): the replay stops there")
-        refs = refs.velocity_only_filled(recorded)
-        if g_src.startswith("paper"):
-            g = rescaled_gains(g, norm)
-            g_src = ("paper (Section 5), PD gains rescaled by b^N (paper) / b (identified) "
-                     "to keep the paper's attitude poles")
+    inp = _inputs(flight, params, recorded, gains, config, errors)
+    params, md, recorded, refs, g, config = inp.params, inp.md, inp.recorded, inp.refs, \
+        inp.gains, inp.config
+    norm, geometry = inp.norm, inp.geometry
     vehicle = nominal_vehicle(md)
 
     def make(gains_: Any, use_sc: bool) -> RobustController:
@@ -222,58 +194,17 @@ def replay_flight(flight: Flight, params: ParamsLike, *,
     flown = flown_controller(md)
     # progress counts replays: the closed loop, the open loop, each what-if case
     total = 2 + len(what_if_cases(what_if))
-    done = 0
 
-    def tick() -> None:
-        nonlocal done
-        done += 1
+    def tick(done: int) -> None:
         if progress is not None:
             progress(min(done, total), total)
 
-    def sweep_tick(k: int, n: int) -> None:
-        if progress is not None:
-            progress(min(2 + k, total), total)
-
-    ctl = flight.topics.get("/control") if hasattr(flight, "topics") else None
-    cols = [f"thrust{i}_n" for i in range(1, 5)]
-    dist: Disturbance | None = None
-    if ctl is not None and len(ctl):
-        ctl = ctl[~ctl.index.duplicated(keep="last")].sort_index()
-        if norm is not None:     # the torque setpoints through PX4's allocation (rotor units)
-            ctl = normalised_control(ctl, norm)
-    if disturbance and ctl is not None and len(ctl) and all(c in ctl.columns for c in cols):
-        armed_c = ctl["armed"].to_numpy(bool) if "armed" in ctl.columns else \
-            np.ones(len(ctl), dtype=bool)
-        try:
-            dist = equivalent_disturbance(recorded, ctl.index.to_numpy(float),
-                                          ctl[cols].to_numpy(float), armed_c, model,
-                                          control_rate_hz=config.control_rate_hz)
-        except TaqsError as exc:
-            errors["disturbance"] = str(exc)
-    elif disturbance:
-        errors["disturbance"] = "no /control thrusts: replayed in still air"
-    fb: FeedbackError | None = None
-    if feedback:
-        air = (dist.t_s, dist.airborne) if dist is not None and dist.airborne is not None \
-            else None
-        try:
-            fb = feedback_error(flight, recorded, control_rate_hz=config.control_rate_hz,
-                                airborne=air)
-        except (TaqsError, KeyError, ValueError) as exc:
-            errors["feedback"] = f"the estimate error could not be measured: {exc}"
-        if fb is None and "feedback" not in errors:
-            errors["feedback"] = ("no onboard estimate to compare with our smoothed state: "
-                                  "perfect state feedback")
-    process: DisturbanceProcess | None = None
-    if dist is not None:
-        process = fit_disturbance_process(dist, recorded)
-    mc_cfg: MonteCarloConfig | None
-    if monte_carlo is True:
-        mc_cfg = MonteCarloConfig()
-    elif monte_carlo is False or monte_carlo is None:
-        mc_cfg = None
-    else:
-        mc_cfg = monte_carlo
+    ctl = _control(flight, norm)
+    dist = _recorded_disturbance(recorded, ctl, model, config, errors) if disturbance \
+        else None
+    fb = _feedback(flight, recorded, dist, config, errors) if feedback else None
+    process = fit_disturbance_process(dist, recorded) if dist is not None else None
+    mc_cfg = _mc_config(monte_carlo)
     rng = np.random.default_rng(mc_cfg.seed if mc_cfg is not None else 0)
 
     def fb_realised(t_s: np.ndarray) -> np.ndarray:
@@ -293,59 +224,182 @@ def replay_flight(flight: Flight, params: ParamsLike, *,
                                     feedback_error=fb_recorded if fb is not None else None)
     except TaqsError as exc:
         errors["closed_loop"] = str(exc)
-    tick()
-    opened = None
-    if ctl is not None and len(ctl):
-        try:
-            armed = ctl["armed"].to_numpy(bool) if "armed" in ctl.columns else \
-                np.ones(len(ctl), dtype=bool)
-            opened = replay_open_loop(recorded, ctl.index.to_numpy(float),
-                                      ctl[cols].to_numpy(float), armed, model,
-                                      horizon_s=horizon_s,
-                                      control_rate_hz=config.control_rate_hz,
-                                      plant_rate_hz=config.plant_rate_hz)
-        except (TaqsError, KeyError) as exc:
-            errors["open_loop"] = str(exc)
-    else:
-        errors["open_loop"] = "no /control topic: the recorded inputs are needed"
-    tick()
+    tick(1)
+    opened = _open_loop(recorded, ctl, model, horizon_s, config, errors)
+    tick(2)
     sweep: list[WhatIfCase] = []
     if what_if != "none":
         try:
             sweep = run_what_if(recorded, refs, params, md, make, g, kind=what_if, rho=rho,
                                 config=config, reuse={flown: closed} if closed else None,
-                                disturbance=dist, progress=sweep_tick,
+                                disturbance=dist,
+                                progress=lambda k, n: tick(2 + k),
                                 feedback_error=fb_realised if fb is not None else None)
         except TaqsError as exc:
             errors["what_if"] = str(exc)
-        if progress is not None:
-            progress(total, total)
+        tick(total)
     mc_out: tuple[MonteCarloCase, ...] = ()
     if mc_cfg is not None and closed is not None:
-        law = "heading" if norm is not None else "simplified"
-
-        def spec(name: str, desc: str, use_sc: bool, fb_mode: str) -> McCaseSpec:
-            return McCaseSpec(name, desc, ControllerSpec(g, vehicle, geometry, use_sc, law,
-                                                         config.control_rate_hz),
-                              "robust" if use_sc else "pd",
-                              fb_mode if fb is not None else "none")
-
-        label = "PD + compensator" if flown == "robust" else "PD"
-        cases = [spec("as_flown", f"{label} as flown: the recorded estimate error, realisations "
-                      "of the air and of b_i", flown == "robust", "recorded")]
-        if what_if != "none":
-            other = "pd" if flown == "robust" else "robust"
-            cases.append(spec(other, ("PD alone" if other == "pd" else "PD + compensator")
-                              + ": realisations of the estimate error, the air and b_i",
-                              other == "robust", "realised"))
+        cases = _mc_cases(g, vehicle, geometry, norm, config, flown, what_if, fb is not None)
         try:
             mc_out = tuple(run_monte_carlo(cases, recorded, refs, params, md, geometry=geometry,
                                            config=config, feedback=fb, process=process,
                                            like=dist, mc=mc_cfg))
         except TaqsError as exc:
             errors["monte_carlo"] = str(exc)
-    return ReplaySuite(model=model, gains=g, gains_source=g_src, controller=flown,
+    return ReplaySuite(model=model, gains=g, gains_source=inp.gains_source, controller=flown,
                        recorded=recorded, closed_loop=closed, open_loop=opened,
                        what_if=tuple(sweep), errors=errors, rho=rho, disturbance=dist,
                        normalised=norm, feedback=fb, process=process, monte_carlo=mc_out,
                        mc_config=mc_cfg)
+
+
+@dataclass(frozen=True)
+class _Inputs:
+    """What the replays of one flight start from (in rotor-command units for PX4)."""
+
+    params: Any
+    md: dict[str, Any]
+    recorded: Trajectory
+    refs: References
+    gains: Any
+    gains_source: str
+    geometry: Any
+    norm: NormalisedUnits | None
+    config: ReplayConfig
+
+
+def _inputs(flight: Flight, params: Any, recorded: Trajectory | None, gains: Any,
+            config: ReplayConfig, errors: dict[str, str]) -> _Inputs:
+    """The metadata, trajectory, references, gains and geometry a replay flies on."""
+    from taqs.controller import RotorGeometry
+
+    md = dict(getattr(flight, "metadata", {}) or {})
+    units = control_units(md)
+    if units not in ("newton", "normalised"):
+        raise ProfileError(f"commands in {units} units (taqs.vehicle control_units): the replay "
+                           "knows newton and normalised", topic="/control")
+    if recorded is None:
+        recorded = Trajectory.from_flight(flight, "/state_estimate")
+    refs = References.from_flight(flight)
+    g, g_src = resolve_gains(md, gains)
+    try:
+        geometry = RotorGeometry.from_metadata(md) if md.get("taqs.vehicle") else None
+    except TaqsError:
+        geometry = None
+    norm: NormalisedUnits | None = None
+    if units == "normalised":
+        if geometry is None:
+            raise ProfileError("commands in normalised units need the rotor geometry "
+                               "(taqs.vehicle rotor{i}_x_m/_y_m/_spin) to be replayed",
+                               topic="/control")
+        params, md, norm = normalised_replay_inputs(params, md, geometry)
+        recorded = recorded.finite_filled()    # PX4's estimate has invalid stretches (NaN)
+        t_bad = implausible_from(recorded)
+        if t_bad is not None and (config.t_end_s is None or t_bad < config.t_end_s):
+            config = dataclasses.replace(config, t_end_s=t_bad)
+            errors["recording"] = (f"the recorded position jumps faster than "
+                                   f"{_MAX_SPEED_M_S:g} m/s at t = {t_bad:.2f} s (an invalid "
+                                   "estimate): the replay stops there")
+        refs = refs.velocity_only_filled(recorded)
+        if g_src.startswith("paper"):
+            g = rescaled_gains(g, norm)
+            g_src = ("paper (Section 5), PD gains rescaled by b^N (paper) / b (identified) "
+                     "to keep the paper's attitude poles")
+    return _Inputs(params, md, recorded, refs, g, g_src, geometry, norm, config)
+
+
+_THRUSTS = [f"thrust{i}_n" for i in range(1, 5)]
+
+
+def _control(flight: Flight, norm: NormalisedUnits | None) -> Any:
+    """The recorded /control (rotor units for a normalised flight), or None."""
+    ctl = flight.topics.get("/control") if hasattr(flight, "topics") else None
+    if ctl is None or not len(ctl):
+        return None
+    ctl = ctl[~ctl.index.duplicated(keep="last")].sort_index()
+    if norm is not None:     # the torque setpoints through PX4's allocation (rotor units)
+        ctl = normalised_control(ctl, norm)
+    return ctl
+
+
+def _armed(ctl: Any) -> np.ndarray:
+    return ctl["armed"].to_numpy(bool) if "armed" in ctl.columns else \
+        np.ones(len(ctl), dtype=bool)
+
+
+def _recorded_disturbance(recorded: Trajectory, ctl: Any, model: IdentifiedModel,
+                          config: ReplayConfig, errors: dict[str, str]) -> Disturbance | None:
+    """The recorded equivalent disturbance, or None (the reason in ``errors``)."""
+    if ctl is None or not all(c in ctl.columns for c in _THRUSTS):
+        errors["disturbance"] = "no /control thrusts: replayed in still air"
+        return None
+    try:
+        return equivalent_disturbance(recorded, ctl.index.to_numpy(float),
+                                      ctl[_THRUSTS].to_numpy(float), _armed(ctl), model,
+                                      control_rate_hz=config.control_rate_hz)
+    except TaqsError as exc:
+        errors["disturbance"] = str(exc)
+        return None
+
+
+def _feedback(flight: Flight, recorded: Trajectory, dist: Disturbance | None,
+              config: ReplayConfig, errors: dict[str, str]) -> FeedbackError | None:
+    """The flight computer's estimate error, or None (the reason in ``errors``)."""
+    air = (dist.t_s, dist.airborne) if dist is not None and dist.airborne is not None \
+        else None
+    fb = None
+    try:
+        fb = feedback_error(flight, recorded, control_rate_hz=config.control_rate_hz,
+                            airborne=air)
+    except (TaqsError, KeyError, ValueError) as exc:
+        errors["feedback"] = f"the estimate error could not be measured: {exc}"
+    if fb is None and "feedback" not in errors:
+        errors["feedback"] = ("no onboard estimate to compare with our smoothed state: "
+                              "perfect state feedback")
+    return fb
+
+
+def _open_loop(recorded: Trajectory, ctl: Any, model: IdentifiedModel, horizon_s: float,
+               config: ReplayConfig, errors: dict[str, str]) -> OpenLoopResult | None:
+    if ctl is None:
+        errors["open_loop"] = "no /control topic: the recorded inputs are needed"
+        return None
+    try:
+        return replay_open_loop(recorded, ctl.index.to_numpy(float),
+                                ctl[_THRUSTS].to_numpy(float), _armed(ctl), model,
+                                horizon_s=horizon_s, control_rate_hz=config.control_rate_hz,
+                                plant_rate_hz=config.plant_rate_hz)
+    except (TaqsError, KeyError) as exc:
+        errors["open_loop"] = str(exc)
+        return None
+
+
+def _mc_config(monte_carlo: MonteCarloConfig | None | bool) -> MonteCarloConfig | None:
+    if monte_carlo is True:
+        return MonteCarloConfig()
+    if monte_carlo is False or monte_carlo is None:
+        return None
+    return monte_carlo
+
+
+def _mc_cases(g: Any, vehicle: Any, geometry: Any, norm: NormalisedUnits | None,
+              config: ReplayConfig, flown: str, what_if: str, has_feedback: bool
+              ) -> list[McCaseSpec]:
+    """The Monte Carlo cases: the flight as flown and, with a what-if, the other controller."""
+    law = "heading" if norm is not None else "simplified"
+
+    def spec(name: str, desc: str, use_sc: bool, fb_mode: str) -> McCaseSpec:
+        return McCaseSpec(name, desc, ControllerSpec(g, vehicle, geometry, use_sc, law,
+                                                     config.control_rate_hz),
+                          "robust" if use_sc else "pd", fb_mode if has_feedback else "none")
+
+    label = "PD + compensator" if flown == "robust" else "PD"
+    cases = [spec("as_flown", f"{label} as flown: the recorded estimate error, realisations "
+                  "of the air and of b_i", flown == "robust", "recorded")]
+    if what_if != "none":
+        other = "pd" if flown == "robust" else "robust"
+        cases.append(spec(other, ("PD alone" if other == "pd" else "PD + compensator")
+                          + ": realisations of the estimate error, the air and b_i",
+                          other == "robust", "realised"))
+    return cases
