@@ -82,6 +82,22 @@ def replay_section(inp: ReportInputs, summary: dict[str, Any]) -> Section:
         sec.status, sec.message = "missing", reason
         out.update({"status": "missing", "reason": reason})
         return sec
+    trims = _model_summary(suite, inp, out)
+    _inputs_part(sec, suite, out)
+    _model_part(sec, suite, out, trims)
+    _closed_loop_part(sec, suite, out)
+    _open_loop_part(sec, suite, out)
+    _what_if_part(sec, suite, out)
+    for part, msg in suite.errors.items():
+        if part != "open_loop":
+            sec.add(Raw(f'<p class="msg">{esc(part)}: {esc(msg)}</p>'))
+    return sec
+
+
+
+
+def _model_summary(suite: Any, inp: ReportInputs, out: dict[str, Any]) -> str:
+    """The replayed model into ``out``; the trims as text."""
     m = suite.model
     v = m.vehicle
     out["controller"] = suite.controller
@@ -97,6 +113,11 @@ def replay_section(inp: ReportInputs, summary: dict[str, Any]) -> Section:
     trims = " / ".join(fmt(x) for x in d_vals) if any(x is not None for x in d_vals) else "0"
     out["model"]["trim_rad_s2"] = {"d_phi": d_vals[0], "d_theta": d_vals[1], "d_psi": d_vals[2]}
     out["model"]["rotor_radius_m"] = v.rotor_radius_m
+    return trims
+
+
+def _inputs_part(sec: Section, suite: Any, out: dict[str, Any]) -> None:
+    """What the replay flew in: the air, the estimate error, the Monte Carlo."""
     dist = getattr(suite, "disturbance", None)
     out["disturbance"] = None if dist is None else {
         "injected": True, "smooth_s": dist.smooth_s,
@@ -138,6 +159,12 @@ def replay_section(inp: ReportInputs, summary: dict[str, Any]) -> Section:
                     + esc(", ".join(f"{a} {fmt(m.sigma)} rad/s\u00b2 / {fmt(m.tau_s)} s"
                                     for a, m in zip("xyz", proc.torque)) if proc else "")
                     + ".</p>"))
+
+
+def _model_part(sec: Section, suite: Any, out: dict[str, Any], trims: str) -> None:
+    """The normalised-units note (PX4) and the model table."""
+    m = suite.model
+    v = m.vehicle
     norm = getattr(suite, "normalised", None)
     out["normalised"] = None if norm is None else norm.to_dict()
     per, mass_label = "N", "mass (kg)"
@@ -173,6 +200,9 @@ def replay_section(inp: ReportInputs, summary: dict[str, Any]) -> Section:
                     m.sources.get("ground_effect")),
                    (f"drag xy / z ({per} s/m)", f"{fmt(v.drag_xy_n_s_m)} / {fmt(v.drag_z_n_s_m)}",
                     m.sources.get("drag_xy_n_s_m"))], numeric=(1,)))
+
+
+def _closed_loop_part(sec: Section, suite: Any, out: dict[str, Any]) -> None:
     cl = suite.closed_loop
     if cl is None:
         sec.status = "partial"
@@ -202,6 +232,10 @@ def replay_section(inp: ReportInputs, summary: dict[str, Any]) -> Section:
         sec.add(figure(time_plot(panels, height_in=1.5),
                        f"Replayed against recorded trajectory (recorded = {rec.label or 'EKF estimate'}); "
                        "setpoint = the references the replay flew."))
+
+
+def _open_loop_part(sec: Section, suite: Any, out: dict[str, Any]) -> None:
+    norm = getattr(suite, "normalised", None)
     ol = suite.open_loop
     out["open_loop"] = None if ol is None else {
         "success": ol.success, "message": ol.message, "horizon_s": ol.horizon_s,
@@ -222,6 +256,9 @@ def replay_section(inp: ReportInputs, summary: dict[str, Any]) -> Section:
                           numeric=(2, 3, 4, 5, 6, 7)))
     elif "open_loop" in suite.errors:
         sec.add(Raw(f'<h3>Open loop</h3><p class="msg">{esc(suite.errors["open_loop"])}</p>'))
+
+
+def _what_if_part(sec: Section, suite: Any, out: dict[str, Any]) -> None:
     if suite.what_if:
         results = [w.result for w in suite.what_if if w.result is not None]
         applicable = {c.claim.id for r in results for c in r.claims if c.applicable}
@@ -279,10 +316,6 @@ def replay_section(inp: ReportInputs, summary: dict[str, Any]) -> Section:
                       numeric=tuple(range(2, 2 + len(cols)))))
     else:
         out["what_if"] = []
-    for part, msg in suite.errors.items():
-        if part != "open_loop":
-            sec.add(Raw(f'<p class="msg">{esc(part)}: {esc(msg)}</p>'))
-    return sec
 
 
 def _headline(summary: dict[str, Any], claims: dict[str, Any]) -> list[tuple[str, str]]:
