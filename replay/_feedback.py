@@ -31,6 +31,7 @@ smoother uses every sensor both ways), and is the price of not having the truth.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass, field
 from typing import Any
@@ -39,9 +40,15 @@ import numpy as np
 
 from taqs.replay._metrics import wrap_angle
 from taqs.replay._noise import SpectralNoise, fit_spectral_noise
-from taqs.replay._trajectory import Trajectory
+from taqs.replay._trajectory import References, Trajectory
 
 __all__ = ["FEEDBACK_CHANNELS", "FeedbackError", "feedback_error", "white_sigma"]
+
+#: flight phases of the references in which the estimate error has its own size: low (on or
+#: near the ground: not armed or z_d < 0.3 m), still at height, moving (setpoint speed or
+#: acceleration above 0.02 m/s, m/s^2). A hover's take-off is "moving": the onboard
+#: velocity and position errors there are several times the hover's.
+PHASES = ("low", "still", "moving")
 
 #: channel pairs (x and y of one sensor triad and one estimator) whose bias and spectrum are
 #: pooled in realisations: position, velocity, roll/pitch, p/q
@@ -69,6 +76,14 @@ class FeedbackError:
     gyro_model : SpectralNoise or None
     source : str
         What the onboard estimate was (``"/state_estimate"``).
+    phase_rms : ndarray or None, shape (3, 12)
+        The error's RMS (mean removed) in each flight phase of :data:`PHASES`, pooled over
+        :data:`POOLED_PAIRS`; None: a stationary process.
+    unit_model : SpectralNoise or None
+        The spectrum of the error divided by its phase's RMS (unit variance).
+    phase_t_s, phase : ndarray or None
+        The phase (index into :data:`PHASES`) on a time grid: the recording's, or another
+        flight's references (:meth:`for_references`).
     """
 
     t_s: np.ndarray = field(repr=False)
@@ -78,6 +93,27 @@ class FeedbackError:
     gyro_model: SpectralNoise | None = None
     source: str = "/state_estimate"
     rate_white_rad_s: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    phase_rms: np.ndarray | None = field(default=None, repr=False)
+    unit_model: SpectralNoise | None = field(default=None, repr=False)
+    phase_t_s: np.ndarray | None = field(default=None, repr=False)
+    phase: np.ndarray | None = field(default=None, repr=False)
+
+    def for_references(self, refs: References) -> FeedbackError:
+        """The same process on another flight's phases (its references and arming)."""
+        if self.phase_rms is None or refs.t_s.size < 2:
+            return self
+        t = np.arange(float(refs.t_s[0]), float(refs.t_s[-1]) + 1.0, 0.01)
+        return dataclasses.replace(self, phase_t_s=t, phase=reference_phase(refs, t))
+
+    def _scale_on(self, t_s: np.ndarray) -> np.ndarray | None:
+        """(n, 12) the RMS of the error at each time from its phase, or None (stationary)."""
+        if self.phase_rms is None or self.phase is None or self.phase_t_s is None:
+            return None
+        from taqs.replay._trajectory import zoh
+
+        ph = zoh(t_s, self.phase_t_s, self.phase.astype(float)[:, None])[:, 0]
+        ph = np.where(np.isfinite(ph), ph, 1.0).astype(int)
+        return self.phase_rms[np.clip(ph, 0, len(PHASES) - 1)]
 
     def _white(self, n: int, rng: np.random.Generator | None) -> np.ndarray:
         out = np.zeros((n, 12))
@@ -106,8 +142,12 @@ class FeedbackError:
         t_s = np.asarray(t_s, float)
         dt = float(t_s[1] - t_s[0]) if t_s.size > 1 else self.model.dt_s
         bias = rng.standard_normal(12) * self.bias_scale
-        return (pooled_pairs(self.model).realise(t_s.size, dt, rng, include_mean=False) + bias
-                + self._white(t_s.size, rng))
+        scale = self._scale_on(t_s)
+        if scale is None or self.unit_model is None:
+            y = pooled_pairs(self.model).realise(t_s.size, dt, rng, include_mean=False)
+        else:
+            y = self.unit_model.realise(t_s.size, dt, rng, include_mean=False) * scale
+        return y + bias + self._white(t_s.size, rng)
 
     @property
     def bias_scale(self) -> np.ndarray:
@@ -142,6 +182,34 @@ class FeedbackError:
                                            "std": float(math.degrees(self.gyro_model.std[i]))}
                                        for i, a in enumerate("pqr")}
         return out
+
+
+def reference_phase(refs: References, t_s: np.ndarray) -> np.ndarray:
+    """(n,) the phase (index into :data:`PHASES`) of the references at ``t_s``."""
+    sp = refs.setpoint_on(t_s)
+    z = np.nan_to_num(sp["position"][:, 2], nan=0.0)
+    v = np.nan_to_num(np.linalg.norm(sp["velocity"], axis=1), nan=0.0)
+    a = np.nan_to_num(np.linalg.norm(sp["acceleration"], axis=1), nan=0.0)
+    ph = np.where((v > 0.02) | (a > 0.02), 2, 1)
+    ph[~refs.armed_on(t_s) | (z < 0.3)] = 0
+    return ph.astype(np.int8)
+
+
+def phase_rms(e: np.ndarray, mean: np.ndarray, phase: np.ndarray, mask: np.ndarray | None,
+              min_samples: int = 200) -> np.ndarray:
+    """(3, 12) RMS of ``e - mean`` per phase over ``mask``, x/y pairs pooled; a phase with
+    fewer than ``min_samples`` samples takes the RMS over all of them."""
+    ok = np.ones(e.shape[0], bool) if mask is None else np.asarray(mask, bool)
+    d = e - mean
+    overall = np.sqrt(np.mean(d[ok] ** 2, axis=0)) if ok.any() else np.zeros(e.shape[1])
+    out = np.tile(overall, (len(PHASES), 1))
+    for k in range(len(PHASES)):
+        m = ok & (phase == k)
+        if m.sum() >= min_samples:
+            out[k] = np.sqrt(np.mean(d[m] ** 2, axis=0))
+    for i, j in POOLED_PAIRS:
+        out[:, i] = out[:, j] = np.sqrt(0.5 * (out[:, i] ** 2 + out[:, j] ** 2))
+    return out
 
 
 def pooled_pairs(model: SpectralNoise) -> SpectralNoise:
@@ -222,6 +290,13 @@ def feedback_error(flight: Any, smoothed: Trajectory, *, control_rate_hz: float 
         ta, ma = airborne
         mask = np.interp(t, np.asarray(ta, float), np.asarray(ma, float)) > 0.5
     model = fit_spectral_noise(e, dt, mask, names=FEEDBACK_CHANNELS)
+    phases = _phases_of(flight, t)
+    rms_ph = unit = None
+    if phases is not None:
+        rms_ph = phase_rms(e, model.mean, phases, mask)
+        scale = np.where(rms_ph[phases] > 0, rms_ph[phases], 1.0)
+        unit = pooled_pairs(fit_spectral_noise((e - model.mean) / scale, dt, mask,
+                                               names=FEEDBACK_CHANNELS))
     gyro_err, gyro_model = None, None
     imu = flight.topics.get("/imu")
     cols = ["gyro_x_rad_s", "gyro_y_rad_s", "gyro_z_rad_s"]
@@ -241,7 +316,19 @@ def feedback_error(flight: Any, smoothed: Trajectory, *, control_rate_hz: float 
         white = np.sqrt(np.maximum(sg ** 2 - se ** 2, 0.0))
     else:
         white = np.zeros(3)
-    return FeedbackError(t, e, model, gyro_err, gyro_model, topic, white)
+    return FeedbackError(t, e, model, gyro_err, gyro_model, topic, white, rms_ph, unit,
+                         t if phases is not None else None, phases)
+
+
+def _phases_of(flight: Any, t: np.ndarray) -> np.ndarray | None:
+    """The recording's phases on ``t`` (None without usable references)."""
+    from taqs.errors import TaqsError
+
+    try:
+        refs = References.from_flight(flight)
+    except (TaqsError, KeyError, ValueError):
+        return None
+    return reference_phase(refs, t) if refs.t_s.size >= 2 else None
 
 
 def white_sigma(x: np.ndarray, mask: np.ndarray | None = None) -> float:

@@ -117,8 +117,10 @@ def predict_flight(flight_a: Any, params_a: dict[str, Any] | None, recorded_a: T
                           g, nominal_vehicle(md_b), geometry, ctrl == "robust"), ctrl,
                       "realised" if suite_a.feedback is not None else "none")
     like = _template(recorded_b, refs_b, suite_a.model.vehicle.sonar_height_m, 100.0)
+    # A's estimate error, its size per flight phase taken on B's references
+    fb_b = suite_a.feedback.for_references(refs_b) if suite_a.feedback is not None else None
     cases = run_monte_carlo([spec], recorded_b, refs_b, params_a, dict(flight_a.metadata),
-                            geometry=geometry, feedback=suite_a.feedback,
+                            geometry=geometry, feedback=fb_b,
                             process=suite_a.process, like=like if suite_a.process else None,
                             mc=mc)
     case = cases[0]
