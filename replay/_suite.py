@@ -242,9 +242,9 @@ def replay_flight(flight: Flight, params: ParamsLike, *,
     if mc_cfg is not None and closed is not None:
         cases = _mc_cases(g, vehicle, geometry, norm, config, flown, what_if, fb is not None)
         try:
-            mc_out = tuple(run_monte_carlo(cases, recorded, refs, params, md, geometry=geometry,
-                                           config=config, feedback=fb, process=process,
-                                           like=dist, mc=mc_cfg))
+            mc_out = tuple(run_monte_carlo(cases, recorded, refs, inp.params, md,
+                                           geometry=geometry, config=config, feedback=fb,
+                                           process=process, like=dist, mc=mc_cfg))
         except TaqsError as exc:
             errors["monte_carlo"] = str(exc)
     return ReplaySuite(model=model, gains=g, gains_source=inp.gains_source, controller=flown,
