@@ -60,10 +60,16 @@ def _mc_note(suite: Any) -> str:
     if cfg is None or not cases:
         return ""
     n = cases[0].n
+    mf = [iv.model_form_log_sd for c in cases for iv in c.intervals.values()
+          if getattr(iv, "model_form_log_sd", 0.0) > 0]
+    widened = (f", widened by the model-form error the as-flown replay shows against the "
+               f"recording on {cfg.model_form_segments} held-out segments (up to "
+               f"{100 * max(mf):.0f} % in log)" if mf else "")
     return (f"{n} realisations per case (of the air as a Gauss-Markov process, of the flight "
-            "computer's estimate error where the replay goes beyond the recording, and of each "
-            f"b_i from its identified std); median and {round(cfg.interval * 100)} % prediction "
-            "interval (log-normal) of the p95 figure")
+            "computer's estimate error where the replay goes beyond the recording, its size per "
+            "flight phase, and of each b_i from its identified std); median and "
+            f"{round(cfg.interval * 100)} % prediction interval (log-normal) of the p95 figure"
+            + widened)
 
 
 def _claims_dict(claims: list[ClaimResult]) -> dict[str, dict[str, Any]]:
