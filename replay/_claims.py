@@ -27,6 +27,7 @@ vehicle itself stays level.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -191,23 +192,50 @@ def evaluate_claims(traj: Trajectory, refs: References, *, controller: str | Non
     if within is not None:
         seg = (t >= within[0]) & (t < within[1])
         win = {k: m & seg for k, m in win.items()}
+    errs = _claim_errors(traj, refs)
+    return [_result(c, t, errs[c.id], win[c.case], controller, case) for c in PAPER_CLAIMS]
+
+
+def _claim_errors(traj: Trajectory, refs: References) -> dict[str, np.ndarray]:
+    """Each claim's error series on ``traj.t_s`` (deg or m; see the module docstring)."""
+    t = traj.t_s
     sp = refs.setpoint_on(t)
     att_d = refs.attitude_setpoint_on(t)
-    euler = traj.euler_rad
-    e_trk = np.rad2deg(np.abs(wrap_angle(euler - att_d)))
+    e_trk = np.rad2deg(np.abs(wrap_angle(traj.euler_rad - att_d)))
     e_att_abs = np.max(e_trk[:, :2], axis=1)
     e_trk_all = np.max(e_trk, axis=1)
     e_xy = np.linalg.norm(traj.position_m_W[:, :2] - sp["position"][:, :2], axis=1)
     e_z = traj.position_m_W[:, 2] - sp["position"][:, 2]
-    out = []
+    out = {}
     for c in PAPER_CLAIMS:
         if c.id.startswith("hover_roll_pitch"):
-            err = e_att_abs
+            out[c.id] = e_att_abs
         elif c.id == "hover_attitude_tracking":
-            err = e_trk_all
+            out[c.id] = e_trk_all
         elif c.id in ("hover_position", "square_position"):
-            err = e_xy
+            out[c.id] = e_xy
         else:
-            err = e_z
-        out.append(_result(c, t, err, win[c.case], controller, case))
+            out[c.id] = e_z
+    return out
+
+
+def segment_figures(traj: Trajectory, refs: References,
+                    segments: Sequence[tuple[float, float]], settle_s: float = 5.0
+                    ) -> dict[str, list[float]]:
+    """Each claim's figure (p95 of |error|) on each segment ``[t0_s, t1_s)`` of its window,
+    NaN where the segment holds none of it; the windows and errors computed once (the same
+    figures as :func:`evaluate_claims` with ``within``)."""
+    t = traj.t_s
+    win = claim_windows(traj, refs, settle_s)
+    errs = _claim_errors(traj, refs)
+    segs = [(t >= a) & (t < b) for a, b in segments]
+    out: dict[str, list[float]] = {}
+    for c in PAPER_CLAIMS:
+        e_all = np.abs(errs[c.id])
+        vals = []
+        for m in segs:
+            e = e_all[win[c.case] & m]
+            e = e[np.isfinite(e)]
+            vals.append(float(np.percentile(e, 95.0)) if e.size else float("nan"))
+        out[c.id] = vals
     return out

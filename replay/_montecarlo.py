@@ -33,7 +33,7 @@ from typing import Any
 
 import numpy as np
 
-from taqs.replay._claims import ClaimResult
+from taqs.replay._claims import ClaimResult, segment_figures
 from taqs.replay._closed_loop import ReplayConfig, replay_closed_loop
 from taqs.replay._disturbance import Disturbance, DisturbanceProcess
 from taqs.replay._feedback import FeedbackError
@@ -273,19 +273,6 @@ def segments_of(t0_s: float, t1_s: float, k: int) -> tuple[tuple[float, float], 
         return ()
     e = np.linspace(t0_s, t1_s + 1e-9, k + 1)
     return tuple((float(e[i]), float(e[i + 1])) for i in range(k))
-
-
-def segment_figures(traj: Trajectory, refs: References, segments: Sequence[tuple[float, float]]
-                    ) -> dict[str, list[float]]:
-    """Each claim's figure on each segment of ``traj`` (NaN where not measured)."""
-    from taqs.replay._claims import evaluate_claims
-
-    out: dict[str, list[float]] = {}
-    for seg in segments:
-        for c in evaluate_claims(traj, refs, within=seg):
-            out.setdefault(c.claim.id, []).append(c.measured if c.applicable
-                                                  else float("nan"))
-    return out
 
 
 def auto_realisations(duration_s: float, n_cases: int, cfg: MonteCarloConfig) -> int:

@@ -126,3 +126,25 @@ def test_the_model_form_term_widens_the_interval() -> None:
 
     k = float(student_t.ppf(0.95, 7)) * math.sqrt(s * s * 1.125 + 0.04)
     assert math.log(hi2) - float(np.mean(np.log(v))) == pytest.approx(k, rel=1e-9)
+
+
+def test_segment_figures_are_the_claims_measured_within_each_segment() -> None:
+    from test_replay_closed_loop import _hover_refs
+
+    from taqs.replay import Trajectory, evaluate_claims
+    from taqs.replay._claims import segment_figures
+
+    refs, rec = _hover_refs(20.0)
+    rng = np.random.default_rng(4)
+    st = rec.states.copy()
+    st[:, 6] = np.radians(0.3) * rng.standard_normal(st.shape[0])
+    st[:, 0] = 0.05 * np.sin(np.linspace(0, 9, st.shape[0]))
+    tr = Trajectory.from_states(rec.t_s, st, thrust_n=rec.thrust_n, label="x")
+    segs = segments_of(0.0, 20.0, 5)
+    got = segment_figures(tr, refs, segs)
+    for k, seg in enumerate(segs):
+        for c in evaluate_claims(tr, refs, within=seg):
+            want = c.measured if c.applicable else float("nan")
+            assert got[c.claim.id][k] == pytest.approx(want, nan_ok=True, rel=1e-12)
+    # the first segment (0-4 s) lies inside the 5 s settling: no hover figure there
+    assert math.isnan(got["hover_position"][0]) and got["hover_position"][1] > 0
