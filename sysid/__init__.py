@@ -38,12 +38,11 @@ Excitation design (``sysid.plan``)
 """
 
 from ._actuator import actuator_response
-from ._attitude import (
-    CHANNELS, AttitudeDesign, AttitudeFit, build_design, fit_equation_error, fit_output_error,
-)
+from ._attitude import CHANNELS, AttitudeDesign, AttitudeFit, build_design, fit_output_error
 from ._config import IdentificationConfig, VehicleConstants
 from ._data import ChannelData, channel_data_from_arrays, channel_data_from_flight
 from ._identify import identify, split_train_validation
+from ._iv import fit_equation_error
 from ._params_file import SCHEMA, IdentifiedParams, ParamValue, load_params, params_to_dict
 from ._result import ChannelFit, IdentificationResult, IdentificationWarning, ParameterEstimate
 from ._segments import Segment, select_segments

@@ -22,7 +22,7 @@ an analytic Jacobian in theta and a finite difference in ``(tau_m, T)`` only.
   derivative of the low-passed rates with the same low-pass on A), ``A`` the regressors at the
   same samples. With external instruments (the logged excitation, or the setpoints:
   ``AttitudeDesign.mode``) it is instrumental variables, each channel with its own
-  (tau_m, T) chosen by the instrument-projected criterion (``_fit_iv``); with lagged commands
+  (tau_m, T) chosen by the instrument-projected criterion (``sysid._iv``); with lagged commands
   a (tau_m, T) grid on the low-passed equation starts it.
 - Output error (OE): the rates simulated over short windows (each starts from the measured,
   low-passed rate, so an integrator cannot drift), ``A`` the windowed running sums of the
@@ -51,8 +51,6 @@ __all__ = [
     "build_design",
     "coloured_rms",
     "fit_at",
-    "fit_at_channels",
-    "fit_equation_error",
     "fit_output_error",
     "instrument_mode",
     "instrument_strength",
@@ -109,6 +107,9 @@ class AttitudeDesign:
     white_tested: bool = False
     #: the lagged-command fit's coloured residual RMS per channel (rad/s^2), when computed
     coloured: dict[int, float] = field(default_factory=dict)
+    #: value of the trim indicator columns: 1, or the DC gain of the whitening filter the
+    #: signals of a prewhitened design went through (so that d keeps its meaning)
+    trim_gain: float = 1.0
 
     @property
     def consistent(self) -> bool:
@@ -183,7 +184,7 @@ class AttitudeDesign:
                 Z[:, 0:3] = uas[j][r]
                 sel = kind == "sel"
                 Z[:, 3:6] = (p.coupling_sel if sel else p.coupling)[r]  # type: ignore[index]
-                Z[:, 6 + j] = 1.0
+                Z[:, 6 + j] = self.trim_gain
                 Ys.append((p.accel_sel if sel else p.accel)[r])  # type: ignore[index]
                 Zs.append(Z)
             else:
@@ -721,178 +722,10 @@ def _thinned(design: AttitudeDesign, max_rows: int) -> AttitudeDesign:
             accel_sel=None if p.accel_sel is None else p.accel_sel[sl],
             coupling_sel=None if p.coupling_sel is None else p.coupling_sel[sl]))
     out = AttitudeDesign(pieces=pieces, config=design.config, channels=design.channels,
-                         mode=design.mode)
+                         mode=design.mode, trim_gain=design.trim_gain)
     if design.Q is not None:
         _attach_instruments(out)
     return out
-
-
-def fit_equation_error(design: AttitudeDesign) -> AttitudeFit:
-    """Equation error (module docstring).
-
-    1. (tau_m, delay): a grid, then variable projection, on the low-passed equation
-       (``selection_cutoff_hz``, the same filter on both sides).
-    2. theta at that (tau_m, delay): two-stage least squares on the unfiltered forward
-       difference, instruments the lagged commands (``instrument_lags``); Newey-West
-       covariance of everything, the actuator columns included.
-    """
-    if design.consistent:
-        return _fit_iv(design)
-    cfg = design.config
-    full = design
-    design = _thinned(design, 20000)     # two parameters: 200 s of data choose them well
-    taus, delays = cfg.tau_m_grid_s, cfg.delay_grid_s
-    cost = np.zeros((len(taus), len(delays)))
-    Y0, _ = design.reduced(0.0, 0.0, "sel")
-    yss = {k: max(float(Y0[:, k] @ Y0[:, k]), 1e-30) for k in design.channels}
-    for i, tau in enumerate(taus):
-        for j, dl in enumerate(delays):
-            Y, Z = design.reduced(tau, dl, "sel")
-            G, ZY = Z.T @ Z, Z.T @ Y
-            c = 0.0
-            for k in design.channels:
-                cc = design.cols(k)
-                AtA, Aty = G[np.ix_(cc, cc)], ZY[cc, k]
-                th = np.linalg.lstsq(AtA, Aty, rcond=None)[0]
-                rss = float(Y[:, k] @ Y[:, k] - 2 * th @ Aty + th @ AtA @ th)
-                c += rss / yss[k]
-            cost[i, j] = c
-            design._sys_cache.clear()
-    # the cost has a long, kinked valley along tau_m + delay (linear interpolation of the
-    # delay kinks it at whole samples): refine from the three best grid points, keep the best
-    best: AttitudeFit | None = None
-    best_cost = np.inf
-    for flat in np.argsort(cost, axis=None)[:3]:
-        gi, gj = np.unravel_index(int(flat), cost.shape)
-        tau, dl = float(taus[int(gi)]), float(delays[int(gj)])
-        cand = _fit(design, "sel", _pack(design, tau, dl, _solve_linear(design, tau, dl, "sel")),
-                    "linear", 15, "selection", covariance=False)
-        c = _projected_cost(design, cand.tau_m_s, cand.delay_s, yss, "sel")
-        if c < best_cost:
-            best, best_cost = cand, c
-    assert best is not None
-    sel = best
-    design = full
-    x0 = _pack(design, sel.tau_m_s, sel.delay_s,
-               _solve_linear(design, sel.tau_m_s, sel.delay_s, "ee"))
-    fit = _fit(design, "ee", x0, "linear", 0, "equation_error", optimize_actuator=False)
-    return replace(fit, grid_cost=cost, success=sel.success, message=sel.message,
-                   mode=design.mode,
-                   strength=instrument_strength(design, sel.tau_m_s, sel.delay_s))
-
-
-def _fit_iv(design: AttitudeDesign) -> AttitudeFit:
-    """Instrumental variables with external instruments (``design.mode`` excitation or
-    setpoint): ``(tau_m, delay)`` and theta by one criterion, the instrument-projected
-    equation error (nonlinear two-stage least squares: consistent whatever the colour of
-    the disturbance, since the instruments are independent of it); per channel (its own
-    rotor pair's lag), a grid, then variable projection from its three best points;
-    Newey-West sandwich on the projected Jacobian.
-    """
-    cfg = design.config
-    full = design
-    design = _thinned(design, 20000)
-    # a finer grid than the lagged fit's: tau_m and a short delay trade along a narrow
-    # valley, and a start on the wrong side of it ends at the delay's bound 0
-    taus = tuple(sorted(set(cfg.tau_m_grid_s) | {0.02, 0.03, 0.05, 0.07}))
-    delays = tuple(sorted(set(cfg.delay_grid_s) | {0.004, 0.007, 0.014}))
-    Y0, _ = design.reduced(0.0, 0.0, "ee")
-    chans = design.channels
-    cost = np.zeros((len(chans), len(taus), len(delays)))
-    for i, tau in enumerate(taus):
-        for j, dl in enumerate(delays):
-            Y, Z = design.reduced(tau, dl, "ee")
-            for c_i, k in enumerate(chans):
-                A = Z[:, design.cols(k)]
-                r = Y[:, k] - A @ np.linalg.lstsq(A, Y[:, k], rcond=None)[0]
-                cost[c_i, i, j] = float(r @ r) / max(float(Y0[:, k] @ Y0[:, k]), 1e-30)
-            design._sys_cache.clear()
-    fits: dict[int, AttitudeFit] = {}
-    ok, msgs = True, []
-    for c_i, k in enumerate(chans):
-        dk = replace(design, channels=(k,))
-        yss = {k: max(float(Y0[:, k] @ Y0[:, k]), 1e-30)}
-        best: AttitudeFit | None = None
-        best_cost = np.inf
-        # refined from the grid's best point (the instrumented cost has one valley here;
-        # three starts cost three times as much for no change on the simulator)
-        for flat in np.argsort(cost[c_i], axis=None)[:1]:
-            gi, gj = np.unravel_index(int(flat), cost[c_i].shape)
-            tau, dl = float(taus[int(gi)]), float(delays[int(gj)])
-            cand = _fit(dk, "ee", _pack(dk, tau, dl, _solve_linear(dk, tau, dl, "ee")),
-                        "linear", 15, "iv_selection", covariance=False)
-            c = _projected_cost(dk, cand.tau_m_s, cand.delay_s, yss, "ee")
-            if c < best_cost:
-                best, best_cost = cand, c
-        assert best is not None
-        ok = ok and best.success
-        msgs.append(best.message)
-        # rounded to 0.1 us: the search's last bits depend on the BLAS threads (a dask worker
-        # thread vs a process gave different 8th digits downstream); theta is then computed
-        # at the same (tau_m, delay) whatever ran the search
-        fits[k] = _fit_channel_at(full, k, round(best.tau_m_s, 7), round(best.delay_s, 7),
-                                  "instrumental_variable")
-    out = _combine(full, fits, "instrumental_variable")
-    return replace(out, grid_cost=cost.sum(axis=0), success=ok, message="; ".join(msgs))
-
-
-def _fit_channel_at(design: AttitudeDesign, k: int, tau: float, dl: float, method: str
-                    ) -> AttitudeFit:
-    """Channel k alone at a given (tau_m, delay), with its covariance (tau, delay included)."""
-    dk = replace(design, channels=(k,))
-    kind = "ee" if method in ("equation_error", "instrumental_variable") else "oe"
-    x0 = _pack(dk, tau, dl, _solve_linear(dk, tau, dl, kind))
-    loss = "linear" if kind == "ee" else design.config.loss
-    return _fit(dk, kind, x0, loss, 0, method, optimize_actuator=False)
-
-
-def _combine(design: AttitudeDesign, fits: dict[int, AttitudeFit], method: str
-             ) -> AttitudeFit:
-    """One AttitudeFit from per-channel fits (each with its own tau_m, delay).
-
-    The shared ``tau_m``/``delay`` are the mean of roll's and pitch's (between them all four
-    rotors; yaw's alone when they are not fitted), their covariance that of the mean with the
-    channels' estimates taken as independent.
-    """
-    chans = tuple(k for k in design.channels if k in fits)
-    m = design.n_theta
-    pair = [k for k in chans if k < 2] or list(chans)
-    tau = float(np.mean([fits[k].tau_m_s for k in pair]))
-    dl = float(np.mean([fits[k].delay_s for k in pair]))
-    names = ["tau_m", "delay"] + [nm for k in chans for nm in param_names(k, design.n_flights)]
-    full = np.zeros((len(names), len(names)))
-    w = 1.0 / len(pair)
-    for i, k in enumerate(chans):
-        fc = fits[k].full_cov            # [tau_k, delay_k, theta_k]
-        sl = slice(2 + i * m, 2 + (i + 1) * m)
-        full[sl, sl] = fc[2:, 2:]
-        if k in pair:
-            full[:2, :2] += w * w * fc[:2, :2]
-            full[:2, sl] = w * fc[:2, 2:]
-            full[sl, :2] = w * fc[2:, :2]
-    f0 = fits[chans[0]]
-    strength: dict[int, tuple[float, float]] = {}
-    for k in chans:      # each channel's strength at its own actuator
-        if design.Q is not None:
-            strength[k] = instrument_strength(replace(design, channels=(k,)),
-                                              *fits[k].actuator_of(k))[k]
-    return AttitudeFit(
-        method=method, tau_m_s=tau, delay_s=dl,
-        theta={k: fits[k].theta[k] for k in chans}, cov={k: fits[k].cov[k] for k in chans},
-        cov_naive={k: fits[k].cov_naive[k] for k in chans}, full_cov=full, full_names=names,
-        hac_bandwidth=max(fits[k].hac_bandwidth for k in chans),
-        residual_rms={k: fits[k].residual_rms[k] for k in chans},
-        success=all(fits[k].success for k in chans), message=f0.message,
-        n_rows=design.n_rows, mode=design.mode, strength=strength,
-        channel_actuator={k: (fits[k].tau_m_s, fits[k].delay_s) for k in chans},
-        channel_actuator_cov={k: fits[k].full_cov[:2, :2] for k in chans})
-
-
-def fit_at_channels(design: AttitudeDesign, actuator: dict[int, tuple[float, float]],
-                    method: str) -> AttitudeFit:
-    """theta and covariance of every channel at its own (tau_m, delay) (``actuator``)."""
-    fits = {k: _fit_channel_at(design, k, *actuator[k], method) for k in design.channels}
-    return _combine(design, fits, method)
 
 
 def fit_output_error(design: AttitudeDesign, start: AttitudeFit) -> AttitudeFit:

@@ -181,6 +181,10 @@ class IdentificationConfig:
         First-stage F (effective samples) below which a b is at best ``weak``; below a
         tenth of it, no number (weak instruments: 2SLS is biased towards OLS and its
         interval is too narrow).
+    whiten_order : int
+        Order (samples) of the autoregressive noise model of the refined IV with external
+        instruments: each channel's residual is whitened by it and the equation, regressors
+        and instruments are prefiltered alike before the final fit (0: the basic IV).
     """
 
     cutoff_hz: float | None = None
@@ -211,6 +215,7 @@ class IdentificationConfig:
     white_disturbance_rad_s2: float = 0.06
     b_model_error_rel: float = 0.01
     setpoint_max_rel_std: float = 0.075
+    whiten_order: int = 20
 
     def __post_init__(self) -> None:
         if self.cutoff_hz is not None and not (self.cutoff_hz > 0):
@@ -245,6 +250,8 @@ class IdentificationConfig:
                               f"'lagged', not {self.instruments!r}")
         if any(int(l) < 0 for l in (*self.excitation_lags, *self.reference_lags)):
             raise ConfigError("excitation_lags and reference_lags must be >= 0 samples")
+        if not 0 <= self.whiten_order <= 200:
+            raise ConfigError(f"whiten_order must be 0 to 200 samples, not {self.whiten_order!r}")
         if not (self.min_excitation_n >= 0 and self.weak_instrument_f > 0):
             raise ConfigError("min_excitation_n must be >= 0 N and weak_instrument_f > 0")
         if not (math.isfinite(self.gravity_m_s2) and 9.7 < self.gravity_m_s2 < 9.9):

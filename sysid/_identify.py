@@ -19,10 +19,11 @@ from taqs.progress import ProgressCallback, null_progress
 
 from ._attitude import (
     CHANNELS, N_FIXED, AttitudeDesign, AttitudeFit, build_design, coloured_rms, excitation_rms,
-    fit_at, fit_at_channels, fit_equation_error, fit_output_error, param_names, predict,
+    fit_at, fit_output_error, param_names, predict,
 )
 from ._config import IdentificationConfig, VehicleConstants
 from ._data import ChannelData
+from ._iv import fit_at_channels, fit_equation_error
 from ._result import ChannelFit, IdentificationResult, IdentificationWarning, ParameterEstimate
 from ._segments import Segment, airborne_mask, saturation_mask, select_segments
 from ._translational import LinearChannelFit, fit_drag, fit_height
