@@ -546,7 +546,6 @@ def _fit(design: AttitudeDesign, kind: str, x0: np.ndarray, loss: str, max_nfev:
     Newey-West sandwich on the (projected) Jacobian ``G = P [dr/dtau_m, dr/dT, -A]`` and the
     structural residual.
     """
-    cfg = design.config
     chans = design.channels
     m = design.n_theta
     f_scale = 2.0
@@ -597,6 +596,18 @@ def _fit(design: AttitudeDesign, kind: str, x0: np.ndarray, loss: str, max_nfev:
                            full_cov=np.full((len(names),) * 2, np.nan), full_names=names,
                            hac_bandwidth=0, residual_rms={k: np.nan for k in chans},
                            success=ok, message=msg, n_rows=design.n_rows)
+    return _fit_with_covariance(design, kind, tau, dl, th, scale, loss, f_scale, method, ok,
+                                msg)
+
+
+def _fit_with_covariance(design: AttitudeDesign, kind: str, tau: float, dl: float,
+                         th: dict[int, np.ndarray], scale: dict[int, float], loss: str,
+                         f_scale: float, method: str, ok: bool, msg: str) -> AttitudeFit:
+    """The fit at (tau, dl, theta) with its Newey-West sandwich on the (projected) Jacobian
+    ``G = P [dr/dtau_m, dr/dT, -A]`` and the structural residual (``_fit``)."""
+    cfg = design.config
+    chans = design.channels
+    m = design.n_theta
     # structural residuals and their Jacobian at the solution (full rows, unprojected)
     Y, Z = design.system_all(tau, dl, kind)
     e = np.concatenate([(Y[:, k] - Z[:, design.cols(k)] @ th[k]) / scale[k] for k in chans])

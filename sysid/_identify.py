@@ -162,6 +162,69 @@ def _identify(flights: Sequence[ChannelData], vehicle: VehicleConstants | None,
         raise ValueError("flights must hold at least one ChannelData")
     total = 7
     warnings: list[IdentificationWarning] = []
+    used, segments = _usable_flights(flights, config, warnings)
+    report(1, total)
+    if not used:
+        return IdentificationResult(parameters={}, fits={}, segments=[], warnings=warnings,
+                                    success=False, message="no flight has a usable segment "
+                                    "(airborne, armed, not saturated): nothing identified",
+                                    method_settings=_settings(config))
+    n_total = sum(int(m.sum()) for _, m in used)
+    if n_total * used[0][0].dt_s < 10.0:
+        warnings.append(IdentificationWarning(
+            "short_data", f"only {n_total * used[0][0].dt_s:.1f} s of usable data: "
+            "standard errors are rough"))
+
+    design, ee, oe = _fit_attitude(used, config)
+    report(3, total)
+    params: dict[str, ParameterEstimate] = {}
+    trims: dict[str, list[float]] = {}
+    chosen: dict[int, AttitudeFit] = {}
+    for k in design.channels:
+        fit, disagree = _select_estimate(ee, oe, k, config)
+        chosen[k] = fit
+        if disagree:
+            warnings.append(IdentificationWarning("oe_ee_disagree", disagree,
+                                                  channel=CHANNELS[k]))
+    # actuator: from output error when every channel took it, else equation error
+    act = oe if oe is not None and all(chosen[k] is oe for k in design.channels) else ee
+    _actuator_params(params, act, used[0][0].dt_s)
+    _instrument_warnings(design, config, warnings)
+    units = _units(vehicle)
+    for k in design.channels:
+        _channel_params(params, trims, warnings, k, chosen[k], design, config, vehicle,
+                        units, used)
+    report(4, total)
+
+    tr_va = [split_train_validation(m, config.validation_fraction) for _, m in used]
+    fits = _validation_fits(used, tr_va, design, act, oe, chosen, config)
+    report(5, total)
+    correlation = {"attitude": (act.full_names, correlation_from_cov(act.full_cov))}
+    _vaf_check(params, fits, warnings)
+    report(6, total)
+    _translational_params(params, fits, warnings, correlation, used, tr_va, design, act,
+                          config, vehicle)
+    report(7, total)
+    settings = _settings(config) | {"instruments_used": design.mode}
+    if not any(params[f"b_{ch}"].value is not None for ch in CHANNELS):
+        # the same answer (exit 6) as a log with no usable segment: no b, nothing to fly on
+        return IdentificationResult(
+            parameters=params, fits=fits, segments=segments, warnings=warnings,
+            correlation=correlation, trims=trims, success=False,
+            message="no b_i identified (" + "; ".join(
+                w.message for w in warnings
+                if w.code in ("not_identified", "weak_instruments", "no_excitation")) + ")",
+            method_settings=settings)
+    return IdentificationResult(parameters=params, fits=fits, segments=segments,
+                                warnings=warnings, correlation=correlation, trims=trims,
+                                success=True, message="", method_settings=settings)
+
+
+def _usable_flights(flights: Sequence[ChannelData], config: IdentificationConfig,
+                    warnings: list[IdentificationWarning]
+                    ) -> tuple[list[tuple[ChannelData, np.ndarray]], list[Segment]]:
+    """Each flight with its mask of usable samples (flights with none left out), the
+    segments, and a warning for heavy saturation or no segment."""
     segments: list[Segment] = []
     used: list[tuple[ChannelData, np.ndarray]] = []
     for data in flights:
@@ -182,35 +245,13 @@ def _identify(flights: Sequence[ChannelData], vehicle: VehicleConstants | None,
             continue
         segments.extend(segs)
         used.append((data, mask))
-    report(1, total)
-    units = _units(vehicle)
-    if not used:
-        return IdentificationResult(parameters={}, fits={}, segments=[], warnings=warnings,
-                                    success=False, message="no flight has a usable segment "
-                                    "(airborne, armed, not saturated): nothing identified",
-                                    method_settings=_settings(config))
-    n_total = sum(int(m.sum()) for _, m in used)
-    if n_total * used[0][0].dt_s < 10.0:
-        warnings.append(IdentificationWarning(
-            "short_data", f"only {n_total * used[0][0].dt_s:.1f} s of usable data: "
-            "standard errors are rough"))
+    return used, segments
 
-    design, ee, oe = _fit_attitude(used, config)
-    report(3, total)
-    nf = design.n_flights
-    params: dict[str, ParameterEstimate] = {}
-    trims: dict[str, list[float]] = {}
-    chosen: dict[int, AttitudeFit] = {}
-    for k in design.channels:
-        fit, disagree = _select_estimate(ee, oe, k, config)
-        chosen[k] = fit
-        if disagree:
-            warnings.append(IdentificationWarning("oe_ee_disagree", disagree,
-                                                  channel=CHANNELS[k]))
-    # actuator: from output error when every channel took it, else equation error
-    act = oe if oe is not None and all(chosen[k] is oe for k in design.channels) else ee
+
+def _actuator_params(params: dict[str, ParameterEstimate], act: AttitudeFit, dt: float
+                     ) -> None:
+    """tau_m, delay (roll's and pitch's mean) and each channel's own, into ``params``."""
     act_std = np.sqrt(np.clip(np.diag(act.full_cov[:2, :2]), 0, None))
-    dt = used[0][0].dt_s
     for name, val, sd in (("tau_m", act.tau_m_s, act_std[0]), ("delay", act.delay_s, act_std[1])):
         params[name] = _actuator_estimate(name, float(val), float(sd), dt, act.method,
                                           "the mean of the roll and pitch channels' (all four "
@@ -223,6 +264,11 @@ def _identify(flights: Sequence[ChannelData], vehicle: VehicleConstants | None,
             f"channel {ch}'s own motor lag (its rotor pair; yaw: all four)")
         params[f"delay_{ch}"] = _actuator_estimate(f"delay_{ch}", dk, float(sd2[1]), dt,
                                                    act.method, f"channel {ch}'s own delay")
+
+
+def _instrument_warnings(design: AttitudeDesign, config: IdentificationConfig,
+                         warnings: list[IdentificationWarning]) -> None:
+    """What the instruments were and why: the white test, no excitation, advice."""
     exc_rms = excitation_rms(design.pieces)
     col = design.coloured
     if col:
@@ -244,100 +290,114 @@ def _identify(flights: Sequence[ChannelData], vehicle: VehicleConstants | None,
             f"feedback only; instruments: {what}"))
         warnings.append(IdentificationWarning("excitation_advice", excitation_advice()))
 
-    for k in design.channels:
-        fit = chosen[k]
-        names = param_names(k, nf)
-        th, cov, covn = fit.theta[k], fit.cov[k], fit.cov_naive[k]
-        sd = np.sqrt(np.clip(np.diag(cov), 0, None))
-        sdn = np.sqrt(np.clip(np.diag(covn), 0, None))
-        if design.consistent:
-            # the model's own error (actuator discretisation, attitude-dependent ground
-            # effect, thrust-dependent centre-of-mass torque): an explicit relative floor
-            sd[0] = float(np.hypot(sd[0], config.b_model_error_rel * abs(th[0])))
-        ch = CHANNELS[k]
-        st = _status(float(th[0]), float(sd[0]))
-        r2, f_stat = fit.strength.get(k, (float("nan"), float("nan")))
-        if st != "not_identified" and design.consistent and np.isfinite(f_stat):
-            if f_stat < config.weak_instrument_f / 10.0:
-                st = "not_identified"
-                warnings.append(IdentificationWarning(
-                    "weak_instruments", f"b_{ch}: its input u{k + 1} is hardly driven by the "
-                    f"external signals (first-stage F {f_stat:.2g}, partial R^2 {r2:.2g}): "
-                    "no number", channel=ch))
-            elif f_stat < config.weak_instrument_f and design.mode == "setpoint":
-                # weak setpoint instruments: IV is pulled towards least squares and its
-                # interval is too narrow (a hard-world hover: 20 % off at 4 sigma) -- no number
-                st = "not_identified"
-                warnings.append(IdentificationWarning(
-                    "weak_instruments", f"b_{ch}: the setpoints hardly drive u{k + 1} "
-                    f"(first-stage F {f_stat:.2g} < {config.weak_instrument_f:g}): no number",
-                    channel=ch))
-            elif f_stat < config.weak_instrument_f:
-                st = "weak"
-                warnings.append(IdentificationWarning(
-                    "weak_instruments", f"b_{ch}: weak instruments (first-stage F "
-                    f"{f_stat:.2g} < {config.weak_instrument_f:g}): at best weak",
-                    channel=ch))
-        rel = float(sd[0]) / abs(float(th[0])) if th[0] != 0 else np.inf
-        if st != "not_identified" and design.mode == "setpoint" \
-                and rel > config.setpoint_max_rel_std:
+
+def _b_status(k: int, value: float, sd: float, fit: AttitudeFit, design: AttitudeDesign,
+              config: IdentificationConfig, warnings: list[IdentificationWarning]) -> str:
+    """The status of b_k: its relative error, the strength of its instruments, whether
+    lagged commands were tested white (each downgrade says why in ``warnings``)."""
+    ch = CHANNELS[k]
+    st = _status(value, sd)
+    r2, f_stat = fit.strength.get(k, (float("nan"), float("nan")))
+    if st != "not_identified" and design.consistent and np.isfinite(f_stat):
+        if f_stat < config.weak_instrument_f / 10.0:
             st = "not_identified"
-        if st == "identified" and not design.consistent and not design.white_tested:
+            warnings.append(IdentificationWarning(
+                "weak_instruments", f"b_{ch}: its input u{k + 1} is hardly driven by the "
+                f"external signals (first-stage F {f_stat:.2g}, partial R^2 {r2:.2g}): "
+                "no number", channel=ch))
+        elif f_stat < config.weak_instrument_f and design.mode == "setpoint":
+            # weak setpoint instruments: IV is pulled towards least squares and its
+            # interval is too narrow (a hard-world hover: 20 % off at 4 sigma) -- no number
+            st = "not_identified"
+            warnings.append(IdentificationWarning(
+                "weak_instruments", f"b_{ch}: the setpoints hardly drive u{k + 1} "
+                f"(first-stage F {f_stat:.2g} < {config.weak_instrument_f:g}): no number",
+                channel=ch))
+        elif f_stat < config.weak_instrument_f:
             st = "weak"
             warnings.append(IdentificationWarning(
-                "endogenous_instruments", f"b_{ch}: lagged commands as instruments (the log "
-                "has neither an excitation nor setpoints): biased under coloured "
-                "disturbances, so at best weak", channel=ch))
-        exc = float(np.std(np.concatenate([d.u_cmd[m, k] for d, m in used])))
-        if st == "not_identified":
-            warnings.append(IdentificationWarning(
-                "not_identified", f"b_{ch}: relative standard error "
-                f"{sd[0] / max(abs(th[0]), 1e-30):.0%} (input u{k + 1} RMS {exc:.3g}): too "
-                "little excitation for a number", channel=ch))
-        elif st == "weak":
-            warnings.append(IdentificationWarning(
-                "low_excitation", f"b_{ch}: relative standard error "
-                f"{sd[0] / abs(th[0]):.1%}: excite u{k + 1} more for a sharper estimate",
-                channel=ch))
-        corr = correlation_from_cov(cov)
-        for i in range(1, N_FIXED):
-            if abs(corr[0, i]) > 0.95:
-                warnings.append(IdentificationWarning(
-                    "collinear", f"b_{ch} and {names[i]} are correlated "
-                    f"({corr[0, i]:+.2f}): their inputs move together", channel=ch))
-        ok = st != "not_identified"
-        params[f"b_{ch}"] = ParameterEstimate(f"b_{ch}", float(th[0]) if ok else None,
-                                              float(sd[0]) if ok else None, units["b"],
-                                              fit.method, st, float(sdn[0]) if ok else None)
-        lk = vehicle.arm_length_m if k < 2 else vehicle.k_f_m
-        a_name = f"a_{ch}1"
-        if ok and lk and vehicle.control_units == "newton":
-            params[a_name] = ParameterEstimate(a_name, float(th[0] / lk), float(sd[0] / lk),
-                                               units["a"], fit.method, st,
-                                               note=f"b_{ch} / {'l' if k < 2 else 'k_f'}"
-                                               f" with {'l' if k < 2 else 'k_f'} = {lk:g} m")
-        else:
-            params[a_name] = ParameterEstimate(
-                a_name, None, None, units["a"], fit.method, "not_identified",
-                note="needs b_i and the arm length / k_f in newton units" if ok or not lk
-                else "b not identified")
-        for i, nm in enumerate(names[1:N_FIXED], start=1):
-            unit = units["c"] if nm.startswith("c_") else units["e"]
-            params[nm] = ParameterEstimate(nm, float(th[i]), float(sd[i]), unit, fit.method,
-                                           "identified", float(sdn[i]))
-        dvals = th[N_FIXED:]
-        dsd = sd[N_FIXED:]
-        w = 1.0 / np.maximum(dsd, 1e-30) ** 2
-        params[f"d_{ch}"] = ParameterEstimate(
-            f"d_{ch}", float(np.sum(w * dvals) / np.sum(w)), float(np.sqrt(1.0 / np.sum(w))),
-            units["d"], fit.method, "identified",
-            note="trim (constant disturbance torque / inertia); per flight in 'trims'")
-        trims[f"d_{ch}"] = [float(v) for v in dvals]
-    report(4, total)
+                "weak_instruments", f"b_{ch}: weak instruments (first-stage F "
+                f"{f_stat:.2g} < {config.weak_instrument_f:g}): at best weak", channel=ch))
+    rel = sd / abs(value) if value != 0 else np.inf
+    if st != "not_identified" and design.mode == "setpoint" \
+            and rel > config.setpoint_max_rel_std:
+        st = "not_identified"
+    if st == "identified" and not design.consistent and not design.white_tested:
+        st = "weak"
+        warnings.append(IdentificationWarning(
+            "endogenous_instruments", f"b_{ch}: lagged commands as instruments (the log "
+            "has neither an excitation nor setpoints): biased under coloured "
+            "disturbances, so at best weak", channel=ch))
+    return st
 
-    # held-out validation: refit on the first part, predict the rest
-    tr_va = [split_train_validation(m, config.validation_fraction) for _, m in used]
-    fits: dict[str, ChannelFit] = {}
+
+def _channel_params(params: dict[str, ParameterEstimate], trims: dict[str, list[float]],
+                    warnings: list[IdentificationWarning], k: int, fit: AttitudeFit,
+                    design: AttitudeDesign, config: IdentificationConfig,
+                    vehicle: VehicleConstants, units: dict[str, str],
+                    used: list[tuple[ChannelData, np.ndarray]]) -> None:
+    """b_k, a_k1, the coupling and cross-input gains and the trims of channel k."""
+    names = param_names(k, design.n_flights)
+    th, cov, covn = fit.theta[k], fit.cov[k], fit.cov_naive[k]
+    sd = np.sqrt(np.clip(np.diag(cov), 0, None))
+    sdn = np.sqrt(np.clip(np.diag(covn), 0, None))
+    if design.consistent:
+        # the model's own error (actuator discretisation, attitude-dependent ground
+        # effect, thrust-dependent centre-of-mass torque): an explicit relative floor
+        sd[0] = float(np.hypot(sd[0], config.b_model_error_rel * abs(th[0])))
+    ch = CHANNELS[k]
+    st = _b_status(k, float(th[0]), float(sd[0]), fit, design, config, warnings)
+    exc = float(np.std(np.concatenate([d.u_cmd[m, k] for d, m in used])))
+    if st == "not_identified":
+        warnings.append(IdentificationWarning(
+            "not_identified", f"b_{ch}: relative standard error "
+            f"{sd[0] / max(abs(th[0]), 1e-30):.0%} (input u{k + 1} RMS {exc:.3g}): too "
+            "little excitation for a number", channel=ch))
+    elif st == "weak":
+        warnings.append(IdentificationWarning(
+            "low_excitation", f"b_{ch}: relative standard error "
+            f"{sd[0] / abs(th[0]):.1%}: excite u{k + 1} more for a sharper estimate",
+            channel=ch))
+    corr = correlation_from_cov(cov)
+    for i in range(1, N_FIXED):
+        if abs(corr[0, i]) > 0.95:
+            warnings.append(IdentificationWarning(
+                "collinear", f"b_{ch} and {names[i]} are correlated "
+                f"({corr[0, i]:+.2f}): their inputs move together", channel=ch))
+    ok = st != "not_identified"
+    params[f"b_{ch}"] = ParameterEstimate(f"b_{ch}", float(th[0]) if ok else None,
+                                          float(sd[0]) if ok else None, units["b"],
+                                          fit.method, st, float(sdn[0]) if ok else None)
+    lk = vehicle.arm_length_m if k < 2 else vehicle.k_f_m
+    a_name = f"a_{ch}1"
+    lname = "l" if k < 2 else "k_f"
+    if ok and lk and vehicle.control_units == "newton":
+        params[a_name] = ParameterEstimate(a_name, float(th[0] / lk), float(sd[0] / lk),
+                                           units["a"], fit.method, st,
+                                           note=f"b_{ch} / {lname} with {lname} = {lk:g} m")
+    else:
+        params[a_name] = ParameterEstimate(
+            a_name, None, None, units["a"], fit.method, "not_identified",
+            note="needs b_i and the arm length / k_f in newton units" if ok or not lk
+            else "b not identified")
+    for i, nm in enumerate(names[1:N_FIXED], start=1):
+        unit = units["c"] if nm.startswith("c_") else units["e"]
+        params[nm] = ParameterEstimate(nm, float(th[i]), float(sd[i]), unit, fit.method,
+                                       "identified", float(sdn[i]))
+    dvals, dsd = th[N_FIXED:], sd[N_FIXED:]
+    w = 1.0 / np.maximum(dsd, 1e-30) ** 2
+    params[f"d_{ch}"] = ParameterEstimate(
+        f"d_{ch}", float(np.sum(w * dvals) / np.sum(w)), float(np.sqrt(1.0 / np.sum(w))),
+        units["d"], fit.method, "identified",
+        note="trim (constant disturbance torque / inertia); per flight in 'trims'")
+    trims[f"d_{ch}"] = [float(v) for v in dvals]
+
+
+def _validation_fits(used: list[tuple[ChannelData, np.ndarray]],
+                     tr_va: list[tuple[np.ndarray, np.ndarray]], design: AttitudeDesign,
+                     act: AttitudeFit, oe: AttitudeFit | None, chosen: dict[int, AttitudeFit],
+                     config: IdentificationConfig) -> dict[str, ChannelFit]:
+    """Held-out validation: theta refitted on the first part, predicting the rest."""
     vfit: AttitudeFit | None = None
     if config.validation_fraction > 0 and all(t.sum() > 0 for t, _ in tr_va):
         # theta refitted on the training part only; tau_m and the delay are kept from the
@@ -351,12 +411,12 @@ def _identify(flights: Sequence[ChannelData], vehicle: VehicleConstants | None,
         else:
             vfit = fit_at(dtr, act.tau_m_s, act.delay_s,
                           "output_error" if act is oe else "equation_error")
-    report(5, total)
     cfg_pred = replace(config, oe_window_s=config.validation_window_s)
     pred_train = build_design([(d, t) for (d, _), (t, _) in zip(used, tr_va)], cfg_pred,
                               instruments=False)
     pred_val = build_design([(d, v) for (d, _), (_, v) in zip(used, tr_va)], cfg_pred,
                             instruments=False)
+    fits: dict[str, ChannelFit] = {}
     for k in design.channels:
         f = vfit or chosen[k]
         tr_m = fit_metrics(*predict(pred_train, f, k, "oe"))
@@ -369,18 +429,25 @@ def _identify(flights: Sequence[ChannelData], vehicle: VehicleConstants | None,
             CHANNELS[k], chosen[k].method, tr_m, va_m, tr_a, va_a,
             residual_rms=chosen[k].residual_rms[k], hac_bandwidth=chosen[k].hac_bandwidth,
             n_train=pred_train.n_rows, n_validation=pred_val.n_rows)
-    correlation = {"attitude": (act.full_names, correlation_from_cov(act.full_cov))}
-    _vaf_check(params, fits, warnings)
+    return fits
 
-    # height, ground effect, drag
+
+def _translational_params(params: dict[str, ParameterEstimate], fits: dict[str, ChannelFit],
+                          warnings: list[IdentificationWarning],
+                          correlation: dict[str, tuple[list[str], np.ndarray]],
+                          used: list[tuple[ChannelData, np.ndarray]],
+                          tr_va: list[tuple[np.ndarray, np.ndarray]], design: AttitudeDesign,
+                          act: AttitudeFit, config: IdentificationConfig,
+                          vehicle: VehicleConstants) -> None:
+    """Height, ground effect and drag; b_i referred to free air."""
     three = [(d, t, v) for (d, _), (t, v) in zip(used, tr_va)]
     three_all = [(d, m, v) for (d, m), (_, v) in zip(used, tr_va)]
+    dt = used[0][0].dt_s
     # the height channel keeps the end-of-step convention: half a step less delay than the
     # IV's interval-mean one
     dl_h = max(act.delay_s - 0.5 * dt, 0.0) if design.consistent else act.delay_s
     hfit = fit_height(three, act.tau_m_s, dl_h, config)
     hall = fit_height(three_all, act.tau_m_s, dl_h, config)
-    report(6, total)
     _height_params(params, fits, warnings, hfit, hall, vehicle)
     _ground_effect_correction(params, used, design, hall, vehicle)
     if hall is not None:
@@ -390,20 +457,6 @@ def _identify(flights: Sequence[ChannelData], vehicle: VehicleConstants | None,
         dv = fit_drag(three, axis, config)
         da = fit_drag(three_all, axis, config)
         _drag_params(params, fits, dv, da, mass)
-    report(7, total)
-    settings = _settings(config) | {"instruments_used": design.mode}
-    if not any(params[f"b_{ch}"].value is not None for ch in CHANNELS):
-        # the same answer (exit 6) as a log with no usable segment: no b, nothing to fly on
-        return IdentificationResult(
-            parameters=params, fits=fits, segments=segments, warnings=warnings,
-            correlation=correlation, trims=trims, success=False,
-            message="no b_i identified (" + "; ".join(
-                w.message for w in warnings
-                if w.code in ("not_identified", "weak_instruments", "no_excitation")) + ")",
-            method_settings=settings)
-    return IdentificationResult(parameters=params, fits=fits, segments=segments,
-                                warnings=warnings, correlation=correlation, trims=trims,
-                                success=True, message="", method_settings=settings)
 
 
 #: what the simulator's hard-world identification flights reach (benchmarks sysid_accuracy):

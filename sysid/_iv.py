@@ -22,6 +22,7 @@ from dataclasses import replace
 import numpy as np
 from numpy.lib.stride_tricks import sliding_window_view
 from scipy import signal
+from scipy.optimize import least_squares
 
 from ._attitude import (
     AttitudeDesign, AttitudeFit, _attach_instruments, _fit, _FlightPiece, _flight_slices,
@@ -138,51 +139,108 @@ def _fit_iv(design: AttitudeDesign) -> AttitudeFit:
     """Refined instrumental variables with external instruments (``design.mode`` excitation
     or setpoint), per channel (its own rotor pair's lag):
 
-    1. basic IV: ``(tau_m, delay)`` on a grid of the instrument-projected equation error,
-       then variable projection from the best point; theta there;
-    2. refined: the equation, regressors and instruments prefiltered by the whitening
-       filter of step 1's residual (:func:`_whitened`), ``(tau_m, delay)`` refined again by
-       variable projection and theta fitted there, with the Newey-West sandwich on the
-       projected Jacobian of the prefiltered equation.
+    1. basic IV: roll's and pitch's ``(tau_m, delay)`` on a grid of the instrument-projected
+       equation error, then variable projection from the best point;
+    2. refined: each channel's equation, regressors and instruments prefiltered by the
+       whitening filter of step 1's residual (:func:`_whitened`); roll's and pitch's lags and
+       their *one* delay (the transport delay is the flight computer's and the ESCs', the
+       same for every rotor; the lags are each pair's own) refined jointly on the sum of
+       their prefiltered criteria (:func:`_refine_whitened`); theta there, with the
+       Newey-West sandwich on the projected Jacobian of the prefiltered equation.
+
+    Yaw's torque is the reaction torque of all four rotors: its lag is the mean of the roll
+    pair's and the pitch pair's, its delay theirs (searched on its own, the weakly excited
+    yaw channel strayed along the (tau_m, delay) valley -- kind world 24 / 16 ms for 30 /
+    11 -- and took b_psi with it).
     """
     full = design
     design = _thinned(design, _SEARCH_ROWS)
     taus, delays = _iv_grids(design)
     cost = _iv_grid_cost(design, taus, delays)
+    pair = 0 in design.channels and 1 in design.channels
+    act: dict[int, tuple[float, float]] = {}
+    msgs: list[str] = []
+    ok = True
+    for c_i, k in enumerate(design.channels):
+        if k == 2 and pair:
+            continue
+        gi, gj = np.unravel_index(int(np.argmin(cost[c_i])), cost[c_i].shape)
+        best = _refine_actuator(replace(design, channels=(k,)), float(taus[int(gi)]),
+                                float(delays[int(gj)]))
+        ok, msgs = ok and best.success, msgs + [best.message]
+        act[k] = (best.tau_m_s, best.delay_s)
     order = full.config.whiten_order
+    white: dict[int, AttitudeDesign | None] = {}
+    for k in design.channels:
+        fk = _fit_channel_at(full, k, *_rounded(_actuator_of(act, k)), "instrumental_variable")
+        white[k] = _whitened(full, k, fk, order) if order > 0 else None
+    act, ok2, msg2 = _refine_whitened(white, act)
     fits: dict[int, AttitudeFit] = {}
     strength: dict[int, tuple[float, float]] = {}
-    ok, msgs = True, []
-    for c_i, k in enumerate(design.channels):
-        # yaw's torque is the reaction torque of all four rotors: its lag is the mean of the
-        # roll pair's and the pitch pair's, its delay theirs. Searched on its own, the weakly
-        # excited yaw channel strayed along the (tau_m, delay) valley (kind world: 24 / 16 ms
-        # for 30 / 11) and took b_psi with it
-        pair = k == 2 and 0 in fits and 1 in fits
-        if pair:
-            tau = round(float(np.mean([fits[m].tau_m_s for m in (0, 1)])), 7)
-            dl = round(float(np.mean([fits[m].delay_s for m in (0, 1)])), 7)
-        else:
-            gi, gj = np.unravel_index(int(np.argmin(cost[c_i])), cost[c_i].shape)
-            best = _refine_actuator(replace(design, channels=(k,)), float(taus[int(gi)]),
-                                    float(delays[int(gj)]))
-            ok, msgs = ok and best.success, msgs + [best.message]
-            # rounded to 0.1 us: the search's last bits depend on the BLAS threads (a dask
-            # worker thread vs a process gave different 8th digits downstream); theta is then
-            # computed at the same (tau_m, delay) whatever ran the search
-            tau, dl = round(best.tau_m_s, 7), round(best.delay_s, 7)
-        fk = _fit_channel_at(full, k, tau, dl, "instrumental_variable")
-        wk = _whitened(full, k, fk, order) if order > 0 else None
-        if wk is not None:
-            if not pair:
-                best = _refine_actuator(_thinned(wk, _SEARCH_ROWS), tau, dl)
-                tau, dl = round(best.tau_m_s, 7), round(best.delay_s, 7)
-            fk = _with_structural_rms(full, k, _fit_channel_at(wk, k, tau, dl,
-                                                                "instrumental_variable"))
-        fits[k] = fk
+    for k in design.channels:
+        tau, dl = _rounded(_actuator_of(act, k))
+        wk = white[k]
+        fk = _fit_channel_at(wk or full, k, tau, dl, "instrumental_variable")
+        fits[k] = _with_structural_rms(full, k, fk) if wk is not None else fk
         strength[k] = instrument_strength(wk or replace(full, channels=(k,)), tau, dl)[k]
     out = _combine(full, fits, "instrumental_variable", strength)
-    return replace(out, grid_cost=cost.sum(axis=0), success=ok, message="; ".join(msgs))
+    return replace(out, grid_cost=cost.sum(axis=0), success=ok and ok2,
+                   message="; ".join(msgs + ([msg2] if msg2 else [])))
+
+
+def _rounded(act: tuple[float, float]) -> tuple[float, float]:
+    """(tau_m, delay) rounded to 0.1 us: the search's last bits depend on the BLAS threads
+    (a dask worker thread vs a process gave different 8th digits downstream); theta is then
+    computed at the same (tau_m, delay) whatever ran the search."""
+    return round(float(act[0]), 7), round(float(act[1]), 7)
+
+
+def _actuator_of(act: dict[int, tuple[float, float]], k: int) -> tuple[float, float]:
+    """Channel k's (tau_m, delay): its own, or (yaw) the mean of roll's and pitch's."""
+    if k in act:
+        return act[k]
+    ks = [m for m in (0, 1) if m in act] or list(act)
+    return (float(np.mean([act[m][0] for m in ks])), float(np.mean([act[m][1] for m in ks])))
+
+
+def _projected_residual(design: AttitudeDesign, k: int, tau: float, dl: float) -> np.ndarray:
+    """Channel k's instrument-projected residual at (tau, dl), theta eliminated."""
+    Y, Z = design.reduced(max(tau, 0.0), max(dl, 0.0), "ee")
+    A = Z[:, design.cols(k)]
+    return Y[:, k] - A @ np.linalg.lstsq(A, Y[:, k], rcond=None)[0]
+
+
+def _refine_whitened(white: dict[int, AttitudeDesign | None],
+                     act: dict[int, tuple[float, float]]
+                     ) -> tuple[dict[int, tuple[float, float]], bool, str]:
+    """(tau_m, delay) refined on the prefiltered criteria from ``act``: roll's and pitch's
+    lags with one shared delay when both are there (each channel's residual scaled by its
+    own RMS: the sum is their joint likelihood), else each channel's own."""
+    out = dict(act)
+    thin = {k: _thinned(w, _SEARCH_ROWS) for k, w in white.items() if w is not None}
+    if 0 in thin and 1 in thin and 0 in act and 1 in act:
+        scale = {k: max(float(np.sqrt(np.mean(_projected_residual(thin[k], k, *act[k]) ** 2))),
+                        1e-12) for k in (0, 1)}
+
+        def resid(z: np.ndarray) -> np.ndarray:
+            return np.concatenate([_projected_residual(thin[0], 0, z[0], z[2]) / scale[0],
+                                   _projected_residual(thin[1], 1, z[1], z[2]) / scale[1]])
+
+        z0 = np.clip([act[0][0], act[1][0], 0.5 * (act[0][1] + act[1][1])], 0.0, 0.5)
+        try:
+            res = least_squares(resid, z0, bounds=([0.0] * 3, [0.5] * 3), x_scale=[0.01] * 3,
+                                diff_step=1e-3, max_nfev=30, method="trf")
+        except (ValueError, np.linalg.LinAlgError) as exc:  # pragma: no cover - defensive
+            return out, False, f"joint (tau_m, delay) refinement failed: {exc}"
+        out[0], out[1] = (float(res.x[0]), float(res.x[2])), (float(res.x[1]), float(res.x[2]))
+        return out, bool(res.status > 0), ""
+    ok, msgs = True, []
+    for k, w in thin.items():
+        if k in act:
+            best = _refine_actuator(w, *act[k])
+            out[k] = (best.tau_m_s, best.delay_s)
+            ok, msgs = ok and best.success, msgs + [best.message]
+    return out, ok, "; ".join(msgs)
 
 
 def _with_structural_rms(design: AttitudeDesign, k: int, fit: AttitudeFit) -> AttitudeFit:
