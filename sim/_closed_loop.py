@@ -170,6 +170,131 @@ class _Rows:
         return self.t[: self.n].copy(), self.v[: self.n].copy()
 
 
+class _SlowSensors:
+    """Magnetometer, sonar, optical flow and camera: each sampled at its rate, fed to the
+    onboard estimator and logged (one loop period per :meth:`step`)."""
+
+    def __init__(self, cfg: LoopConfig, sensors: SensorParams, noise, est: OnboardEstimator,
+                 n_loop: int) -> None:
+        def every(rate: float) -> int:
+            return round(cfg.loop_rate_hz / rate)
+
+        self.T = 1.0 / cfg.loop_rate_hz
+        self.k_mag, self.k_son = every(sensors.mag_rate_hz), every(sensors.sonar_rate_hz)
+        self.k_flow, self.k_cam = every(sensors.flow_rate_hz), every(sensors.camera_rate_hz)
+        if every(sensors.imu_rate_hz) != 1:
+            raise ConfigError("SensorParams.imu_rate_hz must equal the loop rate (the "
+                              "estimator propagates once per IMU sample)")
+        self.n_win = round(cfg.flow_integration_s * cfg.loop_rate_hz)
+        # trapezoidal weights over the n_win + 1 samples of a flow window
+        w_trap = np.ones(self.n_win + 1)
+        w_trap[0] = w_trap[-1] = 0.5
+        self.w_trap = w_trap / self.n_win
+        self.flow_hist = np.zeros((self.n_win + 1, 2))
+        self.gyro_hist = np.zeros((self.n_win + 1, 3))
+        self.mag = _Rows(n_loop // self.k_mag + 2, 3)
+        self.son = _Rows(n_loop // self.k_son + 2, 3)
+        self.flo = _Rows(n_loop // self.k_flow + 2, 4)
+        self.cam = _Rows(n_loop // self.k_cam + 2, 3)
+        self.cfg, self.sensors, self.noise, self.est = cfg, sensors, noise, est
+        self.field_W = sensors.mag_field_T_W()
+        self.hard_iron = np.asarray(sensors.mag_hard_iron_t, float)
+        self.cos_max_tilt = math.cos(sensors.sonar_max_tilt_rad)
+        self.tex_c = (float(sensors.poor_texture_center_m[0]),
+                      float(sensors.poor_texture_center_m[1]))
+        self.tex_r = float(sensors.poor_texture_radius_m)
+        self.i_mag = self.i_son = self.i_flow = self.i_cam = 0
+
+    def any_update(self, k: int) -> bool:
+        """Whether a correction (flow, sonar or camera) ran this period."""
+        return k % self.k_flow == 0 or k % self.k_son == 0 or k % self.k_cam == 0
+
+    def step(self, k: int, t: float, x: np.ndarray, tq: np.ndarray, h: int) -> None:
+        """The slow sensors of period k (``tq``: the truth quantities, ``h``: history slot)."""
+        if k % self.k_mag == 0:
+            self._magnetometer(t, tq)
+        if k % self.k_son == 0:
+            self._sonar(t, tq)
+        if k % self.k_flow == 0 and k >= self.n_win:
+            self._flow(t, x, tq, h)
+        if k % self.k_cam == 0:
+            self._camera(t, x)
+
+    def _magnetometer(self, t: float, tq: np.ndarray) -> None:
+        m = tq[10:13] + self.hard_iron + self.noise.mag_white_t[self.i_mag]
+        self.i_mag += 1
+        self.mag.add(t, m)
+        self.est.mag(m)
+
+    def _sonar(self, t: float, tq: np.ndarray) -> None:
+        sen, noise, j = self.sensors, self.noise, self.i_son
+        self.i_son += 1
+        if tq[16] < self.cos_max_tilt or noise.sonar_dropout[j]:
+            r = math.nan
+        elif noise.sonar_spike[j]:
+            r = float(noise.sonar_spike_value_m[j])
+        else:
+            r = float(tq[13] + noise.sonar_white_m[j])
+            if r > sen.sonar_max_m:
+                r = math.nan
+        self.son.add(t, (r, sen.sonar_min_m, sen.sonar_max_m))
+        self.est.sonar(r, sen.sonar_min_m, sen.sonar_max_m, self.k_son * self.T)
+
+    def _flow(self, t: float, x: np.ndarray, tq: np.ndarray, h: int) -> None:
+        """A window ending now, stamped at its centre."""
+        sen, noise, j = self.sensors, self.noise, self.i_flow
+        self.i_flow += 1
+        nh = self.n_win + 1
+        order = (np.arange(nh) + h + 1) % nh          # oldest to newest
+        mean = self.w_trap @ self.flow_hist[order]
+        q = flow_quality_scalar(x[0], x[1], tq[13], self.tex_c[0], self.tex_c[1], self.tex_r,
+                                sen.flow_min_height_m, sen.flow_full_height_m) \
+            * noise.flow_quality_jitter[j]
+        q = 0.0 if noise.flow_dropout[j] else min(max(q, 0.0), 255.0)
+        qi = int(q)
+        if qi < sen.flow_quality_threshold:
+            fx, fy = noise.flow_garbage_rad_s[j]
+        else:
+            s = sen.flow_noise_rad_s * math.sqrt(255.0 / qi)
+            fx = mean[0] + s * noise.flow_white_rad_s[j, 0]
+            fy = mean[1] + s * noise.flow_white_rad_s[j, 1]
+        self.flo.add(t - 0.5 * self.n_win * self.T, (self.cfg.flow_integration_s, fx, fy, qi))
+        self.est.flow(fx, fy, qi, self.w_trap @ self.gyro_hist[order])
+
+    def _camera(self, t: float, x: np.ndarray) -> None:
+        j = self.i_cam
+        self.i_cam += 1
+        if not self.noise.camera_dropout[j]:
+            cx = x[0] + self.noise.camera_white_m[j, 0]
+            cy = x[1] + self.noise.camera_white_m[j, 1]
+            self.cam.add(t, (cx, cy, 0.0))
+            self.est.camera(cx, cy, self.k_cam * self.T)
+
+
+def _log_control(row: np.ndarray, cmd: np.ndarray, out) -> None:
+    """The /control row (18,) of one period: thrusts, u, attitude setpoint, u_pd, u_sc, armed."""
+    row[0:4] = cmd
+    row[4:8] = out.u_n
+    row[8:11] = out.attitude_setpoint_rad
+    row[11:14] = out.u_pd_n
+    row[14:17] = out.u_sc_n
+    row[17] = 1.0 if out.armed else 0.0
+
+
+def _world_torque(world: WorldParams, turb_k: np.ndarray, gnd_k: np.ndarray, x: np.ndarray,
+                  vehicle: VehicleParams, hover_n: float) -> np.ndarray:
+    """The hard world's angular acceleration of the period (rad/s^2, B): turbulence and,
+    near the floor with the rotors turning, prop-wash."""
+    alpha = turb_k.copy()
+    if world.ground_rms_rad_s2 > 0:
+        share = min(max(float(x[13:17].sum()) / hover_n, 0.0), 1.0)
+        s_g = world.ground_rms_rad_s2 * share * math.exp(
+            -max(float(x[2]) - vehicle.sonar_height_m, 0.0) / world.ground_height_m)
+        alpha[0] += s_g * gnd_k[0]
+        alpha[1] += s_g * gnd_k[1]
+    return alpha
+
+
 def run_closed_loop(controller, make_state, make_setpoint, reference: Reference,
                     duration_s: float, arm_time_s: float, vehicle: VehicleParams,
                     sensors: SensorParams, wind: WindParams, rng: np.random.Generator,
@@ -219,49 +344,19 @@ def run_closed_loop(controller, make_state, make_setpoint, reference: Reference,
     wind6 = np.zeros(6)
     hover_n = vehicle.mass_kg * GRAVITY_M_S2
     p = pack_params(vehicle)
-    field_W = sensors.mag_field_T_W()
-    hard_iron = np.asarray(sensors.mag_hard_iron_t, float)
-    n_delay = round(vehicle.motor_delay_s / dt)
-    ring = np.zeros((n_delay + 1, 4))
+    ring = np.zeros((round(vehicle.motor_delay_s / dt) + 1, 4))
     x = rest_state(vehicle)
     est = OnboardEstimator(eg, T, vehicle.sonar_height_m)
-
-    def every(rate: float) -> int:
-        return round(cfg.loop_rate_hz / rate)
-
-    k_mag, k_son = every(sensors.mag_rate_hz), every(sensors.sonar_rate_hz)
-    k_flow, k_cam = every(sensors.flow_rate_hz), every(sensors.camera_rate_hz)
-    k_pos = every(cfg.position_rate_hz)
-    if every(sensors.imu_rate_hz) != 1:
-        raise ConfigError("SensorParams.imu_rate_hz must equal the loop rate (the estimator "
-                          "propagates once per IMU sample)")
-    n_win = round(cfg.flow_integration_s * cfg.loop_rate_hz)
-    # trapezoidal weights over the n_win + 1 samples of a flow window
-    w_trap = np.ones(n_win + 1)
-    w_trap[0] = w_trap[-1] = 0.5
-    w_trap /= n_win
-    flow_hist = np.zeros((n_win + 1, 2))
-    gyro_hist = np.zeros((n_win + 1, 3))
-
-    imu = _Rows(n_loop, 6)
-    mag = _Rows(n_loop // k_mag + 2, 3)
-    son = _Rows(n_loop // k_son + 2, 3)
-    flo = _Rows(n_loop // k_flow + 2, 4)
-    cam = _Rows(n_loop // k_cam + 2, 3)
+    slow = _SlowSensors(cfg, sensors, noise, est, n_loop)
+    k_pos = round(cfg.loop_rate_hz / cfg.position_rate_hz)
+    imu, gt, sest, ctl = _Rows(n_loop, 6), _Rows(n_loop, 16), _Rows(n_loop, 16), _Rows(n_loop, 18)
     spr = _Rows(n_loop // k_pos + 2, 12)
-    ctl = _Rows(n_loop, 18)
-    sest = _Rows(n_loop, 16)
     sest.v[:, 12:16] = np.nan                      # the onboard estimate knows no thrusts
-    gt = _Rows(n_loop, 16)
-    cos_max_tilt = math.cos(sensors.sonar_max_tilt_rad)
-    tex_c = (float(sensors.poor_texture_center_m[0]), float(sensors.poor_texture_center_m[1]))
-    tex_r = float(sensors.poor_texture_radius_m)
     armed_once = False
     sp = None
     gyro_noise = noise.gyro_bias_rad_s + noise.gyro_white_rad_s
     accel_noise = noise.accel_bias_m_s2 + noise.accel_white_m_s2
-    nh = n_win + 1
-    i_mag = i_son = i_flow = i_cam = 0
+    nh = slow.n_win + 1
     wind_all = noise.wind_m_s_W
     gt_v, imu_v, sest_v, ctl_v = gt.v, imu.v, sest.v, ctl.v
     est_e, est_g = est._e, est._g
@@ -274,73 +369,19 @@ def run_closed_loop(controller, make_state, make_setpoint, reference: Reference,
         t = k * T
         wind_k = wind_all[k]
         if world.has_torques:
-            # turbulence (and, near the floor with the rotors turning, prop-wash) as a
-            # torque J alpha in B, held over the period
-            alpha = turb[k].copy()
-            if world.ground_rms_rad_s2 > 0:
-                share = min(max(float(x[13:17].sum()) / hover_n, 0.0), 1.0)
-                s_g = world.ground_rms_rad_s2 * share * math.exp(
-                    -max(float(x[2]) - vehicle.sonar_height_m, 0.0) / world.ground_height_m)
-                alpha[0] += s_g * gnd[k, 0]
-                alpha[1] += s_g * gnd[k, 1]
+            # turbulence and prop-wash as a torque J alpha in B, held over the period
             wind6[0:3] = wind_k
-            wind6[3:6] = J @ alpha
+            wind6[3:6] = J @ _world_torque(world, turb[k], gnd[k], x, vehicle, hover_n)
             wind_k = wind6
         h = k % nh
-        # ---- truth, IMU, estimator propagation (compiled) --------------------------------
-        tq = _sense_fast(x, p, wind_k, field_W, gyro_noise[k], accel_noise[k], est_e, est_g,
-                         est._mag_err, T, gt_v[k], imu_v[k], sest_v[k], gyro_hist, flow_hist, h)
-        # ---- magnetometer ---------------------------------------------------------------
-        if k % k_mag == 0:
-            m = tq[10:13] + hard_iron + noise.mag_white_t[i_mag]
-            i_mag += 1
-            mag.add(t, m)
-            est.mag(m)
-        # ---- sonar ---------------------------------------------------------------------
-        if k % k_son == 0:
-            j = i_son
-            i_son += 1
-            if tq[16] < cos_max_tilt or noise.sonar_dropout[j]:
-                r = math.nan
-            elif noise.sonar_spike[j]:
-                r = float(noise.sonar_spike_value_m[j])
-            else:
-                r = float(tq[13] + noise.sonar_white_m[j])
-                if r > sensors.sonar_max_m:
-                    r = math.nan
-            son.add(t, (r, sensors.sonar_min_m, sensors.sonar_max_m))
-            est.sonar(r, sensors.sonar_min_m, sensors.sonar_max_m, k_son * T)
-        # ---- optical flow (a window ending now, stamped at its centre) ------------------
-        if k % k_flow == 0 and k >= n_win:
-            j = i_flow
-            i_flow += 1
-            order = (np.arange(nh) + h + 1) % nh          # oldest to newest
-            mean = w_trap @ flow_hist[order]
-            q = flow_quality_scalar(x[0], x[1], tq[13], tex_c[0], tex_c[1], tex_r,
-                                    sensors.flow_min_height_m, sensors.flow_full_height_m) \
-                * noise.flow_quality_jitter[j]
-            q = 0.0 if noise.flow_dropout[j] else min(max(q, 0.0), 255.0)
-            qi = int(q)
-            if qi < sensors.flow_quality_threshold:
-                fx, fy = noise.flow_garbage_rad_s[j]
-            else:
-                s = sensors.flow_noise_rad_s * math.sqrt(255.0 / qi)
-                fx = mean[0] + s * noise.flow_white_rad_s[j, 0]
-                fy = mean[1] + s * noise.flow_white_rad_s[j, 1]
-            flo.add(t - 0.5 * n_win * T, (cfg.flow_integration_s, fx, fy, qi))
-            est.flow(fx, fy, qi, w_trap @ gyro_hist[order])
-        # ---- camera ----------------------------------------------------------------------
-        if k % k_cam == 0:
-            j = i_cam
-            i_cam += 1
-            if not noise.camera_dropout[j]:
-                cx = x[0] + noise.camera_white_m[j, 0]
-                cy = x[1] + noise.camera_white_m[j, 1]
-                cam.add(t, (cx, cy, 0.0))
-                est.camera(cx, cy, k_cam * T)
+        # ---- truth, IMU, estimator propagation (compiled); then the slow sensors ----------
+        tq = _sense_fast(x, p, wind_k, slow.field_W, gyro_noise[k], accel_noise[k], est_e,
+                         est_g, est._mag_err, T, gt_v[k], imu_v[k], sest_v[k], slow.gyro_hist,
+                         slow.flow_hist, h)
+        slow.step(k, t, x, tq, h)
         # ---- estimate -> controller -----------------------------------------------------------
         ev = sest_v[k]
-        if k % k_flow == 0 or k % k_son == 0 or k % k_cam == 0:
+        if slow.any_update(k):
             estimate_vector(est_e, ev)                     # after this period's updates
         # the rate loop flies on the bias-corrected rate (kind world) or, as a real flight
         # controller does, on the logged gyro sample itself (hard world)
@@ -356,16 +397,11 @@ def run_closed_loop(controller, make_state, make_setpoint, reference: Reference,
         du = excitation(t) if (excitation is not None and armed_once) else None
         out = step(t, state, sp, u_offset_n=du) if du is not None else step(t, state, sp)
         cmd = np.asarray(out.thrust_n, dtype=float)
-        row = ctl_v[k]
-        row[0:4] = cmd
-        row[4:8] = out.u_n
-        row[8:11] = out.attitude_setpoint_rad
-        row[11:14] = out.u_pd_n
-        row[14:17] = out.u_sc_n
-        row[17] = 1.0 if out.armed else 0.0
+        _log_control(ctl_v[k], cmd, out)
         # ---- plant ------------------------------------------------------------------------
         x = advance(x, p, cmd, wind_k, ring, k * n_sub, n_sub, dt)
         if progress is not None and (k % 500 == 0 or k == n_loop - 1):
             progress(k + 1, n_loop)
-    return LoopLog(imu.out(), mag.out(), son.out(), flo.out(), cam.out(), spr.out(), ctl.out(),
-                   sest.out(), gt.out(), x, dict(est.counts), time.perf_counter() - wall0)
+    return LoopLog(imu.out(), slow.mag.out(), slow.son.out(), slow.flo.out(), slow.cam.out(),
+                   spr.out(), ctl.out(), sest.out(), gt.out(), x, dict(est.counts),
+                   time.perf_counter() - wall0)

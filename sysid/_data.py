@@ -195,67 +195,107 @@ def channel_data_from_flight(flight: Flight, *, estimate: Any | None = None,
                                     path=label, topic=topic)
     imu = _clean(topics["/imu"])
     ctl = _clean(topics["/control"])
+    t, dt_imu, anti_alias = _grid(imu, ctl, label)
+    t_imu = imu.index.to_numpy(dtype=float)
+
+    def imu_cols(cols: list[str]) -> np.ndarray:
+        x = imu[cols].to_numpy(float, copy=True)
+        if anti_alias:     # second order, zero phase, at 0.8 of the grid's Nyquist
+            dt = float(t[1] - t[0])
+            x = lowpass(np.where(np.isfinite(x), x, 0.0), 1.0 / dt_imu, 0.4 / dt, 2)
+        return _lin(t_imu, x, t)
+
+    v_W, euler, z, rates_state, sname = _state_signals(flight, estimate, state_source, t)
+    if rate_source == "gyro":
+        rates, rsrc = imu_cols(["gyro_x_rad_s", "gyro_y_rad_s", "gyro_z_rad_s"]), "/imu"
+    else:
+        rates, rsrc = _other_rates(topics, rate_source, rates_state, sname, t, label)
+    accel = imu_cols(["accel_x_m_s2", "accel_y_m_s2", "accel_z_m_s2"])
+    u, thr, armed, exc = _command_signals(ctl, t, label)
+    rec = vehicle_record(flight).raw
+    fmax = rec.get("f_max_N") or rec.get("f_max_n")
+    try:
+        thrust_max = float(fmax) if fmax else None
+    except ValueError:
+        thrust_max = None
+    return ChannelData(t_s=t, rates_rad_s=rates, u_cmd=np.nan_to_num(u), thrust_cmd_n=thr,
+                       accel_B_m_s2=accel, v_W_m_s=v_W, euler_rad=euler, z_m=z,
+                       armed=armed.astype(bool), name=str(label), rate_source=rsrc,
+                       state_source=sname, thrust_max_n=thrust_max, excitation_n=exc,
+                       reference=_references(topics, t),
+                       # NaN commands are zeros for the filters, but never usable samples
+                       u_known=np.isfinite(u).all(axis=1))
+
+
+def _grid(imu: pd.DataFrame, ctl: pd.DataFrame, label: str
+          ) -> tuple[np.ndarray, float, bool]:
+    """The uniform grid (s), the IMU step (s) and whether the IMU needs anti-aliasing.
+
+    The grid is the slower of the two: commands logged at a lower rate than the IMU (PX4's
+    default logging: 50 Hz setpoints, 200 Hz IMU) say nothing between their samples, and a
+    held command on a fine grid would be a staircase the vehicle never flew.
+    """
     t_imu = imu.index.to_numpy(dtype=float)
     dt_imu = float(np.median(np.diff(t_imu)))
     dt_ctl = float(np.median(np.diff(ctl.index.to_numpy(dtype=float))))
-    # the grid is the slower of the two: commands logged at a lower rate than the IMU (PX4's
-    # default logging: 50 Hz setpoints, 200 Hz IMU) say nothing between their samples, and a
-    # held command on a fine grid would be a staircase the vehicle never flew
     dt = max(dt_imu, dt_ctl) if dt_ctl > 1.5 * dt_imu else dt_imu
-    anti_alias = dt > 1.5 * dt_imu
     t0 = max(t_imu[0], ctl.index[0])
     t1 = min(t_imu[-1], ctl.index[-1])
     if not t1 > t0 + 10 * dt:
         raise NotIdentifiableError(f"{label}: /imu and /control do not overlap in time")
     t = t0 + dt * np.arange(int(np.floor((t1 - t0) / dt + 1e-9)) + 1)
+    return t, dt_imu, dt > 1.5 * dt_imu
 
+
+def _state_signals(flight: Flight, estimate: Any | None, state_source: str, t: np.ndarray
+                   ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray | None, str]:
+    """Velocity (W), Euler angles, height and the state's rates on ``t`` (NaN without a
+    state), and the state's name."""
     if state_source == "auto":
         sdf, sname = _state_frame(flight, estimate)
     elif state_source == "estimate":
         sdf, sname = _state_frame(flight, estimate) if estimate is not None else (None, "none")
     else:
-        sdf = topics.get(state_source)
+        sdf = flight.topics.get(state_source)
         sname = state_source if sdf is not None else "none"
     nan3 = np.full((t.size, 3), np.nan)
-    v_W, euler, z, rates_state = nan3.copy(), nan3.copy(), np.full(t.size, np.nan), None
-    if sdf is not None and len(sdf) > 2:
-        sdf = _clean(sdf)
-        ts = sdf.index.to_numpy(dtype=float)
-        v_W = _lin(ts, sdf[["vx_m_s", "vy_m_s", "vz_m_s"]].to_numpy(float), t)
-        eul = sdf[["phi_rad", "theta_rad", "psi_rad"]].to_numpy(float, copy=True)
-        eul[:, 2] = np.unwrap(eul[:, 2])
-        euler = _lin(ts, eul, t)
-        z = _lin(ts, sdf["z_m"].to_numpy(float), t)
-        rates_state = _lin(ts, sdf[["p_rad_s", "q_rad_s", "r_rad_s"]].to_numpy(float), t)
+    if sdf is None or len(sdf) <= 2:
+        return nan3, nan3.copy(), np.full(t.size, np.nan), None, sname
+    sdf = _clean(sdf)
+    ts = sdf.index.to_numpy(dtype=float)
+    v_W = _lin(ts, sdf[["vx_m_s", "vy_m_s", "vz_m_s"]].to_numpy(float), t)
+    eul = sdf[["phi_rad", "theta_rad", "psi_rad"]].to_numpy(float, copy=True)
+    eul[:, 2] = np.unwrap(eul[:, 2])
+    euler = _lin(ts, eul, t)
+    z = _lin(ts, sdf["z_m"].to_numpy(float), t)
+    rates_state = _lin(ts, sdf[["p_rad_s", "q_rad_s", "r_rad_s"]].to_numpy(float), t)
+    return v_W, euler, z, rates_state, sname
 
-    def imu_cols(cols: list[str]) -> np.ndarray:
-        x = imu[cols].to_numpy(float, copy=True)
-        if anti_alias:     # second order, zero phase, at 0.8 of the grid's Nyquist
-            x = lowpass(np.where(np.isfinite(x), x, 0.0), 1.0 / dt_imu, 0.4 / dt, 2)
-        return _lin(t_imu, x, t)
 
-    if rate_source == "gyro":
-        rates = imu_cols(["gyro_x_rad_s", "gyro_y_rad_s", "gyro_z_rad_s"])
-        rsrc = "/imu"
-    elif rate_source in ("state", "ground_truth"):
-        if rate_source == "ground_truth":
-            gt = topics.get("/ground_truth")
-            if gt is None:
-                raise MissingTopicError(f"{label}: /ground_truth: needed for "
-                                        "rate_source='ground_truth'", topic="/ground_truth")
-            gt = _clean(gt)
-            rates = _lin(gt.index.to_numpy(float),
-                         gt[["p_rad_s", "q_rad_s", "r_rad_s"]].to_numpy(float), t)
-            rsrc = "/ground_truth"
-        else:
-            if rates_state is None:
-                raise MissingTopicError(f"{label}: no state estimate for rate_source='state'")
-            rates, rsrc = rates_state, sname
-    else:
-        raise ValueError(f"rate_source must be 'gyro', 'state' or 'ground_truth', "
-                         f"not {rate_source!r}")
-    accel = imu_cols(["accel_x_m_s2", "accel_y_m_s2", "accel_z_m_s2"])
+def _other_rates(topics: Mapping[str, pd.DataFrame], rate_source: str,
+                 rates_state: np.ndarray | None, sname: str, t: np.ndarray, label: str
+                 ) -> tuple[np.ndarray, str]:
+    """Body rates from the state used or from the simulator's truth, and their source."""
+    if rate_source == "ground_truth":
+        gt = topics.get("/ground_truth")
+        if gt is None:
+            raise MissingTopicError(f"{label}: /ground_truth: needed for "
+                                    "rate_source='ground_truth'", topic="/ground_truth")
+        gt = _clean(gt)
+        return _lin(gt.index.to_numpy(float),
+                    gt[["p_rad_s", "q_rad_s", "r_rad_s"]].to_numpy(float), t), "/ground_truth"
+    if rate_source == "state":
+        if rates_state is None:
+            raise MissingTopicError(f"{label}: no state estimate for rate_source='state'")
+        return rates_state, sname
+    raise ValueError(f"rate_source must be 'gyro', 'state' or 'ground_truth', "
+                     f"not {rate_source!r}")
 
+
+def _command_signals(ctl: pd.DataFrame, t: np.ndarray, label: str
+                     ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray | None]:
+    """u1..u4 (N), rotor thrusts (N), armed and the external part ``u - u_pd - u_sc`` (N,
+    None without u_pd/u_sc), held on ``t``."""
     tc = ctl.index.to_numpy(dtype=float)
     ucols = ["u1_n", "u2_n", "u3_n", "u4_n"]
     if not all(c in ctl.columns for c in ucols):
@@ -266,12 +306,6 @@ def channel_data_from_flight(flight: Flight, *, estimate: Any | None = None,
            else np.full((t.size, 4), np.nan))
     armed = (_zoh(tc, ctl["armed"].to_numpy(dtype=bool), t) if "armed" in ctl.columns
              else np.ones(t.size, dtype=bool))
-    rec = vehicle_record(flight).raw
-    fmax = rec.get("f_max_N") or rec.get("f_max_n")
-    try:
-        thrust_max = float(fmax) if fmax else None
-    except ValueError:
-        thrust_max = None
     ecols = [f"u_pd{i}_n" for i in (1, 2, 3)] + [f"u_sc{i}_n" for i in (1, 2, 3)]
     exc = None
     if all(c in ctl.columns for c in ecols):
@@ -279,19 +313,17 @@ def channel_data_from_flight(flight: Flight, *, estimate: Any | None = None,
         x = ctl[["u1_n", "u2_n", "u3_n"]].to_numpy(float) \
             - ctl[ecols[:3]].to_numpy(float) - ctl[ecols[3:]].to_numpy(float)
         exc = np.nan_to_num(_zoh(tc, x, t))
-    ref = None
+    return u, thr, armed, exc
+
+
+def _references(topics: Mapping[str, pd.DataFrame], t: np.ndarray) -> np.ndarray | None:
+    """The ``/setpoint`` position references (9 columns, W) held on ``t``, or None."""
     sp = topics.get("/setpoint")
     rcols = ["x_m", "y_m", "z_m", "vx_m_s", "vy_m_s", "vz_m_s", "ax_m_s2", "ay_m_s2", "az_m_s2"]
-    if sp is not None and len(sp) > 2 and all(c in sp.columns for c in rcols):
-        sp = _clean(sp)
-        ref = np.nan_to_num(_zoh(sp.index.to_numpy(float), sp[rcols].to_numpy(float), t))
-    return ChannelData(t_s=t, rates_rad_s=rates, u_cmd=np.nan_to_num(u), thrust_cmd_n=thr,
-                       accel_B_m_s2=accel, v_W_m_s=v_W, euler_rad=euler, z_m=z,
-                       armed=armed.astype(bool), name=str(label), rate_source=rsrc,
-                       state_source=sname, thrust_max_n=thrust_max, excitation_n=exc,
-                       reference=ref,
-                       # NaN commands are zeros for the filters, but never usable samples
-                       u_known=np.isfinite(u).all(axis=1))
+    if sp is None or len(sp) <= 2 or not all(c in sp.columns for c in rcols):
+        return None
+    sp = _clean(sp)
+    return np.nan_to_num(_zoh(sp.index.to_numpy(float), sp[rcols].to_numpy(float), t))
 
 
 def channel_data_from_arrays(t_s: np.ndarray, rates_rad_s: np.ndarray, u_cmd: np.ndarray, *,
