@@ -172,8 +172,9 @@ def _fit_iv(design: AttitudeDesign) -> AttitudeFit:
     order = full.config.whiten_order
     white: dict[int, AttitudeDesign | None] = {}
     for k in design.channels:
-        fk = _fit_channel_at(full, k, *_rounded(_actuator_of(act, k)), "instrumental_variable")
-        white[k] = _whitened(full, k, fk, order) if order > 0 else None
+        # the noise model from the search's stretch (a few minutes are plenty for it)
+        a = _channel_whitener(design, k, _rounded(_actuator_of(act, k)), order)
+        white[k] = _whitened(full, k, a, order) if a is not None else None
     act, ok2, msg2 = _refine_whitened(white, act)
     fits: dict[int, AttitudeFit] = {}
     strength: dict[int, tuple[float, float]] = {}
@@ -270,10 +271,22 @@ def _ar_whitener(e: np.ndarray, slices: list[slice], order: int) -> np.ndarray |
     return np.concatenate([[1.0], -phi])
 
 
-def _whitened(design: AttitudeDesign, k: int, fit: AttitudeFit, order: int
+def _channel_whitener(design: AttitudeDesign, k: int, act: tuple[float, float], order: int
+                      ) -> np.ndarray | None:
+    """The AR(``order``) whitening filter of channel k's basic-IV residual at ``act``
+    (None: no whitening asked for, or too little data)."""
+    if order <= 0:
+        return None
+    dk = replace(design, channels=(k,))
+    th = _solve_linear(dk, *act, "ee")[k]
+    y, A = dk.system(k, *act, "ee")
+    return _ar_whitener(y - A @ th, _flight_slices(dk), order)
+
+
+def _whitened(design: AttitudeDesign, k: int, a: np.ndarray, order: int
               ) -> AttitudeDesign | None:
-    """Channel k's design with every signal passed through the whitening filter of ``fit``'s
-    residual (refined IV, module docstring), or None when the data are too short.
+    """Channel k's design with every signal passed through the whitening filter ``a`` of
+    its residual (refined IV, module docstring), or None when the data are too short.
 
     The filter ``A(q)`` is FIR and linear, so filtering the commands before the actuator
     model is filtering its output (both are linear and time-invariant); the forward-
@@ -281,13 +294,6 @@ def _whitened(design: AttitudeDesign, k: int, fit: AttitudeFit, order: int
     and the trim column becomes ``A(1)``. Rows whose ``order`` predecessors are not all used
     samples are dropped (the filter would reach outside the segments).
     """
-    tau, dl = fit.actuator_of(k)
-    y, A = design.system(k, tau, dl, "ee")
-    e = y - A @ fit.theta[k]
-    a = _ar_whitener(e, _flight_slices(design), order)
-    if a is None:
-        return None
-
     def filt(x: np.ndarray) -> np.ndarray:
         return signal.lfilter(a, [1.0], x, axis=0)
 
