@@ -47,34 +47,62 @@ def test_short_identification_flight_recovers_b(seed: int) -> None:
     assert abs(res.value("tau_m") - vehicle.motor_tau_s) < 0.003
 
 
-@pytest.mark.parametrize("seed", [0, 1, 2])
-def test_hard_world_short_identification_flight_is_unbiased_and_covered(seed: int) -> None:
-    """The hard world (gyro in the loop, coloured turbulence, rotor scatter), 55 s flights.
+HARD_SEEDS = (0, 1, 2)
 
-    Before issue 12 every b came out 10-20 % low here with intervals excluding the truth.
-    Tolerances: b_phi and b_theta within 6 % (their relative std on 55 s is 1-2 %, so this
-    is about 3 sigma) and inside the reported 3-sigma interval; b_psi (yaw: a third of the
-    excitation time, weak) either no number or inside its 3-sigma interval; the mean motor
-    lag within 15 % (the benchmark's full flights: 10 %).
-    """
-    # the draw of benchmarks/bench_sysid_accuracy.py since issue 12 (lag 20-60 ms, delay
-    # 0-20 ms)
+
+def _hard_vehicle(seed: int) -> VehicleParams:
+    """The draw of benchmarks/bench_sysid_accuracy.py since issue 12 (lag 20-60 ms, delay
+    0-20 ms)."""
     rng = np.random.default_rng(10_000 + seed)
     v = VehicleParams()
     s = rng.uniform(0.85, 1.15, 3)
-    vehicle = replace(v, ixx_kg_m2=v.ixx_kg_m2 * s[0], iyy_kg_m2=v.iyy_kg_m2 * s[1],
-                      izz_kg_m2=v.izz_kg_m2 * s[2], motor_tau_s=float(rng.uniform(0.02, 0.06)),
-                      motor_delay_s=float(rng.uniform(0.0, 0.02)))
-    sim = simulate("excitation", seed, vehicle=vehicle, duration_s=55.0, world="hard")
-    res = identify([channel_data_from_flight(sim.flight)],
-                   VehicleConstants.from_metadata(sim.flight.metadata))
-    truth = sim.truth.b_coefficients()
-    for name in ("b_phi", "b_theta", "b_psi"):
+    return replace(v, ixx_kg_m2=v.ixx_kg_m2 * s[0], iyy_kg_m2=v.iyy_kg_m2 * s[1],
+                   izz_kg_m2=v.izz_kg_m2 * s[2], motor_tau_s=float(rng.uniform(0.02, 0.06)),
+                   motor_delay_s=float(rng.uniform(0.0, 0.02)))
+
+
+@pytest.fixture(scope="module")
+def hard_runs() -> dict[int, tuple[object, object]]:
+    """Three 55 s hard-world identification flights (gyro in the loop, coloured turbulence,
+    rotor scatter), identified from the log alone: {seed: (result, truth vehicle)}."""
+    out = {}
+    for seed in HARD_SEEDS:
+        sim = simulate("excitation", seed, vehicle=_hard_vehicle(seed), duration_s=55.0,
+                       world="hard")
+        out[seed] = (identify([channel_data_from_flight(sim.flight)],
+                              VehicleConstants.from_metadata(sim.flight.metadata)), sim.truth)
+    return out
+
+
+@pytest.mark.parametrize("seed", HARD_SEEDS)
+def test_hard_world_short_identification_flight_is_unbiased_and_covered(hard_runs, seed: int
+                                                                        ) -> None:
+    """Before issue 12 every b came out 10-20 % low here with intervals excluding the truth.
+
+    Tolerances (55 s, a 20 s multisine): relative std of b_phi, b_theta 1.2-1.7 %, b_psi
+    2.5-3 % (the 1 % model-error floor included), so b_phi, b_theta within 4 % and b_psi
+    within 7 % (about 2.5 sigma; measured over seeds 0-7: at most 2.8 % and 3.2 %) and each
+    inside its 3-sigma interval; the rotors' mean lag within 10 % and the delay within 5 ms
+    (the issue's bar for full identification flights; measured on seeds 0-7: 5 % and 0.5 ms).
+    """
+    res, truth = hard_runs[seed]
+    b = truth.b_coefficients()
+    for name, bar in (("b_phi", 0.04), ("b_theta", 0.04), ("b_psi", 0.07)):
         p = res.parameters[name]
-        if name == "b_psi" and p.value is None:
-            continue
         assert p.value is not None and p.std is not None, name
-        if name != "b_psi":
-            assert abs(p.value / truth[name] - 1) < 0.06, (name, p.value, truth[name])
-        assert abs(p.value - truth[name]) < 3 * p.std, (name, p.value, p.std, truth[name])
-    assert abs(res.value("tau_m") / sim.truth.motor_tau_mean_s - 1) < 0.15
+        assert abs(p.value / b[name] - 1) < bar, (name, p.value, b[name])
+        assert abs(p.value - b[name]) < 3 * p.std, (name, p.value, p.std, b[name])
+    assert abs(res.value("tau_m") / truth.motor_tau_mean_s - 1) < 0.10
+    assert abs(res.value("delay") - truth.motor_delay_s) < 0.005
+
+
+def test_hard_world_two_sigma_intervals_cover_the_truth(hard_runs) -> None:
+    """Coverage over the nine b's of the three flights: at least 8 inside 2 sigma (at the
+    nominal 95 % the chance of 7 or fewer is 7 %; the benchmark's 50 full flights: 97-100 %)."""
+    inside = 0
+    for res, truth in hard_runs.values():
+        b = truth.b_coefficients()
+        for name in ("b_phi", "b_theta", "b_psi"):
+            p = res.parameters[name]
+            inside += abs(p.value - b[name]) < 2 * p.std
+    assert inside >= 8, inside
