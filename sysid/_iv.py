@@ -200,7 +200,7 @@ def _actuator_of(act: dict[int, tuple[float, float]], k: int) -> tuple[float, fl
     """Channel k's (tau_m, delay): its own, or (yaw) the mean of roll's and pitch's."""
     if k in act:
         return act[k]
-    ks = [m for m in (0, 1) if m in act] or list(act)
+    ks: list[int] = [m for m in (0, 1) if m in act] or list(act)
     return (float(np.mean([act[m][0] for m in ks])), float(np.mean([act[m][1] for m in ks])))
 
 
@@ -235,7 +235,7 @@ def _refine_whitened(white: dict[int, AttitudeDesign | None],
             return out, False, f"joint (tau_m, delay) refinement failed: {exc}"
         out[0], out[1] = (float(res.x[0]), float(res.x[2])), (float(res.x[1]), float(res.x[2]))
         return out, bool(res.status > 0), ""
-    ok, msgs = True, []
+    ok, msgs = True, list[str]()
     for k, w in thin.items():
         if k in act:
             best = _refine_actuator(w, *act[k])
