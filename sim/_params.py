@@ -189,12 +189,16 @@ class VehicleParams:
         """
         b = self.b_coefficients()
         d = np.linalg.solve(self.inertia_kg_m2, self.disturbance_torque_hover_n_m_B())
+        strength = float(np.mean(self.rotor_thrust_scale))
         vals = {
             "b_phi": (b["b_phi"], "rad/s^2/N"), "b_theta": (b["b_theta"], "rad/s^2/N"),
             "b_psi": (b["b_psi"], "rad/s^2/N"), "a_phi1": (b["a_phi1"], "rad/s^2/(N m)"),
             "a_theta1": (b["a_theta1"], "rad/s^2/(N m)"), "a_psi1": (b["a_psi1"], "rad/s^2/(N m)"),
             "tau_m": (self.motor_tau_mean_s, "s"), "delay": (self.motor_delay_s, "s"),
-            "mass_eff": (self.mass_kg, "kg"), "thrust_to_mass": (1.0 / self.mass_kg, "1/kg"),
+            # the rotors' mean strength scales the thrust the commands give (hard world's
+            # scatter; 1 for identical rotors): what the height channel identifies
+            "mass_eff": (self.mass_kg / strength, "kg"),
+            "thrust_to_mass": (strength / self.mass_kg, "1/kg"),
             "d_phi": (float(d[0]), "rad/s^2"), "d_theta": (float(d[1]), "rad/s^2"),
             "d_psi": (float(d[2]), "rad/s^2"),
             "drag_x_n_s_m": (self.drag_xy_n_s_m, "N s/m"),

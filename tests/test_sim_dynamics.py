@@ -216,3 +216,14 @@ def test_hard_world_plant_rotor_scatter_and_torque_agree_with_numpy_reference() 
         V, rotor_thrust_scale=(1.0, 1.04, 1.0, 1.0)).b_coefficients()
     assert b1["b_phi"] / b0["b_phi"] == pytest.approx(1.02, rel=2e-3)   # the arm offset: 1e-3
     assert b1["b_theta"] == pytest.approx(b0["b_theta"], rel=1e-12)
+
+
+def test_thrust_to_mass_truth_carries_the_rotors_mean_strength() -> None:
+    """With rotor thrust scatter (hard world) the commands give mean(scale) times the thrust,
+    so the identifiable thrust-to-mass is mean(scale) / m (the hard samples' height fit is
+    within 0.1 % of it, 11-21 sigma off plain 1 / m); identical rotors: exactly 1 / m."""
+    v = VehicleParams()
+    assert v.identifiable()["thrust_to_mass"]["value"] == 1.0 / v.mass_kg
+    s = dataclasses.replace(v, rotor_thrust_scale=(1.02, 1.0, 0.98, 1.04))
+    assert abs(s.identifiable()["thrust_to_mass"]["value"] * s.mass_kg - 1.01) < 1e-12
+    assert abs(s.identifiable()["mass_eff"]["value"] * 1.01 - s.mass_kg) < 1e-12
