@@ -169,10 +169,6 @@ KNOWN_LONG = {
     ("flightlog/_jsonfast.py", "_template"),
     ("flightlog/_jsonfast.py", "decode_fixed_layout"),
     ("flightlog/_mcap_write.py", "write_mcap"),
-    ("sim/_closed_loop.py", "run_closed_loop"),
-    ("sysid/_attitude.py", "_fit"),
-    ("sysid/_data.py", "channel_data_from_flight"),
-    ("sysid/_identify.py", "_identify"),
 }
 
 
