@@ -11,7 +11,7 @@ Inputs
     :class:`ReportInputs`, :class:`EkfView`, :class:`SensorConsistency`, :class:`LogInfo`
 
 Sections (modules ``sec_*``): the paper's claims, the flight, data quality, the EKF,
-identification, replay. Plots: :mod:`report.plots` (matplotlib's object API, inline SVG);
+identification, replay. Plots: :mod:`report.plots` (SVG written directly, inline);
 HTML: :mod:`report.html` (inline CSS, no script, nothing fetched).
 """
 
