@@ -1,7 +1,7 @@
 """Cold start: the first ``taqs report`` of the bundled sample in a fresh venv, then the second.
 
 For the code under test (this checkout's tracked files, as they are on disk) and for a baseline
-git ref (``--base``, default ``main``) measured in the same run, the benchmark copies the tree to
+git ref (``--base=REF``, default ``main``) measured in the same run, the benchmark copies the tree to
 a temporary folder, creates a fresh venv there, installs it **non-editable** with ``pip install
 .`` (the dependencies come from pip's cache; the install is not timed), and runs ``taqs report
 data/samples/hover_robust.mcap --summary ...`` twice with ``NUMBA_CACHE_DIR`` unset, so numba
@@ -13,7 +13,7 @@ agree where both have them.
 
 Target (issue 15): cold first report at most 15 s.
 
-``--base REF``: the baseline (``--base none``: only the code under test). ``--keep DIR``: build
+``--base=REF``: the baseline (``--base=none``: only the code under test). ``--keep=DIR``: build
 the venvs in DIR and keep them (a second benchmark can reuse them).
 """
 

@@ -182,6 +182,114 @@ def sweep_dead_work_dirs() -> list[Path]:
     return removed
 
 
+@dataclass
+class _Run:
+    """What the stages of one log left: per-stage records, the errors and the warnings."""
+
+    records: list[dict[str, Any]] = field(default_factory=list)
+    error: dict[str, Any] | None = None  # the failure that ended the pipeline
+    stage_errors: list[dict[str, Any]] = field(default_factory=list)
+    warnings: list[str] = field(default_factory=list)
+
+
+def _timeout_record(stage: str, seconds: float | None) -> dict[str, Any]:
+    return {"stage": stage, "exit_code": 1, "kind": "Timeout",
+            "message": f"timed out in stage {stage} after {seconds:g} s (the batch's per-log "
+                       "time limit)"}
+
+
+def _run_stage(stage: Stage, ctx: StageContext, run: _Run, timeout_s: float | None) -> bool:
+    """Run one stage, recording its outcome in ``run``; False when the pipeline must stop."""
+    t = time.perf_counter()
+    try:
+        if not stage.applies(ctx):
+            run.records.append({"name": stage.name, "status": "skipped", "seconds": 0.0})
+            return True
+        stage.run(ctx)
+        missing = [o for o in stage.outputs if not ctx.output(o).is_file()]
+        if missing:
+            raise RuntimeError(f"stage {stage.name} did not write {', '.join(missing)}")
+    except LogTimeout:
+        run.error = _timeout_record(stage.name, timeout_s)
+        run.stage_errors.append(run.error)
+        run.records.append({"name": stage.name, "status": "failed",
+                            "seconds": time.perf_counter() - t})
+        return False
+    except Exception as exc:  # noqa: BLE001 - a failure is data, not a crash
+        rec = error_record(stage.name, exc)
+        run.stage_errors.append(rec)
+        ctx.errors[stage.name] = rec["message"]
+        ctx.timings_s[stage.name] = time.perf_counter() - t
+        with open(ctx.work_dir / "traceback.txt", "a", encoding="utf-8") as fh:
+            fh.write(f"--- stage {stage.name}\n")
+            fh.write("".join(traceback.format_exception(exc)))
+        run.records.append({"name": stage.name, "status": "failed",
+                            "seconds": time.perf_counter() - t})
+        if stage.required:
+            run.error = rec
+            return False
+        return True
+    ctx.timings_s[stage.name] = time.perf_counter() - t
+    run.records.append({"name": stage.name, "status": "ok", "seconds": ctx.timings_s[stage.name]})
+    return True
+
+
+def _run_stages(task: LogTask, ctx: StageContext) -> _Run:
+    """Every stage of ``task`` in order under the per-log time limit, warnings collected."""
+    run = _Run()
+    timeout_s = task.settings.timeout_s
+    try:
+        with warnings.catch_warnings(record=True) as wlist, _time_limit(timeout_s):
+            warnings.simplefilter("always")
+            for stage in task.stages:
+                if not _run_stage(stage, ctx, run, timeout_s):
+                    break
+            for w in wlist:
+                first = (str(w.message).splitlines() or [""])[0]
+                text = f"{w.category.__name__}: {first}"
+                if text not in run.warnings and len(run.warnings) < _MAX_WARNINGS:
+                    run.warnings.append(text)
+    except LogTimeout:  # the limit struck between two stages
+        if run.error is None:
+            run.error = {"stage": "pipeline", "exit_code": 1, "kind": "Timeout",
+                         "message": f"timed out after {timeout_s:g} s"}
+            run.stage_errors.append(run.error)
+    return run
+
+
+def _manifest(task: LogTask, ctx: StageContext, run: _Run, files: dict[str, bytes],
+              started: datetime, elapsed_s: float) -> dict[str, Any]:
+    """The log's ``result.json``: identity, settings, status, stage records, numbers."""
+    log_path = Path(task.log_path)
+    row = {k: _jsonable(v) for k, v in ctx.row.items()}
+    finish_identity(row, log_path)
+    error, stage_errors = run.error, run.stage_errors
+    return {
+        "schema": MANIFEST_SCHEMA,
+        "log": {"path": str(log_path), "name": log_path.name, "format": task.log_format,
+                "sha256": task.sha256, "size_bytes": task.size_bytes},
+        "settings_sha256": task.settings_sha256,
+        "settings": task.settings.per_log(),
+        "toolkit_version": __version__,
+        "pipeline_version": PIPELINE_VERSION,
+        "status": "failed" if error else ("partial" if stage_errors else "ok"),
+        "error": error or (stage_errors[0] if stage_errors else None),
+        "stage_errors": stage_errors,
+        "stages": run.records,
+        "elapsed_s": elapsed_s,
+        "started_utc": started.isoformat(timespec="seconds"),
+        "worker": f"{platform.node()}:{os.getpid()}",
+        "row": row,
+        "parameters": {k: {"value": float(p.value), "std": float(p.std), "unit": p.unit}
+                       for k, p in ctx.parameters.items()},
+        "checks": [{"name": c.name, "measured": float(c.measured), "bound": float(c.bound),
+                    "unit": c.unit, "passed": bool(c.passed), "claim": c.claim}
+                   for c in ctx.checks],
+        "warnings": run.warnings,
+        "files": sorted(files),
+    }
+
+
 def process_log(task: LogTask) -> LogOutcome:
     """Run every stage of ``task`` on its log; never raises for a log's own failure.
 
@@ -195,96 +303,14 @@ def process_log(task: LogTask) -> LogOutcome:
     """
     started = datetime.now(tz=UTC)
     t_start = time.perf_counter()
-    log_path = Path(task.log_path)
     sweep_dead_work_dirs()  # left by a batch that was killed (SIGKILL cannot clean up)
     work = Path(tempfile.mkdtemp(prefix=f"taqs-fleet-{os.getpid()}-"))
-    ctx = StageContext(log_path=log_path, log_format=task.log_format, work_dir=work,
+    ctx = StageContext(log_path=Path(task.log_path), log_format=task.log_format, work_dir=work,
                        settings=task.settings, log_sha256=task.sha256)
-    records: list[dict[str, Any]] = []
-    error: dict[str, Any] | None = None
-    stage_errors: list[dict[str, Any]] = []
-    caught: list[str] = []
     try:
-        try:
-            with warnings.catch_warnings(record=True) as wlist, \
-                    _time_limit(task.settings.timeout_s):
-                warnings.simplefilter("always")
-                for stage in task.stages:
-                    t = time.perf_counter()
-                    try:
-                        if not stage.applies(ctx):
-                            records.append({"name": stage.name, "status": "skipped",
-                                            "seconds": 0.0})
-                            continue
-                        stage.run(ctx)
-                        missing = [o for o in stage.outputs if not ctx.output(o).is_file()]
-                        if missing:
-                            raise RuntimeError(f"stage {stage.name} did not write "
-                                               f"{', '.join(missing)}")
-                    except LogTimeout:
-                        error = {"stage": stage.name, "exit_code": 1, "kind": "Timeout",
-                                 "message": f"timed out in stage {stage.name} after "
-                                            f"{task.settings.timeout_s:g} s (the batch's per-log "
-                                            "time limit)"}
-                        stage_errors.append(error)
-                        records.append({"name": stage.name, "status": "failed",
-                                        "seconds": time.perf_counter() - t})
-                        break
-                    except Exception as exc:  # noqa: BLE001 - a failure is data, not a crash
-                        rec = error_record(stage.name, exc)
-                        stage_errors.append(rec)
-                        ctx.errors[stage.name] = rec["message"]
-                        ctx.timings_s[stage.name] = time.perf_counter() - t
-                        with open(work / "traceback.txt", "a", encoding="utf-8") as fh:
-                            fh.write(f"--- stage {stage.name}\n")
-                            fh.write("".join(traceback.format_exception(exc)))
-                        records.append({"name": stage.name, "status": "failed",
-                                        "seconds": time.perf_counter() - t})
-                        if stage.required:
-                            error = rec
-                            break
-                        continue
-                    ctx.timings_s[stage.name] = time.perf_counter() - t
-                    records.append({"name": stage.name, "status": "ok",
-                                    "seconds": ctx.timings_s[stage.name]})
-                for w in wlist:
-                    first = (str(w.message).splitlines() or [""])[0]
-                    text = f"{w.category.__name__}: {first}"
-                    if text not in caught and len(caught) < _MAX_WARNINGS:
-                        caught.append(text)
-        except LogTimeout:  # the limit struck between two stages
-            if error is None:
-                error = {"stage": "pipeline", "exit_code": 1, "kind": "Timeout",
-                         "message": f"timed out after {task.settings.timeout_s:g} s"}
-                stage_errors.append(error)
+        run = _run_stages(task, ctx)
         files = {p.name: p.read_bytes() for p in sorted(work.iterdir()) if p.is_file()}
     finally:
         shutil.rmtree(work, ignore_errors=True)
-
-    row = {k: _jsonable(v) for k, v in ctx.row.items()}
-    finish_identity(row, log_path)
-    manifest: dict[str, Any] = {
-        "schema": MANIFEST_SCHEMA,
-        "log": {"path": str(log_path), "name": log_path.name, "format": task.log_format,
-                "sha256": task.sha256, "size_bytes": task.size_bytes},
-        "settings_sha256": task.settings_sha256,
-        "settings": task.settings.per_log(),
-        "toolkit_version": __version__,
-        "pipeline_version": PIPELINE_VERSION,
-        "status": "failed" if error else ("partial" if stage_errors else "ok"),
-        "error": error or (stage_errors[0] if stage_errors else None),
-        "stage_errors": stage_errors,
-        "stages": records,
-        "elapsed_s": time.perf_counter() - t_start,
-        "started_utc": started.isoformat(timespec="seconds"),
-        "worker": f"{platform.node()}:{os.getpid()}",
-        "row": row,
-        "parameters": {k: {"value": float(p.value), "std": float(p.std), "unit": p.unit}
-                       for k, p in ctx.parameters.items()},
-        "checks": [{"name": c.name, "measured": float(c.measured), "bound": float(c.bound),
-                    "unit": c.unit, "passed": bool(c.passed), "claim": c.claim}
-                   for c in ctx.checks],
-        "warnings": caught,
-        "files": sorted(files),
-    }
+    manifest = _manifest(task, ctx, run, files, started, time.perf_counter() - t_start)
     return LogOutcome(name=task.name, manifest=manifest, files=files)
