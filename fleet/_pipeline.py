@@ -310,12 +310,12 @@ def stage_report(ctx: StageContext) -> None:
 
 
 def warm_up() -> None:
-    """Import the stages' libraries (and matplotlib's Agg backend) once, before workers fork."""
+    """Import the stages' libraries once, before workers fork (the per-log report draws its
+    own SVG: matplotlib is only the fleet page's, in the batch client)."""
     import importlib
 
-    for name in ("taqs.flightlog", "taqs.flightlog._ulog", "taqs.estimation._api", "taqs.sysid", "taqs.replay",
-                 "pipeline", "taqs.report._build", "taqs.report._pipeline", "matplotlib.figure",
-                 "matplotlib.backends.backend_agg"):
+    for name in ("taqs.flightlog", "taqs.flightlog._ulog", "taqs.estimation._api", "taqs.sysid",
+                 "taqs.replay", "taqs.pipeline", "taqs.report._build", "taqs.report._pipeline"):
         importlib.import_module(name)
 
 

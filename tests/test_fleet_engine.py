@@ -389,3 +389,17 @@ def test_a_log_over_the_time_limit_fails_alone(fleet_dir: Path, tmp_path: Path, 
     assert by_log["hang.mcap"].status == "failed"
     assert "after 1 s" in err["message"]
     assert all(by_log[f"a{i}.mcap"].error is None for i in range(4))
+
+
+def test_warm_up_imports_only_installed_modules(tmp_path: Path) -> None:
+    """The pre-fork warm-up works outside a checkout (it imported a top-level ``pipeline``
+    that only the source tree provides: ``taqs batch --jobs 2`` failed in a plain install)."""
+    import subprocess
+    import sys
+
+    env = {k: v for k, v in os.environ.items() if k != "PYTHONPATH"}
+    r = subprocess.run([sys.executable, "-c", "from taqs.fleet._pipeline import warm_up; "
+                        "warm_up(); import sys; print('matplotlib' in sys.modules)"],
+                       cwd=tmp_path, env=env, capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr
+    assert r.stdout.strip() == "False"   # the per-log stages draw no matplotlib figure

@@ -1,0 +1,156 @@
+"""Fleet with per-log reports: this checkout against a baseline git ref, in the same run.
+
+Both versions are installed non-editable into fresh venvs (``bench_cold``'s helpers; reused from
+``--keep=DIR`` when a previous ``bench_cold --keep=DIR`` built them) and run ``taqs batch`` with
+the per-log HTML reports (the default) on the same demo fleet (``fleet._demo.make_demo_fleet``,
+the configuration of ``bench_fleet``: 8 logs of 20 s, ``--quick`` 4 of 10 s), first once to fill
+each venv's numba cache, then measured with ``--jobs 1`` and ``--jobs N`` (all cores). Measured:
+logs per minute (wall) and CPU seconds per log (the batch and its worker processes; on a shared
+machine the CPU time is the measure). Every per-log ``summary.json`` and ``result.json`` number of
+the two versions is compared (times, dates and paths excluded).
+
+Target (issue 15): at least 2.5x the baseline's logs per minute with reports, numbers unchanged.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import resource
+import shutil
+import subprocess
+import tempfile
+import time
+from pathlib import Path
+from typing import Any
+
+from benchmarks.bench_cold import _export, _install
+from benchmarks.table import Row, print_table
+
+_ROOT = Path(__file__).resolve().parent.parent
+_SOURCES = [_ROOT / "data" / "peer" / "hover_robust_ros2.mcap",
+            _ROOT / "data" / "peer" / "takeoff_landing_json.mcap"]
+#: keys whose values are run-dependent (times, dates, paths, hosts), not results
+_VOLATILE = ("elapsed", "seconds", "timings", "started", "worker", "path", "generated",
+             "wall", "_s_wall", "created", "version", "sha256", "files")
+
+
+def _cpu_children() -> float:
+    u = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return u.ru_utime + u.ru_stime
+
+
+def _venv(label: str, ref: str | None, root: Path) -> Path:
+    venv, src = root / f"venv-{label}", root / f"src-{label}"
+    if ref is None:  # the code under test: always as it is now
+        shutil.rmtree(src, ignore_errors=True)
+    if not src.exists():
+        _export(ref, src)
+    if not (venv / "bin" / "taqs").exists():
+        return _install(src, venv)
+    if ref is None:  # the venv's dependencies reused, the toolkit reinstalled
+        subprocess.run([str(venv / "bin" / "python"), "-m", "pip", "install", "-q", "--no-deps",
+                        "--force-reinstall", str(src)], check=True, stdout=subprocess.DEVNULL)
+        shutil.rmtree(src / "build", ignore_errors=True)
+    return venv / "bin" / "taqs"
+
+
+def _batch(taqs: Path, flights: Path, out: Path, jobs: int, cwd: Path
+           ) -> tuple[float, float, int]:
+    # run from the version's source folder: main's warm-up before forking imports a top-level
+    # ``pipeline`` that only a checkout provides (fixed on this branch)
+    env = {k: v for k, v in os.environ.items() if not k.startswith("NUMBA_")}
+    c0, t0 = _cpu_children(), time.perf_counter()
+    subprocess.run(["nice", "-n", "10", str(taqs), "batch", str(flights), "--out", str(out),
+                    "--jobs", str(jobs), "--force"],
+                   check=True, env=env, cwd=cwd, stdout=subprocess.DEVNULL,
+                   stderr=subprocess.DEVNULL)
+    wall, cpu = time.perf_counter() - t0, _cpu_children() - c0
+    n = len(list(out.rglob("summary.json")))
+    return wall, cpu, n
+
+
+def _numbers(doc: Any, prefix: str = "") -> dict[str, Any]:
+    """Every leaf of a JSON document by its path, run-dependent keys left out."""
+    out: dict[str, Any] = {}
+    if isinstance(doc, dict):
+        for k, v in doc.items():
+            if any(s in str(k).lower() for s in _VOLATILE):
+                continue
+            out.update(_numbers(v, f"{prefix}/{k}"))
+    elif isinstance(doc, list):
+        for i, v in enumerate(doc):
+            out.update(_numbers(v, f"{prefix}[{i}]"))
+    else:
+        out[prefix] = doc
+    return out
+
+
+def _same(a: Any, b: Any) -> bool:
+    if isinstance(a, float) and isinstance(b, float):
+        return (math.isnan(a) and math.isnan(b)) or a == b
+    return bool(a == b)
+
+
+def compare(head: Path, base: Path) -> tuple[int, list[str]]:
+    """(numbers compared, paths that differ) over every summary.json and result.json."""
+    n, diff = 0, []
+    for f in sorted(base.rglob("*.json")):
+        rel = f.relative_to(base)
+        if f.name not in ("summary.json", "result.json"):
+            continue
+        g = head / rel
+        if not g.is_file():
+            diff.append(f"{rel}: missing")
+            continue
+        a, b = _numbers(json.loads(g.read_text())), _numbers(json.loads(f.read_text()))
+        for k in sorted(set(a) | set(b)):
+            n += 1
+            if not _same(a.get(k), b.get(k)):
+                diff.append(f"{rel}{k}: {a.get(k)!r} vs {b.get(k)!r}")
+    return n, diff
+
+
+def main(argv: list[str]) -> None:
+    ap = argparse.ArgumentParser(prog="bench_fleet_reports")
+    ap.add_argument("--quick", action="store_true")
+    ap.add_argument("--base", default="main")
+    ap.add_argument("--keep", type=Path, default=None)
+    args, _ = ap.parse_known_args(argv)
+    n_logs, duration = (4, 10.0) if args.quick else (8, 20.0)
+    cores = max(1, len(os.sched_getaffinity(0)))
+    root = args.keep or Path(tempfile.mkdtemp(prefix="bench-fleet-reports-"))
+    root.mkdir(parents=True, exist_ok=True)
+    from taqs.fleet._demo import make_demo_fleet
+
+    try:
+        flights = root / "flights"
+        shutil.rmtree(flights, ignore_errors=True)
+        make_demo_fleet(_SOURCES, flights, vehicles=2, flights_per_vehicle=(n_logs + 1) // 2,
+                        duration_s=duration)
+        res: dict[tuple[str, int], tuple[float, float, int]] = {}
+        for label, ref in (("head", None), ("base", args.base)):
+            taqs = _venv(label, ref, root)
+            src = root / f"src-{label}"
+            _batch(taqs, flights, root / f"out-{label}-warm", 1, src)   # numba cache filled
+            for jobs in (1, cores):
+                res[label, jobs] = _batch(taqs, flights, root / f"out-{label}-{jobs}", jobs,
+                                          src)
+        n_cmp, diff = compare(root / f"out-head-{cores}", root / f"out-base-{cores}")
+    finally:
+        if args.keep is None:
+            shutil.rmtree(root, ignore_errors=True)
+    rows = []
+    for jobs in sorted({1, cores}):
+        (hw, hc, hn), (bw, bc, bn) = res["head", jobs], res["base", jobs]
+        rows.append(Row(f"throughput with per-log reports, --jobs {jobs}", 60 * hn / hw,
+                        "logs/min", f"base {args.base}", 60 * bn / bw, True,
+                        ">= 2.5x" if jobs == cores else ""))
+        rows.append(Row(f"  CPU per log, --jobs {jobs}", hc / hn, "s", f"base {args.base}",
+                        bc / bn, False))
+    print_table(f"Fleet batch with per-log reports: {res['head', 1][2]} logs of {duration:g} s, "
+                f"{cores} cores (taqs batch, nice 10)", rows)
+    print(f"\nsummary.json/result.json leaves compared: {n_cmp}; differing: {len(diff)}"
+          + "".join(f"\n  {d}" for d in diff[:10]))
