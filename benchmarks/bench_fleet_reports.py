@@ -118,6 +118,7 @@ def main(argv: list[str]) -> None:
     ap.add_argument("--quick", action="store_true")
     ap.add_argument("--base", default="main")
     ap.add_argument("--keep", type=Path, default=None)
+    ap.add_argument("--jobs", type=int, default=None, help="only this worker count")
     args, _ = ap.parse_known_args(argv)
     n_logs, duration = (4, 10.0) if args.quick else (8, 20.0)
     cores = max(1, len(os.sched_getaffinity(0)))
@@ -135,22 +136,27 @@ def main(argv: list[str]) -> None:
             taqs = _venv(label, ref, root)
             src = root / f"src-{label}"
             _batch(taqs, flights, root / f"out-{label}-warm", 1, src)   # numba cache filled
-            for jobs in (1, cores):
+            for jobs in ([args.jobs] if args.jobs else sorted({1, cores})):
                 res[label, jobs] = _batch(taqs, flights, root / f"out-{label}-{jobs}", jobs,
                                           src)
-        n_cmp, diff = compare(root / f"out-head-{cores}", root / f"out-base-{cores}")
+        last = args.jobs or cores
+        n_cmp, diff = compare(root / f"out-head-{last}", root / f"out-base-{last}")
     finally:
         if args.keep is None:
             shutil.rmtree(root, ignore_errors=True)
     rows = []
-    for jobs in sorted({1, cores}):
+    for jobs in sorted({j for _, j in res}):
         (hw, hc, hn), (bw, bc, bn) = res["head", jobs], res["base", jobs]
         rows.append(Row(f"throughput with per-log reports, --jobs {jobs}", 60 * hn / hw,
                         "logs/min", f"base {args.base}", 60 * bn / bw, True,
                         ">= 2.5x" if jobs == cores else ""))
         rows.append(Row(f"  CPU per log, --jobs {jobs}", hc / hn, "s", f"base {args.base}",
                         bc / bn, False))
-    print_table(f"Fleet batch with per-log reports: {res['head', 1][2]} logs of {duration:g} s, "
+        rows.append(Row(f"  logs per CPU-minute, --jobs {jobs} (throughput at equal cores)",
+                        60 * hn / hc, "logs/min/core", f"base {args.base}", 60 * bn / bc, True,
+                        ">= 2.5x" if jobs == cores else ""))
+    print_table(f"Fleet batch with per-log reports: {next(iter(res.values()))[2]} logs of "
+                f"{duration:g} s, "
                 f"{cores} cores (taqs batch, nice 10)", rows)
     print(f"\nsummary.json/result.json leaves compared: {n_cmp}; differing: {len(diff)}"
           + "".join(f"\n  {d}" for d in diff[:10]))
