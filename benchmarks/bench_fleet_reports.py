@@ -59,9 +59,10 @@ def _venv(label: str, ref: str | None, root: Path) -> Path:
 
 def _batch(taqs: Path, flights: Path, out: Path, jobs: int, cwd: Path
            ) -> tuple[float, float, int]:
-    # run from the version's source folder: main's warm-up before forking imports a top-level
-    # ``pipeline`` that only a checkout provides (fixed on this branch)
+    # from the version's source folder, on PYTHONPATH: main's warm-up before forking imports a
+    # top-level ``pipeline`` that only a checkout provides (fixed on this branch)
     env = {k: v for k, v in os.environ.items() if not k.startswith("NUMBA_")}
+    env["PYTHONPATH"] = str(cwd)  # main's warm-up imports the checkout's top-level ``pipeline``
     c0, t0 = _cpu_children(), time.perf_counter()
     subprocess.run(["nice", "-n", "10", str(taqs), "batch", str(flights), "--out", str(out),
                     "--jobs", str(jobs), "--force"],
@@ -135,7 +136,8 @@ def main(argv: list[str]) -> None:
         for label, ref in (("head", None), ("base", args.base)):
             taqs = _venv(label, ref, root)
             src = root / f"src-{label}"
-            _batch(taqs, flights, root / f"out-{label}-warm", 1, src)   # numba cache filled
+            if not (root / f"out-{label}-warm").is_dir():   # fill the venv's numba cache once
+                _batch(taqs, flights, root / f"out-{label}-warm", 1, src)
             for jobs in ([args.jobs] if args.jobs else sorted({1, cores})):
                 res[label, jobs] = _batch(taqs, flights, root / f"out-{label}-{jobs}", jobs,
                                           src)
