@@ -42,8 +42,10 @@ def _cpu_children() -> float:
     return u.ru_utime + u.ru_stime
 
 
-def _venv(label: str, ref: str | None, root: Path) -> Path:
+def _venv(label: str, ref: str | None, root: Path, reuse: bool = False) -> Path:
     venv, src = root / f"venv-{label}", root / f"src-{label}"
+    if reuse and (venv / "bin" / "taqs").exists():
+        return venv / "bin" / "taqs"   # as installed (and its numba cache as filled)
     if ref is None:  # the code under test: always as it is now
         shutil.rmtree(src, ignore_errors=True)
     if not src.exists():
@@ -120,6 +122,9 @@ def main(argv: list[str]) -> None:
     ap.add_argument("--base", default="main")
     ap.add_argument("--keep", type=Path, default=None)
     ap.add_argument("--jobs", type=int, default=None, help="only this worker count")
+    ap.add_argument("--reuse", action="store_true",
+                    help="use the venvs in --keep as they are (a reinstall changes the sources' "
+                         "mtimes, which invalidates numba's cache: the batch would compile)")
     args, _ = ap.parse_known_args(argv)
     n_logs, duration = (4, 10.0) if args.quick else (8, 20.0)
     cores = max(1, len(os.sched_getaffinity(0)))
@@ -134,7 +139,7 @@ def main(argv: list[str]) -> None:
                         duration_s=duration)
         res: dict[tuple[str, int], tuple[float, float, int]] = {}
         for label, ref in (("head", None), ("base", args.base)):
-            taqs = _venv(label, ref, root)
+            taqs = _venv(label, ref, root, args.reuse)
             src = root / f"src-{label}"
             if not (root / f"out-{label}-warm").is_dir():   # fill the venv's numba cache once
                 _batch(taqs, flights, root / f"out-{label}-warm", 1, src)
