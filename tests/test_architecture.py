@@ -165,7 +165,6 @@ MAX_KERNEL_LOGIC_LINES = 160
 #: This list may only shrink: a new long function fails the test, and so does an entry that is
 #: no longer long (delete it), so the list cannot go stale. The lead empties it after merging.
 KNOWN_LONG = {
-    ("fleet/_runner.py", "process_log"),
     ("flightlog/_jsonfast.py", "_template"),
     ("flightlog/_jsonfast.py", "decode_fixed_layout"),
     ("flightlog/_mcap_write.py", "write_mcap"),
