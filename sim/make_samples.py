@@ -9,7 +9,7 @@ Options: ``--out DIR`` (default ``data/samples`` of the repository), ``--only NA
 samples are still the kind world's: regenerating them with ``--world hard``, as issue 12 asks,
 changes every figure the report, replay and fleet tests check against them),
 ``--check`` (write nothing; exit 1 if a committed sample decodes to another flight than the
-code makes now, e.g. after a change of the controller; the truth files byte for byte).
+code makes now (values beyond ``SAME_FLIGHT_RTOL`` of each column's scale), e.g. after a change of the controller; the truth files byte for byte).
 """
 
 from __future__ import annotations
@@ -45,16 +45,50 @@ SAMPLES: tuple[Sample, ...] = (
 _DEFAULT_OUT = Path(__file__).resolve().parent.parent / "data" / "samples"
 
 
-def _same_flight(a: Path, b: Path) -> bool:
-    """True when the two logs decode to the same flight (topics, stamps, values, metadata).
+#: the largest difference (relative to each column's scale) still counted as the same flight:
+#: the simulation is deterministic, but refactors and other numba/LLVM builds reorder floating
+#: point sums (the committed samples differ from a regeneration by up to 9e-13 relative after the
+#: rotation helpers were unified); a change of the model or the controller moves values by 1e-6
+#: and far more
+SAME_FLIGHT_RTOL = 1e-9
+
+
+def _flight_difference(a: Path, b: Path) -> float | None:
+    """The largest difference between two logs' decoded values, relative to each column's scale
+    (max |value|, at least 1e-300), or None when they differ in topics, columns, stamps or
+    metadata (then they are different flights at any tolerance).
 
     Decoded, not byte for byte: the writer may change its chunking without changing the data.
     """
+    import numpy as np
+
     from taqs.flightlog import read_flight
 
     if not a.exists():
-        return False
-    return read_flight(a).equals(read_flight(b))
+        return None
+    fa, fb = read_flight(a), read_flight(b)
+    if set(fa.topics) != set(fb.topics) or fa.metadata != fb.metadata:
+        return None
+    worst = 0.0
+    for topic, x in fa.topics.items():
+        y = fb.topics[topic]
+        if list(x.columns) != list(y.columns) or not np.array_equal(x.index.to_numpy(),
+                                                                    y.index.to_numpy()):
+            return None
+        for col in x.columns:
+            u, v = x[col].to_numpy(), y[col].to_numpy()
+            if u.dtype.kind not in "fiu" or v.dtype.kind not in "fiu":
+                if not np.array_equal(u, v):
+                    return None
+                continue
+            u, v = u.astype(float), v.astype(float)
+            if not np.array_equal(np.isnan(u), np.isnan(v)):
+                return None
+            ok = ~np.isnan(u)
+            if ok.any():
+                scale = max(float(np.max(np.abs(u[ok]))), 1e-300)
+                worst = max(worst, float(np.max(np.abs(u[ok] - v[ok]))) / scale)
+    return worst
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -92,11 +126,14 @@ def main(argv: list[str] | None = None) -> int:
             path = Path(tmp) / target.name if args.check else target
             tp = write_simulation(result, path, s.encoding)
             if args.check:
-                same = _same_flight(target, path) and target.with_name(tp.name).exists() \
+                diff = _flight_difference(target, path)
+                same = diff is not None and diff <= SAME_FLIGHT_RTOL \
+                    and target.with_name(tp.name).exists() \
                     and target.with_name(tp.name).read_bytes() == tp.read_bytes()
                 if not same:
                     stale.append(s.name)
-                print(f"{target}: {'up to date' if same else 'STALE'}", file=sys.stderr)
+                how = "another flight" if diff is None else f"largest relative difference {diff:.1e}"
+                print(f"{target}: {'up to date' if same else 'STALE'} ({how})", file=sys.stderr)
                 continue
             size = path.stat().st_size / 1e6
             print(f"{path}: {s.case} ({s.controller}, seed {s.seed}, {s.encoding}), "

@@ -130,6 +130,26 @@ def test_committed_samples_are_there_and_small(data_dir) -> None:
     assert total < 30e6
 
 
+def test_committed_samples_are_what_the_code_makes(data_dir, capsys) -> None:
+    """``make_samples --check`` over every sample: the committed flights are what the simulator
+    makes now, to SAME_FLIGHT_RTOL (1e-9 of each column's scale: floating-point reordering
+    across refactors and numba builds stays near 1e-12; any change of the model, the controller
+    or a seed moves values by 1e-6 and more), and the truth files byte for byte."""
+    from taqs.sim.make_samples import main as make_samples
+
+    assert make_samples(["--check", "--out", str(data_dir / "samples")]) == 0, \
+        capsys.readouterr().err
+
+
+def test_sample_check_tells_another_flight_apart(data_dir) -> None:
+    """The tolerance of the check is not blind: two different committed flights differ."""
+    from taqs.sim.make_samples import SAME_FLIGHT_RTOL, _flight_difference
+
+    d = _flight_difference(data_dir / "samples" / "hover_pd.mcap",
+                           data_dir / "samples" / "hover_robust.mcap")
+    assert d is None or d > 1e3 * SAME_FLIGHT_RTOL
+
+
 def test_excitation_is_in_the_applied_input() -> None:
     r = simulate("excitation", 4, duration_s=24.0)
     c = r.flight.topics["/control"]
