@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import os
 from collections.abc import Mapping
+from dataclasses import dataclass, field
 
 import numpy as np
 import pandas as pd
@@ -19,7 +20,7 @@ from taqs.flightlog import _cdr as cdr, _jsoncodec as jsoncodec
 from taqs.flightlog._atomic import atomic_output
 from taqs.flightlog._columns import PROFILE_TOPICS
 from taqs.flightlog._flight import Flight
-from taqs.flightlog._mcap_write import ChannelDef, SchemaDef, write_mcap
+from taqs.flightlog._mcap_write import ChannelDef, McapStream, SchemaDef
 from taqs.flightlog._msgdef import MessageType, registered_type, ros2msg_schema_text
 from taqs.errors import ConfigError
 from taqs.progress import ProgressCallback
@@ -28,6 +29,8 @@ __all__ = ["ENCODINGS", "write_flight"]
 
 ENCODINGS = ("ros2", "json")
 CHUNK_SIZE = 1 << 20
+#: messages encoded at once (the writer's memory is about one window of payloads)
+WINDOW_MESSAGES = 1 << 18
 LIBRARY = "taqs flightlog"
 
 
@@ -66,6 +69,104 @@ def _check_frame(topic: str, df: pd.DataFrame, mt: MessageType) -> None:
         v = df[c].to_numpy()
         if dt.kind in "iub" and v.dtype.kind == "f" and not np.isfinite(v).all():
             raise ConfigError(f"write_flight: {topic}: column {c} ({dt}) has NaN/inf")
+
+
+@dataclass
+class _TopicPlan:
+    """One topic to write: its frame, type, stamps (ns, int64) and their stable sort order
+    (None when already in order)."""
+
+    topic: str
+    df: pd.DataFrame
+    mt: MessageType
+    stamp: np.ndarray
+    order: np.ndarray | None = field(init=False)
+
+    def __post_init__(self) -> None:
+        s = self.stamp
+        self.order = None if s.size < 2 or bool((s[1:] >= s[:-1]).all()) \
+            else np.argsort(s, kind="stable")
+
+    def rows(self, lo: int, hi: int) -> np.ndarray | slice:
+        """The rows with ``lo <= stamp < hi``, in stamp order (ties: frame order)."""
+        s = self.stamp if self.order is None else self.stamp[self.order]
+        i0, i1 = np.searchsorted(s, [lo, hi], side="left").tolist()
+        return slice(i0, i1) if self.order is None else self.order[i0:i1]
+
+
+def _stamps(flight: Flight, topic: str, df: pd.DataFrame) -> np.ndarray:
+    t = np.asarray(df.index, dtype=np.float64)
+    stamp = int(flight.t0_ns) + np.rint(t * 1e9).astype(np.int64)
+    if stamp.size and stamp.min() < 0:
+        raise ConfigError(f"write_flight: {topic}: stamps before the epoch")
+    return stamp
+
+
+def _channels(plans: list[_TopicPlan], encoding: str
+              ) -> tuple[list[ChannelDef], list[SchemaDef]]:
+    """One channel per topic (ids 1..), one schema per message type."""
+    schemas: list[SchemaDef] = []
+    schema_ids: dict[str, int] = {}
+    channels: list[ChannelDef] = []
+    for k, pl in enumerate(plans):
+        mt = pl.mt
+        if mt.name not in schema_ids:
+            schema_ids[mt.name] = len(schemas) + 1
+            text = ros2msg_schema_text(mt) if encoding == "ros2" else \
+                jsoncodec.json_schema_text(mt)
+            schemas.append(SchemaDef(schema_ids[mt.name], mt.name,
+                                     "ros2msg" if encoding == "ros2" else "jsonschema",
+                                     text.encode("utf-8")))
+        channels.append(ChannelDef(k + 1, schema_ids[mt.name], pl.topic,
+                                   "cdr" if encoding == "ros2" else "json"))
+    return channels, schemas
+
+
+def _window_edges(plans: list[_TopicPlan], n_win: int) -> list[int]:
+    """``n_win + 1`` stamp edges (ns): windows of equal time span covering every stamp."""
+    firsts = [int(pl.stamp.min()) for pl in plans if pl.stamp.size]
+    if not firsts:
+        return [0] * n_win + [1]
+    lo = min(firsts)
+    hi = max(int(pl.stamp.max()) for pl in plans if pl.stamp.size) + 1
+    inner = [lo + (hi - lo) * w // n_win for w in range(1, n_win)]
+    return [lo, *inner, hi]
+
+
+def _write_window(stream: McapStream, plans: list[_TopicPlan], lo: int, hi: int,
+                  encoding: str) -> None:
+    """Encode the messages with ``lo <= stamp < hi`` (per topic, vectorised) and hand them to
+    ``stream`` in stamp order (ties: topic order, then frame order)."""
+    flats: list[np.ndarray] = []
+    lens: list[np.ndarray] = []
+    stamps: list[np.ndarray] = []
+    for pl in plans:
+        rows = pl.rows(lo, hi)
+        stamp = pl.stamp[rows]
+        cols = {c: pl.df[c].to_numpy()[rows] for c in pl.mt.column_names}
+        spec = PROFILE_TOPICS.get(pl.topic)
+        frame_id = pl.mt.frame_id or (spec.frame_id if spec else "")
+        if stamp.size == 0:
+            flat, ln = np.zeros(0, np.uint8), np.zeros(0, np.int64)
+        elif encoding == "ros2":
+            flat, ln = cdr.encode_flat(pl.mt, stamp, cols, frame_id)
+        else:
+            msgs = jsoncodec.encode_messages(pl.mt, stamp, cols, frame_id)
+            flat = np.frombuffer(b"".join(msgs), np.uint8)
+            ln = np.fromiter((len(m) for m in msgs), np.int64, len(msgs))
+        flats.append(flat)
+        lens.append(np.asarray(ln, np.int64))
+        stamps.append(stamp)
+    data = np.concatenate(flats)
+    lengths = np.concatenate(lens)
+    starts = np.zeros(lengths.size, np.int64)
+    if lengths.size:
+        starts[1:] = np.cumsum(lengths)[:-1]
+    all_stamps = np.concatenate(stamps)
+    which = np.concatenate([np.full(x.size, k, np.int64) for k, x in enumerate(stamps)])
+    order = np.lexsort((which, all_stamps))
+    stream.add(which[order] + 1, all_stamps[order], all_stamps[order], data, starts[order],
+               lengths[order])
 
 
 def write_flight(flight: Flight, path: str | os.PathLike[str], encoding: str = "ros2",
@@ -114,60 +215,20 @@ def write_flight(flight: Flight, path: str | os.PathLike[str], encoding: str = "
     for topic, df in flight.topics.items():
         mt = _topic_type(flight, topic)
         _check_frame(topic, df, mt)
-        plans.append((topic, df, mt))
-    # encode per topic (vectorised), then interleave all messages by stamp
-    flats: list[np.ndarray] = []
-    lens: list[np.ndarray] = []
-    stamps: list[np.ndarray] = []
-    for k, (topic, df, mt) in enumerate(plans):
-        t = np.asarray(df.index, dtype=np.float64)
-        stamp = int(flight.t0_ns) + np.rint(t * 1e9).astype(np.int64)
-        if stamp.size and stamp.min() < 0:
-            raise ConfigError(f"write_flight: {topic}: stamps before the epoch")
-        cols = {c: df[c].to_numpy() for c in mt.column_names}
-        spec = PROFILE_TOPICS.get(topic)
-        frame_id = mt.frame_id or (spec.frame_id if spec else "")
-        if encoding == "ros2":
-            flat, ln = cdr.encode_flat(mt, stamp, cols, frame_id)
-        else:
-            msgs = jsoncodec.encode_messages(mt, stamp, cols, frame_id)
-            flat = np.frombuffer(b"".join(msgs), np.uint8)
-            ln = np.fromiter((len(m) for m in msgs), np.int64, len(msgs))
-        flats.append(flat)
-        lens.append(ln)
-        stamps.append(stamp)
-        if progress is not None:
-            progress(k + 1, len(plans) + 1)
-    base: np.ndarray = (np.cumsum([0] + [int(f.size) for f in flats[:-1]]) if flats
-                        else np.zeros(0, np.int64))
-    data = np.concatenate(flats) if flats else np.zeros(0, np.uint8)
-    lengths = np.concatenate(lens) if lens else np.zeros(0, np.int64)
-    starts = np.concatenate([np.concatenate([[0], np.cumsum(ln)[:-1]]).astype(np.int64) + b0
-                             for ln, b0 in zip(lens, base) if ln.size] or
-                            [np.zeros(0, np.int64)])
-    all_stamps = np.concatenate(stamps) if stamps else np.zeros(0, np.int64)
-    which = np.concatenate([np.full(x.size, k, np.int64) for k, x in enumerate(stamps)]) \
-        if stamps else np.zeros(0, np.int64)
-    order = np.lexsort((which, all_stamps))
-    schemas: list[SchemaDef] = []
-    schema_ids: dict[str, int] = {}
-    channels: list[ChannelDef] = []
-    for k, (topic, _, mt) in enumerate(plans):
-        if mt.name not in schema_ids:
-            schema_ids[mt.name] = len(schemas) + 1
-            text = ros2msg_schema_text(mt) if encoding == "ros2" else \
-                jsoncodec.json_schema_text(mt)
-            schemas.append(SchemaDef(schema_ids[mt.name], mt.name,
-                                     "ros2msg" if encoding == "ros2" else "jsonschema",
-                                     text.encode("utf-8")))
-        channels.append(ChannelDef(k + 1, schema_ids[mt.name], topic,
-                                   "cdr" if encoding == "ros2" else "json"))
+        plans.append(_TopicPlan(topic, df, mt, _stamps(flight, topic, df)))
+    channels, schemas = _channels(plans, encoding)
+    total = sum(pl.stamp.size for pl in plans)
+    n_win = max(1, -(-total // WINDOW_MESSAGES))
+    edges = _window_edges(plans, n_win)
     with atomic_output(path, "wb") as fh:
-        write_mcap(fh, profile="ros2" if encoding == "ros2" else "", library=LIBRARY,
-                   schemas=schemas, channels=channels,
-                   metadata=[(name, dict(md)) for name, md in flight.metadata.items()],
-                   channel_id=which[order] + 1, log_time_ns=all_stamps[order],
-                   publish_time_ns=all_stamps[order], data=data, starts=starts[order],
-                   lengths=lengths[order], chunk_size=chunk_size)
+        stream = McapStream(fh, profile="ros2" if encoding == "ros2" else "", library=LIBRARY,
+                            schemas=schemas, channels=channels,
+                            metadata=[(name, dict(md)) for name, md in flight.metadata.items()],
+                            chunk_size=chunk_size)
+        for w in range(n_win):  # encode, interleave and write one stretch of time at a time
+            _write_window(stream, plans, edges[w], edges[w + 1], encoding)
+            if progress is not None:
+                progress(w + 1, n_win + 1)
+        stream.finish()
     if progress is not None:
-        progress(len(plans) + 1, len(plans) + 1)
+        progress(n_win + 1, n_win + 1)
