@@ -137,6 +137,8 @@ def _write_window(stream: McapStream, plans: list[_TopicPlan], lo: int, hi: int,
                   encoding: str) -> None:
     """Encode the messages with ``lo <= stamp < hi`` (per topic, vectorised) and hand them to
     ``stream`` in stamp order (ties: topic order, then frame order)."""
+    if not plans:
+        return
     flats: list[np.ndarray] = []
     lens: list[np.ndarray] = []
     stamps: list[np.ndarray] = []
