@@ -22,6 +22,7 @@ of range, a wanted string field, an integer out of its type's range.
 
 from __future__ import annotations
 
+import math
 from typing import Any
 
 import numpy as np
@@ -138,6 +139,138 @@ def _template(doc: bytes) -> tuple[list[bytes], list[tuple[Steps, str]]]:
 
 
 @njit(cache=True, nogil=True)
+def _match(data, p, end, lit, a, b):  # pragma: no cover - compiled
+    """Whether ``data[p:]`` starts with the literal ``lit[a:b]`` (within ``end``)."""
+    if p + (b - a) > end:
+        return False
+    for j in range(b - a):
+        if data[p + j] != lit[a + j]:
+            return False
+    return True
+
+
+@njit(cache=True, nogil=True)
+def _bool(data, p, end):  # pragma: no cover - compiled
+    """``(value, end of the token)`` of ``true``/``false`` at ``p``; value -1 if neither."""
+    if p + 4 <= end and data[p] == 116 and data[p + 1] == 114 and data[p + 2] == 117 \
+            and data[p + 3] == 101:
+        return 1, p + 4
+    if p + 5 <= end and data[p] == 102 and data[p + 1] == 97 and data[p + 2] == 108 \
+            and data[p + 3] == 115 and data[p + 4] == 101:
+        return 0, p + 5
+    return -1, p
+
+
+@njit(cache=True, nogil=True)
+def _digits(data, p, end, mant, nd, frac, counts_frac):  # pragma: no cover - compiled
+    """Accumulate a run of digits into the mantissa (its first 18 significant digits);
+    returns ``(p, mant, nd, frac)``; ``frac`` counts the kept fraction digits."""
+    while p < end and 48 <= data[p] <= 57:
+        if mant != 0 or data[p] != 48:
+            nd += 1
+        if nd <= 18:
+            mant = mant * 10 + (data[p] - 48)
+            if counts_frac:
+                frac += 1
+        p += 1
+    return p, mant, nd, frac
+
+
+@njit(cache=True, nogil=True)
+def _number(data, p, end):  # pragma: no cover - compiled
+    """A JSON number ``-?(0|[1-9][0-9]*)(.[0-9]+)?([eE][+-]?[0-9]+)?`` at ``p``.
+
+    Returns ``(ok, p, neg, mant, nd, e10, is_float)``: the value is ``mant * 10^e10``
+    (``nd`` significant digits, ``mant`` holding the first 18 of them)."""
+    neg = p < end and data[p] == 45
+    if neg:
+        p += 1
+    d0 = p
+    p, mant, nd, frac = _digits(data, p, end, 0, 0, 0, False)
+    if p == d0 or (p - d0 > 1 and data[d0] == 48):
+        return False, p, neg, mant, nd, 0, False
+    is_float = False
+    if p < end and data[p] == 46:
+        is_float = True
+        f0 = p + 1
+        p, mant, nd, frac = _digits(data, f0, end, mant, nd, 0, True)
+        if p == f0:
+            return False, p, neg, mant, nd, 0, True
+    exp = 0
+    if p < end and (data[p] == 101 or data[p] == 69):
+        is_float = True
+        p += 1
+        eneg = False
+        if p < end and (data[p] == 43 or data[p] == 45):
+            eneg = data[p] == 45
+            p += 1
+        e0 = p
+        while p < end and 48 <= data[p] <= 57:
+            if exp < 100000:
+                exp = exp * 10 + (data[p] - 48)
+            p += 1
+        if p == e0:
+            return False, p, neg, mant, nd, 0, True
+        if eneg:
+            exp = -exp
+    return True, p, neg, mant, nd, exp - frac, is_float
+
+
+@njit(cache=True, nogil=True)
+def _two_prod(a, b):  # pragma: no cover - compiled
+    """``(p, e)`` with ``p + e == a * b`` exactly (Dekker's product, Veltkamp splitting)."""
+    p = a * b
+    c = 134217729.0 * a  # 2^27 + 1
+    ah = c - (c - a)
+    al = a - ah
+    c = 134217729.0 * b
+    bh = c - (c - b)
+    bl = b - bh
+    return p, ((ah * bh - p) + ah * bl + al * bh) + al * bl
+
+
+@njit(cache=True, nogil=True)
+def _exact_float(mant, nd, e10):  # pragma: no cover - compiled
+    """``(ok, mant * 10^e10)`` correctly rounded, or ok False (the slow path decides).
+
+    Clinger's fast path when ``mant <= 2^53`` and ``|e10| <= 22`` (both exact doubles: one
+    correctly rounded operation). A 17- or 18-digit mantissa above 2^53 with ``-22 <= e10 <=
+    0`` (the round-trip reprs of most doubles): ``v = fl(mant / 10^k)`` corrected by the
+    exact remainder ``mant - v 10^k`` (Dekker's exact product; ``mant = hi + lo`` split into
+    two exact doubles), then *proved* nearest: the remainder must be below half the gap to
+    the neighbouring double on its side, with a margin of 2^-20 of it for the rounding of
+    the remainder itself; a value that close to a midpoint goes to the slow path.
+    """
+    if nd > 18:
+        return False, 0.0
+    if mant <= 9007199254740992 and -22 <= e10 <= 22:
+        v = float(mant)
+        if e10 < 0:
+            v = v / _POW10[-e10]
+        elif e10 > 0:
+            v = v * _POW10[e10]
+        return True, v
+    if e10 == 0:
+        return True, float(mant)  # one conversion, correctly rounded
+    if e10 < -22 or e10 > 0:
+        return False, 0.0
+    P = _POW10[-e10]
+    hi = float(mant)
+    lo = float(mant - np.int64(hi))  # |lo| <= 2^10: exact
+    v = hi / P
+    for _ in range(2):  # the corrected quotient, then its proof
+        p, e = _two_prod(v, P)
+        r = (((hi - p) - e) + lo) / P  # hi - p exact (Sterbenz)
+        m, ex = math.frexp(v)
+        ulp = math.ldexp(1.0, ex - 53)
+        gap = ulp if r >= 0.0 or m != 0.5 else 0.5 * ulp
+        if abs(r) < 0.5 * gap * (1.0 - 2.0**-20):
+            return True, v
+        v = v + r
+    return False, 0.0
+
+
+@njit(cache=True, nogil=True)
 def _scan(data, starts, lengths, lit, lit_off, kinds, out_col, n_float, n_int,
           fvals, ivals, slow, sbuf):  # pragma: no cover - compiled; tested through decode
     """Walk every payload against the template; returns the number of slow floats, or -1
@@ -146,7 +279,8 @@ def _scan(data, starts, lengths, lit, lit_off, kinds, out_col, n_float, n_int,
     ``fvals`` (n, n_float) and ``ivals`` (n, n_int) receive the wanted values (bools as 0/1
     in ``ivals``); ``slow`` (cap, 4) rows ``(message, column, token start, token end)`` of
     the floats left to a full parser (their text copied into ``sbuf``, back to back: row
-    ``i`` ends at ``slow[i, 3]``). ``kinds``/``out_col`` per slot.
+    ``i`` ends at ``slow[i, 3]``). ``kinds``/``out_col`` per slot. The helpers are small
+    compiled functions LLVM inlines (measured: no slower than the one-function scan).
     """
     n_slots = kinds.size
     n_slow = 0
@@ -156,105 +290,42 @@ def _scan(data, starts, lengths, lit, lit_off, kinds, out_col, n_float, n_int,
         end = p + lengths[m]
         for s in range(n_slots + 1):
             a, b = lit_off[s], lit_off[s + 1]
-            if p + (b - a) > end:
+            if not _match(data, p, end, lit, a, b):
                 return -1
-            for j in range(b - a):
-                if data[p + j] != lit[a + j]:
-                    return -1
             p += b - a
             if s == n_slots:
                 break
             k = kinds[s]
-            if k == 3 or k == 4:  # bool
-                if p + 4 <= end and data[p] == 116 and data[p + 1] == 114 \
-                        and data[p + 2] == 117 and data[p + 3] == 101:
-                    v = 1
-                    p += 4
-                elif p + 5 <= end and data[p] == 102 and data[p + 1] == 97 \
-                        and data[p + 2] == 108 and data[p + 3] == 115 and data[p + 4] == 101:
-                    v = 0
-                    p += 5
-                else:
+            if k == _SKIP_BOOL or k == _BOOL:
+                v, p = _bool(data, p, end)
+                if v < 0:
                     return -1
-                if k == 4:
+                if k == _BOOL:
                     ivals[m, out_col[s]] = v
                 continue
-            # a JSON number: -?(0|[1-9][0-9]*)(.[0-9]+)?([eE][+-]?[0-9]+)?
             t0 = p
-            neg = False
-            if p < end and data[p] == 45:
-                neg = True
-                p += 1
-            mant = 0
-            nd = 0  # significant digits in mant (leading zeros not counted)
-            d0 = p
-            while p < end and 48 <= data[p] <= 57:
-                if mant != 0 or data[p] != 48:
-                    nd += 1
-                if nd <= 18:
-                    mant = mant * 10 + (data[p] - 48)
-                p += 1
-            n_int_digits = p - d0
-            if n_int_digits == 0 or (n_int_digits > 1 and data[d0] == 48):
+            ok, p, neg, mant, nd, e10, is_float = _number(data, p, end)
+            if not ok:
                 return -1
-            frac = 0
-            is_float = False
-            if p < end and data[p] == 46:
-                is_float = True
-                p += 1
-                f0 = p
-                while p < end and 48 <= data[p] <= 57:
-                    if mant != 0 or data[p] != 48:
-                        nd += 1
-                    if nd <= 18:
-                        mant = mant * 10 + (data[p] - 48)
-                        frac += 1
-                    p += 1
-                if p == f0:
-                    return -1
-            exp = 0
-            if p < end and (data[p] == 101 or data[p] == 69):
-                is_float = True
-                p += 1
-                eneg = False
-                if p < end and (data[p] == 43 or data[p] == 45):
-                    eneg = data[p] == 45
-                    p += 1
-                e0 = p
-                while p < end and 48 <= data[p] <= 57:
-                    if exp < 100000:
-                        exp = exp * 10 + (data[p] - 48)
-                    p += 1
-                if p == e0:
-                    return -1
-                if eneg:
-                    exp = -exp
-            if k == 0:
+            if k == _SKIP_NUM:
                 continue
-            if k == 2:  # an integer field: plain digits, at most 18 of them
+            if k == _INT:  # an integer field: plain digits, at most 18 of them
                 if is_float or nd > 18:
                     return -1
                 ivals[m, out_col[s]] = -mant if neg else mant
                 continue
-            e10 = exp - frac
-            if nd <= 18 and mant <= 9007199254740992 and -22 <= e10 <= 22:
-                # Clinger's fast path: mant <= 2^53 and 10^|e10| are exact doubles
-                v = float(mant)
-                if e10 < 0:
-                    v = v / _POW10[-e10]
-                elif e10 > 0:
-                    v = v * _POW10[e10]
+            ok, v = _exact_float(mant, nd, e10)
+            if ok:
                 fvals[m, out_col[s]] = -v if neg else v
-            else:
-                if n_slow >= slow.shape[0] or q + (p - t0) > sbuf.size:
-                    return -2  # the caller retries with room for every float
-                slow[n_slow, 0] = m
-                slow[n_slow, 1] = out_col[s]
-                for j in range(p - t0):
-                    sbuf[q + j] = data[t0 + j]
-                q += p - t0
-                slow[n_slow, 3] = q
-                n_slow += 1
+                continue
+            if n_slow >= slow.shape[0] or q + (p - t0) > sbuf.size:
+                return -2  # the caller retries with room for every float
+            slow[n_slow, 0] = m
+            slow[n_slow, 1] = out_col[s]
+            sbuf[q:q + p - t0] = data[t0:p]
+            q += p - t0
+            slow[n_slow, 3] = q
+            n_slow += 1
         if p != end:
             return -1
     return n_slow

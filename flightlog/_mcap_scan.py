@@ -357,17 +357,21 @@ def _decompress(compression: str, data: bytes | memoryview, cap: int, partial: b
         return bytes(data)
     if compression == "zstd":
         import zstandard
-        out = bytearray()
+        pieces: list[bytes] = []
+        got = 0
+        # a whole chunk in pieces of up to cap + 1 bytes: one piece, no copy; a cut one in
+        # 1 MiB pieces (what decoded before the cut is kept)
+        size = (1 << 20) if partial else min(cap + 1, 1 << 26)
         try:
-            for piece in zstandard.ZstdDecompressor().read_to_iter(bytes(data),
-                                                                  write_size=1 << 20):
-                if len(out) + len(piece) > cap:
-                    raise _TooLarge(len(out) + len(piece))
-                out += piece
+            for piece in zstandard.ZstdDecompressor().read_to_iter(data, write_size=size):
+                got += len(piece)
+                if got > cap:
+                    raise _TooLarge(got)
+                pieces.append(piece)
         except zstandard.ZstdError:
             if not partial:
                 raise
-        return bytes(out)
+        return pieces[0] if len(pieces) == 1 else b"".join(pieces)
     if compression == "lz4":
         import lz4.frame
         dec = lz4.frame.LZ4FrameDecompressor()
