@@ -19,6 +19,8 @@ examples:
   taqs simulate square --seed 3 --encoding json --out square.mcap
   taqs simulate excitation --seed 4 --out excitation.mcap --duration 30
   taqs simulate takeoff_landing --gains gains.json --out tl.mcap
+  taqs simulate hover --duration 3600 --imu-rate 1000 --out hour_1khz.mcap
+                         (an hour's hover, the IMU written at 1 kHz: for scale tests)
 
 Cases: hover (take-off, fixed-point hover at 0.5 m, landing; 65 s), square (the paper's Case 2,
 Table 2 with z_d2 = -0.39; 90 s), takeoff_landing (Case 3; 92 s), excitation (hover with
@@ -50,6 +52,11 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
                    "(atomically); the truth goes beside it")
     p.add_argument("--duration", type=float, default=None, metavar="S",
                    help="fly only the first S seconds")
+    p.add_argument("--imu-rate", type=float, default=None, metavar="HZ",
+                   help="write the IMU at HZ (a multiple of the 100 Hz loop, at most 2000): "
+                   "the recorded IMU interpolated with white noise added at the sensor's "
+                   "density, for scale tests (docs/estimation.md); written in one-minute "
+                   "parts, in bounded memory")
     p.add_argument("--gains", metavar="GAINS.json", default=None,
                    help="controller gains (JSON) overriding the defaults")
     p.add_argument("--paper-gains", action="store_true",
@@ -73,6 +80,11 @@ def run(args: argparse.Namespace) -> int:
         raise ConfigError(f"{truth_path(out)}: is a folder; the truth of {out} goes there")
     if args.seed < 0:
         raise ConfigError(f"--seed must be >= 0, not {args.seed}")
+    if args.imu_rate is not None:
+        r = args.imu_rate / 100.0
+        if not (1 <= r <= 20 and abs(r - round(r)) < 1e-9):
+            raise ConfigError(f"--imu-rate must be a multiple of 100 Hz up to 2000, not "
+                              f"{args.imu_rate:g}")
     base = ControllerGains() if args.paper_gains else SAMPLE_GAINS
     gains = base
     if args.gains:
@@ -92,7 +104,7 @@ def run(args: argparse.Namespace) -> int:
         result = simulate(args.case, args.seed, controller=args.controller, gains=gains,
                           duration_s=args.duration, progress=progress)
     with terminal_progress("write", unit="msg") as progress:
-        tp = write_simulation(result, out, args.encoding, progress)
+        tp = write_simulation(result, out, args.encoding, progress, imu_rate_hz=args.imu_rate)
     dur = result.spec.duration_s
     print(f"{out}: {args.case} ({args.controller}, seed {args.seed}), {dur:.0f} s simulated "
           f"in {result.wall_time_s:.1f} s; truth in {tp}", file=sys.stderr)

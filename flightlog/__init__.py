@@ -47,7 +47,7 @@ from taqs.flightlog._px4_frames import px4_to_taqs
 from taqs.flightlog._reader import LogRead, read_flight, read_log
 from taqs.flightlog._toolkit_types import default_message_types
 from taqs.flightlog._ulog import NotMulticopterError, import_ulog
-from taqs.flightlog._writer import write_flight
+from taqs.flightlog._writer import FlightWriter, write_flight
 
 __all__ = [
     "FINDING_CODES",
@@ -55,6 +55,7 @@ __all__ = [
     "PROFILE_TYPES",
     "Finding",
     "Flight",
+    "FlightWriter",
     "LogRead",
     "MessageType",
     "NotMulticopterError",

@@ -25,7 +25,7 @@ from taqs.flightlog._msgdef import MessageType, registered_type, ros2msg_schema_
 from taqs.errors import ConfigError
 from taqs.progress import ProgressCallback
 
-__all__ = ["ENCODINGS", "write_flight"]
+__all__ = ["ENCODINGS", "FlightWriter", "write_flight"]
 
 ENCODINGS = ("ros2", "json")
 CHUNK_SIZE = 1 << 20
@@ -171,6 +171,74 @@ def _write_window(stream: McapStream, plans: list[_TopicPlan], lo: int, hi: int,
                lengths[order])
 
 
+class FlightWriter:
+    """An MCAP file of the profile written part by part: an hour at 1 kHz in bounded memory.
+
+    ``FlightWriter(path, first, encoding)`` opens the file (atomically: it appears whole at
+    the end of the ``with`` block, or not at all) with one channel per topic of ``first``
+    (a :class:`Flight`: its topics, types and metadata; its frames may be empty);
+    :meth:`write` appends a part -- a Flight with the same topics, each frame's stamps after
+    the previous part's -- in windows of :data:`WINDOW_MESSAGES` messages. The file is the
+    one :func:`write_flight` writes of the parts concatenated.
+    """
+
+    def __init__(self, path: str | os.PathLike[str], first: Flight, encoding: str = "ros2",
+                 *, chunk_size: int = CHUNK_SIZE) -> None:
+        if encoding not in ENCODINGS:
+            raise ConfigError(f"write_flight: encoding must be 'ros2' or 'json', not "
+                              f"{encoding!r}")
+        if chunk_size < 1:
+            raise ConfigError(f"write_flight: chunk_size must be >= 1, not {chunk_size}")
+        for name, md in first.metadata.items():
+            if not isinstance(md, Mapping) or not all(isinstance(k, str) and isinstance(v, str)
+                                                      for k, v in md.items()):
+                raise ConfigError(f"write_flight: metadata {name!r}: values must be str -> str")
+        self._types = {t: _topic_type(first, t) for t in first.topics}
+        self._t0_ns = int(first.t0_ns)
+        self._encoding = encoding
+        self._path = path
+        self._chunk_size = chunk_size
+        self._metadata = [(name, dict(md)) for name, md in first.metadata.items()]
+        self._ctx = None
+        self._stream: McapStream | None = None
+
+    def __enter__(self) -> FlightWriter:
+        self._ctx = atomic_output(self._path, "wb")
+        fh = self._ctx.__enter__()
+        plans = [_TopicPlan(t, pd.DataFrame(), mt, np.zeros(0, np.int64))
+                 for t, mt in self._types.items()]
+        channels, schemas = _channels(plans, self._encoding)
+        self._stream = McapStream(fh, profile="ros2" if self._encoding == "ros2" else "",
+                                  library=LIBRARY, schemas=schemas, channels=channels,
+                                  metadata=self._metadata, chunk_size=self._chunk_size)
+        return self
+
+    def write(self, part: Flight, progress: ProgressCallback | None = None) -> None:
+        """Append ``part`` (stamps: ``part.t0_ns + t_s``; the topics of the first part)."""
+        assert self._stream is not None, "FlightWriter.write outside its with block"
+        if set(part.topics) != set(self._types):
+            raise ConfigError("write_flight: a part's topics differ from the first part's: "
+                              + ", ".join(sorted(set(part.topics) ^ set(self._types))))
+        plans = []
+        for topic in self._types:  # channel order
+            df, mt = part.topics[topic], self._types[topic]
+            _check_frame(topic, df, mt)
+            plans.append(_TopicPlan(topic, df, mt, _stamps(part, topic, df)))
+        total = sum(pl.stamp.size for pl in plans)
+        n_win = max(1, -(-total // WINDOW_MESSAGES))
+        edges = _window_edges(plans, n_win)
+        for w in range(n_win):  # encode, interleave and write one stretch of time at a time
+            _write_window(self._stream, plans, edges[w], edges[w + 1], self._encoding)
+            if progress is not None:
+                progress(w + 1, n_win + 1)
+
+    def __exit__(self, *exc: object) -> None:
+        assert self._ctx is not None
+        if exc[0] is None and self._stream is not None:
+            self._stream.finish()
+        self._ctx.__exit__(*exc)  # type: ignore[arg-type]
+
+
 def write_flight(flight: Flight, path: str | os.PathLike[str], encoding: str = "ros2",
                  progress: ProgressCallback | None = None, *,
                  chunk_size: int = CHUNK_SIZE) -> None:
@@ -213,24 +281,7 @@ def write_flight(flight: Flight, path: str | os.PathLike[str], encoding: str = "
         if not isinstance(md, Mapping) or not all(isinstance(k, str) and isinstance(v, str)
                                                   for k, v in md.items()):
             raise ConfigError(f"write_flight: metadata {name!r}: values must be str -> str")
-    plans = []
-    for topic, df in flight.topics.items():
-        mt = _topic_type(flight, topic)
-        _check_frame(topic, df, mt)
-        plans.append(_TopicPlan(topic, df, mt, _stamps(flight, topic, df)))
-    channels, schemas = _channels(plans, encoding)
-    total = sum(pl.stamp.size for pl in plans)
-    n_win = max(1, -(-total // WINDOW_MESSAGES))
-    edges = _window_edges(plans, n_win)
-    with atomic_output(path, "wb") as fh:
-        stream = McapStream(fh, profile="ros2" if encoding == "ros2" else "", library=LIBRARY,
-                            schemas=schemas, channels=channels,
-                            metadata=[(name, dict(md)) for name, md in flight.metadata.items()],
-                            chunk_size=chunk_size)
-        for w in range(n_win):  # encode, interleave and write one stretch of time at a time
-            _write_window(stream, plans, edges[w], edges[w + 1], encoding)
-            if progress is not None:
-                progress(w + 1, n_win + 1)
-        stream.finish()
+    with FlightWriter(path, flight, encoding, chunk_size=chunk_size) as w:
+        w.write(flight, progress)
     if progress is not None:
-        progress(n_win + 1, n_win + 1)
+        progress(1, 1)
