@@ -11,6 +11,7 @@ from typing import Any
 
 from taqs.cli._common import say_read_losses
 from taqs.errors import ConfigError, EstimationUnhealthyError
+from taqs.heap import release_free_memory
 from taqs.progress import terminal_progress
 from taqs.userfiles import load_toml_file
 
@@ -128,10 +129,12 @@ def run(args: argparse.Namespace) -> int:
         if o is not None and o.is_dir():
             raise ConfigError(f"{o}: cannot write the output (a folder is in its place)")
     flight = _read(args.log)
+    release_free_memory()  # the read's decompressed chunks: before the trajectories
     say_read_losses(args.log, flight)  # what could not be read (a truncated or corrupt log)
     cfg = load_config(args.config, args.overrides, base=ekf_config_for(flight))
     with terminal_progress("ekf-replay", unit="samples") as progress:
         res = run_estimation(flight, cfg, smooth=args.smooth, progress=progress)
+    release_free_memory()
     topics, types = result_topics(res)
     if args.layout:  # the layout's recording and 3D panels read these (estimation.foxglove)
         from taqs.estimation._foxglove import pose_topic, recording_topics, register_pose_type

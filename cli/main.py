@@ -19,6 +19,7 @@ from collections.abc import Sequence
 from taqs import __version__
 from taqs.cli._common import command_paths, refuse_overlap, safe_text
 from taqs.errors import ConfigError, TaqsError
+from taqs.heap import bound_heap
 
 __all__ = ["main", "identify_params_main", "build_parser", "COMMANDS", "EXIT_USAGE"]
 
@@ -106,6 +107,7 @@ def _run(parser: argparse.ArgumentParser, argv: Sequence[str] | None) -> int:
         _say(parser, f"error: {exc}")
         return exc.exit_code
     args = parser.parse_args([a for a in argv if a != "--debug"])
+    bound_heap()  # freed buffers go back to the system: long logs in bounded memory
     if getattr(args, "func", None) is None:
         parser.print_help(sys.stderr)
         return EXIT_USAGE

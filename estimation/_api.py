@@ -18,7 +18,7 @@ from taqs.estimation._events import build_events, imu_from_table, initial_state
 from taqs.estimation._health import assess_health
 from taqs.estimation._result import EstimationResult, InnovationTrace
 from taqs.estimation._smoother import (
-    EventStates, ForwardResult, TrajectoryBuffer, forward_stream, smooth_stream,
+    EventStates, ForwardResult, TrajectoryBuffer, forward_stream, smooth_stream, storage_dtype,
 )
 from taqs.flightlog import Flight
 from taqs.errors import ConfigError, MissingTopicError
@@ -200,7 +200,7 @@ def _w_heading(flight: Flight, init: Any) -> float:
 
 def run_ekf(flight: Flight, config: EkfConfig | None = None, *, smooth: bool = True,
             backend: str = "numba", progress: ProgressCallback | None = None,
-            airborne_height_m: float = 0.15) -> EstimationResult:
+            airborne_height_m: float = 0.15, storage: str = "auto") -> EstimationResult:
     """Replay the navigation EKF on a flight; smooth it with a fixed-interval RTS pass.
 
     Parameters
@@ -220,6 +220,10 @@ def run_ekf(flight: Flight, config: EkfConfig | None = None, *, smooth: bool = T
         Called with IMU samples processed (forward and backward passes count separately).
     airborne_height_m : float
         True height above which accuracy is measured (ground truth only).
+    storage : {"auto", "float64", "float32"}
+        dtype of the stored trajectories (states and sigmas); the filter computes in float64
+        either way. ``"auto"``: float32 above 2^19 IMU samples (8.7 min at 1 kHz), where the
+        outputs are most of the memory (``docs/estimation.md``).
 
     Returns
     -------
@@ -256,7 +260,8 @@ def run_ekf(flight: Flight, config: EkfConfig | None = None, *, smooth: bool = T
     # ground truth on the IMU time base: the per-sample NEES is evaluated segment by segment
     truth_at = TruthInterpolant(truth) if has_truth else None
     valid = truth_at.valid(t) if truth_at is not None else np.zeros(n, bool)
-    filt_buf = TrajectoryBuffer(n, truth_at, t)
+    dtype = storage_dtype(storage, n)
+    filt_buf = TrajectoryBuffer(n, truth_at, t, dtype)
     for it in range(passes):
         last = it == passes - 1
         fwd, full = _forward(backend, init, params, imu, ev,
@@ -278,7 +283,7 @@ def run_ekf(flight: Flight, config: EkfConfig | None = None, *, smooth: bool = T
         acc["filtered"] = accuracy_against_truth(filtered, truth, airborne_height_m)
     states = filtered
     if smooth and finite:
-        smooth_buf = TrajectoryBuffer(n, truth_at, t)
+        smooth_buf = TrajectoryBuffer(n, truth_at, t, dtype)
         if full is None:  # compiled: segments re-filtered from the checkpoints
             smooth_stream(fwd, imu, ev, params, smooth_buf, segment=_CHUNK,
                           report=lambda d: report(passes * n + d, total))

@@ -169,23 +169,41 @@ def nees_against_truth(traj: StateTrajectory, cov_blocks: np.ndarray, truth: pd.
     return nees_summary(nees, np.ones(nees.shape[0], bool), probability)
 
 
+#: rows of the time base the accuracy is summed over at a time (bounded temporaries)
+_ACCURACY_BLOCK = 1 << 18
+
+
 def accuracy_against_truth(traj: StateTrajectory, truth: pd.DataFrame,
                            airborne_height_m: float = 0.15) -> AccuracySummary:
-    """RMS errors over the samples where the true height exceeds ``airborne_height_m``."""
-    tr, valid = truth_on_time_base(truth, traj.t_s)
-    use = valid & (tr[:, 2] > airborne_height_m)
-    if not use.any():
+    """RMS errors over the samples where the true height exceeds ``airborne_height_m``.
+
+    The squares are summed in blocks of ``_ACCURACY_BLOCK`` samples (the truth interpolated
+    to one block at a time: no (N, 9) copy of it); a flight of one block gives the one-pass
+    sums bit for bit, longer ones differ only in the summation order."""
+    interp = TruthInterpolant(truth)
+    wrap = lambda a: (a + np.pi) % (2 * np.pi) - np.pi
+    sums = np.zeros(6)
+    n = 0
+    for k0 in range(0, traj.t_s.size, _ACCURACY_BLOCK):
+        sl = slice(k0, k0 + _ACCURACY_BLOCK)
+        tr, valid = interp(traj.t_s[sl])
+        use = valid & (tr[:, 2] > airborne_height_m)
+        if not use.any():
+            continue
+        e = np.asarray(traj.euler_rad[sl][use], np.float64)
+        t = tr[use]
+        v = np.asarray(traj.velocity_m_s_W[sl][use, :2], np.float64)
+        p = np.asarray(traj.position_m_W[sl][use], np.float64)
+        parts = (wrap(e[:, 0] - t[:, 6]), wrap(e[:, 1] - t[:, 7]), wrap(e[:, 2] - t[:, 8]),
+                 np.linalg.norm(v - t[:, 3:5], axis=1), p[:, 2] - t[:, 2],
+                 np.linalg.norm(p[:, :2] - t[:, 0:2], axis=1))
+        sums += [float(np.sum(np.square(x))) for x in parts]
+        n += int(use.sum())
+    if n == 0:
         nan = float("nan")
         return AccuracySummary(0, airborne_height_m, nan, nan, nan, nan, nan, nan)
-    e = traj.euler_rad[use]
-    t = tr[use]
-    wrap = lambda a: (a + np.pi) % (2 * np.pi) - np.pi
-    rms = lambda a: float(np.sqrt(np.mean(np.square(a))))
+    rms = np.sqrt(sums / n)
     return AccuracySummary(
-        n=int(use.sum()), airborne_height_m=airborne_height_m,
-        roll_deg=np.degrees(rms(wrap(e[:, 0] - t[:, 6]))),
-        pitch_deg=np.degrees(rms(wrap(e[:, 1] - t[:, 7]))),
-        yaw_deg=np.degrees(rms(wrap(e[:, 2] - t[:, 8]))),
-        velocity_h_m_s=rms(np.linalg.norm(traj.velocity_m_s_W[use, :2] - t[:, 3:5], axis=1)),
-        height_m=rms(traj.position_m_W[use, 2] - t[:, 2]),
-        position_h_m=rms(np.linalg.norm(traj.position_m_W[use, :2] - t[:, 0:2], axis=1)))
+        n=n, airborne_height_m=airborne_height_m, roll_deg=float(np.degrees(rms[0])),
+        pitch_deg=float(np.degrees(rms[1])), yaw_deg=float(np.degrees(rms[2])),
+        velocity_h_m_s=float(rms[3]), height_m=float(rms[4]), position_h_m=float(rms[5]))

@@ -61,24 +61,26 @@ def result_topics(result: EstimationResult) -> tuple[dict[str, pd.DataFrame], di
                          (st.body_rates_rad_s, _VEHICLE_STATE_COLUMNS[9:12])):
         for i, c in enumerate(names):
             vs[c] = block[:, i]
+    nan = np.full(st.t_s.size, np.nan, st.position_m_W.dtype)  # one array for the four
     for c in _VEHICLE_STATE_COLUMNS[12:16]:
-        vs[c] = np.full(st.t_s.size, np.nan)
-    topics: dict[str, pd.DataFrame] = {
-        "/state_estimate": pd.DataFrame(vs, index=pd.Index(st.t_s, name="t_s"))}
-    types = {"/state_estimate": "taqs_msgs/msg/VehicleState"}
+        vs[c] = nan
     idx = pd.Index(st.t_s, name="t_s")
-    status = pd.DataFrame(index=idx)
+    # columns are views of the trajectory arrays (copy=False: no table-sized copy)
+    topics: dict[str, pd.DataFrame] = {"/state_estimate": pd.DataFrame(vs, index=idx, copy=False)}
+    types = {"/state_estimate": "taqs_msgs/msg/VehicleState"}
+    sc: dict[str, np.ndarray] = {}
     for i, a in enumerate("xyz"):
-        status[f"bg_{a}_rad_s"] = st.gyro_bias_rad_s[:, i]
+        sc[f"bg_{a}_rad_s"] = st.gyro_bias_rad_s[:, i]
     for i, a in enumerate("xyz"):
-        status[f"ba_{a}_m_s2"] = st.accel_bias_m_s2[:, i]
+        sc[f"ba_{a}_m_s2"] = st.accel_bias_m_s2[:, i]
     for i, a in enumerate("xyz"):
-        status[f"sigma_{a}_m"] = st.sigma[:, i]
+        sc[f"sigma_{a}_m"] = st.sigma[:, i]
     for i, a in enumerate("xyz"):
-        status[f"sigma_v{a}_m_s"] = st.sigma[:, 3 + i]
+        sc[f"sigma_v{a}_m_s"] = st.sigma[:, 3 + i]
     for i, a in enumerate("xyz"):
-        status[f"sigma_att_{a}_rad"] = st.sigma[:, 6 + i]
-    status["smoothed"] = np.full(st.t_s.size, bool(st.smoothed))
+        sc[f"sigma_att_{a}_rad"] = st.sigma[:, 6 + i]
+    sc["smoothed"] = np.full(st.t_s.size, bool(st.smoothed))
+    status = pd.DataFrame(sc, index=idx, copy=False)
     topics["/ekf/status"] = status
     types["/ekf/status"] = STATUS_TYPE
     for name, tr in result.innovations.items():

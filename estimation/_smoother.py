@@ -32,11 +32,30 @@ from taqs.estimation._consistency import TruthInterpolant, nees_values
 from taqs.estimation._result import StateTrajectory
 from taqs.estimation._rotation import euler_zyx_from_quaternions
 
-__all__ = ["SEGMENT", "EventStates", "ForwardResult", "TrajectoryBuffer", "forward_stream",
-           "smooth_stream"]
+__all__ = ["FLOAT32_ABOVE", "SEGMENT", "EventStates", "ForwardResult", "TrajectoryBuffer", "forward_stream",
+           "smooth_stream", "storage_dtype"]
 
 #: IMU samples per segment (checkpoint spacing and buffer length: 4097 x 1,928 B = 7.9 MB)
 SEGMENT = 4096
+
+#: IMU samples above which the output trajectories are stored as float32 (``storage="auto"``)
+FLOAT32_ABOVE = 1 << 19
+
+
+def storage_dtype(storage: str, n: int) -> type:
+    """The dtype of the stored trajectories: ``"float64"``, ``"float32"``, or ``"auto"``
+    (float32 above :data:`FLOAT32_ABOVE` samples: 87 min at 100 Hz, 8.7 min at 1 kHz).
+
+    float32 keeps 24 bits: 6e-8 relative, 6e-5 m at 1 km, 6e-8 rad of attitude, against the
+    filter's sigmas of 1e-3 m and 1e-3 rad and more: the rounding is four orders of
+    magnitude below the uncertainty it reports. Time stays float64 (the filter, its
+    checkpoints and the NEES are computed in float64 whatever the storage)."""
+    if storage == "auto":
+        return np.float32 if n > FLOAT32_ABOVE else np.float64
+    if storage in ("float64", "float32"):
+        return np.float64 if storage == "float64" else np.float32
+    raise ValueError(f"storage must be 'auto', 'float64' or 'float32', not {storage!r}")
+
 
 #: event kinds whose filter state the calibration passes read (magnetic field, drag)
 _STATE_KINDS = (kn.MAG, kn.MAG_VECTOR, kn.DRAG)
@@ -48,20 +67,23 @@ class TrajectoryBuffer:
 
     ``nees`` (N, 3) holds the per-sample NEES of the position, velocity and attitude blocks
     when ground truth ``truth`` is given (evaluated on ``t_s`` (N,) segment by segment, so the
-    truth on the IMU time base is never held whole), else it is empty.
+    truth on the IMU time base is never held whole), else it is empty. ``dtype`` is the
+    storage of the states and sigmas (float64, or float32 for long flights: see
+    :func:`storage_dtype`); the filter itself always computes in float64.
     """
 
     n: int
     truth: TruthInterpolant | None = None
     t_s: np.ndarray | None = None
+    dtype: type = np.float64
     x: np.ndarray = field(init=False)
     sigma: np.ndarray = field(init=False)
     nees: np.ndarray = field(init=False)
 
     def __post_init__(self) -> None:
-        self.x = np.empty((self.n, 16))
-        self.sigma = np.empty((self.n, 15))
-        self.nees = np.empty((self.n if self.truth is not None else 0, 3))
+        self.x = np.empty((self.n, 16), self.dtype)
+        self.sigma = np.empty((self.n, 15), self.dtype)
+        self.nees = np.empty((self.n if self.truth is not None else 0, 3), self.dtype)
 
     def write(self, k0: int, x: np.ndarray, P: np.ndarray) -> None:
         """Rows ``k0 .. k0 + len(x)`` from states ``x`` (L, 16) and covariances ``P`` (L, 15, 15)."""
@@ -80,9 +102,15 @@ class TrajectoryBuffer:
         """The :class:`StateTrajectory` of the buffer (the arrays are handed over, not copied)."""
         x = self.x
         q = x[:, 6:10]
+        euler = np.empty((self.n, 3), self.dtype)
+        rates = np.empty((self.n, 3), self.dtype)
+        for k0 in range(0, self.n, 1 << 16):  # in blocks: no float64 temporaries of N rows
+            k1 = min(self.n, k0 + (1 << 16))
+            euler[k0:k1] = euler_zyx_from_quaternions(q[k0:k1])
+            rates[k0:k1] = gyro[k0:k1] - x[k0:k1, 10:13]
         return StateTrajectory(t_s=t, position_m_W=x[:, 0:3], velocity_m_s_W=x[:, 3:6],
-                               quaternion_WB=q, euler_rad=euler_zyx_from_quaternions(q),
-                               body_rates_rad_s=gyro - x[:, 10:13],
+                               quaternion_WB=q, euler_rad=euler,
+                               body_rates_rad_s=rates,
                                gyro_bias_rad_s=x[:, 10:13], accel_bias_m_s2=x[:, 13:16],
                                sigma=self.sigma, smoothed=smoothed)
 
