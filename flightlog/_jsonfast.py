@@ -50,92 +50,104 @@ class _Irregular(Exception):
     """The first payload is not a template this path handles."""
 
 
+class _TemplateParser:
+    """Splits the first payload into literal segments and value slots (see :func:`_template`)."""
+
+    def __init__(self, doc: bytes) -> None:
+        self.doc = doc
+        self.n = len(doc)
+        self.pos = 0
+        self.lit_start = 0
+        self.lits: list[bytes] = []
+        self.slots: list[tuple[Steps, str]] = []
+
+    def _at(self, text: bytes) -> bool:
+        return self.doc[self.pos:self.pos + len(text)] == text
+
+    def value(self, path: Steps) -> None:
+        if self.pos >= self.n:
+            raise _Irregular
+        c = self.doc[self.pos]
+        if c == ord("{"):
+            self._object(path)
+        elif c == ord("["):
+            self._array(path)
+        elif c == ord('"'):
+            end = self.doc.index(b'"', self.pos + 1)
+            if b"\\" in self.doc[self.pos:end]:
+                raise _Irregular
+            self.pos = end + 1  # a string stays literal text (it must not change)
+        elif self._at(b"true") or self._at(b"false"):
+            self._slot(path, "bool", self.pos + (4 if c == ord("t") else 5))
+        elif c in b"-0123456789":
+            end = self.pos
+            while end < self.n and self.doc[end] in b"+-.eE0123456789":
+                end += 1
+            self._slot(path, "number", end)
+        else:
+            raise _Irregular  # null, NaN, whitespace: the generic path
+
+    def _slot(self, path: Steps, kind: str, end: int) -> None:
+        self.lits.append(self.doc[self.lit_start:self.pos])
+        self.slots.append((path, kind))
+        self.pos = self.lit_start = end
+
+    def _object(self, path: Steps) -> None:
+        self.pos += 1
+        if self._at(b"}"):
+            self.pos += 1
+            return
+        while True:
+            if not self._at(b'"'):
+                raise _Irregular
+            end = self.doc.index(b'"', self.pos + 1)
+            key = self.doc[self.pos + 1:end]
+            if b"\\" in key:
+                raise _Irregular
+            self.pos = end + 1
+            if not self._at(b":"):
+                raise _Irregular
+            self.pos += 1
+            self.value(path + ((key.decode(), None),))
+            if self._at(b","):
+                self.pos += 1
+                continue
+            if self._at(b"}"):
+                self.pos += 1
+                return
+            raise _Irregular
+
+    def _array(self, path: Steps) -> None:
+        self.pos += 1
+        if self._at(b"]"):
+            self.pos += 1
+            return
+        i = 0
+        while True:
+            if not path or path[-1][1] is not None:
+                raise _Irregular  # arrays of arrays: not a profile layout
+            self.value(path[:-1] + ((path[-1][0], i),))
+            i += 1
+            if self._at(b","):
+                self.pos += 1
+                continue
+            if self._at(b"]"):
+                self.pos += 1
+                return
+            raise _Irregular
+
+
 def _template(doc: bytes) -> tuple[list[bytes], list[tuple[Steps, str]]]:
     """Literal segments (one more than the slots) and each slot's (path, token kind)."""
-    pos = 0
-    lits: list[bytes] = []
-    slots: list[tuple[Steps, str]] = []
-    lit_start = 0
-    n = len(doc)
-
-    def value(path: Steps) -> None:
-        nonlocal pos, lit_start
-        if pos >= n:
-            raise _Irregular
-        c = doc[pos]
-        if c == ord("{"):
-            pos += 1
-            if doc[pos:pos + 1] == b"}":
-                pos += 1
-                return
-            while True:
-                if doc[pos:pos + 1] != b'"':
-                    raise _Irregular
-                end = doc.index(b'"', pos + 1)
-                key = doc[pos + 1:end]
-                if b"\\" in key:
-                    raise _Irregular
-                pos = end + 1
-                if doc[pos:pos + 1] != b":":
-                    raise _Irregular
-                pos += 1
-                value(path + ((key.decode(), None),))
-                if doc[pos:pos + 1] == b",":
-                    pos += 1
-                    continue
-                if doc[pos:pos + 1] == b"}":
-                    pos += 1
-                    return
-                raise _Irregular
-        if c == ord("["):
-            pos += 1
-            if doc[pos:pos + 1] == b"]":
-                pos += 1
-                return
-            i = 0
-            while True:
-                if not path or path[-1][1] is not None:
-                    raise _Irregular  # arrays of arrays: not a profile layout
-                value(path[:-1] + ((path[-1][0], i),))
-                i += 1
-                if doc[pos:pos + 1] == b",":
-                    pos += 1
-                    continue
-                if doc[pos:pos + 1] == b"]":
-                    pos += 1
-                    return
-                raise _Irregular
-        if c == ord('"'):
-            end = doc.index(b'"', pos + 1)
-            if b"\\" in doc[pos:end]:
-                raise _Irregular
-            pos = end + 1  # a string stays literal text (it must not change)
-            return
-        if doc.startswith(b"true", pos) or doc.startswith(b"false", pos):
-            lits.append(doc[lit_start:pos])
-            slots.append((path, "bool"))
-            pos += 4 if doc[pos] == ord("t") else 5
-            lit_start = pos
-            return
-        if c in b"-0123456789":
-            end = pos
-            while end < n and doc[end] in b"+-.eE0123456789":
-                end += 1
-            lits.append(doc[lit_start:pos])
-            slots.append((path, "number"))
-            pos = end
-            lit_start = pos
-            return
-        raise _Irregular  # null, NaN, whitespace: the generic path
-
+    parser = _TemplateParser(doc)
     try:
-        value(())
+        parser.value(())
     except (ValueError, IndexError):
         raise _Irregular from None
-    if pos != n:
+    if parser.pos != parser.n:
         raise _Irregular
-    lits.append(doc[lit_start:])
-    return lits, slots
+    parser.lits.append(doc[parser.lit_start:])
+    return parser.lits, parser.slots
 
 
 @njit(cache=True, nogil=True)
@@ -359,51 +371,45 @@ def _paths(mtype: MessageType) -> list[tuple[str, Steps, str]]:
     return out
 
 
-def decode_fixed_layout(mtype: MessageType, pay: ChannelPayloads) -> DecodedChannel | None:
-    """Decode a channel whose payloads share the first one's layout; None if they do not
-    (or a value is one the generic path must judge, see the module docstring)."""
-    n = len(pay)
-    if n == 0 or not FAST_PATH:
-        return None
-    s0, l0 = int(pay.starts[0]), int(pay.lengths[0])
-    try:
-        lits, slots = _template(bytes(pay.data[s0:s0 + l0]))
-    except _Irregular:
-        return None
+def _slot_plan(mtype: MessageType, slots: list[tuple[Steps, str]]):
+    """What the scan does with each template slot: ``(kinds, out_col, col_place, n_float,
+    n_int)`` (``col_place`` (column, kind, index in fvals/ivals) per wanted column), or None
+    when a wanted field is missing, read twice, or of a kind only the generic path reads."""
     where = {path: i for i, (path, _) in enumerate(slots)}
     kinds = np.full(len(slots), _SKIP_NUM, np.int64)
     for i, (_, tok) in enumerate(slots):
         if tok == "bool":
             kinds[i] = _SKIP_BOOL
     out_col = np.full(len(slots), -1, np.int64)
-    wanted = _paths(mtype)
     n_float = n_int = 0
-    col_place: list[tuple[str, str, int]] = []  # (column, kind, index in fvals/ivals)
-    for col, steps, kind in wanted:
+    col_place: list[tuple[str, str, int]] = []
+    for col, steps, kind in _paths(mtype):
         i = where.get(steps, -1)
         if i < 0 or out_col[i] >= 0:
             return None  # missing (or read twice): the generic path reports it
         tok = slots[i][1]
-        if kind in ("float32", "float64"):
-            if tok != "number":
-                return None
+        if kind in ("float32", "float64") and tok == "number":
             kinds[i], out_col[i] = _FLOAT, n_float
             col_place.append((col, kind, n_float))
             n_float += 1
-        elif kind == "bool":
-            if tok != "bool":
-                return None
+        elif kind == "bool" and tok == "bool":
             kinds[i], out_col[i] = _BOOL, n_int
             col_place.append((col, kind, n_int))
             n_int += 1
-        elif kind in PRIMITIVES and kind not in ("string", "wstring"):
-            if tok != "number":
-                return None
+        elif (kind in PRIMITIVES and kind not in ("string", "wstring", "bool", "float32",
+                                                  "float64") and tok == "number"):
             kinds[i], out_col[i] = _INT, n_int
             col_place.append((col, kind, n_int))
             n_int += 1
         else:
-            return None  # strings: the generic path
+            return None  # strings, or a token of the wrong kind: the generic path
+    return kinds, out_col, col_place, n_float, n_int
+
+
+def _run_scan(pay: ChannelPayloads, lits: list[bytes], kinds: np.ndarray,
+              out_col: np.ndarray, n_float: int, n_int: int):
+    """``(fvals, ivals)`` of every payload, the slow floats converted; None if irregular."""
+    n = len(pay)
     lit_bytes = b"".join(lits)
     lit = np.frombuffer(lit_bytes, np.uint8) if lit_bytes else np.zeros(0, np.uint8)
     lit_off = np.zeros(len(lits) + 1, np.int64)
@@ -428,6 +434,14 @@ def decode_fixed_layout(mtype: MessageType, pay: ChannelPayloads) -> DecodedChan
         if v is None or not np.isfinite(v).all():
             return None  # 1e999 and the like: the generic path decides
         fvals[slow[:n_slow, 0], slow[:n_slow, 1]] = v
+    return fvals, ivals
+
+
+def _assemble(col_place: list[tuple[str, str, int]], fvals: np.ndarray, ivals: np.ndarray,
+              n: int) -> DecodedChannel | None:
+    """The decoded channel from the scan's arrays; None when an integer is out of its
+    type's range or a stamp outside 1970 .. 2262 (int64 nanoseconds) or its nanoseconds
+    outside their second."""
     cols: dict[str, np.ndarray] = {}
     sec = nsec = np.zeros(0, np.int64)
     for col, kind, j in col_place:
@@ -446,7 +460,6 @@ def decode_fixed_layout(mtype: MessageType, pay: ChannelPayloads) -> DecodedChan
             if v.size and (v.min() < info.min or v.max() > info.max):
                 return None
             cols[col] = v.astype(dt)
-    # stamps in 1970 .. 2262 (int64 nanoseconds), nanoseconds within their second
     if (sec.min() < 0 or sec.max() > 9_223_372_035 or nsec.min() < 0
             or nsec.max() >= 1_000_000_000):
         return None
@@ -454,3 +467,24 @@ def decode_fixed_layout(mtype: MessageType, pay: ChannelPayloads) -> DecodedChan
     if stamp.min() < 0 or (sec.max() == 9_223_372_035 and stamp.max() < 0):
         return None
     return DecodedChannel(stamp, cols, [], "", {}, np.arange(n))
+
+
+def decode_fixed_layout(mtype: MessageType, pay: ChannelPayloads) -> DecodedChannel | None:
+    """Decode a channel whose payloads share the first one's layout; None if they do not
+    (or a value is one the generic path must judge, see the module docstring)."""
+    n = len(pay)
+    if n == 0 or not FAST_PATH:
+        return None
+    s0, l0 = int(pay.starts[0]), int(pay.lengths[0])
+    try:
+        lits, slots = _template(bytes(pay.data[s0:s0 + l0]))
+    except _Irregular:
+        return None
+    plan = _slot_plan(mtype, slots)
+    if plan is None:
+        return None
+    kinds, out_col, col_place, n_float, n_int = plan
+    vals = _run_scan(pay, lits, kinds, out_col, n_float, n_int)
+    if vals is None:
+        return None
+    return _assemble(col_place, vals[0], vals[1], n)
