@@ -275,14 +275,21 @@ class _Cursor:
         return out
 
 
+#: payload bytes of one channel handed to ``scan_mcap``'s ``flush`` at a time
+FLUSH_BYTES = 1 << 26
+
+
 class _Collector:
     """Accumulates per-channel payload pieces chunk by chunk."""
 
-    def __init__(self, scan: McapScan, want: Callable[[Channel, Schema | None], bool] | None):
+    def __init__(self, scan: McapScan, want: Callable[[Channel, Schema | None], bool] | None,
+                 flush: Callable[[McapScan, int, ChannelPayloads], None] | None = None):
         self.scan = scan
         self.want_fn = want
         self.wanted: dict[int, bool] = {}
         self.pieces: dict[int, list[tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]]] = {}
+        self.flush_fn = flush
+        self.held: dict[int, int] = {}  # payload bytes held per channel (with flush)
 
     def want(self, cid: int) -> bool:
         w = self.wanted.get(cid)
@@ -325,8 +332,36 @@ class _Collector:
             plens = lens[sel] - _MSG_HEADER
             data, new_starts = _gather(buf, starts, plens)
             self.pieces.setdefault(cid, []).append((data, new_starts, plens, tl))
+            if self.flush_fn is not None:
+                self.held[cid] = self.held.get(cid, 0) + data.size
+                if self.held[cid] >= FLUSH_BYTES:
+                    self._flush(cid)
+
+    def _flush(self, cid: int) -> None:
+        assert self.flush_fn is not None
+        self.held[cid] = 0
+        pieces = self.pieces.pop(cid, [])
+        if pieces:
+            self.flush_fn(self.scan, cid, self._merge(pieces))
+
+    @staticmethod
+    def _merge(pieces: list[tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]]
+               ) -> ChannelPayloads:
+        if len(pieces) == 1:
+            d, s, n, t = pieces[0]
+        else:
+            sizes = np.cumsum([0] + [p[0].size for p in pieces[:-1]])
+            d = np.concatenate([p[0] for p in pieces])
+            s = np.concatenate([p[1] + off for p, off in zip(pieces, sizes)])
+            n = np.concatenate([p[2] for p in pieces])
+            t = np.concatenate([p[3] for p in pieces])
+        return ChannelPayloads(d, s, n, t)
 
     def finish(self) -> None:
+        if self.flush_fn is not None:
+            for cid in list(self.pieces):
+                self._flush(cid)
+            return
         for cid, pieces in self.pieces.items():
             if len(pieces) == 1:
                 d, s, n, t = pieces[0]
@@ -443,7 +478,9 @@ def _records(scan: McapScan, col: _Collector, buf: np.ndarray, mv: memoryview,
 def scan_mcap(path: str | os.PathLike[str],
               want: Callable[[Channel, Schema | None], bool] | None = None,
               progress: ProgressCallback | None = None,
-              limits: ReadLimits | None = None) -> McapScan:
+              limits: ReadLimits | None = None,
+              flush: Callable[[McapScan, int, ChannelPayloads], None] | None = None
+              ) -> McapScan:
     """Walk an MCAP file and gather the payloads of the wanted channels.
 
     Parameters
@@ -455,6 +492,11 @@ def scan_mcap(path: str | os.PathLike[str],
         channel is still counted.
     progress : callable, optional
         ``progress(bytes_done, bytes_total)``.
+    flush : callable, optional
+        ``flush(scan, channel_id, payloads)``: handed each wanted channel's payloads in
+        file order, in batches of about :data:`FLUSH_BYTES` (and the rest at the end),
+        instead of keeping them in ``scan.payloads``: a reader that decodes each batch holds
+        one batch of payloads at a time, not the whole file's.
     limits : ReadLimits, optional
         Bounds on decompression (default :func:`flightlog._limits.read_limits`). A chunk
         declaring or producing more is a corrupt chunk; a file whose chunks together exceed
@@ -492,7 +534,7 @@ def scan_mcap(path: str | os.PathLike[str],
             raise LogUnusableError("not an MCAP file (no MCAP magic at the start)", path=p)
         mm = mmap.mmap(fh.fileno(), 0, access=mmap.ACCESS_READ)
         try:
-            return _scan(p, size, mm, want, progress, limits or read_limits())
+            return _scan(p, size, mm, want, progress, limits or read_limits(), flush)
         finally:
             try:
                 mm.close()
@@ -520,9 +562,10 @@ def _summary_chunks(mm: mmap.mmap, buf: np.ndarray, size: int) -> list[tuple[int
     return sorted(out)
 
 
-def _scan(p: str, size: int, mm: mmap.mmap, want, progress, limits: ReadLimits) -> McapScan:
+def _scan(p: str, size: int, mm: mmap.mmap, want, progress, limits: ReadLimits,
+          flush=None) -> McapScan:
     scan = McapScan(path=p, size=size, limits=limits)
-    col = _Collector(scan, want)
+    col = _Collector(scan, want, flush)
     buf = np.frombuffer(mm, dtype=np.uint8)
     mv = memoryview(mm)
     index: list[tuple[int, int, int, int]] | None = None

@@ -5,15 +5,19 @@ from __future__ import annotations
 import os
 from collections.abc import Callable, Iterable, Mapping
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 import pandas as pd
 
+from taqs.flightlog._cdr import DecodedChannel
 from taqs.flightlog._columns import PROFILE_TOPICS
 from taqs.flightlog._decoders import DECODERS
 from taqs.flightlog._findings import quality_findings
 from taqs.flightlog._flight import Finding, Flight
-from taqs.flightlog._mcap_scan import MAGIC, OP_HEADER, Channel, McapScan, Schema, scan_mcap
+from taqs.flightlog._mcap_scan import (
+    MAGIC, OP_HEADER, Channel, ChannelPayloads, McapScan, Schema, scan_mcap,
+)
 from taqs.flightlog._msgdef import MessageType, normalize_type_name
 from taqs.flightlog._physical import mask_columns
 from taqs.flightlog._toolkit_types import default_message_types
@@ -117,8 +121,9 @@ def read_log(path: str | os.PathLike[str], topics: Iterable[str] | None = None,
             return False
         return _type_of(ch, schema, catalog) is not None and room_for(ch)
 
-    scan = scan_mcap(p, want=want, progress=progress)
-    dec = _decode_channels(scan, selected, catalog, p, room_for)
+    early = _EarlyDecoder(catalog, p)
+    scan = scan_mcap(p, want=want, progress=progress, flush=early)
+    dec = _decode_channels(scan, selected, catalog, p, room_for, early)
     firsts = [int(s.min()) for parts in dec.parts.values() for _, s, _ in parts if s.size]
     _check_usable(scan, p, bool(dec.wanted_messages), bool(firsts))
     t0 = min(firsts) if firsts else 0  # t0: first stamp among the topics read
@@ -142,9 +147,67 @@ def read_log(path: str | os.PathLike[str], topics: Iterable[str] | None = None,
     return LogRead(flight, scan)
 
 
+@dataclass
+class _Part:
+    """One batch of a channel's messages decoded: the decoder's result, the batch's size and
+    the log times of its undecodable messages."""
+
+    res: DecodedChannel
+    n: int
+    lt_bad: np.ndarray
+
+
+class _EarlyDecoder:
+    """``scan_mcap``'s ``flush``: decodes each batch of a channel's payloads as the scan hands
+    it over (the payloads are then released), so a read holds one batch of payloads (64 MiB)
+    besides the columns, not the file's. Channels it cannot decode (no type, no decoder, not
+    the profile's type) are left to :func:`_decode_channels`, which reports them."""
+
+    def __init__(self, catalog: Mapping[str, MessageType], p: str) -> None:
+        self.catalog = catalog
+        self.p = p
+        self.states: dict[int, Any] = {}
+        self.parts: dict[int, list[_Part]] = {}
+
+    def __call__(self, scan: McapScan, cid: int, pay: ChannelPayloads) -> None:
+        ch = scan.channels[cid]
+        schema = scan.schemas.get(ch.schema_id)
+        mtype = _type_of(ch, schema, self.catalog)
+        spec = PROFILE_TOPICS.get(ch.topic)
+        codec = DECODERS.get(ch.message_encoding)
+        if mtype is None or codec is None or (spec is not None and mtype.name != spec.type):
+            return
+        if cid not in self.states:
+            self.states[cid] = codec.prepare(ch.topic, schema, mtype, self.p)
+        res = codec.decode(self.states[cid], pay)
+        lt_bad = pay.log_time_ns[np.asarray(res.undecodable, np.int64)]
+        self.parts.setdefault(cid, []).append(_Part(res, len(pay), lt_bad))
+
+    def take(self, cid: int) -> tuple[DecodedChannel, int, np.ndarray] | None:
+        """The channel's batches as one result ``(decoded, messages, undecodable log
+        times)``; None if nothing of it was decoded."""
+        parts = self.parts.pop(cid, None)
+        if not parts:
+            return None
+        if len(parts) == 1:
+            return parts[0].res, parts[0].n, parts[0].lt_bad
+        first = parts[0].res
+        cols = {c: np.concatenate([q.res.columns[c] for q in parts]) for c in first.columns}
+        bad: list[int] = []
+        base = 0
+        for q in parts:
+            bad.extend(int(i) + base for i in q.res.undecodable)
+            base += q.n
+        reason = next((q.res.undecodable_reason for q in parts if q.res.undecodable), "")
+        res = DecodedChannel(np.concatenate([q.res.stamp_ns for q in parts]), cols, bad,
+                             reason, {})
+        return res, base, np.concatenate([q.lt_bad for q in parts])
+
+
 def _decode_channels(scan: McapScan, selected: set[str] | None,
                      catalog: Mapping[str, MessageType], p: str,
-                     room_for: Callable[[Channel], bool]) -> _Decoded:
+                     room_for: Callable[[Channel], bool],
+                     early: _EarlyDecoder | None = None) -> _Decoded:
     """Decode every wanted channel (payloads released as they are decoded); channels beyond
     ``room_for``'s bound are counted, not decoded."""
     out = _Decoded({}, {}, set(), [], 0)
@@ -182,15 +245,20 @@ def _decode_channels(scan: McapScan, selected: set[str] | None,
         state = codec.prepare(ch.topic, schema, mtype, p)  # raises MissingFieldError
         out.types[ch.topic] = mtype.name
         out.encodings.add(ch.message_encoding)
-        pay = scan.payloads.pop(cid, None)  # released once decoded: lower peak memory
-        if pay is None or len(pay) == 0:
+        got = early.take(cid) if early is not None else None
+        if got is None:
+            pay = scan.payloads.pop(cid, None)  # released once decoded: lower peak memory
+            if pay is None or len(pay) == 0:
+                out.parts.setdefault(ch.topic, [])
+                continue
+            res = codec.decode(state, pay)
+            got = (res, len(pay), pay.log_time_ns[np.asarray(res.undecodable, np.int64)])
+            del pay
+        res, n_pay, lt_bad = got
+        if n_pay == 0:
             out.parts.setdefault(ch.topic, [])
             continue
-        out.wanted_messages += len(pay)
-        res = codec.decode(state, pay)
-        lt_bad = pay.log_time_ns[np.asarray(res.undecodable, np.int64)]
-        n_pay = len(pay)
-        del pay
+        out.wanted_messages += n_pay
         if res.undecodable:
             out.findings.append(Finding("error", "undecodable", ch.topic,
                                         f"{len(res.undecodable)} of {n_pay} messages do not "
