@@ -6,6 +6,7 @@ messages) in both encodings, then measures in the same run:
 - ``read_flight`` (all topics into the Flight's arrays), messages per second;
 - the mcap library's raw ``iter_messages`` (records only, no decoding) and its ROS 2
   ``iter_decoded_messages`` (the baselines);
+- the JSON fixed-layout path against the generic one and against mcap + ``json.loads``;
 - peak memory of ``read_flight`` in a fresh subprocess (RSS growth over the process after
   imports, and the tracemalloc peak), against the decompressed size of the topics read.
 
@@ -28,8 +29,8 @@ from benchmarks.table import Row, print_table
 
 _MEM_SCRIPT = r"""
 import gc, json, os, resource, sys, tracemalloc
-import flightlog
-from flightlog.mcap_scan import scan_mcap
+from taqs import flightlog
+from taqs.flightlog._mcap_scan import scan_mcap
 path, topics = sys.argv[1], json.loads(sys.argv[2])
 flightlog.read_flight(path, topics=topics)          # warm up numba and imports
 gc.collect()
@@ -53,11 +54,12 @@ print(json.dumps({"peak_traced": peak, "rss_growth": max(0, hwm - base), "decomp
 
 
 def _best(fn, repeat: int) -> float:
+    """Best CPU time (s) of ``repeat`` calls: CPU, not wall -- the machine is shared."""
     best = float("inf")
     for _ in range(repeat):
-        t = time.perf_counter()
+        t = time.process_time()
         fn()
-        best = min(best, time.perf_counter() - t)
+        best = min(best, time.process_time() - t)
     return best
 
 
@@ -70,7 +72,7 @@ def _mcap_writer_time(src: Path, dst: Path) -> float:
         reader = make_reader(fh)
         summary = reader.get_summary()
         msgs = [(ch.id, m.log_time, m.data) for _, ch, m in reader.iter_messages()]
-    t = time.perf_counter()
+    t = time.process_time()
     with open(dst, "wb") as out:
         w = Writer(out)
         w.start()
@@ -82,7 +84,7 @@ def _mcap_writer_time(src: Path, dst: Path) -> float:
         for cid, lt, data in msgs:
             w.add_message(ids[cid], log_time=lt, data=data, publish_time=lt)
         w.finish()
-    return time.perf_counter() - t
+    return time.process_time() - t
 
 
 def main(argv: list[str]) -> None:
@@ -129,7 +131,7 @@ def main(argv: list[str]) -> None:
                 for _, _, m in make_reader(fh).iter_messages():
                     json.loads(m.data)
 
-        t_json_raw = _best(json_each, 1)
+        t_json_raw = _best(json_each, 2)
         from taqs.flightlog import _jsonfast as jsonfast
 
         jsonfast.FAST_PATH = False  # the generic path (pyarrow's JSON reader), same run
@@ -163,7 +165,8 @@ def main(argv: list[str]) -> None:
             rows.append(Row(f"peak traced alloc / decompressed, {enc} {what}",
                             m["peak_traced"] / m["decomp"], "x", target="<= 3x",
                             higher_is_better=False))
-    print_table(f"read_flight: {duration / 60:.0f}-minute profile log, {n_msgs} messages", rows)
+    print_table(f"read_flight: {duration / 60:.0f}-minute profile log, {n_msgs} messages "
+                "(CPU time)", rows)
 
 
 if __name__ == "__main__":

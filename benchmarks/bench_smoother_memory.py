@@ -118,6 +118,8 @@ def main(argv: list[str]) -> None:
         "new, default passes + RTS, no truth": (no_truth, lambda tp: run_ekf(tp, default)),
         "new, default passes + RTS, with /ground_truth (NEES)":
             (topics, lambda tp: run_ekf(tp, default)),
+        "new, default passes + RTS, with /ground_truth, float32 storage":
+            (topics, lambda tp: run_ekf(tp, default, storage="float32")),
         "before: full history, 1 pass + RTS": (no_truth, lambda tp: _full_history_replay(tp, single)),
     }
     res: dict[str, tuple[float, float, float]] = {}
