@@ -102,8 +102,8 @@ class TrajectoryBuffer:
         """The :class:`StateTrajectory` of the buffer (the arrays are handed over, not copied)."""
         x = self.x
         q = x[:, 6:10]
-        euler = np.empty((self.n, 3), self.dtype)
-        rates = np.empty((self.n, 3), self.dtype)
+        euler: np.ndarray = np.empty((self.n, 3), self.dtype)
+        rates: np.ndarray = np.empty((self.n, 3), self.dtype)
         for k0 in range(0, self.n, 1 << 16):  # in blocks: no float64 temporaries of N rows
             k1 = min(self.n, k0 + (1 << 16))
             euler[k0:k1] = euler_zyx_from_quaternions(q[k0:k1])

@@ -210,7 +210,7 @@ class McapStream:
         """One zstd chunk of records ``raw_arr`` and its message indexes (per channel: log
         time and offset in the uncompressed records)."""
         out = self._out
-        raw = memoryview(raw_arr)
+        raw = raw_arr.data  # a memoryview of the contiguous records
         compressed = self._comp.compress(raw)
         t_lo, t_hi = int(lt.min()), int(lt.max())
         content = (struct.pack("<QQQI", t_lo, t_hi, len(raw), zlib.crc32(raw)) + _s("zstd")

@@ -12,6 +12,7 @@ from __future__ import annotations
 import os
 from collections.abc import Mapping
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 import pandas as pd
@@ -199,7 +200,7 @@ class FlightWriter:
         self._path = path
         self._chunk_size = chunk_size
         self._metadata = [(name, dict(md)) for name, md in first.metadata.items()]
-        self._ctx = None
+        self._ctx: Any = None
         self._stream: McapStream | None = None
 
     def __enter__(self) -> FlightWriter:
