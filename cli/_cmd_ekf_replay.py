@@ -133,7 +133,9 @@ def run(args: argparse.Namespace) -> int:
     say_read_losses(args.log, flight)  # what could not be read (a truncated or corrupt log)
     cfg = load_config(args.config, args.overrides, base=ekf_config_for(flight))
     with terminal_progress("ekf-replay", unit="samples") as progress:
-        res = run_estimation(flight, cfg, smooth=args.smooth, progress=progress)
+        # only the smoothed states are written: the filtered rows go once judged
+        res = run_estimation(flight, cfg, smooth=args.smooth, progress=progress,
+                             keep_filtered=False)
     release_free_memory()
     topics, types = result_topics(res)
     if args.layout:  # the layout's recording and 3D panels read these (estimation.foxglove)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections.abc import Mapping
 from typing import Any
@@ -16,7 +17,7 @@ from taqs.estimation._consistency import (
 )
 from taqs.estimation._events import build_events, imu_from_table, initial_state
 from taqs.estimation._health import assess_health
-from taqs.estimation._result import EstimationResult, InnovationTrace
+from taqs.estimation._result import EstimationResult, InnovationTrace, StateTrajectory
 from taqs.estimation._smoother import (
     EventStates, ForwardResult, TrajectoryBuffer, forward_stream, smooth_stream, storage_dtype,
 )
@@ -198,9 +199,17 @@ def _w_heading(flight: Flight, init: Any) -> float:
     return float(init.declination_rad)
 
 
+def _no_rows(traj: StateTrajectory) -> StateTrajectory:
+    """``traj`` with no samples (the same fields, zero rows)."""
+    return dataclasses.replace(traj, **{f.name: getattr(traj, f.name)[:0].copy()
+                                        for f in dataclasses.fields(traj)
+                                        if f.name != "smoothed"})
+
+
 def run_ekf(flight: Flight, config: EkfConfig | None = None, *, smooth: bool = True,
             backend: str = "numba", progress: ProgressCallback | None = None,
-            airborne_height_m: float = 0.15, storage: str = "auto") -> EstimationResult:
+            airborne_height_m: float = 0.15, storage: str = "auto",
+            keep_filtered: bool = True) -> EstimationResult:
     """Replay the navigation EKF on a flight; smooth it with a fixed-interval RTS pass.
 
     Parameters
@@ -224,6 +233,11 @@ def run_ekf(flight: Flight, config: EkfConfig | None = None, *, smooth: bool = T
         dtype of the stored trajectories (states and sigmas); the filter computes in float64
         either way. ``"auto"``: float32 above 2^19 IMU samples (8.7 min at 1 kHz), where the
         outputs are most of the memory (``docs/estimation.md``).
+    keep_filtered : bool
+        Keep the filtered trajectory in ``result.filtered``. False (with ``smooth``): its
+        health, NEES and accuracy are computed, then its rows are released before the
+        smoother fills its own, and ``result.filtered`` has no rows (``ekf-replay``, which
+        writes only the smoothed states: the hour at 1 kHz holds one trajectory, not two).
 
     Returns
     -------
@@ -281,7 +295,12 @@ def run_ekf(flight: Flight, config: EkfConfig | None = None, *, smooth: bool = T
     if has_truth and finite:
         nees["filtered"] = nees_summary(filt_buf.nees, valid, probability=cfg.nis_probability)
         acc["filtered"] = accuracy_against_truth(filtered, truth, airborne_height_m)
+    health = assess_health(finite, t, filtered.velocity_m_s_W, filtered.sigma[:, 0:3], ev.kind,
+                           ev.t_s, status, cfg)
     states = filtered
+    if smooth and finite and not keep_filtered:  # its verdicts are in: release its rows
+        states = filtered = _no_rows(filtered)
+        del filt_buf
     if smooth and finite:
         smooth_buf = TrajectoryBuffer(n, truth_at, t, dtype)
         if full is None:  # compiled: segments re-filtered from the checkpoints
@@ -314,8 +333,6 @@ def run_ekf(flight: Flight, config: EkfConfig | None = None, *, smooth: bool = T
                              bounds=cfg.nis_bounds(dof))
         innovations[name] = tr
         consistency[name] = sensor_consistency(tr, ev.skipped.get(name, {}))
-    health = assess_health(finite, t, filtered.velocity_m_s_W, filtered.sigma[:, 0:3], ev.kind,
-                           ev.t_s, status, cfg)
     msg = init.message if finite else "filter diverged: non-finite state or covariance"
     if drag_msg and finite:
         msg = f"{msg}; {drag_msg}"

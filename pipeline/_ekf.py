@@ -47,11 +47,14 @@ def ekf_config_for(flight: Flight, values: Mapping[str, object] | None = None, *
 
 
 def run_estimation(flight: Flight, config: EkfConfig | None = None, *, smooth: bool = True,
-                   progress: ProgressCallback | None = None) -> EstimationResult:
-    """EKF (and RTS smoother) on ``flight`` with ``config`` or :func:`ekf_config_for`'s."""
+                   progress: ProgressCallback | None = None,
+                   keep_filtered: bool = True) -> EstimationResult:
+    """EKF (and RTS smoother) on ``flight`` with ``config`` or :func:`ekf_config_for`'s
+    (``keep_filtered``: :func:`estimation.run_ekf`'s)."""
     from taqs.estimation import run_ekf
 
-    return run_ekf(flight, config or ekf_config_for(flight), smooth=smooth, progress=progress)
+    return run_ekf(flight, config or ekf_config_for(flight), smooth=smooth, progress=progress,
+                   keep_filtered=keep_filtered)
 
 
 @dataclass(frozen=True)
