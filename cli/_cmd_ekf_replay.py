@@ -106,7 +106,9 @@ def _read(path: str):  # type: ignore[no-untyped-def]
     from taqs.pipeline import read_input
 
     with terminal_progress("reading", unit="B") as progress:
-        return read_input(path, progress=progress)
+        flight = read_input(path, progress=progress)
+    release_free_memory()  # the read's decompressed chunks: before the trajectories
+    return flight
 
 
 def _fmt(x: float, digits: int = 3) -> str:
@@ -129,13 +131,11 @@ def run(args: argparse.Namespace) -> int:
         if o is not None and o.is_dir():
             raise ConfigError(f"{o}: cannot write the output (a folder is in its place)")
     flight = _read(args.log)
-    release_free_memory()  # the read's decompressed chunks: before the trajectories
     say_read_losses(args.log, flight)  # what could not be read (a truncated or corrupt log)
     cfg = load_config(args.config, args.overrides, base=ekf_config_for(flight))
     with terminal_progress("ekf-replay", unit="samples") as progress:
         # only the smoothed states are written: the filtered rows go once judged
-        res = run_estimation(flight, cfg, smooth=args.smooth, progress=progress,
-                             keep_filtered=False)
+        res = run_estimation(flight, cfg, smooth=args.smooth, progress=progress, keep_filtered=False)
     release_free_memory()
     topics, types = result_topics(res)
     if args.layout:  # the layout's recording and 3D panels read these (estimation.foxglove)

@@ -199,6 +199,22 @@ def _w_heading(flight: Flight, init: Any) -> float:
     return float(init.declination_rad)
 
 
+def _smooth_into(buf: TrajectoryBuffer, fwd: ForwardResult,
+                 full: tuple[np.ndarray, ...] | None, imu, ev, params: np.ndarray,
+                 report) -> None:
+    """The RTS pass into ``buf``: compiled, segments re-filtered from the checkpoints of
+    ``fwd``; or (``full``: the filterpy reference's histories) a NumPy pass over them."""
+    if full is None:
+        smooth_stream(fwd, imu, ev, params, buf, segment=_CHUNK, report=report)
+        return
+    xs, Ps, infl = full
+    from taqs.estimation import _reference as ref
+
+    ref.backward_reference(imu.t_s, imu.gyro_rad_s, imu.accel_m_s2, imu.q_shock, params, xs,
+                           Ps, infl)
+    buf.write(0, xs, Ps)
+
+
 def _no_rows(traj: StateTrajectory) -> StateTrajectory:
     """``traj`` with no samples (the same fields, zero rows)."""
     return dataclasses.replace(traj, **{f.name: getattr(traj, f.name)[:0].copy()
@@ -260,7 +276,7 @@ def run_ekf(flight: Flight, config: EkfConfig | None = None, *, smooth: bool = T
     params = kn.pack_params(cfg, init.declination_rad, init.mag_field_W_t)
     params[kn._GNSD] = init.gyro_nsd_rad_s_rt_hz
     params[kn._ANSD] = init.accel_nsd_m_s2_rt_hz
-    t, gyro, accel = imu.t_s, imu.gyro_rad_s, imu.accel_m_s2
+    t, gyro = imu.t_s, imu.gyro_rad_s
     n = t.size
     learn = cfg.drag_aiding and cfg.drag_learn and bool((ev.kind == kn.DRAG).any())
     # the drag is learned from a pass with the calibrated noises (its own extra pass)
@@ -303,16 +319,9 @@ def run_ekf(flight: Flight, config: EkfConfig | None = None, *, smooth: bool = T
         del filt_buf
     if smooth and finite:
         smooth_buf = TrajectoryBuffer(n, truth_at, t, dtype)
-        if full is None:  # compiled: segments re-filtered from the checkpoints
-            smooth_stream(fwd, imu, ev, params, smooth_buf, segment=_CHUNK,
-                          report=lambda d: report(passes * n + d, total))
-        else:  # the filterpy reference: a NumPy RTS pass over the full histories
-            xs, Ps, infl = full
-            from taqs.estimation import _reference as ref
-
-            ref.backward_reference(t, gyro, accel, imu.q_shock, params, xs, Ps, infl)
-            smooth_buf.write(0, xs, Ps)
-            del xs, Ps, full
+        _smooth_into(smooth_buf, fwd, full, imu, ev, params,
+                     lambda d: report(passes * n + d, total))
+        del full
         report(total, total)
         states = smooth_buf.trajectory(t, gyro, smoothed=True)
         if has_truth and np.isfinite(smooth_buf.x).all():
