@@ -310,7 +310,7 @@ def run_ekf(flight: Flight, config: EkfConfig | None = None, *, smooth: bool = T
     acc: dict = {}
     if has_truth and finite:
         nees["filtered"] = nees_summary(filt_buf.nees, valid, probability=cfg.nis_probability)
-        acc["filtered"] = accuracy_against_truth(filtered, truth, airborne_height_m)
+        acc["filtered"] = accuracy_against_truth(filtered, truth, airborne_height_m, truth_at)
     health = assess_health(finite, t, filtered.velocity_m_s_W, filtered.sigma[:, 0:3], ev.kind,
                            ev.t_s, status, cfg)
     states = filtered
@@ -327,7 +327,7 @@ def run_ekf(flight: Flight, config: EkfConfig | None = None, *, smooth: bool = T
         if has_truth and np.isfinite(smooth_buf.x).all():
             nees["smoothed"] = nees_summary(smooth_buf.nees, valid,
                                             probability=cfg.nis_probability)
-            acc["smoothed"] = accuracy_against_truth(states, truth, airborne_height_m)
+            acc["smoothed"] = accuracy_against_truth(states, truth, airborne_height_m, truth_at)
     innovations = {}
     consistency = {}
     for code, name in enumerate(kn.SENSOR_NAMES):

@@ -170,17 +170,18 @@ def nees_against_truth(traj: StateTrajectory, cov_blocks: np.ndarray, truth: pd.
 
 
 #: rows of the time base the accuracy is summed over at a time (bounded temporaries)
-_ACCURACY_BLOCK = 1 << 18
+_ACCURACY_BLOCK = 1 << 14
 
 
 def accuracy_against_truth(traj: StateTrajectory, truth: pd.DataFrame,
-                           airborne_height_m: float = 0.15) -> AccuracySummary:
+                           airborne_height_m: float = 0.15,
+                           interp: TruthInterpolant | None = None) -> AccuracySummary:
     """RMS errors over the samples where the true height exceeds ``airborne_height_m``.
 
     The squares are summed in blocks of ``_ACCURACY_BLOCK`` samples (the truth interpolated
-    to one block at a time: no (N, 9) copy of it); a flight of one block gives the one-pass
-    sums bit for bit, longer ones differ only in the summation order."""
-    interp = TruthInterpolant(truth)
+    to one block at a time: no (N, 9) copy of it; ``interp``, the truth prepared once, is
+    reused when given); the blocks change only the summation order (last bits)."""
+    interp = interp if interp is not None else TruthInterpolant(truth)
     wrap = lambda a: (a + np.pi) % (2 * np.pi) - np.pi
     sums = np.zeros(6)
     n = 0
