@@ -68,13 +68,17 @@ class TruthInterpolant:
         tt = tt_all[ok]
         self.span_s = (float(tt[0]), float(tt[-1])) if tt.size else None
         self.columns: list[tuple[np.ndarray, np.ndarray] | None] = []
+        shared: tuple[np.ndarray, np.ndarray] | None = None
         for i in range(9):
             fin = np.isfinite(a_all[:, i]) & np.isfinite(tt_all)
             if not fin.any():
                 self.columns.append(None)
                 continue
             col = np.unwrap(a_all[fin, i]) if i == 8 else a_all[fin, i]
-            self.columns.append((tt_all[fin], col))
+            # columns finite on the same rows share one time array (the usual truth table)
+            if shared is None or not np.array_equal(shared[0], fin):
+                shared = (fin, tt_all[fin])
+            self.columns.append((shared[1], col))
 
     def __call__(self, t_s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """``(truth (N, 9), valid (N,))`` at ``t_s`` (s)."""
