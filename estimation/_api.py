@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections.abc import Callable, Mapping
 from typing import Any
@@ -19,7 +20,7 @@ from taqs.estimation._health import assess_health
 from taqs.estimation._models import QUAT, VEL
 from taqs.estimation._result import EstimationResult, InnovationTrace, StateTrajectory
 from taqs.estimation._smoother import (
-    EventStates, ForwardResult, TrajectoryBuffer, forward_stream, smooth_stream,
+    EventStates, ForwardResult, TrajectoryBuffer, forward_stream, smooth_stream, storage_dtype,
 )
 from taqs.flightlog import Flight
 from taqs.errors import ConfigError, MissingTopicError
@@ -199,9 +200,33 @@ def _w_heading(flight: Flight, init: Any) -> float:
     return float(init.declination_rad)
 
 
+def _smooth_into(buf: TrajectoryBuffer, fwd: ForwardResult,
+                 full: tuple[np.ndarray, ...] | None, imu, ev, params: np.ndarray,
+                 report) -> None:
+    """The RTS pass into ``buf``: compiled, segments re-filtered from the checkpoints of
+    ``fwd``; or (``full``: the filterpy reference's histories) a NumPy pass over them."""
+    if full is None:
+        smooth_stream(fwd, imu, ev, params, buf, segment=_CHUNK, report=report)
+        return
+    xs, Ps, infl = full
+    from taqs.estimation import _reference as ref
+
+    ref.backward_reference(imu.t_s, imu.gyro_rad_s, imu.accel_m_s2, imu.q_shock, params, xs,
+                           Ps, infl)
+    buf.write(0, xs, Ps)
+
+
+def _no_rows(traj: StateTrajectory) -> StateTrajectory:
+    """``traj`` with no samples (the same fields, zero rows)."""
+    return dataclasses.replace(traj, **{f.name: getattr(traj, f.name)[:0].copy()
+                                        for f in dataclasses.fields(traj)
+                                        if f.name != "smoothed"})
+
+
 def run_ekf(flight: Flight, config: EkfConfig | None = None, *, smooth: bool = True,
             backend: str = "numba", progress: ProgressCallback | None = None,
-            airborne_height_m: float = 0.15) -> EstimationResult:
+            airborne_height_m: float = 0.15, storage: str = "auto",
+            keep_filtered: bool = True) -> EstimationResult:
     """Replay the navigation EKF on a flight; smooth it with a fixed-interval RTS pass.
 
     Parameters
@@ -221,6 +246,15 @@ def run_ekf(flight: Flight, config: EkfConfig | None = None, *, smooth: bool = T
         Called with IMU samples processed (forward and backward passes count separately).
     airborne_height_m : float
         True height above which accuracy is measured (ground truth only).
+    storage : {"auto", "float64", "float32"}
+        dtype of the stored trajectories (states and sigmas); the filter computes in float64
+        either way. ``"auto"``: float32 above 2^19 IMU samples (8.7 min at 1 kHz), where the
+        outputs are most of the memory (``docs/estimation.md``).
+    keep_filtered : bool
+        Keep the filtered trajectory in ``result.filtered``. False (with ``smooth``): its
+        health, NEES and accuracy are computed, then its rows are released before the
+        smoother fills its own, and ``result.filtered`` has no rows (``ekf-replay``, which
+        writes only the smoothed states: the hour at 1 kHz holds one trajectory, not two).
 
     Returns
     -------
@@ -257,7 +291,8 @@ def run_ekf(flight: Flight, config: EkfConfig | None = None, *, smooth: bool = T
     # ground truth on the IMU time base: the per-sample NEES is evaluated segment by segment
     truth_at = TruthInterpolant(truth) if has_truth else None
     valid = truth_at.valid(t) if truth_at is not None else np.zeros(n, bool)
-    filt_buf = TrajectoryBuffer(n, truth_at, t)
+    dtype = storage_dtype(storage, n)
+    filt_buf = TrajectoryBuffer(n, truth_at, t, dtype)
     for it in range(passes):
         last = it == passes - 1
         fwd, full = _forward(backend, init, params, imu, ev,
@@ -276,15 +311,20 @@ def run_ekf(flight: Flight, config: EkfConfig | None = None, *, smooth: bool = T
     acc: dict = {}
     if has_truth and finite:
         nees["filtered"] = nees_summary(filt_buf.nees, valid, probability=cfg.nis_probability)
-        acc["filtered"] = accuracy_against_truth(filtered, truth, airborne_height_m)
-    states = filtered
-    if smooth and finite:
-        states = _smooth(fwd, full, imu, ev, params, truth_at, nees, acc, cfg, valid,
-                         airborne_height_m, truth, lambda d: report(passes * n + d, total))
-        report(total, total)
-    innovations, consistency = _innovation_traces(ev, innov, nis, status, params, cfg)
+        acc["filtered"] = accuracy_against_truth(filtered, truth, airborne_height_m, truth_at)
     health = assess_health(finite, t, filtered.velocity_m_s_W, filtered.sigma[:, 0:3], ev.kind,
                            ev.t_s, status, cfg)
+    states = filtered
+    if smooth and finite and not keep_filtered:  # its verdicts are in: release its rows
+        states = filtered = _no_rows(filtered)
+        del filt_buf
+    if smooth and finite:
+        states = _smooth(fwd, full, imu, ev, params, truth_at, nees, acc, cfg, valid,
+                         airborne_height_m, truth, dtype,
+                         lambda d: report(passes * n + d, total))
+        del full
+        report(total, total)
+    innovations, consistency = _innovation_traces(ev, innov, nis, status, params, cfg)
     msg = init.message if finite else "filter diverged: non-finite state or covariance"
     if drag_msg and finite:
         msg = f"{msg}; {drag_msg}"
@@ -297,24 +337,16 @@ def run_ekf(flight: Flight, config: EkfConfig | None = None, *, smooth: bool = T
 
 def _smooth(fwd: Any, full: Any, imu: Any, ev: Any, params: np.ndarray, truth_at: Any,
             nees: dict, acc: dict, cfg: EkfConfig, valid: np.ndarray, airborne_height_m: float,
-            truth: Any, report: Callable[[int], None]) -> StateTrajectory:
-    """The RTS backward pass (compiled: segments re-filtered from the checkpoints; filterpy:
-    over the full histories); fills ``nees``/``acc`` ``"smoothed"`` against the truth."""
-    t, gyro, accel = imu.t_s, imu.gyro_rad_s, imu.accel_m_s2
-    smooth_buf = TrajectoryBuffer(t.size, truth_at, t)
-    if full is None:  # compiled: segments re-filtered from the checkpoints
-        smooth_stream(fwd, imu, ev, params, smooth_buf, segment=_CHUNK, report=report)
-    else:  # the filterpy reference: a NumPy RTS pass over the full histories
-        xs, Ps, infl = full
-        from taqs.estimation import _reference as ref
-
-        ref.backward_reference(t, gyro, accel, imu.q_shock, params, xs, Ps, infl)
-        smooth_buf.write(0, xs, Ps)
-        del xs, Ps, full
-    states = smooth_buf.trajectory(t, gyro, smoothed=True)
+            truth: Any, dtype: Any, report: Callable[[int], None]) -> StateTrajectory:
+    """The RTS backward pass into a buffer of ``dtype`` (:func:`_smooth_into`); fills
+    ``nees``/``acc`` ``"smoothed"`` against the truth."""
+    t = imu.t_s
+    smooth_buf = TrajectoryBuffer(t.size, truth_at, t, dtype)
+    _smooth_into(smooth_buf, fwd, full, imu, ev, params, report)
+    states = smooth_buf.trajectory(t, imu.gyro_rad_s, smoothed=True)
     if truth_at is not None and np.isfinite(smooth_buf.x).all():
         nees["smoothed"] = nees_summary(smooth_buf.nees, valid, probability=cfg.nis_probability)
-        acc["smoothed"] = accuracy_against_truth(states, truth, airborne_height_m)
+        acc["smoothed"] = accuracy_against_truth(states, truth, airborne_height_m, truth_at)
     return states
 
 

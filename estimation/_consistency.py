@@ -68,13 +68,17 @@ class TruthInterpolant:
         tt = tt_all[ok]
         self.span_s = (float(tt[0]), float(tt[-1])) if tt.size else None
         self.columns: list[tuple[np.ndarray, np.ndarray] | None] = []
+        shared: tuple[np.ndarray, np.ndarray] | None = None
         for i in range(9):
             fin = np.isfinite(a_all[:, i]) & np.isfinite(tt_all)
             if not fin.any():
                 self.columns.append(None)
                 continue
             col = np.unwrap(a_all[fin, i]) if i == 8 else a_all[fin, i]
-            self.columns.append((tt_all[fin], col))
+            # columns finite on the same rows share one time array (the usual truth table)
+            if shared is None or not np.array_equal(shared[0], fin):
+                shared = (fin, tt_all[fin])
+            self.columns.append((shared[1], col))
 
     def __call__(self, t_s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """``(truth (N, 9), valid (N,))`` at ``t_s`` (s)."""
@@ -170,23 +174,42 @@ def nees_against_truth(traj: StateTrajectory, cov_blocks: np.ndarray, truth: pd.
     return nees_summary(nees, np.ones(nees.shape[0], bool), probability)
 
 
+#: rows of the time base the accuracy is summed over at a time (bounded temporaries)
+_ACCURACY_BLOCK = 1 << 14
+
+
 def accuracy_against_truth(traj: StateTrajectory, truth: pd.DataFrame,
-                           airborne_height_m: float = 0.15) -> AccuracySummary:
-    """RMS errors over the samples where the true height exceeds ``airborne_height_m``."""
-    tr, valid = truth_on_time_base(truth, traj.t_s)
-    use = valid & (tr[:, 2] > airborne_height_m)
-    if not use.any():
+                           airborne_height_m: float = 0.15,
+                           interp: TruthInterpolant | None = None) -> AccuracySummary:
+    """RMS errors over the samples where the true height exceeds ``airborne_height_m``.
+
+    The squares are summed in blocks of ``_ACCURACY_BLOCK`` samples (the truth interpolated
+    to one block at a time: no (N, 9) copy of it; ``interp``, the truth prepared once, is
+    reused when given); the blocks change only the summation order (last bits)."""
+    interp = interp if interp is not None else TruthInterpolant(truth)
+    wrap = lambda a: (a + np.pi) % (2 * np.pi) - np.pi
+    sums = np.zeros(6)
+    n = 0
+    for k0 in range(0, traj.t_s.size, _ACCURACY_BLOCK):
+        sl = slice(k0, k0 + _ACCURACY_BLOCK)
+        tr, valid = interp(traj.t_s[sl])
+        use = valid & (tr[:, 2] > airborne_height_m)
+        if not use.any():
+            continue
+        e = np.asarray(traj.euler_rad[sl][use], np.float64)
+        t = tr[use]
+        v = np.asarray(traj.velocity_m_s_W[sl][use, :2], np.float64)
+        p = np.asarray(traj.position_m_W[sl][use], np.float64)
+        parts = (wrap(e[:, 0] - t[:, 6]), wrap(e[:, 1] - t[:, 7]), wrap(e[:, 2] - t[:, 8]),
+                 np.linalg.norm(v - t[:, 3:5], axis=1), p[:, 2] - t[:, 2],
+                 np.linalg.norm(p[:, :2] - t[:, 0:2], axis=1))
+        sums += [float(np.sum(np.square(x))) for x in parts]
+        n += int(use.sum())
+    if n == 0:
         nan = float("nan")
         return AccuracySummary(0, airborne_height_m, nan, nan, nan, nan, nan, nan)
-    e = traj.euler_rad[use]
-    t = tr[use]
-    wrap = lambda a: (a + np.pi) % (2 * np.pi) - np.pi
-    rms = lambda a: float(np.sqrt(np.mean(np.square(a))))
+    rms = np.sqrt(sums / n)
     return AccuracySummary(
-        n=int(use.sum()), airborne_height_m=airborne_height_m,
-        roll_deg=np.degrees(rms(wrap(e[:, 0] - t[:, 6]))),
-        pitch_deg=np.degrees(rms(wrap(e[:, 1] - t[:, 7]))),
-        yaw_deg=np.degrees(rms(wrap(e[:, 2] - t[:, 8]))),
-        velocity_h_m_s=rms(np.linalg.norm(traj.velocity_m_s_W[use, :2] - t[:, 3:5], axis=1)),
-        height_m=rms(traj.position_m_W[use, 2] - t[:, 2]),
-        position_h_m=rms(np.linalg.norm(traj.position_m_W[use, :2] - t[:, 0:2], axis=1)))
+        n=n, airborne_height_m=airborne_height_m, roll_deg=float(np.degrees(rms[0])),
+        pitch_deg=float(np.degrees(rms[1])), yaw_deg=float(np.degrees(rms[2])),
+        velocity_h_m_s=float(rms[3]), height_m=float(rms[4]), position_h_m=float(rms[5]))

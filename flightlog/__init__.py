@@ -67,7 +67,7 @@ from taqs.flightlog._toolkit_types import (
     EKF_INNOVATION, EKF_STATUS, INNOVATION_COLUMNS, STATUS_COLUMNS, default_message_types,
 )
 from taqs.flightlog._ulog import NotMulticopterError, import_ulog
-from taqs.flightlog._writer import write_flight
+from taqs.flightlog._writer import FlightWriter, write_flight
 
 __all__ = [
     "FINDING_CODES",
@@ -75,6 +75,7 @@ __all__ = [
     "PROFILE_TYPES",
     "Finding",
     "Flight",
+    "FlightWriter",
     "LogRead",
     "MessageType",
     "NotMulticopterError",

@@ -161,14 +161,10 @@ MAX_LOGIC_LINES = 80
 #: calls, allocations or tuple returns in the hot path; the readable twins live beside them,
 #: see docs/architecture.md), and splitting them would cost speed and risk their results.
 MAX_KERNEL_LOGIC_LINES = 160
-#: (file, function) over MAX_LOGIC_LINES today, in other helpers' lanes of this round.
-#: This list may only shrink: a new long function fails the test, and so does an entry that is
-#: no longer long (delete it), so the list cannot go stale. The lead empties it after merging.
-KNOWN_LONG = {
-    ("flightlog/_jsonfast.py", "_template"),
-    ("flightlog/_jsonfast.py", "decode_fixed_layout"),
-    ("flightlog/_mcap_write.py", "write_mcap"),
-}
+#: (file, function) allowed over MAX_LOGIC_LINES for now: empty (every function of the
+#: pipeline path was split in issue 11). Kept for a split in progress: an entry that is no
+#: longer long fails the test too, so the list cannot go stale.
+KNOWN_LONG: set[tuple[str, str]] = set()
 
 
 def logic_lines(node: ast.FunctionDef | ast.AsyncFunctionDef, lines: list[str]) -> int:
