@@ -18,6 +18,7 @@ examples:
   taqs simulate hover --controller pd --seed 2 --out hover_pd.mcap
   taqs simulate square --seed 3 --encoding json --out square.mcap
   taqs simulate excitation --seed 4 --out excitation.mcap --duration 30
+  taqs simulate excitation --world hard --seed 5 --out hard.mcap
   taqs simulate takeoff_landing --gains gains.json --out tl.mcap
   taqs simulate hover --duration 3600 --imu-rate 1000 --out hour_1khz.mcap
                          (an hour's hover, the IMU written at 1 kHz: for scale tests)
@@ -57,6 +58,10 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
                    "the recorded IMU interpolated with white noise added at the sensor's "
                    "density, for scale tests (docs/estimation.md); written in one-minute "
                    "parts, in bounded memory")
+    p.add_argument("--world", choices=("kind", "hard"), default="kind",
+                   help="the simulator's world: kind (the committed samples') or hard (the rate "
+                   "loop on the logged gyro, turbulence torques correlated in time, prop-wash, "
+                   "rotor scatter; drawn per seed: docs/deviations.md)")
     p.add_argument("--gains", metavar="GAINS.json", default=None,
                    help="controller gains (JSON) overriding the defaults")
     p.add_argument("--paper-gains", action="store_true",
@@ -102,10 +107,11 @@ def run(args: argparse.Namespace) -> int:
                                           source=str(gp))
     with terminal_progress(f"simulate {args.case}", unit="step") as progress:
         result = simulate(args.case, args.seed, controller=args.controller, gains=gains,
-                          duration_s=args.duration, progress=progress)
+                          duration_s=args.duration, progress=progress, world=args.world)
     with terminal_progress("write", unit="msg") as progress:
         tp = write_simulation(result, out, args.encoding, progress, imu_rate_hz=args.imu_rate)
     dur = result.spec.duration_s
-    print(f"{out}: {args.case} ({args.controller}, seed {args.seed}), {dur:.0f} s simulated "
+    print(f"{out}: {args.case} ({args.controller}, seed {args.seed}, {args.world} world), "
+          f"{dur:.0f} s simulated "
           f"in {result.wall_time_s:.1f} s; truth in {tp}", file=sys.stderr)
     return 0

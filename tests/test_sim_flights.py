@@ -228,3 +228,20 @@ def test_hard_world_turbulence_and_gyro_in_the_loop() -> None:
     # world's rate RMS, which is mostly the kind world's own gyro-noise jitter
     assert gh.std() > 1.5 * gk.std()
     assert hard.truth_dict()["world"]["name"] == "hard"
+
+
+def test_simulate_command_flies_the_hard_world_when_asked(tmp_path) -> None:
+    """``taqs simulate --world hard`` flies the hard world (its truth says so: the rate loop on
+    the logged gyro, turbulence drawn per seed); the default is the kind world of the samples."""
+    assert taqs_main(["simulate", "hover", "--seed", "3", "--duration", "4", "--world", "hard",
+                      "--out", str(tmp_path / "h.mcap")]) == 0
+    assert taqs_main(["simulate", "hover", "--seed", "3", "--duration", "4",
+                      "--out", str(tmp_path / "k.mcap")]) == 0
+    hard = json.loads((tmp_path / "h.truth.json").read_text())
+    kind = json.loads((tmp_path / "k.truth.json").read_text())
+    assert hard["world"]["name"] == "hard" and hard["world"]["gyro_in_loop"] is True
+    assert len(hard["world"]["turb_rms_rad_s2"]) == 3 and min(hard["world"]["turb_rms_rad_s2"]) > 0
+    assert not kind.get("world")  # the kind world writes no world block
+    # rotor scatter: the hard vehicle's thrust_to_mass is not the nominal 1/m
+    assert hard["parameters"]["thrust_to_mass"]["value"] != \
+        pytest.approx(kind["parameters"]["thrust_to_mass"]["value"], rel=1e-6)
