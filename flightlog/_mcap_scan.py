@@ -363,15 +363,7 @@ class _Collector:
                 self._flush(cid)
             return
         for cid, pieces in self.pieces.items():
-            if len(pieces) == 1:
-                d, s, n, t = pieces[0]
-            else:
-                sizes = np.cumsum([0] + [p[0].size for p in pieces[:-1]])
-                d = np.concatenate([p[0] for p in pieces])
-                s = np.concatenate([p[1] + off for p, off in zip(pieces, sizes)])
-                n = np.concatenate([p[2] for p in pieces])
-                t = np.concatenate([p[3] for p in pieces])
-            self.scan.payloads[cid] = ChannelPayloads(d, s, n, t)
+            self.scan.payloads[cid] = self._merge(pieces)
             pieces.clear()
 
 

@@ -390,17 +390,23 @@ def time_plot(panels: Sequence[tuple[str, Sequence[Series]]], *, xlabel: str = "
                                 'fill-opacity="0.12"/>')
         last = r == len(panels) - 1
         _frame(cv, ax, xlabels=last, xlabel=xlabel if last else "", ylabel=ylabel)
-        cycle = [0]
-        entries = []
-        for s, x, y in ln:
-            color, ls = _parse_style(s.style, s.color, cycle)
-            _draw_series(cv, ax, cid, x, y, color, ls, s.alpha)
-            if s.label:
-                entries.append((s.label, color, ls, s.alpha))
-        _legend(cv, ax, entries, ncols=min(len(ln), 4))
+        _draw_all(cv, ax, cid, ln, ncols=min(len(ln), 4))
     if title:
         cv.text(cv.w / 2, 0.2 * _PT, title, size=11)
     return cv.uri()
+
+
+def _draw_all(cv: _Canvas, ax: _Axes, cid: str, drawn: Sequence[tuple[Series, np.ndarray, np.ndarray]],
+              *, ncols: int) -> None:
+    """Draw each (series, x, y) in the colour cycle and the legend of the labelled ones."""
+    cycle = [0]
+    entries = []
+    for s, x, y in drawn:
+        color, ls = _parse_style(s.style, s.color, cycle)
+        _draw_series(cv, ax, cid, x, y, color, ls, s.alpha)
+        if s.label:
+            entries.append((s.label, color, ls, s.alpha))
+    _legend(cv, ax, entries, ncols=ncols)
 
 
 def xy_plot(series: Sequence[Series], *, xlabel: str, ylabel: str, title: str = "",
@@ -425,14 +431,7 @@ def xy_plot(series: Sequence[Series], *, xlabel: str, ylabel: str, title: str = 
     ax.xlim, ax.ylim = xlim, ylim
     cid = cv.clip(ax)
     _frame(cv, ax, xlabels=True, xlabel=xlabel, ylabel=ylabel, title=title)
-    cycle = [0]
-    entries = []
-    for s, x, y in drawn:
-        color, ls = _parse_style(s.style, s.color, cycle)
-        _draw_series(cv, ax, cid, x, y, color, ls, s.alpha)
-        if s.label:
-            entries.append((s.label, color, ls, s.alpha))
-    _legend(cv, ax, entries, ncols=1)
+    _draw_all(cv, ax, cid, drawn, ncols=1)
     return cv.uri()
 
 
