@@ -6,6 +6,7 @@ import argparse
 import sys
 from pathlib import Path
 
+from taqs.cli._common import check_output_file
 from taqs.errors import ConfigError
 
 __all__ = ["add_parser", "run"]
@@ -72,11 +73,7 @@ def run(args: argparse.Namespace) -> int:
     from taqs.cli._common import say_read_losses
 
     src, out = Path(args.log), Path(args.out)
-    if not out.parent.is_dir():  # before the work: missing, or a file on the path
-        raise ConfigError(f"{out}: the output folder {out.parent} "
-                          + ("is a file" if out.parent.exists() else "does not exist"))
-    if out.is_dir():
-        raise ConfigError(f"{out}: is a folder; --out names the file to write")
+    check_output_file(out)  # before the work
     if args.start is not None and args.end is not None and not args.end > args.start:
         raise ConfigError(f"--end ({args.end:g}) must be after --start ({args.start:g})")
     flight = _read(src, args.force)

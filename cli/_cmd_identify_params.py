@@ -9,7 +9,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 from taqs.flightlog import file_sha256
-from taqs.cli._common import say_read_losses
+from taqs.cli._common import check_output_file, say_read_losses
 from taqs.errors import ConfigError, LogUnusableError, NotIdentifiableError
 
 if TYPE_CHECKING:
@@ -156,11 +156,7 @@ def _check_paths(out: Path, srcs: list[Path]) -> None:
             raise LogUnusableError("cannot open: no such file", path=str(s))
         if out.exists() and out.resolve() == s.resolve():
             raise ConfigError(f"{out}: --out would overwrite an input log")
-    if not out.parent.is_dir():  # before the work: missing, or a file on the path
-        raise ConfigError(f"{out}: the output folder {out.parent} "
-                          + ("is a file" if out.parent.exists() else "does not exist"))
-    if out.is_dir():
-        raise ConfigError(f"{out}: is a folder; --out names the file to write")
+    check_output_file(out)  # before the work
 
 
 def _print_summary(result: IdentificationResult, out: Path) -> None:

@@ -6,6 +6,7 @@ import argparse
 import sys
 from pathlib import Path
 
+from taqs.cli._common import check_output_file
 from taqs.errors import ConfigError
 
 __all__ = ["add_parser", "run"]
@@ -52,11 +53,7 @@ def run(args: argparse.Namespace) -> int:
     src, out = Path(args.log), Path(args.out)
     if out.exists() and src.exists() and out.resolve() == src.resolve():
         raise ConfigError(f"{out}: --out would overwrite the input log")
-    if not out.parent.is_dir():  # before the work: missing, or a file on the path
-        raise ConfigError(f"{out}: the output folder {out.parent} "
-                          + ("is a file" if out.parent.exists() else "does not exist"))
-    if out.is_dir():
-        raise ConfigError(f"{out}: is a folder; --out names the file to write")
+    check_output_file(out)  # before the work
     with terminal_progress("import", unit="step") as progress:
         flight = import_ulog(src, force=args.force, progress=progress)
     with terminal_progress("write", unit="msg") as progress:

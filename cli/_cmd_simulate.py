@@ -7,6 +7,7 @@ import sys
 from pathlib import Path
 
 from taqs.sim import truth_path, write_simulation
+from taqs.cli._common import check_output_file
 from taqs.errors import ConfigError
 from taqs.userfiles import load_json_file
 
@@ -76,11 +77,7 @@ def run(args: argparse.Namespace) -> int:
     from taqs.progress import terminal_progress
 
     out = Path(args.out)
-    if not out.parent.is_dir():  # before the work: missing, or a file on the path
-        raise ConfigError(f"{out}: the output folder {out.parent} "
-                          + ("is a file" if out.parent.exists() else "does not exist"))
-    if out.is_dir():
-        raise ConfigError(f"{out}: is a folder; --out names the file to write")
+    check_output_file(out)  # before the work
     if truth_path(out).is_dir():
         raise ConfigError(f"{truth_path(out)}: is a folder; the truth of {out} goes there")
     if args.seed < 0:

@@ -62,6 +62,16 @@ def same_file(a: str | os.PathLike[str], b: str | os.PathLike[str]) -> bool:
         return False
 
 
+def check_output_file(out: Path) -> None:
+    """ConfigError (exit 4), before any work, unless ``out`` is a file we may write: its
+    folder exists (not missing, not a file on the path) and ``out`` is not a folder."""
+    if not out.parent.is_dir():
+        raise ConfigError(f"{out}: the output folder {out.parent} "
+                          + ("is a file" if out.parent.exists() else "does not exist"))
+    if out.is_dir():
+        raise ConfigError(f"{out}: is a folder; --out names the file to write")
+
+
 def refuse_overlap(inputs: Iterable[str | os.PathLike[str] | None],
                    outputs: Iterable[str | os.PathLike[str] | None]) -> None:
     """ConfigError (exit 4) if an output would overwrite an input, before any work.

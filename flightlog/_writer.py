@@ -274,14 +274,7 @@ def write_flight(flight: Flight, path: str | os.PathLike[str], encoding: str = "
     ``t0_ns + rint(t_s * 1e9)`` and the reader puts ``t0_ns`` at the first stamp. float32
     fields of the ROS 2 types (``sensor_msgs/Range``) hold float32 precision in cdr.
     """
-    if encoding not in ENCODINGS:
-        raise ConfigError(f"write_flight: encoding must be 'ros2' or 'json', not {encoding!r}")
-    if chunk_size < 1:
-        raise ConfigError(f"write_flight: chunk_size must be >= 1, not {chunk_size}")
-    for name, md in flight.metadata.items():
-        if not isinstance(md, Mapping) or not all(isinstance(k, str) and isinstance(v, str)
-                                                  for k, v in md.items()):
-            raise ConfigError(f"write_flight: metadata {name!r}: values must be str -> str")
+    # FlightWriter checks the encoding, chunk size and metadata before it creates anything
     with FlightWriter(path, flight, encoding, chunk_size=chunk_size) as w:
         w.write(flight, progress)
     if progress is not None:
