@@ -16,7 +16,7 @@ from taqs.estimation._fastmath_kernels import (
     cholesky_solve_inplace, joseph_update, predict_covariance, small_inverse, sym_sandwich,
 )
 from taqs.estimation._models import (
-    BA, BG, NDX, QUAT, difference, h_drag, h_flow, h_gnss, h_heading, h_height, h_level,
+    BA, BG, DBA, NDX, QUAT, difference, h_drag, h_flow, h_gnss, h_heading, h_height, h_level,
     h_mag_vector, h_position_xy, h_sonar, h_velocity, heading_from_mag, inject, propagate,
     wrap_angle,
 )
@@ -27,6 +27,7 @@ __all__ = [
     "BARO",
     "DRAG",
     "FAKE_POSITION",
+    "FAKE_SLOT",
     "FLOW",
     "FORCED",
     "GNSS",
@@ -63,8 +64,14 @@ USED, REJECTED, OUT_OF_RANGE, FORCED = 0, 1, 2, 3
 # params layout
 _G, _ANSD, _GNSD, _BARW, _BGRW, _SON, _FLOW, _FMIN, _FMAX, _MAG, _POS, _ZUPT, _DECL, \
     _GATE1, _GATE2, _MAXREJ, _LEVEL, _GATE3, _POSZ, _DRAGK, _DRAG, _DRAGH, _DRAGCX, \
-    _DRAGCY, _MW0, _MW1, _MW2, _BARO, _GNSH, _GNSV, _GLX, _GLY, _GLZ, _NOAID = range(34)
-N_PARAMS = 34
+    _DRAGCY, _MW0, _MW1, _MW2, _BARO, _GNSH, _GNSV, _GLX, _GLY, _GLZ, _NOAID, _FAKEW = range(35)
+N_PARAMS = 35
+#: EKF2 (``updateIMUBiasInhibit``): under fake position an accelerometer-bias axis is
+#: observable only within 15 deg of the vertical, |R_W<-B[2, i]| > cos(15 deg)
+_BIAS_VERTICAL_COS = 0.966
+#: ``consec[FAKE_SLOT]`` (when ``consec`` is that long) carries the time (s) of the last
+#: in-flight fake-position event from one resumed call to the next
+FAKE_SLOT = 13
 
 
 def pack_params(cfg, declination_rad: float, mag_field_W_t=None) -> np.ndarray:
@@ -101,6 +108,8 @@ def pack_params(cfg, declination_rad: float, mag_field_W_t=None) -> np.ndarray:
     p[_GNSV] = cfg.gnss_sigma_v_m
     p[_GLX], p[_GLY], p[_GLZ] = cfg.gnss_lever_x_m, cfg.gnss_lever_y_m, cfg.gnss_lever_z_m
     p[_NOAID] = cfg.noaid_sigma_m
+    # fake position is "on" while its in-flight events keep coming (one per period)
+    p[_FAKEW] = 2.0 * cfg.fake_position_period_s + 1e-9
     if mag_field_W_t is not None:
         p[_MW0], p[_MW1], p[_MW2] = mag_field_W_t[0], mag_field_W_t[1], mag_field_W_t[2]
     return p
@@ -296,6 +305,46 @@ def _blocks(x, gm, am, dt):
 
 
 @njit(cache=True)
+def _fake_position_time(t, ev_k, ev_type, ev_z, e, k, t_fake):
+    """``t[k]`` if an in-flight fake-position event (``z[2] <= 0``: the in-air noise) is at
+    step ``k`` (events from ``e``), else ``t_fake`` (the time of the last one)."""
+    while e < ev_k.shape[0] and ev_k[e] == k:
+        if ev_type[e] == FAKE_POSITION and ev_z[e, 2] <= 0.0:
+            return t[k]
+        e += 1
+    return t_fake
+
+
+@njit(cache=True)
+def _bias_inhibit(x, P, inhib, ba_var, fake_in_air):
+    """EKF2's ``updateIMUBiasInhibit`` for the fake position: in flight without horizontal
+    aiding an accelerometer-bias axis more than 15 deg off the vertical is not observable and
+    is inhibited (``inhib[i]``; its variance kept in ``ba_var``). Returns how many are."""
+    n = 0
+    R = quat_to_R(x[QUAT])
+    for i in range(3):
+        on = fake_in_air and abs(R[2, i]) <= _BIAS_VERTICAL_COS
+        if on and not inhib[i]:
+            ba_var[i] = P[DBA + i, DBA + i]
+        inhib[i] = on
+        n += 1 if on else 0
+    return n
+
+
+@njit(cache=True)
+def _uncorrelate_inhibited(P, inhib, ba_var):
+    """An inhibited bias axis: its covariances zeroed, its variance held (no process noise),
+    as EKF2 does (``P.uncorrelateCovarianceSetVariance``)."""
+    for i in range(3):
+        if inhib[i]:
+            r = DBA + i
+            for j in range(NDX):
+                P[r, j] = 0.0
+                P[j, r] = 0.0
+            P[r, r] = ba_var[i]
+
+
+@njit(cache=True)
 def forward_pass(x, P, t, gyro, accel, q_shock, ev_k, ev_type, ev_z, ev_aux, params, k_start,
                  k_end, e_start, consec, x_hist, P_hist, infl, ev_innov, ev_nis, ev_status):
     """Run the filter over IMU indices ``k_start <= k < k_end`` (resumable, for progress).
@@ -312,13 +361,21 @@ def forward_pass(x, P, t, gyro, accel, q_shock, ev_k, ev_type, ev_z, ev_aux, par
     e = e_start
     FP = np.empty((NDX, NDX))
     Qd = np.zeros((NDX, NDX))
+    carry = consec.shape[0] > FAKE_SLOT
+    t_fake = consec[FAKE_SLOT] if carry else -np.inf
+    inhib = np.zeros(3, dtype=np.bool_)
+    ba_var = np.zeros(3)
     for k in range(k_start, k_end):
+        t_fake = _fake_position_time(t, ev_k, ev_type, ev_z, e, k, t_fake)
+        n_inhib = _bias_inhibit(x, P, inhib, ba_var, t[k] - t_fake <= params[_FAKEW])
         if k > 0:
             gm, am, dt = imu_interval(t, gyro, accel, k - 1)
             R, A, E, J = _blocks(x, gm, am, dt)
             _fill_process_noise(Qd, dt, params, q_shock[k])
             x = propagate(x, gm, am, dt, params[_G])
             predict_covariance(P, FP, dt, A, R, E, J, Qd)
+        if n_inhib:
+            _uncorrelate_inhibited(P, inhib, ba_var)
         infl[k] = 1.0
         while e < n_ev and ev_k[e] == k:
             et = ev_type[e]
@@ -355,11 +412,18 @@ def forward_pass(x, P, t, gyro, accel, q_shock, ev_k, ev_type, ev_z, ev_aux, par
                 PHT, S = _pht_s(P, H, Rm)
                 SI = small_inverse(S)
             K, dx = _gain(PHT, SI, y)
+            if n_inhib:  # EKF2's clearInhibitedStateKalmanGains
+                for i in range(3):
+                    if inhib[i]:
+                        K[DBA + i, :] = 0.0
+                        dx[DBA + i] = 0.0
             joseph_update(P, PHT, K, S)
             x = inject(x, dx)
             e += 1
         x_hist[k] = x
         P_hist[k] = P
+    if carry:
+        consec[FAKE_SLOT] = t_fake
     return x, P, e
 
 

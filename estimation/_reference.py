@@ -54,6 +54,12 @@ class ErrorStateEkf:
         self.kf.P = np.array(P0, dtype=float)
         self.consec = np.zeros(len(kn.SENSOR_NAMES))
         self.inflation = 1.0  #: product of the re-acquisition inflations since reset
+        self.inhib = np.zeros(3, dtype=bool)  #: accelerometer-bias axes inhibited (EKF2)
+        self.ba_var = np.zeros(3)             #: their held variances
+
+    def inhibit_biases(self, fake_in_air: bool) -> None:
+        """EKF2's ``updateIMUBiasInhibit`` under fake position (``kernels._bias_inhibit``)."""
+        kn._bias_inhibit.py_func(self.x, self.kf.P, self.inhib, self.ba_var, fake_in_air)
 
     @property
     def P(self) -> np.ndarray:
@@ -69,6 +75,8 @@ class ErrorStateEkf:
         self.x = _propagate(self.x, gyro, accel, dt, p[kn._G])
         self.kf.x = np.zeros(md.NDX)
         self.kf.predict()
+        if self.inhib.any():
+            kn._uncorrelate_inhibited.py_func(self.kf.P, self.inhib, self.ba_var)
 
     def update(self, kind: int, z: np.ndarray, aux: np.ndarray) -> tuple[np.ndarray, float, int]:
         """Fuse one measurement event; returns ``(innovation, nis, outcome)``."""
@@ -90,6 +98,13 @@ class ErrorStateEkf:
             D[:6] = np.sqrt(nis / gate)
             self.kf.P = self.kf.P * D[:, None] * D[None, :]
             self.inflation *= D[0]
+        if self.inhib.any():  # inhibited bias axes: their gains zeroed, then Joseph's form
+            K = self.kf.P @ H.T @ np.linalg.inv(H @ self.kf.P @ H.T + Rm)
+            K[md.DBA:md.DBA + 3][self.inhib] = 0.0
+            IKH = np.eye(md.NDX) - K @ H
+            self.kf.P = IKH @ self.kf.P @ IKH.T + K @ Rm @ K.T
+            self.x = _inject(self.x, K @ y)
+            return y, nis, outcome
         self.kf.dim_z = m
         if kind == kn.MAG:  # a heading: filterpy's residual= wraps z - h(x) to [-pi, pi)
             zz = np.array([md.heading_from_mag.py_func(self.x, z, self.params[kn._DECL])[0]])
@@ -117,7 +132,10 @@ def forward_reference(x0, P0, t, gyro, accel, q_shock, ev_k, ev_type, ev_z, ev_a
     status = np.zeros(m, np.int64)
     ekf = ErrorStateEkf(x0, P0, params)
     e = 0
+    t_fake = -np.inf
     for k in range(n):
+        t_fake = kn._fake_position_time.py_func(t, ev_k, ev_type, ev_z, e, k, t_fake)
+        ekf.inhibit_biases(bool(t[k] - t_fake <= params[kn._FAKEW]))
         if k > 0:
             ekf.predict(*kn.imu_interval.py_func(t, gyro, accel, k - 1), q_shock=q_shock[k])
         ekf.inflation = 1.0

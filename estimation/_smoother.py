@@ -231,7 +231,8 @@ def forward_stream(x0: np.ndarray, P0: np.ndarray, imu, ev, params: np.ndarray, 
     nis = np.full(m, np.nan)
     status = np.zeros(m, np.int64)
     states = EventStates.empty(ev.kind)
-    consec = np.zeros(len(kn.SENSOR_NAMES))
+    consec = np.zeros(kn.FAKE_SLOT + 1)  # + the fake position's carried time
+    consec[kn.FAKE_SLOT] = -np.inf
     ws = _Workspace(segment + 1)
     x, P, e = x0.copy(), P0.copy(), 0
     cks: list[_Checkpoint] = []
