@@ -149,12 +149,23 @@ def _without(flight: Flight, drop: tuple[str, ...]) -> Flight:
                   types={k: flight.types[k] for k in topics}, encoding=None, source=None)
 
 
+def _attitude_rms_deg(traj, se) -> list[float]:
+    """Roll and pitch RMS (deg) of ``traj`` against PX4's vehicle_attitude (``se``)."""
+    rms = []
+    for col, j in (("phi_rad", 0), ("theta_rad", 1)):
+        ok = np.isfinite(se[col].to_numpy())
+        ref = np.interp(traj.t_s, se.index.to_numpy()[ok], se[col].to_numpy()[ok])
+        e = np.degrees(np.angle(np.exp(1j * (traj.euler_rad[:, j] - ref))))
+        rms.append(float(np.sqrt(np.mean(e ** 2))))
+    return rms
+
+
 @pytest.mark.parametrize("name", (TOOPAZO, FSYRH))
 def test_removing_the_aiding_is_never_called_ok(reports, name: str) -> None:
     flight = reports[name][0]
     se = flight.topics["/state_estimate"]
     unaided = _without(flight, ("/gnss", "/position"))
-    res = estimation.run_ekf(unaided, smooth=False)
+    res = estimation.run_ekf(unaided)
     h = res.health
     assert h.verdict == "degraded", h.summary()
     assert {"horizontal position", "horizontal velocity"} <= h.unobservable
@@ -163,20 +174,20 @@ def test_removing_the_aiding_is_never_called_ok(reports, name: str) -> None:
     assert res.consistency["fake_position"].n_used > 100  # EKF2's fake position held
     v = np.linalg.norm(res.filtered.velocity_m_s_W, axis=1)
     assert v.max() < 15.0  # bounded: measured 1.2 (quad), 10.7 m/s (octocopter in wind)
-    t = res.filtered.t_s
-    rms = []
-    for col, j in (("phi_rad", 0), ("theta_rad", 1)):
-        ok = np.isfinite(se[col].to_numpy())
-        ref = np.interp(t, se.index.to_numpy()[ok], se[col].to_numpy()[ok])
-        e = np.degrees(np.angle(np.exp(1j * (res.filtered.euler_rad[:, j] - ref))))
-        rms.append(float(np.sqrt(np.mean(e ** 2))))
+    rms, rms_s = _attitude_rms_deg(res.filtered, se), _attitude_rms_deg(res.states, se)
+    # the smoothed attitude (the toolkit's estimate, what the aided check above compares) is
+    # within the issue's 1.5 deg: measured 1.25 / 0.15 (quad), 0.59 / 0.85 deg (octocopter;
+    # 0.68 / 1.80 before EKF2's accelerometer-bias inhibition under fake position)
+    assert max(rms_s) < 1.5, rms_s
     if name == TOOPAZO:  # the hover keeps its attitude unaided: measured 1.26 / 0.15 deg
         assert max(rms) < 1.5, rms
     else:
-        # the octocopter flown by hand at up to 8 m/s: measured 1.39 / 2.57 deg (was 1.54 /
-        # 3.95 before EKF2's 0.5 m fake-position noise on the ground). The issue's 1.5 deg is
-        # NOT met on this flight (docs/estimation.md, "No aiding"); this bound holds the gain
-        assert rms[0] < 1.5 and rms[1] < 3.0, rms
+        # the octocopter flown by hand at up to 8 m/s, filtered (causal, like PX4's): measured
+        # 1.32 / 2.30 deg (1.39 / 2.57 before the bias inhibition, 1.54 / 3.95 before EKF2's
+        # 0.5 m fake-position noise on the ground). The fake position holding a vehicle that
+        # flies 35 m is absorbed as pitch until the smoother sees the whole flight
+        # (docs/estimation.md, "No aiding"); 0.2 deg margin over the measured pitch
+        assert rms[0] < 1.5 and rms[1] < 2.5, rms
     # and without the barometer the height is declared unobservable as well
     res2 = estimation.run_ekf(_without(flight, ("/gnss", "/position", "/baro")), smooth=False)
     assert res2.health.verdict != "ok" and "height" in res2.health.unobservable
