@@ -320,10 +320,13 @@ def _bias_inhibit(x, P, inhib, ba_var, fake_in_air):
     """EKF2's ``updateIMUBiasInhibit`` for the fake position: in flight without horizontal
     aiding an accelerometer-bias axis more than 15 deg off the vertical is not observable and
     is inhibited (``inhib[i]``; its variance kept in ``ba_var``). Returns how many are."""
+    if not fake_in_air:
+        inhib[:] = False
+        return 0
     n = 0
     R = quat_to_R(x[QUAT])
     for i in range(3):
-        on = fake_in_air and abs(R[2, i]) <= _BIAS_VERTICAL_COS
+        on = abs(R[2, i]) <= _BIAS_VERTICAL_COS
         if on and not inhib[i]:
             ba_var[i] = P[DBA + i, DBA + i]
         inhib[i] = on
