@@ -20,7 +20,9 @@ samples and peer logs, where the recording is not within 10 % of a band edge.
 
 Options: ``--vehicles=N``, ``--cases=a,b``, ``--n=N`` (realisations), ``--world=NAME`` (passed to
 ``sim.simulate`` when it has a ``world`` keyword: the hard world of issue 12; refused
-otherwise), ``--samples``, ``--duration=S`` (hover length, s; default the case's 65 s),
+otherwise), ``--rotors=vehicle|flight`` (hard world: the rotor scatter drawn once per vehicle,
+so both flights of a pair fly the same airframe -- the default -- or per flight seed, the
+pairing before; :func:`flight_vehicle`), ``--samples``, ``--duration=S`` (hover length, s; default the case's 65 s),
 ``--quick`` (3 vehicles, 30 s hovers).
 """
 
@@ -66,14 +68,31 @@ def _vehicle(seed: int) -> Any:
         com_offset_y_m=v.com_offset_y_m * rng.uniform(0.5, 1.5) * rng.choice([-1, 1]))
 
 
+def flight_vehicle(seed: int, world: str | None, rotors: str = "vehicle") -> Any:
+    """The vehicle flight ``seed`` flies: vehicle ``seed // 2`` (both flights of a pair fly
+    the same one). In the hard world its rotors' thrust and lag scatter is drawn once per
+    vehicle (``rotors="vehicle"``), so both flights share them as one airframe would;
+    ``rotors="flight"`` leaves the draw to ``sim.simulate`` (per flight seed: the two flights
+    then differ by about 1.5 % of hover thrust, a steady height offset of ~0.01 m under the
+    PD height law that no controller what-if can predict)."""
+    v = _vehicle(seed // 2)
+    if world == "hard" and rotors == "vehicle":
+        from taqs.sim import WorldParams
+
+        vseed = 10_000 + seed // 2
+        v = WorldParams.hard(vseed).scatter_rotors(v, vseed)
+    return v
+
+
 def _fly(case: str, seed: int, controller: str, world: str | None,
-         duration_s: float | None) -> Any:
+         duration_s: float | None, rotors: str = "vehicle") -> Any:
     from taqs.sim import simulate
 
     kw: dict[str, Any] = {}
     if world is not None:
         kw["world"] = world
-    return simulate(case, seed, controller=controller, vehicle=_vehicle(seed // 2),
+    return simulate(case, seed, controller=controller,
+                    vehicle=flight_vehicle(seed, world, rotors),
                     duration_s=duration_s, **kw).flight
 
 
@@ -145,6 +164,9 @@ def main(argv: list[str]) -> None:
     cases = (_opt(argv, "cases", "hover") or "hover").split(",")
     n_mc = _opt(argv, "n")
     n = int(n_mc) if n_mc else None
+    rotors = _opt(argv, "rotors", "vehicle") or "vehicle"
+    if rotors not in ("vehicle", "flight"):
+        raise SystemExit(f"replay_prediction: --rotors must be vehicle or flight, not {rotors!r}")
     dur = _opt(argv, "duration")
     duration = float(dur) if dur else (30.0 if quick else None)
     for c in cases:
@@ -161,7 +183,7 @@ def main(argv: list[str]) -> None:
             got = {}
             for k, ctrl in enumerate(("pd", "robust")):
                 seed = 2 * (300 + v) + k
-                got[ctrl] = _analyse(_fly(case, seed, ctrl, world, duration), n)
+                got[ctrl] = _analyse(_fly(case, seed, ctrl, world, duration, rotors), n)
             for ctrl, other in (("pd", "robust"), ("robust", "pd")):
                 g, h = got[ctrl], got[other]
                 cid = _claim_id(case, ctrl)
@@ -219,7 +241,7 @@ def main(argv: list[str]) -> None:
         rows.append(Row("samples + peer: claims compared / near a band edge", float(c),
                         f"claims ({near} near an edge)"))
     rows.append(Row("wall time", time.perf_counter() - t_all, "s", higher_is_better=False))
-    world_txt = f", world={world}" if world else ""
+    world_txt = f", world={world}, rotors per {rotors}" if world else ""
     print_table(f"replay prediction ({n_veh} vehicles, cases {','.join(cases)}, "
                 f"n={n or 'auto'}{world_txt})", rows)
     for line in details:

@@ -6,7 +6,9 @@ import numpy as np
 import pytest
 from test_replay_closed_loop import MD, _controller, _hover_refs, _params
 
-from taqs.replay import Disturbance, equivalent_disturbance, identified_model, replay_closed_loop
+from taqs.replay import (
+    Disturbance, Trajectory, equivalent_disturbance, identified_model, replay_closed_loop,
+)
 from taqs.errors import ConfigError
 
 
@@ -64,3 +66,41 @@ def test_disturbance_checks() -> None:
     with pytest.raises(ConfigError, match="smooth_s"):
         equivalent_disturbance(rec, rec.t_s, np.zeros((rec.t_s.size, 4)),
                                np.ones(rec.t_s.size, bool), model, smooth_s=0.0)
+
+
+def test_a_what_if_keeps_the_airframes_thrust_to_mass() -> None:
+    """Issue 13 (take-off/landing what-ifs): the height law is the same PD (nominal mass, no
+    integral) with and without the compensator, so a vehicle short of thrust holds the same
+    steady height offset under either controller. The replay carries that shortfall in the
+    force residual's mean (the identified model has the metadata's mass); a what-if with the
+    other controller must keep it -- a what-if that dropped it would predict the other
+    flight's height error as the model's, not the airframe's."""
+    from taqs.replay import fit_disturbance_process
+
+    refs, rec = _hover_refs(20.0)
+    md_heavy = {"taqs.vehicle": dict(MD["taqs.vehicle"], mass_kg="1.53")}   # 2 % heavier
+    truth = identified_model(_params(), md_heavy)
+    flown = replay_closed_loop(rec, refs, truth, _controller(use_sc=False))   # PD flight
+    assert flown.success
+    tr = flown.trajectory
+    model = identified_model(_params(), MD)        # the metadata's mass: 1.5 kg
+    est = equivalent_disturbance(tr, tr.t_s, flown.thrust_cmd_n, flown.armed, model)
+    proc = fit_disturbance_process(est)
+    assert proc.force is not None
+    # the compensated what-if in a realisation of this flight's air, and without any air
+    air = proc.realise(est, np.random.default_rng(3))
+    what_if = replay_closed_loop(tr, refs, model, _controller(use_sc=True), disturbance=air)
+    still = replay_closed_loop(tr, refs, model, _controller(use_sc=True))
+    assert what_if.success and still.success
+
+    def offset(traj: Trajectory) -> float:      # mean height error once settled at 0.5 m, m
+        return float(np.mean(traj.states[traj.t_s > 8.0, 2] - 0.5))
+
+    sag = offset(tr) - offset(still.trajectory)
+    # kzp = 4 /s^2: the 2 % shortfall (0.19 m/s^2 at 1 g) sags the hover by ~0.048 m below
+    # where the model's own mass holds it (0.046 m measured)
+    assert -0.06 < sag < -0.035, sag
+    # the same airframe, the same sag: within 15 % (the residual's mean is fitted on the
+    # airborne samples, take-off included, and the force enters through the drag model)
+    sag_wi = offset(what_if.trajectory) - offset(still.trajectory)
+    assert sag_wi == pytest.approx(sag, rel=0.15), (sag_wi, sag)

@@ -54,3 +54,17 @@ def test_the_command_refuses_bad_arguments(tmp_path) -> None:
     r = subprocess.run([sys.executable, "-m", "taqs", "predict", "--help"], check=False,
                        capture_output=True, text=True)
     assert r.returncode == 0 and "--against" in r.stdout
+
+
+def test_the_prediction_benchmark_pairs_flights_of_one_airframe() -> None:
+    """benchmarks/bench_replay_prediction: the PD and the compensated flight of a vehicle fly
+    the same rotors in the hard world (drawn once per vehicle). Drawn per flight seed, the pair
+    differed by ~1.5 % of hover thrust -- ~0.01 m of steady height offset under the shared PD
+    height law -- which no controller what-if can predict (issue 13, take-off/landing)."""
+    from benchmarks.bench_replay_prediction import flight_vehicle
+
+    a, b = flight_vehicle(600, "hard"), flight_vehicle(601, "hard")
+    assert a == b
+    assert tuple(a.rotor_thrust_scale) != (1.0,) * 4       # the hard world's scatter is there
+    assert tuple(flight_vehicle(600, "hard", rotors="flight").rotor_thrust_scale) == (1.0,) * 4
+    assert tuple(flight_vehicle(600, None).rotor_thrust_scale) == (1.0,) * 4
