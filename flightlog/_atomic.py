@@ -47,6 +47,17 @@ def _default_mode() -> int:
     return 0o666 & ~umask
 
 
+def _temporary_beside(target: Path) -> tuple[int, str]:
+    """A new temporary file in ``target``'s folder, after sweeping the stale ones a killed
+    writer left: (open descriptor, path). OutputError (exit 4) when it cannot be made."""
+    sweep_stale_temporaries(target)
+    try:
+        return tempfile.mkstemp(prefix=f".{target.name}.{os.getpid()}.", suffix=".tmp",
+                                dir=target.parent or ".")
+    except OSError as exc:
+        raise _output_error(target, exc) from exc
+
+
 @contextmanager
 def atomic_output(path: str | os.PathLike[str], mode: str = "wb") -> Iterator[IO]:
     """Open a temporary file next to ``path``; on success fsync it and rename it to ``path``.
@@ -61,12 +72,7 @@ def atomic_output(path: str | os.PathLike[str], mode: str = "wb") -> Iterator[IO
     if mode not in ("wb", "w"):
         raise ValueError(f"mode must be 'wb' or 'w', not {mode!r}")
     target = Path(path)
-    sweep_stale_temporaries(target)
-    try:
-        fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.{os.getpid()}.", suffix=".tmp",
-                                   dir=target.parent or ".")
-    except OSError as exc:
-        raise _output_error(target, exc) from exc
+    fd, tmp = _temporary_beside(target)
     try:
         encoding = "utf-8" if mode == "w" else None
         with os.fdopen(fd, mode, encoding=encoding) as fh:
@@ -164,12 +170,7 @@ def atomic_outputs(paths: list[str | os.PathLike[str] | None]) -> Iterator[list[
             if t is None:
                 staged.append(None)
                 continue
-            sweep_stale_temporaries(t)
-            try:
-                fd, tmp_name = tempfile.mkstemp(prefix=f".{t.name}.{os.getpid()}.", suffix=".tmp",
-                                           dir=t.parent or ".")
-            except OSError as exc:
-                raise _output_error(t, exc) from exc
+            fd, tmp_name = _temporary_beside(t)
             os.close(fd)
             staged.append(Path(tmp_name))
         yield staged
