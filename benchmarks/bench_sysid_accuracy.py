@@ -10,7 +10,7 @@ flights 3 %, b_psi 5 %; ordinary flights 15 %), the share whose interval covers 
 outside 3 sigma (target 0), and the median relative std; on identification flights the motor
 lag (within 10 %) and delay (within 5 ms). Baseline in the same run: the method before issue 12
 (two-stage least squares, commands 2-14 samples old as instruments, one (tau_m, delay) chosen
-on the low-passed equation error).
+on the low-passed equation error, saturated samples and the 0.2 s after them dropped).
 
 The delay's truth is the simulator's delay line for the new method (its actuator model is the
 mean over the sample step, as the forward difference sees it); the old method's end-of-step
@@ -83,7 +83,8 @@ def run_one(case: str, seed: int, world: str = "hard", duration_s: float | None 
     # the output-error check does not change a reported number (the estimator is equation
     # error / IV); it is left out here to halve the run time
     new = identify([data], veh, IdentificationConfig(output_error=False))
-    old = identify([data], veh, IdentificationConfig(instruments="lagged", output_error=False))
+    old = identify([data], veh, IdentificationConfig(instruments="lagged", output_error=False,
+                                                     saturated_samples="exclude"))
     truth = vehicle.b_coefficients()
     out: dict[str, object] = {"case": case, "seed": seed, "world": world,
                               "truth": {n: truth[n] for n in NAMES},

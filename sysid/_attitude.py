@@ -40,7 +40,7 @@ from ._actuator import actuator_response
 from ._config import IdentificationConfig
 from ._data import ChannelData
 from ._filters import differentiate, lowpass
-from ._segments import runs
+from ._segments import runs, saturation_mask
 from ._uncertainty import choose_bandwidth, hac_covariance, naive_covariance
 
 __all__ = [
@@ -279,6 +279,25 @@ def _orthonormal_basis(W: np.ndarray) -> np.ndarray:
     return Ws @ (evecs[:, keep] / np.sqrt(evals[keep]))
 
 
+def _excitation_where_known(data: ChannelData, config: IdentificationConfig) -> ChannelData:
+    """``data`` with its logged excitation zeroed on the saturated samples.
+
+    ``u - u_pd - u_sc`` is the external signal only where the mixer passed the demand
+    through: on a sample with a rotor at its limit the logged (applied) u differs from the
+    demand by a correction the mixer computed from the state, which carries the disturbance
+    into the instrument (hard seed 10: the yaw excitation wrong on every saturated sample,
+    roll's and pitch's on those with rotors at both limits). Zero there is the signal's
+    known part only: the instrument stays a function of the external input and of where
+    the rotors saturated.
+    """
+    if data.excitation_n is None:
+        return data
+    sat = saturation_mask(data, config.saturation_margin)
+    if not sat.any():
+        return data
+    return replace(data, excitation_n=np.where(sat[:, None], 0.0, data.excitation_n))
+
+
 def build_design(flights: list[tuple[ChannelData, np.ndarray]],
                  config: IdentificationConfig, *, instruments: bool = True) -> AttitudeDesign:
     """Prepare each flight once (filters run over the whole flight: no edge transients).
@@ -292,6 +311,7 @@ def build_design(flights: list[tuple[ChannelData, np.ndarray]],
     """
     pieces = []
     for data, mask in flights:
+        data = _excitation_where_known(data, config)
         fs = 1.0 / data.dt_s
         rates = np.where(np.isfinite(data.rates_rad_s), data.rates_rad_s, 0.0)
         craw = _coupling(rates)

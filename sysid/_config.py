@@ -135,6 +135,16 @@ class IdentificationConfig:
     saturation_margin : float
         Commands within this fraction of the observed (or declared) thrust range count as
         saturated (1).
+    saturated_samples : {"applied", "exclude"}
+        What becomes of samples with a rotor command at its limit. ``applied`` (default): a
+        saturated sample stays in the equations when its logged u1..u4 are what its logged
+        rotor commands apply (the linear map u = M f, learned on the unsaturated samples,
+        holds there too: the log records the mixer's output, and the plant is linear in it);
+        samples where it does not hold (a log of the controller's demand) are dropped with
+        0.2 s after them. ``exclude``: every saturated sample and the 0.2 s after it are
+        dropped (the rule before issue 12's saturation follow-up). Either way the logged
+        excitation ``u - u_pd - u_sc`` is not used as an instrument on saturated samples
+        (docs/deviations.md).
     hac_bandwidth : int or None
         Newey-West lag window (samples); None chooses it from the residual autocorrelation.
     ground_effect_height_m : float
@@ -203,6 +213,7 @@ class IdentificationConfig:
     min_airborne_height_m: float = 0.05
     min_segment_s: float = 1.0
     saturation_margin: float = 0.02
+    saturated_samples: str = "applied"
     hac_bandwidth: int | None = None
     ground_effect_height_m: float = 0.6
     gravity_m_s2: float = 9.80665
@@ -245,6 +256,9 @@ class IdentificationConfig:
             raise ConfigError("saturation_margin must be in [0, 0.5)")
         if self.hac_bandwidth is not None and self.hac_bandwidth < 0:
             raise ConfigError("hac_bandwidth must be >= 0 samples or None")
+        if self.saturated_samples not in ("applied", "exclude"):
+            raise ConfigError("saturated_samples must be 'applied' or 'exclude', not "
+                              f"{self.saturated_samples!r}")
         if self.instruments not in ("auto", "excitation", "setpoint", "lagged"):
             raise ConfigError("instruments must be 'auto', 'excitation', 'setpoint' or "
                               f"'lagged', not {self.instruments!r}")

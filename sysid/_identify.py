@@ -25,7 +25,7 @@ from ._config import IdentificationConfig, VehicleConstants
 from ._data import ChannelData
 from ._iv import fit_at_channels, fit_equation_error
 from ._result import ChannelFit, IdentificationResult, IdentificationWarning, ParameterEstimate
-from ._segments import Segment, airborne_mask, saturation_mask, select_segments
+from ._segments import Segment, airborne_mask, applied_mask, saturation_mask, select_segments
 from ._translational import LinearChannelFit, fit_drag, fit_height
 from ._uncertainty import correlation_from_cov
 from ._validation import fit_metrics
@@ -232,10 +232,15 @@ def _usable_flights(flights: Sequence[ChannelData], config: IdentificationConfig
         air = airborne_mask(data, config)
         sat = saturation_mask(data, config.saturation_margin)
         if air.any() and sat[air].mean() > 0.02:
+            kept = (config.saturated_samples == "applied"
+                    and bool(applied_mask(data, sat)[sat & air].all()))
             warnings.append(IdentificationWarning(
                 "saturation", f"{100 * sat[air].mean():.1f} % of the airborne samples have a "
-                "rotor command at its limit; those samples (and 0.2 s after) are not used",
-                flight=data.name))
+                "rotor command at its limit; " + (
+                    "the log's u1..u4 are the mixer's output there (what the rotors were "
+                    "sent), so they stay in the equations, but the excitation is not known "
+                    "there and is no instrument" if kept else
+                    "those samples (and 0.2 s after) are not used"), flight=data.name))
         if not segs:
             why = ("it never leaves the ground (no airborne, armed stretch of "
                    f"{config.min_segment_s} s)" if not air.any() else

@@ -1,8 +1,13 @@
-"""Automatic segment selection: airborne, armed, not saturated; the excitation in each.
+"""Automatic segment selection: airborne, armed, known commands; the excitation in each.
 
 A sample is *usable* when the vehicle is armed and airborne (height above the landed 0.11 m
 by ``min_airborne_height_m``; without a height, total thrust above half its airborne level)
-and no rotor command is at its limit (saturation, dilated by 0.2 s for the motor lag).
+and its logged u1..u4 are what was applied. A rotor command at its limit (saturation) makes
+the mixer change the controller's demand; when the log's u1..u4 are the mixer's output (the
+linear map from the logged rotor commands holds on the saturated samples too,
+:func:`applied_mask`) the sample stays (``IdentificationConfig.saturated_samples``
+``"applied"``): the plant is linear in what the rotors were sent. Otherwise saturated
+samples are dropped, dilated by 0.2 s for the motor lag.
 Usable runs shorter than ``min_segment_s`` are dropped; each run loses ``edge_s`` at both
 ends (take-off and landing transients, filter edges). Excitation is reported per channel as
 the RMS of the band-passed command: a flight with segments but no excitation gets a warning.
@@ -17,7 +22,8 @@ import numpy as np
 from ._config import IdentificationConfig
 from ._data import ChannelData
 
-__all__ = ["LANDED_HEIGHT_M", "Segment", "runs", "select_segments"]
+__all__ = ["LANDED_HEIGHT_M", "Segment", "applied_mask", "runs", "saturation_mask",
+           "select_segments"]
 
 LANDED_HEIGHT_M = 0.11  # sonar reading on the ground (log profile)
 
@@ -78,6 +84,36 @@ def saturation_mask(data: ChannelData, margin: float) -> np.ndarray:
     return sat | lo
 
 
+def applied_mask(data: ChannelData, sat: np.ndarray) -> np.ndarray:
+    """Samples whose logged u1..u4 are what their logged rotor commands apply (N,) bool.
+
+    The map ``u = f M`` (4 x 4, the allocation) is learned by least squares on the armed,
+    unsaturated samples, where a mixer passes the demand through unchanged. When it holds
+    there exactly (to 1e-5 of each input's RMS: float32 logs pass), a saturated sample whose
+    logged u still satisfies it records the mixer's *output* -- what was applied -- and is
+    marked True; a log of the controller's demand (PX4's ``vehicle_torque_setpoint``) fails
+    the test on its saturated samples. Unsaturated known samples are always True; without
+    rotor commands (or when the map is not exact) only they are.
+    """
+    u, thr = data.u_cmd, data.thrust_cmd_n
+    known = np.isfinite(thr).all(axis=1) & np.isfinite(u).all(axis=1)
+    if data.u_known is not None:
+        known &= data.u_known
+    free = ~sat & known & data.armed & (np.where(known[:, None], thr, 0.0).sum(axis=1) > 0)
+    out = ~sat
+    if free.sum() < 50 or not (sat & known).any():
+        return out
+    F, U = thr[free], u[free]
+    P, _, rank, _ = np.linalg.lstsq(F, U, rcond=None)
+    tol = 1e-5 * np.sqrt(np.mean(U ** 2, axis=0)) + 1e-9
+    if rank < 4 or np.any(np.abs(U - F @ P) > tol):
+        return out
+    cand = sat & known
+    ok = np.zeros(data.n, bool)
+    ok[cand] = np.all(np.abs(u[cand] - thr[cand] @ P) <= tol, axis=1)
+    return out | ok
+
+
 def airborne_mask(data: ChannelData, config: IdentificationConfig) -> np.ndarray:
     """Armed and off the ground (by height if known, else by thrust)."""
     armed = data.armed.copy()
@@ -104,7 +140,10 @@ def select_segments(data: ChannelData, config: IdentificationConfig,
     """
     fs = 1.0 / data.dt_s
     sat_raw = saturation_mask(data, config.saturation_margin)
-    sat = _dilate(sat_raw, int(round(0.2 * fs)))
+    # a saturated sample whose logged u is what was applied stays (the plant is linear in it)
+    drop = (sat_raw & ~applied_mask(data, sat_raw) if config.saturated_samples == "applied"
+            else sat_raw)
+    sat = _dilate(drop, int(round(0.2 * fs)))
     usable = airborne_mask(data, config) & ~sat
     usable &= np.isfinite(data.rates_rad_s).all(axis=1) & np.isfinite(data.u_cmd).all(axis=1)
     if data.u_known is not None:  # commands NaN in the log (zero-filled for the filters)
