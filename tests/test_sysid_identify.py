@@ -145,6 +145,29 @@ def test_saturated_stretch_is_excluded_and_warned() -> None:
     assert any(w.code == "saturation" for w in identify([sat], VEH).warnings)
 
 
+def test_saturated_samples_stay_only_where_the_log_records_what_was_applied() -> None:
+    """A rotor at its limit: when the logged u1..u4 are what the clipped rotor commands apply
+    (the mixer's output, u = f M as on the unsaturated samples) the samples stay; when the
+    log keeps the controller's demand (u unchanged, thrust clipped) they go, with 0.2 s."""
+    from taqs.sysid import select_segments
+    data = synthetic_flight(SyntheticTruth(), np.random.default_rng(0), duration_s=20.0)
+    thr = data.thrust_cmd_n.copy()
+    thr[500:700, 0] = 7.0                       # rotor 1 at its declared limit, 5 s to 7 s
+    f1, f2, f3, f4 = thr.T           # u of the clipped rotors ('+' frame, the synthetic mixer)
+    applied = np.column_stack([f2 - f4, f1 - f3, f1 - f2 + f3 - f4, thr.sum(axis=1)])
+    t = data.t_s
+    inside = (t >= 5.0) & (t < 7.0)
+    kept = replace(data, thrust_cmd_n=thr, u_cmd=applied, thrust_max_n=7.0)
+    mask, _ = select_segments(kept, IdentificationConfig())
+    assert mask[inside].mean() > 0.95
+    demand = replace(data, thrust_cmd_n=thr, thrust_max_n=7.0)   # u: the unclipped demand
+    mask, _ = select_segments(demand, IdentificationConfig())
+    assert not mask[(t >= 5.0) & (t < 7.2)].any()
+    # the old rule drops them even when they were applied
+    mask, _ = select_segments(kept, IdentificationConfig(saturated_samples="exclude"))
+    assert not mask[inside].any()
+
+
 def test_long_flight_chooses_actuator_on_a_stretch_and_fits_all() -> None:
     # 250 s (25 000 rows > 20 000): (tau_m, delay) chosen on the most excited 200 s
     truth = replace(SyntheticTruth(), process_noise_rad_s2=0.2)

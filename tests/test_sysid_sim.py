@@ -13,7 +13,7 @@ import pytest
 
 from taqs.sim import simulate
 from taqs.sim import VehicleParams
-from taqs.sysid import VehicleConstants, channel_data_from_flight, identify
+from taqs.sysid import IdentificationConfig, VehicleConstants, channel_data_from_flight, identify
 
 
 def _vehicle(seed: int) -> VehicleParams:
@@ -106,3 +106,40 @@ def test_hard_world_two_sigma_intervals_cover_the_truth(hard_runs) -> None:
             p = res.parameters[name]
             inside += abs(p.value - b[name]) < 2 * p.std
     assert inside >= 8, inside
+
+
+def test_hard_world_saturating_vehicle_keeps_its_applied_samples_and_honest_intervals() -> None:
+    """The benchmark's hard seed-10 vehicle (60 ms lag, 19 ms delay) limit-cycles in pitch
+    and saturates its rotors (16 % of the airborne samples on this 55 s flight). The log's
+    u1..u4 are the mixer's output, so the saturated samples stay in the equations (the
+    plant is linear in what the rotors were sent) while the excitation, not known there,
+    is zeroed as an instrument. Before, the saturated samples and the 0.2 s after them were
+    dropped: about half the flight, and with it most of the excitation.
+
+    Tolerances: every b given a number is inside its 3-sigma interval and within 5 %
+    (b_psi 7 %): relative stds here 1.5-2.5 %; measured -1.1 % (phi, 0.6 sigma) and -2.3 %
+    (psi, 1.0 sigma). b_theta's input is 99 % limit cycle, which the excitation does not
+    drive (first-stage F below 1): no number is the honest answer, so it is not required.
+    """
+    vehicle = _hard_vehicle(10)
+    sim = simulate("excitation", 10, vehicle=vehicle, duration_s=55.0, world="hard")
+    data = channel_data_from_flight(sim.flight)
+    veh = VehicleConstants.from_metadata(sim.flight.metadata)
+    res = identify([data], veh)
+    warn = [w for w in res.warnings if w.code == "saturation"]
+    assert warn and "stay in the equations" in warn[0].message
+    share = float(warn[0].message.split(" %")[0])
+    assert share > 5.0, share                  # the case is exercised
+    b = sim.truth.b_coefficients()
+    named = 0
+    for name, bar in (("b_phi", 0.05), ("b_theta", 0.05), ("b_psi", 0.07)):
+        p = res.parameters[name]
+        if p.value is None:
+            continue
+        named += 1
+        assert abs(p.value / b[name] - 1) < bar, (name, p.value, b[name])
+        assert abs(p.value - b[name]) < 3 * p.std, (name, p.value, p.std, b[name])
+    assert named >= 2
+    old = identify([data], veh, IdentificationConfig(saturated_samples="exclude"))
+    assert sum(s.n_samples for s in res.segments) > 1.5 * sum(s.n_samples for s in old.segments)
+
