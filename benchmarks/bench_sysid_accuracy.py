@@ -19,9 +19,10 @@ old code took every command one sample late, docs/deviations.md); the old method
 are those of the new rules (lagged commands under a coloured disturbance: at best weak), its
 values and intervals its own.
 
-``python -m benchmarks sysid_accuracy [--world=hard|kind] [--seeds=N]
+``python -m benchmarks sysid_accuracy [--world=hard|kind] [--seeds=N] [--first-seed=K]
 [--cases=excitation,square,takeoff_landing,hover] [--duration=S] [--cache=DIR]``
-(default hard, 20 seeds, all four cases). Results are cached per (world, case, seed) in
+(default hard, 20 seeds from seed 0, all four cases; ``--first-seed=20 --seeds=30`` flies the
+validation seeds 20-49, which the method was not tuned on). Results are cached per (world, case, seed) in
 ``--cache`` (default: a temporary folder) so a rerun only adds seeds.
 """
 
@@ -144,12 +145,14 @@ def actuator(results: list[dict], label: str) -> tuple[float, float, int]:
 
 
 def main(argv: list[str]) -> None:
-    seeds, world, duration = 20, "hard", None
+    seeds, first, world, duration = 20, 0, "hard", None
     cases = list(CASES)
     cache = Path(tempfile.gettempdir()) / "taqs_bench_sysid_accuracy"
     for a in argv:     # the runner passes only dash arguments: --seeds=N style
         if a.startswith("--seeds="):
             seeds = int(a.split("=", 1)[1])
+        elif a.startswith("--first-seed="):
+            first = int(a.split("=", 1)[1])
         elif a.startswith("--cases="):
             cases = a.split("=", 1)[1].split(",")
         elif a.startswith("--cache="):
@@ -163,7 +166,7 @@ def main(argv: list[str]) -> None:
     cache.mkdir(parents=True, exist_ok=True)
     results = []
     for case in cases:
-        for seed in range(seeds):
+        for seed in range(first, first + seeds):
             f = cache / f"{world}_{case}_{seed}_{duration}.json"
             if f.exists():
                 results.append(json.loads(f.read_text()))
@@ -200,8 +203,8 @@ def main(argv: list[str]) -> None:
                         "old method", 100 * to, target="100 %"))
         rows.append(Row(f"excitation delay within 5 ms ({n} seeds)", 100 * dn, "%",
                         "old method", 100 * do, target="100 %"))
-    print_table(f"sysid: accuracy against the simulator's truth ({world} world, {seeds} seeds)",
-                rows)
+    print_table(f"sysid: accuracy against the simulator's truth ({world} world, {seeds} seeds "
+                f"from {first})", rows)
 
 
 if __name__ == "__main__":
