@@ -279,6 +279,27 @@ def _orthonormal_basis(W: np.ndarray) -> np.ndarray:
     return Ws @ (evecs[:, keep] / np.sqrt(evals[keep]))
 
 
+#: signal kept on either side of a flight's used samples (s): the filters' and the actuator
+#: model's start transients die out within it (a 0.09 s lag: e^-110; the search's bound 0.5 s:
+#: e^-20), so the fit is that of the whole flight to rounding (docs/identification.md, Speed)
+_CROP_MARGIN_S = 10.0
+
+
+def _cropped(data: ChannelData, mask: np.ndarray) -> tuple[ChannelData, np.ndarray]:
+    """The flight from ``_CROP_MARGIN_S`` before its first used sample to as long after its
+    last: a 10-minute log whose vehicle sits on the ground for most of it (the benchmarks'
+    ten-minute excitation flight: 78 s airborne) is not filtered over its grounded part at
+    every (tau_m, delay) the search tries."""
+    idx = np.flatnonzero(mask)
+    if idx.size == 0:
+        return data, mask
+    m = int(round(_CROP_MARGIN_S / data.dt_s))
+    lo, hi = max(int(idx[0]) - m, 0), min(int(idx[-1]) + 1 + m, data.n)
+    if lo == 0 and hi == data.n:
+        return data, mask
+    return data.slice(slice(lo, hi)), mask[lo:hi]
+
+
 def _excitation_where_known(data: ChannelData, config: IdentificationConfig) -> ChannelData:
     """``data`` with its logged excitation zeroed on the saturated samples.
 
@@ -311,6 +332,7 @@ def build_design(flights: list[tuple[ChannelData, np.ndarray]],
     """
     pieces = []
     for data, mask in flights:
+        data, mask = _cropped(data, mask)
         data = _excitation_where_known(data, config)
         fs = 1.0 / data.dt_s
         rates = np.where(np.isfinite(data.rates_rad_s), data.rates_rad_s, 0.0)
