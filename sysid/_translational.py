@@ -121,8 +121,9 @@ def _height_rows(data: ChannelData, mask: np.ndarray, tau: float, dl: float
     if ok.sum() < 20:
         return None
     u4 = actuator_response(data.u_cmd[:, 3], data.dt_s, tau, dl)
-    vB = velocity_body(np.nan_to_num(data.v_W_m_s), np.nan_to_num(data.euler_rad))
-    return data.accel_B_m_s2[ok, 2], u4[ok], data.z_m[ok], vB[ok, 2], ok
+    # a pointwise rotation: on the used rows only (the same numbers, a fraction of the work)
+    vB = velocity_body(np.nan_to_num(data.v_W_m_s[ok]), np.nan_to_num(data.euler_rad[ok]))
+    return data.accel_B_m_s2[ok, 2], u4[ok], data.z_m[ok], vB[:, 2], ok
 
 
 def fit_height(flights: list[tuple[ChannelData, np.ndarray, np.ndarray]], tau_m_s: float,
@@ -222,9 +223,9 @@ def fit_drag(flights: list[tuple[ChannelData, np.ndarray, np.ndarray]], axis: in
         ok &= np.isfinite(d.euler_rad).all(axis=1)
         if ok.sum() < 20:
             return None
-        vB = velocity_body(np.nan_to_num(d.v_W_m_s), np.nan_to_num(d.euler_rad))
+        vB = velocity_body(np.nan_to_num(d.v_W_m_s[ok]), np.nan_to_num(d.euler_rad[ok]))
         X = np.zeros((int(ok.sum()), 1 + nf))
-        X[:, 0] = -vB[ok, axis]
+        X[:, 0] = -vB[:, axis]
         X[:, 1 + j] = 1.0
         return d.accel_B_m_s2[ok, axis], X, ok
 
