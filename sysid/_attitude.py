@@ -281,7 +281,8 @@ def _orthonormal_basis(W: np.ndarray) -> np.ndarray:
 
 #: signal kept on either side of a flight's used samples (s): the filters' and the actuator
 #: model's start transients die out within it (a 0.09 s lag: e^-110; the search's bound 0.5 s:
-#: e^-20), so the fit is that of the whole flight to rounding (docs/identification.md, Speed)
+#: e^-20), so the fit is that of the whole flight to rounding: bit for bit when only the
+#: tail is cut, 2e-11 relative with 30 s cut before take-off (docs/identification.md, Speed)
 _CROP_MARGIN_S = 10.0
 
 
