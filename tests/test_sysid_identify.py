@@ -180,3 +180,27 @@ def test_long_flight_chooses_actuator_on_a_stretch_and_fits_all() -> None:
     # theta is fitted on every usable sample, not on the 200 s stretch
     assert sum(s.n_samples for s in res.segments) > 24_000
     assert res.fits["phi"].n_train > 24_000
+
+
+def test_cropping_a_flight_to_its_used_span_changes_no_number(monkeypatch) -> None:
+    """The design keeps a flight from 10 s before its first used sample to 10 s after its
+    last (speed); the filters' and the lag's start transients are gone by then, so every
+    value and std is the whole flight's to 1e-9 relative (measured: 0 with only the tail
+    cut, 2e-11 with the head)."""
+    import taqs.sysid._attitude as att
+    truth = replace(SyntheticTruth(), process_noise_rad_s2=0.2)
+    data = synthetic_flight(truth, np.random.default_rng(3), duration_s=70.0)
+    armed = data.armed.copy()
+    armed[: 1500] = False                       # 15 s on the ground before and after
+    armed[-1500:] = False
+    data = replace(data, armed=armed)
+    cfg = IdentificationConfig(output_error=False, validation_fraction=0.0)
+    cropped = identify([data], VEH, cfg)
+    monkeypatch.setattr(att, "_CROP_MARGIN_S", 1e9)
+    whole = identify([data], VEH, cfg)
+    for name, p in whole.parameters.items():
+        q = cropped.parameters[name]
+        assert p.status == q.status, name
+        for a, b in ((p.value, q.value), (p.std, q.std)):
+            if a is not None:
+                assert b == pytest.approx(a, rel=1e-9, abs=1e-300), name
