@@ -10,7 +10,7 @@ flights 3 %, b_psi 5 %; ordinary flights 15 %), the share whose interval covers 
 outside 3 sigma (target 0), and the median relative std; on identification flights the motor
 lag (within 10 %) and delay (within 5 ms). Baseline in the same run: the method before issue 12
 (two-stage least squares, commands 2-14 samples old as instruments, one (tau_m, delay) chosen
-on the low-passed equation error).
+on the low-passed equation error, saturated samples and the 0.2 s after them dropped).
 
 The delay's truth is the simulator's delay line for the new method (its actuator model is the
 mean over the sample step, as the forward difference sees it); the old method's end-of-step
@@ -19,9 +19,10 @@ old code took every command one sample late, docs/deviations.md); the old method
 are those of the new rules (lagged commands under a coloured disturbance: at best weak), its
 values and intervals its own.
 
-``python -m benchmarks sysid_accuracy [--world=hard|kind] [--seeds=N]
+``python -m benchmarks sysid_accuracy [--world=hard|kind] [--seeds=N] [--first-seed=K]
 [--cases=excitation,square,takeoff_landing,hover] [--duration=S] [--cache=DIR]``
-(default hard, 20 seeds, all four cases). Results are cached per (world, case, seed) in
+(default hard, 20 seeds from seed 0, all four cases; ``--first-seed=20 --seeds=30`` flies the
+validation seeds 20-49, which the method was not tuned on). Results are cached per (world, case, seed) in
 ``--cache`` (default: a temporary folder) so a rerun only adds seeds.
 """
 
@@ -83,7 +84,8 @@ def run_one(case: str, seed: int, world: str = "hard", duration_s: float | None 
     # the output-error check does not change a reported number (the estimator is equation
     # error / IV); it is left out here to halve the run time
     new = identify([data], veh, IdentificationConfig(output_error=False))
-    old = identify([data], veh, IdentificationConfig(instruments="lagged", output_error=False))
+    old = identify([data], veh, IdentificationConfig(instruments="lagged", output_error=False,
+                                                     saturated_samples="exclude"))
     truth = vehicle.b_coefficients()
     out: dict[str, object] = {"case": case, "seed": seed, "world": world,
                               "truth": {n: truth[n] for n in NAMES},
@@ -143,12 +145,14 @@ def actuator(results: list[dict], label: str) -> tuple[float, float, int]:
 
 
 def main(argv: list[str]) -> None:
-    seeds, world, duration = 20, "hard", None
+    seeds, first, world, duration = 20, 0, "hard", None
     cases = list(CASES)
     cache = Path(tempfile.gettempdir()) / "taqs_bench_sysid_accuracy"
     for a in argv:     # the runner passes only dash arguments: --seeds=N style
         if a.startswith("--seeds="):
             seeds = int(a.split("=", 1)[1])
+        elif a.startswith("--first-seed="):
+            first = int(a.split("=", 1)[1])
         elif a.startswith("--cases="):
             cases = a.split("=", 1)[1].split(",")
         elif a.startswith("--cache="):
@@ -162,7 +166,7 @@ def main(argv: list[str]) -> None:
     cache.mkdir(parents=True, exist_ok=True)
     results = []
     for case in cases:
-        for seed in range(seeds):
+        for seed in range(first, first + seeds):
             f = cache / f"{world}_{case}_{seed}_{duration}.json"
             if f.exists():
                 results.append(json.loads(f.read_text()))
@@ -199,8 +203,8 @@ def main(argv: list[str]) -> None:
                         "old method", 100 * to, target="100 %"))
         rows.append(Row(f"excitation delay within 5 ms ({n} seeds)", 100 * dn, "%",
                         "old method", 100 * do, target="100 %"))
-    print_table(f"sysid: accuracy against the simulator's truth ({world} world, {seeds} seeds)",
-                rows)
+    print_table(f"sysid: accuracy against the simulator's truth ({world} world, {seeds} seeds "
+                f"from {first})", rows)
 
 
 if __name__ == "__main__":

@@ -145,6 +145,29 @@ def test_saturated_stretch_is_excluded_and_warned() -> None:
     assert any(w.code == "saturation" for w in identify([sat], VEH).warnings)
 
 
+def test_saturated_samples_stay_only_where_the_log_records_what_was_applied() -> None:
+    """A rotor at its limit: when the logged u1..u4 are what the clipped rotor commands apply
+    (the mixer's output, u = f M as on the unsaturated samples) the samples stay; when the
+    log keeps the controller's demand (u unchanged, thrust clipped) they go, with 0.2 s."""
+    from taqs.sysid import select_segments
+    data = synthetic_flight(SyntheticTruth(), np.random.default_rng(0), duration_s=20.0)
+    thr = data.thrust_cmd_n.copy()
+    thr[500:700, 0] = 7.0                       # rotor 1 at its declared limit, 5 s to 7 s
+    f1, f2, f3, f4 = thr.T           # u of the clipped rotors ('+' frame, the synthetic mixer)
+    applied = np.column_stack([f2 - f4, f1 - f3, f1 - f2 + f3 - f4, thr.sum(axis=1)])
+    t = data.t_s
+    inside = (t >= 5.0) & (t < 7.0)
+    kept = replace(data, thrust_cmd_n=thr, u_cmd=applied, thrust_max_n=7.0)
+    mask, _ = select_segments(kept, IdentificationConfig())
+    assert mask[inside].mean() > 0.95
+    demand = replace(data, thrust_cmd_n=thr, thrust_max_n=7.0)   # u: the unclipped demand
+    mask, _ = select_segments(demand, IdentificationConfig())
+    assert not mask[(t >= 5.0) & (t < 7.2)].any()
+    # the old rule drops them even when they were applied
+    mask, _ = select_segments(kept, IdentificationConfig(saturated_samples="exclude"))
+    assert not mask[inside].any()
+
+
 def test_long_flight_chooses_actuator_on_a_stretch_and_fits_all() -> None:
     # 250 s (25 000 rows > 20 000): (tau_m, delay) chosen on the most excited 200 s
     truth = replace(SyntheticTruth(), process_noise_rad_s2=0.2)
@@ -157,3 +180,27 @@ def test_long_flight_chooses_actuator_on_a_stretch_and_fits_all() -> None:
     # theta is fitted on every usable sample, not on the 200 s stretch
     assert sum(s.n_samples for s in res.segments) > 24_000
     assert res.fits["phi"].n_train > 24_000
+
+
+def test_cropping_a_flight_to_its_used_span_changes_no_number(monkeypatch) -> None:
+    """The design keeps a flight from 10 s before its first used sample to 10 s after its
+    last (speed); the filters' and the lag's start transients are gone by then, so every
+    value and std is the whole flight's to 1e-9 relative (measured: 0 with only the tail
+    cut, 2e-11 with the head)."""
+    import taqs.sysid._attitude as att
+    truth = replace(SyntheticTruth(), process_noise_rad_s2=0.2)
+    data = synthetic_flight(truth, np.random.default_rng(3), duration_s=70.0)
+    armed = data.armed.copy()
+    armed[: 1500] = False                       # 15 s on the ground before and after
+    armed[-1500:] = False
+    data = replace(data, armed=armed)
+    cfg = IdentificationConfig(output_error=False, validation_fraction=0.0)
+    cropped = identify([data], VEH, cfg)
+    monkeypatch.setattr(att, "_CROP_MARGIN_S", 1e9)
+    whole = identify([data], VEH, cfg)
+    for name, p in whole.parameters.items():
+        q = cropped.parameters[name]
+        assert p.status == q.status, name
+        for a, b in ((p.value, q.value), (p.std, q.std)):
+            if a is not None:
+                assert b == pytest.approx(a, rel=1e-9, abs=1e-300), name
