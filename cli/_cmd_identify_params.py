@@ -117,7 +117,9 @@ def run(args: argparse.Namespace) -> int:
         estimate = None
         if choose_state_source(flight, args.state_source).kind == "ekf":
             with terminal_progress(f"EKF {s.name}", unit="sample") as progress:
-                estimate = run_estimation(flight, smooth=True, progress=progress)
+                # the smoothed states only: no filtered copy, no NEES against a simulator's truth
+                estimate = run_estimation(flight, smooth=True, progress=progress,
+                                          keep_filtered=False, against_truth=False)
         source = choose_state_source(flight, args.state_source, estimation=estimate,
                                      ekf_ran=estimate is not None)
         datas.append(channel_data(flight, source, estimate, rate_source=args.rate_source,

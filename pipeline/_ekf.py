@@ -9,6 +9,7 @@ every real sensor the filter used (pseudo-measurements excluded: ``estimation.co
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections.abc import Mapping
 from dataclasses import dataclass, field
@@ -48,11 +49,20 @@ def ekf_config_for(flight: Flight, values: Mapping[str, object] | None = None, *
 
 def run_estimation(flight: Flight, config: EkfConfig | None = None, *, smooth: bool = True,
                    progress: ProgressCallback | None = None,
-                   keep_filtered: bool = True) -> EstimationResult:
+                   keep_filtered: bool = True, against_truth: bool = True) -> EstimationResult:
     """EKF (and RTS smoother) on ``flight`` with ``config`` or :func:`ekf_config_for`'s
-    (``keep_filtered``: :func:`estimation.run_ekf`'s)."""
+    (``keep_filtered``: :func:`estimation.run_ekf`'s).
+
+    ``against_truth=False``: the filter does not see ``/ground_truth``, so it computes no NEES
+    or accuracy (``result.nees`` and ``result.accuracy`` empty; about a third of the EKF's time
+    on a simulated flight). The states, sigmas, innovations and health are the same: the truth
+    is only ever compared with, never fused (``identify-params``, which reports none of it).
+    """
     from taqs.estimation import run_ekf
 
+    if not against_truth and "/ground_truth" in flight.topics:
+        flight = dataclasses.replace(flight, topics={k: v for k, v in flight.topics.items()
+                                                     if k != "/ground_truth"})
     return run_ekf(flight, config or ekf_config_for(flight), smooth=smooth, progress=progress,
                    keep_filtered=keep_filtered)
 
