@@ -48,7 +48,10 @@ class _Parser(argparse.ArgumentParser):
         self.exit(EXIT_USAGE, f"{self.prog}: error: {message}\n")
 
 
-def build_parser() -> argparse.ArgumentParser:
+def build_parser(command: str | None = None) -> argparse.ArgumentParser:
+    """The ``taqs`` parser; with ``command`` (``"identify-params"``) only that subcommand is
+    registered, so a command imports only its own module (``taqs --help``, an unknown or no
+    command: all of them)."""
     parser = _Parser(
         prog="taqs",
         description="Flight-log analysis, EKF replay, identification and controller replay "
@@ -62,7 +65,8 @@ def build_parser() -> argparse.ArgumentParser:
                         "(e.g. 2G; default half the physical memory; accepted anywhere on the "
                         "line)")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
-    for name in COMMANDS:
+    names = [command.replace("-", "_")] if command else COMMANDS
+    for name in names:
         module = importlib.import_module(f"taqs.cli._cmd_{name}")
         module.add_parser(sub)
     return parser
@@ -171,15 +175,31 @@ def _silence_stdout() -> None:
         pass
 
 
+def _command_of(argv: Sequence[str]) -> str | None:
+    """The subcommand ``argv`` names (its first word not an option or a ``--max-memory``
+    value), if it is one of :data:`COMMANDS`; else None (``--help``, a typo: the full parser
+    says what exists)."""
+    words = iter(argv)
+    for a in words:
+        if a == "--max-memory":
+            next(words, None)
+        elif not a.startswith("-"):
+            return a if a.replace("-", "_") in COMMANDS and "_" not in a else None
+        elif a in ("-h", "--help", "--version", "--"):
+            return None
+    return None
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Run ``taqs``; returns the exit code (the console script exits with it)."""
-    return _run(build_parser(), argv)
+    argv = list(sys.argv[1:] if argv is None else argv)
+    return _run(build_parser(_command_of(argv)), argv)
 
 
 def identify_params_main(argv: Sequence[str] | None = None) -> int:
     """Run ``identify-params`` (the same as ``taqs identify-params``)."""
     argv = list(sys.argv[1:] if argv is None else argv)
-    parser = build_parser()
+    parser = build_parser("identify-params")
     parser.prog = "identify-params"  # errors name the command the user typed
     return _run(parser, ["identify-params", *argv])
 

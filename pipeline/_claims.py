@@ -10,13 +10,13 @@ from __future__ import annotations
 
 from collections.abc import Mapping
 from dataclasses import dataclass, field
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from taqs.flightlog import Flight
-from taqs.replay import ClaimResult
-from taqs.replay import ReplaySuite
-from taqs.replay import Trajectory
 from taqs.errors import TaqsError
+
+if TYPE_CHECKING:  # taqs.replay loads when a claim is judged, not with the pipeline
+    from taqs.replay import ClaimResult, ReplaySuite, Trajectory
 
 __all__ = ["Claims", "judge_claims"]
 

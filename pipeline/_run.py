@@ -16,7 +16,7 @@ import time
 from collections.abc import Callable, Iterator, Mapping
 from contextlib import AbstractContextManager
 from dataclasses import dataclass, field
-from typing import Any, TypeVar
+from typing import TYPE_CHECKING, Any, TypeVar
 
 from taqs.estimation import EkfConfig
 from taqs.estimation import EstimationResult
@@ -27,12 +27,13 @@ from taqs.pipeline._identification import (
     Identification, LogRef, as_params, channel_data, identify_flights,
 )
 from taqs.pipeline._state import StateSource, choose_state_source, state_trajectory
-from taqs.replay import ReplaySuite
-from taqs.replay import Trajectory
 from taqs.sysid import IdentificationConfig, VehicleConstants
 from taqs.sysid import IdentifiedParams
 from taqs.errors import NotIdentifiableError, TaqsError
 from taqs.progress import ProgressCallback, null_progress
+
+if TYPE_CHECKING:  # taqs.replay loads when a replay runs (identify-params never does)
+    from taqs.replay import ReplaySuite, Trajectory
 
 __all__ = ["FlightRun", "StageProgress", "identify_flight", "replay_on", "run_flight"]
 

@@ -13,14 +13,16 @@ The choice is recorded (PARAMS.json ``source.logs[].state_source``, summary.json
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Literal
+from typing import TYPE_CHECKING, Literal
 
 import numpy as np
 
 from taqs.estimation import EstimationResult
 from taqs.flightlog import Flight
-from taqs.replay import Trajectory
 from taqs.errors import MissingTopicError
+
+if TYPE_CHECKING:  # taqs.replay loads when a trajectory is made, not with the pipeline
+    from taqs.replay import Trajectory
 
 __all__ = ["STATE_SOURCES", "StateSource", "choose_state_source", "ekf_observes_position",
            "ekf_trajectory", "state_trajectory"]
@@ -115,6 +117,8 @@ def choose_state_source(flight: Flight, requested: str = "auto", *,
 
 def ekf_trajectory(result: EstimationResult, *, filtered: bool = False) -> Trajectory:
     """The EKF's (smoothed, or with ``filtered`` the forward pass's) states as a Trajectory."""
+    from taqs.replay import Trajectory
+
     st = result.filtered if filtered else result.states
     label = "EKF (filtered)" if filtered or not st.smoothed else "EKF (smoothed)"
     return Trajectory(np.asarray(st.t_s, float), np.asarray(st.position_m_W, float),
@@ -125,6 +129,8 @@ def ekf_trajectory(result: EstimationResult, *, filtered: bool = False) -> Traje
 def state_trajectory(flight: Flight, source: StateSource,
                      estimation: EstimationResult | None = None) -> Trajectory:
     """The trajectory of ``source`` (the EKF's needs ``estimation``)."""
+    from taqs.replay import Trajectory
+
     if source.kind == "ekf":
         if estimation is None:
             raise ValueError("the EKF state source needs the EKF's result")
