@@ -317,6 +317,9 @@ def warm_up() -> None:
     for name in ("taqs.flightlog", "taqs.flightlog._ulog", "taqs.estimation._api", "taqs.sysid",
                  "taqs.replay", "taqs.pipeline", "taqs.report._build", "taqs.report._pipeline"):
         importlib.import_module(name)
+    # the report's predicted step responses use the sampled loops, which import python-control
+    # (about a second) on first use: once here, not once per worker after the fork
+    from taqs.controller import attitude_step  # noqa: F401
 
 
 def default_stages(settings: BatchSettings | None = None) -> tuple[Stage, ...]:

@@ -240,16 +240,17 @@ def _polyline(xs: np.ndarray, ys: np.ndarray) -> str:
     if not ok.any():
         return ""
     starts = ok & ~np.concatenate(([False], ok[:-1]))
-    out = []
-    for i in np.flatnonzero(ok):
-        out.append(("M" if starts[i] else "L") + f"{xs[i]:.1f} {ys[i]:.1f}")
-    return "".join(out)
+    idx = np.flatnonzero(ok)
+    # Python floats, not numpy scalars: the same text, formatted about three times faster
+    cmd = np.where(starts[idx], "M", "L").tolist()
+    return "".join([f"{c}{x:.1f} {y:.1f}" for c, x, y in zip(cmd, xs[idx].tolist(),
+                                                             ys[idx].tolist())])
 
 
 def _dots(xs: np.ndarray, ys: np.ndarray) -> str:
     """Path data of round dots (zero-length segments drawn with round caps)."""
     ok = np.isfinite(xs) & np.isfinite(ys)
-    return "".join(f"M{x:.1f} {y:.1f}h0" for x, y in zip(xs[ok], ys[ok]))
+    return "".join([f"M{x:.1f} {y:.1f}h0" for x, y in zip(xs[ok].tolist(), ys[ok].tolist())])
 
 
 def _draw_series(cv: _Canvas, ax: _Axes, cid: str, x: np.ndarray, y: np.ndarray, color: str,
