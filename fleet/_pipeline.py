@@ -134,7 +134,8 @@ def stage_ekf(ctx: StageContext) -> None:
     from taqs.pipeline import choose_state_source, ekf_verdict, run_estimation, state_trajectory
 
     flight = ctx.artifacts["flight"]
-    result = run_estimation(flight, _ekf_config(ctx, flight), smooth=ctx.settings.smooth)
+    result = run_estimation(flight, _ekf_config(ctx, flight), smooth=ctx.settings.smooth,
+                            keep_filtered=False)  # one trajectory: the smoothed one is used
     if not result.success:
         raise NotIdentifiableError(f"EKF diverged: {result.message}")
     from taqs.report import ekf_view
@@ -317,9 +318,6 @@ def warm_up() -> None:
     for name in ("taqs.flightlog", "taqs.flightlog._ulog", "taqs.estimation._api", "taqs.sysid",
                  "taqs.replay", "taqs.pipeline", "taqs.report._build", "taqs.report._pipeline"):
         importlib.import_module(name)
-    # the report's predicted step responses use the sampled loops, which import python-control
-    # (about a second) on first use: once here, not once per worker after the fork
-    from taqs.controller import attitude_step  # noqa: F401
 
 
 def default_stages(settings: BatchSettings | None = None) -> tuple[Stage, ...]:

@@ -115,7 +115,7 @@ def run_flight(flight: Flight, *, log: LogRef | None = None,
                state_source: str = "auto", ekf_config: EkfConfig | None = None,
                smooth: bool = True, what_if: str = "basic", rho: float = 0.3,
                gains: Any = None, disturbance: bool = True,
-               progress: StageProgress | None = None) -> FlightRun:
+               progress: StageProgress | None = None, keep_filtered: bool = True) -> FlightRun:
     """Run the toolkit on one flight.
 
     Parameters
@@ -135,6 +135,10 @@ def run_flight(flight: Flight, *, log: LogRef | None = None,
         The replay's settings (:func:`replay.replay_flight`).
     progress : callable, optional
         ``progress(stage)`` -> context manager yielding a ``(done, total)`` callback.
+    keep_filtered : bool
+        Keep the EKF's filtered trajectory beside the smoothed one (``run.estimation.filtered``;
+        False: its verdicts, NEES and accuracy are kept, its rows released: one trajectory in
+        memory, what the report and the batch use).
 
     Example
     -------
@@ -148,7 +152,8 @@ def run_flight(flight: Flight, *, log: LogRef | None = None,
     prog = progress or _quiet
     run = FlightRun(flight=flight, log=log or LogRef(flight.source or "", ""))
     if run_ekf:
-        run.estimation = _stage(run, "ekf", lambda: _ekf(flight, ekf_config, smooth, prog))
+        run.estimation = _stage(run, "ekf", lambda: _ekf(flight, ekf_config, smooth, prog,
+                                                         keep_filtered))
         if run.estimation is not None:
             run.verdict = ekf_verdict(run.estimation)
             if not run.estimation.success:
@@ -242,9 +247,10 @@ def _replay_model(run: FlightRun) -> str:
 
 
 def _ekf(flight: Flight, config: EkfConfig | None, smooth: bool,
-         prog: StageProgress) -> EstimationResult:
+         prog: StageProgress, keep_filtered: bool = True) -> EstimationResult:
     with prog("EKF") as cb:
-        return run_estimation(flight, config, smooth=smooth, progress=cb)
+        return run_estimation(flight, config, smooth=smooth, progress=cb,
+                              keep_filtered=keep_filtered)
 
 
 def _identify(run: FlightRun, estimation: EstimationResult | None,

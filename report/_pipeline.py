@@ -52,7 +52,8 @@ def ekf_view(result: EstimationResult, elapsed_s: float | None = None) -> EkfVie
             units=_UNITS.get(name, ("",) * inn.shape[1])[: inn.shape[1]]))
     return EkfView(estimate=ekf_trajectory(result), sensors=tuple(sensors),
                    smoothed=bool(result.states.smoothed),
-                   filtered=ekf_trajectory(result, filtered=True), elapsed_s=elapsed_s,
+                   filtered=(ekf_trajectory(result, filtered=True)
+                             if np.size(result.filtered.t_s) else None), elapsed_s=elapsed_s,
                    raw=result)
 
 
@@ -119,7 +120,8 @@ def prepare_inputs(flight: Flight, *, log: LogInfo | None = None,
     run = run_flight(flight, log=LogRef(info.path or "", info.sha256 or ""), params=params,
                      run_ekf=run_ekf, identify=identify, replay=replay,
                      state_source=state_source, ekf_config=ekf_config, what_if=what_if,
-                     rho=rho, gains=gains, disturbance=disturbance, progress=progress)
+                     rho=rho, gains=gains, disturbance=disturbance, progress=progress,
+                     keep_filtered=False)  # the report draws the smoothed states alone
     inp = inputs_from_run(run, info)
     if params is not None:
         inp.params_source = params_source
