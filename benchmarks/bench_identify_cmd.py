@@ -41,13 +41,13 @@ import sys, time
 T = time.process_time
 t0 = T()
 from taqs.cli import main as m
-m.build_parser()
+m.build_parser("identify-params")
 from taqs.pipeline import (LogRef, channel_data, choose_state_source, identify_flights,
                            read_input, run_estimation)
 from taqs.sysid import IdentificationConfig, VehicleConstants
 t1 = T()
 f = read_input(sys.argv[1]); t2 = T()
-est = run_estimation(f, smooth=True); t3 = T()
+est = run_estimation(f, smooth=True, keep_filtered=False, against_truth=False); t3 = T()
 src = choose_state_source(f, "auto", estimation=est, ekf_ran=True)
 d = channel_data(f, src, est, rate_source="gyro", name=sys.argv[1]); t4 = T()
 v = VehicleConstants.from_metadata(f.metadata, arm_length_m=None, k_f_m=None)

@@ -1,4 +1,4 @@
-"""The fleet report: one self-contained HTML page (plots embedded as PNG, no network, no JS).
+"""The fleet report: one self-contained HTML page (plots embedded as SVG, no network, no JS).
 
 Sections: the batch at a glance; logs that failed (stage, exit-code class, message); flights
 outside the paper's bands; parameter jumps between consecutive flights of a vehicle (the test
@@ -8,9 +8,7 @@ its 2-sigma interval; the fleet table itself.
 
 from __future__ import annotations
 
-import base64
 import html
-import io
 import math
 from collections.abc import Sequence
 
@@ -60,62 +58,26 @@ def _fmt(x: object, digits: int = 4) -> str:
     return f"{v:.{digits}g}"
 
 
-def _png(fig) -> str:
-    from matplotlib.backends.backend_agg import FigureCanvasAgg
-
-    FigureCanvasAgg(fig)
-    buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=90, bbox_inches="tight",
-                metadata={"Software": None})
-    return base64.b64encode(buf.getvalue()).decode("ascii")
-
-
 def _trend_figure(vehicle: str, g: pd.DataFrame, params: Sequence[str], units: dict[str, str],
                   jumps: Sequence[Jump], fails: set[str]) -> str:
-    from matplotlib.figure import Figure
+    """The vehicle's parameters against flight order, as an SVG data URI (``report.trend_plot``:
+    no plotting library, a fraction of matplotlib's time per batch)."""
+    from taqs.report import TrendPanel, trend_plot
 
-    n = len(params)
-    height_in = 1.9 * n + 0.6
-    fig = Figure(figsize=(9.0, height_in))
-    axes = fig.subplots(n, 1, sharex=True, squeeze=False)[:, 0]
-    # the title and the legend live in a fixed 0.6 in band at the top, whatever n is (the
-    # default top margin is a fraction of the height: inches of white space on a tall figure)
-    fig.subplots_adjust(top=1.0 - 0.6 / height_in, hspace=0.15)
-    x = np.arange(len(g))
     logs = g["log"].astype(str).to_list()
     ids = (g["result"] if "result" in g.columns else g["log"]).astype(str).to_list()
-    for ax, name in zip(axes, params, strict=True):
-        v = g[name].astype(float).to_numpy()
+    bad = [i for i, r in enumerate(ids) if r in fails]
+    panels = []
+    for name in params:
         s = g[f"{name}_std"].astype(float).to_numpy()
-        s2 = np.where(np.isfinite(s), 2.0 * s, 0.0)
-        ax.errorbar(x, v, yerr=s2, fmt="o", ms=4, capsize=3, color="#2563eb", ecolor="#93c5fd")
-        jumped = [ids.index(j.result_after) for j in jumps
-                  if j.parameter == name and j.result_after in ids]
-        if jumped:
-            ax.plot(x[jumped], v[jumped], "s", mfc="none", mec="#b42318", ms=9, mew=1.6)
-        bad = [i for i, r in enumerate(ids) if r in fails]
-        if bad:
-            ax.plot(x[bad], v[bad], "x", color="#b45309", ms=8)
         unit = units.get(name, "")
-        ax.set_ylabel(f"{name}" + (f"\n[{unit}]" if unit else ""), fontsize=8)
-        ax.grid(alpha=0.3)
-        ax.tick_params(labelsize=7)
-    fig.suptitle(f"vehicle {vehicle}: parameters by flight", fontsize=9,
-                 y=1.0 - 0.08 / height_in, va="top")
-    from matplotlib.lines import Line2D
-
-    fig.legend(handles=[
-        Line2D([], [], marker="o", ls="", color="#2563eb", label="estimate +/- 2 s.e."),
-        Line2D([], [], marker="s", ls="", mfc="none", mec="#b42318",
-               label="jump from the previous flight"),
-        Line2D([], [], marker="x", ls="", color="#b45309", label="flight outside a band")],
-        loc="upper center", ncol=3, fontsize=7, frameon=False,
-        bbox_to_anchor=(0.5, 1.0 - 0.28 / height_in))
+        panels.append(TrendPanel(
+            ylabel=name + (f" [{unit}]" if unit else ""),
+            value=g[name].astype(float).to_numpy(), half_width=2.0 * s,
+            jumped=[ids.index(j.result_after) for j in jumps
+                    if j.parameter == name and j.result_after in ids], outside=bad))
     labels = [f"{d or '?'}\n{lg[:18]}" for d, lg in zip(g["date"].to_list(), logs, strict=True)]
-    step = max(1, len(x) // 16)
-    axes[-1].set_xticks(x[::step], labels[::step], rotation=60, ha="right", fontsize=6)
-    axes[-1].set_xlabel("flight (in order of t0)", fontsize=8)
-    return _png(fig)
+    return trend_plot(panels, labels, title=f"vehicle {vehicle}: parameters by flight")
 
 
 def _table(headers: Sequence[str], rows: Sequence[Sequence[str]], left: int = 1) -> str:
@@ -143,7 +105,7 @@ def _trend_plots(ok: pd.DataFrame, vehicles: list[str], params: list[str],
         img = _trend_figure(vehicle, g, shown, units,
                             [j for j in jumps if j.vehicle == vehicle], fail_logs)
         parts.append(f"<h3>{_e(vehicle)}</h3><img alt=\"parameter trends of {_e(vehicle)}\" "
-                     f'src="data:image/png;base64,{img}">')
+                     f'src="{img}">')
     if not any_plot:
         parts.append('<p class="muted">No identified parameters yet.</p>')
     return parts

@@ -12,13 +12,15 @@ Inputs
     :class:`ReportInputs`, :class:`EkfView`, :class:`SensorConsistency`, :class:`LogInfo`
 
 Sections (modules ``sec_*``): the paper's claims, the flight, data quality, the EKF,
-identification, replay. Plots: :mod:`report.plots` (SVG written directly, inline);
+identification, replay. Plots: :mod:`report.plots` (SVG written directly, inline; :func:`trend_plot` and
+:class:`TrendPanel`: parameters against flight order, the fleet report's trends);
 HTML: :mod:`report.html` (inline CSS, no script, nothing fetched).
 """
 
 from taqs.report._build import Report, build_report, write_report
 from taqs.report._inputs import EkfView, LogInfo, ReportInputs, SensorConsistency
 from taqs.report._pipeline import ekf_view, prepare_inputs
+from taqs.report._plots import TrendPanel, trend_plot
 from taqs.report._sec_flight import best_trajectory
 from taqs.report._summary import SCHEMA_NAME, SCHEMA_VERSION, dumps, json_safe, validate_summary
 
@@ -30,11 +32,13 @@ __all__ = [
     "Report",
     "ReportInputs",
     "SensorConsistency",
+    "TrendPanel",
     "build_report",
     "dumps",
     "ekf_view",
     "json_safe",
     "prepare_inputs",
+    "trend_plot",
     "validate_summary",
     "write_report",
     "best_trajectory",

@@ -33,6 +33,8 @@ __all__ = [
     "nice_ticks",
     "scatter_plot",
     "time_plot",
+    "TrendPanel",
+    "trend_plot",
     "xy_plot",
 ]
 
@@ -490,4 +492,84 @@ def scatter_plot(panels: Sequence[tuple[str, np.ndarray, np.ndarray]], *, xlabel
                          "-", 1.0)
     if title:
         cv.text(cv.w / 2, 0.2 * _PT, title, size=11)
+    return cv.uri()
+
+
+@dataclass(frozen=True)
+class TrendPanel:
+    """One parameter against flight order: values, 2-sigma half-widths, flagged flights.
+
+    ``value`` and ``half_width`` have shape (n,) (NaN: not identified / no interval);
+    ``jumped`` and ``outside`` are indices of flights marked with a square (a jump from the
+    previous flight) and a cross (outside a band)."""
+
+    ylabel: str
+    value: np.ndarray
+    half_width: np.ndarray
+    jumped: Sequence[int] = ()
+    outside: Sequence[int] = ()
+
+
+def _marks(xs: np.ndarray, ys: np.ndarray, shape: str, r: float) -> str:
+    """Path data of squares (``"s"``) or crosses (``"x"``) of half-size ``r`` pt."""
+    ok = np.isfinite(xs) & np.isfinite(ys)
+    if shape == "s":
+        return "".join([f"M{x - r:.1f} {y - r:.1f}h{2 * r:.1f}v{2 * r:.1f}h{-2 * r:.1f}z"
+                        for x, y in zip(xs[ok].tolist(), ys[ok].tolist())])
+    return "".join([f"M{x - r:.1f} {y - r:.1f}l{2 * r:.1f} {2 * r:.1f}M{x - r:.1f} {y + r:.1f}"
+                    f"l{2 * r:.1f} {-2 * r:.1f}" for x, y in zip(xs[ok].tolist(),
+                                                               ys[ok].tolist())])
+
+
+def _trend_panel(cv: _Canvas, ax: _Axes, p: TrendPanel, x: np.ndarray) -> None:
+    v = np.asarray(p.value, float)
+    e = np.where(np.isfinite(p.half_width), np.asarray(p.half_width, float), 0.0)
+    ax.xlim, ax.ylim = (-0.5, max(len(x) - 0.5, 0.5)), _limits([v - e, v + e])
+    cid = cv.clip(ax)
+    _frame(cv, ax, xlabels=False, ylabel=p.ylabel)
+    px, lo, hi, pv = ax.px(x), ax.py(v - e), ax.py(v + e), ax.py(v)
+    ok = np.isfinite(pv) & (e > 0)
+    bars = "".join([f"M{a:.1f} {b:.1f}V{c:.1f}M{a - 3:.1f} {b:.1f}h6M{a - 3:.1f} {c:.1f}h6"
+                    for a, b, c in zip(px[ok].tolist(), lo[ok].tolist(), hi[ok].tolist())])
+    if bars:
+        cv.parts.append(f'<path clip-path="url(#{cid})" d="{bars}" stroke="#93c5fd" '
+                        'stroke-width="1"/>')
+    _draw_series(cv, ax, cid, x, v, "#2563eb", ".", 1.0, marker_pt=5.0)
+    for idx, shape, color in ((p.jumped, "s", "#b42318"), (p.outside, "x", "#b45309")):
+        i = np.asarray(list(idx), int)
+        d = _marks(px[i], pv[i], shape, 4.5 if shape == "s" else 3.5) if i.size else ""
+        if d:
+            cv.parts.append(f'<path clip-path="url(#{cid})" d="{d}" stroke="{color}" '
+                            'stroke-width="1.5"/>')
+
+
+def trend_plot(panels: Sequence[TrendPanel], labels: Sequence[str], *, title: str = "",
+               height_in: float = 1.9) -> str:
+    """Stacked panels of parameters against flight order (the fleet report's trends):
+    estimate dots with 2-sigma bars, squares on jumps, crosses on flights outside a band;
+    ``labels`` (one per flight, ``\\n`` splits a label in lines) under the last panel."""
+    n = len(labels)
+    cv, grid = _layout(len(panels), 1, height_in=height_in, width_in=9.0)
+    cv.h += 0.8 * _PT  # room under the last panel for the slanted flight labels
+    x = np.arange(n, dtype=float)
+    for r, p in enumerate(panels):
+        _trend_panel(cv, grid[r][0], p, x)
+    ax = grid[-1][0]
+    bottom = ax.top + ax.height
+    step = max(1, n // 16)
+    for i in range(0, n, step):
+        xi = float(ax.px(np.array(x[i])))
+        for k, line in enumerate(labels[i].split("\n")):
+            cv.parts.append(f'<text x="{_f(xi)}" y="{_f(bottom + 8 + 7 * k)}" font-size="6" '
+                            f'text-anchor="end" fill="#000000" transform="rotate(-60 '
+                            f'{_f(xi)} {_f(bottom + 8 + 7 * k)})">{escape(line)}</text>')
+    legend = [("estimate +/- 2 s.e.", "#2563eb"), ("jump from the previous flight", "#b42318"),
+              ("flight outside a band", "#b45309")]
+    x0 = cv.w / 2 - 200
+    for k, (label, color) in enumerate(legend):
+        cv.parts.append(f'<path d="M{_f(x0 + 140 * k)} 19.2h0" stroke="{color}" '
+                        'stroke-width="5" stroke-linecap="round"/>')
+        cv.text(x0 + 140 * k + 6, 22.0, label, size=_LEGEND_FONT, anchor="start")
+    if title:
+        cv.text(cv.w / 2, 10.0, title, size=9)
     return cv.uri()

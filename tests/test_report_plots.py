@@ -57,3 +57,25 @@ def test_every_plot_kind_renders_with_empty_and_flat_data() -> None:
                 scatter_plot([("p", flat, flat), ("q", e, e)], xlabel="a", ylabel="b")):
         root = _svg(uri)
         assert float(root.get("width").rstrip("pt")) > 0
+
+
+def test_trend_plot_marks_jumps_outside_flights_and_intervals() -> None:
+    """The fleet trend figure: a dot per identified flight, a 2-sigma bar where the interval is
+    known, a square on each jump, a cross on each flight outside a band, a label per flight."""
+    import re
+
+    from taqs.report import TrendPanel, trend_plot
+
+    v = np.array([1.0, 1.1, np.nan, 2.0])
+    hw = np.array([0.1, np.nan, 0.1, 0.2])   # no bar where the interval is unknown or no value
+    uri = trend_plot([TrendPanel("b_phi", v, hw, jumped=[3], outside=[1])],
+                     ["d1\nf1.mcap", "d2\nf2.mcap", "d3\nf3.mcap", "d4\nf4.mcap"], title="t")
+    _svg(uri)  # well-formed
+    svg = base64.b64decode(uri.split(",", 1)[1]).decode("utf-8")
+    bars = re.search(r'd="([^"]*)" stroke="#93c5fd"', svg)
+    assert bars is not None and bars.group(1).count("V") == 2        # flights 1 and 4
+    dots = re.search(r'd="([^"]*)" stroke="#2563eb" stroke-width="5"', svg)
+    assert dots is not None and dots.group(1).count("h0") == 3       # three finite values
+    assert re.search(r'd="M[^"]*z" stroke="#b42318"', svg)            # the square of the jump
+    assert re.search(r'd="M[^"]*l[^"]*" stroke="#b45309"', svg)       # the cross
+    assert all(f"f{k}.mcap" in svg for k in range(1, 5))
