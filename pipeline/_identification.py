@@ -14,10 +14,11 @@ from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
 
+import numpy as np
 import pandas as pd
 
 from taqs.estimation import EstimationResult
-from taqs.flightlog import Flight
+from taqs.flightlog import STATE_KINEMATIC_COLUMNS, Flight
 from taqs.pipeline._state import StateSource
 from taqs.sysid import IdentificationConfig, VehicleConstants
 from taqs.sysid import ChannelData
@@ -27,6 +28,9 @@ from taqs.progress import ProgressCallback
 
 __all__ = ["Identification", "LogRef", "channel_data", "identify_flights", "params_document",
            "vehicle_block"]
+
+#: STATE_KINEMATIC_COLUMNS in its groups: position, velocity, Euler angles, body rates
+_KINEMATIC_GROUPS = tuple(STATE_KINEMATIC_COLUMNS[k:k + 3] for k in range(0, 12, 3))
 
 
 @dataclass(frozen=True)
@@ -65,11 +69,20 @@ class Identification:
 
 
 def _estimate_frame(estimation: EstimationResult) -> pd.DataFrame:
-    fr = estimation.states.to_frame()
-    # one array per column (copy=False keeps them apart): sysid writes into the arrays it
-    # selects, which pandas' copy-on-write hands out read-only from a single block
-    return pd.DataFrame({c: fr[c].to_numpy(float, copy=True) for c in fr.columns},
-                        index=fr.index.copy(), copy=False)
+    """The EKF's kinematic states (``flightlog.STATE_KINEMATIC_COLUMNS``, the columns sysid
+    reads), float64, one array per column, index ``t_s``.
+
+    Only those 12 of ``to_frame``'s 40 columns: an hour at 1 kHz is 0.35 GB here instead of a
+    1.2 GB frame and its 1.2 GB copy. One array per column (``copy=False`` keeps them apart):
+    sysid writes into the arrays it selects, which pandas' copy-on-write hands out read-only
+    from a single block.
+    """
+    st = estimation.states
+    blocks = (st.position_m_W, st.velocity_m_s_W, st.euler_rad, st.body_rates_rad_s)
+    cols = {c: np.array(b[:, k % 3], dtype=float)
+            for b, names in zip(blocks, _KINEMATIC_GROUPS) for k, c in enumerate(names)}
+    return pd.DataFrame(cols, index=pd.Index(np.array(st.t_s, dtype=float), name="t_s"),
+                        copy=False)
 
 
 def channel_data(flight: Flight, source: StateSource, estimation: EstimationResult | None = None,
