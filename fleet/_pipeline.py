@@ -142,9 +142,10 @@ def stage_ekf(ctx: StageContext) -> None:
 
     source = choose_state_source(flight, estimation=result, ekf_ran=True)
     ctx.artifacts["estimate"] = result
-    ctx.artifacts["ekf_view"] = ekf_view(result)  # the EKF as the report takes it
     ctx.artifacts["state_source"] = source
-    ctx.artifacts["trajectory"] = state_trajectory(flight, source, result)
+    traj = ctx.artifacts["trajectory"] = state_trajectory(flight, source, result)
+    # the EKF as the report takes it (its states: the trajectory above when they are the source)
+    ctx.artifacts["ekf_view"] = ekf_view(result, estimate=traj if source.kind == "ekf" else None)
     ctx.row["state_source"] = source.label
     result.states.to_frame().to_parquet(ctx.output("estimate.parquet"))
     verdict = ekf_verdict(result)

@@ -21,6 +21,7 @@ from taqs.flightlog import Flight
 from taqs.pipeline import LogRef
 from taqs.pipeline import FlightRun, StageProgress, run_flight
 from taqs.pipeline import ekf_trajectory
+from taqs.replay import Trajectory
 from taqs.report._inputs import EkfView, LogInfo, ReportInputs, SensorConsistency
 from taqs.sysid import IdentifiedParams
 
@@ -32,11 +33,14 @@ _UNITS = {"sonar": ("m",), "flow": ("rad/s", "rad/s"), "mag": ("T", "T", "T"),
           "gnss": ("m", "m"), "gnss_z": ("m",), "fake_position": ("m", "m")}
 
 
-def ekf_view(result: EstimationResult, elapsed_s: float | None = None) -> EkfView:
+def ekf_view(result: EstimationResult, elapsed_s: float | None = None, *,
+             estimate: Trajectory | None = None) -> EkfView:
     """An :class:`estimation.EstimationResult` as the report's :class:`EkfView`.
 
     NIS statistics use the updates the filter used (status 0 and forced accepts); the gate's
-    rejections are counted.
+    rejections are counted. ``estimate``: ``pipeline.ekf_trajectory(result)`` when the caller
+    already has it (the state source's trajectory): not made a second time (an hour at 1 kHz
+    is 0.37 GB per copy).
     """
     sensors = []
     for name, tr in result.innovations.items():
@@ -50,7 +54,8 @@ def ekf_view(result: EstimationResult, elapsed_s: float | None = None) -> EkfVie
             name=name, t_s=np.asarray(tr.t_s, float)[used], innovation=inn[used],
             nis=np.asarray(tr.nis, float)[used], dof=int(tr.dof), rejected=rejected,
             units=_UNITS.get(name, ("",) * inn.shape[1])[: inn.shape[1]]))
-    return EkfView(estimate=ekf_trajectory(result), sensors=tuple(sensors),
+    return EkfView(estimate=estimate if estimate is not None else ekf_trajectory(result),
+                   sensors=tuple(sensors),
                    smoothed=bool(result.states.smoothed),
                    filtered=(ekf_trajectory(result, filtered=True)
                              if np.size(result.filtered.t_s) else None), elapsed_s=elapsed_s,
@@ -62,7 +67,9 @@ def inputs_from_run(run: FlightRun, log: LogInfo | None = None) -> ReportInputs:
     ekf = None
     est = run.estimation
     if est is not None and est.success:
-        ekf = ekf_view(est, run.timings_s.get("ekf"))
+        src = run.state_source
+        same = src is not None and src.kind == "ekf" and run.trajectory is not None
+        ekf = ekf_view(est, run.timings_s.get("ekf"), estimate=run.trajectory if same else None)
     ident = run.identification
     return ReportInputs(
         flight=run.flight, log=log or LogInfo(path=run.flight.source), ekf=ekf,
