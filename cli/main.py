@@ -19,7 +19,7 @@ from collections.abc import Sequence
 from taqs import __version__
 from taqs.cli._common import command_paths, refuse_overlap, safe_text
 from taqs.errors import ConfigError, TaqsError
-from taqs.heap import bound_heap
+from taqs.heap import bound_heap, heap_threshold_for
 
 __all__ = ["main", "identify_params_main", "build_parser", "COMMANDS", "EXIT_USAGE"]
 
@@ -102,6 +102,21 @@ def _take_max_memory(argv: list[str]) -> list[str]:
     return out
 
 
+def _heap_threshold(args: argparse.Namespace) -> int:
+    """glibc's mmap threshold for this command (``heap.heap_threshold_for`` its input files'
+    size; unknown for ``simulate``, which writes long logs, and ``batch``, whose inputs are
+    folders: its workers set it per log)."""
+    inputs, _ = command_paths(args)
+    size: int | None = None
+    if getattr(args, "command", None) not in ("simulate", "batch") and inputs:
+        try:
+            if all(os.path.isfile(p) for p in inputs):
+                size = sum(os.path.getsize(p) for p in inputs)
+        except OSError:
+            size = None
+    return heap_threshold_for(size)
+
+
 def _run(parser: argparse.ArgumentParser, argv: Sequence[str] | None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     debug = "--debug" in argv  # accepted anywhere on the line, before or after the command
@@ -111,7 +126,7 @@ def _run(parser: argparse.ArgumentParser, argv: Sequence[str] | None) -> int:
         _say(parser, f"error: {exc}")
         return exc.exit_code
     args = parser.parse_args([a for a in argv if a != "--debug"])
-    bound_heap()  # freed buffers go back to the system: long logs in bounded memory
+    bound_heap(_heap_threshold(args))  # freed buffers go back to the system: bounded memory
     if getattr(args, "func", None) is None:
         parser.print_help(sys.stderr)
         return EXIT_USAGE

@@ -30,6 +30,7 @@ from taqs.fleet._settings import PIPELINE_VERSION, BatchSettings
 from taqs.fleet._stage import Stage, StageContext
 from taqs import __version__
 from taqs.errors import TaqsError
+from taqs.heap import bound_heap, heap_threshold_for
 
 __all__ = [
     "MANIFEST_SCHEMA",
@@ -304,6 +305,10 @@ def process_log(task: LogTask) -> LogOutcome:
     started = datetime.now(tz=UTC)
     t_start = time.perf_counter()
     sweep_dead_work_dirs()  # left by a batch that was killed (SIGKILL cannot clean up)
+    try:  # glibc's mmap threshold by this log's size (taqs.heap: long logs stay bounded)
+        bound_heap(heap_threshold_for(os.path.getsize(task.log_path)))
+    except OSError:
+        bound_heap(heap_threshold_for(None))
     work = Path(tempfile.mkdtemp(prefix=f"taqs-fleet-{os.getpid()}-"))
     ctx = StageContext(log_path=Path(task.log_path), log_format=task.log_format, work_dir=work,
                        settings=task.settings, log_sha256=task.sha256)
