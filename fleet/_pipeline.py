@@ -134,16 +134,18 @@ def stage_ekf(ctx: StageContext) -> None:
     from taqs.pipeline import choose_state_source, ekf_verdict, run_estimation, state_trajectory
 
     flight = ctx.artifacts["flight"]
-    result = run_estimation(flight, _ekf_config(ctx, flight), smooth=ctx.settings.smooth)
+    result = run_estimation(flight, _ekf_config(ctx, flight), smooth=ctx.settings.smooth,
+                            keep_filtered=False)  # one trajectory: the smoothed one is used
     if not result.success:
         raise NotIdentifiableError(f"EKF diverged: {result.message}")
     from taqs.report import ekf_view
 
     source = choose_state_source(flight, estimation=result, ekf_ran=True)
     ctx.artifacts["estimate"] = result
-    ctx.artifacts["ekf_view"] = ekf_view(result)  # the EKF as the report takes it
     ctx.artifacts["state_source"] = source
-    ctx.artifacts["trajectory"] = state_trajectory(flight, source, result)
+    traj = ctx.artifacts["trajectory"] = state_trajectory(flight, source, result)
+    # the EKF as the report takes it (its states: the trajectory above when they are the source)
+    ctx.artifacts["ekf_view"] = ekf_view(result, estimate=traj if source.kind == "ekf" else None)
     ctx.row["state_source"] = source.label
     result.states.to_frame().to_parquet(ctx.output("estimate.parquet"))
     verdict = ekf_verdict(result)
