@@ -22,7 +22,9 @@ land per log in RESULTS/logs/<name>/ (result.json holds status, error and per-st
 A log that fails is recorded with its stage, exit-code class and message; the batch goes on.
 Logs whose results are up to date (same log content, settings and toolkit version) are
 skipped, so a stopped batch resumes. RESULTS/fleet.parquet, fleet.csv (one row per flight)
-and fleet.html (trends, band failures, parameter jumps) cover every log in RESULTS.
+and fleet.html (trends, band failures, parameter jumps) cover every log in RESULTS. Each
+flight of a vehicle is predicted from its previous flight (taqs predict's code; skipped with
+--no-predict) into RESULTS/predictions.json, the table and fleet.html.
 Exit 0 when the batch ran (failed logs are data in the table); with --fail-on-error, the
 highest exit-code class among failed logs."""
 
@@ -59,6 +61,9 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--timeout", type=float, default=None, metavar="S",
                    help="per-log time limit in seconds: a log over it is recorded as failed "
                    "and the batch goes on (local processes and --jobs 1; not on Dask)")
+    p.add_argument("--no-predict", dest="predict", action="store_false",
+                   help="do not predict each flight of a vehicle from its previous flight "
+                   "(taqs predict's Monte Carlo, 5 realisations per pair; RESULTS/predictions.json)")
     p.add_argument("--dry-run", action="store_true",
                    help="list the logs that would run and those up to date, run nothing")
     p.add_argument("--fail-on-error", action="store_true",
@@ -124,7 +129,7 @@ def run(args: argparse.Namespace) -> int:
     with terminal_progress("batch", unit="log") as progress:
         res = run_batch(args.inputs, args.out, settings=settings, jobs=args.jobs,
                         dask=args.dask, force=args.force, retry_failed=args.retry_failed,
-                        progress=progress)
+                        progress=progress, predict=args.predict)
     for s in res.failed:
         e = s.error or {}
         what = "failed" if s.status == "failed" else "failed (partial: the other stages ran)"
@@ -138,6 +143,11 @@ def run(args: argparse.Namespace) -> int:
           f"{n_failed} failed, {len(res.up_to_date)} up to date ({n_old_err} of them with a "
           f"recorded error); {res.backend}, {res.elapsed_s:.1f} s")
     print(f"fleet table: {res.table_paths[0]} ({len(res.table)} flights), {res.table_paths[1]}")
+    if res.predictions:
+        ok = [p for p in res.predictions if p.status == "ok"]
+        print(f"predictions: {len(ok)} of {len(res.predictions)} consecutive flight pairs "
+              f"predicted, {sum(p.n_inside for p in ok)} of {sum(len(p.claims) for p in ok)} "
+              "recorded figures inside their 90 % interval")
     if res.report_path is not None:
         print(f"fleet report: {res.report_path}")
     if args.fail_on_error and res.failed:

@@ -20,6 +20,8 @@ Fleet table and report
     :func:`parameter_jumps`, :func:`parameter_drifts`, :func:`band_failures` -- across the
     flights of a vehicle: steps beyond their uncertainty, slow trends, the paper's bands.
     :func:`build_fleet_report` -- the self-contained HTML fleet report.
+    :func:`predict_consecutive`, :class:`PairPrediction` -- each flight of a vehicle predicted
+    from its previous one (``taqs predict``'s code), in the table and the report.
 
 Layout of a results folder and the up-to-date rule: :mod:`fleet.results`; the backends:
 :mod:`fleet.executors`; the command: ``taqs batch`` (docs/fleet.md).
@@ -29,6 +31,7 @@ from taqs.fleet._batch import BatchResult, LogStatus, plan_batch, run_batch
 from taqs.fleet._discover import LogFile, find_logs
 from taqs.fleet._html import build_fleet_report
 from taqs.fleet._pipeline import check_settings, default_stages
+from taqs.fleet._predict import PairPrediction, predict_consecutive
 from taqs.fleet._runner import LogOutcome, LogTask, process_log
 from taqs.fleet._settings import BatchSettings, settings_hash
 from taqs.fleet._stage import Check, Parameter, Stage, StageContext
@@ -48,6 +51,7 @@ __all__ = [
     "LogOutcome",
     "LogStatus",
     "LogTask",
+    "PairPrediction",
     "Parameter",
     "Stage",
     "StageContext",
@@ -58,6 +62,7 @@ __all__ = [
     "find_logs",
     "parameter_drifts",
     "parameter_jumps",
+    "predict_consecutive",
     "process_log",
     "run_batch",
     "settings_hash",

@@ -24,6 +24,7 @@ import pandas as pd
 from taqs.fleet._discover import LogFile, find_logs
 from taqs.fleet._executors import available_cores, failed_outcome, run_dask, run_processes
 from taqs.fleet._html import REPORT_HTML, build_fleet_report
+from taqs.fleet._predict import PairPrediction, predict_consecutive, prediction_columns
 from taqs.fleet._results import batch_lock, is_up_to_date, land, read_manifest, recover, result_name
 from taqs.fleet._runner import LogOutcome, LogTask
 from taqs.fleet._settings import BatchSettings, file_sha256, settings_hash
@@ -67,6 +68,9 @@ class BatchResult:
         ``fleet.html``.
     elapsed_s : float
         Wall time of the whole batch.
+    predictions : list of PairPrediction
+        Each analysed flight of a vehicle predicted from the one before it
+        (:mod:`fleet.predict`; empty with ``predict=False``).
     """
 
     logs: list[LogStatus] = field(default_factory=list)
@@ -75,6 +79,7 @@ class BatchResult:
     report_path: Path | None = None
     elapsed_s: float = 0.0
     backend: str = ""
+    predictions: list[PairPrediction] = field(default_factory=list)
 
     @property
     def ran(self) -> list[LogStatus]:
@@ -147,7 +152,8 @@ def _outcomes(tasks: list[LogTask], jobs: int, dask: Any) -> Iterator[LogOutcome
 _OUTPUTS_KEY = ".fleet-outputs.sha256"
 
 
-def _write_outputs(table: pd.DataFrame, out: Path, settings: BatchSettings, report: bool
+def _write_outputs(table: pd.DataFrame, out: Path, settings: BatchSettings, report: bool,
+                   predictions: Sequence[PairPrediction] | None = None
                    ) -> tuple[tuple[Path, ...], Path | None]:
     """Write the fleet table and report, unless the ones on disk were made from this table.
 
@@ -170,7 +176,8 @@ def _write_outputs(table: pd.DataFrame, out: Path, settings: BatchSettings, repo
     if not same:
         write_fleet_table(table, out)
         if report:
-            write_text_atomic(html, build_fleet_report(table, k=settings.jump_sigma))
+            write_text_atomic(html, build_fleet_report(table, k=settings.jump_sigma,
+                                                       predictions=predictions))
         write_text_atomic(key_path, key + "\n")
     return (pq, csv_path), (html if report else None)
 
@@ -179,7 +186,7 @@ def run_batch(inputs: Sequence[str | os.PathLike[str]], results: str | os.PathLi
               settings: BatchSettings | None = None, stages: Sequence[Stage] | None = None,
               jobs: int | None = None, dask: Any = None, force: bool = False,
               retry_failed: bool = False, report: bool = True,
-              progress: ProgressCallback | None = None) -> BatchResult:
+              progress: ProgressCallback | None = None, predict: bool = True) -> BatchResult:
     """Run the pipeline over every log of ``inputs`` into ``results``; returns what it did.
 
     Parameters
@@ -207,6 +214,10 @@ def run_batch(inputs: Sequence[str | os.PathLike[str]], results: str | os.PathLi
         Write ``fleet.html``.
     progress : callable, optional
         ``progress(done, total)`` in logs, up-to-date ones counted at once.
+    predict : bool
+        Predict each analysed flight of a vehicle from the one before it
+        (:func:`fleet.predict_consecutive`, ``taqs predict``'s code; cached in
+        ``predictions.json``): columns in the table, a section in ``fleet.html``.
     """
     t_start = time.perf_counter()
     settings = settings or BatchSettings()
@@ -269,7 +280,11 @@ def run_batch(inputs: Sequence[str | os.PathLike[str]], results: str | os.PathLi
                 if progress:
                     progress(done, total)
         table = build_fleet_table(out)
-        paths, report_path = _write_outputs(table, out, settings, report)
+        preds = predict_consecutive(out, table) if predict else []
+        table = prediction_columns(table, preds)
+        paths, report_path = _write_outputs(table, out, settings, report,
+                                            preds if predict else None)
     ordered = [statuses[str(lg.path)] for lg in logs if str(lg.path) in statuses]
     return BatchResult(logs=ordered, table=table, table_paths=paths, report_path=report_path,
-                       elapsed_s=time.perf_counter() - t_start, backend=backend)
+                       elapsed_s=time.perf_counter() - t_start, backend=backend,
+                       predictions=preds)

@@ -17,6 +17,7 @@ from collections.abc import Sequence
 import numpy as np
 import pandas as pd
 
+from taqs.fleet._predict import PairPrediction, prediction_cards, prediction_section
 from taqs.fleet._table import parameter_names
 from taqs.fleet._trends import Jump, band_failures, parameter_drifts, parameter_jumps
 from taqs import __version__
@@ -149,8 +150,8 @@ def _trend_plots(ok: pd.DataFrame, vehicles: list[str], params: list[str],
     return parts
 
 
-def build_fleet_report(table: pd.DataFrame, *, k: float = 2.0, title: str = "Fleet report"
-                       ) -> str:
+def build_fleet_report(table: pd.DataFrame, *, k: float = 2.0, title: str = "Fleet report",
+                       predictions: Sequence[PairPrediction] | None = None) -> str:
     """The fleet report of a fleet table, as one self-contained HTML document.
 
     Parameters
@@ -159,6 +160,9 @@ def build_fleet_report(table: pd.DataFrame, *, k: float = 2.0, title: str = "Fle
         The fleet table (:func:`fleet.build_fleet_table`).
     k : float
         Jump threshold in standard errors of the difference (see :mod:`fleet.trends`).
+    predictions : sequence of PairPrediction, optional
+        Each flight predicted from the vehicle's previous one (:mod:`fleet.predict`): a card
+        and a section.
     """
     jumps = parameter_jumps(table, k)
     drifts = parameter_drifts(table, k)
@@ -183,7 +187,8 @@ def build_fleet_report(table: pd.DataFrame, *, k: float = 2.0, title: str = "Fle
             (n_partial, "partial (a stage failed)", "bad" if n_partial else "ok"),
             (len(failed_flights), "flights outside a band", "bad" if failed_flights else "ok"),
             (len(jumps), "parameter jumps", "bad" if jumps else "ok"),
-            (len(drifts), "parameter drifts", "bad" if drifts else "ok")]) + "</div>")
+            (len(drifts), "parameter drifts", "bad" if drifts else "ok"),
+            *prediction_cards(predictions)]) + "</div>")
     parts.append(f'<p class="muted">taqs {_e(__version__)}. Jump test between consecutive '
                  f"analysed flights of a vehicle: |p2 - p1| &gt; {k:g} sqrt(s1^2 + s2^2), with s "
                  "the standard errors (k = 2: about 4.6 % false alarms per pair and parameter "
@@ -230,7 +235,8 @@ def build_fleet_report(table: pd.DataFrame, *, k: float = 2.0, title: str = "Fle
     else:
         parts.append('<p class="ok">None.</p>')
 
-    parts.append("<h2>Parameter trends per vehicle</h2>")
+    # the consecutive-flight predictions ("" without them), then the trends
+    parts.append(prediction_section(predictions) + "<h2>Parameter trends per vehicle</h2>")
     parts.append('<p class="muted">The headline parameters; every parameter is in the jump and '
                  "drift tests above and in the fleet table below.</p>")
     ok = table[analysed] if n else table
