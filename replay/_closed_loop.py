@@ -270,12 +270,36 @@ def _air(disturbance: Disturbance | None, model: IdentifiedModel, t: np.ndarray)
     return _Air(tau_d, wind)
 
 
+def _estimate(xl: list[float], euler: tuple[float, float, float],
+              e: list[float] | None) -> object:
+    """The :class:`controller.StateEstimate` of the plant state ``xl`` (the 17-state as
+    floats), its ZYX Euler angles and the feedback error ``e`` (12 floats, or None), built
+    without the class's per-field shape check and copy (a fifth of a replay step: the arrays
+    here are made with the right shape; the controller still checks that they are finite).
+    The same numbers, to the bit, as ``StateEstimate(x[S_POS] + e[0:3], ...)``."""
+    from taqs.controller import StateEstimate
+
+    phi, theta, psi = euler
+    if e is None:
+        vals = (xl[0:3], xl[3:6], [phi, theta, psi], xl[10:13])
+    else:
+        vals = ([xl[0] + e[0], xl[1] + e[1], xl[2] + e[2]],
+                [xl[3] + e[3], xl[4] + e[4], xl[5] + e[5]],
+                [phi + e[6], theta + e[7], psi + e[8]],
+                [xl[10] + e[9], xl[11] + e[10], xl[12] + e[11]])
+    est = object.__new__(StateEstimate)
+    for name, v in zip(("position_m_W", "velocity_m_s_W", "euler_rad", "body_rates_rad_s"),
+                       vals):
+        object.__setattr__(est, name, np.array(v))
+    return est
+
+
 def _fly(t: np.ndarray, x: np.ndarray, refs: References, armed_rec: np.ndarray,
          model: IdentifiedModel, ctrl: object, config: ReplayConfig, air: _Air,
          fb: np.ndarray | None, rec_pos: np.ndarray,
          progress: ProgressCallback | None) -> _Run:
     """Step the controller and the plant over the grid ``t`` from the plant state ``x``."""
-    from taqs.controller import Setpoint, StateEstimate
+    from taqs.controller import Setpoint
     from taqs.sim import compiled_advance as advance
 
     n = t.size
@@ -302,20 +326,16 @@ def _fly(t: np.ndarray, x: np.ndarray, refs: References, armed_rec: np.ndarray,
     iy = [P["r1y"] + 3 * i for i in range(4)]
     base_x, base_y, base_cant = p[ix].copy(), p[iy].copy(), float(p[P["yaw_cant"]])
     div2 = config.divergence_m ** 2
+    fb_rows = fb.tolist() if fb is not None else None
     for k in range(n):
         run.xs[k] = x
-        phi, theta, psi = euler_from_quat(x[S_QUAT])
+        xl = x.tolist()             # plain floats: the per-step work below is scalar
+        phi, theta, psi = euler_from_quat(xl[6:10])
         run.eul[k] = (phi, theta, psi)
         if armed_rec[k] and not was_armed:
             ctrl.reset(float(t[k]), None, armed=True)  # type: ignore[attr-defined]
             was_armed = True
-        if fb is None:
-            est = StateEstimate(x[S_POS], x[S_VEL], np.array((phi, theta, psi)), x[S_RATE])
-        else:
-            e = fb[k]
-            est = StateEstimate(x[S_POS] + e[0:3], x[S_VEL] + e[3:6],
-                                np.array((phi + e[6], theta + e[7], psi + e[8])),
-                                x[S_RATE] + e[9:12])
+        est = _estimate(xl, (phi, theta, psi), fb_rows[k] if fb_rows is not None else None)
         if air.wind_m_s is not None:
             wind = air.wind_m_s[k]
         if sp_index[k] != last_index:

@@ -49,6 +49,7 @@ __all__ = [
     "MonteCarloConfig",
     "auto_realisations",
     "claim_interval",
+    "mc_window",
     "run_monte_carlo",
 ]
 
@@ -83,6 +84,13 @@ class MonteCarloConfig:
         Segments of the flight on which the case that follows the recording (feedback
         ``"recorded"``) is compared with the recording to measure the model-form error
         (:func:`model_form_log_sd`); its variance widens every case's interval. 0: none.
+    max_replay_s : float
+        Seconds of flight each realisation replays at most (s): the realisations fly the
+        armed span of the flight (:func:`mc_window`: from ``ARM_MARGIN_S`` before the first
+        arming to ``ARM_MARGIN_S`` after the last disarming; the ground before and after has
+        nothing to predict), and of a longer span only its first ``max_replay_s`` seconds (the
+        cases then say so: their intervals are those of that span). The default 600 s keeps
+        the Monte Carlo of an hour-long flight to that of a 10-minute one.
     """
 
     n_realisations: int | None = None
@@ -94,6 +102,7 @@ class MonteCarloConfig:
     interval: float = 0.90
     sample_b: bool = True
     model_form_segments: int = 4
+    max_replay_s: float = 600.0
 
     def __post_init__(self) -> None:
         if self.n_realisations is not None and not (isinstance(self.n_realisations, int)
@@ -110,6 +119,9 @@ class MonteCarloConfig:
                 and self.model_form_segments != 1):
             raise ConfigError("MonteCarloConfig.model_form_segments must be 0 or an integer "
                               f">= 2, not {self.model_form_segments!r}")
+        if not (math.isfinite(self.max_replay_s) and self.max_replay_s > 0):
+            raise ConfigError("MonteCarloConfig.max_replay_s must be positive, not "
+                              f"{self.max_replay_s!r}")
         if not 2 <= self.min_realisations <= self.max_realisations:
             raise ConfigError("MonteCarloConfig: need 2 <= min_realisations <= max_realisations")
 
@@ -198,11 +210,14 @@ class MonteCarloCase:
     feedback: str
     b_sampled: bool
     messages: tuple[str, ...] = ()
+    window_s: tuple[float, float] = (math.nan, math.nan)
+    window_note: str = ""
 
     def as_dict(self) -> dict[str, Any]:
         return {"name": self.name, "description": self.description, "n": self.n,
                 "n_ok": self.n_ok, "elapsed_s": self.elapsed_s, "feedback": self.feedback,
                 "b_sampled": self.b_sampled, "messages": list(self.messages),
+                "window_s": list(self.window_s), "window_note": self.window_note,
                 "claims": {k: v.as_dict() for k, v in self.intervals.items()}}
 
 
@@ -273,6 +288,33 @@ def segments_of(t0_s: float, t1_s: float, k: int) -> tuple[tuple[float, float], 
         return ()
     e = np.linspace(t0_s, t1_s + 1e-9, k + 1)
     return tuple((float(e[i]), float(e[i + 1])) for i in range(k))
+
+
+#: seconds of the ground kept before the first arming and after the last disarming (s)
+ARM_MARGIN_S = 3.0
+
+
+def mc_window(recorded: Trajectory, refs: References, cfg: MonteCarloConfig
+              ) -> tuple[float, float, str]:
+    """(t_start_s, t_end_s, note) the realisations replay: the replay's window (/setpoint
+    within the recording) cut to the armed span +/- :data:`ARM_MARGIN_S`, then to its first
+    ``cfg.max_replay_s`` seconds; ``note`` is "" unless that last cut was made."""
+    t_a = max(float(recorded.t_s[0]), float(refs.t_s[0]))
+    t_b = min(float(recorded.t_s[-1]), float(refs.t_s[-1]) + 1.0)
+    if t_b > t_a:
+        grid = np.arange(t_a, t_b, 0.1)
+        armed = refs.armed_on(grid)
+        if armed.any():
+            idx = np.flatnonzero(armed)
+            t_a = max(t_a, float(grid[idx[0]]) - ARM_MARGIN_S)
+            t_b = min(t_b, float(grid[idx[-1]]) + ARM_MARGIN_S)
+    note = ""
+    if t_b - t_a > cfg.max_replay_s:
+        note = (f"the realisations replay the first {cfg.max_replay_s:g} s of the "
+                f"{t_b - t_a:.0f} s armed flight (MonteCarloConfig.max_replay_s): their "
+                "intervals are those of that span")
+        t_b = t_a + cfg.max_replay_s
+    return t_a, t_b, note
 
 
 def auto_realisations(duration_s: float, n_cases: int, cfg: MonteCarloConfig) -> int:
@@ -412,8 +454,10 @@ def run_monte_carlo(cases: Sequence[McCaseSpec], recorded: Trajectory, refs: Ref
     config = config or ReplayConfig()
     b_value, b_std = _b_of(params) if mc.sample_b else (None, None)
     workers = default_workers(mc)
-    t_a = max(float(recorded.t_s[0]), float(refs.t_s[0]))
-    t_b = min(float(recorded.t_s[-1]), float(refs.t_s[-1]) + 1.0)
+    t_a, t_b, note = mc_window(recorded, refs, mc)
+    config = dataclasses.replace(
+        config, t_start_s=t_a if config.t_start_s is None else max(config.t_start_s, t_a),
+        t_end_s=t_b if config.t_end_s is None else min(config.t_end_s, t_b))
     n = auto_realisations(t_b - t_a, len(cases), mc)
     follows = any(c.feedback == "recorded" for c in cases)
     segments = segments_of(t_a, t_b, mc.model_form_segments) if follows else ()
@@ -434,8 +478,9 @@ def run_monte_carlo(cases: Sequence[McCaseSpec], recorded: Trajectory, refs: Ref
         seg_rep = [g[1] for c, got in zip(cases, per_case) if c.feedback == "recorded"
                    for g in got if not isinstance(g, str) and g[1] is not None]
         mf = model_form_log_sd(segment_figures(recorded, refs, segments), seg_rep)
-    return [_summarise(c, got, n, mc, mf, wall * n / max(len(tasks), 1), b_std is not None)
-            for c, got in zip(cases, per_case)]
+    return [dataclasses.replace(
+        _summarise(c, got, n, mc, mf, wall * n / max(len(tasks), 1), b_std is not None),
+        window_s=(t_a, t_b), window_note=note) for c, got in zip(cases, per_case)]
 
 
 def _summarise(case: McCaseSpec, got: Sequence[_Outcome | str], n: int, mc: MonteCarloConfig,

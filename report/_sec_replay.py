@@ -69,7 +69,18 @@ def _mc_note(suite: Any) -> str:
             "computer's estimate error where the replay goes beyond the recording, its size per "
             "flight phase, and of each b_i from its identified std); median and "
             f"{round(cfg.interval * 100)} % prediction interval (log-normal) of the p95 figure"
-            + widened)
+            + widened + _window_note(cases[0]))
+
+
+def _window_note(case: Any) -> str:
+    """Where the realisations flew: the armed span (+/- 3 s), and on a long flight only its
+    first ``MonteCarloConfig.max_replay_s`` seconds (the case's own note says so)."""
+    w = getattr(case, "window_s", None)
+    if not w or not all(np.isfinite(w)):
+        return ""
+    note = getattr(case, "window_note", "")
+    return (f"; replayed over t = {w[0]:.1f} to {w[1]:.1f} s (the armed flight)"
+            + (f": {note}" if note else ""))
 
 
 def _claims_dict(claims: list[ClaimResult]) -> dict[str, dict[str, Any]]:

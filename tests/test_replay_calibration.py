@@ -8,6 +8,7 @@ import math
 import numpy as np
 import pytest
 
+from taqs.errors import ConfigError
 from taqs.replay import References
 from taqs.replay._feedback import (
     PHASES, FeedbackError, phase_rms, pooled_pairs, reference_phase,
@@ -148,3 +149,33 @@ def test_segment_figures_are_the_claims_measured_within_each_segment() -> None:
             assert got[c.claim.id][k] == pytest.approx(want, nan_ok=True, rel=1e-12)
     # the first segment (0-4 s) lies inside the 5 s settling: no hover figure there
     assert math.isnan(got["hover_position"][0]) and got["hover_position"][1] > 0
+
+
+def test_the_monte_carlo_flies_the_armed_span_and_at_most_max_replay_s() -> None:
+    """``mc_window``: the ground before arming and after disarming (beyond 3 s) is not
+    replayed, and a span longer than ``max_replay_s`` is cut to its first seconds (with a
+    note); the recording's own window is kept when it is armed throughout."""
+    from taqs.replay import MonteCarloConfig, Trajectory
+    from taqs.replay._montecarlo import ARM_MARGIN_S, mc_window
+
+    t = np.arange(0.0, 200.0, 0.04)
+    pos = np.zeros((t.size, 3))
+    zero = np.zeros(t.size)
+    armed = (t >= 20.0) & (t < 120.0)
+    refs = References(t, pos, pos, pos, zero, zero, zero, t, np.zeros((t.size, 3)), armed)
+    tr = np.arange(0.0, 201.0, 0.01)
+    z3 = np.zeros((tr.size, 3))
+    rec = Trajectory(tr, z3, z3, z3, z3)
+    a, b, note = mc_window(rec, refs, MonteCarloConfig())
+    # the 0.1 s grid of the armed test: within a grid step of the true arm/disarm times
+    assert a == pytest.approx(20.0 - ARM_MARGIN_S, abs=0.11)
+    assert b == pytest.approx(120.0 + ARM_MARGIN_S, abs=0.11)
+    assert note == ""
+    a2, b2, note2 = mc_window(rec, refs, MonteCarloConfig(max_replay_s=50.0))
+    assert a2 == a and b2 == pytest.approx(a + 50.0) and "first 50 s" in note2
+    always = References(t, pos, pos, pos, zero, zero, zero, t, np.zeros((t.size, 3)),
+                        np.ones(t.size, bool))
+    a3, b3, _ = mc_window(rec, always, MonteCarloConfig())
+    assert (a3, b3) == (0.0, pytest.approx(200.96))
+    with pytest.raises(ConfigError, match="max_replay_s"):
+        MonteCarloConfig(max_replay_s=0.0)

@@ -136,3 +136,26 @@ def test_replay_window_and_config_checks() -> None:
     r = replay_closed_loop(rec, refs, m, _controller(), config=ReplayConfig(t_end_s=3.0))
     assert r.trajectory.t_s[-1] <= 3.0 + 1e-9
     assert r.realtime_factor > 0 and r.success
+
+
+def test_the_loops_state_estimate_is_the_checked_one_to_the_bit() -> None:
+    """The replay builds the controller's StateEstimate without its shape check (a fifth of a
+    step); the numbers must be exactly those of the checked constructor."""
+    from taqs.controller import StateEstimate
+    from taqs.replay._closed_loop import _estimate, euler_from_quat
+
+    rng = np.random.default_rng(3)
+    x = rng.normal(size=17)
+    x[6:10] /= np.linalg.norm(x[6:10])
+    e = rng.normal(size=12) * 1e-2
+    eul = euler_from_quat(x[6:10])
+    want = StateEstimate(x[0:3] + e[0:3], x[3:6] + e[3:6], np.array(eul) + e[6:9],
+                         x[10:13] + e[9:12])
+    got = _estimate(x.tolist(), euler_from_quat(x.tolist()[6:10]), e.tolist())
+    plain = _estimate(x.tolist(), eul, None)
+    assert isinstance(got, StateEstimate)
+    for name in ("position_m_W", "velocity_m_s_W", "euler_rad", "body_rates_rad_s"):
+        assert np.array_equal(getattr(got, name), getattr(want, name))
+        assert getattr(got, name).dtype == np.float64 and getattr(got, name).shape == (3,)
+    assert np.array_equal(plain.euler_rad, np.array(eul))
+    assert np.array_equal(plain.position_m_W, x[0:3])
