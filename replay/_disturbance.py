@@ -188,14 +188,21 @@ class DisturbanceProcess:
     smooth_s: float
 
     def realise(self, like: Disturbance, rng: np.random.Generator) -> Disturbance:
-        """A realisation on ``like``'s time base, zero where ``like`` is on the ground."""
+        """A realisation on ``like``'s time base, zero where ``like`` is on the ground.
+
+        Each axis's mean is drawn first from its standard error
+        (:meth:`GaussMarkov.with_mean_drawn`): the fitted mean -- the trim torque, and the
+        thrust-to-weight offset of the force -- is one flight's estimate; holding it fixed
+        made the take-off and landing's height intervals a few tenths of a per cent wide."""
         n = like.t_s.size
         air = like.airborne if like.airborne is not None else np.ones(n, dtype=bool)
-        d = realise_gauss_markov(self.torque, n, self.dt_s, rng)
+        d = realise_gauss_markov([m.with_mean_drawn(rng) for m in self.torque], n, self.dt_s,
+                                 rng)
         d[~air] = 0.0
         f = None
         if self.force is not None:
-            f = realise_gauss_markov(self.force, n, self.dt_s, rng)
+            f = realise_gauss_markov([m.with_mean_drawn(rng) for m in self.force], n,
+                                     self.dt_s, rng)
             f[~air] = 0.0
         return Disturbance(like.t_s, d, self.smooth_s, f, air, kind="realisation")
 

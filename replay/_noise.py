@@ -21,6 +21,7 @@ AR(1) is ``2 sigma^4 (1 + phi^2) / ((1 - phi^2) n)``.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass, field
 
@@ -78,8 +79,27 @@ class GaussMarkov:
         """The AR(1) coefficient at sample interval ``dt_s``."""
         return math.exp(-dt_s / self.tau_s)
 
+    @property
+    def mean_std(self) -> float:
+        """One standard error of ``mean`` (the channel's unit): the sample mean of ``n``
+        AR(1) samples has variance ``sigma^2 / n (1 + phi) / (1 - phi)`` (about
+        ``sigma^2 2 tau / T`` for ``tau`` much longer than a sample); NaN without a fit."""
+        if self.n < 2 or not (self.sigma > 0):
+            return float("nan")
+        phi = min(self.phi(self.dt_s), 1.0 - 1e-9)
+        return float(self.sigma * math.sqrt((1.0 + phi) / (1.0 - phi) / self.n))
+
+    def with_mean_drawn(self, rng: np.random.Generator) -> GaussMarkov:
+        """This process with its mean drawn from ``N(mean, mean_std^2)``: the fitted mean is
+        one flight's estimate (the parameter uncertainty of the air, propagated)."""
+        se = self.mean_std
+        if not math.isfinite(se):
+            return self
+        return dataclasses.replace(self, mean=self.mean + se * float(rng.standard_normal()))
+
     def to_dict(self) -> dict[str, float | int]:
-        return {"mean": self.mean, "sigma": self.sigma, "sigma_std": self.sigma_std,
+        return {"mean": self.mean, "mean_std": self.mean_std, "sigma": self.sigma,
+                "sigma_std": self.sigma_std,
                 "tau_s": self.tau_s, "tau_std_s": self.tau_std_s, "n": self.n,
                 "dt_s": self.dt_s}
 

@@ -154,3 +154,23 @@ def test_monte_carlo_gives_ordered_reproducible_intervals() -> None:
     assert 0 < iv.lo <= iv.median <= iv.hi
     assert iv.verdict in ("pass", "fail", "straddles")
     assert iv.values == again[0].intervals["hover_roll_pitch_robust"].values  # same seed
+
+
+def test_the_mean_of_a_gauss_markov_fit_has_its_standard_error() -> None:
+    """``mean_std`` is the scatter of the fitted mean over records of the same length, and
+    ``with_mean_drawn`` draws the mean with that scatter (issue 13: the fitted trim and
+    thrust-offset are one flight's estimates). 400 records of 20 s of a 0.3 s process: the
+    sample std of 400 draws is within ~7 % (2 sigma) of the true one; 15 % allowed for the
+    fit's own error in sigma and tau."""
+    truth = GaussMarkov(0.2, 0.5, 0.3)
+    rng = np.random.default_rng(5)
+    x = realise_gauss_markov([truth] * 400, 2000, 0.01, rng)
+    means = x.mean(axis=0)
+    fit = fit_gauss_markov(x[:, 0], 0.01)
+    assert fit.mean_std == pytest.approx(float(np.std(means, ddof=1)), rel=0.15)
+    drawn = np.array([fit.with_mean_drawn(rng).mean for _ in range(400)])
+    assert float(np.std(drawn, ddof=1)) == pytest.approx(fit.mean_std, rel=0.15)
+    assert float(np.mean(drawn)) == pytest.approx(fit.mean, abs=4 * fit.mean_std / 20)
+    # without a fit (no samples) nothing is drawn
+    empty = GaussMarkov(0.0, 0.0, 0.01)
+    assert math.isnan(empty.mean_std) and empty.with_mean_drawn(rng) == empty
