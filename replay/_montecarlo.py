@@ -454,11 +454,15 @@ def run_monte_carlo(cases: Sequence[McCaseSpec], recorded: Trajectory, refs: Ref
     config = config or ReplayConfig()
     b_value, b_std = _b_of(params) if mc.sample_b else (None, None)
     workers = default_workers(mc)
+    # n from the flight's replay window (the same log, the same n); the realisations fly
+    # only its armed part, at most mc.max_replay_s (mc_window)
+    t_full = (min(float(recorded.t_s[-1]), float(refs.t_s[-1]) + 1.0)
+              - max(float(recorded.t_s[0]), float(refs.t_s[0])))
+    n = auto_realisations(min(t_full, mc.max_replay_s), len(cases), mc)
     t_a, t_b, note = mc_window(recorded, refs, mc)
     config = dataclasses.replace(
         config, t_start_s=t_a if config.t_start_s is None else max(config.t_start_s, t_a),
         t_end_s=t_b if config.t_end_s is None else min(config.t_end_s, t_b))
-    n = auto_realisations(t_b - t_a, len(cases), mc)
     follows = any(c.feedback == "recorded" for c in cases)
     segments = segments_of(t_a, t_b, mc.model_form_segments) if follows else ()
     ctx = _Context(recorded, refs, params, metadata, geometry, config, feedback, process,
