@@ -104,7 +104,7 @@ def consecutive_pairs(table: pd.DataFrame) -> list[tuple[str, str, str]]:
     if table.empty or not {"vehicle", "result", "status"} <= set(table.columns):
         return []
     ok = table[table["status"].isin(("ok", "partial")) & table["vehicle"].notna()]
-    out = []
+    out: list[tuple[str, str, str]] = []
     for vehicle, group in ok.groupby(ok["vehicle"].astype(str), sort=True):
         results = _ordered(group)["result"].astype(str).to_list()
         out.extend((str(vehicle), a, b) for a, b in zip(results, results[1:]))
