@@ -5,9 +5,10 @@ Each sample is one :func:`sim.simulate` call with a fixed seed, written with
 is the one place the samples are defined; ``data/samples/README.md`` describes them.
 
 Options: ``--out DIR`` (default ``data/samples`` of the repository), ``--only NAME ...``,
-``--world kind|hard`` (the world the samples fly, ``sim.simulate(world=...)``; the committed
-samples are still the kind world's: regenerating them with ``--world hard``, as issue 12 asks,
-changes every figure the report, replay and fleet tests check against them),
+``--world hard|kind`` (the world the samples fly, ``sim.simulate(world=...)``; default and
+committed: ``hard``, the gyro in the rate loop, turbulence and prop-wash torques and rotor scatter
+that a real vehicle has (issue 12, docs/deviations.md "The hard world"); ``kind``, the world
+without them, stays for comparison and is never committed),
 ``--check`` (write nothing; exit 1 if a committed sample decodes to another flight than the
 code makes now (values beyond ``SAME_FLIGHT_RTOL`` of each column's scale), e.g. after a change of the controller; the truth files byte for byte).
 """
@@ -98,9 +99,10 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--out", type=Path, default=_DEFAULT_OUT, help="output folder")
     parser.add_argument("--only", nargs="*", default=None, metavar="NAME",
                         help=f"only these samples ({', '.join(s.name for s in SAMPLES)})")
-    parser.add_argument("--world", choices=("kind", "hard"), default="kind",
-                        help="the simulator's world (default kind: what the committed samples "
-                        "fly; hard: gyro in the loop, turbulence, rotor scatter)")
+    parser.add_argument("--world", choices=("hard", "kind"), default="hard",
+                        help="the simulator's world (default hard, what the committed samples "
+                        "fly: gyro in the loop, turbulence and prop-wash torques, rotor scatter; "
+                        "kind: none of them)")
     parser.add_argument("--check", action="store_true",
                         help="compare with the files in --out instead of writing them")
     args = parser.parse_args(argv)
