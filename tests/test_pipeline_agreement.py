@@ -25,7 +25,11 @@ import pandas as pd
 import pytest
 
 ROOT = Path(__file__).resolve().parent.parent
-SAMPLE = ROOT / "data" / "samples" / "hover_robust.mcap"
+#: the square: the samples fly the hard world, where a hover identifies no b_i (exit 6: that
+#: agreement is the X500's case below) and the identification flight has no claim to judge; the
+#: square has both, an identified b_theta, lag and delay (b_phi, b_psi not identified: compared
+#: as None) and the paper's square claim
+SAMPLE = ROOT / "data" / "samples" / "square.mcap"
 X500 = ROOT / "data" / "real" / "ulog" / "auterion_x500v2_fmuv6xrt_mission_failsafe_badmsgid.ulg"
 BIN = Path(sys.executable).parent
 TAQS = str(BIN / "taqs")
@@ -135,7 +139,7 @@ def test_commands_agree_on_a_sample_flight(tmp_path: Path) -> None:
     _check_agreement(o)
     # the TAQS profile has the EKF's position sensors: identified from the EKF's states
     assert o["idp"]["source"]["logs"][0]["state_source"]["kind"] == "ekf"
-    assert o["idp"]["parameters"]["b_phi"]["value"] is not None
+    assert o["idp"]["parameters"]["b_theta"]["value"] is not None
     assert o["summary"]["claims"]["judged"] >= 1
 
 

@@ -31,10 +31,12 @@ def test_plan_stays_within_the_rotor_limits(precision: float) -> None:
 
 
 def test_cli_plan_writes_a_playable_csv(data_dir, tmp_path, capsys) -> None:
+    """The hover has no external excitation: in the hard world it identifies no b_i (exit 6,
+    no PARAMS written), and that is when a plan is needed: it is written all the same."""
     plan = tmp_path / "plan.csv"
     rc = main(["identify-params", str(data_dir / "samples" / "hover_pd.mcap"),
                "--out", str(tmp_path / "p.json"), "--plan", str(plan)])
-    assert rc == 0
+    assert rc == 6 and not (tmp_path / "p.json").exists()
     lines = plan.read_text().splitlines()
     assert lines[0] == "t_s,u1_n,u2_n,u3_n"
     rows = np.array([[float(x) for x in ln.split(",")] for ln in lines[1:]])

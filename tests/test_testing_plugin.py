@@ -41,7 +41,9 @@ def test_param_table_reads_a_params_document_and_the_truth_file():
                           "c_phi": {"value": None, "std": None}}}
     assert param_table(doc) == {"b_phi": (10.4, 0.1), "c_phi": (None, None)}
     truth = load_truth(SAMPLES / "excitation.truth.json")
-    assert truth["b_phi"] == pytest.approx(10.4169, abs=1e-4)
+    # the hard world's effective b_phi (rotor scatter: the mixer's differential thrust over the
+    # scaled arms), as written in the truth file
+    assert truth["b_phi"] == pytest.approx(10.4843, abs=1e-4)
     assert_params_close(doc, truth, sigmas=1)
 
 
