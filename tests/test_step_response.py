@@ -3,7 +3,6 @@ against the simulator's true closed loop, and the report section on a real PX4 f
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 
 import numpy as np
