@@ -19,6 +19,10 @@ import argparse
 import sys
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    from taqs.sim import VehicleParams
 
 __all__ = ["SAMPLES", "Sample", "main"]
 
@@ -44,6 +48,23 @@ SAMPLES: tuple[Sample, ...] = (
 )
 
 _DEFAULT_OUT = Path(__file__).resolve().parent.parent / "data" / "samples"
+
+#: the seed of the one airframe all samples fly in the hard world (its rotors' thrust and lag
+#: scatter, ``sim.WorldParams.scatter_rotors``): the six samples are six flights of one vehicle,
+#: as a real log folder is, so the identification flight's parameters are the other flights'
+#: truth too. The weather (turbulence, prop-wash) is each flight's own seed. 105 is the
+#: identification flight's seed, so that flight is what ``simulate`` draws by itself.
+ROTOR_SEED = 105
+
+
+def sample_vehicle(world: str) -> VehicleParams | None:
+    """The samples' true vehicle in ``world``: ``sim.VehicleParams`` with the rotor scatter of
+    :data:`ROTOR_SEED` in the hard world; None (``simulate``'s default) in the kind world."""
+    from taqs.sim import VehicleParams, WorldParams
+
+    if world == "kind":
+        return None
+    return WorldParams.hard(ROTOR_SEED).scatter_rotors(VehicleParams(), ROTOR_SEED)
 
 
 #: the largest difference (relative to each column's scale) still counted as the same flight:
@@ -119,11 +140,13 @@ def main(argv: list[str] | None = None) -> int:
     if not args.check:
         args.out.mkdir(parents=True, exist_ok=True)
     stale = []
+    vehicle = sample_vehicle(args.world)
     with tempfile.TemporaryDirectory() as tmp:
         for s in SAMPLES:
             if args.only and s.name not in args.only:
                 continue
-            result = simulate(s.case, s.seed, controller=s.controller, world=args.world)
+            result = simulate(s.case, s.seed, controller=s.controller, world=args.world,
+                              vehicle=vehicle)
             target = args.out / f"{s.name}.mcap"
             path = Path(tmp) / target.name if args.check else target
             tp = write_simulation(result, path, s.encoding)
