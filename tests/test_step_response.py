@@ -105,8 +105,8 @@ def test_measured_step_response_agrees_with_the_true_closed_loop(name):
     of CPU each): the deconvolution (PID-Analyzer's) assumes the attitude setpoint moves
     independently of what disturbs the attitude. In the hard world the samples fly, a hover's
     setpoint is the position loop's answer to the turbulence itself, and on the hard samples
-    the measured rise time is 0.40 to 1.42 times the true loop's with bands that exclude it
-    (hover_pd roll 0.24 s for 0.60 s): a closed-loop bias of the method on turbulent hovers
+    the measured rise time is 0.69 to 1.39 times the true loop's, with bands that exclude it
+    (hover_pd roll 0.41 s for 0.60 s, hover_robust pitch 0.91 s for 0.71 s): a closed-loop bias of the method on turbulent hovers
     (docs/deviations.md, "Step response"), not a tolerance for this test to absorb."""
     from taqs.sim import simulate
 
