@@ -139,10 +139,11 @@ def run_flight(flight: Flight, *, log: LogRef | None = None,
     -------
     >>> from taqs.flightlog import read_flight
     >>> run = run_flight(read_flight("data/samples/hover_robust.mcap"), what_if="none")
+    >>> # a hover of the hard world: feedback-only commands, so no b_i (errors say why)
     >>> run.state_source.kind, run.verdict.consistent, sorted(run.errors)
-    ('ekf', True, [])
-    >>> round(run.params.require("b_phi")), run.claims.status, run.claims.passed
-    (10, 'ok', 2)
+    ('ekf', True, ['identification'])
+    >>> run.params is None, run.claims.status, run.claims.passed
+    (True, 'ok', 2)
     """
     prog = progress or _quiet
     run = FlightRun(flight=flight, log=log or LogRef(flight.source or "", ""))

@@ -112,8 +112,9 @@ def prepare_inputs(flight: Flight, *, log: LogInfo | None = None,
     -------
     >>> from taqs.flightlog import read_flight
     >>> inp = prepare_inputs(read_flight("data/samples/hover_robust.mcap"), what_if="none")
+    >>> # a hover of the hard world identifies no b_i: pass params= from its identification flight
     >>> inp.params_source, inp.state_source.kind, inp.claims.status
-    ('identified', 'ekf', 'ok')
+    (None, 'ekf', 'ok')
     """
     info = log or LogInfo(path=flight.source)
     run = run_flight(flight, log=LogRef(info.path or "", info.sha256 or ""), params=params,
