@@ -5,9 +5,10 @@ Each sample is one :func:`sim.simulate` call with a fixed seed, written with
 is the one place the samples are defined; ``data/samples/README.md`` describes them.
 
 Options: ``--out DIR`` (default ``data/samples`` of the repository), ``--only NAME ...``,
-``--world kind|hard`` (the world the samples fly, ``sim.simulate(world=...)``; the committed
-samples are still the kind world's: regenerating them with ``--world hard``, as issue 12 asks,
-changes every figure the report, replay and fleet tests check against them),
+``--world hard|kind`` (the world the samples fly, ``sim.simulate(world=...)``; default and
+committed: ``hard``, the gyro in the rate loop, turbulence and prop-wash torques and rotor scatter
+that a real vehicle has (issue 12, docs/deviations.md "The hard world"); ``kind``, the world
+without them, stays for comparison and is never committed),
 ``--check`` (write nothing; exit 1 if a committed sample decodes to another flight than the
 code makes now (values beyond ``SAME_FLIGHT_RTOL`` of each column's scale), e.g. after a change of the controller; the truth files byte for byte).
 """
@@ -18,6 +19,10 @@ import argparse
 import sys
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    from taqs.sim import VehicleParams
 
 __all__ = ["SAMPLES", "Sample", "main"]
 
@@ -43,6 +48,23 @@ SAMPLES: tuple[Sample, ...] = (
 )
 
 _DEFAULT_OUT = Path(__file__).resolve().parent.parent / "data" / "samples"
+
+#: the seed of the one airframe all samples fly in the hard world (its rotors' thrust and lag
+#: scatter, ``sim.WorldParams.scatter_rotors``): the six samples are six flights of one vehicle,
+#: as a real log folder is, so the identification flight's parameters are the other flights'
+#: truth too. The weather (turbulence, prop-wash) is each flight's own seed. 105 is the
+#: identification flight's seed, so that flight is what ``simulate`` draws by itself.
+ROTOR_SEED = 105
+
+
+def sample_vehicle(world: str) -> VehicleParams | None:
+    """The samples' true vehicle in ``world``: ``sim.VehicleParams`` with the rotor scatter of
+    :data:`ROTOR_SEED` in the hard world; None (``simulate``'s default) in the kind world."""
+    from taqs.sim import VehicleParams, WorldParams
+
+    if world == "kind":
+        return None
+    return WorldParams.hard(ROTOR_SEED).scatter_rotors(VehicleParams(), ROTOR_SEED)
 
 
 #: the largest difference (relative to each column's scale) still counted as the same flight:
@@ -98,9 +120,10 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--out", type=Path, default=_DEFAULT_OUT, help="output folder")
     parser.add_argument("--only", nargs="*", default=None, metavar="NAME",
                         help=f"only these samples ({', '.join(s.name for s in SAMPLES)})")
-    parser.add_argument("--world", choices=("kind", "hard"), default="kind",
-                        help="the simulator's world (default kind: what the committed samples "
-                        "fly; hard: gyro in the loop, turbulence, rotor scatter)")
+    parser.add_argument("--world", choices=("hard", "kind"), default="hard",
+                        help="the simulator's world (default hard, what the committed samples "
+                        "fly: gyro in the loop, turbulence and prop-wash torques, rotor scatter; "
+                        "kind: none of them)")
     parser.add_argument("--check", action="store_true",
                         help="compare with the files in --out instead of writing them")
     args = parser.parse_args(argv)
@@ -117,11 +140,13 @@ def main(argv: list[str] | None = None) -> int:
     if not args.check:
         args.out.mkdir(parents=True, exist_ok=True)
     stale = []
+    vehicle = sample_vehicle(args.world)
     with tempfile.TemporaryDirectory() as tmp:
         for s in SAMPLES:
             if args.only and s.name not in args.only:
                 continue
-            result = simulate(s.case, s.seed, controller=s.controller, world=args.world)
+            result = simulate(s.case, s.seed, controller=s.controller, world=args.world,
+                              vehicle=vehicle)
             target = args.out / f"{s.name}.mcap"
             path = Path(tmp) / target.name if args.check else target
             tp = write_simulation(result, path, s.encoding)
