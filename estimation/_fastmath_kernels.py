@@ -18,6 +18,7 @@ from numba import njit
 __all__ = [
     "cholesky_solve_inplace",
     "joseph_update",
+    "lu_solve_inplace",
     "predict_covariance",
     "small_inverse",
     "sym_sandwich",
@@ -71,7 +72,7 @@ def predict_covariance(P: np.ndarray, FP: np.ndarray, dt: float, A: np.ndarray, 
 
 @njit(cache=True)
 def small_inverse(S: np.ndarray) -> np.ndarray:
-    """Inverse of a 1x1, 2x2 or 3x3 matrix (closed form), else ``np.linalg.inv``."""
+    """Inverse of a 1x1, 2x2 or 3x3 matrix (closed form), else by :func:`lu_solve_inplace`."""
     m = S.shape[0]
     out = np.empty((m, m))
     if m == 1:
@@ -100,8 +101,55 @@ def small_inverse(S: np.ndarray) -> np.ndarray:
         out[1, 2] = -(a * f - c * d) / det
         out[2, 2] = (a * e - b * d) / det
     else:
-        out[:, :] = np.linalg.inv(S)
+        A = S.copy()
+        for i in range(m):
+            for j in range(m):
+                out[i, j] = 1.0 if i == j else 0.0
+        lu_solve_inplace(A, out)
     return out
+
+
+@njit(cache=True)
+def lu_solve_inplace(A: np.ndarray, B: np.ndarray) -> bool:
+    """Solve ``A X = B`` (A (n, n), B (n, r)) by Gaussian elimination with partial pivoting,
+    LAPACK's ``getrf``/``getrs`` algorithm (what ``np.linalg.solve`` calls) written out: no
+    LAPACK binding, nor its error-message code, to compile. ``A`` is overwritten (its LU
+    factors), ``B`` becomes X. Returns False for a singular ``A`` (B is then all NaN)."""
+    n = A.shape[0]
+    r = B.shape[1]
+    for j in range(n):
+        p = j
+        big = abs(A[j, j])
+        for i in range(j + 1, n):
+            if abs(A[i, j]) > big:
+                big = abs(A[i, j])
+                p = i
+        if big == 0.0:
+            for i in range(n):
+                for c in range(r):
+                    B[i, c] = np.nan
+            return False
+        if p != j:
+            for c in range(n):
+                A[j, c], A[p, c] = A[p, c], A[j, c]
+            for c in range(r):
+                B[j, c], B[p, c] = B[p, c], B[j, c]
+        inv = 1.0 / A[j, j]
+        for i in range(j + 1, n):
+            lij = A[i, j] * inv
+            A[i, j] = lij
+            for c in range(j + 1, n):
+                A[i, c] -= lij * A[j, c]
+            for c in range(r):
+                B[i, c] -= lij * B[j, c]
+    for i in range(n - 1, -1, -1):
+        for k in range(i + 1, n):
+            aik = A[i, k]
+            for c in range(r):
+                B[i, c] -= aik * B[k, c]
+        for c in range(r):
+            B[i, c] /= A[i, i]
+    return True
 
 
 @njit(cache=True)

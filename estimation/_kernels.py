@@ -13,7 +13,8 @@ import numpy as np
 from numba import njit
 
 from taqs.estimation._fastmath_kernels import (
-    cholesky_solve_inplace, joseph_update, predict_covariance, small_inverse, sym_sandwich,
+    cholesky_solve_inplace, joseph_update, lu_solve_inplace, predict_covariance, small_inverse,
+    sym_sandwich,
 )
 from taqs.estimation._models import (
     BA, BG, DBA, NDX, QUAT, difference, h_drag, h_flow, h_gnss, h_heading, h_height, h_level,
@@ -123,7 +124,38 @@ def gate_index(dof: int) -> int:
 @njit(cache=True)
 def imu_interval(t: np.ndarray, gyro: np.ndarray, accel: np.ndarray, k: int):
     """IMU input of the interval [t[k], t[k+1]]: the mean of its two end samples, and dt."""
-    return 0.5 * (gyro[k] + gyro[k + 1]), 0.5 * (accel[k] + accel[k + 1]), t[k + 1] - t[k]
+    gm = np.empty(3)
+    am = np.empty(3)
+    for i in range(3):
+        gm[i] = 0.5 * (gyro[k, i] + gyro[k + 1, i])
+        am[i] = 0.5 * (accel[k, i] + accel[k + 1, i])
+    return gm, am, t[k + 1] - t[k]
+
+
+@njit(cache=True)
+def _diag(m, v):
+    """``v I`` (m, m)."""
+    out = np.zeros((m, m))
+    for i in range(m):
+        out[i, i] = v
+    return out
+
+
+@njit(cache=True)
+def _minus(z, h, m):
+    """``z[:m] - h[:m]`` (m,) in a scalar loop."""
+    y = np.empty(m)
+    for i in range(m):
+        y[i] = z[i] - h[i]
+    return y
+
+
+@njit(cache=True)
+def _neg(h):
+    y = np.empty(h.shape[0])
+    for i in range(h.shape[0]):
+        y[i] = -h[i]
+    return y
 
 
 @njit(cache=True)
@@ -133,15 +165,15 @@ def _measurement(x, etype, z, aux, params):
         h, H = h_sonar(x)
         y = np.empty(1)
         y[0] = z[0] - h[0]
-        Rm = np.full((1, 1), params[_SON] ** 2)
+        Rm = _diag(1, params[_SON] ** 2)
         return y, H, Rm, True
     if etype == FLOW:
         h, H = h_flow(x, aux)
         # heights outside the sensor's working range: no information
         d = h_sonar(x)[0][0]
         ok = params[_FMIN] <= d <= params[_FMAX]
-        y = z[0:2] - h
-        Rm = np.eye(2) * (params[_FLOW] * z[2]) ** 2  # z[2]: the quality's noise factor
+        y = _minus(z, h, 2)
+        Rm = _diag(2, (params[_FLOW] * z[2]) ** 2)  # z[2]: the quality's noise factor
         return y, H, Rm, ok
     if etype == MAG:
         h, H = h_heading(x)
@@ -149,25 +181,25 @@ def _measurement(x, etype, z, aux, params):
         y = np.empty(1)
         y[0] = wrap_angle(psi_m - h[0])
         s = params[_MAG] / max(horiz, 1e-12)
-        Rm = np.full((1, 1), s * s)
+        Rm = _diag(1, s * s)
         return y, H, Rm, horiz > 0.0
     if etype == POSITION:
         h, H = h_position_xy(x)
-        y = z[0:2] - h
-        Rm = np.eye(2) * params[_POS] ** 2
+        y = _minus(z, h, 2)
+        Rm = _diag(2, params[_POS] ** 2)
         return y, H, Rm, True
     if etype == POSITION_Z:
         h, H = h_height(x)
         y = np.empty(1)
         y[0] = z[0] - h[0]
-        Rm = np.full((1, 1), params[_POSZ] ** 2)
+        Rm = _diag(1, params[_POSZ] ** 2)
         return y, H, Rm, True
     if etype == MAG_VECTOR:
         mW = np.empty(3)
         mW[0], mW[1], mW[2] = params[_MW0], params[_MW1], params[_MW2]
         h, H = h_mag_vector(x, mW)
-        y = z[0:3] - h
-        Rm = np.eye(3) * params[_MAG] ** 2
+        y = _minus(z, h, 3)
+        Rm = _diag(3, params[_MAG] ** 2)
         return y, H, Rm, mW[0] * mW[0] + mW[1] * mW[1] + mW[2] * mW[2] > 0.0
     if etype == DRAG:
         h, H = h_drag(x, params[_DRAGK])
@@ -177,47 +209,47 @@ def _measurement(x, etype, z, aux, params):
         y = np.empty(2)
         y[0] = z[0] - params[_DRAGCX] - h[0]
         y[1] = z[1] - params[_DRAGCY] - h[1]
-        Rm = np.eye(2) * (params[_DRAG] * z[2]) ** 2  # z[2]: the window's vibration factor
+        Rm = _diag(2, (params[_DRAG] * z[2]) ** 2)  # z[2]: the window's vibration factor
         return y, H, Rm, ok
     if etype == BARO:
         # z[0]: the barometric height with the offset removed, z[1]: the offset's variance
         h, H = h_height(x)
         y = np.empty(1)
         y[0] = z[0] - h[0]
-        Rm = np.full((1, 1), params[_BARO] ** 2 + z[1])
+        Rm = _diag(1, params[_BARO] ** 2 + z[1])
         return y, H, Rm, True
     if etype == GNSS or etype == GNSS_Z:
         lever = np.empty(3)
         lever[0], lever[1], lever[2] = params[_GLX], params[_GLY], params[_GLZ]
         h3, H3 = h_gnss(x, lever)
         if etype == GNSS:  # z[0:2] the antenna's x, y in W, z[2] the receiver's eph
-            y = z[0:2] - h3[0:2]
+            y = _minus(z, h3, 2)
             H = H3[0:2].copy()
             s = max(params[_GNSH], z[2])
-            Rm = np.eye(2) * s * s
+            Rm = _diag(2, s * s)
             return y, H, Rm, True
         y = np.empty(1)  # z[0] the antenna's height in W, z[1] the receiver's epv
         y[0] = z[0] - h3[2]
         H = H3[2:3].copy()
         s = max(params[_GNSV], z[1])
-        Rm = np.full((1, 1), s * s)
+        Rm = _diag(1, s * s)
         return y, H, Rm, True
     if etype == FAKE_POSITION:
         # no horizontal aiding: the last known position held with a large noise (EKF2's
         # "fake position"), which bounds the velocity and keeps the tilt observable
         h, H = h_position_xy(x)
-        y = z[0:2] - h
+        y = _minus(z, h, 2)
         # z[2] > 0: the event's own sigma (EKF2's smaller one on the ground)
-        Rm = np.eye(2) * (z[2] if z[2] > 0.0 else params[_NOAID]) ** 2
+        Rm = _diag(2, (z[2] if z[2] > 0.0 else params[_NOAID]) ** 2)
         return y, H, Rm, True
     if etype == ZUPT:
         h, H = h_velocity(x)
-        y = -h
-        Rm = np.eye(3) * params[_ZUPT] ** 2
+        y = _neg(h)
+        Rm = _diag(3, params[_ZUPT] ** 2)
         return y, H, Rm, True
     h, H = h_level(x)
-    y = -h
-    Rm = np.eye(2) * params[_LEVEL] ** 2
+    y = _neg(h)
+    Rm = _diag(2, params[_LEVEL] ** 2)
     return y, H, Rm, True
 
 
@@ -296,11 +328,20 @@ def _fill_process_noise(Qd, dt, params, q_shock):
 def _blocks(x, gm, am, dt):
     """The blocks of the propagation Jacobian at ``x``: R, A = -R [f]x, E, J."""
     R = quat_to_R(x[QUAT])
-    f = am - x[BA]
-    w = gm - x[BG]
-    A = -_mm3(R, skew(f))
-    E = so3_exp(w * dt).T.copy()
-    J = -dt * so3_right_jacobian(w * dt)
+    f = np.empty(3)
+    wdt = np.empty(3)
+    for i in range(3):
+        f[i] = am[i] - x[13 + i]
+        wdt[i] = (gm[i] - x[10 + i]) * dt
+    A = _mm3(R, skew(f))
+    Ex = so3_exp(wdt)
+    J = so3_right_jacobian(wdt)
+    E = np.empty((3, 3))
+    for i in range(3):
+        for j in range(3):
+            A[i, j] = -A[i, j]
+            E[i, j] = Ex[j, i]
+            J[i, j] = -dt * J[i, j]
     return R, A, E, J
 
 
@@ -321,7 +362,8 @@ def _bias_inhibit(x, P, inhib, ba_var, fake_in_air):
     aiding an accelerometer-bias axis more than 15 deg off the vertical is not observable and
     is inhibited (``inhib[i]``; its variance kept in ``ba_var``). Returns how many are."""
     if not fake_in_air:
-        inhib[:] = False
+        for i in range(3):
+            inhib[i] = False
         return 0
     n = 0
     R = quat_to_R(x[QUAT])
@@ -345,6 +387,24 @@ def _uncorrelate_inhibited(P, inhib, ba_var):
                 P[r, j] = 0.0
                 P[j, r] = 0.0
             P[r, r] = ba_var[i]
+
+
+@njit(cache=True)
+def _store(x_hist, P_hist, k, x, P):
+    """``x_hist[k] = x``, ``P_hist[k] = P`` in scalar loops (no broadcast-error code)."""
+    for i in range(NDX + 1):
+        x_hist[k, i] = x[i]
+    for i in range(NDX):
+        for j in range(NDX):
+            P_hist[k, i, j] = P[i, j]
+
+
+@njit(cache=True)
+def _copy2(dst, src):
+    """``dst[:, :] = src`` for equal shapes, in a scalar loop."""
+    for i in range(src.shape[0]):
+        for j in range(src.shape[1]):
+            dst[i, j] = src[i, j]
 
 
 @njit(cache=True)
@@ -418,13 +478,13 @@ def forward_pass(x, P, t, gyro, accel, q_shock, ev_k, ev_type, ev_z, ev_aux, par
             if n_inhib:  # EKF2's clearInhibitedStateKalmanGains
                 for i in range(3):
                     if inhib[i]:
-                        K[DBA + i, :] = 0.0
+                        for a in range(m):
+                            K[DBA + i, a] = 0.0
                         dx[DBA + i] = 0.0
             joseph_update(P, PHT, K, S)
             x = inject(x, dx)
             e += 1
-        x_hist[k] = x
-        P_hist[k] = P
+        _store(x_hist, P_hist, k, x, P)
     if carry:
         consec[FAKE_SLOT] = t_fake
     return x, P, e
@@ -452,18 +512,19 @@ def backward_pass(t, gyro, accel, q_shock, params, x_hist, P_hist, infl, k_hi, k
     cdx = np.empty(NDX)
     for k in range(k_hi - 1, k_lo - 1, -1):
         xf = x_hist[k].copy()
-        Pf[:, :] = P_hist[k]
+        _copy2(Pf, P_hist[k])
         gm, am, dt = imu_interval(t, gyro, accel, k)
         R, A, E, J = _blocks(xf, gm, am, dt)
         _fill_process_noise(Qd, dt, params, q_shock[k + 1])
         xp = propagate(xf, gm, am, dt, params[_G])
-        Pp[:, :] = Pf
+        _copy2(Pp, Pf)
         predict_covariance(Pp, FP, dt, A, R, E, J, Qd)  # Pp = F Pf F^T + Q, FP = F Pf
         if infl[k + 1] != 1.0:
             _inflate_pv(Pp, infl[k + 1])
-        CT[:, :] = FP
+        _copy2(CT, FP)
         if not cholesky_solve_inplace(Pp, CT, L):  # C^T = Pp^-1 F Pf
-            CT[:, :] = np.linalg.solve(Pp, FP)
+            _copy2(CT, FP)
+            lu_solve_inplace(Pp.copy(), CT)
         dx = difference(x_hist[k + 1], xp)
         for i in range(NDX):
             s = 0.0
@@ -471,7 +532,9 @@ def backward_pass(t, gyro, accel, q_shock, params, x_hist, P_hist, infl, k_hi, k
                 C[i, j] = CT[j, i]
                 s += CT[j, i] * dx[j]
             cdx[i] = s
-        x_hist[k] = inject(xf, cdx)
+        xs = inject(xf, cdx)
+        for i in range(NDX + 1):
+            x_hist[k, i] = xs[i]
         for i in range(NDX):
             for j in range(NDX):
                 D[i, j] = P_hist[k + 1, i, j] - Pp[i, j]

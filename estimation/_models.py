@@ -108,16 +108,29 @@ def propagate(x: np.ndarray, gyro: np.ndarray, accel: np.ndarray, dt: float,
     ``v+ = v + a dt``, ``p+ = p + v dt + a dt^2 / 2`` with ``a = R (accel - b_a) - g e_z``.
     """
     R = quat_to_R(x[QUAT])
-    f = accel - x[BA]
-    w = gyro - x[BG]
+    f = np.empty(3)
+    wdt = np.empty(3)
+    for i in range(3):  # scalar loops throughout: no array-expression kernels to compile
+        f[i] = accel[i] - x[13 + i]
+        wdt[i] = (gyro[i] - x[10 + i]) * dt
     a = _mv3(R, f)
     a[2] -= g
     out = x.copy()
-    out[POS] = x[POS] + x[VEL] * dt + 0.5 * dt * dt * a
-    out[VEL] = x[VEL] + a * dt
-    q = quat_multiply(x[QUAT], quat_exp(w * dt))
-    out[QUAT] = q / math.sqrt(q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3])
+    h = 0.5 * dt * dt
+    for i in range(3):
+        out[i] = x[i] + x[3 + i] * dt + h * a[i]
+        out[3 + i] = x[3 + i] + a[i] * dt
+    q = quat_multiply(x[QUAT], quat_exp(wdt))
+    _set_unit_quat(out, q)
     return out
+
+
+@njit(cache=True)
+def _set_unit_quat(out: np.ndarray, q: np.ndarray) -> None:
+    """``out[QUAT] = q / |q|``."""
+    nq = math.sqrt(q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3])
+    for i in range(4):
+        out[6 + i] = q[i] / nq
 
 
 @njit(cache=True)
@@ -166,10 +179,11 @@ def process_noise(dt: float, accel_nsd: float, gyro_nsd: float, accel_bias_rw: f
 def inject(x: np.ndarray, dx: np.ndarray) -> np.ndarray:
     """Nominal state ``x (+) dx``: add the error state (attitude on the body side)."""
     out = x.copy()
-    out[POS_VEL] = x[POS_VEL] + dx[E_POS_VEL]
+    for i in range(6):
+        out[i] = x[i] + dx[i]
+        out[10 + i] = x[10 + i] + dx[9 + i]
     q = quat_multiply(x[QUAT], quat_exp(dx[E_ATT]))
-    out[QUAT] = q / math.sqrt(q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3])
-    out[BIAS] = x[BIAS] + dx[E_BIAS]
+    _set_unit_quat(out, q)
     return out
 
 
@@ -193,11 +207,16 @@ def _quat_log_unit(q: np.ndarray) -> np.ndarray:
 def difference(xa: np.ndarray, xb: np.ndarray) -> np.ndarray:
     """Error state ``xa (-) xb`` (15,), the inverse of :func:`inject`: ``inject(xb, d) == xa``."""
     d = np.empty(NDX)
-    d[E_POS_VEL] = xa[POS_VEL] - xb[POS_VEL]
-    qb = xb[QUAT].copy()
-    qb[1:4] = -qb[1:4]  # conjugate: R_b^T
-    d[E_ATT] = _quat_log_unit(quat_multiply(qb, xa[QUAT]))
-    d[E_BIAS] = xa[BIAS] - xb[BIAS]
+    qb = np.empty(4)  # the conjugate of q_b: R_b^T
+    qb[0] = xb[6]
+    for i in range(6):
+        d[i] = xa[i] - xb[i]
+        d[9 + i] = xa[10 + i] - xb[10 + i]
+    for i in range(1, 4):
+        qb[i] = -xb[6 + i]
+    lg = _quat_log_unit(quat_multiply(qb, xa[QUAT]))
+    for i in range(3):
+        d[6 + i] = lg[i]
     return d
 
 
@@ -232,10 +251,9 @@ def h_flow(x: np.ndarray, gyro_mean: np.ndarray) -> tuple[np.ndarray, np.ndarray
     pz = x[2]
     r22 = R[2, 2]
     c = r22 / pz  # 1 / d
-    w = gyro_mean - x[BG]
     h = np.empty(2)
-    h[0] = -vB[0] * c + w[1]
-    h[1] = -vB[1] * c - w[0]
+    h[0] = -vB[0] * c + (gyro_mean[1] - x[11])  # omega = gyro_mean - b_g
+    h[1] = -vB[1] * c - (gyro_mean[0] - x[10])
     H = np.zeros((2, NDX))
     # d vB / d v = R^T ; d vB / d theta = [vB]x ; d c / d pz = -c / pz ; d c / d theta = dR22 / pz
     S = skew(vB)
@@ -331,7 +349,9 @@ def h_gnss(x: np.ndarray, lever_B: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Antenna position (m, W) ``p + R l`` for a lever arm ``l`` (3,) (m, B, from the IMU to
     the antenna), and its (3, 15) H: ``d/dp = I``, ``d(R Exp(dtheta) l)/dtheta = -R [l]x``."""
     R = quat_to_R(x[QUAT])
-    h = x[POS] + _mv3(R, lever_B)
+    h = _mv3(R, lever_B)
+    for i in range(3):
+        h[i] = x[i] + h[i]
     M = _mm3(R, skew(lever_B))
     H = np.zeros((3, NDX))
     for i in range(3):

@@ -53,6 +53,16 @@ def _mv3(A: np.ndarray, v: np.ndarray) -> np.ndarray:
 
 
 @njit(cache=True)
+def _eye_plus(a: float, K: np.ndarray, b: float, KK: np.ndarray) -> np.ndarray:
+    """``I + a K + b KK`` (3x3) in scalar loops (no array-expression kernels to compile)."""
+    out = np.empty((3, 3))
+    for i in range(3):
+        for j in range(3):
+            out[i, j] = (1.0 if i == j else 0.0) + a * K[i, j] + b * KK[i, j]
+    return out
+
+
+@njit(cache=True)
 def skew(v: np.ndarray) -> np.ndarray:
     """Cross-product matrix ``[v]x`` of a 3-vector (``skew(a) @ b == cross(a, b)``)."""
     S = np.zeros((3, 3))
@@ -77,7 +87,7 @@ def so3_exp(phi: np.ndarray) -> np.ndarray:
         th = math.sqrt(th2)
         a = math.sin(th) / th
         b = (1.0 - math.cos(th)) / th2
-    return np.eye(3) + a * K + b * _mm3(K, K)
+    return _eye_plus(a, K, b, _mm3(K, K))
 
 
 @njit(cache=True)
@@ -89,8 +99,9 @@ def so3_log(R: np.ndarray) -> np.ndarray:
 @njit(cache=True)
 def _quat_log(q: np.ndarray) -> np.ndarray:
     w = q[0]
+    sgn = 1.0
     if w < 0.0:
-        q = -q
+        sgn = -1.0
         w = -w
     n = math.sqrt(q[1] * q[1] + q[2] * q[2] + q[3] * q[3])
     out = np.empty(3)
@@ -98,9 +109,9 @@ def _quat_log(q: np.ndarray) -> np.ndarray:
         k = 2.0 / w  # 2 atan2(n, w) / n to second order
     else:
         k = 2.0 * math.atan2(n, w) / n
-    out[0] = k * q[1]
-    out[1] = k * q[2]
-    out[2] = k * q[3]
+    out[0] = k * (sgn * q[1])
+    out[1] = k * (sgn * q[2])
+    out[2] = k * (sgn * q[3])
     return out
 
 
@@ -116,7 +127,7 @@ def so3_right_jacobian(phi: np.ndarray) -> np.ndarray:
         th = math.sqrt(th2)
         a = (1.0 - math.cos(th)) / th2
         b = (th - math.sin(th)) / (th2 * th)
-    return np.eye(3) - a * K + b * _mm3(K, K)
+    return _eye_plus(-a, K, b, _mm3(K, K))
 
 
 @njit(cache=True)
@@ -195,8 +206,12 @@ def quat_from_R(R: np.ndarray) -> np.ndarray:
         q[2] = (R[1, 2] + R[2, 1]) / s
         q[3] = 0.25 * s
     if q[0] < 0.0:
-        q = -q
-    return q / math.sqrt(q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3])
+        for i in range(4):
+            q[i] = -q[i]
+    nq = math.sqrt(q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3])
+    for i in range(4):
+        q[i] = q[i] / nq
+    return q
 
 
 @njit(cache=True)
