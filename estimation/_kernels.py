@@ -133,129 +133,85 @@ def imu_interval(t: np.ndarray, gyro: np.ndarray, accel: np.ndarray, k: int):
 
 
 @njit(cache=True)
-def _diag(m, v):
-    """``v I`` (m, m)."""
-    out = np.zeros((m, m))
-    for i in range(m):
-        out[i, i] = v
-    return out
-
-
-@njit(cache=True)
-def _minus(z, h, m):
-    """``z[:m] - h[:m]`` (m,) in a scalar loop."""
-    y = np.empty(m)
-    for i in range(m):
-        y[i] = z[i] - h[i]
-    return y
-
-
-@njit(cache=True)
-def _neg(h):
-    y = np.empty(h.shape[0])
-    for i in range(h.shape[0]):
-        y[i] = -h[i]
-    return y
-
-
-@njit(cache=True)
 def _measurement(x, etype, z, aux, params):
-    """Innovation ``y``, Jacobian ``H``, noise ``Rm`` of one event; ok=False if out of range."""
+    """Innovation ``y``, Jacobian ``H`` and noise ``r`` (m^2, rad^2, ...; every sensor's noise
+    is ``R = r I``) of one event; ok=False if out of range. Scalar loops, one function: each
+    compiled callee costs numba a fixed time on the first run."""
+    ok = True
+    neg = False  # y = -h (a zero measurement) instead of z - h
     if etype == SONAR:
         h, H = h_sonar(x)
-        y = np.empty(1)
-        y[0] = z[0] - h[0]
-        Rm = _diag(1, params[_SON] ** 2)
-        return y, H, Rm, True
-    if etype == FLOW:
+        r = params[_SON] ** 2
+    elif etype == FLOW:
         h, H = h_flow(x, aux)
         # heights outside the sensor's working range: no information
         d = h_sonar(x)[0][0]
         ok = params[_FMIN] <= d <= params[_FMAX]
-        y = _minus(z, h, 2)
-        Rm = _diag(2, (params[_FLOW] * z[2]) ** 2)  # z[2]: the quality's noise factor
-        return y, H, Rm, ok
-    if etype == MAG:
+        r = (params[_FLOW] * z[2]) ** 2  # z[2]: the quality's noise factor
+    elif etype == MAG:
         h, H = h_heading(x)
         psi_m, horiz = heading_from_mag(x, z, params[_DECL])
         y = np.empty(1)
         y[0] = wrap_angle(psi_m - h[0])
         s = params[_MAG] / max(horiz, 1e-12)
-        Rm = _diag(1, s * s)
-        return y, H, Rm, horiz > 0.0
-    if etype == POSITION:
+        return y, H, s * s, horiz > 0.0
+    elif etype == POSITION or etype == FAKE_POSITION:
         h, H = h_position_xy(x)
-        y = _minus(z, h, 2)
-        Rm = _diag(2, params[_POS] ** 2)
-        return y, H, Rm, True
-    if etype == POSITION_Z:
+        # no horizontal aiding: the last known position held with a large noise (EKF2's
+        # "fake position"), which bounds the velocity and keeps the tilt observable;
+        # z[2] > 0: the event's own sigma (EKF2's smaller one on the ground)
+        r = params[_POS] ** 2 if etype == POSITION else \
+            (z[2] if z[2] > 0.0 else params[_NOAID]) ** 2
+    elif etype == POSITION_Z or etype == BARO:
+        # baro: z[0] the barometric height with the offset removed, z[1] the offset's variance
         h, H = h_height(x)
-        y = np.empty(1)
-        y[0] = z[0] - h[0]
-        Rm = _diag(1, params[_POSZ] ** 2)
-        return y, H, Rm, True
-    if etype == MAG_VECTOR:
+        r = params[_POSZ] ** 2 if etype == POSITION_Z else params[_BARO] ** 2 + z[1]
+    elif etype == MAG_VECTOR:
         mW = np.empty(3)
         mW[0], mW[1], mW[2] = params[_MW0], params[_MW1], params[_MW2]
         h, H = h_mag_vector(x, mW)
-        y = _minus(z, h, 3)
-        Rm = _diag(3, params[_MAG] ** 2)
-        return y, H, Rm, mW[0] * mW[0] + mW[1] * mW[1] + mW[2] * mW[2] > 0.0
-    if etype == DRAG:
+        r = params[_MAG] ** 2
+        ok = mW[0] * mW[0] + mW[1] * mW[1] + mW[2] * mW[2] > 0.0
+    elif etype == DRAG:
         h, H = h_drag(x, params[_DRAGK])
         # with a coefficient, and not where position fixes aid (z[2] < 0: those events only
         # learn the model); the events exist only in flight (events.build_events)
-        ok = params[_DRAGK] > 0.0 and z[2] > 0.0
         y = np.empty(2)
         y[0] = z[0] - params[_DRAGCX] - h[0]
         y[1] = z[1] - params[_DRAGCY] - h[1]
-        Rm = _diag(2, (params[_DRAG] * z[2]) ** 2)  # z[2]: the window's vibration factor
-        return y, H, Rm, ok
-    if etype == BARO:
-        # z[0]: the barometric height with the offset removed, z[1]: the offset's variance
-        h, H = h_height(x)
-        y = np.empty(1)
-        y[0] = z[0] - h[0]
-        Rm = _diag(1, params[_BARO] ** 2 + z[1])
-        return y, H, Rm, True
-    if etype == GNSS or etype == GNSS_Z:
+        # z[2]: the window's vibration factor
+        return y, H, (params[_DRAG] * z[2]) ** 2, params[_DRAGK] > 0.0 and z[2] > 0.0
+    elif etype == GNSS or etype == GNSS_Z:
         lever = np.empty(3)
         lever[0], lever[1], lever[2] = params[_GLX], params[_GLY], params[_GLZ]
         h3, H3 = h_gnss(x, lever)
-        if etype == GNSS:  # z[0:2] the antenna's x, y in W, z[2] the receiver's eph
-            y = _minus(z, h3, 2)
-            H = H3[0:2].copy()
-            s = max(params[_GNSH], z[2])
-            Rm = _diag(2, s * s)
-            return y, H, Rm, True
-        y = np.empty(1)  # z[0] the antenna's height in W, z[1] the receiver's epv
-        y[0] = z[0] - h3[2]
-        H = H3[2:3].copy()
-        s = max(params[_GNSV], z[1])
-        Rm = _diag(1, s * s)
-        return y, H, Rm, True
-    if etype == FAKE_POSITION:
-        # no horizontal aiding: the last known position held with a large noise (EKF2's
-        # "fake position"), which bounds the velocity and keeps the tilt observable
-        h, H = h_position_xy(x)
-        y = _minus(z, h, 2)
-        # z[2] > 0: the event's own sigma (EKF2's smaller one on the ground)
-        Rm = _diag(2, (z[2] if z[2] > 0.0 else params[_NOAID]) ** 2)
-        return y, H, Rm, True
-    if etype == ZUPT:
+        if etype == GNSS_Z:  # z[0] the antenna's height in W, z[1] the receiver's epv
+            y = np.empty(1)
+            y[0] = z[0] - h3[2]
+            s = max(params[_GNSV], z[1])
+            return y, H3[2:3].copy(), s * s, True
+        h = h3[0:2].copy()  # z[0:2] the antenna's x, y in W, z[2] the receiver's eph
+        H = H3[0:2].copy()
+        s = max(params[_GNSH], z[2])
+        r = s * s
+    elif etype == ZUPT:
         h, H = h_velocity(x)
-        y = _neg(h)
-        Rm = _diag(3, params[_ZUPT] ** 2)
-        return y, H, Rm, True
-    h, H = h_level(x)
-    y = _neg(h)
-    Rm = _diag(2, params[_LEVEL] ** 2)
-    return y, H, Rm, True
+        neg = True
+        r = params[_ZUPT] ** 2
+    else:
+        h, H = h_level(x)
+        neg = True
+        r = params[_LEVEL] ** 2
+    m = h.shape[0]
+    y = np.empty(m)
+    for i in range(m):
+        y[i] = -h[i] if neg else z[i] - h[i]
+    return y, H, r, ok
 
 
 @njit(cache=True)
-def _pht_s(P, H, Rm):
-    """``P H^T`` (15, m) and ``S = H P H^T + Rm`` (m, m) without BLAS calls."""
+def _pht_s(P, H, r):
+    """``P H^T`` (15, m) and ``S = H P H^T + r I`` (m, m) without BLAS calls."""
     m = H.shape[0]
     PHT = np.empty((NDX, m))
     for i in range(NDX):
@@ -264,13 +220,13 @@ def _pht_s(P, H, Rm):
             for j in range(NDX):
                 s += P[i, j] * H[a, j]
             PHT[i, a] = s
-    S = Rm.copy()
+    S = np.empty((m, m))
     for a in range(m):
         for b in range(m):
             s = 0.0
             for j in range(NDX):
                 s += H[a, j] * PHT[j, b]
-            S[a, b] += s
+            S[a, b] = r + s if a == b else 0.0 + s
     return PHT, S
 
 
@@ -442,7 +398,7 @@ def forward_pass(x, P, t, gyro, accel, q_shock, ev_k, ev_type, ev_z, ev_aux, par
         infl[k] = 1.0
         while e < n_ev and ev_k[e] == k:
             et = ev_type[e]
-            y, H, Rm, ok = _measurement(x, et, ev_z[e], ev_aux[e], params)
+            y, H, rv, ok = _measurement(x, et, ev_z[e], ev_aux[e], params)
             m = y.shape[0]
             for i in range(m):
                 ev_innov[e, i] = y[i]
@@ -451,7 +407,7 @@ def forward_pass(x, P, t, gyro, accel, q_shock, ev_k, ev_type, ev_z, ev_aux, par
                 ev_nis[e] = np.nan
                 e += 1
                 continue
-            PHT, S = _pht_s(P, H, Rm)
+            PHT, S = _pht_s(P, H, rv)
             SI = small_inverse(S)
             nis = _quad(y, SI)
             ev_nis[e] = nis
@@ -472,7 +428,7 @@ def forward_pass(x, P, t, gyro, accel, q_shock, ev_k, ev_type, ev_z, ev_aux, par
                 d = math.sqrt(nis / gate)
                 _inflate_pv(P, d)
                 infl[k] *= d
-                PHT, S = _pht_s(P, H, Rm)
+                PHT, S = _pht_s(P, H, rv)
                 SI = small_inverse(S)
             K, dx = _gain(PHT, SI, y)
             if n_inhib:  # EKF2's clearInhibitedStateKalmanGains

@@ -80,7 +80,8 @@ class ErrorStateEkf:
 
     def update(self, kind: int, z: np.ndarray, aux: np.ndarray) -> tuple[np.ndarray, float, int]:
         """Fuse one measurement event; returns ``(innovation, nis, outcome)``."""
-        y, H, Rm, ok = _measurement(self.x, kind, z, aux, self.params)
+        y, H, r, ok = _measurement(self.x, kind, z, aux, self.params)
+        Rm = r * np.eye(y.shape[0])
         if not ok:
             return y, np.nan, kn.OUT_OF_RANGE
         P = self.kf.P
