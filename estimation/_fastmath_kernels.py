@@ -13,7 +13,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit
+from taqs.estimation._rotation import jitable
 
 __all__ = [
     "cholesky_solve_inplace",
@@ -25,7 +25,7 @@ __all__ = [
 ]
 
 
-@njit(cache=True)
+@jitable
 def predict_covariance(P: np.ndarray, FP: np.ndarray, dt: float, A: np.ndarray, R: np.ndarray,
                        E: np.ndarray, J: np.ndarray, Qd: np.ndarray) -> None:
     """``P <- F P F^T + Qd`` in place for the propagation Jacobian built from its blocks.
@@ -70,9 +70,10 @@ def predict_covariance(P: np.ndarray, FP: np.ndarray, dt: float, A: np.ndarray, 
             P[i, j] = FP[i, j] + Qd[i, j]
 
 
-@njit(cache=True)
+@jitable
 def small_inverse(S: np.ndarray) -> np.ndarray:
-    """Inverse of a 1x1, 2x2 or 3x3 matrix (closed form), else by :func:`lu_solve_inplace`."""
+    """Inverse of a 1x1, 2x2 or 3x3 matrix (closed form); NaN for a larger one (no sensor
+    measures more than 3 components: no general inverse to compile)."""
     m = S.shape[0]
     out = np.empty((m, m))
     if m == 1:
@@ -100,16 +101,14 @@ def small_inverse(S: np.ndarray) -> np.ndarray:
         out[0, 2] = (b * f - c * e) / det
         out[1, 2] = -(a * f - c * d) / det
         out[2, 2] = (a * e - b * d) / det
-    else:
-        A = S.copy()
+    else:  # the kernels' measurements have at most 3 dimensions
         for i in range(m):
             for j in range(m):
-                out[i, j] = 1.0 if i == j else 0.0
-        lu_solve_inplace(A, out)
+                out[i, j] = np.nan
     return out
 
 
-@njit(cache=True)
+@jitable
 def lu_solve_inplace(A: np.ndarray, B: np.ndarray) -> bool:
     """Solve ``A X = B`` (A (n, n), B (n, r)) by Gaussian elimination with partial pivoting,
     LAPACK's ``getrf``/``getrs`` algorithm (what ``np.linalg.solve`` calls) written out: no
@@ -152,7 +151,7 @@ def lu_solve_inplace(A: np.ndarray, B: np.ndarray) -> bool:
     return True
 
 
-@njit(cache=True)
+@jitable
 def joseph_update(P: np.ndarray, PHT: np.ndarray, K: np.ndarray, S: np.ndarray) -> None:
     """``P <- (I - K H) P (I - K H)^T + K R K^T`` in place, expanded with ``S = H P H^T + R``.
 
@@ -174,7 +173,7 @@ def joseph_update(P: np.ndarray, PHT: np.ndarray, K: np.ndarray, S: np.ndarray) 
                 P[j, i] = v
 
 
-@njit(cache=True)
+@jitable
 def cholesky_solve_inplace(A: np.ndarray, B: np.ndarray, L: np.ndarray) -> bool:
     """Solve ``A X = B`` for symmetric positive definite ``A`` (n, n); ``B`` (n, r) becomes X.
 
@@ -215,7 +214,7 @@ def cholesky_solve_inplace(A: np.ndarray, B: np.ndarray, L: np.ndarray) -> bool:
     return True
 
 
-@njit(cache=True)
+@jitable
 def sym_sandwich(Pf: np.ndarray, C: np.ndarray, D: np.ndarray, CD: np.ndarray,
                  out: np.ndarray) -> None:
     """``out = Pf + C D C^T`` (symmetric result, upper triangle computed and mirrored)."""

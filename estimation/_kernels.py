@@ -12,12 +12,14 @@ import math
 import numpy as np
 from numba import njit
 
+from taqs.estimation._rotation import jitable
+
 from taqs.estimation._fastmath_kernels import (
     cholesky_solve_inplace, joseph_update, lu_solve_inplace, predict_covariance, small_inverse,
     sym_sandwich,
 )
 from taqs.estimation._models import (
-    BA, BG, DBA, NDX, QUAT, difference, h_drag, h_flow, h_gnss, h_heading, h_height, h_level,
+    DBA, NDX, QUAT, difference, h_drag, h_flow, h_gnss, h_heading, h_height, h_level,
     h_mag_vector, h_position_xy, h_sonar, h_velocity, heading_from_mag, inject, propagate,
     wrap_angle,
 )
@@ -121,7 +123,7 @@ def gate_index(dof: int) -> int:
     return {1: _GATE1, 2: _GATE2, 3: _GATE3}[dof]
 
 
-@njit(cache=True)
+@jitable
 def imu_interval(t: np.ndarray, gyro: np.ndarray, accel: np.ndarray, k: int):
     """IMU input of the interval [t[k], t[k+1]]: the mean of its two end samples, and dt."""
     gm = np.empty(3)
@@ -132,7 +134,7 @@ def imu_interval(t: np.ndarray, gyro: np.ndarray, accel: np.ndarray, k: int):
     return gm, am, t[k + 1] - t[k]
 
 
-@njit(cache=True)
+@jitable
 def _measurement(x, etype, z, aux, params):
     """Innovation ``y``, Jacobian ``H`` and noise ``r`` (m^2, rad^2, ...; every sensor's noise
     is ``R = r I``) of one event; ok=False if out of range. Scalar loops, one function: each
@@ -209,7 +211,7 @@ def _measurement(x, etype, z, aux, params):
     return y, H, r, ok
 
 
-@njit(cache=True)
+@jitable
 def _pht_s(P, H, r):
     """``P H^T`` (15, m) and ``S = H P H^T + r I`` (m, m) without BLAS calls."""
     m = H.shape[0]
@@ -230,7 +232,7 @@ def _pht_s(P, H, r):
     return PHT, S
 
 
-@njit(cache=True)
+@jitable
 def _quad(y, SI):
     m = y.shape[0]
     s = 0.0
@@ -240,7 +242,7 @@ def _quad(y, SI):
     return s
 
 
-@njit(cache=True)
+@jitable
 def _gain(PHT, SI, y):
     """``K = P H^T S^-1`` and ``dx = K y``."""
     m = y.shape[0]
@@ -256,7 +258,7 @@ def _gain(PHT, SI, y):
     return K, dx
 
 
-@njit(cache=True)
+@jitable
 def _inflate_pv(P, d):
     """``P <- D P D`` with ``D = d`` on the position and velocity error states, 1 elsewhere."""
     for i in range(NDX):
@@ -267,7 +269,7 @@ def _inflate_pv(P, d):
                 P[i, j] *= d
 
 
-@njit(cache=True)
+@jitable
 def _fill_process_noise(Qd, dt, params, q_shock):
     qa = params[_ANSD] * params[_ANSD]
     for i in range(3):
@@ -280,7 +282,7 @@ def _fill_process_noise(Qd, dt, params, q_shock):
         Qd[12 + i, 12 + i] = params[_BARW] * params[_BARW] * dt
 
 
-@njit(cache=True)
+@jitable
 def _blocks(x, gm, am, dt):
     """The blocks of the propagation Jacobian at ``x``: R, A = -R [f]x, E, J."""
     R = quat_to_R(x[QUAT])
@@ -301,7 +303,7 @@ def _blocks(x, gm, am, dt):
     return R, A, E, J
 
 
-@njit(cache=True)
+@jitable
 def _fake_position_time(t, ev_k, ev_type, ev_z, e, k, t_fake):
     """``t[k]`` if an in-flight fake-position event (``z[2] <= 0``: the in-air noise) is at
     step ``k`` (events from ``e``), else ``t_fake`` (the time of the last one)."""
@@ -312,7 +314,7 @@ def _fake_position_time(t, ev_k, ev_type, ev_z, e, k, t_fake):
     return t_fake
 
 
-@njit(cache=True)
+@jitable
 def _bias_inhibit(x, P, inhib, ba_var, fake_in_air):
     """EKF2's ``updateIMUBiasInhibit`` for the fake position: in flight without horizontal
     aiding an accelerometer-bias axis more than 15 deg off the vertical is not observable and
@@ -332,7 +334,7 @@ def _bias_inhibit(x, P, inhib, ba_var, fake_in_air):
     return n
 
 
-@njit(cache=True)
+@jitable
 def _uncorrelate_inhibited(P, inhib, ba_var):
     """An inhibited bias axis: its covariances zeroed, its variance held (no process noise),
     as EKF2 does (``P.uncorrelateCovarianceSetVariance``)."""
@@ -345,7 +347,7 @@ def _uncorrelate_inhibited(P, inhib, ba_var):
             P[r, r] = ba_var[i]
 
 
-@njit(cache=True)
+@jitable
 def _store(x_hist, P_hist, k, x, P):
     """``x_hist[k] = x``, ``P_hist[k] = P`` in scalar loops (no broadcast-error code)."""
     for i in range(NDX + 1):
@@ -355,7 +357,7 @@ def _store(x_hist, P_hist, k, x, P):
             P_hist[k, i, j] = P[i, j]
 
 
-@njit(cache=True)
+@jitable
 def _copy2(dst, src):
     """``dst[:, :] = src`` for equal shapes, in a scalar loop."""
     for i in range(src.shape[0]):

@@ -8,8 +8,9 @@ Nominal state ``x`` (16,): ``p_W`` (m), ``v_W`` (m/s), ``q_WB`` (w, x, y, z), gy
 error state at ``dx = 0``; ``tests/test_estimation_jacobians.py`` checks each one against
 finite differences.
 
-All functions are numba-compiled pure functions of arrays; ``f.py_func`` is the interpreted
-original (the filterpy reference path calls those).
+All functions are pure functions of arrays, :func:`estimation._rotation.jitable` building blocks:
+compiled inside the kernels, plain Python from Python (the filterpy reference path calls them
+as ``f.py_func``, which is ``f``).
 """
 
 from __future__ import annotations
@@ -17,7 +18,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit
+from taqs.estimation._rotation import jitable
 
 from taqs.estimation._rotation import (
     _mm3, _mv3, quat_exp, quat_multiply, quat_to_R, skew, so3_exp, so3_right_jacobian,
@@ -86,10 +87,10 @@ DP, DV, DTH, DBG, DBA = 0, 3, 6, 9, 12
 
 
 #: one angle wrapped to [-pi, pi) (the kernel's compiled ``taqs.rotation.wrap_angle_scalar``)
-wrap_angle = njit(cache=True)(wrap_angle_scalar)
+wrap_angle = jitable(wrap_angle_scalar)
 
 
-@njit(cache=True)
+@jitable
 def propagate(x: np.ndarray, gyro: np.ndarray, accel: np.ndarray, dt: float,
               g: float) -> np.ndarray:
     """One IMU step of the nominal state.
@@ -125,7 +126,7 @@ def propagate(x: np.ndarray, gyro: np.ndarray, accel: np.ndarray, dt: float,
     return out
 
 
-@njit(cache=True)
+@jitable
 def _set_unit_quat(out: np.ndarray, q: np.ndarray) -> None:
     """``out[QUAT] = q / |q|``."""
     nq = math.sqrt(q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3])
@@ -133,7 +134,7 @@ def _set_unit_quat(out: np.ndarray, q: np.ndarray) -> None:
         out[6 + i] = q[i] / nq
 
 
-@njit(cache=True)
+@jitable
 def propagation_jacobian(x: np.ndarray, gyro: np.ndarray, accel: np.ndarray,
                          dt: float) -> np.ndarray:
     """(15, 15) Jacobian of :func:`propagate` with respect to the error state, at ``x``."""
@@ -153,7 +154,7 @@ def propagation_jacobian(x: np.ndarray, gyro: np.ndarray, accel: np.ndarray,
     return F
 
 
-@njit(cache=True)
+@jitable
 def process_noise(dt: float, accel_nsd: float, gyro_nsd: float, accel_bias_rw: float,
                   gyro_bias_rw: float) -> np.ndarray:
     """(15, 15) discrete process noise of one IMU interval.
@@ -175,7 +176,7 @@ def process_noise(dt: float, accel_nsd: float, gyro_nsd: float, accel_bias_rw: f
     return Qd
 
 
-@njit(cache=True)
+@jitable
 def inject(x: np.ndarray, dx: np.ndarray) -> np.ndarray:
     """Nominal state ``x (+) dx``: add the error state (attitude on the body side)."""
     out = x.copy()
@@ -187,7 +188,7 @@ def inject(x: np.ndarray, dx: np.ndarray) -> np.ndarray:
     return out
 
 
-@njit(cache=True)
+@jitable
 def _quat_log_unit(q: np.ndarray) -> np.ndarray:
     """Rotation vector of a unit quaternion (shortest rotation)."""
     w = q[0]
@@ -203,7 +204,7 @@ def _quat_log_unit(q: np.ndarray) -> np.ndarray:
     return out
 
 
-@njit(cache=True)
+@jitable
 def difference(xa: np.ndarray, xb: np.ndarray) -> np.ndarray:
     """Error state ``xa (-) xb`` (15,), the inverse of :func:`inject`: ``inject(xb, d) == xa``."""
     d = np.empty(NDX)
@@ -220,7 +221,7 @@ def difference(xa: np.ndarray, xb: np.ndarray) -> np.ndarray:
     return d
 
 
-@njit(cache=True)
+@jitable
 def h_sonar(x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Sonar range (m) along body -z to flat ground at z = 0: ``p_z / R_22``; and (1, 15) H."""
     R = quat_to_R(x[QUAT])
@@ -237,7 +238,7 @@ def h_sonar(x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return h, H
 
 
-@njit(cache=True)
+@jitable
 def h_flow(x: np.ndarray, gyro_mean: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Optical flow (rad/s) by the profile's model, and its (2, 15) H.
 
@@ -270,7 +271,7 @@ def h_flow(x: np.ndarray, gyro_mean: np.ndarray) -> tuple[np.ndarray, np.ndarray
     return h, H
 
 
-@njit(cache=True)
+@jitable
 def h_drag(x: np.ndarray, k_drag: float) -> tuple[np.ndarray, np.ndarray]:
     """Horizontal specific force (m/s^2, B) of a multicopter in flight, and its (2, 15) H.
 
@@ -294,7 +295,7 @@ def h_drag(x: np.ndarray, k_drag: float) -> tuple[np.ndarray, np.ndarray]:
     return h, H
 
 
-@njit(cache=True)
+@jitable
 def h_mag_vector(x: np.ndarray, mag_W: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Magnetometer (T, B) for a field ``mag_W`` (3,) (T, W): ``R^T m_W``, and its (3, 15) H.
 
@@ -311,7 +312,7 @@ def h_mag_vector(x: np.ndarray, mag_W: np.ndarray) -> tuple[np.ndarray, np.ndarr
     return h, H
 
 
-@njit(cache=True)
+@jitable
 def h_heading(x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Yaw ``psi = atan2(R_10, R_00)`` (rad, ZYX) of the state, and its (1, 15) H."""
     R = quat_to_R(x[QUAT])
@@ -325,7 +326,7 @@ def h_heading(x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return h, H
 
 
-@njit(cache=True)
+@jitable
 def h_position_xy(x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Horizontal position (m, W) -- the camera fix -- and its (2, 15) H."""
     h = x[POS_XY].copy()
@@ -335,7 +336,7 @@ def h_position_xy(x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return h, H
 
 
-@njit(cache=True)
+@jitable
 def h_height(x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Height ``p_z`` (m, W) -- a GNSS altitude of an imported log -- and its (1, 15) H."""
     h = x[POS_Z].copy()
@@ -344,7 +345,7 @@ def h_height(x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return h, H
 
 
-@njit(cache=True)
+@jitable
 def h_gnss(x: np.ndarray, lever_B: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Antenna position (m, W) ``p + R l`` for a lever arm ``l`` (3,) (m, B, from the IMU to
     the antenna), and its (3, 15) H: ``d/dp = I``, ``d(R Exp(dtheta) l)/dtheta = -R [l]x``."""
@@ -361,7 +362,7 @@ def h_gnss(x: np.ndarray, lever_B: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return h, H
 
 
-@njit(cache=True)
+@jitable
 def h_velocity(x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Velocity (m/s, W) -- zero while landed -- and its (3, 15) H."""
     h = x[VEL].copy()
@@ -371,7 +372,7 @@ def h_velocity(x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return h, H
 
 
-@njit(cache=True)
+@jitable
 def h_level(x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Horizontal part of the up direction in B, ``(R^T e_z)_xy = (-sin theta, cos theta sin
     phi)`` -- zero while landed on the level floor -- and its (2, 15) H."""
@@ -386,7 +387,7 @@ def h_level(x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return h, H
 
 
-@njit(cache=True)
+@jitable
 def heading_from_mag(x: np.ndarray, mag_B: np.ndarray, declination: float) -> tuple[float, float]:
     """Tilt-compensated heading (rad) from a magnetometer sample and the state's roll and pitch.
 

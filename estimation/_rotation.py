@@ -2,8 +2,9 @@
 
 Conventions (``docs/architecture.md``): a quaternion ``q_WB`` rotates body vectors into W,
 ``R_WB = Rz(psi) Ry(theta) Rx(phi)``. Attitude errors are local (body side):
-``R = R_hat Exp(dtheta)``. Every function is compiled by numba (``nopython``) and stays callable
-from Python; ``f.py_func`` is the interpreted original.
+``R = R_hat Exp(dtheta)``. Every function is a :func:`jitable` building block: compiled by
+numba (``nopython``) inside the kernels that call it, plain Python when called from Python
+(``f.py_func`` is ``f``).
 """
 
 from __future__ import annotations
@@ -11,7 +12,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit
+from numba.extending import register_jitable
 
 from taqs.rotation import euler_zyx_from_quaternion
 
@@ -33,7 +34,18 @@ __all__ = [
 _SMALL = 1e-8
 
 
-@njit(cache=True)
+def jitable(fn):
+    """A building block of the compiled kernels: compiled inside the kernel that calls it
+    (numba's ``register_jitable``), plain Python when called from Python (``fn.py_func`` is
+    ``fn``, as for a dispatcher). No dispatcher of its own: no Python wrapper, C wrapper or
+    cache entry to build, which is most of what each small function costs numba on the first
+    run (the kernels' cache holds the linked code)."""
+    register_jitable(fn)
+    fn.py_func = fn
+    return fn
+
+
+@jitable
 def _mm3(A: np.ndarray, B: np.ndarray) -> np.ndarray:
     """3x3 matrix product without a BLAS call (small-matrix speed)."""
     C = np.empty((3, 3))
@@ -43,7 +55,7 @@ def _mm3(A: np.ndarray, B: np.ndarray) -> np.ndarray:
     return C
 
 
-@njit(cache=True)
+@jitable
 def _mv3(A: np.ndarray, v: np.ndarray) -> np.ndarray:
     """3x3 matrix times 3-vector without a BLAS call."""
     out = np.empty(3)
@@ -52,7 +64,7 @@ def _mv3(A: np.ndarray, v: np.ndarray) -> np.ndarray:
     return out
 
 
-@njit(cache=True)
+@jitable
 def _eye_plus(a: float, K: np.ndarray, b: float, KK: np.ndarray) -> np.ndarray:
     """``I + a K + b KK`` (3x3) in scalar loops (no array-expression kernels to compile)."""
     out = np.empty((3, 3))
@@ -62,7 +74,7 @@ def _eye_plus(a: float, K: np.ndarray, b: float, KK: np.ndarray) -> np.ndarray:
     return out
 
 
-@njit(cache=True)
+@jitable
 def skew(v: np.ndarray) -> np.ndarray:
     """Cross-product matrix ``[v]x`` of a 3-vector (``skew(a) @ b == cross(a, b)``)."""
     S = np.zeros((3, 3))
@@ -75,7 +87,7 @@ def skew(v: np.ndarray) -> np.ndarray:
     return S
 
 
-@njit(cache=True)
+@jitable
 def so3_exp(phi: np.ndarray) -> np.ndarray:
     """Rotation matrix of the rotation vector ``phi`` (rad), Rodrigues' formula."""
     th2 = phi[0] * phi[0] + phi[1] * phi[1] + phi[2] * phi[2]
@@ -90,13 +102,13 @@ def so3_exp(phi: np.ndarray) -> np.ndarray:
     return _eye_plus(a, K, b, _mm3(K, K))
 
 
-@njit(cache=True)
+@jitable
 def so3_log(R: np.ndarray) -> np.ndarray:
     """Rotation vector (rad) of a rotation matrix; the inverse of :func:`so3_exp` (|angle| < pi)."""
     return _quat_log(quat_from_R(R))
 
 
-@njit(cache=True)
+@jitable
 def _quat_log(q: np.ndarray) -> np.ndarray:
     w = q[0]
     sgn = 1.0
@@ -115,7 +127,7 @@ def _quat_log(q: np.ndarray) -> np.ndarray:
     return out
 
 
-@njit(cache=True)
+@jitable
 def so3_right_jacobian(phi: np.ndarray) -> np.ndarray:
     """Right Jacobian ``Jr(phi)``: ``Exp(phi + d) = Exp(phi) Exp(Jr(phi) d)`` to first order."""
     th2 = phi[0] * phi[0] + phi[1] * phi[1] + phi[2] * phi[2]
@@ -130,7 +142,7 @@ def so3_right_jacobian(phi: np.ndarray) -> np.ndarray:
     return _eye_plus(-a, K, b, _mm3(K, K))
 
 
-@njit(cache=True)
+@jitable
 def quat_multiply(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """Hamilton product ``a * b`` of quaternions (w, x, y, z)."""
     out = np.empty(4)
@@ -141,7 +153,7 @@ def quat_multiply(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return out
 
 
-@njit(cache=True)
+@jitable
 def quat_exp(phi: np.ndarray) -> np.ndarray:
     """Unit quaternion of the rotation vector ``phi`` (rad)."""
     th2 = phi[0] * phi[0] + phi[1] * phi[1] + phi[2] * phi[2]
@@ -159,7 +171,7 @@ def quat_exp(phi: np.ndarray) -> np.ndarray:
     return out
 
 
-@njit(cache=True)
+@jitable
 def quat_to_R(q: np.ndarray) -> np.ndarray:
     """Rotation matrix ``R_WB`` of a unit quaternion ``q_WB`` (w, x, y, z)."""
     w, x, y, z = q[0], q[1], q[2], q[3]
@@ -176,7 +188,7 @@ def quat_to_R(q: np.ndarray) -> np.ndarray:
     return R
 
 
-@njit(cache=True)
+@jitable
 def quat_from_R(R: np.ndarray) -> np.ndarray:
     """Unit quaternion (w >= 0) of a rotation matrix (Shepperd's method)."""
     q = np.empty(4)
@@ -214,7 +226,7 @@ def quat_from_R(R: np.ndarray) -> np.ndarray:
     return q
 
 
-@njit(cache=True)
+@jitable
 def euler_zyx_from_R(R: np.ndarray) -> np.ndarray:
     """ZYX Euler angles ``(phi, theta, psi)`` (rad) of ``R_WB = Rz(psi) Ry(theta) Rx(phi)``."""
     out = np.empty(3)
@@ -224,7 +236,7 @@ def euler_zyx_from_R(R: np.ndarray) -> np.ndarray:
     return out
 
 
-@njit(cache=True)
+@jitable
 def R_from_euler_zyx(phi: float, theta: float, psi: float) -> np.ndarray:
     """``R_WB = Rz(psi) Ry(theta) Rx(phi)`` from ZYX Euler angles (rad)."""
     cf, sf = math.cos(phi), math.sin(phi)
@@ -243,7 +255,7 @@ def R_from_euler_zyx(phi: float, theta: float, psi: float) -> np.ndarray:
     return R
 
 
-@njit(cache=True)
+@jitable
 def euler_zyx_from_quat(q: np.ndarray) -> np.ndarray:
     """ZYX Euler angles ``(phi, theta, psi)`` (rad) of a unit quaternion ``q_WB``."""
     return euler_zyx_from_R(quat_to_R(q))
