@@ -13,7 +13,7 @@ import pandas as pd
 from taqs.estimation import _kernels as kn
 from taqs.estimation._config import EkfConfig, chi2_ppf
 from taqs.estimation._consistency import (
-    TruthInterpolant, accuracy_against_truth, nees_summary, sensor_consistency,
+    TruthInterpolant, accuracy_against_truth, sensor_consistency,
 )
 from taqs.estimation._events import build_events, imu_from_table, initial_state
 from taqs.estimation._health import assess_health
@@ -290,9 +290,8 @@ def run_ekf(flight: Flight, config: EkfConfig | None = None, *, smooth: bool = T
     has_truth = truth is not None and len(truth) > 1
     # ground truth on the IMU time base: the per-sample NEES is evaluated segment by segment
     truth_at = TruthInterpolant(truth) if has_truth else None
-    valid = truth_at.valid(t) if truth_at is not None else np.zeros(n, bool)
     dtype = storage_dtype(storage, n)
-    filt_buf = TrajectoryBuffer(n, truth_at, t, dtype)
+    filt_buf = TrajectoryBuffer(n, truth_at, t, dtype, cfg.nis_probability)
     for it in range(passes):
         last = it == passes - 1
         fwd, full = _forward(backend, init, params, imu, ev,
@@ -310,7 +309,8 @@ def run_ekf(flight: Flight, config: EkfConfig | None = None, *, smooth: bool = T
     nees: dict = {}
     acc: dict = {}
     if has_truth and finite:
-        nees["filtered"] = nees_summary(filt_buf.nees, valid, probability=cfg.nis_probability)
+        assert filt_buf.nees is not None
+        nees["filtered"] = filt_buf.nees.summary()
         acc["filtered"] = accuracy_against_truth(filtered, truth, airborne_height_m, truth_at)
     health = assess_health(finite, t, filtered.velocity_m_s_W, filtered.sigma[:, 0:3], ev.kind,
                            ev.t_s, status, cfg)
@@ -319,7 +319,7 @@ def run_ekf(flight: Flight, config: EkfConfig | None = None, *, smooth: bool = T
         states = filtered = _no_rows(filtered)
         del filt_buf
     if smooth and finite:
-        states = _smooth(fwd, full, imu, ev, params, truth_at, nees, acc, cfg, valid,
+        states = _smooth(fwd, full, imu, ev, params, truth_at, nees, acc, cfg,
                          airborne_height_m, truth, dtype,
                          lambda d: report(passes * n + d, total))
         del full
@@ -336,16 +336,16 @@ def run_ekf(flight: Flight, config: EkfConfig | None = None, *, smooth: bool = T
 
 
 def _smooth(fwd: Any, full: Any, imu: Any, ev: Any, params: np.ndarray, truth_at: Any,
-            nees: dict, acc: dict, cfg: EkfConfig, valid: np.ndarray, airborne_height_m: float,
+            nees: dict, acc: dict, cfg: EkfConfig, airborne_height_m: float,
             truth: Any, dtype: Any, report: Callable[[int], None]) -> StateTrajectory:
     """The RTS backward pass into a buffer of ``dtype`` (:func:`_smooth_into`); fills
     ``nees``/``acc`` ``"smoothed"`` against the truth."""
     t = imu.t_s
-    smooth_buf = TrajectoryBuffer(t.size, truth_at, t, dtype)
+    smooth_buf = TrajectoryBuffer(t.size, truth_at, t, dtype, cfg.nis_probability)
     _smooth_into(smooth_buf, fwd, full, imu, ev, params, report)
     states = smooth_buf.trajectory(t, imu.gyro_rad_s, smoothed=True)
-    if truth_at is not None and np.isfinite(smooth_buf.x).all():
-        nees["smoothed"] = nees_summary(smooth_buf.nees, valid, probability=cfg.nis_probability)
+    if smooth_buf.nees is not None and smooth_buf.finite:
+        nees["smoothed"] = smooth_buf.nees.summary()
         acc["smoothed"] = accuracy_against_truth(states, truth, airborne_height_m, truth_at)
     return states
 

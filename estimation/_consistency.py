@@ -14,6 +14,7 @@ from taqs.flightlog import STATE_KINEMATIC_COLUMNS
 from taqs.rotation import quaternion_from_euler_zyx
 
 __all__ = [
+    "NeesAccumulator",
     "TruthInterpolant",
     "accuracy_against_truth",
     "nees_against_truth",
@@ -62,22 +63,30 @@ class TruthInterpolant:
     be evaluated on pieces of a time base: each sample's value does not depend on the piece."""
 
     def __init__(self, truth: pd.DataFrame) -> None:
+        # the table's own arrays where they are whole (views of its float64 block: no (N, 9)
+        # copy of a truth at the IMU rate); copies only of columns with gaps, and of the yaw
         tt_all = truth.index.to_numpy(dtype=float)
-        a_all = truth.loc[:, list(TRUTH_COLUMNS)].to_numpy(dtype=float)
-        ok = np.isfinite(a_all).all(axis=1)
-        tt = tt_all[ok]
-        self.span_s = (float(tt[0]), float(tt[-1])) if tt.size else None
+        raw = [truth[c].to_numpy(dtype=float) for c in TRUTH_COLUMNS]
+        ok = np.ones(tt_all.size, bool)
+        for a in raw:
+            ok &= np.isfinite(a)
+        rows = np.flatnonzero(ok)
+        self.span_s = (float(tt_all[rows[0]]), float(tt_all[rows[-1]])) if rows.size else None
+        del ok, rows
+        tt_fin = np.isfinite(tt_all)
         self.columns: list[tuple[np.ndarray, np.ndarray] | None] = []
         shared: tuple[np.ndarray, np.ndarray] | None = None
-        for i in range(9):
-            fin = np.isfinite(a_all[:, i]) & np.isfinite(tt_all)
+        for i, a in enumerate(raw):
+            fin = np.isfinite(a) & tt_fin
             if not fin.any():
                 self.columns.append(None)
                 continue
-            col = np.unwrap(a_all[fin, i]) if i == 8 else a_all[fin, i]
+            whole = bool(fin.all())
+            col = a if whole else a[fin]
+            col = np.unwrap(col) if i == 8 else col
             # columns finite on the same rows share one time array (the usual truth table)
             if shared is None or not np.array_equal(shared[0], fin):
-                shared = (fin, tt_all[fin])
+                shared = (fin, tt_all if whole else tt_all[fin])
             self.columns.append((shared[1], col))
 
     def __call__(self, t_s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -137,6 +146,41 @@ def nees_values(position_m_W: np.ndarray, velocity_m_s_W: np.ndarray, quaternion
             sol = np.einsum("nij,nj->ni", np.linalg.pinv(C), e)
         out[:, b] = np.einsum("ni,ni->n", e, sol)
     return out
+
+
+class NeesAccumulator:
+    """:func:`nees_summary` gathered piece by piece (no per-sample NEES kept): per block the
+    number of samples in use, their sum and how many lie within the bounds. The mean sums
+    the pieces' sums, so it can differ from ``nees_summary``'s in the last bits (1e-15
+    relative); the counts and fractions are the same."""
+
+    def __init__(self, probability: float = 0.95) -> None:
+        self.bounds = (chi2_ppf((1 - probability) / 2, 3),
+                       chi2_ppf(1 - (1 - probability) / 2, 3))
+        self.n = np.zeros(3, np.int64)
+        self.total = np.zeros(3)
+        self.within = np.zeros(3, np.int64)
+
+    def add(self, nees: np.ndarray, use: np.ndarray) -> None:
+        """Per-sample NEES ``nees`` (L, 3) of one piece, rows ``use`` (L,) counted."""
+        v = nees[use]
+        lo, hi = self.bounds
+        self.n += v.shape[0]
+        self.total += v.sum(axis=0)
+        self.within += ((v >= lo) & (v <= hi)).sum(axis=0)
+
+    def summary(self) -> dict[str, NeesSummary]:
+        """The :class:`NeesSummary` per block, as :func:`nees_summary` gives it."""
+        lo, hi = self.bounds
+        out: dict[str, NeesSummary] = {}
+        for b, name in enumerate(("position", "velocity", "attitude")):
+            n = int(self.n[b])
+            if n == 0:
+                out[name] = NeesSummary(name, 0, float("nan"), float("nan"), (lo, hi))
+                continue
+            out[name] = NeesSummary(name, n, float(self.total[b] / n),
+                                    float(self.within[b] / n), (float(lo), float(hi)))
+        return out
 
 
 def nees_summary(nees: np.ndarray, use: np.ndarray,

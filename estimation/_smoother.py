@@ -28,7 +28,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from taqs.estimation import _kernels as kn
-from taqs.estimation._consistency import TruthInterpolant, nees_values
+from taqs.estimation._consistency import NeesAccumulator, TruthInterpolant, nees_values
 from taqs.estimation._models import BA, BG, E_ATT, E_POS, E_VEL, POS, QUAT, VEL
 from taqs.estimation._result import StateTrajectory
 from taqs.estimation._rotation import euler_zyx_from_quaternions
@@ -66,9 +66,11 @@ _STATE_KINDS = (kn.MAG, kn.MAG_VECTOR, kn.DRAG)
 class TrajectoryBuffer:
     """The output arrays of one trajectory (N rows), filled segment by segment.
 
-    ``nees`` (N, 3) holds the per-sample NEES of the position, velocity and attitude blocks
-    when ground truth ``truth`` is given (evaluated on ``t_s`` (N,) segment by segment, so the
-    truth on the IMU time base is never held whole), else it is empty. ``dtype`` is the
+    ``nees`` gathers the NEES summary of the position, velocity and attitude blocks (bounds
+    of ``probability``) when ground truth ``truth`` is given: evaluated on ``t_s`` (N,) segment
+    by segment over the samples within the truth's span, so neither the truth on the IMU time
+    base nor a per-sample NEES is held whole; None without truth. ``finite``: every state
+    and covariance written so far was finite. ``dtype`` is the
     storage of the states and sigmas (float64, or float32 for long flights: see
     :func:`storage_dtype`); the filter itself always computes in float64.
     """
@@ -77,28 +79,33 @@ class TrajectoryBuffer:
     truth: TruthInterpolant | None = None
     t_s: np.ndarray | None = None
     dtype: type = np.float64
+    probability: float = 0.95
     x: np.ndarray = field(init=False)
     sigma: np.ndarray = field(init=False)
-    nees: np.ndarray = field(init=False)
+    nees: NeesAccumulator | None = field(init=False)
+    finite: bool = field(init=False, default=True)
 
     def __post_init__(self) -> None:
         self.x = np.empty((self.n, 16), self.dtype)
         self.sigma = np.empty((self.n, 15), self.dtype)
-        self.nees = np.empty((self.n if self.truth is not None else 0, 3), self.dtype)
+        self.nees = NeesAccumulator(self.probability) if self.truth is not None else None
 
     def write(self, k0: int, x: np.ndarray, P: np.ndarray) -> None:
         """Rows ``k0 .. k0 + len(x)`` from states ``x`` (L, 16) and covariances ``P`` (L, 15, 15)."""
         k1 = k0 + x.shape[0]
         self.x[k0:k1] = x
         self.sigma[k0:k1] = np.sqrt(np.maximum(np.einsum("nii->ni", P), 0.0))
-        if self.truth is not None and not (np.isfinite(x).all() and np.isfinite(P).all()):
-            self.nees[k0:k1] = np.nan  # a diverged filter: no NEES (nor a singular solve)
-        elif self.truth is not None:
-            blocks = np.stack([P[:, E_POS, E_POS], P[:, E_VEL, E_VEL], P[:, E_ATT, E_ATT]],
-                              axis=1)
-            assert self.t_s is not None
-            tr, _ = self.truth(self.t_s[k0:k1])
-            self.nees[k0:k1] = nees_values(x[:, POS], x[:, VEL], x[:, QUAT], blocks, tr)
+        finite = bool(np.isfinite(x).all() and np.isfinite(P).all())
+        self.finite = self.finite and finite
+        if self.nees is None:
+            return
+        assert self.truth is not None and self.t_s is not None
+        tr, valid = self.truth(self.t_s[k0:k1])
+        if not finite:  # a diverged filter: no NEES (nor a singular solve)
+            self.nees.add(np.full((k1 - k0, 3), np.nan), valid)
+            return
+        blocks = np.stack([P[:, E_POS, E_POS], P[:, E_VEL, E_VEL], P[:, E_ATT, E_ATT]], axis=1)
+        self.nees.add(nees_values(x[:, POS], x[:, VEL], x[:, QUAT], blocks, tr), valid)
 
     def trajectory(self, t: np.ndarray, gyro: np.ndarray, smoothed: bool) -> StateTrajectory:
         """The :class:`StateTrajectory` of the buffer (the arrays are handed over, not copied)."""
