@@ -6,7 +6,6 @@ import numpy as np
 import pandas as pd
 
 from taqs.estimation._config import chi2_ppf
-from taqs.estimation._models import E_NAV, POS, POS_VEL, QUAT, VEL, difference
 from taqs.estimation._result import (
     AccuracySummary, InnovationTrace, NeesSummary, SensorConsistency, StateTrajectory,
 )
@@ -111,18 +110,26 @@ def _errors(traj: StateTrajectory, truth: np.ndarray) -> np.ndarray:
 
 def _errors_of(position_m_W: np.ndarray, velocity_m_s_W: np.ndarray, quaternion_WB: np.ndarray,
                truth: np.ndarray) -> np.ndarray:
+    """``difference(x_truth, x_estimate)[E_NAV]`` (N, 9) for every row, vectorised: the same
+    operations in the same order as :func:`estimation._models.difference` (the same bits)."""
     n = position_m_W.shape[0]
     d = np.empty((n, 9))
-    xe = np.zeros(16)
-    xt = np.zeros(16)
-    q_truth = quaternion_from_euler_zyx(truth[:, 6:9])
-    for k in range(n):
-        xe[POS] = position_m_W[k]
-        xe[VEL] = velocity_m_s_W[k]
-        xe[QUAT] = quaternion_WB[k]
-        xt[POS_VEL] = truth[k, 0:6]
-        xt[QUAT] = q_truth[k]
-        d[k] = difference(xt, xe)[E_NAV]
+    d[:, 0:3] = truth[:, 0:3] - np.asarray(position_m_W, np.float64)
+    d[:, 3:6] = truth[:, 3:6] - np.asarray(velocity_m_s_W, np.float64)
+    qt = quaternion_from_euler_zyx(truth[:, 6:9])
+    qe = np.asarray(quaternion_WB, np.float64)
+    a0, a1, a2, a3 = qe[:, 0], -qe[:, 1], -qe[:, 2], -qe[:, 3]  # the estimate's conjugate
+    b0, b1, b2, b3 = qt[:, 0], qt[:, 1], qt[:, 2], qt[:, 3]
+    w = a0 * b0 - a1 * b1 - a2 * b2 - a3 * b3
+    v = np.stack([a0 * b1 + a1 * b0 + a2 * b3 - a3 * b2,
+                  a0 * b2 - a1 * b3 + a2 * b0 + a3 * b1,
+                  a0 * b3 + a1 * b2 - a2 * b1 + a3 * b0], axis=1)
+    sgn = np.where(w < 0.0, -1.0, 1.0)
+    w = np.abs(w)
+    nv = np.sqrt(v[:, 0] * v[:, 0] + v[:, 1] * v[:, 1] + v[:, 2] * v[:, 2])
+    with np.errstate(divide="ignore", invalid="ignore"):
+        k = np.where(nv < 1e-8, 2.0 / w, 2.0 * np.arctan2(nv, w) / nv)
+    d[:, 6:9] = (sgn * k)[:, None] * v
     return d
 
 
