@@ -57,6 +57,48 @@ def truth_on_time_base(truth: pd.DataFrame, t_s: np.ndarray) -> tuple[np.ndarray
     return TruthInterpolant(truth)(t_s)
 
 
+class _Unwrapped:
+    """``np.unwrap(p)`` without its copy of ``p``: the correction ``np.unwrap`` adds is a
+    cumulative sum that changes only at the wraps, so it is kept as its steps (index, value),
+    and rows are rebuilt as ``p + correction``: the same operation, the same bits."""
+
+    def __init__(self, p: np.ndarray) -> None:
+        self.p = p
+        if p.size < 2:
+            self.at, self.value = np.zeros(1, np.int64), np.zeros(1)
+            return
+        corr = np.concatenate([[0.0], np.cumsum(_phase_correction(p))])
+        step = np.flatnonzero(np.diff(corr) != 0.0) + 1
+        self.at = np.concatenate([[0], step]).astype(np.int64)
+        self.value = corr[self.at]
+
+    def rows(self, lo: int, hi: int) -> np.ndarray:
+        """Rows ``lo:hi`` of ``np.unwrap(p)``."""
+        idx = np.arange(lo, hi)
+        c = self.value[np.searchsorted(self.at, idx, side="right") - 1]
+        return self.p[lo:hi] + c
+
+
+def _phase_correction(p: np.ndarray) -> np.ndarray:
+    """``np.unwrap``'s per-step correction of ``p`` (period 2 pi, discont pi), as it computes it."""
+    dd = np.diff(p)
+    ddmod = np.mod(dd + np.pi, 2 * np.pi) - np.pi
+    ddmod[(ddmod == -np.pi) & (dd > 0)] = np.pi
+    ph_correct = ddmod - dd
+    ph_correct[np.abs(dd) < np.pi] = 0
+    return ph_correct
+
+
+def _bracket(tt: np.ndarray, t_s: np.ndarray) -> tuple[np.ndarray, int, int]:
+    """``(tt, lo, hi)``: the rows of ``tt`` that bracket every ``t_s`` (np.interp on
+    ``tt[lo:hi]`` is np.interp on ``tt``)."""
+    if t_s.size == 0:
+        return tt, 0, min(tt.size, 1)
+    lo = max(int(np.searchsorted(tt, t_s.min(), side="right")) - 1, 0)
+    hi = min(int(np.searchsorted(tt, t_s.max(), side="left")) + 1, tt.size)
+    return tt, lo, max(hi, lo + 1)
+
+
 class TruthInterpolant:
     """:func:`truth_on_time_base` prepared once (yaw unwrapped, finite samples per column), to
     be evaluated on pieces of a time base: each sample's value does not depend on the piece."""
@@ -82,7 +124,8 @@ class TruthInterpolant:
                 continue
             whole = bool(fin.all())
             col = a if whole else a[fin]
-            col = np.unwrap(col) if i == 8 else col
+            if i == 8:
+                col = _Unwrapped(col)
             # columns finite on the same rows share one time array (the usual truth table)
             if shared is None or not np.array_equal(shared[0], fin):
                 shared = (fin, tt_all if whole else tt_all[fin])
@@ -92,7 +135,12 @@ class TruthInterpolant:
         """``(truth (N, 9), valid (N,))`` at ``t_s`` (s)."""
         out = np.full((t_s.size, 9), np.nan)
         for i, c in enumerate(self.columns):
-            if c is not None:
+            if c is None:
+                continue
+            if isinstance(c[1], _Unwrapped):  # only the rows around t_s, unwrapped
+                tt, lo, hi = _bracket(c[0], t_s)
+                out[:, i] = np.interp(t_s, tt[lo:hi], c[1].rows(lo, hi))
+            else:
                 out[:, i] = np.interp(t_s, c[0], c[1])
         return out, self.valid(t_s)
 

@@ -76,3 +76,35 @@ def test_smoothing_needs_checkpoints(segment) -> None:
     fwd = forward_stream(init.x0, init.P0, imu, ev, params)
     with pytest.raises(ValueError, match="checkpoints"):
         smooth_stream(fwd, imu, ev, params, TrajectoryBuffer(imu.t_s.size))
+
+
+def test_unwrapped_yaw_rows_are_np_unwrap_bit_for_bit() -> None:
+    """The truth's yaw unwrapped row range by row range (no copy of the column) is
+    ``np.unwrap``'s result exactly (tolerance 0: the same operations)."""
+    from taqs.estimation._consistency import _Unwrapped
+
+    rng = np.random.default_rng(1)
+    for n in (1, 2, 1000):
+        p = np.cumsum(rng.normal(0, 1.5, n))
+        p = (p + np.pi) % (2 * np.pi) - np.pi
+        u, want = _Unwrapped(p), np.unwrap(p)
+        for lo, hi in ((0, n), (n // 3, n // 2 + 1), (max(n - 3, 0), n)):
+            assert np.array_equal(u.rows(lo, hi), want[lo:hi])
+
+
+def test_nees_accumulator_matches_nees_summary() -> None:
+    """The NEES summary gathered in pieces equals the one-array summary: counts and fractions
+    exactly, the means to 1e-13 relative (only the summation order differs)."""
+    from taqs.estimation._consistency import NeesAccumulator, nees_summary
+
+    rng = np.random.default_rng(2)
+    nees = rng.chisquare(3, (5000, 3))
+    use = rng.random(5000) > 0.2
+    acc = NeesAccumulator(0.95)
+    for k0 in range(0, 5000, 700):
+        acc.add(nees[k0:k0 + 700], use[k0:k0 + 700])
+    got, want = acc.summary(), nees_summary(nees, use, 0.95)
+    for b in want:
+        assert (got[b].n, got[b].within_bounds, got[b].bounds) == \
+            (want[b].n, want[b].within_bounds, want[b].bounds)
+        assert got[b].mean == pytest.approx(want[b].mean, rel=1e-13)
