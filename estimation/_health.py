@@ -108,12 +108,11 @@ def assess_health(finite: bool, t_s: np.ndarray, velocity_m_s_W: np.ndarray,
         k = int(np.argmax(speed > cfg.health_max_speed_m_s))
         reasons.append(f"speed {float(np.max(speed)):.1f} m/s above "
                        f"{cfg.health_max_speed_m_s:g} m/s from t = {float(t_s[k]):.1f} s")
-    sig_p = np.asarray(position_sigma_m, float)
     unobs = {s for d in degraded for s in d.states}
     axes = ([] if "horizontal position" in unobs else [0, 1]) + \
         ([] if "height" in unobs else [2])
-    if axes:
-        worst = float(np.max(sig_p[:, axes]))
+    if axes:  # column by column: no float64 copy of the (N, 3) sigmas
+        worst = max(float(np.max(position_sigma_m[:, a])) for a in axes)
         if worst > cfg.health_max_position_sigma_m:
             reasons.append(f"position sigma {worst:.1f} m above "
                            f"{cfg.health_max_position_sigma_m:g} m although aided")
