@@ -73,3 +73,19 @@ def test_cholesky_solve_and_sandwich() -> None:
     fk.sym_sandwich(Pf, C, D, np.empty((15, 15)), out)
     want = Pf + C @ D @ C.T
     np.testing.assert_allclose(out, 0.5 * (want + want.T), rtol=0, atol=1e-12 * np.abs(want).max())
+
+
+def test_lu_solve_equals_numpy_solve() -> None:
+    """The RTS pass's fallback when Cholesky fails (not positive definite): partial-pivoting
+    elimination against LAPACK's ``np.linalg.solve``, 1e-10 relative to the solution's scale
+    (the same algorithm, rounding in a different order); a singular matrix reports False."""
+    rng = np.random.default_rng(7)
+    A = rng.normal(size=(15, 15))  # indefinite, well conditioned enough
+    B = rng.normal(size=(15, 15))
+    X = B.copy()
+    assert fk.lu_solve_inplace(A.copy(), X)
+    want = np.linalg.solve(A, B)
+    np.testing.assert_allclose(X, want, rtol=0, atol=1e-10 * np.abs(want).max())
+    S = np.ones((3, 3))
+    Y = np.eye(3)
+    assert not fk.lu_solve_inplace(S, Y) and np.isnan(Y).all()
