@@ -6,7 +6,6 @@ import numpy as np
 import pandas as pd
 
 from taqs.estimation._config import chi2_ppf
-from taqs.estimation._models import E_NAV, POS, POS_VEL, QUAT, VEL, difference
 from taqs.estimation._result import (
     AccuracySummary, InnovationTrace, NeesSummary, SensorConsistency, StateTrajectory,
 )
@@ -14,6 +13,7 @@ from taqs.flightlog import STATE_KINEMATIC_COLUMNS
 from taqs.rotation import quaternion_from_euler_zyx
 
 __all__ = [
+    "NeesAccumulator",
     "TruthInterpolant",
     "accuracy_against_truth",
     "nees_against_truth",
@@ -57,34 +57,90 @@ def truth_on_time_base(truth: pd.DataFrame, t_s: np.ndarray) -> tuple[np.ndarray
     return TruthInterpolant(truth)(t_s)
 
 
+class _Unwrapped:
+    """``np.unwrap(p)`` without its copy of ``p``: the correction ``np.unwrap`` adds is a
+    cumulative sum that changes only at the wraps, so it is kept as its steps (index, value),
+    and rows are rebuilt as ``p + correction``: the same operation, the same bits."""
+
+    def __init__(self, p: np.ndarray) -> None:
+        self.p = p
+        if p.size < 2:
+            self.at, self.value = np.zeros(1, np.int64), np.zeros(1)
+            return
+        corr = np.concatenate([[0.0], np.cumsum(_phase_correction(p))])
+        step = np.flatnonzero(np.diff(corr) != 0.0) + 1
+        self.at = np.concatenate([[0], step]).astype(np.int64)
+        self.value = corr[self.at]
+
+    def rows(self, lo: int, hi: int) -> np.ndarray:
+        """Rows ``lo:hi`` of ``np.unwrap(p)``."""
+        idx = np.arange(lo, hi)
+        c = self.value[np.searchsorted(self.at, idx, side="right") - 1]
+        return self.p[lo:hi] + c
+
+
+def _phase_correction(p: np.ndarray) -> np.ndarray:
+    """``np.unwrap``'s per-step correction of ``p`` (period 2 pi, discont pi), as it computes it."""
+    dd = np.diff(p)
+    ddmod = np.mod(dd + np.pi, 2 * np.pi) - np.pi
+    ddmod[(ddmod == -np.pi) & (dd > 0)] = np.pi
+    ph_correct = ddmod - dd
+    ph_correct[np.abs(dd) < np.pi] = 0
+    return ph_correct
+
+
+def _bracket(tt: np.ndarray, t_s: np.ndarray) -> tuple[np.ndarray, int, int]:
+    """``(tt, lo, hi)``: the rows of ``tt`` that bracket every ``t_s`` (np.interp on
+    ``tt[lo:hi]`` is np.interp on ``tt``)."""
+    if t_s.size == 0:
+        return tt, 0, min(tt.size, 1)
+    lo = max(int(np.searchsorted(tt, t_s.min(), side="right")) - 1, 0)
+    hi = min(int(np.searchsorted(tt, t_s.max(), side="left")) + 1, tt.size)
+    return tt, lo, max(hi, lo + 1)
+
+
 class TruthInterpolant:
     """:func:`truth_on_time_base` prepared once (yaw unwrapped, finite samples per column), to
     be evaluated on pieces of a time base: each sample's value does not depend on the piece."""
 
     def __init__(self, truth: pd.DataFrame) -> None:
+        # the table's own arrays where they are whole (views of its float64 block: no (N, 9)
+        # copy of a truth at the IMU rate); copies only of columns with gaps, and of the yaw
         tt_all = truth.index.to_numpy(dtype=float)
-        a_all = truth.loc[:, list(TRUTH_COLUMNS)].to_numpy(dtype=float)
-        ok = np.isfinite(a_all).all(axis=1)
-        tt = tt_all[ok]
-        self.span_s = (float(tt[0]), float(tt[-1])) if tt.size else None
+        raw = [truth[c].to_numpy(dtype=float) for c in TRUTH_COLUMNS]
+        ok = np.ones(tt_all.size, bool)
+        for a in raw:
+            ok &= np.isfinite(a)
+        rows = np.flatnonzero(ok)
+        self.span_s = (float(tt_all[rows[0]]), float(tt_all[rows[-1]])) if rows.size else None
+        del ok, rows
+        tt_fin = np.isfinite(tt_all)
         self.columns: list[tuple[np.ndarray, np.ndarray] | None] = []
         shared: tuple[np.ndarray, np.ndarray] | None = None
-        for i in range(9):
-            fin = np.isfinite(a_all[:, i]) & np.isfinite(tt_all)
+        for i, a in enumerate(raw):
+            fin = np.isfinite(a) & tt_fin
             if not fin.any():
                 self.columns.append(None)
                 continue
-            col = np.unwrap(a_all[fin, i]) if i == 8 else a_all[fin, i]
+            whole = bool(fin.all())
+            col = a if whole else a[fin]
+            if i == 8:
+                col = _Unwrapped(col)
             # columns finite on the same rows share one time array (the usual truth table)
             if shared is None or not np.array_equal(shared[0], fin):
-                shared = (fin, tt_all[fin])
+                shared = (fin, tt_all if whole else tt_all[fin])
             self.columns.append((shared[1], col))
 
     def __call__(self, t_s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """``(truth (N, 9), valid (N,))`` at ``t_s`` (s)."""
         out = np.full((t_s.size, 9), np.nan)
         for i, c in enumerate(self.columns):
-            if c is not None:
+            if c is None:
+                continue
+            if isinstance(c[1], _Unwrapped):  # only the rows around t_s, unwrapped
+                tt, lo, hi = _bracket(c[0], t_s)
+                out[:, i] = np.interp(t_s, tt[lo:hi], c[1].rows(lo, hi))
+            else:
                 out[:, i] = np.interp(t_s, c[0], c[1])
         return out, self.valid(t_s)
 
@@ -102,18 +158,26 @@ def _errors(traj: StateTrajectory, truth: np.ndarray) -> np.ndarray:
 
 def _errors_of(position_m_W: np.ndarray, velocity_m_s_W: np.ndarray, quaternion_WB: np.ndarray,
                truth: np.ndarray) -> np.ndarray:
+    """``difference(x_truth, x_estimate)[E_NAV]`` (N, 9) for every row, vectorised: the same
+    operations in the same order as :func:`estimation._models.difference` (the same bits)."""
     n = position_m_W.shape[0]
     d = np.empty((n, 9))
-    xe = np.zeros(16)
-    xt = np.zeros(16)
-    q_truth = quaternion_from_euler_zyx(truth[:, 6:9])
-    for k in range(n):
-        xe[POS] = position_m_W[k]
-        xe[VEL] = velocity_m_s_W[k]
-        xe[QUAT] = quaternion_WB[k]
-        xt[POS_VEL] = truth[k, 0:6]
-        xt[QUAT] = q_truth[k]
-        d[k] = difference(xt, xe)[E_NAV]
+    d[:, 0:3] = truth[:, 0:3] - np.asarray(position_m_W, np.float64)
+    d[:, 3:6] = truth[:, 3:6] - np.asarray(velocity_m_s_W, np.float64)
+    qt = quaternion_from_euler_zyx(truth[:, 6:9])
+    qe = np.asarray(quaternion_WB, np.float64)
+    a0, a1, a2, a3 = qe[:, 0], -qe[:, 1], -qe[:, 2], -qe[:, 3]  # the estimate's conjugate
+    b0, b1, b2, b3 = qt[:, 0], qt[:, 1], qt[:, 2], qt[:, 3]
+    w = a0 * b0 - a1 * b1 - a2 * b2 - a3 * b3
+    v = np.stack([a0 * b1 + a1 * b0 + a2 * b3 - a3 * b2,
+                  a0 * b2 - a1 * b3 + a2 * b0 + a3 * b1,
+                  a0 * b3 + a1 * b2 - a2 * b1 + a3 * b0], axis=1)
+    sgn = np.where(w < 0.0, -1.0, 1.0)
+    w = np.abs(w)
+    nv = np.sqrt(v[:, 0] * v[:, 0] + v[:, 1] * v[:, 1] + v[:, 2] * v[:, 2])
+    with np.errstate(divide="ignore", invalid="ignore"):
+        k = np.where(nv < 1e-8, 2.0 / w, 2.0 * np.arctan2(nv, w) / nv)
+    d[:, 6:9] = (sgn * k)[:, None] * v
     return d
 
 
@@ -137,6 +201,41 @@ def nees_values(position_m_W: np.ndarray, velocity_m_s_W: np.ndarray, quaternion
             sol = np.einsum("nij,nj->ni", np.linalg.pinv(C), e)
         out[:, b] = np.einsum("ni,ni->n", e, sol)
     return out
+
+
+class NeesAccumulator:
+    """:func:`nees_summary` gathered piece by piece (no per-sample NEES kept): per block the
+    number of samples in use, their sum and how many lie within the bounds. The mean sums
+    the pieces' sums, so it can differ from ``nees_summary``'s in the last bits (1e-15
+    relative); the counts and fractions are the same."""
+
+    def __init__(self, probability: float = 0.95) -> None:
+        self.bounds = (chi2_ppf((1 - probability) / 2, 3),
+                       chi2_ppf(1 - (1 - probability) / 2, 3))
+        self.n = np.zeros(3, np.int64)
+        self.total = np.zeros(3)
+        self.within = np.zeros(3, np.int64)
+
+    def add(self, nees: np.ndarray, use: np.ndarray) -> None:
+        """Per-sample NEES ``nees`` (L, 3) of one piece, rows ``use`` (L,) counted."""
+        v = nees[use]
+        lo, hi = self.bounds
+        self.n += v.shape[0]
+        self.total += v.sum(axis=0)
+        self.within += ((v >= lo) & (v <= hi)).sum(axis=0)
+
+    def summary(self) -> dict[str, NeesSummary]:
+        """The :class:`NeesSummary` per block, as :func:`nees_summary` gives it."""
+        lo, hi = self.bounds
+        out: dict[str, NeesSummary] = {}
+        for b, name in enumerate(("position", "velocity", "attitude")):
+            n = int(self.n[b])
+            if n == 0:
+                out[name] = NeesSummary(name, 0, float("nan"), float("nan"), (lo, hi))
+                continue
+            out[name] = NeesSummary(name, n, float(self.total[b] / n),
+                                    float(self.within[b] / n), (float(lo), float(hi)))
+        return out
 
 
 def nees_summary(nees: np.ndarray, use: np.ndarray,

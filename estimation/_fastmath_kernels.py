@@ -13,18 +13,19 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit
+from taqs.estimation._rotation import jitable
 
 __all__ = [
     "cholesky_solve_inplace",
     "joseph_update",
+    "lu_solve_inplace",
     "predict_covariance",
     "small_inverse",
     "sym_sandwich",
 ]
 
 
-@njit(cache=True)
+@jitable
 def predict_covariance(P: np.ndarray, FP: np.ndarray, dt: float, A: np.ndarray, R: np.ndarray,
                        E: np.ndarray, J: np.ndarray, Qd: np.ndarray) -> None:
     """``P <- F P F^T + Qd`` in place for the propagation Jacobian built from its blocks.
@@ -69,9 +70,10 @@ def predict_covariance(P: np.ndarray, FP: np.ndarray, dt: float, A: np.ndarray, 
             P[i, j] = FP[i, j] + Qd[i, j]
 
 
-@njit(cache=True)
+@jitable
 def small_inverse(S: np.ndarray) -> np.ndarray:
-    """Inverse of a 1x1, 2x2 or 3x3 matrix (closed form), else ``np.linalg.inv``."""
+    """Inverse of a 1x1, 2x2 or 3x3 matrix (closed form); NaN for a larger one (no sensor
+    measures more than 3 components: no general inverse to compile)."""
     m = S.shape[0]
     out = np.empty((m, m))
     if m == 1:
@@ -99,12 +101,57 @@ def small_inverse(S: np.ndarray) -> np.ndarray:
         out[0, 2] = (b * f - c * e) / det
         out[1, 2] = -(a * f - c * d) / det
         out[2, 2] = (a * e - b * d) / det
-    else:
-        out[:, :] = np.linalg.inv(S)
+    else:  # the kernels' measurements have at most 3 dimensions
+        for i in range(m):
+            for j in range(m):
+                out[i, j] = np.nan
     return out
 
 
-@njit(cache=True)
+@jitable
+def lu_solve_inplace(A: np.ndarray, B: np.ndarray) -> bool:
+    """Solve ``A X = B`` (A (n, n), B (n, r)) by Gaussian elimination with partial pivoting,
+    LAPACK's ``getrf``/``getrs`` algorithm (what ``np.linalg.solve`` calls) written out: no
+    LAPACK binding, nor its error-message code, to compile. ``A`` is overwritten (its LU
+    factors), ``B`` becomes X. Returns False for a singular ``A`` (B is then all NaN)."""
+    n = A.shape[0]
+    r = B.shape[1]
+    for j in range(n):
+        p = j
+        big = abs(A[j, j])
+        for i in range(j + 1, n):
+            if abs(A[i, j]) > big:
+                big = abs(A[i, j])
+                p = i
+        if big == 0.0:
+            for i in range(n):
+                for c in range(r):
+                    B[i, c] = np.nan
+            return False
+        if p != j:
+            for c in range(n):
+                A[j, c], A[p, c] = A[p, c], A[j, c]
+            for c in range(r):
+                B[j, c], B[p, c] = B[p, c], B[j, c]
+        inv = 1.0 / A[j, j]
+        for i in range(j + 1, n):
+            lij = A[i, j] * inv
+            A[i, j] = lij
+            for c in range(j + 1, n):
+                A[i, c] -= lij * A[j, c]
+            for c in range(r):
+                B[i, c] -= lij * B[j, c]
+    for i in range(n - 1, -1, -1):
+        for k in range(i + 1, n):
+            aik = A[i, k]
+            for c in range(r):
+                B[i, c] -= aik * B[k, c]
+        for c in range(r):
+            B[i, c] /= A[i, i]
+    return True
+
+
+@jitable
 def joseph_update(P: np.ndarray, PHT: np.ndarray, K: np.ndarray, S: np.ndarray) -> None:
     """``P <- (I - K H) P (I - K H)^T + K R K^T`` in place, expanded with ``S = H P H^T + R``.
 
@@ -126,7 +173,7 @@ def joseph_update(P: np.ndarray, PHT: np.ndarray, K: np.ndarray, S: np.ndarray) 
                 P[j, i] = v
 
 
-@njit(cache=True)
+@jitable
 def cholesky_solve_inplace(A: np.ndarray, B: np.ndarray, L: np.ndarray) -> bool:
     """Solve ``A X = B`` for symmetric positive definite ``A`` (n, n); ``B`` (n, r) becomes X.
 
@@ -167,7 +214,7 @@ def cholesky_solve_inplace(A: np.ndarray, B: np.ndarray, L: np.ndarray) -> bool:
     return True
 
 
-@njit(cache=True)
+@jitable
 def sym_sandwich(Pf: np.ndarray, C: np.ndarray, D: np.ndarray, CD: np.ndarray,
                  out: np.ndarray) -> None:
     """``out = Pf + C D C^T`` (symmetric result, upper triangle computed and mirrored)."""

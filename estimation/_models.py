@@ -8,8 +8,9 @@ Nominal state ``x`` (16,): ``p_W`` (m), ``v_W`` (m/s), ``q_WB`` (w, x, y, z), gy
 error state at ``dx = 0``; ``tests/test_estimation_jacobians.py`` checks each one against
 finite differences.
 
-All functions are numba-compiled pure functions of arrays; ``f.py_func`` is the interpreted
-original (the filterpy reference path calls those).
+All functions are pure functions of arrays, :func:`estimation._rotation.jitable` building blocks:
+compiled inside the kernels, plain Python from Python (the filterpy reference path calls them
+as ``f.py_func``, which is ``f``).
 """
 
 from __future__ import annotations
@@ -17,7 +18,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit
+from taqs.estimation._rotation import jitable
 
 from taqs.estimation._rotation import (
     _mm3, _mv3, quat_exp, quat_multiply, quat_to_R, skew, so3_exp, so3_right_jacobian,
@@ -86,10 +87,10 @@ DP, DV, DTH, DBG, DBA = 0, 3, 6, 9, 12
 
 
 #: one angle wrapped to [-pi, pi) (the kernel's compiled ``taqs.rotation.wrap_angle_scalar``)
-wrap_angle = njit(cache=True)(wrap_angle_scalar)
+wrap_angle = jitable(wrap_angle_scalar)
 
 
-@njit(cache=True)
+@jitable
 def propagate(x: np.ndarray, gyro: np.ndarray, accel: np.ndarray, dt: float,
               g: float) -> np.ndarray:
     """One IMU step of the nominal state.
@@ -108,19 +109,32 @@ def propagate(x: np.ndarray, gyro: np.ndarray, accel: np.ndarray, dt: float,
     ``v+ = v + a dt``, ``p+ = p + v dt + a dt^2 / 2`` with ``a = R (accel - b_a) - g e_z``.
     """
     R = quat_to_R(x[QUAT])
-    f = accel - x[BA]
-    w = gyro - x[BG]
+    f = np.empty(3)
+    wdt = np.empty(3)
+    for i in range(3):  # scalar loops throughout: no array-expression kernels to compile
+        f[i] = accel[i] - x[13 + i]
+        wdt[i] = (gyro[i] - x[10 + i]) * dt
     a = _mv3(R, f)
     a[2] -= g
     out = x.copy()
-    out[POS] = x[POS] + x[VEL] * dt + 0.5 * dt * dt * a
-    out[VEL] = x[VEL] + a * dt
-    q = quat_multiply(x[QUAT], quat_exp(w * dt))
-    out[QUAT] = q / math.sqrt(q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3])
+    h = 0.5 * dt * dt
+    for i in range(3):
+        out[i] = x[i] + x[3 + i] * dt + h * a[i]
+        out[3 + i] = x[3 + i] + a[i] * dt
+    q = quat_multiply(x[QUAT], quat_exp(wdt))
+    _set_unit_quat(out, q)
     return out
 
 
-@njit(cache=True)
+@jitable
+def _set_unit_quat(out: np.ndarray, q: np.ndarray) -> None:
+    """``out[QUAT] = q / |q|``."""
+    nq = math.sqrt(q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3])
+    for i in range(4):
+        out[6 + i] = q[i] / nq
+
+
+@jitable
 def propagation_jacobian(x: np.ndarray, gyro: np.ndarray, accel: np.ndarray,
                          dt: float) -> np.ndarray:
     """(15, 15) Jacobian of :func:`propagate` with respect to the error state, at ``x``."""
@@ -140,7 +154,7 @@ def propagation_jacobian(x: np.ndarray, gyro: np.ndarray, accel: np.ndarray,
     return F
 
 
-@njit(cache=True)
+@jitable
 def process_noise(dt: float, accel_nsd: float, gyro_nsd: float, accel_bias_rw: float,
                   gyro_bias_rw: float) -> np.ndarray:
     """(15, 15) discrete process noise of one IMU interval.
@@ -162,18 +176,19 @@ def process_noise(dt: float, accel_nsd: float, gyro_nsd: float, accel_bias_rw: f
     return Qd
 
 
-@njit(cache=True)
+@jitable
 def inject(x: np.ndarray, dx: np.ndarray) -> np.ndarray:
     """Nominal state ``x (+) dx``: add the error state (attitude on the body side)."""
     out = x.copy()
-    out[POS_VEL] = x[POS_VEL] + dx[E_POS_VEL]
+    for i in range(6):
+        out[i] = x[i] + dx[i]
+        out[10 + i] = x[10 + i] + dx[9 + i]
     q = quat_multiply(x[QUAT], quat_exp(dx[E_ATT]))
-    out[QUAT] = q / math.sqrt(q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3])
-    out[BIAS] = x[BIAS] + dx[E_BIAS]
+    _set_unit_quat(out, q)
     return out
 
 
-@njit(cache=True)
+@jitable
 def _quat_log_unit(q: np.ndarray) -> np.ndarray:
     """Rotation vector of a unit quaternion (shortest rotation)."""
     w = q[0]
@@ -189,19 +204,24 @@ def _quat_log_unit(q: np.ndarray) -> np.ndarray:
     return out
 
 
-@njit(cache=True)
+@jitable
 def difference(xa: np.ndarray, xb: np.ndarray) -> np.ndarray:
     """Error state ``xa (-) xb`` (15,), the inverse of :func:`inject`: ``inject(xb, d) == xa``."""
     d = np.empty(NDX)
-    d[E_POS_VEL] = xa[POS_VEL] - xb[POS_VEL]
-    qb = xb[QUAT].copy()
-    qb[1:4] = -qb[1:4]  # conjugate: R_b^T
-    d[E_ATT] = _quat_log_unit(quat_multiply(qb, xa[QUAT]))
-    d[E_BIAS] = xa[BIAS] - xb[BIAS]
+    qb = np.empty(4)  # the conjugate of q_b: R_b^T
+    qb[0] = xb[6]
+    for i in range(6):
+        d[i] = xa[i] - xb[i]
+        d[9 + i] = xa[10 + i] - xb[10 + i]
+    for i in range(1, 4):
+        qb[i] = -xb[6 + i]
+    lg = _quat_log_unit(quat_multiply(qb, xa[QUAT]))
+    for i in range(3):
+        d[6 + i] = lg[i]
     return d
 
 
-@njit(cache=True)
+@jitable
 def h_sonar(x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Sonar range (m) along body -z to flat ground at z = 0: ``p_z / R_22``; and (1, 15) H."""
     R = quat_to_R(x[QUAT])
@@ -218,7 +238,7 @@ def h_sonar(x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return h, H
 
 
-@njit(cache=True)
+@jitable
 def h_flow(x: np.ndarray, gyro_mean: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Optical flow (rad/s) by the profile's model, and its (2, 15) H.
 
@@ -232,10 +252,9 @@ def h_flow(x: np.ndarray, gyro_mean: np.ndarray) -> tuple[np.ndarray, np.ndarray
     pz = x[2]
     r22 = R[2, 2]
     c = r22 / pz  # 1 / d
-    w = gyro_mean - x[BG]
     h = np.empty(2)
-    h[0] = -vB[0] * c + w[1]
-    h[1] = -vB[1] * c - w[0]
+    h[0] = -vB[0] * c + (gyro_mean[1] - x[11])  # omega = gyro_mean - b_g
+    h[1] = -vB[1] * c - (gyro_mean[0] - x[10])
     H = np.zeros((2, NDX))
     # d vB / d v = R^T ; d vB / d theta = [vB]x ; d c / d pz = -c / pz ; d c / d theta = dR22 / pz
     S = skew(vB)
@@ -252,7 +271,7 @@ def h_flow(x: np.ndarray, gyro_mean: np.ndarray) -> tuple[np.ndarray, np.ndarray
     return h, H
 
 
-@njit(cache=True)
+@jitable
 def h_drag(x: np.ndarray, k_drag: float) -> tuple[np.ndarray, np.ndarray]:
     """Horizontal specific force (m/s^2, B) of a multicopter in flight, and its (2, 15) H.
 
@@ -276,7 +295,7 @@ def h_drag(x: np.ndarray, k_drag: float) -> tuple[np.ndarray, np.ndarray]:
     return h, H
 
 
-@njit(cache=True)
+@jitable
 def h_mag_vector(x: np.ndarray, mag_W: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Magnetometer (T, B) for a field ``mag_W`` (3,) (T, W): ``R^T m_W``, and its (3, 15) H.
 
@@ -293,7 +312,7 @@ def h_mag_vector(x: np.ndarray, mag_W: np.ndarray) -> tuple[np.ndarray, np.ndarr
     return h, H
 
 
-@njit(cache=True)
+@jitable
 def h_heading(x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Yaw ``psi = atan2(R_10, R_00)`` (rad, ZYX) of the state, and its (1, 15) H."""
     R = quat_to_R(x[QUAT])
@@ -307,7 +326,7 @@ def h_heading(x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return h, H
 
 
-@njit(cache=True)
+@jitable
 def h_position_xy(x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Horizontal position (m, W) -- the camera fix -- and its (2, 15) H."""
     h = x[POS_XY].copy()
@@ -317,7 +336,7 @@ def h_position_xy(x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return h, H
 
 
-@njit(cache=True)
+@jitable
 def h_height(x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Height ``p_z`` (m, W) -- a GNSS altitude of an imported log -- and its (1, 15) H."""
     h = x[POS_Z].copy()
@@ -326,12 +345,14 @@ def h_height(x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return h, H
 
 
-@njit(cache=True)
+@jitable
 def h_gnss(x: np.ndarray, lever_B: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Antenna position (m, W) ``p + R l`` for a lever arm ``l`` (3,) (m, B, from the IMU to
     the antenna), and its (3, 15) H: ``d/dp = I``, ``d(R Exp(dtheta) l)/dtheta = -R [l]x``."""
     R = quat_to_R(x[QUAT])
-    h = x[POS] + _mv3(R, lever_B)
+    h = _mv3(R, lever_B)
+    for i in range(3):
+        h[i] = x[i] + h[i]
     M = _mm3(R, skew(lever_B))
     H = np.zeros((3, NDX))
     for i in range(3):
@@ -341,7 +362,7 @@ def h_gnss(x: np.ndarray, lever_B: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return h, H
 
 
-@njit(cache=True)
+@jitable
 def h_velocity(x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Velocity (m/s, W) -- zero while landed -- and its (3, 15) H."""
     h = x[VEL].copy()
@@ -351,7 +372,7 @@ def h_velocity(x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return h, H
 
 
-@njit(cache=True)
+@jitable
 def h_level(x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Horizontal part of the up direction in B, ``(R^T e_z)_xy = (-sin theta, cos theta sin
     phi)`` -- zero while landed on the level floor -- and its (2, 15) H."""
@@ -366,7 +387,7 @@ def h_level(x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return h, H
 
 
-@njit(cache=True)
+@jitable
 def heading_from_mag(x: np.ndarray, mag_B: np.ndarray, declination: float) -> tuple[float, float]:
     """Tilt-compensated heading (rad) from a magnetometer sample and the state's roll and pitch.
 
