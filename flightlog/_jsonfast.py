@@ -1,49 +1,61 @@
-"""A fixed-layout fast path for the profile's JSON: one compiled scan per channel.
+"""A fixed-layout fast path for the profile's JSON: one compiled scan over many payloads.
 
 A recorder writes every message of a channel from one template (this project's writer, the
 TAQS peer recorder, most ROS bridges): the same keys in the same order, only the numbers
 change. The first payload is parsed in Python into that template -- the literal text between
-the scalar values and the field path of each value -- and a numba kernel then walks every
-payload of the channel, checks each literal byte for byte and parses the values in place.
+the scalar values, and the field path of each value -- and a numba kernel then walks every
+payload, checks the literal text byte for byte and parses the wanted values in place.
 
-Numbers are parsed exactly. A decimal mantissa of at most 2^53 with a power of ten within
-10^+-22 takes Clinger's fast path (both are exact doubles: one correctly rounded multiply or
-divide, in the kernel); the other floats (17-digit round-trip reprs, large exponents) are
-copied out and converted in one pyarrow cast (C++ fast_float, correctly rounded). The result
-is bit-identical to ``json.loads``.
+The values no column wants (covariances, orientation, ``field_of_view``) are folded into the
+literal text as the first payload wrote them: a run of constant fields is one compare. A
+payload whose skipped value differs falls back, for that run, to checking it slot by slot
+(any JSON scalar is accepted there: the generic path ignores those fields too).
 
-Anything irregular returns ``None`` and the caller uses the generic path
-(:mod:`flightlog.jsoncodec`), which decides what the value means: a layout that differs
-from the first message (a changed string, a missing key, whitespace, arrays of another
-length), ``null``, ``NaN``, a float where an integer belongs, an integer of more than 18
-digits, a float that overflows to inf, a stamp outside 1970..2262 or a nanosecond field out
-of range, a wanted string field, an integer out of its type's range.
+Numbers are parsed exactly (:mod:`flightlog._jsonnum`: digits eight at a time, the
+Eisel-Lemire conversion); the rare floats it leaves (subnormals, more than 19 digits,
+exponents beyond 10^+-308) are copied out and converted in one pyarrow cast (C++
+fast_float, correctly rounded). ``null`` in a float field reads as NaN, as on the generic
+path. The result is bit-identical to ``json.loads``.
+
+The kernel runs over any set of payloads in one buffer: one channel's payloads
+(:func:`decode_fixed_layout`), or all the message records of an MCAP chunk straight from the
+decompressed chunk (:class:`ChunkDecoder`, each record dispatched by its channel to that
+channel's template). Anything irregular makes the channel decline (``None``) and the caller
+uses the generic path (:mod:`flightlog.jsoncodec`), which decides what the value means: a
+layout that differs from the first message (a changed string, a missing or repeated key,
+whitespace, arrays of another length), ``NaN``, ``null`` in an integer or bool field, a float
+where an integer belongs, an integer of more than 18 digits, a float that overflows to inf,
+a stamp outside 1970..2262 or a nanosecond field out of range, a wanted string field, an
+integer out of its type's range.
 """
 
 from __future__ import annotations
 
-import math
+import re
+from collections.abc import Callable
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 from numba import njit
 
 from taqs.flightlog._cdr import DecodedChannel
+from taqs.flightlog._jsonnum import _load8, eisel_lemire, parse_number
 from taqs.flightlog._mcap_scan import ChannelPayloads
 from taqs.flightlog._msgdef import PRIMITIVES, MessageType
 
-__all__ = ["decode_fixed_layout"]
+__all__ = ["ChunkDecoder", "decode_fixed_layout"]
 
 Steps = tuple[tuple[str, int | None], ...]
 
-# slot kinds: a number not read, a float, an integer, a bool not read, a bool
-_SKIP_NUM, _FLOAT, _INT, _SKIP_BOOL, _BOOL = range(5)
+# slot kinds: a scalar not read, a float, an integer, a bool; _END after a template's last slot
+_SKIP, _FLOAT, _INT, _BOOL, _END = range(5)
 
-#: switch for benchmarks (the generic path measured in the same run); not a user option
+#: switch for benchmarks and equivalence tests (the generic path measured or compared in the
+#: same run); not a user option
 FAST_PATH = True
 
-#: 10^0 .. 10^22, each an exact double
-_POW10 = np.array([float(10**i) for i in range(23)])
+_JSON_NUMBER = re.compile(rb"-?(0|[1-9][0-9]*)(\.[0-9]+)?([eE][+-]?[0-9]+)?\Z")
 
 
 class _Irregular(Exception):
@@ -60,6 +72,7 @@ class _TemplateParser:
         self.lit_start = 0
         self.lits: list[bytes] = []
         self.slots: list[tuple[Steps, str]] = []
+        self.toks: list[bytes] = []
 
     def _at(self, text: bytes) -> bool:
         return self.doc[self.pos:self.pos + len(text)] == text
@@ -79,17 +92,22 @@ class _TemplateParser:
             self.pos = end + 1  # a string stays literal text (it must not change)
         elif self._at(b"true") or self._at(b"false"):
             self._slot(path, "bool", self.pos + (4 if c == ord("t") else 5))
+        elif self._at(b"null"):
+            self._slot(path, "null", self.pos + 4)
         elif c in b"-0123456789":
             end = self.pos
             while end < self.n and self.doc[end] in b"+-.eE0123456789":
                 end += 1
+            if not _JSON_NUMBER.match(self.doc[self.pos:end]):
+                raise _Irregular
             self._slot(path, "number", end)
         else:
-            raise _Irregular  # null, NaN, whitespace: the generic path
+            raise _Irregular  # NaN, whitespace: the generic path
 
     def _slot(self, path: Steps, kind: str, end: int) -> None:
         self.lits.append(self.doc[self.lit_start:self.pos])
         self.slots.append((path, kind))
+        self.toks.append(self.doc[self.pos:end])
         self.pos = self.lit_start = end
 
     def _object(self, path: Steps) -> None:
@@ -137,31 +155,44 @@ class _TemplateParser:
             raise _Irregular
 
 
-def _template(doc: bytes) -> tuple[list[bytes], list[tuple[Steps, str]]]:
-    """Literal segments (one more than the slots) and each slot's (path, token kind)."""
+def _template(doc: bytes) -> tuple[list[bytes], list[tuple[Steps, str]], list[bytes]]:
+    """Literal segments (one more than the slots), each slot's (path, token kind) and the
+    first payload's token text at each slot."""
     parser = _TemplateParser(doc)
     try:
         parser.value(())
-    except (ValueError, IndexError):
+    except (ValueError, IndexError, UnicodeDecodeError):
         raise _Irregular from None
     if parser.pos != parser.n:
         raise _Irregular
+    if len({path for path, _ in parser.slots}) != len(parser.slots):
+        raise _Irregular  # a repeated key: the generic path decides which one counts
     parser.lits.append(doc[parser.lit_start:])
-    return parser.lits, parser.slots
+    return parser.lits, parser.slots, parser.toks
 
 
-@njit(cache=True, nogil=True)
+# --------------------------------------------------------------------------- compiled scan
+
+@njit(cache=True, nogil=True, inline="always")
 def _match(data, p, end, lit, a, b):  # pragma: no cover - compiled
-    """Whether ``data[p:]`` starts with the literal ``lit[a:b]`` (within ``end``)."""
-    if p + (b - a) > end:
+    """Whether ``data[p:]`` starts with the literal ``lit[a:b]`` (within ``end``); eight
+    bytes per compare."""
+    n = b - a
+    if p + n > end:
         return False
-    for j in range(b - a):
+    j = 0
+    while j + 8 <= n:
+        if _load8(data, p + j) != _load8(lit, a + j):
+            return False
+        j += 8
+    while j < n:
         if data[p + j] != lit[a + j]:
             return False
+        j += 1
     return True
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, inline="always")
 def _bool(data, p, end):  # pragma: no cover - compiled
     """``(value, end of the token)`` of ``true``/``false`` at ``p``; value -1 if neither."""
     if p + 4 <= end and data[p] == 116 and data[p + 1] == 114 and data[p + 2] == 117 \
@@ -173,173 +204,114 @@ def _bool(data, p, end):  # pragma: no cover - compiled
     return -1, p
 
 
-@njit(cache=True, nogil=True)
-def _digits(data, p, end, mant, nd, frac, counts_frac):  # pragma: no cover - compiled
-    """Accumulate a run of digits into the mantissa (its first 18 significant digits);
-    returns ``(p, mant, nd, frac)``; ``frac`` counts the kept fraction digits."""
-    while p < end and 48 <= data[p] <= 57:
-        if mant != 0 or data[p] != 48:
-            nd += 1
-        if nd <= 18:
-            mant = mant * 10 + (data[p] - 48)
-            if counts_frac:
-                frac += 1
-        p += 1
-    return p, mant, nd, frac
+@njit(cache=True, nogil=True, inline="always")
+def _null(data, p, end):  # pragma: no cover - compiled
+    """Whether ``null`` is at ``p``."""
+    return p + 4 <= end and data[p] == 110 and data[p + 1] == 117 and data[p + 2] == 108 \
+        and data[p + 3] == 108
 
 
 @njit(cache=True, nogil=True)
-def _number(data, p, end):  # pragma: no cover - compiled
-    """A JSON number ``-?(0|[1-9][0-9]*)(.[0-9]+)?([eE][+-]?[0-9]+)?`` at ``p``.
-
-    Returns ``(ok, p, neg, mant, nd, e10, is_float)``: the value is ``mant * 10^e10``
-    (``nd`` significant digits, ``mant`` holding the first 18 of them)."""
-    neg = p < end and data[p] == 45
-    if neg:
-        p += 1
-    d0 = p
-    p, mant, nd, frac = _digits(data, p, end, 0, 0, 0, False)
-    if p == d0 or (p - d0 > 1 and data[d0] == 48):
-        return False, p, neg, mant, nd, 0, False
-    is_float = False
-    if p < end and data[p] == 46:
-        is_float = True
-        f0 = p + 1
-        p, mant, nd, frac = _digits(data, f0, end, mant, nd, 0, True)
-        if p == f0:
-            return False, p, neg, mant, nd, 0, True
-    exp = 0
-    if p < end and (data[p] == 101 or data[p] == 69):
-        is_float = True
-        p += 1
-        eneg = False
-        if p < end and (data[p] == 43 or data[p] == 45):
-            eneg = data[p] == 45
-            p += 1
-        e0 = p
-        while p < end and 48 <= data[p] <= 57:
-            if exp < 100000:
-                exp = exp * 10 + (data[p] - 48)
-            p += 1
-        if p == e0:
-            return False, p, neg, mant, nd, 0, True
-        if eneg:
-            exp = -exp
-    return True, p, neg, mant, nd, exp - frac, is_float
+def _slot_by_slot(data, p, end, lit, lit_off, a, b):  # pragma: no cover - compiled
+    """A run that did not match as one literal: ``L_a v_a L_a+1 .. L_b`` checked piece by
+    piece, each ``v`` any JSON scalar (fields no column reads); the new ``p`` or -1."""
+    for s in range(a, b + 1):
+        x, y = lit_off[s], lit_off[s + 1]
+        if not _match(data, p, end, lit, x, y):
+            return -1
+        p += y - x
+        if s == b:
+            break
+        if _null(data, p, end):
+            p += 4
+            continue
+        v, p2 = _bool(data, p, end)
+        if v >= 0:
+            p = p2
+            continue
+        ok, p, _, _, _, _, _ = parse_number(data, p, end)
+        if not ok:
+            return -1
+    return p
 
 
 @njit(cache=True, nogil=True)
-def _two_prod(a, b):  # pragma: no cover - compiled
-    """``(p, e)`` with ``p + e == a * b`` exactly (Dekker's product, Veltkamp splitting)."""
-    p = a * b
-    c = 134217729.0 * a  # 2^27 + 1
-    ah = c - (c - a)
-    al = a - ah
-    c = 134217729.0 * b
-    bh = c - (c - b)
-    bl = b - bh
-    return p, ((ah * bh - p) + ah * bl + al * bh) + al * bl
+def _scan(data, starts, lengths, rec_t, rec_f, rec_i, t_run, run_lit, run_off, run_a, run_b,
+          lit, lit_off, kinds, out_col, fout, iout, fail, slow, sbuf):  # pragma: no cover
+    """Walk every payload ``data[starts[r]:starts[r] + lengths[r]]`` against its template
+    ``rec_t[r]``; returns the number of slow floats, or -2 when ``slow``/``sbuf`` are too
+    small (the caller retries with room for every float).
 
-
-@njit(cache=True, nogil=True)
-def _exact_float(mant, nd, e10):  # pragma: no cover - compiled
-    """``(ok, mant * 10^e10)`` correctly rounded, or ok False (the slow path decides).
-
-    Clinger's fast path when ``mant <= 2^53`` and ``|e10| <= 22`` (both exact doubles: one
-    correctly rounded operation). A 17- or 18-digit mantissa above 2^53 with ``-22 <= e10 <=
-    0`` (the round-trip reprs of most doubles): ``v = fl(mant / 10^k)`` corrected by the
-    exact remainder ``mant - v 10^k`` (Dekker's exact product; ``mant = hi + lo`` split into
-    two exact doubles), then *proved* nearest: the remainder must be below half the gap to
-    the neighbouring double on its side, with a margin of 2^-20 of it for the rounding of
-    the remainder itself; a value that close to a midpoint goes to the slow path.
+    A template ``t`` is runs ``t_run[t] .. t_run[t+1]-1``; run ``u`` is the literal
+    ``run_lit[run_off[u]:run_off[u+1]]`` (the template's literals ``run_a[u] .. run_b[u]``
+    with the first payload's skipped values between them), then the wanted slot
+    ``run_b[u]`` (kind ``kinds``, written to ``fout[rec_f[r] + out_col]`` or ``iout[rec_i[r]
+    + out_col]``; bools as 0/1) unless it is the template's end. A payload that does not fit
+    sets ``fail[t]`` and the template's later payloads are skipped. ``slow`` rows ``(record,
+    index into fout, end of its text in sbuf)``: floats left to a full parser, their text
+    back to back in ``sbuf``.
     """
-    if nd > 18:
-        return False, 0.0
-    if mant <= 9007199254740992 and -22 <= e10 <= 22:
-        v = float(mant)
-        if e10 < 0:
-            v = v / _POW10[-e10]
-        elif e10 > 0:
-            v = v * _POW10[e10]
-        return True, v
-    if e10 == 0:
-        return True, float(mant)  # one conversion, correctly rounded
-    if e10 < -22 or e10 > 0:
-        return False, 0.0
-    P = _POW10[-e10]
-    hi = float(mant)
-    lo = float(mant - np.int64(hi))  # |lo| <= 2^10: exact
-    v = hi / P
-    for _ in range(2):  # the corrected quotient, then its proof
-        p, e = _two_prod(v, P)
-        r = (((hi - p) - e) + lo) / P  # hi - p exact (Sterbenz)
-        m, ex = math.frexp(v)
-        ulp = math.ldexp(1.0, ex - 53)
-        gap = ulp if r >= 0.0 or m != 0.5 else 0.5 * ulp
-        if abs(r) < 0.5 * gap * (1.0 - 2.0**-20):
-            return True, v
-        v = v + r
-    return False, 0.0
-
-
-@njit(cache=True, nogil=True)
-def _scan(data, starts, lengths, lit, lit_off, kinds, out_col, n_float, n_int,
-          fvals, ivals, slow, sbuf):  # pragma: no cover - compiled; tested through decode
-    """Walk every payload against the template; returns the number of slow floats, or -1
-    when a payload does not fit (the caller then uses the generic path).
-
-    ``fvals`` (n, n_float) and ``ivals`` (n, n_int) receive the wanted values (bools as 0/1
-    in ``ivals``); ``slow`` (cap, 4) rows ``(message, column, token start, token end)`` of
-    the floats left to a full parser (their text copied into ``sbuf``, back to back: row
-    ``i`` ends at ``slow[i, 3]``). ``kinds``/``out_col`` per slot. The helpers are small
-    compiled functions LLVM inlines (measured: no slower than the one-function scan).
-    """
-    n_slots = kinds.size
     n_slow = 0
     q = 0
-    for m in range(starts.size):
-        p = starts[m]
-        end = p + lengths[m]
-        for s in range(n_slots + 1):
-            a, b = lit_off[s], lit_off[s + 1]
-            if not _match(data, p, end, lit, a, b):
-                return -1
-            p += b - a
-            if s == n_slots:
-                break
+    for r in range(starts.size):
+        t = rec_t[r]
+        if fail[t]:
+            continue
+        p = starts[r]
+        end = p + lengths[r]
+        bad = False
+        for u in range(t_run[t], t_run[t + 1]):
+            x, y = run_off[u], run_off[u + 1]
+            if _match(data, p, end, run_lit, x, y):
+                p += y - x
+            else:
+                p = _slot_by_slot(data, p, end, lit, lit_off, run_a[u], run_b[u])
+                if p < 0:
+                    bad = True
+                    break
+            s = run_b[u]
             k = kinds[s]
-            if k == _SKIP_BOOL or k == _BOOL:
+            if k == _END:
+                break
+            if k == _BOOL:
                 v, p = _bool(data, p, end)
                 if v < 0:
-                    return -1
-                if k == _BOOL:
-                    ivals[m, out_col[s]] = v
+                    bad = True
+                    break
+                iout[rec_i[r] + out_col[s]] = v
+                continue
+            if k == _FLOAT and _null(data, p, end):
+                fout[rec_f[r] + out_col[s]] = np.nan
+                p += 4
                 continue
             t0 = p
-            ok, p, neg, mant, nd, e10, is_float = _number(data, p, end)
+            ok, p, neg, w, nd, e10, is_float = parse_number(data, p, end)
             if not ok:
-                return -1
-            if k == _SKIP_NUM:
-                continue
+                bad = True
+                break
             if k == _INT:  # an integer field: plain digits, at most 18 of them
                 if is_float or nd > 18:
-                    return -1
-                ivals[m, out_col[s]] = -mant if neg else mant
+                    bad = True
+                    break
+                iv = np.int64(w)
+                iout[rec_i[r] + out_col[s]] = -iv if neg else iv
                 continue
-            ok, v = _exact_float(mant, nd, e10)
-            if ok:
-                fvals[m, out_col[s]] = -v if neg else v
-                continue
+            if nd <= 19:
+                ok, v = eisel_lemire(w, e10)
+                if ok:
+                    fout[rec_f[r] + out_col[s]] = -v if neg else v
+                    continue
             if n_slow >= slow.shape[0] or q + (p - t0) > sbuf.size:
-                return -2  # the caller retries with room for every float
-            slow[n_slow, 0] = m
-            slow[n_slow, 1] = out_col[s]
-            sbuf[q:q + p - t0] = data[t0:p]
+                return -2
+            slow[n_slow, 0] = r
+            slow[n_slow, 1] = rec_f[r] + out_col[s]
+            for j in range(p - t0):
+                sbuf[q + j] = data[t0 + j]
             q += p - t0
-            slow[n_slow, 3] = q
+            slow[n_slow, 2] = q
             n_slow += 1
-        if p != end:
-            return -1
+        if bad or p != end:
+            fail[t] = 1
     return n_slow
 
 
@@ -361,6 +333,8 @@ def _parse_floats(buf: np.ndarray, ends: np.ndarray) -> np.ndarray | None:
         return None
 
 
+# --------------------------------------------------------------------------- layouts
+
 def _paths(mtype: MessageType) -> list[tuple[str, Steps, str]]:
     from taqs.flightlog._jsoncodec import _steps
 
@@ -371,15 +345,16 @@ def _paths(mtype: MessageType) -> list[tuple[str, Steps, str]]:
     return out
 
 
+_INT_KINDS = frozenset(k for k in PRIMITIVES
+                       if k not in ("string", "wstring", "bool", "float32", "float64"))
+
+
 def _slot_plan(mtype: MessageType, slots: list[tuple[Steps, str]]):
     """What the scan does with each template slot: ``(kinds, out_col, col_place, n_float,
     n_int)`` (``col_place`` (column, kind, index in fvals/ivals) per wanted column), or None
     when a wanted field is missing, read twice, or of a kind only the generic path reads."""
     where = {path: i for i, (path, _) in enumerate(slots)}
-    kinds = np.full(len(slots), _SKIP_NUM, np.int64)
-    for i, (_, tok) in enumerate(slots):
-        if tok == "bool":
-            kinds[i] = _SKIP_BOOL
+    kinds = np.full(len(slots), _SKIP, np.int64)
     out_col = np.full(len(slots), -1, np.int64)
     n_float = n_int = 0
     col_place: list[tuple[str, str, int]] = []
@@ -388,7 +363,7 @@ def _slot_plan(mtype: MessageType, slots: list[tuple[Steps, str]]):
         if i < 0 or out_col[i] >= 0:
             return None  # missing (or read twice): the generic path reports it
         tok = slots[i][1]
-        if kind in ("float32", "float64") and tok == "number":
+        if kind in ("float32", "float64") and tok in ("number", "null"):
             kinds[i], out_col[i] = _FLOAT, n_float
             col_place.append((col, kind, n_float))
             n_float += 1
@@ -396,8 +371,7 @@ def _slot_plan(mtype: MessageType, slots: list[tuple[Steps, str]]):
             kinds[i], out_col[i] = _BOOL, n_int
             col_place.append((col, kind, n_int))
             n_int += 1
-        elif (kind in PRIMITIVES and kind not in ("string", "wstring", "bool", "float32",
-                                                  "float64") and tok == "number"):
+        elif kind in _INT_KINDS and tok == "number":
             kinds[i], out_col[i] = _INT, n_int
             col_place.append((col, kind, n_int))
             n_int += 1
@@ -406,57 +380,129 @@ def _slot_plan(mtype: MessageType, slots: list[tuple[Steps, str]]):
     return kinds, out_col, col_place, n_float, n_int
 
 
-def _run_scan(pay: ChannelPayloads, lits: list[bytes], kinds: np.ndarray,
-              out_col: np.ndarray, n_float: int, n_int: int):
-    """``(fvals, ivals)`` of every payload, the slow floats converted; None if irregular."""
-    n = len(pay)
-    lit_bytes = b"".join(lits)
-    lit = np.frombuffer(lit_bytes, np.uint8) if lit_bytes else np.zeros(0, np.uint8)
-    lit_off = np.zeros(len(lits) + 1, np.int64)
-    lit_off[1:] = np.cumsum([len(x) for x in lits])
-    fvals = np.empty((n, n_float))
-    ivals = np.zeros((n, n_int), np.int64)
-    data = np.asarray(pay.data)
-    starts = np.ascontiguousarray(pay.starts, np.int64)
-    lengths = np.ascontiguousarray(pay.lengths, np.int64)
-    slow = np.empty((max(64, n * n_float), 4), np.int64)
-    sbuf = np.empty(max(1024, int(lengths.sum()) // 2), np.uint8)
-    n_slow = _scan(data, starts, lengths, lit, lit_off, kinds, out_col, n_float, n_int,
-                   fvals, ivals, slow, sbuf)
-    if n_slow == -2:
-        sbuf = np.empty(int(lengths.sum()), np.uint8)
-        n_slow = _scan(data, starts, lengths, lit, lit_off, kinds, out_col, n_float, n_int,
-                       fvals, ivals, slow, sbuf)
-    if n_slow < 0:
+@dataclass
+class _Layout:
+    """One channel's compiled template: literals and slot kinds (with a trailing ``_END``
+    slot, so that literal ``i`` precedes slot ``i``), and its runs (literal text up to each
+    wanted slot, skipped values folded in)."""
+
+    lits: list[bytes]
+    kinds: np.ndarray
+    out_col: np.ndarray
+    col_place: list[tuple[str, str, int]]
+    n_float: int
+    n_int: int
+    runs: list[tuple[bytes, int, int]]  # (text, first literal, literal before the value)
+
+
+def _layout(mtype: MessageType, first: bytes) -> _Layout | None:
+    """The layout of a channel from its first payload, or None (the generic path)."""
+    try:
+        lits, slots, toks = _template(first)
+    except _Irregular:
         return None
-    if n_slow:
-        v = _parse_floats(sbuf, slow[:n_slow, 3])
-        if v is None or not np.isfinite(v).all():
-            return None  # 1e999 and the like: the generic path decides
-        fvals[slow[:n_slow, 0], slow[:n_slow, 1]] = v
-    return fvals, ivals
+    plan = _slot_plan(mtype, slots)
+    if plan is None:
+        return None
+    kinds, out_col, col_place, n_float, n_int = plan
+    kinds = np.append(kinds, _END)
+    out_col = np.append(out_col, -1)
+    runs: list[tuple[bytes, int, int]] = []
+    a, text = 0, lits[0]
+    for s in range(len(slots)):
+        if kinds[s] == _SKIP:
+            text += toks[s] + lits[s + 1]
+        else:
+            runs.append((text, a, s))
+            a, text = s + 1, lits[s + 1]
+    runs.append((text, a, len(slots)))
+    return _Layout(lits, kinds, out_col, col_place, n_float, n_int, runs)
 
 
-def _assemble(col_place: list[tuple[str, str, int]], fvals: np.ndarray, ivals: np.ndarray,
-              n: int) -> DecodedChannel | None:
-    """The decoded channel from the scan's arrays; None when an integer is out of its
-    type's range or a stamp outside 1970 .. 2262 (int64 nanoseconds) or its nanoseconds
-    outside their second."""
+class _Tables:
+    """Layouts concatenated into the arrays the scan takes (literal and slot indices global)."""
+
+    def __init__(self, layouts: list[_Layout]) -> None:
+        lits = [x for lay in layouts for x in lay.lits]
+        self.lit = np.frombuffer(b"".join(lits) or b"\0", np.uint8)
+        self.lit_off = np.zeros(len(lits) + 1, np.int64)
+        self.lit_off[1:] = np.cumsum([len(x) for x in lits])
+        self.kinds = np.concatenate([lay.kinds for lay in layouts])
+        self.out_col = np.concatenate([lay.out_col for lay in layouts])
+        texts: list[bytes] = []
+        run_a: list[int] = []
+        run_b: list[int] = []
+        self.t_run = np.zeros(len(layouts) + 1, np.int64)
+        base = 0
+        for t, lay in enumerate(layouts):
+            for text, a, b in lay.runs:
+                texts.append(text)
+                run_a.append(base + a)
+                run_b.append(base + b)
+            base += len(lay.lits)
+            self.t_run[t + 1] = len(texts)
+        self.run_lit = np.frombuffer(b"".join(texts) or b"\0", np.uint8)
+        self.run_off = np.zeros(len(texts) + 1, np.int64)
+        self.run_off[1:] = np.cumsum([len(x) for x in texts])
+        self.run_a = np.asarray(run_a, np.int64)
+        self.run_b = np.asarray(run_b, np.int64)
+
+
+def _scan_records(tab: _Tables, data: np.ndarray, starts: np.ndarray, lengths: np.ndarray,
+                  rec_t: np.ndarray, rec_f: np.ndarray, rec_i: np.ndarray, n_f: int,
+                  n_i: int, fail: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``(fout, iout)`` of the records (see :func:`_scan`), the slow floats converted;
+    ``fail`` marks the templates that did not fit (their values are garbage)."""
+    fout = np.empty(n_f)
+    iout = np.empty(n_i, np.int64)
+    slow = np.empty((max(64, n_f // 16), 3), np.int64)
+    sbuf = np.empty(max(4096, data.size // 16), np.uint8)
+    args = (tab.t_run, tab.run_lit, tab.run_off, tab.run_a, tab.run_b, tab.lit, tab.lit_off,
+            tab.kinds, tab.out_col, fout, iout, fail)
+    n_slow = _scan(data, starts, lengths, rec_t, rec_f, rec_i, *args, slow, sbuf)
+    if n_slow == -2:  # more slow floats than room: once more with room for all of them
+        fail[:] = 0
+        slow = np.empty((max(64, n_f), 3), np.int64)
+        sbuf = np.empty(max(4096, int(lengths.sum())), np.uint8)
+        n_slow = _scan(data, starts, lengths, rec_t, rec_f, rec_i, *args, slow, sbuf)
+    if n_slow > 0:
+        rows = slow[:n_slow]
+        v = _parse_floats(sbuf, rows[:, 2])
+        if v is None:
+            fail[np.unique(rec_t[rows[:, 0]])] = 1
+        else:
+            fout[rows[:, 1]] = v
+            inf = ~np.isfinite(v)  # 1e999 and the like: the generic path decides
+            if inf.any():
+                fail[np.unique(rec_t[rows[inf, 0]])] = 1
+    return fout, iout
+
+
+def _assemble(col_place: list[tuple[str, str, int]], fvals: list[np.ndarray],
+              ivals: list[np.ndarray], n: int) -> DecodedChannel | None:
+    """The decoded channel from the scan's value blocks ((rows, n_float) and (rows, n_int),
+    in message order); None when an integer is out of its type's range or a stamp outside
+    1970 .. 2262 (int64 nanoseconds) or its nanoseconds outside their second."""
+
+    def column(blocks: list[np.ndarray], j: int) -> np.ndarray:
+        return blocks[0][:, j].copy() if len(blocks) == 1 else \
+            np.concatenate([b[:, j] for b in blocks])
+
     cols: dict[str, np.ndarray] = {}
     sec = nsec = np.zeros(0, np.int64)
     for col, kind, j in col_place:
         if col == "__sec":
-            sec = ivals[:, j]
+            sec = column(ivals, j)
         elif col == "__nsec":
-            nsec = ivals[:, j]
+            nsec = column(ivals, j)
         elif kind in ("float32", "float64"):
-            cols[col] = fvals[:, j].copy()
+            cols[col] = column(fvals, j)
         elif kind == "bool":
-            cols[col] = ivals[:, j].astype(bool)
+            cols[col] = column(ivals, j).astype(bool)
         else:
             dt: Any = np.dtype(PRIMITIVES[kind][0])
             info = np.iinfo(dt)
-            v = ivals[:, j]
+            v = column(ivals, j)
             if v.size and (v.min() < info.min or v.max() > info.max):
                 return None
             cols[col] = v.astype(dt)
@@ -476,15 +522,115 @@ def decode_fixed_layout(mtype: MessageType, pay: ChannelPayloads) -> DecodedChan
     if n == 0 or not FAST_PATH:
         return None
     s0, l0 = int(pay.starts[0]), int(pay.lengths[0])
-    try:
-        lits, slots = _template(bytes(pay.data[s0:s0 + l0]))
-    except _Irregular:
+    lay = _layout(mtype, bytes(pay.data[s0:s0 + l0]))
+    if lay is None:
         return None
-    plan = _slot_plan(mtype, slots)
-    if plan is None:
+    fail = np.zeros(1, np.uint8)
+    rows = np.arange(n, dtype=np.int64)
+    fout, iout = _scan_records(_Tables([lay]), np.asarray(pay.data),
+                               np.ascontiguousarray(pay.starts, np.int64),
+                               np.ascontiguousarray(pay.lengths, np.int64),
+                               np.zeros(n, np.int64), rows * lay.n_float, rows * lay.n_int,
+                               n * lay.n_float, n * lay.n_int, fail)
+    if fail[0]:
         return None
-    kinds, out_col, col_place, n_float, n_int = plan
-    vals = _run_scan(pay, lits, kinds, out_col, n_float, n_int)
-    if vals is None:
-        return None
-    return _assemble(col_place, vals[0], vals[1], n)
+    return _assemble(lay.col_place, [fout.reshape(n, lay.n_float)],
+                     [iout.reshape(n, lay.n_int)], n)
+
+
+# --------------------------------------------------------------------------- chunk decoder
+
+#: what :meth:`ChunkDecoder.claim` answers: gather the channel's payloads (not this path's),
+#: take its records, or drop them (the channel failed here: the caller reads it again)
+GATHER, TAKE, DROP = 0, 1, -1
+
+
+class ChunkDecoder:
+    """Decodes JSON channels straight from the decompressed chunks, one scan per chunk.
+
+    ``scan_mcap``'s ``direct`` hook. A channel is claimed at its first message when
+    ``type_of(scan, channel_id)`` gives its message type and that first payload gives a
+    layout; its later records are decoded chunk by chunk into value blocks (no payload is
+    copied). A channel one of whose payloads does not fit is *demoted*: its blocks are
+    dropped and :attr:`demoted` lists it, for the caller to read it again the generic way.
+    """
+
+    def __init__(self, type_of: Callable[[Any, int], MessageType | None]) -> None:
+        self.type_of = type_of
+        self.state: dict[int, int] = {}  # channel -> template index, or GATHER / DROP - 1
+        self.layouts: list[_Layout] = []
+        self.channel_of: list[int] = []  # template index -> channel
+        self.blocks: dict[int, list[tuple[np.ndarray, np.ndarray]]] = {}
+        self.tables: _Tables | None = None
+        self.demoted: set[int] = set()
+
+    def claim(self, scan: Any, cid: int, buf: np.ndarray, start: int, length: int) -> int:
+        """GATHER, TAKE or DROP for a channel's records (decided at its first message)."""
+        t = self.state.get(cid)
+        if t is None:
+            mtype = self.type_of(scan, cid)
+            lay = None if mtype is None else _layout(mtype, bytes(buf[start:start + length]))
+            if lay is None:
+                self.state[cid] = t = GATHER - 1
+            else:
+                self.state[cid] = t = len(self.layouts)
+                self.layouts.append(lay)
+                self.channel_of.append(cid)
+                self.blocks[cid] = []
+                self.tables = None
+        if t >= 0:
+            return TAKE
+        return GATHER if t == GATHER - 1 else DROP
+
+    def _demote(self, cid: int) -> None:
+        self.state[cid] = DROP - 1
+        self.blocks.pop(cid, None)
+        self.demoted.add(cid)
+
+    def decode(self, buf: np.ndarray, starts: np.ndarray, lengths: np.ndarray,
+               groups: list[tuple[int, np.ndarray]]) -> None:
+        """Decode the records ``groups`` (channel, record indices into ``starts``/``lengths``
+        in file order) of one buffer, each channel's values one block."""
+        if self.tables is None:
+            self.tables = _Tables(self.layouts)
+        ts = [self.state[cid] for cid, _ in groups]
+        counts = np.array([sel.size for _, sel in groups], np.int64)
+        nf = np.array([self.layouts[t].n_float for t in ts], np.int64) * counts
+        ni = np.array([self.layouts[t].n_int for t in ts], np.int64) * counts
+        f0 = np.concatenate([[0], np.cumsum(nf)])
+        i0 = np.concatenate([[0], np.cumsum(ni)])
+        rec_t = np.repeat(np.asarray(ts, np.int64), counts)
+        k = np.arange(int(counts.sum()), dtype=np.int64) - np.repeat(
+            np.concatenate([[0], np.cumsum(counts)[:-1]]), counts)  # index within its group
+        rec_f = np.repeat(f0[:-1], counts) + k * np.repeat(
+            [self.layouts[t].n_float for t in ts], counts)
+        rec_i = np.repeat(i0[:-1], counts) + k * np.repeat(
+            [self.layouts[t].n_int for t in ts], counts)
+        sel = np.concatenate([s for _, s in groups])
+        fail = np.zeros(len(self.layouts), np.uint8)
+        fout, iout = _scan_records(self.tables, buf, starts[sel], lengths[sel], rec_t, rec_f,
+                                   rec_i, int(f0[-1]), int(i0[-1]), fail)
+        for g, (cid, _) in enumerate(groups):
+            t = ts[g]
+            if fail[t]:
+                self._demote(cid)
+                continue
+            lay = self.layouts[t]
+            n = int(counts[g])
+            self.blocks[cid].append((fout[f0[g]:f0[g + 1]].reshape(n, lay.n_float),
+                                     iout[i0[g]:i0[g + 1]].reshape(n, lay.n_int)))
+
+    def results(self) -> dict[int, tuple[DecodedChannel, int]]:
+        """``{channel: (decoded, messages)}`` of the channels decoded here; a channel whose
+        values the generic path must judge (an integer or stamp out of range) is demoted."""
+        out: dict[int, tuple[DecodedChannel, int]] = {}
+        for cid in list(self.blocks):
+            blocks = self.blocks.pop(cid)
+            lay = self.layouts[self.state[cid]]
+            n = sum(b[0].shape[0] for b in blocks)
+            res = _assemble(lay.col_place, [b[0] for b in blocks], [b[1] for b in blocks], n)
+            if res is None:
+                self._demote(cid)
+            else:
+                out[cid] = (res, n)
+        return out

@@ -72,7 +72,7 @@ def test_floats_are_bit_exact() -> None:
 
 
 @pytest.mark.parametrize("bad", [
-    _imu(1, 0, "null"),                        # null: the generic path counts it
+    _imu(1, 0, "0.5").replace(b'"sec":1,', b'"sec":null,'),  # null in an integer field
     _imu(1, 0, "NaN"),                         # not JSON
     _imu(1, 0, "1e999"),                       # overflows to inf
     _imu(99999999999, 0, "0.5"),               # a stamp after 2262
