@@ -41,7 +41,9 @@ from numba import njit
 
 from taqs.flightlog._cdr import DecodedChannel
 from taqs.flightlog._jsonnum import _load8, eisel_lemire, parse_number
-from taqs.flightlog._mcap_scan import ChannelPayloads
+from taqs.flightlog._mcap_scan import (
+    DIRECT_DROP as DROP, DIRECT_GATHER as GATHER, DIRECT_TAKE as TAKE, ChannelPayloads,
+)
 from taqs.flightlog._msgdef import PRIMITIVES, MessageType
 
 __all__ = ["ChunkDecoder", "decode_fixed_layout"]
@@ -175,20 +177,26 @@ def _template(doc: bytes) -> tuple[list[bytes], list[tuple[Steps, str]], list[by
 
 @njit(cache=True, nogil=True, inline="always")
 def _match(data, p, end, lit, a, b):  # pragma: no cover - compiled
-    """Whether ``data[p:]`` starts with the literal ``lit[a:b]`` (within ``end``); eight
-    bytes per compare."""
+    """Whether ``data[p:]`` starts with the literal ``lit[a:b]`` (within ``end``), eight
+    bytes per compare: whole words, then the last eight bytes (overlapping), or for a literal
+    shorter than eight one masked word (``lit`` is padded with eight bytes past its last
+    literal; near the end of ``data`` byte by byte)."""
     n = b - a
     if p + n > end:
         return False
-    j = 0
-    while j + 8 <= n:
-        if _load8(data, p + j) != _load8(lit, a + j):
-            return False
-        j += 8
-    while j < n:
+    if n >= 8:
+        j = 0
+        while j + 8 < n:
+            if _load8(data, p + j) != _load8(lit, a + j):
+                return False
+            j += 8
+        return _load8(data, p + n - 8) == _load8(lit, b - 8)
+    if p + 8 <= data.size:
+        mask = (np.uint64(1) << np.uint64(8 * n)) - np.uint64(1)
+        return ((_load8(data, p) ^ _load8(lit, a)) & mask) == np.uint64(0)
+    for j in range(n):
         if data[p + j] != lit[a + j]:
             return False
-        j += 1
     return True
 
 
@@ -236,31 +244,52 @@ def _slot_by_slot(data, p, end, lit, lit_off, a, b):  # pragma: no cover - compi
 
 
 @njit(cache=True, nogil=True)
-def _scan(data, starts, lengths, rec_t, rec_f, rec_i, t_run, run_lit, run_off, run_a, run_b,
-          lit, lit_off, kinds, out_col, fout, iout, fail, slow, sbuf):  # pragma: no cover
-    """Walk every payload ``data[starts[r]:starts[r] + lengths[r]]`` against its template
-    ``rec_t[r]``; returns the number of slow floats, or -2 when ``slow``/``sbuf`` are too
-    small (the caller retries with room for every float).
+def _scan(data, starts, lengths, g_t, g_r, g_f, g_i, t_nf, t_ni, t_run, run_lit, run_off,
+          run_a, run_b, lit, lit_off, kinds, out_col, fout, iout, fail, slow,
+          sbuf):  # pragma: no cover - compiled; tested through decode
+    """Walk every payload ``data[starts[r]:starts[r] + lengths[r]]`` against its template;
+    returns the number of slow floats, or -2 when ``slow``/``sbuf`` are too small (the caller
+    retries with room for every float).
 
-    A template ``t`` is runs ``t_run[t] .. t_run[t+1]-1``; run ``u`` is the literal
-    ``run_lit[run_off[u]:run_off[u+1]]`` (the template's literals ``run_a[u] .. run_b[u]``
-    with the first payload's skipped values between them), then the wanted slot
-    ``run_b[u]`` (kind ``kinds``, written to ``fout[rec_f[r] + out_col]`` or ``iout[rec_i[r]
-    + out_col]``; bools as 0/1) unless it is the template's end. A payload that does not fit
-    sets ``fail[t]`` and the template's later payloads are skipped. ``slow`` rows ``(record,
-    index into fout, end of its text in sbuf)``: floats left to a full parser, their text
-    back to back in ``sbuf``.
+    Group ``g`` is the ``n`` records ``g_r[g] .. g_r[g+1]-1``, of template ``t = g_t[g]``; its
+    values are column-major blocks: float ``j`` of its record ``k`` at ``fout[g_f[g] + j * n
+    + k]``, integers (bools as 0/1) likewise in ``iout`` from ``g_i[g]``. Template ``t`` is runs ``t_run[t] ..
+    t_run[t+1]-1``; run ``u`` is the literal ``run_lit[run_off[u]:run_off[u+1]]`` (the
+    template's literals ``run_a[u] .. run_b[u]`` with the first payload's skipped values
+    between them), then the wanted slot ``run_b[u]`` (kind ``kinds``, at ``out_col`` in its
+    record's values) unless it is the template's end. A payload that does not fit sets
+    ``fail[t]`` and the template's later payloads are skipped. ``slow`` rows ``(template,
+    index into fout, end of its text in sbuf)``: floats left to a full parser, their text back
+    to back in ``sbuf``.
     """
     n_slow = 0
     q = 0
-    for r in range(starts.size):
-        t = rec_t[r]
+    for g in range(g_t.size):
+        t = g_t[g]
+        n_slow, q = _scan_group(data, starts, lengths, g_r[g], g_r[g + 1], t, g_f[g], g_i[g],
+                                t_run[t], t_run[t + 1], run_lit, run_off,
+                                run_a, run_b, lit, lit_off, kinds, out_col, fout, iout, fail,
+                                slow, sbuf, n_slow, q)
+        if n_slow < 0:
+            return n_slow
+    return n_slow
+
+
+@njit(cache=True, nogil=True)
+def _scan_group(data, starts, lengths, r0, r1, t, f0, i0, u0, u1, run_lit, run_off,
+                run_a, run_b, lit, lit_off, kinds, out_col, fout, iout, fail, slow, sbuf,
+                n_slow, q):  # pragma: no cover - compiled; see _scan
+    """One group of :func:`_scan`; returns ``(n_slow, q)`` (n_slow -2: no room)."""
+    n = r1 - r0
+    for r in range(r0, r1):
         if fail[t]:
-            continue
+            break
+        fb = f0 + (r - r0)  # column-major: value j of the group's record k at f0 + j * n + k
+        ib = i0 + (r - r0)
         p = starts[r]
         end = p + lengths[r]
         bad = False
-        for u in range(t_run[t], t_run[t + 1]):
+        for u in range(u0, u1):
             x, y = run_off[u], run_off[u + 1]
             if _match(data, p, end, run_lit, x, y):
                 p += y - x
@@ -278,10 +307,10 @@ def _scan(data, starts, lengths, rec_t, rec_f, rec_i, t_run, run_lit, run_off, r
                 if v < 0:
                     bad = True
                     break
-                iout[rec_i[r] + out_col[s]] = v
+                iout[ib + out_col[s] * n] = v
                 continue
             if k == _FLOAT and _null(data, p, end):
-                fout[rec_f[r] + out_col[s]] = np.nan
+                fout[fb + out_col[s] * n] = np.nan
                 p += 4
                 continue
             t0 = p
@@ -294,17 +323,17 @@ def _scan(data, starts, lengths, rec_t, rec_f, rec_i, t_run, run_lit, run_off, r
                     bad = True
                     break
                 iv = np.int64(w)
-                iout[rec_i[r] + out_col[s]] = -iv if neg else iv
+                iout[ib + out_col[s] * n] = -iv if neg else iv
                 continue
             if nd <= 19:
                 ok, v = eisel_lemire(w, e10)
                 if ok:
-                    fout[rec_f[r] + out_col[s]] = -v if neg else v
+                    fout[fb + out_col[s] * n] = -v if neg else v
                     continue
             if n_slow >= slow.shape[0] or q + (p - t0) > sbuf.size:
-                return -2
-            slow[n_slow, 0] = r
-            slow[n_slow, 1] = rec_f[r] + out_col[s]
+                return -2, q
+            slow[n_slow, 0] = t
+            slow[n_slow, 1] = fb + out_col[s] * n
             for j in range(p - t0):
                 sbuf[q + j] = data[t0 + j]
             q += p - t0
@@ -312,7 +341,7 @@ def _scan(data, starts, lengths, rec_t, rec_f, rec_i, t_run, run_lit, run_off, r
             n_slow += 1
         if bad or p != end:
             fail[t] = 1
-    return n_slow
+    return n_slow, q
 
 
 def _parse_floats(buf: np.ndarray, ends: np.ndarray) -> np.ndarray | None:
@@ -424,10 +453,12 @@ class _Tables:
 
     def __init__(self, layouts: list[_Layout]) -> None:
         lits = [x for lay in layouts for x in lay.lits]
-        self.lit = np.frombuffer(b"".join(lits) or b"\0", np.uint8)
+        self.lit = np.frombuffer(b"".join(lits) + bytes(8), np.uint8)  # padded: see _match
         self.lit_off = np.zeros(len(lits) + 1, np.int64)
         self.lit_off[1:] = np.cumsum([len(x) for x in lits])
         self.kinds = np.concatenate([lay.kinds for lay in layouts])
+        self.t_nf = np.array([lay.n_float for lay in layouts], np.int64)
+        self.t_ni = np.array([lay.n_int for lay in layouts], np.int64)
         self.out_col = np.concatenate([lay.out_col for lay in layouts])
         texts: list[bytes] = []
         run_a: list[int] = []
@@ -441,7 +472,7 @@ class _Tables:
                 run_b.append(base + b)
             base += len(lay.lits)
             self.t_run[t + 1] = len(texts)
-        self.run_lit = np.frombuffer(b"".join(texts) or b"\0", np.uint8)
+        self.run_lit = np.frombuffer(b"".join(texts) + bytes(8), np.uint8)
         self.run_off = np.zeros(len(texts) + 1, np.int64)
         self.run_off[1:] = np.cumsum([len(x) for x in texts])
         self.run_a = np.asarray(run_a, np.int64)
@@ -449,44 +480,51 @@ class _Tables:
 
 
 def _scan_records(tab: _Tables, data: np.ndarray, starts: np.ndarray, lengths: np.ndarray,
-                  rec_t: np.ndarray, rec_f: np.ndarray, rec_i: np.ndarray, n_f: int,
-                  n_i: int, fail: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """``(fout, iout)`` of the records (see :func:`_scan`), the slow floats converted;
-    ``fail`` marks the templates that did not fit (their values are garbage)."""
+                  g_t: np.ndarray, g_n: np.ndarray, fail: np.ndarray
+                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """``(fout, iout, g_f, g_i)``: the values of the records (groups of ``g_n`` records of
+    template ``g_t``, see :func:`_scan`) and where each group's start in them, the slow floats
+    converted; ``fail`` marks the templates that did not fit (their values are garbage)."""
+    g_r = np.zeros(g_n.size + 1, np.int64)
+    np.cumsum(g_n, out=g_r[1:])
+    g_f = np.zeros(g_n.size + 1, np.int64)
+    np.cumsum(g_n * tab.t_nf[g_t], out=g_f[1:])
+    g_i = np.zeros(g_n.size + 1, np.int64)
+    np.cumsum(g_n * tab.t_ni[g_t], out=g_i[1:])
+    n_f = int(g_f[-1])
     fout = np.empty(n_f)
-    iout = np.empty(n_i, np.int64)
+    iout = np.empty(int(g_i[-1]), np.int64)
     slow = np.empty((max(64, n_f // 16), 3), np.int64)
     sbuf = np.empty(max(4096, data.size // 16), np.uint8)
-    args = (tab.t_run, tab.run_lit, tab.run_off, tab.run_a, tab.run_b, tab.lit, tab.lit_off,
-            tab.kinds, tab.out_col, fout, iout, fail)
-    n_slow = _scan(data, starts, lengths, rec_t, rec_f, rec_i, *args, slow, sbuf)
+    args = (tab.t_nf, tab.t_ni, tab.t_run, tab.run_lit, tab.run_off, tab.run_a, tab.run_b,
+            tab.lit, tab.lit_off, tab.kinds, tab.out_col, fout, iout, fail)
+    n_slow = _scan(data, starts, lengths, g_t, g_r, g_f, g_i, *args, slow, sbuf)
     if n_slow == -2:  # more slow floats than room: once more with room for all of them
         fail[:] = 0
         slow = np.empty((max(64, n_f), 3), np.int64)
         sbuf = np.empty(max(4096, int(lengths.sum())), np.uint8)
-        n_slow = _scan(data, starts, lengths, rec_t, rec_f, rec_i, *args, slow, sbuf)
+        n_slow = _scan(data, starts, lengths, g_t, g_r, g_f, g_i, *args, slow, sbuf)
     if n_slow > 0:
         rows = slow[:n_slow]
         v = _parse_floats(sbuf, rows[:, 2])
         if v is None:
-            fail[np.unique(rec_t[rows[:, 0]])] = 1
+            fail[np.unique(rows[:, 0])] = 1
         else:
             fout[rows[:, 1]] = v
             inf = ~np.isfinite(v)  # 1e999 and the like: the generic path decides
             if inf.any():
-                fail[np.unique(rec_t[rows[inf, 0]])] = 1
-    return fout, iout
+                fail[np.unique(rows[inf, 0])] = 1
+    return fout, iout, g_f, g_i
 
 
 def _assemble(col_place: list[tuple[str, str, int]], fvals: list[np.ndarray],
               ivals: list[np.ndarray], n: int) -> DecodedChannel | None:
-    """The decoded channel from the scan's value blocks ((rows, n_float) and (rows, n_int),
+    """The decoded channel from the scan's value blocks ((n_float, rows) and (n_int, rows),
     in message order); None when an integer is out of its type's range or a stamp outside
     1970 .. 2262 (int64 nanoseconds) or its nanoseconds outside their second."""
 
     def column(blocks: list[np.ndarray], j: int) -> np.ndarray:
-        return blocks[0][:, j].copy() if len(blocks) == 1 else \
-            np.concatenate([b[:, j] for b in blocks])
+        return blocks[0][j] if len(blocks) == 1 else np.concatenate([b[j] for b in blocks])
 
     cols: dict[str, np.ndarray] = {}
     sec = nsec = np.zeros(0, np.int64)
@@ -526,24 +564,17 @@ def decode_fixed_layout(mtype: MessageType, pay: ChannelPayloads) -> DecodedChan
     if lay is None:
         return None
     fail = np.zeros(1, np.uint8)
-    rows = np.arange(n, dtype=np.int64)
-    fout, iout = _scan_records(_Tables([lay]), np.asarray(pay.data),
-                               np.ascontiguousarray(pay.starts, np.int64),
-                               np.ascontiguousarray(pay.lengths, np.int64),
-                               np.zeros(n, np.int64), rows * lay.n_float, rows * lay.n_int,
-                               n * lay.n_float, n * lay.n_int, fail)
+    fout, iout, _, _ = _scan_records(_Tables([lay]), np.asarray(pay.data),
+                                     np.ascontiguousarray(pay.starts, np.int64),
+                                     np.ascontiguousarray(pay.lengths, np.int64),
+                                     np.zeros(1, np.int64), np.array([n], np.int64), fail)
     if fail[0]:
         return None
-    return _assemble(lay.col_place, [fout.reshape(n, lay.n_float)],
-                     [iout.reshape(n, lay.n_int)], n)
+    return _assemble(lay.col_place, [fout.reshape(lay.n_float, n)],
+                     [iout.reshape(lay.n_int, n)], n)
 
 
 # --------------------------------------------------------------------------- chunk decoder
-
-#: what :meth:`ChunkDecoder.claim` answers: gather the channel's payloads (not this path's),
-#: take its records, or drop them (the channel failed here: the caller reads it again)
-GATHER, TAKE, DROP = 0, 1, -1
-
 
 class ChunkDecoder:
     """Decodes JSON channels straight from the decompressed chunks, one scan per chunk.
@@ -593,32 +624,20 @@ class ChunkDecoder:
         in file order) of one buffer, each channel's values one block."""
         if self.tables is None:
             self.tables = _Tables(self.layouts)
-        ts = [self.state[cid] for cid, _ in groups]
-        counts = np.array([sel.size for _, sel in groups], np.int64)
-        nf = np.array([self.layouts[t].n_float for t in ts], np.int64) * counts
-        ni = np.array([self.layouts[t].n_int for t in ts], np.int64) * counts
-        f0 = np.concatenate([[0], np.cumsum(nf)])
-        i0 = np.concatenate([[0], np.cumsum(ni)])
-        rec_t = np.repeat(np.asarray(ts, np.int64), counts)
-        k = np.arange(int(counts.sum()), dtype=np.int64) - np.repeat(
-            np.concatenate([[0], np.cumsum(counts)[:-1]]), counts)  # index within its group
-        rec_f = np.repeat(f0[:-1], counts) + k * np.repeat(
-            [self.layouts[t].n_float for t in ts], counts)
-        rec_i = np.repeat(i0[:-1], counts) + k * np.repeat(
-            [self.layouts[t].n_int for t in ts], counts)
-        sel = np.concatenate([s for _, s in groups])
+        g_t = np.array([self.state[cid] for cid, _ in groups], np.int64)
+        g_n = np.array([sel.size for _, sel in groups], np.int64)
+        sel = np.concatenate([s for _, s in groups]) if len(groups) > 1 else groups[0][1]
         fail = np.zeros(len(self.layouts), np.uint8)
-        fout, iout = _scan_records(self.tables, buf, starts[sel], lengths[sel], rec_t, rec_f,
-                                   rec_i, int(f0[-1]), int(i0[-1]), fail)
+        fout, iout, g_f, g_i = _scan_records(self.tables, buf, starts[sel], lengths[sel], g_t,
+                                             g_n, fail)
         for g, (cid, _) in enumerate(groups):
-            t = ts[g]
-            if fail[t]:
+            lay = self.layouts[g_t[g]]
+            if fail[g_t[g]]:
                 self._demote(cid)
                 continue
-            lay = self.layouts[t]
-            n = int(counts[g])
-            self.blocks[cid].append((fout[f0[g]:f0[g + 1]].reshape(n, lay.n_float),
-                                     iout[i0[g]:i0[g + 1]].reshape(n, lay.n_int)))
+            n = int(g_n[g])
+            self.blocks[cid].append((fout[g_f[g]:g_f[g + 1]].reshape(lay.n_float, n),
+                                     iout[g_i[g]:g_i[g + 1]].reshape(lay.n_int, n)))
 
     def results(self) -> dict[int, tuple[DecodedChannel, int]]:
         """``{channel: (decoded, messages)}`` of the channels decoded here; a channel whose
@@ -627,7 +646,7 @@ class ChunkDecoder:
         for cid in list(self.blocks):
             blocks = self.blocks.pop(cid)
             lay = self.layouts[self.state[cid]]
-            n = sum(b[0].shape[0] for b in blocks)
+            n = sum(b[0].shape[1] for b in blocks)
             res = _assemble(lay.col_place, [b[0] for b in blocks], [b[1] for b in blocks], n)
             if res is None:
                 self._demote(cid)

@@ -27,6 +27,7 @@ import struct
 import zlib
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from typing import Protocol
 
 import numpy as np
 from numba import njit
@@ -40,6 +41,7 @@ __all__ = [
     "Channel",
     "ChannelPayloads",
     "CorruptChunk",
+    "DirectSink",
     "McapScan",
     "Schema",
     "scan_mcap",
@@ -278,18 +280,42 @@ class _Cursor:
 #: payload bytes of one channel handed to ``scan_mcap``'s ``flush`` at a time
 FLUSH_BYTES = 1 << 26
 
+#: :meth:`DirectSink.claim` answers: gather the channel's payloads as usual, hand its records
+#: to the sink, or drop them (the sink gave up on the channel)
+DIRECT_GATHER, DIRECT_TAKE, DIRECT_DROP = 0, 1, -1
+
+
+class DirectSink(Protocol):
+    """``scan_mcap``'s ``direct`` hook: decodes wanted channels straight from the buffer the
+    records are in (the decompressed chunk, or the file), so their payloads are never
+    gathered."""
+
+    def claim(self, scan: McapScan, cid: int, buf: np.ndarray, start: int,
+              length: int) -> int:
+        """DIRECT_GATHER / DIRECT_TAKE / DIRECT_DROP for channel ``cid`` (the payload of
+        this batch's first message at ``buf[start:start + length]``)."""
+        ...
+
+    def decode(self, buf: np.ndarray, starts: np.ndarray, lengths: np.ndarray,
+               groups: list[tuple[int, np.ndarray]]) -> None:
+        """Decode the payloads ``buf[starts[j]:starts[j] + lengths[j]]`` of the records
+        ``j`` in ``groups`` (channel, record indices in file order)."""
+        ...
+
 
 class _Collector:
     """Accumulates per-channel payload pieces chunk by chunk."""
 
     def __init__(self, scan: McapScan, want: Callable[[Channel, Schema | None], bool] | None,
-                 flush: Callable[[McapScan, int, ChannelPayloads], None] | None = None):
+                 flush: Callable[[McapScan, int, ChannelPayloads], None] | None = None,
+                 direct: DirectSink | None = None):
         self.scan = scan
         self.want_fn = want
         self.wanted: dict[int, bool] = {}
         self.pieces: dict[int, list[tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]]] = {}
         self.flush_fn = flush
         self.held: dict[int, int] = {}  # payload bytes held per channel (with flush)
+        self.direct = direct
 
     def want(self, cid: int) -> bool:
         w = self.wanted.get(cid)
@@ -315,6 +341,7 @@ class _Collector:
         order = np.argsort(ch, kind="stable")
         order = order[~bad[order]]
         ids, first, counts = np.unique(ch[order], return_index=True, return_counts=True)
+        taken: list[tuple[int, np.ndarray]] = []  # records the direct sink decodes
         for cid, a, cnt in zip(ids.tolist(), first.tolist(), counts.tolist()):
             sel = order[a:a + cnt]  # this channel's records, in file order
             tl = lt[sel]
@@ -328,6 +355,14 @@ class _Collector:
             sc.log_time_range[cid] = (lo, hi) if old is None else (min(old[0], lo), max(old[1], hi))
             if not self.want(cid):
                 continue
+            if self.direct is not None:
+                o = int(offs[sel[0]])
+                how = self.direct.claim(sc, cid, buf, o + _MSG_HEADER, int(lens[sel[0]]) - _MSG_HEADER)
+                if how == DIRECT_TAKE:
+                    taken.append((cid, sel))
+                    continue
+                if how == DIRECT_DROP:
+                    continue
             starts = offs[sel] + _MSG_HEADER
             plens = lens[sel] - _MSG_HEADER
             data, new_starts = _gather(buf, starts, plens)
@@ -336,6 +371,9 @@ class _Collector:
                 self.held[cid] = self.held.get(cid, 0) + data.size
                 if self.held[cid] >= FLUSH_BYTES:
                     self._flush(cid)
+        if taken:
+            assert self.direct is not None
+            self.direct.decode(buf, offs + _MSG_HEADER, lens - _MSG_HEADER, taken)
 
     def _flush(self, cid: int) -> None:
         assert self.flush_fn is not None
@@ -384,6 +422,16 @@ def _decompress(compression: str, data: bytes | memoryview, cap: int, partial: b
         return bytes(data)
     if compression == "zstd":
         import zstandard
+        if not partial and zstandard.frame_content_size(data) == cap:
+            # one call into a buffer of the declared (already bounded) size, which the frame
+            # header states too; anything unusual (more or less data, trailing bytes, a
+            # corrupt frame) is left to the stream below, which decides as it always did
+            try:
+                out = zstandard.ZstdDecompressor().decompress(data, allow_extra_data=False)
+                if len(out) == cap:
+                    return out
+            except zstandard.ZstdError:
+                pass
         pieces: list[bytes] = []
         got = 0
         # a whole chunk in pieces of up to cap + 1 bytes: one piece, no copy; a cut one in
@@ -471,8 +519,8 @@ def scan_mcap(path: str | os.PathLike[str],
               want: Callable[[Channel, Schema | None], bool] | None = None,
               progress: ProgressCallback | None = None,
               limits: ReadLimits | None = None,
-              flush: Callable[[McapScan, int, ChannelPayloads], None] | None = None
-              ) -> McapScan:
+              flush: Callable[[McapScan, int, ChannelPayloads], None] | None = None,
+              direct: DirectSink | None = None) -> McapScan:
     """Walk an MCAP file and gather the payloads of the wanted channels.
 
     Parameters
@@ -489,6 +537,9 @@ def scan_mcap(path: str | os.PathLike[str],
         file order, in batches of about :data:`FLUSH_BYTES` (and the rest at the end),
         instead of keeping them in ``scan.payloads``: a reader that decodes each batch holds
         one batch of payloads at a time, not the whole file's.
+    direct : DirectSink, optional
+        Decodes the wanted channels it claims straight from the chunk buffers (see
+        :class:`DirectSink`); their payloads are neither gathered nor flushed.
     limits : ReadLimits, optional
         Bounds on decompression (default :func:`flightlog._limits.read_limits`). A chunk
         declaring or producing more is a corrupt chunk; a file whose chunks together exceed
@@ -526,7 +577,7 @@ def scan_mcap(path: str | os.PathLike[str],
             raise LogUnusableError("not an MCAP file (no MCAP magic at the start)", path=p)
         mm = mmap.mmap(fh.fileno(), 0, access=mmap.ACCESS_READ)
         try:
-            return _scan(p, size, mm, want, progress, limits or read_limits(), flush)
+            return _scan(p, size, mm, want, progress, limits or read_limits(), flush, direct)
         finally:
             try:
                 mm.close()
@@ -555,9 +606,9 @@ def _summary_chunks(mm: mmap.mmap, buf: np.ndarray, size: int) -> list[tuple[int
 
 
 def _scan(p: str, size: int, mm: mmap.mmap, want, progress, limits: ReadLimits,
-          flush=None) -> McapScan:
+          flush=None, direct=None) -> McapScan:
     scan = McapScan(path=p, size=size, limits=limits)
-    col = _Collector(scan, want, flush)
+    col = _Collector(scan, want, flush, direct)
     buf = np.frombuffer(mm, dtype=np.uint8)
     mv = memoryview(mm)
     index: list[tuple[int, int, int, int]] | None = None

@@ -12,7 +12,8 @@ import pandas as pd
 
 from taqs.flightlog._cdr import DecodedChannel
 from taqs.flightlog._columns import PROFILE_TOPICS
-from taqs.flightlog._decoders import DECODERS
+from taqs.flightlog import _jsonfast as jsonfast
+from taqs.flightlog._decoders import DECODERS, JsonDecoder
 from taqs.flightlog._findings import quality_findings
 from taqs.flightlog._flight import Finding, Flight
 from taqs.flightlog._mcap_scan import (
@@ -123,7 +124,10 @@ def read_log(path: str | os.PathLike[str], topics: Iterable[str] | None = None,
         return _type_of(ch, schema, catalog) is not None and room_for(ch)
 
     early = _EarlyDecoder(catalog, p)
-    scan = scan_mcap(p, want=want, progress=progress, flush=early)
+    direct = _json_direct(catalog)
+    scan = scan_mcap(p, want=want, progress=progress, flush=early, direct=direct)
+    if direct is not None:
+        _take_direct(direct, early, p)
     dec = _decode_channels(scan, selected, catalog, p, room_for, early)
     firsts = [int(s.min()) for parts in dec.parts.values() for _, s, _ in parts if s.size]
     _check_usable(scan, p, bool(dec.wanted_messages), bool(firsts))
@@ -203,6 +207,36 @@ class _EarlyDecoder:
         res = DecodedChannel(np.concatenate([q.res.stamp_ns for q in parts]), cols, bad,
                              reason, {})
         return res, base, np.concatenate([q.lt_bad for q in parts])
+
+
+def _json_direct(catalog: Mapping[str, MessageType]) -> jsonfast.ChunkDecoder | None:
+    """The JSON fast path straight from the chunks (None when switched off): it claims the
+    wanted ``json`` channels of a profile (or catalog) type the built-in JSON decoder reads."""
+    if not jsonfast.FAST_PATH or type(DECODERS.get("json")) is not JsonDecoder:
+        return None
+
+    def type_of(scan: McapScan, cid: int) -> MessageType | None:
+        ch = scan.channels[cid]
+        if ch.message_encoding != "json":
+            return None
+        mtype = _type_of(ch, scan.schemas.get(ch.schema_id), catalog)
+        spec = PROFILE_TOPICS.get(ch.topic)
+        if mtype is None or (spec is not None and mtype.name != spec.type):
+            return None  # _decode_channels reports it
+        return mtype
+
+    return jsonfast.ChunkDecoder(type_of)
+
+
+def _take_direct(direct: jsonfast.ChunkDecoder, early: _EarlyDecoder, p: str) -> None:
+    """The channels the chunk decoder read, as the early decoder's parts; the channels it
+    gave up on (a payload off their layout) read again the generic way, in a second scan of
+    just those channels: the same batches, so the same answers, as without the fast path."""
+    for cid, (res, n) in direct.results().items():
+        early.parts[cid] = [_Part(res, n, np.zeros(0, np.int64))]
+    if direct.demoted:
+        ids = set(direct.demoted)
+        scan_mcap(p, want=lambda ch, schema: ch.id in ids, flush=early)
 
 
 def _decode_channels(scan: McapScan, selected: set[str] | None,
