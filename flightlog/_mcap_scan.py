@@ -422,10 +422,11 @@ def _decompress(compression: str, data: bytes | memoryview, cap: int, partial: b
         return bytes(data)
     if compression == "zstd":
         import zstandard
-        if not partial and zstandard.frame_content_size(data) == cap:
-            # one call into a buffer of the declared (already bounded) size, which the frame
-            # header states too; anything unusual (more or less data, trailing bytes, a
-            # corrupt frame) is left to the stream below, which decides as it always did
+        if not partial and cap <= 1 << 26 and zstandard.frame_content_size(data) == cap:
+            # one call into a buffer of the declared (already bounded, at most 64 MiB, as
+            # the stream's pieces below) size, which the frame header states too; anything
+            # unusual (more or less data, trailing bytes, a corrupt frame) is left to the
+            # stream below, which decides as it always did
             try:
                 out = zstandard.ZstdDecompressor().decompress(data, allow_extra_data=False)
                 if len(out) == cap:
