@@ -244,8 +244,8 @@ def _slot_by_slot(data, p, end, lit, lit_off, a, b):  # pragma: no cover - compi
 
 
 @njit(cache=True, nogil=True)
-def _scan(data, starts, lengths, g_t, g_r, g_f, g_i, t_nf, t_ni, t_run, run_lit, run_off,
-          run_a, run_b, lit, lit_off, kinds, out_col, fout, iout, fail, slow,
+def _scan(data, starts, lengths, g_t, g_r, g_f, g_i, t_run, run_lit, run_off, run_a, run_b,
+          lit, lit_off, kinds, out_col, fout, iout, fail, slow,
           sbuf):  # pragma: no cover - compiled; tested through decode
     """Walk every payload ``data[starts[r]:starts[r] + lengths[r]]`` against its template;
     returns the number of slow floats, or -2 when ``slow``/``sbuf`` are too small (the caller
@@ -496,7 +496,7 @@ def _scan_records(tab: _Tables, data: np.ndarray, starts: np.ndarray, lengths: n
     iout = np.empty(int(g_i[-1]), np.int64)
     slow = np.empty((max(64, n_f // 16), 3), np.int64)
     sbuf = np.empty(max(4096, data.size // 16), np.uint8)
-    args = (tab.t_nf, tab.t_ni, tab.t_run, tab.run_lit, tab.run_off, tab.run_a, tab.run_b,
+    args = (tab.t_run, tab.run_lit, tab.run_off, tab.run_a, tab.run_b,
             tab.lit, tab.lit_off, tab.kinds, tab.out_col, fout, iout, fail)
     n_slow = _scan(data, starts, lengths, g_t, g_r, g_f, g_i, *args, slow, sbuf)
     if n_slow == -2:  # more slow floats than room: once more with room for all of them
