@@ -40,7 +40,9 @@ import numpy as np
 from numba import njit
 
 from taqs.flightlog._cdr import DecodedChannel
-from taqs.flightlog._jsonnum import _load8, eisel_lemire, parse_number
+from taqs.flightlog._jsonnum import (
+    _load8, eisel_lemire, parse_number,
+)
 from taqs.flightlog._mcap_scan import (
     DIRECT_DROP as DROP, DIRECT_GATHER as GATHER, DIRECT_TAKE as TAKE, ChannelPayloads,
 )
@@ -175,7 +177,7 @@ def _template(doc: bytes) -> tuple[list[bytes], list[tuple[Steps, str]], list[by
 
 # --------------------------------------------------------------------------- compiled scan
 
-@njit(cache=True, nogil=True, inline="always")
+@njit(cache=True, nogil=True)
 def _match(data, p, end, lit, a, b):  # pragma: no cover - compiled
     """Whether ``data[p:]`` starts with the literal ``lit[a:b]`` (within ``end``), eight
     bytes per compare: whole words, then the last eight bytes (overlapping), or for a literal
@@ -200,7 +202,7 @@ def _match(data, p, end, lit, a, b):  # pragma: no cover - compiled
     return True
 
 
-@njit(cache=True, nogil=True, inline="always")
+@njit(cache=True, nogil=True)
 def _bool(data, p, end):  # pragma: no cover - compiled
     """``(value, end of the token)`` of ``true``/``false`` at ``p``; value -1 if neither."""
     if p + 4 <= end and data[p] == 116 and data[p + 1] == 114 and data[p + 2] == 117 \
@@ -212,11 +214,18 @@ def _bool(data, p, end):  # pragma: no cover - compiled
     return -1, p
 
 
-@njit(cache=True, nogil=True, inline="always")
+@njit(cache=True, nogil=True)
 def _null(data, p, end):  # pragma: no cover - compiled
     """Whether ``null`` is at ``p``."""
     return p + 4 <= end and data[p] == 110 and data[p + 1] == 117 and data[p + 2] == 108 \
         and data[p + 3] == 108
+
+
+# inlined copies (numba IR) for the hot loop of _scan_group; the number parser is not inlined
+# (measured: no faster read, twice the compile time)
+_match_inline = njit(cache=True, nogil=True, inline="always")(_match.py_func)
+_bool_inline = njit(cache=True, nogil=True, inline="always")(_bool.py_func)
+_null_inline = njit(cache=True, nogil=True, inline="always")(_null.py_func)
 
 
 @njit(cache=True, nogil=True)
@@ -291,7 +300,7 @@ def _scan_group(data, starts, lengths, r0, r1, t, f0, i0, u0, u1, run_lit, run_o
         bad = False
         for u in range(u0, u1):
             x, y = run_off[u], run_off[u + 1]
-            if _match(data, p, end, run_lit, x, y):
+            if _match_inline(data, p, end, run_lit, x, y):
                 p += y - x
             else:
                 p = _slot_by_slot(data, p, end, lit, lit_off, run_a[u], run_b[u])
@@ -303,13 +312,13 @@ def _scan_group(data, starts, lengths, r0, r1, t, f0, i0, u0, u1, run_lit, run_o
             if k == _END:
                 break
             if k == _BOOL:
-                v, p = _bool(data, p, end)
+                v, p = _bool_inline(data, p, end)
                 if v < 0:
                     bad = True
                     break
                 iout[ib + out_col[s] * n] = v
                 continue
-            if k == _FLOAT and _null(data, p, end):
+            if k == _FLOAT and _null_inline(data, p, end):
                 fout[fb + out_col[s] * n] = np.nan
                 p += 4
                 continue

@@ -94,7 +94,7 @@ _M52 = _U(1 << 52)
 _M53 = _U(1 << 53)
 
 
-@njit(cache=True, nogil=True, inline="always")
+@njit(cache=True, nogil=True)
 def eisel_lemire(w, q):  # pragma: no cover - compiled
     """``(ok, w * 10^q)`` nearest double, ties to even; ok False for a subnormal or
     infinite result or ``q`` outside the table (the caller's slow path decides)."""
@@ -212,7 +212,7 @@ def _digits(data, p, end, mant, nd):  # pragma: no cover - compiled
     return p, mant, nd
 
 
-@njit(cache=True, nogil=True, inline="always")
+@njit(cache=True, nogil=True)
 def parse_number(data, p, end):  # pragma: no cover - compiled
     """A JSON number ``-?(0|[1-9][0-9]*)(.[0-9]+)?([eE][+-]?[0-9]+)?`` at ``p``.
 
