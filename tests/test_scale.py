@@ -20,7 +20,7 @@ import pytest
 from taqs.cli.main import main
 from taqs.errors import ConfigError
 from taqs.flightlog import FlightWriter, read_flight, write_flight
-from taqs.flightlog import _jsonfast as jsonfast, _mcap_scan as mcap_scan, _writer as writer
+from taqs.flightlog import _jsonnum as jsonnum, _mcap_scan as mcap_scan, _writer as writer
 from taqs.flightlog._synthetic import synthetic_flight
 
 
@@ -92,9 +92,9 @@ def test_exact_conversion_of_long_mantissas_equals_json_loads() -> None:
     accepted = 0
     for t in texts:
         d = np.frombuffer(t.encode(), np.uint8)
-        ok, p, neg, mant, nd, e10, _ = jsonfast._number(d, 0, d.size)
+        ok, p, neg, w, nd, e10, _ = jsonnum.parse_number(d, 0, d.size)
         assert ok and p == d.size, t
-        good, v = jsonfast._exact_float(mant, nd, e10)
+        good, v = jsonnum.eisel_lemire(w, e10) if nd <= 19 else (False, 0.0)
         if good:
             accepted += 1
             want = json.loads(t)
