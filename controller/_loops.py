@@ -18,7 +18,6 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 
-import control
 import numpy as np
 from scipy.linalg import expm
 
@@ -134,6 +133,8 @@ class LoopAnalysis:
 
 
 def _analysis(name: str, A_cl: np.ndarray, T: float, design: np.ndarray) -> LoopAnalysis:
+    import control   # here, not at module load: attitude_step (the report's) never needs it
+
     sys = control.ss(A_cl, np.zeros((A_cl.shape[0], 1)), np.zeros((1, A_cl.shape[0])), 0, T)
     z = np.asarray(sys.poles(), complex)
     z = z[np.argsort(-np.abs(z))]

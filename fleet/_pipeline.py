@@ -317,7 +317,8 @@ def warm_up() -> None:
     import importlib
 
     for name in ("taqs.flightlog", "taqs.flightlog._ulog", "taqs.estimation._api", "taqs.sysid",
-                 "taqs.replay", "taqs.pipeline", "taqs.report._build", "taqs.report._pipeline"):
+                 "taqs.replay", "taqs.pipeline", "taqs.report._build", "taqs.report._pipeline",
+                 "scipy.signal"):   # loaded lazily by sysid and replay; once, not per worker
         importlib.import_module(name)
 
 

@@ -27,7 +27,6 @@ import math
 from dataclasses import dataclass, field
 
 import numpy as np
-from scipy.signal import savgol_filter
 
 from taqs.replay._model import IdentifiedModel
 from taqs.replay._noise import GaussMarkov, fit_gauss_markov, realise_gauss_markov
@@ -118,6 +117,7 @@ def equivalent_disturbance(recorded: Trajectory, t_control_s: np.ndarray,
     -------
     Disturbance
     """
+    from scipy.signal import savgol_filter   # here: scipy.signal costs 0.5 s to 0.9 s to load
     from taqs.rotation import quaternion_from_euler_zyx
     from taqs.sim import compiled_derivative as derivative
 

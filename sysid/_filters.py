@@ -11,14 +11,15 @@ from __future__ import annotations
 from functools import lru_cache
 
 import numpy as np
-from scipy import signal
 
 __all__ = ["differentiate", "lowpass", "lowpass_sos"]
 
 
 @lru_cache(maxsize=64)
 def _sos(wn: float, order: int) -> np.ndarray:
-    return signal.butter(order, wn, btype="low", output="sos")
+    from scipy.signal import butter   # loaded on first use (0.9 s at import)
+
+    return butter(order, wn, btype="low", output="sos")
 
 
 def lowpass_sos(fs_hz: float, cutoff_hz: float, order: int = 4) -> np.ndarray:
@@ -44,7 +45,9 @@ def lowpass(x: np.ndarray, fs_hz: float, cutoff_hz: float, order: int = 4) -> np
     x = np.asarray(x, float)
     sos = lowpass_sos(fs_hz, cutoff_hz, order)
     padlen = min(x.shape[0] - 1, 3 * (2 * sos.shape[0] + 1) * 4)
-    return signal.sosfiltfilt(sos, x, axis=0, padlen=padlen)
+    from scipy.signal import sosfiltfilt
+
+    return sosfiltfilt(sos, x, axis=0, padlen=padlen)
 
 
 def differentiate(x: np.ndarray, dt_s: float) -> np.ndarray:

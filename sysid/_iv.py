@@ -21,7 +21,6 @@ from dataclasses import replace
 
 import numpy as np
 from numpy.lib.stride_tricks import sliding_window_view
-from scipy import signal
 from scipy.optimize import least_squares
 
 from ._attitude import (
@@ -294,8 +293,10 @@ def _whitened(design: AttitudeDesign, k: int, a: np.ndarray, order: int
     and the trim column becomes ``A(1)``. Rows whose ``order`` predecessors are not all used
     samples are dropped (the filter would reach outside the segments).
     """
+    from scipy.signal import lfilter   # loaded on first use (0.9 s at import)
+
     def filt(x: np.ndarray) -> np.ndarray:
-        return signal.lfilter(a, [1.0], x, axis=0)
+        return lfilter(a, [1.0], x, axis=0)
 
     pieces: list[_FlightPiece] = []
     for p in design.pieces:
