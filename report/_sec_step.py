@@ -76,6 +76,8 @@ def step_summary(inp: ReportInputs) -> tuple[dict[str, Any], dict[str, Any], dic
     any_ok = False
     for axis, r in measured.items():
         row: dict[str, Any] = {"n_windows": r.n_windows, "message": r.message,
+                               "validated": bool(r.validated) if r.success else None,
+                               "reason": r.reason,
                                "measured": {k: _num(v) for k, v in r.metrics.to_dict().items()}
                                if r.success else None}
         any_ok |= r.success
@@ -86,7 +88,16 @@ def step_summary(inp: ReportInputs) -> tuple[dict[str, Any], dict[str, Any], dic
     if not any_ok:   # an axis whose setpoint never moves is data (said per axis), not a gap
         out["status"] = "partial"
         out["reason"] = "no window where the setpoint moves while airborne"
+    elif not any(r.success and r.validated for r in measured.values()):
+        out["reason"] = ("measured responses not validated: the attitude setpoint is closed "
+                         "by the position loop (closed-loop bias), see the verdict per axis")
     return out, measured, predicted
+
+
+def _verdict(row: dict[str, Any]) -> str:
+    if row.get("validated") is None:
+        return DASH
+    return "validated" if row["validated"] else "not validated (closed loop)"
 
 
 def step_section(inp: ReportInputs, summary: dict[str, Any]) -> Section:
@@ -103,11 +114,14 @@ def step_section(inp: ReportInputs, summary: dict[str, Any]) -> Section:
     panels = []
     for axis, r in measured.items():
         series = []
-        if r.success:
+        if r.success and r.validated:
             series += [Series(r.t_s, r.step, f"measured ({r.n_windows} windows)", "-",
                               "tab:blue"),
                        Series(r.t_s, r.band_lo, "95 % band", ":", "tab:blue"),
                        Series(r.t_s, r.band_hi, "", ":", "tab:blue")]
+        elif r.success:   # no band: none covers the closed-loop bias
+            series.append(Series(r.t_s, r.step, f"measured, NOT VALIDATED ({r.n_windows} "
+                                 "windows, closed loop)", "-", "tab:gray"))
         p = predicted.get(axis)
         if p is not None:
             series.append(Series(p.t_s, p.step, "predicted", "--", "tab:orange"))
@@ -116,18 +130,23 @@ def step_section(inp: ReportInputs, summary: dict[str, Any]) -> Section:
     if panels:
         sec.add(figure(time_plot(panels, xlabel="time since the step (s)", height_in=1.8),
                        "Response to a unit step of the attitude setpoint: measured (the mean "
-                       "over windows, dotted its 95 % band) and predicted by the identified "
-                       "model with the controller flown."))
+                       "over windows, dotted its 95 % band; grey and without a band where not "
+                       "validated: the setpoint is closed by the position loop) and predicted "
+                       "by the identified model with the controller flown."))
     rows = []
     for axis, row in out["axes"].items():
         m, p = row["measured"] or {}, row["predicted"] or {}
         rows.append((axis, row["n_windows"], fmt(m.get("rise_time_s"), 3),
                      fmt(p.get("rise_time_s"), 3), fmt(m.get("overshoot_pct"), 1),
                      fmt(p.get("overshoot_pct"), 1), fmt(m.get("settling_time_s"), 3),
-                     fmt(p.get("settling_time_s"), 3), fmt(m.get("final_value"), 3)))
+                     fmt(p.get("settling_time_s"), 3), fmt(m.get("final_value"), 3),
+                     _verdict(row)))
     sec.add(table(["axis", "windows", "rise (s)", "rise pred. (s)", "overshoot (%)",
-                   "overshoot pred. (%)", "settling (s)", "settling pred. (s)", "final"],
-                  rows, numeric=(1, 2, 3, 4, 5, 6, 7, 8)))
+                   "overshoot pred. (%)", "settling (s)", "settling pred. (s)", "final",
+                   "measured verdict"], rows, numeric=(1, 2, 3, 4, 5, 6, 7, 8)))
+    reasons = sorted({row["reason"] for row in out["axes"].values() if row.get("reason")})
+    for why in reasons:
+        sec.add(Raw(f"<p><strong>Measured response {esc(why)}.</strong></p>"))
     sec.add(Raw(f"<p>Over the plotted {fmt(out['response_s'], 2)} s: rise time 10 % to 90 % "
                 f"of the final value (the mean of the last fifth, column final); overshoot "
                 f"above it; settling into +-5 % of it. {esc(out['method'])}; {esc(out['prediction'])}. An axis "

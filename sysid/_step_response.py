@@ -23,7 +23,7 @@ No file is opened here; :func:`flight_step_responses` takes a ``Flight``.
 from __future__ import annotations
 
 from collections.abc import Mapping
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any
 
 import numpy as np
@@ -83,6 +83,13 @@ class StepResponse:
     metrics : StepMetrics
     success : bool
     message : str
+    validated : bool
+        False where the setpoint is not independent of what disturbs the loop (a position
+        loop closes it): the response is then biased by the feedback (closed-loop
+        identification) and ``band_lo``/``band_hi`` are NaN, since no interval of the mean
+        over windows covers that bias.
+    reason : str
+        Why it is not validated (empty when it is).
     """
 
     t_s: np.ndarray
@@ -93,6 +100,8 @@ class StepResponse:
     metrics: StepMetrics
     success: bool = True
     message: str = ""
+    validated: bool = True
+    reason: str = ""
 
 
 def step_metrics(t_s: np.ndarray, y: np.ndarray, settle_band: float = 0.05) -> StepMetrics:
@@ -253,7 +262,7 @@ def _uniform(flight: Any) -> tuple[np.ndarray, Any, Any] | None:
 
 def flight_step_responses(flight: Any, *, response_s: float = 1.0,
                           window_s: float | None = None, min_height_m: float = 0.15,
-                          ) -> dict[str, StepResponse]:
+                          assume_open_loop: bool = False) -> dict[str, StepResponse]:
     """The attitude loop's measured step response per axis (roll, pitch, yaw).
 
     Setpoint: ``/control`` ``phi_d_rad``, ``theta_d_rad``, ``psi_d_rad`` (held, as the
@@ -266,6 +275,10 @@ def flight_step_responses(flight: Any, *, response_s: float = 1.0,
     plus ``response_s``): added to the applied input, it moves the angle without the setpoint
     and the position loop feeds it back into the setpoint, which biases the deconvolution (on
     ``excitation.mcap`` the rise time came out 35 % long with it).
+
+    Verdict: roll and pitch, whose setpoints a position loop computes, are ``validated``
+    False with their reason and no band (:func:`_feedback_reason`); ``assume_open_loop``
+    (for a flight known to be nearly undisturbed, the method's own tests) skips that.
 
     Returns
     -------
@@ -307,9 +320,46 @@ def flight_step_responses(flight: Any, *, response_s: float = 1.0,
             sp = y + (np.angle(np.exp(1j * (sp - y))))   # the setpoint's nearest turn
         else:
             y = np.interp(t, te, meas)
-        out[axis] = deconvolve_step(t, sp, y, response_s=response_s, window_s=window_s,
-                                    valid=valid, min_input_std=1e-4)
+        r = deconvolve_step(t, sp, y, response_s=response_s, window_s=window_s, valid=valid,
+                            min_input_std=1e-4)
+        why = None if assume_open_loop else _feedback_reason(flight, axis, t, valid)
+        if why is not None and r.success:
+            nan = np.full(r.t_s.size, np.nan)
+            r = replace(r, band_lo=nan, band_hi=nan, validated=False, reason=why)
+        out[axis] = r
     return out
+
+
+def _feedback_reason(flight: Any, axis: str, t: np.ndarray, valid: np.ndarray) -> str | None:
+    """Why ``axis``'s measured response is not the loop's own (None: its setpoint is
+    independent of the disturbance).
+
+    The heading setpoint is the reference's (``/setpoint`` ``yaw_rad``), from outside the
+    loop. Roll and pitch setpoints are the position loop's output: its answer to the
+    reference and to the disturbance the attitude loop is fighting, so the setpoint is
+    correlated with the disturbance and the deconvolution is biased (docs/deviations.md,
+    "Step response"), whether or not the reference also moves. Without ``/setpoint`` the log
+    does not say where the setpoint comes from: not validated either.
+    """
+    if axis == "yaw":
+        return None
+    sp = flight.topics.get("/setpoint")
+    col = "y_m" if axis == "roll" else "x_m"
+    if sp is None or col not in sp.columns or len(sp) < 2:
+        return ("not validated: the log has no /setpoint, so nothing says the attitude "
+                "setpoint is independent of the disturbance (a position loop would make it "
+                "its answer to it, which biases the deconvolution)")
+    sp = sp[~sp.index.duplicated(keep="last")].sort_index()
+    ref = np.interp(t, sp.index.to_numpy(float), sp[col].to_numpy(float))
+    moving = float(np.ptp(ref[valid])) if valid.any() else 0.0
+    source = (f"the reference {col} never moves while airborne, so the setpoint is the "
+              f"position loop's answer to the disturbance alone" if moving < 1e-3 else
+              f"the reference {col} moves ({moving:.2g} m), but the setpoint is still the "
+              f"position loop's output, fed back from the disturbance")
+    return ("not validated (closed loop): " + source + "; the deconvolution assumes a "
+            "setpoint independent of the disturbance and is biased here (measured rise time "
+            "0.69 to 1.39 times the true loop's in turbulence); no band is given")
+
 
 
 def model_step_responses(gains: Any, vehicle: Any, b: tuple[float, float, float],

@@ -113,7 +113,11 @@ def test_measured_step_response_agrees_with_the_true_closed_loop(name):
     case, controller, seed = _KIND_FLIGHTS[name]
     res = simulate(case, seed, controller=controller, world="kind")
     flight = res.flight
-    measured = flight_step_responses(flight, response_s=2.0)
+    # by default a position loop's setpoint is never validated (it cannot tell the kind world
+    # from the hard one); the method itself is checked with that assumption waived
+    default = flight_step_responses(flight, response_s=2.0)
+    assert not default["roll"].validated and not default["pitch"].validated
+    measured = flight_step_responses(flight, response_s=2.0, assume_open_loop=True)
     true = _true(res.truth_dict(), flight, 2.0)
     for axis in ("roll", "pitch"):
         m, t = measured[axis].metrics, true[axis].metrics
@@ -143,4 +147,78 @@ def test_the_report_section_draws_the_x500():
         row = out["axes"][axis]
         assert row["n_windows"] >= 10 and row["predicted"] is None
         assert 0.1 < row["measured"]["rise_time_s"] < 1.0
+        # a mission: the position loop closes the attitude setpoint
+        assert row["validated"] is False and "closed loop" in row["reason"]
+    assert "not validated (closed loop)" in html and "no band is given" in html
     assert "normalised" in out["prediction"]
+
+
+def test_hard_world_hover_is_never_a_confident_exclusion():
+    """A 40 s hover in the hard world (turbulence torques, gyro in the rate loop): the
+    attitude setpoint is the position loop's answer to the turbulence, which biases the
+    deconvolution (on the hard samples the rise time came out 0.69 to 1.39 times the true
+    loop's with bands excluding it). Either the band covers the true closed loop's step
+    response at every sample or the result says it is not validated, with no band."""
+    from taqs.sim import simulate
+
+    res = simulate("hover", 7, controller="pd", world="hard", duration_s=40.0)
+    measured = flight_step_responses(res.flight, response_s=2.0)
+    true = _true(res.truth_dict(), res.flight, 2.0)
+    for axis in ("roll", "pitch"):
+        r, t = measured[axis], true[axis]
+        assert r.success and r.n_windows >= 2, axis
+        covers = bool(np.all((r.band_lo <= t.step) & (t.step <= r.band_hi)))
+        if not covers:
+            assert not r.validated, axis
+            assert np.all(np.isnan(r.band_lo)) and np.all(np.isnan(r.band_hi)), axis
+            assert "closed loop" in r.reason and "never moves" in r.reason, axis
+        assert covers or not r.validated, axis
+    # the bias is real on this flight: with the assumption waived, the mean's 95 % band holds
+    # the true response at 0 % of the samples on both axes (deterministic seed)
+    raw = flight_step_responses(res.flight, response_s=2.0, assume_open_loop=True)
+    for axis in ("roll", "pitch"):
+        inside = (raw[axis].band_lo <= true[axis].step) & (true[axis].step <= raw[axis].band_hi)
+        assert raw[axis].validated and np.mean(inside) < 0.5, axis
+
+
+def test_model_step_response_matches_python_control():
+    """``attitude_step`` (the report's prediction) simulates the closed sampled loop itself;
+    python-control's discrete step response of the same state space agrees to 1e-9 rad/rad
+    (both are the same recursion in float64; measured 0), with and without the compensator
+    and with a delay that is not a whole number of samples."""
+    import control
+
+    from taqs.controller._loops import _attitude_controller, _attitude_plant, _close, sampled_plant
+
+    g, v = ControllerGains(), NominalVehicle()
+    plant = PlantModel(b=(120.0, 110.0, 40.0), motor_time_constant_s=0.03, delay_s=0.0137)
+    T = 0.01
+    for ch in range(3):
+        for comp in (True, False):
+            t, y = attitude_step(g, v, plant, channel=ch, use_compensator=comp, duration_s=2.0)
+            Ac, Bc, ia = _attitude_plant(plant.b[ch], plant.motor_time_constant_s)
+            Phi, G = sampled_plant(Ac, Bc, T, plant.delay_s)
+            parts = _attitude_controller(g, ch, float(v.b_n[ch]), T, Ac.shape[0], ia, comp)
+            A_cl, B_r = _close(Phi, G, *parts)
+            C = np.zeros((1, A_cl.shape[0]))
+            C[0, ia] = 1.0
+            sys = control.ss(A_cl, B_r.reshape(-1, 1), C, 0, T)
+            ref = np.ravel(control.step_response(sys, T=t).outputs)
+            assert np.max(np.abs(y - ref)) < 1e-9, (ch, comp)
+
+
+def test_the_report_step_path_loads_neither_python_control_nor_scipy_signal():
+    """python-control imports matplotlib.pyplot (about a second) and scipy.signal costs 0.5 s
+    to 0.9 s to import: ``import taqs.report`` and the step prediction load neither."""
+    import subprocess
+    import sys
+
+    code = ("import sys, taqs.report\n"
+            "from taqs.controller import ControllerGains, NominalVehicle\n"
+            "from taqs.sysid import model_step_responses\n"
+            "model_step_responses(ControllerGains(), NominalVehicle(), (100.0, 100.0, 50.0),"
+            " 0.03, 0.01, response_s=1.0)\n"
+            "print([m for m in ('control', 'matplotlib', 'scipy.signal') if m in sys.modules])")
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr
+    assert r.stdout.strip() == "[]"
