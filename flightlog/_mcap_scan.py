@@ -217,7 +217,8 @@ def _gather(buf: np.ndarray, starts: np.ndarray, lens: np.ndarray):  # pragma: n
         s = starts[j]
         n = lens[j]
         new_starts[j] = p
-        out[p:p + n] = buf[s:s + n]
+        for i in range(n):  # a loop, not a slice assignment: no shape-error code to compile
+            out[p + i] = buf[s + i]
         p += n
     return out, new_starts
 

@@ -211,11 +211,25 @@ def rotor_thrusts(x, p):
 @njit(cache=True)
 def rk4(x, p, cmd, wind, dt):
     """One RK4 step of ``dt`` s with ``cmd`` and ``wind`` held; renormalises the quaternion."""
+    # Scalar loops, not array expressions: the same operations in the same order (so the same
+    # bits), without the broadcast machinery numba would otherwise compile on a first run.
+    h = 0.5 * dt
+    n_x = x.shape[0]
+    xs = np.empty(n_x)
     k1 = derivative(x, p, cmd, wind)
-    k2 = derivative(x + 0.5 * dt * k1, p, cmd, wind)
-    k3 = derivative(x + 0.5 * dt * k2, p, cmd, wind)
-    k4 = derivative(x + dt * k3, p, cmd, wind)
-    y = x + dt / 6.0 * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
+    for i in range(n_x):
+        xs[i] = x[i] + h * k1[i]
+    k2 = derivative(xs, p, cmd, wind)
+    for i in range(n_x):
+        xs[i] = x[i] + h * k2[i]
+    k3 = derivative(xs, p, cmd, wind)
+    for i in range(n_x):
+        xs[i] = x[i] + dt * k3[i]
+    k4 = derivative(xs, p, cmd, wind)
+    w6 = dt / 6.0
+    y = np.empty(n_x)
+    for i in range(n_x):
+        y[i] = x[i] + w6 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])
     n = math.sqrt(y[6] ** 2 + y[7] ** 2 + y[8] ** 2 + y[9] ** 2)
     for i in range(6, 10):
         y[i] /= n
