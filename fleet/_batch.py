@@ -21,6 +21,7 @@ from typing import Any
 
 import pandas as pd
 
+from taqs.fleet._borrow import borrow_plan, recorded_borrow
 from taqs.fleet._discover import LogFile, find_logs
 from taqs.fleet._executors import available_cores, failed_outcome, run_dask, run_processes
 from taqs.fleet._html import REPORT_HTML, build_fleet_report
@@ -182,6 +183,53 @@ def _write_outputs(table: pd.DataFrame, out: Path, settings: BatchSettings, repo
     return (pq, csv_path), (html if report else None)
 
 
+def _run_and_land(tasks: list[LogTask], out: Path, n_jobs: int, dask: Any,
+                  statuses: dict[str, LogStatus], progress: ProgressCallback | None,
+                  done: int, total: int) -> None:
+    """Run ``tasks``, land each outcome as it completes and record its status."""
+    if not tasks:
+        return
+    for outcome in _outcomes(tasks, n_jobs, dask):
+        land(outcome, out)
+        path = outcome.manifest["log"]["path"]
+        action = {"ok": "ran", "partial": "partial"}.get(outcome.manifest["status"], "failed")
+        statuses[path] = LogStatus(path, outcome.name, action, outcome.manifest.get("error"),
+                                   outcome.manifest["status"])
+        done += 1
+        if progress:
+            progress(done, total)
+
+
+def _borrow_tasks(logs: Sequence[LogFile], out: Path, table: pd.DataFrame,
+                  settings: BatchSettings, stages: Sequence[Stage]) -> list[LogTask]:
+    """The logs of this batch to re-run because what they borrow from their vehicle's
+    identification flight (:func:`fleet.borrow.borrow_plan`) is not what they were run with.
+
+    Only landed results made with these settings are considered (a failed log borrows
+    nothing); the task carries the log's recorded content hash and stages of the landed run.
+    """
+    plan = borrow_plan(out, table)
+    s_hash = settings_hash(settings, stages)
+    tasks: list[LogTask] = []
+    for lg in logs:
+        name = result_name(lg.path)
+        if name not in plan:
+            continue
+        m = read_manifest(out / "logs" / name)
+        want = plan[name]
+        if m is None or m.get("settings_sha256") != s_hash:
+            continue
+        have = recorded_borrow(m)
+        if have == ((want["result"], want["params_sha256"]) if want else None):
+            continue
+        tasks.append(LogTask(log_path=str(lg.path), log_format=lg.format, name=name,
+                             sha256=str(m["log"]["sha256"]),
+                             size_bytes=int(m["log"].get("size_bytes", 0)),
+                             settings=settings, settings_sha256=s_hash,
+                             stages=tuple(stages), borrowed=want))
+    return tasks
+
+
 def run_batch(inputs: Sequence[str | os.PathLike[str]], results: str | os.PathLike[str], *,
               settings: BatchSettings | None = None, stages: Sequence[Stage] | None = None,
               jobs: int | None = None, dask: Any = None, force: bool = False,
@@ -267,19 +315,12 @@ def run_batch(inputs: Sequence[str | os.PathLike[str]], results: str | os.PathLi
         if tasks and dask is None and n_jobs > 1 and len(tasks) > 1:
             for warm in dict.fromkeys(st.warm for st in stages if st.warm is not None):
                 warm()  # once here, inherited by every forked worker
-        if tasks:
-            for outcome in _outcomes(tasks, n_jobs, dask):
-                land(outcome, out)
-                path = outcome.manifest["log"]["path"]
-                action = {"ok": "ran", "partial": "partial"}.get(outcome.manifest["status"],
-                                                                 "failed")
-                statuses[path] = LogStatus(path, outcome.name, action,
-                                           outcome.manifest.get("error"),
-                                           outcome.manifest["status"])
-                done += 1
-                if progress:
-                    progress(done, total)
+        _run_and_land(tasks, out, n_jobs, dask, statuses, progress, done, total)
         table = build_fleet_table(out)
+        lend = _borrow_tasks(logs, out, table, settings, stages)
+        if lend:  # flights re-run on their vehicle's identification flight's parameters
+            _run_and_land(lend, out, n_jobs, dask, statuses, None, 0, 0)
+            table = build_fleet_table(out)
         preds = predict_consecutive(out, table) if predict else []
         table = prediction_columns(table, preds)
         paths, report_path = _write_outputs(table, out, settings, report,

@@ -202,21 +202,40 @@ def _has_params(ctx: StageContext) -> bool:
     """The replay needs identified parameters (a nominal-model replay would mislead). An
     imported PX4 log (normalised commands) is replayed in rotor-command units
     (``replay.normalised``)."""
-    return "params" in ctx.artifacts
+    return "params" in ctx.artifacts or "borrowed" in ctx.artifacts
+
+
+def _replay_params(ctx: StageContext) -> tuple[Any, str | None]:
+    """(parameters the replay flies, the log they were borrowed from or None).
+
+    A flight the batch gave its vehicle's identification flight's PARAMS.json
+    (:mod:`fleet.borrow`: it does not identify its b_i itself) is replayed on that one.
+    """
+    from taqs.pipeline import as_params
+
+    from taqs.fleet._borrow import borrowed_document
+
+    borrowed = ctx.artifacts.get("borrowed")
+    if borrowed is None:
+        return ctx.artifacts.get("identified_params"), None
+    return as_params(borrowed_document(borrowed)), str(borrowed["log"])
 
 
 def stage_replay(ctx: StageContext) -> None:
     """Closed- and open-loop replay on the identified model (``pipeline.replay_on``), from
-    the state source's trajectory."""
+    the state source's trajectory; on the vehicle's identification flight's model when the
+    batch lent it one (``params_from`` in replay.json and the row)."""
     from taqs.pipeline import replay_on
 
     flight = ctx.artifacts["flight"]
-    suite = replay_on(flight, ctx.artifacts.get("identified_params"),
-                      ctx.artifacts["trajectory"], what_if="basic",
+    params, params_from = _replay_params(ctx)
+    suite = replay_on(flight, params, ctx.artifacts["trajectory"], what_if="basic",
                       monte_carlo=False)  # the fleet table keeps no intervals
     ctx.artifacts["replay"] = suite
     doc: dict[str, Any] = {"controller": suite.controller, "gains_source": suite.gains_source,
-                           "errors": dict(suite.errors)}
+                           "errors": dict(suite.errors), "params_from": params_from}
+    if params_from is not None:
+        ctx.row["params_from"] = params_from
     cl = suite.closed_loop
     if cl is not None:
         doc["closed_loop"] = {"success": bool(cl.success), "message": cl.message,
@@ -307,6 +326,12 @@ def stage_report(ctx: StageContext) -> None:
     if "params" not in ctx.artifacts:
         inp.stage_errors.setdefault("identification", ctx.errors.get("sysid", "not run"))
     rep = build_report(inp)
+    borrowed = ctx.artifacts.get("borrowed")
+    if borrowed is not None and "replay" in ctx.artifacts:  # never silently (fleet.borrow)
+        rep.summary["params_from"] = {
+            "log": borrowed["log"], "params_sha256": borrowed["params_sha256"],
+            "note": "replay and predicted figures on this vehicle's identification flight's "
+                    "parameters; this flight's own identification is reported as it is"}
     ctx.output("summary.json").write_text(dumps(rep.summary), encoding="utf-8")
     ctx.output("report.html").write_text(rep.html, encoding="utf-8")
 

@@ -63,6 +63,9 @@ class LogTask:
     settings: BatchSettings
     settings_sha256: str
     stages: tuple[Stage, ...]
+    #: the vehicle's identification flight's PARAMS.json this log is replayed on
+    #: (:mod:`fleet.borrow`: ``log``, ``result``, ``params_sha256``, ``document``), or None
+    borrowed: dict[str, Any] | None = None
 
 
 @dataclass
@@ -288,6 +291,8 @@ def _manifest(task: LogTask, ctx: StageContext, run: _Run, files: dict[str, byte
                    for c in ctx.checks],
         "warnings": run.warnings,
         "files": sorted(files),
+        **({"params_from": {k: task.borrowed[k] for k in ("log", "result", "params_sha256")}}
+           if task.borrowed else {}),
     }
 
 
@@ -312,6 +317,8 @@ def process_log(task: LogTask) -> LogOutcome:
     work = Path(tempfile.mkdtemp(prefix=f"taqs-fleet-{os.getpid()}-"))
     ctx = StageContext(log_path=Path(task.log_path), log_format=task.log_format, work_dir=work,
                        settings=task.settings, log_sha256=task.sha256)
+    if task.borrowed:
+        ctx.artifacts["borrowed"] = task.borrowed
     try:
         run = _run_stages(task, ctx)
         files = {p.name: p.read_bytes() for p in sorted(work.iterdir()) if p.is_file()}
