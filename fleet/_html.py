@@ -112,6 +112,24 @@ def _trend_plots(ok: pd.DataFrame, vehicles: list[str], params: list[str],
     return parts
 
 
+def _borrow_section(table: pd.DataFrame) -> str:
+    """The flights replayed on their vehicle's identification flight (:mod:`fleet.borrow`),
+    "" when none."""
+    if "params_from" not in table.columns:
+        return ""
+    lent = table[table["params_from"].notna()]
+    if not len(lent):
+        return ""
+    return ("<h2>Flights replayed on their vehicle's identification flight</h2>"
+            '<p class="muted">These flights do not identify b_phi, b_theta and b_psi '
+            "themselves (their own identification is in their row and PARAMS.json, as it "
+            "is); their replay and the figures predicted by it use the PARAMS.json of the "
+            "nearest-in-time flight of the same vehicle that does.</p>"
+            + _table(["log", "vehicle", "parameters from"],
+                     [[_e(r["log"]), _e(r["vehicle"]), _e(r["params_from"])]
+                      for _, r in lent.iterrows()], left=3))
+
+
 def build_fleet_report(table: pd.DataFrame, *, k: float = 2.0, title: str = "Fleet report",
                        predictions: Sequence[PairPrediction] | None = None) -> str:
     """The fleet report of a fleet table, as one self-contained HTML document.
@@ -168,6 +186,7 @@ def build_fleet_report(table: pd.DataFrame, *, k: float = 2.0, title: str = "Fle
     else:
         parts.append('<p class="ok">None.</p>')
 
+    parts.append(_borrow_section(table))
     parts.append("<h2>Flights outside the paper's bands</h2>")
     if fails:
         parts.append(_table(["vehicle", "log", "figure", "measured", "band", "unit"], [

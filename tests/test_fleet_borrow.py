@@ -82,6 +82,9 @@ def test_the_hover_is_replayed_on_its_vehicles_identification_flight(batch) -> N
     assert json.loads((hover / "summary.json").read_text())["params_from"]["log"] == "ident.mcap"
     row = res.table.set_index("result").loc[hover.name]
     assert row["params_from"] == "ident.mcap"
+    html = (root / "out" / "fleet.html").read_text()
+    assert "replayed on their vehicle&#x27;s identification flight" in html or \
+        "replayed on their vehicle's identification flight" in html
     # the identification flight itself borrows nothing
     assert "params_from" not in json.loads((ident / "result.json").read_text())
 
@@ -92,12 +95,13 @@ def test_a_vehicle_without_an_identified_flight_borrows_nothing(batch) -> None:
     m = json.loads((hover / "result.json").read_text())
     assert "params_from" not in m
     assert "params_from" not in json.loads((hover / "summary.json").read_text())
-    own = json.loads((hover / "PARAMS.json").read_text())
-    if own["parameters"]["b_phi"]["status"] != "identified" and m["status"] == "partial":
-        # nothing identified: no replay on a nominal model, the sysid error says why
-        assert str(root / "flights" / "veh8" / "hover.mcap") not in used
-        assert not (hover / "replay.json").exists()
-        assert any(e["stage"] == "sysid" for e in m["stage_errors"])
+    # nothing identified (hard world, no excitation): no replay on a nominal model, the
+    # sysid error says why, as before this rule
+    assert m["status"] == "partial"
+    assert str(root / "flights" / "veh8" / "hover.mcap") not in used
+    assert not (hover / "replay.json").exists()
+    assert any(e["stage"] == "sysid" for e in m["stage_errors"])
+    assert res.table.set_index("result").isna().loc[hover.name, "params_from"]
 
 
 def test_changed_source_parameters_rerun_the_borrower(batch) -> None:
