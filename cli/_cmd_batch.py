@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import sys
+from typing import Any
 from pathlib import Path
 
 from taqs.errors import ConfigError
@@ -101,6 +102,19 @@ def _dry_run(args: argparse.Namespace, settings) -> int:
     return 0
 
 
+def _print_params_from(table: Any) -> None:
+    """The flights replayed on their vehicle's identification flight (``fleet.borrow``)."""
+    if "params_from" not in table.columns:
+        return
+    lent = table[table["params_from"].notna()]
+    if not len(lent):
+        return
+    pairs = [f"{r['log']} <- {r['params_from']}" for _, r in lent.head(5).iterrows()]
+    more = f", and {len(lent) - 5} more" if len(lent) > 5 else ""
+    print(f"params_from: {len(lent)} flights without their own b_i replayed on their "
+          f"vehicle's identification flight ({', '.join(pairs)}{more})")
+
+
 def run(args: argparse.Namespace) -> int:
     from taqs.fleet import BatchSettings, run_batch
     from taqs.progress import terminal_progress
@@ -143,6 +157,7 @@ def run(args: argparse.Namespace) -> int:
           f"{n_failed} failed, {len(res.up_to_date)} up to date ({n_old_err} of them with a "
           f"recorded error); {res.backend}, {res.elapsed_s:.1f} s")
     print(f"fleet table: {res.table_paths[0]} ({len(res.table)} flights), {res.table_paths[1]}")
+    _print_params_from(res.table)
     if res.predictions:
         ok = [p for p in res.predictions if p.status == "ok"]
         print(f"predictions: {len(ok)} of {len(res.predictions)} consecutive flight pairs "

@@ -186,8 +186,7 @@ def build_fleet_report(table: pd.DataFrame, *, k: float = 2.0, title: str = "Fle
     else:
         parts.append('<p class="ok">None.</p>')
 
-    parts.append(_borrow_section(table))
-    parts.append("<h2>Flights outside the paper's bands</h2>")
+    parts.append(_borrow_section(table) + "<h2>Flights outside the paper's bands</h2>")
     if fails:
         parts.append(_table(["vehicle", "log", "figure", "measured", "band", "unit"], [
             [_e(f.vehicle), _e(f.log), _e(f.check), _fmt(f.measured), _fmt(f.bound), _e(f.unit)]

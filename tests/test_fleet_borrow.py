@@ -123,3 +123,13 @@ def test_changed_source_parameters_rerun_the_borrower(batch) -> None:
     m = json.loads((hover / "result.json").read_text())
     assert m["params_from"]["params_sha256"] == hashlib.sha256(
         (ident / "PARAMS.json").read_bytes()).hexdigest()
+
+
+def test_the_command_names_the_borrowers(batch, capsys: pytest.CaptureFixture[str]) -> None:
+    from taqs.cli.main import main
+
+    root, _, _ = batch
+    assert main(["batch", str(root / "flights"), "--out", str(root / "out"), "--no-predict"]) == 0
+    out = capsys.readouterr().out
+    assert "params_from: 1 flights without their own b_i replayed on their vehicle's " \
+        "identification flight (hover.mcap <- ident.mcap)" in out
