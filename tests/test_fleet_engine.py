@@ -290,7 +290,9 @@ def test_jump_test_and_band_failures(fleet_dir: Path, tmp_path: Path) -> None:
 
 
 def test_fleet_report_is_self_contained(fleet_dir: Path, tmp_path: Path) -> None:
-    res = run_batch([fleet_dir], tmp_path / "out", stages=FAKE, jobs=1)
+    # no predictions: they add columns to the table and a section build_fleet_report is not
+    # given here (tests/test_fleet_predict.py covers them)
+    res = run_batch([fleet_dir], tmp_path / "out", stages=FAKE, jobs=1, predict=False)
     page = (tmp_path / "out" / "fleet.html").read_text(encoding="utf-8")
     assert page == build_fleet_report(build_fleet_table(tmp_path / "out"))
     assert page.count('src="data:image/svg+xml;base64,') == 2  # one trend figure per vehicle
