@@ -290,12 +290,10 @@ def test_jump_test_and_band_failures(fleet_dir: Path, tmp_path: Path) -> None:
 
 
 def test_fleet_report_is_self_contained(fleet_dir: Path, tmp_path: Path) -> None:
-    # no predictions: they add columns to the table and a section build_fleet_report is not
-    # given here (tests/test_fleet_predict.py covers them)
-    res = run_batch([fleet_dir], tmp_path / "out", stages=FAKE, jobs=1, predict=False)
+    res = run_batch([fleet_dir], tmp_path / "out", stages=FAKE, jobs=1)
     page = (tmp_path / "out" / "fleet.html").read_text(encoding="utf-8")
-    assert page == build_fleet_report(res.table,
-                                     predictions=res.predictions)
+    # the batch's own table (with its prediction columns) and predictions make the same page
+    assert page == build_fleet_report(res.table, predictions=res.predictions)
     assert page.count('src="data:image/svg+xml;base64,') == 2  # one trend figure per vehicle
     for ref in ("http://", "https://", "<script src", "<link"):
         assert ref not in page
