@@ -87,7 +87,8 @@ class ReportInputs:
     ``state_source`` / ``trajectory`` are the states identification, replay and the claims
     used (:mod:`pipeline.state`); ``claims`` the judged claims and ``ekf_verdict`` the EKF's
     consistency verdict (:mod:`pipeline`); a report built without them computes them the
-    same way.
+    same way. ``replay_params_from`` names the log whose parameters the replay flew when they
+    are not this log's own (a fleet batch lends a vehicle's identification flight's).
     """
 
     flight: Flight
@@ -103,3 +104,4 @@ class ReportInputs:
     trajectory: Trajectory | None = None
     claims: Claims | None = None
     ekf_verdict: EkfVerdict | None = None
+    replay_params_from: str | None = None

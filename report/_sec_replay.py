@@ -100,6 +100,12 @@ def replay_section(inp: ReportInputs, summary: dict[str, Any]) -> Section:
         out.update({"status": "missing", "reason": reason})
         return sec
     trims = _model_summary(suite, inp, out)
+    if inp.replay_params_from is not None:  # never silently (fleet: a borrowed model)
+        out["params_from"] = inp.replay_params_from
+        sec.add(Raw(f'<p class="msg">The replay flies the parameters identified on '
+                    f'{esc(inp.replay_params_from)}, this vehicle\'s identification flight: this '
+                    "flight identifies no complete model of its own (its own identification is "
+                    "in the Identification section).</p>"))
     _inputs_part(sec, suite, out)
     _model_part(sec, suite, out, trims)
     _closed_loop_part(sec, suite, out)

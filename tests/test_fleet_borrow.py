@@ -80,6 +80,11 @@ def test_the_hover_is_replayed_on_its_vehicles_identification_flight(batch) -> N
                                 "params_sha256": hashlib.sha256(ident_raw).hexdigest()}
     assert json.loads((hover / "replay.json").read_text())["params_from"] == "ident.mcap"
     assert json.loads((hover / "summary.json").read_text())["params_from"]["log"] == "ident.mcap"
+    # the per-log report's replay section names the model it flew, too
+    assert json.loads((hover / "summary.json").read_text())["replay"]["params_from"] == \
+        "ident.mcap"
+    assert "The replay flies the parameters identified on ident.mcap" in \
+        (hover / "report.html").read_text()
     row = res.table.set_index("result").loc[hover.name]
     assert row["params_from"] == "ident.mcap"
     html = (root / "out" / "fleet.html").read_text()
