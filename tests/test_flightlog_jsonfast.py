@@ -168,11 +168,28 @@ def _bit_equal(a: flightlog.Flight, b: flightlog.Flight) -> None:
     assert a.findings == b.findings
 
 
+
+def _fast_equals_generic(path: Path, monkeypatch):
+    """Read ``path`` on the fast path and on the generic one, check them bit-equal; returns the
+    fast read and the chunk decoder it made."""
+    from taqs.flightlog import _reader as reader
+
+    made = []
+    real = reader._json_direct
+    monkeypatch.setattr(reader, "_json_direct", lambda cat: made.append(real(cat)) or made[-1])
+    fast = flightlog.read_flight(path)
+    jsonfast.FAST_PATH = False
+    try:
+        slow = flightlog.read_flight(path)
+    finally:
+        jsonfast.FAST_PATH = True
+    _bit_equal(fast, slow)
+    return fast, made[0]
+
 def test_chunk_path_is_bit_identical_to_the_generic_path(tmp_path: Path, monkeypatch) -> None:
     """Every profile topic, NaNs (written as null), a field dropped from a few /flow messages
     and a cut last chunk: the chunk decoder and the generic path give the same bits; the
     channel off its layout is the only one read again."""
-    from taqs.flightlog import _reader as reader
     from taqs.flightlog._synthetic import synthetic_flight
 
     f = synthetic_flight(12.0, np.random.default_rng(4))
@@ -193,21 +210,11 @@ def test_chunk_path_is_bit_identical_to_the_generic_path(tmp_path: Path, monkeyp
     _rewrite(src, full, edit)
     cut = tmp_path / "cut.mcap"
     cut.write_bytes(full.read_bytes()[: int(full.stat().st_size * 0.8)])
-    made = []
-    real = reader._json_direct
-    monkeypatch.setattr(reader, "_json_direct", lambda cat: made.append(real(cat)) or made[-1])
-    fast = flightlog.read_flight(cut)
-    jsonfast.FAST_PATH = False
-    try:
-        slow = flightlog.read_flight(cut)
-    finally:
-        jsonfast.FAST_PATH = True
-    _bit_equal(fast, slow)
+    fast, dec = _fast_equals_generic(cut, monkeypatch)
     assert any(x.code == "truncated" for x in fast.findings)
     flow_y = fast.topics["/flow"]["flow_y_rad_s"].to_numpy()
     assert np.isnan(flow_y).sum() == len(range(17, len(flow_y), 50))  # dropped: NaN, as generic
     assert np.isnan(fast.topics["/sonar"]["range_m"]).sum() > 10
-    dec = made[0]
     topics = {dec.channel_of[t]: None for t in range(len(dec.layouts))}
     assert len(topics) == len(f.topics)  # every channel claimed ...
     assert len(dec.demoted) == 1  # ... and only /flow given up
@@ -232,17 +239,7 @@ def test_a_channel_that_changes_layout_midway_is_demoted(tmp_path: Path, monkeyp
         return data
 
     _rewrite(src, path, edit)
-    made = []
-    real = reader._json_direct
-    monkeypatch.setattr(reader, "_json_direct", lambda cat: made.append(real(cat)) or made[-1])
-    fast = flightlog.read_flight(path)
-    jsonfast.FAST_PATH = False
-    try:
-        slow = flightlog.read_flight(path)
-    finally:
-        jsonfast.FAST_PATH = True
-    _bit_equal(fast, slow)
-    dec = made[0]
+    fast, dec = _fast_equals_generic(path, monkeypatch)
     baro = next(c for c, ch in reader.scan_mcap(path).channels.items() if ch.topic == "/baro")
     assert dec.demoted == {baro}  # given up after 300 good messages; /imu kept
     assert len(dec.layouts) == 2
