@@ -323,13 +323,13 @@ def stage_report(ctx: StageContext) -> None:
         stage_errors=dict(ctx.errors), timings_s={k: float(v) for k, v in ctx.timings_s.items()},
         state_source=ctx.artifacts.get("state_source"), trajectory=ctx.artifacts.get("trajectory"),
         claims=ctx.artifacts.get("claims"), ekf_verdict=ctx.artifacts.get("ekf_verdict"))
-    borrowed = ctx.artifacts.get("borrowed")
-    if borrowed is not None and "replay" in ctx.artifacts:
+    borrowed = ctx.artifacts.get("borrowed") if "replay" in ctx.artifacts else None
+    if borrowed is not None:
         inp.replay_params_from = str(borrowed["log"])
     if "params" not in ctx.artifacts:
         inp.stage_errors.setdefault("identification", ctx.errors.get("sysid", "not run"))
     rep = build_report(inp)
-    if inp.replay_params_from is not None:  # never silently (fleet.borrow)
+    if borrowed is not None:  # never silently (fleet.borrow)
         rep.summary["params_from"] = {
             "log": borrowed["log"], "params_sha256": borrowed["params_sha256"],
             "note": "replay and predicted figures on this vehicle's identification flight's "
