@@ -98,13 +98,7 @@ def test_irregular_payloads_go_to_the_generic_path(bad: bytes) -> None:
 
 @pytest.mark.parametrize("log", ["samples/hover_robust_json.mcap", "peer/takeoff_landing_json.mcap"])
 def test_read_flight_is_unchanged(data_dir: Path, log: str) -> None:
-    path = data_dir / log
-    fast = flightlog.read_flight(path)
-    jsonfast.FAST_PATH = False
-    try:
-        slow = flightlog.read_flight(path)
-    finally:
-        jsonfast.FAST_PATH = True
+    fast, slow = _fast_and_generic(data_dir / log)
     assert set(fast.topics) == set(slow.topics)
     for k in fast.topics:
         assert fast.topics[k].equals(slow.topics[k]), k
@@ -177,14 +171,20 @@ def _fast_equals_generic(path: Path, monkeypatch):
     made = []
     real = reader._json_direct
     monkeypatch.setattr(reader, "_json_direct", lambda cat: made.append(real(cat)) or made[-1])
+    fast, slow = _fast_and_generic(path)
+    _bit_equal(fast, slow)
+    return fast, made[0]
+
+
+def _fast_and_generic(path: Path):
+    """``path`` read on the fast path, then on the generic one (the switch restored after)."""
     fast = flightlog.read_flight(path)
     jsonfast.FAST_PATH = False
     try:
         slow = flightlog.read_flight(path)
     finally:
         jsonfast.FAST_PATH = True
-    _bit_equal(fast, slow)
-    return fast, made[0]
+    return fast, slow
 
 def test_chunk_path_is_bit_identical_to_the_generic_path(tmp_path: Path, monkeypatch) -> None:
     """Every profile topic, NaNs (written as null), a field dropped from a few /flow messages
