@@ -9,13 +9,17 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 from taqs.flightlog import file_sha256
-from taqs.cli._common import check_output_file, say_read_losses
+from taqs.cli._common import check_output_file, preload, say_read_losses
 from taqs.errors import ConfigError, LogUnusableError, NotIdentifiableError
 
 if TYPE_CHECKING:
     from taqs.sysid import IdentificationResult
 
 __all__ = ["add_parser", "run"]
+
+#: forward-pass rows the EKF may keep for its smoother (bytes): a 10-minute 100 Hz flight's
+#: all (116 MB), a sixth of the EKF's time; longer flights keep their last segments only
+_RETAIN_BYTES = 128 << 20
 
 _EXAMPLE = """\
 examples:
@@ -107,6 +111,8 @@ def run(args: argparse.Namespace) -> int:
         raise ConfigError(str(exc)) from exc
     if args.plan:
         _write_plan(Path(args.plan), args.plan_precision, srcs, args.quiet)
+    # identification's scipy (about a second) loads while the read and the EKF run
+    preload("scipy.optimize", "scipy.signal")
 
     datas, logs, vehicle = [], [], None
     for s in srcs:
@@ -119,7 +125,8 @@ def run(args: argparse.Namespace) -> int:
             with terminal_progress(f"EKF {s.name}", unit="sample") as progress:
                 # the smoothed states only: no filtered copy, no NEES against a simulator's truth
                 estimate = run_estimation(flight, smooth=True, progress=progress,
-                                          keep_filtered=False, against_truth=False)
+                                          keep_filtered=False, against_truth=False,
+                                          retain_bytes=_RETAIN_BYTES)
         source = choose_state_source(flight, args.state_source, estimation=estimate,
                                      ekf_ran=estimate is not None)
         datas.append(channel_data(flight, source, estimate, rate_source=args.rate_source,

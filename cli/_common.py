@@ -13,7 +13,8 @@ from typing import Any, TextIO
 
 from taqs.errors import ConfigError
 
-__all__ = ["check_tables", "command_paths", "refuse_overlap", "safe_text", "same_file", "say_read_losses"]
+__all__ = ["check_tables", "command_paths", "preload", "refuse_overlap", "safe_text", "same_file",
+           "say_read_losses"]
 
 #: argparse attributes naming files a command reads
 _INPUT_ATTRS = ("log", "params", "config", "gains", "ekf_config")
@@ -123,3 +124,26 @@ def check_tables(flight: Any, paths: list[Path]) -> None:
                                         "--no-merged)", newlines=False))
         seen[key] = name
     refuse_overlap([getattr(flight, "source", None)], paths)
+
+
+def preload(*modules: str) -> None:
+    """Import ``modules`` in a background (daemon) thread, so that their import overlaps the
+    work that releases the GIL meanwhile (the log's decompression, the compiled EKF passes).
+
+    Only for modules a command will import later anyway (``scipy.optimize`` and
+    ``scipy.signal``: about a second of identification's first call): the later ``import``
+    waits on the module's import lock if the thread is still at it, and finds it loaded
+    otherwise. A failed import here is ignored: the later ``import`` raises it where it is
+    needed. Nothing is computed in the thread, so no result depends on its timing.
+    """
+    import importlib
+    import threading
+
+    def run() -> None:
+        for name in modules:
+            try:
+                importlib.import_module(name)
+            except Exception:  # pragma: no cover - raised again at the real import
+                return
+
+    threading.Thread(target=run, name="taqs-preload", daemon=True).start()

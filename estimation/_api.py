@@ -40,8 +40,8 @@ def _topics(flight: Flight) -> Mapping[str, pd.DataFrame]:
 
 
 def _forward(backend: str, init, params: np.ndarray, imu, ev, report, *,
-             output: TrajectoryBuffer | None = None, checkpoints: bool = False
-             ) -> tuple[ForwardResult, tuple[np.ndarray, ...] | None]:
+             output: TrajectoryBuffer | None = None, checkpoints: bool = False,
+             retain_bytes: int = 0) -> tuple[ForwardResult, tuple[np.ndarray, ...] | None]:
     """One forward pass: its :class:`~estimation._smoother.ForwardResult` and, for the
     filterpy reference only, the full histories ``(x_hist, P_hist, inflation)`` its NumPy RTS
     pass needs (the compiled path keeps checkpoints instead: bounded memory)."""
@@ -61,7 +61,8 @@ def _forward(backend: str, init, params: np.ndarray, imu, ev, report, *,
                             checkpoints=[], x_last=x_hist[-1].copy(), P_last=P_hist[-1].copy())
         return fwd, (x_hist, P_hist, infl)
     return forward_stream(init.x0, init.P0, imu, ev, params, output=output,
-                          checkpoints=checkpoints, segment=_CHUNK, report=report), None
+                          checkpoints=checkpoints, segment=_CHUNK, retain_bytes=retain_bytes,
+                          report=report), None
 
 
 #: sensor code -> index of its sigma in the packed parameters (the adapted noises)
@@ -226,7 +227,7 @@ def _no_rows(traj: StateTrajectory) -> StateTrajectory:
 def run_ekf(flight: Flight, config: EkfConfig | None = None, *, smooth: bool = True,
             backend: str = "numba", progress: ProgressCallback | None = None,
             airborne_height_m: float = 0.15, storage: str = "auto",
-            keep_filtered: bool = True) -> EstimationResult:
+            keep_filtered: bool = True, retain_bytes: int = 0) -> EstimationResult:
     """Replay the navigation EKF on a flight; smooth it with a fixed-interval RTS pass.
 
     Parameters
@@ -255,6 +256,12 @@ def run_ekf(flight: Flight, config: EkfConfig | None = None, *, smooth: bool = T
         health, NEES and accuracy are computed, then its rows are released before the
         smoother fills its own, and ``result.filtered`` has no rows (``ekf-replay``, which
         writes only the smoothed states: the hour at 1 kHz holds one trajectory, not two).
+    retain_bytes : int
+        With ``smooth``: memory (bytes, 1,936 per IMU sample) the last forward pass may spend
+        keeping its rows, so the smoother need not re-filter them (the same rows, the same
+        results; a 10-minute 100 Hz flight needs 116 MB for all of them, which saves a sixth
+        of the EKF's time). 0 (default): the bounded-memory smoother re-filters every
+        segment from its checkpoint.
 
     Returns
     -------
@@ -296,7 +303,8 @@ def run_ekf(flight: Flight, config: EkfConfig | None = None, *, smooth: bool = T
         last = it == passes - 1
         fwd, full = _forward(backend, init, params, imu, ev,
                              lambda d, it=it: report(it * n + d, total),
-                             output=filt_buf if last else None, checkpoints=last and smooth)
+                             output=filt_buf if last else None, checkpoints=last and smooth,
+                             retain_bytes=retain_bytes if last and smooth else 0)
         if it < cfg.noise_adaptation_iterations:
             params = _adapt_noise(params, ev, fwd.status, fwd.nis)
             if it == 0 and cfg.mag_vector and cfg.mag_refine_field:

@@ -365,7 +365,7 @@ def _copy2(dst, src):
             dst[i, j] = src[i, j]
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def forward_pass(x, P, t, gyro, accel, q_shock, ev_k, ev_type, ev_z, ev_aux, params, k_start,
                  k_end, e_start, consec, x_hist, P_hist, infl, ev_innov, ev_nis, ev_status):
     """Run the filter over IMU indices ``k_start <= k < k_end`` (resumable, for progress).
@@ -448,7 +448,7 @@ def forward_pass(x, P, t, gyro, accel, q_shock, ev_k, ev_type, ev_z, ev_aux, par
     return x, P, e
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def backward_pass(t, gyro, accel, q_shock, params, x_hist, P_hist, infl, k_hi, k_lo):
     """RTS backward pass over ``k_hi > k >= k_lo`` in place (resumable, for progress).
 

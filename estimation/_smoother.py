@@ -189,6 +189,21 @@ class ForwardResult:
     checkpoints: list[_Checkpoint]
     x_last: np.ndarray
     P_last: np.ndarray
+    kept: dict[int, _Kept] = field(default_factory=dict)
+
+
+@dataclass
+class _Kept:
+    """A forward segment's rows kept for the smoother (steps ``k0 .. k0 + len(x)``): states
+    (L, 16), covariances (L, 15, 15) and re-acquisition inflations (L,)."""
+
+    x: np.ndarray
+    P: np.ndarray
+    infl: np.ndarray
+
+    @property
+    def nbytes(self) -> int:
+        return self.x.nbytes + self.P.nbytes + self.infl.nbytes
 
 
 class _Workspace:
@@ -221,7 +236,7 @@ def _run_segment(ws: _Workspace, x: np.ndarray, P: np.ndarray, e: int, consec: n
 
 def forward_stream(x0: np.ndarray, P0: np.ndarray, imu, ev, params: np.ndarray, *,
                    output: TrajectoryBuffer | None = None, checkpoints: bool = False,
-                   segment: int = SEGMENT,
+                   segment: int = SEGMENT, retain_bytes: int = 0,
                    report: Callable[[int], None] = lambda done: None) -> ForwardResult:
     """One forward pass of the compiled filter without a per-sample history.
 
@@ -231,6 +246,10 @@ def forward_stream(x0: np.ndarray, P0: np.ndarray, imu, ev, params: np.ndarray, 
     imu : events.ImuData; ev : events.EventData; params : kernels.pack_params layout.
     output : the filtered trajectory is written here when given.
     checkpoints : keep a checkpoint every ``segment`` samples (for :func:`smooth_stream`).
+    retain_bytes : with ``checkpoints``, also keep the rows of the last segments, up to this
+        many bytes (1,936 per IMU sample): :func:`smooth_stream` takes them instead of
+        re-filtering those segments (the same rows: the same kernel on the same inputs).
+        0 (default): none, memory bounded by the outputs alone.
     report : called with the IMU samples processed.
     """
     n, m = imu.t_s.size, ev.k.size
@@ -243,6 +262,7 @@ def forward_stream(x0: np.ndarray, P0: np.ndarray, imu, ev, params: np.ndarray, 
     ws = _Workspace(segment + 1)
     x, P, e = x0.copy(), P0.copy(), 0
     cks: list[_Checkpoint] = []
+    kept: dict[int, _Kept] = {}
     finite = True
     for k0 in range(0, n, segment):
         k1 = min(n, k0 + segment)
@@ -257,9 +277,20 @@ def forward_stream(x0: np.ndarray, P0: np.ndarray, imu, ev, params: np.ndarray, 
         states.write(e_start, ev.k[e_start:e] - base, ws.x, ws.P)
         if output is not None:
             output.write(k0, xs, Ps)
+        if checkpoints and retain_bytes > 0:
+            _keep(kept, k0, _Kept(xs.copy(), Ps.copy(), ws.infl[lo:hi].copy()), retain_bytes)
         report(k1)
     return ForwardResult(innov=innov, nis=nis, status=status, states=states, finite=finite,
-                         checkpoints=cks, x_last=x, P_last=P)
+                         checkpoints=cks, x_last=x, P_last=P, kept=kept)
+
+
+def _keep(kept: dict[int, _Kept], k0: int, seg: _Kept, budget: int) -> None:
+    """Add segment ``k0``; drop the earliest ones while the kept rows exceed ``budget``
+    bytes (the last segments stay: the smoother takes them first and frees them)."""
+    kept[k0] = seg
+    total = sum(s.nbytes for s in kept.values())
+    while kept and total > budget:
+        total -= kept.pop(next(iter(kept))).nbytes
 
 
 def smooth_stream(fwd: ForwardResult, imu, ev, params: np.ndarray, output: TrajectoryBuffer,
@@ -269,7 +300,8 @@ def smooth_stream(fwd: ForwardResult, imu, ev, params: np.ndarray, output: Traje
 
     Each segment ``[k_lo, k_hi]`` (``k_hi`` the first sample of the next one, or N - 1) is
     re-filtered from its checkpoint into the workspace (step ``k_hi`` included: its
-    re-acquisition inflation is process noise of the step into it); row ``k_hi`` is then
+    re-acquisition inflation is process noise of the step into it), or taken from the rows
+    ``fwd`` kept (``forward_stream(retain_bytes=...)``: the same rows); row ``k_hi`` is then
     replaced by the smoothed state there and :func:`kernels.backward_pass` smooths the rest.
     ``report`` gets the samples smoothed so far.
     """
@@ -277,27 +309,22 @@ def smooth_stream(fwd: ForwardResult, imu, ev, params: np.ndarray, output: Traje
     if not fwd.checkpoints:
         raise ValueError("smooth_stream needs a forward pass run with checkpoints=True")
     ws = _Workspace(segment + 2)
-    scratch_innov = np.empty((0, 3))
     xs_hi, Ps_hi = fwd.x_last.copy(), fwd.P_last.copy()  # smoothed = filtered at N - 1
     output.write(n - 1, xs_hi[None], Ps_hi[None])
     k_hi = n - 1
+    infl_hi: float | None = None  # the inflation of step k_hi, once known
     for ck in reversed(fwd.checkpoints):
         k_lo = ck.k
-        if k_lo >= k_hi:
+        kept = fwd.kept.pop(k_lo, None)  # freed as the pass goes
+        if k_lo >= k_hi:  # a last segment of one sample: its inflation is all it gives
+            infl_hi = None if kept is None else float(kept.infl[0])
             continue
-        e1 = int(np.searchsorted(ev.k, k_hi + 1, side="left"))
-        m_seg = e1 - ck.e
-        if scratch_innov.shape[0] < m_seg:
-            scratch_innov = np.empty((m_seg, 3))
-        innov = scratch_innov[:m_seg]
-        nis = np.empty(m_seg)
-        status = np.empty(m_seg, np.int64)
         base = max(k_lo - 1, 0)
-        # re-filter [k_lo, k_hi]; the kernel sees event indices re-based to the checkpoint
-        seg_ev = _Shifted(ev, ck.e)
-        _run_segment(ws, ck.x.copy(), ck.P.copy(), 0, ck.consec.copy(), imu, seg_ev, params,
-                     k_lo, k_hi + 1, innov, nis, status)
         lo, hi = k_lo - base, k_hi - base
+        if kept is not None and (kept.infl.size > hi - lo or infl_hi is not None):
+            _restore(ws, kept, lo, hi, infl_hi)
+        else:
+            _refilter(ws, ck, imu, ev, params, k_lo, k_hi)
         ws.x[hi] = xs_hi
         ws.P[hi] = Ps_hi
         kn.backward_pass(imu.t_s[base:k_hi + 1], imu.gyro_rad_s[base:k_hi + 1],
@@ -305,8 +332,37 @@ def smooth_stream(fwd: ForwardResult, imu, ev, params: np.ndarray, output: Traje
                          ws.x[:hi + 1], ws.P[:hi + 1], ws.infl[:hi + 1], hi, lo)
         output.write(k_lo, ws.x[lo:hi], ws.P[lo:hi])
         xs_hi, Ps_hi = ws.x[lo].copy(), ws.P[lo].copy()
+        infl_hi = float(ws.infl[lo])
         k_hi = k_lo
         report(n - k_lo)
+
+
+def _refilter(ws: _Workspace, ck: _Checkpoint, imu, ev, params: np.ndarray, k_lo: int,
+              k_hi: int) -> None:
+    """Re-run the forward kernel over ``[k_lo, k_hi]`` from checkpoint ``ck`` into ``ws``; the
+    kernel sees event indices re-based to the checkpoint."""
+    e1 = int(np.searchsorted(ev.k, k_hi + 1, side="left"))
+    m_seg = e1 - ck.e
+    innov = np.empty((m_seg, 3))
+    nis = np.empty(m_seg)
+    status = np.empty(m_seg, np.int64)
+    _run_segment(ws, ck.x.copy(), ck.P.copy(), 0, ck.consec.copy(), imu, _Shifted(ev, ck.e),
+                 params, k_lo, k_hi + 1, innov, nis, status)
+
+
+def _restore(ws: _Workspace, kept: _Kept, lo: int, hi: int, infl_hi: float | None) -> None:
+    """The kept forward rows of steps ``k_lo .. k_hi - 1`` into workspace rows ``lo .. hi - 1``;
+    the inflation of step ``k_hi`` (row ``hi``) from the kept rows or ``infl_hi`` (the next
+    segment's first step)."""
+    m = hi - lo
+    ws.x[lo:hi] = kept.x[:m]
+    ws.P[lo:hi] = kept.P[:m]
+    ws.infl[lo:hi] = kept.infl[:m]
+    if kept.infl.size > m:
+        ws.infl[hi] = kept.infl[m]
+    else:
+        assert infl_hi is not None
+        ws.infl[hi] = infl_hi
 
 
 class _Shifted:

@@ -49,9 +49,10 @@ def ekf_config_for(flight: Flight, values: Mapping[str, object] | None = None, *
 
 def run_estimation(flight: Flight, config: EkfConfig | None = None, *, smooth: bool = True,
                    progress: ProgressCallback | None = None,
-                   keep_filtered: bool = True, against_truth: bool = True) -> EstimationResult:
+                   keep_filtered: bool = True, against_truth: bool = True,
+                   retain_bytes: int = 0) -> EstimationResult:
     """EKF (and RTS smoother) on ``flight`` with ``config`` or :func:`ekf_config_for`'s
-    (``keep_filtered``: :func:`estimation.run_ekf`'s).
+    (``keep_filtered``, ``retain_bytes``: :func:`estimation.run_ekf`'s).
 
     ``against_truth=False``: the filter does not see ``/ground_truth``, so it computes no NEES
     or accuracy (``result.nees`` and ``result.accuracy`` empty; about a third of the EKF's time
@@ -64,7 +65,7 @@ def run_estimation(flight: Flight, config: EkfConfig | None = None, *, smooth: b
         flight = dataclasses.replace(flight, topics={k: v for k, v in flight.topics.items()
                                                      if k != "/ground_truth"})
     return run_ekf(flight, config or ekf_config_for(flight), smooth=smooth, progress=progress,
-                   keep_filtered=keep_filtered)
+                   keep_filtered=keep_filtered, retain_bytes=retain_bytes)
 
 
 @dataclass(frozen=True)

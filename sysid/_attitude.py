@@ -34,7 +34,6 @@ from __future__ import annotations
 from dataclasses import dataclass, field, replace
 
 import numpy as np
-from scipy.optimize import least_squares
 
 from ._actuator import actuator_response
 from ._config import IdentificationConfig
@@ -616,6 +615,8 @@ def _fit(design: AttitudeDesign, kind: str, x0: np.ndarray, loss: str, max_nfev:
 
     def outer(z: np.ndarray) -> np.ndarray:
         return inner(max(float(z[0]), 0.0), max(float(z[1]), 0.0))[1]
+
+    from scipy.optimize import least_squares  # loaded on first use (0.4 s at import)
 
     z0 = np.clip(np.array([tau0, dl0]), 0.0, 0.5)
     try:

@@ -21,7 +21,6 @@ from dataclasses import replace
 
 import numpy as np
 from numpy.lib.stride_tricks import sliding_window_view
-from scipy.optimize import least_squares
 
 from ._attitude import (
     AttitudeDesign, AttitudeFit, _attach_instruments, _fit, _FlightPiece, _flight_slices,
@@ -225,6 +224,8 @@ def _refine_whitened(white: dict[int, AttitudeDesign | None],
         def resid(z: np.ndarray) -> np.ndarray:
             return np.concatenate([_projected_residual(thin[0], 0, z[0], z[2]) / scale[0],
                                    _projected_residual(thin[1], 1, z[1], z[2]) / scale[1]])
+
+        from scipy.optimize import least_squares  # loaded on first use (0.4 s at import)
 
         z0 = np.clip([act[0][0], act[1][0], 0.5 * (act[0][1] + act[1][1])], 0.0, 0.5)
         try:

@@ -25,7 +25,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.optimize import least_squares
 
 from ._actuator import actuator_response
 from ._config import IdentificationConfig
@@ -172,6 +171,8 @@ def fit_height(flights: list[tuple[ChannelData, np.ndarray, np.ndarray]], tau_m_
     x0 = np.array([th0[0], 1e-4, th0[1]]) if fit_ge else th0
     lo = [0.0, 0.0, -np.inf] if fit_ge else [0.0, -np.inf]
     hi = [np.inf, kmax, np.inf] if fit_ge else [np.inf, np.inf]
+    from scipy.optimize import least_squares  # loaded on first use (0.4 s at import)
+
     res = least_squares(fun, np.clip(x0, np.array(lo) + 1e-12, hi), bounds=(lo, hi),
                         method="trf", x_scale="jac")
     x = res.x

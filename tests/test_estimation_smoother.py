@@ -38,20 +38,34 @@ def _full(imu, init, ev, params):
     return xf, Pf, xk, Pk, yk, nk, sk
 
 
-@pytest.mark.parametrize("seg", [97, 4096])
-def test_checkpointed_smoother_equals_the_full_history_pass(segment, seg) -> None:
+@pytest.mark.parametrize("seg, retain", [(97, 0), (4096, 0), (97, 600_000), (97, 1 << 30),
+                                         (4096, 1 << 30), ("one-sample tail", 1 << 30),
+                                         ("one-sample tail", 600_000)])
+def test_checkpointed_smoother_equals_the_full_history_pass(segment, seg, retain) -> None:
+    """Bit for bit, whether each segment is re-filtered or (``retain_bytes``: all of them, or
+    the last three or four of 97 samples, 1,936 bytes each) taken from the forward pass's kept rows;
+    also with a last segment of one sample (its inflation is the only row it gives)."""
     cfg = EkfConfig()
     imu = imu_from_table(segment["/imu"], cfg)
     init = initial_state(imu, segment.get("/mag"), segment.get("/sonar"), cfg)
     ev = build_events(segment, imu, cfg)
     params = kn.pack_params(cfg, init.declination_rad)
+    if seg == "one-sample tail":
+        seg = (imu.t_s.size - 1) // 5 if (imu.t_s.size - 1) % 5 == 0 else imu.t_s.size - 1
+        assert imu.t_s.size % seg == 1
     xf, Pf, xs, Ps, yk, nk, sk = _full(imu, init, ev, params)
     filt, smooth = TrajectoryBuffer(imu.t_s.size), TrajectoryBuffer(imu.t_s.size)
     done: list[int] = []
     fwd = forward_stream(init.x0, init.P0, imu, ev, params, output=filt, checkpoints=True,
-                         segment=seg)
+                         segment=seg, retain_bytes=retain)
+    kept = set(fwd.kept)
+    if retain == 600_000 and seg == 97:
+        # the last segments (three of 97 samples, and a shorter last one), not all
+        tail = {c.k for c in fwd.checkpoints[-len(kept):]}
+        assert 3 <= len(kept) < len(fwd.checkpoints) and kept == tail
     smooth_stream(fwd, imu, ev, params, smooth, segment=seg, report=done.append)
     assert len(fwd.checkpoints) == -(-imu.t_s.size // seg) and done[-1] == imu.t_s.size
+    assert not fwd.kept  # the smoother freed what it took
     sig = lambda P: np.sqrt(np.maximum(np.einsum("nii->ni", P), 0.0))
     np.testing.assert_array_equal(filt.x, xf)
     np.testing.assert_array_equal(filt.sigma, sig(Pf))
