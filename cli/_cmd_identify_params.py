@@ -111,8 +111,6 @@ def run(args: argparse.Namespace) -> int:
         raise ConfigError(str(exc)) from exc
     if args.plan:
         _write_plan(Path(args.plan), args.plan_precision, srcs, args.quiet)
-    # identification's scipy (about a second) loads while the read and the EKF run
-    preload("scipy.optimize", "scipy.signal")
 
     datas, logs, vehicle = [], [], None
     for s in srcs:
@@ -122,6 +120,8 @@ def run(args: argparse.Namespace) -> int:
             say_read_losses(str(s), flight)
         estimate = None
         if choose_state_source(flight, args.state_source).kind == "ekf":
+            if not datas:  # identification's scipy (a second) loads while the EKF runs
+                preload("scipy.optimize", "scipy.signal")
             with terminal_progress(f"EKF {s.name}", unit="sample") as progress:
                 # the smoothed states only: no filtered copy, no NEES against a simulator's truth
                 estimate = run_estimation(flight, smooth=True, progress=progress,
