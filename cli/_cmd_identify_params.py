@@ -120,7 +120,7 @@ def run(args: argparse.Namespace) -> int:
             say_read_losses(str(s), flight)
         estimate = None
         if choose_state_source(flight, args.state_source).kind == "ekf":
-            if not datas:  # identification's scipy (a second) loads while the EKF runs
+            if s is srcs[0]:  # identification's scipy (a second) loads while the EKF runs
                 preload("scipy.optimize", "scipy.signal")
             with terminal_progress(f"EKF {s.name}", unit="sample") as progress:
                 # the smoothed states only: no filtered copy, no NEES against a simulator's truth
