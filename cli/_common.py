@@ -7,6 +7,7 @@ import argparse
 import os
 import re
 import sys
+import threading
 from collections.abc import Iterable
 from pathlib import Path
 from typing import Any, TextIO
@@ -126,7 +127,7 @@ def check_tables(flight: Any, paths: list[Path]) -> None:
     refuse_overlap([getattr(flight, "source", None)], paths)
 
 
-def preload(*modules: str) -> None:
+def preload(*modules: str) -> threading.Thread:
     """Import ``modules`` in a background (daemon) thread, so that their import overlaps the
     work that releases the GIL meanwhile (the log's decompression, the compiled EKF passes).
 
@@ -134,10 +135,10 @@ def preload(*modules: str) -> None:
     ``scipy.signal``: about a second of identification's first call): the later ``import``
     waits on the module's import lock if the thread is still at it, and finds it loaded
     otherwise. A failed import here is ignored: the later ``import`` raises it where it is
-    needed. Nothing is computed in the thread, so no result depends on its timing.
+    needed. Nothing is computed in the thread, so no result depends on its timing. Returns
+    the (started) thread.
     """
     import importlib
-    import threading
 
     def run() -> None:
         for name in modules:
@@ -146,4 +147,6 @@ def preload(*modules: str) -> None:
             except Exception:  # pragma: no cover - raised again at the real import
                 return
 
-    threading.Thread(target=run, name="taqs-preload", daemon=True).start()
+    thread = threading.Thread(target=run, name="taqs-preload", daemon=True)
+    thread.start()
+    return thread
