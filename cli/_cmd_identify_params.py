@@ -18,7 +18,7 @@ if TYPE_CHECKING:
 __all__ = ["add_parser", "run"]
 
 #: forward-pass rows the EKF may keep for its smoother (bytes): a 10-minute 100 Hz flight's
-#: all (116 MB), a sixth of the EKF's time; longer flights keep their last segments only
+#: all (116 MB), an eighth of the EKF's time; longer flights keep their last segments only
 _RETAIN_BYTES = 128 << 20
 
 _EXAMPLE = """\

@@ -129,7 +129,8 @@ def check_tables(flight: Any, paths: list[Path]) -> None:
 
 def preload(*modules: str) -> threading.Thread:
     """Import ``modules`` in a background (daemon) thread, so that their import overlaps the
-    work that releases the GIL meanwhile (the log's decompression, the compiled EKF passes).
+    work that releases the GIL meanwhile (the compiled EKF passes, ``nogil``). Started
+    before the read instead, it slowed the read (Python that needs the GIL) by as much.
 
     Only for modules a command will import later anyway (``scipy.optimize`` and
     ``scipy.signal``: about a second of identification's first call): the later ``import``

@@ -259,8 +259,8 @@ def run_ekf(flight: Flight, config: EkfConfig | None = None, *, smooth: bool = T
     retain_bytes : int
         With ``smooth``: memory (bytes, 1,936 per IMU sample) the last forward pass may spend
         keeping its rows, so the smoother need not re-filter them (the same rows, the same
-        results; a 10-minute 100 Hz flight needs 116 MB for all of them, which saves a sixth
-        of the EKF's time). 0 (default): the bounded-memory smoother re-filters every
+        results; a 10-minute 100 Hz flight needs 116 MB for all of them, which saves an
+        eighth of the EKF's time). 0 (default): the bounded-memory smoother re-filters every
         segment from its checkpoint.
 
     Returns
