@@ -20,7 +20,7 @@ Pure laws (``controller.laws``): ``position_simplified``, ``position_full``,
 
 Analysis with python-control (``controller.analysis``, loaded on first use so that the step
 never loads python-control): see its docstring. Public from here, loaded when first named:
-``PlantModel``, ``attitude_loop``, ``attitude_step``, ``height_loop``, ``horizontal_loop``
+``PlantModel``, ``attitude_loop``, ``attitude_step``, ``excitation_response``, ``height_loop``, ``horizontal_loop``
 (the linear loops) and ``place_attitude_gains``. ``python -m taqs.controller.paper_check``
 prints the paper-gain tables of docs/controller.md.
 """
@@ -43,14 +43,16 @@ from taqs.controller._types import ControlOutput, Setpoint, StateEstimate
 if TYPE_CHECKING:
     from taqs.controller._analysis import place_attitude_gains
     from taqs.controller._loops import (
-        PlantModel, attitude_loop, attitude_step, height_loop, horizontal_loop,
+        PlantModel, attitude_loop, attitude_step, excitation_response, height_loop,
+        horizontal_loop,
     )
 
 #: public names loaded on first use (PEP 562): their modules import python-control (about a
 #: second), which the step never needs
 _LAZY = {"place_attitude_gains": "taqs.controller._analysis",
          **{n: "taqs.controller._loops" for n in ("PlantModel", "attitude_loop", "attitude_step",
-                                                  "height_loop", "horizontal_loop")}}
+                                                  "excitation_response", "height_loop",
+                                                  "horizontal_loop")}}
 
 
 def __getattr__(name: str) -> Any:
@@ -90,6 +92,7 @@ __all__ = [
     "PlantModel",
     "attitude_loop",
     "attitude_step",
+    "excitation_response",
     "height_loop",
     "horizontal_loop",
     "place_attitude_gains",

@@ -30,6 +30,7 @@ __all__ = [
     "PlantModel",
     "attitude_loop",
     "attitude_step",
+    "excitation_response",
     "height_loop",
     "horizontal_loop",
     "sampled_plant",
@@ -302,6 +303,43 @@ def attitude_step(gains: ControllerGains, vehicle: NominalVehicle, plant: PlantM
         y[k] = x[ia]
         x = A_cl @ x + B_r
     return T * np.arange(n), y
+
+
+def excitation_response(gains: ControllerGains, vehicle: NominalVehicle, plant: PlantModel,
+                        freqs_hz: np.ndarray, *, channel: int = 0, rate_hz: float = 100.0,
+                        use_compensator: bool = True
+                        ) -> tuple[np.ndarray, np.ndarray, float]:
+    """Closed-loop response to an input added to ``u_k`` (an identification excitation).
+
+    The sampled loop of :func:`attitude_loop` with ``r`` added to the controller's output
+    (the compensator is fed the applied input, excitation included, as the controller runs
+    it). Returns the complex responses at ``freqs_hz`` (N per N) from ``r`` to the applied
+    command ``u_k`` and to the actuated input (the motor's output; the delayed command
+    without a lag), and the loop's spectral radius (``>= 1``: unstable, no steady state).
+    """
+    if channel not in (0, 1, 2):
+        raise ConfigError(f"channel: expected 0, 1 or 2, got {channel!r}")
+    T = 1.0 / rate_hz
+    Ac, Bc, ia = _attitude_plant(plant.b[channel], plant.motor_time_constant_s)
+    n = Ac.shape[0]
+    Phi, G = sampled_plant(Ac, Bc, T, plant.delay_s)
+    Kx, Kc, _, Acz, Bx, Bu, Br = _attitude_controller(gains, channel, float(vehicle.b_n[channel]),
+                                                      T, n, ia, use_compensator)
+    A, B = _close(Phi, G, Kx, Kc, 1.0, Acz, Bx, Bu, np.zeros_like(Br))
+    m = len(G) - 1
+    u_row = np.zeros(A.shape[0])
+    u_row[:n] = Kx
+    u_row[n + m:] = Kc
+    z = np.exp(2j * np.pi * np.asarray(freqs_hz, float) * T)
+    eye = np.eye(A.shape[0])
+    h_u = np.empty(z.size, complex)
+    h_a = np.empty(z.size, complex)
+    for i, zi in enumerate(z):
+        x = np.linalg.solve(zi * eye - A, B)
+        h_u[i] = u_row @ x + 1.0
+        h_a[i] = x[n - 1] if plant.motor_time_constant_s > 0 else h_u[i] * np.exp(
+            -2j * np.pi * freqs_hz[i] * plant.delay_s)
+    return h_u, h_a, float(np.max(np.abs(np.linalg.eigvals(A))))
 
 
 def height_loop(position: PositionGains, plant: PlantModel, *, rate_hz: float = 25.0,

@@ -27,7 +27,9 @@ Sensors, estimator, references, excitation
     sim.sensors                imu/mag/sonar/flow formulas, draw_noise (all randomness)
     sim.estimator              OnboardEstimator (complementary filter the controller flies on)
     sim.references             the paper's trajectories (Table 2, Case 3) with derivatives
-    sim.excitation             ExcitationPlan: doublets and multisines on u1..u3
+    sim.excitation             ExcitationPlan: doublets and multisines on u1..u3;
+                               TableExcitation.from_csv(plan): a designed plan file played
+                               (simulate(..., plan=table), planned_spec(table))
     sim.closed_loop            run_closed_loop: the 100 Hz loop around the 1 kHz plant
 
 Regenerate the sample flights: ``python -m taqs.sim.make_samples``; the paper's figures:
@@ -37,8 +39,10 @@ Regenerate the sample flights: ``python -m taqs.sim.make_samples``; the paper's 
 from taqs.sim._dynamics import S_POS, S_QUAT, S_RATE, S_THRUST, S_VEL
 from taqs.sim._files import truth_path, write_simulation
 from taqs.sim._flights import (
-    CASES, SAMPLE_GAINS, FlightSpec, SimResult, flight_spec, nominal_vehicle, simulate,
+    CASES, SAMPLE_GAINS, FlightSpec, SimResult, flight_spec, nominal_vehicle, planned_spec,
+    simulate,
 )
+from taqs.sim._excitation import TableExcitation
 from taqs.sim._params import (
     GRAVITY_M_S2, WORLDS, SensorParams, VehicleParams, WindParams, WorldParams, pack_params,
 )
@@ -53,6 +57,7 @@ __all__ = [
     "FlightSpec",
     "SensorParams",
     "SimResult",
+    "TableExcitation",
     "VehicleParams",
     "WindParams",
     "WorldParams",
@@ -68,6 +73,7 @@ __all__ = [
     "compiled_derivative",
     "nominal_vehicle",
     "pack_params",
+    "planned_spec",
     "truth_path",
     "write_simulation",
 ]

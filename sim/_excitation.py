@@ -22,7 +22,7 @@ import numpy as np
 
 from taqs.errors import ConfigError
 
-__all__ = ["ExcitationPlan", "multisine"]
+__all__ = ["ExcitationPlan", "TableExcitation", "multisine"]
 
 
 def multisine(t_s: np.ndarray, harmonics: np.ndarray, period_s: float,
@@ -107,5 +107,59 @@ class ExcitationPlan:
             if 0 <= i < n:
                 return rows[i]
             return None
+
+        return f
+
+
+@dataclass(frozen=True, eq=False)
+class TableExcitation:
+    """A designed input played as a flight computer plays a file: row ``i`` of ``u_n``
+    (N on u1..u3) from ``t_start_s + i / rate_hz`` (``identify-params --plan``'s CSV)."""
+
+    u_n: np.ndarray
+    rate_hz: float = 100.0
+    t_start_s: float = 14.0
+
+    def __post_init__(self) -> None:
+        u = np.asarray(self.u_n, float)
+        if u.ndim != 2 or u.shape[1] != 3 or u.shape[0] < 2 or not np.all(np.isfinite(u)):
+            raise ConfigError("TableExcitation.u_n must be a finite (n >= 2, 3) array")
+        if not self.rate_hz > 0:
+            raise ConfigError("TableExcitation.rate_hz must be > 0")
+        object.__setattr__(self, "u_n", u)
+
+    @classmethod
+    def from_csv(cls, path: str, t_start_s: float = 14.0) -> TableExcitation:
+        """Read a plan file (header ``t_s,u1_n,u2_n,u3_n``, uniform times from 0)."""
+        from pathlib import Path
+        lines = Path(path).read_text().splitlines()
+        if not lines or lines[0].strip() != "t_s,u1_n,u2_n,u3_n":
+            raise ConfigError(f"{path}: not a plan file (header t_s,u1_n,u2_n,u3_n expected)")
+        try:
+            tab = np.array([[float(x) for x in ln.split(",")] for ln in lines[1:] if ln],
+                           float).reshape(-1, 4)
+        except ValueError as exc:
+            raise ConfigError(f"{path}: plan row not four numbers: {exc}") from None
+        dt = np.diff(tab[:, 0])
+        if tab.shape[0] < 2 or abs(tab[0, 0]) > 1e-9 or np.ptp(dt) > 1e-6 or dt[0] <= 0:
+            raise ConfigError(f"{path}: t_s must start at 0 and be uniformly spaced")
+        return cls(tab[:, 1:], float(round(1.0 / dt[0], 6)), t_start_s)
+
+    @property
+    def doublet_end_s(self) -> float:
+        return self.t_start_s
+
+    @property
+    def t_end_s(self) -> float:
+        return self.t_start_s + (self.u_n.shape[0] - 1) / self.rate_hz
+
+    def as_function(self, loop_rate_hz: float = 100.0):
+        """``f(t_s) -> (du1, du2, du3)`` or None outside the table (zero-order hold)."""
+        rows = [tuple(r) for r in self.u_n.tolist()]
+        n, t0, r = len(rows), self.t_start_s, self.rate_hz
+
+        def f(t_s: float):
+            i = math.floor((t_s - t0) * r + 1e-6)
+            return rows[i] if 0 <= i < n else None
 
         return f

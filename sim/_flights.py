@@ -30,7 +30,7 @@ from taqs.controller import ControllerGains, PositionGains
 from taqs.flightlog import vehicle_record
 from taqs.sim._closed_loop import LoopConfig, LoopLog, run_closed_loop
 from taqs.sim._estimator import EstimatorGains
-from taqs.sim._excitation import ExcitationPlan
+from taqs.sim._excitation import ExcitationPlan, TableExcitation
 from taqs.sim._params import WORLDS, SensorParams, VehicleParams, WindParams, WorldParams
 from taqs.sim._record import flight_from_log
 from taqs.sim._references import SQUARE_X, SQUARE_Y, SQUARE_Z, TAKEOFF_LANDING_Z, Reference, hover_z
@@ -48,6 +48,7 @@ __all__ = [
     "SimResult",
     "flight_spec",
     "nominal_vehicle",
+    "planned_spec",
     "simulate",
 ]
 
@@ -73,7 +74,7 @@ class FlightSpec:
     reference: Reference
     duration_s: float
     arm_time_s: float
-    excitation: ExcitationPlan | None = None
+    excitation: ExcitationPlan | TableExcitation | None = None
 
     def __post_init__(self) -> None:
         if self.case not in CASES:
@@ -104,6 +105,13 @@ def flight_spec(case: str, duration_s: float | None = None) -> FlightSpec:
             raise ConfigError(f"duration_s must be positive, not {duration_s!r}")
         spec = dataclasses.replace(spec, duration_s=float(duration_s))
     return spec
+
+
+def planned_spec(table: TableExcitation) -> FlightSpec:
+    """An identification flight that plays ``table`` (a designed plan): take-off at 5 s to
+    0.5 m, the table from its ``t_start_s``, landing 4 s after its end, 10 s more logged."""
+    land = table.t_end_s + 4.0
+    return FlightSpec("excitation", Reference(z=hover_z(5.0, land)), land + 10.0, 4.0, table)
 
 
 def nominal_vehicle():
@@ -202,7 +210,8 @@ def simulate(case: str, seed: int, *, controller: str = "robust", gains=None,
              wind: WindParams | None = None, estimator_gains: EstimatorGains | None = None,
              duration_s: float | None = None, keep_log: bool = False,
              progress: ProgressCallback | None = None,
-             world: str | WorldParams = "kind") -> SimResult:
+             world: str | WorldParams = "kind",
+             plan: TableExcitation | None = None) -> SimResult:
     """Fly one case in simulation.
 
     Parameters
@@ -231,6 +240,9 @@ def simulate(case: str, seed: int, *, controller: str = "robust", gains=None,
         prop-wash near the floor, rotor thrust and lag scatter (drawn into the vehicle unless
         ``vehicle`` already sets them). The sample flights and the accuracy benchmark fly
         the hard world (docs/deviations.md).
+    plan : TableExcitation, optional
+        Fly this designed input instead (``case`` must be ``"excitation"``): the flight of
+        :func:`planned_spec`; ``duration_s`` is then ignored.
 
     Returns
     -------
@@ -243,6 +255,10 @@ def simulate(case: str, seed: int, *, controller: str = "robust", gains=None,
     if not isinstance(seed, (int, np.integer)) or seed < 0:
         raise ConfigError(f"seed must be a non-negative integer, not {seed!r}")
     spec = flight_spec(case, duration_s)
+    if plan is not None:
+        if case != "excitation":
+            raise ConfigError(f"a plan is flown in the 'excitation' case, not {case!r}")
+        spec = planned_spec(plan)
     vehicle = vehicle or VehicleParams()
     if isinstance(world, str):
         if world not in WORLDS:
@@ -270,8 +286,11 @@ def simulate(case: str, seed: int, *, controller: str = "robust", gains=None,
         flight_md["world"] = world.name
     if spec.excitation is not None:
         e = spec.excitation
-        flight_md["excitation"] = (f"u1..u3 doublets from {e.t_start_s:g} s, multisines "
-                                   f"{e.doublet_end_s:g} s to {e.t_end_s:g} s")
+        flight_md["excitation"] = (
+            f"u1..u3 planned table {e.t_start_s:g} s to {e.t_end_s:g} s"
+            if isinstance(e, TableExcitation) else
+            f"u1..u3 doublets from {e.t_start_s:g} s, multisines "
+            f"{e.doublet_end_s:g} s to {e.t_end_s:g} s")
         flight_md["excitation_start_s"] = repr(e.t_start_s)
         flight_md["excitation_end_s"] = repr(e.t_end_s)
     metadata = {"taqs.vehicle": _vehicle_metadata(nominal, geometry),

@@ -35,6 +35,10 @@ Numerics
 Excitation design (``sysid.plan``)
     design_multisine(duration_s, amplitudes_n)           orthogonal Schroeder multisines
     plan_table(target_rel)                               sized for a precision, rotor limits
+    design_plan(params, plan_noise(result), metadata)    PlanDesign from the identified model:
+                                                         closed-loop response, predicted std,
+                                                         retuned gains if the margin is short
+    write_plan(path, design), plan_csv(t, u)             the plan file and its .json beside it
 
 Step responses (``sysid.step_response``)
     flight_step_responses(flight), model_step_responses(params, ...), params_plant(params)
@@ -47,7 +51,7 @@ from ._data import ChannelData, channel_data_from_arrays, channel_data_from_flig
 from ._identify import identify, split_train_validation
 from ._iv import fit_equation_error
 from ._params_file import SCHEMA, IdentifiedParams, ParamValue, load_params, params_to_dict
-from ._plan import plan_table
+from ._plan import PlanDesign, design_plan, plan_csv, plan_noise, plan_table, write_plan
 from ._result import ChannelFit, IdentificationResult, IdentificationWarning, ParameterEstimate
 from ._segments import Segment, select_segments
 from ._step_response import flight_step_responses, model_step_responses, params_plant
@@ -66,5 +70,6 @@ __all__ = [
     "nrmse", "params_to_dict", "select_segments", "split_train_validation", "synthetic_flight",
     "theil_u", "vaf_pct",
     # excitation design, step responses
-    "flight_step_responses", "model_step_responses", "params_plant", "plan_table",
+    "flight_step_responses", "model_step_responses", "params_plant", "plan_table", "PlanDesign",
+    "design_plan", "plan_csv", "plan_noise", "write_plan",
 ]

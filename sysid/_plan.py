@@ -11,9 +11,17 @@ sqrt(duration))), bounded so that no rotor leaves ``[0, thrust_max]`` around hov
 
 from __future__ import annotations
 
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from typing import Any
+
 import numpy as np
 
-__all__ = ["design_multisine", "plan_table"]
+from taqs.controller import ControllerGains, NominalVehicle
+from taqs.errors import ConfigError
+
+__all__ = ["PlanDesign", "design_multisine", "design_plan", "plan_csv", "plan_noise", "plan_table",
+           "write_plan"]
 
 
 def design_multisine(duration_s: float, amplitudes_n: tuple[float, float, float], *,
@@ -68,3 +76,254 @@ def plan_table(target_rel: float = 0.02, thrust_max_n: float = 7.0, hover_n: flo
     t, u = design_multisine(float(dur), a, rate_hz=rate_hz)
     return t, u, {"duration_s": float(dur), "u1_peak_n": a[0], "u2_peak_n": a[1],
                   "u3_peak_n": a[2]}
+
+
+# ---- a plan designed from the identified model (issue 12: the follow-up flight) --------------
+
+_AXES = ("phi", "theta", "psi")
+#: the loop is retuned for the plan when the identified model leaves it less gain margin
+_MIN_GAIN_MARGIN = 2.0
+#: the smallest peak per axis (N): the standard identification flight's multisine
+_ADVICE_AMP = {"phi": 0.3, "theta": 0.3, "psi": 0.6}
+_RETUNE_SCALES = (0.9, 0.8, 0.7, 0.6, 0.5, 0.4, 0.3, 0.2)
+
+
+@dataclass(frozen=True)
+class PlanDesign:
+    """An excitation designed for one vehicle from its identified model.
+
+    ``t_s`` (n,) s from the plan's start and ``u_n`` (n, 3) N on u1..u3 (added to the
+    commands, at ``rate_hz``); ``predicted_rel_std`` per axis the relative standard error of
+    b the plan should reach (model floor included); ``gains`` the controller gains to fly it
+    with -- the logged ones, or retuned where the identified model predicts a gain margin
+    below :data:`_MIN_GAIN_MARGIN` (``retune_scale`` per axis, 1.0 = unchanged, ``None``: no
+    scale down to 0.2 reaches it); ``model`` the b, tau_m and delay it was designed on.
+    """
+
+    t_s: np.ndarray
+    u_n: np.ndarray
+    duration_s: float
+    peaks_n: tuple[float, float, float]
+    predicted_rel_std: dict[str, float]
+    target_rel: float
+    gains: ControllerGains
+    retune_scale: dict[str, float | None]
+    gain_margin_ok: dict[str, bool]
+    model: dict[str, float]
+    notes: list[str] = field(default_factory=list)
+
+    def summary(self) -> dict[str, Any]:
+        """JSON-ready description (the plan file's sidecar)."""
+        return {"format": "taqs.plan", "version": 1, "duration_s": self.duration_s,
+                "rate_hz": float(round(1.0 / (self.t_s[1] - self.t_s[0]))),
+                "peaks_n": {f"u{k + 1}": self.peaks_n[k] for k in range(3)},
+                "target_rel_std": self.target_rel,
+                "predicted_rel_std": {f"b_{a}": v for a, v in self.predicted_rel_std.items()},
+                "retune_scale": {a: v for a, v in self.retune_scale.items()},
+                "gain_margin_ok_as_flown": dict(self.gain_margin_ok),
+                "model": dict(self.model), "controller_gains": self.gains.to_metadata(),
+                "notes": list(self.notes)}
+
+
+def _plan_model(params: Mapping[str, Any], nominal: NominalVehicle) -> dict[str, float]:
+    """b, tau_m and delay to design on: the identified values, else conservative ones (an
+    unidentified roll or pitch b is the larger of the nominal and the other axis's: a larger
+    b leaves the loop less margin)."""
+    def val(name: str) -> float | None:
+        p = params.get(name)
+        v = getattr(p, "value", None) if p is not None else None
+        return float(v) if v is not None and np.isfinite(v) and v > 0 else None
+
+    b = {a: val(f"b_{a}") for a in _AXES}
+    bn = [float(x) for x in nominal.b_n]
+    for k, a in enumerate(_AXES[:2]):
+        if b[a] is None:
+            other = b[_AXES[1 - k]]
+            b[a] = max(bn[k], other or 0.0)
+    if b["psi"] is None:
+        b["psi"] = bn[2]
+    tau, dl = val("tau_m"), val("delay")
+    return {"b_phi": float(b["phi"]), "b_theta": float(b["theta"]),  # type: ignore[arg-type]
+            "b_psi": float(b["psi"]),  # type: ignore[arg-type]
+            "tau_m_s": tau if tau is not None else float(nominal.motor_time_constant_s),
+            "delay_s": dl if dl is not None else float(nominal.motor_delay_s)}
+
+
+def _scaled_gains(gains: ControllerGains, k: int, s: float) -> ControllerGains:
+    """Axis k's PD gains times ``s`` and its compensator corners times ``sqrt(s)`` (the
+    compensator's loop gain ``g1 g2 / b^N`` times ``s``): the loop slowed, its shape kept."""
+    from dataclasses import replace
+    ag, cg = gains.attitude, gains.compensator
+    i = k + 1
+    a = replace(ag, **{f"k{i}p": getattr(ag, f"k{i}p") * s, f"k{i}d": getattr(ag, f"k{i}d") * s})
+    r = float(np.sqrt(s))
+    c = replace(cg, **{f"g{i}1": getattr(cg, f"g{i}1") * r, f"g{i}2": getattr(cg, f"g{i}2") * r})
+    return replace(gains, attitude=a, compensator=c)
+
+
+def _margin_ok(gains: ControllerGains, nominal: NominalVehicle, plant: Any, k: int) -> bool:
+    """Stable with every b times :data:`_MIN_GAIN_MARGIN` (a gain margin of at least that)."""
+    from taqs.controller import PlantModel, attitude_loop
+    p2 = PlantModel(b=tuple(x * _MIN_GAIN_MARGIN for x in plant.b),
+                    motor_time_constant_s=plant.motor_time_constant_s, delay_s=plant.delay_s)
+    return attitude_loop(gains, nominal, plant, channel=k).stable and \
+        attitude_loop(gains, nominal, p2, channel=k).stable
+
+
+def _retune(gains: ControllerGains, nominal: NominalVehicle, plant: Any
+            ) -> tuple[ControllerGains, dict[str, float | None], dict[str, bool], list[str]]:
+    """The flown gains, each axis scaled down (if needed) to a gain margin of 2."""
+    scales: dict[str, float | None] = {}
+    ok: dict[str, bool] = {}
+    notes: list[str] = []
+    out = gains
+    for k, a in enumerate(_AXES):
+        ok[a] = _margin_ok(gains, nominal, plant, k)
+        scales[a] = 1.0
+        if ok[a]:
+            continue
+        scales[a] = None
+        for s in _RETUNE_SCALES:
+            g = _scaled_gains(out, k, s)
+            if _margin_ok(g, nominal, plant, k):
+                out, scales[a] = g, s
+                break
+        notes.append(
+            f"{a}: with the logged gains the identified model (b {plant.b[k]:.4g}, tau_m "
+            f"{plant.motor_time_constant_s * 1e3:.3g} ms, delay {plant.delay_s * 1e3:.3g} ms) "
+            f"leaves a gain margin below {_MIN_GAIN_MARGIN:g} (or is unstable: a limit cycle "
+            "no excitation within the rotor limits can identify through); "
+            + (f"fly the plan with the axis's PD gains times {scales[a]:g} and its "
+               f"compensator corners times {np.sqrt(scales[a]):.3g}" if scales[a] is not None
+               else "no scale down to 0.2 reaches it: retune this axis by hand"))
+    return out, scales, ok, notes
+
+
+def _axis_power(gains: ControllerGains, nominal: NominalVehicle, plant: Any, k: int,
+                period_s: float, harmonics: tuple[int, int], rate_hz: float
+                ) -> tuple[float, float]:
+    """Per unit peak of axis k's multisine: the mean square of the actuated input it drives
+    through the closed loop (N^2) and the peak of the command it causes (N per N)."""
+    from taqs.controller import excitation_response
+    lo, hi = harmonics
+    h = np.arange(lo, hi + 1)
+    h = h[h % 3 == k].astype(float)
+    n = h.size
+    ph = -np.pi * np.arange(1, n + 1) * np.arange(n) / n
+    w = 2 * np.pi * h / period_s
+    tt = np.linspace(0.0, period_s, 4001)
+    a0 = 1.0 / np.abs(np.cos(np.multiply.outer(tt, w) + ph).sum(axis=-1)).max()
+    h_u, h_a, radius = excitation_response(gains, nominal, plant, h / period_s, channel=k,
+                                           rate_hz=rate_hz)
+    if radius >= 1.0:
+        return float("nan"), float("nan")
+    ms = float(np.sum(0.5 * (a0 * np.abs(h_a)) ** 2))
+    u = (a0 * np.abs(h_u) * np.cos(np.multiply.outer(tt, w) + ph + np.angle(h_u))).sum(axis=-1)
+    return ms, float(np.abs(u).max())
+
+
+def plan_noise(result: Any) -> dict[str, tuple[float, float]]:
+    """Per axis, from an identification: the equation-error residual RMS (rad/s^2) and the
+    factor its colour puts on a standard error (Newey-West over naive; the largest of the
+    axes' where the axis's own b has none; 1.5 when nothing says)."""
+    fac: dict[str, float] = {}
+    for a in _AXES:
+        p = result.parameters.get(f"b_{a}")
+        if p is not None and p.std and p.std_naive:
+            fac[a] = max(1.0, float(p.std_naive and p.std / p.std_naive))
+    default = max(fac.values(), default=1.5)
+    out = {}
+    for a in _AXES:
+        f = result.fits.get(a)
+        rms = f.residual_rms if f is not None and f.residual_rms else float("nan")
+        out[a] = (float(rms), fac.get(a, default))
+    return out
+
+
+def design_plan(params: Mapping[str, Any], noise: Mapping[str, tuple[float, float]],
+                metadata: Mapping[str, Any], target_rel: float = 0.015, *,
+                target_rel_psi: float | None = None, floor_rel: float = 0.01, rate_hz: float = 100.0, period_s: float = 10.0,
+                harmonics: tuple[int, int] = (2, 60), min_duration_s: float = 60.0,
+                max_duration_s: float = 600.0) -> PlanDesign:
+    """An orthogonal multisine sized, per axis, for b within ``target_rel`` (one std).
+
+    From the identified ``params`` (``ParameterEstimate`` or anything with ``.value``), the
+    residual ``noise`` (:func:`plan_noise`) and the log's ``taqs.vehicle`` and
+    ``taqs.controller`` records: the closed loop's response to the excitation
+    (``controller.excitation_response`` on the identified b, tau_m and delay) gives the
+    actuated input per newton of excitation; the instrumental-variable standard error is then
+    ``sigma c / (b sqrt(n mean(u_act^2)))`` (``sigma`` the residual RMS, ``c`` its colour
+    factor, ``n`` the samples), the model floor ``floor_rel`` added in quadrature. Where the
+    model leaves the logged gains less than a gain margin of 2 the plan flies retuned gains
+    (:class:`PlanDesign`). Amplitudes are bounded so that no rotor leaves 80 % of its
+    headroom about hover (the duration grows instead, up to ``max_duration_s``). Yaw's
+    target is ``target_rel_psi`` (default ``target_rel`` times 5/3: issue 12's 5 % bar for
+    b_psi against 3 % for roll and pitch).
+    """
+    from taqs.controller import PlantModel
+    if not (target_rel > floor_rel * 1.05):
+        raise ConfigError(f"target_rel {target_rel!r} must exceed the model floor {floor_rel:g}")
+    nominal = NominalVehicle.from_metadata(metadata)
+    model = _plan_model(params, nominal)
+    plant = PlantModel(b=(model["b_phi"], model["b_theta"], model["b_psi"]),
+                       motor_time_constant_s=model["tau_m_s"], delay_s=model["delay_s"])
+    gains, scales, ok, notes = _retune(ControllerGains.from_metadata(metadata), nominal, plant)
+    t_psi = target_rel * 5.0 / 3.0 if target_rel_psi is None else target_rel_psi
+    tgt = (target_rel, target_rel, max(t_psi, floor_rel * 1.05))
+    need, peak = [], []
+    for k, a in enumerate(_AXES):
+        sd_t = float(np.sqrt(tgt[k] ** 2 - floor_rel ** 2))
+        ms, upk = _axis_power(gains, nominal, plant, k, period_s, harmonics, rate_hz)
+        sig, fac = noise.get(a, (float("nan"), 1.5))
+        # amplitude * sqrt(duration) that reaches the target on this axis
+        need.append(sig * fac / (sd_t * plant.b[k] * np.sqrt(rate_hz * ms)))
+        peak.append(upk)
+    if not all(np.isfinite(need)) or not all(np.isfinite(peak)):
+        notes.append("the loop (or the residual) of an axis gives no prediction: the "
+                     "reference amplitudes are used")
+        need = [np.nan_to_num(x, nan=0.3 * np.sqrt(60.0)) for x in need]
+        peak = [np.nan_to_num(x, nan=3.0) for x in peak]
+    dur = 10.0 * np.ceil(min_duration_s / 10.0)
+    # never below the reference amplitudes (what the standard identification flight flies)
+    # and never above twice them: a large yaw input through rotors of scattered lag leaks
+    # into roll and pitch torques the one-lag-per-channel model does not have (hard seed 10:
+    # 2.2 N on u3 biased b_phi and b_theta by -3 %); an axis capped flies longer instead
+    ref = np.array([_ADVICE_AMP[a] for a in _AXES])
+    amps = np.clip(np.asarray(need) / np.sqrt(dur), ref, 2.0 * ref)
+    dur = min(10.0 * np.ceil(max(dur, float(np.max(np.square(np.asarray(need) / amps))))
+                             / 10.0), max_duration_s)
+    head = min(nominal.hover_thrust_n / 4.0, nominal.thrust_max_n - nominal.hover_thrust_n / 4.0)
+    load = amps[0] * peak[0] / 2 + amps[1] * peak[1] / 2 + amps[2] * peak[2] / 4
+    if load > 0.8 * head:           # the rotors cannot take it: fly longer instead
+        amps *= 0.8 * head / load
+        dur = min(10.0 * np.ceil(max(dur, float(np.max(np.square(need / amps)))) / 10.0),
+                  max_duration_s)
+    pred = {a: float(np.hypot(need[k] / (amps[k] * np.sqrt(dur))
+                              * np.sqrt(tgt[k] ** 2 - floor_rel ** 2), floor_rel))
+            for k, a in enumerate(_AXES)}
+    t, u = design_multisine(float(dur), (float(amps[0]), float(amps[1]), float(amps[2])),
+                            rate_hz=rate_hz, period_s=period_s, harmonics=harmonics)
+    return PlanDesign(t, u, float(dur), (float(amps[0]), float(amps[1]), float(amps[2])), pred,
+                      float(target_rel), gains, scales, ok, model, notes)
+
+
+def plan_csv(t_s: np.ndarray, u_n: np.ndarray) -> str:
+    """The plan file's text: ``t_s,u1_n,u2_n,u3_n``, one row per loop period."""
+    lines = ["t_s,u1_n,u2_n,u3_n"] + [f"{a:.2f},{b:.5f},{c:.5f},{d:.5f}"
+                                      for a, (b, c, d) in zip(t_s, u_n)]
+    return "\n".join(lines) + "\n"
+
+
+def write_plan(path: Any, design: PlanDesign) -> Any:
+    """Write ``design`` as the plan file ``path`` (CSV, what a flight computer plays) and its
+    description beside it (``path`` + ``.json``: gains to fly it with, predicted precision),
+    both atomically. Returns the description's path."""
+    import json
+    from pathlib import Path
+
+    from taqs.flightlog import write_text_atomic
+    p = Path(path)
+    side = p.with_name(p.name + ".json")
+    write_text_atomic(p, plan_csv(design.t_s, design.u_n))
+    write_text_atomic(side, json.dumps(design.summary(), indent=2, allow_nan=False) + "\n")
+    return side
