@@ -19,8 +19,18 @@ old code took every command one sample late, docs/deviations.md); the old method
 are those of the new rules (lagged commands under a coloured disturbance: at best weak), its
 values and intervals its own.
 
+After the plan (issue 12, the engineer's workflow): on every seed whose identification flight
+leaves a b ``weak`` or without a number, the first flight's identification designs a plan
+(``sysid.design_plan``: the closed loop's response to the excitation on the identified model,
+the predicted standard error, the gains retuned where the model leaves a gain margin below
+2), written as the plan file a flight computer plays (``sysid.write_plan``), read back
+(``sim.TableExcitation.from_csv``) and flown by the same vehicle in the same world with new
+noise (flight seed 100000 + seed); identified on the second flight alone and on both flights
+together. Those are separate rows ("after the plan"); the first flight's rows are unchanged.
+``--no-plan`` skips it.
+
 ``python -m benchmarks sysid_accuracy [--world=hard|kind] [--seeds=N] [--first-seed=K]
-[--cases=excitation,square,takeoff_landing,hover] [--duration=S] [--cache=DIR]``
+[--cases=excitation,square,takeoff_landing,hover] [--duration=S] [--cache=DIR] [--no-plan]``
 (default hard, 20 seeds from seed 0, all four cases; ``--first-seed=20 --seeds=30`` flies the
 validation seeds 20-49, which the method was not tuned on). Results are cached per (world, case, seed) in
 ``--cache`` (default: a temporary folder) so a rerun only adds seeds.
@@ -97,6 +107,93 @@ def run_one(case: str, seed: int, world: str = "hard", duration_s: float | None 
     return out
 
 
+PLAN_SEED_OFFSET = 100_000
+PLAN_TARGET_REL = 0.015      # one std; the model floor 1 % included
+
+
+def needs_plan(r: dict) -> bool:
+    """An identification flight that left a b weak or without a number."""
+    return r["case"] == "excitation" and any(r["new"][n]["status"] != "identified"
+                                             for n in NAMES)
+
+
+def run_plan(seed: int, world: str, workdir: Path) -> dict[str, object]:
+    """The follow-up: plan from the first flight, the plan file flown, identified again."""
+    from taqs.controller import ControllerGains
+    from taqs.sim import TableExcitation, WorldParams, simulate
+    from taqs.sysid import (
+        IdentificationConfig, VehicleConstants, channel_data_from_flight, design_plan, identify,
+        plan_noise, write_plan,
+    )
+    sim = simulate("excitation", seed, vehicle=_vehicle(seed), world=world)
+    data = channel_data_from_flight(sim.flight)
+    veh = VehicleConstants.from_metadata(sim.flight.metadata)
+    cfg = IdentificationConfig(output_error=False)
+    first = identify([data], veh, cfg)
+    design = design_plan(first.parameters, plan_noise(first), sim.flight.metadata,
+                         PLAN_TARGET_REL)
+    path = workdir / f"plan_{world}_{seed}.csv"
+    side = write_plan(path, design)           # the files a flight computer would be given
+    table = TableExcitation.from_csv(str(path))
+    gains = ControllerGains.from_metadata(json.loads(side.read_text())["controller_gains"])
+    w = WorldParams.hard(seed) if world == "hard" else WorldParams()
+    sim2 = simulate("excitation", PLAN_SEED_OFFSET + seed, vehicle=sim.truth, world=w,
+                    gains=gains, plan=table)
+    data2 = channel_data_from_flight(sim2.flight)
+    second = identify([data2], veh, cfg)
+    joint = identify([data, data2], veh, cfg)
+    truth = sim2.truth.b_coefficients()
+    return {"seed": seed, "truth": {n: truth[n] for n in NAMES},
+            "duration_s": design.duration_s, "peaks_n": list(design.peaks_n),
+            "retune_scale": design.retune_scale,
+            "predicted_rel_std": {f"b_{a}": v for a, v in design.predicted_rel_std.items()},
+            "plan2": {n: _entry(second, n) for n in NAMES},
+            "planj": {n: _entry(joint, n) for n in NAMES}}
+
+
+def _plan_rows(plans: list[dict]) -> list[Row]:
+    """After the plan: the second flight alone and both flights, on the planned seeds."""
+    rows: list[Row] = []
+    pr = [dict(p, case="excitation") for p in plans]
+    for name in NAMES:
+        for label, what in (("plan2", "second flight alone"), ("planj", "both flights")):
+            s = summarise(pr, label, "excitation", name)
+            tag = f"after the plan ({what}), {name}, {s['n'] - s['none']}/{s['n']} with a number"
+            rows.append(Row(f"{tag}: within {bound('excitation', name):.0%}", 100 * s["within"],
+                            "%", target="100 %"))
+            rows.append(Row(f"after the plan ({what}), {name}: 2-sigma covers truth",
+                            100 * s["cover"], "%", target=">= 90 %"))
+            rows.append(Row(f"after the plan ({what}), {name}: identified but outside 3 sigma",
+                            100 * s["bad"], "%", higher_is_better=False, target="0 %"))
+        ratio = [p["plan2"][name]["std"] / p["truth"][name] / p["predicted_rel_std"][name]
+                 for p in plans if p["plan2"][name]["std"]]
+        rows.append(Row(f"after the plan, {name}: achieved / predicted relative std (median)",
+                        float(np.median(ratio)) if ratio else float("nan"), "x", target="~1"))
+    return rows
+
+
+def _workflow_rows(results: list[dict], plans: dict[int, dict]) -> list[Row]:
+    """The first flight's b where it is identified, else the planned flight's (alone)."""
+    rows = []
+    for name in NAMES:
+        merged = []
+        for r in results:
+            if r["case"] != "excitation":
+                continue
+            p = plans.get(r["seed"])
+            use = p["plan2"] if p is not None and r["new"][name]["status"] != "identified" \
+                else r["new"]
+            merged.append(dict(r, wf=use))
+        s = summarise(merged, "wf", "excitation", name)
+        rows.append(Row(f"workflow (first flight, or after the plan where it left {name} "
+                        f"weak/none), {name}, {s['n'] - s['none']}/{s['n']} with a number: "
+                        f"within {bound('excitation', name):.0%}", 100 * s["within"], "%",
+                        target="100 %"))
+        rows.append(Row(f"workflow, {name}: 2-sigma covers truth", 100 * s["cover"], "%",
+                        target=">= 90 %"))
+    return rows
+
+
 def summarise(results: list[dict], label: str, case: str, name: str) -> dict[str, float]:
     """One b_i of one case. Shares are over all seeds; a seed with no number counts as
     "not identified" (the honest answer to an unexcited channel), neither within nor out."""
@@ -164,16 +261,47 @@ def main(argv: list[str]) -> None:
     if "--quick" in argv:
         seeds, cases = 3, ["excitation"]
     cache.mkdir(parents=True, exist_ok=True)
-    results = []
-    for case in cases:
-        for seed in range(first, first + seeds):
-            f = cache / f"{world}_{case}_{seed}_{duration}.json"
-            if f.exists():
-                results.append(json.loads(f.read_text()))
-                continue
-            r = run_one(case, seed, world, duration)
-            f.write_text(json.dumps(r))
-            results.append(r)
+    results = [_cached(cache / f"{world}_{case}_{seed}_{duration}.json",
+                       lambda c=case, s=seed: run_one(c, s, world, duration))
+               for case in cases for seed in range(first, first + seeds)]
+    plans: dict[int, dict] = {}
+    if "--no-plan" not in argv and duration is None:
+        for r in results:
+            if needs_plan(r):
+                plans[r["seed"]] = _cached(
+                    cache / f"{world}_plan_{r['seed']}.json",
+                    lambda s=r["seed"]: run_plan(s, world, cache))
+    rows = _rows(results, cases)
+    if plans:
+        rows += _plan_rows(list(plans.values())) + _workflow_rows(results, plans)
+        for seed, p in sorted(plans.items()):
+            print(f"plan seed {seed}: {p['duration_s']:.0f} s, peaks "
+                  + "/".join(f"{a:.2g}" for a in p["peaks_n"]) + " N, retune "
+                  + ", ".join(f"{k} {v}" for k, v in p["retune_scale"].items()) + "; "
+                  + "; ".join(_plan_line(p, n) for n in NAMES))
+    print_table(f"sysid: accuracy against the simulator's truth ({world} world, {seeds} seeds "
+                f"from {first})", rows)
+
+
+def _plan_line(p: dict, name: str) -> str:
+    e, t = p["plan2"][name], p["truth"][name]
+    pred = 100 * p["predicted_rel_std"][name]
+    if e["value"] is None:
+        return f"{name} none (pred {pred:.2g} %)"
+    return (f"{name} {100 * (e['value'] / t - 1):+.2f} % +/- {100 * e['std'] / t:.2f} "
+            f"(pred {pred:.2g}) {e['status']}")
+
+
+def _cached(f: Path, make) -> dict:  # type: ignore[no-untyped-def]
+    if f.exists():
+        return json.loads(f.read_text())
+    r = make()
+    f.write_text(json.dumps(r))
+    return r
+
+
+def _rows(results: list[dict], cases: list[str]) -> list[Row]:
+    """The first flights' rows: per case and b, and the actuator on identification flights."""
     rows = []
     for case in cases:
         for name in NAMES:
@@ -203,8 +331,7 @@ def main(argv: list[str]) -> None:
                         "old method", 100 * to, target="100 %"))
         rows.append(Row(f"excitation delay within 5 ms ({n} seeds)", 100 * dn, "%",
                         "old method", 100 * do, target="100 %"))
-    print_table(f"sysid: accuracy against the simulator's truth ({world} world, {seeds} seeds "
-                f"from {first})", rows)
+    return rows
 
 
 if __name__ == "__main__":
