@@ -72,7 +72,9 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--plan", default=None, metavar="PLAN.csv",
                    help="also write an excitation to fly: orthogonal multisines on u1..u3 "
                    "(t_s,u1_n,u2_n,u3_n at 100 Hz, added to the commands) for b within "
-                   "--plan-precision; written before the identification runs")
+                   "--plan-precision; written before the identification runs, then, when it "
+                   "succeeds, designed on the identified model (closed-loop response, gains "
+                   "retuned where the margin is short; PLAN.csv.json beside it says so)")
     p.add_argument("--plan-precision", type=float, default=0.02, metavar="REL",
                    help="target relative standard error of the b_i for --plan (default 0.02)")
     p.add_argument("--cutoff-hz", type=float, default=None,
@@ -108,13 +110,14 @@ def run(args: argparse.Namespace) -> int:
     if args.plan:
         _write_plan(Path(args.plan), args.plan_precision, srcs, args.quiet)
 
-    datas, logs, vehicle = [], [], None
+    datas, logs, vehicle, first_md = [], [], None, None
     for s in srcs:
         with terminal_progress(f"read {s.name}", unit="B") as progress:
             flight = read_input(s, progress=progress)
         if not args.quiet:  # say what could not be read (a truncated or corrupt log)
             say_read_losses(str(s), flight)
         estimate = None
+        first_md = flight.metadata if first_md is None else first_md
         if choose_state_source(flight, args.state_source).kind == "ekf":
             with terminal_progress(f"EKF {s.name}", unit="sample") as progress:
                 # the smoothed states only: no filtered copy, no NEES against a simulator's truth
@@ -146,6 +149,8 @@ def run(args: argparse.Namespace) -> int:
     if not result.success:
         raise NotIdentifiableError(f"{', '.join(map(str, srcs))}: {result.message}")
     write_text_atomic(out, json.dumps(ident.document, indent=2, allow_nan=False) + "\n")
+    if args.plan:   # now from the identified model (the generic plan above stays on exit 6)
+        _write_model_plan(Path(args.plan), args.plan_precision, result, first_md, args.quiet)
     if not args.quiet:
         _print_summary(result, out)
     return 0
@@ -181,6 +186,29 @@ def _print_summary(result: IdentificationResult, out: Path) -> None:
                   f"Theil U {f.validation.theil_u:.3f}", file=sys.stderr)
     print(f"{out}: written ({len(result.segments)} segments, "
           f"{len(result.warnings)} warnings)", file=sys.stderr)
+
+
+def _write_model_plan(path: Path, precision: float, result: IdentificationResult,
+                      metadata: object, quiet: bool) -> None:
+    """The plan designed on the identified model (sysid.design_plan), and its .json."""
+    from taqs.sysid import design_plan, plan_noise, write_plan
+
+    try:
+        d = design_plan(result.parameters, plan_noise(result), metadata,  # type: ignore[arg-type]
+                        max(precision, 0.0106))
+    except (KeyError, ValueError, ConfigError) as exc:
+        if not quiet:
+            print(f"identify-params: plan: {path}: kept the generic plan (no model-based "
+                  f"design: {exc})", file=sys.stderr)
+        return
+    side = write_plan(path, d)
+    if not quiet:
+        pred = ", ".join(f"b_{a} {v:.1%}" for a, v in d.predicted_rel_std.items())
+        print(f"identify-params: plan: {path} (and {side.name}): {d.duration_s:.0f} s, peaks "
+              + "/".join(f"{x:.2g}" for x in d.peaks_n) + f" N on u1/u2/u3, predicted {pred}",
+              file=sys.stderr)
+        for n in d.notes:
+            print(f"identify-params: plan: {n}", file=sys.stderr)
 
 
 def _write_plan(path: Path, precision: float, srcs: list[Path], quiet: bool) -> None:
