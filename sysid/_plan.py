@@ -188,13 +188,14 @@ def _retune(gains: ControllerGains, nominal: NominalVehicle, plant: Any
             if _margin_ok(g, nominal, plant, k):
                 out, scales[a] = g, s
                 break
+        sc = scales[a]
         notes.append(
             f"{a}: with the logged gains the identified model (b {plant.b[k]:.4g}, tau_m "
             f"{plant.motor_time_constant_s * 1e3:.3g} ms, delay {plant.delay_s * 1e3:.3g} ms) "
             f"leaves a gain margin below {_MIN_GAIN_MARGIN:g} (or is unstable: a limit cycle "
             "no excitation within the rotor limits can identify through); "
-            + (f"fly the plan with the axis's PD gains times {scales[a]:g} and its "
-               f"compensator corners times {np.sqrt(scales[a]):.3g}" if scales[a] is not None
+            + (f"fly the plan with the axis's PD gains times {sc:g} and its "
+               f"compensator corners times {np.sqrt(sc):.3g}" if sc is not None
                else "no scale down to 0.2 reaches it: retune this axis by hand"))
     return out, scales, ok, notes
 
