@@ -131,7 +131,7 @@ def run_plan(seed: int, world: str, workdir: Path) -> dict[str, object]:
     cfg = IdentificationConfig(output_error=False)
     first = identify([data], veh, cfg)
     design = design_plan(first.parameters, plan_noise(first), sim.flight.metadata,
-                         PLAN_TARGET_REL)
+                         PLAN_TARGET_REL, flights=[data], segments=first.segments)
     path = workdir / f"plan_{world}_{seed}.csv"
     side = write_plan(path, design)           # the files a flight computer would be given
     table = TableExcitation.from_csv(str(path))
@@ -145,7 +145,7 @@ def run_plan(seed: int, world: str, workdir: Path) -> dict[str, object]:
     truth = sim2.truth.b_coefficients()
     return {"seed": seed, "truth": {n: truth[n] for n in NAMES},
             "duration_s": design.duration_s, "peaks_n": list(design.peaks_n),
-            "retune_scale": design.retune_scale,
+            "retune_scale": design.retune_scale, "calibration": design.calibration,
             "predicted_rel_std": {f"b_{a}": v for a, v in design.predicted_rel_std.items()},
             "plan2": {n: _entry(second, n) for n in NAMES},
             "planj": {n: _entry(joint, n) for n in NAMES}}

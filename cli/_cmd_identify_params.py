@@ -150,7 +150,8 @@ def run(args: argparse.Namespace) -> int:
         raise NotIdentifiableError(f"{', '.join(map(str, srcs))}: {result.message}")
     write_text_atomic(out, json.dumps(ident.document, indent=2, allow_nan=False) + "\n")
     if args.plan:   # now from the identified model (the generic plan above stays on exit 6)
-        _write_model_plan(Path(args.plan), args.plan_precision, result, first_md, args.quiet)
+        _write_model_plan(Path(args.plan), args.plan_precision, result, first_md, datas,
+                          args.quiet)
     if not args.quiet:
         _print_summary(result, out)
     return 0
@@ -189,13 +190,13 @@ def _print_summary(result: IdentificationResult, out: Path) -> None:
 
 
 def _write_model_plan(path: Path, precision: float, result: IdentificationResult,
-                      metadata: object, quiet: bool) -> None:
+                      metadata: object, datas: list, quiet: bool) -> None:
     """The plan designed on the identified model (sysid.design_plan), and its .json."""
     from taqs.sysid import design_plan, plan_noise, write_plan
 
     try:
         d = design_plan(result.parameters, plan_noise(result), metadata,  # type: ignore[arg-type]
-                        max(precision, 0.0106))
+                        max(precision, 0.0106), flights=datas, segments=result.segments)
     except (KeyError, ValueError, ConfigError) as exc:
         if not quiet:
             print(f"identify-params: plan: {path}: kept the generic plan (no model-based "

@@ -11,7 +11,7 @@ sqrt(duration))), bounded so that no rotor leaves ``[0, thrust_max]`` around hov
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -111,6 +111,7 @@ class PlanDesign:
     gain_margin_ok: dict[str, bool]
     model: dict[str, float]
     notes: list[str] = field(default_factory=list)
+    calibration: dict[str, float] = field(default_factory=dict)
 
     def summary(self) -> dict[str, Any]:
         """JSON-ready description (the plan file's sidecar)."""
@@ -121,7 +122,8 @@ class PlanDesign:
                 "predicted_rel_std": {f"b_{a}": v for a, v in self.predicted_rel_std.items()},
                 "retune_scale": {a: v for a, v in self.retune_scale.items()},
                 "gain_margin_ok_as_flown": dict(self.gain_margin_ok),
-                "model": dict(self.model), "controller_gains": self.gains.to_metadata(),
+                "model": dict(self.model), "calibration": dict(self.calibration),
+                "controller_gains": self.gains.to_metadata(),
                 "notes": list(self.notes)}
 
 
@@ -223,29 +225,86 @@ def _axis_power(gains: ControllerGains, nominal: NominalVehicle, plant: Any, k: 
     return ms, float(np.abs(u).max())
 
 
-def plan_noise(result: Any) -> dict[str, tuple[float, float]]:
-    """Per axis, from an identification: the equation-error residual RMS (rad/s^2) and the
+def plan_noise(result: Any, floor_rel: float = 0.01) -> dict[str, tuple[float, float, float]]:
+    """Per axis, from an identification: the equation-error residual RMS (rad/s^2), the
     factor its colour puts on a standard error (Newey-West over naive; the largest of the
-    axes' where the axis's own b has none; 1.5 when nothing says)."""
+    axes' where the axis's own b has none; 1.5 when nothing says) and the relative standard
+    error of b the flight reached without the model floor (NaN when b has no number)."""
     fac: dict[str, float] = {}
+    rel: dict[str, float] = {}
     for a in _AXES:
         p = result.parameters.get(f"b_{a}")
-        if p is not None and p.std and p.std_naive:
-            fac[a] = max(1.0, float(p.std_naive and p.std / p.std_naive))
+        if p is None or p.value is None or not p.std:
+            continue
+        rel[a] = float(np.sqrt(max((p.std / abs(p.value)) ** 2 - floor_rel ** 2, 0.0)))
+        if p.std_naive:
+            fac[a] = max(1.0, float(p.std / p.std_naive))
     default = max(fac.values(), default=1.5)
     out = {}
     for a in _AXES:
         f = result.fits.get(a)
         rms = f.residual_rms if f is not None and f.residual_rms else float("nan")
-        out[a] = (float(rms), fac.get(a, default))
+        out[a] = (float(rms), fac.get(a, default), rel.get(a, float("nan")))
     return out
+
+
+def _logged_power(gains: ControllerGains, nominal: NominalVehicle, plant: Any, k: int,
+                  flights: Sequence[Any], segments: Sequence[Any], rate_hz: float) -> float:
+    """Sum of squares (N^2 samples) of the actuated input the flights' own logged excitation
+    (``u - u_pd - u_sc`` on the used segments) drove through the closed loop; NaN when the
+    loop has no steady state or the flights no excitation."""
+    from taqs.controller import excitation_response
+    tot = 0.0
+    for d in flights:
+        if d.excitation_n is None:
+            continue
+        for seg in segments:
+            if seg.flight != d.name:
+                continue
+            m = (d.t_s >= seg.t_start_s) & (d.t_s <= seg.t_end_s)
+            e = d.excitation_n[m, k] - d.excitation_n[m, k].mean()
+            if e.size < 64:
+                continue
+            f = np.fft.rfftfreq(e.size, d.dt_s)
+            _, h_a, radius = excitation_response(gains, nominal, plant, f, channel=k,
+                                                 rate_hz=rate_hz)
+            if radius >= 1.0:
+                return float("nan")
+            y = np.fft.irfft(np.fft.rfft(e) * h_a, n=e.size)
+            tot += float(np.sum(y * y))
+    return tot if tot > 0 else float("nan")
+
+
+def _calibration(gains0: ControllerGains, nominal: NominalVehicle, plant: Any,
+                 noise: Mapping[str, tuple[float, ...]], flights: Sequence[Any],
+                 segments: Sequence[Any], rate_hz: float) -> dict[str, float]:
+    """Per axis: the first flight's achieved standard error over what the formula predicts
+    for its own logged excitation in its own (logged-gain) loop -- how far the residual's
+    colour at the excitation's frequencies is from the white-noise assumption. An axis
+    without one borrows the median of the others (roll and pitch share); clipped to
+    [0.25, 4]; 1 when no flight says."""
+    kap: dict[str, float] = {}
+    for k, a in enumerate(_AXES):
+        sig, fac, rel = (tuple(noise.get(a, ())) + (float("nan"),) * 3)[:3]
+        if not np.isfinite(rel) or not flights:
+            continue
+        ss = _logged_power(gains0, nominal, plant, k, flights, segments, rate_hz)
+        pred = sig * fac / (plant.b[k] * np.sqrt(ss)) if np.isfinite(ss) else float("nan")
+        if np.isfinite(pred) and pred > 0:
+            kap[a] = float(np.clip(rel / pred, 0.25, 4.0))
+    rp = [kap[a] for a in ("phi", "theta") if a in kap]
+    for a in ("phi", "theta"):
+        kap.setdefault(a, float(np.median(rp)) if rp else 1.0)
+    kap.setdefault("psi", 1.0)
+    return kap
 
 
 def design_plan(params: Mapping[str, Any], noise: Mapping[str, tuple[float, float]],
                 metadata: Mapping[str, Any], target_rel: float = 0.015, *,
                 target_rel_psi: float | None = None, floor_rel: float = 0.01, rate_hz: float = 100.0, period_s: float = 10.0,
                 harmonics: tuple[int, int] = (2, 60), min_duration_s: float = 60.0,
-                max_duration_s: float = 600.0) -> PlanDesign:
+                max_duration_s: float = 600.0, flights: Sequence[Any] = (),
+                segments: Sequence[Any] = ()) -> PlanDesign:
     """An orthogonal multisine sized, per axis, for b within ``target_rel`` (one std).
 
     From the identified ``params`` (``ParameterEstimate`` or anything with ``.value``), the
@@ -259,7 +318,9 @@ def design_plan(params: Mapping[str, Any], noise: Mapping[str, tuple[float, floa
     (:class:`PlanDesign`). Amplitudes are bounded so that no rotor leaves 80 % of its
     headroom about hover (the duration grows instead, up to ``max_duration_s``). Yaw's
     target is ``target_rel_psi`` (default ``target_rel`` times 5/3: issue 12's 5 % bar for
-    b_psi against 3 % for roll and pitch).
+    b_psi against 3 % for roll and pitch). With the first ``flights`` (``ChannelData``) and
+    the ``segments`` their identification used, the formula is first calibrated per axis on
+    the flights' own logged excitation and achieved standard error (:func:`_calibration`).
     """
     from taqs.controller import PlantModel
     if not (target_rel > floor_rel * 1.05):
@@ -268,14 +329,17 @@ def design_plan(params: Mapping[str, Any], noise: Mapping[str, tuple[float, floa
     model = _plan_model(params, nominal)
     plant = PlantModel(b=(model["b_phi"], model["b_theta"], model["b_psi"]),
                        motor_time_constant_s=model["tau_m_s"], delay_s=model["delay_s"])
-    gains, scales, ok, notes = _retune(ControllerGains.from_metadata(metadata), nominal, plant)
+    gains0 = ControllerGains.from_metadata(metadata)
+    kap = _calibration(gains0, nominal, plant, noise, flights, segments, rate_hz)
+    gains, scales, ok, notes = _retune(gains0, nominal, plant)
     t_psi = target_rel * 5.0 / 3.0 if target_rel_psi is None else target_rel_psi
     tgt = (target_rel, target_rel, max(t_psi, floor_rel * 1.05))
     need, peak = [], []
     for k, a in enumerate(_AXES):
         sd_t = float(np.sqrt(tgt[k] ** 2 - floor_rel ** 2))
         ms, upk = _axis_power(gains, nominal, plant, k, period_s, harmonics, rate_hz)
-        sig, fac = noise.get(a, (float("nan"), 1.5))
+        sig, fac = tuple(noise.get(a, (float("nan"), 1.5)))[:2]
+        fac *= kap[a]
         # amplitude * sqrt(duration) that reaches the target on this axis
         need.append(sig * fac / (sd_t * plant.b[k] * np.sqrt(rate_hz * ms)))
         peak.append(upk)
@@ -305,7 +369,7 @@ def design_plan(params: Mapping[str, Any], noise: Mapping[str, tuple[float, floa
     t, u = design_multisine(float(dur), (float(amps[0]), float(amps[1]), float(amps[2])),
                             rate_hz=rate_hz, period_s=period_s, harmonics=harmonics)
     return PlanDesign(t, u, float(dur), (float(amps[0]), float(amps[1]), float(amps[2])), pred,
-                      float(target_rel), gains, scales, ok, model, notes)
+                      float(target_rel), gains, scales, ok, model, notes, kap)
 
 
 def plan_csv(t_s: np.ndarray, u_n: np.ndarray) -> str:

@@ -41,13 +41,13 @@ def first():  # type: ignore[no-untyped-def]
     veh = VehicleConstants.from_metadata(sim.flight.metadata)
     res = identify([data], veh, IdentificationConfig(output_error=False,
                                                      validation_fraction=0.0))
-    return sim, veh, res
+    return sim, veh, res, data
 
 
 def test_plan_file_round_trips_and_is_playable(first, tmp_path) -> None:  # type: ignore[no-untyped-def]
-    sim, _, res = first
+    sim, _, res, data = first
     d = design_plan(res.parameters, plan_noise(res), sim.flight.metadata, 0.015,
-                    max_duration_s=60.0)
+                    max_duration_s=60.0, flights=[data], segments=res.segments)
     side = write_plan(tmp_path / "plan.csv", d)
     tab = TableExcitation.from_csv(str(tmp_path / "plan.csv"), t_start_s=14.0)
     # the CSV holds 5 decimals of a newton: the played table is the design to 5e-6 N
@@ -65,10 +65,10 @@ def test_plan_file_round_trips_and_is_playable(first, tmp_path) -> None:  # type
 
 
 def test_planned_flight_identifies_the_axis_the_first_could_not(first, tmp_path) -> None:  # type: ignore[no-untyped-def]
-    sim, veh, res = first
+    sim, veh, res, data = first
     assert res.parameters["b_theta"].value is None        # the limit cycle: no number
     d = design_plan(res.parameters, plan_noise(res), sim.flight.metadata, 0.015,
-                    max_duration_s=60.0)
+                    max_duration_s=60.0, flights=[data], segments=res.segments)
     side = write_plan(tmp_path / "plan.csv", d)
     tab = TableExcitation.from_csv(str(tmp_path / "plan.csv"))
     gains = ControllerGains.from_metadata(json.loads(side.read_text())["controller_gains"])
