@@ -113,6 +113,21 @@ def _ordered(group: pd.DataFrame) -> pd.DataFrame:
     return group.assign(_k=key.fillna("~")).sort_values(["_k", "log"], kind="stable")
 
 
+def _jumps_of(vehicle: str, name: str, vals: np.ndarray, stds: np.ndarray, logs: np.ndarray,
+              ids: np.ndarray, k: float) -> list[Jump]:
+    """The jumps of one parameter over one vehicle's ordered flights (a flight without a
+    value or a standard error is skipped: its neighbours are compared)."""
+    keep = np.isfinite(vals) & np.isfinite(stds)
+    vals, stds, logs, ids = vals[keep], stds[keep], logs[keep], ids[keep]
+    out: list[Jump] = []
+    for i in range(1, vals.size):
+        z = jump_z(vals[i - 1], stds[i - 1], vals[i], stds[i])
+        if math.isfinite(z) and z > k:
+            out.append(Jump(vehicle, name, logs[i - 1], logs[i], vals[i - 1], stds[i - 1],
+                            vals[i], stds[i], z, k, ids[i - 1], ids[i]))
+    return out
+
+
 def parameter_jumps(table: pd.DataFrame, k: float = 2.0) -> list[Jump]:
     """Every jump beyond ``k`` standard errors of the difference, per vehicle and parameter.
 
@@ -129,20 +144,20 @@ def parameter_jumps(table: pd.DataFrame, k: float = 2.0) -> list[Jump]:
     if table.empty or "vehicle" not in table.columns:
         return jumps
     ok = table[table["status"].isin(("ok", "partial"))] if "status" in table.columns else table
-    for name in parameter_names(table):
-        std = f"{name}_std"
-        for vehicle, group in ok.groupby("vehicle", sort=True):
-            g = _ordered(group)
-            g = g[np.isfinite(g[name].astype(float)) & np.isfinite(g[std].astype(float))]
-            vals = g[name].astype(float).to_numpy()
-            stds = g[std].astype(float).to_numpy()
-            logs = g["log"].astype(str).to_numpy()
-            ids = (g["result"] if "result" in g.columns else g["log"]).astype(str).to_numpy()
-            for i in range(1, len(g)):
-                z = jump_z(vals[i - 1], stds[i - 1], vals[i], stds[i])
-                if math.isfinite(z) and z > k:
-                    jumps.append(Jump(str(vehicle), name, logs[i - 1], logs[i], vals[i - 1],
-                                      stds[i - 1], vals[i], stds[i], z, k, ids[i - 1], ids[i]))
+    names = parameter_names(table)
+    # each vehicle's flights ordered once (not once per parameter: the per-group pandas work
+    # was most of the fleet page's time), then every parameter on plain arrays
+    by_name: dict[str, list[Jump]] = {}
+    for vehicle, group in ok.groupby("vehicle", sort=True):
+        g = _ordered(group)
+        logs = g["log"].astype(str).to_numpy()
+        ids = (g["result"] if "result" in g.columns else g["log"]).astype(str).to_numpy()
+        for name in names:
+            by_name.setdefault(name, []).extend(_jumps_of(
+                str(vehicle), name, g[name].astype(float).to_numpy(),
+                g[f"{name}_std"].astype(float).to_numpy(), logs, ids, k))
+    for name in names:  # parameter-major, vehicles in order: the order of the report
+        jumps.extend(by_name.get(name, []))
     return jumps
 
 
