@@ -17,7 +17,7 @@ import pandas as pd
 
 from taqs.fleet._predict import PairPrediction, prediction_cards, prediction_section
 from taqs.fleet._table import parameter_names
-from taqs.fleet._trends import Jump, band_failures, parameter_drifts, parameter_jumps
+from taqs.fleet._trends import Jump, band_failures, parameter_drifts, parameter_jumps, plain
 from taqs import __version__
 
 __all__ = ["REPORT_HTML", "TREND_PARAMETERS", "build_fleet_report"]
@@ -149,6 +149,7 @@ def build_fleet_report(table: pd.DataFrame, *, k: float = 2.0, title: str = "Fle
     fails = band_failures(table)
     params = parameter_names(table)
     units: dict[str, str] = table.attrs.get("units", {})
+    table = plain(table)  # its attrs are read above; pandas would deep-copy them per operation
     n = len(table)
     status = table["status"] if "status" in table.columns else pd.Series(dtype=object)
     analysed = status.isin(("ok", "partial"))

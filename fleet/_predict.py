@@ -34,7 +34,7 @@ from typing import Any
 import pandas as pd
 
 from taqs.fleet._results import logs_dir, read_manifest
-from taqs.fleet._trends import _ordered
+from taqs.fleet._trends import _ordered, plain
 from taqs.errors import TaqsError
 
 __all__ = [
@@ -103,6 +103,7 @@ def consecutive_pairs(table: pd.DataFrame) -> list[tuple[str, str, str]]:
     of a vehicle (by t0, as :func:`fleet.parameter_jumps`)."""
     if table.empty or not {"vehicle", "result", "status"} <= set(table.columns):
         return []
+    table = plain(table)
     ok = table[table["status"].isin(("ok", "partial")) & table["vehicle"].notna()]
     out: list[tuple[str, str, str]] = []
     for vehicle, group in ok.groupby(ok["vehicle"].astype(str), sort=True):

@@ -107,6 +107,15 @@ def jump_z(p1: float, s1: float, p2: float, s2: float) -> float:
     return abs(p2 - p1) / math.hypot(s1, s2)
 
 
+def plain(table: pd.DataFrame) -> pd.DataFrame:
+    """``table`` without its ``attrs`` (a shallow copy): pandas deep-copies a frame's attrs
+    (the fleet table's parameter and check descriptions) into every result of an operation,
+    which made the trend tests' per-group work most of the fleet page's time."""
+    out = table.copy(deep=False)
+    out.attrs = {}
+    return out
+
+
 def _ordered(group: pd.DataFrame) -> pd.DataFrame:
     key = group["t0_utc"] if "t0_utc" in group.columns else pd.Series(index=group.index,
                                                                       dtype=object)
@@ -143,8 +152,9 @@ def parameter_jumps(table: pd.DataFrame, k: float = 2.0) -> list[Jump]:
     jumps: list[Jump] = []
     if table.empty or "vehicle" not in table.columns:
         return jumps
-    ok = table[table["status"].isin(("ok", "partial"))] if "status" in table.columns else table
     names = parameter_names(table)
+    table = plain(table)
+    ok = table[table["status"].isin(("ok", "partial"))] if "status" in table.columns else table
     # each vehicle's flights ordered once (not once per parameter: the per-group pandas work
     # was most of the fleet page's time), then every parameter on plain arrays
     by_name: dict[str, list[Jump]] = {}
@@ -161,6 +171,25 @@ def parameter_jumps(table: pd.DataFrame, k: float = 2.0) -> list[Jump]:
     return jumps
 
 
+def _drift_of(vehicle: str, name: str, x: np.ndarray, y: np.ndarray, s: np.ndarray,
+              k: float) -> Drift | None:
+    """The weighted straight line of one parameter over one vehicle's dated flights (``x`` in
+    days), a :class:`Drift` when its slope is beyond ``k`` standard errors."""
+    w = 1.0 / s**2
+    xm, ym = np.sum(w * x) / np.sum(w), np.sum(w * y) / np.sum(w)
+    sxx = np.sum(w * (x - xm) ** 2)
+    if not (sxx > 0):
+        return None
+    b = np.sum(w * (x - xm) * (y - ym)) / sxx
+    chi2 = np.sum(w * (y - ym - b * (x - xm)) ** 2)
+    se = (1.0 / np.sqrt(sxx)) * max(1.0, np.sqrt(chi2 / (len(x) - 2)))
+    z = abs(b) / se
+    if z > k:
+        return Drift(vehicle, name, float(b), float(se), float(x.max() - x.min()), len(x),
+                     float(z), k)
+    return None
+
+
 def parameter_drifts(table: pd.DataFrame, k: float = 2.0) -> list[Drift]:
     """Every weighted linear trend beyond ``k`` standard errors, per vehicle and parameter."""
     if not (k > 0):
@@ -168,30 +197,26 @@ def parameter_drifts(table: pd.DataFrame, k: float = 2.0) -> list[Drift]:
     drifts: list[Drift] = []
     if table.empty or "t0_utc" not in table.columns:
         return drifts
+    names = parameter_names(table)
+    table = plain(table)
     ok = table[table["status"].isin(("ok", "partial"))] if "status" in table.columns else table
     t0 = pd.to_datetime(ok["t0_utc"], utc=True, errors="coerce", format="ISO8601")
-    for name in parameter_names(table):
-        for vehicle, group in ok.groupby("vehicle", sort=True):
-            tg = t0.loc[group.index]
+    by_name: dict[str, list[Drift]] = {}
+    for vehicle, group in ok.groupby("vehicle", sort=True):  # each vehicle once
+        tg = t0.loc[group.index]
+        dated = tg.notna().to_numpy()
+        for name in names:
             y = group[name].astype(float).to_numpy()
             s = group[f"{name}_std"].astype(float).to_numpy()
-            keep = np.isfinite(y) & np.isfinite(s) & (s > 0) & tg.notna().to_numpy()
+            keep = np.isfinite(y) & np.isfinite(s) & (s > 0) & dated
             if keep.sum() < 3:
                 continue
             x = ((tg[keep] - tg[keep].min()).dt.total_seconds() / 86_400.0).to_numpy()
-            y, s = y[keep], s[keep]
-            w = 1.0 / s**2
-            xm, ym = np.sum(w * x) / np.sum(w), np.sum(w * y) / np.sum(w)
-            sxx = np.sum(w * (x - xm) ** 2)
-            if not (sxx > 0):
-                continue
-            b = np.sum(w * (x - xm) * (y - ym)) / sxx
-            chi2 = np.sum(w * (y - ym - b * (x - xm)) ** 2)
-            se = (1.0 / np.sqrt(sxx)) * max(1.0, np.sqrt(chi2 / (len(x) - 2)))
-            z = abs(b) / se
-            if z > k:
-                drifts.append(Drift(str(vehicle), name, float(b), float(se),
-                                    float(x.max() - x.min()), len(x), float(z), k))
+            d = _drift_of(str(vehicle), name, x, y[keep], s[keep], k)
+            if d is not None:
+                by_name.setdefault(name, []).append(d)
+    for name in names:  # parameter-major, vehicles in order
+        drifts.extend(by_name.get(name, []))
     return drifts
 
 
