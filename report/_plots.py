@@ -241,18 +241,22 @@ def _polyline(xs: np.ndarray, ys: np.ndarray) -> str:
     ok = np.isfinite(xs) & np.isfinite(ys)
     if not ok.any():
         return ""
-    starts = ok & ~np.concatenate(([False], ok[:-1]))
     idx = np.flatnonzero(ok)
-    # Python floats, not numpy scalars: the same text, formatted about three times faster
-    cmd = np.where(starts[idx], "M", "L").tolist()
-    return "".join([f"{c}{x:.1f} {y:.1f}" for c, x, y in zip(cmd, xs[idx].tolist(),
-                                                             ys[idx].tolist())])
+    # runs of consecutive finite points, each "Mx y" then "Lx y"...: one %-format of the whole
+    # line in C (the same text as a per-point f-string, about twice as fast)
+    breaks = np.flatnonzero(np.diff(idx) != 1) + 1
+    runs = np.diff(np.concatenate(([0], breaks, [idx.size]))).tolist()
+    xy = np.empty(2 * idx.size)
+    xy[0::2], xy[1::2] = xs[idx], ys[idx]
+    return "".join(["M%.1f %.1f" + "L%.1f %.1f" * (k - 1) for k in runs]) % tuple(xy.tolist())
 
 
 def _dots(xs: np.ndarray, ys: np.ndarray) -> str:
     """Path data of round dots (zero-length segments drawn with round caps)."""
     ok = np.isfinite(xs) & np.isfinite(ys)
-    return "".join([f"M{x:.1f} {y:.1f}h0" for x, y in zip(xs[ok].tolist(), ys[ok].tolist())])
+    xy = np.empty(2 * int(ok.sum()))
+    xy[0::2], xy[1::2] = xs[ok], ys[ok]
+    return ("M%.1f %.1fh0" * (xy.size // 2)) % tuple(xy.tolist())
 
 
 def _draw_series(cv: _Canvas, ax: _Axes, cid: str, x: np.ndarray, y: np.ndarray, color: str,
