@@ -10,6 +10,7 @@ batch keeps every log that had finished.
 
 from __future__ import annotations
 
+import gc
 import hashlib
 import os
 import time
@@ -230,6 +231,21 @@ def _borrow_tasks(logs: Sequence[LogFile], out: Path, table: pd.DataFrame,
     return tasks
 
 
+def _lend_and_predict(logs: Sequence[LogFile], out: Path, *, table_settings: BatchSettings,
+                      stages: Sequence[Stage], n_jobs: int, dask: Any,
+                      statuses: dict[str, LogStatus], predict: bool
+                      ) -> tuple[pd.DataFrame, list[PairPrediction]]:
+    """After the logs landed: re-run the flights that borrow their vehicle's identification
+    flight's parameters (:mod:`fleet.borrow`), then the consecutive-flight predictions;
+    returns the fleet table and the predictions."""
+    table = build_fleet_table(out)
+    lend = _borrow_tasks(logs, out, table, table_settings, stages)
+    if lend:  # flights re-run on their vehicle's identification flight's parameters
+        _run_and_land(lend, out, n_jobs, dask, statuses, None, 0, 0)
+        table = build_fleet_table(out)
+    return table, (predict_consecutive(out, table) if predict else [])
+
+
 def run_batch(inputs: Sequence[str | os.PathLike[str]], results: str | os.PathLike[str], *,
               settings: BatchSettings | None = None, stages: Sequence[Stage] | None = None,
               jobs: int | None = None, dask: Any = None, force: bool = False,
@@ -315,16 +331,20 @@ def run_batch(inputs: Sequence[str | os.PathLike[str]], results: str | os.PathLi
         if tasks and dask is None and n_jobs > 1 and len(tasks) > 1:
             for warm in dict.fromkeys(st.warm for st in stages if st.warm is not None):
                 warm()  # once here, inherited by every forked worker
-        _run_and_land(tasks, out, n_jobs, dask, statuses, progress, done, total)
-        table = build_fleet_table(out)
-        lend = _borrow_tasks(logs, out, table, settings, stages)
-        if lend:  # flights re-run on their vehicle's identification flight's parameters
-            _run_and_land(lend, out, n_jobs, dask, statuses, None, 0, 0)
-            table = build_fleet_table(out)
-        preds = predict_consecutive(out, table) if predict else []
-        table = prediction_columns(table, preds)
-        paths, report_path = _write_outputs(table, out, settings, report,
-                                            preds if predict else None)
+            # what the imports made is set aside for the batch: the workers' (and this
+            # process's) full collections no longer walk it (0.1 s each), forked pages stay
+            # shared; unfrozen when the batch ends
+            gc.freeze()
+        try:
+            _run_and_land(tasks, out, n_jobs, dask, statuses, progress, done, total)
+            table, preds = _lend_and_predict(logs, out, table_settings=settings, stages=stages,
+                                             n_jobs=n_jobs, dask=dask, statuses=statuses,
+                                             predict=predict)
+            table = prediction_columns(table, preds)
+            paths, report_path = _write_outputs(table, out, settings, report,
+                                                preds if predict else None)
+        finally:
+            gc.unfreeze()
     ordered = [statuses[str(lg.path)] for lg in logs if str(lg.path) in statuses]
     return BatchResult(logs=ordered, table=table, table_paths=paths, report_path=report_path,
                        elapsed_s=time.perf_counter() - t_start, backend=backend,

@@ -130,6 +130,22 @@ def _borrow_section(table: pd.DataFrame) -> str:
                       for _, r in lent.iterrows()], left=3))
 
 
+def _head(title: str, k: float, cards: Sequence[tuple[object, str, str]]) -> str:
+    """The page's head, title, summary cards (value, label, CSS class) and the tests' note."""
+    head = (f"<!DOCTYPE html><html lang=en><head><meta charset=utf-8><title>{_e(title)}</title>"
+            f"<style>{_CSS}</style></head><body><h1>{_e(title)}</h1>")
+    cards_html = '<div class="cards">' + "".join(
+        f'<div class="card"><b class="{cls}">{val}</b>{_e(lab)}</div>'
+        for val, lab, cls in cards) + "</div>"
+    note = (f'<p class="muted">taqs {_e(__version__)}. Jump test between consecutive '
+            f"analysed flights of a vehicle: |p2 - p1| &gt; {k:g} sqrt(s1^2 + s2^2), with s "
+            "the standard errors (k = 2: about 4.6 % false alarms per pair and parameter "
+            "for independent Gaussian estimates). Drift test per vehicle: weighted (1/s^2) "
+            f"straight line against flight time, |slope| &gt; {k:g} se(slope), se inflated by "
+            "the Birge ratio when the scatter exceeds the standard errors.</p>")
+    return head + cards_html + note
+
+
 def build_fleet_report(table: pd.DataFrame, *, k: float = 2.0, title: str = "Fleet report",
                        predictions: Sequence[PairPrediction] | None = None) -> str:
     """The fleet report of a fleet table, as one self-contained HTML document.
@@ -158,24 +174,14 @@ def build_fleet_report(table: pd.DataFrame, *, k: float = 2.0, title: str = "Fle
     n_partial = int((status == "partial").sum())
     vehicles = sorted(table["vehicle"].dropna().astype(str).unique()) if n else []
     failed_flights = sorted({f.result for f in fails})
-    head = (f"<!DOCTYPE html><html lang=en><head><meta charset=utf-8><title>{_e(title)}</title>"
-            f"<style>{_CSS}</style></head><body><h1>{_e(title)}</h1>")
-    parts = [head]
-    parts.append('<div class="cards">' + "".join(
-        f'<div class="card"><b class="{cls}">{val}</b>{_e(lab)}</div>' for val, lab, cls in [
-            (n, "flights", ""), (len(vehicles), "vehicles", ""), (n_ok, "analysed", "ok"),
-            (n_failed, "logs failed", "bad" if n_failed else "ok"),
-            (n_partial, "partial (a stage failed)", "bad" if n_partial else "ok"),
-            (len(failed_flights), "flights outside a band", "bad" if failed_flights else "ok"),
-            (len(jumps), "parameter jumps", "bad" if jumps else "ok"),
-            (len(drifts), "parameter drifts", "bad" if drifts else "ok"),
-            *prediction_cards(predictions)]) + "</div>")
-    parts.append(f'<p class="muted">taqs {_e(__version__)}. Jump test between consecutive '
-                 f"analysed flights of a vehicle: |p2 - p1| &gt; {k:g} sqrt(s1^2 + s2^2), with s "
-                 "the standard errors (k = 2: about 4.6 % false alarms per pair and parameter "
-                 "for independent Gaussian estimates). Drift test per vehicle: weighted (1/s^2) "
-                 f"straight line against flight time, |slope| &gt; {k:g} se(slope), se inflated by "
-                 "the Birge ratio when the scatter exceeds the standard errors.</p>")
+    parts = [_head(title, k, [
+        (n, "flights", ""), (len(vehicles), "vehicles", ""), (n_ok, "analysed", "ok"),
+        (n_failed, "logs failed", "bad" if n_failed else "ok"),
+        (n_partial, "partial (a stage failed)", "bad" if n_partial else "ok"),
+        (len(failed_flights), "flights outside a band", "bad" if failed_flights else "ok"),
+        (len(jumps), "parameter jumps", "bad" if jumps else "ok"),
+        (len(drifts), "parameter drifts", "bad" if drifts else "ok"),
+        *prediction_cards(predictions)])]
 
     parts.append("<h2>Logs that failed or are partial</h2>")
     bad = table[status != "ok"] if n else table

@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import json
 import math
+import sys
 from typing import TYPE_CHECKING, Any
 
 from taqs.fleet._settings import BatchSettings
@@ -338,15 +339,52 @@ def stage_report(ctx: StageContext) -> None:
     ctx.output("report.html").write_text(rep.html, encoding="utf-8")
 
 
+def _load_cached_kernels() -> int:
+    """Load, from numba's on-disk cache, every compiled kernel of the imported toolkit modules
+    whose cache entry is up to date (same code, same machine); returns how many.
+
+    Called before workers fork, each worker then inherits the machine code instead of loading
+    it on its first log (about 0.3 s of CPU per worker). A kernel with no such entry is left
+    alone (never compiled here: that is the first log's business, as without the warm-up).
+    It uses numba's cache index (not public API): anything unexpected skips the kernel.
+    """
+    try:
+        from numba.core.dispatcher import Dispatcher
+    except ImportError:  # pragma: no cover - numba is a dependency
+        return 0
+    loaded = 0
+    seen: set[int] = set()
+    for name, mod in list(sys.modules.items()):
+        if mod is None or not (name == "taqs" or name.startswith("taqs.")):
+            continue
+        for obj in list(vars(mod).values()):
+            if not isinstance(obj, Dispatcher) or id(obj) in seen:
+                continue
+            seen.add(id(obj))
+            try:
+                cache = obj._cache
+                index = cache._cache_file._load_index()  # {} when the source changed
+                codegen = obj.targetctx.codegen()
+                for key in list(index):
+                    if key == cache._index_key(key[0], codegen):
+                        obj.compile(key[0])  # found in the cache: loaded, not compiled
+                        loaded += 1
+            except Exception:  # noqa: BLE001 - no cache, another numba: the worker loads it
+                continue
+    return loaded
+
+
 def warm_up() -> None:
     """Import the stages' libraries once, before workers fork (the per-log report draws its
-    own SVG: matplotlib is only the fleet page's, in the batch client)."""
+    own SVG: matplotlib is only the fleet page's, in the batch client), and load their numba
+    kernels from the on-disk cache (:func:`_load_cached_kernels`)."""
     import importlib
 
     for name in ("taqs.flightlog", "taqs.flightlog._ulog", "taqs.estimation._api", "taqs.sysid",
                  "taqs.replay", "taqs.pipeline", "taqs.report._build", "taqs.report._pipeline",
                  "scipy.signal"):   # loaded lazily by sysid and replay; once, not per worker
         importlib.import_module(name)
+    _load_cached_kernels()
 
 
 def default_stages(settings: BatchSettings | None = None) -> tuple[Stage, ...]:
