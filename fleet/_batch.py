@@ -28,7 +28,7 @@ from taqs.fleet._executors import available_cores, failed_outcome, run_dask, run
 from taqs.fleet._html import REPORT_HTML, build_fleet_report
 from taqs.fleet._predict import PairPrediction, predict_consecutive, prediction_columns
 from taqs.fleet._results import batch_lock, is_up_to_date, land, read_manifest, recover, result_name
-from taqs.fleet._runner import LogOutcome, LogTask
+from taqs.fleet._runner import LogOutcome, LogTask, one_blas_thread
 from taqs.fleet._settings import BatchSettings, file_sha256, settings_hash
 from taqs.fleet._stage import Stage
 from taqs.fleet._table import TABLE_CSV, TABLE_PARQUET, build_fleet_table, write_fleet_table
@@ -243,7 +243,9 @@ def _lend_and_predict(logs: Sequence[LogFile], out: Path, *, table_settings: Bat
     if lend:  # flights re-run on their vehicle's identification flight's parameters
         _run_and_land(lend, out, n_jobs, dask, statuses, None, 0, 0)
         table = build_fleet_table(out)
-    return table, (predict_consecutive(out, table) if predict else [])
+    if not predict:
+        return table, []
+    return table, predict_consecutive(out, table)
 
 
 def run_batch(inputs: Sequence[str | os.PathLike[str]], results: str | os.PathLike[str], *,
@@ -309,7 +311,9 @@ def run_batch(inputs: Sequence[str | os.PathLike[str]], results: str | os.PathLi
     backend = (f"dask {dask if isinstance(dask, str) else 'client'}" if dask is not None
                else ("serial" if n_jobs == 1 else f"{n_jobs} processes"))
     statuses: dict[str, LogStatus] = {}
-    with batch_lock(out):
+    # one BLAS thread for the whole batch (fleet.runner.one_blas_thread): this process's
+    # predictions, and forked workers start with it (each log also sets it, for Dask)
+    with batch_lock(out), one_blas_thread():
         recover(out)
         tasks, skipped, unreadable = plan_batch(logs, out, settings, stages, force=force,
                                                 retry_failed=retry_failed)

@@ -38,6 +38,7 @@ __all__ = [
     "LogTask",
     "error_record",
     "finish_identity",
+    "one_blas_thread",
     "process_log",
 ]
 
@@ -128,6 +129,21 @@ def finish_identity(row: dict[str, Any], log_path: Path) -> None:
         t0 = datetime.fromtimestamp(t0_ns / 1e9, tz=UTC)
         row["t0_utc"] = t0.isoformat(timespec="milliseconds")
         row["date"] = t0.date().isoformat()
+
+
+def one_blas_thread() -> Any:
+    """A context in which BLAS (OpenBLAS, MKL) runs on one thread.
+
+    A batch already keeps every core busy with one log per worker, and the pipeline's matrices
+    are small (3x3 to 20x20: discretisations, fits): a second BLAS thread only waits, and on a
+    loaded machine its spinning cost 28 % of a worker's CPU (4-log demo fleet: 1.81 -> 1.30 s;
+    a 4x4 ``expm`` 8 ms against 0.02 ms). The numbers are the same (every summary.json and
+    result.json leaf of the demo fleet compared, ``benchmarks/bench_fleet_reports.py``):
+    identification already ran on one thread (``sysid.identify``).
+    """
+    from threadpoolctl import threadpool_limits
+
+    return threadpool_limits(limits=1, user_api="blas")
 
 
 class LogTimeout(BaseException):
@@ -320,7 +336,8 @@ def process_log(task: LogTask) -> LogOutcome:
     if task.borrowed:
         ctx.artifacts["borrowed"] = task.borrowed
     try:
-        run = _run_stages(task, ctx)
+        with one_blas_thread():
+            run = _run_stages(task, ctx)
         files = {p.name: p.read_bytes() for p in sorted(work.iterdir()) if p.is_file()}
     finally:
         shutil.rmtree(work, ignore_errors=True)
