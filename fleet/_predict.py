@@ -178,7 +178,10 @@ def predict_pair(results: Path, vehicle: str, before: str, after: str, *,
         return done("skipped", f"cannot load the pair: {exc}")
     try:
         pred = predict_flight(fa, params, ra, fb, rb,
-                              mc=MonteCarloConfig(n_realisations=n, seed=seed))
+                              # in this process: a pool forked per pair for 5 replays cost
+                              # more than it saved (the figures do not depend on it: one
+                              # seed per realisation)
+                              mc=MonteCarloConfig(n_realisations=n, seed=seed, workers=1))
     except TaqsError as exc:
         status = "skipped" if type(exc).__name__ == "ProfileError" else "failed"
         return done(status, str(exc).splitlines()[0] if str(exc) else type(exc).__name__)
