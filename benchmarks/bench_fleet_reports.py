@@ -23,6 +23,7 @@ import shutil
 import subprocess
 import tempfile
 import time
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -34,7 +35,8 @@ _SOURCES = [_ROOT / "data" / "peer" / "hover_robust_ros2.mcap",
             _ROOT / "data" / "peer" / "takeoff_landing_json.mcap"]
 #: keys whose values are run-dependent (times, dates, paths, hosts), not results
 _VOLATILE = ("elapsed", "seconds", "timings", "started", "worker", "path", "generated",
-             "wall", "_s_wall", "created", "version", "sha256", "files")
+             "wall", "_s_wall", "created", "version", "sha256", "files",
+             "realtime_factor")  # the replay's speed: replayed seconds per wall second
 
 
 def _cpu_children() -> float:
@@ -97,23 +99,52 @@ def _same(a: Any, b: Any) -> bool:
     return bool(a == b)
 
 
-def compare(head: Path, base: Path) -> tuple[int, list[str]]:
-    """(numbers compared, paths that differ) over every summary.json and result.json."""
-    n, diff = 0, []
+@dataclass
+class Comparison:
+    """Every number of two result folders' per-log JSON, leaf by leaf.
+
+    ``changed`` are leaves both have with different values (must be none); ``added`` leaves
+    only ``head`` writes (outputs added since the baseline), ``removed`` only ``base``'s.
+    """
+
+    compared: int = 0
+    changed: list[str] = field(default_factory=list)
+    added: list[str] = field(default_factory=list)
+    removed: list[str] = field(default_factory=list)
+
+
+def compare(head: Path, base: Path, names: tuple[str, ...] = ("summary.json", "result.json")
+            ) -> Comparison:
+    """Leaf-by-leaf comparison of every ``names`` file of ``base`` with ``head``'s."""
+    out = Comparison()
     for f in sorted(base.rglob("*.json")):
         rel = f.relative_to(base)
-        if f.name not in ("summary.json", "result.json"):
+        if f.name not in names:
             continue
         g = head / rel
         if not g.is_file():
-            diff.append(f"{rel}: missing")
+            out.removed.append(f"{rel}: missing")
             continue
         a, b = _numbers(json.loads(g.read_text())), _numbers(json.loads(f.read_text()))
         for k in sorted(set(a) | set(b)):
-            n += 1
-            if not _same(a.get(k), b.get(k)):
-                diff.append(f"{rel}{k}: {a.get(k)!r} vs {b.get(k)!r}")
-    return n, diff
+            if k not in b:
+                out.added.append(f"{rel}{k}")
+            elif k not in a:
+                out.removed.append(f"{rel}{k}")
+            else:
+                out.compared += 1
+                if not _same(a[k], b[k]):
+                    out.changed.append(f"{rel}{k}: {a[k]!r} vs {b[k]!r}")
+    return out
+
+
+def _print_comparison(title: str, c: Comparison) -> None:
+    print(f"\n{title}: {c.compared} leaves in both, changed {len(c.changed)}"
+          + "".join(f"\n  {d}" for d in c.changed[:10])
+          + f"\n  leaves only in head (outputs added since the base): {len(c.added)}"
+          + "".join(f"\n    {d}" for d in c.added[:5])
+          + f"\n  leaves only in the base (outputs removed): {len(c.removed)}"
+          + "".join(f"\n    {d}" for d in c.removed[:5]))
 
 
 def main(argv: list[str]) -> None:
@@ -147,7 +178,11 @@ def main(argv: list[str]) -> None:
                 res[label, jobs] = _batch(taqs, flights, root / f"out-{label}-{jobs}", jobs,
                                           src)
         last = args.jobs or cores
-        n_cmp, diff = compare(root / f"out-head-{last}", root / f"out-base-{last}")
+        vs_base = compare(root / f"out-head-{last}", root / f"out-base-{last}")
+        # this checkout's serial and parallel batches give the same numbers, predictions too
+        serial = (compare(root / "out-head-1", root / f"out-head-{last}",
+                          ("summary.json", "result.json", "predictions.json"))
+                  if last != 1 and (root / "out-head-1").is_dir() else None)
     finally:
         if args.keep is None:
             shutil.rmtree(root, ignore_errors=True)
@@ -165,5 +200,8 @@ def main(argv: list[str]) -> None:
     print_table(f"Fleet batch with per-log reports: {next(iter(res.values()))[2]} logs of "
                 f"{duration:g} s, "
                 f"{cores} cores (taqs batch, nice 10)", rows)
-    print(f"\nsummary.json/result.json leaves compared: {n_cmp}; differing: {len(diff)}"
-          + "".join(f"\n  {d}" for d in diff[:10]))
+    _print_comparison(f"summary.json/result.json numbers, head against base {args.base} "
+                      f"(--jobs {last})", vs_base)
+    if serial is not None:
+        _print_comparison(f"head --jobs 1 against --jobs {last} (with predictions.json)",
+                          serial)
