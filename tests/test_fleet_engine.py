@@ -404,3 +404,33 @@ def test_warm_up_imports_only_installed_modules(tmp_path: Path) -> None:
                        cwd=tmp_path, env=env, capture_output=True, text=True, timeout=300)
     assert r.returncode == 0, r.stderr
     assert r.stdout.strip() == "False"   # the per-log stages draw no matplotlib figure
+
+
+def _blas_threads(ctx: StageContext) -> None:
+    """A stage writing the BLAS thread counts its worker runs with."""
+    from threadpoolctl import threadpool_info
+
+    counts = [int(i["num_threads"]) for i in threadpool_info() if i["user_api"] == "blas"]
+    ctx.output("blas.json").write_text(json.dumps(counts), encoding="utf-8")
+
+
+def test_logs_run_with_one_blas_thread_and_the_batch_unfreezes(fleet_dir: Path,
+                                                               tmp_path: Path) -> None:
+    """Each log's stages run with BLAS on one thread (a batch keeps the cores busy with logs;
+    a second BLAS thread on small matrices only spins), in worker processes and serially;
+    the objects frozen out of the garbage collector before forking are unfrozen after."""
+    import gc
+
+    from threadpoolctl import threadpool_info
+
+    stages = (*FAKE, Stage("blas", _blas_threads, ("blas.json",)))
+    before = [int(i["num_threads"]) for i in threadpool_info() if i["user_api"] == "blas"]
+    for jobs in (1, 2):
+        res = run_batch([fleet_dir], tmp_path / f"j{jobs}", stages=stages, jobs=jobs)
+        seen = [json.loads((logs_dir(tmp_path / f"j{jobs}") / s.result / "blas.json")
+                           .read_text()) for s in res.logs if s.status == "ok"]
+        assert seen and all(c and set(c) == {1} for c in seen), seen
+        assert gc.get_freeze_count() == 0
+    # the caller's own setting is given back (a BLAS loaded meanwhile has the default too)
+    assert {int(i["num_threads"]) for i in threadpool_info()
+            if i["user_api"] == "blas"} == set(before)

@@ -79,3 +79,30 @@ def test_trend_plot_marks_jumps_outside_flights_and_intervals() -> None:
     assert re.search(r'd="M[^"]*z" stroke="#b42318"', svg)            # the square of the jump
     assert re.search(r'd="M[^"]*l[^"]*" stroke="#b45309"', svg)       # the cross
     assert all(f"f{k}.mcap" in svg for k in range(1, 5))
+
+
+def _per_point(xs: np.ndarray, ys: np.ndarray, dots: bool) -> str:
+    """The path text written point by point (the formatting the plots had before)."""
+    out, prev = [], False
+    for x, y in zip(xs.tolist(), ys.tolist()):
+        ok = np.isfinite(x) and np.isfinite(y)
+        if ok:
+            out.append(f"M{x:.1f} {y:.1f}h0" if dots else f"{'L' if prev else 'M'}{x:.1f} {y:.1f}")
+        prev = ok
+    return "".join(out)
+
+
+def test_path_text_is_the_per_point_text() -> None:
+    """The lines' and markers' path data, formatted in one go, are the text of formatting each
+    point (gaps at NaN and inf, rounding to 0.1 pt, negative zero); exact, a string compare."""
+    from taqs.report._plots import _dots, _polyline
+
+    rng = np.random.default_rng(7)
+    for _ in range(300):
+        n = int(rng.integers(0, 40))
+        xs = rng.normal(size=n) * rng.choice([1e-3, 1.0, 300.0])
+        ys = rng.normal(size=n) * 100
+        ys[rng.random(n) < 0.2] = np.nan
+        xs[rng.random(n) < 0.05] = np.inf
+        assert _polyline(xs, ys) == _per_point(xs, ys, dots=False)
+        assert _dots(xs, ys) == _per_point(xs, ys, dots=True)
