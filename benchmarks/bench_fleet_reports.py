@@ -7,7 +7,9 @@ the configuration of ``bench_fleet``: 8 logs of 20 s, ``--quick`` 4 of 10 s), fi
 each venv's numba cache, then measured with ``--jobs 1`` and ``--jobs N`` (all cores). Measured:
 logs per minute (wall) and CPU seconds per log (the batch and its worker processes; on a shared
 machine the CPU time is the measure). Every per-log ``summary.json`` and ``result.json`` number of
-the two versions is compared (times, dates and paths excluded).
+the two versions is compared (times, dates and paths excluded): a changed number fails the
+comparison, a leaf only the head writes is an output added since the base. ``--repeat N``
+interleaves N rounds of both versions and keeps the best wall and CPU time of each.
 
 Target (issue 15): at least 2.5x the baseline's logs per minute with reports, numbers unchanged.
 """
@@ -147,12 +149,39 @@ def _print_comparison(title: str, c: Comparison) -> None:
           + "".join(f"\n    {d}" for d in c.removed[:5]))
 
 
+def _measure(args: argparse.Namespace, root: Path, flights: Path, jobs_list: list[int]
+             ) -> dict[tuple[str, int], tuple[float, float, int]]:
+    """(wall s, CPU s, logs) per (version, jobs): the best wall and the best CPU of
+    ``args.repeat`` rounds, the two versions interleaved in each round (the machine's load
+    changes from minute to minute; the best of interleaved runs compares like with like)."""
+    venvs = {}
+    for label, ref in (("head", None), ("base", args.base)):
+        taqs = _venv(label, ref, root, args.reuse)
+        src = root / f"src-{label}"
+        warm = root / f"out-{label}-warm"
+        # fill the venv's numba cache once (again for a reinstalled head: its cache is stale)
+        if not warm.is_dir() or (ref is None and not args.reuse):
+            _batch(taqs, flights, warm, 1, src)
+        venvs[label] = (taqs, src)
+    res: dict[tuple[str, int], tuple[float, float, int]] = {}
+    for _ in range(max(1, args.repeat)):
+        for label, (taqs, src) in venvs.items():
+            for jobs in jobs_list:
+                wall, cpu, n = _batch(taqs, flights, root / f"out-{label}-{jobs}", jobs, src)
+                old = res.get((label, jobs))
+                res[label, jobs] = ((wall, cpu, n) if old is None
+                                    else (min(old[0], wall), min(old[1], cpu), n))
+    return res
+
+
 def main(argv: list[str]) -> None:
     ap = argparse.ArgumentParser(prog="bench_fleet_reports")
     ap.add_argument("--quick", action="store_true")
     ap.add_argument("--base", default="main")
     ap.add_argument("--keep", type=Path, default=None)
     ap.add_argument("--jobs", type=int, default=None, help="only this worker count")
+    ap.add_argument("--repeat", type=int, default=1,
+                    help="rounds (head and base interleaved); the best wall and CPU of each")
     ap.add_argument("--reuse", action="store_true",
                     help="use the venvs in --keep as they are (a reinstall changes the sources' "
                          "mtimes, which invalidates numba's cache: the batch would compile)")
@@ -168,15 +197,7 @@ def main(argv: list[str]) -> None:
         shutil.rmtree(flights, ignore_errors=True)
         make_demo_fleet(_SOURCES, flights, vehicles=2, flights_per_vehicle=(n_logs + 1) // 2,
                         duration_s=duration)
-        res: dict[tuple[str, int], tuple[float, float, int]] = {}
-        for label, ref in (("head", None), ("base", args.base)):
-            taqs = _venv(label, ref, root, args.reuse)
-            src = root / f"src-{label}"
-            if not (root / f"out-{label}-warm").is_dir():   # fill the venv's numba cache once
-                _batch(taqs, flights, root / f"out-{label}-warm", 1, src)
-            for jobs in ([args.jobs] if args.jobs else sorted({1, cores})):
-                res[label, jobs] = _batch(taqs, flights, root / f"out-{label}-{jobs}", jobs,
-                                          src)
+        res = _measure(args, root, flights, [args.jobs] if args.jobs else sorted({1, cores}))
         last = args.jobs or cores
         vs_base = compare(root / f"out-head-{last}", root / f"out-base-{last}")
         # this checkout's serial and parallel batches give the same numbers, predictions too
@@ -205,3 +226,5 @@ def main(argv: list[str]) -> None:
     if serial is not None:
         _print_comparison(f"head --jobs 1 against --jobs {last} (with predictions.json)",
                           serial)
+    if vs_base.changed or (serial is not None and serial.changed):
+        raise SystemExit("bench_fleet_reports: numbers changed (listed above)")
