@@ -135,9 +135,9 @@ def one_blas_thread() -> Any:
     """A context in which BLAS (OpenBLAS, MKL) runs on one thread.
 
     A batch already keeps every core busy with one log per worker, and the pipeline's matrices
-    are small (3x3 to 20x20: discretisations, fits): a second BLAS thread only waits, and on a
-    loaded machine its spinning cost 28 % of a worker's CPU (4-log demo fleet: 1.81 -> 1.30 s;
-    a 4x4 ``expm`` 8 ms against 0.02 ms). The numbers are the same (every summary.json and
+    are small (discretisations, fits): a second BLAS thread only waits, and on the loaded
+    2-core machine its spinning cost CPU (a 4x4 ``expm``: 8 ms with two threads, 0.02 ms with
+    one; a 3000x12 ``lstsq``: 30 ms, 1 ms). The numbers are the same (every summary.json and
     result.json leaf of the demo fleet compared, ``benchmarks/bench_fleet_reports.py``):
     identification already ran on one thread (``sysid.identify``).
     """
