@@ -361,13 +361,14 @@ def _load_cached_kernels() -> int:
             if not isinstance(obj, Dispatcher) or id(obj) in seen:
                 continue
             seen.add(id(obj))
+            disp: Any = obj  # numba's private cache attributes
             try:
-                cache = obj._cache
+                cache = disp._cache
                 index = cache._cache_file._load_index()  # {} when the source changed
-                codegen = obj.targetctx.codegen()
+                codegen = disp.targetctx.codegen()
                 for key in list(index):
                     if key == cache._index_key(key[0], codegen):
-                        obj.compile(key[0])  # found in the cache: loaded, not compiled
+                        disp.compile(key[0])  # found in the cache: loaded, not compiled
                         loaded += 1
             except Exception:  # noqa: BLE001 - no cache, another numba: the worker loads it
                 continue
