@@ -63,15 +63,15 @@ def _venv(label: str, ref: str | None, root: Path, reuse: bool = False) -> Path:
     return venv / "bin" / "taqs"
 
 
-def _batch(taqs: Path, flights: Path, out: Path, jobs: int, cwd: Path
-           ) -> tuple[float, float, int]:
+def _batch(taqs: Path, flights: Path, out: Path, jobs: int, cwd: Path,
+           extra: tuple[str, ...] = ()) -> tuple[float, float, int]:
     # from the version's source folder, on PYTHONPATH: main's warm-up before forking imports a
     # top-level ``pipeline`` that only a checkout provides (fixed on this branch)
     env = {k: v for k, v in os.environ.items() if not k.startswith("NUMBA_")}
     env["PYTHONPATH"] = str(cwd)  # main's warm-up imports the checkout's top-level ``pipeline``
     c0, t0 = _cpu_children(), time.perf_counter()
     subprocess.run(["nice", "-n", "10", str(taqs), "batch", str(flights), "--out", str(out),
-                    "--jobs", str(jobs), "--force"],
+                    "--jobs", str(jobs), "--force", *extra],
                    check=True, env=env, cwd=cwd, stdout=subprocess.DEVNULL,
                    stderr=subprocess.DEVNULL)
     wall, cpu = time.perf_counter() - t0, _cpu_children() - c0
@@ -163,11 +163,16 @@ def _measure(args: argparse.Namespace, root: Path, flights: Path, jobs_list: lis
         if not warm.is_dir() or (ref is None and not args.reuse):
             _batch(taqs, flights, warm, 1, src)
         venvs[label] = (taqs, src)
+    # the head also without the consecutive-flight predictions (fleet.predict, added after
+    # the base): the work the base did
+    runs = [("head", ()), ("head-no-predict", ("--no-predict",)), ("base", ())]
     res: dict[tuple[str, int], tuple[float, float, int]] = {}
     for _ in range(max(1, args.repeat)):
-        for label, (taqs, src) in venvs.items():
+        for label, extra in runs:
+            taqs, src = venvs[label.split("-")[0]]
             for jobs in jobs_list:
-                wall, cpu, n = _batch(taqs, flights, root / f"out-{label}-{jobs}", jobs, src)
+                wall, cpu, n = _batch(taqs, flights, root / f"out-{label}-{jobs}", jobs, src,
+                                      extra)
                 old = res.get((label, jobs))
                 res[label, jobs] = ((wall, cpu, n) if old is None
                                     else (min(old[0], wall), min(old[1], cpu), n))
@@ -218,6 +223,10 @@ def main(argv: list[str]) -> None:
         rows.append(Row(f"  logs per CPU-minute, --jobs {jobs} (throughput at equal cores)",
                         60 * hn / hc, "logs/min/core", f"base {args.base}", 60 * bn / bc, True,
                         ">= 2.5x" if jobs == cores else ""))
+        pw, pc, pn = res["head-no-predict", jobs]
+        rows.append(Row(f"  the same --no-predict (the base's work: no predictions), --jobs "
+                        f"{jobs}", 60 * pn / pc, "logs/min/core", f"base {args.base}",
+                        60 * bn / bc, True))
     print_table(f"Fleet batch with per-log reports: {next(iter(res.values()))[2]} logs of "
                 f"{duration:g} s, "
                 f"{cores} cores (taqs batch, nice 10)", rows)
