@@ -34,7 +34,7 @@ from typing import Any
 import pandas as pd
 
 from taqs.fleet._results import logs_dir, read_manifest
-from taqs.fleet._trends import _ordered
+from taqs.fleet._trends import _ordered, plain
 from taqs.errors import TaqsError
 
 __all__ = [
@@ -103,6 +103,7 @@ def consecutive_pairs(table: pd.DataFrame) -> list[tuple[str, str, str]]:
     of a vehicle (by t0, as :func:`fleet.parameter_jumps`)."""
     if table.empty or not {"vehicle", "result", "status"} <= set(table.columns):
         return []
+    table = plain(table)
     ok = table[table["status"].isin(("ok", "partial")) & table["vehicle"].notna()]
     out: list[tuple[str, str, str]] = []
     for vehicle, group in ok.groupby(ok["vehicle"].astype(str), sort=True):
@@ -177,7 +178,10 @@ def predict_pair(results: Path, vehicle: str, before: str, after: str, *,
         return done("skipped", f"cannot load the pair: {exc}")
     try:
         pred = predict_flight(fa, params, ra, fb, rb,
-                              mc=MonteCarloConfig(n_realisations=n, seed=seed))
+                              # in this process: a pool forked per pair for 5 replays cost
+                              # more than it saved (the figures do not depend on it: one
+                              # seed per realisation)
+                              mc=MonteCarloConfig(n_realisations=n, seed=seed, workers=1))
     except TaqsError as exc:
         status = "skipped" if type(exc).__name__ == "ProfileError" else "failed"
         return done(status, str(exc).splitlines()[0] if str(exc) else type(exc).__name__)
