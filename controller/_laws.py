@@ -1,4 +1,11 @@
-"""The control laws as pure functions of floats (paper eq. 4 to 9), used by the controller.
+"""The control laws as pure functions (paper eq. 4 to 9), used by the controller.
+
+Each law takes floats (the default, ``xp=SCALAR``: ``math`` and builtins, what
+:class:`controller.RobustController` steps with) or same-shape float arrays with
+``xp=ARRAY`` (numpy ufuncs: :class:`controller.BatchController`, one member per element).
+Both run the same arithmetic in the same order; only the elementary functions (sin, asin,
+the saturations) come from ``xp``, so a member of a batch gets the scalar law's numbers (to
+the bit where numpy's ufuncs and ``math`` agree, as they do on x86-64 without AVX-512).
 
 Conventions: W z-up, ZYX Euler angles (phi, theta, psi); positive pitch tilts the thrust to +x,
 positive roll to -y (docs/log-profile.md), so ``x'' ~ g theta`` and ``y'' ~ -g phi`` near hover.
@@ -7,10 +14,16 @@ positive roll to -y (docs/log-profile.md), so ``x'' ~ g theta`` and ``y'' ~ -g p
 from __future__ import annotations
 
 import math
+from typing import Any
+
+import numpy as np
 
 from taqs.rotation import wrap_angle_scalar
 
 __all__ = [
+    "ARRAY",
+    "SCALAR",
+    "LawOps",
     "euler_rates_zyx",
     "height_thrust",
     "position_full",
@@ -30,9 +43,81 @@ def sat(d: float, c: float) -> float:
     return c if d > c else (max(d, -c))
 
 
+class LawOps:
+    """The elementary functions a law is written with: floats (:data:`SCALAR`) or arrays
+    (:data:`ARRAY`, elementwise). Subclasses set them; each is the other's exact analogue."""
+
+    sin: Any = None
+    cos: Any = None
+    asin: Any = None
+    sat: Any = None          # sat(d, c): sgn(d) min(|d|, c), NaN -> 0
+    maximum: Any = None      # maximum(a, b): the larger (NaN in a stays NaN)
+    nonzero: Any = None      # nonzero(v, eps): v, or +-eps where |v| <= eps
+    ratio: Any = None        # ratio(num, den, eps): num / den, or +-inf where |den| <= eps
+    positive_or: Any = None  # positive_or(v, alt): v where v > 0, else alt
+    wrap: Any = None         # wrap(a): the angle wrapped to [-pi, pi)
+
+
+def _nonzero(v: float, eps: float) -> float:
+    return v if abs(v) > eps else math.copysign(eps, v)
+
+
+def _ratio(num: float, den: float, eps: float) -> float:
+    return num / den if abs(den) > eps else math.copysign(math.inf, num * den)
+
+
+class _ScalarOps(LawOps):
+    sin = staticmethod(math.sin)
+    cos = staticmethod(math.cos)
+    asin = staticmethod(math.asin)
+    sat = staticmethod(sat)
+    maximum = staticmethod(max)
+    nonzero = staticmethod(_nonzero)
+    ratio = staticmethod(_ratio)
+    positive_or = staticmethod(lambda v, alt: v if v > 0.0 else alt)
+    wrap = staticmethod(wrap_angle_scalar)
+
+
+def _sat_array(d: np.ndarray, c: float) -> np.ndarray:
+    return np.where(d != d, 0.0, np.minimum(np.maximum(d, -c), c))
+
+
+def _nonzero_array(v: np.ndarray, eps: float) -> np.ndarray:
+    return np.where(np.abs(v) > eps, v, np.copysign(eps, v))
+
+
+def _ratio_array(num: np.ndarray, den: np.ndarray, eps: float) -> np.ndarray:
+    small = np.abs(den) <= eps
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return np.where(small, np.copysign(math.inf, num * den), num / np.where(small, 1.0, den))
+
+
+def _wrap_array(a: np.ndarray) -> np.ndarray:
+    return (a + math.pi) % (2.0 * math.pi) - math.pi
+
+
+class _ArrayOps(LawOps):
+    sin = staticmethod(np.sin)
+    cos = staticmethod(np.cos)
+    asin = staticmethod(np.arcsin)
+    sat = staticmethod(_sat_array)
+    maximum = staticmethod(np.maximum)
+    nonzero = staticmethod(_nonzero_array)
+    ratio = staticmethod(_ratio_array)
+    positive_or = staticmethod(lambda v, alt: np.where(v > 0.0, v, alt))
+    wrap = staticmethod(_wrap_array)
+
+
+#: the laws on floats (``math``, builtins)
+SCALAR: LawOps = _ScalarOps()
+#: the laws on float arrays, elementwise (numpy)
+ARRAY: LawOps = _ArrayOps()
+
+
 def position_simplified(ex_m: float, ey_m: float, evx_m_s: float, evy_m_s: float,
                         kxp: float, kxd: float, kyp: float, kyd: float,
-                        c_sat: float, g_m_s2: float) -> tuple[float, float]:
+                        c_sat: float, g_m_s2: float, *, xp: LawOps = SCALAR
+                        ) -> tuple[float, float]:
     """The simplified horizontal law flown in the paper's experiments (Section 5).
 
     ``theta_d = -arcsin sat_{1-c_sat}((kxp ex + kxd evx) / g)``,
@@ -45,14 +130,15 @@ def position_simplified(ex_m: float, ey_m: float, evx_m_s: float, evy_m_s: float
         Desired roll and pitch, rad.
     """
     c = 1.0 - c_sat
-    theta_d = -math.asin(sat((kxp * ex_m + kxd * evx_m_s) / g_m_s2, c))
-    phi_d = math.asin(sat((kyp * ey_m + kyd * evy_m_s) / g_m_s2, c))
+    theta_d = -xp.asin(xp.sat((kxp * ex_m + kxd * evx_m_s) / g_m_s2, c))
+    phi_d = xp.asin(xp.sat((kyp * ey_m + kyd * evy_m_s) / g_m_s2, c))
     return phi_d, theta_d
 
 
 def position_heading(ex_m: float, ey_m: float, evx_m_s: float, evy_m_s: float, psi: float,
                      kxp: float, kxd: float, kyp: float, kyd: float,
-                     c_sat: float, g_m_s2: float) -> tuple[float, float]:
+                     c_sat: float, g_m_s2: float, *, xp: LawOps = SCALAR
+                     ) -> tuple[float, float]:
     """The simplified law written in the heading frame, valid at any yaw (not in the paper).
 
     The PD accelerations ``a = (kxp ex + kxd evx, kyp ey + kyd evy)`` (W) are turned by
@@ -61,16 +147,16 @@ def position_heading(ex_m: float, ey_m: float, evx_m_s: float, evy_m_s: float, p
     """
     c = 1.0 - c_sat
     ax, ay = kxp * ex_m + kxd * evx_m_s, kyp * ey_m + kyd * evy_m_s
-    cp, sp = math.cos(psi), math.sin(psi)
-    theta_d = -math.asin(sat((cp * ax + sp * ay) / g_m_s2, c))
-    phi_d = math.asin(sat((-sp * ax + cp * ay) / g_m_s2, c))
+    cp, sp = xp.cos(psi), xp.sin(psi)
+    theta_d = -xp.asin(xp.sat((cp * ax + sp * ay) / g_m_s2, c))
+    phi_d = xp.asin(xp.sat((-sp * ax + cp * ay) / g_m_s2, c))
     return phi_d, theta_d
 
 
 def position_full(ex_m: float, ey_m: float, evx_m_s: float, evy_m_s: float,
                   axd_m_s2: float, ayd_m_s2: float, phi: float, theta: float, psi: float,
                   thrust_n: float, mass_kg: float, kxp: float, kxd: float, kyp: float,
-                  kyd: float, c_sat: float) -> tuple[float, float]:
+                  kyd: float, c_sat: float, *, xp: LawOps = SCALAR) -> tuple[float, float]:
     """The full horizontal law (paper eq. 4), with the current attitude and total thrust.
 
     ``theta_d = -arcsin sat((m kxp ex + m kxd evx - m x_d'' + f s_phi s_psi) / (f c_phi c_psi))``
@@ -84,42 +170,42 @@ def position_full(ex_m: float, ey_m: float, evx_m_s: float, evy_m_s: float,
         Total thrust f, N; must be positive (the caller substitutes m g otherwise).
     """
     c = 1.0 - c_sat
-    sphi, cphi = math.sin(phi), math.cos(phi)
-    spsi, cpsi = math.sin(psi), math.cos(psi)
+    sphi, cphi = xp.sin(phi), xp.cos(phi)
+    spsi, cpsi = xp.sin(psi), xp.cos(psi)
     f = thrust_n
     num_x = mass_kg * (kxp * ex_m + kxd * evx_m_s - axd_m_s2) + f * sphi * spsi
     num_y = (mass_kg * (kyp * ey_m + kyd * evy_m_s - ayd_m_s2)
-             + f * cphi * math.sin(theta) * spsi)
+             + f * cphi * xp.sin(theta) * spsi)
     den_x = f * cphi * cpsi
     den_y = f * cpsi
-    arg_x = num_x / den_x if abs(den_x) > 1e-9 else math.copysign(math.inf, num_x * den_x)
-    arg_y = num_y / den_y if abs(den_y) > 1e-9 else math.copysign(math.inf, num_y * den_y)
-    return math.asin(sat(arg_y, c)), -math.asin(sat(arg_x, c))
+    arg_x = xp.ratio(num_x, den_x, 1e-9)
+    arg_y = xp.ratio(num_y, den_y, 1e-9)
+    return xp.asin(xp.sat(arg_y, c)), -xp.asin(xp.sat(arg_x, c))
 
 
 def height_thrust(ez_m: float, evz_m_s: float, azd_m_s2: float, phi: float, theta: float,
-                  mass_kg: float, kzp: float, kzd: float, g_m_s2: float) -> float:
+                  mass_kg: float, kzp: float, kzd: float, g_m_s2: float, *,
+                  xp: LawOps = SCALAR) -> float:
     """Total thrust of the height law, dimensionally consistent form of eq. 5, N.
 
     ``u4 = m (-kzp ez - kzd evz + z_d'' + g) / (cos phi cos theta)``, so that on a point mass
     ``e'' + kzd e' + kzp e = 0``. The tilt factor is capped at ``1/0.2``.
     """
-    tilt = max(math.cos(phi) * math.cos(theta), _MIN_TILT_COS)
+    tilt = xp.maximum(xp.cos(phi) * xp.cos(theta), _MIN_TILT_COS)
     return mass_kg * (-kzp * ez_m - kzd * evz_m_s + azd_m_s2 + g_m_s2) / tilt
 
 
-def euler_rates_zyx(phi: float, theta: float, p: float, q: float, r: float
-                    ) -> tuple[float, float, float]:
+def euler_rates_zyx(phi: float, theta: float, p: float, q: float, r: float, *,
+                    xp: LawOps = SCALAR) -> tuple[float, float, float]:
     """ZYX Euler-angle rates (phi', theta', psi') from body rates (p, q, r), rad/s.
 
     ``phi' = p + (q sin phi + r cos phi) tan theta``, ``theta' = q cos phi - r sin phi``,
     ``psi' = (q sin phi + r cos phi) / cos theta``.
     """
-    sphi, cphi = math.sin(phi), math.cos(phi)
-    ct = math.cos(theta)
-    ct = ct if abs(ct) > 1e-6 else math.copysign(1e-6, ct)
+    sphi, cphi = xp.sin(phi), xp.cos(phi)
+    ct = xp.nonzero(xp.cos(theta), 1e-6)
     a = q * sphi + r * cphi
-    return p + a * math.sin(theta) / ct, q * cphi - r * sphi, a / ct
+    return p + a * xp.sin(theta) / ct, q * cphi - r * sphi, a / ct
 
 
 #: angle wrapped to [-pi, pi), rad (the shared ``taqs.rotation`` form)

@@ -27,14 +27,13 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from taqs.controller._compensator import bumpless_state, compensator_state_space, discretize_zoh
+from taqs.controller._compensator import compensator_state_space, discretize_zoh
 from taqs.controller._geometry import RotorGeometry
-from taqs.controller._laws import (
-    euler_rates_zyx, height_thrust, position_full, position_heading, position_simplified,
-    wrap_angle,
-)
 from taqs.controller._mixer import Mixer
 from taqs.controller._params import ControllerGains, NominalVehicle
+from taqs.controller._step import (
+    attitude_pd, compensator_output, compensator_start, position_targets, propagate_compensator,
+)
 from taqs.controller._types import ControlOutput, Setpoint, StateEstimate
 from taqs.errors import ConfigError
 
@@ -262,19 +261,12 @@ class RobustController:
         if attitude_offset_rad is not None:
             o1, o2, o3 = (float(v) for v in attitude_offset_rad)
             phi_d, theta_d, psi_d = phi_d + o1, theta_d + o2, psi_d + o3
-        dphi, dtheta, dpsi = euler_rates_zyx(phi, theta, p, q, r)
-        x = (phi - phi_d, theta - theta_d, wrap_angle(psi - psi_d))
-        xdot = (dphi, dtheta, dpsi - setpoint.yaw_rate_rad_s)
-        kp, kd = self._kp, self._kd
-        u_pd = (-kp[0] * x[0] - kd[0] * xdot[0], -kp[1] * x[1] - kd[1] * xdot[1],
-                -kp[2] * x[2] - kd[2] * xdot[2])
+        x, xdot, u_pd = attitude_pd((phi, theta, psi), (p, q, r), (phi_d, theta_d, psi_d),
+                                    setpoint.yaw_rate_rad_s, self._kp, self._kd)
         if self.use_compensator:
-            z = self._z
             if not self._initialised:
-                for i in range(3):
-                    z[2 * i], z[2 * i + 1] = bumpless_state(x[i], xdot[i], self._g2[i])
-            k = self._ksc
-            u_sc = (k[0] * (z[1] - x[0]), k[1] * (z[3] - x[1]), k[2] * (z[5] - x[2]))
+                compensator_start(self._z, x, xdot, self._g2)
+            u_sc = compensator_output(self._ksc, self._z, x)
         else:
             u_sc = (0.0, 0.0, 0.0)
         u_cmd = [u_pd[0] + u_sc[0], u_pd[1] + u_sc[1], u_pd[2] + u_sc[2], self._u4]
@@ -298,13 +290,7 @@ class RobustController:
         if dt > 0.0:
             co = (self._coeffs_nominal if abs(dt - self.attitude_period_s) < 1e-9
                   else self._coeffs(dt))
-            z = self._z
-            for i in range(3):
-                a11, a12, a21, a22, bx1, bu1, bx2, bu2 = co[i]
-                z1, z2 = z[2 * i], z[2 * i + 1]
-                xi, ui = self._last_x[i], self._last_u[i]
-                z[2 * i] = a11 * z1 + a12 * z2 + bx1 * xi + bu1 * ui
-                z[2 * i + 1] = a21 * z1 + a22 * z2 + bx2 * xi + bu2 * ui
+            propagate_compensator(co, self._z, self._last_x, self._last_u)
 
     def _position_step(self, t_s: float, setpoint: Setpoint, px: float, py: float, pz: float,
                        vx: float, vy: float, vz: float, phi: float, theta: float, psi: float,
@@ -312,22 +298,10 @@ class RobustController:
         """One position-loop step: the attitude setpoint (phi_d, theta_d) and u4 (N) it holds
         until the next one (position m and velocity m/s in W, Euler angles rad)."""
         veh = self.vehicle
-        g = veh.g_m_s2
-        kxp, kxd, kyp, kyd, kzp, kzd, c_sat = self._pos
-        vxd, vyd, _ = setpoint.velocity_m_s_W.tolist()
-        axd, ayd, azd = setpoint.acceleration_m_s2_W.tolist()
-        u4 = height_thrust(pz - zd, vz - vzd, azd, phi, theta, veh.mass_kg, kzp, kzd, g)
-        if self.position_law == "simplified":
-            self._att_d = position_simplified(px - xd, py - yd, vx - vxd, vy - vyd,
-                                              kxp, kxd, kyp, kyd, c_sat, g)
-        elif self.position_law == "heading":
-            self._att_d = position_heading(px - xd, py - yd, vx - vxd, vy - vyd, psi,
-                                           kxp, kxd, kyp, kyd, c_sat, g)
-        else:
-            f = u4 if u4 > 0.0 else veh.hover_thrust_n
-            self._att_d = position_full(px - xd, py - yd, vx - vxd, vy - vyd, axd, ayd,
-                                        phi, theta, psi, f, veh.mass_kg,
-                                        kxp, kxd, kyp, kyd, c_sat)
+        self._att_d, u4 = position_targets(
+            self.position_law, (px, py, pz), (vx, vy, vz), (phi, theta, psi), (xd, yd, zd),
+            setpoint.velocity_m_s_W.tolist(), setpoint.acceleration_m_s2_W.tolist(),
+            self._pos, veh.mass_kg, veh.g_m_s2, veh.hover_thrust_n)
         self._u4 = u4
         self._t_next_pos += self.position_period_s
         if self._t_next_pos <= t_s:
