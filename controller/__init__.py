@@ -5,6 +5,9 @@ Step API (no file I/O, plain float math in the step)
 
 - :class:`RobustController` -- ``reset(t_s, state)``,
   ``step(t_s, state, setpoint) -> ControlOutput``
+- :class:`BatchController` -- many ``RobustController`` members stepped together (one array
+  per quantity; the same law, checked member by member), ``step(t_s, state (B, 12),
+  setpoint) -> BatchOutput``
 - :class:`StateEstimate`, :class:`Setpoint`, :class:`ControlOutput` -- step inputs and output
 - :class:`ControllerGains` (:class:`PositionGains`, :class:`AttitudeGains`,
   :class:`CompensatorGains`) -- the paper's gains as defaults; ``from_dict``, ``from_metadata``,
@@ -27,6 +30,7 @@ prints the paper-gain tables of docs/controller.md.
 
 from typing import TYPE_CHECKING, Any
 
+from taqs.controller._batch import BatchController, BatchOutput
 from taqs.controller._compensator import bumpless_state, compensator_state_space, discretize_zoh
 from taqs.controller._geometry import RotorGeometry
 from taqs.controller._laws import (
@@ -68,6 +72,8 @@ __all__ = [
     "GAINS_RECORD",
     "VEHICLE_RECORD",
     "AttitudeGains",
+    "BatchController",
+    "BatchOutput",
     "CompensatorGains",
     "ControlOutput",
     "ControllerGains",

@@ -1,0 +1,287 @@
+"""Many :class:`controller.RobustController` members stepped together, one array per quantity.
+
+A Monte Carlo flies the same references with the same controller several times (other air,
+other estimate errors, other ``b_i``): the Python cost of a step is paid once for the batch,
+not once per member. Each member is a :class:`RobustController` (its gains, compensator,
+nominal vehicle: all may differ); the batch shares what the references decide: the step
+times, the setpoint, arming (:meth:`BatchController.reset`) and so the landing cut-off and
+the position-loop clock. The law is the reference one (:mod:`controller._step`, with numpy
+ufuncs for ``math``); the mixer's fast path is vectorised and a member that saturates goes
+through its own :meth:`Mixer.mix`. ``tests/test_controller_batch.py`` checks every member
+against its own ``RobustController`` stepped alone.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from taqs.controller._laws import ARRAY
+from taqs.controller._robust import RobustController
+from taqs.controller._step import (
+    attitude_pd, compensator_output, compensator_start, position_targets, propagate_compensator,
+)
+from taqs.controller._types import Setpoint
+from taqs.errors import ConfigError
+
+__all__ = ["BatchController", "BatchOutput"]
+
+
+class NonFiniteMembers(ConfigError):
+    """Members whose state estimate is not finite (``members``: their indices); the batch is
+    left as it was, as :meth:`RobustController.step` leaves a controller."""
+
+    def __init__(self, message: str, members: Sequence[int]) -> None:
+        super().__init__(message)
+        self.members = tuple(int(i) for i in members)
+
+
+@dataclass(frozen=True, eq=False)
+class BatchOutput:
+    """What :meth:`BatchController.step` commands, one row per member (the fields of
+    :class:`controller.ControlOutput`, stacked; ``armed`` is common to the batch)."""
+
+    t_s: float
+    thrust_n: np.ndarray              # (B, n_rotors), N
+    u_n: np.ndarray                   # (B, 4), N: applied, M @ thrust
+    attitude_setpoint_rad: np.ndarray  # (B, 3), rad
+    u_pd_n: np.ndarray                # (B, 3), N
+    u_sc_n: np.ndarray                # (B, 3), N
+    armed: bool
+    u_cmd_n: np.ndarray               # (B, 4), N
+    saturated: np.ndarray             # (B,) bool
+
+
+def _col(members: Sequence[RobustController], attr: str) -> tuple[np.ndarray, ...]:
+    """Per position of the members' tuple ``attr``, the members' values as one array."""
+    rows = [getattr(m, attr) for m in members]
+    return tuple(np.array(v, float) for v in zip(*rows))
+
+
+class BatchController:
+    """Step the members together (see the module docstring).
+
+    Parameters
+    ----------
+    members : sequence of RobustController
+        The members (at least one); they must share the position law, the loop rates, the
+        landing cut-off height and the mixer (geometry, limits, priority). Their own state is
+        not used or changed: the batch starts from :meth:`reset`.
+    """
+
+    def __init__(self, members: Sequence[RobustController]) -> None:
+        members = list(members)
+        if not members or not all(isinstance(m, RobustController) for m in members):
+            raise ConfigError("BatchController: expected one or more RobustController members")
+        m0 = members[0]
+        for m in members[1:]:
+            same = (m.position_law == m0.position_law
+                    and m.attitude_period_s == m0.attitude_period_s
+                    and m.position_period_s == m0.position_period_s
+                    and m.landing_cutoff_m == m0.landing_cutoff_m
+                    and m.mixer.priority == m0.mixer.priority
+                    and np.array_equal(m.mixer.thrust_min_n, m0.mixer.thrust_min_n)
+                    and np.array_equal(m.mixer.thrust_max_n, m0.mixer.thrust_max_n)
+                    and np.array_equal(m.geometry.mixing_matrix, m0.geometry.mixing_matrix))
+            if not same:
+                raise ConfigError("BatchController: the members must share the position law, "
+                                  "the loop rates, the landing cut-off and the mixer")
+        self.members = members
+        self._setup_constants()
+        self.reset(0.0, armed=False)
+
+    def _setup_constants(self) -> None:
+        ms = self.members
+        m0 = ms[0]
+        self.position_law = m0.position_law
+        self.attitude_period_s = m0.attitude_period_s
+        self.position_period_s = m0.position_period_s
+        self.landing_cutoff_m = m0.landing_cutoff_m
+        self.n_members = len(ms)
+        self._n = m0.geometry.n_rotors
+        self._pos = _col(ms, "_pos")
+        self._kp, self._kd = _col(ms, "_kp"), _col(ms, "_kd")
+        self._g2, self._ksc = _col(ms, "_g2"), _col(ms, "_ksc")
+        self._use_sc = np.array([m.use_compensator for m in ms])
+        self._any_sc = bool(self._use_sc.any())
+        veh = [m.vehicle for m in ms]
+        self._mass = np.array([v.mass_kg for v in veh])
+        self._g = np.array([v.g_m_s2 for v in veh])
+        self._hover = np.array([v.hover_thrust_n for v in veh])
+        mix = m0.mixer
+        self._p = mix.geometry.mixing_matrix.T.tolist()         # (4, n): columns of pinv(M)
+        self._lo, self._hi = mix.thrust_min_n.copy(), mix.thrust_max_n.copy()
+        self._co_cache: dict[int, list[tuple[np.ndarray, ...]]] = {}
+        self._co_nominal = self._coeffs(self.attitude_period_s)
+
+    def _coeffs(self, dt_s: float) -> list[tuple[np.ndarray, ...]]:
+        """The members' ZOH coefficients over ``dt_s`` (per channel, 8 arrays)."""
+        key = int(round(dt_s * 1e7))
+        hit = self._co_cache.get(key)
+        if hit is None:
+            per = [m._coeffs(dt_s) for m in self.members]
+            hit = [tuple(np.array(v, float) for v in zip(*(c[i] for c in per)))
+                   for i in range(3)]
+            if len(self._co_cache) < 256:
+                self._co_cache[key] = hit
+        return hit
+
+    @property
+    def armed(self) -> bool:
+        return self._armed
+
+    def reset(self, t_s: float, *, armed: bool = True) -> None:
+        """:meth:`RobustController.reset` of every member at ``t_s`` (s)."""
+        b = self.n_members
+        self._armed = bool(armed)
+        self._initialised = False
+        self._t_prev: float | None = None
+        self._t_next_pos = float(t_s)
+        self._z = [np.zeros(b) for _ in range(6)]
+        zero = np.zeros(b)
+        self._last_x: tuple[np.ndarray, ...] = (zero, zero, zero)
+        self._last_u: tuple[np.ndarray, ...] = (zero, zero, zero)
+        self._att_d: tuple[np.ndarray, np.ndarray] = (zero, zero)
+        self._u4 = self._hover.copy()
+        self._zd_prev: float | None = None
+        self._zd_was_high = False
+        self._last_att_sp = np.zeros((b, 3))
+
+    def select(self, keep: Sequence[int]) -> None:
+        """Keep only the members ``keep`` (indices, in order), with their state."""
+        idx = np.asarray(keep, dtype=np.intp)
+        self.members = [self.members[i] for i in idx.tolist()]
+        z, lx, lu, ad, u4, la = (self._z, self._last_x, self._last_u, self._att_d, self._u4,
+                                 self._last_att_sp)
+        self._setup_constants()
+        self._z = [v[idx] for v in z]
+        self._last_x = tuple(v[idx] for v in lx)
+        self._last_u = tuple(v[idx] for v in lu)
+        self._att_d = (ad[0][idx], ad[1][idx])
+        self._u4 = u4[idx]
+        self._last_att_sp = la[idx]
+
+    def _disarmed(self, t_s: float) -> BatchOutput:
+        b = self.n_members
+        z4 = np.zeros((b, 4))
+        return BatchOutput(t_s, np.zeros((b, self._n)), z4, self._last_att_sp.copy(),
+                           np.zeros((b, 3)), np.zeros((b, 3)), False, z4.copy(),
+                           np.zeros(b, dtype=bool))
+
+    def _cut_off(self, t_s: float, zd: float, vzd: float) -> bool:
+        """The landing cut-off (common to the batch): True when it disarms now."""
+        if zd >= self.landing_cutoff_m:
+            self._zd_was_high = True
+        elif self._zd_was_high and (vzd < 0.0 or (self._zd_prev is not None
+                                                   and zd < self._zd_prev)):
+            self._armed = False
+            self._t_prev = t_s
+            return True
+        self._zd_prev = zd
+        return False
+
+    def step(self, t_s: float, state: np.ndarray, setpoint: Setpoint) -> BatchOutput:
+        """One attitude-loop step of every member (a position-loop step when one is due).
+
+        Parameters
+        ----------
+        t_s : float
+            Time of the step, s (non-decreasing).
+        state : ndarray, shape (B, 12)
+            Per member: position (m, W), velocity (m/s, W), ZYX Euler angles (rad), body
+            rates (rad/s, B).
+        setpoint : Setpoint
+            The references, common to the batch.
+
+        Raises
+        ------
+        NonFiniteMembers
+            Some member's state (or the setpoint position) is not finite; nothing changed.
+        """
+        if self._t_prev is not None and t_s < self._t_prev:
+            raise ConfigError(f"BatchController.step: t_s went backwards ({t_s} < "
+                              f"{self._t_prev})")
+        if not self._armed:
+            self._t_prev = t_s
+            return self._disarmed(t_s)
+        st = np.ascontiguousarray(np.asarray(state, float).T)
+        if st.shape != (12, self.n_members):
+            raise ConfigError(f"BatchController.step: state of shape {np.shape(state)}, "
+                              f"expected ({self.n_members}, 12)")
+        xd, yd, zd = setpoint.position_m_W.tolist()
+        bad = ~np.isfinite(st).all(axis=0)
+        total = xd + yd + zd
+        if total - total != 0.0:
+            bad[:] = True
+        if bad.any():
+            raise NonFiniteMembers("RobustController.step: non-finite state estimate or "
+                                   f"setpoint at t_s = {t_s}", np.flatnonzero(bad))
+        vzd = float(setpoint.velocity_m_s_W[2])
+        if self._cut_off(t_s, zd, vzd):
+            return self._disarmed(t_s)
+        if self._initialised and self._any_sc:
+            dt = t_s - self._t_prev  # type: ignore[operator]
+            if dt > 0.0:
+                co = (self._co_nominal if abs(dt - self.attitude_period_s) < 1e-9
+                      else self._coeffs(dt))
+                propagate_compensator(co, self._z, self._last_x, self._last_u)
+        euler = (st[6], st[7], st[8])
+        if t_s >= self._t_next_pos - 1e-6 or not self._initialised:
+            self._att_d, self._u4 = position_targets(
+                self.position_law, (st[0], st[1], st[2]), (st[3], st[4], st[5]), euler,
+                (xd, yd, zd), setpoint.velocity_m_s_W.tolist(),
+                setpoint.acceleration_m_s2_W.tolist(), self._pos, self._mass, self._g,
+                self._hover, xp=ARRAY)
+            self._t_next_pos += self.position_period_s
+            if self._t_next_pos <= t_s:
+                self._t_next_pos = t_s + self.position_period_s
+        return self._attitude(t_s, st, euler, setpoint)
+
+    def _attitude(self, t_s: float, st: np.ndarray, euler: tuple[np.ndarray, ...],
+                  setpoint: Setpoint) -> BatchOutput:
+        """The attitude loop and the mixer of :meth:`step`."""
+        phi_d, theta_d = self._att_d
+        psi_d = np.full(self.n_members, setpoint.yaw_rad)
+        x, xdot, u_pd = attitude_pd(euler, (st[9], st[10], st[11]), (phi_d, theta_d, psi_d),
+                                    setpoint.yaw_rate_rad_s, self._kp, self._kd, xp=ARRAY)
+        if self._any_sc:
+            if not self._initialised:
+                compensator_start(self._z, x, xdot, self._g2)
+            sc = compensator_output(self._ksc, self._z, x)
+            u_sc = tuple(np.where(self._use_sc, v, 0.0) for v in sc)
+        else:
+            u_sc = (np.zeros(self.n_members),) * 3
+        u_cmd = np.column_stack((u_pd[0] + u_sc[0], u_pd[1] + u_sc[1], u_pd[2] + u_sc[2],
+                                 self._u4))
+        thrust, u_app, saturated = self._mix(u_cmd)
+        self._last_x = x
+        self._last_u = (u_app[:, 0].copy(), u_app[:, 1].copy(), u_app[:, 2].copy())
+        self._t_prev = t_s
+        self._initialised = True
+        att_sp = np.column_stack((phi_d, theta_d, psi_d))
+        self._last_att_sp = att_sp
+        return BatchOutput(t_s, thrust, u_app, att_sp, np.column_stack(u_pd),
+                           np.column_stack(u_sc), True, u_cmd, saturated)
+
+    def _mix(self, u_cmd: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """:meth:`Mixer.mix` of each row: the fast path for all, the member's own mixer for
+        the rows it does not cover. Returns (thrust (B, n), applied u (B, 4), saturated)."""
+        u1, u2, u3, u4 = u_cmd[:, 0], u_cmd[:, 1], u_cmd[:, 2], u_cmd[:, 3]
+        p1, p2, p3, p4 = self._p
+        f = np.empty((self.n_members, self._n))
+        for j in range(self._n):
+            f[:, j] = (p1[j] * u1 + p2[j] * u2) + p3[j] * u3 + u4 * p4[j]
+        ok = (f >= self._lo).all(axis=1) & (f <= self._hi).all(axis=1)
+        u_app = u_cmd.copy()
+        saturated = np.zeros(self.n_members, dtype=bool)
+        if not ok.all():
+            for b in np.flatnonzero(~ok).tolist():
+                mixer = self.members[b].mixer
+                fb, sat_b = mixer.mix(u_cmd[b].tolist())
+                f[b] = fb
+                saturated[b] = sat_b
+                if sat_b:
+                    u_app[b] = mixer.applied_u(fb)
+        return f, u_app, saturated
