@@ -38,6 +38,7 @@ if TYPE_CHECKING:
 __all__ = [
     "ClosedLoopResult",
     "ReplayConfig",
+    "control_grid",
     "euler_from_quat",
     "initial_plant_state",
     "replay_closed_loop",
@@ -253,6 +254,11 @@ def _window(recorded: Trajectory, refs: References, config: ReplayConfig) -> np.
     if t1 <= t0 + dt:
         raise ConfigError(f"replay: empty window [{t0:.3f}, {t1:.3f}] s")
     return t0 + dt * np.arange(math.floor((t1 - t0) / dt) + 1)
+
+
+def control_grid(recorded: Trajectory, refs: References, config: ReplayConfig) -> np.ndarray:
+    """The times (s) :func:`replay_closed_loop` steps the controller at."""
+    return _window(recorded, refs, config)
 
 
 def _air(disturbance: Disturbance | None, model: IdentifiedModel, t: np.ndarray) -> _Air:

@@ -34,7 +34,8 @@ from typing import Any
 import numpy as np
 
 from taqs.replay._claims import ClaimResult, segment_figures
-from taqs.replay._closed_loop import ReplayConfig, replay_closed_loop
+from taqs.replay._batch_loop import replay_closed_loop_batch
+from taqs.replay._closed_loop import ClosedLoopResult, ReplayConfig, control_grid, replay_closed_loop
 from taqs.replay._disturbance import Disturbance, DisturbanceProcess
 from taqs.replay._feedback import FeedbackError
 from taqs.replay._model import identified_model
@@ -371,9 +372,20 @@ def _b_draw(ctx: _Context, rng: np.random.Generator) -> tuple[float, float, floa
 _Outcome = tuple[list[ClaimResult], dict[str, list[float]] | None]
 
 
-def _one(args: tuple[McCaseSpec, int]) -> _Outcome | str:
-    """One realisation of one case (in a worker or in process): its claims and, for the case
-    that follows the recording, each claim's figure on the model-form segments."""
+@dataclass(frozen=True)
+class _Member:
+    """One realisation ready to fly: its plant, controller, air and feedback error."""
+
+    spec: McCaseSpec
+    model: Any
+    controller: Any
+    disturbance: Disturbance | None
+    feedback: np.ndarray | None     # (n, 12) on the control grid, or None
+
+
+def _prepare(args: tuple[McCaseSpec, int]) -> _Member | str:
+    """One realisation's draws, in the order they were always made from its own generator
+    (b_i, then the air, then the estimate error): the same seed, the same realisation."""
     spec, seed = args
     ctx = _CTX
     assert ctx is not None
@@ -387,22 +399,74 @@ def _one(args: tuple[McCaseSpec, int]) -> _Outcome | str:
                                                       and ctx.like is not None) else None
         fe = ctx.feedback
         mode = spec.feedback if fe is not None else "none"
-
-        def feed(t: np.ndarray) -> np.ndarray:
-            assert fe is not None
-            return fe.recorded_on(t, rng) if mode == "recorded" else fe.realise(t, rng)
-        fb = feed if mode in ("recorded", "realised") else None
-        res = replay_closed_loop(ctx.recorded, ctx.refs, model, spec.controller.make(),
-                                 config=ctx.config, controller_name=spec.claims_controller,
-                                 label=spec.name, disturbance=dist, feedback_error=fb)
+        fb = None
+        if fe is not None and mode in ("recorded", "realised"):
+            t = control_grid(ctx.recorded, ctx.refs, ctx.config)
+            fb = fe.recorded_on(t, rng) if mode == "recorded" else fe.realise(t, rng)
+        return _Member(spec, model, spec.controller.make(), dist, fb)
     except ConfigError as exc:
         return str(exc)
+
+
+def _outcome(spec: McCaseSpec, res: ClosedLoopResult | str) -> _Outcome | str:
+    """A flown realisation's claims and, for the case that follows the recording, each
+    claim's figure on the model-form segments (a message when it failed)."""
+    if isinstance(res, str):
+        return res
     if not res.success:
         return res.message
+    ctx = _CTX
+    assert ctx is not None
     segs = None
     if spec.feedback == "recorded" and ctx.segments:
         segs = segment_figures(res.trajectory, res.references, ctx.segments)
     return res.claims, segs
+
+
+def _one(args: tuple[McCaseSpec, int]) -> _Outcome | str:
+    """One realisation of one case flown alone (the reference the batch is tested against)."""
+    m = _prepare(args)
+    if isinstance(m, str):
+        return m
+    ctx = _CTX
+    assert ctx is not None
+    fb = m.feedback
+    try:
+        res = replay_closed_loop(ctx.recorded, ctx.refs, m.model, m.controller,
+                                 config=ctx.config, controller_name=m.spec.claims_controller,
+                                 label=m.spec.name, disturbance=m.disturbance,
+                                 feedback_error=(lambda t: fb) if fb is not None else None)
+    except ConfigError as exc:
+        return str(exc)
+    return _outcome(m.spec, res)
+
+
+def _batch(tasks: Sequence[tuple[McCaseSpec, int]]) -> list[_Outcome | str]:
+    """The realisations ``tasks`` flown together (:func:`replay_closed_loop_batch`): the
+    figures of :func:`_one` for each, at the Python cost of one replay per step."""
+    from taqs.controller import BatchController
+
+    ctx = _CTX
+    assert ctx is not None
+    prepared = [_prepare(a) for a in tasks]
+    out: list[_Outcome | str] = [p if isinstance(p, str) else "" for p in prepared]
+    ms = [(i, p) for i, p in enumerate(prepared) if not isinstance(p, str)]
+    if not ms:
+        return out
+    try:
+        ctrl = BatchController([p.controller for _, p in ms])
+        flown = replay_closed_loop_batch(
+            ctx.recorded, ctx.refs, [p.model for _, p in ms], ctrl, config=ctx.config,
+            controller_names=[p.spec.claims_controller for _, p in ms],
+            labels=[p.spec.name for _, p in ms],
+            disturbances=[p.disturbance for _, p in ms],
+            feedback_errors=[(lambda t, f=p.feedback: f) if p.feedback is not None else None
+                             for _, p in ms])
+    except ConfigError as exc:
+        flown = [str(exc)] * len(ms)
+    for (i, p), res in zip(ms, flown):
+        out[i] = _outcome(p.spec, res)
+    return out
 
 
 def _b_of(params: Mapping[str, Any] | None) -> tuple[tuple[float, float, float] | None,
@@ -513,17 +577,23 @@ def _summarise(case: McCaseSpec, got: Sequence[_Outcome | str], n: int, mc: Mont
 
 
 def _map(tasks: list[tuple[McCaseSpec, int]], workers: int) -> list[Any]:
-    if workers <= 1 or len(tasks) < 2:
-        return [_one(t) for t in tasks]
+    """Every task's outcome: the tasks split into ``workers`` contiguous batches, each flown
+    together (:func:`_batch`), in forked processes when ``workers`` > 1 (the compiled plant is
+    loaded before the fork: a worker compiles nothing)."""
+    k = max(1, min(workers, len(tasks)))
+    chunks = [list(c) for c in np.array_split(np.arange(len(tasks)), k)]
+    parts = [[tasks[i] for i in c] for c in chunks if len(c)]
+    if len(parts) <= 1:
+        return _batch(tasks)
     import multiprocessing as mp
     from concurrent.futures import ProcessPoolExecutor
 
     try:
         ctx = mp.get_context("fork")
     except ValueError:           # no fork on this platform: run in process
-        return [_one(t) for t in tasks]
-    with ProcessPoolExecutor(max_workers=min(workers, len(tasks)), mp_context=ctx) as ex:
-        return list(ex.map(_one, tasks, chunksize=max(1, len(tasks) // (4 * workers))))
+        return _batch(tasks)
+    with ProcessPoolExecutor(max_workers=len(parts), mp_context=ctx) as ex:
+        return [o for got in ex.map(_batch, parts) for o in got]
 
 
 def with_cases(base: McCaseSpec, **changes: Any) -> McCaseSpec:

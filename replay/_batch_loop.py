@@ -1,0 +1,275 @@
+"""Closed-loop replays of one flight flown together: many members, one Python loop.
+
+The members share the recording, the references and the replay window (a Monte Carlo's
+realisations); each has its own plant (model, air) and its own feedback error and controller
+(:class:`controller.BatchController` steps them together). Per step the controller runs once
+for the batch and the compiled plant (``sim.compiled_advance``, the same kernel and the same
+argument types as :func:`replay.replay_closed_loop`: no new compile) once per member. Each
+member's :class:`ClosedLoopResult` is the one :func:`replay.replay_closed_loop` gives for it
+(``tests/test_replay_batch.py``: the same trajectories and claims, to rounding).
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+from taqs.replay._closed_loop import (
+    ClosedLoopResult, ReplayConfig, _air, _result, _Run, _window, initial_plant_state,
+)
+from taqs.replay._model import IdentifiedModel
+from taqs.replay._trajectory import References, Trajectory
+from taqs.sim import PARAM_INDEX as P
+from taqs.sim import S_POS, S_THRUST
+from taqs.errors import ConfigError
+
+if TYPE_CHECKING:
+    from taqs.replay._disturbance import Disturbance
+
+__all__ = ["replay_closed_loop_batch"]
+
+_IX = [P["r1x"] + 3 * i for i in range(4)]
+_IY = [P["r1y"] + 3 * i for i in range(4)]
+_CANT = P["yaw_cant"]
+
+
+@dataclass
+class _Members:
+    """The batch's per-member inputs and what they flew (leading axis: member)."""
+
+    x: np.ndarray          # (B, 17) plant states now
+    p: np.ndarray          # (B, N_PARAMS) packed parameters (the torque moves the arms)
+    rings: list[np.ndarray]
+    wind: np.ndarray | None     # (B, n, 3) m/s W, or None
+    tau: np.ndarray | None      # (B, n, 3) N m B, or None
+    has_tau: np.ndarray         # (B,) bool
+    fb: np.ndarray | None       # (B, n, 12), or None
+    runs: list[_Run]
+    failed: dict[int, str]
+
+
+def replay_closed_loop_batch(recorded: Trajectory, refs: References,
+                             models: Sequence[IdentifiedModel], controller: Any, *,
+                             config: ReplayConfig | None = None,
+                             controller_names: Sequence[str] | None = None,
+                             labels: Sequence[str] | None = None,
+                             disturbances: Sequence[Disturbance | None] | None = None,
+                             feedback_errors: Sequence[Callable[[np.ndarray], np.ndarray]
+                                                       | None] | None = None,
+                             ) -> list[ClosedLoopResult | str]:
+    """:func:`replay.replay_closed_loop` of each member, flown together.
+
+    Parameters
+    ----------
+    recorded, refs, config
+        As for :func:`replay.replay_closed_loop` (common to the members).
+    models : sequence of IdentifiedModel
+        One plant per member.
+    controller : controller.BatchController
+        Its members in the order of ``models`` (it is reset here).
+    controller_names, labels, disturbances, feedback_errors : sequences, one per member
+        As the single replay's ``controller_name``, ``label``, ``disturbance`` and
+        ``feedback_error`` (each ``feedback_error`` is called once, with the control grid).
+
+    Returns
+    -------
+    list
+        Per member its ClosedLoopResult, or the message of the ConfigError its single replay
+        would have raised (a non-finite state reaching the controller).
+    """
+    config = config or ReplayConfig()
+    b = len(models)
+    if getattr(controller, "n_members", None) != b:
+        raise ConfigError(f"replay batch: {b} models for a controller of "
+                          f"{getattr(controller, 'n_members', '?')} members")
+    t = _window(recorded, refs, config)
+    names = list(controller_names) if controller_names is not None else [
+        "robust" if m.use_compensator else "pd" for m in controller.members]
+    wall0 = time.perf_counter()
+    armed_rec = refs.armed_on(t)
+    mem = _members(recorded, t, bool(armed_rec[0]), models, config, disturbances,
+                   feedback_errors)
+    rec_pos = np.column_stack([np.interp(t, recorded.t_s, recorded.position_m_W[:, j])
+                               for j in range(3)])
+    _fly_batch(t, refs, armed_rec, controller, config, mem, rec_pos)
+    elapsed = (time.perf_counter() - wall0) / max(b, 1)
+    out: list[ClosedLoopResult | str] = []
+    for i in range(b):
+        if i in mem.failed:
+            out.append(mem.failed[i])
+            continue
+        out.append(_result(recorded, refs, t, mem.runs[i], names[i],
+                           labels[i] if labels is not None else "", elapsed))
+    return out
+
+
+def _members(recorded: Trajectory, t: np.ndarray, armed0: bool,
+             models: Sequence[IdentifiedModel], config: ReplayConfig,
+             disturbances: Sequence[Disturbance | None] | None,
+             feedback_errors: Sequence[Callable[[np.ndarray], np.ndarray] | None] | None
+             ) -> _Members:
+    """Start states, parameters, delay lines, air and feedback errors of the members."""
+    n, b = t.size, len(models)
+    i0 = min(int(np.searchsorted(recorded.t_s, t[0])), recorded.t_s.size - 1)
+    dt_plant = 1.0 / config.plant_rate_hz
+    xs, rings, fbs = [], [], []
+    wind = np.zeros((b, n, 3)) if disturbances is not None else None
+    tau = np.zeros((b, n, 3)) if disturbances is not None else None
+    has_tau = np.zeros(b, dtype=bool)
+    has_wind = False
+    for i, model in enumerate(models):
+        thrust0 = (recorded.thrust_n[i0] if recorded.thrust_n is not None
+                   and np.all(np.isfinite(recorded.thrust_n[i0])) else
+                   np.full(4, model.vehicle.hover_thrust_n / 4 if armed0 else 0.0))
+        x0 = initial_plant_state(recorded, i0, thrust0)
+        xs.append(x0)
+        rings.append(np.tile(x0[S_THRUST], (round(model.delay_s / dt_plant) + 1, 1)))
+        fe = feedback_errors[i] if feedback_errors is not None else None
+        if fe is not None:
+            f = np.nan_to_num(np.asarray(fe(t), float), nan=0.0)
+            if f.shape != (n, 12):
+                raise ConfigError(f"replay: feedback_error gave shape {f.shape}, expected "
+                                  f"({n}, 12)")
+            fbs.append(f)
+        elif feedback_errors is not None:
+            fbs.append(np.zeros((n, 12)))
+        air = _air(disturbances[i] if disturbances is not None else None, model, t)
+        if air.tau_n_m is not None and tau is not None:
+            tau[i], has_tau[i] = air.tau_n_m, True
+        if air.wind_m_s is not None and wind is not None:
+            wind[i], has_wind = air.wind_m_s, True
+    fb = (np.stack(fbs) if feedback_errors is not None
+          and any(f is not None for f in feedback_errors) else None)
+    runs = [_Run(np.empty((n, 17)), np.empty((n, 3)), np.zeros((n, 4)), np.zeros((n, 4)),
+                 np.zeros((n, 3)), np.zeros(n, dtype=bool), n) for _ in range(b)]
+    return _Members(np.array(xs), np.array([m.packed for m in models], float), rings,
+                    wind if has_wind else None, tau if has_tau.any() else None, has_tau, fb,
+                    runs, {})
+
+
+def _estimates(x: np.ndarray, fb: np.ndarray | None, k: int) -> tuple[np.ndarray, np.ndarray]:
+    """(ZYX Euler angles (B, 3) of the plant states ``x``, the controller's (B, 12) view:
+    position, velocity, Euler angles, body rates plus the feedback error of step ``k``).
+    The arithmetic of ``rotation.euler_zyx_from_unit_quaternion``, elementwise."""
+    w, qx, qy, qz = x[:, 6], x[:, 7], x[:, 8], x[:, 9]
+    theta = -np.arcsin(np.maximum(-1.0, np.minimum(1.0, 2.0 * (qx * qz - w * qy))))
+    phi = np.arctan2(2.0 * (qy * qz + w * qx), 1.0 - 2.0 * (qx * qx + qy * qy))
+    psi = np.arctan2(2.0 * (qx * qy + w * qz), 1.0 - 2.0 * (qy * qy + qz * qz))
+    eul = np.column_stack((phi, theta, psi))
+    est = np.empty((x.shape[0], 12))
+    est[:, 0:6] = x[:, 0:6]
+    est[:, 6:9] = eul
+    est[:, 9:12] = x[:, 10:13]
+    if fb is not None:
+        est += fb[:, k]
+    return eul, est
+
+
+def _move_arms(mem: _Members, act: np.ndarray, k: int, base: tuple[np.ndarray, ...]) -> None:
+    """The injected torque of step ``k`` as moved rotor arms (as the single replay does)."""
+    if mem.tau is None:
+        return
+    thrust_now = mem.x[act, 13:17].sum(axis=1)
+    on = mem.has_tau[act] & (thrust_now > 0.5)   # a torque needs thrust to act through
+    if not on.any():
+        return
+    rows = act[on]
+    tq = mem.tau[rows, k]
+    tn = thrust_now[on]
+    bx, by, bc = base
+    mem.p[np.ix_(rows, _IX)] = bx[rows] - (tq[:, 1] / tn)[:, None]
+    mem.p[np.ix_(rows, _IY)] = by[rows] + (tq[:, 0] / tn)[:, None]
+    mem.p[rows, _CANT] = bc[rows] + tq[:, 2] / tn
+
+
+def _fly_batch(t: np.ndarray, refs: References, armed_rec: np.ndarray, ctrl: Any,
+               config: ReplayConfig, mem: _Members, rec_pos: np.ndarray) -> None:
+    """Step the batch controller and every member's plant over the grid ``t``."""
+    from taqs.controller import Setpoint
+    from taqs.sim import compiled_advance as advance
+
+    n = t.size
+    n_sub = round(config.plant_rate_hz / config.control_rate_hz)
+    dt_plant = 1.0 / config.plant_rate_hz
+    sp = refs.setpoint_on(t)
+    sp_cols = [np.nan_to_num(sp[c], nan=0.0) for c in ("position", "velocity", "acceleration")]
+    sp_yaw = np.nan_to_num(np.column_stack([sp["yaw"], sp["yaw_rate"], sp["yaw_acc"]]), nan=0.0)
+    sp_index = np.searchsorted(refs.t_s, t, side="right") - 1
+    base = (mem.p[:, _IX].copy(), mem.p[:, _IY].copy(), mem.p[:, _CANT].copy())
+    zeros3 = np.zeros(3)
+    act = np.arange(mem.x.shape[0])
+    ctrl.reset(float(t[0]), armed=False)
+    was_armed, setp, last_index = False, None, -2
+    for k in range(n):
+        if act.size == 0:
+            break
+        if armed_rec[k] and not was_armed:
+            ctrl.reset(float(t[k]), armed=True)
+            was_armed = True
+        if sp_index[k] != last_index:
+            last_index = sp_index[k]
+            setp = Setpoint(sp_cols[0][k], sp_cols[1][k], sp_cols[2][k], sp_yaw[k, 0],
+                            sp_yaw[k, 1], sp_yaw[k, 2])
+        out, eul = _control(ctrl, t[k], mem, act, k, setp)
+        if out is None:       # every member's state went non-finite
+            break
+        act = eul[1]
+        _move_arms(mem, act, k, base)
+        for j, i in enumerate(act.tolist()):
+            run = mem.runs[i]
+            run.xs[k] = mem.x[i]
+            run.eul[k] = eul[0][j]
+            run.thrust[k] = out.thrust_n[j]
+            run.u[k] = out.u_n[j]
+            run.att_sp[k] = out.attitude_setpoint_rad[j]
+            run.armed[k] = out.armed
+            wind = mem.wind[i, k] if mem.wind is not None else zeros3
+            mem.x[i] = advance(mem.x[i], mem.p[i], out.thrust_n[j], wind, mem.rings[i],
+                               k * n_sub, n_sub, dt_plant)
+        if k % 10 == 9:
+            act = _diverged(mem, act, k, t, rec_pos, config, ctrl)
+
+
+def _control(ctrl: Any, t_k: float, mem: _Members, act: np.ndarray, k: int, setp: Any
+             ) -> tuple[Any, tuple[np.ndarray, np.ndarray]]:
+    """The batch controller's step for the active members; members whose state is not
+    finite fail (the single replay's ConfigError) and leave the batch. Returns (output,
+    (Euler angles, active members)); output None when none is left."""
+    from taqs.controller._batch import NonFiniteMembers
+
+    while act.size:
+        xa = mem.x[act] if act.size != mem.x.shape[0] else mem.x
+        fb = mem.fb[act] if mem.fb is not None and act.size != mem.x.shape[0] else mem.fb
+        eul, est = _estimates(xa, fb, k)
+        try:
+            return ctrl.step(float(t_k), est, setp), (eul, act)
+        except NonFiniteMembers as exc:
+            for j in exc.members:
+                mem.failed[int(act[j])] = str(exc)
+            keep = [j for j in range(act.size) if j not in exc.members]
+            ctrl.select(keep)
+            act = act[keep]
+    return None, (np.zeros((0, 3)), act)
+
+
+def _diverged(mem: _Members, act: np.ndarray, k: int, t: np.ndarray, rec_pos: np.ndarray,
+              config: ReplayConfig, ctrl: Any) -> np.ndarray:
+    """Every 0.1 s: members that lost the vehicle (or whose numbers went bad) stop there."""
+    xa = mem.x[act]
+    d = xa[:, S_POS] - rec_pos[k]
+    bad = ~((d * d).sum(axis=1) <= config.divergence_m ** 2) | ~np.isfinite(xa.sum(axis=1))
+    if not bad.any():
+        return act
+    for i in act[bad].tolist():
+        run = mem.runs[i]
+        run.success = False
+        run.message = (f"replay diverged at t = {t[k]:.2f} s (more than "
+                       f"{config.divergence_m:g} m from the recording, or not finite)")
+        run.last = k + 1
+    keep = np.flatnonzero(~bad)
+    ctrl.select(keep.tolist())
+    return act[keep]
