@@ -21,7 +21,7 @@ import numpy as np
 from taqs.controller._laws import ARRAY
 from taqs.controller._robust import RobustController
 from taqs.controller._step import (
-    attitude_pd, compensator_output, compensator_start, position_targets, propagate_compensator,
+    attitude_errors, pd_channel, position_targets, propagate_channel, sc_channel, start_channel,
 )
 from taqs.controller._types import Setpoint
 from taqs.errors import ConfigError
@@ -58,6 +58,11 @@ def _col(members: Sequence[RobustController], attr: str) -> tuple[np.ndarray, ..
     """Per position of the members' tuple ``attr``, the members' values as one array."""
     rows = [getattr(m, attr) for m in members]
     return tuple(np.array(v, float) for v in zip(*rows))
+
+
+def _channels(members: Sequence[RobustController], attr: str) -> np.ndarray:
+    """The members' per-channel tuple ``attr`` as a (3, B) array (channel by member)."""
+    return np.ascontiguousarray(np.array([getattr(m, attr) for m in members], float).T)
 
 
 class BatchController:
@@ -102,28 +107,28 @@ class BatchController:
         self.n_members = len(ms)
         self._n = m0.geometry.n_rotors
         self._pos = _col(ms, "_pos")
-        self._kp, self._kd = _col(ms, "_kp"), _col(ms, "_kd")
-        self._g2, self._ksc = _col(ms, "_g2"), _col(ms, "_ksc")
+        self._kp, self._kd = _channels(ms, "_kp"), _channels(ms, "_kd")
+        self._g2, self._ksc = _channels(ms, "_g2"), _channels(ms, "_ksc")
         self._use_sc = np.array([m.use_compensator for m in ms])
         self._any_sc = bool(self._use_sc.any())
+        self._all_sc = bool(self._use_sc.all())
         veh = [m.vehicle for m in ms]
         self._mass = np.array([v.mass_kg for v in veh])
         self._g = np.array([v.g_m_s2 for v in veh])
         self._hover = np.array([v.hover_thrust_n for v in veh])
         mix = m0.mixer
-        self._p = mix.geometry.mixing_matrix.T.tolist()         # (4, n): columns of pinv(M)
+        self._p = [row.copy() for row in mix.geometry.mixing_matrix.T]  # 4 x (n,): pinv(M)
         self._lo, self._hi = mix.thrust_min_n.copy(), mix.thrust_max_n.copy()
-        self._co_cache: dict[int, list[tuple[np.ndarray, ...]]] = {}
+        self._co_cache: dict[int, tuple[np.ndarray, ...]] = {}
         self._co_nominal = self._coeffs(self.attitude_period_s)
 
-    def _coeffs(self, dt_s: float) -> list[tuple[np.ndarray, ...]]:
-        """The members' ZOH coefficients over ``dt_s`` (per channel, 8 arrays)."""
+    def _coeffs(self, dt_s: float) -> tuple[np.ndarray, ...]:
+        """The members' ZOH coefficients over ``dt_s``: 8 arrays (a11 ... bu2) of (3, B)."""
         key = int(round(dt_s * 1e7))
         hit = self._co_cache.get(key)
         if hit is None:
-            per = [m._coeffs(dt_s) for m in self.members]
-            hit = [tuple(np.array(v, float) for v in zip(*(c[i] for c in per)))
-                   for i in range(3)]
+            per = np.array([m._coeffs(dt_s) for m in self.members], float)   # (B, 3, 8)
+            hit = tuple(np.ascontiguousarray(per[:, :, j].T) for j in range(8))
             if len(self._co_cache) < 256:
                 self._co_cache[key] = hit
         return hit
@@ -139,10 +144,9 @@ class BatchController:
         self._initialised = False
         self._t_prev: float | None = None
         self._t_next_pos = float(t_s)
-        self._z = [np.zeros(b) for _ in range(6)]
+        self._z1, self._z2 = np.zeros((3, b)), np.zeros((3, b))   # channel by member
+        self._last_x, self._last_u = np.zeros((3, b)), np.zeros((3, b))
         zero = np.zeros(b)
-        self._last_x: tuple[np.ndarray, ...] = (zero, zero, zero)
-        self._last_u: tuple[np.ndarray, ...] = (zero, zero, zero)
         self._att_d: tuple[np.ndarray, np.ndarray] = (zero, zero)
         self._u4 = self._hover.copy()
         self._zd_prev: float | None = None
@@ -153,12 +157,11 @@ class BatchController:
         """Keep only the members ``keep`` (indices, in order), with their state."""
         idx = np.asarray(keep, dtype=np.intp)
         self.members = [self.members[i] for i in idx.tolist()]
-        z, lx, lu, ad, u4, la = (self._z, self._last_x, self._last_u, self._att_d, self._u4,
-                                 self._last_att_sp)
+        z1, z2, lx, lu, ad, u4, la = (self._z1, self._z2, self._last_x, self._last_u,
+                                      self._att_d, self._u4, self._last_att_sp)
         self._setup_constants()
-        self._z = [v[idx] for v in z]
-        self._last_x = tuple(v[idx] for v in lx)
-        self._last_u = tuple(v[idx] for v in lu)
+        self._z1, self._z2 = z1[:, idx], z2[:, idx]
+        self._last_x, self._last_u = lx[:, idx], lu[:, idx]
         self._att_d = (ad[0][idx], ad[1][idx])
         self._u4 = u4[idx]
         self._last_att_sp = la[idx]
@@ -226,7 +229,8 @@ class BatchController:
             if dt > 0.0:
                 co = (self._co_nominal if abs(dt - self.attitude_period_s) < 1e-9
                       else self._coeffs(dt))
-                propagate_compensator(co, self._z, self._last_x, self._last_u)
+                self._z1, self._z2 = propagate_channel(co, self._z1, self._z2, self._last_x,
+                                                       self._last_u)
         euler = (st[6], st[7], st[8])
         if t_s >= self._t_next_pos - 1e-6 or not self._initialised:
             self._att_d, self._u4 = position_targets(
@@ -241,47 +245,54 @@ class BatchController:
 
     def _attitude(self, t_s: float, st: np.ndarray, euler: tuple[np.ndarray, ...],
                   setpoint: Setpoint) -> BatchOutput:
-        """The attitude loop and the mixer of :meth:`step`."""
+        """The attitude loop and the mixer of :meth:`step` (channel-by-member arrays)."""
+        b = self.n_members
         phi_d, theta_d = self._att_d
-        psi_d = np.full(self.n_members, setpoint.yaw_rad)
-        x, xdot, u_pd = attitude_pd(euler, (st[9], st[10], st[11]), (phi_d, theta_d, psi_d),
-                                    setpoint.yaw_rate_rad_s, self._kp, self._kd, xp=ARRAY)
+        psi_d = setpoint.yaw_rad
+        xt, xdt = attitude_errors(euler, (st[9], st[10], st[11]), (phi_d, theta_d, psi_d),
+                                  setpoint.yaw_rate_rad_s, xp=ARRAY)
+        x, xdot = np.empty((3, b)), np.empty((3, b))
+        x[0], x[1], x[2] = xt
+        xdot[0], xdot[1], xdot[2] = xdt
+        u_pd = pd_channel(self._kp, self._kd, x, xdot)
         if self._any_sc:
             if not self._initialised:
-                compensator_start(self._z, x, xdot, self._g2)
-            sc = compensator_output(self._ksc, self._z, x)
-            u_sc = tuple(np.where(self._use_sc, v, 0.0) for v in sc)
+                self._z1, self._z2 = start_channel(x, xdot, self._g2)
+            u_sc = sc_channel(self._ksc, self._z2, x)
+            if not self._all_sc:
+                u_sc = np.where(self._use_sc, u_sc, 0.0)
         else:
-            u_sc = (np.zeros(self.n_members),) * 3
-        u_cmd = np.column_stack((u_pd[0] + u_sc[0], u_pd[1] + u_sc[1], u_pd[2] + u_sc[2],
-                                 self._u4))
+            u_sc = np.zeros((3, b))
+        u_cmd = np.empty((b, 4))
+        u_cmd[:, :3] = (u_pd + u_sc).T
+        u_cmd[:, 3] = self._u4
         thrust, u_app, saturated = self._mix(u_cmd)
         self._last_x = x
-        self._last_u = (u_app[:, 0].copy(), u_app[:, 1].copy(), u_app[:, 2].copy())
+        self._last_u = np.ascontiguousarray(u_app[:, :3].T)
         self._t_prev = t_s
         self._initialised = True
-        att_sp = np.column_stack((phi_d, theta_d, psi_d))
+        att_sp = np.empty((b, 3))
+        att_sp[:, 0], att_sp[:, 1], att_sp[:, 2] = phi_d, theta_d, psi_d
         self._last_att_sp = att_sp
-        return BatchOutput(t_s, thrust, u_app, att_sp, np.column_stack(u_pd),
-                           np.column_stack(u_sc), True, u_cmd, saturated)
+        return BatchOutput(t_s, thrust, u_app, att_sp, u_pd.T, u_sc.T, True, u_cmd, saturated)
 
     def _mix(self, u_cmd: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """:meth:`Mixer.mix` of each row: the fast path for all, the member's own mixer for
-        the rows it does not cover. Returns (thrust (B, n), applied u (B, 4), saturated)."""
-        u1, u2, u3, u4 = u_cmd[:, 0], u_cmd[:, 1], u_cmd[:, 2], u_cmd[:, 3]
+        """:meth:`Mixer.mix` of each row: the fast path for all (the same products and sums,
+        elementwise), the member's own mixer for the rows it does not cover. Returns (thrust
+        (B, n), applied u (B, 4), saturated (B,))."""
         p1, p2, p3, p4 = self._p
-        f = np.empty((self.n_members, self._n))
-        for j in range(self._n):
-            f[:, j] = (p1[j] * u1 + p2[j] * u2) + p3[j] * u3 + u4 * p4[j]
-        ok = (f >= self._lo).all(axis=1) & (f <= self._hi).all(axis=1)
-        u_app = u_cmd.copy()
+        f = ((u_cmd[:, 0:1] * p1 + u_cmd[:, 1:2] * p2) + u_cmd[:, 2:3] * p3
+             + u_cmd[:, 3:4] * p4)
+        ok = ((f >= self._lo) & (f <= self._hi)).all(axis=1)
+        u_app = u_cmd
         saturated = np.zeros(self.n_members, dtype=bool)
         if not ok.all():
-            for b in np.flatnonzero(~ok).tolist():
-                mixer = self.members[b].mixer
-                fb, sat_b = mixer.mix(u_cmd[b].tolist())
-                f[b] = fb
-                saturated[b] = sat_b
-                if sat_b:
-                    u_app[b] = mixer.applied_u(fb)
+            u_app = u_cmd.copy()
+            for i in np.flatnonzero(~ok).tolist():
+                mixer = self.members[i].mixer
+                fi, sat_i = mixer.mix(u_cmd[i].tolist())
+                f[i] = fi
+                saturated[i] = sat_i
+                if sat_i:
+                    u_app[i] = mixer.applied_u(fi)
         return f, u_app, saturated

@@ -32,7 +32,7 @@ from taqs.controller._geometry import RotorGeometry
 from taqs.controller._mixer import Mixer
 from taqs.controller._params import ControllerGains, NominalVehicle
 from taqs.controller._step import (
-    attitude_pd, compensator_output, compensator_start, position_targets, propagate_compensator,
+    attitude_errors, pd_channel, position_targets, propagate_channel, sc_channel, start_channel,
 )
 from taqs.controller._types import ControlOutput, Setpoint, StateEstimate
 from taqs.errors import ConfigError
@@ -40,6 +40,24 @@ from taqs.errors import ConfigError
 __all__ = ["RobustController"]
 
 _Coeffs = tuple[tuple[float, ...], ...]
+
+
+#: ZOH coefficients by (g1, g2, b^N, dt in 1e-7 s): a pure function of them, shared by every
+#: controller (a Monte Carlo builds one per realisation; each expm is a BLAS call)
+_ZOH_ROWS: dict[tuple[float, float, float, int], tuple[float, ...]] = {}
+
+
+def _zoh_row(g1: float, g2: float, b_n: float, key: int) -> tuple[float, ...]:
+    """(a11, a12, a21, a22, bx1, bu1, bx2, bu2) of one channel over ``key * 1e-7`` s."""
+    k = (g1, g2, b_n, key)
+    row = _ZOH_ROWS.get(k)
+    if row is None:
+        A, B = compensator_state_space(g1, g2, b_n)[:2]
+        Ad, Bd = discretize_zoh(A, B, key * 1e-7)
+        row = (Ad[0, 0], Ad[0, 1], Ad[1, 0], Ad[1, 1], Bd[0, 0], Bd[0, 1], Bd[1, 0], Bd[1, 1])
+        if len(_ZOH_ROWS) < 4096:
+            _ZOH_ROWS[k] = row
+    return row
 
 
 class RobustController:
@@ -116,8 +134,6 @@ class RobustController:
         self._g2 = tuple(cg.g2.tolist())
         self._bn = tuple(vehicle.b_n.tolist())
         self._ksc = tuple(a * b / c for a, b, c in zip(self._g1, self._g2, self._bn))
-        self._cont = [compensator_state_space(a, b, c)[:2]
-                      for a, b, c in zip(self._g1, self._g2, self._bn)]
         self._coeff_cache: dict[int, _Coeffs] = {}
         self._coeffs_nominal = self._coeffs(self.attitude_period_s)
         self._n = geometry.n_rotors
@@ -132,12 +148,8 @@ class RobustController:
         key = int(round(dt_s * 1e7))
         hit = self._coeff_cache.get(key)
         if hit is None:
-            rows = []
-            for A, B in self._cont:
-                Ad, Bd = discretize_zoh(A, B, key * 1e-7)
-                rows.append((Ad[0, 0], Ad[0, 1], Ad[1, 0], Ad[1, 1],
-                             Bd[0, 0], Bd[0, 1], Bd[1, 0], Bd[1, 1]))
-            hit = tuple(rows)
+            hit = tuple(_zoh_row(g1, g2, bn, key)
+                        for g1, g2, bn in zip(self._g1, self._g2, self._bn))
             if len(self._coeff_cache) < 256:
                 self._coeff_cache[key] = hit
         return hit
@@ -261,12 +273,18 @@ class RobustController:
         if attitude_offset_rad is not None:
             o1, o2, o3 = (float(v) for v in attitude_offset_rad)
             phi_d, theta_d, psi_d = phi_d + o1, theta_d + o2, psi_d + o3
-        x, xdot, u_pd = attitude_pd((phi, theta, psi), (p, q, r), (phi_d, theta_d, psi_d),
-                                    setpoint.yaw_rate_rad_s, self._kp, self._kd)
+        x, xdot = attitude_errors((phi, theta, psi), (p, q, r), (phi_d, theta_d, psi_d),
+                                  setpoint.yaw_rate_rad_s)
+        kp, kd = self._kp, self._kd
+        u_pd = (pd_channel(kp[0], kd[0], x[0], xdot[0]), pd_channel(kp[1], kd[1], x[1], xdot[1]),
+                pd_channel(kp[2], kd[2], x[2], xdot[2]))
         if self.use_compensator:
+            z, k = self._z, self._ksc
             if not self._initialised:
-                compensator_start(self._z, x, xdot, self._g2)
-            u_sc = compensator_output(self._ksc, self._z, x)
+                for i in range(3):
+                    z[2 * i], z[2 * i + 1] = start_channel(x[i], xdot[i], self._g2[i])
+            u_sc = (sc_channel(k[0], z[1], x[0]), sc_channel(k[1], z[3], x[1]),
+                    sc_channel(k[2], z[5], x[2]))
         else:
             u_sc = (0.0, 0.0, 0.0)
         u_cmd = [u_pd[0] + u_sc[0], u_pd[1] + u_sc[1], u_pd[2] + u_sc[2], self._u4]
@@ -290,7 +308,10 @@ class RobustController:
         if dt > 0.0:
             co = (self._coeffs_nominal if abs(dt - self.attitude_period_s) < 1e-9
                   else self._coeffs(dt))
-            propagate_compensator(co, self._z, self._last_x, self._last_u)
+            z = self._z
+            for i in range(3):
+                z[2 * i], z[2 * i + 1] = propagate_channel(co[i], z[2 * i], z[2 * i + 1],
+                                                           self._last_x[i], self._last_u[i])
 
     def _position_step(self, t_s: float, setpoint: Setpoint, px: float, py: float, pz: float,
                        vx: float, vy: float, vz: float, phi: float, theta: float, psi: float,

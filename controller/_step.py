@@ -12,7 +12,7 @@ Channels are tuples of three (roll, pitch, yaw); the compensator state ``z`` is 
 
 from __future__ import annotations
 
-from collections.abc import MutableSequence, Sequence
+from collections.abc import Sequence
 from typing import Any
 
 from taqs.controller._compensator import bumpless_state
@@ -21,8 +21,8 @@ from taqs.controller._laws import (
     position_simplified,
 )
 
-__all__ = ["attitude_pd", "compensator_output", "compensator_start", "position_targets",
-           "propagate_compensator"]
+__all__ = ["attitude_errors", "pd_channel", "position_targets", "propagate_channel",
+           "sc_channel", "start_channel"]
 
 _F = Any   # a float, or a float array (one element per member)
 
@@ -58,46 +58,40 @@ def position_targets(law: str, pos: Sequence[_F], vel: Sequence[_F], euler: Sequ
     return att_d, u4
 
 
-def attitude_pd(euler: Sequence[_F], rates: Sequence[_F], att_sp: Sequence[_F],
-                yaw_rate_d: _F, kp: Sequence[_F], kd: Sequence[_F], *, xp: LawOps = SCALAR
-                ) -> tuple[tuple[_F, _F, _F], tuple[_F, _F, _F], tuple[_F, _F, _F]]:
-    """The PD attitude law (eq. 9): (x, x_dot, u_pd).
-
-    ``x = eta - eta_d`` (yaw wrapped), ``x_dot`` the ZYX Euler rates from the body ``rates``
-    (rad/s) less the reference rate (0 for roll and pitch, ``yaw_rate_d`` for yaw),
-    ``u_pd = -kp x - kd x_dot`` (N).
-    """
+def attitude_errors(euler: Sequence[_F], rates: Sequence[_F], att_sp: Sequence[_F],
+                    yaw_rate_d: _F, *, xp: LawOps = SCALAR
+                    ) -> tuple[tuple[_F, _F, _F], tuple[_F, _F, _F]]:
+    """The attitude loop's errors (x, x_dot) per channel: ``x = eta - eta_d`` (yaw wrapped),
+    ``x_dot`` the ZYX Euler rates from the body ``rates`` (rad/s) less the reference rate (0
+    for roll and pitch: derivative on measurement; ``yaw_rate_d`` for yaw)."""
     phi, theta, psi = euler
     p, q, r = rates
     phi_d, theta_d, psi_d = att_sp
     dphi, dtheta, dpsi = euler_rates_zyx(phi, theta, p, q, r, xp=xp)
-    x = (phi - phi_d, theta - theta_d, xp.wrap(psi - psi_d))
-    xdot = (dphi, dtheta, dpsi - yaw_rate_d)
-    u_pd = (-kp[0] * x[0] - kd[0] * xdot[0], -kp[1] * x[1] - kd[1] * xdot[1],
-            -kp[2] * x[2] - kd[2] * xdot[2])
-    return x, xdot, u_pd
+    return ((phi - phi_d, theta - theta_d, xp.wrap(psi - psi_d)),
+            (dphi, dtheta, dpsi - yaw_rate_d))
 
 
-def compensator_start(z: MutableSequence[_F], x: Sequence[_F], xdot: Sequence[_F],
-                      g2: Sequence[_F]) -> None:
-    """The bumpless start (``u_sc = 0`` with zero slope), in place."""
-    for i in range(3):
-        z[2 * i], z[2 * i + 1] = bumpless_state(x[i], xdot[i], g2[i])
+# The per-channel laws below are elementwise: the scalar step calls them once per channel,
+# the batch once with (3, B) arrays (channel by member).
+
+def pd_channel(kp: _F, kd: _F, x: _F, xdot: _F) -> _F:
+    """The PD law of one channel (eq. 9): ``u_pd = -kp x - kd x_dot``, N."""
+    return -kp * x - kd * xdot
 
 
-def compensator_output(ksc: Sequence[_F], z: Sequence[_F], x: Sequence[_F]
-                       ) -> tuple[_F, _F, _F]:
-    """``u_sc = g1 g2 (z2 - x) / b^N`` per channel (eq. 12), N."""
-    return (ksc[0] * (z[1] - x[0]), ksc[1] * (z[3] - x[1]), ksc[2] * (z[5] - x[2]))
+def sc_channel(ksc: _F, z2: _F, x: _F) -> _F:
+    """The compensator's output of one channel (eq. 12): ``u_sc = g1 g2 (z2 - x) / b^N``, N."""
+    return ksc * (z2 - x)
 
 
-def propagate_compensator(co: Sequence[Sequence[_F]], z: MutableSequence[_F],
-                          x: Sequence[_F], u: Sequence[_F]) -> None:
-    """The compensator state over one interval (ZOH of ``x`` and ``u``), in place; ``co``
-    per channel ``(a11, a12, a21, a22, bx1, bu1, bx2, bu2)``."""
-    for i in range(3):
-        a11, a12, a21, a22, bx1, bu1, bx2, bu2 = co[i]
-        z1, z2 = z[2 * i], z[2 * i + 1]
-        xi, ui = x[i], u[i]
-        z[2 * i] = a11 * z1 + a12 * z2 + bx1 * xi + bu1 * ui
-        z[2 * i + 1] = a21 * z1 + a22 * z2 + bx2 * xi + bu2 * ui
+def propagate_channel(co: Sequence[_F], z1: _F, z2: _F, x: _F, u: _F) -> tuple[_F, _F]:
+    """One channel's compensator state (z1, z2) over one interval (ZOH of ``x`` and the applied
+    ``u``); ``co`` = ``(a11, a12, a21, a22, bx1, bu1, bx2, bu2)``."""
+    a11, a12, a21, a22, bx1, bu1, bx2, bu2 = co
+    return (a11 * z1 + a12 * z2 + bx1 * x + bu1 * u,
+            a21 * z1 + a22 * z2 + bx2 * x + bu2 * u)
+
+
+#: the bumpless start of one channel: (z1, z2) with ``u_sc = 0`` and zero slope
+start_channel = bumpless_state

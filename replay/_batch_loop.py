@@ -32,9 +32,21 @@ if TYPE_CHECKING:
 
 __all__ = ["replay_closed_loop_batch"]
 
-_IX = [P["r1x"] + 3 * i for i in range(4)]
-_IY = [P["r1y"] + 3 * i for i in range(4)]
+_IX = slice(P["r1x"], P["r1x"] + 12, 3)     # the rotor arms' x and y in the packed vector
+_IY = slice(P["r1y"], P["r1y"] + 12, 3)
 _CANT = P["yaw_cant"]
+
+
+@dataclass(frozen=True)
+class _Flown:
+    """What the members flew, (B, n, ...): the fields of ``_Run`` stacked."""
+
+    xs: np.ndarray
+    eul: np.ndarray
+    thrust: np.ndarray
+    u: np.ndarray
+    att_sp: np.ndarray
+    armed: np.ndarray
 
 
 @dataclass
@@ -48,7 +60,8 @@ class _Members:
     tau: np.ndarray | None      # (B, n, 3) N m B, or None
     has_tau: np.ndarray         # (B,) bool
     fb: np.ndarray | None       # (B, n, 12), or None
-    runs: list[_Run]
+    flown: _Flown
+    runs: list[_Run]            # per member, views of ``flown``
     failed: dict[int, str]
 
 
@@ -144,11 +157,13 @@ def _members(recorded: Trajectory, t: np.ndarray, armed0: bool,
             wind[i], has_wind = air.wind_m_s, True
     fb = (np.stack(fbs) if feedback_errors is not None
           and any(f is not None for f in feedback_errors) else None)
-    runs = [_Run(np.empty((n, 17)), np.empty((n, 3)), np.zeros((n, 4)), np.zeros((n, 4)),
-                 np.zeros((n, 3)), np.zeros(n, dtype=bool), n) for _ in range(b)]
+    flown = _Flown(np.empty((b, n, 17)), np.empty((b, n, 3)), np.zeros((b, n, 4)),
+                   np.zeros((b, n, 4)), np.zeros((b, n, 3)), np.zeros((b, n), dtype=bool))
+    runs = [_Run(flown.xs[i], flown.eul[i], flown.thrust[i], flown.u[i], flown.att_sp[i],
+                 flown.armed[i], n) for i in range(b)]
     return _Members(np.array(xs), np.array([m.packed for m in models], float), rings,
                     wind if has_wind else None, tau if has_tau.any() else None, has_tau, fb,
-                    runs, {})
+                    flown, runs, {})
 
 
 def _estimates(x: np.ndarray, fb: np.ndarray | None, k: int) -> tuple[np.ndarray, np.ndarray]:
@@ -169,21 +184,38 @@ def _estimates(x: np.ndarray, fb: np.ndarray | None, k: int) -> tuple[np.ndarray
     return eul, est
 
 
-def _move_arms(mem: _Members, act: np.ndarray, k: int, base: tuple[np.ndarray, ...]) -> None:
-    """The injected torque of step ``k`` as moved rotor arms (as the single replay does)."""
+def _move_arms(mem: _Members, act: np.ndarray | None, k: int,
+               base: tuple[np.ndarray, ...]) -> None:
+    """The injected torque of step ``k`` as moved rotor arms (as the single replay does);
+    ``act``: the active members (None: all)."""
     if mem.tau is None:
         return
-    thrust_now = mem.x[act, 13:17].sum(axis=1)
-    on = mem.has_tau[act] & (thrust_now > 0.5)   # a torque needs thrust to act through
-    if not on.any():
-        return
-    rows = act[on]
+    rows: np.ndarray | slice
+    rows = slice(None) if act is None else act
+    thrust_now = mem.x[rows, 13:17].sum(axis=1)
+    on = mem.has_tau[rows] & (thrust_now > 0.5)   # a torque needs thrust to act through
+    if not on.all():
+        if not on.any():
+            return
+        rows = (np.arange(mem.x.shape[0]) if act is None else act)[on]
+        thrust_now = thrust_now[on]
     tq = mem.tau[rows, k]
-    tn = thrust_now[on]
     bx, by, bc = base
-    mem.p[np.ix_(rows, _IX)] = bx[rows] - (tq[:, 1] / tn)[:, None]
-    mem.p[np.ix_(rows, _IY)] = by[rows] + (tq[:, 0] / tn)[:, None]
-    mem.p[rows, _CANT] = bc[rows] + tq[:, 2] / tn
+    mem.p[rows, _IX] = bx[rows] - (tq[:, 1] / thrust_now)[:, None]
+    mem.p[rows, _IY] = by[rows] + (tq[:, 0] / thrust_now)[:, None]
+    mem.p[rows, _CANT] = bc[rows] + tq[:, 2] / thrust_now
+
+
+def _record(mem: _Members, act: np.ndarray | None, k: int, eul: np.ndarray, out: Any) -> None:
+    """Step ``k`` of the active members (None: all) into what they flew."""
+    fl = mem.flown
+    rows = slice(None) if act is None else act
+    fl.xs[rows, k] = mem.x[rows]
+    fl.eul[rows, k] = eul
+    fl.thrust[rows, k] = out.thrust_n
+    fl.u[rows, k] = out.u_n
+    fl.att_sp[rows, k] = out.attitude_setpoint_rad
+    fl.armed[rows, k] = out.armed
 
 
 def _fly_batch(t: np.ndarray, refs: References, armed_rec: np.ndarray, ctrl: Any,
@@ -192,7 +224,6 @@ def _fly_batch(t: np.ndarray, refs: References, armed_rec: np.ndarray, ctrl: Any
     from taqs.controller import Setpoint
     from taqs.sim import compiled_advance as advance
 
-    n = t.size
     n_sub = round(config.plant_rate_hz / config.control_rate_hz)
     dt_plant = 1.0 / config.plant_rate_hz
     sp = refs.setpoint_on(t)
@@ -201,12 +232,11 @@ def _fly_batch(t: np.ndarray, refs: References, armed_rec: np.ndarray, ctrl: Any
     sp_index = np.searchsorted(refs.t_s, t, side="right") - 1
     base = (mem.p[:, _IX].copy(), mem.p[:, _IY].copy(), mem.p[:, _CANT].copy())
     zeros3 = np.zeros(3)
-    act = np.arange(mem.x.shape[0])
+    act: np.ndarray | None = None           # the active members (None: all)
+    members = list(range(mem.x.shape[0]))
     ctrl.reset(float(t[0]), armed=False)
     was_armed, setp, last_index = False, None, -2
-    for k in range(n):
-        if act.size == 0:
-            break
+    for k in range(t.size):
         if armed_rec[k] and not was_armed:
             ctrl.reset(float(t[k]), armed=True)
             was_armed = True
@@ -214,57 +244,55 @@ def _fly_batch(t: np.ndarray, refs: References, armed_rec: np.ndarray, ctrl: Any
             last_index = sp_index[k]
             setp = Setpoint(sp_cols[0][k], sp_cols[1][k], sp_cols[2][k], sp_yaw[k, 0],
                             sp_yaw[k, 1], sp_yaw[k, 2])
-        out, eul = _control(ctrl, t[k], mem, act, k, setp)
-        if out is None:       # every member's state went non-finite
+        out, eul, act = _control(ctrl, t[k], mem, act, k, setp)
+        if out is None:       # no member left
             break
-        act = eul[1]
+        members = list(range(mem.x.shape[0])) if act is None else act.tolist()
         _move_arms(mem, act, k, base)
-        for j, i in enumerate(act.tolist()):
-            run = mem.runs[i]
-            run.xs[k] = mem.x[i]
-            run.eul[k] = eul[0][j]
-            run.thrust[k] = out.thrust_n[j]
-            run.u[k] = out.u_n[j]
-            run.att_sp[k] = out.attitude_setpoint_rad[j]
-            run.armed[k] = out.armed
-            wind = mem.wind[i, k] if mem.wind is not None else zeros3
-            mem.x[i] = advance(mem.x[i], mem.p[i], out.thrust_n[j], wind, mem.rings[i],
-                               k * n_sub, n_sub, dt_plant)
+        _record(mem, act, k, eul, out)
+        x, p, rings, wind = mem.x, mem.p, mem.rings, mem.wind
+        for j, i in enumerate(members):
+            x[i] = advance(x[i], p[i], out.thrust_n[j], wind[i, k] if wind is not None
+                           else zeros3, rings[i], k * n_sub, n_sub, dt_plant)
         if k % 10 == 9:
             act = _diverged(mem, act, k, t, rec_pos, config, ctrl)
+            if act is not None and act.size == 0:
+                break
 
 
-def _control(ctrl: Any, t_k: float, mem: _Members, act: np.ndarray, k: int, setp: Any
-             ) -> tuple[Any, tuple[np.ndarray, np.ndarray]]:
-    """The batch controller's step for the active members; members whose state is not
-    finite fail (the single replay's ConfigError) and leave the batch. Returns (output,
-    (Euler angles, active members)); output None when none is left."""
+def _control(ctrl: Any, t_k: float, mem: _Members, act: np.ndarray | None, k: int,
+             setp: Any) -> tuple[Any, np.ndarray, np.ndarray | None]:
+    """The batch controller's step for the active members (None: all); members whose state
+    is not finite fail (the single replay's ConfigError) and leave the batch. Returns
+    (output, Euler angles (B, 3), active members); output None when none is left."""
     from taqs.controller._batch import NonFiniteMembers
 
-    while act.size:
-        xa = mem.x[act] if act.size != mem.x.shape[0] else mem.x
-        fb = mem.fb[act] if mem.fb is not None and act.size != mem.x.shape[0] else mem.fb
+    while act is None or act.size:
+        xa = mem.x if act is None else mem.x[act]
+        fb = None if mem.fb is None else (mem.fb if act is None else mem.fb[act])
         eul, est = _estimates(xa, fb, k)
         try:
-            return ctrl.step(float(t_k), est, setp), (eul, act)
+            return ctrl.step(float(t_k), est, setp), eul, act
         except NonFiniteMembers as exc:
+            idx = np.arange(mem.x.shape[0]) if act is None else act
             for j in exc.members:
-                mem.failed[int(act[j])] = str(exc)
-            keep = [j for j in range(act.size) if j not in exc.members]
+                mem.failed[int(idx[j])] = str(exc)
+            keep = [j for j in range(idx.size) if j not in exc.members]
             ctrl.select(keep)
-            act = act[keep]
-    return None, (np.zeros((0, 3)), act)
+            act = idx[keep]
+    return None, np.zeros((0, 3)), act
 
 
-def _diverged(mem: _Members, act: np.ndarray, k: int, t: np.ndarray, rec_pos: np.ndarray,
-              config: ReplayConfig, ctrl: Any) -> np.ndarray:
+def _diverged(mem: _Members, act: np.ndarray | None, k: int, t: np.ndarray,
+              rec_pos: np.ndarray, config: ReplayConfig, ctrl: Any) -> np.ndarray | None:
     """Every 0.1 s: members that lost the vehicle (or whose numbers went bad) stop there."""
-    xa = mem.x[act]
+    xa = mem.x if act is None else mem.x[act]
     d = xa[:, S_POS] - rec_pos[k]
     bad = ~((d * d).sum(axis=1) <= config.divergence_m ** 2) | ~np.isfinite(xa.sum(axis=1))
     if not bad.any():
         return act
-    for i in act[bad].tolist():
+    idx = np.arange(mem.x.shape[0]) if act is None else act
+    for i in idx[bad].tolist():
         run = mem.runs[i]
         run.success = False
         run.message = (f"replay diverged at t = {t[k]:.2f} s (more than "
@@ -272,4 +300,4 @@ def _diverged(mem: _Members, act: np.ndarray, k: int, t: np.ndarray, rec_pos: np
         run.last = k + 1
     keep = np.flatnonzero(~bad)
     ctrl.select(keep.tolist())
-    return act[keep]
+    return idx[keep]
