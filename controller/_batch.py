@@ -117,8 +117,11 @@ class BatchController:
         self._g = np.array([v.g_m_s2 for v in veh])
         self._hover = np.array([v.hover_thrust_n for v in veh])
         mix = m0.mixer
-        self._p = [row.copy() for row in mix.geometry.mixing_matrix.T]  # 4 x (n,): pinv(M)
-        self._lo, self._hi = mix.thrust_min_n.copy(), mix.thrust_max_n.copy()
+        # pinv(M) as (4 inputs, n rotors, 1): f_j = sum_i P[i, j] u_i, summed in the order
+        # Mixer.mix sums it ((u1 + u2) + u3 + u4), for every member at once
+        self._P = np.ascontiguousarray(mix.geometry.mixing_matrix.T)[:, :, None]
+        self._lo, self._hi = mix.thrust_min_n[:, None].copy(), mix.thrust_max_n[:, None].copy()
+        self._lo_max, self._hi_min = float(mix.thrust_min_n.max()), float(mix.thrust_max_n.min())
         self._co_cache: dict[int, tuple[np.ndarray, ...]] = {}
         self._co_nominal = self._coeffs(self.attitude_period_s)
 
@@ -203,22 +206,27 @@ class BatchController:
         NonFiniteMembers
             Some member's state (or the setpoint position) is not finite; nothing changed.
         """
+        st = np.ascontiguousarray(np.asarray(state, float).T)
+        if st.shape != (12, self.n_members):
+            raise ConfigError(f"BatchController.step: state of shape {np.shape(state)}, "
+                              f"expected ({self.n_members}, 12)")
+        return self.step_columns(t_s, st, setpoint)
+
+    def step_columns(self, t_s: float, st: np.ndarray, setpoint: Setpoint) -> BatchOutput:
+        """:meth:`step` with the state as its (12, B) transpose (C-contiguous rows)."""
         if self._t_prev is not None and t_s < self._t_prev:
             raise ConfigError(f"BatchController.step: t_s went backwards ({t_s} < "
                               f"{self._t_prev})")
         if not self._armed:
             self._t_prev = t_s
             return self._disarmed(t_s)
-        st = np.ascontiguousarray(np.asarray(state, float).T)
-        if st.shape != (12, self.n_members):
-            raise ConfigError(f"BatchController.step: state of shape {np.shape(state)}, "
-                              f"expected ({self.n_members}, 12)")
         xd, yd, zd = setpoint.position_m_W.tolist()
-        bad = ~np.isfinite(st).all(axis=0)
-        total = xd + yd + zd
-        if total - total != 0.0:
-            bad[:] = True
-        if bad.any():
+        total = float(st.sum()) + xd + yd + zd
+        if total - total != 0.0:     # NaN or inf somewhere: find whose
+            bad = ~np.isfinite(st).all(axis=0)
+            sp_total = xd + yd + zd
+            if sp_total - sp_total != 0.0 or not bad.any():
+                bad[:] = True
             raise NonFiniteMembers("RobustController.step: non-finite state estimate or "
                                    f"setpoint at t_s = {t_s}", np.flatnonzero(bad))
         vzd = float(setpoint.velocity_m_s_W[2])
@@ -263,36 +271,39 @@ class BatchController:
                 u_sc = np.where(self._use_sc, u_sc, 0.0)
         else:
             u_sc = np.zeros((3, b))
-        u_cmd = np.empty((b, 4))
-        u_cmd[:, :3] = (u_pd + u_sc).T
-        u_cmd[:, 3] = self._u4
+        u_cmd = np.empty((4, b))                       # rows u1..u4
+        u_cmd[:3] = u_pd + u_sc
+        u_cmd[3] = self._u4
         thrust, u_app, saturated = self._mix(u_cmd)
         self._last_x = x
-        self._last_u = np.ascontiguousarray(u_app[:, :3].T)
+        self._last_u = u_app[:3]
         self._t_prev = t_s
         self._initialised = True
         att_sp = np.empty((b, 3))
         att_sp[:, 0], att_sp[:, 1], att_sp[:, 2] = phi_d, theta_d, psi_d
         self._last_att_sp = att_sp
-        return BatchOutput(t_s, thrust, u_app, att_sp, u_pd.T, u_sc.T, True, u_cmd, saturated)
+        return BatchOutput(t_s, thrust, u_app.T, att_sp, u_pd.T, u_sc.T, True, u_cmd.T,
+                           saturated)
 
     def _mix(self, u_cmd: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """:meth:`Mixer.mix` of each row: the fast path for all (the same products and sums,
-        elementwise), the member's own mixer for the rows it does not cover. Returns (thrust
-        (B, n), applied u (B, 4), saturated (B,))."""
-        p1, p2, p3, p4 = self._p
-        f = ((u_cmd[:, 0:1] * p1 + u_cmd[:, 1:2] * p2) + u_cmd[:, 2:3] * p3
-             + u_cmd[:, 3:4] * p4)
-        ok = ((f >= self._lo) & (f <= self._hi)).all(axis=1)
-        u_app = u_cmd
+        """:meth:`Mixer.mix` of each member (``u_cmd`` (4, B)): the fast path for all (the same
+        products and sums, elementwise), the member's own mixer for those it does not cover.
+        Returns (thrust (B, n) C-contiguous, applied u (4, B), saturated (B,))."""
+        t = u_cmd[:, None, :] * self._P                # (4, n, B): u_i P[i, j]
+        f = ((t[0] + t[1]) + t[2]) + t[3]              # (n, B)
         saturated = np.zeros(self.n_members, dtype=bool)
+        if f.min() >= self._lo_max and f.max() <= self._hi_min:
+            return np.ascontiguousarray(f.T), u_cmd, saturated
+        ok = ((f >= self._lo) & (f <= self._hi)).all(axis=0)
+        thrust = np.ascontiguousarray(f.T)
+        u_app = u_cmd
         if not ok.all():
             u_app = u_cmd.copy()
             for i in np.flatnonzero(~ok).tolist():
                 mixer = self.members[i].mixer
-                fi, sat_i = mixer.mix(u_cmd[i].tolist())
-                f[i] = fi
+                fi, sat_i = mixer.mix(u_cmd[:, i].tolist())
+                thrust[i] = fi
                 saturated[i] = sat_i
                 if sat_i:
-                    u_app[i] = mixer.applied_u(fi)
-        return f, u_app, saturated
+                    u_app[:, i] = mixer.applied_u(fi)
+        return thrust, u_app, saturated

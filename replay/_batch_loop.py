@@ -167,20 +167,20 @@ def _members(recorded: Trajectory, t: np.ndarray, armed0: bool,
 
 
 def _estimates(x: np.ndarray, fb: np.ndarray | None, k: int) -> tuple[np.ndarray, np.ndarray]:
-    """(ZYX Euler angles (B, 3) of the plant states ``x``, the controller's (B, 12) view:
-    position, velocity, Euler angles, body rates plus the feedback error of step ``k``).
-    The arithmetic of ``rotation.euler_zyx_from_unit_quaternion``, elementwise."""
-    w, qx, qy, qz = x[:, 6], x[:, 7], x[:, 8], x[:, 9]
-    theta = -np.arcsin(np.maximum(-1.0, np.minimum(1.0, 2.0 * (qx * qz - w * qy))))
-    phi = np.arctan2(2.0 * (qy * qz + w * qx), 1.0 - 2.0 * (qx * qx + qy * qy))
-    psi = np.arctan2(2.0 * (qx * qy + w * qz), 1.0 - 2.0 * (qy * qy + qz * qz))
-    eul = np.column_stack((phi, theta, psi))
-    est = np.empty((x.shape[0], 12))
-    est[:, 0:6] = x[:, 0:6]
-    est[:, 6:9] = eul
-    est[:, 9:12] = x[:, 10:13]
+    """(ZYX Euler angles (B, 3) of the plant states ``x`` (B, 17), what the controller sees
+    as (12, B) rows: position, velocity, Euler angles, body rates plus the feedback error of
+    step ``k``). The arithmetic of ``rotation.euler_zyx_from_unit_quaternion``, elementwise."""
+    xt = x.T
+    w, qx, qy, qz = xt[6], xt[7], xt[8], xt[9]
+    est = np.empty((12, x.shape[0]))
+    est[0:6] = xt[0:6]
+    est[6] = np.arctan2(2.0 * (qy * qz + w * qx), 1.0 - 2.0 * (qx * qx + qy * qy))
+    est[7] = -np.arcsin(np.maximum(-1.0, np.minimum(1.0, 2.0 * (qx * qz - w * qy))))
+    est[8] = np.arctan2(2.0 * (qx * qy + w * qz), 1.0 - 2.0 * (qy * qy + qz * qz))
+    est[9:12] = xt[10:13]
+    eul = est[6:9].T.copy()
     if fb is not None:
-        est += fb[:, k]
+        est += fb[:, k].T
     return eul, est
 
 
@@ -272,7 +272,7 @@ def _control(ctrl: Any, t_k: float, mem: _Members, act: np.ndarray | None, k: in
         fb = None if mem.fb is None else (mem.fb if act is None else mem.fb[act])
         eul, est = _estimates(xa, fb, k)
         try:
-            return ctrl.step(float(t_k), est, setp), eul, act
+            return ctrl.step_columns(float(t_k), est, setp), eul, act
         except NonFiniteMembers as exc:
             idx = np.arange(mem.x.shape[0]) if act is None else act
             for j in exc.members:
