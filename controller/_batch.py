@@ -221,14 +221,14 @@ class BatchController:
             self._t_prev = t_s
             return self._disarmed(t_s)
         xd, yd, zd = setpoint.position_m_W.tolist()
-        total = float(st.sum()) + xd + yd + zd
-        if total - total != 0.0:     # NaN or inf somewhere: find whose
-            bad = ~np.isfinite(st).all(axis=0)
-            sp_total = xd + yd + zd
-            if sp_total - sp_total != 0.0 or not bad.any():
-                bad[:] = True
+        # the reference's check, per member: the state's sum in its order (rows added one by
+        # one) plus the setpoint's, NaN or inf (an overflowing sum too) refused
+        with np.errstate(over="ignore", invalid="ignore"):
+            total = st.sum(axis=0) + xd + yd + zd
+        ok = np.isfinite(total)
+        if not ok.all():
             raise NonFiniteMembers("RobustController.step: non-finite state estimate or "
-                                   f"setpoint at t_s = {t_s}", np.flatnonzero(bad))
+                                   f"setpoint at t_s = {t_s}", np.flatnonzero(~ok))
         vzd = float(setpoint.velocity_m_s_W[2])
         if self._cut_off(t_s, zd, vzd):
             return self._disarmed(t_s)

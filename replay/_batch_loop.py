@@ -288,7 +288,8 @@ def _diverged(mem: _Members, act: np.ndarray | None, k: int, t: np.ndarray,
     """Every 0.1 s: members that lost the vehicle (or whose numbers went bad) stop there."""
     xa = mem.x if act is None else mem.x[act]
     d = xa[:, S_POS] - rec_pos[k]
-    bad = ~((d * d).sum(axis=1) <= config.divergence_m ** 2) | ~np.isfinite(xa.sum(axis=1))
+    with np.errstate(over="ignore", invalid="ignore"):
+        bad = ~((d * d).sum(axis=1) <= config.divergence_m ** 2) | ~np.isfinite(xa.sum(axis=1))
     if not bad.any():
         return act
     idx = np.arange(mem.x.shape[0]) if act is None else act
