@@ -228,7 +228,7 @@ class BatchController:
         ok = np.isfinite(total)
         if not ok.all():
             raise NonFiniteMembers("RobustController.step: non-finite state estimate or "
-                                   f"setpoint at t_s = {t_s}", np.flatnonzero(~ok))
+                                   f"setpoint at t_s = {t_s}", np.flatnonzero(~ok).tolist())
         vzd = float(setpoint.velocity_m_s_W[2])
         if self._cut_off(t_s, zd, vzd):
             return self._disarmed(t_s)

@@ -93,5 +93,6 @@ def propagate_channel(co: Sequence[_F], z1: _F, z2: _F, x: _F, u: _F) -> tuple[_
             a21 * z1 + a22 * z2 + bx2 * x + bu2 * u)
 
 
-#: the bumpless start of one channel: (z1, z2) with ``u_sc = 0`` and zero slope
-start_channel = bumpless_state
+def start_channel(x: _F, x_dot: _F, g2: _F) -> tuple[_F, _F]:
+    """The bumpless start of one channel: (z1, z2) with ``u_sc = 0`` and zero slope."""
+    return bumpless_state(x, x_dot, g2)

@@ -10,7 +10,8 @@ Comparison metrics (per channel RMS, max and 95th percentile error, time-aligned
 The identified model as a plant (the simulator's, configured from PARAMS.json)
     :func:`identified_model`, :class:`IdentifiedModel`, :func:`param_value`
 Closed loop (controller + model on the recorded /setpoint)
-    :func:`replay_closed_loop`, :class:`ClosedLoopResult`, :class:`ReplayConfig`
+    :func:`replay_closed_loop`, :class:`ClosedLoopResult`, :class:`ReplayConfig`;
+    :func:`replay_closed_loop_batch` (many members of one flight flown together)
 Open loop (recorded /control through the model, windowed)
     :func:`replay_open_loop`, :class:`OpenLoopResult`, :func:`vaf_percent`
 Flights in normalised units (PX4 imports): replayed in rotor-command units
@@ -37,6 +38,7 @@ Everything for one flight
 """
 
 from taqs.replay._claims import PAPER_CLAIMS, Claim, ClaimResult, claim_windows, evaluate_claims
+from taqs.replay._batch_loop import replay_closed_loop_batch
 from taqs.replay._closed_loop import ClosedLoopResult, ReplayConfig, replay_closed_loop
 from taqs.replay._disturbance import (
     Disturbance, DisturbanceProcess, equivalent_disturbance, fit_disturbance_process,
@@ -102,6 +104,7 @@ __all__ = [
     "predict_flight",
     "px4_allocation",
     "replay_closed_loop",
+    "replay_closed_loop_batch",
     "replay_flight",
     "replay_open_loop",
     "rescaled_gains",

@@ -265,19 +265,20 @@ def _control(ctrl: Any, t_k: float, mem: _Members, act: np.ndarray | None, k: in
     """The batch controller's step for the active members (None: all); members whose state
     is not finite fail (the single replay's ConfigError) and leave the batch. Returns
     (output, Euler angles (B, 3), active members); output None when none is left."""
-    from taqs.controller._batch import NonFiniteMembers
-
     while act is None or act.size:
         xa = mem.x if act is None else mem.x[act]
         fb = None if mem.fb is None else (mem.fb if act is None else mem.fb[act])
         eul, est = _estimates(xa, fb, k)
         try:
             return ctrl.step_columns(float(t_k), est, setp), eul, act
-        except NonFiniteMembers as exc:
+        except ConfigError as exc:
+            bad = getattr(exc, "members", None)     # BatchController: whose state it was
+            if bad is None:
+                raise
             idx = np.arange(mem.x.shape[0]) if act is None else act
-            for j in exc.members:
+            for j in bad:
                 mem.failed[int(idx[j])] = str(exc)
-            keep = [j for j in range(idx.size) if j not in exc.members]
+            keep = [j for j in range(idx.size) if j not in bad]
             ctrl.select(keep)
             act = idx[keep]
     return None, np.zeros((0, 3)), act

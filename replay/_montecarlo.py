@@ -17,8 +17,10 @@ The interval is judged against the paper's band: ``pass`` when it lies inside, `
 it lies outside, ``straddles`` when the band edge is inside it (the prediction cannot decide).
 
 ``n`` defaults to what fits a compute budget (:class:`MonteCarloConfig`: seconds of flight
-replayed, so the choice depends on the flight, not on the machine's load); realisations run in
-parallel processes (fork) where the machine has more than one core.
+replayed, so the choice depends on the flight, not on the machine's load). The realisations
+fly together, one batch (:func:`replay.replay_closed_loop_batch`: the controller stepped for
+all at once), each with its own random generator seeded from ``seed``: the figures are those
+of each realisation flown alone (``tests/test_replay_batch.py``).
 """
 
 from __future__ import annotations
@@ -27,7 +29,7 @@ import dataclasses
 import math
 import os
 import time
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -76,7 +78,13 @@ class MonteCarloConfig:
     seed : int
         Seeds the realisations (same seed, same figures).
     workers : int or None
-        Parallel processes; None: the machine's cores, at most 4.
+        Processes the realisations are shared among, each flying its share as one batch
+        (:func:`replay.replay_closed_loop_batch`); None: 1. One batch of all the realisations
+        costs about half the CPU of two forked batches (the Python cost of a step is paid
+        once per batch: 3.2 s against 5.8 s CPU for the bundled 92 s flight's 10
+        realisations, ``benchmarks/bench_replay.py``) for a wall time within about 15 % of
+        theirs on an idle 2-core machine, and less on a loaded one; a fleet runs one log
+        per core anyway.
     interval : float
         Coverage of the prediction interval (0.9).
     sample_b : bool
@@ -329,13 +337,15 @@ def auto_realisations(duration_s: float, n_cases: int, cfg: MonteCarloConfig) ->
 
 
 def default_workers(cfg: MonteCarloConfig) -> int:
-    if cfg.workers is not None:
-        return max(int(cfg.workers), 1)
+    """Processes of the Monte Carlo: ``cfg.workers``, by default 1 (one batch, see
+    :class:`MonteCarloConfig`), never more than the machine's cores."""
+    if cfg.workers is None:
+        return 1
     try:
         n = len(os.sched_getaffinity(0))
     except AttributeError:  # not on Linux
         n = os.cpu_count() or 1
-    return max(1, min(n, 4))
+    return max(1, min(int(cfg.workers), n))
 
 
 @dataclass(frozen=True)
@@ -435,10 +445,17 @@ def _one(args: tuple[McCaseSpec, int]) -> _Outcome | str:
         res = replay_closed_loop(ctx.recorded, ctx.refs, m.model, m.controller,
                                  config=ctx.config, controller_name=m.spec.claims_controller,
                                  label=m.spec.name, disturbance=m.disturbance,
-                                 feedback_error=(lambda t: fb) if fb is not None else None)
+                                 feedback_error=_given(fb))
     except ConfigError as exc:
         return str(exc)
     return _outcome(m.spec, res)
+
+
+def _given(fb: np.ndarray | None) -> Callable[[np.ndarray], np.ndarray] | None:
+    """The feedback error already drawn on the control grid, as the replay's callable."""
+    if fb is None:
+        return None
+    return lambda t: fb
 
 
 def _batch(tasks: Sequence[tuple[McCaseSpec, int]]) -> list[_Outcome | str]:
@@ -460,8 +477,7 @@ def _batch(tasks: Sequence[tuple[McCaseSpec, int]]) -> list[_Outcome | str]:
             controller_names=[p.spec.claims_controller for _, p in ms],
             labels=[p.spec.name for _, p in ms],
             disturbances=[p.disturbance for _, p in ms],
-            feedback_errors=[(lambda t, f=p.feedback: f) if p.feedback is not None else None
-                             for _, p in ms])
+            feedback_errors=[_given(p.feedback) for _, p in ms])
     except ConfigError as exc:
         flown = [str(exc)] * len(ms)
     for (i, p), res in zip(ms, flown):
