@@ -2,7 +2,8 @@
 
 Baseline measured in the same run: advancing only the three compensator channels of eq. 12
 through python-control discrete StateSpace objects (``output`` + ``dynamics``), the way the step
-must not do it.
+must not do it. A last row: ``BatchController.step`` (10 members stepped together, the Monte
+Carlo's way) per member, against the reference step.
 """
 
 from __future__ import annotations
@@ -14,7 +15,7 @@ import numpy as np
 
 from benchmarks.table import Row, print_table
 from taqs.controller import (
-    ControllerGains, NominalVehicle, RobustController, Setpoint, StateEstimate,
+    BatchController, ControllerGains, NominalVehicle, RobustController, Setpoint, StateEstimate,
     compensator_state_space,
 )
 
@@ -78,6 +79,22 @@ def main(argv: list[str]) -> None:
     rows.append(Row("step, mixer saturating", cost * 1e6, "us/call",
                     BASELINE, base * 1e6,
                     higher_is_better=False, target="< 50 us"))
+    # the batch (the Monte Carlo's): 10 members (half of them PD alone), per member and step,
+    # against the reference step of one controller
+    members = [RobustController(ControllerGains(), veh, use_compensator=bool(i % 2))
+               for i in range(10)]
+    batch = BatchController(members)
+    block = np.array([np.concatenate([s.position_m_W, s.velocity_m_s_W, s.euler_rad,
+                                      s.body_rates_rad_s]) for s in states[:10]])
+
+    def run_batch(n: int) -> None:
+        batch.reset(0.0)
+        for k in range(n):
+            batch.step(0.01 * k, block, sp)
+    per_step = _per_call(run_batch, max(n // 4, 500))
+    rows.append(Row("BatchController.step, 10 members, per member", per_step / 10 * 1e6,
+                    "us/call", "RobustController.step (PD + compensator)", rows[0].value,
+                    higher_is_better=False, target=""))
     rows.append(Row("real-time factor at 100 Hz (PD + compensator)",
                     0.01 / (rows[0].value * 1e-6), "x", "", None, True, "> 200 x"))
     print_table("controller: RobustController.step", rows)
