@@ -83,7 +83,8 @@ def _sat_array(d: np.ndarray, c: float) -> np.ndarray:
 
 
 def _nonzero_array(v: np.ndarray, eps: float) -> np.ndarray:
-    return np.where(np.abs(v) > eps, v, np.copysign(eps, v))
+    big = np.abs(v) > eps
+    return v if big.all() else np.where(big, v, np.copysign(eps, v))
 
 
 def _ratio_array(num: np.ndarray, den: np.ndarray, eps: float) -> np.ndarray:

@@ -174,9 +174,10 @@ def _estimates(x: np.ndarray, fb: np.ndarray | None, k: int) -> tuple[np.ndarray
     w, qx, qy, qz = xt[6], xt[7], xt[8], xt[9]
     est = np.empty((12, x.shape[0]))
     est[0:6] = xt[0:6]
-    est[6] = np.arctan2(2.0 * (qy * qz + w * qx), 1.0 - 2.0 * (qx * qx + qy * qy))
+    qyy = qy * qy
+    est[6] = np.arctan2(2.0 * (qy * qz + w * qx), 1.0 - 2.0 * (qx * qx + qyy))
     est[7] = -np.arcsin(np.maximum(-1.0, np.minimum(1.0, 2.0 * (qx * qz - w * qy))))
-    est[8] = np.arctan2(2.0 * (qx * qy + w * qz), 1.0 - 2.0 * (qy * qy + qz * qz))
+    est[8] = np.arctan2(2.0 * (qx * qy + w * qz), 1.0 - 2.0 * (qyy + qz * qz))
     est[9:12] = xt[10:13]
     eul = est[6:9].T.copy()
     if fb is not None:
