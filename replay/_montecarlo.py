@@ -608,8 +608,21 @@ def _map(tasks: list[tuple[McCaseSpec, int]], workers: int) -> list[Any]:
         ctx = mp.get_context("fork")
     except ValueError:           # no fork on this platform: run in process
         return _batch(tasks)
+    _load_plant()
     with ProcessPoolExecutor(max_workers=len(parts), mp_context=ctx) as ex:
         return [o for got in ex.map(_batch, parts) for o in got]
+
+
+def _load_plant() -> None:
+    """Load (or compile, once) the compiled plant in this process before forking: the
+    workers inherit it instead of each loading it (zero steps on a dummy state)."""
+    from taqs.sim import compiled_advance
+
+    x = np.zeros(17)
+    x[6] = 1.0
+    model = identified_model(None, {})
+    compiled_advance(x, model.packed.copy(), np.zeros(4), np.zeros(3), np.zeros((2, 4)), 0, 0,
+                     1e-3)
 
 
 def with_cases(base: McCaseSpec, **changes: Any) -> McCaseSpec:

@@ -76,9 +76,14 @@ def _members():
 
 
 def test_batched_replay_equals_each_single_replay() -> None:
+    from taqs.sim import compiled_advance
+
     refs, rec, models, ctrls, dists, feeds = _members()
+    replay_closed_loop(rec, refs, models[1], _controller(False))      # the kernel's types
+    signatures = list(compiled_advance.signatures)
     got = replay_closed_loop_batch(rec, refs, models, BatchController(ctrls),
                                    disturbances=dists, feedback_errors=feeds)
+    assert compiled_advance.signatures == signatures      # the batch compiles nothing new
     for i in range(4):
         try:
             ref = replay_closed_loop(rec, refs, models[i], ctrls[i], disturbance=dists[i],
