@@ -107,7 +107,7 @@ def load_gains_file(path: str) -> Any:
 
 def run(args: argparse.Namespace) -> int:
     from taqs.flightlog import file_sha256
-    from taqs.pipeline import read_input
+    from taqs.pipeline import compile_ahead_for, read_input
     from taqs.report import build_report, write_report
     from taqs.report import LogInfo
     from taqs.report import prepare_inputs
@@ -124,6 +124,8 @@ def run(args: argparse.Namespace) -> int:
         raise ConfigError(f"--rho must lie in (0, 1), not {args.rho}")
     params = load_params_file(args.params) if args.params else None
     gains = load_gains_file(args.gains) if args.gains else None
+    # a first run: the kernels needed after the EKF's forward pass compile on the other core
+    compile_ahead_for(ekf=not args.no_ekf, replay=not args.no_replay)
     with terminal_progress("read", unit="msg") as cb:
         flight = read_input(src, strict=args.strict, progress=cb)
     if not args.quiet:

@@ -27,6 +27,7 @@ layout_json(), pose_topic(states), recording_topics(flight), register_pose_type(
 Statistics
 ----------
 chi2_ppf(p, dof)   chi-square quantile without importing scipy.stats
+ekf_kernels(...)   the compiled passes with their signatures (jit.compile_ahead)
 
 Checks against ground truth
 ---------------------------
@@ -48,6 +49,7 @@ from taqs.estimation._config import EkfConfig, chi2_ppf
 from taqs.estimation._consistency import (
     accuracy_against_truth, nees_against_truth, truth_on_time_base,
 )
+from taqs.estimation._kernels import kernels as ekf_kernels
 from taqs.estimation._foxglove import layout_json, pose_topic, recording_topics, register_pose_type
 from taqs.estimation._messages import result_topics
 from taqs.estimation._result import (
@@ -70,6 +72,7 @@ __all__ = [
                                     "run_ekf",
                                     "truth_on_time_base",
                                     "chi2_ppf",
+                                    "ekf_kernels",
                                     "layout_json",
                                     "pose_topic",
                                     "recording_topics",

@@ -134,7 +134,7 @@ def imu_interval(t: np.ndarray, gyro: np.ndarray, accel: np.ndarray, k: int):
     return gm, am, t[k + 1] - t[k]
 
 
-@jitable
+@njit(cache=True)
 def _measurement(x, etype, z, aux, params):
     """Innovation ``y``, Jacobian ``H`` and noise ``r`` (m^2, rad^2, ...; every sensor's noise
     is ``R = r I``) of one event; ok=False if out of range. Scalar loops, one function: each
@@ -282,7 +282,7 @@ def _fill_process_noise(Qd, dt, params, q_shock):
         Qd[12 + i, 12 + i] = params[_BARW] * params[_BARW] * dt
 
 
-@jitable
+@njit(cache=True)
 def _blocks(x, gm, am, dt):
     """The blocks of the propagation Jacobian at ``x``: R, A = -R [f]x, E, J."""
     R = quat_to_R(x[QUAT])
@@ -301,6 +301,14 @@ def _blocks(x, gm, am, dt):
             E[i, j] = Ex[j, i]
             J[i, j] = -dt * J[i, j]
     return R, A, E, J
+
+
+# Shared by both passes, or big: compiled kernels of their own (cached), not inlined building
+# blocks, so that a second process (jit.compile_ahead) can compile one pass while this one
+# compiles the other, and whichever compiles a shared one first caches it for the other.
+# The machine code is the same: the callee's code is linked into the pass and inlined there.
+_propagate = njit(cache=True)(propagate)
+_predict_covariance = njit(cache=True)(predict_covariance)
 
 
 @jitable
@@ -393,8 +401,8 @@ def forward_pass(x, P, t, gyro, accel, q_shock, ev_k, ev_type, ev_z, ev_aux, par
             gm, am, dt = imu_interval(t, gyro, accel, k - 1)
             R, A, E, J = _blocks(x, gm, am, dt)
             _fill_process_noise(Qd, dt, params, q_shock[k])
-            x = propagate(x, gm, am, dt, params[_G])
-            predict_covariance(P, FP, dt, A, R, E, J, Qd)
+            x = _propagate(x, gm, am, dt, params[_G])
+            _predict_covariance(P, FP, dt, A, R, E, J, Qd)
         if n_inhib:
             _uncorrelate_inhibited(P, inhib, ba_var)
         infl[k] = 1.0
@@ -474,9 +482,9 @@ def backward_pass(t, gyro, accel, q_shock, params, x_hist, P_hist, infl, k_hi, k
         gm, am, dt = imu_interval(t, gyro, accel, k)
         R, A, E, J = _blocks(xf, gm, am, dt)
         _fill_process_noise(Qd, dt, params, q_shock[k + 1])
-        xp = propagate(xf, gm, am, dt, params[_G])
+        xp = _propagate(xf, gm, am, dt, params[_G])
         _copy2(Pp, Pf)
-        predict_covariance(Pp, FP, dt, A, R, E, J, Qd)  # Pp = F Pf F^T + Q, FP = F Pf
+        _predict_covariance(Pp, FP, dt, A, R, E, J, Qd)  # Pp = F Pf F^T + Q, FP = F Pf
         if infl[k + 1] != 1.0:
             _inflate_pv(Pp, infl[k + 1])
         _copy2(CT, FP)
@@ -497,3 +505,25 @@ def backward_pass(t, gyro, accel, q_shock, params, x_hist, P_hist, infl, k_hi, k
             for j in range(NDX):
                 D[i, j] = P_hist[k + 1, i, j] - Pp[i, j]
         sym_sandwich(Pf, C, D, CD, P_hist[k])
+
+
+def kernels(*, measurement: bool = True, forward: bool = True, smooth: bool = True) -> list:
+    """The compiled kernels of a run of the EKF, each with the one signature the passes and
+    :mod:`estimation._smoother` call it with (``jit.Kernel``, for ``jit.compile_ahead``;
+    ``tests/test_jit.py`` checks that a run compiles these signatures and no others): the
+    measurement model (the forward pass's biggest part), the forward and the backward pass."""
+    from numba import types as nt
+
+    from taqs.jit import Kernel
+
+    f1, f2, f3 = (nt.Array(nt.float64, d, "C") for d in (1, 2, 3))
+    i1, i = nt.Array(nt.int64, 1, "C"), nt.int64
+    out = [Kernel("estimation.measurement", _measurement, (f1, i, f1, f1, f1))] if measurement else []
+    if forward:
+        out.append(Kernel("estimation.forward_pass", forward_pass,
+                          (f1, f2, f1, f2, f2, f1, i1, i1, f2, f2, f1, i, i, i, f1, f2, f3, f1,
+                           f2, f1, i1)))
+    if smooth:
+        out.append(Kernel("estimation.backward_pass", backward_pass,
+                          (f1, f2, f2, f1, f1, f2, f3, f1, i, i)))
+    return out

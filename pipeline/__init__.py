@@ -15,6 +15,7 @@ call these; :func:`run_flight` runs them all on one flight.
 """
 
 from taqs.pipeline._claims import Claims, judge_claims
+from taqs.pipeline._compile import compile_ahead_for
 from taqs.pipeline._ekf import NIS_FRACTION, EkfVerdict, ekf_config_for, ekf_verdict, run_estimation
 from taqs.pipeline._identification import (
     Identification, LogRef, as_params, channel_data, identify_flights, params_document,
@@ -30,6 +31,7 @@ from taqs.pipeline._state import (
 __all__ = [
     "NIS_FRACTION", "STATE_SOURCES", "Claims", "EkfVerdict", "FlightRun", "Identification",
     "LogRef", "StageProgress", "StateSource", "as_params", "channel_data", "choose_state_source",
+    "compile_ahead_for",
     "ekf_config_for", "ekf_observes_position", "ekf_trajectory", "ekf_verdict", "identify_flight",
     "identify_flights", "judge_claims", "params_document", "read_input", "replay_on",
     "run_estimation", "run_flight", "state_trajectory", "vehicle_block",

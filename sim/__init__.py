@@ -18,6 +18,7 @@ Plant
     S_POS S_VEL S_QUAT S_RATE S_THRUST   the plant state's layout (slices of the 17-vector)
     pack_params(vehicle), PARAM_INDEX    the flat parameter vector the compiled plant takes
     compiled_advance, compiled_derivative   sim.plant's advance, derivative (for replay)
+    plant_kernels()            those two with the signatures the replay calls (jit.compile_ahead)
     nominal_vehicle()          the controller's nominal vehicle of the sample flights
 
 Files
@@ -44,6 +45,7 @@ from taqs.sim._params import (
 )
 from taqs.sim._params import P as PARAM_INDEX
 from taqs.sim._plant import advance as compiled_advance, derivative as compiled_derivative
+from taqs.sim._plant import kernels as plant_kernels
 
 __all__ = [
     "CASES",
@@ -68,6 +70,7 @@ __all__ = [
     "compiled_derivative",
     "nominal_vehicle",
     "pack_params",
+    "plant_kernels",
     "truth_path",
     "write_simulation",
 ]

@@ -270,3 +270,15 @@ def advance(x, p, cmd, wind, ring, step0, n_steps, dt):
         r = (s - nd) % nr
         x = rk4(x, p, ring[r], wind, dt)
     return x
+
+
+def kernels() -> list:
+    """The compiled plant as the replay calls it (``jit.Kernel``, for ``jit.compile_ahead``):
+    ``derivative`` (the disturbance) and ``advance`` (the closed and open loops)."""
+    from numba import types as nt
+
+    from taqs.jit import Kernel
+
+    f1, f2 = nt.Array(nt.float64, 1, "C"), nt.Array(nt.float64, 2, "C")
+    return [Kernel("sim.derivative", derivative, (f1, f1, f1, f1)),
+            Kernel("sim.advance", advance, (f1, f1, f1, f1, f2, nt.int64, nt.int64, nt.float64))]

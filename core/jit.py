@@ -1,0 +1,202 @@
+"""Compile ahead: the numba kernels a command will need, compiled by a child process meanwhile.
+
+numba compiles a kernel on its first call, holding the GIL, so on a first run (an empty cache)
+one core compiles kernel after kernel while the others idle. :func:`compile_ahead` takes the
+kernels a command will call later (each with the one signature it calls it with), loads those
+already in numba's on-disk cache (what the first call would do anyway) and forks **one** child
+that compiles the others, in the order given, into that cache while this process goes on with
+its own work. The first call of such a kernel here waits until the child has written it, then
+numba loads it from the cache: each kernel is compiled once, on the other core. Every fork of
+this process (a Monte Carlo pool) first waits for the child, so no worker compiles a kernel.
+
+The CPU time does not drop (the child imports what it compiles, about a second); the wall
+time does, on a machine with a free core. With one usable core, without ``os.fork`` (Windows)
+or with ``TAQS_COMPILE_AHEAD=0`` it does nothing and numba compiles on first call as usual.
+"""
+
+from __future__ import annotations
+
+import atexit
+import os
+import signal
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Any
+
+__all__ = ["ENV_COMPILE_AHEAD", "ENV_LOG", "Kernel", "compile_ahead", "pending"]
+
+#: ``TAQS_COMPILE_AHEAD=0``: no child process; numba compiles each kernel on its first call
+ENV_COMPILE_AHEAD = "TAQS_COMPILE_AHEAD"
+#: ``TAQS_COMPILE_AHEAD_LOG=FILE``: the child appends each kernel's compile CPU time to FILE
+ENV_LOG = "TAQS_COMPILE_AHEAD_LOG"
+
+
+@dataclass(frozen=True)
+class Kernel:
+    """A compiled kernel (a ``numba.njit(cache=True)`` dispatcher) and the argument types
+    (numba types) a command calls it with."""
+
+    name: str
+    dispatcher: Any
+    signature: tuple[Any, ...]
+
+
+class _Child:
+    """The compiling child: its pid, the read end of its pipe, the kernels it still owes."""
+
+    def __init__(self, pid: int, fd: int, owed: dict[str, Kernel]) -> None:
+        self.pid, self.fd, self.owed = pid, fd, owed
+        self.buf = b""
+
+
+_child: _Child | None = None
+_hooks_installed = False
+
+
+def pending() -> list[str]:
+    """Names of the kernels the child has not reported compiled yet (empty: none running)."""
+    return sorted(_child.owed) if _child is not None else []
+
+
+def _usable_cpus() -> int:
+    try:
+        return len(os.sched_getaffinity(0))
+    except (AttributeError, OSError):
+        return os.cpu_count() or 1
+
+
+def _load_cached(k: Kernel) -> bool:
+    """``k`` ready in this process: compiled already, or loaded from numba's cache (as numba's
+    ``Dispatcher.compile`` does before compiling). False if it would have to be compiled."""
+    disp = k.dispatcher
+    if tuple(k.signature) in disp.overloads:
+        return True
+    from numba.core.compiler_lock import global_compiler_lock
+
+    try:
+        with global_compiler_lock:
+            cres = disp._cache.load_overload(k.signature, disp.targetctx)
+            if cres is None:
+                return False
+            if not cres.objectmode:
+                disp.targetctx.insert_user_function(cres.entry_point, cres.fndesc, [cres.library])
+            disp.add_overload(cres)
+            return True
+    except Exception:   # an unexpected numba: let the first call compile it, as usual
+        return False
+
+
+def compile_ahead(kernels: Sequence[Kernel]) -> list[str]:
+    """Start the child compiling those of ``kernels`` not in numba's cache; returns their names
+    (empty: all cached, or compiling ahead is off or impossible here). At most one child runs:
+    while one does, further calls do nothing."""
+    global _child
+    if (_child is not None or os.environ.get(ENV_COMPILE_AHEAD, "1") == "0"
+            or not hasattr(os, "fork") or _usable_cpus() < 2):
+        return []
+    owed = {k.name: k for k in kernels if not _load_cached(k)}
+    if not owed:
+        return []
+    _install_hooks()
+    r, w = os.pipe()
+    pid = os.fork()
+    if pid == 0:                                  # the child: compile, report, leave
+        os.close(r)
+        _compile_and_exit(list(owed.values()), w)
+    os.close(w)
+    _child = _Child(pid, r, owed)
+    for k in owed.values():
+        _hook(k)
+    return list(owed)
+
+
+def _compile_and_exit(kernels: list[Kernel], fd: int) -> None:
+    code = 0
+    log = os.environ.get(ENV_LOG)
+    try:
+        for k in kernels:
+            t0 = time.process_time()
+            k.dispatcher.compile(k.signature)     # writes numba's cache (cache=True)
+            os.write(fd, k.name.encode() + b"\n")
+            if log:
+                with open(log, "a", encoding="utf-8") as f:
+                    f.write(f"{k.name} {time.process_time() - t0:.3f} s CPU\n")
+    except BaseException:  # noqa: BLE001 - the parent compiles what is missing, as usual
+        code = 1
+    finally:
+        os._exit(code)   # no atexit, no buffered output of the parent flushed twice
+
+
+def _hook(k: Kernel) -> None:
+    """``k``'s first compile here waits for the child, then numba finds it in the cache."""
+    disp = k.dispatcher
+
+    def compile(sig: Any) -> Any:
+        _wait_for(k.name)
+        disp.__dict__.pop("compile", None)
+        return disp.compile(sig)
+
+    disp.compile = compile
+
+
+def _unhook_all(kernels: Sequence[Kernel]) -> None:
+    for k in kernels:
+        k.dispatcher.__dict__.pop("compile", None)
+
+
+def _wait_for(name: str | None) -> None:
+    """Block until the child has reported ``name`` (None: everything) or has exited."""
+    c = _child
+    if c is None:
+        return
+    while c.owed and (name is None or name in c.owed):
+        chunk = os.read(c.fd, 4096)
+        if not chunk:                               # the child exited (done, or failed)
+            break
+        c.buf += chunk
+        *lines, c.buf = c.buf.split(b"\n")
+        for line in lines:
+            c.owed.pop(line.decode(), None)
+    if not c.owed or name is None or name in c.owed:
+        _finish()
+
+
+def _finish() -> None:
+    """Reap the child (it has reported everything, or exited); unhook what it still owed."""
+    global _child
+    c, _child = _child, None
+    if c is None:
+        return
+    _unhook_all(list(c.owed.values()))
+    os.close(c.fd)
+    try:
+        os.waitpid(c.pid, 0)
+    except ChildProcessError:
+        pass
+
+
+def _stop() -> None:
+    """At exit: a child still compiling is stopped (its cache writes are atomic) and reaped."""
+    if _child is not None:
+        try:
+            os.kill(_child.pid, signal.SIGTERM)
+        except ProcessLookupError:
+            pass
+        _finish()
+
+
+def _forget_in_fork() -> None:
+    """In a process forked from this one (a Monte Carlo worker): no child of its own."""
+    global _child
+    _child = None
+
+
+def _install_hooks() -> None:
+    global _hooks_installed
+    if _hooks_installed:
+        return
+    _hooks_installed = True
+    atexit.register(_stop)
+    # any later fork (a worker pool) waits until the child is done: no worker compiles
+    os.register_at_fork(before=lambda: _wait_for(None), after_in_child=_forget_in_fork)
