@@ -11,7 +11,13 @@ Carlo workers) and wall time are printed; on a shared machine the CPU time is th
 wall time shows the load. It also checks that the two versions' ``summary.json`` claim numbers
 agree where both have them.
 
-Target (issue 15): cold first report at most 15 s.
+Target (issue 15): cold first report at most 15 s (wall, on an otherwise idle 2-core machine:
+the compile-ahead child of ``taqs.jit`` needs the second core).
+
+``--serial``: also a cold report of this checkout with compiling ahead off (the cache deleted
+again first): what :func:`taqs.jit.compile_ahead` saves; every summary.json value but the
+run's times is checked equal between its cold, serial and warm runs, and the claims against
+the baseline's.
 
 ``--base=REF``: the baseline (``--base=none``: only the code under test). ``--keep=DIR``: build
 the venvs in DIR and keep them (a second benchmark can reuse them).
@@ -71,8 +77,20 @@ def _install(src: Path, venv: Path) -> Path:
     return venv / "bin" / "taqs"
 
 
-def _time_report(taqs: Path, src: Path, out: Path) -> tuple[float, float, dict]:
-    env = {k: v for k, v in os.environ.items() if not k.startswith("NUMBA_")}
+def _clear_numba_cache(venv: Path) -> int:
+    """Delete numba's cache of the installed package (a cold start again); returns the files."""
+    files = [p for ext in ("nbi", "nbc") for p in venv.rglob(f"*.{ext}")]
+    for p in files:
+        p.unlink()
+    return len(files)
+
+
+def _time_report(taqs: Path, src: Path, out: Path, ahead: bool = True
+                 ) -> tuple[float, float, dict]:
+    env = {k: v for k, v in os.environ.items()
+           if not k.startswith("NUMBA_") and not k.startswith("TAQS_COMPILE_AHEAD")}
+    if not ahead:
+        env["TAQS_COMPILE_AHEAD"] = "0"
     c0, t0 = _children_cpu_s(), time.perf_counter()
     subprocess.run(["nice", "-n", "10", str(taqs), "report", str(src / _SAMPLE), "--out",
                     str(out / "r.html"), "--summary", str(out / "s.json"), "--quiet"],
@@ -86,23 +104,30 @@ def _claims(summary: dict) -> dict[str, float]:
     return {c["id"]: c["measured"] for c in items if c.get("measured") is not None}
 
 
-def measure(label: str, ref: str | None, root: Path) -> dict:
+def measure(label: str, ref: str | None, root: Path, serial: bool = False) -> dict:
+    """Cold and warm report of ``ref``; ``serial``: also a cold one with compiling ahead off
+    (``TAQS_COMPILE_AHEAD=0``, the cache deleted again first): what compiling ahead saves."""
     src = _export(ref, root / f"src-{label}")
     taqs = _install(src, root / f"venv-{label}")
     cold = _time_report(taqs, src, root)
     warm = _time_report(taqs, src, root)
-    return {"cold": cold, "warm": warm}
+    out = {"cold": cold, "warm": warm}
+    if serial and _clear_numba_cache(root / f"venv-{label}"):
+        out["serial"] = _time_report(taqs, src, root, ahead=False)
+    return out
 
 
 def main(argv: list[str]) -> None:
     ap = argparse.ArgumentParser(prog="bench_cold")
     ap.add_argument("--base", default="main")
     ap.add_argument("--keep", type=Path, default=None)
+    ap.add_argument("--serial", action="store_true",
+                    help="also time a cold report of this checkout with TAQS_COMPILE_AHEAD=0")
     args, _ = ap.parse_known_args(argv)
     root = args.keep or Path(tempfile.mkdtemp(prefix="bench-cold-"))
     root.mkdir(parents=True, exist_ok=True)
     try:
-        runs = {"head": measure("head", None, root)}
+        runs = {"head": measure("head", None, root, args.serial)}
         if args.base != "none":
             runs["base"] = measure("base", args.base, root)
     finally:
@@ -115,13 +140,45 @@ def main(argv: list[str]) -> None:
         for i, unit in ((0, "s CPU"), (1, "s wall")):
             rows.append(Row(f"{what}, {unit.split()[1]}", h[key][i], "s",
                             f"base {args.base}" if b else "", b[key][i] if b else None, False,
-                            "<= 15 s" if key == "cold" and i == 0 else ""))
+                            "<= 15 s" if key == "cold" and i == 1 else ""))
+    if "serial" in h:
+        for i, unit in ((0, "CPU"), (1, "wall")):
+            rows.append(Row(f"first report, compiling ahead (vs. off: TAQS_COMPILE_AHEAD=0), "
+                            f"{unit}", h["cold"][i], "s", "this checkout, ahead off",
+                            h["serial"][i], False, ""))
     print_table(f"Cold start: taqs report {_SAMPLE} (CPU of the command and its children; "
                 "nice 10)", rows)
+    for key in ("cold", "serial"):
+        if key in h:
+            _check_same(h[key][2], h["warm"][2], f"this checkout's {key} and warm runs")
     if b:
-        hc, bc = _claims(h["warm"][2]), _claims(b["warm"][2])
-        common = sorted(set(hc) & set(bc))
-        same = [k for k in common if abs(hc[k] - bc[k]) <= 1e-9 * max(1.0, abs(bc[k]))]
-        print(f"\nclaims measured by both versions: {len(common)}, equal to 1e-9: {len(same)}"
-              + ("" if len(same) == len(common) else
-                 f"; differ: {', '.join(k for k in common if k not in same)}"))
+        _check_same(h["warm"][2], b["warm"][2], "both versions", claims_only=True)
+
+
+#: summary.json leaves that are times of the run, not results
+_TIMING = ("elapsed_s", "realtime_factor", "stages_s")
+
+
+def _leaves(d: object, path: str = "") -> dict[str, object]:
+    if isinstance(d, dict):
+        return {k: v for key, val in d.items() for k, v in _leaves(val, f"{path}/{key}").items()}
+    if isinstance(d, list):
+        return {k: v for i, val in enumerate(d) for k, v in _leaves(val, f"{path}/{i}").items()}
+    return {path: d}
+
+
+def _check_same(hs: dict, bs: dict, what: str, claims_only: bool = False) -> None:
+    """Print how many claim numbers (``claims_only``; else every summary.json value but the
+    run's times) agree to 1e-9 between two runs' summaries."""
+    if claims_only:
+        hc, bc = _claims(hs), _claims(bs)
+    else:
+        hc, bc = ({k: v for k, v in _leaves(s).items()
+                   if not any(t in k for t in _TIMING)} for s in (hs, bs))
+    common = sorted(set(hc) & set(bc))
+    same = [k for k in common if hc[k] == bc[k] or (
+        isinstance(hc[k], float) and isinstance(bc[k], float)
+        and abs(hc[k] - bc[k]) <= 1e-9 * max(1.0, abs(bc[k])))]
+    print(f"\n{'claims' if claims_only else 'summary.json values'} of {what}: {len(common)}, "
+          f"equal (1e-9): {len(same)}" + ("" if len(same) == len(common) else
+                                          f"; differ: {', '.join(k for k in common if k not in same)}"))
