@@ -1,0 +1,100 @@
+"""``taqs.jit.compile_ahead``: a child compiles kernels into numba's cache; this process loads them.
+
+Each check runs in a fresh interpreter with its own empty ``NUMBA_CACHE_DIR`` (numba reads it
+once, at import), on a tiny kernel (well under a second to compile).
+"""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+import textwrap
+from pathlib import Path
+
+import pytest
+
+_KERNEL = '''
+from numba import njit
+
+@njit(cache=True)
+def twice(x):
+    s = 0.0
+    for i in range(x.shape[0]):
+        s += 2.0 * x[i]
+    return s
+'''
+
+_SCRIPT = '''
+import os, sys
+import numpy as np
+from numba import types as nt
+sys.path.insert(0, sys.argv[1])
+import kmod
+from taqs.jit import Kernel, compile_ahead, pending
+
+k = Kernel("kmod.twice", kmod.twice, (nt.Array(nt.float64, 1, "C"),))
+started = compile_ahead([k])
+print("started", started)
+pid = os.fork()                      # a worker forked meanwhile: waits for the child first
+if pid == 0:
+    ok = pending() == [] and kmod.twice(np.ones(3)) == 6.0
+    os._exit(0 if ok and kmod.twice.stats.cache_misses == {} else 3)
+_, status = os.waitpid(pid, 0)
+print("fork", os.waitstatus_to_exitcode(status))
+print("value", kmod.twice(np.arange(4.0)))
+print("misses", sum(kmod.twice.stats.cache_misses.values()))
+print("hits", sum(kmod.twice.stats.cache_hits.values()))
+print("pending", pending())
+print("again", compile_ahead([k]))
+'''
+
+
+def _run(tmp_path: Path, **env: str) -> dict[str, str]:
+    (tmp_path / "kmod.py").write_text(_KERNEL)
+    script = tmp_path / "script.py"
+    script.write_text(textwrap.dedent(_SCRIPT))
+    e = {k: v for k, v in os.environ.items() if not k.startswith(("NUMBA_", "TAQS_COMPILE"))}
+    e.update(NUMBA_CACHE_DIR=str(tmp_path / "cache"), **env)
+    r = subprocess.run([sys.executable, str(script), str(tmp_path)], capture_output=True,
+                       text=True, env=e, timeout=120, check=False)
+    assert r.returncode == 0, r.stderr
+    return dict(line.split(" ", 1) for line in r.stdout.strip().splitlines())
+
+
+@pytest.mark.skipif(not hasattr(os, "fork") or len(os.sched_getaffinity(0)) < 2,
+                    reason="compiling ahead needs fork and a second core")
+def test_child_compiles_and_this_process_loads_from_the_cache(tmp_path: Path) -> None:
+    out = _run(tmp_path)
+    assert out["started"] == "['kmod.twice']"
+    assert out["fork"] == "0"            # the forked worker found it cached, compiled nothing
+    assert out["value"] == "12.0"
+    assert out["misses"] == "0" and out["hits"] == "1"   # loaded, never compiled here
+    assert out["pending"] == "[]"
+    assert out["again"] == "[]"          # compiled now: no second child
+
+
+def test_off_switch_compiles_in_process(tmp_path: Path) -> None:
+    out = _run(tmp_path, TAQS_COMPILE_AHEAD="0")
+    assert out["started"] == "[]"
+    assert out["fork"] == "3"            # the forked worker had to compile it itself
+    assert out["value"] == "12.0"
+
+
+def test_ekf_kernels_are_the_signatures_a_run_compiles() -> None:
+    """The signatures ``estimation.ekf_kernels`` compiles ahead are the ones ``run_ekf`` calls:
+    a wrong one would compile a kernel twice (once ahead, uselessly; once on the call)."""
+    from taqs.estimation import ekf_kernels, run_ekf
+    from taqs.flightlog import read_flight
+
+    root = Path(__file__).resolve().parent.parent
+    flight = read_flight(root / "data" / "samples" / "hover_robust.mcap")
+    run_ekf(flight, smooth=True)
+    for k in ekf_kernels():
+        # the measurement model is compiled inside the forward pass: on a warm cache the
+        # forward pass is loaded whole and the model never is
+        allowed = ([k.signature], []) if k.name == "estimation.measurement" else ([k.signature],)
+        assert k.dispatcher.signatures in allowed, (k.name, k.dispatcher.signatures)
+    names = [k.name for k in ekf_kernels()]
+    assert names == ["estimation.measurement", "estimation.forward_pass",
+                     "estimation.backward_pass"]
