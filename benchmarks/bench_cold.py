@@ -14,7 +14,9 @@ agree where both have them.
 Target (issue 15): cold first report at most 15 s (wall, on an otherwise idle 2-core machine:
 the compile-ahead child of ``taqs.jit`` needs the second core).
 
-``--serial``: also a cold report of this checkout with compiling ahead off (the cache deleted
+The code under test runs with ``TAQS_COMPILE_AHEAD=1`` (compiling ahead whatever the load;
+its default, ``auto``, skips it on a busy machine). ``--serial``: also a cold report of this
+checkout with compiling ahead off (the cache deleted
 again first): what :func:`taqs.jit.compile_ahead` saves; every summary.json value but the
 run's times is checked equal between its cold, serial and warm runs, and the claims against
 the baseline's.
@@ -89,8 +91,7 @@ def _time_report(taqs: Path, src: Path, out: Path, ahead: bool = True
                  ) -> tuple[float, float, dict]:
     env = {k: v for k, v in os.environ.items()
            if not k.startswith("NUMBA_") and not k.startswith("TAQS_COMPILE_AHEAD")}
-    if not ahead:
-        env["TAQS_COMPILE_AHEAD"] = "0"
+    env["TAQS_COMPILE_AHEAD"] = "1" if ahead else "0"   # not "auto": the load decides that
     c0, t0 = _children_cpu_s(), time.perf_counter()
     subprocess.run(["nice", "-n", "10", str(taqs), "report", str(src / _SAMPLE), "--out",
                     str(out / "r.html"), "--summary", str(out / "s.json"), "--quiet"],

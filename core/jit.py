@@ -9,9 +9,11 @@ its own work. The first call of such a kernel here waits until the child has wri
 numba loads it from the cache: each kernel is compiled once, on the other core. Every fork of
 this process (a Monte Carlo pool) first waits for the child, so no worker compiles a kernel.
 
-The CPU time does not drop (the child imports what it compiles, about a second); the wall
-time does, on a machine with a free core. With one usable core, without ``os.fork`` (Windows)
-or with ``TAQS_COMPILE_AHEAD=0`` it does nothing and numba compiles on first call as usual.
+The CPU time does not drop, it grows (the small building blocks both processes inline are
+compiled twice); the wall time drops only where a core is free. So by default (``auto``) it
+forks only while the load average leaves a core free; with one usable core, without
+``os.fork`` (Windows) or with ``TAQS_COMPILE_AHEAD=0`` it does nothing and numba compiles
+on first call as usual; ``TAQS_COMPILE_AHEAD=1`` forks regardless of the load.
 """
 
 from __future__ import annotations
@@ -26,7 +28,10 @@ from typing import Any
 
 __all__ = ["ENV_COMPILE_AHEAD", "ENV_LOG", "Kernel", "compile_ahead", "pending"]
 
-#: ``TAQS_COMPILE_AHEAD=0``: no child process; numba compiles each kernel on its first call
+#: ``TAQS_COMPILE_AHEAD``: ``0`` no child process (numba compiles each kernel on its first
+#: call); ``1`` a child whenever fork and two usable cores exist; unset (``auto``): only while
+#: a core is free (1-minute load average below the usable cores minus one): on a busy machine
+#: the child only competes with this process and adds its own CPU time
 ENV_COMPILE_AHEAD = "TAQS_COMPILE_AHEAD"
 #: ``TAQS_COMPILE_AHEAD_LOG=FILE``: the child appends each kernel's compile CPU time to FILE
 ENV_LOG = "TAQS_COMPILE_AHEAD_LOG"
@@ -66,6 +71,13 @@ def _usable_cpus() -> int:
         return os.cpu_count() or 1
 
 
+def _core_free() -> bool:
+    try:
+        return os.getloadavg()[0] < _usable_cpus() - 1
+    except OSError:
+        return False
+
+
 def _load_cached(k: Kernel) -> bool:
     """``k`` ready in this process: compiled already, or loaded from numba's cache (as numba's
     ``Dispatcher.compile`` does before compiling). False if it would have to be compiled."""
@@ -92,8 +104,9 @@ def compile_ahead(kernels: Sequence[Kernel]) -> list[str]:
     (empty: all cached, or compiling ahead is off or impossible here). At most one child runs:
     while one does, further calls do nothing."""
     global _child
-    if (_child is not None or os.environ.get(ENV_COMPILE_AHEAD, "1") == "0"
-            or not hasattr(os, "fork") or _usable_cpus() < 2):
+    mode = os.environ.get(ENV_COMPILE_AHEAD, "auto")
+    if (_child is not None or mode == "0" or not hasattr(os, "fork") or _usable_cpus() < 2
+            or (mode != "1" and not _core_free())):
         return []
     owed = {k.name: k for k in kernels if not _load_cached(k)}
     if not owed:

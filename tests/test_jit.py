@@ -65,7 +65,7 @@ def _run(tmp_path: Path, **env: str) -> dict[str, str]:
 @pytest.mark.skipif(not hasattr(os, "fork") or len(os.sched_getaffinity(0)) < 2,
                     reason="compiling ahead needs fork and a second core")
 def test_child_compiles_and_this_process_loads_from_the_cache(tmp_path: Path) -> None:
-    out = _run(tmp_path)
+    out = _run(tmp_path, TAQS_COMPILE_AHEAD="1")   # whatever the machine's load
     assert out["started"] == "['kmod.twice']"
     assert out["fork"] == "0"            # the forked worker found it cached, compiled nothing
     assert out["value"] == "12.0"
