@@ -134,7 +134,7 @@ def imu_interval(t: np.ndarray, gyro: np.ndarray, accel: np.ndarray, k: int):
     return gm, am, t[k + 1] - t[k]
 
 
-@njit(cache=True)
+@njit(cache=True, no_cfunc_wrapper=True)
 def _measurement(x, etype, z, aux, params):
     """Innovation ``y``, Jacobian ``H`` and noise ``r`` (m^2, rad^2, ...; every sensor's noise
     is ``R = r I``) of one event; ok=False if out of range. Scalar loops, one function: each
@@ -282,7 +282,7 @@ def _fill_process_noise(Qd, dt, params, q_shock):
         Qd[12 + i, 12 + i] = params[_BARW] * params[_BARW] * dt
 
 
-@njit(cache=True)
+@njit(cache=True, no_cfunc_wrapper=True)
 def _blocks(x, gm, am, dt):
     """The blocks of the propagation Jacobian at ``x``: R, A = -R [f]x, E, J."""
     R = quat_to_R(x[QUAT])
@@ -307,8 +307,9 @@ def _blocks(x, gm, am, dt):
 # blocks, so that a second process (jit.compile_ahead) can compile one pass while this one
 # compiles the other, and whichever compiles a shared one first caches it for the other.
 # The machine code is the same: the callee's code is linked into the pass and inlined there.
-_propagate = njit(cache=True)(propagate)
-_predict_covariance = njit(cache=True)(predict_covariance)
+# (No C-callable wrapper: nothing calls them through one.)
+_propagate = njit(cache=True, no_cfunc_wrapper=True)(propagate)
+_predict_covariance = njit(cache=True, no_cfunc_wrapper=True)(predict_covariance)
 
 
 @jitable
