@@ -8,6 +8,7 @@ Both follow, operation for operation, the filterpy reference in :mod:`estimation
 from __future__ import annotations
 
 import math
+from typing import Any
 
 import numpy as np
 from numba import njit
@@ -75,6 +76,9 @@ _BIAS_VERTICAL_COS = 0.966
 #: ``consec[FAKE_SLOT]`` (when ``consec`` is that long) carries the time (s) of the last
 #: in-flight fake-position event from one resumed call to the next
 FAKE_SLOT = 13
+#: the options of the passes' parts compiled as cached kernels of their own (below): no
+#: C-callable wrapper, nothing calls them through one (a dict: numba's stubs omit the option)
+_PART: dict[str, Any] = {"cache": True, "no_cfunc_wrapper": True}
 
 
 def pack_params(cfg, declination_rad: float, mag_field_W_t=None) -> np.ndarray:
@@ -134,7 +138,7 @@ def imu_interval(t: np.ndarray, gyro: np.ndarray, accel: np.ndarray, k: int):
     return gm, am, t[k + 1] - t[k]
 
 
-@njit(cache=True, no_cfunc_wrapper=True)
+@njit(**_PART)
 def _measurement(x, etype, z, aux, params):
     """Innovation ``y``, Jacobian ``H`` and noise ``r`` (m^2, rad^2, ...; every sensor's noise
     is ``R = r I``) of one event; ok=False if out of range. Scalar loops, one function: each
@@ -282,7 +286,7 @@ def _fill_process_noise(Qd, dt, params, q_shock):
         Qd[12 + i, 12 + i] = params[_BARW] * params[_BARW] * dt
 
 
-@njit(cache=True, no_cfunc_wrapper=True)
+@njit(**_PART)
 def _blocks(x, gm, am, dt):
     """The blocks of the propagation Jacobian at ``x``: R, A = -R [f]x, E, J."""
     R = quat_to_R(x[QUAT])
@@ -308,8 +312,8 @@ def _blocks(x, gm, am, dt):
 # compiles the other, and whichever compiles a shared one first caches it for the other.
 # The machine code is the same: the callee's code is linked into the pass and inlined there.
 # (No C-callable wrapper: nothing calls them through one.)
-_propagate = njit(cache=True, no_cfunc_wrapper=True)(propagate)
-_predict_covariance = njit(cache=True, no_cfunc_wrapper=True)(predict_covariance)
+_propagate = njit(**_PART)(propagate)
+_predict_covariance = njit(**_PART)(predict_covariance)
 
 
 @jitable
