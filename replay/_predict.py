@@ -18,7 +18,10 @@ from typing import Any
 import numpy as np
 
 from taqs.replay._claims import evaluate_claims
-from taqs.replay._disturbance import Disturbance
+from taqs.replay._closed_loop import ReplayConfig
+from taqs.replay._disturbance import Disturbance, DisturbanceProcess, fit_disturbance_process
+from taqs.replay._feedback import FeedbackError
+from taqs.replay._model import identified_model
 from taqs.replay._montecarlo import (
     ClaimInterval, ControllerSpec, McCaseSpec, MonteCarloCase, MonteCarloConfig, run_monte_carlo,
 )
@@ -79,6 +82,36 @@ def _template(recorded: Trajectory, refs: References, sonar_height_m: float,
     return Disturbance(t, np.zeros((t.size, 3)), 0.0, np.zeros((t.size, 3)), air)
 
 
+@dataclass(frozen=True)
+class FlightSource:
+    """What flight B's prediction takes from flight A: its replay model, the flight
+    computer's estimate error (None: perfect state feedback) and the air (None: still air)."""
+
+    model: Any
+    feedback: FeedbackError | None
+    process: DisturbanceProcess | None
+
+
+def prediction_source(flight_a: Any, params_a: dict[str, Any] | None,
+                      recorded_a: Trajectory) -> FlightSource:
+    """A's model, estimate error and air, as :func:`replay.replay_flight` derives them
+    (default :class:`ReplayConfig`) before it replays anything: the replays themselves (closed
+    and open loop) are not needed for a prediction and are not flown."""
+    from taqs.replay._suite import _control, _feedback, _inputs, _recorded_disturbance
+    from taqs.sysid import IdentifiedParams
+
+    if isinstance(params_a, IdentifiedParams):
+        params_a = dict(params_a.document)  # as replay_flight reads it
+    errors: dict[str, str] = {}
+    inp = _inputs(flight_a, params_a, recorded_a, None, ReplayConfig(), errors)
+    model = identified_model(inp.params, inp.md, geometry=inp.geometry)
+    dist = _recorded_disturbance(inp.recorded, _control(flight_a, inp.norm), model, inp.config,
+                                 errors)
+    fb = _feedback(flight_a, inp.recorded, dist, inp.config, errors)
+    process = fit_disturbance_process(dist, inp.recorded) if dist is not None else None
+    return FlightSource(model, fb, process)
+
+
 def predict_flight(flight_a: Any, params_a: dict[str, Any] | None, recorded_a: Trajectory,
                    flight_b: Any, recorded_b: Trajectory, *, gains_b: Any = None,
                    mc: MonteCarloConfig | None = None) -> Prediction:
@@ -97,7 +130,7 @@ def predict_flight(flight_a: Any, params_a: dict[str, Any] | None, recorded_a: T
     mc : MonteCarloConfig
     """
     from taqs.controller import RotorGeometry
-    from taqs.replay._suite import flown_controller, nominal_vehicle, replay_flight, resolve_gains
+    from taqs.replay._suite import flown_controller, nominal_vehicle, resolve_gains
 
     for name, fl in (("A", flight_a), ("B", flight_b)):
         units = control_units(dict(getattr(fl, "metadata", {}) or {}))
@@ -105,8 +138,7 @@ def predict_flight(flight_a: Any, params_a: dict[str, Any] | None, recorded_a: T
             raise ProfileError(f"predict: flight {name} has commands in {units} units; "
                                "cross-flight prediction knows newton units",
                                topic="/control")
-    suite_a = replay_flight(flight_a, params_a, recorded=recorded_a, what_if="none",
-                            monte_carlo=False)
+    suite_a = prediction_source(flight_a, params_a, recorded_a)
     md_b = dict(getattr(flight_b, "metadata", {}) or {})
     refs_b = References.from_flight(flight_b)
     g, g_src = resolve_gains(md_b, gains_b)

@@ -85,3 +85,52 @@ def test_a_flight_without_identified_parameters_predicts_nothing(batch) -> None:
     back = predict_pair(Path(out), "veh7", p.result_after, p.result_before)
     assert back.status == "skipped" and "no identified parameters" in back.message
     assert back.claims == ()
+
+
+def _same(x: object, y: object, where: str = "") -> None:
+    """Bit-identical, field by field (arrays by value, shape and dtype; NaN equal to NaN)."""
+    import dataclasses
+
+    import numpy as np
+
+    if dataclasses.is_dataclass(x) and not isinstance(x, type):
+        assert type(x) is type(y), where
+        for f in dataclasses.fields(x):
+            _same(getattr(x, f.name), getattr(y, f.name), f"{where}.{f.name}")
+    elif isinstance(x, np.ndarray):
+        assert isinstance(y, np.ndarray) and x.dtype == y.dtype, where
+        np.testing.assert_array_equal(x, y, err_msg=where, strict=True)
+    elif isinstance(x, (tuple, list)):
+        assert type(x) is type(y) and len(x) == len(y), where
+        for i, (a, b) in enumerate(zip(x, y)):
+            _same(a, b, f"{where}[{i}]")
+    elif isinstance(x, dict):
+        assert isinstance(y, dict) and x.keys() == y.keys(), where
+        for k in x:
+            _same(x[k], y[k], f"{where}[{k!r}]")
+    elif isinstance(x, float) and math.isnan(x):
+        assert isinstance(y, float) and math.isnan(y), where
+    else:
+        assert type(x) is type(y) and x == y, where
+
+
+def test_flight_a_is_not_replayed_for_its_prediction(batch) -> None:
+    """The prediction takes A's model, estimate error and air without flying A's closed and
+    open loop (it uses neither): derived as replay_flight derives them, bit for bit, on the
+    batch's own inputs (A's flight, estimate and PARAMS.json)."""
+    from taqs.fleet._predict import _load_side
+    from taqs.fleet._results import logs_dir, read_manifest
+    from taqs.replay import replay_flight
+    from taqs.replay._predict import prediction_source
+
+    out, res = batch
+    folder = logs_dir(Path(out)) / res.predictions[0].result_before
+    flight, recorded = _load_side(folder, read_manifest(folder))
+    params = json.loads((folder / "PARAMS.json").read_text(encoding="utf-8"))
+    for p in (params, None):  # identified, and the nominal vehicle
+        suite = replay_flight(flight, p, recorded=recorded, what_if="none", monte_carlo=False)
+        src = prediction_source(flight, p, recorded)
+        assert src.feedback is not None and src.process is not None
+        _same(src.model, suite.model, "model")
+        _same(src.feedback, suite.feedback, "feedback")
+        _same(src.process, suite.process, "process")
