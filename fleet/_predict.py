@@ -152,10 +152,26 @@ def _claims_of(pred: Any) -> tuple[dict[str, Any], ...]:
                  for c in pred.claims)
 
 
+def _loaded_side(base: Path, result: str, m: dict[str, Any],
+                 loaded: dict[str, tuple[Any, Any]] | None) -> tuple[Any, Any]:
+    """:func:`_load_side`, through ``loaded`` (result -> (flight, trajectory)) when given:
+    flight B of one pair is flight A of the next, read once. Only the latest two are kept."""
+    if loaded is None:
+        return _load_side(base / result, m)
+    if result not in loaded:
+        side = _load_side(base / result, m)
+        for old in list(loaded)[:-1]:
+            del loaded[old]
+        loaded[result] = side
+    return loaded[result]
+
+
 def predict_pair(results: Path, vehicle: str, before: str, after: str, *,
                  n: int = FLEET_REALISATIONS, seed: int = 0,
-                 cached: dict[str, PairPrediction] | None = None) -> PairPrediction:
-    """One pair's prediction (``cached`` entries with the same key are reused)."""
+                 cached: dict[str, PairPrediction] | None = None,
+                 loaded: dict[str, tuple[Any, Any]] | None = None) -> PairPrediction:
+    """One pair's prediction (``cached`` entries with the same key are reused; ``loaded``:
+    flights and trajectories already read, see :func:`_loaded_side`)."""
     from taqs.replay import MonteCarloConfig, predict_flight
 
     base = logs_dir(results)
@@ -171,8 +187,8 @@ def predict_pair(results: Path, vehicle: str, before: str, after: str, *,
     if not _identified(m_a):
         return done("skipped", f"{la} has no identified parameters (nothing to predict from)")
     try:
-        fa, ra = _load_side(base / before, m_a)
-        fb, rb = _load_side(base / after, m_b)
+        fa, ra = _loaded_side(base, before, m_a, loaded)
+        fb, rb = _loaded_side(base, after, m_b, loaded)
         params = json.loads((base / before / "PARAMS.json").read_text(encoding="utf-8"))
     except (OSError, TaqsError, ValueError, KeyError) as exc:
         return done("skipped", f"cannot load the pair: {exc}")
@@ -206,7 +222,8 @@ def predict_consecutive(results: str | Path, table: pd.DataFrame, *,
     out = Path(results)
     path = out / PREDICTIONS_JSON
     cached = _read_cache(path)
-    preds = [predict_pair(out, v, a, b, n=n, seed=seed, cached=cached)
+    loaded: dict[str, tuple[Any, Any]] = {}  # a vehicle's pairs share a flight: read once
+    preds = [predict_pair(out, v, a, b, n=n, seed=seed, cached=cached, loaded=loaded)
              for v, a, b in consecutive_pairs(table)]
     doc = {"format": "taqs.fleet.predictions", "realisations": n, "interval": 0.90,
            "pairs": [p.as_dict() for p in preds]}

@@ -134,3 +134,18 @@ def test_flight_a_is_not_replayed_for_its_prediction(batch) -> None:
         _same(src.model, suite.model, "model")
         _same(src.feedback, suite.feedback, "feedback")
         _same(src.process, suite.process, "process")
+
+
+def test_a_flight_shared_by_two_pairs_is_read_once(monkeypatch: pytest.MonkeyPatch) -> None:
+    import taqs.fleet._predict as fp
+
+    reads: list[str] = []
+    monkeypatch.setattr(fp, "_load_side", lambda folder, m: reads.append(folder.name) or
+                        (folder.name, m))
+    loaded: dict = {}
+    for a, b in (("r1", "r3"), ("r3", "r2"), ("r2", "r4")):  # one vehicle's pairs, by t0
+        assert fp._loaded_side(Path("base"), a, {"x": a}, loaded) == (a, {"x": a})
+        assert fp._loaded_side(Path("base"), b, {"x": b}, loaded) == (b, {"x": b})
+        assert len(loaded) <= 2  # bounded: the pair in hand
+    assert reads == ["r1", "r3", "r2", "r4"]
+    assert fp._loaded_side(Path("base"), "r1", {}, None) == ("r1", {}) and reads[-1] == "r1"
