@@ -171,6 +171,10 @@ def _measure(args: argparse.Namespace, root: Path, flights: Path, jobs_list: lis
         for label, extra in runs:
             taqs, src = venvs[label.split("-")[0]]
             for jobs in jobs_list:
+                # from an empty folder: no result folder of an earlier run's logs (a --keep
+                # folder reused with another fleet) and no predictions.json to reuse (its
+                # pairs would not be predicted again: --force re-runs the logs only)
+                shutil.rmtree(root / f"out-{label}-{jobs}", ignore_errors=True)
                 wall, cpu, n = _batch(taqs, flights, root / f"out-{label}-{jobs}", jobs, src,
                                       extra)
                 old = res.get((label, jobs))
