@@ -19,7 +19,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from taqs.controller._laws import ARRAY
-from taqs.controller._robust import RobustController
+from taqs.controller._robust import RobustController, period_cached
 from taqs.controller._step import (
     attitude_errors, pd_channel, position_targets, propagate_channel, sc_channel, start_channel,
 )
@@ -127,13 +127,11 @@ class BatchController:
 
     def _coeffs(self, dt_s: float) -> tuple[np.ndarray, ...]:
         """The members' ZOH coefficients over ``dt_s``: 8 arrays (a11 ... bu2) of (3, B)."""
-        key = int(round(dt_s * 1e7))
-        hit = self._co_cache.get(key)
-        if hit is None:
+        def make(_key: int) -> tuple[np.ndarray, ...]:
             per = np.array([m._coeffs(dt_s) for m in self.members], float)   # (B, 3, 8)
-            hit = tuple(np.ascontiguousarray(per[:, :, j].T) for j in range(8))
-            if len(self._co_cache) < 256:
-                self._co_cache[key] = hit
+            return tuple(np.ascontiguousarray(per[:, :, j].T) for j in range(8))
+
+        hit: tuple[np.ndarray, ...] = period_cached(self._co_cache, dt_s, make)
         return hit
 
     @property

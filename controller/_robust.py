@@ -23,7 +23,8 @@ precomputed, others are computed once and cached).
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
+from typing import Any
 
 import numpy as np
 
@@ -58,6 +59,19 @@ def _zoh_row(g1: float, g2: float, b_n: float, key: int) -> tuple[float, ...]:
         if len(_ZOH_ROWS) < 4096:
             _ZOH_ROWS[k] = row
     return row
+
+
+
+def period_cached(cache: dict[int, Any], dt_s: float, make: Callable[[int], Any]) -> Any:
+    """``cache``'s entry for the period ``dt_s`` (s, keyed to 0.1 us), made by ``make(key)`` on
+    a miss and kept while the cache holds fewer than 256 periods (a replay sees a handful)."""
+    key = int(round(dt_s * 1e7))
+    hit = cache.get(key)
+    if hit is None:
+        hit = make(key)
+        if len(cache) < 256:
+            cache[key] = hit
+    return hit
 
 
 class RobustController:
@@ -145,14 +159,8 @@ class RobustController:
     # ------------------------------------------------------------------------------------
     def _coeffs(self, dt_s: float) -> _Coeffs:
         """Per channel (a11, a12, a21, a22, bx1, bu1, bx2, bu2) of the ZOH discretisation."""
-        key = int(round(dt_s * 1e7))
-        hit = self._coeff_cache.get(key)
-        if hit is None:
-            hit = tuple(_zoh_row(g1, g2, bn, key)
-                        for g1, g2, bn in zip(self._g1, self._g2, self._bn))
-            if len(self._coeff_cache) < 256:
-                self._coeff_cache[key] = hit
-        return hit
+        return period_cached(self._coeff_cache, dt_s, lambda key: tuple(
+            _zoh_row(g1, g2, bn, key) for g1, g2, bn in zip(self._g1, self._g2, self._bn)))
 
     @property
     def armed(self) -> bool:
