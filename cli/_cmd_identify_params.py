@@ -13,6 +13,7 @@ from taqs.cli._common import check_output_file, preload, say_read_losses
 from taqs.errors import ConfigError, LogUnusableError, NotIdentifiableError
 
 if TYPE_CHECKING:
+    from taqs.progress import ProgressCallback
     from taqs.sysid import IdentificationResult
 
 __all__ = ["add_parser", "run"]
@@ -123,9 +124,9 @@ def run(args: argparse.Namespace) -> int:
         estimate = None
         first_md = flight.metadata if first_md is None else first_md
         if choose_state_source(flight, args.state_source).kind == "ekf":
-            if s is srcs[0]:  # identification's scipy (a second) loads while the EKF runs
-                preload("scipy.optimize", "scipy.signal")
             with terminal_progress(f"EKF {s.name}", unit="sample") as progress:
+                if s is srcs[0]:  # identification's scipy (a second) loads while the EKF runs
+                    progress = _preload_once_running(progress)
                 # the smoothed states only: no filtered copy, no NEES against a simulator's truth
                 estimate = run_estimation(flight, smooth=True, progress=progress,
                                           keep_filtered=False, against_truth=False,
@@ -162,6 +163,23 @@ def run(args: argparse.Namespace) -> int:
     if not args.quiet:
         _print_summary(result, out)
     return 0
+
+
+def _preload_once_running(progress: ProgressCallback) -> ProgressCallback:
+    """``progress``, which also starts the preload of identification's scipy (``preload``)
+    at the EKF's first report of samples done: its compiled passes (``nogil``) are running
+    then. Started before, the import's Python competed for the GIL with the EKF's own set-up
+    (events, kernels loaded from numba's cache), which then waited as long."""
+    started = False
+
+    def report(done: int, total: int) -> None:
+        nonlocal started
+        if done > 0 and not started:
+            started = True
+            preload("scipy.optimize", "scipy.signal")
+        progress(done, total)
+
+    return report
 
 
 def _check_paths(out: Path, srcs: list[Path]) -> None:

@@ -22,11 +22,32 @@ from taqs.errors import ConfigError
 __all__ = ["EkfConfig", "chi2_ppf"]
 
 
+#: ``chi2_ppf`` of the defaults' probabilities (the gate 0.9999, the median 0.5, the 95 %
+#: bounds) for the sensors' 1..3 degrees of freedom, as scipy computes them (the test
+#: ``test_chi2_table_is_scipys`` checks each bit for bit): the EKF's set-up needs no
+#: ``scipy.special`` (0.2-0.3 s of import, on the command's path before its compiled passes)
+_CHI2_PPF: dict[tuple[float, int], float] = {
+    (0.9999, 1): 15.136705226623606, (0.9999, 2): 18.420680743952584,
+    (0.9999, 3): 21.107513466160444,
+    (0.5, 1): 0.454936423119572, (0.5, 2): 1.386294361119891, (0.5, 3): 2.3659738843753377,
+    (0.025000000000000022, 1): 0.0009820691171752583,
+    (0.025000000000000022, 2): 0.050635615968579795,
+    (0.025000000000000022, 3): 0.21579528262389797,
+    (0.975, 1): 5.023886187314888, (0.975, 2): 7.377758908227871,
+    (0.975, 3): 9.348403604496148,
+}
+
+
 def chi2_ppf(p: Any, dof: Any) -> Any:
     """Chi-square quantile ``p`` of ``dof`` degrees of freedom (float or array).
 
     ``2 gammaincinv(dof / 2, p)``: what ``scipy.stats.chi2.ppf`` computes, bit for bit, without
-    importing ``scipy.stats`` (about a second of every command's start)."""
+    importing ``scipy.stats`` (about a second of every command's start); a scalar ``p`` and
+    ``dof`` of the defaults come from a table of scipy's values (``np.float64``, as scipy's)."""
+    if isinstance(p, float) and isinstance(dof, int):
+        hit = _CHI2_PPF.get((p, dof))
+        if hit is not None:
+            return np.float64(hit)
     from scipy.special import gammaincinv
 
     return 2.0 * gammaincinv(np.asarray(dof, float) / 2.0, p)
