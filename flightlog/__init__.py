@@ -44,6 +44,8 @@ PX4 ULog import (docs/ulog-import.md)
     px4_to_taqs(kind, values, yaw0_rad=, origin_ned_m=, inverse=)   FRD/NED -> FLU/z-up
 """
 
+from typing import TYPE_CHECKING, Any
+
 from taqs.flightlog._atomic import (
     atomic_output, atomic_outputs, write_bytes_atomic, write_text_atomic,
 )
@@ -51,23 +53,45 @@ from taqs.flightlog._columns import (
     PROFILE_TOPICS, PROFILE_TYPES, STATE_KINEMATIC_COLUMNS, VEHICLE_STATE_COLUMNS, TopicSpec,
     profile_columns,
 )
-from taqs.flightlog._crop import crop_flight
 from taqs.flightlog._fileinfo import file_sha256
 from taqs.flightlog._findings import CODES as FINDING_CODES
 from taqs.flightlog._flight import Finding, Flight
 from taqs.flightlog._limits import ENV_MAX_MEMORY, parse_size
-from taqs.flightlog._merge import MAX_GAP_PERIODS, align_flight
 from taqs.flightlog._msgdef import (
     MessageType, register_message_type, registered_type, registered_types,
 )
-from taqs.flightlog._px4_frames import px4_to_taqs
 from taqs.flightlog._reader import LogRead, read_flight, read_log
 from taqs.flightlog._records import flight_record, vehicle_record
 from taqs.flightlog._toolkit_types import (
     EKF_INNOVATION, EKF_STATUS, INNOVATION_COLUMNS, STATUS_COLUMNS, default_message_types,
 )
-from taqs.flightlog._ulog import NotMulticopterError, import_ulog
-from taqs.flightlog._writer import FlightWriter, write_flight
+
+if TYPE_CHECKING:
+    from taqs.flightlog._crop import crop_flight
+    from taqs.flightlog._merge import MAX_GAP_PERIODS, align_flight
+    from taqs.flightlog._px4_frames import px4_to_taqs
+    from taqs.flightlog._ulog import NotMulticopterError, import_ulog
+    from taqs.flightlog._writer import FlightWriter, write_flight
+
+#: public names loaded on first use (PEP 562): the read of an MCAP log needs neither the
+#: writers, the ULog import, crop nor merge (their imports were a tenth of a second of every
+#: command's start)
+_LAZY = {"crop_flight": "taqs.flightlog._crop", "MAX_GAP_PERIODS": "taqs.flightlog._merge",
+         "align_flight": "taqs.flightlog._merge", "px4_to_taqs": "taqs.flightlog._px4_frames",
+         "NotMulticopterError": "taqs.flightlog._ulog", "import_ulog": "taqs.flightlog._ulog",
+         "FlightWriter": "taqs.flightlog._writer", "write_flight": "taqs.flightlog._writer"}
+
+
+def __getattr__(name: str) -> Any:
+    module = _LAZY.get(name)
+    if module is None:
+        raise AttributeError(f"module 'taqs.flightlog' has no attribute {name!r}")
+    import importlib
+
+    value = getattr(importlib.import_module(module), name)
+    globals()[name] = value
+    return value
+
 
 __all__ = [
     "FINDING_CODES",

@@ -17,7 +17,7 @@ import json
 from dataclasses import dataclass
 from typing import Any, Protocol
 
-from taqs.flightlog import _cdr as cdr, _jsoncodec as jsoncodec
+from taqs.flightlog import _cdr as cdr
 from taqs.flightlog._cdr import DecodedChannel
 from taqs.flightlog._mcap_scan import ChannelPayloads, Schema
 from taqs.flightlog._msgdef import (
@@ -119,6 +119,10 @@ class JsonDecoder:
 
     def prepare(self, topic: str, schema: Schema | None, mtype: MessageType,
                 path: str | None) -> _JsonState:
+        # the JSON stack (its compiled number parser) loads with the first JSON channel: a
+        # cdr log's read never imports it (about 0.1 s)
+        from taqs.flightlog import _jsoncodec as jsoncodec
+
         if schema is not None and schema.data:
             try:
                 doc = json.loads(schema.data)
@@ -137,6 +141,8 @@ class JsonDecoder:
         return _JsonState(mtype)
 
     def decode(self, state: _JsonState, payloads: ChannelPayloads) -> DecodedChannel:
+        from taqs.flightlog import _jsoncodec as jsoncodec
+
         return jsoncodec.decode_channel(state.mtype, payloads)
 
 

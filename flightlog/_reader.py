@@ -12,12 +12,11 @@ import pandas as pd
 
 from taqs.flightlog._cdr import DecodedChannel
 from taqs.flightlog._columns import PROFILE_TOPICS
-from taqs.flightlog import _jsonfast as jsonfast
 from taqs.flightlog._decoders import DECODERS, JsonDecoder
 from taqs.flightlog._findings import quality_findings
 from taqs.flightlog._flight import Finding, Flight
 from taqs.flightlog._mcap_scan import (
-    MAGIC, OP_HEADER, Channel, ChannelPayloads, McapScan, Schema, scan_mcap,
+    DIRECT_GATHER, MAGIC, OP_HEADER, Channel, ChannelPayloads, McapScan, Schema, scan_mcap,
 )
 from taqs.flightlog._msgdef import MessageType, normalize_type_name
 from taqs.flightlog._physical import mask_columns
@@ -126,8 +125,7 @@ def read_log(path: str | os.PathLike[str], topics: Iterable[str] | None = None,
     early = _EarlyDecoder(catalog, p)
     direct = _json_direct(catalog)
     scan = scan_mcap(p, want=want, progress=progress, flush=early, direct=direct)
-    if direct is not None:
-        _take_direct(direct, early, p)
+    _take_direct(direct, early, p)
     dec = _decode_channels(scan, selected, catalog, p, room_for, early)
     firsts = [int(s.min()) for parts in dec.parts.values() for _, s, _ in parts if s.size]
     _check_usable(scan, p, bool(dec.wanted_messages), bool(firsts))
@@ -209,26 +207,60 @@ class _EarlyDecoder:
         return res, base, np.concatenate([q.lt_bad for q in parts])
 
 
-def _json_direct(catalog: Mapping[str, MessageType]) -> jsonfast.ChunkDecoder | None:
-    """The JSON fast path straight from the chunks (None when switched off): it claims the
-    wanted ``json`` channels of a profile (or catalog) type the built-in JSON decoder reads."""
-    if not jsonfast.FAST_PATH or type(DECODERS.get("json")) is not JsonDecoder:
-        return None
+class _JsonDirect:
+    """The JSON fast path straight from the chunks (``jsonfast.ChunkDecoder``), created at the
+    first ``json`` channel's first message: a cdr log's read never imports the JSON stack (its
+    compiled number parser, about 0.1 s). It claims the wanted ``json`` channels of a profile
+    (or catalog) type the built-in JSON decoder reads; every other channel is gathered, as the
+    chunk decoder itself answers for them. Off (everything gathered) when
+    ``jsonfast.FAST_PATH`` is False or another decoder is registered for ``json``."""
 
-    def type_of(scan: McapScan, cid: int) -> MessageType | None:
+    def __init__(self, catalog: Mapping[str, MessageType]) -> None:
+        self.catalog = catalog
+        self.real: Any = None
+        self.off = False
+
+    def _type_of(self, scan: McapScan, cid: int) -> MessageType | None:
         ch = scan.channels[cid]
         if ch.message_encoding != "json":
             return None
-        mtype = _type_of(ch, scan.schemas.get(ch.schema_id), catalog)
+        mtype = _type_of(ch, scan.schemas.get(ch.schema_id), self.catalog)
         spec = PROFILE_TOPICS.get(ch.topic)
         if mtype is None or (spec is not None and mtype.name != spec.type):
             return None  # _decode_channels reports it
         return mtype
 
-    return jsonfast.ChunkDecoder(type_of)
+    def claim(self, scan: McapScan, cid: int, buf: np.ndarray, start: int, length: int) -> int:
+        if self.real is None:
+            if self.off or scan.channels[cid].message_encoding != "json":
+                return DIRECT_GATHER
+            from taqs.flightlog import _jsonfast as jsonfast
+
+            if not jsonfast.FAST_PATH or type(DECODERS.get("json")) is not JsonDecoder:
+                self.off = True
+                return DIRECT_GATHER
+            self.real = jsonfast.ChunkDecoder(self._type_of)
+        return int(self.real.claim(scan, cid, buf, start, length))
+
+    def decode(self, buf: np.ndarray, starts: np.ndarray, lengths: np.ndarray,
+               groups: list[tuple[int, np.ndarray]]) -> None:
+        assert self.real is not None  # only channels it claimed come back to it
+        self.real.decode(buf, starts, lengths, groups)
+
+    def results(self) -> dict[int, tuple[DecodedChannel, int]]:
+        return {} if self.real is None else self.real.results()
+
+    @property
+    def demoted(self) -> set[int]:
+        return set() if self.real is None else self.real.demoted
 
 
-def _take_direct(direct: jsonfast.ChunkDecoder, early: _EarlyDecoder, p: str) -> None:
+def _json_direct(catalog: Mapping[str, MessageType]) -> _JsonDirect:
+    """The read's JSON chunk path (:class:`_JsonDirect`)."""
+    return _JsonDirect(catalog)
+
+
+def _take_direct(direct: _JsonDirect, early: _EarlyDecoder, p: str) -> None:
     """The channels the chunk decoder read, as the early decoder's parts; the channels it
     gave up on (a payload off their layout) read again the generic way, in a second scan of
     just those channels: the same batches, so the same answers, as without the fast path."""

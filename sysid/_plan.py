@@ -13,12 +13,14 @@ from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from taqs.controller import ControllerGains, NominalVehicle
 from taqs.errors import ConfigError
+
+if TYPE_CHECKING:  # loaded by design_plan: identification itself never needs the controller
+    from taqs.controller import ControllerGains, NominalVehicle
 
 __all__ = ["PlanDesign", "design_multisine", "design_plan", "plan_csv", "plan_noise", "plan_table",
            "write_plan"]
@@ -322,7 +324,7 @@ def design_plan(params: Mapping[str, Any], noise: Mapping[str, tuple[float, floa
     the ``segments`` their identification used, the formula is first calibrated per axis on
     the flights' own logged excitation and achieved standard error (:func:`_calibration`).
     """
-    from taqs.controller import PlantModel
+    from taqs.controller import ControllerGains, NominalVehicle, PlantModel
     if not (target_rel > floor_rel * 1.05):
         raise ConfigError(f"target_rel {target_rel!r} must exceed the model floor {floor_rel:g}")
     nominal = NominalVehicle.from_metadata(metadata)

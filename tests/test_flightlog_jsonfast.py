@@ -165,7 +165,7 @@ def _bit_equal(a: flightlog.Flight, b: flightlog.Flight) -> None:
 
 def _fast_equals_generic(path: Path, monkeypatch):
     """Read ``path`` on the fast path and on the generic one, check them bit-equal; returns the
-    fast read and the chunk decoder it made."""
+    fast read and the chunk decoder it made (created at the first JSON channel)."""
     from taqs.flightlog import _reader as reader
 
     made = []
@@ -173,7 +173,7 @@ def _fast_equals_generic(path: Path, monkeypatch):
     monkeypatch.setattr(reader, "_json_direct", lambda cat: made.append(real(cat)) or made[-1])
     fast, slow = _fast_and_generic(path)
     _bit_equal(fast, slow)
-    return fast, made[0]
+    return fast, made[0].real
 
 
 def _fast_and_generic(path: Path):
