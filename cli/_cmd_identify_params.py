@@ -5,6 +5,8 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+import threading
+from collections.abc import Callable
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -115,6 +117,7 @@ def run(args: argparse.Namespace) -> int:
     if args.plan:
         _write_plan(Path(args.plan), args.plan_precision, srcs, args.quiet)
 
+    sha256 = _hashes_meanwhile(srcs)
     datas, logs, vehicle, first_md = [], [], None, None
     for s in srcs:
         with terminal_progress(f"read {s.name}", unit="B") as progress:
@@ -135,7 +138,7 @@ def run(args: argparse.Namespace) -> int:
                                      ekf_ran=estimate is not None)
         datas.append(channel_data(flight, source, estimate, rate_source=args.rate_source,
                                   name=str(s)))
-        logs.append(LogRef(str(s), file_sha256(s), source))
+        logs.append(LogRef(str(s), sha256(s), source))
         v = VehicleConstants.from_metadata(flight.metadata, arm_length_m=args.arm_length_m,
                                            k_f_m=args.k_f_m)
         if vehicle is None:
@@ -163,6 +166,30 @@ def run(args: argparse.Namespace) -> int:
     if not args.quiet:
         _print_summary(result, out)
     return 0
+
+
+def _hashes_meanwhile(srcs: list[Path]) -> Callable[[Path], str]:
+    """``file_sha256`` of each log, computed in a background thread while the command reads
+    and filters: hashlib releases the GIL over each 1 MiB block, so on a second core the
+    hash (about 0.05 s per 25 MB) costs no wall time. The returned function waits for it;
+    a log the thread could not hash is hashed again where it raises."""
+    out: dict[Path, str] = {}
+
+    def run() -> None:
+        for s in srcs:
+            try:
+                out[s] = file_sha256(s)
+            except OSError:
+                return
+
+    thread = threading.Thread(target=run, name="taqs-sha256", daemon=True)
+    thread.start()
+
+    def get(s: Path) -> str:
+        thread.join()
+        return out[s] if s in out else file_sha256(s)
+
+    return get
 
 
 def _preload_once_running(progress: ProgressCallback) -> ProgressCallback:
