@@ -16,6 +16,9 @@ and the process's. The command loads scipy in a background thread while the EKF'
 passes run without the GIL, so on an idle 2-core machine its wall is about the main thread's CPU
 (the "critical path" row); on a loaded machine the wall is whatever the other jobs leave.
 
+Both installs run with bytecode allowed (``_env``): an editable install measured under
+``PYTHONDONTWRITEBYTECODE`` paid a source compile of every module on every run.
+
 Target (issue 15): the whole command at most 2 s wall, warm.
 """
 
@@ -38,10 +41,20 @@ def _children_cpu_s() -> float:
     return u.ru_utime + u.ru_stime
 
 
+def _env() -> dict[str, str]:
+    """This environment, bytecode allowed: with ``PYTHONDONTWRITEBYTECODE`` set (as in this
+    sandbox) an editable install never gets its ``.pyc`` files and compiles every module's
+    source on every run (0.27 s of the command here), which a user's install (pip compiles
+    at install) never does; the warm-up run now writes them, as a user's first run would."""
+    env = dict(os.environ)
+    env.pop("PYTHONDONTWRITEBYTECODE", None)
+    return env
+
+
 def _command(exe: Path, log: Path, out: Path) -> tuple[float, float]:
     c0, t0 = _children_cpu_s(), time.perf_counter()
     subprocess.run(["nice", "-n", "10", str(exe), str(log), "--out", str(out), "--quiet"],
-                   check=True)
+                   check=True, env=_env())
     return time.perf_counter() - t0, _children_cpu_s() - c0
 
 
@@ -75,7 +88,7 @@ def _stages(log: Path, out: Path) -> list[tuple[str, float, float]]:
     """(stage, main-thread CPU s, process CPU s) of one in-process run of the command."""
     text = subprocess.run(["nice", "-n", "10", sys.executable, "-c", _STAGES, str(log),
                            str(out)], check=True, capture_output=True, text=True,
-                          env=dict(os.environ)).stdout
+                          env=_env()).stdout
     rows = [line.split("|") for line in text.splitlines() if line.count("|") == 2]
     return [(n, float(a), float(b)) for n, a, b in rows]
 
