@@ -5,6 +5,8 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+import threading
+from collections.abc import Callable
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -13,6 +15,7 @@ from taqs.cli._common import check_output_file, preload, say_read_losses
 from taqs.errors import ConfigError, LogUnusableError, NotIdentifiableError
 
 if TYPE_CHECKING:
+    from taqs.progress import ProgressCallback
     from taqs.sysid import IdentificationResult
 
 __all__ = ["add_parser", "run"]
@@ -114,6 +117,7 @@ def run(args: argparse.Namespace) -> int:
     if args.plan:
         _write_plan(Path(args.plan), args.plan_precision, srcs, args.quiet)
 
+    sha256 = _hashes_meanwhile(srcs)
     datas, logs, vehicle, first_md = [], [], None, None
     for s in srcs:
         with terminal_progress(f"read {s.name}", unit="B") as progress:
@@ -123,9 +127,9 @@ def run(args: argparse.Namespace) -> int:
         estimate = None
         first_md = flight.metadata if first_md is None else first_md
         if choose_state_source(flight, args.state_source).kind == "ekf":
-            if s is srcs[0]:  # identification's scipy (a second) loads while the EKF runs
-                preload("scipy.optimize", "scipy.signal")
             with terminal_progress(f"EKF {s.name}", unit="sample") as progress:
+                if s is srcs[0]:  # identification's scipy (a second) loads while the EKF runs
+                    progress = _preload_once_running(progress)
                 # the smoothed states only: no filtered copy, no NEES against a simulator's truth
                 estimate = run_estimation(flight, smooth=True, progress=progress,
                                           keep_filtered=False, against_truth=False,
@@ -134,7 +138,7 @@ def run(args: argparse.Namespace) -> int:
                                      ekf_ran=estimate is not None)
         datas.append(channel_data(flight, source, estimate, rate_source=args.rate_source,
                                   name=str(s)))
-        logs.append(LogRef(str(s), file_sha256(s), source))
+        logs.append(LogRef(str(s), sha256(s), source))
         v = VehicleConstants.from_metadata(flight.metadata, arm_length_m=args.arm_length_m,
                                            k_f_m=args.k_f_m)
         if vehicle is None:
@@ -162,6 +166,47 @@ def run(args: argparse.Namespace) -> int:
     if not args.quiet:
         _print_summary(result, out)
     return 0
+
+
+def _hashes_meanwhile(srcs: list[Path]) -> Callable[[Path], str]:
+    """``file_sha256`` of each log, computed in a background thread while the command reads
+    and filters: hashlib releases the GIL over each 1 MiB block, so on a second core the
+    hash (about 0.05 s per 25 MB) costs no wall time. The returned function waits for it;
+    a log the thread could not hash is hashed again where it raises."""
+    out: dict[Path, str] = {}
+
+    def run() -> None:
+        for s in srcs:
+            try:
+                out[s] = file_sha256(s)
+            except OSError:
+                return
+
+    thread = threading.Thread(target=run, name="taqs-sha256", daemon=True)
+    thread.start()
+
+    def get(s: Path) -> str:
+        thread.join()
+        return out[s] if s in out else file_sha256(s)
+
+    return get
+
+
+def _preload_once_running(progress: ProgressCallback) -> ProgressCallback:
+    """``progress``, which also starts the preload of identification's scipy (``preload``)
+    at the EKF's first report of samples done: its compiled passes (``nogil``) are running
+    then. Started before, the import's Python competed for the GIL with the EKF's own set-up
+    (events, kernels loaded from numba's cache), which then waited as long."""
+    started = False
+
+    def report(done: int, total: int) -> None:
+        nonlocal started
+        if done > 0 and not started:
+            started = True
+            preload("scipy.optimize", "scipy.signal")
+        progress(done, total)
+
+    return report
 
 
 def _check_paths(out: Path, srcs: list[Path]) -> None:
