@@ -26,7 +26,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
 
-__all__ = ["ENV_COMPILE_AHEAD", "ENV_LOG", "Kernel", "compile_ahead", "pending"]
+__all__ = ["ENV_COMPILE_AHEAD", "ENV_LOG", "Kernel", "cached", "compile_ahead", "pending"]
 
 #: ``TAQS_COMPILE_AHEAD``: ``0`` no child process (numba compiles each kernel on its first
 #: call); ``1`` a child whenever fork and two usable cores exist; unset (``auto``): only while
@@ -97,6 +97,25 @@ def _load_cached(k: Kernel) -> bool:
             return True
     except Exception:   # an unexpected numba: let the first call compile it, as usual
         return False
+
+
+def cached(kernels: Sequence[Kernel]) -> bool:
+    """True if none of ``kernels`` needs compiling: each is compiled in this process already
+    or listed in numba's on-disk cache index (its first call loads it). Reads only the index:
+    numba's own start-up (about 0.5 s CPU: its typing registries, scipy.linalg for BLAS) is
+    not paid here. A caller with a cheaper way than compiling (a small input) takes it when
+    this is False."""
+    for k in kernels:
+        disp, sig = k.dispatcher, tuple(k.signature)
+        if sig in disp.overloads:
+            continue
+        try:   # numba's private cache API, as _load_cached; anything unexpected: not cached
+            index = disp._cache._cache_file._load_index()
+        except Exception:
+            return False
+        if not any(isinstance(key, tuple) and key and key[0] == sig for key in index):
+            return False
+    return True
 
 
 def compile_ahead(kernels: Sequence[Kernel]) -> list[str]:

@@ -26,8 +26,9 @@ import stat
 import struct
 import zlib
 from collections.abc import Callable
+from contextvars import ContextVar
 from dataclasses import dataclass, field
-from typing import Protocol
+from typing import Any, NamedTuple, Protocol
 
 import numpy as np
 from numba import njit
@@ -223,6 +224,104 @@ def _gather(buf: np.ndarray, starts: np.ndarray, lens: np.ndarray):  # pragma: n
     return out, new_starts
 
 
+# The same three steps in numpy and Python, for a small file on a first run: compiling the
+# kernels above costs about 1.3 s CPU once (then numba's cache loads them in milliseconds);
+# walking in Python costs about 1.5 us per record, 0.05 s for a bundled sample. Same results,
+# bit for bit (tests/test_flightlog_scan_paths.py).
+
+_RECORD_HEAD = struct.Struct("<BQ")  # opcode u8, content length u64
+
+
+def _walk_plain(buf: np.ndarray, start: int, end: int
+                ) -> tuple[np.ndarray, np.ndarray, np.ndarray, int, int]:
+    """:func:`_walk` in Python."""
+    unpack = _RECORD_HEAD.unpack_from
+    ops: list[int] = []
+    offs: list[int] = []
+    lens: list[int] = []
+    pos, short = start, 0
+    while pos + 9 <= end:
+        op, length = unpack(buf, pos)
+        if length > end - pos - 9:
+            break
+        if 1 <= op <= 15 and not (op == 5 and length < 22):
+            ops.append(op)
+            offs.append(pos + 9)
+            lens.append(length)
+        elif op == 5:
+            short += 1
+        pos += 9 + length
+    return (np.array(ops, np.uint8), np.array(offs, np.int64), np.array(lens, np.int64),
+            pos, short)
+
+
+def _messages_plain(buf: np.ndarray, offs: np.ndarray, lens: np.ndarray
+                    ) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`_messages` in numpy."""
+    ch = np.full(offs.size, -1, np.int64)
+    lt = np.zeros(offs.size, np.int64)
+    ok = lens >= 22
+    o = offs[ok]
+    ch[ok] = buf[o].astype(np.int64) | (buf[o + 1].astype(np.int64) << 8)
+    # the log time: 8 little-endian bytes at offset 6, wrapped to int64 as the kernel does
+    lt[ok] = buf[o[:, None] + np.arange(6, 14)].view("<i8")[:, 0]
+    return ch, lt
+
+
+def _gather_plain(buf: np.ndarray, starts: np.ndarray, lens: np.ndarray
+                  ) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`_gather` in numpy, one slice per message."""
+    new_starts = np.zeros(starts.size, np.int64)
+    if starts.size > 1:
+        np.cumsum(lens[:-1], out=new_starts[1:])
+    out = np.empty(int(lens.sum()), np.uint8)
+    for s, p, n in zip(starts.tolist(), new_starts.tolist(), lens.tolist()):
+        out[p:p + n] = buf[s:s + n]
+    return out, new_starts
+
+
+class _Walker(NamedTuple):
+    """The record walk, message headers and payload gathering of one scan."""
+
+    walk: Callable[..., Any]
+    messages: Callable[..., Any]
+    gather: Callable[..., Any]
+
+
+_COMPILED = _Walker(_walk, _messages, _gather)
+_PLAIN = _Walker(_walk_plain, _messages_plain, _gather_plain)
+#: the walker of the scan running in this thread / context (set by :func:`_scan`)
+_walker: ContextVar[_Walker] = ContextVar("taqs_mcap_walker", default=_COMPILED)
+
+#: a file at most this big is walked by :data:`_PLAIN` unless the kernels are compiled already
+#: (in this process or numba's on-disk cache): 16 MiB of file is about 0.5 M records, 0.7 s of
+#: Python against 1.3 s of compiling (the bundled samples are 3-5 MB)
+SMALL_FILE_BYTES = 16 << 20
+
+
+def _scan_kernels() -> list[Any]:
+    """The three kernels with the signatures :func:`_scan` calls them with (``jit.Kernel``)."""
+    from numba import types as nt
+
+    from taqs.jit import Kernel
+
+    buf = nt.Array(nt.uint8, 1, "C", readonly=True)
+    i1 = nt.Array(nt.int64, 1, "C")
+    return [Kernel("flightlog.walk", _walk, (buf, nt.int64, nt.int64)),
+            Kernel("flightlog.messages", _messages, (buf, i1, i1)),
+            Kernel("flightlog.gather", _gather, (buf, i1, i1))]
+
+
+def _walker_for(size: int) -> _Walker:
+    """The compiled walk for a big file, or when its kernels need no compiling (compiled in
+    this process, or in numba's on-disk cache); the plain one otherwise."""
+    if size > SMALL_FILE_BYTES:
+        return _COMPILED
+    from taqs.jit import cached
+
+    return _COMPILED if cached(_scan_kernels()) else _PLAIN
+
+
 # --------------------------------------------------------------------------- record parsing
 
 class _Cursor:
@@ -333,7 +432,7 @@ class _Collector:
         """Message records at content offsets ``offs`` of ``buf``."""
         if offs.size == 0:
             return
-        ch, lt = _messages(buf, offs, lens)
+        ch, lt = _walker.get().messages(buf, offs, lens)
         bad = ch < 0
         if bad.any():
             self.scan.orphan_messages += int(bad.sum())
@@ -366,7 +465,7 @@ class _Collector:
                     continue
             starts = offs[sel] + _MSG_HEADER
             plens = lens[sel] - _MSG_HEADER
-            data, new_starts = _gather(buf, starts, plens)
+            data, new_starts = _walker.get().gather(buf, starts, plens)
             self.pieces.setdefault(cid, []).append((data, new_starts, plens, tl))
             if self.flush_fn is not None:
                 self.held[cid] = self.held.get(cid, 0) + data.size
@@ -578,9 +677,11 @@ def scan_mcap(path: str | os.PathLike[str],
         if head != MAGIC:
             raise LogUnusableError("not an MCAP file (no MCAP magic at the start)", path=p)
         mm = mmap.mmap(fh.fileno(), 0, access=mmap.ACCESS_READ)
+        token = _walker.set(_walker_for(size))
         try:
             return _scan(p, size, mm, want, progress, limits or read_limits(), flush, direct)
         finally:
+            _walker.reset(token)
             try:
                 mm.close()
             except BufferError:  # pragma: no cover - a view escaped; the GC closes it
@@ -595,7 +696,7 @@ def _summary_chunks(mm: mmap.mmap, buf: np.ndarray, size: int) -> list[tuple[int
     length, summary_start = struct.unpack_from("<QQ", mm, foot + 1)
     if length != 20 or not (len(MAGIC) < summary_start < foot):
         return []
-    ops, offs, lens, _stop, _ = _walk(buf, summary_start, foot)
+    ops, offs, lens, _stop, _ = _walker.get().walk(buf, summary_start, foot)
     out = []
     for j in np.flatnonzero(ops == OP_CHUNK_INDEX).tolist():
         o = int(offs[j])
@@ -632,7 +733,7 @@ def _scan(p: str, size: int, mm: mmap.mmap, want, progress, limits: ReadLimits,
 
         pos = len(MAGIC)
         while True:
-            ops, offs, lens, stop, short = _walk(buf, pos, size)
+            ops, offs, lens, stop, short = _walker.get().walk(buf, pos, size)
             scan.orphan_messages += short
             done = False
             end_idx = ops.size
@@ -760,7 +861,7 @@ def _inflate(mv: memoryview, o: int, n: int, partial: bool,
             res.error = "CRC mismatch"
             return res
     rbuf = np.frombuffer(records, dtype=np.uint8)
-    ops, offs, lens, stop, short = _walk(rbuf, 0, rbuf.size)
+    ops, offs, lens, stop, short = _walker.get().walk(rbuf, 0, rbuf.size)
     res.short_messages = short
     if stop != rbuf.size and not cut:
         # a bad record length: the records before it are whole (and the CRC, if any, held)
@@ -792,7 +893,7 @@ def _ingest(scan: McapScan, col: _Collector, res: _Inflated, partial: bool) -> N
     if res.error is not None:  # kept the records before a bad one: the rest of the chunk lost
         t_from = res.t_start
         if msg.any():
-            _, lt = _messages(rbuf, res.offs[msg], res.lens[msg])
+            _, lt = _walker.get().messages(rbuf, res.offs[msg], res.lens[msg])
             t_from = int(lt.max())
         scan.corrupt_chunks.append(CorruptChunk(res.offset, t_from, res.t_end, res.error))
 
