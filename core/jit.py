@@ -10,10 +10,15 @@ numba loads it from the cache: each kernel is compiled once, on the other core. 
 this process (a Monte Carlo pool) first waits for the child, so no worker compiles a kernel.
 
 The CPU time does not drop, it grows (the small building blocks both processes inline are
-compiled twice); the wall time drops only where a core is free. So by default (``auto``) it
-forks only while the load average leaves a core free; with one usable core, without
-``os.fork`` (Windows) or with ``TAQS_COMPILE_AHEAD=0`` it does nothing and numba compiles
-on first call as usual; ``TAQS_COMPILE_AHEAD=1`` forks regardless of the load.
+compiled twice); the wall time drops only where a core is free. So by default (``auto``) the
+child first watches the machine for :data:`PROBE_S` (sleeping: this process goes on) and
+compiles only if most of a core stayed idle meanwhile (``/proc/stat``; elsewhere: the 1-minute
+load average below the usable cores minus one); otherwise it exits at once and this process
+compiles on first call as usual. The 1-minute load average alone was the wrong judge on a
+fresh machine: a ``pip install`` just before leaves it near 1 for a minute on an idle 2-core
+machine. With one usable core, without ``os.fork`` (Windows) or with
+``TAQS_COMPILE_AHEAD=0`` it does nothing; ``TAQS_COMPILE_AHEAD=1`` compiles regardless of
+the load.
 """
 
 from __future__ import annotations
@@ -29,12 +34,16 @@ from typing import Any
 __all__ = ["ENV_COMPILE_AHEAD", "ENV_LOG", "Kernel", "cached", "compile_ahead", "pending"]
 
 #: ``TAQS_COMPILE_AHEAD``: ``0`` no child process (numba compiles each kernel on its first
-#: call); ``1`` a child whenever fork and two usable cores exist; unset (``auto``): only while
-#: a core is free (1-minute load average below the usable cores minus one): on a busy machine
-#: the child only competes with this process and adds its own CPU time
+#: call); ``1`` a child whenever fork and two usable cores exist; unset (``auto``): the child
+#: compiles only if a core is free now (:func:`_core_free`): on a busy machine it would only
+#: compete with this process and add its own CPU time
 ENV_COMPILE_AHEAD = "TAQS_COMPILE_AHEAD"
 #: ``TAQS_COMPILE_AHEAD_LOG=FILE``: the child appends each kernel's compile CPU time to FILE
 ENV_LOG = "TAQS_COMPILE_AHEAD_LOG"
+#: seconds the child (``auto``) watches the machine's idle time before it decides
+PROBE_S = 0.25
+#: idle cores (averaged over :data:`PROBE_S`) the child needs to compile: most of one
+FREE_CORES = 0.75
 
 
 @dataclass(frozen=True)
@@ -71,7 +80,28 @@ def _usable_cpus() -> int:
         return os.cpu_count() or 1
 
 
-def _core_free() -> bool:
+def _idle_ticks() -> tuple[int, int] | None:
+    """(idle, total) clock ticks of all CPUs since boot (``/proc/stat``), None elsewhere."""
+    try:
+        with open("/proc/stat", "rb") as f:
+            fields = [int(v) for v in f.readline().split()[1:9]]
+    except (OSError, ValueError):
+        return None
+    if len(fields) < 5:
+        return None
+    return fields[3] + fields[4], sum(fields)   # idle + iowait; user .. steal
+
+
+def _core_free(probe_s: float = PROBE_S) -> bool:
+    """Most of a core idle now: measured over ``probe_s`` seconds (this process sleeps) from
+    ``/proc/stat``; where that does not exist, the 1-minute load average below the usable
+    cores minus one."""
+    a = _idle_ticks()
+    if a is not None:
+        time.sleep(probe_s)
+        b = _idle_ticks()
+        if b is not None and b[1] > a[1]:
+            return (b[0] - a[0]) / (b[1] - a[1]) * (os.cpu_count() or 1) >= FREE_CORES
     try:
         return os.getloadavg()[0] < _usable_cpus() - 1
     except OSError:
@@ -120,12 +150,12 @@ def cached(kernels: Sequence[Kernel]) -> bool:
 
 def compile_ahead(kernels: Sequence[Kernel]) -> list[str]:
     """Start the child compiling those of ``kernels`` not in numba's cache; returns their names
-    (empty: all cached, or compiling ahead is off or impossible here). At most one child runs:
-    while one does, further calls do nothing."""
+    (empty: all cached, or compiling ahead is off or impossible here; with ``auto`` the child
+    may still leave them to this process, see the module's docstring). At most one child
+    runs: while one does, further calls do nothing."""
     global _child
     mode = os.environ.get(ENV_COMPILE_AHEAD, "auto")
-    if (_child is not None or mode == "0" or not hasattr(os, "fork") or _usable_cpus() < 2
-            or (mode != "1" and not _core_free())):
+    if _child is not None or mode == "0" or not hasattr(os, "fork") or _usable_cpus() < 2:
         return []
     owed = {k.name: k for k in kernels if not _load_cached(k)}
     if not owed:
@@ -135,6 +165,8 @@ def compile_ahead(kernels: Sequence[Kernel]) -> list[str]:
     pid = os.fork()
     if pid == 0:                                  # the child: compile, report, leave
         os.close(r)
+        if mode != "1" and not _core_free():      # no core to spare: this process compiles
+            os._exit(0)
         _compile_and_exit(list(owed.values()), w)
     os.close(w)
     _child = _Child(pid, r, owed)

@@ -31,9 +31,13 @@ import numpy as np
 from numba import types as nt
 sys.path.insert(0, sys.argv[1])
 import kmod
-from taqs.jit import Kernel, compile_ahead, pending
+import taqs.jit as jit
+from taqs.jit import Kernel, cached, compile_ahead, pending
 
+if os.environ.get("FAKE_BUSY"):                 # auto on a busy machine: the child declines
+    jit._core_free = lambda probe_s=0.0: False
 k = Kernel("kmod.twice", kmod.twice, (nt.Array(nt.float64, 1, "C"),))
+print("cached", cached([k]))
 started = compile_ahead([k])
 print("started", started)
 pid = os.fork()                      # a worker forked meanwhile: waits for the child first
@@ -72,6 +76,30 @@ def test_child_compiles_and_this_process_loads_from_the_cache(tmp_path: Path) ->
     assert out["misses"] == "0" and out["hits"] == "1"   # loaded, never compiled here
     assert out["pending"] == "[]"
     assert out["again"] == "[]"          # compiled now: no second child
+
+
+@pytest.mark.skipif(not hasattr(os, "fork") or len(os.sched_getaffinity(0)) < 2,
+                    reason="compiling ahead needs fork and a second core")
+def test_auto_on_a_busy_machine_leaves_the_compiling_to_this_process(tmp_path: Path) -> None:
+    out = _run(tmp_path, FAKE_BUSY="1")            # TAQS_COMPILE_AHEAD unset: auto
+    assert out["cached"] == "False"
+    assert out["started"] == "['kmod.twice']"     # handed to the child, which declined
+    assert out["fork"] == "3"                       # so the forked worker compiled it itself
+    assert out["value"] == "12.0" and out["pending"] == "[]"
+    again = _run(tmp_path, FAKE_BUSY="1")           # a new process: numba's cache index has it
+    assert again["cached"] == "True" and again["started"] == "[]"
+
+
+def test_core_free_judges_the_idle_time_now(monkeypatch: pytest.MonkeyPatch) -> None:
+    """Idle ticks over the probe, times the CPUs: most of a core idle compiles ahead."""
+    import taqs.jit as jit
+
+    monkeypatch.setattr(jit.time, "sleep", lambda s: None)
+    monkeypatch.setattr(jit.os, "cpu_count", lambda: 2)
+    for idle, want in [(50, True), (40, True), (30, False), (0, False)]:   # of 100 ticks
+        ticks = iter([(1000, 5000), (1000 + idle, 5100)])
+        monkeypatch.setattr(jit, "_idle_ticks", lambda t=ticks: next(t))
+        assert jit._core_free() is want, idle
 
 
 def test_off_switch_compiles_in_process(tmp_path: Path) -> None:
