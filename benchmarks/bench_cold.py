@@ -22,7 +22,13 @@ run's times is checked equal between its cold, serial and warm runs, and the cla
 the baseline's.
 
 ``--base=REF``: the baseline (``--base=none``: only the code under test). ``--keep=DIR``: build
-the venvs in DIR and keep them (a second benchmark can reuse them).
+the venvs in DIR and keep them (a second benchmark can reuse them). ``--repeat=N``: N cold and N
+warm reports of each version (numba's cache deleted before each cold one), the two versions
+interleaved run by run so a change of the machine's load hits both alike; the table shows the
+medians. ``--ahead=1|auto|0``: ``TAQS_COMPILE_AHEAD`` of the code under test's runs (default
+1). Each run prints its wall and CPU time, the compile-ahead child's compile CPU
+(``TAQS_COMPILE_AHEAD_LOG``), and the machine's 1-minute load average and idle cores (over
+0.5 s, ``/proc/stat``) just before it: the CPU time is the measure on a loaded machine.
 """
 
 from __future__ import annotations
@@ -32,11 +38,13 @@ import json
 import os
 import resource
 import shutil
+import statistics
 import subprocess
 import sys
 import tarfile
 import tempfile
 import time
+from dataclasses import dataclass
 from pathlib import Path
 
 from benchmarks.table import Row, print_table
@@ -87,17 +95,58 @@ def _clear_numba_cache(venv: Path) -> int:
     return len(files)
 
 
-def _time_report(taqs: Path, src: Path, out: Path, ahead: bool = True
-                 ) -> tuple[float, float, dict]:
+def _idle_cores(probe_s: float = 0.5) -> float | None:
+    """Idle cores of the machine over ``probe_s`` seconds (``/proc/stat``), None elsewhere."""
+    def ticks() -> tuple[int, int] | None:
+        try:
+            with open("/proc/stat", "rb") as f:
+                v = [int(x) for x in f.readline().split()[1:9]]
+            return v[3] + v[4], sum(v)
+        except (OSError, ValueError, IndexError):
+            return None
+    a = ticks()
+    time.sleep(probe_s)
+    b = ticks()
+    if a is None or b is None or b[1] <= a[1]:
+        return None
+    return (b[0] - a[0]) / (b[1] - a[1]) * (os.cpu_count() or 1)
+
+
+@dataclass
+class Run:
+    """One ``taqs report``: CPU (the command and every process it forked) and wall seconds,
+    the compile-ahead child's compile CPU, the load before it, its summary.json."""
+
+    cpu: float
+    wall: float
+    child_compile: float
+    load1: float
+    idle: float | None
+    summary: dict
+
+    def line(self, what: str) -> str:
+        idle = "-" if self.idle is None else f"{self.idle:.2f}"
+        return (f"{what}: {self.wall:.2f} s wall, {self.cpu:.2f} s CPU (child compiled "
+                f"{self.child_compile:.2f} s CPU); before it: load {self.load1:.2f}, idle cores "
+                f"{idle}")
+
+
+def _time_report(taqs: Path, src: Path, out: Path, ahead: str = "1") -> Run:
     env = {k: v for k, v in os.environ.items()
            if not k.startswith("NUMBA_") and not k.startswith("TAQS_COMPILE_AHEAD")}
-    env["TAQS_COMPILE_AHEAD"] = "1" if ahead else "0"   # not "auto": the load decides that
+    env["TAQS_COMPILE_AHEAD"] = ahead          # default "1", not "auto": the load decides that
+    log = out / "ahead.log"
+    log.unlink(missing_ok=True)
+    env["TAQS_COMPILE_AHEAD_LOG"] = str(log)
+    load1, idle = os.getloadavg()[0], _idle_cores()
     c0, t0 = _children_cpu_s(), time.perf_counter()
     subprocess.run(["nice", "-n", "10", str(taqs), "report", str(src / _SAMPLE), "--out",
                     str(out / "r.html"), "--summary", str(out / "s.json"), "--quiet"],
                    check=True, env=env, cwd=out)
     wall, cpu = time.perf_counter() - t0, _children_cpu_s() - c0
-    return cpu, wall, json.loads((out / "s.json").read_text())
+    child = sum(float(line.split()[1]) for line in log.read_text().splitlines()) \
+        if log.exists() else 0.0
+    return Run(cpu, wall, child, load1, idle, json.loads((out / "s.json").read_text()))
 
 
 def _claims(summary: dict) -> dict[str, float]:
@@ -105,32 +154,55 @@ def _claims(summary: dict) -> dict[str, float]:
     return {c["id"]: c["measured"] for c in items if c.get("measured") is not None}
 
 
-def measure(label: str, ref: str | None, root: Path, serial: bool = False) -> dict:
-    """Cold and warm report of ``ref``; ``serial``: also a cold one with compiling ahead off
-    (``TAQS_COMPILE_AHEAD=0``, the cache deleted again first): what compiling ahead saves."""
-    src = _export(ref, root / f"src-{label}")
-    taqs = _install(src, root / f"venv-{label}")
-    cold = _time_report(taqs, src, root)
-    warm = _time_report(taqs, src, root)
-    out = {"cold": cold, "warm": warm}
-    if serial and _clear_numba_cache(root / f"venv-{label}"):
-        out["serial"] = _time_report(taqs, src, root, ahead=False)
-    return out
+def _median(runs: list[Run]) -> tuple[float, float]:
+    """Median CPU and wall seconds of ``runs``."""
+    return statistics.median(r.cpu for r in runs), statistics.median(r.wall for r in runs)
+
+
+def measure(versions: dict[str, str | None], root: Path, repeat: int = 1, serial: bool = False,
+            ahead: str = "1") -> dict[str, dict[str, list[Run]]]:
+    """Cold and warm reports of each version (label -> git ref, None: this checkout), ``repeat``
+    times, interleaved; ``serial``: also cold ones of this checkout with compiling ahead off
+    (``TAQS_COMPILE_AHEAD=0``): what compiling ahead saves."""
+    envs = {}
+    for label, ref in versions.items():
+        src = _export(ref, root / f"src-{label}")
+        envs[label] = (src, _install(src, root / f"venv-{label}"), root / f"venv-{label}")
+    runs: dict[str, dict[str, list[Run]]] = {label: {} for label in versions}
+    kinds = [("cold", True, None), ("warm", False, None)]
+    if serial:
+        kinds.append(("serial", True, "0"))
+    for i in range(repeat):
+        for kind, clear, mode in kinds:
+            for label, (src, taqs, venv) in envs.items():
+                if kind == "serial" and label != "head":
+                    continue
+                if clear:
+                    _clear_numba_cache(venv)
+                m = mode or (ahead if label == "head" else "1")
+                r = _time_report(taqs, src, root, ahead=m)
+                print(r.line(f"{label} {kind} #{i + 1} (TAQS_COMPILE_AHEAD={m})"), flush=True)
+                runs[label].setdefault(kind, []).append(r)
+    return runs
 
 
 def main(argv: list[str]) -> None:
     ap = argparse.ArgumentParser(prog="bench_cold")
     ap.add_argument("--base", default="main")
     ap.add_argument("--keep", type=Path, default=None)
+    ap.add_argument("--repeat", type=int, default=1)
+    ap.add_argument("--ahead", default="1", choices=["1", "auto", "0"])
     ap.add_argument("--serial", action="store_true",
                     help="also time a cold report of this checkout with TAQS_COMPILE_AHEAD=0")
     args, _ = ap.parse_known_args(argv)
     root = args.keep or Path(tempfile.mkdtemp(prefix="bench-cold-"))
     root.mkdir(parents=True, exist_ok=True)
+    versions: dict[str, str | None] = {"head": None}
+    if args.base != "none":
+        versions["base"] = args.base
     try:
-        runs = {"head": measure("head", None, root, args.serial)}
-        if args.base != "none":
-            runs["base"] = measure("base", args.base, root)
+        runs = measure(versions, root, args.repeat, args.serial,
+                       "auto" if args.ahead == "auto" else args.ahead)
     finally:
         if args.keep is None:
             shutil.rmtree(root, ignore_errors=True)
@@ -138,22 +210,23 @@ def main(argv: list[str]) -> None:
     rows = []
     for key, what in (("cold", "first report in a fresh venv (numba compiles)"),
                       ("warm", "second report (numba cache on disk)")):
-        for i, unit in ((0, "s CPU"), (1, "s wall")):
-            rows.append(Row(f"{what}, {unit.split()[1]}", h[key][i], "s",
-                            f"base {args.base}" if b else "", b[key][i] if b else None, False,
+        hm, bm = _median(h[key]), (_median(b[key]) if b else None)
+        for i, unit in ((0, "CPU"), (1, "wall")):
+            rows.append(Row(f"{what}, {unit}", hm[i], "s", f"base {args.base}" if b else "",
+                            bm[i] if bm else None, False,
                             "<= 15 s" if key == "cold" and i == 1 else ""))
     if "serial" in h:
+        hm, sm = _median(h["cold"]), _median(h["serial"])
         for i, unit in ((0, "CPU"), (1, "wall")):
             rows.append(Row(f"first report, compiling ahead (vs. off: TAQS_COMPILE_AHEAD=0), "
-                            f"{unit}", h["cold"][i], "s", "this checkout, ahead off",
-                            h["serial"][i], False, ""))
+                            f"{unit}", hm[i], "s", "this checkout, ahead off", sm[i], False, ""))
     print_table(f"Cold start: taqs report {_SAMPLE} (CPU of the command and its children; "
-                "nice 10)", rows)
+                f"nice 10; medians of {args.repeat})", rows)
     for key in ("cold", "serial"):
-        if key in h:
-            _check_same(h[key][2], h["warm"][2], f"this checkout's {key} and warm runs")
+        for r in h.get(key, []):
+            _check_same(r.summary, h["warm"][0].summary, f"this checkout's {key} and warm runs")
     if b:
-        _check_same(h["warm"][2], b["warm"][2], "both versions", claims_only=True)
+        _check_same(h["warm"][0].summary, b["warm"][0].summary, "both versions")
 
 
 #: summary.json leaves that are times of the run, not results
