@@ -4,7 +4,9 @@
 channels, metadata records and, for the channels a caller wants, every message payload
 gathered per channel into one contiguous byte array (:class:`ChannelPayloads`). The record walk
 is compiled with numba, so the per-message work in Python is zero: the decoders
-(:mod:`flightlog.cdr`, :mod:`flightlog.jsoncodec`) then decode whole channels at once.
+(:mod:`flightlog.cdr`, :mod:`flightlog.jsoncodec`) then decode whole channels at once. A small
+file (:data:`SMALL_FILE_BYTES`) read while those kernels are in no cache yet (a first run) is
+walked by the same steps in numpy and Python instead: compiling would cost more than it saves.
 
 It reads chunked and unchunked files, with or without a summary section or message indexes,
 chunks compressed with zstd, lz4 or not at all. It is tolerant:
