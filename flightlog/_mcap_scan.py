@@ -227,9 +227,10 @@ def _gather(buf: np.ndarray, starts: np.ndarray, lens: np.ndarray):  # pragma: n
 
 
 # The same three steps in numpy and Python, for a small file on a first run: compiling the
-# kernels above costs about 1.3 s CPU once (then numba's cache loads them in milliseconds);
-# walking in Python costs about 1.5 us per record, 0.05 s for a bundled sample. Same results,
-# bit for bit (tests/test_flightlog_scan_paths.py).
+# kernels above costs about 1.3-1.5 s CPU once (then numba's cache loads them in milliseconds),
+# plus numba's own start-up (0.5 s) for a command that compiles nothing else; the plain walk
+# costs 1-2 us more per message than the compiled one, 0.03-0.1 s for a bundled sample
+# (35,000-50,000 messages). Same results, bit for bit (tests/test_flightlog_scan_paths.py).
 
 _RECORD_HEAD = struct.Struct("<BQ")  # opcode u8, content length u64
 
@@ -296,8 +297,9 @@ _PLAIN = _Walker(_walk_plain, _messages_plain, _gather_plain)
 _walker: ContextVar[_Walker] = ContextVar("taqs_mcap_walker", default=_COMPILED)
 
 #: a file at most this big is walked by :data:`_PLAIN` unless the kernels are compiled already
-#: (in this process or numba's on-disk cache): 16 MiB of file is about 0.5 M records, 0.7 s of
-#: Python against 1.3 s of compiling (the bundled samples are 3-5 MB)
+#: (in this process or numba's on-disk cache): 16 MiB at the samples' 10,000 messages per MB is
+#: 170,000 messages, 0.2-0.4 s more than compiled, against 1.3-1.5 s of compiling (the bundled
+#: samples are 3-5 MB)
 SMALL_FILE_BYTES = 16 << 20
 
 
