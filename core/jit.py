@@ -137,11 +137,11 @@ def cached(kernels: Sequence[Kernel]) -> bool:
     this is False."""
     for k in kernels:
         disp, sig = k.dispatcher, tuple(k.signature)
-        if sig in disp.overloads:
-            continue
         try:   # numba's private cache API, as _load_cached; anything unexpected: not cached
+            if sig in disp.overloads:
+                continue
             index = disp._cache._cache_file._load_index()
-        except Exception:
+        except Exception:   # no cache (NullCache), NUMBA_DISABLE_JIT (a plain function), ...
             return False
         if not any(isinstance(key, tuple) and key and key[0] == sig for key in index):
             return False
