@@ -6,8 +6,10 @@ kernels a command will call later (each with the one signature it calls it with)
 already in numba's on-disk cache (what the first call would do anyway) and forks **one** child
 that compiles the others, in the order given, into that cache while this process goes on with
 its own work. The first call of such a kernel here waits until the child has written it, then
-numba loads it from the cache: each kernel is compiled once, on the other core. Every fork of
-this process (a Monte Carlo pool) first waits for the child, so no worker compiles a kernel.
+numba loads it from the cache: each kernel is compiled once, on the other core. A kernel this
+process needs before the child has started it is compiled here instead (the child is told to
+skip it): this process never idles behind the child's queue. Every fork of this process (a
+Monte Carlo pool) first waits for the child, so no worker compiles a kernel.
 
 The CPU time does not drop, it grows (the small building blocks both processes inline are
 compiled twice); the wall time drops only where a core is free. So by default (``auto``) the
@@ -25,6 +27,7 @@ from __future__ import annotations
 
 import atexit
 import os
+import select
 import signal
 import time
 from collections.abc import Sequence
@@ -57,10 +60,12 @@ class Kernel:
 
 
 class _Child:
-    """The compiling child: its pid, the read end of its pipe, the kernels it still owes."""
+    """The compiling child: its pid, the read end of its report pipe and the write end of its
+    skip pipe, the kernels it still owes and those of them it has started."""
 
-    def __init__(self, pid: int, fd: int, owed: dict[str, Kernel]) -> None:
-        self.pid, self.fd, self.owed = pid, fd, owed
+    def __init__(self, pid: int, fd: int, skip_fd: int, owed: dict[str, Kernel]) -> None:
+        self.pid, self.fd, self.skip_fd, self.owed = pid, fd, skip_fd, owed
+        self.started: set[str] = set()
         self.buf = b""
 
 
@@ -161,35 +166,66 @@ def compile_ahead(kernels: Sequence[Kernel]) -> list[str]:
     if not owed:
         return []
     _install_hooks()
-    r, w = os.pipe()
+    r, w = os.pipe()                              # child -> this process: started / done
+    skip_r, skip_w = os.pipe()                    # this process -> child: compiled here
     pid = os.fork()
     if pid == 0:                                  # the child: compile, report, leave
         os.close(r)
+        os.close(skip_w)
         if mode != "1" and not _core_free():      # no core to spare: this process compiles
             os._exit(0)
-        _compile_and_exit(list(owed.values()), w)
+        _compile_and_exit(list(owed.values()), w, skip_r)
     os.close(w)
-    _child = _Child(pid, r, owed)
+    os.close(skip_r)
+    os.set_blocking(r, False)
+    _child = _Child(pid, r, skip_w, owed)
     for k in owed.values():
         _hook(k)
     return list(owed)
 
 
-def _compile_and_exit(kernels: list[Kernel], fd: int) -> None:
+def _compile_and_exit(kernels: list[Kernel], fd: int, skip_fd: int) -> None:
+    """The child's work: each kernel in turn, unless this process has taken it meanwhile;
+    reports ``+name`` when it starts one and ``name`` when it is in the cache."""
     code = 0
     log = os.environ.get(ENV_LOG)
+    os.set_blocking(skip_fd, False)
+    skipped: set[str] = set()
     try:
         for k in kernels:
+            skipped |= set(_read_lines(skip_fd)[0])
+            if k.name in skipped:
+                continue
+            os.write(fd, b"+" + k.name.encode() + b"\n")
             t0 = time.process_time()
             k.dispatcher.compile(k.signature)     # writes numba's cache (cache=True)
-            os.write(fd, k.name.encode() + b"\n")
-            if log:
+            if log:   # before the report: once it has all it needs, the parent stops us
                 with open(log, "a", encoding="utf-8") as f:
                     f.write(f"{k.name} {time.process_time() - t0:.3f} s CPU\n")
+            os.write(fd, k.name.encode() + b"\n")
     except BaseException:  # noqa: BLE001 - the parent compiles what is missing, as usual
         code = 1
     finally:
         os._exit(code)   # no atexit, no buffered output of the parent flushed twice
+
+
+def _read_lines(fd: int, buf: bytes = b"", block: bool = False) -> tuple[list[str], bytes, bool]:
+    """Whole lines readable from ``fd`` now (``block``: wait for at least one read), the
+    unfinished rest, and whether the writer has closed its end."""
+    lines: list[str] = []
+    while True:
+        if block:
+            select.select([fd], [], [])
+        try:
+            chunk = os.read(fd, 4096)
+        except BlockingIOError:
+            return lines, buf, False
+        if not chunk:
+            return lines, buf, True
+        buf += chunk
+        *done, buf = buf.split(b"\n")
+        lines += [d.decode() for d in done]
+        block = False
 
 
 def _hook(k: Kernel) -> None:
@@ -209,31 +245,55 @@ def _unhook_all(kernels: Sequence[Kernel]) -> None:
         k.dispatcher.__dict__.pop("compile", None)
 
 
+def _drain(c: _Child, block: bool = False) -> bool:
+    """Take in the child's reports (``block``: wait for one); False once it has exited."""
+    lines, c.buf, closed = _read_lines(c.fd, c.buf, block)
+    for line in lines:
+        if line.startswith("+"):
+            c.started.add(line[1:])
+        else:
+            c.owed.pop(line, None)
+    return not closed
+
+
 def _wait_for(name: str | None) -> None:
-    """Block until the child has reported ``name`` (None: everything) or has exited."""
+    """Block until the child has reported ``name`` (None: everything) or has exited. A kernel
+    the child has not started yet is compiled here instead (the child is told to skip it):
+    this process never idles behind the child's queue."""
     c = _child
     if c is None:
         return
-    while c.owed and (name is None or name in c.owed):
-        chunk = os.read(c.fd, 4096)
-        if not chunk:                               # the child exited (done, or failed)
-            break
-        c.buf += chunk
-        *lines, c.buf = c.buf.split(b"\n")
-        for line in lines:
-            c.owed.pop(line.decode(), None)
+    alive = _drain(c)
+    if alive and name is not None and name in c.owed and name not in c.started:
+        c.owed.pop(name)                # the hook compiles it here, as numba would
+        try:
+            os.write(c.skip_fd, name.encode() + b"\n")
+        except OSError:   # the child has just exited
+            pass
+        if not c.owed:
+            _finish()
+        return
+    while alive and c.owed and (name is None or name in c.owed):
+        alive = _drain(c, block=True)
     if not c.owed or name is None or name in c.owed:
         _finish()
 
 
 def _finish() -> None:
-    """Reap the child (it has reported everything, or exited); unhook what it still owed."""
+    """Stop and reap the child (it has reported everything this process still needed, or has
+    exited; what it may be compiling now this process took over: its cache writes are
+    atomic); unhook what it still owed."""
     global _child
     c, _child = _child, None
     if c is None:
         return
     _unhook_all(list(c.owed.values()))
+    try:
+        os.kill(c.pid, signal.SIGTERM)
+    except ProcessLookupError:
+        pass
     os.close(c.fd)
+    os.close(c.skip_fd)
     try:
         os.waitpid(c.pid, 0)
     except ChildProcessError:
@@ -241,13 +301,8 @@ def _finish() -> None:
 
 
 def _stop() -> None:
-    """At exit: a child still compiling is stopped (its cache writes are atomic) and reaped."""
-    if _child is not None:
-        try:
-            os.kill(_child.pid, signal.SIGTERM)
-        except ProcessLookupError:
-            pass
-        _finish()
+    """At exit: a child still compiling is stopped and reaped."""
+    _finish()
 
 
 def _forget_in_fork() -> None:

@@ -126,3 +126,78 @@ def test_ekf_kernels_are_the_signatures_a_run_compiles() -> None:
     names = [k.name for k in ekf_kernels()]
     assert names == ["estimation.measurement", "estimation.forward_pass",
                      "estimation.backward_pass"]
+
+
+_KERNELS2 = '''
+from numba import njit
+
+@njit(cache=True)
+def slow(x):
+    return x.sum() + 1.0
+
+@njit(cache=True)
+def fast(x):
+    return x.sum() + 2.0
+'''
+
+_STEAL = '''
+import os, sys, time
+import numpy as np
+from numba import types as nt
+sys.path.insert(0, sys.argv[1])
+import kmod2
+from taqs.jit import Kernel, compile_ahead, pending
+
+
+class Slow:
+    """The dispatcher, but its compile (in the child) first sleeps: the child is busy."""
+
+    def __init__(self, d):
+        self.d = d
+
+    def __getattr__(self, name):
+        return getattr(self.d, name)
+
+    def compile(self, sig):
+        time.sleep(3.0)
+        return self.d.compile(sig)
+
+
+f1 = (nt.Array(nt.float64, 1, "C"),)
+ks = [Kernel("kmod2.slow", Slow(kmod2.slow), f1), Kernel("kmod2.fast", kmod2.fast, f1)]
+print("started", compile_ahead(ks))
+print("fast", kmod2.fast(np.ones(3)))               # the child has not started it: compiled here
+print("fast_misses", sum(kmod2.fast.stats.cache_misses.values()))
+print("pending", pending())
+pid = os.fork()                                      # waits for the child's slow kernel
+if pid == 0:
+    os._exit(0 if kmod2.slow.stats.cache_misses == {} and kmod2.slow(np.ones(2)) == 3.0 else 3)
+_, status = os.waitpid(pid, 0)
+print("fork", os.waitstatus_to_exitcode(status))
+print("pending_after", pending())
+'''
+
+
+@pytest.mark.skipif(not hasattr(os, "fork") or len(os.sched_getaffinity(0)) < 2,
+                    reason="compiling ahead needs fork and a second core")
+def test_a_kernel_the_child_has_not_started_is_compiled_here(tmp_path: Path) -> None:
+    """This process does not idle behind the child's queue: the child is busy with ``slow``
+    when ``fast`` is first called here, so ``fast`` compiles here and the child skips it."""
+    (tmp_path / "kmod2.py").write_text(_KERNELS2)
+    script = tmp_path / "steal.py"
+    script.write_text(textwrap.dedent(_STEAL))
+    log = tmp_path / "ahead.log"
+    e = {k: v for k, v in os.environ.items() if not k.startswith(("NUMBA_", "TAQS_COMPILE"))}
+    e.update(NUMBA_CACHE_DIR=str(tmp_path / "cache"), TAQS_COMPILE_AHEAD="1",
+             TAQS_COMPILE_AHEAD_LOG=str(log))
+    r = subprocess.run([sys.executable, str(script), str(tmp_path)], capture_output=True,
+                       text=True, env=e, timeout=120, check=False)
+    assert r.returncode == 0, r.stderr
+    out = dict(line.split(" ", 1) for line in r.stdout.strip().splitlines())
+    assert out["started"] == "['kmod2.slow', 'kmod2.fast']"
+    # compiled here (waiting would have found it in the cache, compiled by the child)
+    assert out["fast"] == "5.0" and out["fast_misses"] == "1"
+    assert out["pending"] == "['kmod2.slow']"
+    assert out["fork"] == "0"                     # the worker found slow in the cache
+    assert out["pending_after"] == "[]"
+    assert [line.split()[0] for line in log.read_text().splitlines()] == ["kmod2.slow"]
