@@ -238,13 +238,13 @@ _RECORD_HEAD = struct.Struct("<BQ")  # opcode u8, content length u64
 def _walk_plain(buf: np.ndarray, start: int, end: int
                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, int, int]:
     """:func:`_walk` in Python."""
-    unpack = _RECORD_HEAD.unpack_from
+    unpack, data = _RECORD_HEAD.unpack_from, buf.data   # the array's bytes, no copy
     ops: list[int] = []
     offs: list[int] = []
     lens: list[int] = []
     pos, short = start, 0
     while pos + 9 <= end:
-        op, length = unpack(buf, pos)
+        op, length = unpack(data, pos)
         if length > end - pos - 9:
             break
         if 1 <= op <= 15 and not (op == 5 and length < 22):
