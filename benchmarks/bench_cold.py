@@ -229,8 +229,9 @@ def main(argv: list[str]) -> None:
         _check_same(h["warm"][0].summary, b["warm"][0].summary, "both versions")
 
 
-#: summary.json leaves that are times of the run, not results
-_TIMING = ("elapsed_s", "realtime_factor", "stages_s")
+#: summary.json leaves that are times of the run (or the input's path: each version reads its
+#: own copy of the sample), not results
+_TIMING = ("elapsed_s", "realtime_factor", "stages_s", "/log/path")
 
 
 def _leaves(d: object, path: str = "") -> dict[str, object]:
