@@ -21,6 +21,7 @@ __all__ = [
     "lu_solve_inplace",
     "predict_covariance",
     "small_inverse",
+    "small_inverse_into",
     "sym_sandwich",
 ]
 
@@ -70,12 +71,17 @@ def predict_covariance(P: np.ndarray, FP: np.ndarray, dt: float, A: np.ndarray, 
             P[i, j] = FP[i, j] + Qd[i, j]
 
 
-@jitable
 def small_inverse(S: np.ndarray) -> np.ndarray:
-    """Inverse of a 1x1, 2x2 or 3x3 matrix (closed form); NaN for a larger one (no sensor
-    measures more than 3 components: no general inverse to compile)."""
-    m = S.shape[0]
-    out = np.empty((m, m))
+    """Inverse of a 1x1, 2x2 or 3x3 matrix (:func:`small_inverse_into` into a new array)."""
+    out = np.empty(S.shape)
+    small_inverse_into(S, S.shape[0], out)
+    return out
+
+
+@jitable
+def small_inverse_into(S: np.ndarray, m: int, out: np.ndarray) -> None:
+    """``out[:m, :m] = S[:m, :m]^-1`` for m = 1, 2 or 3 (closed form); NaN for a larger one (no
+    sensor measures more than 3 components: no general inverse to compile)."""
     if m == 1:
         out[0, 0] = 1.0 / S[0, 0]
     elif m == 2:
@@ -105,7 +111,6 @@ def small_inverse(S: np.ndarray) -> np.ndarray:
         for i in range(m):
             for j in range(m):
                 out[i, j] = np.nan
-    return out
 
 
 @jitable
@@ -152,15 +157,17 @@ def lu_solve_inplace(A: np.ndarray, B: np.ndarray) -> bool:
 
 
 @jitable
-def joseph_update(P: np.ndarray, PHT: np.ndarray, K: np.ndarray, S: np.ndarray) -> None:
+def joseph_update(P: np.ndarray, PHT: np.ndarray, K: np.ndarray, S: np.ndarray, m: int,
+                  KS: np.ndarray) -> None:
     """``P <- (I - K H) P (I - K H)^T + K R K^T`` in place, expanded with ``S = H P H^T + R``.
 
-    ``PHT`` (15, m) is ``P H^T`` of the prior ``P``; ``K`` (15, m) any gain.
+    ``PHT`` (15, >= m) is ``P H^T`` of the prior ``P``; ``K`` (15, >= m) any gain; the first
+    ``m`` columns (rows and columns of ``S``) count. ``KS`` (15, >= m) is workspace.
     """
-    n, m = K.shape
-    KS = np.zeros((n, m))
+    n = P.shape[0]
     for i in range(n):
         for a in range(m):
+            KS[i, a] = 0.0
             for b in range(m):
                 KS[i, a] += K[i, b] * S[b, a]
     for i in range(n):

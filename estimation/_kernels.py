@@ -16,15 +16,14 @@ from numba import njit
 from taqs.estimation._rotation import jitable
 
 from taqs.estimation._fastmath_kernels import (
-    cholesky_solve_inplace, joseph_update, lu_solve_inplace, predict_covariance, small_inverse,
-    sym_sandwich,
+    cholesky_solve_inplace, joseph_update, lu_solve_inplace, predict_covariance,
+    small_inverse_into, sym_sandwich,
 )
 from taqs.estimation._models import (
-    DBA, NDX, QUAT, difference, h_drag, h_flow, h_gnss, h_heading, h_height, h_level,
-    h_mag_vector, h_position_xy, h_sonar, h_velocity, heading_from_mag, inject, propagate,
-    wrap_angle,
+    DBA, DBG, NDX, h_drag, h_flow, h_gnss, h_heading, h_height, h_level, h_mag_vector,
+    h_position_xy, h_sonar, h_velocity, heading_from_mag, wrap_angle,
 )
-from taqs.estimation._rotation import _mm3, quat_to_R, skew, so3_exp, so3_right_jacobian
+from taqs.estimation._rotation import _SMALL
 
 __all__ = [
     "ABSOLUTE",
@@ -51,6 +50,7 @@ __all__ = [
     "backward_pass",
     "forward_pass",
     "imu_interval",
+    "measurement_twin",
     "pack_params",
 ]
 
@@ -139,10 +139,147 @@ def imu_interval(t: np.ndarray, gyro: np.ndarray, accel: np.ndarray, k: int):
 
 
 @njit(**_PART)
-def _measurement(x, etype, z, aux, params):
+def _measurement(x, etype, z, aux, params, y, H):
+    """Innovation, Jacobian and noise of one event into the buffers ``y`` (3,) and ``H``
+    (3, 15) (rows ``0..m-1``); returns ``(m, r, ok)``: the dimension, the noise ``r`` (m^2,
+    rad^2, ...; every sensor's noise is ``R = r I``) and ok=False if out of range.
+
+    :func:`measurement_twin` with the models' ``h_*`` written out on the rotation's nine
+    scalars, operation for operation (the same bits): one compiled function without callees,
+    arrays or tuples to build (each costs numba compile time on the first run)."""
+    for a in range(3):
+        for j in range(NDX):
+            H[a, j] = 0.0
+    qw, qx, qy, qz = x[6], x[7], x[8], x[9]   # R = quat_to_R(q), R_WB
+    r00 = 1.0 - 2.0 * (qy * qy + qz * qz)
+    r01 = 2.0 * (qx * qy - qw * qz)
+    r02 = 2.0 * (qx * qz + qw * qy)
+    r10 = 2.0 * (qx * qy + qw * qz)
+    r11 = 1.0 - 2.0 * (qx * qx + qz * qz)
+    r12 = 2.0 * (qy * qz - qw * qx)
+    r20 = 2.0 * (qx * qz - qw * qy)
+    r21 = 2.0 * (qy * qz + qw * qx)
+    r22 = 1.0 - 2.0 * (qx * qx + qy * qy)
+    v0, v1, v2, pz = x[3], x[4], x[5], x[2]
+    # v_B = R^T v_W (flow, drag)
+    b0 = r00 * v0 + r10 * v1 + r20 * v2
+    b1 = r01 * v0 + r11 * v1 + r21 * v2
+    b2 = r02 * v0 + r12 * v1 + r22 * v2
+    if etype == SONAR:  # models.h_sonar
+        y[0] = z[0] - pz / r22
+        H[0, 2] = 1.0 / r22
+        kk = -pz / (r22 * r22)
+        H[0, 6] = kk * (-r21)
+        H[0, 7] = kk * r20
+        return 1, params[_SON] ** 2, True
+    if etype == FLOW:  # models.h_flow; heights outside the sensor's range: no information
+        c = r22 / pz
+        y[0] = z[0] - (-b0 * c + (aux[1] - x[11]))
+        y[1] = z[1] - (-b1 * c - (aux[0] - x[10]))
+        H[0, 2] = b0 * c / pz
+        H[1, 2] = b1 * c / pz
+        H[0, 3], H[0, 4], H[0, 5] = -c * r00, -c * r10, -c * r20
+        H[1, 3], H[1, 4], H[1, 5] = -c * r01, -c * r11, -c * r21
+        H[0, 6] = -c * 0.0 - b0 * (-r21) / pz
+        H[0, 7] = -c * (-b2) - b0 * r20 / pz
+        H[0, 8] = -c * b1 - b0 * 0.0 / pz
+        H[1, 6] = -c * b2 - b1 * (-r21) / pz
+        H[1, 7] = -c * 0.0 - b1 * r20 / pz
+        H[1, 8] = -c * (-b0) - b1 * 0.0 / pz
+        H[0, DBG + 1] = -1.0
+        H[1, DBG + 0] = 1.0
+        d = pz / r22
+        return 2, (params[_FLOW] * z[2]) ** 2, params[_FMIN] <= d <= params[_FMAX]
+    if etype == MAG:  # models.h_heading and models.heading_from_mag
+        psi = math.atan2(r10, r00)
+        n = r00 * r00 + r10 * r10
+        H[0, 7] = (-r00 * r12 + r10 * r02) / n
+        H[0, 8] = (r00 * r11 - r10 * r01) / n
+        c, s = math.cos(psi), math.sin(psi)
+        m0 = r00 * z[0] + r01 * z[1] + r02 * z[2]
+        m1 = r10 * z[0] + r11 * z[1] + r12 * z[2]
+        mlx = c * m0 + s * m1
+        mly = -s * m0 + c * m1
+        psi_m = wrap_angle(params[_DECL] - math.atan2(mly, mlx))
+        horiz = math.sqrt(mlx * mlx + mly * mly)
+        y[0] = wrap_angle(psi_m - psi)
+        s = params[_MAG] / max(horiz, 1e-12)
+        return 1, s * s, horiz > 0.0
+    if etype == POSITION or etype == FAKE_POSITION:  # models.h_position_xy
+        # no horizontal aiding: the last known position held with a large noise (EKF2's
+        # "fake position"), which bounds the velocity and keeps the tilt observable;
+        # z[2] > 0: the event's own sigma (EKF2's smaller one on the ground)
+        y[0] = z[0] - x[0]
+        y[1] = z[1] - x[1]
+        H[0, 0] = 1.0
+        H[1, 1] = 1.0
+        r = params[_POS] ** 2 if etype == POSITION else \
+            (z[2] if z[2] > 0.0 else params[_NOAID]) ** 2
+        return 2, r, True
+    if etype == POSITION_Z or etype == BARO:  # models.h_height
+        # baro: z[0] the barometric height with the offset removed, z[1] the offset's variance
+        y[0] = z[0] - pz
+        H[0, 2] = 1.0
+        return 1, params[_POSZ] ** 2 if etype == POSITION_Z else params[_BARO] ** 2 + z[1], True
+    if etype == MAG_VECTOR:  # models.h_mag_vector: h = R^T m_W, H = [h]x on the attitude
+        w0, w1, w2 = params[_MW0], params[_MW1], params[_MW2]
+        h0 = r00 * w0 + r10 * w1 + r20 * w2
+        h1 = r01 * w0 + r11 * w1 + r21 * w2
+        h2 = r02 * w0 + r12 * w1 + r22 * w2
+        y[0], y[1], y[2] = z[0] - h0, z[1] - h1, z[2] - h2
+        H[0, 7], H[0, 8] = -h2, h1
+        H[1, 6], H[1, 8] = h2, -h0
+        H[2, 6], H[2, 7] = -h1, h0
+        return 3, params[_MAG] ** 2, w0 * w0 + w1 * w1 + w2 * w2 > 0.0
+    if etype == DRAG:  # models.h_drag
+        # with a coefficient, and not where position fixes aid (z[2] < 0: those events only
+        # learn the model); the events exist only in flight (events.build_events)
+        kd = params[_DRAGK]
+        y[0] = z[0] - params[_DRAGCX] - (-kd * b0 + x[13])
+        y[1] = z[1] - params[_DRAGCY] - (-kd * b1 + x[14])
+        H[0, 3], H[0, 4], H[0, 5] = -kd * r00, -kd * r10, -kd * r20
+        H[1, 3], H[1, 4], H[1, 5] = -kd * r01, -kd * r11, -kd * r21
+        H[0, 6], H[0, 7], H[0, 8] = -kd * 0.0, -kd * (-b2), -kd * b1
+        H[1, 6], H[1, 7], H[1, 8] = -kd * b2, -kd * 0.0, -kd * (-b0)
+        H[0, DBA] = 1.0
+        H[1, DBA + 1] = 1.0
+        # z[2]: the window's vibration factor
+        return 2, (params[_DRAG] * z[2]) ** 2, kd > 0.0 and z[2] > 0.0
+    if etype == GNSS or etype == GNSS_Z:  # models.h_gnss: p + R l, H = [I, -R [l]x]
+        l0, l1, l2 = params[_GLX], params[_GLY], params[_GLZ]
+        # rows of R (x0 R[i, 0] + x1 R[i, 1] + x2 R[i, 2] for each row i asked)
+        first = 2 if etype == GNSS_Z else 0
+        m = 1 if etype == GNSS_Z else 2
+        for a in range(m):
+            i = first + a
+            ri0 = r00 if i == 0 else (r10 if i == 1 else r20)
+            ri1 = r01 if i == 0 else (r11 if i == 1 else r21)
+            ri2 = r02 if i == 0 else (r12 if i == 1 else r22)
+            y[a] = z[a if m == 2 else 0] - (x[i] + (ri0 * l0 + ri1 * l1 + ri2 * l2))
+            H[a, i] = 1.0
+            H[a, 6] = -(ri0 * 0.0 + ri1 * l2 + ri2 * (-l1))
+            H[a, 7] = -(ri0 * (-l2) + ri1 * 0.0 + ri2 * l0)
+            H[a, 8] = -(ri0 * l1 + ri1 * (-l0) + ri2 * 0.0)
+        # z[0] (GNSS_Z) the antenna's height in W, z[1] the receiver's epv; (GNSS) z[0:2]
+        # the antenna's x, y in W, z[2] the receiver's eph
+        s = max(params[_GNSV], z[1]) if etype == GNSS_Z else max(params[_GNSH], z[2])
+        return m, s * s, True
+    if etype == ZUPT:  # models.h_velocity, a zero measurement
+        y[0], y[1], y[2] = -v0, -v1, -v2
+        H[0, 3], H[1, 4], H[2, 5] = 1.0, 1.0, 1.0
+        return 3, params[_ZUPT] ** 2, True
+    # LEVEL: models.h_level, (R^T e_z)_xy, a zero measurement; H = [R^T e_z]x on the attitude
+    y[0], y[1] = -r20, -r21
+    H[0, 6], H[0, 7], H[0, 8] = 0.0, -r22, r21
+    H[1, 6], H[1, 7], H[1, 8] = r22, 0.0, -r20
+    return 2, params[_LEVEL] ** 2, True
+
+
+def measurement_twin(x, etype, z, aux, params):
     """Innovation ``y``, Jacobian ``H`` and noise ``r`` (m^2, rad^2, ...; every sensor's noise
-    is ``R = r I``) of one event; ok=False if out of range. Scalar loops, one function: each
-    compiled callee costs numba a fixed time on the first run."""
+    is ``R = r I``) of one event; ok=False if out of range: the readable twin of the kernel
+    :func:`_measurement`, written with the models' ``h_*`` functions (plain Python: the filterpy
+    reference path calls it; ``tests/test_estimation_kernels.py`` holds the kernel to it)."""
     ok = True
     neg = False  # y = -h (a zero measurement) instead of z - h
     if etype == SONAR:
@@ -216,29 +353,135 @@ def _measurement(x, etype, z, aux, params):
 
 
 @jitable
-def _pht_s(P, H, r):
-    """``P H^T`` (15, m) and ``S = H P H^T + r I`` (m, m) without BLAS calls."""
-    m = H.shape[0]
-    PHT = np.empty((NDX, m))
+def _quat_step(x, p0, p1, p2):
+    """``x[QUAT] <- unit(x[QUAT] * Exp(p))`` in place: ``models.quat_multiply`` of
+    ``models.quat_exp(p)`` and ``models._set_unit_quat`` written out on scalars (the same bits)."""
+    th2 = p0 * p0 + p1 * p1 + p2 * p2
+    if th2 < _SMALL * _SMALL:
+        b0 = 1.0 - th2 / 8.0
+        s = 0.5 - th2 / 48.0
+    else:
+        th = math.sqrt(th2)
+        b0 = math.cos(0.5 * th)
+        s = math.sin(0.5 * th) / th
+    b1, b2, b3 = s * p0, s * p1, s * p2
+    a0, a1, a2, a3 = x[6], x[7], x[8], x[9]
+    q0 = a0 * b0 - a1 * b1 - a2 * b2 - a3 * b3
+    q1 = a0 * b1 + a1 * b0 + a2 * b3 - a3 * b2
+    q2 = a0 * b2 - a1 * b3 + a2 * b0 + a3 * b1
+    q3 = a0 * b3 + a1 * b2 - a2 * b1 + a3 * b0
+    nq = math.sqrt(q0 * q0 + q1 * q1 + q2 * q2 + q3 * q3)
+    x[6], x[7], x[8], x[9] = q0 / nq, q1 / nq, q2 / nq, q3 / nq
+
+
+@jitable
+def _inject(x, dx):
+    """``x <- x (+) dx`` in place (:func:`models.inject`, the same bits)."""
+    for i in range(6):
+        x[i] = x[i] + dx[i]
+        x[10 + i] = x[10 + i] + dx[9 + i]
+    _quat_step(x, dx[6], dx[7], dx[8])
+
+
+@jitable
+def _skew_into(S, a, b, c):
+    """``S <- [(a, b, c)]x`` (3, 3) (:func:`rotation.skew`)."""
+    S[0, 0], S[0, 1], S[0, 2] = 0.0, -c, b
+    S[1, 0], S[1, 1], S[1, 2] = c, 0.0, -a
+    S[2, 0], S[2, 1], S[2, 2] = -b, a, 0.0
+
+
+@njit(**_PART)
+def _predict(x, P, FP, Qd, B, t, gyro, accel, k, q_shock, params):
+    """The IMU interval ``[t[k], t[k+1]]`` in place: ``x`` propagated (:func:`models.propagate`
+    of :func:`imu_interval`), ``P <- F P F^T + Qd`` (``fastmath_kernels.predict_covariance``;
+    ``FP`` holds ``F P`` on return) with the process noise ``Qd`` (:func:`models.process_noise`
+    plus ``q_shock``, m^2/s^2, on the velocity). ``B`` (6, 3, 3) is workspace: the Jacobian's
+    blocks R, A = -R [f]x, E = Exp(w dt)^T, J = -dt Jr(w dt), then two scratch blocks.
+
+    The blocks and the models written out on scalars, operation for operation (the same bits):
+    one kernel, shared by both passes (cached on its own), without callees that build arrays.
+    """
+    dt = t[k + 1] - t[k]
+    f0 = 0.5 * (accel[k, 0] + accel[k + 1, 0]) - x[13]
+    f1 = 0.5 * (accel[k, 1] + accel[k + 1, 1]) - x[14]
+    f2 = 0.5 * (accel[k, 2] + accel[k + 1, 2]) - x[15]
+    p0 = (0.5 * (gyro[k, 0] + gyro[k + 1, 0]) - x[10]) * dt
+    p1 = (0.5 * (gyro[k, 1] + gyro[k + 1, 1]) - x[11]) * dt
+    p2 = (0.5 * (gyro[k, 2] + gyro[k + 1, 2]) - x[12]) * dt
+    qw, qx, qy, qz = x[6], x[7], x[8], x[9]   # B[0] = R = quat_to_R(q)
+    B[0, 0, 0] = 1.0 - 2.0 * (qy * qy + qz * qz)
+    B[0, 0, 1] = 2.0 * (qx * qy - qw * qz)
+    B[0, 0, 2] = 2.0 * (qx * qz + qw * qy)
+    B[0, 1, 0] = 2.0 * (qx * qy + qw * qz)
+    B[0, 1, 1] = 1.0 - 2.0 * (qx * qx + qz * qz)
+    B[0, 1, 2] = 2.0 * (qy * qz - qw * qx)
+    B[0, 2, 0] = 2.0 * (qx * qz - qw * qy)
+    B[0, 2, 1] = 2.0 * (qy * qz + qw * qx)
+    B[0, 2, 2] = 1.0 - 2.0 * (qx * qx + qy * qy)
+    _skew_into(B[4], f0, f1, f2)
+    for i in range(3):  # A = -(R [f]x)
+        for j in range(3):
+            B[1, i, j] = -(B[0, i, 0] * B[4, 0, j] + B[0, i, 1] * B[4, 1, j]
+                           + B[0, i, 2] * B[4, 2, j])
+    _skew_into(B[4], p0, p1, p2)  # K = [w dt]x, KK = K K
+    for i in range(3):
+        for j in range(3):
+            B[5, i, j] = (B[4, i, 0] * B[4, 0, j] + B[4, i, 1] * B[4, 1, j]
+                          + B[4, i, 2] * B[4, 2, j])
+    th2 = p0 * p0 + p1 * p1 + p2 * p2
+    if th2 < _SMALL * _SMALL:  # rotation.so3_exp: I + ea K + eb KK
+        ea, eb = 1.0 - th2 / 6.0, 0.5 - th2 / 24.0
+    else:
+        th = math.sqrt(th2)
+        ea, eb = math.sin(th) / th, (1.0 - math.cos(th)) / th2
+    if th2 < 1e-10:  # rotation.so3_right_jacobian: I - ja K + jb KK
+        ja, jb = 0.5 - th2 / 24.0, 1.0 / 6.0 - th2 / 120.0
+    else:
+        th = math.sqrt(th2)
+        ja, jb = (1.0 - math.cos(th)) / th2, (th - math.sin(th)) / (th2 * th)
+    for i in range(3):
+        for j in range(3):
+            d = 1.0 if i == j else 0.0
+            B[2, i, j] = d + ea * B[4, j, i] + eb * B[5, j, i]
+            B[3, i, j] = -dt * (d + -ja * B[4, i, j] + jb * B[5, i, j])
+    qa = params[_ANSD] * params[_ANSD]
+    for i in range(3):  # models.process_noise, plus the shock
+        Qd[i, i] = qa * dt * dt * dt / 3.0
+        Qd[i, 3 + i] = qa * dt * dt / 2.0
+        Qd[3 + i, i] = qa * dt * dt / 2.0
+        Qd[3 + i, 3 + i] = qa * dt + q_shock
+        Qd[6 + i, 6 + i] = params[_GNSD] * params[_GNSD] * dt
+        Qd[9 + i, 9 + i] = params[_BGRW] * params[_BGRW] * dt
+        Qd[12 + i, 12 + i] = params[_BARW] * params[_BARW] * dt
+    h = 0.5 * dt * dt  # models.propagate: a = R f - g e_z
+    for i in range(3):
+        a = B[0, i, 0] * f0 + B[0, i, 1] * f1 + B[0, i, 2] * f2
+        if i == 2:
+            a -= params[_G]
+        x[i] = x[i] + x[3 + i] * dt + h * a
+        x[3 + i] = x[3 + i] + a * dt
+    _quat_step(x, p0, p1, p2)
+    predict_covariance(P, FP, dt, B[1], B[0], B[2], B[3], Qd)
+
+
+@jitable
+def _innovation(P, H, y, m, r, PHT, S, SI):
+    """``P H^T`` (15, m), ``S = H P H^T + r I`` and ``S^-1`` (m, m) into the buffers (no BLAS
+    calls); returns the NIS ``y^T S^-1 y``."""
     for i in range(NDX):
         for a in range(m):
             s = 0.0
             for j in range(NDX):
                 s += P[i, j] * H[a, j]
             PHT[i, a] = s
-    S = np.empty((m, m))
     for a in range(m):
         for b in range(m):
             s = 0.0
             for j in range(NDX):
                 s += H[a, j] * PHT[j, b]
             S[a, b] = r + s if a == b else 0.0 + s
-    return PHT, S
-
-
-@jitable
-def _quad(y, SI):
-    m = y.shape[0]
+    small_inverse_into(S, m, SI)
     s = 0.0
     for a in range(m):
         for b in range(m):
@@ -247,19 +490,25 @@ def _quad(y, SI):
 
 
 @jitable
-def _gain(PHT, SI, y):
-    """``K = P H^T S^-1`` and ``dx = K y``."""
-    m = y.shape[0]
-    K = np.empty((NDX, m))
-    dx = np.zeros(NDX)
+def _correct(x, P, PHT, SI, S, y, m, K, KS, dx, inhib, n_inhib):
+    """The gain ``K = P H^T S^-1`` and ``dx = K y`` (zero on the inhibited bias axes: EKF2's
+    ``clearInhibitedStateKalmanGains``), then P's Joseph update and ``x <- x (+) dx``, in place."""
     for i in range(NDX):
+        dx[i] = 0.0
         for a in range(m):
             s = 0.0
             for b in range(m):
                 s += PHT[i, b] * SI[b, a]
             K[i, a] = s
             dx[i] += s * y[a]
-    return K, dx
+    if n_inhib:
+        for i in range(3):
+            if inhib[i]:
+                for a in range(m):
+                    K[DBA + i, a] = 0.0
+                dx[DBA + i] = 0.0
+    joseph_update(P, PHT, K, S, m, KS)
+    _inject(x, dx)
 
 
 @jitable
@@ -271,49 +520,6 @@ def _inflate_pv(P, d):
                 P[i, j] *= d
             if j < 6:
                 P[i, j] *= d
-
-
-@jitable
-def _fill_process_noise(Qd, dt, params, q_shock):
-    qa = params[_ANSD] * params[_ANSD]
-    for i in range(3):
-        Qd[i, i] = qa * dt * dt * dt / 3.0
-        Qd[i, 3 + i] = qa * dt * dt / 2.0
-        Qd[3 + i, i] = qa * dt * dt / 2.0
-        Qd[3 + i, 3 + i] = qa * dt + q_shock
-        Qd[6 + i, 6 + i] = params[_GNSD] * params[_GNSD] * dt
-        Qd[9 + i, 9 + i] = params[_BGRW] * params[_BGRW] * dt
-        Qd[12 + i, 12 + i] = params[_BARW] * params[_BARW] * dt
-
-
-@njit(**_PART)
-def _blocks(x, gm, am, dt):
-    """The blocks of the propagation Jacobian at ``x``: R, A = -R [f]x, E, J."""
-    R = quat_to_R(x[QUAT])
-    f = np.empty(3)
-    wdt = np.empty(3)
-    for i in range(3):
-        f[i] = am[i] - x[13 + i]
-        wdt[i] = (gm[i] - x[10 + i]) * dt
-    A = _mm3(R, skew(f))
-    Ex = so3_exp(wdt)
-    J = so3_right_jacobian(wdt)
-    E = np.empty((3, 3))
-    for i in range(3):
-        for j in range(3):
-            A[i, j] = -A[i, j]
-            E[i, j] = Ex[j, i]
-            J[i, j] = -dt * J[i, j]
-    return R, A, E, J
-
-
-# Shared by both passes, or big: compiled kernels of their own (cached), not inlined building
-# blocks, so that a second process (jit.compile_ahead) can compile one pass while this one
-# compiles the other, and whichever compiles a shared one first caches it for the other.
-# The machine code is the same: the callee's code is linked into the pass and inlined there.
-# (No C-callable wrapper: nothing calls them through one.)
-_propagate = njit(**_PART)(propagate)
-_predict_covariance = njit(**_PART)(predict_covariance)
 
 
 @jitable
@@ -337,9 +543,11 @@ def _bias_inhibit(x, P, inhib, ba_var, fake_in_air):
             inhib[i] = False
         return 0
     n = 0
-    R = quat_to_R(x[QUAT])
+    qw, qx, qy, qz = x[6], x[7], x[8], x[9]  # the bottom row of quat_to_R(q)
     for i in range(3):
-        on = abs(R[2, i]) <= _BIAS_VERTICAL_COS
+        r2i = 2.0 * (qx * qz - qw * qy) if i == 0 else (
+            2.0 * (qy * qz + qw * qx) if i == 1 else 1.0 - 2.0 * (qx * qx + qy * qy))
+        on = abs(r2i) <= _BIAS_VERTICAL_COS
         if on and not inhib[i]:
             ba_var[i] = P[DBA + i, DBA + i]
         inhib[i] = on
@@ -389,12 +597,23 @@ def forward_pass(x, P, t, gyro, accel, q_shock, ev_k, ev_type, ev_z, ev_aux, par
     ``q_shock`` (N,) extra velocity variance (m^2/s^2) of the interval ending at k (a shock
     the IMU samples cannot follow, e.g. touch-down). Writes ``x_hist[k]``, ``P_hist[k]``
     (after the updates of step k), ``infl[k]`` (the re-acquisition inflation applied at k,
-    1 if none) and, per event, the innovation, NIS and outcome. Returns ``(x, P, e)``.
+    1 if none) and, per event, the innovation, NIS and outcome. Returns ``(x, P, e)`` (``x`` a
+    new array). Every buffer is allocated once, before the loop.
     """
     n_ev = ev_k.shape[0]
     e = e_start
+    x = x.copy()  # updated in place from here on
     FP = np.empty((NDX, NDX))
     Qd = np.zeros((NDX, NDX))
+    B = np.empty((6, 3, 3))
+    H = np.empty((3, NDX))
+    PHT = np.empty((NDX, 3))
+    K = np.empty((NDX, 3))
+    KS = np.empty((NDX, 3))
+    S = np.empty((3, 3))
+    SI = np.empty((3, 3))
+    y = np.empty(3)
+    dx = np.empty(NDX)
     carry = consec.shape[0] > FAKE_SLOT
     t_fake = consec[FAKE_SLOT] if carry else -np.inf
     inhib = np.zeros(3, dtype=np.bool_)
@@ -403,18 +622,13 @@ def forward_pass(x, P, t, gyro, accel, q_shock, ev_k, ev_type, ev_z, ev_aux, par
         t_fake = _fake_position_time(t, ev_k, ev_type, ev_z, e, k, t_fake)
         n_inhib = _bias_inhibit(x, P, inhib, ba_var, t[k] - t_fake <= params[_FAKEW])
         if k > 0:
-            gm, am, dt = imu_interval(t, gyro, accel, k - 1)
-            R, A, E, J = _blocks(x, gm, am, dt)
-            _fill_process_noise(Qd, dt, params, q_shock[k])
-            x = _propagate(x, gm, am, dt, params[_G])
-            _predict_covariance(P, FP, dt, A, R, E, J, Qd)
+            _predict(x, P, FP, Qd, B, t, gyro, accel, k - 1, q_shock[k], params)
         if n_inhib:
             _uncorrelate_inhibited(P, inhib, ba_var)
         infl[k] = 1.0
         while e < n_ev and ev_k[e] == k:
             et = ev_type[e]
-            y, H, rv, ok = _measurement(x, et, ev_z[e], ev_aux[e], params)
-            m = y.shape[0]
+            m, rv, ok = _measurement(x, et, ev_z[e], ev_aux[e], params, y, H)
             for i in range(m):
                 ev_innov[e, i] = y[i]
             if not ok:
@@ -422,9 +636,7 @@ def forward_pass(x, P, t, gyro, accel, q_shock, ev_k, ev_type, ev_z, ev_aux, par
                 ev_nis[e] = np.nan
                 e += 1
                 continue
-            PHT, S = _pht_s(P, H, rv)
-            SI = small_inverse(S)
-            nis = _quad(y, SI)
+            nis = _innovation(P, H, y, m, rv, PHT, S, SI)
             ev_nis[e] = nis
             gate = params[_GATE1] if m == 1 else (params[_GATE2] if m == 2 else params[_GATE3])
             if nis > gate and consec[et] < params[_MAXREJ]:
@@ -443,22 +655,42 @@ def forward_pass(x, P, t, gyro, accel, q_shock, ev_k, ev_type, ev_z, ev_aux, par
                 d = math.sqrt(nis / gate)
                 _inflate_pv(P, d)
                 infl[k] *= d
-                PHT, S = _pht_s(P, H, rv)
-                SI = small_inverse(S)
-            K, dx = _gain(PHT, SI, y)
-            if n_inhib:  # EKF2's clearInhibitedStateKalmanGains
-                for i in range(3):
-                    if inhib[i]:
-                        for a in range(m):
-                            K[DBA + i, a] = 0.0
-                        dx[DBA + i] = 0.0
-            joseph_update(P, PHT, K, S)
-            x = inject(x, dx)
+                _innovation(P, H, y, m, rv, PHT, S, SI)
+            _correct(x, P, PHT, SI, S, y, m, K, KS, dx, inhib, n_inhib)
             e += 1
         _store(x_hist, P_hist, k, x, P)
     if carry:
         consec[FAKE_SLOT] = t_fake
     return x, P, e
+
+
+@jitable
+def _smoothed_state(xf, xn, xp, CT, C, d, cdx):
+    """``xf <- xf (+) C (xn (-) xp)`` in place (:func:`models.difference`, the same bits), with
+    ``C = CT^T`` written into ``C``; ``d``, ``cdx`` (15,) workspace."""
+    a0, a1, a2, a3 = xp[6], -xp[7], -xp[8], -xp[9]  # conj(q_p) * q_n, models.quat_multiply
+    b0, b1, b2, b3 = xn[6], xn[7], xn[8], xn[9]
+    w = a0 * b0 - a1 * b1 - a2 * b2 - a3 * b3
+    v1 = a0 * b1 + a1 * b0 + a2 * b3 - a3 * b2
+    v2 = a0 * b2 - a1 * b3 + a2 * b0 + a3 * b1
+    v3 = a0 * b3 + a1 * b2 - a2 * b1 + a3 * b0
+    sgn = 1.0  # models._quat_log_unit
+    if w < 0.0:
+        sgn = -1.0
+        w = -w
+    n = math.sqrt(v1 * v1 + v2 * v2 + v3 * v3)
+    kq = 2.0 / w if n < 1e-8 else 2.0 * math.atan2(n, w) / n
+    for i in range(6):
+        d[i] = xn[i] - xp[i]
+        d[9 + i] = xn[10 + i] - xp[10 + i]
+    d[6], d[7], d[8] = sgn * kq * v1, sgn * kq * v2, sgn * kq * v3
+    for i in range(NDX):
+        s = 0.0
+        for j in range(NDX):
+            C[i, j] = CT[j, i]
+            s += CT[j, i] * d[j]
+        cdx[i] = s
+    _inject(xf, cdx)
 
 
 @njit(cache=True, nogil=True)
@@ -480,32 +712,30 @@ def backward_pass(t, gyro, accel, q_shock, params, x_hist, P_hist, infl, k_hi, k
     Pf = np.empty((NDX, NDX))
     C = np.empty((NDX, NDX))
     Qd = np.zeros((NDX, NDX))
+    B = np.empty((6, 3, 3))
+    xf = np.empty(NDX + 1)
+    xp = np.empty(NDX + 1)
+    d = np.empty(NDX)
     cdx = np.empty(NDX)
     for k in range(k_hi - 1, k_lo - 1, -1):
-        xf = x_hist[k].copy()
-        _copy2(Pf, P_hist[k])
-        gm, am, dt = imu_interval(t, gyro, accel, k)
-        R, A, E, J = _blocks(xf, gm, am, dt)
-        _fill_process_noise(Qd, dt, params, q_shock[k + 1])
-        xp = _propagate(xf, gm, am, dt, params[_G])
-        _copy2(Pp, Pf)
-        _predict_covariance(Pp, FP, dt, A, R, E, J, Qd)  # Pp = F Pf F^T + Q, FP = F Pf
+        for i in range(NDX + 1):
+            xf[i] = x_hist[k, i]
+            xp[i] = x_hist[k, i]
+        for i in range(NDX):
+            for j in range(NDX):
+                Pf[i, j] = P_hist[k, i, j]
+                Pp[i, j] = P_hist[k, i, j]
+        _predict(xp, Pp, FP, Qd, B, t, gyro, accel, k, q_shock[k + 1], params)
         if infl[k + 1] != 1.0:
             _inflate_pv(Pp, infl[k + 1])
         _copy2(CT, FP)
         if not cholesky_solve_inplace(Pp, CT, L):  # C^T = Pp^-1 F Pf
             _copy2(CT, FP)
-            lu_solve_inplace(Pp.copy(), CT)
-        dx = difference(x_hist[k + 1], xp)
-        for i in range(NDX):
-            s = 0.0
-            for j in range(NDX):
-                C[i, j] = CT[j, i]
-                s += CT[j, i] * dx[j]
-            cdx[i] = s
-        xs = inject(xf, cdx)
+            _copy2(D, Pp)
+            lu_solve_inplace(D, CT)
+        _smoothed_state(xf, x_hist[k + 1], xp, CT, C, d, cdx)
         for i in range(NDX + 1):
-            x_hist[k, i] = xs[i]
+            x_hist[k, i] = xf[i]
         for i in range(NDX):
             for j in range(NDX):
                 D[i, j] = P_hist[k + 1, i, j] - Pp[i, j]
@@ -516,14 +746,16 @@ def kernels(*, measurement: bool = True, forward: bool = True, smooth: bool = Tr
     """The compiled kernels of a run of the EKF, each with the one signature the passes and
     :mod:`estimation._smoother` call it with (``jit.Kernel``, for ``jit.compile_ahead``;
     ``tests/test_jit.py`` checks that a run compiles these signatures and no others): the
-    measurement model (the forward pass's biggest part), the forward and the backward pass."""
+    measurement model, the forward and the backward pass (both compile the IMU step
+    :func:`_predict` they share, cached on its own: whichever process compiles it first)."""
     from numba import types as nt
 
     from taqs.jit import Kernel
 
     f1, f2, f3 = (nt.Array(nt.float64, d, "C") for d in (1, 2, 3))
     i1, i = nt.Array(nt.int64, 1, "C"), nt.int64
-    out = [Kernel("estimation.measurement", _measurement, (f1, i, f1, f1, f1))] if measurement else []
+    out = [Kernel("estimation.measurement", _measurement, (f1, i, f1, f1, f1, f1, f2))
+           ] if measurement else []
     if forward:
         out.append(Kernel("estimation.forward_pass", forward_pass,
                           (f1, f2, f1, f2, f2, f1, i1, i1, f2, f2, f1, i, i, i, f1, f2, f3, f1,

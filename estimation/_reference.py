@@ -25,7 +25,7 @@ _qd = md.process_noise.py_func
 _inject = md.inject.py_func
 _difference = md.difference.py_func
 _wrap = md.wrap_angle.py_func
-_measurement = kn._measurement.py_func
+_measurement = kn.measurement_twin
 
 
 def _angle_residual(a: np.ndarray, b: np.ndarray) -> np.ndarray:
