@@ -39,8 +39,9 @@ def jitable(fn):
     (numba's ``register_jitable``), plain Python when called from Python (``fn.py_func`` is
     ``fn``, as for a dispatcher). No dispatcher of its own: no Python wrapper, C wrapper or
     cache entry to build, which is most of what each small function costs numba on the first
-    run (the kernels' cache holds the linked code)."""
-    register_jitable(fn)
+    run (the kernels' cache holds the linked code); nor a C-callable wrapper (nothing calls one
+    through it: about 30 ms of numba's first-run compile per function)."""
+    register_jitable(no_cfunc_wrapper=True)(fn)
     fn.py_func = fn
     return fn
 
