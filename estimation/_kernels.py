@@ -352,10 +352,11 @@ def measurement_twin(x, etype, z, aux, params):
     return y, H, r, ok
 
 
-@jitable
+@njit(**_PART)
 def _quat_step(x, p0, p1, p2):
     """``x[QUAT] <- unit(x[QUAT] * Exp(p))`` in place: ``models.quat_multiply`` of
-    ``models.quat_exp(p)`` and ``models._set_unit_quat`` written out on scalars (the same bits)."""
+    ``models.quat_exp(p)`` and ``models._set_unit_quat`` written out on scalars (the same bits).
+    A cached kernel of its own: the IMU step and both passes' corrections share one compile."""
     th2 = p0 * p0 + p1 * p1 + p2 * p2
     if th2 < _SMALL * _SMALL:
         b0 = 1.0 - th2 / 8.0
@@ -396,8 +397,8 @@ def _predict(x, P, FP, Qd, B, t, gyro, accel, k, q_shock, params):
     """The IMU interval ``[t[k], t[k+1]]`` in place: ``x`` propagated (:func:`models.propagate`
     of :func:`imu_interval`), ``P <- F P F^T + Qd`` (``fastmath_kernels.predict_covariance``;
     ``FP`` holds ``F P`` on return) with the process noise ``Qd`` (:func:`models.process_noise`
-    plus ``q_shock``, m^2/s^2, on the velocity). ``B`` (6, 3, 3) is workspace: the Jacobian's
-    blocks R, A = -R [f]x, E = Exp(w dt)^T, J = -dt Jr(w dt), then two scratch blocks.
+    plus ``q_shock``, m^2/s^2, on the velocity). ``B`` (18, 3) is workspace: the Jacobian's
+    3x3 blocks R, A = -R [f]x, E = Exp(w dt)^T, J = -dt Jr(w dt), then two scratch blocks.
 
     The blocks and the models written out on scalars, operation for operation (the same bits):
     one kernel, shared by both passes (cached on its own), without callees that build arrays.
@@ -409,26 +410,26 @@ def _predict(x, P, FP, Qd, B, t, gyro, accel, k, q_shock, params):
     p0 = (0.5 * (gyro[k, 0] + gyro[k + 1, 0]) - x[10]) * dt
     p1 = (0.5 * (gyro[k, 1] + gyro[k + 1, 1]) - x[11]) * dt
     p2 = (0.5 * (gyro[k, 2] + gyro[k + 1, 2]) - x[12]) * dt
-    qw, qx, qy, qz = x[6], x[7], x[8], x[9]   # B[0] = R = quat_to_R(q)
-    B[0, 0, 0] = 1.0 - 2.0 * (qy * qy + qz * qz)
-    B[0, 0, 1] = 2.0 * (qx * qy - qw * qz)
-    B[0, 0, 2] = 2.0 * (qx * qz + qw * qy)
-    B[0, 1, 0] = 2.0 * (qx * qy + qw * qz)
-    B[0, 1, 1] = 1.0 - 2.0 * (qx * qx + qz * qz)
-    B[0, 1, 2] = 2.0 * (qy * qz - qw * qx)
-    B[0, 2, 0] = 2.0 * (qx * qz - qw * qy)
-    B[0, 2, 1] = 2.0 * (qy * qz + qw * qx)
-    B[0, 2, 2] = 1.0 - 2.0 * (qx * qx + qy * qy)
-    _skew_into(B[4], f0, f1, f2)
+    qw, qx, qy, qz = x[6], x[7], x[8], x[9]   # B[0:3] = R = quat_to_R(q)
+    B[0, 0] = 1.0 - 2.0 * (qy * qy + qz * qz)
+    B[0, 1] = 2.0 * (qx * qy - qw * qz)
+    B[0, 2] = 2.0 * (qx * qz + qw * qy)
+    B[1, 0] = 2.0 * (qx * qy + qw * qz)
+    B[1, 1] = 1.0 - 2.0 * (qx * qx + qz * qz)
+    B[1, 2] = 2.0 * (qy * qz - qw * qx)
+    B[2, 0] = 2.0 * (qx * qz - qw * qy)
+    B[2, 1] = 2.0 * (qy * qz + qw * qx)
+    B[2, 2] = 1.0 - 2.0 * (qx * qx + qy * qy)
+    _skew_into(B[12:15], f0, f1, f2)
     for i in range(3):  # A = -(R [f]x)
         for j in range(3):
-            B[1, i, j] = -(B[0, i, 0] * B[4, 0, j] + B[0, i, 1] * B[4, 1, j]
-                           + B[0, i, 2] * B[4, 2, j])
-    _skew_into(B[4], p0, p1, p2)  # K = [w dt]x, KK = K K
+            B[3 + i, j] = -(B[i, 0] * B[12, j] + B[i, 1] * B[13, j]
+                           + B[i, 2] * B[14, j])
+    _skew_into(B[12:15], p0, p1, p2)  # K = [w dt]x, KK = K K
     for i in range(3):
         for j in range(3):
-            B[5, i, j] = (B[4, i, 0] * B[4, 0, j] + B[4, i, 1] * B[4, 1, j]
-                          + B[4, i, 2] * B[4, 2, j])
+            B[15 + i, j] = (B[12 + i, 0] * B[12, j] + B[12 + i, 1] * B[13, j]
+                          + B[12 + i, 2] * B[14, j])
     th2 = p0 * p0 + p1 * p1 + p2 * p2
     if th2 < _SMALL * _SMALL:  # rotation.so3_exp: I + ea K + eb KK
         ea, eb = 1.0 - th2 / 6.0, 0.5 - th2 / 24.0
@@ -443,8 +444,8 @@ def _predict(x, P, FP, Qd, B, t, gyro, accel, k, q_shock, params):
     for i in range(3):
         for j in range(3):
             d = 1.0 if i == j else 0.0
-            B[2, i, j] = d + ea * B[4, j, i] + eb * B[5, j, i]
-            B[3, i, j] = -dt * (d + -ja * B[4, i, j] + jb * B[5, i, j])
+            B[6 + i, j] = d + ea * B[12 + j, i] + eb * B[15 + j, i]
+            B[9 + i, j] = -dt * (d + -ja * B[12 + i, j] + jb * B[15 + i, j])
     qa = params[_ANSD] * params[_ANSD]
     for i in range(3):  # models.process_noise, plus the shock
         Qd[i, i] = qa * dt * dt * dt / 3.0
@@ -456,13 +457,13 @@ def _predict(x, P, FP, Qd, B, t, gyro, accel, k, q_shock, params):
         Qd[12 + i, 12 + i] = params[_BARW] * params[_BARW] * dt
     h = 0.5 * dt * dt  # models.propagate: a = R f - g e_z
     for i in range(3):
-        a = B[0, i, 0] * f0 + B[0, i, 1] * f1 + B[0, i, 2] * f2
+        a = B[i, 0] * f0 + B[i, 1] * f1 + B[i, 2] * f2
         if i == 2:
             a -= params[_G]
         x[i] = x[i] + x[3 + i] * dt + h * a
         x[3 + i] = x[3 + i] + a * dt
     _quat_step(x, p0, p1, p2)
-    predict_covariance(P, FP, dt, B[1], B[0], B[2], B[3], Qd)
+    predict_covariance(P, FP, dt, B[3:6], B[0:3], B[6:9], B[9:12], Qd)
 
 
 @jitable
@@ -605,19 +606,21 @@ def forward_pass(x, P, t, gyro, accel, q_shock, ev_k, ev_type, ev_z, ev_aux, par
     x = x.copy()  # updated in place from here on
     FP = np.empty((NDX, NDX))
     Qd = np.zeros((NDX, NDX))
-    B = np.empty((6, 3, 3))
-    H = np.empty((3, NDX))
-    PHT = np.empty((NDX, 3))
-    K = np.empty((NDX, 3))
-    KS = np.empty((NDX, 3))
-    S = np.empty((3, 3))
-    SI = np.empty((3, 3))
-    y = np.empty(3)
+    B = np.empty((18, 3))
+    # (15, 15) for every 2-D buffer and (15,) for every 1-D one, whatever part is used: one
+    # allocation routine of each kind for numba to compile
+    H = np.empty((NDX, NDX))    # (3, 15) used
+    PHT = np.empty((NDX, NDX))  # (15, 3)
+    K = np.empty((NDX, NDX))    # (15, 3)
+    KS = np.empty((NDX, NDX))   # (15, 3)
+    S = np.empty((NDX, NDX))    # (3, 3)
+    SI = np.empty((NDX, NDX))   # (3, 3)
+    y = np.empty(NDX)           # (3,)
     dx = np.empty(NDX)
     carry = consec.shape[0] > FAKE_SLOT
     t_fake = consec[FAKE_SLOT] if carry else -np.inf
     inhib = np.zeros(3, dtype=np.bool_)
-    ba_var = np.zeros(3)
+    ba_var = np.zeros(NDX)      # (3,)
     for k in range(k_start, k_end):
         t_fake = _fake_position_time(t, ev_k, ev_type, ev_z, e, k, t_fake)
         n_inhib = _bias_inhibit(x, P, inhib, ba_var, t[k] - t_fake <= params[_FAKEW])
@@ -712,7 +715,7 @@ def backward_pass(t, gyro, accel, q_shock, params, x_hist, P_hist, infl, k_hi, k
     Pf = np.empty((NDX, NDX))
     C = np.empty((NDX, NDX))
     Qd = np.zeros((NDX, NDX))
-    B = np.empty((6, 3, 3))
+    B = np.empty((18, 3))
     xf = np.empty(NDX + 1)
     xp = np.empty(NDX + 1)
     d = np.empty(NDX)

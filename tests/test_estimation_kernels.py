@@ -54,7 +54,7 @@ def test_predict_step_equals_the_models_dense(seed: int) -> None:
     Qm[3:6, 3:6] += 0.25 * np.eye(3)
     want = F @ P @ F.T + Qm
     got, FP, Qd, xk = P.copy(), np.empty((15, 15)), np.zeros((15, 15)), x.copy()
-    kn._predict(xk, got, FP, Qd, np.empty((6, 3, 3)), t, gyro, accel, 0, 0.25, params)
+    kn._predict(xk, got, FP, Qd, np.empty((18, 3)), t, gyro, accel, 0, 0.25, params)
     np.testing.assert_allclose(got, want, rtol=0, atol=1e-12 * np.abs(want).max())
     np.testing.assert_allclose(FP, F @ P, rtol=0, atol=1e-12 * np.abs(F @ P).max())
     np.testing.assert_allclose(Qd, Qm, rtol=1e-15, atol=0)
