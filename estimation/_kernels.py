@@ -467,33 +467,47 @@ def _predict(x, P, FP, Qd, B, t, gyro, accel, k, q_shock, params):
 
 
 @jitable
-def _innovation(P, H, y, m, r, PHT, S, SI):
-    """``P H^T`` (15, m), ``S = H P H^T + r I`` and ``S^-1`` (m, m) into the buffers (no BLAS
-    calls); returns the NIS ``y^T S^-1 y``."""
-    for i in range(NDX):
+def _update(x, P, H, y, m, r, gate, may_reject, absolute, PHT, S, SI, K, KS, dx, inhib,
+            n_inhib):
+    """One measurement (innovation ``y``, Jacobian ``H``, noise ``r I``, ``m`` rows) in place.
+
+    ``P H^T``, ``S = H P H^T + r I``, ``S^-1`` (no BLAS calls) and the NIS ``y^T S^-1 y``
+    against ``gate``: over it and ``may_reject``, nothing changes; over it for an ``absolute``
+    sensor (re-acquisition after a run of rejections: the filter, not the sensor, is off), the
+    position/velocity block is inflated (``D P D``, ``D = sqrt(nis/gate)`` on 0..5) so that the
+    measurement is believed. Then the gain ``K = P H^T S^-1`` and ``dx = K y`` (zero on the
+    inhibited bias axes: EKF2's ``clearInhibitedStateKalmanGains``), P's Joseph update and
+    ``x <- x (+) dx``. Returns ``(outcome, nis, d)``: REJECTED, USED or FORCED, the NIS of the
+    prior, the inflation (1 if none). ``PHT, S, SI, K, KS, dx`` are workspace."""
+    nis = 0.0
+    d = 1.0
+    for attempt in range(2):
+        for i in range(NDX):
+            for a in range(m):
+                s = 0.0
+                for j in range(NDX):
+                    s += P[i, j] * H[a, j]
+                PHT[i, a] = s
         for a in range(m):
-            s = 0.0
-            for j in range(NDX):
-                s += P[i, j] * H[a, j]
-            PHT[i, a] = s
-    for a in range(m):
-        for b in range(m):
-            s = 0.0
-            for j in range(NDX):
-                s += H[a, j] * PHT[j, b]
-            S[a, b] = r + s if a == b else 0.0 + s
-    small_inverse_into(S, m, SI)
-    s = 0.0
-    for a in range(m):
-        for b in range(m):
-            s += y[a] * SI[a, b] * y[b]
-    return s
-
-
-@jitable
-def _correct(x, P, PHT, SI, S, y, m, K, KS, dx, inhib, n_inhib):
-    """The gain ``K = P H^T S^-1`` and ``dx = K y`` (zero on the inhibited bias axes: EKF2's
-    ``clearInhibitedStateKalmanGains``), then P's Joseph update and ``x <- x (+) dx``, in place."""
+            for b in range(m):
+                s = 0.0
+                for j in range(NDX):
+                    s += H[a, j] * PHT[j, b]
+                S[a, b] = r + s if a == b else 0.0 + s
+        small_inverse_into(S, m, SI)
+        if attempt == 1:
+            break
+        s = 0.0
+        for a in range(m):
+            for b in range(m):
+                s += y[a] * SI[a, b] * y[b]
+        nis = s
+        if nis > gate and may_reject:
+            return REJECTED, nis, d
+        if not (nis > gate and absolute):
+            break
+        d = math.sqrt(nis / gate)
+        _inflate_pv(P, d)
     for i in range(NDX):
         dx[i] = 0.0
         for a in range(m):
@@ -510,6 +524,7 @@ def _correct(x, P, PHT, SI, S, y, m, K, KS, dx, inhib, n_inhib):
                 dx[DBA + i] = 0.0
     joseph_update(P, PHT, K, S, m, KS)
     _inject(x, dx)
+    return (USED if nis <= gate else FORCED), nis, d
 
 
 @jitable
@@ -570,6 +585,18 @@ def _uncorrelate_inhibited(P, inhib, ba_var):
 
 
 @jitable
+def _zero(Q, u, v):
+    """``Q[:, :] = 0``, ``u[:] = 0``, ``v[:] = 0`` in scalar loops (no np.zeros to compile)."""
+    for i in range(Q.shape[0]):
+        for j in range(Q.shape[1]):
+            Q[i, j] = 0.0
+    for i in range(u.shape[0]):
+        u[i] = 0.0
+    for i in range(v.shape[0]):
+        v[i] = 0.0
+
+
+@jitable
 def _store(x_hist, P_hist, k, x, P):
     """``x_hist[k] = x``, ``P_hist[k] = P`` in scalar loops (no broadcast-error code)."""
     for i in range(NDX + 1):
@@ -603,24 +630,29 @@ def forward_pass(x, P, t, gyro, accel, q_shock, ev_k, ev_type, ev_z, ev_aux, par
     """
     n_ev = ev_k.shape[0]
     e = e_start
-    x = x.copy()  # updated in place from here on
+    # np.empty only, of two shape types, zeroed by loops: numba compiles an allocation
+    # routine per shape type and kind (np.zeros, np.copy: more); the 2-D buffers are (15, 15)
+    # whatever corner is used, the vectors (16,)
+    xw = np.empty(NDX + 1)
+    for i in range(NDX + 1):  # x updated in place from here on (the caller's x is not)
+        xw[i] = x[i]
+    x = xw
     FP = np.empty((NDX, NDX))
-    Qd = np.zeros((NDX, NDX))
+    Qd = np.empty((NDX, NDX))
     B = np.empty((18, 3))
-    # (15, 15) for every 2-D buffer and (15,) for every 1-D one, whatever part is used: one
-    # allocation routine of each kind for numba to compile
     H = np.empty((NDX, NDX))    # (3, 15) used
     PHT = np.empty((NDX, NDX))  # (15, 3)
     K = np.empty((NDX, NDX))    # (15, 3)
     KS = np.empty((NDX, NDX))   # (15, 3)
     S = np.empty((NDX, NDX))    # (3, 3)
     SI = np.empty((NDX, NDX))   # (3, 3)
-    y = np.empty(NDX)           # (3,)
-    dx = np.empty(NDX)
+    y = np.empty(NDX + 1)       # (3,)
+    dx = np.empty(NDX + 1)      # (15,)
+    inhib = np.empty(NDX + 1)   # (3,) 1.0 where inhibited
+    ba_var = np.empty(NDX + 1)  # (3,)
+    _zero(Qd, inhib, ba_var)
     carry = consec.shape[0] > FAKE_SLOT
     t_fake = consec[FAKE_SLOT] if carry else -np.inf
-    inhib = np.zeros(3, dtype=np.bool_)
-    ba_var = np.zeros(NDX)      # (3,)
     for k in range(k_start, k_end):
         t_fake = _fake_position_time(t, ev_k, ev_type, ev_z, e, k, t_fake)
         n_inhib = _bias_inhibit(x, P, inhib, ba_var, t[k] - t_fake <= params[_FAKEW])
@@ -639,27 +671,18 @@ def forward_pass(x, P, t, gyro, accel, q_shock, ev_k, ev_type, ev_z, ev_aux, par
                 ev_nis[e] = np.nan
                 e += 1
                 continue
-            nis = _innovation(P, H, y, m, rv, PHT, S, SI)
-            ev_nis[e] = nis
             gate = params[_GATE1] if m == 1 else (params[_GATE2] if m == 2 else params[_GATE3])
-            if nis > gate and consec[et] < params[_MAXREJ]:
+            absolute = (et == SONAR or et == POSITION or et == ZUPT or et == POSITION_Z
+                        or et == BARO or et == GNSS or et == GNSS_Z)
+            outcome, nis, d = _update(x, P, H, y, m, rv, gate, consec[et] < params[_MAXREJ],
+                                      absolute, PHT, S, SI, K, KS, dx, inhib, n_inhib)
+            ev_nis[e] = nis
+            ev_status[e] = outcome
+            if outcome == REJECTED:
                 consec[et] += 1
-                ev_status[e] = REJECTED
-                e += 1
-                continue
-            ev_status[e] = USED if nis <= gate else FORCED
-            consec[et] = 0
-            if nis > gate and (et == SONAR or et == POSITION or et == ZUPT or et == POSITION_Z
-                               or et == BARO or et == GNSS or et == GNSS_Z):
-                # re-acquisition after a run of rejections of an absolute sensor: the filter,
-                # not the sensor, is off.
-                # Inflate the position/velocity block (D P D, D = sqrt(nis/gate) on 0..5)
-                # so that the measurement is believed, then update as usual.
-                d = math.sqrt(nis / gate)
-                _inflate_pv(P, d)
+            else:
+                consec[et] = 0
                 infl[k] *= d
-                _innovation(P, H, y, m, rv, PHT, S, SI)
-            _correct(x, P, PHT, SI, S, y, m, K, KS, dx, inhib, n_inhib)
             e += 1
         _store(x_hist, P_hist, k, x, P)
     if carry:
@@ -709,17 +732,18 @@ def backward_pass(t, gyro, accel, q_shock, params, x_hist, P_hist, infl, k_hi, k
     FP = np.empty((NDX, NDX))
     Pp = np.empty((NDX, NDX))
     CT = np.empty((NDX, NDX))
-    L = np.zeros((NDX, NDX))
+    L = np.empty((NDX, NDX))
     D = np.empty((NDX, NDX))
     CD = np.empty((NDX, NDX))
     Pf = np.empty((NDX, NDX))
     C = np.empty((NDX, NDX))
-    Qd = np.zeros((NDX, NDX))
+    Qd = np.empty((NDX, NDX))
     B = np.empty((18, 3))
-    xf = np.empty(NDX + 1)
+    xf = np.empty(NDX + 1)  # (16,) vectors, np.empty only (forward_pass)
     xp = np.empty(NDX + 1)
-    d = np.empty(NDX)
-    cdx = np.empty(NDX)
+    d = np.empty(NDX + 1)
+    cdx = np.empty(NDX + 1)
+    _zero(Qd, d, cdx)
     for k in range(k_hi - 1, k_lo - 1, -1):
         for i in range(NDX + 1):
             xf[i] = x_hist[k, i]
