@@ -527,9 +527,10 @@ def _update(x, P, H, y, m, r, gate, may_reject, absolute, PHT, S, SI, K, KS, dx,
     return (USED if nis <= gate else FORCED), nis, d
 
 
-@jitable
+@njit(**_PART)
 def _inflate_pv(P, d):
-    """``P <- D P D`` with ``D = d`` on the position and velocity error states, 1 elsewhere."""
+    """``P <- D P D`` with ``D = d`` on the position and velocity error states, 1 elsewhere
+    (a cached kernel of its own: both passes share one compile)."""
     for i in range(NDX):
         for j in range(NDX):
             if i < 6:
@@ -594,16 +595,6 @@ def _zero(Q, u, v):
         u[i] = 0.0
     for i in range(v.shape[0]):
         v[i] = 0.0
-
-
-@jitable
-def _store(x_hist, P_hist, k, x, P):
-    """``x_hist[k] = x``, ``P_hist[k] = P`` in scalar loops (no broadcast-error code)."""
-    for i in range(NDX + 1):
-        x_hist[k, i] = x[i]
-    for i in range(NDX):
-        for j in range(NDX):
-            P_hist[k, i, j] = P[i, j]
 
 
 @jitable
@@ -684,7 +675,11 @@ def forward_pass(x, P, t, gyro, accel, q_shock, ev_k, ev_type, ev_z, ev_aux, par
                 consec[et] = 0
                 infl[k] *= d
             e += 1
-        _store(x_hist, P_hist, k, x, P)
+        for i in range(NDX + 1):  # x_hist[k] = x, P_hist[k] = P
+            x_hist[k, i] = x[i]
+        for i in range(NDX):
+            for j in range(NDX):
+                P_hist[k, i, j] = P[i, j]
     if carry:
         consec[FAKE_SLOT] = t_fake
     return x, P, e
