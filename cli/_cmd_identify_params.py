@@ -99,7 +99,8 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
 def run(args: argparse.Namespace) -> int:
     from taqs.flightlog import write_text_atomic
     from taqs.pipeline import (
-        LogRef, channel_data, choose_state_source, identify_flights, read_input, run_estimation,
+        LogRef, channel_data, choose_state_source, compile_ahead_for, identify_flights,
+        read_input, run_estimation,
     )
     from taqs.sysid import IdentificationConfig, VehicleConstants
     from taqs.progress import terminal_progress
@@ -117,6 +118,8 @@ def run(args: argparse.Namespace) -> int:
     if args.plan:
         _write_plan(Path(args.plan), args.plan_precision, srcs, args.quiet)
 
+    if args.state_source != "onboard":  # a first run: the RTS backward pass (and the
+        compile_ahead_for(replay=False)  # measurement model) compile on the other core
     sha256 = _hashes_meanwhile(srcs)
     datas, logs, vehicle, first_md = [], [], None, None
     for s in srcs:
