@@ -10,6 +10,7 @@ batch keeps every log that had finished.
 
 from __future__ import annotations
 
+import dataclasses
 import gc
 import hashlib
 import os
@@ -25,6 +26,7 @@ import pandas as pd
 from taqs.fleet._borrow import borrow_plan, recorded_borrow
 from taqs.fleet._discover import LogFile, find_logs
 from taqs.fleet._executors import available_cores, failed_outcome, run_dask, run_processes
+from taqs.fleet._handoff import PredictionKit
 from taqs.fleet._html import REPORT_HTML, build_fleet_report
 from taqs.fleet._predict import PairPrediction, predict_consecutive, prediction_columns
 from taqs.fleet._results import batch_lock, is_up_to_date, land, read_manifest, recover, result_name
@@ -184,14 +186,32 @@ def _write_outputs(table: pd.DataFrame, out: Path, settings: BatchSettings, repo
     return (pq, csv_path), (html if report else None)
 
 
+#: the most (bytes, about) the batch keeps of its logs' hand-offs to the predictions
+#: (:mod:`fleet.handoff`); the predictions of the logs beyond it read their result folders
+KIT_BUDGET_BYTES = 256 * 2**20
+
+
+def _keep_kit(kits: dict[str, PredictionKit], outcome: LogOutcome) -> None:
+    """Keep ``outcome``'s hand-off for the predictions, within :data:`KIT_BUDGET_BYTES`
+    (a log run again replaces its earlier one)."""
+    kits.pop(outcome.name, None)
+    kit = outcome.handoff
+    if kit is not None and sum(k.nbytes for k in kits.values()) + kit.nbytes \
+            <= KIT_BUDGET_BYTES:
+        kits[outcome.name] = kit
+
+
 def _run_and_land(tasks: list[LogTask], out: Path, n_jobs: int, dask: Any,
                   statuses: dict[str, LogStatus], progress: ProgressCallback | None,
-                  done: int, total: int) -> None:
-    """Run ``tasks``, land each outcome as it completes and record its status."""
+                  done: int, total: int, kits: dict[str, PredictionKit] | None = None) -> None:
+    """Run ``tasks``, land each outcome as it completes and record its status (and keep
+    its hand-off in ``kits``)."""
     if not tasks:
         return
     for outcome in _outcomes(tasks, n_jobs, dask):
         land(outcome, out)
+        if kits is not None:
+            _keep_kit(kits, outcome)
         path = outcome.manifest["log"]["path"]
         action = {"ok": "ran", "partial": "partial"}.get(outcome.manifest["status"], "failed")
         statuses[path] = LogStatus(path, outcome.name, action, outcome.manifest.get("error"),
@@ -202,7 +222,8 @@ def _run_and_land(tasks: list[LogTask], out: Path, n_jobs: int, dask: Any,
 
 
 def _borrow_tasks(logs: Sequence[LogFile], out: Path, table: pd.DataFrame,
-                  settings: BatchSettings, stages: Sequence[Stage]) -> list[LogTask]:
+                  settings: BatchSettings, stages: Sequence[Stage], handoff: bool = False
+                  ) -> list[LogTask]:
     """The logs of this batch to re-run because what they borrow from their vehicle's
     identification flight (:func:`fleet.borrow.borrow_plan`) is not what they were run with.
 
@@ -227,25 +248,29 @@ def _borrow_tasks(logs: Sequence[LogFile], out: Path, table: pd.DataFrame,
                              sha256=str(m["log"]["sha256"]),
                              size_bytes=int(m["log"].get("size_bytes", 0)),
                              settings=settings, settings_sha256=s_hash,
-                             stages=tuple(stages), borrowed=want))
+                             stages=tuple(stages), borrowed=want, handoff=handoff))
     return tasks
 
 
 def _lend_and_predict(logs: Sequence[LogFile], out: Path, *, table_settings: BatchSettings,
                       stages: Sequence[Stage], n_jobs: int, dask: Any,
-                      statuses: dict[str, LogStatus], predict: bool
+                      statuses: dict[str, LogStatus], predict: bool,
+                      kits: dict[str, PredictionKit] | None = None
                       ) -> tuple[pd.DataFrame, list[PairPrediction]]:
     """After the logs landed: re-run the flights that borrow their vehicle's identification
-    flight's parameters (:mod:`fleet.borrow`), then the consecutive-flight predictions;
-    returns the fleet table and the predictions."""
+    flight's parameters (:mod:`fleet.borrow`), then the consecutive-flight predictions (from
+    the workers' hand-offs ``kits``; on the local worker count); returns the fleet table and
+    the predictions."""
     table = build_fleet_table(out)
-    lend = _borrow_tasks(logs, out, table, table_settings, stages)
+    lend = _borrow_tasks(logs, out, table, table_settings, stages, handoff=kits is not None)
     if lend:  # flights re-run on their vehicle's identification flight's parameters
-        _run_and_land(lend, out, n_jobs, dask, statuses, None, 0, 0)
+        _run_and_land(lend, out, n_jobs, dask, statuses, None, 0, 0, kits)
         table = build_fleet_table(out)
     if not predict:
         return table, []
-    return table, predict_consecutive(out, table)
+    # local processes only: a Dask batch's client need not have cores to spare
+    return table, predict_consecutive(out, table, kits=kits,
+                                      jobs=n_jobs if dask is None else 1)
 
 
 def run_batch(inputs: Sequence[str | os.PathLike[str]], results: str | os.PathLike[str], *,
@@ -339,11 +364,15 @@ def run_batch(inputs: Sequence[str | os.PathLike[str]], results: str | os.PathLi
             # process's) full collections no longer walk it (0.1 s each), forked pages stay
             # shared; unfrozen when the batch ends
             gc.freeze()
+        # the workers hand the predictions what they have of each log (fleet.handoff)
+        kits: dict[str, PredictionKit] | None = {} if predict else None
+        if predict:
+            tasks = [dataclasses.replace(t, handoff=True) for t in tasks]
         try:
-            _run_and_land(tasks, out, n_jobs, dask, statuses, progress, done, total)
+            _run_and_land(tasks, out, n_jobs, dask, statuses, progress, done, total, kits)
             table, preds = _lend_and_predict(logs, out, table_settings=settings, stages=stages,
                                              n_jobs=n_jobs, dask=dask, statuses=statuses,
-                                             predict=predict)
+                                             predict=predict, kits=kits)
             table = prediction_columns(table, preds)
             paths, report_path = _write_outputs(table, out, settings, report,
                                                 preds if predict else None)

@@ -148,7 +148,14 @@ def stage_ekf(ctx: StageContext) -> None:
     # the EKF as the report takes it (its states: the trajectory above when they are the source)
     ctx.artifacts["ekf_view"] = ekf_view(result, estimate=traj if source.kind == "ekf" else None)
     ctx.row["state_source"] = source.label
-    result.states.to_frame().to_parquet(ctx.output("estimate.parquet"))
+    frame = result.states.to_frame()
+    frame.to_parquet(ctx.output("estimate.parquet"))
+    if ctx.artifacts.get("handoff") and source.label.startswith("EKF"):
+        from taqs.fleet._handoff import estimate_kit_trajectory
+
+        # the trajectory the predictions read back from estimate.parquet, from the same table
+        ctx.artifacts["kit_recorded"] = estimate_kit_trajectory(frame, source.label)
+    del frame
     verdict = ekf_verdict(result)
     ctx.artifacts["ekf_verdict"] = verdict
     for name, inside in verdict.inside_95.items():

@@ -26,13 +26,14 @@ from __future__ import annotations
 import hashlib
 import json
 import math
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import pandas as pd
 
+from taqs.fleet._handoff import PredictionKit
 from taqs.fleet._results import logs_dir, read_manifest
 from taqs.fleet._trends import _ordered, plain
 from taqs.errors import TaqsError
@@ -166,12 +167,39 @@ def _loaded_side(base: Path, result: str, m: dict[str, Any],
     return loaded[result]
 
 
+def _kit_of(kits: Mapping[str, PredictionKit] | None, result: str, m: dict[str, Any]
+            ) -> PredictionKit | None:
+    """The hand-off of ``result`` when it is from the landed run (same log content and
+    settings as its manifest), else None."""
+    kit = (kits or {}).get(result)
+    if kit is None or kit.sha256 != m.get("log", {}).get("sha256") \
+            or kit.settings_sha256 != m.get("settings_sha256"):
+        return None
+    return kit
+
+
+def _sides(base: Path, before: str, after: str, m_a: dict[str, Any], m_b: dict[str, Any],
+           kits: Mapping[str, PredictionKit] | None,
+           loaded: dict[str, tuple[Any, Any]] | None) -> tuple[Any, Any, Any, Any, Any]:
+    """(flight A, trajectory A, flight B, trajectory B, A's FlightSource or None): from the
+    workers' hand-offs (:mod:`fleet.handoff`) when both logs have one and A's carries its
+    source, else read from the result folders."""
+    kit_a, kit_b = _kit_of(kits, before, m_a), _kit_of(kits, after, m_b)
+    if kit_a is not None and kit_b is not None and kit_a.source is not None:
+        return kit_a.flight, kit_a.recorded, kit_b.flight, kit_b.recorded, kit_a.source
+    fa, ra = _loaded_side(base, before, m_a, loaded)
+    fb, rb = _loaded_side(base, after, m_b, loaded)
+    return fa, ra, fb, rb, None
+
+
 def predict_pair(results: Path, vehicle: str, before: str, after: str, *,
                  n: int = FLEET_REALISATIONS, seed: int = 0,
                  cached: dict[str, PairPrediction] | None = None,
-                 loaded: dict[str, tuple[Any, Any]] | None = None) -> PairPrediction:
+                 loaded: dict[str, tuple[Any, Any]] | None = None,
+                 kits: Mapping[str, PredictionKit] | None = None) -> PairPrediction:
     """One pair's prediction (``cached`` entries with the same key are reused; ``loaded``:
-    flights and trajectories already read, see :func:`_loaded_side`)."""
+    flights and trajectories already read, see :func:`_loaded_side`; ``kits``: the workers'
+    hand-offs by result name, :mod:`fleet.handoff`)."""
     from taqs.replay import MonteCarloConfig, predict_flight
 
     base = logs_dir(results)
@@ -187,16 +215,15 @@ def predict_pair(results: Path, vehicle: str, before: str, after: str, *,
     if not _identified(m_a):
         return done("skipped", f"{la} has no identified parameters (nothing to predict from)")
     try:
-        fa, ra = _loaded_side(base, before, m_a, loaded)
-        fb, rb = _loaded_side(base, after, m_b, loaded)
+        fa, ra, fb, rb, source_a = _sides(base, before, after, m_a, m_b, kits, loaded)
         params = json.loads((base / before / "PARAMS.json").read_text(encoding="utf-8"))
     except (OSError, TaqsError, ValueError, KeyError) as exc:
         return done("skipped", f"cannot load the pair: {exc}")
     try:
-        pred = predict_flight(fa, params, ra, fb, rb,
+        pred = predict_flight(fa, params, ra, fb, rb, source_a=source_a,
                               # in this process: a pool forked per pair for 5 replays cost
                               # more than it saved (the figures do not depend on it: one
-                              # seed per realisation)
+                              # seed per realisation); the pairs share the cores instead
                               mc=MonteCarloConfig(n_realisations=n, seed=seed, workers=1))
     except TaqsError as exc:
         status = "skipped" if type(exc).__name__ == "ProfileError" else "failed"
@@ -213,18 +240,89 @@ def _read_cache(path: Path) -> dict[str, PairPrediction]:
         return {}
 
 
+#: what the forked prediction workers inherit (:func:`_predict_in_pool`): results folder,
+#: pairs, cache, hand-offs, n, seed
+_POOL_WORK: tuple[Any, ...] | None = None
+
+
+def _pool_predict(i: int) -> PairPrediction:
+    """Pair ``i`` of :data:`_POOL_WORK`, in a forked prediction worker."""
+    assert _POOL_WORK is not None
+    out, pairs, cached, kits, n, seed = _POOL_WORK
+    v, a, b = pairs[i]
+    return predict_pair(out, v, a, b, n=n, seed=seed, cached=cached, kits=kits, loaded=None)
+
+
+def _predict_in_pool(out: Path, pairs: list[tuple[str, str, str]], todo: list[int],
+                     jobs: int, cached: dict[str, PairPrediction],
+                     kits: Mapping[str, PredictionKit] | None, n: int, seed: int
+                     ) -> dict[int, PairPrediction]:
+    """The pairs ``todo`` on ``jobs`` forked processes (the hand-offs are inherited, not
+    sent); the most expensive first. Pairs a broken pool lost are left to the caller."""
+    global _POOL_WORK
+    import multiprocessing
+    from concurrent.futures import ProcessPoolExecutor
+    from concurrent.futures.process import BrokenProcessPool
+
+    from taqs.fleet._executors import _die_with_parent
+
+    # longest first: the replayed span grows with flight B's estimate (its length in samples)
+    order = sorted(todo, key=lambda i: -_span_of(kits, pairs[i][2]))
+    got: dict[int, PairPrediction] = {}
+    _POOL_WORK = (out, pairs, cached, kits, n, seed)
+    try:
+        with ProcessPoolExecutor(max_workers=min(jobs, len(order)),
+                                 mp_context=multiprocessing.get_context("fork"),
+                                 initializer=_die_with_parent) as pool:
+            futures = {i: pool.submit(_pool_predict, i) for i in order}
+            for i, fut in futures.items():
+                try:
+                    got[i] = fut.result()
+                except BrokenProcessPool:
+                    continue
+    finally:
+        _POOL_WORK = None
+    return got
+
+
+def _span_of(kits: Mapping[str, PredictionKit] | None, result: str) -> int:
+    kit = (kits or {}).get(result)
+    return int(kit.recorded.t_s.size) if kit is not None else 0
+
+
+def _can_fork() -> bool:
+    import multiprocessing
+    import os
+
+    return "fork" in multiprocessing.get_all_start_methods() and os.uname().sysname == "Linux"
+
+
 def predict_consecutive(results: str | Path, table: pd.DataFrame, *,
-                        n: int = FLEET_REALISATIONS, seed: int = 0) -> list[PairPrediction]:
+                        n: int = FLEET_REALISATIONS, seed: int = 0,
+                        kits: Mapping[str, PredictionKit] | None = None,
+                        jobs: int = 1) -> list[PairPrediction]:
     """Predict each analysed flight of a vehicle from the one before it; write
-    ``RESULTS/predictions.json`` (atomically) and return the pairs."""
+    ``RESULTS/predictions.json`` (atomically) and return the pairs.
+
+    ``kits``: the workers' hand-offs by result name (:mod:`fleet.handoff`: nothing read or
+    derived again); ``jobs``: pairs predicted at once in forked processes (the same numbers:
+    each pair is its own seeded computation).
+    """
     from taqs.flightlog import write_text_atomic
 
     out = Path(results)
     path = out / PREDICTIONS_JSON
     cached = _read_cache(path)
+    pairs = consecutive_pairs(table)
+    done: dict[int, PairPrediction] = {}
+    if jobs > 1 and _can_fork():
+        todo = [i for i, p in enumerate(pairs) if not _is_cached(out, p, cached, n, seed)]
+        if len(todo) > 1:
+            done = _predict_in_pool(out, pairs, todo, jobs, cached, kits, n, seed)
     loaded: dict[str, tuple[Any, Any]] = {}  # a vehicle's pairs share a flight: read once
-    preds = [predict_pair(out, v, a, b, n=n, seed=seed, cached=cached, loaded=loaded)
-             for v, a, b in consecutive_pairs(table)]
+    preds = [done[i] if i in done else
+             predict_pair(out, v, a, b, n=n, seed=seed, cached=cached, loaded=loaded, kits=kits)
+             for i, (v, a, b) in enumerate(pairs)]
     doc = {"format": "taqs.fleet.predictions", "realisations": n, "interval": 0.90,
            "pairs": [p.as_dict() for p in preds]}
     text = json.dumps(doc, indent=1, sort_keys=True, allow_nan=False) + "\n"
@@ -235,6 +333,18 @@ def predict_consecutive(results: str | Path, table: pd.DataFrame, *,
     if not same:
         write_text_atomic(path, text)
     return preds
+
+
+def _is_cached(out: Path, pair: tuple[str, str, str], cached: dict[str, PairPrediction],
+               n: int, seed: int) -> bool:
+    """True when ``cached`` holds this pair's prediction for the landed runs of its logs."""
+    _, a, b = pair
+    old = cached.get(f"{a}\n{b}")
+    if old is None:
+        return False
+    base = logs_dir(out)
+    return old.key == _pair_key(read_manifest(base / a) or {}, read_manifest(base / b) or {},
+                                n, seed)
 
 
 def prediction_columns(table: pd.DataFrame, preds: Sequence[PairPrediction]) -> pd.DataFrame:

@@ -26,6 +26,7 @@ from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
 
+from taqs.fleet._handoff import prediction_kit
 from taqs.fleet._settings import PIPELINE_VERSION, BatchSettings
 from taqs.fleet._stage import Stage, StageContext
 from taqs import __version__
@@ -67,15 +68,20 @@ class LogTask:
     #: the vehicle's identification flight's PARAMS.json this log is replayed on
     #: (:mod:`fleet.borrow`: ``log``, ``result``, ``params_sha256``, ``document``), or None
     borrowed: dict[str, Any] | None = None
+    #: hand the batch's predictions what the worker has of this log (:mod:`fleet.handoff`)
+    handoff: bool = False
 
 
 @dataclass
 class LogOutcome:
-    """What a worker sends back: the manifest and the result files (name -> bytes)."""
+    """What a worker sends back: the manifest and the result files (name -> bytes), and
+    with ``LogTask.handoff`` the log's :class:`fleet.handoff.PredictionKit` (in memory for the
+    batch's predictions, never landed; None when the log has none)."""
 
     name: str
     manifest: dict[str, Any]
     files: dict[str, bytes] = field(default_factory=dict)
+    handoff: Any = None
 
     @property
     def ok(self) -> bool:
@@ -335,11 +341,19 @@ def process_log(task: LogTask) -> LogOutcome:
                        settings=task.settings, log_sha256=task.sha256)
     if task.borrowed:
         ctx.artifacts["borrowed"] = task.borrowed
+    if task.handoff:
+        ctx.artifacts["handoff"] = True
+    kit = None
     try:
         with one_blas_thread():
             run = _run_stages(task, ctx)
         files = {p.name: p.read_bytes() for p in sorted(work.iterdir()) if p.is_file()}
+        if task.handoff and run.error is None:
+            try:
+                kit = prediction_kit(ctx, task.sha256, task.settings_sha256)
+            except Exception:  # noqa: BLE001 - the predictions then read the result folder
+                kit = None
     finally:
         shutil.rmtree(work, ignore_errors=True)
     manifest = _manifest(task, ctx, run, files, started, time.perf_counter() - t_start)
-    return LogOutcome(name=task.name, manifest=manifest, files=files)
+    return LogOutcome(name=task.name, manifest=manifest, files=files, handoff=kit)

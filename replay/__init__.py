@@ -28,7 +28,7 @@ Monte Carlo replays: medians and 90 % intervals of the paper's figures
     :func:`run_monte_carlo`, :class:`MonteCarloConfig`, :class:`MonteCarloCase`,
     :class:`ClaimInterval`
 Cross-flight prediction (``taqs predict``)
-    :func:`predict_flight`, :class:`Prediction`
+    :func:`predict_flight`, :class:`Prediction`, :class:`FlightSource` (what B takes from A)
 What-if (PD against PD + compensator, b_i +/- rho, pole placement)
     :func:`run_what_if`, :class:`WhatIfCase`, :func:`pd_pole_placement`
 The paper's figures
@@ -54,7 +54,7 @@ from taqs.replay._normalised import (
     NormalisedUnits, normalised_control, normalised_replay_inputs, px4_allocation, rescaled_gains,
 )
 from taqs.replay._open_loop import OpenLoopResult, replay_open_loop, vaf_percent
-from taqs.replay._predict import Prediction, predict_flight
+from taqs.replay._predict import FlightSource, Prediction, predict_flight
 from taqs.replay._suite import ReplaySuite, flown_controller, replay_flight, resolve_gains
 from taqs.replay._trajectory import STATE_COLUMNS, References, Trajectory
 from taqs.replay._whatif import (
@@ -73,6 +73,7 @@ __all__ = [
     "Disturbance",
     "DisturbanceProcess",
     "FeedbackError",
+    "FlightSource",
     "GaussMarkov",
     "IdentifiedModel",
     "MonteCarloCase",

@@ -29,7 +29,7 @@ from taqs.replay._normalised import control_units
 from taqs.replay._trajectory import References, Trajectory
 from taqs.errors import ConfigError, ProfileError
 
-__all__ = ["ClaimPrediction", "Prediction", "predict_flight"]
+__all__ = ["ClaimPrediction", "FlightSource", "Prediction", "predict_flight", "prediction_source"]
 
 
 @dataclass(frozen=True)
@@ -114,7 +114,8 @@ def prediction_source(flight_a: Any, params_a: dict[str, Any] | None,
 
 def predict_flight(flight_a: Any, params_a: dict[str, Any] | None, recorded_a: Trajectory,
                    flight_b: Any, recorded_b: Trajectory, *, gains_b: Any = None,
-                   mc: MonteCarloConfig | None = None) -> Prediction:
+                   mc: MonteCarloConfig | None = None,
+                   source_a: FlightSource | None = None) -> Prediction:
     """Predict flight B's figures from flight A (see the module docstring).
 
     Parameters
@@ -128,6 +129,11 @@ def predict_flight(flight_a: Any, params_a: dict[str, Any] | None, recorded_a: T
     gains_b : controller.ControllerGains, optional
         Overrides B's logged gains.
     mc : MonteCarloConfig
+    source_a : FlightSource, optional
+        A's model, estimate error and air when the caller has them already
+        (:func:`prediction_source` of these ``flight_a``, ``params_a``, ``recorded_a``, or the
+        same fields of A's own :func:`replay.replay_flight` suite); then ``flight_a`` is only
+        read for its metadata.
     """
     from taqs.controller import RotorGeometry
     from taqs.replay._suite import flown_controller, nominal_vehicle, resolve_gains
@@ -138,7 +144,8 @@ def predict_flight(flight_a: Any, params_a: dict[str, Any] | None, recorded_a: T
             raise ProfileError(f"predict: flight {name} has commands in {units} units; "
                                "cross-flight prediction knows newton units",
                                topic="/control")
-    suite_a = prediction_source(flight_a, params_a, recorded_a)
+    suite_a = source_a if source_a is not None else prediction_source(flight_a, params_a,
+                                                                      recorded_a)
     md_b = dict(getattr(flight_b, "metadata", {}) or {})
     refs_b = References.from_flight(flight_b)
     g, g_src = resolve_gains(md_b, gains_b)

@@ -7,6 +7,7 @@ compensator a day later. Nothing here depends on the bundled sample files.
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 from pathlib import Path
@@ -35,7 +36,21 @@ def batch(tmp_path_factory: pytest.TempPathFactory):
         f.t0_ns = int(f.t0_ns) + j * _DAY_NS
         write_flight(f, d / name)
     out = root / "out"
-    return out, run_batch([root / "flights"], out, jobs=1, settings=BatchSettings(report=False))
+    import taqs.fleet._batch as fb
+
+    kits: dict = {}  # the workers' hand-offs as the batch kept them (fleet.handoff)
+    keep = fb._keep_kit
+
+    def kept(store: dict, outcome) -> None:
+        keep(store, outcome)
+        kits.update(store)
+    fb._keep_kit = kept
+    try:
+        res = run_batch([root / "flights"], out, jobs=1, settings=BatchSettings(report=False))
+    finally:
+        fb._keep_kit = keep
+    res.kits = kits
+    return out, res
 
 
 def test_the_second_flight_is_predicted_from_the_first(batch) -> None:
@@ -149,3 +164,69 @@ def test_a_flight_shared_by_two_pairs_is_read_once(monkeypatch: pytest.MonkeyPat
         assert len(loaded) <= 2  # bounded: the pair in hand
     assert reads == ["r1", "r3", "r2", "r4"]
     assert fp._loaded_side(Path("base"), "r1", {}, None) == ("r1", {}) and reads[-1] == "r1"
+
+
+def test_the_workers_hand_off_is_what_the_result_folder_gives(batch) -> None:
+    """A worker hands the predictions its log's flight topics, trajectory and (as flight A)
+    model, estimate error and air: bit for bit what they would read and derive from the
+    result folder (estimate.parquet with its thrust columns, PARAMS.json)."""
+    from taqs.fleet._handoff import KIT_TOPICS
+    from taqs.fleet._predict import _load_side
+    from taqs.fleet._results import logs_dir, read_manifest
+    from taqs.replay._predict import prediction_source
+
+    out, res = batch
+    p = res.predictions[0]
+    assert set(res.kits) == {p.result_before, p.result_after}
+    for name in (p.result_before, p.result_after):
+        kit, folder = res.kits[name], logs_dir(Path(out)) / name
+        m = read_manifest(folder)
+        assert (kit.sha256, kit.settings_sha256) == (m["log"]["sha256"], m["settings_sha256"])
+        flight, recorded = _load_side(folder, m)
+        assert recorded.thrust_n is not None  # the EKF's, as estimate.parquet holds them
+        _same(kit.recorded, recorded, "recorded")
+        assert set(kit.flight.topics) == set(KIT_TOPICS) and kit.flight.metadata == flight.metadata
+        for t in KIT_TOPICS:
+            pd.testing.assert_frame_equal(kit.flight.topics[t], flight.topics[t], check_exact=True)
+    # flight A identified its parameters: its own replay's source stands for A
+    folder = logs_dir(Path(out)) / p.result_before
+    flight, recorded = _load_side(folder, read_manifest(folder))
+    src = prediction_source(flight, json.loads((folder / "PARAMS.json").read_text()), recorded)
+    kit_src = res.kits[p.result_before].source
+    for f in ("model", "feedback", "process"):
+        _same(getattr(kit_src, f), getattr(src, f), f)
+    # flight B's identification failed: it hands over no source (nothing to predict from)
+    assert res.kits[p.result_after].source is None
+
+
+def test_a_prediction_from_the_hand_off_reads_nothing_again(batch, monkeypatch) -> None:
+    import taqs.fleet._predict as fp
+
+    out, res = batch
+    p = res.predictions[0]
+    from_disk = fp.predict_pair(Path(out), p.vehicle, p.result_before, p.result_after)
+    assert from_disk.as_dict() == p.as_dict()   # the batch's, made from the hand-offs
+
+    def no_read(*a, **k):
+        raise AssertionError("read from the result folder although handed over")
+    monkeypatch.setattr(fp, "_load_side", no_read)
+    monkeypatch.setattr("taqs.replay._predict.prediction_source", no_read)
+    handed = fp.predict_pair(Path(out), p.vehicle, p.result_before, p.result_after,
+                             kits=res.kits)
+    assert handed.as_dict() == from_disk.as_dict()
+    # a kit of another run of the log (other content or settings) is not used
+    other = {k: dataclasses.replace(v, sha256="0" * 64) for k, v in res.kits.items()}
+    with pytest.raises(AssertionError, match="result folder"):
+        fp.predict_pair(Path(out), p.vehicle, p.result_before, p.result_after, kits=other)
+
+
+def test_pairs_predicted_on_forked_workers_equal_the_serial_ones(batch) -> None:
+    import taqs.fleet._predict as fp
+
+    out, res = batch
+    p = res.predictions[0]
+    pairs = [(p.vehicle, p.result_before, p.result_after)] * 2
+    got = fp._predict_in_pool(Path(out), pairs, [0, 1], 2, {}, res.kits, fp.FLEET_REALISATIONS,
+                              0)
+    assert sorted(got) == [0, 1]
+    assert got[0].as_dict() == got[1].as_dict() == p.as_dict()
