@@ -99,17 +99,20 @@ def _isolated(task: LogTask) -> LogOutcome:
 def run_processes(tasks: Sequence[LogTask], jobs: int) -> Iterator[LogOutcome]:
     """Process the logs in ``jobs`` local worker processes, yielding outcomes as they land.
 
-    At most ``2 * jobs`` tasks are in flight, so a large batch holds little in memory. When a
-    worker dies the pool breaks and takes every log in flight with it; those logs are then
-    run one at a time, each in a fresh process, so only the log that kills its worker is
-    recorded as failed, and the rest of the batch goes on in a new pool.
+    At most ``2 * jobs`` tasks are in flight, so a large batch holds little in memory. The
+    largest logs start first (a log's work grows with its length): the batch then ends on
+    its small ones, not on one long log while the other workers idle. When a worker dies the
+    pool breaks and takes every log in flight with it; those logs are then run one at a time,
+    each in a fresh process, so only the log that kills its worker is recorded as failed, and
+    the rest of the batch goes on in a new pool.
     """
     if jobs < 1:
         raise ConfigError(f"--jobs must be at least 1, not {jobs}")
     if jobs == 1 or len(tasks) <= 1:
         yield from run_serial(tasks)
         return
-    queue = list(reversed(tasks))
+    # popped from the end: the largest first, logs of one size in their given order
+    queue = sorted(reversed(tasks), key=lambda t: t.size_bytes)
     while queue:
         suspects: list[LogTask] = []
         broken = False

@@ -346,9 +346,40 @@ def stage_report(ctx: StageContext) -> None:
     ctx.output("report.html").write_text(rep.html, encoding="utf-8")
 
 
+def _kernels_called_from_python(modules: dict[str, Any], dispatcher: type) -> list[Any]:
+    """The numba kernels of the toolkit's ``modules`` that Python code calls: every kernel but
+    those only other kernels call (referenced by a kernel and not exported by a package).
+
+    A kernel only other kernels call is compiled into their cache entries: loading it on
+    its own gives the batch nothing (the EKF's building blocks, the JSON scanner's helpers,
+    the plant's parts).
+    """
+    kernels: dict[int, Any] = {}
+    exported: set[int] = set()
+    for name, mod in modules.items():
+        for obj in list(vars(mod).values()):
+            if isinstance(obj, dispatcher):
+                kernels.setdefault(id(obj), obj)
+                if getattr(mod, "__file__", "").endswith("__init__.py"):
+                    exported.add(id(obj))
+    called: set[int] = set()
+
+    def walk(code: Any, names: dict[str, Any]) -> None:
+        for n in code.co_names:
+            if isinstance(names.get(n), dispatcher):
+                called.add(id(names[n]))
+        for c in code.co_consts:
+            if hasattr(c, "co_names"):
+                walk(c, names)
+    for k in kernels.values():
+        walk(k.py_func.__code__, k.py_func.__globals__)
+    return [k for i, k in kernels.items() if i not in called or i in exported]
+
+
 def _load_cached_kernels() -> int:
     """Load, from numba's on-disk cache, every compiled kernel of the imported toolkit modules
-    whose cache entry is up to date (same code, same machine); returns how many.
+    that Python calls (:func:`_kernels_called_from_python`) whose cache entry is up to date
+    (same code, same machine); returns how many.
 
     Called before workers fork, each worker then inherits the machine code instead of loading
     it on its first log (about 0.3 s of CPU per worker). A kernel with no such entry is left
@@ -360,25 +391,19 @@ def _load_cached_kernels() -> int:
     except ImportError:  # pragma: no cover - numba is a dependency
         return 0
     loaded = 0
-    seen: set[int] = set()
-    for name, mod in list(sys.modules.items()):
-        if mod is None or not (name == "taqs" or name.startswith("taqs.")):
+    modules = {name: mod for name, mod in list(sys.modules.items())
+               if mod is not None and (name == "taqs" or name.startswith("taqs."))}
+    for disp in _kernels_called_from_python(modules, Dispatcher):
+        try:  # numba's private cache attributes
+            cache = disp._cache
+            index = cache._cache_file._load_index()  # {} when the source changed
+            codegen = disp.targetctx.codegen()
+            for key in list(index):
+                if key == cache._index_key(key[0], codegen):
+                    disp.compile(key[0])  # found in the cache: loaded, not compiled
+                    loaded += 1
+        except Exception:  # noqa: BLE001 - no cache, another numba: the worker loads it
             continue
-        for obj in list(vars(mod).values()):
-            if not isinstance(obj, Dispatcher) or id(obj) in seen:
-                continue
-            seen.add(id(obj))
-            disp: Any = obj  # numba's private cache attributes
-            try:
-                cache = disp._cache
-                index = cache._cache_file._load_index()  # {} when the source changed
-                codegen = disp.targetctx.codegen()
-                for key in list(index):
-                    if key == cache._index_key(key[0], codegen):
-                        disp.compile(key[0])  # found in the cache: loaded, not compiled
-                        loaded += 1
-            except Exception:  # noqa: BLE001 - no cache, another numba: the worker loads it
-                continue
     return loaded
 
 

@@ -406,6 +406,30 @@ def test_warm_up_imports_only_installed_modules(tmp_path: Path) -> None:
     assert r.stdout.strip() == "False"   # the per-log stages draw no matplotlib figure
 
 
+def test_warm_up_loads_the_kernels_python_calls_not_their_building_blocks() -> None:
+    """A kernel only other kernels call is compiled into their cache entries: the pre-fork
+    warm-up loads the kernels Python calls (measured on the demo fleet: 15 of 41, and its
+    CDR and JSON logs then load none in the worker), and a building block a package exports
+    (Python calls it too)."""
+    import types
+
+    from numba.core.dispatcher import Dispatcher
+
+    from taqs.fleet._pipeline import _kernels_called_from_python
+
+    inner = types.ModuleType("pkg._inner")
+    inner.__file__ = "/x/pkg/_inner.py"
+    exec("import numba\n"
+         "@numba.njit\ndef part(x):\n    return x + 1\n"
+         "@numba.njit\ndef shared(x):\n    return 2 * x\n"
+         "@numba.njit\ndef entry(x):\n    return part(x) + shared(x)\n", inner.__dict__)
+    init = types.ModuleType("pkg")
+    init.__file__ = "/x/pkg/__init__.py"
+    init.shared_kernel = inner.shared  # the package exports it: Python elsewhere calls it
+    got = _kernels_called_from_python({"pkg": init, "pkg._inner": inner}, Dispatcher)
+    assert sorted(k.py_func.__name__ for k in got) == ["entry", "shared"]
+
+
 def _blas_threads(ctx: StageContext) -> None:
     """A stage writing the BLAS thread counts its worker runs with."""
     from threadpoolctl import threadpool_info
