@@ -224,11 +224,14 @@ def predict_pair(results: Path, vehicle: str, before: str, after: str, *,
                               # in this process: a pool forked per pair for 5 replays cost
                               # more than it saved (the figures do not depend on it: one
                               # seed per realisation); the pairs share the cores instead
-                              mc=MonteCarloConfig(n_realisations=n, seed=seed, workers=1))
+                              mc=MonteCarloConfig(n_realisations=n, seed=seed, workers=1),
+                              # a flight B without a figure to compare flies nothing
+                              figures_only=True)
     except TaqsError as exc:
         status = "skipped" if type(exc).__name__ == "ProfileError" else "failed"
         return done(status, str(exc).splitlines()[0] if str(exc) else type(exc).__name__)
-    return done("ok", n=pred.case.n_ok, claims=_claims_of(pred), source=dict(pred.source))
+    return done("ok", "; ".join(pred.case.messages) if not pred.case.n else "",
+                n=pred.case.n_ok, claims=_claims_of(pred), source=dict(pred.source))
 
 
 def _read_cache(path: Path) -> dict[str, PairPrediction]:

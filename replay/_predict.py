@@ -32,6 +32,11 @@ from taqs.errors import ConfigError, ProfileError
 __all__ = ["ClaimPrediction", "FlightSource", "Prediction", "predict_flight", "prediction_source"]
 
 
+#: why a ``figures_only`` prediction flew nothing
+NO_FIGURE = ("flight B has no figure of the paper to compare (no claim's window applies): "
+             "no realisation flown")
+
+
 @dataclass(frozen=True)
 class ClaimPrediction:
     """One figure of flight B: recorded, predicted from A, and whether it fell inside."""
@@ -115,7 +120,8 @@ def prediction_source(flight_a: Any, params_a: dict[str, Any] | None,
 def predict_flight(flight_a: Any, params_a: dict[str, Any] | None, recorded_a: Trajectory,
                    flight_b: Any, recorded_b: Trajectory, *, gains_b: Any = None,
                    mc: MonteCarloConfig | None = None,
-                   source_a: FlightSource | None = None) -> Prediction:
+                   source_a: FlightSource | None = None,
+                   figures_only: bool = False) -> Prediction:
     """Predict flight B's figures from flight A (see the module docstring).
 
     Parameters
@@ -134,6 +140,10 @@ def predict_flight(flight_a: Any, params_a: dict[str, Any] | None, recorded_a: T
         (:func:`prediction_source` of these ``flight_a``, ``params_a``, ``recorded_a``, or the
         same fields of A's own :func:`replay.replay_flight` suite); then ``flight_a`` is only
         read for its metadata.
+    figures_only : bool
+        Fly no realisation when flight B has no figure of the paper to compare (no claim's
+        window applies to it): the prediction then has no figure and an empty case (``n``
+        0, the reason in its ``messages``).
     """
     from taqs.controller import RotorGeometry
     from taqs.replay._suite import flown_controller, nominal_vehicle, resolve_gains
@@ -158,16 +168,19 @@ def predict_flight(flight_a: Any, params_a: dict[str, Any] | None, recorded_a: T
     like = _template(recorded_b, refs_b, suite_a.model.vehicle.sonar_height_m, 100.0)
     # A's estimate error, its size per flight phase taken on B's references
     fb_b = suite_a.feedback.for_references(refs_b) if suite_a.feedback is not None else None
-    cases = run_monte_carlo([spec], recorded_b, refs_b, params_a, dict(flight_a.metadata),
-                            geometry=geometry, feedback=fb_b,
-                            process=suite_a.process, like=like if suite_a.process else None,
-                            mc=mc)
-    case = cases[0]
-    if case.n_ok == 0:
-        raise ConfigError("predict: no realisation of flight B could be replayed: "
-                          + "; ".join(case.messages))
     rec = evaluate_claims(recorded_b, refs_b, controller=ctrl,
                           case=md_b.get("taqs.flight", {}).get("case"))
+    if figures_only and not any(c.applicable and c.passed is not None for c in rec):
+        case = MonteCarloCase(spec.name, spec.description, 0, 0, {}, 0.0, spec.feedback, False,
+                              (NO_FIGURE,))
+    else:
+        case = run_monte_carlo([spec], recorded_b, refs_b, params_a, dict(flight_a.metadata),
+                               geometry=geometry, feedback=fb_b,
+                               process=suite_a.process, like=like if suite_a.process else None,
+                               mc=mc)[0]
+        if case.n_ok == 0:
+            raise ConfigError("predict: no realisation of flight B could be replayed: "
+                              + "; ".join(case.messages))
     out = []
     for c in rec:
         iv = case.intervals.get(c.claim.id)

@@ -230,3 +230,35 @@ def test_pairs_predicted_on_forked_workers_equal_the_serial_ones(batch) -> None:
                               0)
     assert sorted(got) == [0, 1]
     assert got[0].as_dict() == got[1].as_dict() == p.as_dict()
+
+
+def test_a_flight_b_without_a_figure_to_compare_flies_no_realisation(batch, monkeypatch) -> None:
+    """The batch's predictions fly no Monte Carlo for a flight B none of the paper's claims
+    applies to (its figures would be compared with nothing); ``taqs predict`` still flies it
+    (``figures_only`` is the batch's)."""
+    import dataclasses as dc
+
+    import taqs.replay._predict as rp
+    from taqs.replay import MonteCarloConfig
+
+    out, res = batch
+    p = res.predictions[0]
+    a, b = res.kits[p.result_before], res.kits[p.result_after]
+    params = json.loads((Path(out) / "logs" / p.result_before / "PARAMS.json").read_text())
+    r = b.recorded
+    keep = r.t_s <= r.t_s[0] + 2.0   # on the ground: no claim's window applies
+    short = dc.replace(r, **{f: getattr(r, f)[keep] for f in (
+        "t_s", "position_m_W", "velocity_m_s_W", "euler_rad", "body_rates_rad_s", "thrust_n")})
+    mc = MonteCarloConfig(n_realisations=2, seed=0, workers=1)
+    flown = rp.predict_flight(a.flight, params, a.recorded, b.flight, short, mc=mc,
+                              source_a=a.source)
+    assert flown.case.n == 2 and flown.claims == ()
+
+    def boom(*args, **kw):
+        raise AssertionError("a realisation was flown")
+    monkeypatch.setattr(rp, "run_monte_carlo", boom)
+    empty = rp.predict_flight(a.flight, params, a.recorded, b.flight, short, mc=mc,
+                              source_a=a.source, figures_only=True)
+    assert empty.case.n == empty.case.n_ok == 0 and empty.claims == ()
+    assert empty.case.messages == (rp.NO_FIGURE,)
+    assert empty.source == flown.source
