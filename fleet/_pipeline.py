@@ -415,7 +415,9 @@ def warm_up() -> None:
 
     for name in ("taqs.flightlog", "taqs.flightlog._ulog", "taqs.estimation._api", "taqs.sysid",
                  "taqs.replay", "taqs.pipeline", "taqs.report._build", "taqs.report._pipeline",
-                 "scipy.signal"):   # loaded lazily by sysid and replay; once, not per worker
+                 # loaded lazily by sysid and replay, the estimate's parquet writer, the MCAP
+                 # chunks' decompressor and the report's step responses: once, not per worker
+                 "scipy.signal", "pyarrow.parquet", "zstandard", "taqs.controller._loops"):
         importlib.import_module(name)
     _load_cached_kernels()
 
