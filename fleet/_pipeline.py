@@ -148,7 +148,14 @@ def stage_ekf(ctx: StageContext) -> None:
     # the EKF as the report takes it (its states: the trajectory above when they are the source)
     ctx.artifacts["ekf_view"] = ekf_view(result, estimate=traj if source.kind == "ekf" else None)
     ctx.row["state_source"] = source.label
-    result.states.to_frame().to_parquet(ctx.output("estimate.parquet"))
+    frame = result.states.to_frame()
+    frame.to_parquet(ctx.output("estimate.parquet"))
+    if ctx.artifacts.get("handoff") and source.label.startswith("EKF"):
+        from taqs.fleet._handoff import estimate_kit_trajectory
+
+        # the trajectory the predictions read back from estimate.parquet, from the same table
+        ctx.artifacts["kit_recorded"] = estimate_kit_trajectory(frame, source.label)
+    del frame
     verdict = ekf_verdict(result)
     ctx.artifacts["ekf_verdict"] = verdict
     for name, inside in verdict.inside_95.items():
@@ -339,9 +346,40 @@ def stage_report(ctx: StageContext) -> None:
     ctx.output("report.html").write_text(rep.html, encoding="utf-8")
 
 
+def _kernels_called_from_python(modules: dict[str, Any], dispatcher: type) -> list[Any]:
+    """The numba kernels of the toolkit's ``modules`` that Python code calls: every kernel but
+    those only other kernels call (referenced by a kernel and not exported by a package).
+
+    A kernel only other kernels call is compiled into their cache entries: loading it on
+    its own gives the batch nothing (the EKF's building blocks, the JSON scanner's helpers,
+    the plant's parts).
+    """
+    kernels: dict[int, Any] = {}
+    exported: set[int] = set()
+    for name, mod in modules.items():
+        for obj in list(vars(mod).values()):
+            if isinstance(obj, dispatcher):
+                kernels.setdefault(id(obj), obj)
+                if getattr(mod, "__file__", "").endswith("__init__.py"):
+                    exported.add(id(obj))
+    called: set[int] = set()
+
+    def walk(code: Any, names: dict[str, Any]) -> None:
+        for n in code.co_names:
+            if isinstance(names.get(n), dispatcher):
+                called.add(id(names[n]))
+        for c in code.co_consts:
+            if hasattr(c, "co_names"):
+                walk(c, names)
+    for k in kernels.values():
+        walk(k.py_func.__code__, k.py_func.__globals__)
+    return [k for i, k in kernels.items() if i not in called or i in exported]
+
+
 def _load_cached_kernels() -> int:
     """Load, from numba's on-disk cache, every compiled kernel of the imported toolkit modules
-    whose cache entry is up to date (same code, same machine); returns how many.
+    that Python calls (:func:`_kernels_called_from_python`) whose cache entry is up to date
+    (same code, same machine); returns how many.
 
     Called before workers fork, each worker then inherits the machine code instead of loading
     it on its first log (about 0.3 s of CPU per worker). A kernel with no such entry is left
@@ -353,25 +391,19 @@ def _load_cached_kernels() -> int:
     except ImportError:  # pragma: no cover - numba is a dependency
         return 0
     loaded = 0
-    seen: set[int] = set()
-    for name, mod in list(sys.modules.items()):
-        if mod is None or not (name == "taqs" or name.startswith("taqs.")):
+    modules = {name: mod for name, mod in list(sys.modules.items())
+               if mod is not None and (name == "taqs" or name.startswith("taqs."))}
+    for disp in _kernels_called_from_python(modules, Dispatcher):
+        try:  # numba's private cache attributes
+            cache = disp._cache
+            index = cache._cache_file._load_index()  # {} when the source changed
+            codegen = disp.targetctx.codegen()
+            for key in list(index):
+                if key == cache._index_key(key[0], codegen):
+                    disp.compile(key[0])  # found in the cache: loaded, not compiled
+                    loaded += 1
+        except Exception:  # noqa: BLE001 - no cache, another numba: the worker loads it
             continue
-        for obj in list(vars(mod).values()):
-            if not isinstance(obj, Dispatcher) or id(obj) in seen:
-                continue
-            seen.add(id(obj))
-            disp: Any = obj  # numba's private cache attributes
-            try:
-                cache = disp._cache
-                index = cache._cache_file._load_index()  # {} when the source changed
-                codegen = disp.targetctx.codegen()
-                for key in list(index):
-                    if key == cache._index_key(key[0], codegen):
-                        disp.compile(key[0])  # found in the cache: loaded, not compiled
-                        loaded += 1
-            except Exception:  # noqa: BLE001 - no cache, another numba: the worker loads it
-                continue
     return loaded
 
 
@@ -383,7 +415,9 @@ def warm_up() -> None:
 
     for name in ("taqs.flightlog", "taqs.flightlog._ulog", "taqs.estimation._api", "taqs.sysid",
                  "taqs.replay", "taqs.pipeline", "taqs.report._build", "taqs.report._pipeline",
-                 "scipy.signal"):   # loaded lazily by sysid and replay; once, not per worker
+                 # loaded lazily by sysid and replay, the estimate's parquet writer, the MCAP
+                 # chunks' decompressor and the report's step responses: once, not per worker
+                 "scipy.signal", "pyarrow.parquet", "zstandard", "taqs.controller._loops"):
         importlib.import_module(name)
     _load_cached_kernels()
 
