@@ -43,18 +43,18 @@ def _setup():
 def _closed_loop(rec, refs, model, gains, vehicle, t_end_s=None, numpy_plant=False) -> float:
     from taqs.controller import RobustController
     from taqs.replay import ReplayConfig, replay_closed_loop
-    from taqs.sim import _plant as plant
+    import taqs.sim as plant     # the replay looks the plant up here on each replay
 
-    original = plant.advance
+    original = plant.compiled_advance
     if numpy_plant:
         from taqs.sim._dynamics import numpy_advance
 
-        plant.advance = numpy_advance(model.vehicle)
+        plant.compiled_advance = numpy_advance(model.vehicle)
     try:
         ctrl = RobustController(gains, vehicle)
         res = replay_closed_loop(rec, refs, model, ctrl, config=ReplayConfig(t_end_s=t_end_s))
     finally:
-        plant.advance = original
+        plant.compiled_advance = original
     return res.realtime_factor
 
 

@@ -54,10 +54,10 @@ def _plant_rate(n: int, compiled: bool) -> float:
     cmd = np.full(4, v.hover_thrust_n / 4)
     wind = np.zeros(3)
     if compiled:
-        P.rk4(x, p, cmd, wind, 1e-3)
         ring = np.zeros((13, 4))
+        P.advance_one(x, p, cmd, wind, ring, 0, 1, 1e-3)      # load the kernel
         t0 = time.perf_counter()
-        P.advance(x, p, cmd, wind, ring, 0, n, 1e-3)
+        P.advance_one(x, p, cmd, wind, ring, 0, n, 1e-3)
         return n / (time.perf_counter() - t0)
     t0 = time.perf_counter()
     for _ in range(n):

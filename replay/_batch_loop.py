@@ -3,8 +3,9 @@
 The members share the recording, the references and the replay window (a Monte Carlo's
 realisations); each has its own plant (model, air) and its own feedback error and controller
 (:class:`controller.BatchController` steps them together). Per step the controller runs once
-for the batch and the compiled plant (``sim.compiled_advance``, the same kernel and the same
-argument types as :func:`replay.replay_closed_loop`: no new compile) once per member. Each
+for the batch and so does the compiled plant (``sim.compiled_advance``: one call advances
+every member, each with the operations of a flight flown alone; the same kernel and argument
+types as :func:`replay.replay_closed_loop`, a batch of one: no new compile). Each
 member's :class:`ClosedLoopResult` is the one :func:`replay.replay_closed_loop` gives for it
 (``tests/test_replay_batch.py``: the same trajectories and claims, to rounding).
 """
@@ -55,8 +56,9 @@ class _Members:
 
     x: np.ndarray          # (B, 17) plant states now
     p: np.ndarray          # (B, N_PARAMS) packed parameters (the torque moves the arms)
-    rings: list[np.ndarray]
-    wind: np.ndarray | None     # (B, n, 3) m/s W, or None
+    rings: np.ndarray           # (B, n_max, 4) delay lines; member i uses n_ring[i] rows
+    n_ring: np.ndarray          # (B,) int64
+    wind: np.ndarray | None     # (n, B, 3) m/s W (step by member), or None
     tau: np.ndarray | None      # (B, n, 3) N m B, or None
     has_tau: np.ndarray         # (B,) bool
     fb: np.ndarray | None       # (B, n, 12), or None
@@ -130,7 +132,7 @@ def _members(recorded: Trajectory, t: np.ndarray, armed0: bool,
     i0 = min(int(np.searchsorted(recorded.t_s, t[0])), recorded.t_s.size - 1)
     dt_plant = 1.0 / config.plant_rate_hz
     xs, rings, fbs = [], [], []
-    wind = np.zeros((b, n, 3)) if disturbances is not None else None
+    wind = np.zeros((n, b, 3)) if disturbances is not None else None
     tau = np.zeros((b, n, 3)) if disturbances is not None else None
     has_tau = np.zeros(b, dtype=bool)
     has_wind = False
@@ -154,15 +156,19 @@ def _members(recorded: Trajectory, t: np.ndarray, armed0: bool,
         if air.tau_n_m is not None and tau is not None:
             tau[i], has_tau[i] = air.tau_n_m, True
         if air.wind_m_s is not None and wind is not None:
-            wind[i], has_wind = air.wind_m_s, True
+            wind[:, i], has_wind = air.wind_m_s, True
     fb = (np.stack(fbs) if feedback_errors is not None
           and any(f is not None for f in feedback_errors) else None)
     flown = _Flown(np.empty((b, n, 17)), np.empty((b, n, 3)), np.zeros((b, n, 4)),
                    np.zeros((b, n, 4)), np.zeros((b, n, 3)), np.zeros((b, n), dtype=bool))
     runs = [_Run(flown.xs[i], flown.eul[i], flown.thrust[i], flown.u[i], flown.att_sp[i],
                  flown.armed[i], n) for i in range(b)]
-    return _Members(np.array(xs), np.array([m.packed for m in models], float), rings,
-                    wind if has_wind else None, tau if has_tau.any() else None, has_tau, fb,
+    n_ring = np.array([r.shape[0] for r in rings], dtype=np.int64)
+    ring_all = np.zeros((b, int(n_ring.max()), 4))
+    for i, r in enumerate(rings):
+        ring_all[i, :r.shape[0]] = r
+    return _Members(np.array(xs), np.array([m.packed for m in models], float), ring_all,
+                    n_ring, wind if has_wind else None, tau if has_tau.any() else None, has_tau, fb,
                     flown, runs, {})
 
 
@@ -232,9 +238,9 @@ def _fly_batch(t: np.ndarray, refs: References, armed_rec: np.ndarray, ctrl: Any
     sp_yaw = np.nan_to_num(np.column_stack([sp["yaw"], sp["yaw_rate"], sp["yaw_acc"]]), nan=0.0)
     sp_index = np.searchsorted(refs.t_s, t, side="right") - 1
     base = (mem.p[:, _IX].copy(), mem.p[:, _IY].copy(), mem.p[:, _CANT].copy())
-    zeros3 = np.zeros(3)
+    still = np.zeros((mem.x.shape[0], 3))
     act: np.ndarray | None = None           # the active members (None: all)
-    members = list(range(mem.x.shape[0]))
+    every = np.arange(mem.x.shape[0], dtype=np.int64)
     ctrl.reset(float(t[0]), armed=False)
     was_armed, setp, last_index = False, None, -2
     for k in range(t.size):
@@ -248,13 +254,11 @@ def _fly_batch(t: np.ndarray, refs: References, armed_rec: np.ndarray, ctrl: Any
         out, eul, act = _control(ctrl, t[k], mem, act, k, setp)
         if out is None:       # no member left
             break
-        members = list(range(mem.x.shape[0])) if act is None else act.tolist()
         _move_arms(mem, act, k, base)
         _record(mem, act, k, eul, out)
-        x, p, rings, wind = mem.x, mem.p, mem.rings, mem.wind
-        for j, i in enumerate(members):
-            x[i] = advance(x[i], p[i], out.thrust_n[j], wind[i, k] if wind is not None
-                           else zeros3, rings[i], k * n_sub, n_sub, dt_plant)
+        advance(mem.x, mem.p, np.ascontiguousarray(out.thrust_n),
+                mem.wind[k] if mem.wind is not None else still, mem.rings, mem.n_ring,
+                every if act is None else act, k * n_sub, n_sub, dt_plant)
         if k % 10 == 9:
             act = _diverged(mem, act, k, t, rec_pos, config, ctrl)
             if act is not None and act.size == 0:

@@ -306,14 +306,18 @@ def _fly(t: np.ndarray, x: np.ndarray, refs: References, armed_rec: np.ndarray,
          progress: ProgressCallback | None) -> _Run:
     """Step the controller and the plant over the grid ``t`` from the plant state ``x``."""
     from taqs.controller import Setpoint
-    from taqs.sim import compiled_advance as advance
+    from taqs.sim import compiled_advance as advance, plant_batch_of_one
 
     n = t.size
     n_sub = round(config.plant_rate_hz / config.control_rate_hz)
     dt_plant = 1.0 / config.plant_rate_hz
     p = model.packed.copy()           # the disturbance moves the rotor arms: a private copy
-    ring = np.tile(x[S_THRUST], (round(model.delay_s / dt_plant) + 1, 1))
-    wind = np.zeros(3)
+    # the plant kernel steps a batch, here of one: x (a view of its row) advances in place
+    xb, pb, ring, n_ring, row = plant_batch_of_one(x, p, round(model.delay_s / dt_plant) + 1)
+    x = xb[0]
+    wind = np.zeros((1, 3))
+    winds = (np.ascontiguousarray(air.wind_m_s[:, None, :]) if air.wind_m_s is not None
+             else None)               # (n, 1, 3)
     sp = refs.setpoint_on(t)
     sp_pos = np.nan_to_num(sp["position"], nan=0.0)
     sp_vel = np.nan_to_num(sp["velocity"], nan=0.0)
@@ -342,8 +346,8 @@ def _fly(t: np.ndarray, x: np.ndarray, refs: References, armed_rec: np.ndarray,
             ctrl.reset(float(t[k]), None, armed=True)  # type: ignore[attr-defined]
             was_armed = True
         est = _estimate(xl, (phi, theta, psi), fb_rows[k] if fb_rows is not None else None)
-        if air.wind_m_s is not None:
-            wind = air.wind_m_s[k]
+        if winds is not None:
+            wind = winds[k]
         if sp_index[k] != last_index:
             last_index = sp_index[k]
             setp = Setpoint(sp_pos[k], sp_vel[k], sp_acc[k], sp_yaw[k, 0], sp_yaw[k, 1],
@@ -360,7 +364,8 @@ def _fly(t: np.ndarray, x: np.ndarray, refs: References, armed_rec: np.ndarray,
         run.u[k] = out.u_n
         run.att_sp[k] = out.attitude_setpoint_rad
         run.armed[k] = out.armed
-        x = advance(x, p, out.thrust_n, wind, ring, k * n_sub, n_sub, dt_plant)
+        advance(xb, pb, out.thrust_n.reshape(1, 4), wind, ring, n_ring, row, k * n_sub, n_sub,
+                dt_plant)
         if k % 10 == 9:  # every 0.1 s: lost the vehicle, or numbers went bad
             d = x[S_POS] - rec_pos[k]
             if not float(d @ d) <= div2 or not math.isfinite(float(x.sum())):

@@ -618,11 +618,12 @@ def _load_plant() -> None:
     workers inherit it instead of each loading it (zero steps on a dummy state)."""
     from taqs.sim import compiled_advance
 
-    x = np.zeros(17)
-    x[6] = 1.0
+    x = np.zeros((1, 17))
+    x[0, 6] = 1.0
     model = identified_model(None, {})
-    compiled_advance(x, model.packed.copy(), np.zeros(4), np.zeros(3), np.zeros((2, 4)), 0, 0,
-                     1e-3)
+    compiled_advance(x, model.packed.reshape(1, -1).copy(), np.zeros((1, 4)), np.zeros((1, 3)),
+                     np.zeros((1, 2, 4)), np.full(1, 2, dtype=np.int64),
+                     np.zeros(0, dtype=np.int64), 0, 0, 1e-3)
 
 
 def with_cases(base: McCaseSpec, **changes: Any) -> McCaseSpec:

@@ -144,7 +144,7 @@ def replay_open_loop(recorded: Trajectory, t_control_s: np.ndarray, thrust_cmd_n
     horizon_s : float
         Length of each open-loop window, s.
     """
-    from taqs.sim import compiled_advance as advance
+    from taqs.sim import compiled_advance as advance, plant_batch_of_one
 
     if not (math.isfinite(horizon_s) and horizon_s > 0):
         raise ConfigError(f"replay_open_loop: horizon_s must be positive, not {horizon_s!r}")
@@ -174,8 +174,7 @@ def replay_open_loop(recorded: Trajectory, t_control_s: np.ndarray, thrust_cmd_n
     pred = np.full((n, 3), np.nan)
     eul = np.full((n, 3), np.nan)
     steps = max(round(horizon_s / dt), 1)
-    p = model.packed
-    wind = np.zeros(3)
+    wind = np.zeros((1, 3))
     n_win = 0
     wall0 = time.perf_counter()
     starts = list(range(0, n, steps))
@@ -184,15 +183,18 @@ def replay_open_loop(recorded: Trajectory, t_control_s: np.ndarray, thrust_cmd_n
         if not air[k0:k1].all():
             continue
         i = min(int(np.searchsorted(recorded.t_s, t[k0])), recorded.t_s.size - 1)
-        x = initial_plant_state(recorded, i, motors[k0])
-        ring = np.empty((n_delay + 1, 4))
+        # the plant kernel steps a batch, here of one: x (a view of its row) advances in place
+        xb, pb, ring, n_ring, row = plant_batch_of_one(
+            initial_plant_state(recorded, i, motors[k0]), model.packed, n_delay + 1)
+        x = xb[0]
         for r in range(n_delay + 1):  # the commands already on their way to the motors
             back = math.floor(k0 - (n_delay - r) / n_sub)
-            ring[(k0 * n_sub - n_delay + r) % (n_delay + 1)] = cmd[back] if back >= 0 else before
+            ring[0, (k0 * n_sub - n_delay + r) % (n_delay + 1)] = (cmd[back] if back >= 0
+                                                                    else before)
         for k in range(k0, k1):
             pred[k] = x[S_RATE]
             eul[k] = euler_from_quat(x[S_QUAT])
-            x = advance(x, p, cmd[k], wind, ring, k * n_sub, n_sub, dtp)
+            advance(xb, pb, cmd[k:k + 1], wind, ring, n_ring, row, k * n_sub, n_sub, dtp)
         n_win += 1
         if progress is not None:
             progress(w + 1, len(starts))

@@ -17,8 +17,10 @@ Plant
     sim.plant                  the same model compiled (numba): derivative, rk4, advance
     S_POS S_VEL S_QUAT S_RATE S_THRUST   the plant state's layout (slices of the 17-vector)
     pack_params(vehicle), PARAM_INDEX    the flat parameter vector the compiled plant takes
-    compiled_advance, compiled_derivative   sim.plant's advance, derivative (for replay)
+    compiled_advance, compiled_derivative   sim.plant's advance (steps a batch of members in
+                               one call: a Monte Carlo, or one flight), derivative (for replay)
     plant_kernels()            those two with the signatures the replay calls (jit.compile_ahead)
+    plant_batch_of_one(x, p, n_ring)   one flight as compiled_advance's batch (states, ...)
     nominal_vehicle()          the controller's nominal vehicle of the sample flights
 
 Files
@@ -49,6 +51,7 @@ from taqs.sim._params import (
 )
 from taqs.sim._params import P as PARAM_INDEX
 from taqs.sim._plant import advance as compiled_advance, derivative as compiled_derivative
+from taqs.sim._plant import batch_of_one as plant_batch_of_one
 from taqs.sim._plant import kernels as plant_kernels
 
 __all__ = [
@@ -76,6 +79,7 @@ __all__ = [
     "nominal_vehicle",
     "pack_params",
     "planned_spec",
+    "plant_batch_of_one",
     "plant_kernels",
     "truth_path",
     "write_simulation",

@@ -29,7 +29,7 @@ from taqs.sim._estimator import EstimatorGains, OnboardEstimator, estimate_vecto
 from taqs.sim._params import (
     GRAVITY_M_S2, SensorParams, VehicleParams, WindParams, WorldParams, pack_params,
 )
-from taqs.sim._plant import advance, rotor_thrusts, specific_force
+from taqs.sim._plant import advance, batch_of_one, rotor_thrusts, specific_force
 from taqs.sim._references import Reference
 from taqs.sim._sensors import draw_noise, flow_quality_scalar
 from taqs.errors import ConfigError
@@ -344,8 +344,10 @@ def run_closed_loop(controller, make_state, make_setpoint, reference: Reference,
     wind6 = np.zeros(6)
     hover_n = vehicle.mass_kg * GRAVITY_M_S2
     p = pack_params(vehicle)
-    ring = np.zeros((round(vehicle.motor_delay_s / dt) + 1, 4))
-    x = rest_state(vehicle)
+    # the plant kernel steps a batch, here of one: x (a view of its row) advances in place
+    xb, pb, ring, n_ring, row = batch_of_one(rest_state(vehicle), p,
+                                             round(vehicle.motor_delay_s / dt) + 1)
+    x = xb[0]
     est = OnboardEstimator(eg, T, vehicle.sonar_height_m)
     slow = _SlowSensors(cfg, sensors, noise, est, n_loop)
     k_pos = round(cfg.loop_rate_hz / cfg.position_rate_hz)
@@ -399,7 +401,7 @@ def run_closed_loop(controller, make_state, make_setpoint, reference: Reference,
         cmd = np.asarray(out.thrust_n, dtype=float)
         _log_control(ctl_v[k], cmd, out)
         # ---- plant ------------------------------------------------------------------------
-        x = advance(x, p, cmd, wind_k, ring, k * n_sub, n_sub, dt)
+        advance(xb, pb, cmd[None], wind_k[None], ring, n_ring, row, k * n_sub, n_sub, dt)
         if progress is not None and (k % 500 == 0 or k == n_loop - 1):
             progress(k + 1, n_loop)
     return LoopLog(imu.out(), slow.mag.out(), slow.son.out(), slow.flo.out(), slow.cam.out(),

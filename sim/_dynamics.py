@@ -183,14 +183,18 @@ def rest_state(params: VehicleParams) -> np.ndarray:
 
 def numpy_advance(params: VehicleParams):
     """A drop-in for the compiled ``sim._plant.advance`` that steps :func:`rk4_step` in plain
-    numpy (the reference dynamics): same signature, same delay line; the packed parameter
-    array ``p`` is ignored in favour of ``params``. For benchmarks and equivalence checks."""
+    numpy (the reference dynamics): same signature (a batch: states, parameters, commands,
+    wind and delay lines as rows), same delay lines; the packed parameters ``p`` are ignored
+    in favour of ``params``. For benchmarks and equivalence checks."""
 
-    def advance(x, p, cmd, wind, ring, step0, n_steps, dt):
-        nr = ring.shape[0]
-        for s in range(step0, step0 + n_steps):
-            ring[s % nr] = cmd
-            x = rk4_step(x, ring[(s - (nr - 1)) % nr], wind, dt, params)
-        return x
+    def advance(x, p, cmd, wind, rings, n_ring, rows, step0, n_steps, dt):
+        for j, i in enumerate(rows.tolist()):
+            nr = int(n_ring[i])
+            ring = rings[i]
+            xi = x[i].copy()
+            for s in range(step0, step0 + n_steps):
+                ring[s % nr] = cmd[j]
+                xi = rk4_step(xi, ring[(s - (nr - 1)) % nr], wind[i], dt, params)
+            x[i] = xi
 
     return advance

@@ -16,7 +16,7 @@ from numba import njit
 
 from taqs.sim._params import P
 
-__all__ = ["advance", "derivative", "rk4", "rotor_thrusts", "specific_force"]
+__all__ = ["advance", "advance_one", "batch_of_one", "derivative", "rk4", "rotor_thrusts", "specific_force"]
 
 # indices into the packed parameter vector, frozen as module constants for numba
 _MASS, _G = P["mass"], P["g"]
@@ -32,15 +32,9 @@ _TS1, _TT1 = P["ts1"], P["tt1"]
 _JXX, _JXY, _JXZ, _JYY, _JYZ, _JZZ = _J
 
 
-@njit(cache=True, fastmath=False)
-def _forces(x, p, wind, out, thrust):
-    """Write xdot into ``out`` (17,), actual thrusts into ``thrust`` (4,); return specific force."""
-    qw, qx, qy, qz = x[6], x[7], x[8], x[9]
-    n = math.sqrt(qw * qw + qx * qx + qy * qy + qz * qz)
-    qw /= n
-    qx /= n
-    qy /= n
-    qz /= n
+@njit(cache=True, inline="always")
+def _rotation(qw, qx, qy, qz):
+    """R_WB of the unit quaternion (w, x, y, z), row by row (9 floats)."""
     r00 = 1 - 2 * (qy * qy + qz * qz)
     r01 = 2 * (qx * qy - qw * qz)
     r02 = 2 * (qx * qz + qw * qy)
@@ -50,9 +44,13 @@ def _forces(x, p, wind, out, thrust):
     r20 = 2 * (qx * qz - qw * qy)
     r21 = 2 * (qy * qz + qw * qx)
     r22 = 1 - 2 * (qx * qx + qy * qy)
-    wx, wy, wz = x[10], x[11], x[12]
-    m = p[_MASS]
-    # rotors: ground effect per hub, thrust and torque
+    return r00, r01, r02, r10, r11, r12, r20, r21, r22
+
+
+@njit(cache=True, inline="always")
+def _rotors(x, p, r20, r21, r22, thrust):
+    """Actual rotor thrusts into ``thrust`` (4,) (ground effect per hub); returns their sum
+    (N) and their torque about the centre of mass (N m, B), reaction and cant included."""
     fz = 0.0
     tx = 0.0
     ty = 0.0
@@ -79,21 +77,14 @@ def _forces(x, p, wind, out, thrust):
         ty -= rx * ti
         tz += p[_S1 + i] * p[_KF] * fi
     tz += p[_YC] * fz
-    if wind.shape[0] >= 6:                   # external torque (N m, B): turbulence
-        tx += wind[3]
-        ty += wind[4]
-        tz += wind[5]
-    # drag on the air-relative velocity in B
-    ux = x[3] - wind[0]
-    uy = x[4] - wind[1]
-    uz = x[5] - wind[2]
-    bx = r00 * ux + r10 * uy + r20 * uz
-    by = r01 * ux + r11 * uy + r21 * uz
-    bz = r02 * ux + r12 * uy + r22 * uz
-    fbx = -p[_DXY] * bx
-    fby = -p[_DXY] * by
-    fbz = fz - p[_DZ] * bz
-    # landing gear
+    return fz, tx, ty, tz
+
+
+@njit(cache=True, inline="always")
+def _gear(x, p, r00, r01, r02, r10, r11, r12, r20, r21, r22, tx, ty, tz):
+    """The landing gear's contact force (N, W), summed over the feet below the floor, and the
+    torque ``tx, ty, tz`` (N m, B) with each foot's torque added in turn."""
+    wx, wy, wz = x[10], x[11], x[12]
     a = p[_SPAN]
     L = p[_FOOT]
     cwx = 0.0
@@ -139,19 +130,17 @@ def _forces(x, p, wind, out, thrust):
         tx += cy * gz - cz * gy
         ty += cz * gx - cx * gz
         tz += cx * gy - cy * gx
-    # Newton in W
-    out[0] = x[3]
-    out[1] = x[4]
-    out[2] = x[5]
-    out[3] = (r00 * fbx + r01 * fby + r02 * fbz + cwx) / m
-    out[4] = (r10 * fbx + r11 * fby + r12 * fbz + cwy) / m
-    out[5] = (r20 * fbx + r21 * fby + r22 * fbz + cwz) / m - p[_G]
-    # attitude kinematics
+    return cwx, cwy, cwz, tx, ty, tz
+
+
+@njit(cache=True, inline="always")
+def _rigid_body(x, p, qw, qx, qy, qz, tx, ty, tz, out):
+    """Attitude kinematics and Euler's equation ``J w' = tau - w x J w`` into ``out[6:13]``."""
+    wx, wy, wz = x[10], x[11], x[12]
     out[6] = 0.5 * (-qx * wx - qy * wy - qz * wz)
     out[7] = 0.5 * (qw * wx + qy * wz - qz * wy)
     out[8] = 0.5 * (qw * wy - qx * wz + qz * wx)
     out[9] = 0.5 * (qw * wz + qx * wy - qy * wx)
-    # Euler: J w' = tau - w x J w
     jxx, jxy, jxz, jyy, jyz, jzz = p[_JXX], p[_JXY], p[_JXZ], p[_JYY], p[_JYZ], p[_JZZ]
     hx = jxx * wx + jxy * wy + jxz * wz
     hy = jxy * wx + jyy * wy + jyz * wz
@@ -162,6 +151,44 @@ def _forces(x, p, wind, out, thrust):
     out[10] = p[_JI] * ex + p[_JI + 1] * ey + p[_JI + 2] * ez
     out[11] = p[_JI + 3] * ex + p[_JI + 4] * ey + p[_JI + 5] * ez
     out[12] = p[_JI + 6] * ex + p[_JI + 7] * ey + p[_JI + 8] * ez
+
+
+@njit(cache=True, fastmath=False)
+def _forces(x, p, wind, out, thrust):
+    """Write xdot into ``out`` (17,), actual thrusts into ``thrust`` (4,); return specific force."""
+    qw, qx, qy, qz = x[6], x[7], x[8], x[9]
+    n = math.sqrt(qw * qw + qx * qx + qy * qy + qz * qz)
+    qw /= n
+    qx /= n
+    qy /= n
+    qz /= n
+    r00, r01, r02, r10, r11, r12, r20, r21, r22 = _rotation(qw, qx, qy, qz)
+    m = p[_MASS]
+    fz, tx, ty, tz = _rotors(x, p, r20, r21, r22, thrust)
+    if wind.shape[0] >= 6:                   # external torque (N m, B): turbulence
+        tx += wind[3]
+        ty += wind[4]
+        tz += wind[5]
+    # drag on the air-relative velocity in B
+    ux = x[3] - wind[0]
+    uy = x[4] - wind[1]
+    uz = x[5] - wind[2]
+    bx = r00 * ux + r10 * uy + r20 * uz
+    by = r01 * ux + r11 * uy + r21 * uz
+    bz = r02 * ux + r12 * uy + r22 * uz
+    fbx = -p[_DXY] * bx
+    fby = -p[_DXY] * by
+    fbz = fz - p[_DZ] * bz
+    cwx, cwy, cwz, tx, ty, tz = _gear(x, p, r00, r01, r02, r10, r11, r12, r20, r21, r22,
+                                      tx, ty, tz)
+    # Newton in W
+    out[0] = x[3]
+    out[1] = x[4]
+    out[2] = x[5]
+    out[3] = (r00 * fbx + r01 * fby + r02 * fbz + cwx) / m
+    out[4] = (r10 * fbx + r11 * fby + r12 * fbz + cwy) / m
+    out[5] = (r20 * fbx + r21 * fby + r22 * fbz + cwz) / m - p[_G]
+    _rigid_body(x, p, qw, qx, qy, qz, tx, ty, tz, out)
     # specific force in B: (F_B + R^T F_contact) / m
     sx = (fbx + r00 * cwx + r10 * cwy + r20 * cwz) / m
     sy = (fby + r01 * cwx + r11 * cwy + r21 * cwz) / m
@@ -237,39 +264,110 @@ def rk4(x, p, cmd, wind, dt):
 
 
 @njit(cache=True)
-def advance(x, p, cmd, wind, ring, step0, n_steps, dt):
-    """Advance ``n_steps`` plant steps of ``dt`` with the command through a delay line.
+def _deriv_into(x, p, cmd, wind, out, thrust):
+    """:func:`derivative` into ``out`` (17,), with ``thrust`` (4,) as scratch."""
+    _forces(x, p, wind, out, thrust)
+    _motor(x, p, cmd, out)
+
+
+@njit(cache=True)
+def advance(x, p, cmd, wind, rings, n_ring, rows, step0, n_steps, dt):
+    """Advance the members ``rows`` of a batch ``n_steps`` plant steps of ``dt`` s each, with
+    each member's command through its own delay line; the states ``x`` change in place.
+
+    One kernel for one flight (a batch of one) and for a Monte Carlo's members: each member
+    is stepped with exactly the floating-point operations of a flight flown alone (the RK4
+    of :func:`rk4`, member after member), so a member's bits do not depend on the batch.
 
     Parameters
     ----------
-    x : ndarray (17,)
-        State at plant step ``step0``.
-    p : ndarray (N_PARAMS,)
-        Packed parameters.
-    cmd : ndarray (4,)
-        Command issued now (N), held over the steps.
-    wind : ndarray (3,) or (6,)
-        Wind over the steps, m/s, W; optionally followed by an external torque, N m, B
-        (the hard world's turbulence).
-    ring : ndarray (n_delay + 1, 4)
-        Delay line of past commands (modified in place); a delay of ``n_delay`` plant steps.
+    x : ndarray (B, 17)
+        The members' states at plant step ``step0`` (rows not in ``rows`` are left alone).
+    p : ndarray (B, N_PARAMS)
+        Packed parameters per member.
+    cmd : ndarray (len(rows), 4)
+        Commands issued now (N), held over the steps: row ``j`` is member ``rows[j]``'s.
+    wind : ndarray (B, 3) or (B, 6)
+        Wind over the steps, m/s, W, per member; optionally followed by an external torque,
+        N m, B (the hard world's turbulence).
+    rings : ndarray (B, n_max, 4)
+        Delay lines of past commands (modified in place): member ``i`` uses its first
+        ``n_ring[i]`` rows, a delay of ``n_ring[i] - 1`` plant steps.
+    n_ring : ndarray (B,) of int64
+    rows : ndarray (A,) of int64
+        The members to advance.
     step0 : int
-        Global index of the first plant step (indexes the ring).
-
-    Returns
-    -------
-    ndarray (17,)
-        State after the steps.
+        Global index of the first plant step (indexes the rings).
     """
-    nr = ring.shape[0]
-    nd = nr - 1
-    for s in range(step0, step0 + n_steps):
-        w = s % nr
-        for i in range(4):
-            ring[w, i] = cmd[i]
-        r = (s - nd) % nr
-        x = rk4(x, p, ring[r], wind, dt)
-    return x
+    h = 0.5 * dt
+    w6 = dt / 6.0
+    k1 = np.empty(17)
+    k2 = np.empty(17)
+    k3 = np.empty(17)
+    k4 = np.empty(17)
+    xs = np.empty(17)
+    thrust = np.empty(4)
+    for j in range(rows.shape[0]):
+        i = rows[j]
+        xi = x[i]
+        pi = p[i]
+        wi = wind[i]
+        ring = rings[i]
+        nr = n_ring[i]
+        nd = nr - 1
+        for s in range(step0, step0 + n_steps):
+            w = s % nr
+            for c in range(4):
+                ring[w, c] = cmd[j, c]
+            u = ring[(s - nd) % nr]
+            # RK4 with the command and the wind held; the same operations as rk4()
+            _deriv_into(xi, pi, u, wi, k1, thrust)
+            for q in range(17):
+                xs[q] = xi[q] + h * k1[q]
+            _deriv_into(xs, pi, u, wi, k2, thrust)
+            for q in range(17):
+                xs[q] = xi[q] + h * k2[q]
+            _deriv_into(xs, pi, u, wi, k3, thrust)
+            for q in range(17):
+                xs[q] = xi[q] + dt * k3[q]
+            _deriv_into(xs, pi, u, wi, k4, thrust)
+            for q in range(17):
+                xi[q] = xi[q] + w6 * (k1[q] + 2.0 * k2[q] + 2.0 * k3[q] + k4[q])
+            n = math.sqrt(xi[6] ** 2 + xi[7] ** 2 + xi[8] ** 2 + xi[9] ** 2)
+            for q in range(6, 10):
+                xi[q] /= n
+
+
+_ROW0 = np.zeros(1, dtype=np.int64)
+
+
+def batch_of_one(x: np.ndarray, p: np.ndarray, n_ring: int
+                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """One flight as :func:`advance`'s batch: ``(states, params, rings, n_ring, rows)``.
+
+    ``states`` (1, 17) is a copy of ``x`` (17,) (advanced in place: ``states[0]`` is the
+    flight's state), ``params`` (1, N_PARAMS) a view of ``p`` (a change to ``p`` reaches the
+    plant), ``rings`` (1, n_ring, 4) a delay line of ``n_ring - 1`` steps holding the state's
+    motor thrusts (the commands already on their way), ``rows`` the one member."""
+    xb = np.array(x, dtype=float).reshape(1, 17)
+    rings = np.tile(xb[0, 13:17], (1, n_ring, 1))
+    return (xb, p.reshape(1, -1), rings, np.array([n_ring], dtype=np.int64),
+            np.zeros(1, dtype=np.int64))
+
+
+def advance_one(x: np.ndarray, p: np.ndarray, cmd: np.ndarray, wind: np.ndarray,
+                ring: np.ndarray, step0: int, n_steps: int, dt: float) -> np.ndarray:
+    """One flight's :func:`advance` (a batch of one, the same kernel): the state (17,) after
+    ``n_steps`` steps from ``x`` (17,, not modified), the command ``cmd`` (4,, N) through the
+    delay line ``ring`` (n_delay + 1, 4; modified in place), ``wind`` (3,) or (6,)."""
+    xb = np.array(x, dtype=float).reshape(1, 17)
+    rb = ring.reshape(1, ring.shape[0], 4)
+    advance(xb, np.ascontiguousarray(p, dtype=float).reshape(1, -1),
+            np.ascontiguousarray(cmd, dtype=float).reshape(1, 4),
+            np.ascontiguousarray(wind, dtype=float).reshape(1, -1), rb,
+            np.array([ring.shape[0]], dtype=np.int64), _ROW0, int(step0), int(n_steps),
+            float(dt))
+    return xb[0]
 
 
 def kernels() -> list:
@@ -280,5 +378,7 @@ def kernels() -> list:
     from taqs.jit import Kernel
 
     f1, f2 = nt.Array(nt.float64, 1, "C"), nt.Array(nt.float64, 2, "C")
+    f3, i1 = nt.Array(nt.float64, 3, "C"), nt.Array(nt.int64, 1, "C")
     return [Kernel("sim.derivative", derivative, (f1, f1, f1, f1)),
-            Kernel("sim.advance", advance, (f1, f1, f1, f1, f2, nt.int64, nt.int64, nt.float64))]
+            Kernel("sim.advance", advance,
+                   (f2, f2, f2, f2, f3, i1, i1, nt.int64, nt.int64, nt.float64))]

@@ -70,10 +70,14 @@ def test_numpy_advance_is_a_drop_in_for_the_compiled_delay_line() -> None:
     x_nb = x_np = D.rest_state(V)
     ref = D.numpy_advance(V)
     wind = np.array([0.2, 0.0, 0.0])
+    rows, n_ring = np.zeros(1, dtype=np.int64), np.array([nr], dtype=np.int64)
+    x_np = x_np.reshape(1, 17).copy()
     for k in range(10):
         cmd = np.full(4, 4.8) + 0.5 * np.sin(k + np.arange(4))
-        x_nb = P.advance(x_nb, PV, cmd, wind, ring_nb, 10 * k, 10, 1e-3)
-        x_np = ref(x_np, PV, cmd, wind, ring_np, 10 * k, 10, 1e-3)
+        x_nb = P.advance_one(x_nb, PV, cmd, wind, ring_nb, 10 * k, 10, 1e-3)
+        ref(x_np, PV[None], cmd[None], wind[None], ring_np[None], n_ring, rows, 10 * k, 10,
+            1e-3)
+    x_np = x_np[0]
     np.testing.assert_allclose(x_np, x_nb, rtol=1e-9, atol=1e-10)
     np.testing.assert_array_equal(ring_np, ring_nb)
     assert x_np[2] > V.sonar_height_m                  # the commands reached the rotors
@@ -121,7 +125,7 @@ def test_at_rest_the_sonar_height_is_0_11_m_and_the_accelerometer_reads_g() -> N
     x = D.rest_state(V)
     ring = np.zeros((13, 4))
     for k in range(300):                                 # 3 s on the floor, rotors stopped
-        x = P.advance(x, PV, np.zeros(4), np.zeros(3), ring, 10 * k, 10, 1e-3)
+        x = P.advance_one(x, PV, np.zeros(4), np.zeros(3), ring, 10 * k, 10, 1e-3)
     assert abs(x[2] - 0.11) < 1e-6                       # the gear is preloaded for exactly this
     np.testing.assert_allclose(euler_zyx_from_quaternion(x[6:10]), 0.0, atol=1e-6)
     np.testing.assert_allclose(P.specific_force(x, PV, np.zeros(3)), [0, 0, GRAVITY_M_S2],
@@ -137,11 +141,11 @@ def test_lift_off_and_touchdown() -> None:
     up = np.full(4, 1.15 * v.hover_thrust_n / 4)
     k = 0
     for _ in range(100):                                 # 1 s above hover thrust: lift-off
-        x = P.advance(x, p, up, np.zeros(3), ring, 10 * k, 10, 1e-3)
+        x = P.advance_one(x, p, up, np.zeros(3), ring, 10 * k, 10, 1e-3)
         k += 1
     assert x[2] > 0.25 and x[5] > 0.1
     for _ in range(300):                                 # rotors stopped: fall, touch down
-        x = P.advance(x, p, np.zeros(4), np.zeros(3), ring, 10 * k, 10, 1e-3)
+        x = P.advance_one(x, p, np.zeros(4), np.zeros(3), ring, 10 * k, 10, 1e-3)
         k += 1
     assert abs(x[2] - 0.11) < 1e-3 and abs(x[5]) < 1e-3   # back at rest on the gear
 
@@ -154,7 +158,7 @@ def test_motor_lag_and_transport_delay() -> None:
     cmd = np.array([2.0, 3.0, 4.0, 9.0])                 # rotor 4 above thrust_max_n
     f = []
     for s in range(100):
-        x = P.advance(x, PV, cmd, np.zeros(3), ring, s, 1, 1e-3)
+        x = P.advance_one(x, PV, cmd, np.zeros(3), ring, s, 1, 1e-3)
         f.append(x[13:17].copy())
     f = np.array(f)
     t = 1e-3 * np.arange(1, 101)
@@ -230,3 +234,34 @@ def test_thrust_to_mass_truth_carries_the_rotors_mean_strength() -> None:
     s = dataclasses.replace(v, rotor_thrust_scale=(1.02, 1.0, 0.98, 1.04))
     assert abs(s.identifiable()["thrust_to_mass"]["value"] * s.mass_kg - 1.01) < 1e-12
     assert abs(s.identifiable()["mass_eff"]["value"] * 1.01 - s.mass_kg) < 1e-12
+
+
+def test_batched_advance_gives_each_member_its_own_flight_bit_for_bit() -> None:
+    """One call of the plant kernel advances several members (other parameters, delays,
+    wind, some members left out); each member's state and delay line equal, to the bit, the
+    same member advanced alone (a batch of one) and plain rk4 steps through its delay line."""
+    rng = np.random.default_rng(7)
+    vs = [V, dataclasses.replace(V, mass_kg=V.mass_kg * 1.1), dataclasses.replace(V, yaw_cant_m=0.0)]
+    ps = np.array([pack_params(v) for v in vs])
+    nrs = np.array([13, 1, 7], dtype=np.int64)
+    xs = np.array([_random_state(rng, near_ground=(i == 1)) for i in range(3)])
+    rings = np.zeros((3, 13, 4))
+    wind = rng.normal(size=(3, 6))                      # wind and an external torque
+    alone = [(xs[i].copy(), np.zeros((nrs[i], 4))) for i in range(3)]
+    by_rk4 = [(xs[i].copy(), np.zeros((nrs[i], 4))) for i in range(3)]
+    for k in range(30):
+        rows = np.array([0, 2] if k % 3 == 2 else [0, 1, 2], dtype=np.int64)
+        cmd = 4.0 + rng.random((rows.size, 4))
+        P.advance(xs, ps, cmd, wind, rings, nrs, rows, 10 * k, 10, 1e-3)
+        for j, i in enumerate(rows.tolist()):
+            x1, r1 = alone[i]
+            alone[i] = (P.advance_one(x1, ps[i], cmd[j], wind[i], r1, 10 * k, 10, 1e-3), r1)
+            x2, r2 = by_rk4[i]
+            for s in range(10 * k, 10 * k + 10):
+                r2[s % nrs[i]] = cmd[j]
+                x2 = P.rk4(x2, ps[i], r2[(s - nrs[i] + 1) % nrs[i]], wind[i], 1e-3)
+            by_rk4[i] = (x2, r2)
+    for i in range(3):
+        np.testing.assert_array_equal(xs[i], alone[i][0])
+        np.testing.assert_array_equal(xs[i], by_rk4[i][0])
+        np.testing.assert_array_equal(rings[i, :nrs[i]], alone[i][1])
