@@ -147,16 +147,18 @@ def equivalent_disturbance(recorded: Trajectory, t_control_s: np.ndarray,
     acc_rec = savgol_filter(rates, window, 2, deriv=1, delta=dt, axis=0)
     acc_model = np.empty((n, 3))
     lin_model = np.empty((n, 3))
-    x = np.zeros(17)
+    # the plant states of every sample at once (the quaternions in one call: the same
+    # elementwise cos/sin as one sample at a time), then the compiled derivative per sample
+    xs = np.empty((n, 17))
+    xs[:, S_POS] = st[:, 0:3]
+    xs[:, S_VEL] = st[:, 3:6]
+    xs[:, S_QUAT] = quaternion_from_euler_zyx(st[:, 6:9])
+    xs[:, S_RATE] = st[:, 9:12]
+    xs[:, S_THRUST] = motors
     wind = np.zeros(3)
     p = model.packed
     for k in range(n):
-        x[S_POS] = st[k, 0:3]
-        x[S_VEL] = st[k, 3:6]
-        x[S_QUAT] = quaternion_from_euler_zyx([float(st[k, 6]), float(st[k, 7]), float(st[k, 8])])
-        x[S_RATE] = st[k, 9:12]
-        x[S_THRUST] = motors[k]
-        xd = derivative(x, p, cmd[k], wind)
+        xd = derivative(xs[k], p, cmd[k], wind)
         acc_model[k] = xd[S_RATE]
         lin_model[k] = xd[S_VEL]
     d = acc_rec - acc_model
