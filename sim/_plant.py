@@ -153,8 +153,7 @@ def _rigid_body(x, p, qw, qx, qy, qz, tx, ty, tz, out):
     out[12] = p[_JI + 6] * ex + p[_JI + 7] * ey + p[_JI + 8] * ez
 
 
-@njit(cache=True, fastmath=False)
-def _forces(x, p, wind, out, thrust):
+def _forces_py(x, p, wind, out, thrust):
     """Write xdot into ``out`` (17,), actual thrusts into ``thrust`` (4,); return specific force."""
     qw, qx, qy, qz = x[6], x[7], x[8], x[9]
     n = math.sqrt(qw * qw + qx * qx + qy * qy + qz * qz)
@@ -196,8 +195,15 @@ def _forces(x, p, wind, out, thrust):
     return sx, sy, sz
 
 
-@njit(cache=True)
+#: the forces as a kernel of their own (the simulator's sensors call it) and inlined into
+#: :func:`_stages` (the one place the replay's plant evaluates them)
+_forces = njit(cache=True)(_forces_py)
+_forces_inline = njit(cache=True, inline="always")(_forces_py)
+
+
+@njit(cache=True, inline="always")
 def _motor(x, p, cmd, out):
+    """The motors' lag towards the saturated command into ``out[13:17]``."""
     for i in range(4):
         c = cmd[i]
         if c < p[_FMIN]:
@@ -208,13 +214,31 @@ def _motor(x, p, cmd, out):
 
 
 @njit(cache=True)
+def _stages(x, p, cmd, wind, k, xs, thrust, h, dt):
+    """The RK4 stage derivatives of state ``x`` (17,) into the rows of ``k`` (1 or 4, 17),
+    as many as ``k`` has rows (``xs`` (17,) and ``thrust`` (4,): scratch): ``k[0] = f(x)``,
+    ``k[1] = f(x + h k[0])``, ``k[2] = f(x + h k[1])``, ``k[3] = f(x + dt k[2])``. One call
+    site of the forces: they are compiled once, inlined here, for the derivative (one stage)
+    and the RK4 step (four) alike."""
+    for q in range(17):
+        xs[q] = x[q]
+    for st in range(k.shape[0]):     # a count from an array, not a literal: one compile
+        if st > 0:
+            c = h if st < 3 else dt
+            kp = k[st - 1]
+            for q in range(17):
+                xs[q] = x[q] + c * kp[q]
+        out = k[st]
+        _forces_inline(xs, p, wind, out, thrust)
+        _motor(xs, p, cmd, out)
+
+
+@njit(cache=True)
 def derivative(x, p, cmd, wind):
     """xdot (17,) of state ``x`` (17,) with delayed command ``cmd`` (4,, N) and wind (3,, m/s W)."""
-    out = np.empty(17)
-    thrust = np.empty(4)
-    _forces(x, p, wind, out, thrust)
-    _motor(x, p, cmd, out)
-    return out
+    k = np.empty((1, 17))
+    _stages(x, p, cmd, wind, k, np.empty(17), np.empty(4), 0.0, 0.0)
+    return k[0]
 
 
 @njit(cache=True)
@@ -264,13 +288,6 @@ def rk4(x, p, cmd, wind, dt):
 
 
 @njit(cache=True)
-def _deriv_into(x, p, cmd, wind, out, thrust):
-    """:func:`derivative` into ``out`` (17,), with ``thrust`` (4,) as scratch."""
-    _forces(x, p, wind, out, thrust)
-    _motor(x, p, cmd, out)
-
-
-@njit(cache=True)
 def advance(x, p, cmd, wind, rings, n_ring, rows, step0, n_steps, dt):
     """Advance the members ``rows`` of a batch ``n_steps`` plant steps of ``dt`` s each, with
     each member's command through its own delay line; the states ``x`` change in place.
@@ -301,10 +318,8 @@ def advance(x, p, cmd, wind, rings, n_ring, rows, step0, n_steps, dt):
     """
     h = 0.5 * dt
     w6 = dt / 6.0
-    k1 = np.empty(17)
-    k2 = np.empty(17)
-    k3 = np.empty(17)
-    k4 = np.empty(17)
+    k = np.empty((4, 17))
+    k1, k2, k3, k4 = k[0], k[1], k[2], k[3]
     xs = np.empty(17)
     thrust = np.empty(4)
     for j in range(rows.shape[0]):
@@ -319,18 +334,8 @@ def advance(x, p, cmd, wind, rings, n_ring, rows, step0, n_steps, dt):
             w = s % nr
             for c in range(4):
                 ring[w, c] = cmd[j, c]
-            u = ring[(s - nd) % nr]
             # RK4 with the command and the wind held; the same operations as rk4()
-            _deriv_into(xi, pi, u, wi, k1, thrust)
-            for q in range(17):
-                xs[q] = xi[q] + h * k1[q]
-            _deriv_into(xs, pi, u, wi, k2, thrust)
-            for q in range(17):
-                xs[q] = xi[q] + h * k2[q]
-            _deriv_into(xs, pi, u, wi, k3, thrust)
-            for q in range(17):
-                xs[q] = xi[q] + dt * k3[q]
-            _deriv_into(xs, pi, u, wi, k4, thrust)
+            _stages(xi, pi, ring[(s - nd) % nr], wi, k, xs, thrust, h, dt)
             for q in range(17):
                 xi[q] = xi[q] + w6 * (k1[q] + 2.0 * k2[q] + 2.0 * k3[q] + k4[q])
             n = math.sqrt(xi[6] ** 2 + xi[7] ** 2 + xi[8] ** 2 + xi[9] ** 2)
