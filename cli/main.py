@@ -10,7 +10,9 @@ shows its traceback only with ``--debug``.
 from __future__ import annotations
 
 import argparse
+import atexit
 import errno
+import gc
 import importlib
 import os
 import sys
@@ -117,8 +119,26 @@ def _heap_threshold(args: argparse.Namespace) -> int:
     return heap_threshold_for(size)
 
 
+def _freeze_at_exit() -> None:
+    """At exit, ``gc.freeze()`` (once per process): the interpreter's finalisation then does
+    not traverse the ~180,000 objects numba, scipy and pandas left in memory, which took
+    0.5-0.7 s CPU after the last output of ``identify-params`` on a 10-minute flight (three
+    full collections while modules are torn down; measured with an atexit timestamp and
+    ``strace``). Memory goes back with the process; the atexit handlers (numba's, the
+    compile-ahead child's, ``weakref.finalize``'s) still run; only cyclic garbage is left
+    uncollected, as the process ends."""
+    global _freeze_registered
+    if not _freeze_registered:
+        _freeze_registered = True
+        atexit.register(gc.freeze)
+
+
+_freeze_registered = False
+
+
 def _run(parser: argparse.ArgumentParser, argv: Sequence[str] | None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
+    _freeze_at_exit()
     debug = "--debug" in argv  # accepted anywhere on the line, before or after the command
     try:
         argv = _take_max_memory(argv)
