@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import gc
 import json
 import sys
 import threading
@@ -97,6 +98,16 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    import taqs.pipeline  # noqa: F401  (the stages' modules, loaded before the freeze)
+
+    gc.freeze()  # the modules just imported: no full collection traverses them again
+    try:
+        return _run(args)
+    finally:
+        gc.unfreeze()
+
+
+def _run(args: argparse.Namespace) -> int:
     from taqs.flightlog import write_text_atomic
     from taqs.pipeline import (
         LogRef, channel_data, choose_state_source, compile_ahead_for, identify_flights,
@@ -132,7 +143,7 @@ def run(args: argparse.Namespace) -> int:
         if choose_state_source(flight, args.state_source).kind == "ekf":
             with terminal_progress(f"EKF {s.name}", unit="sample") as progress:
                 if s is srcs[0]:  # identification's scipy (a second) loads while the EKF runs
-                    progress = _preload_once_running(progress)
+                    progress = _preload_once_running(progress, args.cutoff_hz)
                 # the smoothed states only: no filtered copy, no NEES against a simulator's truth
                 estimate = run_estimation(flight, smooth=True, progress=progress,
                                           keep_filtered=False, against_truth=False,
@@ -195,18 +206,22 @@ def _hashes_meanwhile(srcs: list[Path]) -> Callable[[Path], str]:
     return get
 
 
-def _preload_once_running(progress: ProgressCallback) -> ProgressCallback:
+def _preload_once_running(progress: ProgressCallback, cutoff_hz: float | None
+                          ) -> ProgressCallback:
     """``progress``, which also starts the preload of identification's scipy (``preload``)
     at the EKF's first report of samples done: its compiled passes (``nogil``) are running
     then. Started before, the import's Python competed for the GIL with the EKF's own set-up
-    (events, kernels loaded from numba's cache), which then waited as long."""
+    (events, kernels loaded from numba's cache), which then waited as long. ``scipy.signal``
+    (0.5 s CPU more) only with ``--cutoff-hz`` (its Butterworth filter): the identification's
+    other filters run without it (``sysid._signal``)."""
     started = False
+    modules = ("scipy.optimize",) + (("scipy.signal",) if cutoff_hz is not None else ())
 
     def report(done: int, total: int) -> None:
         nonlocal started
         if done > 0 and not started:
             started = True
-            preload("scipy.optimize", "scipy.signal")
+            preload(*modules)
         progress(done, total)
 
     return report

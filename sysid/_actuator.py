@@ -64,9 +64,9 @@ def actuator_response(u_cmd: np.ndarray, dt_s: float, tau_m_s: float, delay_s: f
     init = np.asarray(u[0] if u0 is None else u0, float) * np.ones(u.shape[1:])
     # y_i (value at the start of step i): y_0 = init, y_{i+1} = a y_i + (1 - a) v_i
     zi = np.reshape(alpha * init, (1,) + u.shape[1:])
-    from scipy.signal import lfilter   # loaded on first use (0.9 s at import)
+    from ._signal import lfilter_iir   # scipy.signal's, without its import
 
-    y_next, _ = lfilter([1.0 - alpha], [1.0, -alpha], u, axis=0, zi=zi)
+    y_next, _ = lfilter_iir([1.0 - alpha], [1.0, -alpha], u, 0, zi)
     if not interval_mean:
         return y_next
     y = np.concatenate([init[None, ...], y_next[:-1]], axis=0)

@@ -17,9 +17,9 @@ __all__ = ["differentiate", "lowpass", "lowpass_sos"]
 
 @lru_cache(maxsize=64)
 def _sos(wn: float, order: int) -> np.ndarray:
-    from scipy.signal import butter   # loaded on first use (0.9 s at import)
+    from ._signal import butter_sos   # scipy.signal's, without its import
 
-    return butter(order, wn, btype="low", output="sos")
+    return butter_sos(order, wn)
 
 
 def lowpass_sos(fs_hz: float, cutoff_hz: float, order: int = 4) -> np.ndarray:
@@ -45,9 +45,9 @@ def lowpass(x: np.ndarray, fs_hz: float, cutoff_hz: float, order: int = 4) -> np
     x = np.asarray(x, float)
     sos = lowpass_sos(fs_hz, cutoff_hz, order)
     padlen = min(x.shape[0] - 1, 3 * (2 * sos.shape[0] + 1) * 4)
-    from scipy.signal import sosfiltfilt
+    from ._signal import sosfiltfilt   # scipy.signal's, without its import
 
-    return sosfiltfilt(sos, x, axis=0, padlen=padlen)
+    return sosfiltfilt(sos, x, padlen)
 
 
 def differentiate(x: np.ndarray, dt_s: float) -> np.ndarray:

@@ -294,10 +294,10 @@ def _whitened(design: AttitudeDesign, k: int, a: np.ndarray, order: int
     and the trim column becomes ``A(1)``. Rows whose ``order`` predecessors are not all used
     samples are dropped (the filter would reach outside the segments).
     """
-    from scipy.signal import lfilter   # loaded on first use (0.9 s at import)
+    from ._signal import lfilter_fir   # scipy.signal's, without its import
 
     def filt(x: np.ndarray) -> np.ndarray:
-        return lfilter(a, [1.0], x, axis=0)
+        return lfilter_fir(a, x, axis=0)
 
     pieces: list[_FlightPiece] = []
     for p in design.pieces:

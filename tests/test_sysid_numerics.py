@@ -120,3 +120,71 @@ def test_config_checks() -> None:
     v = VehicleConstants.from_metadata({"taqs.vehicle": {"arm_length_m": "0.3",
                                                          "control_units": "normalised"}})
     assert v.arm_length_m == 0.3 and v.control_units == "normalised"
+
+
+# sysid._signal: scipy.signal's filters without importing scipy.signal. The standard is bit
+# equality with scipy.signal (np.array_equal, no tolerance): PARAMS.json must not change.
+
+def test_signal_lfilter_iir_and_fir_equal_scipy_bit_for_bit() -> None:
+    from scipy.signal import lfilter
+
+    from taqs.sysid._signal import lfilter_fir, lfilter_iir
+
+    rng = np.random.default_rng(3)
+    x = rng.standard_normal((5000, 3))
+    alpha = float(np.exp(-0.01 / 0.035))
+    zi = (alpha * x[0])[None, :]
+    got = lfilter_iir([1.0 - alpha], [1.0, -alpha], x, 0, zi)
+    want = lfilter([1.0 - alpha], [1.0, -alpha], x, axis=0, zi=zi)
+    assert all(np.array_equal(g, w) for g, w in zip(got, want))
+    a = rng.standard_normal(4)
+    for sig in (x, x[:, 0], x[::2, 1:]):   # 2-D, 1-D, a strided view
+        assert np.array_equal(lfilter_fir(a, sig, axis=0), lfilter(a, [1.0], sig, axis=0))
+
+
+def test_signal_butter_table_equals_scipy() -> None:
+    from scipy.signal import butter, sosfilt_zi
+
+    from taqs.sysid._signal import _BUTTER, butter_sos
+
+    for (wn, order), (sos, zi) in _BUTTER.items():
+        want = butter(order, wn, btype="low", output="sos")
+        assert np.array_equal(butter_sos(order, wn), want), (wn, order)
+        assert np.array_equal(np.array(zi), sosfilt_zi(want)), (wn, order)
+    # a corner outside the table: scipy's own
+    assert np.array_equal(butter_sos(3, 0.21), butter(3, 0.21, btype="low", output="sos"))
+
+
+def test_signal_sosfiltfilt_equals_scipy_bit_for_bit() -> None:
+    from scipy.signal import butter, sosfiltfilt as scipy_sosfiltfilt
+
+    from taqs.sysid._signal import butter_sos, sosfiltfilt
+
+    rng = np.random.default_rng(4)
+    x = np.cumsum(rng.standard_normal((3000, 3)), axis=0)
+    for order, wn, padlen in ((2, 0.3, 36), (4, 0.16, 60), (4, 0.16, 2999), (2, 0.3, 1)):
+        sos = butter_sos(order, wn)
+        for sig in (x, x[:, 1], x[::3, :2]):
+            p = min(padlen, sig.shape[0] - 1)
+            want = scipy_sosfiltfilt(sos, sig, axis=0, padlen=p)
+            assert np.array_equal(sosfiltfilt(sos, sig, p), want), (order, wn, p, sig.shape)
+    other = butter(3, 0.21, output="sos")   # not in the table: scipy.signal's path
+    assert np.array_equal(sosfiltfilt(other, x, 30),
+                          scipy_sosfiltfilt(other, x, axis=0, padlen=30))
+
+
+def test_identification_filters_do_not_import_scipy_signal() -> None:
+    import subprocess
+    import sys
+
+    code = ("import sys, numpy as np\n"
+            "from taqs.sysid import actuator_response\n"
+            "from taqs.sysid._filters import lowpass\n"
+            "from taqs.sysid._signal import lfilter_fir\n"
+            "x = np.cumsum(np.ones((500, 3)), axis=0)\n"
+            "actuator_response(x, 0.01, 0.035, 0.012)\n"
+            "lowpass(x, 100.0, 15.0, 2); lowpass(x, 100.0, 8.0, 4); lfilter_fir([1.0, -0.5], x)\n"
+            "print('scipy.signal' in sys.modules)\n")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         check=True).stdout.strip()
+    assert out == "False"
