@@ -100,9 +100,12 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
 def run(args: argparse.Namespace) -> int:
     import taqs.pipeline  # noqa: F401  (the stages' modules, loaded before the freeze)
 
+    from taqs.jit import light_cache_loads
+
     gc.freeze()  # the modules just imported: no full collection traverses them again
     try:
-        return _run(args)
+        with light_cache_loads():   # cached kernels without numba's compile-time registries
+            return _run(args)
     finally:
         gc.unfreeze()
 

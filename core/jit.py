@@ -26,15 +26,17 @@ the load.
 from __future__ import annotations
 
 import atexit
+import contextlib
 import os
 import select
 import signal
 import time
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
 from typing import Any
 
-__all__ = ["ENV_COMPILE_AHEAD", "ENV_LOG", "Kernel", "cached", "compile_ahead", "pending"]
+__all__ = ["ENV_COMPILE_AHEAD", "ENV_LOG", "Kernel", "cached", "compile_ahead", "light_cache_loads",
+           "pending"]
 
 #: ``TAQS_COMPILE_AHEAD``: ``0`` no child process (numba compiles each kernel on its first
 #: call); ``1`` a child whenever fork and two usable cores exist; unset (``auto``): the child
@@ -111,6 +113,41 @@ def _core_free(probe_s: float = PROBE_S) -> bool:
         return os.getloadavg()[0] < _usable_cpus() - 1
     except OSError:
         return False
+
+
+@contextlib.contextmanager
+def light_cache_loads() -> Iterator[None]:
+    """Within: numba loads a kernel from its on-disk cache without first loading every
+    registry of its target. numba's ``Cache.load_overload`` calls ``target_context.refresh()``
+    before each load: on the first, about 0.2 s CPU of imports (``numba.np.arraymath``,
+    ``linalg`` and through it all of ``scipy.linalg``, typed containers, random generators)
+    that only *compiling* a kernel uses, and numba's compiler refreshes both contexts itself
+    (``CompilerBase``; lowering refreshes on a missing implementation). Here a load initialises
+    only the runtime (NRT: the allocations of the loaded code), as that refresh would. The same
+    machine code is loaded and run: no number changes. Restored on exit; with another numba
+    (no such method), nothing changes."""
+    try:
+        from numba.core import caching
+        from numba.core.runtime import rtsys
+    except ImportError:    # pragma: no cover - numba without these modules
+        yield
+        return
+    full = caching.Cache.__dict__.get("load_overload")
+    if full is None or not hasattr(caching.Cache, "_load_overload"):
+        yield
+        return
+
+    def load_overload(self: Any, sig: Any, target_context: Any) -> Any:
+        rtsys.initialize(target_context)
+        with self._guard_against_spurious_io_errors():
+            return self._load_overload(sig, target_context)
+        return None   # pragma: no cover - the guard swallowed an I/O error, as numba's
+
+    caching.Cache.load_overload = load_overload  # type: ignore[method-assign]
+    try:
+        yield
+    finally:
+        caching.Cache.load_overload = full  # type: ignore[method-assign]
 
 
 def _load_cached(k: Kernel) -> bool:

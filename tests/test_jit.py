@@ -201,3 +201,48 @@ def test_a_kernel_the_child_has_not_started_is_compiled_here(tmp_path: Path) -> 
     assert out["fork"] == "0"                     # the worker found slow in the cache
     assert out["pending_after"] == "[]"
     assert [line.split()[0] for line in log.read_text().splitlines()] == ["kmod2.slow"]
+
+
+_LIGHT = '''
+import sys
+import numpy as np
+sys.path.insert(0, sys.argv[1])
+from numba import njit
+import taqs.jit as jit
+from numba.core import caching
+full = caching.Cache.load_overload
+import kmod
+with jit.light_cache_loads():
+    value = kmod.twice(np.arange(4.0))          # run 2: loaded from the cache
+    light = "numba.np.arraymath" not in sys.modules
+
+    @njit
+    def fresh(x):                               # a compile inside: numba refreshes itself
+        return np.sum(x) + np.empty(2).size
+    compiled = fresh(np.ones(3))
+print("value", value, "compiled", compiled)
+print("misses", sum(kmod.twice.stats.cache_misses.values()),
+      "hits", sum(kmod.twice.stats.cache_hits.values()))
+print("light", light, "restored", caching.Cache.load_overload is full)
+'''
+
+
+def test_light_cache_loads_skip_the_registries_not_the_kernel(tmp_path: Path) -> None:
+    """``jit.light_cache_loads``: a cached kernel loads (a cache hit, the same value) without
+    numba's compile-time registries (``numba.np.arraymath`` never imported); a kernel compiled
+    within still compiles (numba's compiler refreshes its contexts itself); numba's own
+    method is back afterwards."""
+    (tmp_path / "kmod.py").write_text(_KERNEL)
+    script = tmp_path / "light.py"
+    script.write_text(textwrap.dedent(_LIGHT))
+    e = {k: v for k, v in os.environ.items() if not k.startswith(("NUMBA_", "TAQS_COMPILE"))}
+    e.update(NUMBA_CACHE_DIR=str(tmp_path / "cache"))
+    fill = "import sys; sys.path.insert(0, sys.argv[1]); import numpy, kmod; kmod.twice(numpy.ones(2))"
+    subprocess.run([sys.executable, "-c", fill, str(tmp_path)], env=e, timeout=120, check=True)
+    r = subprocess.run([sys.executable, str(script), str(tmp_path)], capture_output=True,
+                       text=True, env=e, timeout=120, check=False)
+    assert r.returncode == 0, r.stderr
+    lines = r.stdout.strip().splitlines()
+    assert lines[0] == "value 12.0 compiled 5.0"
+    assert lines[1] == "misses 0 hits 1"
+    assert lines[2] == "light True restored True"
