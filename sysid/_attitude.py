@@ -219,18 +219,26 @@ class AttitudeDesign:
     def reduced(self, tau_m_s: float, delay_s: float, kind: str
                 ) -> tuple[np.ndarray, np.ndarray]:
         """The system the estimator minimises: ``Q'Y, Q'Z`` for instrumented EE, else Y, Z."""
-        Y, Z = self.system_all(tau_m_s, delay_s, kind)
         if kind == "ee" and self.Q is not None:
-            # only the three input columns depend on (tau_m, delay): project the rest once
+            # only the three input columns depend on (tau_m, delay): project the rest once,
+            # and at another (tau_m, delay) gather only those columns (not all of Z and Y)
             st = self._red_static
             if st is None or st[0] is not self.Q:
+                Y, Z = self.system_all(tau_m_s, delay_s, kind)
                 st = (self.Q, self.Q.T @ Y, self.Q.T @ Z[:, 3:])
                 self._red_static = st
-            QZ = np.empty((self.Q.shape[1], Z.shape[1]))
-            QZ[:, :3] = self.Q.T @ Z[:, :3]
+            QZ = np.empty((self.Q.shape[1], 3 + st[2].shape[1]))
+            QZ[:, :3] = self.Q.T @ self._inputs_ee(tau_m_s, delay_s)
             QZ[:, 3:] = st[2]
             return st[1], QZ
-        return Y, Z
+        return self.system_all(tau_m_s, delay_s, kind)
+
+    def _inputs_ee(self, tau_m_s: float, delay_s: float) -> np.ndarray:
+        """``Z[:, 0:3]`` of ``system_all(tau_m_s, delay_s, "ee")`` (n, 3), C-contiguous: the
+        actual inputs at the used rows of every flight (the same values; the projection
+        ``Q' Z[:, :3]`` gives the same bits with either layout, BLAS at one thread)."""
+        uas = self.u_act(tau_m_s, delay_s, filtered=True)
+        return np.concatenate([uas[j][p.rows] for j, p in enumerate(self.pieces)])
 
     def system(self, k: int, tau_m_s: float, delay_s: float, kind: str
                ) -> tuple[np.ndarray, np.ndarray]:

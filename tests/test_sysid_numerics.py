@@ -188,3 +188,27 @@ def test_identification_filters_do_not_import_scipy_signal() -> None:
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                          check=True).stdout.strip()
     assert out == "False"
+
+
+def test_reduced_ee_equals_the_projection_of_the_whole_system_bit_for_bit() -> None:
+    """``AttitudeDesign.reduced(tau, delay, "ee")`` gathers only the input columns at a new
+    (tau_m, delay); the result must be the projection ``Q'Y, Q'Z`` of ``system_all``'s whole
+    system as it was computed before (input and static columns apart), bit for bit (np.array_equal: the grid search and PARAMS.json depend on it)."""
+    from threadpoolctl import threadpool_limits
+
+    from taqs.sysid import IdentificationConfig, SyntheticTruth, synthetic_flight
+    from taqs.sysid._attitude import build_design
+
+    data = synthetic_flight(SyntheticTruth(), np.random.default_rng(11), duration_s=20.0)
+    mask = np.zeros(data.n, bool)
+    mask[200:-200] = True
+    design = build_design([(data, mask)], IdentificationConfig())
+    assert design.Q is not None
+    with threadpool_limits(limits=1, user_api="blas"):   # as sysid.identify runs
+        for tau, dl in ((0.0, 0.0), (0.03, 0.007), (0.05, 0.014), (0.03, 0.007)):
+            Yr, Zr = design.reduced(tau, dl, "ee")
+            Y, Z = design.system_all(tau, dl, "ee")
+            # the projection as it was computed before: input and static columns apart
+            QZ = np.hstack([design.Q.T @ Z[:, :3], design.Q.T @ Z[:, 3:]])
+            assert np.array_equal(Yr, design.Q.T @ Y), (tau, dl)
+            assert np.array_equal(Zr, QZ), (tau, dl)
