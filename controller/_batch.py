@@ -5,10 +5,12 @@ other estimate errors, other ``b_i``): the Python cost of a step is paid once fo
 not once per member. Each member is a :class:`RobustController` (its gains, compensator,
 nominal vehicle: all may differ); the batch shares what the references decide: the step
 times, the setpoint, arming (:meth:`BatchController.reset`) and so the landing cut-off and
-the position-loop clock. The law is the reference one (:mod:`controller._step`, with numpy
-ufuncs for ``math``); the mixer's fast path is vectorised and a member that saturates goes
-through its own :meth:`Mixer.mix`. ``tests/test_controller_batch.py`` checks every member
-against its own ``RobustController`` stepped alone.
+the position-loop clock. The position loop is the reference text (:mod:`controller._step`,
+with numpy ufuncs for ``math``); the attitude loop, the compensator's propagation and the
+mixer's fast path run compiled (:mod:`controller._batch_kernel`: the same operations member by
+member, one call per step), and a member that saturates goes through its own
+:meth:`Mixer.mix`. ``tests/test_controller_batch.py`` checks every member against its own
+``RobustController`` stepped alone.
 """
 
 from __future__ import annotations
@@ -18,11 +20,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from taqs.controller._batch_kernel import attitude_mix, propagate
 from taqs.controller._laws import ARRAY
 from taqs.controller._robust import RobustController, period_cached
-from taqs.controller._step import (
-    attitude_errors, pd_channel, position_targets, propagate_channel, sc_channel, start_channel,
-)
+from taqs.controller._step import position_targets
 from taqs.controller._types import Setpoint
 from taqs.errors import ConfigError
 
@@ -109,6 +110,8 @@ class BatchController:
         self._pos = _col(ms, "_pos")
         self._kp, self._kd = _channels(ms, "_kp"), _channels(ms, "_kd")
         self._g2, self._ksc = _channels(ms, "_g2"), _channels(ms, "_ksc")
+        # kp, kd, ksc, g2 as one (4, 3, B) array for the compiled attitude loop
+        self._gains = np.ascontiguousarray(np.stack([self._kp, self._kd, self._ksc, self._g2]))
         self._use_sc = np.array([m.use_compensator for m in ms])
         self._any_sc = bool(self._use_sc.any())
         self._all_sc = bool(self._use_sc.all())
@@ -117,21 +120,22 @@ class BatchController:
         self._g = np.array([v.g_m_s2 for v in veh])
         self._hover = np.array([v.hover_thrust_n for v in veh])
         mix = m0.mixer
-        # pinv(M) as (4 inputs, n rotors, 1): f_j = sum_i P[i, j] u_i, summed in the order
+        # pinv(M) as (4 inputs, n rotors): f_j = sum_i P[i, j] u_i, summed in the order
         # Mixer.mix sums it ((u1 + u2) + u3 + u4), for every member at once
-        self._P = np.ascontiguousarray(mix.geometry.mixing_matrix.T)[:, :, None]
-        self._lo, self._hi = mix.thrust_min_n[:, None].copy(), mix.thrust_max_n[:, None].copy()
+        self._P = np.ascontiguousarray(mix.geometry.mixing_matrix.T)
+        self._lo, self._hi = mix.thrust_min_n.copy(), mix.thrust_max_n.copy()
         self._lo_max, self._hi_min = float(mix.thrust_min_n.max()), float(mix.thrust_max_n.min())
-        self._co_cache: dict[int, tuple[np.ndarray, ...]] = {}
+        self._co_cache: dict[int, np.ndarray] = {}
         self._co_nominal = self._coeffs(self.attitude_period_s)
 
-    def _coeffs(self, dt_s: float) -> tuple[np.ndarray, ...]:
-        """The members' ZOH coefficients over ``dt_s``: 8 arrays (a11 ... bu2) of (3, B)."""
-        def make(_key: int) -> tuple[np.ndarray, ...]:
+    def _coeffs(self, dt_s: float) -> np.ndarray:
+        """The members' ZOH coefficients over ``dt_s``: (8, 3, B), a11 ... bu2 by channel
+        and member."""
+        def make(_key: int) -> np.ndarray:
             per = np.array([m._coeffs(dt_s) for m in self.members], float)   # (B, 3, 8)
-            return tuple(np.ascontiguousarray(per[:, :, j].T) for j in range(8))
+            return np.ascontiguousarray(per.transpose(2, 1, 0))
 
-        hit: tuple[np.ndarray, ...] = period_cached(self._co_cache, dt_s, make)
+        hit: np.ndarray = period_cached(self._co_cache, dt_s, make)
         return hit
 
     @property
@@ -235,8 +239,8 @@ class BatchController:
             if dt > 0.0:
                 co = (self._co_nominal if abs(dt - self.attitude_period_s) < 1e-9
                       else self._coeffs(dt))
-                self._z1, self._z2 = propagate_channel(co, self._z1, self._z2, self._last_x,
-                                                       self._last_u)
+                self._z1, self._z2 = propagate(co, self._z1, self._z2, self._last_x,
+                                               self._last_u)
         euler = (st[6], st[7], st[8])
         if t_s >= self._t_next_pos - 1e-6 or not self._initialised:
             self._att_d, self._u4 = position_targets(
@@ -247,32 +251,27 @@ class BatchController:
             self._t_next_pos += self.position_period_s
             if self._t_next_pos <= t_s:
                 self._t_next_pos = t_s + self.position_period_s
-        return self._attitude(t_s, st, euler, setpoint)
+        return self._attitude(t_s, st, setpoint)
 
-    def _attitude(self, t_s: float, st: np.ndarray, euler: tuple[np.ndarray, ...],
-                  setpoint: Setpoint) -> BatchOutput:
-        """The attitude loop and the mixer of :meth:`step` (channel-by-member arrays)."""
+    def _attitude(self, t_s: float, st: np.ndarray, setpoint: Setpoint) -> BatchOutput:
+        """The attitude loop and the mixer of :meth:`step` (channel-by-member arrays; the
+        arithmetic compiled, :func:`controller._batch_kernel.attitude_mix`)."""
         b = self.n_members
         phi_d, theta_d = self._att_d
         psi_d = setpoint.yaw_rad
-        xt, xdt = attitude_errors(euler, (st[9], st[10], st[11]), (phi_d, theta_d, psi_d),
-                                  setpoint.yaw_rate_rad_s, xp=ARRAY)
         x, xdot = np.empty((3, b)), np.empty((3, b))
-        x[0], x[1], x[2] = xt
-        xdot[0], xdot[1], xdot[2] = xdt
-        u_pd = pd_channel(self._kp, self._kd, x, xdot)
-        if self._any_sc:
-            if not self._initialised:
-                self._z1, self._z2 = start_channel(x, xdot, self._g2)
-            u_sc = sc_channel(self._ksc, self._z2, x)
-            if not self._all_sc:
-                u_sc = np.where(self._use_sc, u_sc, 0.0)
-        else:
-            u_sc = np.zeros((3, b))
-        u_cmd = np.empty((4, b))                       # rows u1..u4
-        u_cmd[:3] = u_pd + u_sc
-        u_cmd[3] = self._u4
-        thrust, u_app, saturated = self._mix(u_cmd)
+        u_pd, u_sc, u_cmd = np.empty((3, b)), np.empty((3, b)), np.empty((4, b))
+        thrust = np.empty((b, self._n))
+        start = not self._initialised
+        if start and self._any_sc:
+            self._z1, self._z2 = np.empty((3, b)), np.empty((3, b))
+        inside = attitude_mix(st, np.ascontiguousarray(phi_d, float),
+                              np.ascontiguousarray(theta_d, float), float(psi_d),
+                              float(setpoint.yaw_rate_rad_s), self._gains, self._z1, self._z2,
+                              self._use_sc, self._any_sc, start,
+                              np.ascontiguousarray(self._u4, float), self._P, self._lo_max,
+                              self._hi_min, x, xdot, u_pd, u_sc, u_cmd, thrust)
+        u_app, saturated = self._saturate(inside, u_cmd, thrust)
         self._last_x = x
         self._last_u = u_app[:3]
         self._t_prev = t_s
@@ -283,17 +282,15 @@ class BatchController:
         return BatchOutput(t_s, thrust, u_app.T, att_sp, u_pd.T, u_sc.T, True, u_cmd.T,
                            saturated)
 
-    def _mix(self, u_cmd: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """:meth:`Mixer.mix` of each member (``u_cmd`` (4, B)): the fast path for all (the same
-        products and sums, elementwise), the member's own mixer for those it does not cover.
-        Returns (thrust (B, n) C-contiguous, applied u (4, B), saturated (B,))."""
-        t = u_cmd[:, None, :] * self._P                # (4, n, B): u_i P[i, j]
-        f = ((t[0] + t[1]) + t[2]) + t[3]              # (n, B)
+    def _saturate(self, inside: bool, u_cmd: np.ndarray, thrust: np.ndarray
+                  ) -> tuple[np.ndarray, np.ndarray]:
+        """:meth:`Mixer.mix` of the members the fast path (``thrust`` (B, n): ``pinv(M)
+        u_cmd``, in place) does not cover: their own mixer. Returns (applied u (4, B),
+        saturated (B,))."""
         saturated = np.zeros(self.n_members, dtype=bool)
-        if f.min() >= self._lo_max and f.max() <= self._hi_min:
-            return np.ascontiguousarray(f.T), u_cmd, saturated
-        ok = ((f >= self._lo) & (f <= self._hi)).all(axis=0)
-        thrust = np.ascontiguousarray(f.T)
+        if inside:
+            return u_cmd, saturated
+        ok = ((thrust >= self._lo) & (thrust <= self._hi)).all(axis=1)
         u_app = u_cmd
         if not ok.all():
             u_app = u_cmd.copy()
@@ -304,4 +301,4 @@ class BatchController:
                 saturated[i] = sat_i
                 if sat_i:
                     u_app[:, i] = mixer.applied_u(fi)
-        return thrust, u_app, saturated
+        return u_app, saturated

@@ -19,6 +19,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from taqs.replay._batch_kernel import estimates, move_arms
 from taqs.replay._closed_loop import (
     ClosedLoopResult, ReplayConfig, _air, _result, _Run, _window, initial_plant_state,
 )
@@ -36,6 +37,7 @@ __all__ = ["replay_closed_loop_batch"]
 _IX = slice(P["r1x"], P["r1x"] + 12, 3)     # the rotor arms' x and y in the packed vector
 _IY = slice(P["r1y"], P["r1y"] + 12, 3)
 _CANT = P["yaw_cant"]
+_NO_FB = np.zeros((1, 1, 12))               # the feedback error's place when there is none
 
 
 @dataclass(frozen=True)
@@ -172,53 +174,32 @@ def _members(recorded: Trajectory, t: np.ndarray, armed0: bool,
                     flown, runs, {})
 
 
-def _estimates(x: np.ndarray, fb: np.ndarray | None, k: int) -> tuple[np.ndarray, np.ndarray]:
-    """(ZYX Euler angles (B, 3) of the plant states ``x`` (B, 17), what the controller sees
-    as (12, B) rows: position, velocity, Euler angles, body rates plus the feedback error of
-    step ``k``). The arithmetic of ``rotation.euler_zyx_from_unit_quaternion``, elementwise."""
-    xt = x.T
-    w, qx, qy, qz = xt[6], xt[7], xt[8], xt[9]
-    est = np.empty((12, x.shape[0]))
-    est[0:6] = xt[0:6]
-    qyy = qy * qy
-    est[6] = np.arctan2(2.0 * (qy * qz + w * qx), 1.0 - 2.0 * (qx * qx + qyy))
-    est[7] = -np.arcsin(np.maximum(-1.0, np.minimum(1.0, 2.0 * (qx * qz - w * qy))))
-    est[8] = np.arctan2(2.0 * (qx * qy + w * qz), 1.0 - 2.0 * (qyy + qz * qz))
-    est[9:12] = xt[10:13]
-    eul = est[6:9].T.copy()
-    if fb is not None:
-        est += fb[:, k].T
-    return eul, est
+def _estimates(mem: _Members, rows: np.ndarray, k: int) -> np.ndarray:
+    """What the controller sees at step ``k`` as (12, A) rows (position, velocity, Euler
+    angles, body rates plus the feedback error) of the members ``rows`` (A,), their state and
+    Euler angles recorded as flown (:func:`replay._batch_kernel.estimates`: the arithmetic of
+    ``rotation.euler_zyx_from_unit_quaternion``, member by member)."""
+    est = np.empty((12, rows.shape[0]))
+    fl = mem.flown
+    estimates(mem.x, rows, _NO_FB if mem.fb is None else mem.fb, mem.fb is not None, k,
+              fl.xs, fl.eul, est)
+    return est
 
 
-def _move_arms(mem: _Members, act: np.ndarray | None, k: int,
-               base: tuple[np.ndarray, ...]) -> None:
-    """The injected torque of step ``k`` as moved rotor arms (as the single replay does);
-    ``act``: the active members (None: all)."""
+def _move_arms(mem: _Members, rows: np.ndarray, k: int, base: np.ndarray) -> None:
+    """The injected torque of step ``k`` as moved rotor arms (as the single replay does) for
+    the members ``rows``; ``base`` (B, 9) the unmoved arms' x, y and the cant."""
     if mem.tau is None:
         return
-    rows: np.ndarray | slice
-    rows = slice(None) if act is None else act
-    thrust_now = mem.x[rows, 13:17].sum(axis=1)
-    on = mem.has_tau[rows] & (thrust_now > 0.5)   # a torque needs thrust to act through
-    if not on.all():
-        if not on.any():
-            return
-        rows = (np.arange(mem.x.shape[0]) if act is None else act)[on]
-        thrust_now = thrust_now[on]
-    tq = mem.tau[rows, k]
-    bx, by, bc = base
-    mem.p[rows, _IX] = bx[rows] - (tq[:, 1] / thrust_now)[:, None]
-    mem.p[rows, _IY] = by[rows] + (tq[:, 0] / thrust_now)[:, None]
-    mem.p[rows, _CANT] = bc[rows] + tq[:, 2] / thrust_now
+    move_arms(mem.p, mem.tau, mem.has_tau, mem.x[:, 13:17].sum(axis=1), rows, k, base,
+              P["r1x"], P["r1y"], _CANT)
 
 
-def _record(mem: _Members, act: np.ndarray | None, k: int, eul: np.ndarray, out: Any) -> None:
-    """Step ``k`` of the active members (None: all) into what they flew."""
+def _record(mem: _Members, act: np.ndarray | None, k: int, out: Any) -> None:
+    """Step ``k``'s commands of the active members (None: all) into what they flew (the
+    states: :func:`_estimates`)."""
     fl = mem.flown
     rows = slice(None) if act is None else act
-    fl.xs[rows, k] = mem.x[rows]
-    fl.eul[rows, k] = eul
     fl.thrust[rows, k] = out.thrust_n
     fl.u[rows, k] = out.u_n
     fl.att_sp[rows, k] = out.attitude_setpoint_rad
@@ -237,7 +218,7 @@ def _fly_batch(t: np.ndarray, refs: References, armed_rec: np.ndarray, ctrl: Any
     sp_cols = [np.nan_to_num(sp[c], nan=0.0) for c in ("position", "velocity", "acceleration")]
     sp_yaw = np.nan_to_num(np.column_stack([sp["yaw"], sp["yaw_rate"], sp["yaw_acc"]]), nan=0.0)
     sp_index = np.searchsorted(refs.t_s, t, side="right") - 1
-    base = (mem.p[:, _IX].copy(), mem.p[:, _IY].copy(), mem.p[:, _CANT].copy())
+    base = np.ascontiguousarray(np.column_stack([mem.p[:, _IX], mem.p[:, _IY], mem.p[:, _CANT]]))
     still = np.zeros((mem.x.shape[0], 3))
     act: np.ndarray | None = None           # the active members (None: all)
     every = np.arange(mem.x.shape[0], dtype=np.int64)
@@ -251,11 +232,11 @@ def _fly_batch(t: np.ndarray, refs: References, armed_rec: np.ndarray, ctrl: Any
             last_index = sp_index[k]
             setp = Setpoint(sp_cols[0][k], sp_cols[1][k], sp_cols[2][k], sp_yaw[k, 0],
                             sp_yaw[k, 1], sp_yaw[k, 2])
-        out, eul, act = _control(ctrl, t[k], mem, act, k, setp)
+        out, act = _control(ctrl, t[k], mem, act, every, k, setp)
         if out is None:       # no member left
             break
-        _move_arms(mem, act, k, base)
-        _record(mem, act, k, eul, out)
+        _move_arms(mem, every if act is None else act, k, base)
+        _record(mem, act, k, out)
         advance(mem.x, mem.p, np.ascontiguousarray(out.thrust_n),
                 mem.wind[k] if mem.wind is not None else still, mem.rings, mem.n_ring,
                 every if act is None else act, k * n_sub, n_sub, dt_plant)
@@ -265,17 +246,15 @@ def _fly_batch(t: np.ndarray, refs: References, armed_rec: np.ndarray, ctrl: Any
                 break
 
 
-def _control(ctrl: Any, t_k: float, mem: _Members, act: np.ndarray | None, k: int,
-             setp: Any) -> tuple[Any, np.ndarray, np.ndarray | None]:
+def _control(ctrl: Any, t_k: float, mem: _Members, act: np.ndarray | None,
+             every: np.ndarray, k: int, setp: Any) -> tuple[Any, np.ndarray | None]:
     """The batch controller's step for the active members (None: all); members whose state
     is not finite fail (the single replay's ConfigError) and leave the batch. Returns
-    (output, Euler angles (B, 3), active members); output None when none is left."""
+    (output, active members); output None when none is left (``every``: all members)."""
     while act is None or act.size:
-        xa = mem.x if act is None else mem.x[act]
-        fb = None if mem.fb is None else (mem.fb if act is None else mem.fb[act])
-        eul, est = _estimates(xa, fb, k)
+        est = _estimates(mem, every if act is None else act, k)
         try:
-            return ctrl.step_columns(float(t_k), est, setp), eul, act
+            return ctrl.step_columns(float(t_k), est, setp), act
         except ConfigError as exc:
             bad = getattr(exc, "members", None)     # BatchController: whose state it was
             if bad is None:
@@ -286,7 +265,7 @@ def _control(ctrl: Any, t_k: float, mem: _Members, act: np.ndarray | None, k: in
             keep = [j for j in range(idx.size) if j not in bad]
             ctrl.select(keep)
             act = idx[keep]
-    return None, np.zeros((0, 3)), act
+    return None, act
 
 
 def _diverged(mem: _Members, act: np.ndarray | None, k: int, t: np.ndarray,

@@ -1,8 +1,10 @@
 """BatchController against RobustController: every member, every step, every output field.
 
-Tolerance: 1e-12 relative (and 1e-12 absolute for values near 0). Both run the one text of
-the law (controller._step with math or numpy ufuncs): on this x86-64 they agree to the bit;
-the tolerance leaves room for a numpy whose SIMD sin/asin differ from libm by an ulp.
+Tolerance: 1e-12 relative (and 1e-12 absolute for values near 0). The batch runs the position
+loop with the reference text (controller._step with numpy ufuncs) and the attitude loop and
+mixer compiled (controller._batch_kernel, math's libm calls): where numpy's sin/cos/asin are
+libm's (x86-64 without AVX-512, checked on a probe) every member must agree to the bit; the
+tolerance leaves room for a numpy whose SIMD sin/asin differ from libm by an ulp.
 """
 
 from __future__ import annotations
@@ -50,10 +52,20 @@ def _setpoint(k: int, n: int) -> Setpoint:
                     np.array([0.0, 0.05, 0.0]), 0.1 + 0.001 * k, 0.02, 0.0)
 
 
+def _numpy_is_libm() -> bool:
+    """numpy's sin, cos and arcsin give math's bits on a probe of 10,000 values."""
+    import math
+
+    v = np.random.default_rng(0).uniform(-1.0, 1.0, 10_000)
+    return all(np.array_equal(f(v), np.array([g(a) for a in v.tolist()]))
+               for f, g in ((np.sin, math.sin), (np.cos, math.cos), (np.arcsin, math.asin)))
+
+
 def _compare(members: list[RobustController], n: int, seed: int) -> int:
     rng = np.random.default_rng(seed)
     t, states = _flight(rng, n, len(members))
     batch = BatchController(members)
+    exact = _numpy_is_libm()
     for m in members:
         m.reset(0.0, None, armed=False)
     saturated = 0
@@ -73,6 +85,9 @@ def _compare(members: list[RobustController], n: int, seed: int) -> int:
             for f in FIELDS:
                 np.testing.assert_allclose(getattr(out, f)[i], getattr(ref, f), rtol=RTOL,
                                            atol=ATOL, err_msg=f"{f} member {i} step {k}")
+                if exact:
+                    np.testing.assert_array_equal(getattr(out, f)[i], getattr(ref, f),
+                                                  err_msg=f"{f} member {i} step {k} (bits)")
     assert not batch.armed                    # the cut-off was reached
     return saturated
 
