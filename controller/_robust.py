@@ -240,16 +240,24 @@ class RobustController:
             ``t_s`` went backwards, or the state or setpoint position is not finite (the
             controller's state is left as it was).
         """
+        return self.step_values(t_s, state.position_m_W.tolist() + state.velocity_m_s_W.tolist()
+                                + state.euler_rad.tolist() + state.body_rates_rad_s.tolist(),
+                                setpoint, attitude_offset_rad=attitude_offset_rad,
+                                u_offset_n=u_offset_n)
+
+    def step_values(self, t_s: float, state: Sequence[float], setpoint: Setpoint, *,
+                    attitude_offset_rad: Sequence[float] | None = None,
+                    u_offset_n: Sequence[float] | None = None) -> ControlOutput:
+        """:meth:`step` with the state as 12 floats: position (m, W), velocity (m/s, W), ZYX
+        Euler angles (rad), body rates (rad/s, B), the fields of a :class:`StateEstimate` in
+        order (a replay's fast path: no arrays made to be read back). The same numbers."""
         if self._t_prev is not None and t_s < self._t_prev:
             raise ConfigError(f"RobustController.step: t_s went backwards ({t_s} < "
                               f"{self._t_prev})")
         if not self._armed:
             self._t_prev = t_s
             return self._disarmed_output(t_s)
-        px, py, pz = state.position_m_W.tolist()
-        vx, vy, vz = state.velocity_m_s_W.tolist()
-        phi, theta, psi = state.euler_rad.tolist()
-        p, q, r = state.body_rates_rad_s.tolist()
+        px, py, pz, vx, vy, vz, phi, theta, psi, p, q, r = state
         xd, yd, zd = setpoint.position_m_W.tolist()
         total = px + py + pz + vx + vy + vz + phi + theta + psi + p + q + r + xd + yd + zd
         if total - total != 0.0:     # NaN or inf somewhere: never let it into the filter state

@@ -22,6 +22,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from taqs.replay._batch_kernel import estimates, move_arms
 from taqs.replay._claims import ClaimResult, evaluate_claims
 from taqs.replay._metrics import Comparison, compare_trajectories
 from taqs.replay._model import IdentifiedModel
@@ -276,35 +277,27 @@ def _air(disturbance: Disturbance | None, model: IdentifiedModel, t: np.ndarray)
     return _Air(tau_d, wind)
 
 
-def _estimate(xl: list[float], euler: tuple[float, float, float],
-              e: list[float] | None) -> object:
-    """The :class:`controller.StateEstimate` of the plant state ``xl`` (the 17-state as
-    floats), its ZYX Euler angles and the feedback error ``e`` (12 floats, or None), built
-    without the class's per-field shape check and copy (a fifth of a replay step: the arrays
-    here are made with the right shape; the controller still checks that they are finite).
-    The same numbers, to the bit, as ``StateEstimate(x[S_POS] + e[0:3], ...)``."""
+def _state_estimate(est: np.ndarray) -> object:
+    """The :class:`controller.StateEstimate` of the (12, 1) rows of what the controller sees
+    (for a controller without :meth:`controller.RobustController.step_values`)."""
     from taqs.controller import StateEstimate
 
-    phi, theta, psi = euler
-    if e is None:
-        vals = (xl[0:3], xl[3:6], [phi, theta, psi], xl[10:13])
-    else:
-        vals = ([xl[0] + e[0], xl[1] + e[1], xl[2] + e[2]],
-                [xl[3] + e[3], xl[4] + e[4], xl[5] + e[5]],
-                [phi + e[6], theta + e[7], psi + e[8]],
-                [xl[10] + e[9], xl[11] + e[10], xl[12] + e[11]])
-    est = object.__new__(StateEstimate)
-    for name, v in zip(("position_m_W", "velocity_m_s_W", "euler_rad", "body_rates_rad_s"),
-                       vals):
-        object.__setattr__(est, name, np.array(v))
-    return est
+    e = est[:, 0]
+    return StateEstimate(e[0:3], e[3:6], e[6:9], e[9:12])
+
+
+_NO_FB = np.zeros((1, 1, 12))      # the feedback error's place when there is none
 
 
 def _fly(t: np.ndarray, x: np.ndarray, refs: References, armed_rec: np.ndarray,
          model: IdentifiedModel, ctrl: object, config: ReplayConfig, air: _Air,
          fb: np.ndarray | None, rec_pos: np.ndarray,
          progress: ProgressCallback | None) -> _Run:
-    """Step the controller and the plant over the grid ``t`` from the plant state ``x``."""
+    """Step the controller and the plant over the grid ``t`` from the plant state ``x``.
+
+    A batch of one for the compiled pieces: the plant (``sim.compiled_advance``), what the
+    controller sees with the flown state recorded and the injected torque's moved rotor arms
+    (:mod:`replay._batch_kernel`), the same kernels as :func:`replay_closed_loop_batch`."""
     from taqs.controller import Setpoint
     from taqs.sim import compiled_advance as advance, plant_batch_of_one
 
@@ -318,13 +311,10 @@ def _fly(t: np.ndarray, x: np.ndarray, refs: References, armed_rec: np.ndarray,
     wind = np.zeros((1, 3))
     winds = (np.ascontiguousarray(air.wind_m_s[:, None, :]) if air.wind_m_s is not None
              else None)               # (n, 1, 3)
-    sp = refs.setpoint_on(t)
-    sp_pos = np.nan_to_num(sp["position"], nan=0.0)
-    sp_vel = np.nan_to_num(sp["velocity"], nan=0.0)
-    sp_acc = np.nan_to_num(sp["acceleration"], nan=0.0)
-    sp_yaw = np.nan_to_num(np.column_stack([sp["yaw"], sp["yaw_rate"], sp["yaw_acc"]]), nan=0.0)
-    run = _Run(np.empty((n, 17)), np.empty((n, 3)), np.zeros((n, 4)), np.zeros((n, 4)),
-               np.zeros((n, 3)), np.zeros(n, dtype=bool), n)
+    sp_pos, sp_vel, sp_acc, sp_yaw = _setpoints(refs, t)
+    xs, eul, est = np.empty((1, n, 17)), np.empty((1, n, 3)), np.empty((12, 1))
+    run = _Run(xs[0], eul[0], np.zeros((n, 4)), np.zeros((n, 4)), np.zeros((n, 3)),
+               np.zeros(n, dtype=bool), n)
     ctrl.reset(float(t[0]), None, armed=False)  # type: ignore[attr-defined]
     was_armed = False
     tick = max(n // 50, 1)
@@ -332,34 +322,28 @@ def _fly(t: np.ndarray, x: np.ndarray, refs: References, armed_rec: np.ndarray,
     sp_index = np.searchsorted(refs.t_s, t, side="right") - 1
     setp = None
     last_index = -2
-    ix = [P["r1x"] + 3 * i for i in range(4)]
-    iy = [P["r1y"] + 3 * i for i in range(4)]
-    base_x, base_y, base_cant = p[ix].copy(), p[iy].copy(), float(p[P["yaw_cant"]])
     div2 = config.divergence_m ** 2
-    fb_rows = fb.tolist() if fb is not None else None
+    fb3 = np.ascontiguousarray(fb)[None] if fb is not None else _NO_FB
+    tau = np.ascontiguousarray(air.tau_n_m)[None] if air.tau_n_m is not None else None
+    base = _arms(p)
+    has_tau = np.ones(1, dtype=bool)
+    step_values = getattr(ctrl, "step_values", None)
     for k in range(n):
-        run.xs[k] = x
-        xl = x.tolist()             # plain floats: the per-step work below is scalar
-        phi, theta, psi = euler_from_quat(xl[6:10])
-        run.eul[k] = (phi, theta, psi)
+        estimates(xb, row, fb3, fb is not None, k, xs, eul, est)
         if armed_rec[k] and not was_armed:
             ctrl.reset(float(t[k]), None, armed=True)  # type: ignore[attr-defined]
             was_armed = True
-        est = _estimate(xl, (phi, theta, psi), fb_rows[k] if fb_rows is not None else None)
         if winds is not None:
             wind = winds[k]
         if sp_index[k] != last_index:
             last_index = sp_index[k]
             setp = Setpoint(sp_pos[k], sp_vel[k], sp_acc[k], sp_yaw[k, 0], sp_yaw[k, 1],
                             sp_yaw[k, 2])
-        out = ctrl.step(float(t[k]), est, setp)  # type: ignore[attr-defined]
-        if air.tau_n_m is not None:
-            thrust_now = float(x[S_THRUST].sum())
-            if thrust_now > 0.5:     # a torque tau = r x T needs thrust to act through
-                tx, ty, tz = air.tau_n_m[k]
-                p[ix] = base_x - ty / thrust_now      # arms moved by -delta: (-dy T, dx T)
-                p[iy] = base_y + tx / thrust_now
-                p[P["yaw_cant"]] = base_cant + tz / thrust_now
+        out = (step_values(float(t[k]), est[:, 0].tolist(), setp) if step_values is not None
+               else ctrl.step(float(t[k]), _state_estimate(est), setp))  # type: ignore[attr-defined]
+        if tau is not None:          # a torque tau = r x T needs thrust to act through
+            move_arms(pb, tau, has_tau, xb[:, 13:17].sum(axis=1), row, k, base, P["r1x"],
+                      P["r1y"], P["yaw_cant"])
         run.thrust[k] = out.thrust_n
         run.u[k] = out.u_n
         run.att_sp[k] = out.attitude_setpoint_rad
@@ -377,6 +361,24 @@ def _fly(t: np.ndarray, x: np.ndarray, refs: References, armed_rec: np.ndarray,
         if progress is not None and k % tick == 0:
             progress(k, n)
     return run
+
+
+def _setpoints(refs: References, t: np.ndarray) -> tuple[np.ndarray, ...]:
+    """The recorded /setpoint held on the grid ``t``, NaN as 0: position (n, 3) m, velocity
+    (n, 3) m/s, acceleration (n, 3) m/s^2 (W) and (yaw, its rate, its acceleration) (n, 3)."""
+    sp = refs.setpoint_on(t)
+    return (np.nan_to_num(sp["position"], nan=0.0), np.nan_to_num(sp["velocity"], nan=0.0),
+            np.nan_to_num(sp["acceleration"], nan=0.0),
+            np.nan_to_num(np.column_stack([sp["yaw"], sp["yaw_rate"], sp["yaw_acc"]]),
+                          nan=0.0))
+
+
+def _arms(p: np.ndarray) -> np.ndarray:
+    """The unmoved rotor arms of the packed parameters ``p``: (1, 9), the four arms' x, their
+    y, then the yaw cant (:func:`replay._batch_kernel.move_arms`' ``base``)."""
+    ix = [P["r1x"] + 3 * i for i in range(4)]
+    iy = [P["r1y"] + 3 * i for i in range(4)]
+    return np.concatenate([p[ix], p[iy], p[[P["yaw_cant"]]]]).reshape(1, 9)
 
 
 def _result(recorded: Trajectory, refs: References, t: np.ndarray, run: _Run,

@@ -139,23 +139,61 @@ def test_replay_window_and_config_checks() -> None:
 
 
 def test_the_loops_state_estimate_is_the_checked_one_to_the_bit() -> None:
-    """The replay builds the controller's StateEstimate without its shape check (a fifth of a
-    step); the numbers must be exactly those of the checked constructor."""
+    """The replay computes what the controller sees in a compiled kernel (the state's Euler
+    angles plus the feedback error, the flown state recorded); the numbers must be exactly
+    those of ``euler_from_quat`` and the checked StateEstimate, member by member (200 random
+    states, some members not stepped)."""
     from taqs.controller import StateEstimate
-    from taqs.replay._closed_loop import _estimate, euler_from_quat
+    from taqs.replay._batch_kernel import estimates
+    from taqs.replay._closed_loop import euler_from_quat
 
     rng = np.random.default_rng(3)
-    x = rng.normal(size=17)
-    x[6:10] /= np.linalg.norm(x[6:10])
-    e = rng.normal(size=12) * 1e-2
-    eul = euler_from_quat(x[6:10])
-    want = StateEstimate(x[0:3] + e[0:3], x[3:6] + e[3:6], np.array(eul) + e[6:9],
-                         x[10:13] + e[9:12])
-    got = _estimate(x.tolist(), euler_from_quat(x.tolist()[6:10]), e.tolist())
-    plain = _estimate(x.tolist(), eul, None)
-    assert isinstance(got, StateEstimate)
-    for name in ("position_m_W", "velocity_m_s_W", "euler_rad", "body_rates_rad_s"):
-        assert np.array_equal(getattr(got, name), getattr(want, name))
-        assert getattr(got, name).dtype == np.float64 and getattr(got, name).shape == (3,)
-    assert np.array_equal(plain.euler_rad, np.array(eul))
-    assert np.array_equal(plain.position_m_W, x[0:3])
+    b, n, k = 200, 3, 1
+    x = rng.normal(size=(b, 17))
+    x[:, 6:10] /= np.linalg.norm(x[:, 6:10], axis=1)[:, None]
+    fb = rng.normal(size=(b, n, 12)) * 1e-2
+    rows = np.arange(0, b, 2, dtype=np.int64)
+    for use_fb in (True, False):
+        xs, eul = np.zeros((b, n, 17)), np.zeros((b, n, 3))
+        est = np.empty((12, rows.size))
+        estimates(x, rows, fb, use_fb, k, xs, eul, est)
+        for j, i in enumerate(rows.tolist()):
+            e = fb[i, k] if use_fb else np.zeros(12)
+            ang = euler_from_quat(x[i, 6:10])
+            want = StateEstimate(x[i, 0:3] + e[0:3], x[i, 3:6] + e[3:6], np.array(ang) + e[6:9],
+                                 x[i, 10:13] + e[9:12])
+            got = np.concatenate([want.position_m_W, want.velocity_m_s_W, want.euler_rad,
+                                  want.body_rates_rad_s])
+            assert np.array_equal(est[:, j], got)
+            assert np.array_equal(eul[i, k], np.array(ang)) and np.array_equal(xs[i, k], x[i])
+        assert not xs[1].any() and not eul[1].any()          # a member not in rows
+
+
+def test_the_moved_rotor_arms_are_the_formula_to_the_bit() -> None:
+    """The injected torque tau = r x T as moved arms (compiled): x_i - tau_y / T,
+    y_i + tau_x / T, cant + tau_z / T for a member with a torque and T > 0.5 N, exactly;
+    nothing moves without thrust, without a torque, or outside ``rows``."""
+    from taqs.replay._batch_kernel import move_arms
+    from taqs.sim import PARAM_INDEX as P
+
+    rng = np.random.default_rng(5)
+    b, n, k = 5, 4, 2
+    p0 = rng.normal(size=(b, len(P)))
+    tau = rng.normal(size=(b, n, 3))
+    thrust = np.array([14.0, 0.4, 9.5, 12.0, 13.0])
+    has = np.array([True, True, True, False, True])
+    ix = [P["r1x"] + 3 * m for m in range(4)]
+    iy = [P["r1y"] + 3 * m for m in range(4)]
+    base = np.concatenate([p0[:, ix], p0[:, iy], p0[:, [P["yaw_cant"]]]], axis=1).copy()
+    p = p0.copy()
+    move_arms(p, tau, has, thrust, np.array([0, 1, 2, 3], dtype=np.int64), k, base,
+              P["r1x"], P["r1y"], P["yaw_cant"])
+    for i in range(b):
+        want = p0[i].copy()
+        if i in (0, 2):
+            tx, ty, tz = tau[i, k].tolist()
+            t = float(thrust[i])
+            want[ix] = p0[i, ix] - ty / t
+            want[iy] = p0[i, iy] + tx / t
+            want[P["yaw_cant"]] = p0[i, P["yaw_cant"]] + tz / t
+        assert np.array_equal(p[i], want), i
