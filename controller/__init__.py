@@ -15,6 +15,8 @@ Step API (no file I/O, plain float math in the step)
 - :class:`NominalVehicle` -- nominal mass, inertias, ``b^N``, thrust limits (X650 class)
 - :class:`RotorGeometry` -- rotor positions and spins, allocation matrix ``u = M f``
 - :class:`Mixer` -- u1..u4 to thrusts within limits (roll/pitch, then u4, then yaw)
+- :func:`batch_kernels` -- the batch step's compiled kernel with its signature
+  (``jit.compile_ahead``)
 
 Pure laws (``controller.laws``): ``position_simplified``, ``position_full``,
 ``position_heading``, ``height_thrust``,
@@ -31,6 +33,7 @@ prints the paper-gain tables of docs/controller.md.
 from typing import TYPE_CHECKING, Any
 
 from taqs.controller._batch import BatchController, BatchOutput
+from taqs.controller._batch_kernel import kernels as batch_kernels
 from taqs.controller._compensator import bumpless_state, compensator_state_space, discretize_zoh
 from taqs.controller._geometry import RotorGeometry
 from taqs.controller._laws import (
@@ -86,6 +89,7 @@ __all__ = [
     "RotorGeometry",
     "Setpoint",
     "StateEstimate",
+    "batch_kernels",
     "bumpless_state",
     "compensator_state_space",
     "discretize_zoh",

@@ -20,7 +20,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from taqs.controller._batch_kernel import attitude_mix, propagate
+from taqs.controller._batch_kernel import attitude_mix
 from taqs.controller._laws import ARRAY
 from taqs.controller._robust import RobustController, period_cached
 from taqs.controller._step import position_targets
@@ -234,13 +234,12 @@ class BatchController:
         vzd = float(setpoint.velocity_m_s_W[2])
         if self._cut_off(t_s, zd, vzd):
             return self._disarmed(t_s)
+        co = None             # the compensator propagates over the interval (in _attitude)
         if self._initialised and self._any_sc:
             dt = t_s - self._t_prev  # type: ignore[operator]
             if dt > 0.0:
                 co = (self._co_nominal if abs(dt - self.attitude_period_s) < 1e-9
                       else self._coeffs(dt))
-                self._z1, self._z2 = propagate(co, self._z1, self._z2, self._last_x,
-                                               self._last_u)
         euler = (st[6], st[7], st[8])
         if t_s >= self._t_next_pos - 1e-6 or not self._initialised:
             self._att_d, self._u4 = position_targets(
@@ -251,11 +250,13 @@ class BatchController:
             self._t_next_pos += self.position_period_s
             if self._t_next_pos <= t_s:
                 self._t_next_pos = t_s + self.position_period_s
-        return self._attitude(t_s, st, setpoint)
+        return self._attitude(t_s, st, setpoint, co)
 
-    def _attitude(self, t_s: float, st: np.ndarray, setpoint: Setpoint) -> BatchOutput:
+    def _attitude(self, t_s: float, st: np.ndarray, setpoint: Setpoint,
+                  co: np.ndarray | None) -> BatchOutput:
         """The attitude loop and the mixer of :meth:`step` (channel-by-member arrays; the
-        arithmetic compiled, :func:`controller._batch_kernel.attitude_mix`)."""
+        arithmetic compiled, :func:`controller._batch_kernel.attitude_mix`), after the
+        compensator's propagation with the ZOH coefficients ``co`` (8, 3, B) (None: none)."""
         b = self.n_members
         phi_d, theta_d = self._att_d
         psi_d = setpoint.yaw_rad
@@ -270,7 +271,9 @@ class BatchController:
                               float(setpoint.yaw_rate_rad_s), self._gains, self._z1, self._z2,
                               self._use_sc, self._any_sc, start,
                               np.ascontiguousarray(self._u4, float), self._P, self._lo_max,
-                              self._hi_min, x, xdot, u_pd, u_sc, u_cmd, thrust)
+                              self._hi_min, x, xdot, u_pd, u_sc, u_cmd, thrust,
+                              co is not None, self._co_nominal if co is None else co,
+                              self._last_x, np.ascontiguousarray(self._last_u))
         u_app, saturated = self._saturate(inside, u_cmd, thrust)
         self._last_x = x
         self._last_u = u_app[:3]

@@ -14,31 +14,17 @@ from __future__ import annotations
 
 import math
 
-import numpy as np
 from numba import njit
 
-__all__ = ["attitude_mix", "kernels", "propagate"]
-
-
-@njit(cache=True)
-def propagate(co, z1, z2, last_x, last_u):
-    """The compensator states over one interval, every channel and member
-    (:func:`controller._step.propagate_channel`): ``co`` (8, 3, B) the ZOH coefficients
-    ``(a11, a12, a21, a22, bx1, bu1, bx2, bu2)``, the others (3, B). Returns new (z1, z2)."""
-    nz1 = np.empty_like(z1)
-    nz2 = np.empty_like(z2)
-    for c in range(z1.shape[0]):
-        for i in range(z1.shape[1]):
-            a, b, x, u = z1[c, i], z2[c, i], last_x[c, i], last_u[c, i]
-            nz1[c, i] = co[0, c, i] * a + co[1, c, i] * b + co[4, c, i] * x + co[5, c, i] * u
-            nz2[c, i] = co[2, c, i] * a + co[3, c, i] * b + co[6, c, i] * x + co[7, c, i] * u
-    return nz1, nz2
+__all__ = ["attitude_mix", "kernels"]
 
 
 @njit(cache=True)
 def attitude_mix(st, phi_d, theta_d, psi_d, yaw_rate_d, gains, z1, z2, use_sc, any_sc,
-                 start, u4, P, lo_max, hi_min, x, xdot, u_pd, u_sc, u_cmd, thrust):
-    """The attitude loop and the mixer's unsaturated thrusts of every member.
+                 start, u4, P, lo_max, hi_min, x, xdot, u_pd, u_sc, u_cmd, thrust, prop, co,
+                 last_x, last_u):
+    """The attitude loop and the mixer's unsaturated thrusts of every member, after (when
+    ``prop``) the compensator's propagation over the last interval.
 
     ``st`` (12, B) the state's rows (Euler angles in rows 6-8, body rates 9-11, rad, rad/s);
     ``phi_d``, ``theta_d`` (B,) and ``psi_d``, ``yaw_rate_d`` (floats) the attitude setpoint
@@ -48,10 +34,21 @@ def attitude_mix(st, phi_d, theta_d, psi_d, yaw_rate_d, gains, z1, z2, use_sc, a
     Written: ``x``, ``xdot`` (3, B) the errors (rad, rad/s), ``u_pd``, ``u_sc`` (3, B) and
     ``u_cmd`` (4, B) N, ``thrust`` (B, n) the unsaturated thrusts ``pinv(M) u_cmd`` summed as
     :meth:`Mixer.mix` sums them (N). Returns True when every thrust lies in
-    ``[lo_max, hi_min]`` (N; False for a NaN): the mixer's fast path covers the batch."""
+    ``[lo_max, hi_min]`` (N; False for a NaN): the mixer's fast path covers the batch.
+
+    The propagation (:func:`controller._step.propagate_channel` of every channel and member,
+    ``z1``, ``z2`` in place): ``co`` (8, 3, B) the ZOH coefficients ``(a11, a12, a21, a22,
+    bx1, bu1, bx2, bu2)`` over the interval, ``last_x``, ``last_u`` (3, B) the last step's
+    errors (rad) and applied u1..u3 (N)."""
     b = st.shape[1]
     n = P.shape[1]
     inside = True
+    if prop:
+        for c in range(3):
+            for i in range(b):
+                a, d, xl, ul = z1[c, i], z2[c, i], last_x[c, i], last_u[c, i]
+                z1[c, i] = co[0, c, i] * a + co[1, c, i] * d + co[4, c, i] * xl + co[5, c, i] * ul
+                z2[c, i] = co[2, c, i] * a + co[3, c, i] * d + co[6, c, i] * xl + co[7, c, i] * ul
     for i in range(b):
         phi, theta, psi = st[6, i], st[7, i], st[8, i]
         p, q, r = st[9, i], st[10, i], st[11, i]
@@ -91,15 +88,15 @@ def attitude_mix(st, phi_d, theta_d, psi_d, yaw_rate_d, gains, z1, z2, use_sc, a
 
 
 def kernels() -> list:
-    """The two kernels with the signatures :class:`BatchController` calls them with
-    (``jit.Kernel``, for ``jit.compile_ahead``)."""
+    """The kernel with the signature :class:`BatchController` calls it with (``jit.Kernel``,
+    for ``jit.compile_ahead``)."""
     from numba import types as nt
 
     from taqs.jit import Kernel
 
     f1, f2 = nt.Array(nt.float64, 1, "C"), nt.Array(nt.float64, 2, "C")
     f3, b1 = nt.Array(nt.float64, 3, "C"), nt.Array(nt.boolean, 1, "C")
-    return [Kernel("controller.propagate", propagate, (f3, f2, f2, f2, f2)),
-            Kernel("controller.attitude_mix", attitude_mix,
+    return [Kernel("controller.attitude_mix", attitude_mix,
                    (f2, f1, f1, nt.float64, nt.float64, f3, f2, f2, b1, nt.boolean,
-                    nt.boolean, f1, f2, nt.float64, nt.float64, f2, f2, f2, f2, f2, f2))]
+                    nt.boolean, f1, f2, nt.float64, nt.float64, f2, f2, f2, f2, f2, f2,
+                    nt.boolean, f3, f2, f2))]

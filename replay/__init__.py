@@ -11,7 +11,8 @@ The identified model as a plant (the simulator's, configured from PARAMS.json)
     :func:`identified_model`, :class:`IdentifiedModel`, :func:`param_value`
 Closed loop (controller + model on the recorded /setpoint)
     :func:`replay_closed_loop`, :class:`ClosedLoopResult`, :class:`ReplayConfig`;
-    :func:`replay_closed_loop_batch` (many members of one flight flown together)
+    :func:`replay_closed_loop_batch` (many members of one flight flown together);
+    :func:`replay_kernels` (its compiled kernels besides the plant's, for ``jit.compile_ahead``)
 Open loop (recorded /control through the model, windowed)
     :func:`replay_open_loop`, :class:`OpenLoopResult`, :func:`vaf_percent`
 Flights in normalised units (PX4 imports): replayed in rotor-command units
@@ -38,6 +39,7 @@ Everything for one flight
 """
 
 from taqs.replay._claims import PAPER_CLAIMS, Claim, ClaimResult, claim_windows, evaluate_claims
+from taqs.replay._batch_kernel import replay_kernels
 from taqs.replay._batch_loop import replay_closed_loop_batch
 from taqs.replay._closed_loop import ClosedLoopResult, ReplayConfig, replay_closed_loop
 from taqs.replay._disturbance import (
@@ -107,6 +109,7 @@ __all__ = [
     "replay_closed_loop",
     "replay_closed_loop_batch",
     "replay_flight",
+    "replay_kernels",
     "replay_open_loop",
     "rescaled_gains",
     "resolve_gains",

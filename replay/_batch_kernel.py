@@ -13,7 +13,7 @@ import math
 
 from numba import njit
 
-__all__ = ["estimates", "kernels", "move_arms"]
+__all__ = ["estimates", "kernels", "move_arms", "replay_kernels"]
 
 
 @njit(cache=True)
@@ -88,3 +88,12 @@ def kernels() -> list:
                    (f2, i1, f3, nt.boolean, nt.int64, f3, f3, f2)),
             Kernel("replay.move_arms", move_arms,
                    (f2, f3, b1, f1, i1, nt.int64, f2, nt.int64, nt.int64, nt.int64))]
+
+
+def replay_kernels() -> list:
+    """The closed-loop replays' compiled kernels besides the plant's (``sim.plant_kernels``):
+    the batch controller's step and the loop's bookkeeping, with the signatures the replays
+    call them with (``jit.Kernel``, for ``jit.compile_ahead``)."""
+    from taqs.controller import batch_kernels
+
+    return batch_kernels() + kernels()
