@@ -6,6 +6,7 @@ ZYX (``R_WB = Rz(psi) Ry(theta) Rx(phi)``).
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -81,7 +82,7 @@ class Setpoint:
             _vec(self, name)
         for name in ("yaw_rad", "yaw_rate_rad_s", "yaw_acc_rad_s2"):
             value = float(getattr(self, name))
-            if not np.isfinite(value):
+            if not math.isfinite(value):
                 raise ConfigError(f"Setpoint.{name}: must be finite, got {value!r}")
             object.__setattr__(self, name, value)
 

@@ -82,12 +82,20 @@ def _lagged(cmd: np.ndarray, dt: float, tau: float, init: np.ndarray) -> np.ndar
     """First-order lag of each column of ``cmd`` (n, 4) from ``init`` (4,), exact for a held
     input."""
     a = math.exp(-dt / tau) if tau > 0 else 0.0
-    out = np.empty_like(cmd)
-    acc = np.asarray(init, float).copy()
-    for k in range(cmd.shape[0]):
-        acc = a * acc + (1.0 - a) * cmd[k]
-        out[k] = acc
-    return out
+    b = 1.0 - a
+    # in plain floats, column by column: the operations of ``a * acc + (1 - a) * cmd[k]`` on
+    # rows of 4, without a numpy call per element
+    acc = np.asarray(init, float).tolist()
+    cols = np.asarray(cmd, float).T.tolist()
+    out_cols = []
+    for j, col in enumerate(cols):
+        y = acc[j]
+        ys = []
+        for c in col:
+            y = a * y + b * c
+            ys.append(y)
+        out_cols.append(ys)
+    return np.ascontiguousarray(np.array(out_cols, float).reshape(len(cols), -1).T)
 
 
 def motor_history(recorded: Trajectory, t_s: np.ndarray, cmd: np.ndarray,

@@ -23,11 +23,14 @@ __all__ = ["STATE_COLUMNS", "References", "Trajectory", "zoh"]
 STATE_COLUMNS: tuple[str, ...] = STATE_KINEMATIC_COLUMNS
 
 
-def zoh(t_new: np.ndarray, t: np.ndarray, y: np.ndarray) -> np.ndarray:
-    """Zero-order hold of ``y`` (shape (m, ...)) sampled at ``t`` onto ``t_new``; NaN before t[0]."""
+def zoh(t_new: np.ndarray, t: np.ndarray, y: np.ndarray, *,
+        idx: np.ndarray | None = None) -> np.ndarray:
+    """Zero-order hold of ``y`` (shape (m, ...)) sampled at ``t`` onto ``t_new``; NaN before t[0].
+    ``idx``: ``searchsorted(t, t_new, side="right") - 1`` when already computed."""
     t_new = np.asarray(t_new, dtype=float)
     y = np.asarray(y)
-    idx = np.searchsorted(t, t_new, side="right") - 1
+    if idx is None:
+        idx = np.searchsorted(t, t_new, side="right") - 1
     out = y[np.clip(idx, 0, max(len(t) - 1, 0))].astype(float) if len(t) else \
         np.full((t_new.size, *y.shape[1:]), np.nan)
     if len(t):
@@ -254,13 +257,15 @@ class References:
     def setpoint_on(self, t_s: np.ndarray) -> dict[str, np.ndarray]:
         """The references held onto ``t_s``: keys position, velocity, acceleration (n, 3), yaw,
         yaw_rate, yaw_acc (n,)."""
+        t_s = np.asarray(t_s, dtype=float)
+        idx = np.searchsorted(self.t_s, t_s, side="right") - 1     # one search for the six
         return {
-            "position": zoh(t_s, self.t_s, self.position_m_W),
-            "velocity": zoh(t_s, self.t_s, self.velocity_m_s_W),
-            "acceleration": zoh(t_s, self.t_s, self.acceleration_m_s2_W),
-            "yaw": zoh(t_s, self.t_s, self.yaw_rad),
-            "yaw_rate": zoh(t_s, self.t_s, self.yaw_rate_rad_s),
-            "yaw_acc": zoh(t_s, self.t_s, self.yaw_acc_rad_s2),
+            "position": zoh(t_s, self.t_s, self.position_m_W, idx=idx),
+            "velocity": zoh(t_s, self.t_s, self.velocity_m_s_W, idx=idx),
+            "acceleration": zoh(t_s, self.t_s, self.acceleration_m_s2_W, idx=idx),
+            "yaw": zoh(t_s, self.t_s, self.yaw_rad, idx=idx),
+            "yaw_rate": zoh(t_s, self.t_s, self.yaw_rate_rad_s, idx=idx),
+            "yaw_acc": zoh(t_s, self.t_s, self.yaw_acc_rad_s2, idx=idx),
         }
 
     def attitude_setpoint_on(self, t_s: np.ndarray) -> np.ndarray:

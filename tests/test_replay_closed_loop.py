@@ -197,3 +197,29 @@ def test_the_moved_rotor_arms_are_the_formula_to_the_bit() -> None:
             want[iy] = p0[i, iy] + tx / t
             want[P["yaw_cant"]] = p0[i, P["yaw_cant"]] + tz / t
         assert np.array_equal(p[i], want), i
+
+
+def test_the_open_loops_motor_lag_is_the_row_recurrence_to_the_bit() -> None:
+    """``_lagged`` (plain floats, column by column) gives exactly the row recurrence
+    ``acc = a acc + (1 - a) cmd[k]`` it replaced, NaN included, and for no lag (tau 0)."""
+    import math
+
+    from taqs.replay._open_loop import _lagged
+
+    def rows(cmd, dt, tau, init):
+        a = math.exp(-dt / tau) if tau > 0 else 0.0
+        out, acc = np.empty_like(cmd), np.asarray(init, float).copy()
+        for k in range(cmd.shape[0]):
+            acc = a * acc + (1.0 - a) * cmd[k]
+            out[k] = acc
+        return out
+
+    rng = np.random.default_rng(2)
+    cmd = rng.uniform(0.0, 8.0, (3000, 4))
+    cmd[100, 2] = np.nan
+    init = rng.uniform(0.0, 8.0, 4)
+    for tau in (0.03, 0.0):
+        got = _lagged(cmd, 0.01, tau, init)
+        assert got.shape == cmd.shape and got.flags["C_CONTIGUOUS"]
+        assert np.array_equal(got, rows(cmd, 0.01, tau, init), equal_nan=True)
+    assert _lagged(np.zeros((0, 4)), 0.01, 0.03, init).shape == (0, 4)
