@@ -54,15 +54,16 @@ def estimates(x, rows, fb, use_fb, k, xs, eul, est):
 
 
 @njit(cache=True)
-def move_arms(p, tau, has_tau, thrust_now, rows, k, base, ix0, iy0, i_cant):
+def move_arms(p, tau, has_tau, x, rows, k, base, ix0, iy0, i_cant):
     """The injected torque ``tau[i, k]`` (N m, B; ``tau`` (B, n, 3)) of step ``k`` as moved
     rotor arms, for the members ``rows`` that have one (``has_tau``) and the thrust to act
-    through (``thrust_now`` (B,) N above 0.5): the packed parameters ``p`` (B, N_PARAMS) at
-    the four arms' x (``ix0 + 3 m``) and y (``iy0 + 3 m``) and the yaw cant (``i_cant``)
-    from their unmoved values ``base`` (B, 9): x of the four arms, y, then the cant."""
+    through (the motor states of the plant states ``x`` (B, 17) summed, N, above 0.5): the
+    packed parameters ``p`` (B, N_PARAMS) at the four arms' x (``ix0 + 3 m``) and y (``iy0 +
+    3 m``) and the yaw cant (``i_cant``) from their unmoved values ``base`` (B, 9): x of the
+    four arms, y, then the cant."""
     for j in range(rows.shape[0]):
         i = rows[j]
-        t = thrust_now[i]
+        t = ((x[i, 13] + x[i, 14]) + x[i, 15]) + x[i, 16]     # numpy's sum of the four
         if not (has_tau[i] and t > 0.5):
             continue
         tx, ty, tz = tau[i, k, 0], tau[i, k, 1], tau[i, k, 2]
@@ -81,13 +82,12 @@ def kernels() -> list:
 
     from taqs.jit import Kernel
 
-    f1, f2 = nt.Array(nt.float64, 1, "C"), nt.Array(nt.float64, 2, "C")
-    f3, i1 = nt.Array(nt.float64, 3, "C"), nt.Array(nt.int64, 1, "C")
-    b1 = nt.Array(nt.boolean, 1, "C")
+    f2, f3 = nt.Array(nt.float64, 2, "C"), nt.Array(nt.float64, 3, "C")
+    i1, b1 = nt.Array(nt.int64, 1, "C"), nt.Array(nt.boolean, 1, "C")
     return [Kernel("replay.estimates", estimates,
                    (f2, i1, f3, nt.boolean, nt.int64, f3, f3, f2)),
             Kernel("replay.move_arms", move_arms,
-                   (f2, f3, b1, f1, i1, nt.int64, f2, nt.int64, nt.int64, nt.int64))]
+                   (f2, f3, b1, f2, i1, nt.int64, f2, nt.int64, nt.int64, nt.int64))]
 
 
 def replay_kernels() -> list:

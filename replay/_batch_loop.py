@@ -191,8 +191,7 @@ def _move_arms(mem: _Members, rows: np.ndarray, k: int, base: np.ndarray) -> Non
     the members ``rows``; ``base`` (B, 9) the unmoved arms' x, y and the cant."""
     if mem.tau is None:
         return
-    move_arms(mem.p, mem.tau, mem.has_tau, mem.x[:, 13:17].sum(axis=1), rows, k, base,
-              P["r1x"], P["r1y"], _CANT)
+    move_arms(mem.p, mem.tau, mem.has_tau, mem.x, rows, k, base, P["r1x"], P["r1y"], _CANT)
 
 
 def _record(mem: _Members, act: np.ndarray | None, k: int, out: Any) -> None:

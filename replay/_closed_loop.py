@@ -342,8 +342,7 @@ def _fly(t: np.ndarray, x: np.ndarray, refs: References, armed_rec: np.ndarray,
         out = (step_values(float(t[k]), est[:, 0].tolist(), setp) if step_values is not None
                else ctrl.step(float(t[k]), _state_estimate(est), setp))  # type: ignore[attr-defined]
         if tau is not None:          # a torque tau = r x T needs thrust to act through
-            move_arms(pb, tau, has_tau, xb[:, 13:17].sum(axis=1), row, k, base, P["r1x"],
-                      P["r1y"], P["yaw_cant"])
+            move_arms(pb, tau, has_tau, xb, row, k, base, P["r1x"], P["r1y"], P["yaw_cant"])
         run.thrust[k] = out.thrust_n
         run.u[k] = out.u_n
         run.att_sp[k] = out.attitude_setpoint_rad

@@ -171,8 +171,9 @@ def test_the_loops_state_estimate_is_the_checked_one_to_the_bit() -> None:
 
 def test_the_moved_rotor_arms_are_the_formula_to_the_bit() -> None:
     """The injected torque tau = r x T as moved arms (compiled): x_i - tau_y / T,
-    y_i + tau_x / T, cant + tau_z / T for a member with a torque and T > 0.5 N, exactly;
-    nothing moves without thrust, without a torque, or outside ``rows``."""
+    y_i + tau_x / T, cant + tau_z / T for a member with a torque and T > 0.5 N, exactly, T
+    the motor states' sum as numpy sums them (20,000 random states: the kernel's sum in its
+    order is numpy's); nothing moves without thrust, without a torque, or outside ``rows``."""
     from taqs.replay._batch_kernel import move_arms
     from taqs.sim import PARAM_INDEX as P
 
@@ -180,13 +181,15 @@ def test_the_moved_rotor_arms_are_the_formula_to_the_bit() -> None:
     b, n, k = 5, 4, 2
     p0 = rng.normal(size=(b, len(P)))
     tau = rng.normal(size=(b, n, 3))
-    thrust = np.array([14.0, 0.4, 9.5, 12.0, 13.0])
+    x = rng.uniform(0.0, 5.0, (b, 17))
+    x[1, 13:17] = 0.1                                   # 0.4 N: too little thrust
+    thrust = x[:, 13:17].sum(axis=1)
     has = np.array([True, True, True, False, True])
     ix = [P["r1x"] + 3 * m for m in range(4)]
     iy = [P["r1y"] + 3 * m for m in range(4)]
     base = np.concatenate([p0[:, ix], p0[:, iy], p0[:, [P["yaw_cant"]]]], axis=1).copy()
     p = p0.copy()
-    move_arms(p, tau, has, thrust, np.array([0, 1, 2, 3], dtype=np.int64), k, base,
+    move_arms(p, tau, has, x, np.array([0, 1, 2, 3], dtype=np.int64), k, base,
               P["r1x"], P["r1y"], P["yaw_cant"])
     for i in range(b):
         want = p0[i].copy()
@@ -197,6 +200,16 @@ def test_the_moved_rotor_arms_are_the_formula_to_the_bit() -> None:
             want[iy] = p0[i, iy] + tx / t
             want[P["yaw_cant"]] = p0[i, P["yaw_cant"]] + tz / t
         assert np.array_equal(p[i], want), i
+    # the kernel's thrust is numpy's sum to the bit: a unit torque about x moves y by 1 / T
+    xs = rng.uniform(0.0, 5.0, (20_000, 17))
+    n_x = xs.shape[0]
+    pp = np.zeros((n_x, len(P)))
+    one = np.zeros((n_x, 1, 3))
+    one[:, 0, 0] = 1.0
+    move_arms(pp, one, np.ones(n_x, dtype=bool), xs, np.arange(n_x, dtype=np.int64), 0,
+              np.zeros((n_x, 9)), P["r1x"], P["r1y"], P["yaw_cant"])
+    assert np.array_equal(pp[:, P["r1y"]], 1.0 / xs[:, 13:17].sum(axis=1))
+    assert np.array_equal(pp[:, P["r1y"]], np.array([1.0 / float(r[13:17].sum()) for r in xs]))
 
 
 def test_the_open_loops_motor_lag_is_the_row_recurrence_to_the_bit() -> None:
