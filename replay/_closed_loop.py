@@ -282,7 +282,7 @@ def _state_estimate(est: np.ndarray) -> object:
     (for a controller without :meth:`controller.RobustController.step_values`)."""
     from taqs.controller import StateEstimate
 
-    e = est[:, 0]
+    e = est[:, 0].copy()          # its own numbers: ``est`` is the next step's buffer
     return StateEstimate(e[0:3], e[3:6], e[6:9], e[9:12])
 
 

@@ -236,3 +236,30 @@ def test_the_open_loops_motor_lag_is_the_row_recurrence_to_the_bit() -> None:
         assert got.shape == cmd.shape and got.flags["C_CONTIGUOUS"]
         assert np.array_equal(got, rows(cmd, 0.01, tau, init), equal_nan=True)
     assert _lagged(np.zeros((0, 4)), 0.01, 0.03, init).shape == (0, 4)
+
+
+def test_a_controller_without_step_values_flies_the_same() -> None:
+    """A controller with only ``reset``/``step`` (no ``step_values`` fast path) gets a
+    StateEstimate per step, its own numbers (not a view of the loop's buffer), and the replay
+    is the same to the bit as with the RobustController's fast path."""
+    refs, rec = _hover_refs(4.0)
+    model = identified_model(_params(), MD)
+    seen = []
+
+    class Plain:
+        def __init__(self) -> None:
+            self.inner = _controller()
+
+        def reset(self, *a, **k):
+            return self.inner.reset(*a, **k)
+
+        def step(self, t_s, state, setpoint):
+            seen.append((state, state.position_m_W.copy()))
+            return self.inner.step(t_s, state, setpoint)
+
+    fast = replay_closed_loop(rec, refs, model, _controller())
+    plain = replay_closed_loop(rec, refs, model, Plain())
+    assert np.array_equal(fast.trajectory.states, plain.trajectory.states)
+    assert np.array_equal(fast.u_n, plain.u_n)
+    assert len(seen) == fast.trajectory.t_s.size
+    assert all(np.array_equal(s.position_m_W, p) for s, p in seen)   # never overwritten
