@@ -21,8 +21,17 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 __all__ = ["euler_zyx_from_quaternion", "euler_zyx_from_unit_quaternion",
-           "quaternion_from_euler_zyx", "rotation_from_quaternion", "wrap_angle",
-           "wrap_angle_scalar"]
+           "quaternion_from_euler_zyx", "rotation_from_quaternion", "rotation_scalars",
+           "wrap_angle", "wrap_angle_scalar"]
+
+
+def rotation_scalars(qw: float, qx: float, qy: float, qz: float
+                     ) -> tuple[float, float, float, float, float, float, float, float, float]:
+    """``R_WB`` of the unit quaternion ``q_WB = (w, x, y, z)`` row by row (9 floats: r00, r01,
+    r02, r10, ..., r22); plain arithmetic, the one statement the compiled kernels inline."""
+    return (1.0 - 2.0 * (qy * qy + qz * qz), 2.0 * (qx * qy - qw * qz), 2.0 * (qx * qz + qw * qy),
+            2.0 * (qx * qy + qw * qz), 1.0 - 2.0 * (qx * qx + qz * qz), 2.0 * (qy * qz - qw * qx),
+            2.0 * (qx * qz - qw * qy), 2.0 * (qy * qz + qw * qx), 1.0 - 2.0 * (qx * qx + qy * qy))
 
 
 def wrap_angle_scalar(a: float) -> float:

@@ -14,6 +14,7 @@ import numpy as np
 from numba import njit
 
 from taqs.estimation._rotation import jitable
+from taqs.rotation import rotation_scalars
 
 from taqs.estimation._fastmath_kernels import (
     cholesky_solve_inplace, joseph_update, lu_solve_inplace, predict_covariance,
@@ -24,6 +25,9 @@ from taqs.estimation._models import (
     h_position_xy, h_sonar, h_velocity, heading_from_mag, wrap_angle,
 )
 from taqs.estimation._rotation import _SMALL
+
+#: R_WB of the unit quaternion (w, x, y, z) as 9 scalars (``taqs.rotation``'s one statement)
+_rotation = jitable(rotation_scalars)
 
 __all__ = [
     "ABSOLUTE",
@@ -150,16 +154,7 @@ def _measurement(x, etype, z, aux, params, y, H):
     for a in range(3):
         for j in range(NDX):
             H[a, j] = 0.0
-    qw, qx, qy, qz = x[6], x[7], x[8], x[9]   # R = quat_to_R(q), R_WB
-    r00 = 1.0 - 2.0 * (qy * qy + qz * qz)
-    r01 = 2.0 * (qx * qy - qw * qz)
-    r02 = 2.0 * (qx * qz + qw * qy)
-    r10 = 2.0 * (qx * qy + qw * qz)
-    r11 = 1.0 - 2.0 * (qx * qx + qz * qz)
-    r12 = 2.0 * (qy * qz - qw * qx)
-    r20 = 2.0 * (qx * qz - qw * qy)
-    r21 = 2.0 * (qy * qz + qw * qx)
-    r22 = 1.0 - 2.0 * (qx * qx + qy * qy)
+    r00, r01, r02, r10, r11, r12, r20, r21, r22 = _rotation(x[6], x[7], x[8], x[9])   # R_WB
     v0, v1, v2, pz = x[3], x[4], x[5], x[2]
     # v_B = R^T v_W (flow, drag)
     b0 = r00 * v0 + r10 * v1 + r20 * v2
@@ -410,16 +405,8 @@ def _predict(x, P, FP, Qd, B, t, gyro, accel, k, q_shock, params):
     p0 = (0.5 * (gyro[k, 0] + gyro[k + 1, 0]) - x[10]) * dt
     p1 = (0.5 * (gyro[k, 1] + gyro[k + 1, 1]) - x[11]) * dt
     p2 = (0.5 * (gyro[k, 2] + gyro[k + 1, 2]) - x[12]) * dt
-    qw, qx, qy, qz = x[6], x[7], x[8], x[9]   # B[0:3] = R = quat_to_R(q)
-    B[0, 0] = 1.0 - 2.0 * (qy * qy + qz * qz)
-    B[0, 1] = 2.0 * (qx * qy - qw * qz)
-    B[0, 2] = 2.0 * (qx * qz + qw * qy)
-    B[1, 0] = 2.0 * (qx * qy + qw * qz)
-    B[1, 1] = 1.0 - 2.0 * (qx * qx + qz * qz)
-    B[1, 2] = 2.0 * (qy * qz - qw * qx)
-    B[2, 0] = 2.0 * (qx * qz - qw * qy)
-    B[2, 1] = 2.0 * (qy * qz + qw * qx)
-    B[2, 2] = 1.0 - 2.0 * (qx * qx + qy * qy)
+    B[0, 0], B[0, 1], B[0, 2], B[1, 0], B[1, 1], B[1, 2], B[2, 0], B[2, 1], B[2, 2] = \
+        _rotation(x[6], x[7], x[8], x[9])                    # B[0:3] = R_WB
     _skew_into(B[12:15], f0, f1, f2)
     for i in range(3):  # A = -(R [f]x)
         for j in range(3):

@@ -29,7 +29,7 @@ from taqs.sim._estimator import EstimatorGains, OnboardEstimator, estimate_vecto
 from taqs.sim._params import (
     GRAVITY_M_S2, SensorParams, VehicleParams, WindParams, WorldParams, pack_params,
 )
-from taqs.sim._plant import advance, batch_of_one, rotor_thrusts, specific_force
+from taqs.sim._plant import _rotation, advance, batch_of_one, rotor_thrusts, specific_force
 from taqs.sim._references import Reference
 from taqs.sim._sensors import draw_noise, flow_quality_scalar
 from taqs.errors import ConfigError
@@ -72,16 +72,7 @@ def truth_quantities(x, p, wind, field_W):
     R_WB[2, 2]; ``[17:20]`` velocity in B (m/s); ``[20:22]`` spare.
     """
     out = np.zeros(22)
-    qw, qx, qy, qz = x[6], x[7], x[8], x[9]
-    r00 = 1 - 2 * (qy * qy + qz * qz)
-    r01 = 2 * (qx * qy - qw * qz)
-    r02 = 2 * (qx * qz + qw * qy)
-    r10 = 2 * (qx * qy + qw * qz)
-    r11 = 1 - 2 * (qx * qx + qz * qz)
-    r12 = 2 * (qy * qz - qw * qx)
-    r20 = 2 * (qx * qz - qw * qy)
-    r21 = 2 * (qy * qz + qw * qx)
-    r22 = 1 - 2 * (qx * qx + qy * qy)
+    r00, r01, r02, r10, r11, r12, r20, r21, r22 = _rotation(x[6], x[7], x[8], x[9])
     out[0] = math.atan2(r21, r22)
     out[1] = -math.asin(max(-1.0, min(1.0, r20)))
     out[2] = math.atan2(r10, r00)

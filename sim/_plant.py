@@ -14,6 +14,7 @@ import math
 import numpy as np
 from numba import njit
 
+from taqs.rotation import rotation_scalars
 from taqs.sim._params import P
 
 __all__ = ["advance", "advance_one", "batch_of_one", "derivative", "rk4", "rotor_thrusts", "specific_force"]
@@ -32,19 +33,8 @@ _TS1, _TT1 = P["ts1"], P["tt1"]
 _JXX, _JXY, _JXZ, _JYY, _JYZ, _JZZ = _J
 
 
-@njit(cache=True, inline="always")
-def _rotation(qw, qx, qy, qz):
-    """R_WB of the unit quaternion (w, x, y, z), row by row (9 floats)."""
-    r00 = 1 - 2 * (qy * qy + qz * qz)
-    r01 = 2 * (qx * qy - qw * qz)
-    r02 = 2 * (qx * qz + qw * qy)
-    r10 = 2 * (qx * qy + qw * qz)
-    r11 = 1 - 2 * (qx * qx + qz * qz)
-    r12 = 2 * (qy * qz - qw * qx)
-    r20 = 2 * (qx * qz - qw * qy)
-    r21 = 2 * (qy * qz + qw * qx)
-    r22 = 1 - 2 * (qx * qx + qy * qy)
-    return r00, r01, r02, r10, r11, r12, r20, r21, r22
+#: R_WB of the unit quaternion (w, x, y, z), row by row (9 floats), inlined where it is called
+_rotation = njit(cache=True, inline="always")(rotation_scalars)
 
 
 @njit(cache=True, inline="always")

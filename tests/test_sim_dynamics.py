@@ -13,6 +13,7 @@ from taqs.sim._params import GRAVITY_M_S2, VehicleParams, pack_params
 from taqs.errors import ConfigError
 from taqs.rotation import (
     euler_zyx_from_quaternion, quaternion_from_euler_zyx, rotation_from_quaternion,
+    rotation_scalars,
 )
 
 V = VehicleParams()
@@ -265,3 +266,18 @@ def test_batched_advance_gives_each_member_its_own_flight_bit_for_bit() -> None:
         np.testing.assert_array_equal(xs[i], alone[i][0])
         np.testing.assert_array_equal(xs[i], by_rk4[i][0])
         np.testing.assert_array_equal(rings[i, :nrs[i]], alone[i][1])
+
+
+def test_rotation_scalars_are_the_matrix_the_kernels_inline() -> None:
+    """``taqs.rotation.rotation_scalars`` (the one statement the EKF and plant kernels inline):
+    compiled it gives Python's bits (no fastmath: the same operations in the same order), and it
+    is ``rotation_from_quaternion`` to 2e-15 (that one normalises the quaternion again: a
+    division per component moves each by an ulp, a matrix entry by a few ulps of 1)."""
+    rng = np.random.default_rng(3)
+    q = rng.normal(size=(200, 4))
+    q /= np.linalg.norm(q, axis=1, keepdims=True)
+    R = rotation_from_quaternion(q)
+    for qi, Ri in zip(q, R):
+        rows = np.array(rotation_scalars(*qi.tolist()))
+        np.testing.assert_array_equal(np.array(P._rotation(*qi.tolist())), rows)
+        np.testing.assert_allclose(rows, Ri.reshape(9), rtol=0, atol=2e-15)
