@@ -357,9 +357,11 @@ def run_batch(inputs: Sequence[str | os.PathLike[str]], results: str | os.PathLi
             done += 1
         if progress and unreadable:
             progress(done, total)
-        if tasks and dask is None and n_jobs > 1 and len(tasks) > 1:
+        if tasks and dask is None:
+            # once here, inherited by every forked worker (and in a serial batch before its
+            # first log: the same imports, SciPy's lighter: fleet._imports)
             for warm in dict.fromkeys(st.warm for st in stages if st.warm is not None):
-                warm()  # once here, inherited by every forked worker
+                warm()
             # what the imports made is set aside for the batch: the workers' (and this
             # process's) full collections no longer walk it (0.1 s each), forked pages stay
             # shared; unfrozen when the batch ends

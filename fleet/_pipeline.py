@@ -410,15 +410,20 @@ def _load_cached_kernels() -> int:
 def warm_up() -> None:
     """Import the stages' libraries once, before workers fork (the per-log report draws its
     own SVG: matplotlib is only the fleet page's, in the batch client), and load their numba
-    kernels from the on-disk cache (:func:`_load_cached_kernels`)."""
-    import importlib
+    kernels from the on-disk cache (:func:`_load_cached_kernels`).
 
-    for name in ("taqs.flightlog", "taqs.flightlog._ulog", "taqs.estimation._api", "taqs.sysid",
-                 "taqs.replay", "taqs.pipeline", "taqs.report._build", "taqs.report._pipeline",
-                 # loaded lazily by sysid and replay, the estimate's parquet writer, the MCAP
-                 # chunks' decompressor and the report's step responses: once, not per worker
-                 "scipy.signal", "pyarrow.parquet", "zstandard", "taqs.controller._loops"):
-        importlib.import_module(name)
+    SciPy's modules are imported without its docstring rewriting
+    (:func:`fleet._imports.import_without_doc_notes`: about 0.3 s of CPU less per batch)."""
+    from taqs.fleet._imports import import_without_doc_notes
+
+    import_without_doc_notes((
+        "taqs.flightlog", "taqs.flightlog._ulog", "taqs.estimation._api", "taqs.sysid",
+        "taqs.replay", "taqs.pipeline", "taqs.report._build", "taqs.report._pipeline",
+        # loaded lazily by sysid and replay, the estimate's parquet writer (and its pandas
+        # conversion), the MCAP chunks' decompressor, the report's step responses and the
+        # JSON-encoded logs' scanner (with its kernel): once, not per worker
+        "scipy.signal", "pyarrow.parquet", "pyarrow.pandas_compat", "zstandard",
+        "taqs.controller._loops", "taqs.flightlog._jsonfast"))
     _load_cached_kernels()
 
 
