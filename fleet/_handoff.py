@@ -50,6 +50,14 @@ class PredictionKit:
 
 
 def _frame_bytes(df: Any) -> int:
+    """``df.memory_usage(index=True, deep=False).sum()`` (bytes), from the dtypes when every
+    column is a numpy one (pandas builds a Series per column for it: 3 ms for an estimate
+    table, a third of the EKF stage's own work)."""
+    import numpy as np
+
+    dtypes = list(df.dtypes)
+    if all(isinstance(d, np.dtype) for d in dtypes):
+        return int(df.index.memory_usage(deep=False)) + len(df) * sum(d.itemsize for d in dtypes)
     return int(df.memory_usage(index=True, deep=False).sum())
 
 

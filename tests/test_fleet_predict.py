@@ -262,3 +262,24 @@ def test_a_flight_b_without_a_figure_to_compare_flies_no_realisation(batch, monk
     assert empty.case.n == empty.case.n_ok == 0 and empty.claims == ()
     assert empty.case.messages == (rp.NO_FIGURE,)
     assert empty.source == flown.source
+
+
+def test_a_hand_offs_size_is_what_pandas_counts() -> None:
+    """The kit's byte count (fleet.handoff._frame_bytes) equals pandas'
+    ``memory_usage(index=True, deep=False).sum()`` exactly, numpy columns (from the dtypes)
+    and extension ones (pandas' own count) alike."""
+    import numpy as np
+
+    from taqs.fleet._handoff import _frame_bytes
+
+    frames = [
+        pd.DataFrame({"x": np.arange(7.0), "n": np.arange(7, dtype=np.int32),
+                      "ok": np.ones(7, bool)}, index=pd.Index(np.linspace(0, 1, 7), name="t_s")),
+        pd.DataFrame({"a": np.arange(5.0)}),                      # a RangeIndex
+        pd.DataFrame({"s": ["x", "y"], "v": [1.0, 2.0]}),       # an object column
+        pd.DataFrame({"s": pd.array(["x", None], dtype="string"),
+                      "b": pd.array([True, None], dtype="boolean")}),
+        pd.DataFrame(),
+    ]
+    for df in frames:
+        assert _frame_bytes(df) == int(df.memory_usage(index=True, deep=False).sum())
