@@ -35,6 +35,7 @@ import pandas as pd
 
 from taqs.fleet._handoff import PredictionKit
 from taqs.fleet._results import logs_dir, read_manifest
+from taqs.fleet._table import check_names
 from taqs.fleet._trends import _ordered, plain
 from taqs.errors import TaqsError
 
@@ -319,7 +320,12 @@ def predict_consecutive(results: str | Path, table: pd.DataFrame, *,
     pairs = consecutive_pairs(table)
     done: dict[int, PairPrediction] = {}
     if jobs > 1 and _can_fork():
-        todo = [i for i, p in enumerate(pairs) if not _is_cached(out, p, cached, n, seed)]
+        # forked processes only for the pairs that fly realisations: a pair whose flight B
+        # has no figure to compare replays nothing (about 5 ms here, against about 0.1 s of
+        # CPU for a pool of forks), and is predicted in this process
+        flies = _flies(table)
+        todo = [i for i, p in enumerate(pairs)
+                if p[2] in flies and not _is_cached(out, p, cached, n, seed)]
         if len(todo) > 1:
             done = _predict_in_pool(out, pairs, todo, jobs, cached, kits, n, seed)
     loaded: dict[str, tuple[Any, Any]] = {}  # a vehicle's pairs share a flight: read once
@@ -336,6 +342,20 @@ def predict_consecutive(results: str | Path, table: pd.DataFrame, *,
     if not same:
         write_text_atomic(path, text)
     return preds
+
+
+def _flies(table: pd.DataFrame) -> set[str]:
+    """The results whose prediction as a flight B flies its Monte Carlo, as far as the table
+    tells: those with one of the paper's figures measured (a check in their row; a claim
+    that does not apply to a flight is no check). It decides only where a pair is predicted
+    (the numbers are the same in this process and in a fork)."""
+    if table.empty or "result" not in table.columns:
+        return set()
+    names = check_names(table)
+    if not names:
+        return set()
+    measured = plain(table)[names].notna().any(axis=1)
+    return set(table.loc[measured.to_numpy(), "result"].astype(str))
 
 
 def _is_cached(out: Path, pair: tuple[str, str, str], cached: dict[str, PairPrediction],

@@ -283,3 +283,41 @@ def test_a_hand_offs_size_is_what_pandas_counts() -> None:
     ]
     for df in frames:
         assert _frame_bytes(df) == int(df.memory_usage(index=True, deep=False).sum())
+
+
+def test_only_pairs_that_fly_realisations_go_to_forked_processes(batch, tmp_path: Path,
+                                                                 monkeypatch) -> None:
+    """With ``jobs > 1`` the pairs whose flight B has one of the paper's figures measured
+    (a check in its table row) are predicted in forks; the others replay nothing and are
+    predicted in this process (a pool of forks cost about 0.1 s of CPU for pairs of 5 ms).
+    The predictions are the same either way (compared as dicts, exactly)."""
+    import shutil
+
+    import taqs.fleet._predict as fp
+
+    out, res = batch
+    work = tmp_path / "out"
+    shutil.copytree(out, work)
+    (work / fp.PREDICTIONS_JSON).unlink(missing_ok=True)
+    p = res.predictions[0]
+    monkeypatch.setattr(fp, "consecutive_pairs", lambda table: [
+        (p.vehicle, p.result_before, p.result_after)] * 2)
+    pooled: list[list[int]] = []
+    real_pool = fp._predict_in_pool
+
+    def pool(out_, pairs, todo, *args):
+        pooled.append(list(todo))
+        return real_pool(out_, pairs, todo, *args)
+    monkeypatch.setattr(fp, "_predict_in_pool", pool)
+    table = res.table.copy()
+    table["claim_x"], table["claim_x_pass"] = float("nan"), pd.array([None] * len(table),
+                                                                      dtype="boolean")
+    for col in [c for c in fp.check_names(table) if c != "claim_x"]:
+        table[col] = float("nan")   # no figure measured on any flight
+    quiet = fp.predict_consecutive(work, table, kits=res.kits, jobs=2)
+    assert pooled == [] and fp._flies(table) == set()
+    (work / fp.PREDICTIONS_JSON).unlink()
+    table.loc[table["result"] == p.result_after, "claim_x"] = 0.1
+    flying = fp.predict_consecutive(work, table, kits=res.kits, jobs=2)
+    assert pooled == [[0, 1]] and fp._flies(table) == {p.result_after}
+    assert [q.as_dict() for q in quiet] == [q.as_dict() for q in flying] == [p.as_dict()] * 2
