@@ -425,6 +425,9 @@ def warm_up() -> None:
         "scipy.signal", "pyarrow.parquet", "pyarrow.pandas_compat", "zstandard",
         "taqs.controller._loops", "taqs.flightlog._jsonfast"))
     _load_cached_kernels()
+    from taqs.fleet._runner import blas_controller
+
+    blas_controller()  # the BLAS libraries found once, here, for every worker
 
 
 def default_stages(settings: BatchSettings | None = None) -> tuple[Stage, ...]:

@@ -14,6 +14,7 @@ import os
 import platform
 import shutil
 import signal
+import sys
 import tempfile
 import threading
 import time
@@ -37,6 +38,7 @@ __all__ = [
     "MANIFEST_SCHEMA",
     "LogOutcome",
     "LogTask",
+    "blas_controller",
     "error_record",
     "finish_identity",
     "one_blas_thread",
@@ -146,10 +148,34 @@ def one_blas_thread() -> Any:
     one; a 3000x12 ``lstsq``: 30 ms, 1 ms). The numbers are the same (every summary.json and
     result.json leaf of the demo fleet compared, ``benchmarks/bench_fleet_reports.py``):
     identification already ran on one thread (``sysid.identify``).
-    """
-    from threadpoolctl import threadpool_limits
 
-    return threadpool_limits(limits=1, user_api="blas")
+    The libraries are searched for once per set of imported extension modules (threadpoolctl's
+    search of the loaded shared objects took 4 ms per log, 26 ms on a process's first; a forked
+    worker inherits what the batch process found after its warm-up): an extension imported
+    since may have loaded another BLAS, so the search is then made again.
+    """
+    return blas_controller().limit(limits=1, user_api="blas")
+
+
+def _extensions() -> int:
+    """How many imported modules are extensions (a BLAS comes with one)."""
+    return sum(1 for m in list(sys.modules.values())
+               if str(getattr(m, "__file__", None) or "").endswith((".so", ".pyd")))
+
+
+def blas_controller() -> Any:
+    """The ``threadpoolctl.ThreadpoolController`` of the BLAS libraries loaded now, made
+    again only when an extension module was imported since the last one."""
+    from threadpoolctl import ThreadpoolController
+
+    n = _extensions()
+    if _BLAS_CONTROLLER.get("extensions") != n:
+        _BLAS_CONTROLLER.update(extensions=n, controller=ThreadpoolController())
+    return _BLAS_CONTROLLER["controller"]
+
+
+#: the last controller of :func:`blas_controller` and the extension count it was made at
+_BLAS_CONTROLLER: dict[str, Any] = {}
 
 
 class LogTimeout(BaseException):

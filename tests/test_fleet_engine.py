@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import json
 import os
+import sys
 import time
 from pathlib import Path
 
@@ -458,3 +459,31 @@ def test_logs_run_with_one_blas_thread_and_the_batch_unfreezes(fleet_dir: Path,
     # the caller's own setting is given back (a BLAS loaded meanwhile has the default too)
     assert {int(i["num_threads"]) for i in threadpool_info()
             if i["user_api"] == "blas"} == set(before)
+
+
+def test_one_blas_thread_limits_every_blas_and_searches_again_after_an_extension(
+        monkeypatch) -> None:
+    """Inside ``one_blas_thread`` every BLAS threadpoolctl finds runs one thread, after it the
+    counts are restored; the library search is reused while no extension module was imported
+    and made again after one (a new extension may bring another BLAS)."""
+    import types
+
+    from threadpoolctl import threadpool_info
+
+    import taqs.fleet._runner as runner
+
+    def counts() -> list[int]:
+        return sorted(i["num_threads"] for i in threadpool_info() if i["user_api"] == "blas")
+    before = counts()
+    with runner.one_blas_thread():
+        assert counts() == [1] * len(before)
+    assert counts() == before
+    first = runner.blas_controller()
+    assert runner.blas_controller() is first
+    fake = types.ModuleType("taqs_fake_extension")
+    fake.__file__ = "/nowhere/taqs_fake_extension.cpython-311-x86_64-linux-gnu.so"
+    monkeypatch.setitem(sys.modules, "taqs_fake_extension", fake)
+    again = runner.blas_controller()
+    assert again is not first and runner.blas_controller() is again
+    with runner.one_blas_thread():
+        assert counts() == [1] * len(before)
