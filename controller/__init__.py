@@ -32,6 +32,7 @@ prints the paper-gain tables of docs/controller.md.
 
 from typing import TYPE_CHECKING, Any
 
+from taqs.lazy import lazy_attribute
 from taqs.controller._batch import BatchController, BatchOutput
 from taqs.controller._batch_kernel import kernels as batch_kernels
 from taqs.controller._compensator import bumpless_state, compensator_state_space, discretize_zoh
@@ -63,14 +64,7 @@ _LAZY = {"place_attitude_gains": "taqs.controller._analysis",
 
 
 def __getattr__(name: str) -> Any:
-    module = _LAZY.get(name)
-    if module is None:
-        raise AttributeError(f"module 'taqs.controller' has no attribute {name!r}")
-    import importlib
-
-    value = getattr(importlib.import_module(module), name)
-    globals()[name] = value
-    return value
+    return lazy_attribute(__name__, _LAZY, globals(), name)
 
 
 __all__ = [

@@ -46,6 +46,7 @@ PX4 ULog import (docs/ulog-import.md)
 
 from typing import TYPE_CHECKING, Any
 
+from taqs.lazy import lazy_attribute
 from taqs.flightlog._atomic import (
     atomic_output, atomic_outputs, write_bytes_atomic, write_text_atomic,
 )
@@ -83,14 +84,7 @@ _LAZY = {"crop_flight": "taqs.flightlog._crop", "MAX_GAP_PERIODS": "taqs.flightl
 
 
 def __getattr__(name: str) -> Any:
-    module = _LAZY.get(name)
-    if module is None:
-        raise AttributeError(f"module 'taqs.flightlog' has no attribute {name!r}")
-    import importlib
-
-    value = getattr(importlib.import_module(module), name)
-    globals()[name] = value
-    return value
+    return lazy_attribute(__name__, _LAZY, globals(), name)
 
 
 __all__ = [
