@@ -3,8 +3,9 @@
 SciPy (1.15 on) decorates each of its array-API-aware functions, when its module is imported,
 with ``scipy._lib._array_api.xp_capabilities``, which parses the function's numpydoc docstring
 (``scipy._lib._docscrape.FunctionDoc``) to append a table of the supported array backends to
-its Notes. The stages need ``scipy.signal`` (identification's filters, the replay's smoothing
-and spectra), which imports ``scipy.stats``: 657 docstrings parsed, about 0.3 s of CPU of
+its Notes. The replay needs ``scipy.signal`` (the equivalent disturbance's Savitzky-Golay
+derivative, the noise model's filter and spectra; identification no longer does:
+``sysid._signal``), which imports ``scipy.stats``: 657 docstrings parsed, about 0.3 s of CPU of
 every batch before its first log starts (``import scipy.signal`` after numpy, pandas, numba,
 ``scipy.linalg`` and ``scipy.optimize``: 0.56 s, 0.29 s without the parsing, on this 2-core
 machine).
